@@ -1,0 +1,1 @@
+"""hil.joint_card."""

@@ -1,0 +1,78 @@
+"""Shared test fixtures: a private run directory, and no leaked processes or files."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+# Every test run gets its own run directory, so buses and memories never meet a user's.
+_RUN_DIR = Path(tempfile.mkdtemp(prefix="hil-test-"))
+os.environ["HIL_RUN_DIR"] = str(_RUN_DIR)
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    shutil.rmtree(_RUN_DIR, ignore_errors=True)
+
+
+@pytest.fixture
+def run_dir() -> Path:
+    return _RUN_DIR
+
+
+class Processes:
+    """Start real OS processes for a test and always reap them, even when the test fails."""
+
+    def __init__(self) -> None:
+        self.started: list[subprocess.Popen[bytes]] = []
+
+    def python(self, *args: str, **kwargs: object) -> subprocess.Popen[bytes]:
+        """Run ``python ARGS`` (for example ``-m hil.cli.main bus serve x``)."""
+        proc = subprocess.Popen([sys.executable, *args], **kwargs)  # type: ignore[call-overload]
+        self.started.append(proc)
+        return proc
+
+    def hil(self, *args: str, **kwargs: object) -> subprocess.Popen[bytes]:
+        return self.python("-m", "hil.cli.main", *args, **kwargs)
+
+    def stop_all(self) -> None:
+        for proc in self.started:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+        for proc in self.started:
+            try:
+                proc.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=5)
+
+
+@pytest.fixture
+def processes() -> Iterator[Processes]:
+    procs = Processes()
+    try:
+        yield procs
+    finally:
+        procs.stop_all()
+
+
+@pytest.fixture(autouse=True)
+def _no_leftovers(run_dir: Path) -> Iterator[None]:
+    """A test that leaves a file in the run directory fails (sockets, memories, pid files)."""
+    before = set(run_dir.iterdir()) if run_dir.exists() else set()
+    yield
+    after = set(run_dir.iterdir()) if run_dir.exists() else set()
+    leaked = sorted(str(p.name) for p in after - before if not p.name.endswith(".log"))
+    for path in after - before:
+        if path.is_dir():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink(missing_ok=True)
+    assert not leaked, f"test left files in the run directory: {leaked}"

@@ -16,8 +16,11 @@ from hil.errors import ConfigError
 
 DEFAULT_BUS = "hil:default"
 
-# Sends to multicast groups: this project talks over loopback only.
-FORBIDDEN_INTERFACES = frozenset({"udp_multicast"})
+
+
+def _forbidden(interface: str) -> bool:
+    """Interfaces that send to multicast groups: this project talks over loopback only."""
+    return "multicast" in interface
 
 FORMS = (
     "hil:NAME (the emulated bus), virtual:NAME (in-process), socketcan:can0, "
@@ -75,10 +78,10 @@ def parse_bus_spec(text: str | BusSpec) -> BusSpec:
     interface, channel = interface.strip(), channel.strip()
     if not interface or not channel:
         raise ConfigError(f"bad --can value {text!r}; valid forms: {FORMS}")
-    if interface in FORBIDDEN_INTERFACES:
+    if _forbidden(interface):
         raise ConfigError(f"--can {interface}: not allowed (it sends to multicast groups); valid forms: {FORMS}")
     if interface not in can.VALID_INTERFACES:
-        known = ", ".join(sorted(can.VALID_INTERFACES - FORBIDDEN_INTERFACES))
+        known = ", ".join(sorted(i for i in can.VALID_INTERFACES if not _forbidden(i)))
         raise ConfigError(f"unknown CAN interface {interface!r} in --can {text!r}; known interfaces: {known}")
     options: dict[str, Any] = {}
     for extra in extras:

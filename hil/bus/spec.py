@@ -34,12 +34,14 @@ def _parse_value(text: str) -> Any:
         return True
     if lowered in ("false", "no", "off"):
         return False
-    for kind in (int, float):
-        try:
-            return kind(text, 0) if kind is int else kind(text)  # type: ignore[call-arg]
-        except ValueError:
-            pass
-    return text
+    try:
+        return int(text, 0)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
 
 
 @dataclass(frozen=True)

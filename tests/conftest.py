@@ -70,9 +70,10 @@ def _no_leftovers(run_dir: Path) -> Iterator[None]:
     yield
     after = set(run_dir.iterdir()) if run_dir.exists() else set()
     leaked = sorted(str(p.name) for p in after - before if not p.name.endswith(".log"))
+    logs = {p.name: p.read_text(errors="replace")[-2000:] for p in after - before if p.name.endswith(".log")}
     for path in after - before:
         if path.is_dir():
             shutil.rmtree(path, ignore_errors=True)
         else:
             path.unlink(missing_ok=True)
-    assert not leaked, f"test left files in the run directory: {leaked}"
+    assert not leaked, f"test left files in the run directory: {leaked} {logs}"

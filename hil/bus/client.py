@@ -1,0 +1,312 @@
+"""The python-can interface ``hil``: ``can.Bus(interface="hil", channel="NAME")``.
+
+It connects to ``hil bus serve NAME`` over its Unix-domain socket in the run directory (or over
+TCP on 127.0.0.1 with ``address="127.0.0.1:PORT"``). A channel ``NAME/SEGMENT`` joins another
+segment of the same bus server (same clock, separate wire); ``extra_segments`` joins several, and
+then ``Message.channel`` names the segment a frame came from or goes to.
+
+With ``timed=True`` on a lock-step bus, the client takes part in the emulated clock: ``recv``
+timeouts are emulated time, ``now()`` is the emulated clock, and the bus advances only when this
+client waits. The client is its own :class:`hil.bus.Timebase` (``bus.timebase``).
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import logging
+import os
+import socket
+import sys
+import threading
+import time
+from typing import Any
+
+import can
+
+from hil.bus import wire
+from hil.bus.wire import HEADER, Flag, Kind
+from hil.errors import BusUnavailableError
+from hil.rundir import run_dir
+
+log = logging.getLogger("hil.bus.client")
+
+READ_CHUNK = 1 << 18
+
+
+class BusNotRunningError(BusUnavailableError, can.CanInitializationError):
+    """No ``hil bus serve NAME`` answers."""
+
+
+class BusGoneError(BusUnavailableError, can.CanOperationError):
+    """The bus process went away or disconnected this client."""
+
+
+def _split_channel(channel: str) -> tuple[str, str]:
+    name, _, segment = str(channel).partition("/")
+    return name, segment
+
+
+def connect_socket(name: str, address: str | None = None, timeout: float = 5.0) -> socket.socket:
+    """A connected socket to bus ``name`` (Unix socket in the run dir, or ``HOST:PORT`` on loopback)."""
+    if address and ":" in address and not address.startswith("/"):
+        host, _, port = address.rpartition(":")
+        if host not in ("127.0.0.1", "localhost", "::1", "[::1]"):
+            raise BusNotRunningError(f"hil bus addresses are loopback only, not {host!r}")
+        family = socket.AF_INET6 if ":" in host.strip("[]") else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        target: Any = (host.strip("[]").replace("localhost", "127.0.0.1"), int(port))
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    else:
+        path = address or str(run_dir() / f"{name}.bus")
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        target = path
+    sock.settimeout(timeout)
+    try:
+        sock.connect(target)
+    except OSError as exc:
+        sock.close()
+        raise BusNotRunningError(
+            f"no hil bus named {name!r} is running ({target}: {exc.strerror or exc}); "
+            f"start one with: hil bus serve {name}"
+        ) from None
+    return sock
+
+
+class HilBus(can.BusABC):
+    """A client of the emulated multi-process CAN bus."""
+
+    def __init__(
+        self,
+        channel: Any = "default",
+        can_filters: can.typechecking.CanFilters | None = None,
+        receive_own_messages: bool = False,
+        timed: bool = False,
+        extra_segments: str | list[str] | tuple[str, ...] = (),
+        address: str | None = None,
+        client_name: str | None = None,
+        connect_timeout: float = 5.0,
+        fd: bool = True,
+        control_only: bool = False,
+        **kwargs: Any,
+    ) -> None:
+        self.bus_name, primary = _split_channel(channel)
+        if isinstance(extra_segments, str):
+            extra_segments = [s for s in extra_segments.split("+") if s]
+        self.segments = [] if control_only else [primary, *extra_segments]
+        self.channel = str(channel)
+        self.channel_info = f"hil bus {self.channel}"
+        self._can_protocol = can.CanProtocol.CAN_FD if fd else can.CanProtocol.CAN_20
+        self._wlock = threading.Lock()
+        self._rlock = threading.RLock()
+        self._buffer = bytearray()
+        self._frames: collections.deque[tuple[int, int, int, int, int, bytes]] = collections.deque()
+        self._replies: collections.deque[Any] = collections.deque()
+        self._closed_reason: str | None = None
+        self._tick_ns: int | None = None
+        self._sock = connect_socket(self.bus_name, address, connect_timeout)
+        self._segment_names = [s or self.bus_name for s in self.segments]
+        self._segment_index = {name: i for i, name in enumerate(self._segment_names)}
+        for i, seg in enumerate(self.segments):
+            self._segment_index.setdefault(f"{self.bus_name}/{seg}", i)
+        hello = {
+            "name": client_name or _default_name(),
+            "segments": self.segments,
+            "timed": bool(timed),
+            "receive_own": bool(receive_own_messages),
+            "filters": None,
+        }
+        self._write(wire.encode_control(Kind.HELLO, hello))
+        welcome = self._wait_for(Kind.WELCOME, connect_timeout)
+        self.mode: str = welcome["mode"]
+        self.timed: bool = bool(welcome["timed"])
+        self.quantum_ns: int = int(welcome["quantum_ns"])
+        self._epoch_ns: int = int(welcome["epoch_ns"])
+        self._now_ns: int = int(welcome["now_ns"])
+        self._sock.settimeout(None)
+        super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    # ------------------------------------------------------------------ the wire
+    def _write(self, packet: bytes) -> None:
+        if self._closed_reason:
+            raise BusGoneError(self._closed_reason)
+        try:
+            with self._wlock:
+                self._sock.sendall(packet)
+        except OSError as exc:
+            self._closed_reason = f"hil bus {self.bus_name!r} went away: {exc}"
+            raise BusGoneError(self._closed_reason) from None
+
+    def _fill(self, timeout: float | None) -> bool:
+        """Read what the socket has (waiting up to ``timeout``); False on timeout."""
+        if self._closed_reason:
+            raise BusGoneError(self._closed_reason)
+        try:
+            self._sock.settimeout(timeout)
+            chunk = self._sock.recv(READ_CHUNK)
+        except (TimeoutError, BlockingIOError):
+            return False
+        except OSError as exc:
+            chunk = b""
+            self._closed_reason = f"hil bus {self.bus_name!r} went away: {exc}"
+        if not chunk:
+            self._closed_reason = self._closed_reason or f"hil bus {self.bus_name!r} went away (connection closed)"
+            raise BusGoneError(self._closed_reason)
+        self._parse(chunk)
+        return True
+
+    def _parse(self, chunk: bytes) -> None:
+        buf = self._buffer
+        buf += chunk
+        offset, end, size = 0, len(buf), HEADER.size
+        frames = self._frames
+        while end - offset >= size:
+            kind, flags, dlc, seg, arb, t, _seq, length = HEADER.unpack_from(buf, offset)
+            if end - offset - size < length:
+                break
+            body = bytes(buf[offset + size: offset + size + length])
+            offset += size + length
+            if kind == Kind.FRAME:
+                frames.append((flags, dlc, seg, arb, t, body))
+            elif kind == Kind.TICK:
+                self._tick_ns = t
+            elif kind == Kind.ERROR:
+                reason = (wire.decode_json(body) or {}).get("reason", "disconnected")
+                self._closed_reason = f"hil bus {self.bus_name!r} disconnected this client: {reason}"
+            else:
+                self._replies.append((kind, wire.decode_json(body), t))
+        del buf[:offset]
+
+    def _wait_for(self, kind: Kind, timeout: float) -> Any:
+        deadline = time.monotonic() + timeout
+        while True:
+            for item in list(self._replies):
+                if item[0] == kind:
+                    self._replies.remove(item)
+                    return item[1]
+            left = deadline - time.monotonic()
+            if left <= 0 or not self._fill(left):
+                if self._closed_reason:
+                    raise BusGoneError(self._closed_reason)
+                raise can.CanTimeoutError(f"hil bus {self.bus_name!r} did not answer within {timeout:g} s")
+
+    def _message(self, item: tuple[int, int, int, int, int, bytes]) -> can.Message:
+        flags, dlc, seg, arb, t, body = item
+        channel = self._segment_names[seg] if seg < len(self._segment_names) else self.bus_name
+        return wire.decode_frame(flags, dlc, arb, t, body, channel)
+
+    # ------------------------------------------------------------------ python-can API
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
+        data = msg.data
+        flags = 0
+        if msg.is_extended_id:
+            flags |= Flag.EXTENDED
+        if msg.is_remote_frame:
+            flags |= Flag.REMOTE
+        if msg.is_error_frame:
+            flags |= Flag.ERROR_FRAME
+        if msg.is_fd:
+            flags |= Flag.FD
+            if msg.bitrate_switch:
+                flags |= Flag.BRS
+            if msg.error_state_indicator:
+                flags |= Flag.ESI
+        length = len(data)
+        if length > wire.MAX_FRAME_DATA:
+            raise ValueError(f"frame data of {length} bytes: at most {wire.MAX_FRAME_DATA}")
+        self._write(HEADER.pack(1, flags, msg.dlc if msg.is_remote_frame else length, segment,
+                                msg.arbitration_id, 0, 0, length) + bytes(data))
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.
+        msg, _ = self._recv_internal(timeout)
+        return msg
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        with self._rlock:
+            if self._frames:
+                return self._message(self._frames.popleft()), True
+            if self.timed:
+                return self._recv_lockstep(timeout), True
+            if timeout is None:
+                while not self._frames:
+                    self._fill(None)
+                return self._message(self._frames.popleft()), True
+            deadline = time.monotonic() + max(0.0, timeout)
+            while not self._frames:
+                left = deadline - time.monotonic()
+                if not self._fill(max(0.0, left)) and left <= 0:
+                    return None, True
+            return self._message(self._frames.popleft()), True
+
+    def _recv_lockstep(self, timeout: float | None) -> can.Message | None:
+        if timeout is not None and timeout <= 0:
+            return None  # every frame of this instant arrived before its TICK
+        wake = wire.FOREVER if timeout is None else self._now_ns + max(1, round(timeout * 1e9))
+        self._tick_ns = None
+        self._write(wire.encode_control(Kind.BLOCK, time_ns=wake))
+        while self._tick_ns is None:
+            self._fill(None)
+        self._now_ns = self._tick_ns
+        return self._message(self._frames.popleft()) if self._frames else None
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        if getattr(self, "_sock", None) is None:
+            return
+        payload = None if filters is None else [
+            {"can_id": f["can_id"], "can_mask": f["can_mask"], "extended": f.get("extended")} for f in filters
+        ]
+        self._write(wire.encode_control(Kind.FILTERS, payload))
+
+    def set_filters(self, filters: can.typechecking.CanFilters | None = None) -> None:
+        self._filters = filters or None
+        self._apply_filters(self._filters)
+
+    def _matches_filters(self, msg: can.Message) -> bool:
+        return True  # the server filters, so frames that do not match never travel
+
+    def shutdown(self) -> None:
+        if self._is_shutdown:
+            return
+        super().shutdown()
+        with contextlib.suppress(OSError):
+            self._sock.close()
+
+    # ------------------------------------------------------------------ clock and control
+    @property
+    def timebase(self) -> HilBus:
+        return self
+
+    def now(self) -> float:
+        """Seconds on the bus clock: emulated in lock-step mode, the bus's wall clock when paced."""
+        if self.mode == "lockstep":
+            return self._now_ns / 1e9
+        return (time.monotonic_ns() - self._epoch_ns) / 1e9
+
+    def recv_until(self, deadline: float) -> can.Message | None:
+        return self.recv(timeout=max(0.0, deadline - self.now()))
+
+    def request(self, cmd: str, timeout: float = 5.0, **arguments: Any) -> dict[str, Any]:
+        """Ask the bus server something (``info``, ``inject``, ``busoff``, ``hold``, ``release``)."""
+        with self._rlock:
+            self._write(wire.encode_control(Kind.REQUEST, {"cmd": cmd, **arguments}))
+            reply: dict[str, Any] = self._wait_for(Kind.REPLY, timeout)
+        return reply
+
+    @staticmethod
+    def _detect_available_configs() -> list[can.typechecking.AutoDetectedConfig]:
+        with contextlib.suppress(OSError):
+            return [{"interface": "hil", "channel": p.name[: -len(".bus")]} for p in run_dir(False).glob("*.bus")]
+        return []
+
+
+def control(name: str, address: str | None = None, timeout: float = 5.0) -> HilBus:
+    """A control-only connection to bus ``name``: it joins no segment, so no frame reaches it."""
+    return HilBus(channel=name, address=address, client_name=f"control-{os.getpid()}", connect_timeout=timeout,
+                  control_only=True)
+
+
+def _default_name() -> str:
+    program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] not in ("", "-", "-c") else "python"
+    return f"{program}-{os.getpid()}"

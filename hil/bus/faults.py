@@ -1,0 +1,95 @@
+"""Fault injection on the emulated bus: drop, delay or corrupt the next N matching frames."""
+
+from __future__ import annotations
+
+import enum
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from hil.errors import ConfigError
+
+log = logging.getLogger("hil.bus")
+
+
+class FaultAction(enum.Enum):
+    DROP = "drop"  # the frame never reaches the wire
+    DELAY = "delay"  # the frame reaches the wire `delay` seconds later
+    ERROR = "error"  # the frame is destroyed on the wire: every node sees an error frame instead
+
+
+@dataclass
+class FaultRule:
+    action: FaultAction
+    can_id: int = 0
+    can_mask: int = 0  # 0 matches every frame
+    extended: bool | None = None
+    count: int = 1
+    delay: float = 0.0
+    sender: str | None = None
+
+    @classmethod
+    def from_request(cls, request: dict[str, Any]) -> FaultRule:
+        try:
+            action = FaultAction(request.get("action"))
+        except ValueError:
+            raise ConfigError(f"fault action must be one of {[a.value for a in FaultAction]}") from None
+        try:
+            rule = cls(
+                action,
+                can_id=int(request.get("can_id", 0)),
+                can_mask=int(request.get("can_mask", 0x1FFFFFFF if "can_id" in request else 0)),
+                extended=None if request.get("extended") is None else bool(request["extended"]),
+                count=int(request.get("count", 1)),
+                delay=float(request.get("delay", 0.0)),
+                sender=None if request.get("sender") is None else str(request["sender"]),
+            )
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"bad fault request: {exc}") from exc
+        if rule.count < 1 or rule.delay < 0 or (rule.action == FaultAction.DELAY and rule.delay == 0):
+            raise ConfigError("a fault needs count >= 1 and, to delay, a positive delay")
+        return rule
+
+    def matches(self, arbitration_id: int, extended: bool, sender: str) -> bool:
+        if self.extended is not None and self.extended != extended:
+            return False
+        if self.sender is not None and self.sender != sender:
+            return False
+        return (arbitration_id ^ self.can_id) & self.can_mask == 0
+
+    def describe(self) -> str:
+        what = "every frame" if self.can_mask == 0 else f"id 0x{self.can_id:X} mask 0x{self.can_mask:X}"
+        extra = f" by {self.delay * 1e3:g} ms" if self.action == FaultAction.DELAY else ""
+        source = f" from {self.sender}" if self.sender else ""
+        return f"{self.action.value}{extra} the next {self.count} frame(s) matching {what}{source}"
+
+
+@dataclass
+class FaultRules:
+    rules: list[FaultRule] = field(default_factory=list)
+    log: list[str] = field(default_factory=list)
+
+    def add(self, rule: FaultRule) -> None:
+        self.rules.append(rule)
+        self.note(f"armed: {rule.describe()}")
+
+    def note(self, event: str) -> None:
+        """Everything injected is logged, here and in the bus's log file."""
+        stamped = f"{time.strftime('%H:%M:%S')} {event}"
+        self.log.append(stamped)
+        del self.log[:-1000]
+        log.warning("fault: %s", event)
+
+    def match(self, arbitration_id: int, extended: bool, sender: str) -> tuple[FaultAction, int] | None:
+        for rule in self.rules:
+            if rule.matches(arbitration_id, extended, sender):
+                rule.count -= 1
+                if rule.count == 0:
+                    self.rules.remove(rule)
+                self.note(f"{rule.action.value} frame 0x{arbitration_id:X} from {sender}")
+                return rule.action, round(rule.delay * 1e9)
+        return None
+
+    def describe_all(self) -> list[str]:
+        return [rule.describe() for rule in self.rules]

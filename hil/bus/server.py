@@ -1,0 +1,628 @@
+"""``hil bus serve NAME``: the emulated CAN wire and the bus clock, as one process.
+
+One selector loop owns every client connection. Frames from clients are stamped on the bus clock,
+given their place in one global order (``seq``) and copied to every other client of the same
+segment (and to the sender when it asked for its own frames). Nothing is dropped: a client that
+does not read holds the others back (back-pressure) for at most ``stall_timeout`` seconds, and is
+then disconnected with an overrun error.
+
+Time (see docs/architecture.md, "Time"):
+
+* paced: the bus clock is the wall clock since the bus started; frames go out as they come in
+  (or, with a bit rate, when the emulated wire would have finished sending them).
+* lock-step: the clock is emulated. Timed clients run at an instant until they send BLOCK (with
+  the time they next want to wake). When every timed client is blocked, the clock jumps to the
+  next event: a frame delivery or a wake-up. A frame sent at instant t is delivered at
+  t + quantum (or at the end of its transmission with a bit rate), in a deterministic order.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import heapq
+import itertools
+import json
+import logging
+import os
+import selectors
+import signal
+import socket
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from hil.bus import wire
+from hil.bus.faults import FaultAction, FaultRule, FaultRules
+from hil.bus.timing import TimingModel, priority
+from hil.bus.wire import HEADER, Flag, Kind
+from hil.errors import ConfigError, ProtocolError
+from hil.rundir import run_dir
+
+log = logging.getLogger("hil.bus")
+
+READ_CHUNK = 1 << 18
+HIGH_WATER = 4 << 20  # bytes queued to one client before senders are held back
+DEFAULT_QUANTUM_NS = 10_000
+ERROR_FRAME_ID = 0x20000000 | 0x004  # SocketCAN error class "controller problem"-style error frame
+
+
+STOP_SIGNALS = {signal.SIGTERM, signal.SIGINT}
+
+
+def block_stop_signals() -> None:
+    """Hold SIGTERM/SIGINT until serve_forever() can handle them, so the socket is always removed."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+
+
+class Mode:
+    PACED = "paced"
+    LOCKSTEP = "lockstep"
+    ALL = (PACED, LOCKSTEP)
+
+
+def socket_path(name: str) -> Path:
+    if not name or "/" in name or name.startswith("."):
+        raise ConfigError(f"bad bus name {name!r}: use letters, digits, '-' or '_'")
+    return run_dir() / f"{name}.bus"
+
+
+def info_path(name: str) -> Path:
+    return run_dir() / f"{name}.bus.json"
+
+
+@dataclass
+class Client:
+    cid: int
+    sock: socket.socket
+    name: str = "?"
+    ready: bool = False  # HELLO received
+    segments: list[int] = field(default_factory=list)  # global segment id per local index
+    timed: bool = False
+    receive_own: bool = False
+    filters: list[tuple[int, int, bool | None]] | None = None
+    inbuf: bytearray = field(default_factory=bytearray)
+    outbuf: bytearray = field(default_factory=bytearray)
+    want_write: bool = False
+    blocked: bool = True
+    wake_at: int | None = None
+    stalled_since: float | None = None
+    submitted: int = 0
+    delivered: int = 0
+    busoff: bool = False
+    tx_errors: int = 0
+    rx_errors: int = 0
+
+    def accepts(self, arbitration_id: int, extended: bool) -> bool:
+        if self.filters is None:
+            return True
+        for can_id, can_mask, ext in self.filters:
+            if ext is not None and ext != extended:
+                continue
+            if (arbitration_id ^ can_id) & can_mask == 0:
+                return True
+        return False
+
+
+@dataclass(order=True)
+class Scheduled:
+    """A frame on its way: ordered by delivery time, then arbitration, then sender."""
+
+    time: int
+    prio: tuple[int, int, int, int]
+    sender_name: str
+    sender_seq: int
+    flags: int = field(compare=False)
+    dlc: int = field(compare=False)
+    segment: int = field(compare=False)
+    arbitration_id: int = field(compare=False)
+    data: bytes = field(compare=False)
+    sender: int = field(compare=False)
+
+
+class BusServer:
+    def __init__(
+        self,
+        name: str,
+        mode: str = Mode.PACED,
+        quantum: float = DEFAULT_QUANTUM_NS / 1e9,
+        bitrate: float | None = None,
+        data_bitrate: float | None = None,
+        tcp_port: int | None = None,
+        hold: bool = False,
+        stall_timeout: float = 2.0,
+    ) -> None:
+        if mode not in Mode.ALL:
+            raise ConfigError(f"bad time mode {mode!r}: one of {', '.join(Mode.ALL)}")
+        if quantum <= 0 and mode == Mode.LOCKSTEP:
+            raise ConfigError("the lock-step quantum must be positive")
+        self.name = name
+        self.mode = mode
+        self.quantum_ns = round(quantum * 1e9)
+        self.timing = TimingModel(bitrate, data_bitrate)
+        self.hold = hold
+        self.stall_timeout = stall_timeout
+        self.path = socket_path(name)
+        self.sel = selectors.DefaultSelector()
+        self.clients: dict[int, Client] = {}
+        self.segment_ids: dict[str, int] = {}
+        self.subscribers: dict[int, list[tuple[Client, int]]] = {}
+        self.ids = itertools.count(1)
+        self.seq = 0
+        self.epoch_ns = time.monotonic_ns()
+        self.now_ns = 0  # lock-step clock
+        self.scheduled: list[Scheduled] = []  # heap: deliveries at known times
+        self.pending: list[Scheduled] = []  # with a bit rate: waiting for the wire
+        self.wire_free_at = 0
+        self.busy_ns = 0
+        self.faults = FaultRules()
+        self.stopping = False
+        self.listeners: list[socket.socket] = []
+        self._bind_unix()
+        self.tcp_address: tuple[str, int] | None = None
+        if tcp_port is not None:
+            self._bind_tcp(tcp_port)
+        self._write_info()
+
+    # ------------------------------------------------------------------ setup
+    def _bind_unix(self) -> None:
+        if self.path.exists():
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            try:
+                probe.connect(str(self.path))
+            except OSError:
+                self.path.unlink()  # stale: its server died
+            else:
+                raise ConfigError(f"a bus named {self.name!r} is already running ({self.path})")
+            finally:
+                probe.close()
+        listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        old = os.umask(0o177)
+        try:
+            listener.bind(str(self.path))
+        finally:
+            os.umask(old)
+        os.chmod(self.path, 0o600)
+        self._listen(listener)
+
+    def _bind_tcp(self, port: int) -> None:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        listener.bind(("127.0.0.1", port))  # loopback only, never another address
+        self.tcp_address = listener.getsockname()
+        self._listen(listener)
+
+    def _listen(self, listener: socket.socket) -> None:
+        listener.listen(64)
+        listener.setblocking(False)
+        self.sel.register(listener, selectors.EVENT_READ, None)
+        self.listeners.append(listener)
+
+    def _write_info(self) -> None:
+        info = {"name": self.name, "pid": os.getpid(), "mode": self.mode, "socket": str(self.path),
+                "tcp": list(self.tcp_address) if self.tcp_address else None}
+        path = info_path(self.name)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(info))
+        os.chmod(tmp, 0o600)
+        tmp.replace(path)
+
+    def close(self) -> None:
+        for client in list(self.clients.values()):
+            self._drop(client, None)
+        for listener in self.listeners:
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(listener)
+            listener.close()
+        self.listeners.clear()
+        self.sel.close()
+        self.path.unlink(missing_ok=True)
+        info_path(self.name).unlink(missing_ok=True)
+
+    # ------------------------------------------------------------------ clock
+    def clock_ns(self) -> int:
+        if self.mode == Mode.LOCKSTEP:
+            return self.now_ns
+        return time.monotonic_ns() - self.epoch_ns
+
+    # ------------------------------------------------------------------ main loop
+    def serve_forever(self) -> None:
+        # A signal only sets a flag; the wake-up socket makes select() return so the loop sees it.
+        wake_r, wake_w = socket.socketpair()
+        wake_r.setblocking(False)
+        wake_w.setblocking(False)
+        self.sel.register(wake_r, selectors.EVENT_READ, "wakeup")
+        signal.set_wakeup_fd(wake_w.fileno(), warn_on_full_buffer=False)
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, self._on_signal)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # see block_stop_signals()
+        log.info("bus %s serving on %s (%s mode)", self.name, self.path, self.mode)
+        try:
+            while not self.stopping:
+                self.run_once(self._select_timeout())
+            log.info("bus %s: stopping", self.name)
+        finally:
+            signal.set_wakeup_fd(-1)
+            with contextlib.suppress(KeyError, ValueError):
+                self.sel.unregister(wake_r)
+            wake_r.close()
+            wake_w.close()
+            self.close()
+
+    def _on_signal(self, signum: int, frame: object) -> None:
+        self.stopping = True
+
+    def _select_timeout(self) -> float | None:
+        if self.mode == Mode.LOCKSTEP:
+            return None if not self._can_advance() else 0.0
+        nxt = self._next_event_ns()
+        if nxt is None:
+            return 0.5 if any(c.stalled_since for c in self.clients.values()) else None
+        return max(0.0, (nxt - self.clock_ns()) / 1e9)
+
+    def run_once(self, timeout: float | None) -> None:
+        holding_back = any(len(c.outbuf) > HIGH_WATER for c in self.clients.values())
+        for key, mask in self.sel.select(0.2 if holding_back and timeout is None else timeout):
+            if key.data is None:
+                self._accept(key.fileobj)  # type: ignore[arg-type]
+                continue
+            if key.data == "wakeup":
+                with contextlib.suppress(OSError):
+                    key.fileobj.recv(64)  # type: ignore[union-attr]
+                continue
+            client: Client = key.data
+            if mask & selectors.EVENT_WRITE:
+                self._flush(client)
+            if mask & selectors.EVENT_READ and client.cid in self.clients and not holding_back:
+                self._read(client)
+        if self.mode == Mode.LOCKSTEP:
+            while self._can_advance() and self._advance():
+                pass
+        else:
+            self._run_paced()
+        for client in list(self.clients.values()):
+            if client.outbuf:
+                self._flush(client)
+        self._check_stalls()
+
+    # ------------------------------------------------------------------ connections
+    def _accept(self, listener: socket.socket) -> None:
+        try:
+            sock, _ = listener.accept()
+        except BlockingIOError:
+            return
+        sock.setblocking(False)
+        client = Client(next(self.ids), sock)
+        self.clients[client.cid] = client
+        self.sel.register(sock, selectors.EVENT_READ, client)
+
+    def _drop(self, client: Client, reason: str | None) -> None:
+        if client.cid not in self.clients:
+            return
+        if reason:
+            log.warning("bus %s: client %s (%d) disconnected: %s", self.name, client.name, client.cid, reason)
+            packet = wire.encode_control(Kind.ERROR, {"reason": reason})
+            with contextlib.suppress(OSError):  # best effort: the client may not be reading at all
+                client.sock.settimeout(0.1)
+                client.sock.sendall(packet)
+        del self.clients[client.cid]
+        for subs in self.subscribers.values():
+            subs[:] = [(c, i) for c, i in subs if c is not client]
+        with contextlib.suppress(KeyError, ValueError):
+            self.sel.unregister(client.sock)
+        client.sock.close()
+
+    def _read(self, client: Client) -> None:
+        try:
+            chunk = client.sock.recv(READ_CHUNK)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._drop(client, f"read failed: {exc}")
+            return
+        if not chunk:
+            self._drop(client, None)
+            log.info("bus %s: client %s (%d) left", self.name, client.name, client.cid)
+            return
+        buf = client.inbuf
+        buf += chunk
+        offset = 0
+        size = HEADER.size
+        end = len(buf)
+        try:
+            while end - offset >= size:
+                kind, flags, dlc, seg, arb, t, _seq, length = HEADER.unpack_from(buf, offset)
+                if kind != Kind.FRAME or length > wire.MAX_FRAME_DATA:
+                    wire.check_header(kind, length)
+                if end - offset - size < length:
+                    break
+                body = bytes(buf[offset + size: offset + size + length])
+                offset += size + length
+                if kind == Kind.FRAME:
+                    self._on_frame(client, flags, dlc, seg, arb, body)
+                else:
+                    self._on_control(client, Kind(kind), t, body)
+                    if client.cid not in self.clients:
+                        return
+        except ProtocolError as exc:
+            self._drop(client, f"protocol error: {exc}")
+            return
+        del buf[:offset]
+
+    def _send(self, client: Client, packet: bytes) -> None:
+        client.outbuf += packet
+
+    def _flush(self, client: Client) -> None:
+        if client.cid not in self.clients:
+            return
+        try:
+            sent = client.sock.send(client.outbuf) if client.outbuf else 0
+        except (BlockingIOError, InterruptedError):
+            sent = 0
+        except OSError as exc:
+            self._drop(client, f"write failed: {exc}")
+            return
+        del client.outbuf[:sent]
+        want = bool(client.outbuf)
+        if want != client.want_write:
+            client.want_write = want
+            events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
+            self.sel.modify(client.sock, events, client)
+        if len(client.outbuf) > HIGH_WATER:
+            client.stalled_since = client.stalled_since or time.monotonic()
+        else:
+            client.stalled_since = None
+
+    def _check_stalls(self) -> None:
+        now = time.monotonic()
+        for client in list(self.clients.values()):
+            if client.stalled_since is not None and now - client.stalled_since > self.stall_timeout:
+                client.outbuf.clear()
+                self._drop(client, f"receive overrun: {client.name} stopped reading for more than "
+                                   f"{self.stall_timeout:g} s; its queued frames were discarded")
+
+    # ------------------------------------------------------------------ control packets
+    def _on_control(self, client: Client, kind: Kind, t: int, body: bytes) -> None:
+        if kind == Kind.HELLO:
+            self._hello(client, wire.decode_json(body))
+        elif not client.ready:
+            raise ProtocolError(f"{kind.name} before HELLO")
+        elif kind == Kind.FILTERS:
+            client.filters = _parse_filters(wire.decode_json(body))
+        elif kind == Kind.BLOCK:
+            if not client.timed:
+                raise ProtocolError("BLOCK from a client that is not timed")
+            client.blocked = True
+            client.wake_at = None if t == wire.FOREVER else max(t, self.now_ns)
+        elif kind == Kind.REQUEST:
+            self._send(client, wire.encode_control(Kind.REPLY, self._request(client, wire.decode_json(body))))
+        else:
+            raise ProtocolError(f"a client may not send {kind.name}")
+
+    def _hello(self, client: Client, hello: Any) -> None:
+        if client.ready or not isinstance(hello, dict):
+            raise ProtocolError("bad HELLO")
+        segments = hello.get("segments", [""])  # [] is a control-only connection
+        if not isinstance(segments, list) or not all(isinstance(s, str) for s in segments) or len(segments) > 255:
+            raise ProtocolError("bad segment list in HELLO")
+        client.name = str(hello.get("name", f"client-{client.cid}"))[:64]
+        client.timed = bool(hello.get("timed", False)) and self.mode == Mode.LOCKSTEP
+        client.receive_own = bool(hello.get("receive_own", False))
+        client.filters = _parse_filters(hello.get("filters"))
+        for local, seg_name in enumerate(segments):
+            gid = self.segment_ids.setdefault(seg_name, len(self.segment_ids))
+            client.segments.append(gid)
+            self.subscribers.setdefault(gid, []).append((client, local))
+        client.ready = True
+        client.blocked = not client.timed  # a timed client runs at the current instant until its first BLOCK
+        log.info("bus %s: client %s (%d) joined segments %s%s", self.name, client.name, client.cid, segments,
+                 " (timed)" if client.timed else "")
+        self._send(client, wire.encode_control(Kind.WELCOME, {
+            "client": client.cid, "mode": self.mode, "epoch_ns": self.epoch_ns, "now_ns": self.clock_ns(),
+            "quantum_ns": self.quantum_ns, "timed": client.timed,
+        }, time_ns=self.clock_ns()))
+
+    def _request(self, client: Client, request: Any) -> Any:
+        if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
+            return {"ok": False, "error": "a request is an object with a 'cmd'"}
+        cmd = request["cmd"]
+        try:
+            if cmd == "info":
+                return {"ok": True, **self.info()}
+            if cmd == "hold":
+                self.hold = True
+                return {"ok": True}
+            if cmd == "release":
+                self.hold = False
+                return {"ok": True}
+            if cmd == "inject":
+                rule = FaultRule.from_request(request)
+                self.faults.add(rule)
+                log.warning("bus %s: fault injected by %s: %s", self.name, client.name, rule.describe())
+                return {"ok": True, "rule": rule.describe()}
+            if cmd == "busoff":
+                target = self._find_client(request.get("client"))
+                target.busoff = bool(request.get("on", True))
+                log.warning("bus %s: client %s %s by %s", self.name, target.name,
+                            "forced bus-off" if target.busoff else "recovered from bus-off", client.name)
+                if target.busoff:
+                    self._deliver_error_to(target)
+                return {"ok": True}
+            if cmd == "shutdown":
+                self.stopping = True
+                return {"ok": True}
+        except (ConfigError, ValueError, KeyError) as exc:
+            return {"ok": False, "error": str(exc)}
+        return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    def _find_client(self, ref: Any) -> Client:
+        for client in self.clients.values():
+            if ref in (client.cid, client.name):
+                return client
+        raise KeyError(f"no client {ref!r} on bus {self.name}")
+
+    def info(self) -> dict[str, Any]:
+        now = self.clock_ns()
+        return {
+            "name": self.name, "mode": self.mode, "now_ns": now, "frames": self.seq, "hold": self.hold,
+            "bitrate": self.timing.bitrate, "data_bitrate": self.timing.data_bitrate,
+            "load": (self.busy_ns / now) if self.timing.enabled and now > 0 else None,
+            "faults": self.faults.describe_all(), "injected": self.faults.log[-50:],
+            "clients": [
+                {"id": c.cid, "name": c.name, "timed": c.timed, "submitted": c.submitted, "delivered": c.delivered,
+                 "busoff": c.busoff, "tx_errors": c.tx_errors, "rx_errors": c.rx_errors,
+                 "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
+                for c in self.clients.values() if c.ready
+            ],
+        }
+
+    # ------------------------------------------------------------------ frames in
+    def _on_frame(self, client: Client, flags: int, dlc: int, seg: int, arb: int, data: bytes) -> None:
+        if not client.ready:
+            raise ProtocolError("FRAME before HELLO")
+        if seg >= len(client.segments):
+            raise ProtocolError(f"frame for segment {seg}, the client joined {len(client.segments)}")
+        if arb >= (1 << 29 if flags & Flag.EXTENDED else 1 << 11) and not flags & Flag.ERROR_FRAME:
+            raise ProtocolError(f"arbitration id 0x{arb:X} out of range")
+        client.submitted += 1
+        if client.busoff:
+            self.faults.note(f"{client.name} is bus-off: frame 0x{arb:X} not sent")
+            return
+        gseg = client.segments[seg]
+        now = self.clock_ns()
+        delay_ns = 0
+        if self.faults.rules:
+            action = self.faults.match(arb, bool(flags & Flag.EXTENDED), client.name)
+            if action is not None:
+                kind, delay_ns = action
+                if kind == FaultAction.DROP:
+                    return
+                if kind == FaultAction.ERROR:
+                    client.tx_errors += 8
+                    if client.tx_errors > 255:
+                        client.busoff = True
+                        self.faults.note(f"{client.name} went bus-off (transmit error counter {client.tx_errors})")
+                    flags, dlc, arb, data = Flag.ERROR_FRAME | Flag.EXTENDED, 8, ERROR_FRAME_ID, bytes(8)
+        immediate = self.mode == Mode.PACED and not self.timing.enabled and not delay_ns
+        if immediate:
+            self._deliver(client.cid, flags, dlc, gseg, arb, data, now)
+            return
+        latency = self.quantum_ns if self.mode == Mode.LOCKSTEP and not self.timing.enabled else 0
+        prio = priority(arb, bool(flags & Flag.EXTENDED), bool(flags & Flag.REMOTE))
+        item = Scheduled(now + delay_ns + latency, prio, client.name, client.submitted,
+                         flags, dlc, gseg, arb, data, client.cid)
+        if self.timing.enabled:
+            self.pending.append(item)
+        else:
+            heapq.heappush(self.scheduled, item)
+
+    def _deliver_error_to(self, client: Client) -> None:
+        self.seq += 1
+        packet = HEADER.pack(Kind.FRAME, Flag.ERROR_FRAME | Flag.EXTENDED, 8, 0, ERROR_FRAME_ID, self.clock_ns(),
+                             self.seq, 8) + bytes(8)
+        self._send(client, packet)
+
+    # ------------------------------------------------------------------ frames out
+    def _deliver(self, sender: int, flags: int, dlc: int, gseg: int, arb: int, data: bytes, t: int) -> None:
+        self.seq += 1
+        extended = bool(flags & Flag.EXTENDED)
+        tail = HEADER.pack(Kind.FRAME, flags, dlc, 0, arb, t, self.seq, len(data)) + data
+        for client, local in self.subscribers.get(gseg, ()):
+            if client.cid == sender:
+                if not client.receive_own:
+                    continue
+                packet = HEADER.pack(Kind.FRAME, flags | Flag.OWN, dlc, local, arb, t, self.seq, len(data)) + data
+            elif not client.accepts(arb, extended):
+                continue
+            elif local:
+                packet = HEADER.pack(Kind.FRAME, flags, dlc, local, arb, t, self.seq, len(data)) + data
+            else:
+                packet = tail
+            client.outbuf += packet
+            client.delivered += 1
+            if client.timed:
+                client.blocked = False
+
+    def _next_event_ns(self) -> int | None:
+        times = []
+        if self.scheduled:
+            times.append(self.scheduled[0].time)
+        if self.pending:
+            times.append(max(self.wire_free_at, min(p.time for p in self.pending)))
+        return min(times) if times else None
+
+    def _start_transmissions(self, now: int) -> None:
+        """With a bit rate: when the wire is free, the lowest ID among ready frames wins it."""
+        while self.pending and self.wire_free_at <= now:
+            ready = [p for p in self.pending if p.time <= now]
+            if not ready:
+                return
+            winner = min(ready, key=lambda p: (p.prio, p.sender_name, p.sender_seq))
+            self.pending.remove(winner)
+            start = max(now, self.wire_free_at)
+            duration = self.timing.duration_ns(wire.decode_frame(winner.flags, winner.dlc, winner.arbitration_id, 0,
+                                                                 winner.data, None))
+            self.busy_ns += duration
+            self.wire_free_at = start + duration
+            winner.time = self.wire_free_at
+            heapq.heappush(self.scheduled, winner)
+
+    def _deliver_due(self, now: int) -> None:
+        while self.scheduled and self.scheduled[0].time <= now:
+            item = heapq.heappop(self.scheduled)
+            self._deliver(item.sender, item.flags, item.dlc, item.segment, item.arbitration_id, item.data, item.time)
+
+    def _run_paced(self) -> None:
+        now = self.clock_ns()
+        for _ in range(1000):
+            if self.timing.enabled:
+                self._start_transmissions(now)
+            before = self.seq
+            self._deliver_due(now)
+            if self.seq == before:
+                break
+
+    # ------------------------------------------------------------------ lock-step
+    def _can_advance(self) -> bool:
+        if self.hold:
+            return False
+        return all(c.blocked for c in self.clients.values() if c.timed and c.ready)
+
+    def _advance(self) -> bool:
+        """Move the clock to the next event and run it; False when there is nothing to do."""
+        if self.timing.enabled:
+            self._start_transmissions(self.now_ns)
+        candidates = [c.wake_at for c in self.clients.values() if c.timed and c.ready and c.wake_at is not None]
+        nxt = self._next_event_ns()
+        if nxt is not None:
+            candidates.append(nxt)
+        if not candidates:
+            return False
+        self.now_ns = max(self.now_ns, min(candidates))
+        self._deliver_due(self.now_ns)
+        woken = False
+        for client in self.clients.values():
+            if not client.timed or not client.ready:
+                continue
+            if client.wake_at is not None and client.wake_at <= self.now_ns:
+                client.blocked = False
+            if not client.blocked:
+                client.wake_at = None
+                client.outbuf += wire.encode_control(Kind.TICK, time_ns=self.now_ns)
+                woken = True
+        return not woken
+
+
+def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:
+    if raw is None:
+        return None
+    if not isinstance(raw, list):
+        raise ProtocolError("filters must be a list")
+    parsed = []
+    for item in raw:
+        try:
+            ext = item.get("extended")
+            parsed.append((int(item["can_id"]), int(item["can_mask"]), None if ext is None else bool(ext)))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ProtocolError(f"bad filter {item!r}") from exc
+    return parsed

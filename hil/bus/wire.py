@@ -1,0 +1,117 @@
+"""The emulated bus's own wire protocol between bus clients and ``hil bus serve``.
+
+A stream of packets over a Unix-domain socket (or TCP on 127.0.0.1). Every packet is a fixed
+26-byte header followed by ``length`` payload bytes:
+
+    kind u8 | flags u8 | dlc u8 | segment u8 | arbitration_id u32 | time i64 ns | seq u64 | length u16
+
+FRAME packets carry CAN frames both ways (client->server: to send; server->client: delivered,
+with ``time`` on the bus clock and ``seq`` the frame's place in the one global order). Control
+packets carry a small JSON payload or use ``time`` alone (BLOCK/TICK of lock-step mode).
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import struct
+from typing import Any
+
+import can
+
+from hil.errors import ProtocolError
+
+HEADER = struct.Struct("<BBBBIqQH")
+MAX_PAYLOAD = 60_000
+MAX_FRAME_DATA = 64
+FOREVER = -1  # BLOCK without a wake-up time: wait for a frame only
+
+
+class Kind(enum.IntEnum):
+    FRAME = 1
+    HELLO = 2  # client -> server, JSON: name, segments, timed, receive_own, filters
+    WELCOME = 3  # server -> client, JSON: client id, mode, epoch, now, quantum
+    FILTERS = 4  # client -> server, JSON list of python-can filters (or null)
+    BLOCK = 5  # timed client -> server: done at this instant; wake me at `time` or on a frame
+    TICK = 6  # server -> timed client: you run now, at `time`
+    REQUEST = 7  # client -> server, JSON command (info, inject, hold, release, ...)
+    REPLY = 8  # server -> client, JSON answer to a REQUEST
+    ERROR = 9  # server -> client, JSON reason; the server closes the connection after it
+
+
+class Flag(enum.IntFlag):
+    EXTENDED = 0x01
+    REMOTE = 0x02
+    ERROR_FRAME = 0x04
+    FD = 0x08
+    BRS = 0x10
+    ESI = 0x20
+    OWN = 0x40  # delivered back to its own sender (python-can: is_rx False)
+
+
+def frame_flags(msg: can.Message) -> int:
+    flags = 0
+    if msg.is_extended_id:
+        flags |= Flag.EXTENDED
+    if msg.is_remote_frame:
+        flags |= Flag.REMOTE
+    if msg.is_error_frame:
+        flags |= Flag.ERROR_FRAME
+    if msg.is_fd:
+        flags |= Flag.FD
+    if msg.bitrate_switch:
+        flags |= Flag.BRS
+    if msg.error_state_indicator:
+        flags |= Flag.ESI
+    return flags
+
+
+def encode_frame(msg: can.Message, segment: int = 0) -> bytes:
+    data = bytes(msg.data) if msg.data is not None else b""
+    if len(data) > MAX_FRAME_DATA:
+        raise ValueError(f"frame data of {len(data)} bytes: at most {MAX_FRAME_DATA}")
+    dlc = msg.dlc if msg.dlc is not None else len(data)
+    return HEADER.pack(Kind.FRAME, frame_flags(msg), dlc & 0xFF, segment, msg.arbitration_id, 0, 0, len(data)) + data
+
+
+def decode_frame(
+    flags: int, dlc: int, arbitration_id: int, time_ns: int, data: bytes, channel: str | None
+) -> can.Message:
+    return can.Message(
+        timestamp=time_ns / 1e9,
+        arbitration_id=arbitration_id,
+        is_extended_id=bool(flags & Flag.EXTENDED),
+        is_remote_frame=bool(flags & Flag.REMOTE),
+        is_error_frame=bool(flags & Flag.ERROR_FRAME),
+        is_fd=bool(flags & Flag.FD),
+        bitrate_switch=bool(flags & Flag.BRS),
+        error_state_indicator=bool(flags & Flag.ESI),
+        is_rx=not flags & Flag.OWN,
+        dlc=dlc,
+        data=data,
+        channel=channel,
+        check=False,
+    )
+
+
+def encode_control(kind: Kind, payload: Any = None, time_ns: int = 0, aux: int = 0) -> bytes:
+    body = b"" if payload is None else json.dumps(payload, separators=(",", ":")).encode()
+    if len(body) > MAX_PAYLOAD:
+        raise ValueError("control payload too large")
+    return HEADER.pack(kind, 0, 0, 0, aux, time_ns, 0, len(body)) + body
+
+
+def decode_json(body: bytes) -> Any:
+    try:
+        return json.loads(body) if body else None
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError(f"malformed control payload: {exc}") from exc
+
+
+def check_header(kind: int, length: int) -> None:
+    """Reject what no well-behaved peer sends: unknown kinds and oversized packets."""
+    if kind not in Kind._value2member_map_:
+        raise ProtocolError(f"unknown packet kind {kind}")
+    limit = MAX_FRAME_DATA if kind == Kind.FRAME else MAX_PAYLOAD
+    if length > limit:
+        raise ProtocolError(f"packet of kind {Kind(kind).name} with {length} payload bytes (at most {limit})")

@@ -1,0 +1,234 @@
+"""``hil bus``: serve, list, inspect, record, bridge and disturb emulated CAN buses."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import threading
+import time
+from typing import Any
+
+import can
+from rich.console import Console
+from rich.table import Table
+
+from hil.bus.client import HilBus, control
+from hil.bus.faults import FaultAction
+from hil.bus.server import BusServer, Mode, block_stop_signals
+from hil.bus.spec import open_bus, parse_bus_spec
+from hil.errors import ConfigError
+from hil.rundir import run_dir
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser("bus", help="the emulated CAN bus", description=__doc__)
+    sub = parser.add_subparsers(title="bus commands", metavar="ACTION", required=True)
+
+    serve = sub.add_parser("serve", help="run a bus (the CAN wire and the bus clock) in this process")
+    serve.add_argument("name")
+    serve.add_argument("--mode", choices=Mode.ALL, default=Mode.PACED, help="time mode (default paced)")
+    serve.add_argument("--quantum", type=float, default=10e-6, help="lock-step frame latency in s (default 10 us)")
+    serve.add_argument("--bitrate", type=float, help="model the wire at this bit rate (default: instantaneous)")
+    serve.add_argument("--data-bitrate", type=float, help="CAN FD data phase bit rate")
+    serve.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (0 = any free port)")
+    serve.add_argument("--hold", action="store_true", help="lock-step: keep the clock still until 'hil bus release'")
+    serve.add_argument("--stall-timeout", type=float, default=2.0,
+                       help="seconds a client may stop reading before it is disconnected as overrun")
+    serve.set_defaults(func=_serve)
+
+    lister = sub.add_parser("list", help="running buses and their clients")
+    lister.set_defaults(func=_list)
+
+    info = sub.add_parser("info", help="one bus's state as JSON")
+    info.add_argument("name")
+    info.set_defaults(func=_info)
+
+    record = sub.add_parser("record", help="record a bus to any file python-can writes (.asc .blf .csv .log ...)")
+    record.add_argument("name")
+    record.add_argument("file")
+    record.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
+    record.add_argument("--count", type=int, help="stop after this many frames")
+    record.set_defaults(func=_record)
+
+    bridge = sub.add_parser("bridge", help="join the bus to another python-can bus in both directions")
+    bridge.add_argument("name")
+    bridge.add_argument("--to", required=True, metavar="IFACE:CH", help="the other bus, e.g. socketcan:can0")
+    bridge.set_defaults(func=_bridge)
+
+    inject = sub.add_parser("inject", help="drop, delay or destroy the next N matching frames")
+    inject.add_argument("name")
+    inject.add_argument("action", choices=[a.value for a in FaultAction])
+    inject.add_argument("--id", type=lambda s: int(s, 0), help="arbitration id to match (default: any)")
+    inject.add_argument("--mask", type=lambda s: int(s, 0), help="id mask (default: all bits of --id)")
+    inject.add_argument("--count", type=int, default=1)
+    inject.add_argument("--delay", type=float, default=0.0, help="seconds, for 'delay'")
+    inject.add_argument("--sender", help="only frames from this client name")
+    inject.set_defaults(func=_inject)
+
+    busoff = sub.add_parser("busoff", help="force a client bus-off (or --recover it)")
+    busoff.add_argument("name")
+    busoff.add_argument("client", help="client name or id (see 'hil bus list')")
+    busoff.add_argument("--recover", action="store_true")
+    busoff.set_defaults(func=_busoff)
+
+    for verb, text in (("hold", "stop the lock-step clock"), ("release", "let the lock-step clock run")):
+        p = sub.add_parser(verb, help=text)
+        p.add_argument("name")
+        p.set_defaults(func=_simple_request, cmd=verb)
+
+    send = sub.add_parser("send", help="send one frame, cansend style: ID#DATA (ID of 8 hex digits = extended)")
+    send.add_argument("name")
+    send.add_argument("frame")
+    send.set_defaults(func=_send)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    block_stop_signals()
+    server = BusServer(args.name, mode=args.mode, quantum=args.quantum, bitrate=args.bitrate,
+                       data_bitrate=args.data_bitrate, tcp_port=args.tcp, hold=args.hold,
+                       stall_timeout=args.stall_timeout)
+    tcp = f", tcp 127.0.0.1:{server.tcp_address[1]}" if server.tcp_address else ""
+    print(f"bus {args.name}: {server.mode} mode, socket {server.path}{tcp}", flush=True)
+    server.serve_forever()
+    return 0
+
+
+def _request(name: str, cmd: str, **arguments: Any) -> dict[str, Any]:
+    with control(name) as bus:
+        reply = bus.request(cmd, **arguments)
+    if not reply.get("ok"):
+        raise ConfigError(reply.get("error", "the bus refused the request"))
+    return reply
+
+
+def _list(args: argparse.Namespace) -> int:
+    table = Table(title=f"hil buses in {run_dir()}")
+    for col in ("bus", "mode", "clock", "frames", "client", "timed", "sent", "received", "state"):
+        table.add_column(col)
+    found = 0
+    for path in sorted(run_dir().glob("*.bus")):
+        name = path.name[: -len(".bus")]
+        try:
+            info = _request(name, "info")
+        except Exception as exc:  # a stale socket or a bus that just stopped: say so, keep listing
+            table.add_row(name, "-", "-", "-", f"(not answering: {exc})", "", "", "", "")
+            continue
+        found += 1
+        head = [name, info["mode"], f"{info['now_ns'] / 1e9:.6f} s", str(info["frames"])]
+        clients = [c for c in info["clients"] if not c["name"].startswith("control-")] or [None]
+        for client in clients:
+            if client is None:
+                table.add_row(*head, "(no clients)", "", "", "", "")
+            else:
+                state = "bus-off" if client["busoff"] else "active"
+                table.add_row(*head, f"{client['name']} ({client['id']})", "yes" if client["timed"] else "",
+                              str(client["submitted"]), str(client["delivered"]), state)
+            head = ["", "", "", ""]
+    Console().print(table if found or table.row_count else f"no hil buses are running in {run_dir()}")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    print(json.dumps(_request(args.name, "info"), indent=2))
+    return 0
+
+
+def _simple_request(args: argparse.Namespace) -> int:
+    _request(args.name, args.cmd)
+    return 0
+
+
+def _inject(args: argparse.Namespace) -> int:
+    arguments: dict[str, Any] = {"action": args.action, "count": args.count, "delay": args.delay,
+                                 "sender": args.sender}
+    if args.id is not None:
+        arguments["can_id"] = args.id
+        arguments["can_mask"] = args.mask if args.mask is not None else 0x1FFFFFFF
+    print(_request(args.name, "inject", **arguments)["rule"])
+    return 0
+
+
+def _busoff(args: argparse.Namespace) -> int:
+    client: Any = int(args.client) if args.client.isdigit() else args.client
+    _request(args.name, "busoff", client=client, on=not args.recover)
+    return 0
+
+
+def parse_cansend(text: str) -> can.Message:
+    """``123#DEADBEEF``, ``1ABCDEF0#00`` (extended), ``123#R`` (remote), ``123##1AABB`` (FD, flags nibble)."""
+    ident, sep, payload = text.partition("#")
+    try:
+        arbitration_id = int(ident, 16)
+        if payload.startswith("#"):
+            flags = int(payload[1], 16)
+            return can.Message(arbitration_id=arbitration_id, is_extended_id=len(ident) == 8, is_fd=True,
+                               bitrate_switch=bool(flags & 1), data=bytes.fromhex(payload[2:].replace(".", "")))
+        if payload.upper().startswith("R"):
+            return can.Message(arbitration_id=arbitration_id, is_extended_id=len(ident) == 8, is_remote_frame=True,
+                               dlc=int(payload[1:] or "0"))
+        data = bytes.fromhex(payload.replace(".", ""))
+    except (ValueError, IndexError):
+        sep = ""
+    if not sep:
+        raise ConfigError(f"bad frame {text!r}: expected ID#DATA such as 123#DEADBEEF")
+    return can.Message(arbitration_id=arbitration_id, is_extended_id=len(ident) == 8, data=data)
+
+
+def _send(args: argparse.Namespace) -> int:
+    msg = parse_cansend(args.frame)
+    with HilBus(channel=args.name, client_name="hil-bus-send") as bus:
+        bus.send(msg)
+        bus.request("info")  # a round trip: the frame has reached the server when this returns
+    return 0
+
+
+def _stop_on_signals(event: threading.Event) -> None:
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: event.set())
+
+
+def _record(args: argparse.Namespace) -> int:
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    count = 0
+    with HilBus(channel=args.name, client_name="hil-bus-record") as bus, can.Logger(args.file) as writer:
+        print(f"recording bus {args.name} to {args.file}", flush=True)
+        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            msg = bus.recv(timeout=0.1)
+            if msg is None:
+                continue
+            writer.on_message_received(msg)
+            count += 1
+            if args.count is not None and count >= args.count:
+                break
+    print(f"recorded {count} frames", flush=True)
+    return 0
+
+
+def _bridge(args: argparse.Namespace) -> int:
+    parse_bus_spec(args.to)  # a bad --to fails before anything opens
+    stop = threading.Event()
+    _stop_on_signals(stop)
+    with HilBus(channel=args.name, client_name=f"bridge-{args.to}") as ours, open_bus(args.to) as theirs:
+        # Neither side receives its own frames, so a frame crosses once and never comes back: no echo loop.
+        def pump(source: can.BusABC, sink: can.BusABC) -> None:
+            while not stop.is_set():
+                try:
+                    msg = source.recv(timeout=0.1)
+                    if msg is not None:
+                        msg.channel = None
+                        sink.send(msg)
+                except can.CanError:
+                    stop.set()
+
+        threads = [threading.Thread(target=pump, args=pair, daemon=True) for pair in ((ours, theirs), (theirs, ours))]
+        for thread in threads:
+            thread.start()
+        print(f"bridging hil:{args.name} <-> {args.to}", flush=True)
+        while not stop.is_set():
+            stop.wait(0.2)
+        for thread in threads:
+            thread.join(timeout=1)
+    return 0

@@ -1,0 +1,168 @@
+"""What every plant model declares: its axes (gears, friction, stops) and its rigid-body dynamics.
+
+A model is the joint-side equation of motion
+
+    M(q) q'' + b(q, q') = tau_joint - friction(q')
+
+with ``M`` the mass matrix (reflected rotor inertia included on its diagonal) and ``b`` the
+Coriolis/centrifugal and gravity terms. The integrator (:mod:`hil.plant.plant`) owns friction,
+stops and gears; a model owns only ``M``, ``b`` and the potential energy.
+
+Subclasses implement :meth:`Model._mass_matrix`, :meth:`Model._bias` and :meth:`Model.potential`
+and may override :meth:`Model.free_acceleration` with a closed form (the generic one solves the
+full system), which is where the per-sample cost goes.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+from hil.errors import ConfigError
+
+GRAVITY = 9.80665  # m/s^2, standard gravity
+
+
+class JointKind(Enum):
+    REVOLUTE = "revolute"  # joint unit: rad, joint torque N*m
+    PRISMATIC = "prismatic"  # joint unit: m, joint force N
+
+
+@dataclass(frozen=True, slots=True)
+class AxisParams:
+    """One axis: its gear, friction and end stops, all joint side unless the name says motor.
+
+    ``ratio`` is n in q = n * phi (phi the motor angle in rad): rad/rad for a revolute joint
+    (1/100 for a 100:1 reduction), m/rad for a prismatic one (a screw of lead 2*pi*n per motor
+    revolution). Power is conserved through the gear, so tau_joint = tau_motor / n.
+    """
+
+    name: str
+    kind: JointKind
+    ratio: float
+    viscous: float  # N*m/(rad/s) or N/(m/s), joint side
+    coulomb: float  # N*m or N, joint side
+    coulomb_velocity: float  # rad/s or m/s: the velocity scale of the smooth (tanh) Coulomb law
+    lower: float  # rad or m: the end stop below
+    upper: float  # rad or m: the end stop above
+    rotor_inertia: float = 0.0  # kg*m^2, motor side (rotor + gear input), reflected as J/n^2
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.ratio) and self.ratio != 0.0):
+            raise ConfigError(f"axis {self.name}: gear ratio must be finite and non-zero, got {self.ratio}")
+        for label, value in (
+            ("viscous friction", self.viscous),
+            ("Coulomb friction", self.coulomb),
+            ("rotor inertia", self.rotor_inertia),
+        ):
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"axis {self.name}: {label} must be >= 0, got {value}")
+        if not self.coulomb_velocity > 0.0:
+            raise ConfigError(f"axis {self.name}: Coulomb velocity scale must be > 0, got {self.coulomb_velocity}")
+        if not self.lower < self.upper:
+            raise ConfigError(f"axis {self.name}: lower stop {self.lower} must be below upper stop {self.upper}")
+
+    @property
+    def unit(self) -> str:
+        return "rad" if self.kind is JointKind.REVOLUTE else "m"
+
+    @property
+    def reflected_inertia(self) -> float:
+        """The rotor inertia seen at the joint: J / n^2 (kg*m^2, or kg for a prismatic joint)."""
+        return self.rotor_inertia / (self.ratio * self.ratio)
+
+
+def solve(matrix: Sequence[Sequence[float]], rhs: Sequence[float]) -> list[float]:
+    """Solve a small dense system by Gaussian elimination with partial pivoting (plain floats)."""
+    n = len(rhs)
+    a = [[*map(float, row), float(r)] for row, r in zip(matrix, rhs, strict=True)]
+    for col in range(n):
+        pivot = max(range(col, n), key=lambda r: abs(a[r][col]))
+        if a[pivot][col] == 0.0:
+            raise ZeroDivisionError("singular matrix")
+        a[col], a[pivot] = a[pivot], a[col]
+        head = a[col]
+        inv = 1.0 / head[col]
+        for r in range(col + 1, n):
+            row = a[r]
+            factor = row[col] * inv
+            if factor != 0.0:
+                for c in range(col, n + 1):
+                    row[c] -= factor * head[c]
+    x = [0.0] * n
+    for r in range(n - 1, -1, -1):
+        row = a[r]
+        acc = row[n]
+        for c in range(r + 1, n):
+            acc -= row[c] * x[c]
+        x[r] = acc / row[r]
+    return x
+
+
+class Model(ABC):
+    """A rigid multi-axis mechanism: axes plus joint-side dynamics."""
+
+    #: the registry name ("scara", "uniq")
+    name: str = ""
+    #: groups of axes whose mass-matrix entries couple only within the group (M_ij = 0 across groups)
+    blocks: tuple[tuple[int, ...], ...] = ()
+
+    def __init__(self, axes: Sequence[AxisParams], gravity: float = GRAVITY) -> None:
+        self.axes: tuple[AxisParams, ...] = tuple(axes)
+        self.n = len(self.axes)
+        self.gravity = gravity
+        self.reflected = [axis.reflected_inertia for axis in self.axes]
+        if not self.blocks:
+            self.blocks = (tuple(range(self.n)),)
+
+    # -- what a subclass provides ------------------------------------------------------------
+    @abstractmethod
+    def _mass_matrix(self, q: Sequence[float]) -> list[list[float]]:
+        """The link mass matrix, without reflected rotor inertia."""
+
+    @abstractmethod
+    def _bias(self, q: Sequence[float], v: Sequence[float]) -> list[float]:
+        """Coriolis/centrifugal plus gravity generalised forces b(q, v)."""
+
+    @abstractmethod
+    def potential(self, q: Sequence[float]) -> float:
+        """Gravitational potential energy (J), zero at q = 0."""
+
+    # -- the public, checked views ----------------------------------------------------------
+    def mass_matrix(self, q: Sequence[float]) -> list[list[float]]:
+        """M(q) including the rotor inertia reflected through each gear (J/n^2 on the diagonal)."""
+        self._check(q)
+        m = self._mass_matrix(q)
+        for i, extra in enumerate(self.reflected):
+            m[i][i] += extra
+        return m
+
+    def bias(self, q: Sequence[float], v: Sequence[float]) -> list[float]:
+        self._check(q)
+        self._check(v)
+        return self._bias(q, v)
+
+    def kinetic(self, q: Sequence[float], v: Sequence[float]) -> float:
+        m = self.mass_matrix(q)
+        return 0.5 * sum(v[i] * m[i][j] * v[j] for i in range(self.n) for j in range(self.n))
+
+    def energy(self, q: Sequence[float], v: Sequence[float]) -> float:
+        return self.kinetic(q, v) + self.potential(q)
+
+    def free_acceleration(self, q: Sequence[float], v: Sequence[float], tau: Sequence[float]) -> list[float]:
+        """q'' of the unconstrained system for net joint forces ``tau`` (friction already applied).
+
+        The generic form solves M q'' = tau - b; models override it with a closed form.
+        """
+        b = self._bias(q, v)
+        return solve(self.mass_matrix(q), [t - bi for t, bi in zip(tau, b, strict=True)])
+
+    def describe(self) -> str:
+        return f"{self.name}: {self.n} axes ({', '.join(a.name for a in self.axes)})"
+
+    def _check(self, values: Sequence[float]) -> None:
+        if len(values) != self.n:
+            raise ValueError(f"{self.name}: expected {self.n} values, got {len(values)}")

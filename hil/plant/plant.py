@@ -1,0 +1,243 @@
+"""The integrated plant: a model plus state, gears, friction, end stops and the integrator.
+
+* **Integrator**: classical fixed-step RK4 on the joint state (q, q'), with the motor torques held
+  constant over the step (the link's zero-order hold). ``advance(dt)`` takes
+  N = ceil(dt / max_step) equal sub-steps, so the sub-step always divides the sample period.
+  Default ``max_step`` 0.25 ms: 4 sub-steps per 1 ms sample (docs/plant.md: accuracy and cost).
+* **Friction** (joint side): tau_f = f q' + k tanh(q' / v_c). The smooth Coulomb law keeps the
+  right-hand side Lipschitz for RK4; at construction the plant checks that the friction's
+  stiffness k / v_c is stable at the chosen sub-step and raises :class:`ConfigError` if not.
+* **End stops**: hard, perfectly inelastic stops. An axis that passes a stop at the end of a
+  sub-step is put back on it and the velocity jump is the impulse of a rigid lock (the other axes'
+  velocities change as momentum dictates); an axis resting on a stop while the forces push it
+  outwards is locked (q'' = 0, the constraint force taken by the stop) for the next sub-step.
+* **Braked axes**: axes not in ``active`` are held where they are (a brake), by the same lock.
+* **Gears**: motor angle = q / n, motor velocity = q' / n, joint torque = motor torque / n.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+from hil.errors import ConfigError
+from hil.plant.model import Model, solve
+
+DEFAULT_MAX_STEP = 0.25e-3  # s: the RK4 sub-step bound (4 sub-steps per 1 ms sample)
+FRICTION_STABILITY = 2.0  # max h * lambda of the linearised Coulomb term (RK4's real-axis limit is 2.785)
+
+
+class Plant:
+    """The state of one mechanism, advanced in fixed RK4 sub-steps."""
+
+    def __init__(
+        self,
+        model: Model,
+        *,
+        max_step: float = DEFAULT_MAX_STEP,
+        friction: bool = True,
+        stops: bool = True,
+        active: Iterable[int] | None = None,
+        q0: Sequence[float] | None = None,
+        v0: Sequence[float] | None = None,
+    ) -> None:
+        if not (max_step > 0.0 and math.isfinite(max_step)):
+            raise ConfigError(f"integration step must be positive, got {max_step}")
+        self.model = model
+        n = model.n
+        self.n = n
+        self.max_step = max_step
+        self.friction = friction
+        self.stops = stops
+        self.active = tuple(sorted(set(range(n) if active is None else active)))
+        if not self.active or any(not 0 <= i < n for i in self.active):
+            raise ConfigError(f"active axes must be a non-empty subset of 0..{n - 1}, got {self.active}")
+        self.braked = frozenset(range(n)) - frozenset(self.active)
+        self.q = [0.0] * n if q0 is None else [float(x) for x in q0]
+        self.v = [0.0] * n if v0 is None else [float(x) for x in v0]
+        model._check(self.q)
+        model._check(self.v)
+        for i in self.braked:
+            self.v[i] = 0.0
+        self.time = 0.0
+        self.tau_motor = [0.0] * n
+        self.ratio = [a.ratio for a in model.axes]
+        self._inv_ratio = [1.0 / r for r in self.ratio]
+        self._fv = [a.viscous if friction else 0.0 for a in model.axes]
+        self._fc = [a.coulomb if friction else 0.0 for a in model.axes]
+        self._inv_vc = [1.0 / a.coulomb_velocity for a in model.axes]
+        self._lower = [a.lower for a in model.axes]
+        self._upper = [a.upper for a in model.axes]
+        self.stop_hits = 0  # impacts on an end stop
+        self._block_cache: dict[frozenset[int], bool] = {}
+        if friction:
+            self._check_friction_stiffness()
+
+    # -- the motor side: what the link carries -------------------------------------------------
+    def set_motor_torque(self, axis: int, torque: float) -> None:
+        """Hold ``torque`` (N*m, motor side) on joint index ``axis`` until changed."""
+        self.tau_motor[axis] = float(torque)
+
+    def motor_angle(self, axis: int) -> float:
+        return self.q[axis] * self._inv_ratio[axis]
+
+    def motor_velocity(self, axis: int) -> float:
+        return self.v[axis] * self._inv_ratio[axis]
+
+    def joint_torques(self) -> list[float]:
+        return [t * k for t, k in zip(self.tau_motor, self._inv_ratio, strict=True)]
+
+    def energy(self) -> float:
+        return self.model.energy(self.q, self.v)
+
+    # -- integration ---------------------------------------------------------------------------
+    def advance(self, dt: float) -> None:
+        """Integrate over ``dt`` seconds with the held motor torques."""
+        if dt <= 0.0:
+            return
+        steps = max(1, math.ceil(dt / self.max_step - 1e-9))
+        h = dt / steps
+        tau = self.joint_torques()
+        for _ in range(steps):
+            locked = self._locked_set(tau)
+            self._rk4(h, tau, locked)
+            if self.stops:
+                self._enforce_stops(locked)
+        self.time += dt
+
+    def _accel(self, q: list[float], v: list[float], tau: list[float], locked: frozenset[int]) -> list[float]:
+        fv, fc, ivc = self._fv, self._fc, self._inv_vc
+        net = [tau[i] - fv[i] * v[i] - fc[i] * math.tanh(v[i] * ivc[i]) for i in range(self.n)]
+        if not locked:
+            return self.model.free_acceleration(q, v, net)
+        if self._whole_blocks(locked):
+            acc = self.model.free_acceleration(q, v, net)
+            for i in locked:
+                acc[i] = 0.0
+            return acc
+        return self._constrained(q, v, net, locked)
+
+    def _whole_blocks(self, locked: frozenset[int]) -> bool:
+        """Whether ``locked`` is a union of the model's decoupled blocks (then locking = zeroing)."""
+        known = self._block_cache.get(locked)
+        if known is None:
+            known = all(set(block) <= locked for block in self.model.blocks if locked & set(block))
+            self._block_cache[locked] = known
+        return known
+
+    def _constrained(self, q: list[float], v: list[float], net: list[float], locked: frozenset[int]) -> list[float]:
+        """q'' with q''_i = 0 on the locked axes: solve the free axes' rows of M q'' = net - b."""
+        free = [i for i in range(self.n) if i not in locked]
+        acc = [0.0] * self.n
+        if not free:
+            return acc
+        m = self.model.mass_matrix(q)
+        b = self.model._bias(q, v)
+        if len(free) == 1:
+            (i,) = free
+            acc[i] = (net[i] - b[i]) / m[i][i]
+            return acc
+        if len(free) == 2:
+            i, j = free
+            ri, rj = net[i] - b[i], net[j] - b[j]
+            mii, mij, mjj = m[i][i], m[i][j], m[j][j]
+            inv_det = 1.0 / (mii * mjj - mij * mij)
+            acc[i] = (mjj * ri - mij * rj) * inv_det
+            acc[j] = (mii * rj - mij * ri) * inv_det
+            return acc
+        sub = [[m[i][j] for j in free] for i in free]
+        x = solve(sub, [net[i] - b[i] for i in free])
+        for i, xi in zip(free, x, strict=True):
+            acc[i] = xi
+        return acc
+
+    def _rk4(self, h: float, tau: list[float], locked: frozenset[int]) -> None:
+        n = range(self.n)
+        q, v = self.q, self.v
+        a1 = self._accel(q, v, tau, locked)
+        hh = 0.5 * h
+        q2 = [q[i] + hh * v[i] for i in n]
+        v2 = [v[i] + hh * a1[i] for i in n]
+        a2 = self._accel(q2, v2, tau, locked)
+        q3 = [q[i] + hh * v2[i] for i in n]
+        v3 = [v[i] + hh * a2[i] for i in n]
+        a3 = self._accel(q3, v3, tau, locked)
+        q4 = [q[i] + h * v3[i] for i in n]
+        v4 = [v[i] + h * a3[i] for i in n]
+        a4 = self._accel(q4, v4, tau, locked)
+        h6 = h / 6.0
+        self.q = [q[i] + h6 * (v[i] + 2.0 * (v2[i] + v3[i]) + v4[i]) for i in n]
+        self.v = [v[i] + h6 * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in n]
+
+    # -- end stops -----------------------------------------------------------------------------
+    def _locked_set(self, tau: list[float]) -> frozenset[int]:
+        """Braked axes, plus axes resting on a stop that the forces press against it."""
+        if not self.stops:
+            return self.braked
+        q, v, lo, hi = self.q, self.v, self._lower, self._upper
+        resting = [
+            i for i in self.active if (q[i] >= hi[i] and v[i] >= 0.0) or (q[i] <= lo[i] and v[i] <= 0.0)
+        ]
+        if not resting:
+            return self.braked
+        acc = self._accel(q, v, tau, self.braked)
+        pressed = [i for i in resting if (acc[i] > 0.0 if q[i] >= hi[i] else acc[i] < 0.0)]
+        for i in pressed:
+            self.v[i] = 0.0
+        return self.braked | frozenset(pressed)
+
+    def _enforce_stops(self, locked: frozenset[int]) -> None:
+        q, v, lo, hi = self.q, self.v, self._lower, self._upper
+        hit: list[int] = []
+        for i in self.active:
+            if q[i] > hi[i]:
+                q[i] = hi[i]
+                if v[i] > 0.0:
+                    hit.append(i)
+            elif q[i] < lo[i]:
+                q[i] = lo[i]
+                if v[i] < 0.0:
+                    hit.append(i)
+        if hit:
+            self.stop_hits += len(hit)
+            self._impact(frozenset(hit), locked)
+
+    def _impact(self, hit: frozenset[int], locked: frozenset[int]) -> None:
+        """Inelastic impact: v_S -> 0 on the hit axes, v_F += M_FF^-1 M_FS v_S on the free ones."""
+        stopped = hit | locked
+        free = [i for i in range(self.n) if i not in stopped]
+        v = self.v
+        if free:
+            m = self.model.mass_matrix(self.q)
+            sub = [[m[i][j] for j in free] for i in free]
+            rhs = [sum(m[i][j] * v[j] for j in hit) for i in free]
+            dv = solve(sub, rhs)
+            for i, d in zip(free, dv, strict=True):
+                v[i] += d
+        for i in hit:
+            v[i] = 0.0
+
+    # -- construction checks -------------------------------------------------------------------
+    def _check_friction_stiffness(self) -> None:
+        """Raise if the smooth Coulomb law is too stiff for RK4 at this sub-step anywhere in range."""
+        import numpy as np
+
+        steps = 9
+        grids = [np.linspace(a.lower, a.upper, steps) for a in self.model.axes]
+        worst = 0.0
+        rng = np.random.default_rng(0)
+        for _ in range(64):
+            q = [float(rng.choice(g)) for g in grids]
+            m = np.array(self.model.mass_matrix(q))
+            k = np.diag([self._fc[i] * self._inv_vc[i] for i in range(self.n)])
+            idx = list(self.active)
+            mi = np.linalg.inv(m[np.ix_(idx, idx)])
+            lam = float(np.max(np.abs(np.linalg.eigvals(mi @ k[np.ix_(idx, idx)]))))
+            worst = max(worst, lam)
+        h = self.max_step
+        if h * worst > FRICTION_STABILITY:
+            raise ConfigError(
+                f"{self.model.name}: the smooth Coulomb friction is too stiff for a {h * 1e3:g} ms step "
+                f"(h * lambda = {h * worst:.2f} > {FRICTION_STABILITY}); use a smaller step or a larger "
+                f"Coulomb velocity scale"
+            )

@@ -1,0 +1,137 @@
+"""The SCARA of seed 000 (FARA SM2 class): theta1, theta2 revolute, d3 prismatic, theta4 revolute.
+
+Conventions (those of the seed's eq. (2), which are Spong's SCARA): joints 1 and 2 turn about the
+vertical axis (+z up); joint 3 slides along the tool axis with d3 positive *downwards*, so gravity
+gives G3 = -(m3 + m4 + payload) * g; joint 4 turns about the tool axis pointing down, so the tool's
+absolute angle is theta1 + theta2 - theta4, which is where the seed's H14 = H24 = -I4 comes from.
+The mechanism moves in horizontal planes only, so gravity acts on d3 alone.
+
+Derived by Lagrange (docs/plant.md has the derivation and every difference from the seed's print):
+
+    H11 = a + 2 b cos(theta2)        H12 = c + b cos(theta2)       H22 = c
+    H14 = H24 = -I4                  H44 = I4                      H33 = mt
+    V1 = -b sin(theta2) (2 theta1' theta2' + theta2'^2)            V2 = b sin(theta2) theta1'^2
+    G3 = -mt g
+
+with mt = m3 + m4 + payload (everything on the tool axis),
+a = I1 + m1 Lc1^2 + I2 + I3 + I4 + m2 (L1^2 + Lc2^2) + mt (L1^2 + L2^2),
+b = m2 L1 Lc2 + mt L1 L2, c = I2 + I3 + I4 + m2 Lc2^2 + mt L2^2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+from hil.plant.model import GRAVITY, AxisParams, JointKind, Model
+
+
+@dataclass(frozen=True, slots=True)
+class ScaraParams:
+    """Seed 000 Tables 1-2; the centre-of-mass distances are reasoned (docs/plant.md)."""
+
+    m1: float = 15.067  # kg, Table 1
+    m2: float = 8.994  # kg, Table 1
+    m3: float = 3.0  # kg, Table 1 (the quill, moves with d3, turns with link 2)
+    m4: float = 1.0  # kg, Table 1 (the tool flange, moves with d3, turns with theta4)
+    L1: float = 0.35  # m, Table 1
+    L2: float = 0.3  # m, Table 1
+    Lc1: float = 0.175  # m, reasoned: L1/2 (Table 2's I1 is exactly m1 L1^2 / 12, a uniform link)
+    Lc2: float = 0.15  # m, reasoned: L2/2 (Table 2's I2 is exactly m2 L2^2 / 12)
+    I1: float = 0.1538  # kg m^2, Table 2, about the link's centre of mass, vertical axis
+    I2: float = 0.0674  # kg m^2, Table 2
+    I3: float = 0.045  # kg m^2, Table 2, about the tool axis (turns with link 2)
+    I4: float = 0.0016  # kg m^2, Table 2, about the tool axis
+    payload: float = 2.0  # kg, point mass on the tool axis (the seed's tests)
+    payload_inertia: float = 0.0  # kg m^2, the payload's own inertia about the tool axis
+    gravity: float = GRAVITY
+
+
+#: Table 1 gear ratios (q = n * phi; for d3, n in m/rad: lead 2*pi/200 m = 31.4 mm per motor revolution),
+#: Table 2 friction (applied at the joint, see docs/plant.md), reasoned end stops.
+SCARA_AXES: tuple[AxisParams, ...] = (
+    AxisParams("theta1", JointKind.REVOLUTE, 1 / 100, 0.000759, 0.06867, 0.02, -2.0944, 2.0944),
+    AxisParams("theta2", JointKind.REVOLUTE, 1 / 80, 0.000328, 0.05150, 0.02, -2.5307, 2.5307),
+    AxisParams("d3", JointKind.PRISMATIC, 1 / 200, 0.7, 0.04905, 0.002, 0.0, 0.175),
+    AxisParams("theta4", JointKind.REVOLUTE, 1 / 75, 0.0003, 0.04905, 0.02, -2 * math.pi, 2 * math.pi),
+)
+
+
+class Scara(Model):
+    name = "scara"
+    blocks = ((0, 1, 3), (2,))
+
+    def __init__(
+        self,
+        params: ScaraParams | None = None,
+        axes: Sequence[AxisParams] = SCARA_AXES,
+        *,
+        payload: float | None = None,
+        rotor_inertia: Sequence[float] | None = None,
+    ) -> None:
+        p = params or ScaraParams()
+        if payload is not None:
+            p = replace(p, payload=payload)
+        if rotor_inertia is not None:
+            axes = [replace(a, rotor_inertia=j) for a, j in zip(axes, rotor_inertia, strict=True)]
+        super().__init__(axes, gravity=p.gravity)
+        self.params = p
+        i4 = p.I4 + p.payload_inertia
+        mt = p.m3 + p.m4 + p.payload
+        self.mt = mt
+        self.i4 = i4
+        self.a = p.I1 + p.m1 * p.Lc1**2 + p.I2 + p.I3 + i4 + p.m2 * (p.L1**2 + p.Lc2**2) + mt * (p.L1**2 + p.L2**2)
+        self.b = p.m2 * p.L1 * p.Lc2 + mt * p.L1 * p.L2
+        self.c = p.I2 + p.I3 + i4 + p.m2 * p.Lc2**2 + mt * p.L2**2
+        self.weight = mt * p.gravity
+
+    def _mass_matrix(self, q: Sequence[float]) -> list[list[float]]:
+        c2 = math.cos(q[1])
+        h11 = self.a + 2.0 * self.b * c2
+        h12 = self.c + self.b * c2
+        i4 = self.i4
+        return [
+            [h11, h12, 0.0, -i4],
+            [h12, self.c, 0.0, -i4],
+            [0.0, 0.0, self.mt, 0.0],
+            [-i4, -i4, 0.0, i4],
+        ]
+
+    def _bias(self, q: Sequence[float], v: Sequence[float]) -> list[float]:
+        bs = self.b * math.sin(q[1])
+        w1, w2 = v[0], v[1]
+        return [-bs * (2.0 * w1 + w2) * w2, bs * w1 * w1, -self.weight, 0.0]
+
+    def potential(self, q: Sequence[float]) -> float:
+        return -self.weight * q[2]
+
+    def free_acceleration(self, q: Sequence[float], v: Sequence[float], tau: Sequence[float]) -> list[float]:
+        c2 = math.cos(q[1])
+        bs = self.b * math.sin(q[1])
+        b = self.b
+        w1 = v[0]
+        w2 = v[1]
+        ref = self.reflected
+        # the coupled (theta1, theta2, theta4) block, solved by its adjugate
+        m11 = self.a + 2.0 * b * c2 + ref[0]
+        m12 = self.c + b * c2
+        m22 = self.c + ref[1]
+        d = -self.i4
+        m44 = self.i4 + ref[3]
+        r1 = tau[0] + bs * (2.0 * w1 + w2) * w2
+        r2 = tau[1] - bs * w1 * w1
+        r4 = tau[3]
+        c11 = m22 * m44 - d * d
+        c12 = d * d - m12 * m44
+        c13 = m12 * d - m22 * d
+        c22 = m11 * m44 - d * d
+        c23 = m12 * d - m11 * d
+        c33 = m11 * m22 - m12 * m12
+        inv_det = 1.0 / (m11 * c11 + m12 * c12 + d * c13)
+        return [
+            (c11 * r1 + c12 * r2 + c13 * r4) * inv_det,
+            (c12 * r1 + c22 * r2 + c23 * r4) * inv_det,
+            (tau[2] + self.weight) / (self.mt + ref[2]),
+            (c13 * r1 + c23 * r2 + c33 * r4) * inv_det,
+        ]

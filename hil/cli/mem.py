@@ -1,0 +1,222 @@
+"""``hil mem``: look at and poke the global memory (map, peek, poke, dump, watch, create, remove)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+from hil.errors import ConfigError
+from hil.memory import layout as L
+from hil.memory.addrmap import FieldInfo, Placement
+from hil.memory.docs import map_table
+from hil.memory.errors import AccessError, BusError
+from hil.memory.memory import GlobalMemory, list_memories, remove
+from hil.memory.values import parse_text, show
+
+DEFAULT_MEMORY = "default"
+
+
+def add_subparser(subparsers: Any) -> None:
+    p = subparsers.add_parser("mem", help="inspect and poke the global memory",
+                              description="Inspect and poke the global memory (32K x 16-bit words).")
+    sub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
+
+    def common(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("-m", "--mem", default=DEFAULT_MEMORY, metavar="NAME",
+                        help=f"memory name (default {DEFAULT_MEMORY})")
+
+    sp = sub.add_parser("create", help="create a memory")
+    common(sp)
+    sp.add_argument("--axes", type=int, default=4)
+    sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default="scara")
+    sp.add_argument("--sample-period", type=float, default=0.001, metavar="S")
+    sp.set_defaults(func=cmd_create)
+
+    sp = sub.add_parser("remove", help="remove a memory (idempotent)")
+    common(sp)
+    sp.set_defaults(func=cmd_remove)
+
+    sp = sub.add_parser("list", help="list the memories in the run directory")
+    sp.set_defaults(func=cmd_list)
+
+    sp = sub.add_parser("map", help="the address map as a table")
+    common(sp)
+    sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default=None,
+                    help="show a layout without opening a memory")
+    sp.add_argument("--axes", type=int, default=None)
+    sp.set_defaults(func=cmd_map)
+
+    sp = sub.add_parser("peek", help="read a word address or a field")
+    common(sp)
+    sp.add_argument("target", metavar="ADDR|FIELD", help="word address (0x0116) or field (card0.status.position)")
+    sp.set_defaults(func=cmd_peek)
+
+    sp = sub.add_parser("poke", help="write a word address or a field")
+    common(sp)
+    sp.add_argument("target", metavar="ADDR|FIELD")
+    sp.add_argument("value", metavar="VALUE", help="integer (0x.., -5), enum name, string; a number with --phys")
+    sp.add_argument("--phys", action="store_true", help="VALUE is physical (V, s, degC, ...)")
+    sp.add_argument("--side", choices=["host", "card"], default="host", help="write as (default host)")
+    sp.add_argument("--force", action="store_true", help="write any side's field (not the read-only constants)")
+    sp.set_defaults(func=cmd_poke)
+
+    sp = sub.add_parser("dump", help="every block: names, raw and physical values")
+    common(sp)
+    sp.add_argument("--card", type=int, default=None, metavar="N", help="only card N")
+    sp.add_argument("--raw", action="store_true", help="raw values only")
+    sp.set_defaults(func=cmd_dump)
+
+    sp = sub.add_parser("watch", help="print fields live until Ctrl-C")
+    common(sp)
+    sp.add_argument("fields", nargs="+", metavar="FIELD")
+    sp.add_argument("--interval", type=float, default=0.2, metavar="S")
+    sp.add_argument("--count", type=int, default=0, metavar="N", help="stop after N lines (0: until Ctrl-C)")
+    sp.add_argument("--phys", action="store_true", help="physical values")
+    sp.set_defaults(func=cmd_watch)
+
+
+def _parse_address(text: str) -> int | None:
+    try:
+        return int(text, 0)
+    except ValueError:
+        return None
+
+
+def cmd_create(args: argparse.Namespace) -> int:
+    with GlobalMemory.create(args.mem, axes=args.axes, sample_period=args.sample_period,
+                             card_layout=args.layout) as mem:
+        print(f"created {mem.path} ({mem.layout.name.lower()}, {mem.axes} axes, {mem.sample_period * 1e3:g} ms)")
+    return 0
+
+
+def cmd_remove(args: argparse.Namespace) -> int:
+    print(f"removed {args.mem}" if remove(args.mem) else f"no memory {args.mem!r} (nothing to do)")
+    return 0
+
+
+def cmd_list(args: argparse.Namespace) -> int:
+    for name in list_memories():
+        print(name)
+    return 0
+
+
+def cmd_map(args: argparse.Namespace) -> int:
+    if args.layout is not None or args.axes is not None:
+        axes = args.axes or 4
+        if not 1 <= axes <= L.MAX_CARDS:
+            raise ConfigError(f"--axes must be 1..{L.MAX_CARDS}")
+        print(map_table(L.CardLayout[(args.layout or "scara").upper()], axes))
+        return 0
+    with GlobalMemory.open(args.mem) as mem:
+        print(map_table(mem.layout, mem.axes))
+    return 0
+
+
+def _field_line(mem: GlobalMemory, place: Placement, f: FieldInfo, raw: Any, raw_only: bool = False) -> str:
+    addr = place.base + f.offset // 2
+    raw_text, phys_text = show(f, raw)
+    path = f"{place.path}.{f.name}"
+    if raw_only:
+        return f"{addr:#06x}  {path:<40} {raw_text}"
+    return f"{addr:#06x}  {path:<40} {raw_text:<12} {phys_text}"
+
+
+def cmd_peek(args: argparse.Namespace) -> int:
+    with GlobalMemory.open(args.mem, side="tool") as mem:
+        address = _parse_address(args.target)
+        if address is not None:
+            word = mem.read_word(address)  # bus error for holes and outside the map
+            loc = mem.amap.locate(address)
+            if loc is None:
+                print(f"{address:#06x}  {mem.describe_address(address):<40} {word:#06x}")
+                return 0
+            place, f, _ = loc
+        else:
+            place, f = mem.amap.resolve(args.target)
+        view = mem.view(place.path)
+        print(_field_line(mem, place, f, view.get(f.name)))
+    return 0
+
+
+def cmd_poke(args: argparse.Namespace) -> int:
+    side = "tool" if args.force else args.side
+    with GlobalMemory.open(args.mem, side=side) as mem:
+        address = _parse_address(args.target)
+        if address is not None:
+            mem.read_word(address)  # bus errors first
+            loc = mem.amap.locate(address)
+            if loc is None:  # raw words (staging)
+                value = _parse_address(args.value)
+                if value is None or args.phys:
+                    raise ConfigError(f"{args.value!r} is not an integer word value")
+                mem.write_word(address, value)
+                print(f"{address:#06x} = {mem.read_word(address):#06x}")
+                return 0
+            place, f, index = loc
+            if index:
+                raise BusError(f"bus error: misaligned: {address:#06x} is word {index} of the {8 * f.size}-bit "
+                               f"field {place.path}.{f.name} at {address - index:#06x}; poke the field or its "
+                               "first word", address)
+        else:
+            place, f = mem.amap.resolve(args.target)
+        path = f"{place.path}.{f.name}"
+        if f.name == "seq":
+            raise AccessError(f"{path} is kept by the consistency protocol")
+        view = mem.view(place.path)
+        why = mem._why_not_writable(place, f)
+        if why is not None:
+            raise AccessError(why + ("" if args.force else " (use --force to write it anyway)"))
+        raw = parse_text(path, f, args.value, args.phys)
+        view.write(**{f.name: raw})
+        print(_field_line(mem, place, f, view.get(f.name)))
+    return 0
+
+
+def _dump_block(mem: GlobalMemory, path: str, raw_only: bool) -> None:
+    view = mem.view(path)
+    place = mem.amap.placement(path)
+    values = view.values()
+    for f, raw in zip(place.block.value_fields, values, strict=True):
+        print(_field_line(mem, place, f, raw, raw_only))
+
+
+def cmd_dump(args: argparse.Namespace) -> int:
+    with GlobalMemory.open(args.mem, side="tool") as mem:
+        if args.card is not None and not 0 <= args.card < mem.axes:
+            raise ConfigError(f"--card must be 0..{mem.axes - 1}")
+        cards = [args.card] if args.card is not None else list(range(mem.axes))
+        paths = [] if args.card is not None else ["header"]
+        for n in cards:
+            paths += [p.path for p in mem.amap.placements if p.path.startswith(f"card{n}.")]
+            paths.append(f"exchange{n}")
+        if args.card is None:
+            paths += ["download.request", "download.status"]
+        for path in paths:
+            print(f"# {path}")
+            _dump_block(mem, path, args.raw)
+        for n in cards:
+            ring = mem.card(n).log
+            print(f"# log{n}: {len(ring)} entries pending, {ring.overruns} overruns")
+    return 0
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    if args.interval <= 0:
+        raise ConfigError("--interval must be > 0")
+    with GlobalMemory.open(args.mem, side="tool") as mem:
+        fields = [mem.field(name) for name in args.fields]  # unknown names fail before any output
+        print("  ".join(["time", *args.fields]))
+        t0 = time.monotonic()
+        n = 0
+        while True:
+            cells = [f"{time.monotonic() - t0:8.3f}"]
+            for view, f in fields:
+                raw = view.get(f.name)
+                raw_text, phys_text = show(f, raw)
+                cells.append(phys_text if args.phys else raw_text)
+            print("  ".join(cells), flush=True)
+            n += 1
+            if args.count and n >= args.count:
+                return 0
+            time.sleep(args.interval)

@@ -1,0 +1,105 @@
+"""The global memory: 32K x 16-bit words shared by the host and the joint cards.
+
+    from hil.memory import GlobalMemory
+    with GlobalMemory.create("scara", axes=4, card_layout="scara") as mem:   # host side
+        mem.card(2).command.write(servo_request="ON", setpoint_position=1000)
+    with GlobalMemory.open("scara", side="card", card=2) as mem:             # card 2
+        mem.card(2).status.write(position=998, velocity=-3)
+        mem.card(2).status.position          # raw 998
+        mem.card(2).status.phys.dac_code     # volts
+
+The map is declared once in :mod:`hil.memory.layout`; ``docs/registers.md`` is generated from it
+(``python -m hil.memory.docs --write``). See ``docs/memory.md`` for the consistency protocol.
+"""
+
+from hil.memory.addrmap import AddressMap, BlockSpec, FieldInfo, Placement, address_map
+from hil.memory.errors import (
+    AccessError,
+    BusError,
+    ConsistencyError,
+    FieldValueError,
+    LayoutError,
+    MapError,
+    MemoryExistsError,
+    MemoryFault,
+    MemoryNotFoundError,
+    UnknownFieldError,
+)
+from hil.memory.layout import (
+    AlgorithmControl,
+    CardFault,
+    CardLayout,
+    CardState,
+    ControlMode,
+    DownloadError,
+    DownloadRequest,
+    DownloadStatus,
+    DriveMode,
+    Region,
+    ServoRequest,
+    Side,
+    SystemState,
+    UniqFault,
+    WindowOffset,
+)
+from hil.memory.memory import (
+    BlockView,
+    CardWindow,
+    GlobalMemory,
+    Lane,
+    LogRing,
+    Mailbox,
+    Message,
+    PlainView,
+    RecordView,
+    Snapshot,
+    list_memories,
+    memory_path,
+    remove,
+)
+
+__all__ = [
+    "AccessError",
+    "AddressMap",
+    "AlgorithmControl",
+    "BlockSpec",
+    "BlockView",
+    "BusError",
+    "CardFault",
+    "CardLayout",
+    "CardState",
+    "CardWindow",
+    "ConsistencyError",
+    "ControlMode",
+    "DownloadError",
+    "DownloadRequest",
+    "DownloadStatus",
+    "DriveMode",
+    "FieldInfo",
+    "FieldValueError",
+    "GlobalMemory",
+    "Lane",
+    "LayoutError",
+    "LogRing",
+    "Mailbox",
+    "MapError",
+    "MemoryExistsError",
+    "MemoryFault",
+    "MemoryNotFoundError",
+    "Message",
+    "Placement",
+    "PlainView",
+    "RecordView",
+    "Region",
+    "ServoRequest",
+    "Side",
+    "Snapshot",
+    "SystemState",
+    "UniqFault",
+    "UnknownFieldError",
+    "WindowOffset",
+    "address_map",
+    "list_memories",
+    "memory_path",
+    "remove",
+]

@@ -1,0 +1,32 @@
+"""A small generic CANopen slave stack (CiA 301): object dictionary as data, SDO, NMT, PDO, EMCY.
+
+The python ``canopen`` library is used as the independent peer in tests, never inside the stack.
+"""
+
+from hil.canopen.errors import AbortCode, CanopenError, OdDeclarationError, SdoAbort
+from hil.canopen.node import CanopenSlave, EmcyCode, ErrorRegister, FunctionCode, NmtCommand, NmtState
+from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectKind, ObjectStore
+from hil.canopen.pdo import Direction, PdoChannel, PdoDefault
+
+__all__ = [
+    "AbortCode",
+    "Access",
+    "CanopenError",
+    "CanopenSlave",
+    "DataType",
+    "Direction",
+    "EmcyCode",
+    "Entry",
+    "ErrorRegister",
+    "FunctionCode",
+    "NmtCommand",
+    "NmtState",
+    "ObjectDef",
+    "ObjectDictionary",
+    "ObjectKind",
+    "ObjectStore",
+    "OdDeclarationError",
+    "PdoChannel",
+    "PdoDefault",
+    "SdoAbort",
+]

@@ -1,0 +1,489 @@
+"""A generic CANopen slave (CiA 301): NMT, heartbeat, boot-up, SYNC, EMCY, SDO server, PDOs.
+
+:class:`CanopenSlave` is the seam: its public methods :meth:`~CanopenSlave.handle` (one received
+frame), :meth:`~CanopenSlave.poll` (timers) and :meth:`~CanopenSlave.next_deadline` check, count
+and dispatch; a device profile subclasses it and overrides the private hooks ``_on_sync``,
+``_on_rpdo``, ``_on_write``, ``_on_reset_application`` and ``_on_nmt``. Nothing a peer sends makes
+``handle`` raise: bad frames are counted (:class:`NodeCounters`) and answered with the protocol's
+error (an SDO abort, an EMCY 0x8210 for a PDO of the wrong length).
+
+The node never blocks and has no clock of its own: every call carries ``now`` (seconds on the bus
+clock), so the same node runs in paced wall-clock mode and in the emulated bus's lock-step mode.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+
+import can
+
+from hil.canopen.errors import AbortCode, SdoAbort
+from hil.canopen.od import Entry, ObjectDictionary, ObjectStore, Value
+from hil.canopen.pdo import (
+    COB_ID_EXTENDED,
+    COB_ID_INVALID,
+    MAX_BITS,
+    MAX_ENTRIES,
+    PDO_COUNT,
+    VALID_TRANS_TYPES,
+    Direction,
+    PdoChannel,
+    pdo_number,
+)
+from hil.canopen.sdo import SdoServer
+
+log = logging.getLogger(__name__)
+
+EMCY_LAYOUT = struct.Struct("<HB5s")  # error code, error register, manufacturer-specific bytes
+
+
+class FunctionCode(IntEnum):
+    """COB-ID bases of the CiA 301 pre-defined connection set."""
+
+    NMT = 0x000
+    SYNC = 0x080
+    EMCY = 0x080
+    TPDO1 = 0x180
+    RPDO1 = 0x200
+    TPDO2 = 0x280
+    RPDO2 = 0x300
+    TPDO3 = 0x380
+    RPDO3 = 0x400
+    TPDO4 = 0x480
+    RPDO4 = 0x500
+    SDO_TX = 0x580
+    SDO_RX = 0x600
+    HEARTBEAT = 0x700
+
+
+class NmtState(IntEnum):
+    """NMT states, valued as in the heartbeat byte."""
+
+    INITIALISING = 0x00
+    STOPPED = 0x04
+    OPERATIONAL = 0x05
+    PRE_OPERATIONAL = 0x7F
+
+
+class NmtCommand(IntEnum):
+    START = 0x01
+    STOP = 0x02
+    ENTER_PRE_OPERATIONAL = 0x80
+    RESET_NODE = 0x81
+    RESET_COMMUNICATION = 0x82
+
+
+class EmcyCode(IntEnum):
+    """CiA 301 communication error codes this stack emits itself."""
+
+    NO_ERROR = 0x0000
+    PDO_LENGTH = 0x8210  # PDO not processed due to length error
+    PDO_LENGTH_EXCEEDED = 0x8220
+
+
+class ErrorRegister(IntEnum):
+    """Bits of 0x1001."""
+
+    GENERIC = 0x01
+    CURRENT = 0x02
+    VOLTAGE = 0x04
+    TEMPERATURE = 0x08
+    COMMUNICATION = 0x10
+    DEVICE_PROFILE = 0x20
+    MANUFACTURER = 0x80
+
+
+# Communication objects the base class reads (declared by the node type's dictionary).
+DEVICE_TYPE = 0x1000
+ERROR_REGISTER = 0x1001
+COB_ID_SYNC = 0x1005
+COB_ID_EMCY = 0x1014
+HEARTBEAT_TIME = 0x1017
+COMMUNICATION_RANGE = range(0x1000, 0x2000)
+
+
+@dataclass
+class NodeCounters:
+    frames: int = 0
+    bad_frames: int = 0  # malformed NMT/SYNC, PDOs of the wrong length, remote/extended frames for us
+    pdo_length_errors: int = 0
+    rpdos: int = 0
+    tpdos: int = 0
+    syncs: int = 0
+    emcys: int = 0
+    send_failures: int = 0
+    internal_errors: int = 0
+
+
+class CanopenSlave:
+    """A CANopen slave over an :class:`ObjectDictionary`; frames out through ``send``."""
+
+    def __init__(
+        self,
+        od: ObjectDictionary,
+        node_id: int,
+        send: Callable[[can.Message], None],
+        overrides: dict[tuple[int, int], Value] | None = None,
+    ) -> None:
+        if not 1 <= node_id <= 127:
+            raise ValueError(f"node id must be 1..127, got {node_id}")
+        self.od = od
+        self.node_id = node_id
+        self._send = send
+        self.store = ObjectStore(od, node_id)
+        self.overrides = dict(overrides or {})  # configured values that replace defaults on every reset
+        self._apply_overrides(None)
+        self.sdo = SdoServer(self)
+        self.counters = NodeCounters()
+        self.nmt = NmtState.INITIALISING
+        self.rpdos = [PdoChannel(Direction.RX, n) for n in range(1, PDO_COUNT + 1)]
+        self.tpdos = [PdoChannel(Direction.TX, n) for n in range(1, PDO_COUNT + 1)]
+        self._rpdo_by_cob: dict[int, PdoChannel] = {}
+        self._next_heartbeat: float | None = None
+        self._sync_cob = FunctionCode.SYNC.value
+        self._sdo_rx = FunctionCode.SDO_RX + node_id
+        self._sdo_tx = FunctionCode.SDO_TX + node_id
+        self._now = 0.0
+        self.started = False
+
+    # --- public ----------------------------------------------------------------------------------
+    def start(self, now: float) -> None:
+        """Power on: initialise the application and communication, send the boot-up frame."""
+        self._now = now
+        self._reset(application=True, now=now)
+        self.started = True
+
+    def handle(self, msg: can.Message, now: float) -> None:
+        """Process one received frame. Never raises for anything a peer can send."""
+        self._now = now
+        self.counters.frames += 1
+        try:
+            self._dispatch(msg, now)
+        except Exception:  # the emulator must survive its own bugs too; they are counted and logged
+            self.counters.internal_errors += 1
+            log.exception("node %d: internal error on frame %s", self.node_id, msg)
+
+    def poll(self, now: float) -> None:
+        """Run the timers due at ``now`` (heartbeat, SDO timeout, event-timer TPDOs, hooks)."""
+        self._now = now
+        try:
+            if self._next_heartbeat is not None and now >= self._next_heartbeat:
+                self._send_heartbeat()
+                period = self.store.get_int(HEARTBEAT_TIME) / 1000.0
+                self._next_heartbeat = max(self._next_heartbeat + period, now) if period > 0 else None
+            if (response := self.sdo.poll(now)) is not None:
+                self._transmit(self._sdo_tx, response)
+            if self.nmt is NmtState.OPERATIONAL:
+                for tpdo in self.tpdos:
+                    if tpdo.valid and not tpdo.synchronous and tpdo.event_timer and now >= tpdo.next_event:
+                        self._send_tpdo(tpdo)
+                        tpdo.next_event = now + tpdo.event_timer / 1000.0
+            self._on_poll(now)
+        except Exception:
+            self.counters.internal_errors += 1
+            log.exception("node %d: internal error in poll", self.node_id)
+
+    def next_deadline(self) -> float | None:
+        """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
+        candidates = [self._next_heartbeat, self.sdo.deadline, self._hook_deadline()]
+        if self.nmt is NmtState.OPERATIONAL:
+            candidates += [t.next_event for t in self.tpdos if t.valid and not t.synchronous and t.event_timer]
+        due = [c for c in candidates if c is not None]
+        return min(due) if due else None
+
+    def emcy(self, code: int, manufacturer: bytes = b"") -> None:
+        """Send one EMCY frame: ``code``, the current error register, up to 5 manufacturer bytes."""
+        if self.nmt is NmtState.STOPPED:
+            return
+        cob = self.store.get_int(COB_ID_EMCY)
+        if cob & COB_ID_INVALID:
+            return
+        data = EMCY_LAYOUT.pack(code, self.store.get_int(ERROR_REGISTER), manufacturer[:5].ljust(5, b"\x00"))
+        self.counters.emcys += 1
+        self._transmit(cob & 0x7FF, data)
+
+    # --- SDO object access (the SdoServer's ObjectAccess) ----------------------------------------
+    def sdo_read(self, index: int, subindex: int) -> bytes:
+        entry = self.od.entry(index, subindex)
+        if not entry.access.readable:
+            raise SdoAbort(AbortCode.WRITE_ONLY, f"0x{index:04X}:{subindex:02X} is write-only")
+        value = self._on_read(entry)
+        return entry.encode(value)
+
+    def sdo_check_write(self, index: int, subindex: int) -> None:
+        entry = self.od.entry(index, subindex)
+        if not entry.access.writable:
+            raise SdoAbort(AbortCode.READ_ONLY, f"0x{index:04X}:{subindex:02X} is read-only")
+
+    def sdo_write(self, index: int, subindex: int, data: bytes) -> None:
+        self.sdo_check_write(index, subindex)
+        entry = self.od.entry(index, subindex)
+        self.write(entry, entry.decode(data))
+
+    def write(self, entry: Entry, value: Value) -> None:
+        """Write one value as an SDO download would (checks, PDO rules, the subclass hook)."""
+        entry.check(value)
+        which = pdo_number(entry.index)
+        if which is not None:
+            self._check_pdo_write(entry, value, *which)
+        value = self._on_write(entry, value)
+        self.store[entry.key] = value
+        if which is not None:
+            self._compile_pdo(which[0], which[2])
+        if entry.index == HEARTBEAT_TIME:
+            period = int(value) / 1000.0
+            self._next_heartbeat = self._now + period if period > 0 else None
+        elif entry.index == COB_ID_SYNC:
+            self._sync_cob = int(value) & 0x7FF
+
+    # --- hooks for the device profile ------------------------------------------------------------
+    def _on_sync(self, now: float) -> None:
+        """Every SYNC, after the latched synchronous RPDOs were applied, before TPDOs go out."""
+
+    def _on_rpdo(self, pdo: PdoChannel, now: float) -> None:
+        """After an RPDO's values were stored (on SYNC for synchronous RPDOs)."""
+
+    def _on_write(self, entry: Entry, value: Value) -> Value:
+        """Before an SDO or RPDO value is stored: the value to store; raise SdoAbort to refuse it."""
+        return value
+
+    def _on_read(self, entry: Entry) -> Value:
+        """The value an SDO upload returns (default: the stored one)."""
+        return self.store[entry.key]
+
+    def _on_reset_application(self) -> None:
+        """After NMT reset node restored the application objects."""
+
+    def _on_nmt(self, old: NmtState, new: NmtState) -> None:
+        """After the NMT state changed."""
+
+    def _on_poll(self, now: float) -> None:
+        """On every poll (timers of the profile)."""
+
+    def _hook_deadline(self) -> float | None:
+        return None
+
+    # --- internals -------------------------------------------------------------------------------
+    def _transmit(self, cob_id: int, data: bytes) -> None:
+        try:
+            self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+        except can.CanError as exc:
+            self.counters.send_failures += 1
+            log.warning("node %d: send 0x%03X failed: %s", self.node_id, cob_id, exc)
+
+    def _dispatch(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            return
+        cob = msg.arbitration_id
+        if msg.is_extended_id:
+            return  # not CANopen (CiA 301 uses 11-bit identifiers); not ours
+        data = bytes(msg.data)
+        if cob == FunctionCode.NMT:
+            self._handle_nmt(msg, data, now)
+            return
+        if self.nmt is NmtState.STOPPED or self.nmt is NmtState.INITIALISING:
+            return
+        if cob == self._sync_cob:
+            if msg.is_remote_frame or len(data) > 1:
+                self.counters.bad_frames += 1
+                return
+            self._handle_sync(now)
+            return
+        if cob == self._sdo_rx:
+            if msg.is_remote_frame:
+                self.counters.bad_frames += 1
+                return
+            response = self.sdo.handle(data, now)
+            if response is not None:
+                self._transmit(self._sdo_tx, response)
+            return
+        rpdo = self._rpdo_by_cob.get(cob)
+        if rpdo is not None and self.nmt is NmtState.OPERATIONAL:
+            self._handle_rpdo(rpdo, msg, data, now)
+
+    def _handle_nmt(self, msg: can.Message, data: bytes, now: float) -> None:
+        if len(data) != 2 or msg.is_remote_frame:
+            self.counters.bad_frames += 1
+            return
+        command, target = data
+        if target not in (0, self.node_id):
+            return
+        try:
+            cmd = NmtCommand(command)
+        except ValueError:
+            self.counters.bad_frames += 1
+            return
+        if cmd is NmtCommand.RESET_NODE:
+            self._reset(application=True, now=now)
+        elif cmd is NmtCommand.RESET_COMMUNICATION:
+            self._reset(application=False, now=now)
+        elif cmd is NmtCommand.START:
+            self._set_nmt(NmtState.OPERATIONAL)
+        elif cmd is NmtCommand.STOP:
+            self._set_nmt(NmtState.STOPPED)
+        else:
+            self._set_nmt(NmtState.PRE_OPERATIONAL)
+
+    def _set_nmt(self, state: NmtState) -> None:
+        old, self.nmt = self.nmt, state
+        if old is not state:
+            for tpdo in self.tpdos:
+                tpdo.last_sent = None
+                tpdo.next_event = self._now
+            self._on_nmt(old, state)
+
+    def _reset(self, application: bool, now: float) -> None:
+        """NMT reset node (application=True) or reset communication, then boot-up."""
+        old = self.nmt
+        self.nmt = NmtState.INITIALISING
+        if application:
+            self.store.reset()
+            self._apply_overrides(None)
+            self._on_reset_application()
+        else:
+            self.store.reset(COMMUNICATION_RANGE)
+            self._apply_overrides(COMMUNICATION_RANGE)
+        self.sdo.reset()
+        self._sync_cob = self.store.get_int(COB_ID_SYNC) & 0x7FF
+        for direction in Direction:
+            for n in range(1, PDO_COUNT + 1):
+                self._compile_pdo(direction, n)
+        self._transmit(FunctionCode.HEARTBEAT + self.node_id, b"\x00")  # boot-up
+        period = self.store.get_int(HEARTBEAT_TIME) / 1000.0
+        self._next_heartbeat = now + period if period > 0 else None
+        self.nmt = NmtState.PRE_OPERATIONAL
+        self._on_nmt(old, self.nmt)
+
+    def _apply_overrides(self, indices: range | None) -> None:
+        for key, value in self.overrides.items():
+            if indices is None or key[0] in indices:
+                self.store[key] = value
+
+    def _send_heartbeat(self) -> None:
+        self._transmit(FunctionCode.HEARTBEAT + self.node_id, bytes([self.nmt.value]))
+
+    def _handle_sync(self, now: float) -> None:
+        self.counters.syncs += 1
+        operational = self.nmt is NmtState.OPERATIONAL
+        if operational:
+            for rpdo in self.rpdos:
+                if rpdo.latched is not None:
+                    values, rpdo.latched = rpdo.latched, None
+                    self._apply_rpdo(rpdo, values, now)
+        self._on_sync(now)
+        if operational:
+            for tpdo in self.tpdos:
+                if not tpdo.valid:
+                    continue
+                if tpdo.trans_type == 0:
+                    data = tpdo.pack(self.store)
+                    if data != tpdo.last_sent:
+                        self._send_tpdo(tpdo, data)
+                elif tpdo.synchronous:
+                    tpdo.sync_count += 1
+                    if tpdo.sync_count >= tpdo.trans_type:
+                        tpdo.sync_count = 0
+                        self._send_tpdo(tpdo)
+                else:
+                    data = tpdo.pack(self.store)
+                    if data != tpdo.last_sent:
+                        self._send_tpdo(tpdo, data)
+
+    def _send_tpdo(self, tpdo: PdoChannel, data: bytes | None = None) -> None:
+        if data is None:
+            data = tpdo.pack(self.store)
+        tpdo.last_sent = data
+        self.counters.tpdos += 1
+        self._transmit(tpdo.cob_id, data)
+
+    def _handle_rpdo(self, rpdo: PdoChannel, msg: can.Message, data: bytes, now: float) -> None:
+        if msg.is_remote_frame:
+            self.counters.bad_frames += 1
+            return
+        if len(data) != rpdo.size:
+            self.counters.bad_frames += 1
+            self.counters.pdo_length_errors += 1
+            code = EmcyCode.PDO_LENGTH if len(data) < rpdo.size else EmcyCode.PDO_LENGTH_EXCEEDED
+            self.emcy(code, bytes([rpdo.number, len(data)]))
+            return
+        self.counters.rpdos += 1
+        values = rpdo.unpack(data)
+        if rpdo.synchronous:
+            rpdo.latched = values
+        else:
+            self._apply_rpdo(rpdo, values, now)
+
+    def _apply_rpdo(self, rpdo: PdoChannel, values: tuple[object, ...], now: float) -> None:
+        store = self.store
+        for entry, value in zip(rpdo.entries, values, strict=True):
+            assert isinstance(value, (int, float))
+            try:
+                store[entry.key] = self._on_write(entry, value)
+            except SdoAbort as exc:
+                log.debug("node %d: %s value refused: %s", self.node_id, rpdo.name, exc)
+        self._on_rpdo(rpdo, now)
+
+    # --- PDO parameter rules (CiA 301 §7.4.8 procedure) ------------------------------------------
+    def _channel(self, direction: Direction, number: int) -> PdoChannel:
+        return (self.rpdos if direction is Direction.RX else self.tpdos)[number - 1]
+
+    def _check_pdo_write(self, entry: Entry, value: Value, direction: Direction, is_map: bool, number: int) -> None:
+        if self.nmt is NmtState.OPERATIONAL:
+            raise SdoAbort(AbortCode.DEVICE_STATE, "PDO parameters change in pre-operational only")
+        assert isinstance(value, int)
+        channel = self._channel(direction, number)
+        if not is_map:
+            if entry.subindex == 1:
+                if value & COB_ID_EXTENDED or (value & 0x1FFFF800):
+                    raise SdoAbort(AbortCode.VALUE_RANGE, "only 11-bit COB-IDs")
+                if channel.valid and not value & COB_ID_INVALID and (value & 0x7FF) != channel.cob_id:
+                    raise SdoAbort(AbortCode.VALUE_RANGE, "disable the PDO (bit 31) before changing its COB-ID")
+                if not value & COB_ID_INVALID:
+                    self._check_mapping_fits(direction, number, self.store.get_int(direction.map_base + number - 1))
+            elif entry.subindex == 2 and value not in VALID_TRANS_TYPES:
+                raise SdoAbort(AbortCode.VALUE_RANGE, f"transmission type {value} not supported")
+            return
+        if channel.valid:
+            raise SdoAbort(AbortCode.DEVICE_STATE, f"{channel.name} is valid: set COB-ID bit 31 first")
+        mapping = direction.map_base + number - 1
+        if entry.subindex == 0:
+            if value > MAX_ENTRIES:
+                raise SdoAbort(AbortCode.VALUE_RANGE, f"at most {MAX_ENTRIES} mapped objects")
+            self._check_mapping_fits(direction, number, value)
+            return
+        if self.store.get_int(mapping, 0) != 0:
+            raise SdoAbort(AbortCode.DEVICE_STATE, "set the number of mapped objects to 0 first")
+        if value != 0:
+            self._mapped_entry(direction, value)
+
+    def _mapped_entry(self, direction: Direction, word: int) -> Entry:
+        target = self.od.entry(word >> 16, (word >> 8) & 0xFF)  # NO_OBJECT / NO_SUBINDEX
+        if not target.pdo_mappable:
+            raise SdoAbort(AbortCode.NOT_MAPPABLE, f"0x{target.index:04X}:{target.subindex:02X} is not mappable")
+        if (word & 0xFF) != target.dtype.bits:
+            raise SdoAbort(AbortCode.GENERAL_INCOMPATIBILITY, f"{target.name} has {target.dtype.bits} bits")
+        usable = target.access.writable if direction is Direction.RX else target.access.readable
+        if not usable:
+            raise SdoAbort(AbortCode.NOT_MAPPABLE, f"{target.name} cannot be mapped into a {direction.value}")
+        return target
+
+    def _check_mapping_fits(self, direction: Direction, number: int, count: int) -> None:
+        mapping = direction.map_base + number - 1
+        bits = 0
+        for sub in range(1, count + 1):
+            word = self.store.get_int(mapping, sub)
+            if word:
+                bits += self._mapped_entry(direction, word).dtype.bits
+        if bits > MAX_BITS:
+            raise SdoAbort(AbortCode.PDO_LENGTH, f"{bits} bits do not fit a PDO")
+
+    def _compile_pdo(self, direction: Direction, number: int) -> None:
+        channel = self._channel(direction, number)
+        channel.compile(self.store, self.od)
+        channel.next_event = self._now
+        if direction is Direction.RX:
+            self._rpdo_by_cob = {c.cob_id: c for c in self.rpdos if c.valid}

@@ -1,0 +1,243 @@
+"""SDO server (CiA 301 §7.2.4): expedited and segmented upload and download.
+
+:meth:`SdoServer.handle` takes one request (the 8 data bytes of the client's 0x600+id frame) and
+returns the 8-byte response, or None when the protocol wants no answer (an abort from the client).
+Every refused request is answered with an abort frame and a code from
+:class:`~hil.canopen.errors.AbortCode`; nothing a client sends raises out of ``handle``. Object
+access goes through the :class:`ObjectAccess` seam (the node checks access rights, limits and its
+own rules there). Block transfer is not implemented: its command specifiers are answered with
+0x05040001.
+"""
+
+from __future__ import annotations
+
+import logging
+import struct
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+from typing import Protocol
+
+from hil.canopen.errors import AbortCode, SdoAbort
+
+log = logging.getLogger(__name__)
+
+HEADER = struct.Struct("<BHB")  # command byte, index, subindex
+SIZE = struct.Struct("<I")
+DEFAULT_TIMEOUT = 1.0  # s without a segment before the server aborts a segmented transfer
+
+
+class ClientCommand(IntEnum):
+    """Client command specifier (bits 7..5 of byte 0 of a request)."""
+
+    DOWNLOAD_SEGMENT = 0
+    INITIATE_DOWNLOAD = 1
+    INITIATE_UPLOAD = 2
+    UPLOAD_SEGMENT = 3
+    ABORT = 4
+    BLOCK_UPLOAD = 5
+    BLOCK_DOWNLOAD = 6
+
+
+class ServerCommand(IntEnum):
+    """Server command specifier (bits 7..5 of byte 0 of a response)."""
+
+    UPLOAD_SEGMENT = 0
+    DOWNLOAD_SEGMENT = 1
+    INITIATE_UPLOAD = 2
+    INITIATE_DOWNLOAD = 3
+    ABORT = 4
+
+
+class Transfer(Enum):
+    IDLE = "idle"
+    DOWNLOADING = "downloading"
+    UPLOADING = "uploading"
+
+
+class ObjectAccess(Protocol):
+    """What the server needs of its node."""
+
+    def sdo_read(self, index: int, subindex: int) -> bytes:
+        """The object's bytes; raises SdoAbort."""
+        ...
+
+    def sdo_check_write(self, index: int, subindex: int) -> None:
+        """Raise SdoAbort when the object cannot be written at all (before any data arrives)."""
+        ...
+
+    def sdo_write(self, index: int, subindex: int, data: bytes) -> None:
+        """Store ``data``; raises SdoAbort."""
+        ...
+
+
+@dataclass
+class SdoCounters:
+    requests: int = 0
+    aborts_sent: int = 0
+    aborts_received: int = 0
+    malformed: int = 0
+    timeouts: int = 0
+
+
+def abort_frame(index: int, subindex: int, code: int) -> bytes:
+    return HEADER.pack(ServerCommand.ABORT << 5, index, subindex) + SIZE.pack(code)
+
+
+class SdoServer:
+    """One SDO server channel (the default SDO: 0x600+id requests, 0x580+id responses)."""
+
+    def __init__(self, access: ObjectAccess, timeout: float = DEFAULT_TIMEOUT) -> None:
+        self.access = access
+        self.timeout = timeout
+        self.counters = SdoCounters()
+        self._reset()
+
+    def reset(self) -> None:
+        """Drop any open transfer (NMT reset)."""
+        self._reset()
+
+    def _reset(self) -> None:
+        self.state = Transfer.IDLE
+        self._index = 0
+        self._subindex = 0
+        self._toggle = 0
+        self._buffer = bytearray()
+        self._expected: int | None = None
+        self._deadline = 0.0
+
+    @property
+    def busy(self) -> bool:
+        return self.state is not Transfer.IDLE
+
+    @property
+    def deadline(self) -> float | None:
+        """When an open segmented transfer times out, None when idle."""
+        return self._deadline if self.busy else None
+
+    def poll(self, now: float) -> bytes | None:
+        """The abort frame of a segmented transfer that timed out at ``now``, else None."""
+        if self.busy and now >= self._deadline:
+            index, subindex = self._index, self._subindex
+            self.counters.timeouts += 1
+            self._reset()
+            return self._abort(index, subindex, AbortCode.TIMEOUT)
+        return None
+
+    def handle(self, data: bytes, now: float) -> bytes | None:
+        """The response to one request; an abort frame for anything the server refuses."""
+        self.counters.requests += 1
+        padded = bytes(data[:8]).ljust(8, b"\x00")
+        command, index, subindex = HEADER.unpack_from(padded)
+        try:
+            if len(data) != 8:
+                self.counters.malformed += 1
+                raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"SDO request of {len(data)} bytes")
+            ccs = command >> 5
+            if ccs == ClientCommand.ABORT:
+                self.counters.aborts_received += 1
+                self._reset()
+                return None
+            if ccs == ClientCommand.INITIATE_DOWNLOAD:
+                return self._initiate_download(command, index, subindex, padded, now)
+            if ccs == ClientCommand.INITIATE_UPLOAD:
+                return self._initiate_upload(index, subindex, now)
+            if ccs == ClientCommand.DOWNLOAD_SEGMENT:
+                index, subindex = self._index, self._subindex
+                return self._download_segment(command, padded, now)
+            if ccs == ClientCommand.UPLOAD_SEGMENT:
+                index, subindex = self._index, self._subindex
+                return self._upload_segment(command, now)
+            self.counters.malformed += 1
+            raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"command specifier {ccs} not supported")
+        except SdoAbort as exc:
+            log.info("SDO 0x%04X:%02X: %s", index, subindex, exc)
+            self._reset()
+            return self._abort(index, subindex, exc.code)
+
+    def _abort(self, index: int, subindex: int, code: AbortCode) -> bytes:
+        self.counters.aborts_sent += 1
+        return abort_frame(index, subindex, code)
+
+    # --- download (client writes) ----------------------------------------------------------------
+    def _initiate_download(self, command: int, index: int, subindex: int, data: bytes, now: float) -> bytes:
+        self._reset()
+        expedited = bool(command & 0x02)
+        size_indicated = bool(command & 0x01)
+        self.access.sdo_check_write(index, subindex)
+        if expedited:
+            payload = data[4 : 8 - ((command >> 2) & 0x3)] if size_indicated else data[4:8]
+            if not size_indicated:
+                payload = self._unsized(index, subindex, payload)
+            self.access.sdo_write(index, subindex, payload)
+        else:
+            self.state = Transfer.DOWNLOADING
+            self._index, self._subindex = index, subindex
+            self._expected = SIZE.unpack_from(data, 4)[0] if size_indicated else None
+            self._deadline = now + self.timeout
+        return HEADER.pack(ServerCommand.INITIATE_DOWNLOAD << 5, index, subindex) + bytes(4)
+
+    def _unsized(self, index: int, subindex: int, payload: bytes) -> bytes:
+        """An expedited download without size: the object's own size decides how many bytes count."""
+        try:
+            size = len(self.access.sdo_read(index, subindex))
+        except SdoAbort:
+            return payload
+        return payload[:size] if size <= 4 else payload
+
+    def _download_segment(self, command: int, data: bytes, now: float) -> bytes:
+        if self.state is not Transfer.DOWNLOADING:
+            self.counters.malformed += 1
+            raise SdoAbort(AbortCode.COMMAND_SPECIFIER, "download segment without an initiate")
+        toggle = (command >> 4) & 1
+        if toggle != self._toggle:
+            raise SdoAbort(AbortCode.TOGGLE_BIT, "download segment toggle bit")
+        unused = (command >> 1) & 0x7
+        self._buffer += data[1 : 8 - unused]
+        response = bytes([ServerCommand.DOWNLOAD_SEGMENT << 5 | toggle << 4]) + bytes(7)
+        if command & 0x01:  # last segment
+            index, subindex, payload, expected = self._index, self._subindex, bytes(self._buffer), self._expected
+            self._reset()
+            if expected is not None and len(payload) != expected:
+                code = AbortCode.LENGTH_TOO_HIGH if len(payload) > expected else AbortCode.LENGTH_TOO_LOW
+                raise SdoAbort(code, f"{len(payload)} bytes received, {expected} announced")
+            self.access.sdo_write(index, subindex, payload)
+            return response
+        if len(self._buffer) > 0xFFFF:
+            raise SdoAbort(AbortCode.OUT_OF_MEMORY, "segmented download too long")
+        self._toggle ^= 1
+        self._deadline = now + self.timeout
+        return response
+
+    # --- upload (client reads) -------------------------------------------------------------------
+    def _initiate_upload(self, index: int, subindex: int, now: float) -> bytes:
+        self._reset()
+        payload = self.access.sdo_read(index, subindex)
+        if len(payload) <= 4:
+            unused = 4 - len(payload)
+            command = ServerCommand.INITIATE_UPLOAD << 5 | unused << 2 | 0x03
+            return HEADER.pack(command, index, subindex) + payload.ljust(4, b"\x00")
+        self.state = Transfer.UPLOADING
+        self._index, self._subindex = index, subindex
+        self._buffer = bytearray(payload)
+        self._deadline = now + self.timeout
+        return HEADER.pack(ServerCommand.INITIATE_UPLOAD << 5 | 0x01, index, subindex) + SIZE.pack(len(payload))
+
+    def _upload_segment(self, command: int, now: float) -> bytes:
+        if self.state is not Transfer.UPLOADING:
+            self.counters.malformed += 1
+            raise SdoAbort(AbortCode.COMMAND_SPECIFIER, "upload segment without an initiate")
+        toggle = (command >> 4) & 1
+        if toggle != self._toggle:
+            raise SdoAbort(AbortCode.TOGGLE_BIT, "upload segment toggle bit")
+        chunk = bytes(self._buffer[:7])
+        del self._buffer[:7]
+        last = not self._buffer
+        unused = 7 - len(chunk)
+        response = bytes([ServerCommand.UPLOAD_SEGMENT << 5 | toggle << 4 | unused << 1 | int(last)])
+        response += chunk.ljust(7, b"\x00")
+        if last:
+            self._reset()
+        else:
+            self._toggle ^= 1
+            self._deadline = now + self.timeout
+        return response

@@ -1,0 +1,74 @@
+"""The drive's alarms: each with its EMCY / 0x603F error code (CiA 402 and CiA 301 lists).
+
+The manufacturer byte 0 of the EMCY frame carries the alarm number (the drive panel's "AL-nn"),
+bytes 1..4 a detail (for the command timeout: 1 = no command, 2 = no SYNC).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import Enum, IntEnum
+
+from hil.canopen.node import ErrorRegister
+
+
+class ErrorCode(IntEnum):
+    """0x603F / EMCY error codes the drive uses (CiA 402-2 Annex, CiA 301 Table 21)."""
+
+    NO_ERROR = 0x0000
+    CONTINUOUS_OVER_CURRENT = 0x2310  # CiA 402: continuous over current (device internal)
+    VELOCITY_SPEED_CONTROLLER = 0x8400  # CiA 402: velocity speed controller (over-speed)
+    FOLLOWING_ERROR = 0x8611  # CiA 402: following error (speed deviation in the speed modes)
+    INCREMENTAL_SENSOR_1 = 0x7305  # CiA 402: incremental sensor 1 fault (encoder)
+    RPDO_TIMEOUT = 0x8250  # CiA 301: RPDO timeout (no command / no SYNC)
+    PDO_LENGTH = 0x8210  # CiA 301: PDO not processed due to length error (not latched)
+    PDO_LENGTH_EXCEEDED = 0x8220  # CiA 301: PDO length exceeded (not latched)
+
+
+class TimeoutCause(IntEnum):
+    NO_COMMAND = 1
+    NO_SYNC = 2
+
+
+@dataclass(frozen=True)
+class AlarmInfo:
+    number: int  # the alarm number on the drive's panel and in the EMCY manufacturer byte 0
+    code: ErrorCode
+    register: int  # bits of 0x1001 besides "generic"
+    text: str
+
+
+class Alarm(Enum):
+    OVER_CURRENT = AlarmInfo(1, ErrorCode.CONTINUOUS_OVER_CURRENT, ErrorRegister.CURRENT, "over-current")
+    OVER_SPEED = AlarmInfo(2, ErrorCode.VELOCITY_SPEED_CONTROLLER, ErrorRegister.DEVICE_PROFILE, "over-speed")
+    FOLLOWING_ERROR = AlarmInfo(3, ErrorCode.FOLLOWING_ERROR, ErrorRegister.DEVICE_PROFILE, "following error")
+    ENCODER = AlarmInfo(4, ErrorCode.INCREMENTAL_SENSOR_1, ErrorRegister.DEVICE_PROFILE, "encoder fault")
+    COMMAND_TIMEOUT = AlarmInfo(5, ErrorCode.RPDO_TIMEOUT, ErrorRegister.COMMUNICATION, "command timeout")
+
+    @property
+    def number(self) -> int:
+        return self.value.number
+
+    @property
+    def code(self) -> ErrorCode:
+        return self.value.code
+
+    @property
+    def cli_name(self) -> str:
+        return self.name.lower().replace("_", "-")
+
+    @classmethod
+    def by_number(cls, number: int) -> Alarm:
+        for alarm in cls:
+            if alarm.number == number:
+                return alarm
+        raise ValueError(f"no alarm number {number}")
+
+    @classmethod
+    def parse(cls, text: str) -> Alarm:
+        """By CLI name (``over-speed``), enum name or number."""
+        key = text.strip().lower().replace("_", "-")
+        for alarm in cls:
+            if key in (alarm.cli_name, str(alarm.number)):
+                return alarm
+        raise ValueError(f"unknown alarm {text!r}; known: {', '.join(a.cli_name for a in cls)}")

@@ -1,0 +1,555 @@
+"""The CSA12-style servo drive as a CANopen CiA 402 node.
+
+:class:`DriveNode` is the drive's logic on top of :class:`~hil.canopen.node.CanopenSlave`: the
+power state machine (:mod:`hil.servo_drive.cia402`), the alarms, and the drive physics run once per
+SYNC. :class:`ServoDrive` adds the bus: it opens nothing itself (give it a python-can bus), reads
+frames with ``hil.bus.timebase_for(bus).recv_until(deadline)`` so the same loop runs paced and
+lock-step, and stops on :meth:`ServoDrive.stop` (thread-safe; the CLI calls it on SIGTERM).
+
+Per SYNC (period T = 0x1006): apply the latched synchronous RPDOs (controlword, D/A code,
+targets), read the latest shaft state from the :class:`~hil.servo_drive.link.ShaftLink`, update
+encoder counts / velocity / speed-monitor voltage, check the alarms, run the speed loop (speed
+modes and quick stop) and the first-order current loop, send the motor torque Kt*i to the link,
+then the base class transmits the TPDOs.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+
+import can
+
+from hil.bus.timebase import Timebase, timebase_for
+from hil.canopen.errors import AbortCode, SdoAbort
+from hil.canopen.node import CanopenSlave, ErrorRegister, NmtState
+from hil.canopen.od import Entry, Value
+from hil.canopen.pdo import PdoChannel
+from hil.errors import ConfigError
+from hil.servo_drive import objects as o
+from hil.servo_drive.alarms import Alarm, ErrorCode, TimeoutCause
+from hil.servo_drive.cia402 import TRANSITIONS, Command, State, Statusword, Transition, decode
+from hil.servo_drive.link import InertiaLoad, ShaftLink
+
+log = logging.getLogger(__name__)
+
+TWO_PI = 2.0 * math.pi
+RPM_PER_RAD_S = 60.0 / TWO_PI
+STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends below this
+TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
+WARNING_FRACTION = 0.9  # of an alarm threshold: statusword bit 7
+PARAM_INDICES = frozenset(p.index for p in o.PARAMS)
+
+
+@dataclass
+class DriveParams:
+    """The 0x2000.. parameters as floats/ints, refreshed from the store when one is written."""
+
+    rated_current: float = 0.0
+    peak_current: float = 0.0
+    torque_constant: float = 0.0
+    speed_monitor_scale: float = 0.0
+    encoder_lines: int = 0
+    quadrature: int = 0
+    overcurrent_threshold: float = 0.0
+    overspeed_threshold: float = 0.0
+    following_error_threshold: float = 0.0
+    following_error_time: int = 0
+    command_timeout: int = 0
+    current_bandwidth: float = 0.0
+    speed_kp: float = 0.0
+    speed_ki: float = 0.0
+    analog_current_scale: float = 0.0
+    analog_speed_scale: float = 0.0
+    max_speed: float = 0.0
+    rotor_inertia: float = 0.0
+    fault_reaction_time: int = 0
+    main_power: int = 0
+
+    @classmethod
+    def from_store(cls, values: dict[tuple[int, int], Value]) -> DriveParams:
+        kwargs = {}
+        for f in fields(cls):
+            p = o.PARAM_BY_KEY[f.name]
+            kwargs[f.name] = values[(p.index, p.subindex)]
+        return cls(**kwargs)  # type: ignore[arg-type]
+
+    @property
+    def counts_per_rev(self) -> int:
+        return self.encoder_lines * self.quadrature
+
+
+@dataclass
+class DriveCounters:
+    commands_ignored: int = 0
+    dac_clamped: int = 0
+    commands_refused: int = 0
+
+
+def parse_params(pairs: list[str] | None) -> dict[tuple[int, int], Value]:
+    """``key=value`` (a :data:`~hil.servo_drive.objects.PARAMS` key, ``cycle_period``,
+    ``heartbeat`` or ``0xINDEX[:SUB]``) to store values, checked against the declaration."""
+    out: dict[tuple[int, int], Value] = {}
+    for pair in pairs or []:
+        key, eq, text = pair.partition("=")
+        key = key.strip()
+        if not eq:
+            raise ConfigError(f"--param {pair!r}: expected key=value")
+        if key in o.PARAM_BY_KEY:
+            p = o.PARAM_BY_KEY[key]
+            where = (p.index, p.subindex)
+        elif key in o.COMM_PARAMS:
+            where = o.COMM_PARAMS[key]
+        else:
+            try:
+                index, _, sub = key.partition(":")
+                where = (int(index, 0), int(sub, 0) if sub else 0)
+            except ValueError:
+                known = ", ".join([*o.PARAM_BY_KEY, *o.COMM_PARAMS])
+                raise ConfigError(f"--param {key!r}: unknown; known: {known} or 0xINDEX[:SUB]") from None
+        try:
+            entry = o.DRIVE_OD.entry(*where)
+            if not entry.access.writable:
+                raise ConfigError(f"--param {key!r}: {entry.name} is {entry.access.value}")
+            value: Value = float(text) if entry.dtype.is_float else int(text, 0)
+            entry.check(value)
+        except (SdoAbort, ValueError) as exc:
+            raise ConfigError(f"--param {pair!r}: {exc}") from None
+        out[where] = value
+    return out
+
+
+class DriveNode(CanopenSlave):
+    """The drive's CANopen node and physics, without any I/O loop (frames go to ``send``)."""
+
+    def __init__(
+        self,
+        node_id: int,
+        send: Callable[[can.Message], None],
+        link: ShaftLink | None = None,
+        axis: int | None = None,
+        params: dict[tuple[int, int], Value] | None = None,
+    ) -> None:
+        super().__init__(o.DRIVE_OD, node_id, send, params)
+        self.axis = node_id if axis is None else axis
+        self.link = link if link is not None else InertiaLoad(self.axis, 3e-4)
+        self.drive_counters = DriveCounters()
+        self.transitions: deque[Transition] = deque(maxlen=256)
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.alarms: list[Alarm] = []  # latched, in order of occurrence
+        self.held: set[Alarm] = set()  # injected causes that stay until released
+        self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
+        self._init_application()
+
+    # --- API -------------------------------------------------------------------------------------
+    def inject(self, alarm: Alarm, hold: bool = False) -> None:
+        """Trip ``alarm`` now; with ``hold`` its cause stays until :meth:`release`."""
+        if hold:
+            self.held.add(alarm)
+            self.causes.add(alarm)
+        self._trip(alarm, 0)
+
+    def release(self, alarm: Alarm) -> None:
+        """Remove a held cause (the alarm stays latched until a servo reset)."""
+        self.held.discard(alarm)
+        self.causes.discard(alarm)
+
+    @property
+    def statusword(self) -> int:
+        return self.store.get_int(o.STATUSWORD)
+
+    @property
+    def mode(self) -> o.Mode:
+        return o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
+
+    # --- application state -----------------------------------------------------------------------
+    def _init_application(self) -> None:
+        self._dynamic_bits = 0
+        self.store[(0x1018, 4)] = self.axis
+        self.p = DriveParams.from_store(self.store.values)
+        self._params_dirty = False
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.transitions.append(Transition.POWER_ON)
+        self.alarms.clear()
+        self.causes = set(self.held)
+        self.current = 0.0
+        self.current_command = 0.0
+        self.speed_command = 0.0  # rpm
+        self.integral = 0.0
+        self.limited = False
+        self.velocity_rpm = 0.0
+        self.last_angle = 0.0
+        self.previous_controlword = 0
+        self._following_count = 0
+        self._syncs_since_command = 0
+        self._last_sync: float | None = None
+        self._reaction_count = 0
+        self._encoder_ok = True
+        self._refresh_derived()
+        self._update_statusword()
+
+    def _on_reset_application(self) -> None:
+        self._init_application()
+
+    def _refresh_derived(self) -> None:
+        self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
+        self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
+        self._alpha = 1.0 - math.exp(-TWO_PI * self.p.current_bandwidth * self._dt)
+
+    def _on_nmt(self, old: NmtState, new: NmtState) -> None:
+        self._params_dirty = True  # a reset communication may have restored 0x1006
+        if self.state is State.NOT_READY_TO_SWITCH_ON and new is not NmtState.INITIALISING:
+            self._go(State.SWITCH_ON_DISABLED, Transition.SELF_TEST_DONE)
+
+    # --- object access hooks ---------------------------------------------------------------------
+    def _on_write(self, entry: Entry, value: Value) -> Value:
+        key = entry.key
+        if key == (o.CONTROLWORD, 0):
+            assert isinstance(value, int)
+            self._controlword(value)
+        elif key in o.COMMAND_OBJECTS:
+            assert isinstance(value, int)
+            if self.state is not State.OPERATION_ENABLED:
+                if value != 0:
+                    self.drive_counters.commands_ignored += 1
+                    raise SdoAbort(AbortCode.DEVICE_STATE, "command before servo-on: ignored")
+                return 0
+            self._syncs_since_command = 0
+            if key == (o.ANALOG_COMMAND, 0) and not o.DAC_MIN <= value <= o.DAC_MAX:
+                self.drive_counters.dac_clamped += 1
+                value = min(max(value, o.DAC_MIN), o.DAC_MAX)
+        elif key == (o.MODES_OF_OPERATION, 0):
+            assert isinstance(value, int)
+            try:
+                mode = o.Mode(value)
+            except ValueError:
+                raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
+            self.store[(o.MODES_DISPLAY, 0)] = int(mode)
+            self.integral = 0.0
+        elif key == (o.QUICK_STOP_OPTION, 0) and value not in (2, 6):
+            raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
+        elif entry.index == o.ALARM_CONTROL and entry.subindex in (1, 2, 3):
+            assert isinstance(value, int)
+            if value:
+                alarm = Alarm.by_number(value)
+                if entry.subindex == 3:
+                    self.release(alarm)
+                else:
+                    self.inject(alarm, hold=entry.subindex == 2)
+        elif entry.index in PARAM_INDICES or entry.index == o.CYCLE_PERIOD:
+            self._params_dirty = True
+        return value
+
+    def _on_read(self, entry: Entry) -> Value:
+        if entry.index == o.ALARM_CONTROL:
+            if entry.subindex == 4:
+                return sum(1 << (a.number - 1) for a in self.causes)
+            if entry.subindex == 5:
+                return self.alarms[0].number if self.alarms else 0
+        if entry.index == o.COUNTERS:
+            c, d = self.counters, self.drive_counters
+            live = {1: d.commands_ignored, 2: c.bad_frames, 3: c.pdo_length_errors, 4: self.sdo.counters.aborts_sent,
+                    5: d.dac_clamped, 6: c.syncs, 7: c.internal_errors, 8: d.commands_refused}
+            return live.get(entry.subindex, 0) & 0xFFFFFFFF
+        return super()._on_read(entry)
+
+    def _on_rpdo(self, pdo: PdoChannel, now: float) -> None:
+        if self.state is State.OPERATION_ENABLED and any(e.key in o.COMMAND_OBJECTS for e in pdo.entries):
+            self._syncs_since_command = 0
+
+    # --- the state machine -----------------------------------------------------------------------
+    def _controlword(self, value: int) -> None:
+        command = decode(value, self.previous_controlword)
+        self.previous_controlword = value
+        if command is None:
+            return
+        if command is Command.FAULT_RESET:
+            if self.state is State.FAULT:
+                self._fault_reset()
+            return
+        target = TRANSITIONS.get((self.state, command))
+        if target is None:
+            if (self.state, command) not in _IDLE:
+                self.drive_counters.commands_refused += 1
+            return
+        state, numbers = target
+        if Transition.SWITCH_ON in numbers and not self.p.main_power:
+            self.drive_counters.commands_refused += 1
+            return
+        for number in numbers:
+            self.transitions.append(number)
+        self._go(state, None)
+
+    def _go(self, state: State, transition: Transition | None) -> None:
+        if transition is not None:
+            self.transitions.append(transition)
+        old, self.state = self.state, state
+        if old is State.OPERATION_ENABLED and state is not State.OPERATION_ENABLED:
+            for key in o.COMMAND_OBJECTS:
+                self.store[key] = 0
+        if state is State.OPERATION_ENABLED and old is not State.OPERATION_ENABLED:
+            self._syncs_since_command = 0
+            self._following_count = 0
+            self.integral = 0.0
+            if self._last_sync is None:
+                self._last_sync = self._now
+        if not state.power_enabled:
+            self.current = 0.0
+            self.integral = 0.0
+        if state in (State.FAULT_REACTION_ACTIVE, State.QUICK_STOP_ACTIVE):
+            self._reaction_count = 0
+        self._update_statusword()
+
+    def _fault_reset(self) -> None:
+        if any(a in self.causes for a in self.alarms):
+            return  # the cause is still there: stay in FAULT
+        self.alarms.clear()
+        self.store[(0x1001, 0)] = 0
+        self.store[(o.ERROR_CODE, 0)] = 0
+        self.emcy(ErrorCode.NO_ERROR)
+        self._go(State.SWITCH_ON_DISABLED, Transition.FAULT_RESET)
+
+    def _trip(self, alarm: Alarm, detail: int) -> None:
+        if alarm in self.alarms:
+            return  # one EMCY per event: a latched alarm does not repeat
+        self.alarms.append(alarm)
+        register = self.store.get_int(0x1001) | ErrorRegister.GENERIC | alarm.value.register
+        self.store[(0x1001, 0)] = register
+        self.store[(o.ERROR_CODE, 0)] = int(alarm.code)
+        log.info("node %d: alarm %s (%s)", self.node_id, alarm.value.text, detail)
+        self.emcy(alarm.code, bytes([alarm.number]) + detail.to_bytes(4, "little"))
+        if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            return
+        reacts = self.state.power_enabled and alarm is not Alarm.ENCODER and self.p.fault_reaction_time > 0
+        self._go(State.FAULT_REACTION_ACTIVE, Transition.FAULT_DETECTED)
+        if not reacts:
+            self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+
+    def _update_statusword(self) -> None:
+        state = self.state
+        word = state.value
+        if state is not State.NOT_READY_TO_SWITCH_ON:
+            word |= Statusword.REMOTE
+            if self.p.main_power:
+                word |= Statusword.VOLTAGE_ENABLED
+        self.store[(o.STATUSWORD, 0)] = word | self._dynamic_bits
+        self.store[(o.MODES_DISPLAY, 0)] = self.store.get_int(o.MODES_OF_OPERATION)
+
+    _dynamic_bits = 0
+
+    # --- timers ----------------------------------------------------------------------------------
+    def _sync_deadline(self) -> float | None:
+        if self.state is not State.OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
+            return None
+        return self._last_sync + self.p.command_timeout * self._dt
+
+    def _hook_deadline(self) -> float | None:
+        return self._sync_deadline()
+
+    def _on_poll(self, now: float) -> None:
+        deadline = self._sync_deadline()
+        if deadline is not None and now >= deadline:
+            self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_SYNC)
+            if self.state is State.FAULT_REACTION_ACTIVE:  # no SYNC, no time base: no ramp
+                self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+            self.link.send_torque(0.0, self._dt)
+
+    # --- the physics, every SYNC -----------------------------------------------------------------
+    def _on_sync(self, now: float) -> None:
+        self._last_sync = now
+        if self._params_dirty:
+            self._params_dirty = False
+            self.p = DriveParams.from_store(self.store.values)
+            self._refresh_derived()
+        p, dt, store = self.p, self._dt, self.store
+        shaft = self.link.latest()
+        detected: set[Alarm] = set()
+        if shaft is not None:
+            if math.isfinite(shaft.angle) and math.isfinite(shaft.velocity):
+                self.last_angle = shaft.angle
+                self.velocity_rpm = shaft.velocity * RPM_PER_RAD_S
+            else:
+                detected.add(Alarm.ENCODER)
+        velocity = self.velocity_rpm
+        counts = math.floor(self.last_angle / TWO_PI * p.counts_per_rev)
+        store[(o.POSITION_ACTUAL, 0)] = ((counts + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        store[(o.VELOCITY_ACTUAL, 0)] = max(-(1 << 31), min((1 << 31) - 1, round(velocity)))
+        monitor_mv = round(velocity * p.speed_monitor_scale * 1000.0)
+        store[(o.SPEED_MONITOR, 0)] = max(-o.MONITOR_LIMIT_MV, min(o.MONITOR_LIMIT_MV, monitor_mv))
+        if abs(velocity) > p.overspeed_threshold:
+            detected.add(Alarm.OVER_SPEED)
+
+        state = self.state
+        mode = o.Mode(store.get_int(o.MODES_OF_OPERATION))
+        speed_target: float | None = None
+        current_target = 0.0
+        if state is State.OPERATION_ENABLED:
+            self._syncs_since_command += 1
+            if p.command_timeout and self._syncs_since_command > p.command_timeout:
+                detected.add(Alarm.COMMAND_TIMEOUT)
+            if mode is o.Mode.ANALOG_CURRENT:
+                current_target = store.get_int(o.ANALOG_COMMAND) * (o.DAC_FULL_SCALE_V / 2048) * p.analog_current_scale
+            elif mode is o.Mode.CYCLIC_SYNC_TORQUE:
+                current_target = store.get_int(o.TARGET_TORQUE) / 1000.0 * p.rated_current
+            elif mode is o.Mode.ANALOG_SPEED:
+                speed_target = store.get_int(o.ANALOG_COMMAND) * (o.DAC_FULL_SCALE_V / 2048) * p.analog_speed_scale
+            else:
+                speed_target = float(store.get_int(o.TARGET_VELOCITY))
+        elif state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
+            speed_target = 0.0
+
+        self.limited = False
+        if state.power_enabled:
+            if speed_target is not None:
+                if abs(speed_target) > p.max_speed:
+                    speed_target = math.copysign(p.max_speed, speed_target)
+                    self.limited = True
+                error = (speed_target - velocity) / RPM_PER_RAD_S
+                current_target = p.speed_kp * error + self.integral
+                if abs(current_target) < p.peak_current:  # conditional integration: no windup
+                    self.integral += p.speed_ki * error * dt
+                    self.integral = max(-p.peak_current, min(p.peak_current, self.integral))
+            if abs(current_target) > p.peak_current:
+                current_target = math.copysign(p.peak_current, current_target)
+                self.limited = True
+            self.current += (current_target - self.current) * self._alpha
+        else:
+            current_target = 0.0
+            self.current = 0.0
+        self.current_command = current_target
+        self.speed_command = 0.0 if speed_target is None else speed_target
+        if abs(self.current) > p.overcurrent_threshold:
+            detected.add(Alarm.OVER_CURRENT)
+        if state is State.OPERATION_ENABLED and mode.speed_controlled and speed_target is not None:
+            if abs(speed_target - velocity) > p.following_error_threshold:
+                self._following_count += 1
+                if self._following_count >= p.following_error_time:
+                    detected.add(Alarm.FOLLOWING_ERROR)
+            else:
+                self._following_count = 0
+        else:
+            self._following_count = 0
+
+        self.causes = detected | self.held
+        for alarm in Alarm:
+            if alarm in detected:
+                detail = TimeoutCause.NO_COMMAND if alarm is Alarm.COMMAND_TIMEOUT else 0
+                self._trip(alarm, detail)
+        if Alarm.ENCODER in self.causes and self.state.power_enabled:
+            self.current = 0.0
+
+        torque = p.torque_constant * self.current
+        if not self.state.power_enabled:
+            torque = 0.0
+        self.link.send_torque(torque, dt)
+
+        rated = p.rated_current or 1.0
+        per_mille = max(-32768, min(32767, round(self.current / rated * 1000.0)))
+        store[(o.TORQUE_ACTUAL, 0)] = per_mille
+        store[(o.CURRENT_ACTUAL, 0)] = per_mille
+        store[(o.CURRENT_MONITOR, 0)] = max(-32768, min(32767, round(self.current * 1000.0)))
+
+        # automatic transitions: 14 (fault reaction done) and 12 (quick stop done, option 2)
+        standstill = abs(velocity) <= STANDSTILL_FRACTION * p.max_speed
+        if self.state is State.FAULT_REACTION_ACTIVE:
+            self._reaction_count += 1
+            if standstill or self._reaction_count >= p.fault_reaction_time:
+                self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+        elif self.state is State.QUICK_STOP_ACTIVE and standstill and store.get_int(o.QUICK_STOP_OPTION) == 2:
+            self._go(State.SWITCH_ON_DISABLED, Transition.QUICK_STOP_DISABLE)
+
+        bits = 0
+        if self.limited:
+            bits |= Statusword.INTERNAL_LIMIT
+        if (abs(velocity) > WARNING_FRACTION * p.overspeed_threshold
+                or abs(self.current) > WARNING_FRACTION * p.overcurrent_threshold or not p.main_power):
+            bits |= Statusword.WARNING
+        if self.state is State.OPERATION_ENABLED:
+            if mode.speed_controlled:
+                reached = abs(self.speed_command - velocity) <= store.get_int(o.VELOCITY_WINDOW)
+            else:
+                reached = abs(self.current_command - self.current) <= TORQUE_REACHED_FRACTION * rated
+            if reached:
+                bits |= Statusword.TARGET_REACHED
+            if mode in (o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY):
+                bits |= Statusword.FOLLOWS_COMMAND
+        elif self.state is State.QUICK_STOP_ACTIVE and standstill:
+            bits |= Statusword.TARGET_REACHED
+        self._dynamic_bits = bits
+        self._update_statusword()
+
+
+_IDLE = frozenset(
+    # commands that keep the state by design (not counted as refused)
+    {(State.SWITCH_ON_DISABLED, Command.DISABLE_VOLTAGE), (State.SWITCH_ON_DISABLED, Command.QUICK_STOP),
+     (State.READY_TO_SWITCH_ON, Command.SHUTDOWN), (State.SWITCHED_ON, Command.SWITCH_ON),
+     (State.OPERATION_ENABLED, Command.ENABLE_OPERATION), (State.QUICK_STOP_ACTIVE, Command.QUICK_STOP),
+     (State.FAULT, Command.DISABLE_VOLTAGE), (State.FAULT, Command.QUICK_STOP),
+     (State.FAULT, Command.SHUTDOWN), (State.FAULT, Command.SWITCH_ON), (State.FAULT, Command.ENABLE_OPERATION)}
+)
+
+
+class ServoDrive(DriveNode):
+    """A drive node on a python-can bus, with its own receive loop.
+
+    ``ServoDrive(bus, node_id).run()`` serves until :meth:`stop`; ``step()`` runs one iteration
+    (for callers with their own loop).
+    """
+
+    SLICE = 0.05  # s of bus time between checks of the stop flag
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node_id: int,
+        link: ShaftLink | None = None,
+        axis: int | None = None,
+        params: dict[tuple[int, int], Value] | None = None,
+        timebase: Timebase | None = None,
+    ) -> None:
+        self.bus = bus
+        self.timebase = timebase if timebase is not None else timebase_for(bus)
+        self._stop = threading.Event()
+        self._calls: queue.SimpleQueue[Callable[[DriveNode], None]] = queue.SimpleQueue()
+        super().__init__(node_id, bus.send, link, axis, params)
+
+    def call_soon(self, fn: Callable[[DriveNode], None]) -> None:
+        """Run ``fn(drive)`` in the drive's loop (thread-safe; e.g. ``lambda d: d.inject(alarm)``)."""
+        self._calls.put(fn)
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def step(self) -> None:
+        tb = self.timebase
+        if not self.started:
+            self.start(tb.now())
+        now = tb.now()
+        deadline = now + self.SLICE
+        due = self.next_deadline()
+        if due is not None:
+            deadline = min(deadline, max(due, now))
+        msg = tb.recv_until(deadline)
+        now = tb.now()
+        while not self._calls.empty():
+            self._now = now
+            self._calls.get_nowait()(self)
+        if msg is not None and not self.link.offer(msg):
+            self.handle(msg, now)
+        self.poll(now)
+
+    def run(self, duration: float | None = None) -> None:
+        """Serve until :meth:`stop` (or ``duration`` seconds of bus time)."""
+        tb = self.timebase
+        end = None if duration is None else tb.now() + duration
+        while not self._stop.is_set() and (end is None or tb.now() < end):
+            self.step()

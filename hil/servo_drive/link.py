@@ -1,0 +1,131 @@
+"""The drive's end of the mechanical link: where the motor torque goes and the shaft state comes from.
+
+One small interface, :class:`ShaftLink`, with three implementations:
+
+* :class:`SegmentLink`: the link frames of :mod:`hil.plant.link` on the drive's own bus object,
+  told apart by ``msg.channel == "mech"`` (the emulated bus routes by ``Message.channel``). The
+  drive offers every received frame to :meth:`ShaftLink.offer` first.
+* :class:`BusLink`: the same frames on a separate bus object (a drive on a real adapter reaching
+  the plant over a ``hil`` bus, or a second ``virtual`` channel in tests); drained without blocking.
+* :class:`InertiaLoad`: no plant; a rigid inertia with viscous friction integrated exactly over
+  each period with the torque held (zero-order hold), for unit tests and a drive on its own.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import can
+
+from hil.plant.link import SEGMENT, ShaftState, parse_shaft, torque_frame
+
+
+class ShaftLink(ABC):
+    """What the drive needs of the mechanics, once per SYNC."""
+
+    def __init__(self, axis: int) -> None:
+        self.axis = axis
+        self._latest: ShaftState | None = None
+        self.frames = 0
+        self.foreign = 0  # link frames for other axes or malformed
+        self.send_failures = 0
+
+    def offer(self, msg: can.Message) -> bool:
+        """True when ``msg`` is a link frame (consumed here); CANopen frames return False."""
+        return False
+
+    def latest(self) -> ShaftState | None:
+        """The newest shaft state received, None before the first."""
+        self._drain()
+        return self._latest
+
+    def send_torque(self, torque: float, period: float) -> None:
+        """The motor torque [N*m] for the coming period."""
+        try:
+            self._send_torque(torque, period)
+        except can.CanError:
+            self.send_failures += 1
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release what the link opened (idempotent)."""
+
+    def _accept(self, msg: can.Message) -> None:
+        state = parse_shaft(msg)
+        if state is None or state.axis != self.axis:
+            self.foreign += 1
+            return
+        self.frames += 1
+        self._latest = state
+
+    def _drain(self) -> None:  # noqa: B027 - optional hook
+        """Pull pending frames (links that own a bus)."""
+
+    @abstractmethod
+    def _send_torque(self, torque: float, period: float) -> None: ...
+
+
+class SegmentLink(ShaftLink):
+    """Link frames on the drive's bus, on the ``mech`` segment of the emulated bus."""
+
+    def __init__(self, bus: can.BusABC, axis: int, channel: str = SEGMENT) -> None:
+        super().__init__(axis)
+        self.bus = bus
+        self.channel = channel
+
+    def offer(self, msg: can.Message) -> bool:
+        if msg.channel != self.channel:
+            return False
+        self._accept(msg)
+        return True
+
+    def _send_torque(self, torque: float, period: float) -> None:
+        self.bus.send(torque_frame(self.axis, torque, channel=self.channel))
+
+
+class BusLink(ShaftLink):
+    """Link frames on a separate bus object (every frame on it is a link frame)."""
+
+    def __init__(self, bus: can.BusABC, axis: int, owns_bus: bool = False) -> None:
+        super().__init__(axis)
+        self.bus = bus
+        self.owns_bus = owns_bus
+
+    def _drain(self) -> None:
+        while (msg := self.bus.recv(timeout=0.0)) is not None:
+            self._accept(msg)
+
+    def _send_torque(self, torque: float, period: float) -> None:
+        self.bus.send(torque_frame(self.axis, torque, channel=None))
+
+    def close(self) -> None:
+        if self.owns_bus:
+            self.bus.shutdown()
+
+
+class InertiaLoad(ShaftLink):
+    """A rigid inertia J with viscous friction b: J*w' = T - b*w, exact over each held-torque period."""
+
+    def __init__(self, axis: int, inertia: float, damping: float = 0.0) -> None:
+        super().__init__(axis)
+        if inertia <= 0:
+            raise ValueError(f"inertia must be positive, got {inertia}")
+        self.inertia = inertia
+        self.damping = damping
+        self.angle = 0.0
+        self.velocity = 0.0
+        self._latest = ShaftState(axis, 0.0, 0.0)
+
+    def _send_torque(self, torque: float, period: float) -> None:
+        j, b, w0 = self.inertia, self.damping, self.velocity
+        if b > 0:
+            tau = j / b
+            w_inf = torque / b
+            decay = math.exp(-period / tau)
+            self.velocity = w_inf + (w0 - w_inf) * decay
+            self.angle += w_inf * period + (w0 - w_inf) * tau * (1 - decay)
+        else:
+            accel = torque / j
+            self.velocity = w0 + accel * period
+            self.angle += w0 * period + 0.5 * accel * period * period
+        self._latest = ShaftState(self.axis, self.angle, self.velocity)

@@ -1,0 +1,245 @@
+"""The CSA12-style drive's object dictionary: declared once, read by the drive, the EDS and the DBC.
+
+Units on the wire (declared per entry, repeated here for the card's author):
+
+* 0x2100 analog command code: INTEGER16, the card's 12-bit D/A code, two's complement,
+  -2048..+2047; volts = code x 10 V / 2048 (1 LSB = 4.8828 mV). In "analog current" mode
+  10 V = 0x200E A, in "analog speed" mode 10 V = 10 x 0x200F rpm.
+* 0x2101 speed-monitor voltage: INTEGER16 in mV (-10000..+10000), = velocity actual [rpm] x 0x2003
+  [V/rpm], clamped at +-10 V like the drive's monitor amplifier. The card's A/D samples this value.
+* 0x6064 position actual: encoder counts, 0x2004 lines x 4 (quadrature) per motor revolution.
+* 0x606C velocity actual, 0x60FF target velocity: rpm of the motor shaft.
+* 0x6071 target torque, 0x6077 torque actual: per mille of the rated torque 0x6076.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+from hil.canopen.od import Access, DataType, ObjectDef, ObjectDictionary, Sub, Value, record, var
+from hil.canopen.pdo import PdoDefault, pdo_objects
+from hil.servo_drive.alarms import Alarm
+
+RO, RW, WO, CONST = Access.RO, Access.RW, Access.WO, Access.CONST
+D = DataType
+
+# CiA 402 objects
+ERROR_CODE = 0x603F
+CONTROLWORD = 0x6040
+STATUSWORD = 0x6041
+QUICK_STOP_OPTION = 0x605A
+MODES_OF_OPERATION = 0x6060
+MODES_DISPLAY = 0x6061
+POSITION_ACTUAL = 0x6064
+VELOCITY_ACTUAL = 0x606C
+VELOCITY_WINDOW = 0x606D
+TARGET_TORQUE = 0x6071
+RATED_TORQUE = 0x6076
+TORQUE_ACTUAL = 0x6077
+CURRENT_ACTUAL = 0x6078
+TARGET_VELOCITY = 0x60FF
+SUPPORTED_MODES = 0x6502
+CYCLE_PERIOD = 0x1006
+# manufacturer objects
+ANALOG_COMMAND = 0x2100
+SPEED_MONITOR = 0x2101
+CURRENT_MONITOR = 0x2102
+ALARM_CONTROL = 0x2110
+COUNTERS = 0x2120
+
+DAC_MIN, DAC_MAX = -2048, 2047
+DAC_FULL_SCALE_V = 10.0
+DAC_LSB_V = 2 * DAC_FULL_SCALE_V / 4096
+MONITOR_LIMIT_MV = 10000
+QUADRATURE = 4
+
+
+class Mode(IntEnum):
+    """0x6060 values: CiA 402 cyclic synchronous modes and two manufacturer (negative) modes."""
+
+    ANALOG_SPEED = -2  # the card's D/A code is the speed command (CSA12 speed mode)
+    ANALOG_CURRENT = -1  # the card's D/A code is the current command (the seed's wiring)
+    CYCLIC_SYNC_VELOCITY = 9
+    CYCLIC_SYNC_TORQUE = 10
+
+    @property
+    def supported_bit(self) -> int:
+        return {Mode.CYCLIC_SYNC_VELOCITY: 1 << 8, Mode.CYCLIC_SYNC_TORQUE: 1 << 9,
+                Mode.ANALOG_CURRENT: 1 << 16, Mode.ANALOG_SPEED: 1 << 17}[self]
+
+    @property
+    def speed_controlled(self) -> bool:
+        return self in (Mode.ANALOG_SPEED, Mode.CYCLIC_SYNC_VELOCITY)
+
+
+@dataclass(frozen=True)
+class Param:
+    """A drive parameter: its ``--param`` key, its object and its CSA12-class default."""
+
+    key: str
+    index: int
+    name: str
+    dtype: DataType
+    default: Value
+    unit: str
+    low: float | int | None
+    high: float | int | None
+    description: str
+    subindex: int = 0
+    access: Access = Access.RW
+
+    def object(self) -> ObjectDef:
+        return var(self.index, self.name, self.dtype, self.access, self.default, low=self.low, high=self.high,
+                   unit=self.unit, description=self.description)
+
+
+PARAMS: tuple[Param, ...] = (
+    Param("rated_current", 0x2000, "Rated current", D.REAL32, 2.6, "A", 0.1, 100.0,
+          "continuous motor current (rms); 400 W class motor at 200 V"),
+    Param("peak_current", 0x2001, "Peak current", D.REAL32, 7.8, "A", 0.1, 300.0,
+          "current limit, 3 x rated; the current command saturates here"),
+    Param("torque_constant", 0x2002, "Torque constant", D.REAL32, 0.49, "N*m/A", 0.001, 100.0,
+          "Kt: rated torque 1.27 N*m / rated current 2.6 A"),
+    Param("speed_monitor_scale", 0x2003, "Speed monitor scale", D.REAL32, 0.002, "V/rpm", 1e-5, 1.0,
+          "speed-monitor output volts per rpm: 10 V at the 5000 rpm maximum"),
+    Param("encoder_lines", 0x2004, "Encoder lines", D.UNSIGNED32, 2048, "lines/rev", 1, 1 << 20,
+          "incremental encoder lines per motor revolution; x4 quadrature gives the counts"),
+    Param("quadrature", 0x2005, "Encoder quadrature multiplier", D.UNSIGNED8, QUADRATURE, "", None, None,
+          "counts per line (A/B quadrature, both edges)", access=Access.CONST),
+    Param("overcurrent_threshold", 0x2006, "Over-current threshold", D.REAL32, 8.58, "A", 0.0, 1000.0,
+          "|current| above this trips over-current: 110 % of peak"),
+    Param("overspeed_threshold", 0x2007, "Over-speed threshold", D.REAL32, 5500.0, "rpm", 0.0, 100000.0,
+          "|speed| above this trips over-speed: 110 % of the maximum speed"),
+    Param("following_error_threshold", 0x2008, "Following error threshold", D.REAL32, 1000.0, "rpm", 0.0,
+          100000.0, "speed modes: |command - actual| above this for the following-error time trips"),
+    Param("following_error_time", 0x2009, "Following error time", D.UNSIGNED16, 100, "periods", 1, 65535,
+          "periods the speed deviation must persist before the following error trips"),
+    Param("command_timeout", 0x200A, "Command timeout", D.UNSIGNED16, 50, "periods", 0, 65535,
+          "operation enabled: no command (RPDO/SDO) or no SYNC for this many periods trips; 0 = off"),
+    Param("current_bandwidth", 0x200B, "Current loop bandwidth", D.REAL32, 1000.0, "Hz", 1.0, 20000.0,
+          "first-order current loop: i' = 2*pi*f*(i_cmd - i)"),
+    Param("speed_kp", 0x200C, "Speed loop proportional gain", D.REAL32, 0.15, "A/(rad/s)", 0.0, 100.0,
+          "speed PI: 40 Hz crossover for 3e-4 kg*m^2 (rotor + reflected load) and Kt 0.49"),
+    Param("speed_ki", 0x200D, "Speed loop integral gain", D.REAL32, 10.0, "A/rad", 0.0, 100000.0,
+          "speed PI integral gain: Kp x crossover / 4"),
+    Param("analog_current_scale", 0x200E, "Analog current command scale", D.REAL32, 0.78, "A/V", 0.0, 100.0,
+          "analog current mode: amperes per volt of the D/A (10 V = peak current)"),
+    Param("analog_speed_scale", 0x200F, "Analog speed command scale", D.REAL32, 500.0, "rpm/V", 0.0, 10000.0,
+          "analog speed mode: rpm per volt of the D/A (10 V = 5000 rpm)"),
+    Param("max_speed", 0x2010, "Maximum speed", D.REAL32, 5000.0, "rpm", 1.0, 100000.0,
+          "speed commands are limited to +- this"),
+    Param("rotor_inertia", 0x2011, "Rotor inertia", D.REAL32, 6e-5, "kg*m^2", 1e-7, 10.0,
+          "motor rotor inertia, used by the built-in inertia load"),
+    Param("fault_reaction_time", 0x2012, "Fault reaction time", D.UNSIGNED16, 200, "periods", 0, 65535,
+          "longest quick-stop ramp of the fault reaction before FAULT; it ends earlier at standstill"),
+    Param("main_power", 0x2013, "Main power", D.UNSIGNED8, 1, "", 0, 1,
+          "main circuit power present (the CSA12 has separate control and main power): statusword bit 4; "
+          "switch on is refused without it"),
+)
+PARAM_BY_KEY = {p.key: p for p in PARAMS}
+COMM_PARAMS = {"cycle_period": (CYCLE_PERIOD, 0), "heartbeat": (0x1017, 0)}
+
+RPDO_DEFAULTS = (
+    PdoDefault(((CONTROLWORD, 0), (ANALOG_COMMAND, 0)), enabled=True, trans_type=1),
+    PdoDefault(((TARGET_TORQUE, 0), (TARGET_VELOCITY, 0)), enabled=True, trans_type=1),
+)
+TPDO_DEFAULTS = (
+    PdoDefault(((STATUSWORD, 0), (MODES_DISPLAY, 0), (POSITION_ACTUAL, 0)), enabled=True, trans_type=1),
+    PdoDefault(((SPEED_MONITOR, 0), (TORQUE_ACTUAL, 0), (VELOCITY_ACTUAL, 0)), enabled=True, trans_type=1),
+)
+COMMAND_OBJECTS = frozenset({(ANALOG_COMMAND, 0), (TARGET_TORQUE, 0), (TARGET_VELOCITY, 0)})
+
+ALARM_SUBS = (
+    Sub("Inject alarm", D.UNSIGNED8, WO, 0, low=0, high=len(Alarm),
+        description="write an alarm number: the alarm trips now; its cause is gone at once (a transient)"),
+    Sub("Hold alarm cause", D.UNSIGNED8, WO, 0, low=0, high=len(Alarm),
+        description="write an alarm number: the alarm trips and its cause stays until released"),
+    Sub("Release alarm cause", D.UNSIGNED8, WO, 0, low=0, high=len(Alarm),
+        description="write an alarm number: its held cause is gone (a servo reset can then clear it)"),
+    Sub("Active causes", D.UNSIGNED32, RO, 0, description="bit n-1 set: the cause of alarm n is present"),
+    Sub("Latched alarm", D.UNSIGNED8, RO, 0, description="alarm number the drive is faulted on, 0 = none"),
+)
+COUNTER_SUBS = (
+    Sub("Commands ignored", D.UNSIGNED32, RO, 0, description="non-zero commands received while not enabled"),
+    Sub("Bad frames", D.UNSIGNED32, RO, 0, description="malformed NMT/SYNC, PDOs of the wrong length"),
+    Sub("PDO length errors", D.UNSIGNED32, RO, 0),
+    Sub("SDO aborts sent", D.UNSIGNED32, RO, 0),
+    Sub("D/A codes clamped", D.UNSIGNED32, RO, 0, description="RPDO D/A codes outside -2048..2047"),
+    Sub("SYNCs", D.UNSIGNED32, RO, 0),
+    Sub("Internal errors", D.UNSIGNED32, RO, 0, description="exceptions caught in the node (a bug if not 0)"),
+    Sub("Controlword commands refused", D.UNSIGNED32, RO, 0, description="illegal commands for the state"),
+)
+
+
+def _application_objects() -> list[ObjectDef]:
+    supported = 0
+    for mode in Mode:
+        supported |= mode.supported_bit
+    mode_desc = ", ".join(f"{m.value} = {m.name.lower()}" for m in Mode)
+    return [
+        var(0x1000, "Device type", D.UNSIGNED32, CONST, 0x00020192,
+            description="CiA 402 (0x192), servo drive (additional information 0x0002)"),
+        var(0x1001, "Error register", D.UNSIGNED8, RO, 0, pdo=True),
+        var(0x1005, "COB-ID SYNC", D.UNSIGNED32, RW, 0x80, low=0, high=0x7FF),
+        var(CYCLE_PERIOD, "Communication cycle period", D.UNSIGNED32, RW, 1000, low=100, high=1_000_000,
+            unit="us", description="the SYNC period: the drive's time step and the SYNC-loss timer's unit"),
+        var(0x1008, "Manufacturer device name", D.VISIBLE_STRING, CONST, "hil CSA12-class AC servo drive"),
+        var(0x1009, "Manufacturer hardware version", D.VISIBLE_STRING, CONST, "emulated"),
+        var(0x100A, "Manufacturer software version", D.VISIBLE_STRING, CONST, "hil 0.1"),
+        var(0x1014, "COB-ID EMCY", D.UNSIGNED32, RW, 0x80, node_relative=True),
+        var(0x1017, "Producer heartbeat time", D.UNSIGNED16, RW, 100, unit="ms"),
+        record(0x1018, "Identity object", [
+            Sub("Vendor-ID", D.UNSIGNED32, RO, 0, description="no CiA vendor id: an emulator"),
+            Sub("Product code", D.UNSIGNED32, RO, 0x0000C512, description="'CSA12'"),
+            Sub("Revision number", D.UNSIGNED32, RO, 0x00010000),
+            Sub("Serial number", D.UNSIGNED32, RO, 0, description="the axis number"),
+        ]),
+        record(0x1200, "SDO server parameter", [
+            Sub("COB-ID client to server", D.UNSIGNED32, RO, 0x600, node_relative=True),
+            Sub("COB-ID server to client", D.UNSIGNED32, RO, 0x580, node_relative=True),
+        ]),
+        var(ANALOG_COMMAND, "Analog command code", D.INTEGER16, RW, 0, pdo=True, low=DAC_MIN, high=DAC_MAX,
+            unit="LSB", description="the card's 12-bit D/A code, two's complement; V = code x 10/2048"),
+        var(SPEED_MONITOR, "Speed monitor voltage", D.INTEGER16, RO, 0, pdo=True, unit="mV",
+            description="speed-monitor output for the card's A/D: rpm x 0x2003, clamped at +-10 V"),
+        var(CURRENT_MONITOR, "Current actual", D.INTEGER16, RO, 0, pdo=True, unit="mA"),
+        record(ALARM_CONTROL, "Alarm injection", ALARM_SUBS),
+        record(COUNTERS, "Diagnostic counters", COUNTER_SUBS),
+        var(ERROR_CODE, "Error code", D.UNSIGNED16, RO, 0, pdo=True, description="the latched alarm's code"),
+        var(CONTROLWORD, "Controlword", D.UNSIGNED16, RW, 0, pdo=True),
+        var(STATUSWORD, "Statusword", D.UNSIGNED16, RO, 0, pdo=True),
+        var(QUICK_STOP_OPTION, "Quick stop option code", D.INTEGER16, RW, 6, low=2, high=6,
+            description="2 = stop, then SWITCH ON DISABLED; 6 = stop and stay in QUICK STOP ACTIVE"),
+        var(MODES_OF_OPERATION, "Modes of operation", D.INTEGER8, RW, int(Mode.ANALOG_CURRENT), pdo=True,
+            description=mode_desc),
+        var(MODES_DISPLAY, "Modes of operation display", D.INTEGER8, RO, int(Mode.ANALOG_CURRENT), pdo=True),
+        var(POSITION_ACTUAL, "Position actual value", D.INTEGER32, RO, 0, pdo=True, unit="counts"),
+        var(VELOCITY_ACTUAL, "Velocity actual value", D.INTEGER32, RO, 0, pdo=True, unit="rpm"),
+        var(VELOCITY_WINDOW, "Velocity window", D.UNSIGNED16, RW, 20, unit="rpm",
+            description="target reached when |target - actual| is within this"),
+        var(TARGET_TORQUE, "Target torque", D.INTEGER16, RW, 0, pdo=True, low=-3000, high=3000,
+            unit="per mille of rated torque"),
+        var(RATED_TORQUE, "Motor rated torque", D.UNSIGNED32, RO, 1274, unit="mN*m",
+            description="Kt x rated current"),
+        var(TORQUE_ACTUAL, "Torque actual value", D.INTEGER16, RO, 0, pdo=True, unit="per mille of rated torque"),
+        var(CURRENT_ACTUAL, "Current actual value", D.INTEGER16, RO, 0, pdo=True,
+            unit="per mille of rated current"),
+        var(TARGET_VELOCITY, "Target velocity", D.INTEGER32, RW, 0, pdo=True, low=-100000, high=100000,
+            unit="rpm"),
+        var(SUPPORTED_MODES, "Supported drive modes", D.UNSIGNED32, CONST, supported,
+            description="bit 8 CSV, bit 9 CST, bit 16 analog current, bit 17 analog speed"),
+        *(p.object() for p in PARAMS),
+    ]
+
+
+def _build() -> ObjectDictionary:
+    objects = _application_objects()
+    entries = {e.key: e for obj in objects for e in obj.entries}
+    return ObjectDictionary.build("CSA12-class servo drive", [*objects, *pdo_objects(entries, RPDO_DEFAULTS,
+                                                                                     TPDO_DEFAULTS)])
+
+
+DRIVE_OD = _build()
+
+__all__ = ["DRIVE_OD", "PARAMS", "Mode", "Param"]

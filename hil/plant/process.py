@@ -1,0 +1,152 @@
+"""The plant as a node on the mechanical link (:mod:`hil.plant.link`): torques in, shaft states out.
+
+Per period T, on the bus clock: at boundary k*T the plant sends the shaft state x_k of every
+driven axis (motor side); torque frames that arrive during [k*T, (k+1)*T) replace the held torque
+of their axis; at (k+1)*T the plant integrates x_k -> x_{k+1} with the torques held then and sends
+x_{k+1}. A boundary missed because the process was late (an overrun) is integrated too, so the
+plant's time stays on the bus clock. Frames that are not valid torque frames are counted and
+ignored; nothing a peer sends can stop the loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import can
+
+from hil.bus.timebase import Periodic, Timebase, timebase_for
+from hil.errors import ConfigError
+from hil.plant.link import MAX_AXES, SEGMENT, ShaftState, parse_torque, shaft_frame
+from hil.plant.plant import Plant
+
+log = logging.getLogger("hil.plant")
+
+
+@dataclass
+class PlantStats:
+    """Counters of one plant process (all frames received are in exactly one of the frame counters)."""
+
+    periods: int = 0  # boundaries integrated to (overruns included)
+    overruns: int = 0  # boundaries that passed while the plant was still busy
+    torque_frames: int = 0  # valid torque frames applied
+    ignored_frames: int = 0  # not a torque frame: other ID, extended, remote, error frame, wrong length
+    unknown_axis: int = 0  # a well-formed torque frame for an axis this plant does not drive
+    bad_values: int = 0  # a torque frame carrying NaN or infinity
+    compute_s: float = 0.0  # total time spent integrating and sending
+    compute_max_s: float = 0.0
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in asdict(self).items())
+
+
+class PlantProcess:
+    """Run a :class:`Plant` on a bus: ``step()`` one period at a time, or ``run()`` until stopped.
+
+    ``axes`` are the link's axis numbers of the plant's driven joints, in joint order (default:
+    joint index + 1, so the drive of axis N drives joint N).
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        plant: Plant,
+        period: float = 1e-3,
+        *,
+        axes: Sequence[int] | None = None,
+        timebase: Timebase | None = None,
+        channel: str | None = SEGMENT,
+    ) -> None:
+        if not (period > 0.0 and math.isfinite(period)):
+            raise ConfigError(f"period must be positive, got {period}")
+        self.bus = bus
+        self.plant = plant
+        self.period = period
+        self.channel = channel
+        joints = plant.active
+        numbers = [j + 1 for j in joints] if axes is None else list(axes)
+        if len(numbers) != len(joints) or len(set(numbers)) != len(numbers):
+            raise ConfigError(f"need {len(joints)} distinct axis numbers for joints {joints}, got {numbers}")
+        if any(not 1 <= a <= MAX_AXES for a in numbers):
+            raise ConfigError(f"axis numbers must be 1..{MAX_AXES}, got {numbers}")
+        self.axis_of_joint = dict(zip(joints, numbers, strict=True))
+        self.joint_of_axis = {a: j for j, a in self.axis_of_joint.items()}
+        self.timebase = timebase if timebase is not None else timebase_for(bus)
+        self.stats = PlantStats()
+        self._periodic: Periodic | None = None
+
+    # -- frames ---------------------------------------------------------------------------------
+    def handle_frame(self, msg: can.Message) -> None:
+        """Apply one received frame: a torque frame sets its axis's held torque; anything else is counted."""
+        if msg.is_error_frame or msg.is_remote_frame:
+            self.stats.ignored_frames += 1
+            return
+        parsed = parse_torque(msg)
+        if parsed is None:
+            self.stats.ignored_frames += 1
+            return
+        axis, torque = parsed
+        joint = self.joint_of_axis.get(axis)
+        if joint is None:
+            self.stats.unknown_axis += 1
+            return
+        if not math.isfinite(torque):
+            self.stats.bad_values += 1
+            log.warning("axis %d: ignored a non-finite torque %r", axis, torque)
+            return
+        self.plant.set_motor_torque(joint, torque)
+        self.stats.torque_frames += 1
+
+    def shaft_states(self) -> list[ShaftState]:
+        p = self.plant
+        return [ShaftState(axis, p.motor_angle(j), p.motor_velocity(j)) for j, axis in self.axis_of_joint.items()]
+
+    def publish(self) -> None:
+        for state in self.shaft_states():
+            self.bus.send(shaft_frame(state, channel=self.channel))
+
+    # -- the period loop ------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the period grid at the bus clock's now and send x_0."""
+        self._periodic = Periodic(self.timebase, self.period, on_frame=self.handle_frame)
+        self.publish()
+
+    def step(self) -> int:
+        """Wait for the next boundary (applying frames as they come), integrate to it, send the state."""
+        if self._periodic is None:
+            self.start()
+        periodic = self._periodic
+        assert periodic is not None
+        before = periodic.index
+        missed = periodic.missed
+        index = periodic.wait()
+        t0 = time.perf_counter()
+        self.plant.advance((index - before) * self.period)
+        self.publish()
+        spent = time.perf_counter() - t0
+        stats = self.stats
+        stats.periods += index - before
+        stats.overruns += periodic.missed - missed
+        stats.compute_s += spent
+        stats.compute_max_s = max(stats.compute_max_s, spent)
+        return index
+
+    def run(self, until: threading.Event | float | None = None, periods: int | None = None) -> PlantStats:
+        """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``."""
+        if self._periodic is None:
+            self.start()
+        done = 0
+        while True:
+            if isinstance(until, threading.Event) and until.is_set():
+                break
+            if isinstance(until, float | int) and self.timebase.now() >= until:
+                break
+            if periods is not None and done >= periods:
+                break
+            self.step()
+            done += 1
+        return self.stats

@@ -1,0 +1,264 @@
+"""The plant process on a bus: python-can's in-process ``virtual`` bus (threads) for the loop logic,
+and the real ``hil plant`` command line on the emulated ``hil`` bus."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import signal
+import struct
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.bus import open_bus
+from hil.plant import Plant, Scara, Uniq
+from hil.plant.link import SHAFT_ID_BASE, TORQUE_ID_BASE, parse_shaft, torque_frame
+from hil.plant.process import PlantProcess
+
+_names = itertools.count()
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"plant-{os.getpid()}-{next(_names)}"
+
+
+@pytest.fixture
+def pair(channel: str) -> Iterator[tuple[can.BusABC, can.BusABC]]:
+    plant_bus = open_bus(f"virtual:{channel}")
+    drive_bus = open_bus(f"virtual:{channel}")
+    try:
+        yield plant_bus, drive_bus
+    finally:
+        plant_bus.shutdown()
+        drive_bus.shutdown()
+
+
+def drain(bus: can.BusABC, timeout: float = 0.0) -> list[can.Message]:
+    out = []
+    while (msg := bus.recv(timeout=timeout)) is not None:
+        out.append(msg)
+    return out
+
+
+def test_step_sends_every_axis_and_applies_held_torque(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Scara(), q0=[0.0, 0.0, 0.175, 0.0]), period=1e-3)
+    process.start()
+    first = drain(drive_bus, timeout=0.5)
+    assert sorted(m.arbitration_id for m in first) == [SHAFT_ID_BASE + a for a in (1, 2, 3, 4)]
+    assert all(s is not None and s.velocity == 0.0 for s in map(parse_shaft, first))
+    drive_bus.send(torque_frame(1, 0.2))  # 20 N*m at joint 1
+    deadline = time.monotonic() + 5.0
+    while process.stats.torque_frames == 0 and time.monotonic() < deadline:
+        process.step()
+    assert process.stats.torque_frames == 1
+    for _ in range(20):
+        process.step()
+    assert process.plant.v[0] > 0.0
+    # the tool keeps its absolute orientation theta1 + theta2 - theta4 (Coulomb friction aside): theta4 follows
+    assert 0.0 < process.plant.v[3] <= process.plant.v[0] + process.plant.v[1]
+    states = {s.axis: s for s in map(parse_shaft, drain(drive_bus)) if s is not None}
+    assert states[1].angle == pytest.approx(process.plant.q[0] * 100)
+    assert states[1].velocity == pytest.approx(process.plant.v[0] * 100)
+    assert states[3].angle == pytest.approx(0.175 * 200)
+
+
+def test_torque_is_held_over_the_period_like_the_offline_plant(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    """Handling frames directly (no clock): the process's plant equals a plant stepped by hand."""
+    plant_bus, _ = pair
+    process = PlantProcess(plant_bus, Plant(Uniq(), q0=[0.0, 0.3, 0.2]), period=1e-3)
+    twin = Plant(Uniq(), q0=[0.0, 0.3, 0.2])
+    torques = [(1, 0.5), (2, 3.0), (3, 1.0)]
+    for axis, t in torques:
+        process.handle_frame(torque_frame(axis, t))
+        twin.set_motor_torque(axis - 1, t)
+    for _ in range(50):
+        process.plant.advance(1e-3)
+        twin.advance(1e-3)
+    assert process.plant.q == twin.q and process.plant.v == twin.v
+    assert process.stats.torque_frames == 3
+
+
+BAD_FRAMES = [
+    can.Message(arbitration_id=TORQUE_ID_BASE + 1, is_extended_id=False, data=b"\x00" * 4),  # short
+    can.Message(arbitration_id=TORQUE_ID_BASE + 1, is_extended_id=False, data=b"\x00" * 7),
+    can.Message(arbitration_id=TORQUE_ID_BASE + 1, is_extended_id=False, is_fd=True, data=b"\x00" * 12),  # long
+    can.Message(arbitration_id=TORQUE_ID_BASE + 1, is_extended_id=True, data=struct.pack("<d", 1.0)),
+    can.Message(arbitration_id=TORQUE_ID_BASE + 1, is_extended_id=False, is_remote_frame=True, dlc=8),
+    can.Message(arbitration_id=0x000, is_extended_id=False, is_error_frame=True, data=b""),
+    can.Message(arbitration_id=0x080, is_extended_id=False, data=b""),  # a SYNC
+    can.Message(arbitration_id=SHAFT_ID_BASE + 1, is_extended_id=False, is_fd=True, data=b"\x00" * 16),
+    can.Message(arbitration_id=TORQUE_ID_BASE, is_extended_id=False, data=struct.pack("<d", 1.0)),  # axis 0
+]
+
+
+def test_bad_frames_are_counted_and_ignored(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Scara(), q0=[0.0, 0.0, 0.175, 0.0]), period=1e-3)
+    stop = threading.Event()
+    worker = threading.Thread(target=process.run, args=(stop,), daemon=True)
+    worker.start()
+    try:
+        for msg in BAD_FRAMES:
+            drive_bus.send(msg)
+        drive_bus.send(torque_frame(9, 1.0))  # well formed, but no such axis on this plant
+        drive_bus.send(torque_frame(2, math.nan))
+        drive_bus.send(torque_frame(2, math.inf))
+        deadline = time.monotonic() + 5.0
+        stats = process.stats
+        while stats.ignored_frames + stats.unknown_axis + stats.bad_values < len(BAD_FRAMES) + 3:
+            assert time.monotonic() < deadline, stats
+            time.sleep(0.01)
+        periods = stats.periods
+        time.sleep(0.05)
+        assert stats.periods > periods  # still running
+    finally:
+        stop.set()
+        worker.join(timeout=5.0)
+    assert not worker.is_alive()
+    assert (stats.ignored_frames, stats.unknown_axis, stats.bad_values, stats.torque_frames) == (
+        len(BAD_FRAMES), 1, 2, 0)
+    assert process.plant.q[:2] == [0.0, 0.0] and process.plant.tau_motor == [0.0] * 4
+    assert all(math.isfinite(x) for x in process.plant.q + process.plant.v)
+
+
+def test_run_stops_at_a_deadline_and_counts_periods(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Uniq()), period=2e-3, axes=[11, 12, 13])
+    t0 = process.timebase.now()
+    stats = process.run(until=t0 + 0.2)
+    assert 90 <= stats.periods <= 101
+    assert process.plant.time == pytest.approx(stats.periods * 2e-3)
+    ids = {m.arbitration_id for m in drain(drive_bus)}
+    assert ids == {SHAFT_ID_BASE + a for a in (11, 12, 13)}
+    assert stats.compute_max_s > 0.0
+
+
+def test_drive_in_the_loop_holds_the_uniq_arm_against_gravity(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    """A PD drive in another thread, on the shaft frames only: the arm stays near its set point."""
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Uniq(), q0=[0.0, 0.3, 0.5]), period=1e-3)
+    stop = threading.Event()
+    worker = threading.Thread(target=process.run, args=(stop,), daemon=True)
+    target = {1: 0.0, 2: 30.0, 3: 50.0}  # motor rad
+    seen: dict[int, float] = {}
+
+    def drive() -> None:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            msg = drive_bus.recv(timeout=0.1)
+            state = parse_shaft(msg) if msg is not None else None
+            if state is None:
+                continue
+            seen[state.axis] = state.angle
+            torque = 0.5 * (target[state.axis] - state.angle) - 0.06 * state.velocity
+            drive_bus.send(torque_frame(state.axis, max(-5.0, min(5.0, torque))))
+
+    worker.start()
+    try:
+        drive()
+    finally:
+        stop.set()
+        worker.join(timeout=5.0)
+    assert not worker.is_alive()
+    assert process.stats.torque_frames > 300
+    assert abs(seen[2] - 30.0) < 6.0 and abs(seen[3] - 50.0) < 6.0  # within 0.06 rad at the joint
+
+
+def hil_bus_available() -> bool:
+    try:
+        import hil.bus.client  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(what)
+        time.sleep(0.02)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_hil_plant_process_on_the_emulated_bus(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    name = f"plant{os.getpid()}{next(_names)}"
+    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed below, the process keeps its copy
+    processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
+    log.close()
+
+    def bus_up() -> bool:
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return True
+        except can.CanError:
+            return False
+
+    wait_for(bus_up, 10.0, "bus did not come up")
+    plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--payload", "2",
+                          "--initial", "0,0,0.175,0", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    drive = can.Bus(interface="hil", channel=f"{name}/mech")
+    try:
+        shafts: dict[int, list[float]] = {}
+
+        def got_all() -> bool:
+            for _ in range(200):
+                msg = drive.recv(timeout=0.05)
+                if msg is None:
+                    break
+                state = parse_shaft(msg)
+                if state is not None:
+                    shafts.setdefault(state.axis, []).append(state.angle)
+            return len(shafts) == 4 and min(map(len, shafts.values())) >= 20
+
+        wait_for(got_all, 15.0, "no shaft frames from hil plant")
+        assert shafts[3][-1] == pytest.approx(0.175 * 200)
+        for msg in BAD_FRAMES[:4]:
+            drive.send(msg)
+        for _ in range(100):
+            drive.send(torque_frame(1, 0.3))
+            time.sleep(0.002)
+        start = shafts[1][-1]
+        shafts.clear()
+        wait_for(got_all, 5.0, "shaft frames stopped")
+        assert shafts[1][-1] > start + 0.1  # joint 1 turned under the torque
+    finally:
+        drive.shutdown()
+    plant.send_signal(signal.SIGTERM)
+    out, err = plant.communicate(timeout=10)
+    assert plant.returncode == 0, err.decode()
+    line = out.decode().strip().splitlines()[-1]
+    assert "ignored_frames=4" in line and "torque_frames=100" in line, line
+
+
+def test_hil_plant_command_stops_cleanly_on_sigterm(processes, channel: str) -> None:  # type: ignore[no-untyped-def]
+    proc = processes.hil("plant", "--model", "uniq", "--can", f"virtual:{channel}",
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(1.0)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err.decode()
+    assert out.decode().startswith("plant uniq: periods=")
+    periods = int(out.decode().split("periods=")[1].split()[0])
+    assert periods > 100
+
+
+def test_hil_plant_rejects_bad_options() -> None:
+    for argv in (["--model", "delta"], ["--axes", "0"], ["--axes", "1,x"], ["--initial", "0,0"],
+                 ["--period", "0"], ["--payload", "-1"]):
+        proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "plant", "--can", "virtual:x", *argv],
+                              capture_output=True, timeout=30)
+        assert proc.returncode != 0, argv
+        assert b"Traceback" not in proc.stderr, proc.stderr.decode()

@@ -174,6 +174,7 @@ class DriveNode(CanopenSlave):
         self.p = DriveParams.from_store(self.store.values)
         self._params_dirty = False
         self.state = State.NOT_READY_TO_SWITCH_ON
+        self.transitions.clear()
         self.transitions.append(Transition.POWER_ON)
         self.alarms.clear()
         self.causes = set(self.held)
@@ -289,6 +290,7 @@ class DriveNode(CanopenSlave):
         if transition is not None:
             self.transitions.append(transition)
         old, self.state = self.state, state
+        self._dynamic_bits = 0  # recomputed at the next SYNC
         if old is State.OPERATION_ENABLED and state is not State.OPERATION_ENABLED:
             for key in o.COMMAND_OBJECTS:
                 self.store[key] = 0

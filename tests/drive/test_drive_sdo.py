@@ -1,0 +1,214 @@
+"""SDO server, NMT slave, heartbeat and PDO rules as byte tables on the wire (node id 1)."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from conftest import Wire
+
+from hil.canopen.errors import AbortCode
+
+
+def req(command: int, index: int, sub: int, data: bytes = b"") -> bytes:
+    return struct.pack("<BHB", command, index, sub) + data.ljust(4, b"\0")
+
+
+def abort(index: int, sub: int, code: int) -> bytes:
+    return struct.pack("<BHBI", 0x80, index, sub, code)
+
+
+# (request, expected response)
+ABORTS = [
+    (req(0x40, 0x1234, 0), abort(0x1234, 0, 0x06020000)),  # object does not exist
+    (req(0x40, 0x1018, 9), abort(0x1018, 9, 0x06090011)),  # subindex does not exist
+    (req(0x2B, 0x6041, 0, b"\x06\x00"), abort(0x6041, 0, 0x06010002)),  # read-only
+    (req(0x23, 0x1000, 0, b"\0\0\0\0"), abort(0x1000, 0, 0x06010002)),  # const
+    (req(0x40, 0x2110, 1), abort(0x2110, 1, 0x06010001)),  # write-only
+    (req(0x23, 0x6040, 0, b"\x06\0\0\0"), abort(0x6040, 0, 0x06070012)),  # 4 bytes into UNSIGNED16
+    (req(0x2F, 0x6040, 0, b"\x06"), abort(0x6040, 0, 0x06070013)),  # 1 byte into UNSIGNED16
+    (req(0x2B, 0x2100, 0, struct.pack("<h", 3000)), abort(0x2100, 0, 0x06090030)),  # beyond the 12-bit code
+    (req(0x2F, 0x6060, 0, b"\x05"), abort(0x6060, 0, 0x06090030)),  # unsupported mode
+    (req(0x2F, 0x1600, 1, b"\0"), abort(0x1600, 1, 0x06070013)),
+    (req(0x23, 0x1600, 1, b"\0\0\0\0"), abort(0x1600, 1, 0x08000022)),  # mapping of a valid PDO
+    (req(0xE0, 0x6041, 0), abort(0x6041, 0, 0x05040001)),  # command specifier 7
+    (req(0xC0, 0x6041, 0), abort(0x6041, 0, 0x05040001)),  # block download: not supported
+    (req(0x00, 0x0000, 0), abort(0x0000, 0, 0x05040001)),  # download segment without initiate
+    (req(0x60, 0x0000, 0), abort(0x0000, 0, 0x05040001)),  # upload segment without initiate
+]
+
+
+@pytest.mark.parametrize(("request_", "response"), ABORTS)
+def test_abort_codes(wire: Wire, request_: bytes, response: bytes) -> None:
+    assert wire.sdo(request_) == response
+
+
+def test_short_request_is_answered_with_an_abort(wire: Wire) -> None:
+    assert wire.sdo(b"\x40\x41\x60") == abort(0x6041, 0, AbortCode.COMMAND_SPECIFIER)
+    assert wire.node.sdo.counters.malformed == 1
+
+
+def test_expedited_upload_and_download(wire: Wire) -> None:
+    assert wire.sdo(req(0x40, 0x1017, 0)) == req(0x4B, 0x1017, 0, b"\x64\x00")  # 100 ms
+    assert wire.sdo(req(0x2B, 0x1017, 0, b"\xc8\x00")) == req(0x60, 0x1017, 0)
+    assert wire.sdo(req(0x40, 0x1017, 0)) == req(0x4B, 0x1017, 0, b"\xc8\x00")
+    assert wire.sdo(req(0x22, 0x1017, 0, b"\x32\x00\xff\xff")) == req(0x60, 0x1017, 0)  # size not indicated
+    assert wire.sdo(req(0x40, 0x1017, 0)) == req(0x4B, 0x1017, 0, b"\x32\x00")
+
+
+def test_segmented_upload(wire: Wire) -> None:
+    name = b"hil CSA12-class AC servo drive"
+    assert wire.sdo(req(0x40, 0x1008, 0)) == req(0x41, 0x1008, 0, struct.pack("<I", len(name)))
+    got, toggle = b"", 0
+    while True:
+        reply = wire.sdo(bytes([0x60 | toggle << 4]) + bytes(7))
+        assert reply[0] >> 5 == 0 and (reply[0] >> 4) & 1 == toggle
+        unused = (reply[0] >> 1) & 7
+        got += reply[1 : 8 - unused]
+        toggle ^= 1
+        if reply[0] & 1:
+            break
+    assert got == name
+
+
+def test_upload_toggle_error(wire: Wire) -> None:
+    wire.sdo(req(0x40, 0x1008, 0))
+    assert wire.sdo(bytes([0x70]) + bytes(7)) == abort(0x1008, 0, 0x05030000)
+
+
+def test_segmented_download(wire: Wire) -> None:
+    assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 2))) == req(0x60, 0x6040, 0)
+    # one segment, 2 bytes (5 unused), last
+    assert wire.sdo(bytes([0x0B, 0x06, 0x00]) + bytes(5)) == bytes([0x20]) + bytes(7)
+    assert wire.statusword() & 0x6F == 0x21  # the controlword 0x0006 arrived: READY TO SWITCH ON
+
+
+def test_segmented_download_wrong_length_and_toggle(wire: Wire) -> None:
+    assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 3))) == req(0x60, 0x6040, 0)
+    assert wire.sdo(bytes([0x0B, 0x06, 0x00]) + bytes(5)) == abort(0x6040, 0, 0x06070013)
+    assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 2))) == req(0x60, 0x6040, 0)
+    assert wire.sdo(bytes([0x1B, 0x06, 0x00]) + bytes(5)) == abort(0x6040, 0, 0x05030000)
+
+
+def test_segmented_transfer_times_out(wire: Wire) -> None:
+    wire.sdo(req(0x40, 0x1008, 0))
+    wire.now += 2.0
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x581] == [abort(0x1008, 0, 0x05040000)]
+    assert wire.sdo(bytes([0x60]) + bytes(7)) == abort(0, 0, 0x05040001)  # the transfer is gone
+
+
+def test_client_abort_ends_transfer_silently(wire: Wire) -> None:
+    wire.sdo(req(0x40, 0x1008, 0))
+    assert wire.frame(0x601, abort(0x1008, 0, 0x05040000)) == []
+    assert not wire.node.sdo.busy
+
+
+def test_nmt_states_and_heartbeat(wire: Wire) -> None:
+    node = wire.node
+    wire.now = 0.1
+    before = len(wire.sent)
+    node.poll(wire.now)
+    assert [(m.arbitration_id, bytes(m.data)) for m in wire.sent[before:]] == [(0x701, b"\x7f")]  # pre-operational
+    wire.nmt(0x01)
+    wire.now = 0.2
+    before = len(wire.sent)
+    node.poll(wire.now)
+    assert [(m.arbitration_id, bytes(m.data)) for m in wire.sent[before:]] == [(0x701, b"\x05")]
+    wire.nmt(0x02)  # stopped: no SDO answer
+    assert wire.frame(0x601, req(0x40, 0x1000, 0)) == []
+    wire.now = 0.31
+    before = len(wire.sent)
+    node.poll(wire.now)
+    assert [(m.arbitration_id, bytes(m.data)) for m in wire.sent[before:]] == [(0x701, b"\x04")]
+    wire.nmt(0x80)
+    assert wire.read(0x1000) == req(0x43, 0x1000, 0, struct.pack("<I", 0x00020192))
+
+
+def test_nmt_for_other_nodes_and_malformed(wire: Wire) -> None:
+    assert wire.frame(0x000, [0x01, 0x05]) == []  # another node
+    assert wire.node.nmt.name == "PRE_OPERATIONAL"
+    wire.frame(0x000, [0x01])  # too short
+    wire.frame(0x000, [0x99, 0x01])  # unknown command
+    assert wire.node.counters.bad_frames == 2
+
+
+def test_reset_communication_and_reset_node(wire: Wire) -> None:
+    wire.write(0x1017, 0, b"\xe8\x03")
+    wire.write(0x2007, 0, struct.pack("<f", 4000.0))
+    out = wire.nmt(0x82)  # reset communication: comm objects back, boot-up
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x701, b"\x00")]
+    assert wire.read(0x1017)[4:6] == b"\x64\x00"
+    assert wire.read(0x2007)[4:8] == struct.pack("<f", 4000.0)
+    out = wire.nmt(0x81)  # reset node: everything back
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x701, b"\x00")]
+    assert wire.read(0x2007)[4:8] == struct.pack("<f", 5500.0)
+
+
+def test_pdo_remap_procedure_bytes(wire: Wire) -> None:
+    # TPDO3 (0x1802/0x1A02): disabled by default; map statusword + current actual mA, every 2nd SYNC
+    assert wire.sdo(req(0x2F, 0x1A02, 0, b"\x00")) == req(0x60, 0x1A02, 0)
+    assert wire.sdo(req(0x23, 0x1A02, 1, struct.pack("<I", 0x60410010))) == req(0x60, 0x1A02, 1)
+    assert wire.sdo(req(0x23, 0x1A02, 2, struct.pack("<I", 0x21020010))) == req(0x60, 0x1A02, 2)
+    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x12340010))) == abort(0x1A02, 3, 0x06020000)
+    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x20000020))) == abort(0x1A02, 3, 0x06040041)
+    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x60410020))) == abort(0x1A02, 3, 0x06040043)
+    assert wire.sdo(req(0x2F, 0x1A02, 0, b"\x02")) == req(0x60, 0x1A02, 0)
+    assert wire.sdo(req(0x23, 0x1A02, 1, struct.pack("<I", 0x60410010))) == abort(0x1A02, 1, 0x08000022)
+    assert wire.sdo(req(0x2F, 0x1802, 2, b"\x02")) == req(0x60, 0x1802, 2)
+    assert wire.sdo(req(0x2F, 0x1802, 2, b"\xfc")) == abort(0x1802, 2, 0x06090030)  # RTR-only type
+    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x381))) == req(0x60, 0x1802, 1)
+    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x382))) == abort(0x1802, 1, 0x06090030)  # valid
+    wire.nmt(0x01)
+    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x80000381))) == abort(0x1802, 1, 0x08000022)
+    frames = wire.sync(4)
+    tpdo3 = [bytes(m.data) for m in frames if m.arbitration_id == 0x381]
+    assert len(tpdo3) == 2 and all(len(d) == 4 for d in tpdo3)
+    assert [m.arbitration_id for m in frames].count(0x181) == 4
+
+
+def test_mapping_longer_than_64_bits_refused(wire: Wire) -> None:
+    wire.sdo(req(0x23, 0x1A00, 0, b"\x00"))
+    wire.sdo(req(0x23, 0x1800, 1, struct.pack("<I", 0x80000181)))
+    assert wire.sdo(req(0x2F, 0x1A00, 0, b"\x00")) == req(0x60, 0x1A00, 0)
+    for sub in range(1, 4):
+        wire.sdo(req(0x23, 0x1A00, sub, struct.pack("<I", 0x60640020)))
+    assert wire.sdo(req(0x2F, 0x1A00, 0, b"\x03")) == abort(0x1A00, 0, 0x06040042)
+
+
+def test_wrong_length_pdo_is_counted_ignored_and_reported(wire: Wire) -> None:
+    wire.nmt(0x01)
+    out = wire.frame(0x201, b"\x06\x00\x10")  # RPDO1 is 4 bytes
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x10, 0x82, 0, 1, 3, 0, 0, 0]))]
+    out = wire.frame(0x201, b"\x06\x00\x10\x00\x00")
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x20, 0x82, 0, 1, 5, 0, 0, 0]))]
+    wire.sync()
+    assert wire.statusword() & 0x6F == 0x40  # the controlword 0x0006 was not applied
+    assert wire.node.counters.pdo_length_errors == 2
+    assert int.from_bytes(wire.read(0x2120, 3)[4:8], "little") == 2
+    wire.frame(0x201, b"\x06\x00\x00\x00")
+    wire.sync()
+    assert wire.statusword() & 0x6F == 0x21
+
+
+def test_pdo_ignored_outside_operational(wire: Wire) -> None:
+    wire.frame(0x201, b"\x06\x00\x00\x00")
+    wire.sync()
+    assert wire.statusword() & 0x6F == 0x40
+    assert not [m for m in wire.sync() if m.arbitration_id == 0x181]  # no TPDO in pre-operational
+
+
+def test_synchronous_rpdo_applies_on_sync(wire: Wire) -> None:
+    wire.nmt(0x01)
+    wire.frame(0x201, b"\x06\x00\x00\x00")
+    assert wire.statusword() & 0x6F == 0x40  # latched, not yet applied
+    frames = wire.sync()
+    tpdo1 = [bytes(m.data) for m in frames if m.arbitration_id == 0x181]
+    assert tpdo1 == [struct.pack("<HbI", 0x0231, -1, 0)]  # statusword READY TO SWITCH ON, mode, position
+
+
+def test_sync_with_bad_length_counted(wire: Wire) -> None:
+    wire.frame(0x080, b"\x01\x02")
+    assert wire.node.counters.bad_frames == 1
+    assert wire.node.counters.syncs == 0

@@ -44,9 +44,9 @@ def common(fmt: cs.Construct[Any, Any], data: bytes, obj: Any, size: int | None 
         assert fmt.sizeof() == size
 
 
-def without_raw_copies(parsed: cs.Container[Any]) -> dict[str, Any]:
-    """A parsed image as a value to build from: drop RawCopy's bytes so the build really re-encodes."""
-    return {"body": {"value": parsed.body.value}}
+def as_value(body: cs.Container[Any]) -> dict[str, Any]:
+    """A parsed body as the value to build a whole image from (RawCopy then re-encodes it, CRC included)."""
+    return {"body": {"value": body}}
 
 
 def expect(data: bytes, code: ImageErrorCode) -> FirmwareError:
@@ -127,8 +127,9 @@ def test_round_trip_every_model(name: str) -> None:
     assert result.model.params.raw() == host.params.raw()  # the card sees the host's quantised values
     # the layout round trip, re-encoding from the parsed value
     parsed = parse_image(data)
-    assert Image.build(without_raw_copies(parsed)) == data
-    assert Body.build(parsed.body.value) == data[:-4]
+    assert Image.build(as_value(parsed)) == data
+    assert Body.build(parsed) == data[:-4]
+    assert Image.parse(data).body.value == parsed  # the interpreted and compiled parsers agree
 
 
 @pytest.mark.parametrize("period", [1e-3, 2e-3, 5e-4])
@@ -153,8 +154,8 @@ def test_property_build_parse_build(case: tuple[str, dict[str, float]]) -> None:
     cls = get_model(name)
     data = build_image(name, params, check=False)
     parsed = parse_image(data)
-    assert Image.build(without_raw_copies(parsed)) == data
-    raw = {e.name: e.raw for e in parsed.body.value.params}
+    assert Image.build(as_value(parsed)) == data
+    raw = {e.name: e.raw for e in parsed.params}
     for spec in cls.parameters:
         assert raw[spec.name] == spec.fmt.to_raw(params[spec.name])
 
@@ -182,8 +183,8 @@ raw_entries = st.lists(
 def test_property_any_layout_round_trips(model: str, version: int, period_ns: int, entries: list[RawParam]) -> None:
     data = encode_image(model, version, period_ns / 1e9, entries)
     parsed = parse_image(data)
-    assert Image.build(without_raw_copies(parsed)) == data
-    assert [(e.name, e.fmt, e.raw) for e in parsed.body.value.params] == [(e.name, e.fmt, e.raw) for e in entries]
+    assert Image.build(as_value(parsed)) == data
+    assert [(e.name, e.fmt, e.raw) for e in parsed.params] == [(e.name, e.fmt, e.raw) for e in entries]
 
 
 # --- corruptions ----------------------------------------------------------------------------------

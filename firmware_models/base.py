@@ -146,7 +146,7 @@ class SampleInputs:
     ``axis - 1`` and including this card's own joint; they are empty when the card runs alone.
     """
 
-    index: int  # sample number since the model was activated
+    index: int  # the card's sample counter
     period: float  # s
     setpoint_position: float = 0.0  # rad
     setpoint_velocity: float = 0.0  # rad/s

@@ -155,7 +155,7 @@ def map_table(layout: L.CardLayout, axes: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hil.memory.docs", description=__doc__.splitlines()[0] if __doc__ else "")
+    ap = argparse.ArgumentParser(prog="python -m hil.memory.docs", description="Generate docs/registers.md.")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--write", action="store_true", help=f"rewrite {DOCS_PATH}")
     g.add_argument("--check", action="store_true", help="exit 1 when the committed file is stale")

@@ -59,7 +59,7 @@ def outputs() -> dict[Path, str]:
 
 def stale() -> list[Path]:
     """Generated files whose committed content differs from what the generator makes now."""
-    return [path for path, text in outputs().items() if not path.exists() or path.read_text() != text]
+    return [path for path, text in outputs().items() if not path.exists() or path.read_bytes() != text.encode()]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -71,7 +71,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.write:
         OUT_DIR.mkdir(parents=True, exist_ok=True)
         for path, text in outputs().items():
-            path.write_text(text)
+            path.write_bytes(text.encode())  # byte-exact: cantools writes CRLF line ends
             print(f"wrote {path.relative_to(ROOT)}")
         return 0
     bad = stale()

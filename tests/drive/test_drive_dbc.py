@@ -1,0 +1,103 @@
+"""Generated files: committed = generated; canopen imports the EDS; cantools decodes a recorded log."""
+
+from __future__ import annotations
+
+import struct
+import time
+from pathlib import Path
+
+import can
+import canopen
+import cantools
+import pytest
+from canopen.profiles.p402 import BaseNode402
+from conftest import EDS, ROOT
+
+from hil.servo_drive import generate
+from hil.servo_drive.objects import DRIVE_OD
+
+DBC = ROOT / "docs" / "generated" / "hil.dbc"
+
+
+def test_committed_files_match_the_generator() -> None:
+    assert generate.stale() == [], "run: python -m hil.servo_drive.generate --write"
+    assert generate.main(["--check"]) == 0
+
+
+def test_check_fails_on_a_changed_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(generate, "ROOT", tmp_path)
+    monkeypatch.setattr(generate, "OUT_DIR", tmp_path / "generated")
+    assert generate.main(["--check"]) == 1  # missing
+    assert generate.main(["--write"]) == 0
+    assert generate.main(["--check"]) == 0
+    dbc = tmp_path / "generated" / generate.DBC_NAME
+    dbc.write_text(dbc.read_text().replace("Drive1_TPDO1", "Drive1_TPDOX"))
+    assert generate.main(["--check"]) == 1
+
+
+def test_eds_imports_with_every_declared_entry() -> None:
+    od = canopen.import_od(str(EDS), 5)
+    for obj in DRIVE_OD:
+        assert obj.index in od, hex(obj.index)
+        for entry in obj.entries:
+            var = od[obj.index] if len(obj.entries) == 1 and obj.kind.name == "VAR" else od[obj.index][entry.subindex]
+            assert var.data_type == entry.dtype
+            assert var.access_type == entry.access.value
+            assert bool(var.pdo_mappable) == entry.pdo_mappable
+            if not isinstance(entry.default, (bytes,)):
+                assert var.default == entry.default_for(5), (hex(obj.index), entry.subindex)
+    assert od[0x1800][1].default == 0x185
+    assert od[0x1014].default == 0x85
+
+
+def test_dbc_matches_the_pdo_layouts() -> None:
+    db = cantools.database.load_file(str(DBC))
+    tpdo1 = db.get_message_by_frame_id(0x182)
+    assert [s.name for s in tpdo1.signals] == ["Statusword", "Modes_Of_Operation_Display", "Position_Actual_Value"]
+    assert tpdo1.length == 7
+    rpdo1 = db.get_message_by_frame_id(0x203)
+    assert rpdo1.decode(struct.pack("<Hh", 0x0F, -2048)) == {"Controlword": 0x0F, "Analog_Command_Code": -2048}
+    assert db.get_message_by_name("SYNC").length == 0
+
+
+def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    log_path = tmp_path / "drive.asc"
+    drive, network = drive_and_network(node_id=2, params={(0x1006, 0): 10000})
+    recorder_bus = can.Bus(interface="virtual", channel=network.bus.channel_id)
+    writer = can.Logger(str(log_path))
+    notifier = can.Notifier(recorder_bus, [writer], timeout=0.05)
+    try:
+        node = BaseNode402(2, str(EDS))
+        network.add_node(node)
+        node.sdo.RESPONSE_TIMEOUT = 1.0
+        node.nmt.state = "PRE-OPERATIONAL"
+        node.setup_402_state_machine()
+        network.sync.start(0.01)
+        node.nmt.state = "OPERATIONAL"
+        node.rpdo[1].start(0.01)
+        node.state = "OPERATION ENABLED"
+        node.rpdo[1]["Analog command code"].raw = 300
+        time.sleep(0.3)
+        node.sdo[0x2110][1].raw = 4  # encoder fault -> EMCY
+        time.sleep(0.1)
+        network.sync.stop()
+        node.rpdo[1].stop()
+    finally:
+        notifier.stop()
+        writer.stop()
+        recorder_bus.shutdown()
+    db = cantools.database.load_file(str(DBC))
+    decoded: dict[str, list[dict[str, object]]] = {}
+    for msg in can.LogReader(str(log_path)):
+        try:
+            message = db.get_message_by_frame_id(msg.arbitration_id)
+        except KeyError:
+            continue
+        decoded.setdefault(message.name, []).append(message.decode(msg.data, decode_choices=True))
+    assert len(decoded["SYNC"]) > 10
+    assert len(decoded["Drive2_TPDO1"]) > 10 and len(decoded["Drive2_TPDO2"]) > 10
+    assert any(d["Statusword"] & 0x6F == 0x27 for d in decoded["Drive2_TPDO1"])  # type: ignore[operator]
+    assert max(d["Speed_Monitor_Voltage"] for d in decoded["Drive2_TPDO2"]) > 500  # type: ignore[type-var]
+    assert any(d["Analog_Command_Code"] == 300 for d in decoded["Drive2_RPDO1"])
+    assert [str(d["Error_Code"]) for d in decoded["Drive2_EMCY"]] == ["INCREMENTAL_SENSOR_1"]
+    assert "OPERATIONAL" in {str(d["NMT_State"]) for d in decoded["Drive2_Heartbeat"]}

@@ -53,19 +53,19 @@ def test_step_sends_every_axis_and_applies_held_torque(pair: tuple[can.BusABC, c
     plant_bus, drive_bus = pair
     process = PlantProcess(plant_bus, Plant(Scara(), q0=[0.0, 0.0, 0.175, 0.0]), period=1e-3)
     process.start()
-    first = drain(drive_bus, timeout=0.5)
+    first = [m for m in (drive_bus.recv(timeout=1.0) for _ in range(4)) if m is not None]
     assert sorted(m.arbitration_id for m in first) == [SHAFT_ID_BASE + a for a in (1, 2, 3, 4)]
     assert all(s is not None and s.velocity == 0.0 for s in map(parse_shaft, first))
-    drive_bus.send(torque_frame(1, 0.2))  # 20 N*m at joint 1
+    drive_bus.send(torque_frame(1, 0.02))  # 2 N*m at joint 1: ~0.4 rad/s^2, far from the stop for seconds
     deadline = time.monotonic() + 5.0
     while process.stats.torque_frames == 0 and time.monotonic() < deadline:
         process.step()
     assert process.stats.torque_frames == 1
     for _ in range(20):
         process.step()
-    assert process.plant.v[0] > 0.0
-    # the tool keeps its absolute orientation theta1 + theta2 - theta4 (Coulomb friction aside): theta4 follows
-    assert 0.0 < process.plant.v[3] <= process.plant.v[0] + process.plant.v[1]
+    q, v = process.plant.q, process.plant.v
+    assert v[0] > 0.0 and q[0] < 1.0, (q, v, process.stats)
+    assert v[1] < 0.0, (q, v, process.stats)  # the reaction on the free elbow, through H12
     states = {s.axis: s for s in map(parse_shaft, drain(drive_bus)) if s is not None}
     assert states[1].angle == pytest.approx(process.plant.q[0] * 100)
     assert states[1].velocity == pytest.approx(process.plant.v[0] * 100)

@@ -15,6 +15,7 @@ from hil.bus.spec import open_bus, parse_bus_spec
 from hil.canopen.client import sdo_download
 from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
+from hil.plant.link import SEGMENT
 from hil.servo_drive.alarms import Alarm
 from hil.servo_drive.drive import ServoDrive, parse_params
 from hil.servo_drive.link import BusLink, InertiaLoad, SegmentLink, ShaftLink
@@ -26,10 +27,27 @@ MECH_FORMS = "segment (the bus's 'mech' segment), inertia[:J[:B]] (built-in load
 DEFAULT_LOAD_INERTIA = 3e-4  # kg*m^2: rotor 6e-5 plus a reflected load four times the rotor's
 
 
-def build_link(spec: str | None, can_spec: str, bus: can.BusABC, axis: int) -> ShaftLink:
-    """The shaft link of ``--mech``: default ``segment`` on the emulated bus, else ``inertia``."""
+def mech_spec(spec: str | None, can_spec: str) -> str:
+    """``--mech`` with its default: ``segment`` on the emulated bus, else ``inertia``."""
     if spec is None:
-        spec = "segment" if parse_bus_spec(can_spec).is_emulated else "inertia"
+        return "segment" if parse_bus_spec(can_spec).is_emulated else "inertia"
+    return spec
+
+
+def open_drive_bus(can_spec: str, mech: str) -> can.BusABC:
+    """The drive's bus; with ``--mech segment`` it also joins the emulated bus's ``mech`` segment."""
+    spec = parse_bus_spec(can_spec)
+    if mech != "segment":
+        return open_bus(spec)
+    if not spec.is_emulated:
+        raise ConfigError(f"--mech segment needs the emulated bus (--can hil:NAME); valid forms: {MECH_FORMS}")
+    if "extra_segments" in spec.options:
+        return open_bus(spec)
+    return open_bus(spec, extra_segments=SEGMENT)
+
+
+def build_link(spec: str, bus: can.BusABC, axis: int) -> ShaftLink:
+    """The shaft link of a resolved ``--mech`` value."""
     head, _, rest = spec.partition(":")
     if head == "segment":
         return SegmentLink(bus, axis)
@@ -51,10 +69,11 @@ def run_drive(args: argparse.Namespace) -> int:
     if not 1 <= node_id <= 127:
         raise ConfigError(f"--node-id must be 1..127, got {node_id}")
     params = parse_params(args.param)
-    bus = open_bus(args.can)
+    mech = mech_spec(args.mech, args.can)
+    bus = open_drive_bus(args.can, mech)
     link: ShaftLink | None = None
     try:
-        link = build_link(args.mech, args.can, bus, args.axis)
+        link = build_link(mech, bus, args.axis)
         drive = ServoDrive(bus, node_id, link=link, axis=args.axis, params=params)
 
         def on_term(signum: int, frame: FrameType | None) -> None:
@@ -64,6 +83,10 @@ def run_drive(args: argparse.Namespace) -> int:
             signal.signal(signal.SIGTERM, on_term)
         log.info("drive axis %d node %d on %s (mech %s)", args.axis, node_id, args.can, type(link).__name__)
         drive.run(duration=args.duration)
+        c, d = drive.counters, drive.drive_counters
+        print(f"drive axis {args.axis} node {node_id}: state={drive.state.name} syncs={c.syncs} rpdos={c.rpdos} "
+              f"tpdos={c.tpdos} emcys={c.emcys} bad_frames={c.bad_frames} commands_ignored={d.commands_ignored} "
+              f"internal_errors={c.internal_errors}", flush=True)
     finally:
         if link is not None:
             link.close()

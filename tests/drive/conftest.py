@@ -40,7 +40,8 @@ class Wire:
         return self.sent[start:]
 
     def sdo(self, request: bytes | list[int]) -> bytes:
-        replies = [m for m in self.frame(0x600 + self.node.node_id, request) if m.arbitration_id == 0x580 + self.node.node_id]
+        node_id = self.node.node_id
+        replies = [m for m in self.frame(0x600 + node_id, request) if m.arbitration_id == 0x580 + node_id]
         assert len(replies) == 1, replies
         return bytes(replies[0].data)
 

@@ -51,7 +51,7 @@ def wait_until(predicate, timeout: float = 2.0) -> bool:  # type: ignore[no-unty
 
 
 def test_base_node_402_enables_and_disables(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = master(network)
     assert node.state == "SWITCH ON DISABLED"
     node.state = "OPERATION ENABLED"
@@ -65,7 +65,7 @@ def test_base_node_402_enables_and_disables(drive_and_network) -> None:  # type:
 
 
 def test_identity_by_sdo(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(node_id=3, params=PARAMS)
+    _drive, network = drive_and_network(node_id=3, params=PARAMS)
     node = network.add_node(3, str(EDS))
     node.sdo.RESPONSE_TIMEOUT = 1.0
     assert node.sdo[0x1018][1].raw == 0
@@ -76,7 +76,7 @@ def test_identity_by_sdo(drive_and_network) -> None:  # type: ignore[no-untyped-
 
 
 def test_tpdos_carry_position_and_speed_monitor(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = master(network)
     node.state = "OPERATION ENABLED"
     node.rpdo[1]["Analog command code"].raw = 400  # 1.953 V -> 1.52 A in analog current mode
@@ -90,7 +90,7 @@ def test_tpdos_carry_position_and_speed_monitor(drive_and_network) -> None:  # t
 
 
 def test_reset_from_fault_clears_injected_alarm(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = master(network)
     node.state = "OPERATION ENABLED"
     node.sdo[0x2110][1].raw = Alarm.ENCODER.number  # inject through the manufacturer object
@@ -106,7 +106,7 @@ def test_reset_from_fault_clears_injected_alarm(drive_and_network) -> None:  # t
 
 
 def test_held_alarm_survives_reset_until_released(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = master(network)
     node.sdo[0x2110][2].raw = Alarm.OVER_SPEED.number
     assert wait_until(lambda: node.state == "FAULT")
@@ -123,7 +123,7 @@ def test_held_alarm_survives_reset_until_released(drive_and_network) -> None:  #
 
 
 def test_command_timeout_faults_with_emcy(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params={**PARAMS, (0x200A, 0): 10})
+    _drive, network = drive_and_network(params={**PARAMS, (0x200A, 0): 10})
     node = master(network)
     node.state = "OPERATION ENABLED"
     node.rpdo[1].stop()  # the card stops commanding; SYNC goes on
@@ -138,7 +138,7 @@ def test_command_timeout_faults_with_emcy(drive_and_network) -> None:  # type: i
 
 
 def test_sync_loss_faults(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params={**PARAMS, (0x200A, 0): 10})
+    _drive, network = drive_and_network(params={**PARAMS, (0x200A, 0): 10})
     node = master(network)
     node.state = "OPERATION ENABLED"
     network.sync.stop()
@@ -148,7 +148,7 @@ def test_sync_loss_faults(drive_and_network) -> None:  # type: ignore[no-untyped
 
 
 def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = master(network)
     assert node.state == "SWITCH ON DISABLED"
     node.rpdo[1]["Analog command code"].raw = 1000

@@ -72,7 +72,9 @@ def test_transitions_0_and_1_at_boot(wire: Wire) -> None:
 
 
 @pytest.mark.parametrize(("transition", "start", "controlword", "statusword"), TABLE)
-def test_transition(wire: Wire, transition: int | tuple[int, ...], start: str, controlword: int, statusword: int) -> None:
+def test_transition(
+    wire: Wire, transition: int | tuple[int, ...], start: str, controlword: int, statusword: int
+) -> None:
     reach(wire, start)
     wire.node.transitions.clear()
     wire.controlword(controlword)

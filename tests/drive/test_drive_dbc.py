@@ -62,7 +62,7 @@ def test_dbc_matches_the_pdo_layouts() -> None:
 
 def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     log_path = tmp_path / "drive.asc"
-    drive, network = drive_and_network(node_id=2, params={(0x1006, 0): 10000})
+    _drive, network = drive_and_network(node_id=2, params={(0x1006, 0): 10000})
     recorder_bus = can.Bus(interface="virtual", channel=network.bus.channel_id)
     writer = can.Logger(str(log_path))
     notifier = can.Notifier(recorder_bus, [writer], timeout=0.05)

@@ -55,13 +55,13 @@ def test_current_loop_is_first_order_with_the_bandwidth() -> None:
 
 
 def test_torque_saturates_at_peak_current() -> None:
-    wire, load = enabled(Mode.CYCLIC_SYNC_TORQUE, inertia=1.0, params={(0x2001, 0): 5.0})
+    wire, _load = enabled(Mode.CYCLIC_SYNC_TORQUE, inertia=1.0, params={(0x2001, 0): 5.0})
     wire.write(0x6071, 0, struct.pack("<h", 3000))  # 300 % rated = 7.8 A demanded
     frames = wire.sync(30)
     assert wire.node.current == pytest.approx(5.0, rel=1e-9)
     assert wire.statusword() & 0x0800  # internal limit active
     tpdo2 = [bytes(m.data) for m in frames if m.arbitration_id == 0x281][-1]
-    monitor, torque, velocity = struct.unpack("<hhi", tpdo2)
+    _monitor, torque, _velocity = struct.unpack("<hhi", tpdo2)
     assert torque == round(5.0 / RATED * 1000)
 
 
@@ -84,8 +84,8 @@ def test_encoder_counts_quadrature(turns: float, counts: int) -> None:
     load.send_torque(0.0, 0.0)  # publish the state
     wire.nmt(0x01)
     frames = wire.sync()
-    tpdo1 = [bytes(m.data) for m in frames if m.arbitration_id == 0x181][0]
-    assert struct.unpack("<HbI".replace("I", "i"), tpdo1)[2] == counts
+    tpdo1 = next(bytes(m.data) for m in frames if m.arbitration_id == 0x181)
+    assert struct.unpack("<Hbi", tpdo1)[2] == counts
 
 
 def test_position_wraps_at_32_bits() -> None:
@@ -149,7 +149,7 @@ def test_over_speed_trips_then_ramps_to_fault() -> None:
     wire.write(0x6071, 0, struct.pack("<h", 1000))
     frames = wire.sync(200)
     assert emcy_codes(frames) == [ErrorCode.VELOCITY_SPEED_CONTROLLER]
-    emcy = [bytes(m.data) for m in frames if m.arbitration_id == 0x081][0]
+    emcy = next(bytes(m.data) for m in frames if m.arbitration_id == 0x081)
     assert emcy[2] == 0x21 and emcy[3] == 2  # generic + device profile; alarm number 2
     assert wire.statusword() & 0x4F == 0x08
     assert abs(load.velocity) * 60 / (2 * math.pi) < 2000  # the fault reaction braked it

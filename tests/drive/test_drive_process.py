@@ -1,0 +1,167 @@
+"""``hil drive`` as a process: on the emulated bus with ``hil bus serve`` and ``hil plant``, driven by
+the python canopen library; ``hil drive inject``; SIGTERM; bad options."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import canopen
+import pytest
+from canopen.profiles.p402 import BaseNode402
+from conftest import EDS
+
+from hil.cli.main import main
+from hil.servo_drive.alarms import ErrorCode
+
+_names = itertools.count()
+PERIOD = 0.01
+
+
+def hil_bus_available() -> bool:
+    try:
+        import hil.bus.client  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def wait_for(predicate, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(what)
+        time.sleep(0.02)
+
+
+def start_bus(processes, run_dir: Path) -> str:  # type: ignore[no-untyped-def]
+    name = f"drv{os.getpid()}x{next(_names)}"
+    with open(run_dir / f"{name}.log", "wb") as log:
+        processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
+
+    def bus_up() -> bool:
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return True
+        except can.CanError:
+            return False
+
+    wait_for(bus_up, 10.0, "bus did not come up")
+    return name
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus(processes, run_dir)
+    plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--period", str(PERIOD),
+                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name}",
+                          "--param", f"cycle_period={int(PERIOD * 1e6)}",
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    network = canopen.Network()
+    network.connect(interface="hil", channel=name)
+    try:
+        node = BaseNode402(1, str(EDS))
+        network.add_node(node)
+        node.sdo.RESPONSE_TIMEOUT = 2.0
+        wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 10.0, "no heartbeat from hil drive")
+        assert node.sdo[0x1018][2].raw == 0xC512
+        node.setup_402_state_machine()
+        network.sync.start(PERIOD)
+        node.nmt.state = "OPERATIONAL"
+        node.rpdo[1].start(PERIOD)
+        node.rpdo[2].start(PERIOD)
+        node.state = "OPERATION ENABLED"
+        start = node.tpdo[1]["Position actual value"].raw
+        node.rpdo[1]["Analog command code"].raw = 200  # D/A 0.977 V -> 0.76 A -> 0.37 N*m
+        wait_for(lambda: node.tpdo[1]["Position actual value"].raw - start > 8192, 10.0, "the joint did not turn")
+        assert node.tpdo[2]["Speed monitor voltage"].raw > 0
+        node.rpdo[1]["Analog command code"].raw = 0
+
+        out = subprocess.run([sys.executable, "-m", "hil.cli.main", "drive", "inject", "--can", f"hil:{name}",
+                              "--node-id", "1", "over-speed"], capture_output=True, timeout=30)
+        assert out.returncode == 0, out.stderr.decode()
+        assert b"injected over-speed" in out.stdout
+        wait_for(lambda: any(e.code == ErrorCode.VELOCITY_SPEED_CONTROLLER for e in node.emcy.log), 5.0, "no EMCY")
+        wait_for(lambda: node.state == "FAULT", 5.0, "no FAULT")
+        node.reset_from_fault()
+        assert node.state == "OPERATION ENABLED"
+        node.state = "SWITCH ON DISABLED"
+        network.sync.stop()
+        node.rpdo[1].stop()
+        node.rpdo[2].stop()
+    finally:
+        network.disconnect()
+    drive.send_signal(signal.SIGTERM)
+    out_b, err_b = drive.communicate(timeout=10)
+    assert drive.returncode == 0, err_b.decode()
+    summary = out_b.decode().strip().splitlines()[-1]
+    assert summary.startswith("drive axis 1 node 1: state=SWITCH_ON_DISABLED"), summary
+    assert "internal_errors=0" in summary
+    plant.send_signal(signal.SIGTERM)
+    plant.wait(timeout=10)
+
+
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_inject_without_a_drive_fails_with_one_line(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus(processes, run_dir)
+    out = subprocess.run([sys.executable, "-m", "hil.cli.main", "drive", "inject", "--can", f"hil:{name}",
+                          "--node-id", "7", "encoder", "--timeout", "0.3"], capture_output=True, timeout=30)
+    assert out.returncode == 1
+    assert out.stderr.decode().strip() == "error: node 7 did not answer within 0.3 s"
+
+
+def test_drive_process_stops_on_sigterm(processes) -> None:  # type: ignore[no-untyped-def]
+    proc = processes.hil("drive", "--axis", "2", "--can", "virtual:sigterm-test",
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    time.sleep(1.0)
+    assert proc.poll() is None
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err.decode()
+    assert out.decode().startswith("drive axis 2 node 2: state=SWITCH_ON_DISABLED")
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["drive", "--can", "virtual:x"], "--axis is required"),
+    (["drive", "--axis", "1", "--can", "virtual:x", "--param", "peak_current=-1"], "0x06090030"),
+    (["drive", "--axis", "1", "--can", "virtual:x", "--param", "nonsense=1"], "unknown"),
+    (["drive", "--axis", "1", "--can", "virtual:x", "--param", "quadrature=2"], "const"),
+    (["drive", "--axis", "1", "--can", "virtual:x", "--mech", "segment"], "needs the emulated bus"),
+    (["drive", "--axis", "1", "--node-id", "200", "--can", "virtual:x"], "1..127"),
+    (["drive", "inject", "--can", "virtual:x", "--node-id", "1", "meltdown"], "unknown alarm"),
+])
+def test_bad_options_are_one_line_errors(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err, err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_cli_drive_in_process_with_duration(channel: str) -> None:
+    """``hil drive --duration`` in-process on a virtual bus: boots, answers SDO, stops by itself."""
+    import threading
+
+    result: list[int] = []
+    thread = threading.Thread(target=lambda: result.append(main(
+        ["drive", "--axis", "3", "--can", f"virtual:{channel}", "--mech", "inertia:1e-3:1e-4", "--duration", "1.5",
+         "--param", "heartbeat=50"])))
+    network = canopen.Network()
+    network.connect(interface="virtual", channel=channel)
+    try:
+        thread.start()
+        node = network.add_node(3, str(EDS))
+        node.sdo.RESPONSE_TIMEOUT = 1.0
+        wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 2.0, "no heartbeat")
+        assert node.sdo[0x1017].raw == 50
+    finally:
+        thread.join(timeout=10)
+        network.disconnect()
+    assert result == [0]

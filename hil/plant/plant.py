@@ -70,6 +70,7 @@ class Plant:
         self._upper = [a.upper for a in model.axes]
         self.stop_hits = 0  # impacts on an end stop
         self._block_cache: dict[frozenset[int], bool] = {}
+        self._free_cache: dict[frozenset[int], list[int]] = {}
         if friction:
             self._check_friction_stiffness()
 
@@ -99,8 +100,8 @@ class Plant:
         h = dt / steps
         tau = self.joint_torques()
         for _ in range(steps):
-            locked = self._locked_set(tau)
-            self._rk4(h, tau, locked)
+            locked, a1 = self._locked_set(tau)
+            self._rk4(h, tau, locked, a1)
             if self.stops:
                 self._enforce_stops(locked)
         self.time += dt
@@ -127,16 +128,21 @@ class Plant:
 
     def _constrained(self, q: list[float], v: list[float], net: list[float], locked: frozenset[int]) -> list[float]:
         """q'' with q''_i = 0 on the locked axes: solve the free axes' rows of M q'' = net - b."""
-        free = [i for i in range(self.n) if i not in locked]
+        free = self._free_cache.get(locked)
+        if free is None:
+            free = self._free_cache[locked] = [i for i in range(self.n) if i not in locked]
         acc = [0.0] * self.n
         if not free:
             return acc
-        m = self.model.mass_matrix(q)
+        m = self.model._mass_matrix(q)  # reflected rotor inertia added below, on the rows used
         b = self.model._bias(q, v)
+        ref = self.model.reflected
         if len(free) == 1:
             (i,) = free
-            acc[i] = (net[i] - b[i]) / m[i][i]
+            acc[i] = (net[i] - b[i]) / (m[i][i] + ref[i])
             return acc
+        for i in free:
+            m[i][i] += ref[i]
         if len(free) == 2:
             i, j = free
             ri, rj = net[i] - b[i], net[j] - b[j]
@@ -151,10 +157,10 @@ class Plant:
             acc[i] = xi
         return acc
 
-    def _rk4(self, h: float, tau: list[float], locked: frozenset[int]) -> None:
+    def _rk4(self, h: float, tau: list[float], locked: frozenset[int], a1: list[float]) -> None:
+        """One RK4 step of (q, v) with the first stage's acceleration ``a1`` already known."""
         n = range(self.n)
         q, v = self.q, self.v
-        a1 = self._accel(q, v, tau, locked)
         hh = 0.5 * h
         q2 = [q[i] + hh * v[i] for i in n]
         v2 = [v[i] + hh * a1[i] for i in n]
@@ -170,21 +176,32 @@ class Plant:
         self.v = [v[i] + h6 * (a1[i] + 2.0 * (a2[i] + a3[i]) + a4[i]) for i in n]
 
     # -- end stops -----------------------------------------------------------------------------
-    def _locked_set(self, tau: list[float]) -> frozenset[int]:
-        """Braked axes, plus axes resting on a stop that the forces press against it."""
-        if not self.stops:
-            return self.braked
-        q, v, lo, hi = self.q, self.v, self._lower, self._upper
-        resting = [
-            i for i in self.active if (q[i] >= hi[i] and v[i] >= 0.0) or (q[i] <= lo[i] and v[i] <= 0.0)
-        ]
-        if not resting:
-            return self.braked
+    def _locked_set(self, tau: list[float]) -> tuple[frozenset[int], list[float]]:
+        """The axes locked for the next sub-step, and the first RK4 stage's acceleration with them.
+
+        Locked: the braked axes, plus the axes resting on a stop that the forces press against it.
+        """
+        q, v = self.q, self.v
         acc = self._accel(q, v, tau, self.braked)
-        pressed = [i for i in resting if (acc[i] > 0.0 if q[i] >= hi[i] else acc[i] < 0.0)]
+        if not self.stops:
+            return self.braked, acc
+        lo, hi = self._lower, self._upper
+        pressed = [
+            i
+            for i in self.active
+            if (q[i] >= hi[i] and v[i] >= 0.0 and acc[i] > 0.0) or (q[i] <= lo[i] and v[i] <= 0.0 and acc[i] < 0.0)
+        ]
+        if not pressed:
+            return self.braked, acc
+        locked = self.braked | frozenset(pressed)
+        still = all(v[i] == 0.0 for i in pressed)
         for i in pressed:
-            self.v[i] = 0.0
-        return self.braked | frozenset(pressed)
+            v[i] = 0.0
+        if still and self._whole_blocks(locked):
+            for i in pressed:
+                acc[i] = 0.0  # a decoupled block: locking it changes nothing else
+            return locked, acc
+        return locked, self._accel(q, v, tau, locked)
 
     def _enforce_stops(self, locked: frozenset[int]) -> None:
         q, v, lo, hi = self.q, self.v, self._lower, self._upper

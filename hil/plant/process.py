@@ -21,7 +21,7 @@ import can
 
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
-from hil.plant.link import MAX_AXES, SEGMENT, ShaftState, parse_torque, shaft_frame
+from hil.plant.link import MAX_AXES, SEGMENT, SHAFT_LAYOUT, ShaftState, parse_torque, shaft_frame
 from hil.plant.plant import Plant
 
 log = logging.getLogger("hil.plant")
@@ -78,6 +78,8 @@ class PlantProcess:
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.stats = PlantStats()
         self._periodic: Periodic | None = None
+        self._frames: list[can.Message] | None = None
+        self._joint_scale = [(j, 1.0 / plant.ratio[j]) for j in self.axis_of_joint]
 
     # -- frames ---------------------------------------------------------------------------------
     def handle_frame(self, msg: can.Message) -> None:
@@ -105,9 +107,24 @@ class PlantProcess:
         p = self.plant
         return [ShaftState(axis, p.motor_angle(j), p.motor_velocity(j)) for j, axis in self.axis_of_joint.items()]
 
+    def shaft_frames(self) -> list[can.Message]:
+        """The shaft frames of the current state, one per driven axis (hil.plant.link's format).
+
+        The frames are built once and their data repacked in place each period: every bus sends
+        (serialises or copies) a frame before ``send`` returns, so reusing it is safe.
+        """
+        frames = self._frames
+        if frames is None:
+            frames = self._frames = [shaft_frame(s, channel=self.channel) for s in self.shaft_states()]
+        p = self.plant
+        pack = SHAFT_LAYOUT.pack_into
+        for msg, (joint, inv) in zip(frames, self._joint_scale, strict=True):
+            pack(msg.data, 0, p.q[joint] * inv, p.v[joint] * inv)
+        return frames
+
     def publish(self) -> None:
-        for state in self.shaft_states():
-            self.bus.send(shaft_frame(state, channel=self.channel))
+        for msg in self.shaft_frames():
+            self.bus.send(msg)
 
     # -- the period loop ------------------------------------------------------------------------
     def start(self) -> None:

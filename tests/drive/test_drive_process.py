@@ -165,3 +165,53 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
         thread.join(timeout=10)
         network.disconnect()
     assert result == [0]
+
+
+MASTER = str(Path(__file__).with_name("lockstep_master.py"))
+
+
+def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if len([c for c in ctl.request("info")["clients"] if c["segments"]]) >= count:
+                return
+            time.sleep(0.05)
+    raise TimeoutError(f"{count} clients did not join bus {name}")
+
+
+def lockstep_run(processes, run_dir: Path, periods: int) -> list[str]:  # type: ignore[no-untyped-def]
+    name = f"drvls{os.getpid()}x{next(_names)}"
+    with open(run_dir / f"{name}.log", "wb") as log:
+        server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
+                               stderr=subprocess.STDOUT)
+    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 10.0, "no bus")
+    drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    master = processes.python(MASTER, name, str(periods), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_clients(name, 2)
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        assert ctl.request("release")["ok"]
+    out, err = master.communicate(timeout=60)
+    assert master.returncode == 0, err.decode()
+    drive.send_signal(signal.SIGTERM)
+    drive.communicate(timeout=20)
+    assert drive.returncode == 0
+    server.send_signal(signal.SIGTERM)
+    server.wait(timeout=10)
+    return out.decode().splitlines()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    periods = 300
+    first = lockstep_run(processes, run_dir, periods)
+    second = lockstep_run(processes, run_dir, periods)
+    assert first == second
+    assert [line for line in first if line.split()[1] == "081"] == []  # no EMCY
+    tpdo1 = [line.split() for line in first if line.split()[1] == "181"]
+    assert len(tpdo1) >= periods - 2  # one per SYNC once operational
+    last = bytes.fromhex(tpdo1[-1][2])
+    assert int.from_bytes(last[0:2], "little") & 0x6F == 0x27  # operation enabled
+    assert int.from_bytes(last[3:7], "little", signed=True) > 0  # the inertia turned

@@ -38,6 +38,9 @@ def _load() -> tuple[object | None, int | None]:
     except (OSError, AttributeError):
         return None, None
     fn.restype = ctypes.c_long
+    # futex(uaddr, op, val, timeout | val2, uaddr2, val3): fixed argument types make each call cheap
+    fn.argtypes = [ctypes.c_long, ctypes.c_void_p, ctypes.c_int, ctypes.c_uint32, ctypes.c_void_p,
+                   ctypes.c_void_p, ctypes.c_uint32]
     return fn, nr
 
 
@@ -59,10 +62,7 @@ def wait(address: int, expected: int, timeout: float) -> None:
         return
     sec = int(timeout)
     ts = _Timespec(sec, int((timeout - sec) * 1e9))
-    r = _syscall(  # type: ignore[operator]
-        ctypes.c_long(_NR), ctypes.c_void_p(address), ctypes.c_int(FUTEX_WAIT),
-        ctypes.c_uint32(expected & 0xFFFFFFFF), ctypes.byref(ts), None, ctypes.c_int(0),
-    )
+    r = _syscall(_NR, address, FUTEX_WAIT, expected & 0xFFFFFFFF, ctypes.addressof(ts), None, 0)  # type: ignore[operator]
     if r == -1:
         err = ctypes.get_errno()
         if err not in (errno.EAGAIN, errno.ETIMEDOUT, errno.EINTR):
@@ -73,7 +73,4 @@ def wake(address: int, waiters: int = 0x7FFFFFFF) -> None:
     """Wake the processes waiting on the u32 at ``address``."""
     if _syscall is None:
         return
-    _syscall(  # type: ignore[operator]
-        ctypes.c_long(_NR), ctypes.c_void_p(address), ctypes.c_int(FUTEX_WAKE), ctypes.c_int(waiters),
-        None, None, ctypes.c_int(0),
-    )
+    _syscall(_NR, address, FUTEX_WAKE, waiters, None, None, 0)  # type: ignore[operator]

@@ -128,6 +128,7 @@ class Snapshot(tuple[Any, ...]):
 
 
 _SNAPSHOT_CLASSES: dict[int, type[Snapshot]] = {}
+_tuple_new = tuple.__new__
 
 
 def snapshot_class(spec: BlockSpec) -> type[Snapshot]:
@@ -150,7 +151,7 @@ def snapshot_class(spec: BlockSpec) -> type[Snapshot]:
 class BlockView:
     """Typed access to one placed block. Field names are attributes (raw values)."""
 
-    __slots__ = ("_a", "_b", "_fields", "_index", "_mem", "_mm", "_place", "_spec", "_why_not", "retries")
+    __slots__ = ("_a", "_b", "_fields", "_index", "_mem", "_mm", "_place", "_snap", "_spec", "_why_not", "retries")
 
     def __init__(self, mem: GlobalMemory, place: Placement) -> None:
         object.__setattr__(self, "_mem", mem)
@@ -163,6 +164,7 @@ class BlockView:
         object.__setattr__(self, "_fields", {f.name: f for f in place.block.value_fields})
         object.__setattr__(self, "_why_not", mem._why_not_writable(place))
         object.__setattr__(self, "retries", 0)
+        object.__setattr__(self, "_snap", snapshot_class(place.block))
 
     # typing aids: generated subclasses define a property per field
     def __getattr__(self, name: str) -> Any:
@@ -275,6 +277,12 @@ class RecordView(BlockView):
             return self._spec.codec.unpack(buf)
         return self._values_slow()
 
+    def read(self) -> Snapshot:
+        buf = self._mm[self._a : self._b]
+        if _crc32(buf) == RESIDUE:
+            return _tuple_new(self._snap, self._spec.codec.unpack(buf))
+        return _tuple_new(self._snap, self._values_slow())
+
     def _values_slow(self) -> tuple[Any, ...]:
         mm, a, b, codec = self._mm, self._a, self._b, self._spec.codec
         deadline = time.monotonic() + READ_TIMEOUT
@@ -327,11 +335,11 @@ class RecordView(BlockView):
             vals[i] = v
         self._store(vals)
 
-    def _store(self, vals: list[Any]) -> None:
+    def _store(self, vals: list[Any], wake: bool = True) -> None:
         vals[0] = (vals[0] + 1) & 0xFFFFFFFF
         body = self._spec.body.pack(*vals)
         self._mm[self._a : self._b] = body + _U32.pack(_crc32(body))
-        if self._spec.decl.doorbell:
+        if wake and self._spec.decl.doorbell:
             self._mem._wake(self._a)
 
     def encode(self, **fields: Any) -> bytes:
@@ -436,32 +444,59 @@ class Mailbox:
         return bool(self.incoming.values()[1] != self.outgoing.values()[5])
 
     def send(self, code: int, arg: int = 0, value: int = 0) -> int:
-        vals = self.outgoing.values()
-        count = (vals[1] + 1) & 0xFFFFFFFF
-        self.outgoing.write(count=count, code=code, arg=arg, value=value)
+        """Write the outgoing mailbox and ring the doorbell; returns the message number."""
+        out = self.outgoing
+        if out._why_not is not None:
+            raise AccessError(out._why_not)
+        for what, v, hi in (("code", code, 0xFFFF), ("arg", arg, 0xFFFF), ("value", value, 0xFFFFFFFF)):
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
+                raise FieldValueError(f"{out.path}.{what}: {v!r} is not an integer 0..{hi}")
+        vals = list(out.values())
+        vals[1] = count = (vals[1] + 1) & 0xFFFFFFFF
+        vals[2], vals[3], vals[4] = code, arg, value
+        out._store(vals)  # a doorbell record: the store wakes the waiters
         return count
 
     def take(self) -> Message | None:
+        """The incoming message if its flag is raised (clearing it), else None."""
         inc = self.incoming.values()
-        ack = self.outgoing.values()[5]
+        out = self.outgoing
+        vals = list(out.values())
+        ack = vals[5]
         if inc[1] == ack:
             return None
-        self.outgoing.write(ack=inc[1])
+        if out._why_not is not None:
+            raise AccessError(out._why_not)
+        vals[5] = inc[1]
+        out._store(vals, wake=False)
         return Message(inc[2], inc[3], inc[4], inc[1], (inc[1] - ack - 1) & 0xFFFFFFFF)
 
-    def wait(self, timeout: float) -> Message | None:
-        """The next message, or None after ``timeout`` seconds; sleeps in the kernel meanwhile."""
+    def wait(self, timeout: float, spin: float = 0.0) -> Message | None:
+        """The next message, or None after ``timeout`` seconds; sleeps in the kernel meanwhile.
+
+        ``spin`` > 0 first polls the doorbell word for up to that many seconds before sleeping:
+        lower wake-up latency for messages expected soon, at the cost of a busy core meanwhile.
+        """
         inc = self.incoming
-        deadline = time.monotonic() + timeout
+        mm, a = inc._mm, inc._a
+        unpack = _U32.unpack_from
+        now = time.monotonic()
+        deadline = now + timeout
+        spin_until = now + min(spin, timeout)
         while True:
-            seen = _U32.unpack_from(inc._mm, inc._a)[0]  # before the check: no lost wake-up
+            seen = unpack(mm, a)[0]  # before the check: no lost wake-up
             msg = self.take()
             if msg is not None:
                 return msg
+            if spin > 0:
+                while unpack(mm, a)[0] == seen and time.monotonic() < spin_until:
+                    pass
+                if unpack(mm, a)[0] != seen:
+                    continue
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None
-            inc._mem._futex_wait(inc._a, seen, remaining)
+            inc._mem._futex_wait(a, seen, remaining)
 
 
 class LogRing:
@@ -649,6 +684,7 @@ class GlobalMemory:
             self.close()
             raise
         self._plain_w, self._may_w = self._tables()
+        self._mapped = self.amap.mapped
 
     # ---- life cycle ----------------------------------------------------------------------------
 
@@ -809,8 +845,8 @@ class GlobalMemory:
     def read_word(self, address: int) -> int:
         """One 16-bit read cycle at a word address."""
         try:
-            if address >= 0 and self.amap.mapped[address]:
-                return int(self._w[address])
+            if address >= 0 and self._mapped[address]:
+                return self._w[address]
         except (IndexError, TypeError):
             pass
         raise self._bus_error(address)

@@ -53,9 +53,9 @@ _DEG = math.pi / 180.0
 
 #: 1:100 harmonic drives (seed 002); friction, rotor inertia and stops reasoned (docs/plant.md).
 UNIQ_AXES: tuple[AxisParams, ...] = (
-    AxisParams("waist", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -170 * _DEG, 170 * _DEG, 1.0e-4),
-    AxisParams("shoulder", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -100 * _DEG, 100 * _DEG, 1.0e-4),
-    AxisParams("elbow", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -160 * _DEG, 160 * _DEG, 1.0e-4),
+    AxisParams("waist", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -170 * _DEG, 170 * _DEG, 5.0e-4),
+    AxisParams("shoulder", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -100 * _DEG, 100 * _DEG, 5.0e-4),
+    AxisParams("elbow", JointKind.REVOLUTE, 1 / 100, 2.0, 5.0, 0.01, -160 * _DEG, 160 * _DEG, 5.0e-4),
 )
 
 

@@ -255,3 +255,22 @@ def test_registry_names_models_and_rejects_unknown_and_duplicates() -> None:
         registry.register("scara", Scara)
     with pytest.raises(ConfigError):
         registry.create("scara", payload=-1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(v0=st.tuples(st.floats(1.0, 4.0), speeds, st.floats(-0.5, 0.5), speeds))
+def test_an_impact_on_a_stop_is_inelastic_and_never_adds_energy(v0: tuple[float, float, float, float]) -> None:
+    """Frictionless SCARA thrown into theta1's upper stop: it stops dead there, energy only drops."""
+    model = Scara()
+    upper = model.axes[0].upper
+    plant = Plant(model, friction=False, q0=[upper - 0.05, 0.3, 0.08, 0.0], v0=list(v0))
+    energy = plant.energy()
+    for _ in range(100):
+        plant.advance(1e-3)
+        assert plant.q[0] <= upper
+        now = plant.energy()
+        assert now <= energy + 1e-9 * max(1.0, abs(energy))
+        energy = now
+        if plant.stop_hits:
+            break
+    assert plant.stop_hits >= 1

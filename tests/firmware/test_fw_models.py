@@ -316,6 +316,17 @@ def test_adaptation_reduces_tracking_error_on_the_true_arm() -> None:
     assert adaptive < 0.5 * fixed, (adaptive, fixed)
 
 
+def test_adaptive_alone_takes_the_other_joint_at_rest() -> None:
+    params = AdaptiveComputedTorqueModel.example_params()
+    alone, coupled = AdaptiveComputedTorqueModel(params), AdaptiveComputedTorqueModel(params)
+    for k in range(50):
+        own = SampleInputs(k, T, 0.2, 0.1, 0.0, 0.15, 0.05 * k, axis=2)
+        zeros = (0.0, 0.0)
+        both = SampleInputs(k, T, 0.2, 0.1, 0.0, 0.15, 0.05 * k, 2, zeros, zeros, zeros, zeros, zeros)
+        assert alone.step(own).command == coupled.step(both).command
+    assert alone.state() == coupled.state()
+
+
 def test_adaptive_refuses_an_indefinite_inertia_estimate() -> None:
     params = AdaptiveComputedTorqueModel.example_params() | {"a2_hat": 5.0}
     with pytest.raises(UnstableDesignError):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from firmware_models import ImageErrorCode, SampleInputs, get_model
+from firmware_models import FixedFormat, ImageErrorCode, SampleInputs, get_model
 from hil.joint_card.firmware_slot import FirmwareSlot
-from hil.joint_card.image import build_image
+from hil.joint_card.image import RawParam, build_image, encode_image
 
 T = 1e-3
 
@@ -33,19 +33,38 @@ def test_switch_happens_at_the_next_sample_boundary() -> None:
     assert st.crc32 == int.from_bytes(image("pid")[-4:], "little")
 
 
-def test_refused_image_keeps_the_running_model() -> None:
+def _flip(data: bytes, offset: int) -> bytes:
+    bad = bytearray(data)
+    bad[offset] ^= 0xFF
+    return bytes(bad)
+
+
+CORRUPTIONS = {
+    ImageErrorCode.BAD_CRC: lambda: _flip(image("pd_sched"), 20),
+    ImageErrorCode.TRUNCATED: lambda: image("pd_sched")[:-2],
+    ImageErrorCode.BAD_FORMAT_VERSION: lambda: encode_image("pid", 1, T, [], format_version=2),
+    ImageErrorCode.UNKNOWN_MODEL: lambda: encode_image("nonesuch", 1, T, []),
+    ImageErrorCode.OUT_OF_RANGE: lambda: build_image("pd_sched", get_model("pd_sched").example_params()
+                                                     | {"u_max": 11.0}, T, check=False),
+    ImageErrorCode.OVERSIZED: lambda: encode_image("pid", 1, T, [RawParam(f"p{i}", FixedFormat.Q15, 0)
+                                                                 for i in range(900)]),
+}
+
+
+@pytest.mark.parametrize("code", list(CORRUPTIONS))
+def test_refused_image_keeps_the_running_model(code: ImageErrorCode) -> None:
     slot = FirmwareSlot(card_period=T)
     slot.offer(image("pid"))
+    reference = get_model("pid")(get_model("pid").example_params())
     for k in range(5):
-        slot.step(sample(k))
+        assert slot.step(sample(k)).command_volts == reference.step(sample(k)).command_volts
     before = slot.status()
-    bad = bytearray(image("pd_sched"))
-    bad[20] ^= 0xFF
-    assert slot.offer(bytes(bad)) == ImageErrorCode.BAD_CRC
-    slot.step(sample(5))
+    assert slot.offer(CORRUPTIONS[code]()) == code
+    out = slot.step(sample(5))
+    assert out.command_volts == reference.step(sample(5)).command_volts  # the same model, state intact
     after = slot.status()
-    assert after.model_name == "pid" and after.crc32 == before.crc32
-    assert after.last_error == ImageErrorCode.BAD_CRC
+    assert after.model_name == "pid" and after.crc32 == before.crc32 and not after.pending
+    assert after.last_error == code
     assert after.samples == before.samples + 1
 
 

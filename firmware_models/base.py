@@ -209,8 +209,12 @@ class FirmwareModel(ABC):
 
     def __init_subclass__(cls, **kwargs: object) -> None:
         super().__init_subclass__(**kwargs)
-        if getattr(cls, "__abstractmethods__", None):
+        # An intermediate abstract base (hooks not implemented yet) declares nothing to check.
+        # (ABCMeta sets __abstractmethods__ only after __init_subclass__ runs, so look at the hooks.)
+        if any(getattr(getattr(cls, hook), "__isabstractmethod__", False) for hook in ("_step", "_reset")):
             return
+        if not isinstance(getattr(cls, "name", None), str):
+            raise TypeError(f"{cls.__qualname__}: a firmware model must declare name = '...'")
         _check_name("model", cls.name)
         if not 0 <= cls.version <= 0xFFFF:
             raise TypeError(f"model {cls.name}: version must be 0..65535")

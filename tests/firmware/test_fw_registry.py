@@ -80,6 +80,30 @@ def test_bad_declarations_fail_at_class_creation() -> None:
             parameters = (PidModel.parameters[0], PidModel.parameters[0])
 
 
+def test_an_abstract_intermediate_base_needs_no_name() -> None:
+    class _Base(FirmwareModel):  # a third party's own base: no name, hooks still abstract
+        cycles = 5
+
+    class _Concrete(_Base):
+        name = "concrete"
+
+        def _reset(self) -> None:
+            pass
+
+        def _step(self, inputs: SampleInputs) -> SampleOutputs:
+            return SampleOutputs()
+
+    assert _Concrete({}).step(SampleInputs(0, 1e-3)).command_volts == 0.0
+    with pytest.raises(TypeError):
+
+        class _Nameless(_Base):
+            def _reset(self) -> None:
+                pass
+
+            def _step(self, inputs: SampleInputs) -> SampleOutputs:
+                return SampleOutputs()
+
+
 def _install_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ep_name: str, model_name: str) -> None:
     """A real third-party distribution on sys.path: a module and its dist-info with an entry point."""
     module = f"hil_thirdparty_{ep_name}"

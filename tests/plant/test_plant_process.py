@@ -3,6 +3,7 @@ and the real ``hil plant`` command line on the emulated ``hil`` bus."""
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -262,3 +263,65 @@ def test_hil_plant_rejects_bad_options() -> None:
                               capture_output=True, timeout=30)
         assert proc.returncode != 0, argv
         assert b"Traceback" not in proc.stderr, proc.stderr.decode()
+
+
+def lockstep_loop(processes, run_dir: Path, tag: str) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
+    """One closed loop in lock-step time: ``hil plant`` (UNIQ, 0.2 s) and a PD drive in this process."""
+    name = f"pls{os.getpid()}{tag}{next(_names)}"
+    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - the process keeps its copy
+    server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log, stderr=subprocess.STDOUT)
+    log.close()
+
+    def bus_up() -> bool:
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return True
+        except can.CanError:
+            return False
+
+    wait_for(bus_up, 10.0, "bus did not come up")
+    plant = processes.hil("plant", "--model", "uniq", "--can", f"hil:{name}/mech,timed=true", "--duration", "0.2",
+                          "--initial", "0,0.3,0.5", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    drive = can.Bus(interface="hil", channel=f"{name}/mech", timed=True)
+    control = can.Bus(interface="hil", channel=name, control_only=True)
+    seen: list[tuple[float, int, bytes]] = []
+    try:
+        def joined() -> bool:
+            return len([c for c in control.request("info")["clients"] if c["segments"]]) >= 2
+
+        wait_for(joined, 15.0, "the plant did not join the bus")
+        assert control.request("release")["ok"]
+        target = {1: 0.0, 2: 30.0, 3: 50.0}
+        clock = drive.timebase  # type: ignore[attr-defined]
+        while (msg := clock.recv_until(clock.now() + 0.05)) is not None:
+            state = parse_shaft(msg)
+            if state is None:
+                continue
+            seen.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
+            torque = 0.5 * (target[state.axis] - state.angle) - 0.06 * state.velocity
+            drive.send(torque_frame(state.axis, max(-5.0, min(5.0, torque))))
+        out, err = plant.communicate(timeout=30)
+        assert plant.returncode == 0, err.decode()
+    finally:
+        drive.shutdown()
+        with contextlib.suppress(can.CanError):
+            control.request("shutdown")
+        control.shutdown()
+        server.wait(timeout=10)
+    return seen, out.decode().strip().splitlines()[-1]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_plant_and_drive_in_lockstep_are_deterministic(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    first, stats1 = lockstep_loop(processes, run_dir, "a")
+    second, stats2 = lockstep_loop(processes, run_dir, "b")
+    assert len(first) == 3 * 201  # x_0 .. x_200, three axes
+    assert first == second  # bit for bit, timestamps included
+    # every torque arrived within its period: one per axis per shaft frame, none missed
+    counters = dict(item.split("=") for item in stats1.split(": ", 1)[1].split())
+    assert counters["torque_frames"] == str(3 * 200) and counters["overruns"] == "0"
+    assert counters["periods"] == "200"
+    assert stats1.split("compute_s")[0] == stats2.split("compute_s")[0]
+    shoulder = [struct.unpack("<dd", data)[0] for _, ident, data in first if ident == SHAFT_ID_BASE + 2]
+    assert abs(shoulder[-1] - 30.0) < 6.0  # the PD held the arm against gravity

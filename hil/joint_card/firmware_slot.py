@@ -51,12 +51,19 @@ class FirmwareSlot:
         self.last_command = 0.0  # the last command (V for D/A models, applied V for PWM models)
         self.switches = 0
 
-    def offer(self, data: bytes) -> ImageErrorCode:
-        """Validate a downloaded image; OK means it will be switched in at the next sample boundary."""
+    def offer(self, data: bytes, *, servo_on: bool = False) -> ImageErrorCode:
+        """Validate a downloaded image; OK means it will be switched in at the next sample boundary.
+
+        ``servo_on`` refuses a model without bumpless transfer at once (the rule is checked again at
+        the boundary, where the servo state may have changed since).
+        """
         result = validate_image(data)
         if not isinstance(result, ValidatedImage):
             self.last_error = result.code
             return result.code
+        if servo_on and not result.model.supports_bumpless:
+            self.last_error = ImageErrorCode.BUMPLESS_NOT_SUPPORTED
+            return self.last_error
         if self.card_period is not None and abs(result.sample_period - self.card_period) > PERIOD_TOLERANCE:
             self.last_error = ImageErrorCode.UNSUPPORTED_SAMPLE_RATE
             return self.last_error

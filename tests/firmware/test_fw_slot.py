@@ -84,6 +84,8 @@ def test_servo_on_switch_needs_bumpless_transfer() -> None:
     slot.step(sample(10), servo_on=True)
     assert slot.status().model_name == "pid"
     assert slot.status().last_error == ImageErrorCode.BUMPLESS_NOT_SUPPORTED
+    assert slot.offer(image("pd_sched"), servo_on=True) == ImageErrorCode.BUMPLESS_NOT_SUPPORTED  # refused at once
+    assert not slot.status().pending
     # a PID with other gains does: its first output continues the old one
     last = slot.step(sample(11), servo_on=True).command_volts
     slot.offer(image("pid", kp=10.0, kd=0.2, ki=5.0))

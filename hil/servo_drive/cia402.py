@@ -117,21 +117,29 @@ TRANSITIONS: dict[tuple[State, Command], tuple[State, tuple[Transition, ...]]] =
 del S, C, T
 
 
+# plain ints for the per-frame path (IntFlag arithmetic costs microseconds)
+_FAULT_RESET = int(Controlword.FAULT_RESET)
+_ENABLE_VOLTAGE = int(Controlword.ENABLE_VOLTAGE)
+_QUICK_STOP = int(Controlword.QUICK_STOP)
+_SWITCH_ON = int(Controlword.SWITCH_ON)
+_ENABLE_OPERATION = int(Controlword.ENABLE_OPERATION)
+
+
 def decode(controlword: int, previous: int) -> Command | None:
     """The command of ``controlword`` (CiA 402 Table 'device control commands').
 
     Fault reset is the rising edge of bit 7 against ``previous`` (whatever was written before);
     while bit 7 stays set no other command is decoded.
     """
-    if controlword & Controlword.FAULT_RESET:
-        return None if previous & Controlword.FAULT_RESET else Command.FAULT_RESET
-    if not controlword & Controlword.ENABLE_VOLTAGE:
+    if controlword & _FAULT_RESET:
+        return None if previous & _FAULT_RESET else Command.FAULT_RESET
+    if not controlword & _ENABLE_VOLTAGE:
         return Command.DISABLE_VOLTAGE
-    if not controlword & Controlword.QUICK_STOP:
+    if not controlword & _QUICK_STOP:
         return Command.QUICK_STOP
-    if not controlword & Controlword.SWITCH_ON:
+    if not controlword & _SWITCH_ON:
         return Command.SHUTDOWN
-    if controlword & Controlword.ENABLE_OPERATION:
+    if controlword & _ENABLE_OPERATION:
         return Command.ENABLE_OPERATION
     return Command.SWITCH_ON
 

@@ -44,6 +44,14 @@ STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends
 TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
 WARNING_FRACTION = 0.9  # of an alarm threshold: statusword bit 7
 PARAM_INDICES = frozenset(p.index for p in o.PARAMS)
+# statusword bits as plain ints for the per-SYNC path
+SW_REMOTE = int(Statusword.REMOTE)
+SW_VOLTAGE_ENABLED = int(Statusword.VOLTAGE_ENABLED)
+SW_WARNING = int(Statusword.WARNING)
+SW_TARGET_REACHED = int(Statusword.TARGET_REACHED)
+SW_INTERNAL_LIMIT = int(Statusword.INTERNAL_LIMIT)
+SW_FOLLOWS_COMMAND = int(Statusword.FOLLOWS_COMMAND)
+CYCLIC_MODES = frozenset({o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY})
 
 
 @dataclass
@@ -165,11 +173,12 @@ class DriveNode(CanopenSlave):
 
     @property
     def mode(self) -> o.Mode:
-        return o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
+        return self._mode
 
     # --- application state -----------------------------------------------------------------------
     def _init_application(self) -> None:
         self._dynamic_bits = 0
+        self._mode = o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
         self.store[(0x1018, 4)] = self.axis
         self.p = DriveParams.from_store(self.store.values)
         self._params_dirty = False
@@ -231,6 +240,7 @@ class DriveNode(CanopenSlave):
             except ValueError:
                 raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
             self.store[(o.MODES_DISPLAY, 0)] = int(mode)
+            self._mode = mode
             self.integral = 0.0
         elif key == (o.QUICK_STOP_OPTION, 0) and value not in (2, 6):
             raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
@@ -334,13 +344,14 @@ class DriveNode(CanopenSlave):
 
     def _update_statusword(self) -> None:
         state = self.state
-        word = state.value
+        word: int = state.value
         if state is not State.NOT_READY_TO_SWITCH_ON:
-            word |= Statusword.REMOTE
+            word |= SW_REMOTE
             if self.p.main_power:
-                word |= Statusword.VOLTAGE_ENABLED
-        self.store[(o.STATUSWORD, 0)] = word | self._dynamic_bits
-        self.store[(o.MODES_DISPLAY, 0)] = self.store.get_int(o.MODES_OF_OPERATION)
+                word |= SW_VOLTAGE_ENABLED
+        values = self.store.values
+        values[(o.STATUSWORD, 0)] = word | self._dynamic_bits
+        values[(o.MODES_DISPLAY, 0)] = int(self._mode)
 
     _dynamic_bits = 0
 
@@ -387,7 +398,7 @@ class DriveNode(CanopenSlave):
             detected.add(Alarm.OVER_SPEED)
 
         state = self.state
-        mode = o.Mode(store.get_int(o.MODES_OF_OPERATION))
+        mode = self._mode
         speed_target: float | None = None
         current_target = 0.0
         if state is State.OPERATION_ENABLED:
@@ -467,21 +478,21 @@ class DriveNode(CanopenSlave):
 
         bits = 0
         if self.limited:
-            bits |= Statusword.INTERNAL_LIMIT
+            bits |= SW_INTERNAL_LIMIT
         if (abs(velocity) > WARNING_FRACTION * p.overspeed_threshold
                 or abs(self.current) > WARNING_FRACTION * p.overcurrent_threshold or not p.main_power):
-            bits |= Statusword.WARNING
+            bits |= SW_WARNING
         if self.state is State.OPERATION_ENABLED:
             if mode.speed_controlled:
                 reached = abs(self.speed_command - velocity) <= store.get_int(o.VELOCITY_WINDOW)
             else:
                 reached = abs(self.current_command - self.current) <= TORQUE_REACHED_FRACTION * rated
             if reached:
-                bits |= Statusword.TARGET_REACHED
-            if mode in (o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY):
-                bits |= Statusword.FOLLOWS_COMMAND
+                bits |= SW_TARGET_REACHED
+            if mode in CYCLIC_MODES:
+                bits |= SW_FOLLOWS_COMMAND
         elif self.state is State.QUICK_STOP_ACTIVE and standstill:
-            bits |= Statusword.TARGET_REACHED
+            bits |= SW_TARGET_REACHED
         self._dynamic_bits = bits
         self._update_statusword()
 

@@ -1,0 +1,123 @@
+"""Servo-drive bench: the drive's cost per sample (µs) for 1 and 4 axes.
+
+    .venv/bin/python bench/drive.py [--samples N] [--repeat R]
+
+One sample of one axis = the card's RPDO1 (controlword + D/A code) and the SYNC handled by the
+drive node: the synchronous RPDO applied on SYNC, shaft state read, encoder/speed monitor,
+alarms, speed/current loop, torque frame to the link, TPDO1 and TPDO2 packed and sent. Two
+figures per axis count:
+
+* node: frames go to a null sink and the mechanics is the built-in inertia load, so the figure is
+  the drive's own Python cost;
+* virtual bus: each drive on its own python-can ``virtual`` bus object of one channel, a master
+  object sending the RPDOs and SYNC and draining the TPDOs; includes python-can's deepcopy and
+  queue per frame and every drive receiving every frame, as separate processes on one bus would.
+
+Best of ``--repeat`` runs (the least disturbed by other processes on the machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import struct
+import time
+
+import can
+
+from hil.servo_drive.drive import DriveNode
+from hil.servo_drive.link import InertiaLoad
+from hil.servo_drive.objects import Mode
+
+PARAMS = {(0x200A, 0): 0}  # no command timeout: the bench sends a command every sample anyway
+
+
+def enabled_drives(axes: int, send, first: int = 1) -> list[DriveNode]:  # type: ignore[no-untyped-def]
+    drives = []
+    for axis in range(first, first + axes):
+        drive = DriveNode(axis, send, link=InertiaLoad(axis, 3e-4, 1e-4), params=PARAMS)
+        drive.start(0.0)
+        drive.handle(can.Message(arbitration_id=0x000, data=[0x01, axis], is_extended_id=False), 0.0)
+        drive.store[(0x6060, 0)] = int(Mode.ANALOG_CURRENT)
+        for cw in (0x06, 0x07, 0x0F):
+            drive.handle(can.Message(arbitration_id=0x200 + axis, data=struct.pack("<Hh", cw, 0),
+                                     is_extended_id=False), 0.0)
+            drive.handle(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False), 0.0)
+        assert drive.statusword & 0x6F == 0x27, hex(drive.statusword)
+        drives.append(drive)
+    return drives
+
+
+def frames(axes: int, samples: int) -> list[list[can.Message]]:
+    """Per sample: each axis's RPDO1 (a D/A sine-ish triangle), then SYNC."""
+    out = []
+    for k in range(samples):
+        code = (k % 400) - 200
+        batch = [can.Message(arbitration_id=0x200 + a, data=struct.pack("<Hh", 0x0F, code), is_extended_id=False)
+                 for a in range(1, axes + 1)]
+        batch.append(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        out.append(batch)
+    return out
+
+
+def bench_node(axes: int, samples: int) -> float:
+    sink: list[can.Message] = []
+    drives = enabled_drives(axes, sink.append)
+    work = frames(axes, samples)
+    t0 = time.perf_counter()
+    for k, batch in enumerate(work):
+        now = k * 1e-3
+        for msg in batch:
+            for drive in drives:
+                drive.handle(msg, now)
+        if len(sink) > 10000:
+            sink.clear()
+    elapsed = time.perf_counter() - t0
+    for drive in drives:
+        assert drive.counters.internal_errors == 0
+        assert drive.statusword & 0x6F == 0x27, "a drive left OPERATION ENABLED during the bench"
+    return elapsed / samples * 1e6
+
+
+def bench_virtual(axes: int, samples: int) -> float:
+    channel = f"bench-drive-{axes}-{time.monotonic_ns()}"
+    buses = [can.Bus(interface="virtual", channel=channel) for _ in range(axes)]
+    master = can.Bus(interface="virtual", channel=channel)
+    try:
+        drives = [enabled_drives(1, bus.send, first=axis)[0] for axis, bus in enumerate(buses, start=1)]
+        work = frames(axes, samples)
+        t0 = time.perf_counter()
+        for k, batch in enumerate(work):
+            now = k * 1e-3
+            for msg in batch:
+                master.send(msg)
+            for drive, bus in zip(drives, buses, strict=True):
+                while (got := bus.recv(timeout=0)) is not None:
+                    drive.handle(got, now)
+            while master.recv(timeout=0) is not None:
+                pass
+        elapsed = time.perf_counter() - t0
+        for drive in drives:
+            assert drive.counters.internal_errors == 0
+            assert drive.statusword & 0x6F == 0x27
+    finally:
+        for bus in buses:
+            bus.shutdown()
+        master.shutdown()
+    return elapsed / samples * 1e6
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--samples", type=int, default=5000)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args()
+    print(f"servo drive cost per 1 ms sample, best of {args.repeat} x {args.samples} samples")
+    print(f"{'axes':>4}  {'node µs/sample':>15}  {'per axis':>9}  {'virtual bus µs/sample':>22}  {'per axis':>9}")
+    for axes in (1, 4):
+        node = min(bench_node(axes, args.samples) for _ in range(args.repeat))
+        virtual = min(bench_virtual(axes, args.samples) for _ in range(args.repeat))
+        print(f"{axes:>4}  {node:>15.1f}  {node / axes:>9.1f}  {virtual:>22.1f}  {virtual / axes:>9.1f}")
+
+
+if __name__ == "__main__":
+    main()

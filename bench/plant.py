@@ -1,6 +1,7 @@
 """Plant benchmark: the cost of one 1 ms sample (µs) against the target of ≤ 100 µs for the 4-axis SCARA.
 
-For each case three figures, median over repeats of ``--samples`` samples each:
+For each case three figures, median over repeats of ``--samples`` samples each
+(``--best``: the fastest repeat, for a machine shared with other work):
   dynamics  Plant.advance(1 ms): RK4 sub-steps (0.25 ms by default), friction, stops;
   plant     one PlantProcess period without its wait and without the transport: a torque frame
             per axis parsed and applied, the integration, a shaft frame per axis built;
@@ -9,13 +10,14 @@ For each case three figures, median over repeats of ``--samples`` samples each:
 The drive torques change every sample (a slow sine per axis), so the coupled terms are exercised;
 the SCARA quill starts on its bottom stop (gravity), the usual resting case.
 
-    .venv/bin/python bench/plant.py [--samples 2000] [--repeats 5] [--step 0.00025]
+    .venv/bin/python bench/plant.py [--samples 2000] [--repeats 5] [--step 0.00025] [--best]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -36,12 +38,16 @@ CASES: list[tuple[str, str, list[int] | None, list[float] | None, list[float]]] 
 
 
 def _median_us(run: Callable[[int], None], samples: int, repeats: int) -> float:
+    """Median µs per sample over ``repeats`` runs (or the best run with --best, for a loaded machine)."""
     costs = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         run(samples)
         costs.append((time.perf_counter() - t0) / samples * 1e6)
-    return statistics.median(costs)
+    return min(costs) if BEST else statistics.median(costs)
+
+
+BEST = False
 
 
 def bench_case(model_name: str, active: list[int] | None, q0: list[float] | None, amps: list[float],
@@ -95,9 +101,13 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--step", type=float, default=0.25e-3, help="RK4 sub-step bound in s")
+    parser.add_argument("--best", action="store_true", help="report the best repeat instead of the median")
     args = parser.parse_args()
+    global BEST
+    BEST = args.best
     print(f"plant cost per 1 ms sample, RK4 sub-step {args.step * 1e3:g} ms "
-          f"({math.ceil(1e-3 / args.step - 1e-9)} per sample), median of {args.repeats} x {args.samples} samples")
+          f"({math.ceil(1e-3 / args.step - 1e-9)} per sample), {'best' if BEST else 'median'} of "
+          f"{args.repeats} x {args.samples} samples; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print(f"{'case':<14} {'dynamics µs':>12} {'plant µs':>9} {'+virtual µs':>12}   target: plant ≤ {TARGET_US:g} µs")
     for label, name, active, q0, amps in CASES:
         dyn, own, sent = bench_case(name, active, q0, amps, args.samples, args.repeats, args.step)

@@ -91,15 +91,18 @@ def bench_cycles(mem: GlobalMemory, seconds: float) -> dict[str, float]:
     }
 
 
-def writer(name: str, seconds: float) -> None:
+def writer(name: str, seconds: float, period: float) -> None:
+    """Card 0 writing its status: flat out (period 0) or once per period, like a card's sample."""
     with GlobalMemory.open(name, side="card", card=0) as mem:
         st = mem.card(0).status
         end = time.monotonic() + seconds
         k = 0
         while time.monotonic() < end:
-            for _ in range(200):
+            for _ in range(1 if period else 200):
                 k += 1
                 st.write(position=k, velocity=-k, sample_counter=k)
+            if period:
+                time.sleep(period)
         print(json.dumps({"writes": k}), flush=True)
 
 
@@ -119,10 +122,10 @@ def echo(name: str, count: int, spin: float) -> None:
         print(json.dumps({"latencies_us": lat}), flush=True)
 
 
-def bench_consistent(mem: GlobalMemory, seconds: float) -> dict[str, float]:
+def bench_consistent(mem: GlobalMemory, seconds: float, period: float) -> dict[str, float]:
     st = mem.card(0).status
     proc = subprocess.Popen([sys.executable, __file__, "--role", "writer", "--name", mem.name,
-                             "--seconds", str(2 * seconds + 1)], stdout=subprocess.PIPE)
+                             "--seconds", str(2 * seconds + 1), "--period", str(period)], stdout=subprocess.PIPE)
     try:
         time.sleep(0.3)
         read, values = st.read, st.values
@@ -146,12 +149,13 @@ def bench_consistent(mem: GlobalMemory, seconds: float) -> dict[str, float]:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+    how = "writer flat out" if period == 0 else f"writer every {period * 1e3:g} ms"
     return {
-        "consistent block reads/s, status.read() -> snapshot (writer running)": r_snap,
-        "consistent block reads/s, status.values() -> tuple (writer running)": r_tup,
-        "retried copies during those reads": float(st.retries - retries0),
-        "writer record writes/s meanwhile": writes / (2 * seconds + 1),
-        "record changes seen by the reader": float(seq1 - seq0),
+        f"consistent block reads/s, status.read() -> snapshot ({how})": r_snap,
+        f"consistent block reads/s, status.values() -> tuple ({how})": r_tup,
+        f"  retried copies during those reads ({how})": float(st.retries - retries0),
+        f"  writer record writes/s meanwhile ({how})": writes / (2 * seconds + 1),
+        f"  record changes seen by the reader ({how})": float(seq1 - seq0),
     }
 
 
@@ -208,11 +212,12 @@ def main() -> int:
     ap.add_argument("--role", choices=["writer", "echo"], help=argparse.SUPPRESS)
     ap.add_argument("--name", help=argparse.SUPPRESS)
     ap.add_argument("--count", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--period", type=float, default=0.0, help=argparse.SUPPRESS)
     ap.add_argument("--spin", type=float, default=0.0, metavar="S",
                     help="also measure waiters that poll for S seconds before sleeping (burns a core meanwhile)")
     args = ap.parse_args()
     if args.role == "writer":
-        writer(args.name, args.seconds)
+        writer(args.name, args.seconds, args.period)
         return 0
     if args.role == "echo":
         echo(args.name, args.count, args.spin)
@@ -222,7 +227,8 @@ def main() -> int:
         with GlobalMemory.create(name, axes=4) as mem:
             figures = {}
             figures.update(bench_cycles(mem, args.seconds))
-            figures.update(bench_consistent(mem, args.seconds))
+            figures.update(bench_consistent(mem, args.seconds, 0.0))
+            figures.update(bench_consistent(mem, args.seconds, 0.001))
             figures.update(bench_doorbell(mem, args.wakeups))
             if args.spin > 0:
                 figures.update(bench_doorbell(mem, args.wakeups, spin=args.spin))
@@ -237,7 +243,8 @@ def main() -> int:
     targets = [
         ("raw word reads/s (read_word)", 5e6, ">="),
         ("raw word writes/s (write_word)", 5e6, ">="),
-        ("consistent block reads/s, status.read() -> snapshot (writer running)", 1e6, ">="),
+        ("consistent block reads/s, status.read() -> snapshot (writer flat out)", 1e6, ">="),
+        ("consistent block reads/s, status.read() -> snapshot (writer every 1 ms)", 1e6, ">="),
         ("doorbell wake-up latency p99 (us)", 100.0, "<="),
     ]
     if args.json:

@@ -151,7 +151,8 @@ def snapshot_class(spec: BlockSpec) -> type[Snapshot]:
 class BlockView:
     """Typed access to one placed block. Field names are attributes (raw values)."""
 
-    __slots__ = ("_a", "_b", "_fields", "_index", "_mem", "_mm", "_place", "_snap", "_spec", "_why_not", "retries")
+    __slots__ = ("_a", "_b", "_fields", "_index", "_mem", "_mm", "_place", "_snap", "_spec", "_unpack", "_why_not",
+                 "retries")
 
     def __init__(self, mem: GlobalMemory, place: Placement) -> None:
         object.__setattr__(self, "_mem", mem)
@@ -165,6 +166,7 @@ class BlockView:
         object.__setattr__(self, "_why_not", mem._why_not_writable(place))
         object.__setattr__(self, "retries", 0)
         object.__setattr__(self, "_snap", snapshot_class(place.block))
+        object.__setattr__(self, "_unpack", place.block.codec.unpack)
 
     # typing aids: generated subclasses define a property per field
     def __getattr__(self, name: str) -> Any:
@@ -274,13 +276,13 @@ class RecordView(BlockView):
     def values(self) -> tuple[Any, ...]:
         buf = self._mm[self._a : self._b]
         if _crc32(buf) == RESIDUE:
-            return self._spec.codec.unpack(buf)
+            return self._unpack(buf)
         return self._values_slow()
 
     def read(self) -> Snapshot:
         buf = self._mm[self._a : self._b]
         if _crc32(buf) == RESIDUE:
-            return _tuple_new(self._snap, self._spec.codec.unpack(buf))
+            return _tuple_new(self._snap, self._unpack(buf))
         return _tuple_new(self._snap, self._values_slow())
 
     def _values_slow(self) -> tuple[Any, ...]:

@@ -160,3 +160,34 @@ def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> 
         node.sdo[0x60FF].raw = 100
     assert info.value.code == 0x08000022
     node.rpdo[1]["Analog command code"].raw = 0
+
+
+def test_canopen_remaps_a_tpdo_with_the_cia301_procedure(drive_and_network) -> None:  # type: ignore[no-untyped-def]
+    drive, network = drive_and_network(params=PARAMS)
+    node = network.add_node(1, str(EDS))
+    node.sdo.RESPONSE_TIMEOUT = 1.0
+    node.nmt.state = "PRE-OPERATIONAL"
+    node.tpdo.read()
+    tpdo = node.tpdo[3]
+    tpdo.clear()
+    tpdo.add_variable(0x6041)
+    tpdo.add_variable(0x2102)  # current actual, mA
+    tpdo.add_variable(0x603F)
+    tpdo.cob_id = 0x381
+    tpdo.trans_type = 2  # every second SYNC
+    tpdo.enabled = True
+    tpdo.save()
+    assert node.sdo[0x1A02][0].raw == 3
+    assert node.sdo[0x1A02][2].raw == 0x21020010
+    node.tpdo.read()
+    assert [v.index for v in node.tpdo[3].map] == [0x6041, 0x2102, 0x603F]
+    network.sync.start(PERIOD)
+    node.nmt.state = "OPERATIONAL"
+    assert node.tpdo[3].wait_for_reception(timeout=1.0) is not None
+    first = node.tpdo[3].timestamp
+    assert node.tpdo[3].wait_for_reception(timeout=1.0) is not None
+    assert node.tpdo[3].timestamp - first == pytest.approx(2 * PERIOD, abs=PERIOD)
+    assert node.tpdo[3]["Statusword"].raw & 0x4F == 0x40
+    with pytest.raises(canopen.SdoAbortedError) as info:
+        node.sdo[0x1A02][0].raw = 0  # not in operational
+    assert info.value.code == 0x08000022

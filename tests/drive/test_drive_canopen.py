@@ -163,7 +163,7 @@ def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> 
 
 
 def test_canopen_remaps_a_tpdo_with_the_cia301_procedure(drive_and_network) -> None:  # type: ignore[no-untyped-def]
-    drive, network = drive_and_network(params=PARAMS)
+    _drive, network = drive_and_network(params=PARAMS)
     node = network.add_node(1, str(EDS))
     node.sdo.RESPONSE_TIMEOUT = 1.0
     node.nmt.state = "PRE-OPERATIONAL"

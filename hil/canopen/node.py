@@ -285,13 +285,16 @@ class CanopenSlave:
         if cob == FunctionCode.NMT:
             self._handle_nmt(msg, data, now)
             return
-        if self.nmt is NmtState.STOPPED or self.nmt is NmtState.INITIALISING:
+        if self.nmt is NmtState.INITIALISING:
             return
         if cob == self._sync_cob:
+            # SYNC clocks the application in every state; PDOs only move in OPERATIONAL
             if msg.is_remote_frame or len(data) > 1:
                 self.counters.bad_frames += 1
                 return
             self._handle_sync(now)
+            return
+        if self.nmt is NmtState.STOPPED:
             return
         if cob == self._sdo_rx:
             if msg.is_remote_frame:

@@ -264,8 +264,9 @@ class DriveNode(CanopenSlave):
                 return self.alarms[0].number if self.alarms else 0
         if entry.index == o.COUNTERS:
             c, d = self.counters, self.drive_counters
-            live = {1: d.commands_ignored, 2: c.bad_frames, 3: c.pdo_length_errors, 4: self.sdo.counters.aborts_sent,
-                    5: d.dac_clamped, 6: c.syncs, 7: c.internal_errors, 8: d.commands_refused}
+            sdo = self.sdo.counters
+            live = {1: d.commands_ignored, 2: c.bad_frames + sdo.malformed, 3: c.pdo_length_errors,
+                    4: sdo.aborts_sent, 5: d.dac_clamped, 6: c.syncs, 7: c.internal_errors, 8: d.commands_refused}
             return live.get(entry.subindex, 0) & 0xFFFFFFFF
         return super()._on_read(entry)
 

@@ -162,7 +162,7 @@ ALARM_SUBS = (
 )
 COUNTER_SUBS = (
     Sub("Commands ignored", D.UNSIGNED32, RO, 0, description="non-zero commands received while not enabled"),
-    Sub("Bad frames", D.UNSIGNED32, RO, 0, description="malformed NMT/SYNC, PDOs of the wrong length"),
+    Sub("Bad frames", D.UNSIGNED32, RO, 0, description="malformed NMT/SYNC/SDO frames, PDOs of the wrong length"),
     Sub("PDO length errors", D.UNSIGNED32, RO, 0),
     Sub("SDO aborts sent", D.UNSIGNED32, RO, 0),
     Sub("D/A codes clamped", D.UNSIGNED32, RO, 0, description="RPDO D/A codes outside -2048..2047"),

@@ -212,3 +212,22 @@ def test_sync_with_bad_length_counted(wire: Wire) -> None:
     wire.frame(0x080, b"\x01\x02")
     assert wire.node.counters.bad_frames == 1
     assert wire.node.counters.syncs == 0
+
+
+def test_junk_sdo_counts_as_a_bad_frame(wire: Wire) -> None:
+    wire.sdo(b"\x40\x00")
+    assert int.from_bytes(wire.read(0x2120, 2)[4:8], "little") == 1
+
+
+def test_nmt_stop_while_enabled_ends_in_a_command_timeout(wire: Wire) -> None:
+    wire.write(0x200A, 0, (5).to_bytes(2, "little"))
+    wire.nmt(0x01)
+    for cw in (0x06, 0x07, 0x0F):
+        wire.controlword(cw)
+    wire.nmt(0x02)  # stopped: no RPDO reaches the drive, the SYNC still clocks it
+    frames = wire.sync(8)
+    emcy = [bytes(m.data) for m in frames if m.arbitration_id == 0x081]
+    assert emcy == []  # no EMCY in STOPPED
+    assert wire.node.state.name == "FAULT"
+    assert wire.node.store.get_int(0x603F) == 0x8250
+    assert not [m for m in frames if m.arbitration_id in (0x181, 0x281)]

@@ -26,6 +26,10 @@ from hil.plant.plant import Plant
 
 log = logging.getLogger("hil.plant")
 
+#: N*m, motor side: a torque frame beyond this is refused as a bad value (no servo motor comes near;
+#: it keeps a garbage frame from driving the state to infinity).
+MAX_MOTOR_TORQUE = 1.0e4
+
 
 @dataclass
 class PlantStats:
@@ -36,7 +40,7 @@ class PlantStats:
     torque_frames: int = 0  # valid torque frames applied
     ignored_frames: int = 0  # not a torque frame: other ID, extended, remote, error frame, wrong length
     unknown_axis: int = 0  # a well-formed torque frame for an axis this plant does not drive
-    bad_values: int = 0  # a torque frame carrying NaN or infinity
+    bad_values: int = 0  # a torque frame carrying NaN, infinity or more than MAX_MOTOR_TORQUE
     compute_s: float = 0.0  # total time spent integrating and sending
     compute_max_s: float = 0.0
 
@@ -96,9 +100,9 @@ class PlantProcess:
         if joint is None:
             self.stats.unknown_axis += 1
             return
-        if not math.isfinite(torque):
+        if not abs(torque) <= MAX_MOTOR_TORQUE:  # also catches NaN
             self.stats.bad_values += 1
-            log.warning("axis %d: ignored a non-finite torque %r", axis, torque)
+            log.warning("axis %d: ignored a torque of %r N*m (limit %g)", axis, torque, MAX_MOTOR_TORQUE)
             return
         self.plant.set_motor_torque(joint, torque)
         self.stats.torque_frames += 1

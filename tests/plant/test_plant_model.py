@@ -274,3 +274,19 @@ def test_an_impact_on_a_stop_is_inelastic_and_never_adds_energy(v0: tuple[float,
         if plant.stop_hits:
             break
     assert plant.stop_hits >= 1
+
+
+@pytest.mark.parametrize("make", [Scara, Uniq], ids=["scara", "uniq"])
+def test_friction_only_dissipates(make) -> None:  # type: ignore[no-untyped-def]
+    """Zero torque, friction on, stops off: the energy never grows and the arm slows down."""
+    n = make().n
+    plant = Plant(make(), stops=False, q0=[0.1] * n, v0=[1.5, -1.0, 0.1, 2.0][:n])
+    energy = plant.energy()
+    for _ in range(300):
+        plant.advance(1e-3)
+        now = plant.energy()
+        assert now <= energy + 1e-12 * abs(energy)
+        energy = now
+    frictionless = Plant(make(), friction=False, stops=False, q0=[0.1] * n, v0=[1.5, -1.0, 0.1, 2.0][:n])
+    frictionless.advance(0.3)
+    assert plant.energy() < frictionless.energy() - 1e-3

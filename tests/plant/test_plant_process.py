@@ -18,6 +18,8 @@ from pathlib import Path
 
 import can
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.bus import open_bus
 from hil.plant import Plant, Scara, Uniq
@@ -114,9 +116,10 @@ def test_bad_frames_are_counted_and_ignored(pair: tuple[can.BusABC, can.BusABC])
         drive_bus.send(torque_frame(9, 1.0))  # well formed, but no such axis on this plant
         drive_bus.send(torque_frame(2, math.nan))
         drive_bus.send(torque_frame(2, math.inf))
+        drive_bus.send(torque_frame(2, -2e4))  # beyond MAX_MOTOR_TORQUE
         deadline = time.monotonic() + 5.0
         stats = process.stats
-        while stats.ignored_frames + stats.unknown_axis + stats.bad_values < len(BAD_FRAMES) + 3:
+        while stats.ignored_frames + stats.unknown_axis + stats.bad_values < len(BAD_FRAMES) + 4:
             assert time.monotonic() < deadline, stats
             time.sleep(0.01)
         periods = stats.periods
@@ -127,7 +130,7 @@ def test_bad_frames_are_counted_and_ignored(pair: tuple[can.BusABC, can.BusABC])
         worker.join(timeout=5.0)
     assert not worker.is_alive()
     assert (stats.ignored_frames, stats.unknown_axis, stats.bad_values, stats.torque_frames) == (
-        len(BAD_FRAMES), 1, 2, 0)
+        len(BAD_FRAMES), 1, 3, 0)
     assert process.plant.q[:2] == [0.0, 0.0] and process.plant.tau_motor == [0.0] * 4
     assert all(math.isfinite(x) for x in process.plant.q + process.plant.v)
 
@@ -325,3 +328,47 @@ def test_plant_and_drive_in_lockstep_are_deterministic(processes, run_dir: Path)
     assert stats1.split("compute_s")[0] == stats2.split("compute_s")[0]
     shoulder = [struct.unpack("<dd", data)[0] for _, ident, data in first if ident == SHAFT_ID_BASE + 2]
     assert abs(shoulder[-1] - 30.0) < 6.0  # the PD held the arm against gravity
+
+
+@settings(max_examples=300, deadline=None)
+@given(frames=st.lists(st.builds(
+    lambda ident, ext, fd, data, remote, error: can.Message(
+        arbitration_id=ident if ext else ident & 0x7FF, is_extended_id=ext, is_fd=fd and not remote,
+        data=b"" if remote or error else data[: 64 if fd else 8], is_remote_frame=remote and not error,
+        is_error_frame=error, dlc=0 if remote else None),
+    st.one_of(st.integers(0, 0x1FFFFFFF), st.integers(TORQUE_ID_BASE, TORQUE_ID_BASE + 0x7F)),
+    st.booleans(), st.booleans(), st.binary(max_size=64), st.booleans(), st.booleans())
+    | st.builds(torque_frame, st.integers(1, 0x7F), st.floats(allow_nan=True, allow_infinity=True)), max_size=30))
+def test_random_frames_never_break_the_plant(frames: list[can.Message]) -> None:
+    process = PlantProcess(can.Bus(interface="virtual", channel="unused-random"), Plant(Scara()), period=1e-3)
+    try:
+        for msg in frames:
+            process.handle_frame(msg)
+            process.plant.advance(1e-3)
+        s = process.stats
+        assert s.torque_frames + s.ignored_frames + s.unknown_axis + s.bad_values == len(frames)
+        assert all(math.isfinite(x) for x in process.plant.q + process.plant.v)
+        assert all(a.lower <= x <= a.upper for a, x in zip(process.plant.model.axes, process.plant.q, strict=True))
+    finally:
+        process.bus.shutdown()
+
+
+def test_cli_axes_brake_the_other_joints() -> None:
+    from hil.cli.main import build_parser
+    from hil.cli.plant import build
+
+    args = build_parser().parse_args(["plant", "--model", "scara", "--axes", "2,4", "--initial", "0.1,0.2,0.05,0.3",
+                                      "--payload", "0.5"])
+    plant, axes = build(args)
+    assert axes == [2, 4] and plant.active == (1, 3) and plant.braked == {0, 2}
+    assert plant.model.params.payload == 0.5  # type: ignore[attr-defined]
+    process = PlantProcess(can.Bus(interface="virtual", channel="unused-axes"), plant, axes=axes)
+    try:
+        assert [s.axis for s in process.shaft_states()] == [2, 4]
+        process.handle_frame(torque_frame(1, 1.0))
+        assert process.stats.unknown_axis == 1
+        process.handle_frame(torque_frame(2, 0.01))
+        plant.advance(0.1)
+        assert plant.q[0] == 0.1 and plant.q[2] == 0.05 and plant.q[1] > 0.2
+    finally:
+        process.bus.shutdown()

@@ -219,6 +219,9 @@ class CanopenSlave:
         if not entry.access.writable:
             raise SdoAbort(AbortCode.READ_ONLY, f"0x{index:04X}:{subindex:02X} is read-only")
 
+    def sdo_size(self, index: int, subindex: int) -> int | None:
+        return self.od.entry(index, subindex).dtype.size
+
     def sdo_write(self, index: int, subindex: int, data: bytes) -> None:
         self.sdo_check_write(index, subindex)
         entry = self.od.entry(index, subindex)

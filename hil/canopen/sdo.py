@@ -69,6 +69,10 @@ class ObjectAccess(Protocol):
         """Store ``data``; raises SdoAbort."""
         ...
 
+    def sdo_size(self, index: int, subindex: int) -> int | None:
+        """The object's size in bytes, None for variable-length objects."""
+        ...
+
 
 @dataclass
 class SdoCounters:
@@ -170,9 +174,13 @@ class SdoServer:
                 payload = self._unsized(index, subindex, payload)
             self.access.sdo_write(index, subindex, payload)
         else:
+            expected = SIZE.unpack_from(data, 4)[0] if size_indicated else None
+            size = self.access.sdo_size(index, subindex)
+            if expected is not None and size is not None and expected != size:
+                raise SdoAbort(AbortCode.LENGTH_MISMATCH, f"{expected} bytes announced for a {size}-byte object")
             self.state = Transfer.DOWNLOADING
             self._index, self._subindex = index, subindex
-            self._expected = SIZE.unpack_from(data, 4)[0] if size_indicated else None
+            self._expected = expected
             self._deadline = now + self.timeout
         return HEADER.pack(ServerCommand.INITIATE_DOWNLOAD << 5, index, subindex) + bytes(4)
 

@@ -84,8 +84,15 @@ def test_segmented_download(wire: Wire) -> None:
 
 
 def test_segmented_download_wrong_length_and_toggle(wire: Wire) -> None:
-    assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 3))) == req(0x60, 0x6040, 0)
-    assert wire.sdo(bytes([0x0B, 0x06, 0x00]) + bytes(5)) == abort(0x6040, 0, 0x06070013)
+    # a size announced that does not fit the object: refused at once
+    assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 3))) == abort(0x6040, 0, 0x06070010)
+    # no size announced: the data decide, too short / too long
+    assert wire.sdo(req(0x20, 0x6040, 0)) == req(0x60, 0x6040, 0)
+    assert wire.sdo(bytes([0x0D, 0x06]) + bytes(6)) == abort(0x6040, 0, 0x06070013)
+    assert wire.sdo(req(0x20, 0x6040, 0)) == req(0x60, 0x6040, 0)
+    assert wire.sdo(bytes([0x09, 0x06, 0, 0]) + bytes(4)) == abort(0x6040, 0, 0x06070012)
+    # a string object takes what comes (its declared access decides: 0x1008 is const)
+    assert wire.sdo(req(0x21, 0x1008, 0, struct.pack("<I", 3))) == abort(0x1008, 0, 0x06010002)
     assert wire.sdo(req(0x21, 0x6040, 0, struct.pack("<I", 2))) == req(0x60, 0x6040, 0)
     assert wire.sdo(bytes([0x1B, 0x06, 0x00]) + bytes(5)) == abort(0x6040, 0, 0x05030000)
 

@@ -52,7 +52,10 @@ def add_subparser(subparsers: Any) -> None:
     sp.add_argument("target", metavar="ADDR|FIELD", help="word address (0x0116) or field (card0.status.position)")
     sp.set_defaults(func=cmd_peek)
 
-    sp = sub.add_parser("poke", help="write a word address or a field")
+    sp = sub.add_parser("poke", help="write a word address or a field",
+                        description="Write a field, or a word address: an address that starts a field writes "
+                        "the whole field (through the consistency protocol), one inside a multi-word field is "
+                        "refused as misaligned, a staging word is written raw.")
     common(sp)
     sp.add_argument("target", metavar="ADDR|FIELD")
     sp.add_argument("value", metavar="VALUE", help="integer (0x.., -5), enum name, string; a number with --phys")

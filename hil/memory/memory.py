@@ -56,6 +56,7 @@ _U32 = struct.Struct("<I")
 #: CRC-32 of any record followed by its own little-endian CRC: one crc32() call checks a copy
 RESIDUE = _crc32(b"\0\0\0\0" + _U32.pack(_crc32(b"\0\0\0\0")))
 READ_TIMEOUT = 0.05  #: give up on a record that never checks after this long (s)
+MAX_SLEEP = 0.01  #: longest single futex sleep; a doorbell from a writer without futexes is seen within it
 NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 SUFFIX = ".mem"
 
@@ -724,6 +725,10 @@ class GlobalMemory:
                 if exist_ok:
                     return cls.open(name, side=sd)
                 raise MemoryExistsError(f"global memory {name!r} already exists ({path})") from None
+            except OSError:  # a file system without hard links: rename (clobber check is racy there)
+                if path.exists():
+                    raise MemoryExistsError(f"global memory {name!r} already exists ({path})") from None
+                os.rename(tmp, path)
         finally:
             os.close(fd)
             tmp.unlink(missing_ok=True)
@@ -1034,7 +1039,8 @@ class GlobalMemory:
 
     def _futex_wait(self, byte_offset: int, expected: int, timeout: float) -> None:
         if self._base_address:
-            futex.wait(self._base_address + byte_offset, expected, timeout)
+            # capped: a writer without futexes (HIL_NO_FUTEX, another OS) cannot wake us; we still see it
+            futex.wait(self._base_address + byte_offset, expected, min(timeout, MAX_SLEEP))
         else:
             time.sleep(min(timeout, futex.POLL_STEP))
 

@@ -65,6 +65,12 @@ def test_create_twice_and_open_missing_fail_clearly(host: GlobalMemory) -> None:
         GlobalMemory.open("../escape")
     with pytest.raises(ConfigError):
         GlobalMemory.create("x-bad-axes", axes=9)
+    with pytest.raises(ConfigError):
+        GlobalMemory.create("x-bad-axes", card_layout="delta")
+    with pytest.raises(ConfigError, match="has 4 axes"):
+        GlobalMemory.open(host.name, side="card", card=5)
+    with pytest.raises(ConfigError):
+        GlobalMemory.open(host.name, side="sideways")
     assert not memory_path("x-bad-axes").exists()
 
 

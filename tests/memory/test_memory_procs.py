@@ -75,9 +75,12 @@ def test_word_by_word_writer_is_rejected_until_whole(processes: object, mem_name
         assert r["changes"] > 100, r
 
 
-def test_doorbell_wakes_another_process_without_polling(processes: object, mem_name: str) -> None:
+@pytest.mark.parametrize("futex", ["futex", "polling-fallback"])
+def test_doorbell_wakes_another_process(processes: object, mem_name: str, futex: str) -> None:
+    env = dict(os.environ, HIL_NO_FUTEX="1") if futex != "futex" else None
     with GlobalMemory.create(mem_name, axes=2) as host:
-        echo = start(processes, "echo", mem_name, "1", "20")
+        echo = processes.python(WORKERS, "echo", mem_name, "1", "20", stdout=subprocess.PIPE,  # type: ignore[attr-defined]
+                                stderr=subprocess.PIPE, env=env)
         box = host.card(1).mailbox
         ready = box.wait(timeout=20)
         assert ready is not None and ready.code == 0xFFFF

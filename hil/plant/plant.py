@@ -68,6 +68,11 @@ class Plant:
         self._inv_vc = [1.0 / a.coulomb_velocity for a in model.axes]
         self._lower = [a.lower for a in model.axes]
         self._upper = [a.upper for a in model.axes]
+        if stops:
+            for a, x in zip(model.axes, self.q, strict=True):
+                if not a.lower <= x <= a.upper:
+                    raise ConfigError(f"{model.name}: initial {a.name} = {x} {a.unit} is outside its stops "
+                                      f"[{a.lower}, {a.upper}]")
         self.stop_hits = 0  # impacts on an end stop
         self._block_cache: dict[frozenset[int], bool] = {}
         self._free_cache: dict[frozenset[int], list[int]] = {}

@@ -238,6 +238,12 @@ def test_too_stiff_coulomb_friction_is_refused() -> None:
         Plant(Scara(axes=axes))
 
 
+def test_a_start_outside_the_stops_is_refused() -> None:
+    with pytest.raises(ConfigError, match="outside its stops"):
+        Plant(Scara(), q0=[0.0, 0.0, 0.3, 0.0])
+    Plant(Scara(), q0=[0.0, 0.0, 0.3, 0.0], stops=False)  # fine without stops
+
+
 def test_bad_axis_parameters_are_refused() -> None:
     axis = Scara().axes[0]
     for change in ({"ratio": 0.0}, {"viscous": -1.0}, {"coulomb_velocity": 0.0}, {"lower": 3.0}):

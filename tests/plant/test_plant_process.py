@@ -261,7 +261,7 @@ def test_hil_plant_command_stops_cleanly_on_sigterm(processes, channel: str) -> 
 
 def test_hil_plant_rejects_bad_options() -> None:
     for argv in (["--model", "delta"], ["--axes", "0"], ["--axes", "1,x"], ["--initial", "0,0"],
-                 ["--period", "0"], ["--payload", "-1"]):
+                 ["--period", "0"], ["--payload", "-1"], ["--initial", "0,0,0.5,0"]):
         proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "plant", "--can", "virtual:x", *argv],
                               capture_output=True, timeout=30)
         assert proc.returncode != 0, argv

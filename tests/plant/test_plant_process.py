@@ -372,3 +372,67 @@ def test_cli_axes_brake_the_other_joints() -> None:
         assert plant.q[0] == 0.1 and plant.q[2] == 0.05 and plant.q[1] > 0.2
     finally:
         process.bus.shutdown()
+
+
+def hil_drive_available() -> bool:
+    try:
+        import hil.cli.drive  # noqa: F401
+    except ImportError:
+        return False
+    return hil_bus_available()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_drive_available(), reason="hil drive is not installed")
+def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    """The real drive process reads the plant's shaft state into 0x6064 and sends its torque every SYNC."""
+    name = f"pld{os.getpid()}{next(_names)}"
+    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - the processes keep their copies
+    processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
+
+    def bus_up() -> bool:
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return True
+        except can.CanError:
+            return False
+
+    wait_for(bus_up, 10.0, "bus did not come up")
+    plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--initial", "0.5,0,0,0",
+                          stdout=subprocess.PIPE, stderr=log)
+    processes.hil("drive", "--axis", "1", "--can", f"hil:{name}", "--mech", "segment", stdout=log, stderr=log)
+    log.close()
+    master = can.Bus(interface="hil", channel=name)
+    try:
+        def position() -> int | None:
+            master.send(can.Message(arbitration_id=0x080, is_extended_id=False, data=b""))  # SYNC
+            master.send(can.Message(arbitration_id=0x601, is_extended_id=False,
+                                    data=bytes([0x40, 0x64, 0x60, 0x00, 0, 0, 0, 0])))  # SDO upload 0x6064
+            end = time.monotonic() + 0.2
+            while time.monotonic() < end:
+                msg = master.recv(timeout=0.05)
+                if msg is not None and msg.arbitration_id == 0x581 and msg.data[:4] == bytes([0x43, 0x64, 0x60, 0]):
+                    return int(struct.unpack("<i", bytes(msg.data[4:8]))[0])
+            return None
+
+        counts: list[int] = []
+
+        def positive_position() -> bool:
+            value = position()
+            if value is not None:
+                counts.append(value)
+            return bool(counts) and counts[-1] > 0
+
+        wait_for(positive_position, 20.0, f"the drive never reported the plant's 50 rad shaft angle: {counts}")
+        for _ in range(20):  # more SYNCs: one torque frame each
+            master.send(can.Message(arbitration_id=0x080, is_extended_id=False, data=b""))
+            time.sleep(0.005)
+        time.sleep(0.1)
+    finally:
+        master.shutdown()
+    plant.send_signal(signal.SIGTERM)
+    out, _ = plant.communicate(timeout=10)
+    assert plant.returncode == 0
+    line = out.decode().strip().splitlines()[-1]
+    applied = int(line.split("torque_frames=")[1].split()[0])
+    assert applied >= 20 and "ignored_frames=0" in line, line

@@ -331,7 +331,7 @@ HEADER = BlockDecl(
         num("window_words", "u16", "Size of one card window in words"),
         num("staging_words", "u16", "Size of the download staging buffer in words"),
         num("log_entries", "u16", "Entries in each card's logging ring"),
-        num("creator_pid", "u32", "Process id of the creator (diagnostics)"),
+        reserved(2),  # nothing run-specific in the image: lock-step runs give bit-identical memories
         num("host_heartbeat", "u16", "Incremented by the host every sample; cards watch it"),
         enum("system_state", SystemState, "System state set by the host"),
     ),

@@ -1063,7 +1063,7 @@ def _initialise(fd: int, layout: L.CardLayout, axes: int, period_us: int) -> Non
         values.update(
             magic=L.MAGIC, layout_version=L.LAYOUT_VERSION, card_layout=int(layout), axes=axes,
             max_cards=L.MAX_CARDS, sample_period=period_us, words=L.WORDS, window_words=L.WINDOW_WORDS,
-            staging_words=L.STAGING_WORDS, log_entries=L.LOG_ENTRIES, creator_pid=os.getpid() & 0xFFFFFFFF,
+            staging_words=L.STAGING_WORDS, log_entries=L.LOG_ENTRIES,
         )
         mm[0 : header.size] = header.body.pack(*(values[f.name] for f in header.fields))
         for p in amap.placements:

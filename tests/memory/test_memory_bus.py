@@ -328,3 +328,14 @@ def test_exchange_and_download_area(host: GlobalMemory) -> None:
     assert host.download.status.read().phys.error_code is L.DownloadError.IMAGE_CRC
     with pytest.raises(BusError):
         host.download.staging.write(b"x" * 16386)
+
+
+def test_creation_is_deterministic(mem_name: str) -> None:
+    """Nothing run-specific in the image: lock-step runs can compare memory images bit for bit."""
+    other = f"{mem_name}-b"
+    try:
+        with GlobalMemory.create(mem_name, axes=3, card_layout="uniq") as a, \
+                GlobalMemory.create(other, axes=3, card_layout="uniq") as b:
+            assert snapshot(a) == snapshot(b)
+    finally:
+        remove(other)

@@ -110,7 +110,7 @@ class HilBus(can.BusABC):
         for i, seg in enumerate(self.segments):
             self._segment_index.setdefault(f"{self.bus_name}/{seg}", i)
         hello = {
-            "name": client_name or _default_name(),
+            "name": client_name or _default_name("control" if control_only else None),
             "segments": self.segments,
             "timed": bool(timed),
             "receive_own": bool(receive_own_messages),
@@ -307,6 +307,6 @@ def control(name: str, address: str | None = None, timeout: float = 5.0) -> HilB
                   control_only=True)
 
 
-def _default_name() -> str:
+def _default_name(role: str | None = None) -> str:
     program = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] not in ("", "-", "-c") else "python"
-    return f"{program}-{os.getpid()}"
+    return f"{role or program}-{os.getpid()}"

@@ -254,7 +254,7 @@ class BusServer:
 
     def _select_timeout(self) -> float | None:
         if self.mode == Mode.LOCKSTEP:
-            return None if not self._can_advance() else 0.0
+            return 0.0 if self._can_advance() and self._has_work() else None
         nxt = self._next_event_ns()
         if nxt is None:
             return 0.5 if any(c.stalled_since for c in self.clients.values()) else None
@@ -587,6 +587,10 @@ class BusServer:
         if self.hold:
             return False
         return all(c.blocked for c in self.clients.values() if c.timed and c.ready)
+
+    def _has_work(self) -> bool:
+        return bool(self.scheduled or self.pending) or any(
+            c.wake_at is not None for c in self.clients.values() if c.timed and c.ready)
 
     def _advance(self) -> bool:
         """Move the clock to the next event and run it; False when there is nothing to do."""

@@ -116,7 +116,7 @@ def _list(args: argparse.Namespace) -> int:
             continue
         found += 1
         head = [name, info["mode"], f"{info['now_ns'] / 1e9:.6f} s", str(info["frames"])]
-        clients = [c for c in info["clients"] if not c["name"].startswith("control-")] or [None]
+        clients = [c for c in info["clients"] if c["segments"]] or [None]
         for client in clients:
             if client is None:
                 table.add_row(*head, "(no clients)", "", "", "", "")

@@ -1,0 +1,150 @@
+"""Lock-step time: deterministic logs, emulated timeouts, frame visibility."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import can
+import pytest
+from conftest import BusFactory
+
+from hil.bus.timing import frame_length
+
+NODE = str(Path(__file__).with_name("lockstep_node.py"))
+
+
+def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            clients = [c for c in ctl.request("info")["clients"] if c["segments"]]
+            if len(clients) >= count:
+                return
+            time.sleep(0.05)
+    raise TimeoutError(f"{count} clients did not join bus {name}")
+
+
+def scripted_run(start_bus: BusFactory, tmp_path: Path, tag: str, periods: int = 40) -> bytes:
+    name = start_bus("--mode", "lockstep", "--hold", name="det")
+    log = tmp_path / f"{tag}.log"
+    expected = periods + 2 * periods + 1
+    procs = [subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "record", name, str(log),
+                               "--count", str(expected)], stdout=subprocess.DEVNULL)]
+    wait_clients(name, 1)
+    procs += [subprocess.Popen([sys.executable, NODE, name, role, node, str(periods)])
+              for role, node in (("echo", "echo2"), ("master", "master"), ("echo", "echo1"))]
+    try:
+        wait_clients(name, 4)
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            assert ctl.request("release")["ok"]
+        for proc in procs:
+            try:
+                assert proc.wait(timeout=30) == 0
+            except subprocess.TimeoutExpired:
+                with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+                    pytest.fail(f"{proc.args} did not finish; bus: {ctl.request('info')}")
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            ctl.request("shutdown")
+        time.sleep(0.3)
+    return log.read_bytes()
+
+
+def test_same_script_gives_the_same_log_bit_for_bit(start_bus: BusFactory, tmp_path: Path) -> None:
+    first = scripted_run(start_bus, tmp_path, "first")
+    second = scripted_run(start_bus, tmp_path, "second")
+    lines = first.decode().splitlines()
+    assert len(lines) == 40 * 3 + 1
+    # SYNC k is sent at k ms (the grid) and stamped on delivery one quantum (10 us) later; the
+    # answers follow one quantum after that, lower ID first.
+    assert lines[0].startswith("(0.001010)") and "080#0000" in lines[0]
+    assert lines[1].startswith("(0.001020)") and "181#0000" in lines[1]
+    assert lines[2].startswith("(0.001020)") and "182#0000" in lines[2]
+    assert first == second
+
+
+def test_emulated_timeout_runs_faster_than_wall_clock(start_bus: BusFactory) -> None:
+    name = start_bus("--mode", "lockstep")
+    with can.Bus(interface="hil", channel=name, timed=True) as bus:
+        t0 = time.monotonic()
+        assert bus.now() == 0.0  # type: ignore[attr-defined]
+        assert bus.recv(timeout=5.0) is None  # five emulated seconds
+        assert bus.now() == pytest.approx(5.0)  # type: ignore[attr-defined]
+        assert time.monotonic() - t0 < 2.0
+
+
+def in_thread(target: Callable[[], None]) -> threading.Thread:
+    """Each timed client waits in its own thread, as it would in its own process."""
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_frame_sent_at_t_is_visible_one_quantum_later(start_bus: BusFactory) -> None:
+    name = start_bus("--mode", "lockstep", "--quantum", "0.000050", "--hold")
+    with can.Bus(interface="hil", channel=name, timed=True, client_name="a") as a, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="b") as b:
+        assert b.recv(timeout=0) is None  # nothing at this instant; no time passes
+
+        def sender() -> None:
+            try:
+                a.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b"\x01"))
+                assert a.recv(timeout=0.001) is None  # a waits 1 ms
+            finally:
+                a.shutdown()  # a timed client that neither waits nor leaves would hold the clock
+
+        thread = in_thread(sender)
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            ctl.request("release")
+        msg = b.recv(timeout=0.01)  # b is woken by the frame
+        assert msg is not None and msg.timestamp == pytest.approx(50e-6)
+        assert b.now() == pytest.approx(50e-6)  # type: ignore[attr-defined]
+        assert b.recv(timeout=0.01) is None
+        thread.join(timeout=10)
+        assert a.now() == pytest.approx(0.001)  # type: ignore[attr-defined]
+        assert b.now() == pytest.approx(0.01005)  # type: ignore[attr-defined]
+
+
+def test_bit_timing_and_arbitration(start_bus: BusFactory) -> None:
+    name = start_bus("--mode", "lockstep", "--bitrate", "1000000", "--hold")
+    with can.Bus(interface="hil", channel=name, timed=True, client_name="hi") as high, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="lo") as low, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="rx") as rx:
+        zeros = bytes(8)
+
+        def sender(node: can.BusABC, ident: int) -> Callable[[], None]:
+            def run() -> None:
+                try:
+                    node.send(can.Message(arbitration_id=ident, is_extended_id=False, data=zeros))
+                    deadline = node.now() + 0.01  # type: ignore[attr-defined]
+                    while node.recv_until(deadline) is not None:  # type: ignore[attr-defined]
+                        pass  # the other sender's frame
+                finally:
+                    node.shutdown()
+            return run
+
+        threads = [in_thread(sender(low, 0x200)), in_thread(sender(high, 0x100))]
+        time.sleep(0.2)  # both frames are pending when the clock starts
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            ctl.request("release")
+        first, second = rx.recv(timeout=0.01), rx.recv(timeout=0.01)
+        assert first is not None and second is not None
+        assert (first.arbitration_id, second.arbitration_id) == (0x100, 0x200), "lowest ID wins arbitration"
+        bits_1 = frame_length(first).total
+        bits_2 = frame_length(second).total
+        assert first.timestamp == pytest.approx(bits_1 * 1e-6)
+        assert second.timestamp == pytest.approx((bits_1 + bits_2) * 1e-6)
+        load = rx.request("info")["load"]  # type: ignore[attr-defined]
+        assert 0 < load <= 1
+        assert rx.recv(timeout=0.02) is None
+        for thread in threads:
+            thread.join(timeout=10)

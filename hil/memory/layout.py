@@ -17,6 +17,8 @@ from enum import Enum, IntEnum, IntFlag
 
 import construct as c
 
+from firmware_models.errors import ImageErrorCode  # one list of image error codes, shared with the cards
+
 # --------------------------------------------------------------------------------------------
 # Sizes
 
@@ -161,22 +163,18 @@ class DownloadStatus(IntEnum):
     REFUSED = 4
 
 
-class DownloadError(IntEnum):
+class HandshakeCode(IntEnum):
+    """Why the download *transfer* failed (the image's own checks use ImageErrorCode)."""
+
     NONE = 0
-    IMAGE_CRC = 1
-    CHUNK_CRC = 2
-    LENGTH = 3
-    SEQUENCE = 4
-    FORMAT = 5
-    VERSION = 6
-    UNKNOWN_ALGORITHM = 7
-    PARAMETER_RANGE = 8
-    SAMPLE_RATE = 9
-    UNSTABLE = 10
-    BUSY = 11
-    WRONG_CARD = 12
-    TIMEOUT = 13
-    ABORTED = 14
+    CHUNK_CRC = 1  #: the chunk in the staging buffer does not match chunk_crc
+    SEQUENCE = 2  #: chunk_index out of order
+    LENGTH = 3  #: chunk or total length does not fit
+    BUSY = 4  #: a download is already in progress
+    WRONG_CARD = 5
+    TIMEOUT = 6
+    ABORTED = 7
+    NOT_BEGUN = 8  #: CHUNK or COMMIT without BEGIN
 
 
 class UniqFault(IntFlag):
@@ -370,7 +368,7 @@ STATUS = BlockDecl(
         enum("card_state", CardState, "Card state"),
         flags("fault_bits", CardFault, "Fault bits"),
         bits16("drive_state", STATUSWORD_BITS, "Drive state: CiA 402 statusword of the card's drive"),
-        enum("download_error", DownloadError, "Error code of the last download"),
+        enum("download_error", ImageErrorCode, "Error code of the last download image (0 = accepted)"),
         num("position", "i32", "Actual position (32-bit encoder counts)", unit="count"),
         num("velocity", "i32", "Actual velocity", unit="count/s"),
         num("dac_code", "i16", "Last 12-bit D/A code, two's complement", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
@@ -515,11 +513,11 @@ DOWNLOAD_STATUS = BlockDecl(
     c.Struct(
         seq(),
         enum("status", DownloadStatus, "Handshake status"),
-        enum("error_code", DownloadError, "Error code"),
+        enum("error_code", ImageErrorCode, "Why the image was refused (firmware_models ImageErrorCode)"),
         num("tag", "u16", "Tag of the request answered"),
         num("card", "u16", "Card answering"),
         num("chunk_index", "u16", "Last chunk accepted"),
-        reserved(1),
+        enum("transfer_error", HandshakeCode, "Why the transfer failed"),
         num("received", "u32", "Image bytes received so far", unit="byte"),
         crc(),
     ),

@@ -316,7 +316,7 @@ def test_exchange_and_download_area(host: GlobalMemory) -> None:
         card.exchange(1).write(position=11, velocity=-1, sample_counter=3, card_state="RUNNING")
         with pytest.raises(AccessError):
             card.exchange(2).write(position=1)
-        card.download.status.write(status="REFUSED", error_code="IMAGE_CRC", card=1)
+        card.download.status.write(status="REFUSED", error_code="BAD_CRC", transfer_error="NONE", card=1)
         with pytest.raises(AccessError):
             card.download.staging.write(b"xx")
     entries = host.exchange_all()
@@ -325,7 +325,7 @@ def test_exchange_and_download_area(host: GlobalMemory) -> None:
     host.download.staging.write(image)
     host.download.request.write(request="BEGIN", card=1, length=len(image), image_crc=123)
     assert host.download.staging.read(len(image)) == image
-    assert host.download.status.read().phys.error_code is L.DownloadError.IMAGE_CRC
+    assert host.download.status.read().phys.error_code is L.ImageErrorCode.BAD_CRC
     with pytest.raises(BusError):
         host.download.staging.write(b"x" * 16386)
 

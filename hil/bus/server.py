@@ -90,6 +90,7 @@ class Client:
     submitted: int = 0
     delivered: int = 0
     busoff: bool = False
+    overrun_at: float | None = None  # disconnected as overrun: only its ERROR packet is still to go out
     tx_errors: int = 0
     rx_errors: int = 0
 
@@ -363,12 +364,15 @@ class BusServer:
             self._drop(client, f"write failed: {exc}")
             return
         del client.outbuf[:sent]
+        if client.overrun_at is not None and not client.outbuf:
+            self._drop(client, None)
+            return
         want = bool(client.outbuf)
         if want != client.want_write:
             client.want_write = want
             events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
             self.sel.modify(client.sock, events, client)
-        if len(client.outbuf) > HIGH_WATER:
+        if len(client.outbuf) > HIGH_WATER and client.overrun_at is None:
             client.stalled_since = client.stalled_since or time.monotonic()
         else:
             client.stalled_since = None
@@ -376,10 +380,23 @@ class BusServer:
     def _check_stalls(self) -> None:
         now = time.monotonic()
         for client in list(self.clients.values()):
-            if client.stalled_since is not None and now - client.stalled_since > self.stall_timeout:
+            if client.overrun_at is not None:
+                if now - client.overrun_at > max(10.0, self.stall_timeout):
+                    self._drop(client, None)
+            elif client.stalled_since is not None and now - client.stalled_since > self.stall_timeout:
+                # Like a CAN controller's receive FIFO overrun: the frames still queued for this client are
+                # discarded, and it is told so (after what it already has in its socket) before it is closed.
+                reason = (f"receive overrun: {client.name} stopped reading for more than {self.stall_timeout:g} s; "
+                          f"{len(client.outbuf)} queued bytes were discarded and the client was disconnected")
+                log.warning("bus %s: client %s (%d): %s", self.name, client.name, client.cid, reason)
                 client.outbuf.clear()
-                self._drop(client, f"receive overrun: {client.name} stopped reading for more than "
-                                   f"{self.stall_timeout:g} s; its queued frames were discarded")
+                client.outbuf += wire.encode_control(Kind.ERROR, {"reason": reason})
+                client.overrun_at = now
+                client.stalled_since = None
+                for subs in self.subscribers.values():
+                    subs[:] = [(c, i) for c, i in subs if c is not client]
+                if client.timed:
+                    client.timed = False
 
     # ------------------------------------------------------------------ control packets
     def _on_control(self, client: Client, kind: Kind, t: int, body: bytes) -> None:

@@ -1,0 +1,133 @@
+"""Bad input and failures: garbage, slow readers, killed clients, a killed bus."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from conftest import BusFactory
+from hil.bus.client import BusGoneError, BusNotRunningError
+from hil.bus.wire import HEADER
+
+SENDER = """
+import sys, can
+bus = can.Bus(interface="hil", channel=sys.argv[1])
+i = 0
+while True:
+    bus.send(can.Message(arbitration_id=0x500, is_extended_id=False, data=i.to_bytes(4, "little")))
+    i += 1
+"""
+
+
+def test_garbage_client_is_disconnected_and_others_keep_going(bus_name: str, run_dir: Path) -> None:
+    with can.Bus(interface="hil", channel=bus_name) as a, can.Bus(interface="hil", channel=bus_name) as b:
+        raw = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        raw.settimeout(5)
+        raw.connect(str(run_dir / f"{bus_name}.bus"))
+        raw.sendall(HEADER.pack(0xEE, 0, 0, 0, 0, 0, 0, 0) + b"garbage")
+        reply = raw.recv(4096)  # an ERROR packet, then end of stream
+        assert b"unknown packet kind" in reply
+        assert raw.recv(4096) == b""
+        raw.close()
+        a.send(can.Message(arbitration_id=0x1, is_extended_id=False, data=b"\x01"))
+        msg = b.recv(timeout=2)
+        assert msg is not None and msg.arbitration_id == 0x1
+    log = (run_dir / f"{bus_name}.log").read_text()
+    assert "protocol error" in log
+
+
+def test_frame_before_hello_and_oversized_packets_are_refused(bus_name: str, run_dir: Path) -> None:
+    for packet in (HEADER.pack(1, 0, 1, 0, 0x1, 0, 0, 1) + b"\x00", HEADER.pack(1, 0, 1, 0, 0x1, 0, 0, 65000)):
+        raw = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        raw.settimeout(5)
+        raw.connect(str(run_dir / f"{bus_name}.bus"))
+        raw.sendall(packet)
+        assert b"reason" in raw.recv(4096)
+        raw.close()
+
+
+def test_slow_reader_is_overrun_and_disconnected_never_silent(start_bus: BusFactory) -> None:
+    name = start_bus("--stall-timeout", "0.5")
+    sender = can.Bus(interface="hil", channel=name)
+    good = can.Bus(interface="hil", channel=name)
+    slow = can.Bus(interface="hil", channel=name)  # never reads until the end
+    try:
+        count = 250_000  # far more than the bus queues for one client
+        received = 0
+        msg = can.Message(arbitration_id=0x10, is_extended_id=False, data=bytes(8))
+        t0 = time.monotonic()
+        for i in range(count):
+            sender.send(msg)
+            if i % 64 == 0:
+                while good.recv(timeout=0) is not None:
+                    received += 1
+        while received < count and time.monotonic() - t0 < 60:
+            if good.recv(timeout=1) is not None:
+                received += 1
+        assert received == count, "the reading client lost frames"
+        with pytest.raises(BusGoneError, match="overrun"):
+            while slow.recv(timeout=2) is not None:
+                pass
+    finally:
+        for bus in (sender, good, slow):
+            bus.shutdown()
+
+
+def test_client_killed_mid_stream(bus_name: str) -> None:
+    with can.Bus(interface="hil", channel=bus_name) as rx, can.Bus(interface="hil", channel=bus_name) as tx:
+        proc = subprocess.Popen([sys.executable, "-c", SENDER, bus_name])
+        try:
+            got = 0
+            deadline = time.monotonic() + 20
+            while got < 1000 and time.monotonic() < deadline:
+                if rx.recv(timeout=1) is not None:
+                    got += 1
+            assert got == 1000
+        finally:
+            proc.kill()
+            proc.wait(timeout=5)
+        while rx.recv(timeout=0.2) is not None:
+            pass
+        tx.send(can.Message(arbitration_id=0x7, is_extended_id=False, data=b""))
+        msg = rx.recv(timeout=2)
+        assert msg is not None and msg.arbitration_id == 0x7
+
+
+def test_bus_killed_gives_clients_a_clear_error(start_bus: BusFactory, run_dir: Path) -> None:
+    name = start_bus()
+    info = __import__("json").loads((run_dir / f"{name}.bus.json").read_text())
+    bus = can.Bus(interface="hil", channel=name)
+    try:
+        os.kill(info["pid"], signal.SIGKILL)
+        t0 = time.monotonic()
+        with pytest.raises(BusGoneError, match="went away"):
+            bus.recv(timeout=10)
+        assert time.monotonic() - t0 < 5
+        with pytest.raises(BusGoneError):
+            bus.send(can.Message(arbitration_id=1, is_extended_id=False, data=b""))
+    finally:
+        bus.shutdown()
+        (run_dir / f"{name}.bus").unlink(missing_ok=True)  # a SIGKILLed server cannot clean up
+        (run_dir / f"{name}.bus.json").unlink(missing_ok=True)
+
+
+def test_no_bus_says_how_to_start_one() -> None:
+    with pytest.raises(BusNotRunningError, match="hil bus serve nosuchbus"):
+        can.Bus(interface="hil", channel="nosuchbus")
+
+
+def test_stale_socket_is_reused(start_bus: BusFactory, run_dir: Path) -> None:
+    stale = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    stale.bind(str(run_dir / "stale.bus"))
+    stale.close()  # a socket file nobody listens on, as a killed server leaves it
+    name = start_bus(name="stale")
+    with can.Bus(interface="hil", channel=name) as bus:
+        assert bus.request("info")["ok"]  # type: ignore[attr-defined]

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import can
 import pytest
-
 from conftest import BusFactory
+
 from hil.bus.client import BusGoneError, BusNotRunningError
 from hil.bus.wire import HEADER
 

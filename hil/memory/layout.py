@@ -505,7 +505,8 @@ DOWNLOAD_REQUEST = BlockDecl(
     ),
     Access.HOST,
     True,
-    "Download handshake, host side.",
+    "Download handshake, host side. A write wakes waiters (RecordView.wait_change).",
+    doorbell=True,
 )
 
 DOWNLOAD_STATUS = BlockDecl(
@@ -523,7 +524,8 @@ DOWNLOAD_STATUS = BlockDecl(
     ),
     Access.CARD,
     True,
-    "Download handshake, card side (written by the addressed card).",
+    "Download handshake, card side (written by the addressed card). A write wakes waiters.",
+    doorbell=True,
 )
 
 LOG_ENTRY = BlockDecl(

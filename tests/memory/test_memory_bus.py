@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import stat
 import struct
+import time
 from pathlib import Path
 
 import pytest
@@ -339,3 +340,15 @@ def test_creation_is_deterministic(mem_name: str) -> None:
             assert snapshot(a) == snapshot(b)
     finally:
         remove(other)
+
+
+def test_download_records_ring_a_doorbell(host: GlobalMemory) -> None:
+    status = host.download.status
+    seq = status.seq
+    t0 = time.monotonic()
+    assert status.wait_change(seq, timeout=0.05) is False
+    assert time.monotonic() - t0 >= 0.045
+    with GlobalMemory.open(host.name, side="card", card=0) as card:
+        card.download.status.write(status="BUSY", card=0)
+    assert status.wait_change(seq, timeout=1.0) is True
+    assert status.read().phys.status is L.DownloadStatus.BUSY

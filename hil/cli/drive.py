@@ -70,17 +70,23 @@ def run_drive(args: argparse.Namespace) -> int:
         raise ConfigError(f"--node-id must be 1..127, got {node_id}")
     params = parse_params(args.param)
     mech = mech_spec(args.mech, args.can)
+    stop_requested = threading.Event()
+    drive: ServoDrive | None = None
+
+    def on_term(signum: int, frame: FrameType | None) -> None:
+        stop_requested.set()
+        if drive is not None:
+            drive.stop()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, on_term)
     bus = open_drive_bus(args.can, mech)
     link: ShaftLink | None = None
     try:
         link = build_link(mech, bus, args.axis)
         drive = ServoDrive(bus, node_id, link=link, axis=args.axis, params=params)
-
-        def on_term(signum: int, frame: FrameType | None) -> None:
+        if stop_requested.is_set():
             drive.stop()
-
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGTERM, on_term)
         log.info("drive axis %d node %d on %s (mech %s)", args.axis, node_id, args.can, type(link).__name__)
         drive.run(duration=args.duration)
         c, d = drive.counters, drive.drive_counters

@@ -118,10 +118,28 @@ def test_inject_without_a_drive_fails_with_one_line(processes, run_dir: Path) ->
     assert out.stderr.decode().strip() == "error: node 7 did not answer within 0.3 s"
 
 
+def wait_for_line(stream, text: str, timeout: float) -> None:  # type: ignore[no-untyped-def]
+    """Read ``stream`` (a pipe) until a line contains ``text``."""
+    import selectors
+
+    deadline = time.monotonic() + timeout
+    with selectors.DefaultSelector() as sel:
+        sel.register(stream, selectors.EVENT_READ)
+        while time.monotonic() < deadline:
+            if sel.select(timeout=max(0.0, deadline - time.monotonic())):
+                line = stream.readline()
+                if not line:
+                    break
+                if text.encode() in line:
+                    return
+    raise TimeoutError(f"no line with {text!r}")
+
+
 def test_drive_process_stops_on_sigterm(processes) -> None:  # type: ignore[no-untyped-def]
-    proc = processes.hil("drive", "--axis", "2", "--can", "virtual:sigterm-test",
+    proc = processes.hil("-v", "drive", "--axis", "2", "--can", "virtual:sigterm-test",
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(1.0)
+    wait_for_line(proc.stderr, "drive axis 2 node 2 on virtual:sigterm-test", 30.0)
+    time.sleep(0.2)
     assert proc.poll() is None
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=10)

@@ -906,11 +906,15 @@ class GlobalMemory:
                 return f"{r.path}[{address - r.base}]"
         for reg in L.REGIONS:
             if reg.start <= address < reg.start + reg.words:
-                if reg.name == "card_windows":
-                    n = (address - reg.start) // L.WINDOW_WORDS
+                per_card = {"card_windows": ("window", L.WINDOW_WORDS),
+                            "exchange": ("exchange entry", L.EXCHANGE_STRIDE),
+                            "log": ("log ring", L.LOG_WORDS_PER_CARD)}
+                if reg.name in per_card:
+                    what, stride = per_card[reg.name]
+                    n = (address - reg.start) // stride
                     if n >= self.axes:
-                        return f"the window of card {n}, absent with {self.axes} axes (unmapped)"
-                    return f"reserved space in card {n}'s window (unmapped)"
+                        return f"the {what} of card {n}, absent with {self.axes} axes (unmapped)"
+                    return f"reserved space in card {n}'s {what} (unmapped)"
                 return f"reserved space in {reg.name} (unmapped)"
         return "outside the map"
 

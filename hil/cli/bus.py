@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import sys
 import threading
 import time
 from typing import Any
@@ -125,7 +126,8 @@ def _list(args: argparse.Namespace) -> int:
                 table.add_row(*head, f"{client['name']} ({client['id']})", "yes" if client["timed"] else "",
                               str(client["submitted"]), str(client["delivered"]), state)
             head = ["", "", "", ""]
-    Console().print(table if found or table.row_count else f"no hil buses are running in {run_dir()}")
+    console = Console(width=None if sys.stdout.isatty() else 200)  # pipes get whole rows, not wrapped cells
+    console.print(table if found or table.row_count else f"no hil buses are running in {run_dir()}")
     return 0
 
 

@@ -1,0 +1,68 @@
+"""Fixtures of the socketcan lane (``make test-socketcan``): a real SocketCAN interface or a clear skip."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import can
+import pytest
+from socketcan_support import REQUIRED, Candump, limit, start_candump, unavailable
+
+_names = itertools.count()
+
+
+@pytest.fixture(autouse=True)
+def _socketcan_interface() -> None:
+    """Skip where there is no SocketCAN interface; inside the guest (REQUIRED) that is a failure."""
+    reason = unavailable()
+    if reason is None:
+        return
+    if REQUIRED:
+        pytest.fail(f"the socketcan lane must run here, but {reason}")
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def candump(processes) -> Callable[[], Candump]:  # type: ignore[no-untyped-def]
+    """Start candump on the interface (reaped by ``processes``); returns once it receives."""
+    return lambda: start_candump(processes.started)
+
+
+@pytest.fixture
+def hil_bus(run_dir: Path) -> Iterator[Callable[[], str]]:
+    """Start ``hil bus serve NAME`` (an emulated bus, a process); returns NAME once clients can join."""
+    started: list[subprocess.Popen[bytes]] = []
+
+    def start() -> str:
+        name = f"sc{os.getpid()}-{next(_names)}"
+        with open(run_dir / f"{name}.log", "wb") as log:
+            proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "-v", "bus", "serve", name],
+                                    stdout=log, stderr=subprocess.STDOUT)
+        started.append(proc)
+        deadline = time.monotonic() + limit(10)
+        while True:
+            assert proc.poll() is None, f"hil bus serve {name} exited with {proc.returncode}"
+            try:
+                can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+                return name
+            except can.CanError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.05)
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in started:
+        try:
+            proc.wait(timeout=limit(5))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)

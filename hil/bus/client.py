@@ -25,7 +25,7 @@ from typing import Any
 import can
 
 from hil.bus import wire
-from hil.bus.wire import HEADER, Flag, Kind
+from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
 from hil.rundir import run_dir
 
@@ -166,7 +166,7 @@ class HilBus(can.BusABC):
                 break
             body = bytes(buf[offset + size: offset + size + length])
             offset += size + length
-            if kind == Kind.FRAME:
+            if kind == wire.FRAME:
                 frames.append((flags, dlc, seg, arb, t, body))
             elif kind == Kind.TICK:
                 self._tick_ns = t
@@ -199,23 +199,11 @@ class HilBus(can.BusABC):
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
         data = msg.data
-        flags = 0
-        if msg.is_extended_id:
-            flags |= Flag.EXTENDED
-        if msg.is_remote_frame:
-            flags |= Flag.REMOTE
-        if msg.is_error_frame:
-            flags |= Flag.ERROR_FRAME
-        if msg.is_fd:
-            flags |= Flag.FD
-            if msg.bitrate_switch:
-                flags |= Flag.BRS
-            if msg.error_state_indicator:
-                flags |= Flag.ESI
+        flags = wire.frame_flags(msg)
         length = len(data)
         if length > wire.MAX_FRAME_DATA:
             raise ValueError(f"frame data of {length} bytes: at most {wire.MAX_FRAME_DATA}")
-        self._write(HEADER.pack(1, flags, msg.dlc if msg.is_remote_frame else length, segment,
+        self._write(HEADER.pack(wire.FRAME, flags, msg.dlc if msg.is_remote_frame else length, segment,
                                 msg.arbitration_id, 0, 0, length) + bytes(data))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:

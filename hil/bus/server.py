@@ -35,7 +35,7 @@ from typing import Any
 from hil.bus import wire
 from hil.bus.faults import FaultAction, FaultRule, FaultRules
 from hil.bus.timing import TimingModel, priority
-from hil.bus.wire import HEADER, Flag, Kind
+from hil.bus.wire import ERROR_FRAME, EXTENDED, HEADER, OWN, REMOTE, Kind
 from hil.errors import ConfigError, ProtocolError
 from hil.rundir import run_dir
 
@@ -152,6 +152,7 @@ class BusServer:
         self.seq = 0
         self.epoch_ns = time.monotonic_ns()
         self.now_ns = 0  # lock-step clock
+        self._read_time = 0
         self.scheduled: list[Scheduled] = []  # heap: deliveries at known times
         self.pending: list[Scheduled] = []  # with a bit rate: waiting for the wire
         self.wire_free_at = 0
@@ -325,6 +326,7 @@ class BusServer:
             self._drop(client, None)
             log.info("bus %s: client %s (%d) left", self.name, client.name, client.cid)
             return
+        self._read_time = time.monotonic_ns() - self.epoch_ns  # one bus time for the frames of one read
         buf = client.inbuf
         buf += chunk
         offset = 0
@@ -333,13 +335,13 @@ class BusServer:
         try:
             while end - offset >= size:
                 kind, flags, dlc, seg, arb, t, _seq, length = HEADER.unpack_from(buf, offset)
-                if kind != Kind.FRAME or length > wire.MAX_FRAME_DATA:
+                if kind != wire.FRAME or length > wire.MAX_FRAME_DATA:
                     wire.check_header(kind, length)
                 if end - offset - size < length:
                     break
                 body = bytes(buf[offset + size: offset + size + length])
                 offset += size + length
-                if kind == Kind.FRAME:
+                if kind == wire.FRAME:
                     self._on_frame(client, flags, dlc, seg, arb, body)
                 else:
                     self._on_control(client, Kind(kind), t, body)
@@ -499,17 +501,17 @@ class BusServer:
             raise ProtocolError("FRAME before HELLO")
         if seg >= len(client.segments):
             raise ProtocolError(f"frame for segment {seg}, the client joined {len(client.segments)}")
-        if arb >= (1 << 29 if flags & Flag.EXTENDED else 1 << 11) and not flags & Flag.ERROR_FRAME:
+        if arb >= (1 << 29 if flags & EXTENDED else 1 << 11) and not flags & ERROR_FRAME:
             raise ProtocolError(f"arbitration id 0x{arb:X} out of range")
         client.submitted += 1
         if client.busoff:
             self.faults.note(f"{client.name} is bus-off: frame 0x{arb:X} not sent")
             return
         gseg = client.segments[seg]
-        now = self.clock_ns()
+        now = self.now_ns if self.mode == Mode.LOCKSTEP else self._read_time
         delay_ns = 0
         if self.faults.rules:
-            action = self.faults.match(arb, bool(flags & Flag.EXTENDED), client.name)
+            action = self.faults.match(arb, bool(flags & EXTENDED), client.name)
             if action is not None:
                 kind, delay_ns = action
                 if kind == FaultAction.DROP:
@@ -519,13 +521,13 @@ class BusServer:
                     if client.tx_errors > 255:
                         client.busoff = True
                         self.faults.note(f"{client.name} went bus-off (transmit error counter {client.tx_errors})")
-                    flags, dlc, arb, data = Flag.ERROR_FRAME | Flag.EXTENDED, 8, ERROR_FRAME_ID, bytes(8)
+                    flags, dlc, arb, data = ERROR_FRAME | EXTENDED, 8, ERROR_FRAME_ID, bytes(8)
         immediate = self.mode == Mode.PACED and not self.timing.enabled and not delay_ns
         if immediate:
             self._deliver(client.cid, flags, dlc, gseg, arb, data, now)
             return
         latency = self.quantum_ns if self.mode == Mode.LOCKSTEP and not self.timing.enabled else 0
-        prio = priority(arb, bool(flags & Flag.EXTENDED), bool(flags & Flag.REMOTE))
+        prio = priority(arb, bool(flags & EXTENDED), bool(flags & REMOTE))
         item = Scheduled(now + delay_ns + latency, prio, client.name, client.submitted,
                          flags, dlc, gseg, arb, data, client.cid)
         if self.timing.enabled:
@@ -535,24 +537,24 @@ class BusServer:
 
     def _deliver_error_to(self, client: Client) -> None:
         self.seq += 1
-        packet = HEADER.pack(Kind.FRAME, Flag.ERROR_FRAME | Flag.EXTENDED, 8, 0, ERROR_FRAME_ID, self.clock_ns(),
+        packet = HEADER.pack(wire.FRAME, ERROR_FRAME | EXTENDED, 8, 0, ERROR_FRAME_ID, self.clock_ns(),
                              self.seq, 8) + bytes(8)
         self._send(client, packet)
 
     # ------------------------------------------------------------------ frames out
     def _deliver(self, sender: int, flags: int, dlc: int, gseg: int, arb: int, data: bytes, t: int) -> None:
         self.seq += 1
-        extended = bool(flags & Flag.EXTENDED)
-        tail = HEADER.pack(Kind.FRAME, flags, dlc, 0, arb, t, self.seq, len(data)) + data
+        extended = bool(flags & EXTENDED)
+        tail = HEADER.pack(wire.FRAME, flags, dlc, 0, arb, t, self.seq, len(data)) + data
         for client, local in self.subscribers.get(gseg, ()):
             if client.cid == sender:
                 if not client.receive_own:
                     continue
-                packet = HEADER.pack(Kind.FRAME, flags | Flag.OWN, dlc, local, arb, t, self.seq, len(data)) + data
-            elif not client.accepts(arb, extended):
+                packet = HEADER.pack(wire.FRAME, flags | OWN, dlc, local, arb, t, self.seq, len(data)) + data
+            elif client.filters is not None and not client.accepts(arb, extended):
                 continue
             elif local:
-                packet = HEADER.pack(Kind.FRAME, flags, dlc, local, arb, t, self.seq, len(data)) + data
+                packet = HEADER.pack(wire.FRAME, flags, dlc, local, arb, t, self.seq, len(data)) + data
             else:
                 packet = tail
             client.outbuf += packet

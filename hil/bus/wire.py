@@ -49,20 +49,27 @@ class Flag(enum.IntFlag):
     OWN = 0x40  # delivered back to its own sender (python-can: is_rx False)
 
 
+# Plain ints for the hot paths: IntFlag arithmetic costs microseconds per frame.
+EXTENDED, REMOTE, ERROR_FRAME, FD, BRS, ESI, OWN = (int(f) for f in (
+    Flag.EXTENDED, Flag.REMOTE, Flag.ERROR_FRAME, Flag.FD, Flag.BRS, Flag.ESI, Flag.OWN))
+FRAME = int(Kind.FRAME)
+_new_message = can.Message.__new__
+
+
 def frame_flags(msg: can.Message) -> int:
     flags = 0
     if msg.is_extended_id:
-        flags |= Flag.EXTENDED
+        flags |= EXTENDED
     if msg.is_remote_frame:
-        flags |= Flag.REMOTE
+        flags |= REMOTE
     if msg.is_error_frame:
-        flags |= Flag.ERROR_FRAME
+        flags |= ERROR_FRAME
     if msg.is_fd:
-        flags |= Flag.FD
-    if msg.bitrate_switch:
-        flags |= Flag.BRS
-    if msg.error_state_indicator:
-        flags |= Flag.ESI
+        flags |= FD
+        if msg.bitrate_switch:
+            flags |= BRS
+        if msg.error_state_indicator:
+            flags |= ESI
     return flags
 
 
@@ -77,21 +84,22 @@ def encode_frame(msg: can.Message, segment: int = 0) -> bytes:
 def decode_frame(
     flags: int, dlc: int, arbitration_id: int, time_ns: int, data: bytes, channel: str | None
 ) -> can.Message:
-    return can.Message(
-        timestamp=time_ns / 1e9,
-        arbitration_id=arbitration_id,
-        is_extended_id=bool(flags & Flag.EXTENDED),
-        is_remote_frame=bool(flags & Flag.REMOTE),
-        is_error_frame=bool(flags & Flag.ERROR_FRAME),
-        is_fd=bool(flags & Flag.FD),
-        bitrate_switch=bool(flags & Flag.BRS),
-        error_state_indicator=bool(flags & Flag.ESI),
-        is_rx=not flags & Flag.OWN,
-        dlc=dlc,
-        data=data,
-        channel=channel,
-        check=False,
-    )
+    # Filled in directly (Message has __slots__): the same object Message(..., check=False) makes,
+    # at a third of the cost, which matters on the receive path of every frame.
+    msg = _new_message(can.Message)
+    msg.timestamp = time_ns / 1e9
+    msg.arbitration_id = arbitration_id
+    msg.is_extended_id = bool(flags & EXTENDED)
+    msg.is_remote_frame = bool(flags & REMOTE)
+    msg.is_error_frame = bool(flags & ERROR_FRAME)
+    msg.is_fd = bool(flags & FD)
+    msg.bitrate_switch = bool(flags & BRS)
+    msg.error_state_indicator = bool(flags & ESI)
+    msg.is_rx = not flags & OWN
+    msg.dlc = dlc
+    msg.data = bytearray(data)
+    msg.channel = channel
+    return msg
 
 
 def encode_control(kind: Kind, payload: Any = None, time_ns: int = 0, aux: int = 0) -> bytes:

@@ -9,12 +9,17 @@ The files are never edited by hand; a test runs ``--check``'s comparison.
 from __future__ import annotations
 
 import argparse
+import struct
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from cantools.database.can import Database, Message, Node, Signal
+from cantools.database.conversion import BaseConversion
+
 from hil.canopen.dbc import cyclic_database
 from hil.canopen.eds import DeviceInfo, generate_eds
+from hil.plant.link import SHAFT_ID_BASE, SHAFT_LAYOUT, TORQUE_ID_BASE, TORQUE_LAYOUT
 from hil.servo_drive.alarms import ErrorCode
 from hil.servo_drive.objects import DRIVE_OD, MODES_DISPLAY, Mode
 
@@ -22,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[2]
 OUT_DIR = ROOT / "docs" / "generated"
 EDS_NAME = "servo_drive.eds"
 DBC_NAME = "hil.dbc"
+MECH_DBC_NAME = "mech.dbc"
 DBC_NODE_IDS = (1, 2, 3, 4)  # the 4-axis SCARA of seed 000: drive of axis N = node N
 GENERATED_BY = "python -m hil.servo_drive.generate --write (do not edit)"
 
@@ -53,8 +59,36 @@ def dbc_text() -> str:
     return str(db.as_dbc_string())
 
 
+def _float_signals(layout: struct.Struct, names: list[tuple[str, str]], receiver: str) -> list[Signal]:
+    """Signals of a little-endian struct of float64 fields, in order (the link's declaration)."""
+    assert layout.format.startswith("<") and set(layout.format[1:]) == {"d"}, layout.format
+    return [
+        Signal(name, 64 * i, 64, byte_order="little_endian", is_signed=True,
+               conversion=BaseConversion.factory(is_float=True), unit=unit, receivers=[receiver])
+        for i, (name, unit) in enumerate(names)
+    ]
+
+
+def mech_dbc_text() -> str:
+    """The drive-plant link frames (the bus's ``mech`` segment) from :mod:`hil.plant.link`."""
+    messages = []
+    nodes = [Node("Plant", comment="hil plant: the robot's mechanics")]
+    for axis in DBC_NODE_IDS:
+        drive = f"Drive{axis}"
+        nodes.append(Node(drive))
+        messages.append(Message(
+            frame_id=TORQUE_ID_BASE + axis, name=f"{drive}_Torque", length=TORQUE_LAYOUT.size,
+            signals=_float_signals(TORQUE_LAYOUT, [("Motor_Torque", "N*m")], "Plant"), senders=[drive],
+            send_type="Cyclic", cycle_time=1, comment="motor torque held by the plant for the next period"))
+        messages.append(Message(
+            frame_id=SHAFT_ID_BASE + axis, name=f"Axis{axis}_Shaft", length=SHAFT_LAYOUT.size, is_fd=True,
+            signals=_float_signals(SHAFT_LAYOUT, [("Motor_Angle", "rad"), ("Motor_Velocity", "rad/s")], drive),
+            senders=["Plant"], send_type="Cyclic", cycle_time=1, comment="motor shaft state at the boundary"))
+    return str(Database(messages=messages, nodes=nodes, version="").as_dbc_string())
+
+
 def outputs() -> dict[Path, str]:
-    return {OUT_DIR / EDS_NAME: eds_text(), OUT_DIR / DBC_NAME: dbc_text()}
+    return {OUT_DIR / EDS_NAME: eds_text(), OUT_DIR / DBC_NAME: dbc_text(), OUT_DIR / MECH_DBC_NAME: mech_dbc_text()}
 
 
 def stale() -> list[Path]:

@@ -55,6 +55,16 @@ MONITOR_LIMIT_MV = 10000
 QUADRATURE = 4
 
 
+def dac_volts(code: int) -> float:
+    """The voltage of a D/A code as the drive reads it (saturating at the 12-bit rails)."""
+    return min(max(code, DAC_MIN), DAC_MAX) * (DAC_FULL_SCALE_V / 2048)
+
+
+def monitor_volts(millivolts: int) -> float:
+    """The speed-monitor voltage of a TPDO2 / 0x2101 value."""
+    return millivolts / 1000.0
+
+
 class Mode(IntEnum):
     """0x6060 values: CiA 402 cyclic synchronous modes and two manufacturer (negative) modes."""
 

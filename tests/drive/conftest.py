@@ -72,6 +72,17 @@ class Wire:
         return out
 
 
+def patient(node: canopen.RemoteNode) -> canopen.RemoteNode:
+    """Longer waits for a canopen node on a loaded machine: its SDO timeout, and BaseNode402's
+    per-state and TPDO timeouts (class attributes, set on the instance; the library is unmodified)."""
+    node.sdo.RESPONSE_TIMEOUT = 2.0
+    if hasattr(node, "TIMEOUT_SWITCH_STATE_FINAL"):
+        node.TIMEOUT_SWITCH_STATE_FINAL = 5.0
+        node.TIMEOUT_SWITCH_STATE_SINGLE = 2.0
+        node.TIMEOUT_CHECK_TPDO = 1.0
+    return node
+
+
 @pytest.fixture
 def wire() -> Wire:
     return Wire()

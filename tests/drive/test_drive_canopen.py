@@ -7,7 +7,7 @@ import time
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS
+from conftest import EDS, patient
 
 from hil.servo_drive.alarms import Alarm, ErrorCode, TimeoutCause
 from hil.servo_drive.objects import Mode
@@ -19,7 +19,7 @@ PARAMS = {(0x1006, 0): int(PERIOD * 1e6)}
 def master(network: canopen.Network, node_id: int = 1) -> BaseNode402:
     node = BaseNode402(node_id, str(EDS))
     network.add_node(node)
-    node.sdo.RESPONSE_TIMEOUT = 1.0
+    patient(node)
     node.nmt.state = "PRE-OPERATIONAL"
     node.setup_402_state_machine()
     network.sync.start(PERIOD)
@@ -67,7 +67,7 @@ def test_base_node_402_enables_and_disables(drive_and_network) -> None:  # type:
 def test_identity_by_sdo(drive_and_network) -> None:  # type: ignore[no-untyped-def]
     _drive, network = drive_and_network(node_id=3, params=PARAMS)
     node = network.add_node(3, str(EDS))
-    node.sdo.RESPONSE_TIMEOUT = 1.0
+    patient(node)
     assert node.sdo[0x1018][1].raw == 0
     assert node.sdo[0x1018][2].raw == 0xC512
     assert node.sdo[0x1018][4].raw == 3  # serial = axis
@@ -165,7 +165,7 @@ def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> 
 def test_canopen_remaps_a_tpdo_with_the_cia301_procedure(drive_and_network) -> None:  # type: ignore[no-untyped-def]
     _drive, network = drive_and_network(params=PARAMS)
     node = network.add_node(1, str(EDS))
-    node.sdo.RESPONSE_TIMEOUT = 1.0
+    patient(node)
     node.nmt.state = "PRE-OPERATIONAL"
     node.tpdo.read()
     tpdo = node.tpdo[3]

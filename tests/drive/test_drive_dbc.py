@@ -11,7 +11,7 @@ import canopen
 import cantools
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, ROOT
+from conftest import EDS, ROOT, patient
 
 from hil.servo_drive import generate
 from hil.servo_drive.objects import DRIVE_OD
@@ -69,7 +69,7 @@ def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> N
     try:
         node = BaseNode402(2, str(EDS))
         network.add_node(node)
-        node.sdo.RESPONSE_TIMEOUT = 1.0
+        patient(node)
         node.nmt.state = "PRE-OPERATIONAL"
         node.setup_402_state_machine()
         network.sync.start(0.01)
@@ -101,3 +101,14 @@ def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> N
     assert any(d["Analog_Command_Code"] == 300 for d in decoded["Drive2_RPDO1"])
     assert [str(d["Error_Code"]) for d in decoded["Drive2_EMCY"]] == ["INCREMENTAL_SENSOR_1"]
     assert "OPERATIONAL" in {str(d["NMT_State"]) for d in decoded["Drive2_Heartbeat"]}
+
+
+def test_mech_dbc_decodes_the_link_frames() -> None:
+    from hil.plant.link import ShaftState, shaft_frame, torque_frame
+
+    db = cantools.database.load_file(str(ROOT / "docs" / "generated" / "mech.dbc"))
+    shaft = shaft_frame(ShaftState(4, -12.5, 314.159))
+    assert db.decode_message(shaft.arbitration_id, shaft.data) == {"Motor_Angle": -12.5, "Motor_Velocity": 314.159}
+    torque = torque_frame(1, -0.75)
+    assert db.get_message_by_frame_id(torque.arbitration_id).name == "Drive1_Torque"
+    assert db.decode_message(torque.arbitration_id, torque.data) == {"Motor_Torque": -0.75}

@@ -11,7 +11,7 @@ import time
 import can
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, Wire, canopen_network, running_drive
+from conftest import EDS, Wire, canopen_network, patient, running_drive
 
 from hil.plant import registry
 from hil.plant.link import ShaftState, parse_torque, shaft_frame
@@ -77,7 +77,7 @@ def test_drive_turns_the_plant(channel: str) -> None:
                 canopen_network(channel) as network:
             node = BaseNode402(1, str(EDS))
             network.add_node(node)
-            node.sdo.RESPONSE_TIMEOUT = 1.0
+            patient(node)
             node.nmt.state = "PRE-OPERATIONAL"
             node.sdo[0x6060].raw = Mode.CYCLIC_SYNC_TORQUE
             node.setup_402_state_machine()

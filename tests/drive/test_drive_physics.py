@@ -206,3 +206,13 @@ def test_commands_before_servo_on_ignored_and_counted() -> None:
     assert wire.write(0x6071, 0, struct.pack("<h", 10)) == struct.pack("<BHBI", 0x80, 0x6071, 0, 0x08000022)
     assert wire.node.drive_counters.commands_ignored == 2
     assert int.from_bytes(wire.read(0x2120, 1)[4:8], "little") == 2
+
+
+def test_dac_volts_and_monitor_volts_helpers() -> None:
+    from hil.servo_drive.objects import DAC_LSB_V, dac_volts, monitor_volts
+
+    assert DAC_LSB_V == 20 / 4096
+    assert dac_volts(2047) == pytest.approx(9.9951171875)
+    assert dac_volts(-2048) == -10.0
+    assert dac_volts(5000) == dac_volts(2047)
+    assert monitor_volts(-4321) == -4.321

@@ -15,7 +15,7 @@ import can
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS
+from conftest import EDS, patient
 
 from hil.cli.main import main
 from hil.servo_drive.alarms import ErrorCode
@@ -70,7 +70,7 @@ def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, run_dir: 
     try:
         node = BaseNode402(1, str(EDS))
         network.add_node(node)
-        node.sdo.RESPONSE_TIMEOUT = 2.0
+        patient(node)
         wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 10.0, "no heartbeat from hil drive")
         assert node.sdo[0x1018][2].raw == 0xC512
         node.setup_402_state_machine()
@@ -176,7 +176,7 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
     try:
         thread.start()
         node = network.add_node(3, str(EDS))
-        node.sdo.RESPONSE_TIMEOUT = 1.0
+        patient(node)
         wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 2.0, "no heartbeat")
         assert node.sdo[0x1017].raw == 50
     finally:

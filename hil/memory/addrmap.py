@@ -60,8 +60,8 @@ class FieldInfo:
         if self.meta.kind == "str":
             return f"char[{self.size}]"
         if self.meta.kind in ("enum", "flags", "bits"):
-            assert self.meta.enum is not None or self.meta.kind == "bits"
-            return f"u16 {self.meta.enum.__name__}" if self.meta.enum else "u16 bits"
+            name = self.meta.enum_name
+            return f"u16 {name}" if name else "u16 bits"
         return f"{'i' if self.meta.kind == 'int' else 'u'}{8 * self.size}"
 
 

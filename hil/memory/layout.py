@@ -12,12 +12,15 @@ sequence number and ends with a CRC-32 of everything before it; see ``docs/memor
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import dataclass
 from enum import Enum, IntEnum, IntFlag
 
 import construct as c
 
-from firmware_models.errors import ImageErrorCode  # one list of image error codes, shared with the cards
+#: the image error codes are firmware_models' (one list, shared with the cards); resolved lazily
+#: because importing firmware_models loads numpy and scipy (~1.4 s)
+IMAGE_ERROR_CODE = "firmware_models.errors:ImageErrorCode"
 
 # --------------------------------------------------------------------------------------------
 # Sizes
@@ -229,8 +232,36 @@ class FieldMeta:
     scale: float = 1.0  #: physical = raw * scale
     lo: int | None = None  #: raw range, inclusive (default: the type's range)
     hi: int | None = None
-    enum: type[IntEnum] | type[IntFlag] | None = None
+    enum_cls: type[IntEnum] | type[IntFlag] | None = None
     bits: tuple[str, ...] = ()
+    enum_ref: str | None = None  #: "module:Name" of an enum owned elsewhere, imported on first use
+
+    @property
+    def enum(self) -> type[IntEnum] | type[IntFlag] | None:
+        if self.enum_cls is None and self.enum_ref is not None:
+            return _resolve(self.enum_ref)
+        return self.enum_cls
+
+    @property
+    def enum_name(self) -> str | None:
+        """The enum's name without importing it."""
+        if self.enum_cls is not None:
+            return self.enum_cls.__name__
+        return self.enum_ref.rpartition(":")[2] if self.enum_ref else None
+
+
+_RESOLVED: dict[str, type[IntEnum] | type[IntFlag]] = {}
+
+
+def _resolve(ref: str) -> type[IntEnum] | type[IntFlag]:
+    e = _RESOLVED.get(ref)
+    if e is None:
+        module, _, name = ref.partition(":")
+        e = getattr(importlib.import_module(module), name)
+        if not (isinstance(e, type) and issubclass(e, IntEnum | IntFlag)):
+            raise TypeError(f"{ref} is not an IntEnum")
+        _RESOLVED[ref] = e
+    return e
 
 
 class Meta(c.Subconstruct):
@@ -265,11 +296,17 @@ def num(
 
 
 def enum(name: str, e: type[IntEnum], doc: str) -> c.Construct:
-    return name / Meta(c.Enum(c.Int16ul, e), FieldMeta("enum", enum=e)) * doc
+    return name / Meta(c.Enum(c.Int16ul, e), FieldMeta("enum", enum_cls=e)) * doc
+
+
+def enum_ref(name: str, ref: str, doc: str) -> c.Construct:
+    """A u16 holding an enum owned by another package (``module:Name``), imported only when a
+    name or a physical view is asked for: the memory does not pull that package in on import."""
+    return name / Meta(c.Int16ul, FieldMeta("enum", enum_ref=ref)) * doc
 
 
 def flags(name: str, f: type[IntFlag], doc: str) -> c.Construct:
-    return name / Meta(c.FlagsEnum(c.Int16ul, f), FieldMeta("flags", enum=f)) * doc
+    return name / Meta(c.FlagsEnum(c.Int16ul, f), FieldMeta("flags", enum_cls=f)) * doc
 
 
 def bits16(name: str, names: tuple[str, ...], doc: str) -> c.Construct:
@@ -368,7 +405,7 @@ STATUS = BlockDecl(
         enum("card_state", CardState, "Card state"),
         flags("fault_bits", CardFault, "Fault bits"),
         bits16("drive_state", STATUSWORD_BITS, "Drive state: CiA 402 statusword of the card's drive"),
-        enum("download_error", ImageErrorCode, "Error code of the last download image (0 = accepted)"),
+        enum_ref("download_error", IMAGE_ERROR_CODE, "Error code of the last download image (0 = accepted)"),
         num("position", "i32", "Actual position (32-bit encoder counts)", unit="count"),
         num("velocity", "i32", "Actual velocity", unit="count/s"),
         num("dac_code", "i16", "Last 12-bit D/A code, two's complement", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
@@ -514,7 +551,7 @@ DOWNLOAD_STATUS = BlockDecl(
     c.Struct(
         seq(),
         enum("status", DownloadStatus, "Handshake status"),
-        enum("error_code", ImageErrorCode, "Why the image was refused (firmware_models ImageErrorCode)"),
+        enum_ref("error_code", IMAGE_ERROR_CODE, "Why the image was refused (firmware_models ImageErrorCode)"),
         num("tag", "u16", "Tag of the request answered"),
         num("card", "u16", "Card answering"),
         num("chunk_index", "u16", "Last chunk accepted"),

@@ -102,12 +102,21 @@ def card(name: str, n: int, samples: int) -> None:
     with GlobalMemory.open(name, side="card", card=n) as mem:
         w = mem.card(n)
         seen: dict[int, int] = {}
+        w.exchange.write(card_state="RUNNING")
+        deadline = time.monotonic() + 20
+        while any(e.card_state != 5 for e in mem.exchange_all()) and time.monotonic() < deadline:
+            time.sleep(0.001)  # start together: every card has published once
         for k in range(1, samples + 1):
             w.status.write(position=1000 * n + k, sample_counter=k, card_state="RUNNING", algorithm_name=f"card{n}")
             w.exchange.write(position=1000 * n + k, velocity=n, sample_counter=k, card_state="RUNNING")
             w.log.append(sample_counter=k, position=1000 * n + k)
             for e_n, e in enumerate(mem.exchange_all()):
                 seen[e_n] = max(seen.get(e_n, 0), e.sample_counter)
+            time.sleep(0.001)
+        while min(seen.values()) < samples and time.monotonic() < deadline:  # wait for the others' last sample
+            for e_n, e in enumerate(mem.exchange_all()):
+                seen[e_n] = max(seen.get(e_n, 0), e.sample_counter)
+                assert e.position in (0, 1000 * e_n + e.sample_counter), e  # each entry is consistent
             time.sleep(0.001)
         print(json.dumps({"card": n, "seen": seen}), flush=True)
 

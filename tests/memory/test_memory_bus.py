@@ -326,7 +326,9 @@ def test_exchange_and_download_area(host: GlobalMemory) -> None:
     host.download.staging.write(image)
     host.download.request.write(request="BEGIN", card=1, length=len(image), image_crc=123)
     assert host.download.staging.read(len(image)) == image
-    assert host.download.status.read().phys.error_code is L.ImageErrorCode.BAD_CRC
+    from firmware_models.errors import ImageErrorCode
+
+    assert host.download.status.read().phys.error_code is ImageErrorCode.BAD_CRC
     with pytest.raises(BusError):
         host.download.staging.write(b"x" * 16386)
 

@@ -35,10 +35,8 @@ def test_cards_in_separate_processes_exchange_through_the_mapping(processes: obj
         cards = [start(processes, "card", mem_name, str(n), "200") for n in range(3)]
         results = [result(p) for p in cards]
         for r in results:
-            # every card saw every other card publish (the last sample at least of its own)
-            assert set(r["seen"]) == {"0", "1", "2"}
-            assert r["seen"][str(r["card"])] == 200
-            assert all(v > 0 for v in r["seen"].values())
+            # every card read every other card's entries, up to the last sample
+            assert r["seen"] == {"0": 200, "1": 200, "2": 200}, r
         for n in range(3):
             st = host.card(n).status.read()
             assert (st.position, st.sample_counter, st.phys.algorithm_name) == (1000 * n + 200, 200, f"card{n}")

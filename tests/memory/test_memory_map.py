@@ -167,3 +167,14 @@ def test_docs_list_every_block_field() -> None:
     for decl in ALL_BLOCKS:
         for f in spec(decl).fields:
             assert f"| {f.name} |" in text
+
+
+def test_importing_the_memory_stays_light() -> None:
+    """Card, host and `hil mem` processes open the memory quickly: no numpy/scipy behind it."""
+    import subprocess
+    import sys
+
+    code = "import sys, hil.memory; bad = [m for m in ('scipy', 'numpy', 'firmware_models') if m in sys.modules]; " \
+           "sys.exit(', '.join(bad) or None)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr

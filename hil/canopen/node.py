@@ -174,7 +174,12 @@ class CanopenSlave:
             if self._next_heartbeat is not None and now >= self._next_heartbeat:
                 self._send_heartbeat()
                 period = self.store.get_int(HEARTBEAT_TIME) / 1000.0
-                self._next_heartbeat = max(self._next_heartbeat + period, now) if period > 0 else None
+                if period > 0:
+                    self._next_heartbeat += period
+                    if self._next_heartbeat <= now:  # fell behind: skip, never a burst
+                        self._next_heartbeat = now + period
+                else:
+                    self._next_heartbeat = None
             if (response := self.sdo.poll(now)) is not None:
                 self._transmit(self._sdo_tx, response)
             if self.nmt is NmtState.OPERATIONAL:

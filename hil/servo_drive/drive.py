@@ -143,8 +143,9 @@ class DriveNode(CanopenSlave):
         axis: int | None = None,
         params: dict[tuple[int, int], Value] | None = None,
     ) -> None:
-        super().__init__(o.DRIVE_OD, node_id, send, params)
         self.axis = node_id if axis is None else axis
+        # the serial number is the axis: an override, so it survives reset communication too
+        super().__init__(o.DRIVE_OD, node_id, send, {(0x1018, 4): self.axis, **(params or {})})
         self.link = link if link is not None else InertiaLoad(self.axis, 3e-4)
         self.drive_counters = DriveCounters()
         self.transitions: deque[Transition] = deque(maxlen=256)
@@ -179,7 +180,6 @@ class DriveNode(CanopenSlave):
     def _init_application(self) -> None:
         self._dynamic_bits = 0
         self._mode = o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
-        self.store[(0x1018, 4)] = self.axis
         self.p = DriveParams.from_store(self.store.values)
         self._params_dirty = False
         self.state = State.NOT_READY_TO_SWITCH_ON

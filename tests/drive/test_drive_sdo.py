@@ -147,6 +147,7 @@ def test_reset_communication_and_reset_node(wire: Wire) -> None:
     out = wire.nmt(0x82)  # reset communication: comm objects back, boot-up
     assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x701, b"\x00")]
     assert wire.read(0x1017)[4:6] == b"\x64\x00"
+    assert wire.read(0x1018, 4)[4:8] == (1).to_bytes(4, "little")  # the serial (axis) survives
     assert wire.read(0x2007)[4:8] == struct.pack("<f", 4000.0)
     out = wire.nmt(0x81)  # reset node: everything back
     assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x701, b"\x00")]

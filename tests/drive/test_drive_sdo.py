@@ -239,3 +239,73 @@ def test_nmt_stop_while_enabled_ends_in_a_command_timeout(wire: Wire) -> None:
     assert wire.node.state.name == "FAULT"
     assert wire.node.store.get_int(0x603F) == 0x8250
     assert not [m for m in frames if m.arbitration_id in (0x181, 0x281)]
+
+
+def test_heartbeat_does_not_burst_after_a_stall(wire: Wire) -> None:
+    wire.now = 5.0  # 50 periods late
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    wire.node.poll(wire.now)
+    assert [m.arbitration_id for m in wire.sent[before:]] == [0x701]
+    assert wire.node.next_deadline() == pytest.approx(5.1)
+
+
+def enable(wire: Wire) -> None:
+    wire.nmt(0x01)
+    for cw in (0x06, 0x07, 0x0F):
+        wire.controlword(cw)
+
+
+def test_command_timeout_emcy_bytes(wire: Wire) -> None:
+    wire.write(0x200A, 0, (10).to_bytes(2, "little"))
+    enable(wire)
+    frames = wire.sync(10)
+    assert [m for m in frames if m.arbitration_id == 0x081] == []
+    frames = wire.sync(1)
+    emcy = [bytes(m.data) for m in frames if m.arbitration_id == 0x081]
+    # 0x8250 RPDO timeout, register generic|communication, alarm 5, detail 1 = no command
+    assert emcy == [bytes([0x50, 0x82, 0x11, 0x05, 0x01, 0x00, 0x00, 0x00])]
+    assert wire.read(0x603F)[4:6] == b"\x50\x82"
+    assert wire.read(0x1001)[4] == 0x11
+
+
+def test_sync_loss_goes_to_fault_with_zero_torque(wire: Wire) -> None:
+    wire.write(0x200A, 0, (10).to_bytes(2, "little"))
+    enable(wire)
+    wire.sync(3)
+    wire.now += 0.011  # 11 periods without SYNC
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    emcy = [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x081]
+    assert emcy == [bytes([0x50, 0x82, 0x11, 0x05, 0x02, 0x00, 0x00, 0x00])]  # detail 2 = no SYNC
+    assert wire.statusword() & 0x4F == 0x08
+
+
+def test_fault_reset_sends_the_no_error_emcy(wire: Wire) -> None:
+    enable(wire)
+    wire.write(0x2110, 1, bytes([4]))
+    wire.controlword(0x00)
+    out = wire.frame(0x601, req(0x2B, 0x6040, 0, b"\x80\x00"))
+    emcy = [bytes(m.data) for m in out if m.arbitration_id == 0x081]
+    assert emcy == [bytes(8)]
+    assert wire.read(0x1001)[4] == 0
+
+
+def test_event_driven_rpdo_applies_at_once(wire: Wire) -> None:
+    assert wire.sdo(req(0x23, 0x1400, 1, struct.pack("<I", 0x80000201))) == req(0x60, 0x1400, 1)
+    assert wire.sdo(req(0x2F, 0x1400, 2, b"\xff")) == req(0x60, 0x1400, 2)
+    assert wire.sdo(req(0x23, 0x1400, 1, struct.pack("<I", 0x201))) == req(0x60, 0x1400, 1)
+    wire.nmt(0x01)
+    wire.frame(0x201, b"\x06\x00\x00\x00")
+    assert wire.statusword() & 0x6F == 0x21  # no SYNC needed
+
+
+def test_acyclic_synchronous_tpdo_only_on_change(wire: Wire) -> None:
+    wire.sdo(req(0x23, 0x1800, 1, struct.pack("<I", 0x80000181)))
+    wire.sdo(req(0x2F, 0x1800, 2, b"\x00"))
+    wire.sdo(req(0x23, 0x1800, 1, struct.pack("<I", 0x181)))
+    wire.nmt(0x01)
+    first = [m for m in wire.sync(3) if m.arbitration_id == 0x181]
+    assert len(first) == 1  # sent once, then unchanged
+    wire.controlword(0x06)
+    assert len([m for m in wire.sync(3) if m.arbitration_id == 0x181]) == 1

@@ -71,6 +71,18 @@ class FirmwareSlot:
         self.last_error = ImageErrorCode.OK
         return ImageErrorCode.OK
 
+    def boundary(self, inputs: SampleInputs, *, servo_on: bool = False) -> bool:
+        """The sample boundary alone: switch a pending model in (or refuse it); True if one was switched.
+
+        For a card that does not run its model this sample (servo off, idle mode): the switch still
+        happens at the boundary, so the status shows the new model at once.
+        """
+        if self.pending is None:
+            return False
+        before = self.switches
+        self._switch(inputs, servo_on)
+        return self.switches != before
+
     def step(self, inputs: SampleInputs, *, servo_on: bool = False) -> SampleOutputs:
         """One sample: switch a pending model in (sample boundary), then run the active model."""
         if self.pending is not None:

@@ -1,0 +1,117 @@
+"""``hil card``: one joint controller card as a process (docs/card.md).
+
+    hil card --axis 1 --can hil:lab --memory lab --sync-producer
+    hil card --axis 2 --can hil:lab --memory lab [--drive-node 2] [--period 0.001] [--node-id 0x22]
+
+The card opens its bus with ``hil.bus.open_bus`` (on the emulated bus as a timed client, so it
+takes part in a lock-step clock; harmless when paced) and the global memory NAME on the card's
+side (the host creates it: ``hil mem create NAME`` or the launcher). SIGTERM or SIGINT stops it
+cleanly (servo off, status OFF); it then prints one line of counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from types import FrameType
+from typing import Any
+
+import can
+
+from hil.bus.spec import open_bus, parse_bus_spec
+from hil.cli.common import add_can_argument
+from hil.errors import ConfigError
+from hil.joint_card.card import JointCard
+from hil.joint_card.scaling import DEFAULT_COUNTS_PER_REV, DEFAULT_MONITOR_V_PER_RPM, AxisScale
+from hil.memory import GlobalMemory
+
+log = logging.getLogger("hil.card")
+
+
+def _int(text: str) -> int:
+    return int(text, 0)
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser("card", help="run a joint controller card (sample loop, D/A, A/D, downloads)",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--axis", type=int, required=True, help="axis number, 1-based (card window axis - 1)")
+    add_can_argument(parser)
+    parser.add_argument("--memory", required=True, metavar="NAME", help="global memory name (created by the host)")
+    parser.add_argument("--drive-node", type=_int, help="CANopen node id of this axis's drive (default: the axis)")
+    parser.add_argument("--period", type=float, help="sample period in s (default: the memory's, normally 0.001)")
+    parser.add_argument("--sync-producer", action="store_true", help="send SYNC every period (one card: axis 1)")
+    parser.add_argument("--node-id", type=_int,
+                        help="the card's own CANopen node id: boot-up and heartbeat producer (default: none)")
+    parser.add_argument("--heartbeat", type=float, default=0.1, help="CANopen heartbeat period in s (with --node-id)")
+    parser.add_argument("--gear-ratio", type=float,
+                        help="joint units per motor rad (default: the SCARA's 1/100, 1/80, 1/200, 1/75 by axis)")
+    parser.add_argument("--counts-per-rev", type=int, default=DEFAULT_COUNTS_PER_REV,
+                        help=f"encoder counts per motor revolution (default {DEFAULT_COUNTS_PER_REV})")
+    parser.add_argument("--monitor-scale", type=float, default=DEFAULT_MONITOR_V_PER_RPM,
+                        help=f"drive speed monitor in V/rpm (default {DEFAULT_MONITOR_V_PER_RPM})")
+    parser.add_argument("--duration", type=float, help="stop after this many seconds of bus time")
+    parser.set_defaults(func=run)
+
+
+class _Stop(BaseException):
+    """Raised by the signal handler while the card is blocked on the bus, so a held clock cannot keep it."""
+
+
+def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
+    """The card's bus: a timed client on the emulated bus; the SYNC producer also receives its own frames."""
+    spec = parse_bus_spec(spec_text)
+    overrides: dict[str, Any] = {}
+    if spec.is_emulated and "timed" not in spec.options:
+        overrides["timed"] = True
+    if sync_producer and "receive_own_messages" not in spec.options:
+        overrides["receive_own_messages"] = True
+    return open_bus(spec, **overrides)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not 1 <= args.axis <= 8:
+        raise ConfigError(f"--axis must be 1..8, got {args.axis}")
+    default = AxisScale.for_axis(args.axis)
+    scale = AxisScale(ratio=default.ratio if args.gear_ratio is None else args.gear_ratio,
+                      counts_per_rev=args.counts_per_rev, monitor_v_per_rpm=args.monitor_scale)
+    card: JointCard | None = None
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        if card is None:
+            raise _Stop
+        card.stop()
+        if card.waiting:
+            raise _Stop
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+    mem: GlobalMemory | None = None
+    bus: can.BusABC | None = None
+    try:
+        mem = GlobalMemory.open(args.memory, side="card", card=args.axis - 1)
+        bus = open_card_bus(args.can, args.sync_producer)
+        card = JointCard(bus, mem, args.axis, args.drive_node, args.period, sync_producer=args.sync_producer,
+                         node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale)
+        log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s", args.axis, args.can, args.memory,
+                 card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "")
+        until = None if args.duration is None else card.timebase.now() + args.duration
+        try:
+            card.run(until=until)
+        except _Stop:
+            card.shutdown()
+    except _Stop:
+        log.info("card: stopped on signal")
+        if card is not None:
+            card.shutdown()
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if bus is not None:
+            bus.shutdown()
+        if mem is not None:
+            mem.close()
+    if card is not None:
+        print(f"card axis {args.axis}: {card.stats.summary()}", file=sys.stdout, flush=True)
+    return 0

@@ -1,0 +1,185 @@
+"""Small host API over a card's command and status blocks (docs/card.md, "Host API").
+
+    from hil.host.axes import servo_on, set_mode, set_setpoint, read_status, wait_until
+    with GlobalMemory.open("lab") as mem:
+        set_mode(mem, 1, "POSITION")
+        servo_on(mem, 1)
+        wait_until(mem, 1, lambda s: s.servo_active, timeout=1.0)
+        set_setpoint(mem, 1, 1.0)            # rad (joint side), converted with AxisScale.for_axis(1)
+        print(read_status(mem, 1).position)
+
+Axes are numbered from 1 (card window ``axis - 1``). Positions and velocities are in joint units
+(rad, or m for a prismatic joint); the memory carries encoder counts, converted with an
+:class:`~hil.joint_card.scaling.AxisScale` that must match the card's (both default to
+``AxisScale.for_axis(axis)``). The host owns the command blocks: one host process writes them.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from firmware_models.errors import ImageErrorCode
+from hil.errors import ConfigError
+from hil.host.download import resolve_model_name
+from hil.joint_card.converters import LSB
+from hil.joint_card.scaling import AxisScale
+from hil.memory import AlgorithmControl, CardFault, CardState, ControlMode, GlobalMemory, ServoRequest
+from hil.servo_drive.cia402 import State, state_of
+
+__all__ = [
+    "AxisStatus",
+    "algorithm_control",
+    "read_status",
+    "servo_off",
+    "servo_on",
+    "servo_reset",
+    "set_feedforward",
+    "set_mode",
+    "set_setpoint",
+    "wait_samples",
+    "wait_until",
+]
+
+
+def _command(mem: GlobalMemory, axis: int):  # type: ignore[no-untyped-def]
+    if not 1 <= axis <= mem.axes:
+        raise ConfigError(f"no axis {axis}: memory {mem.name!r} has axes 1..{mem.axes}")
+    return mem.card(axis - 1).command
+
+
+def _scale(axis: int, scale: AxisScale | None) -> AxisScale:
+    return scale if scale is not None else AxisScale.for_axis(axis)
+
+
+def servo_on(mem: GlobalMemory, axis: int) -> None:
+    """Request servo on (CSA12 step 1); the card takes the drive to OPERATION ENABLED."""
+    _command(mem, axis).write(servo_request=int(ServoRequest.ON))
+
+
+def servo_off(mem: GlobalMemory, axis: int) -> None:
+    """Request servo off: the card sends disable operation (the drive goes to SWITCHED ON)."""
+    _command(mem, axis).write(servo_request=int(ServoRequest.OFF))
+
+
+def servo_reset(mem: GlobalMemory, axis: int) -> None:
+    """Request a servo reset (CSA12 step 2): the card sends a fault reset edge on every change of the counter."""
+    cmd = _command(mem, axis)
+    cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
+
+
+def set_mode(mem: GlobalMemory, axis: int, mode: ControlMode | str) -> None:
+    """IDLE (0 V), POSITION / VELOCITY / TRAJECTORY (the model runs), CURRENT (D/A = feedforward)."""
+    m = ControlMode[mode.upper()] if isinstance(mode, str) else ControlMode(mode)
+    _command(mem, axis).write(control_mode=int(m))
+
+
+def set_setpoint(
+    mem: GlobalMemory, axis: int, position: float, velocity: float = 0.0, *, scale: AxisScale | None = None
+) -> None:
+    """Position [joint unit] and velocity [joint unit/s] setpoints, written as one consistent record."""
+    sc = _scale(axis, scale)
+    _command(mem, axis).write(setpoint_position=sc.to_counts(position), setpoint_velocity=sc.velocity_to_counts(velocity))
+
+
+def set_feedforward(mem: GlobalMemory, axis: int, volts: float) -> None:
+    """Current feedforward in D/A volts (added to the model's output; the command itself in CURRENT mode)."""
+    code = max(-2048, min(2047, round(volts / LSB)))
+    _command(mem, axis).write(feedforward=code)
+
+
+def algorithm_control(mem: GlobalMemory, axis: int, control: AlgorithmControl | str) -> None:
+    """STOP (hold 0 V), START / NONE (run), RESET_STATE (the card clears the model's state on the change)."""
+    c = AlgorithmControl[control.upper()] if isinstance(control, str) else AlgorithmControl(control)
+    _command(mem, axis).write(algorithm_control=int(c))
+
+
+@dataclass(frozen=True, slots=True)
+class AxisStatus:
+    """A card's status block in host units."""
+
+    axis: int
+    card_state: CardState
+    faults: CardFault
+    statusword: int
+    drive_state: State | None
+    download_error: ImageErrorCode
+    position: float  # joint unit
+    velocity: float  # joint unit/s
+    position_counts: int
+    dac_volts: float
+    adc_volts: float
+    dac_code: int
+    adc_code: int
+    sample_counter: int
+    overrun_count: int
+    heartbeat: int
+    cycles_used: int
+    model_name: str  # the installed model's full name when the truncated field identifies one
+    model_version: int
+    model_crc: int
+    seq: int
+
+    @property
+    def servo_active(self) -> bool:
+        return self.drive_state is State.OPERATION_ENABLED
+
+
+def read_status(mem: GlobalMemory, axis: int, *, scale: AxisScale | None = None) -> AxisStatus:
+    """One consistent read of the card's status block."""
+    if not 1 <= axis <= mem.axes:
+        raise ConfigError(f"no axis {axis}: memory {mem.name!r} has axes 1..{mem.axes}")
+    sc = _scale(axis, scale)
+    s = mem.card(axis - 1).status.read()
+    name = s.algorithm_name
+    text = name.rstrip(b"\0").decode("ascii", "replace") if isinstance(name, bytes) else str(name).rstrip("\0")
+    return AxisStatus(
+        axis=axis,
+        card_state=CardState(s.card_state),
+        faults=CardFault(s.fault_bits),
+        statusword=s.drive_state,
+        drive_state=state_of(s.drive_state) if s.drive_state else None,
+        download_error=ImageErrorCode(s.download_error),
+        position=sc.from_counts(s.position),
+        velocity=sc.from_counts(s.velocity),
+        position_counts=s.position,
+        dac_volts=s.dac_code * LSB,
+        adc_volts=s.adc_code * LSB,
+        dac_code=s.dac_code,
+        adc_code=s.adc_code,
+        sample_counter=s.sample_counter,
+        overrun_count=s.overrun_count,
+        heartbeat=s.heartbeat,
+        cycles_used=s.cycles_used,
+        model_name=resolve_model_name(text),
+        model_version=s.algorithm_version,
+        model_crc=s.algorithm_crc,
+        seq=s.seq,
+    )
+
+
+def wait_until(
+    mem: GlobalMemory,
+    axis: int,
+    predicate: Callable[[AxisStatus], bool],
+    timeout: float,
+    *,
+    scale: AxisScale | None = None,
+    poll: float = 0.001,
+) -> AxisStatus:
+    """Poll the status until ``predicate(status)`` holds; TimeoutError (with the last status) after ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        status = read_status(mem, axis, scale=scale)
+        if predicate(status):
+            return status
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"axis {axis}: condition not met within {timeout:g} s; last status {status}")
+        time.sleep(poll)
+
+
+def wait_samples(mem: GlobalMemory, axis: int, samples: int, timeout: float) -> AxisStatus:
+    """Wait until the card has run ``samples`` more samples."""
+    start = read_status(mem, axis).sample_counter
+    return wait_until(mem, axis, lambda s: (s.sample_counter - start) & 0xFFFFFFFF >= samples, timeout)

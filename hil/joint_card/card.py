@@ -1,0 +1,606 @@
+"""The joint controller card: one sample loop per axis between the CAN bus and the global memory.
+
+    card = JointCard(bus, mem, axis=1, drive_node_id=1, period=1e-3, sync_producer=True)
+    card.run()                       # until card.stop() (thread-safe), or run(samples=N)
+
+``bus`` is any python-can bus (``hil.bus.open_bus(spec)``; on the emulated bus in lock-step mode a
+timed client, so receive timeouts are emulated time); ``mem`` is the global memory opened on the
+card's side (``GlobalMemory.open(name, side="card", card=axis - 1)``). The SYNC producer's bus
+must deliver its own frames (``receive_own_messages=True``), so it takes SYNC at the same instant
+as everyone else.
+
+Each sample, in this order (docs/card.md has the schedule with its instants):
+
+1. take SYNC (the producer sends it at k*T and receives it back at k*T + q);
+2. read the host's command blocks and the OTHER cards' inter-card exchange entries (written in the
+   previous sample), start the A/D conversion;
+3. read the drive's feedback: TPDO1 (statusword, position actual in encoder counts) and TPDO2
+   (speed-monitor voltage in mV, sampled by the A/D 10 us after the start of conversion), waiting
+   for them until SYNC + ``feedback_timeout``;
+4. run the active firmware model through the :class:`FirmwareSlot` (switching a downloaded image
+   in at this boundary) when the servo is on and the mode asks for it;
+5. write the command through the D/A and send RPDO1 (controlword of the CiA 402 handshake, D/A code);
+6. publish the status block, this card's exchange entry and a log entry; memory heartbeat, and
+   the CANopen heartbeat of the card's own node id when it has one.
+
+Downloads are answered by a thread (:mod:`hil.joint_card.transfer`); only the switch waits for the
+boundary.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import can
+
+from firmware_models import SampleInputs, SampleOutputs
+from firmware_models.errors import ImageErrorCode
+from hil.bus.timebase import Timebase, timebase_for
+from hil.errors import ConfigError
+from hil.joint_card.converters import LSB, AnalogToDigital, DigitalToAnalog
+from hil.joint_card.firmware_slot import FirmwareSlot
+from hil.joint_card.scaling import AxisScale
+from hil.joint_card.transfer import DownloadService
+from hil.memory import (
+    AlgorithmControl,
+    CardFault,
+    CardState,
+    ControlMode,
+    GlobalMemory,
+    ServoRequest,
+)
+from hil.servo_drive.cia402 import State, state_of
+
+log = logging.getLogger("hil.card")
+
+SYNC_ID = 0x080
+NMT_ID = 0x000
+NMT_START = 0x01
+EMCY_BASE = 0x080
+TPDO1_BASE = 0x180
+TPDO2_BASE = 0x280
+RPDO1_BASE = 0x200
+HEARTBEAT_BASE = 0x700
+NMT_OPERATIONAL = 0x05
+
+CW_DISABLE_VOLTAGE = 0x0000
+CW_SHUTDOWN = 0x0006
+CW_SWITCH_ON = 0x0007  # also "disable operation" from OPERATION ENABLED
+CW_ENABLE = 0x000F
+CW_FAULT_RESET = 0x0080
+
+#: mailbox card -> host message code for a drive EMCY: arg = alarm number (EMCY manufacturer byte 0),
+#: value = error code | error register << 16
+MSG_DRIVE_EMCY = 0x0E01
+
+NAME_FIELD = 8  # characters of status.algorithm_name
+RUN_MODES = frozenset({ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY, ControlMode.VOLTAGE})
+FAULT_STATES = frozenset({State.FAULT, State.FAULT_REACTION_ACTIVE})
+
+_TPDO1 = struct.Struct("<HbI")  # statusword, mode display, position actual (read as unsigned, then signed)
+_RPDO1 = struct.Struct("<Hh")  # controlword, D/A code
+_EMCY = struct.Struct("<HB5s")
+
+
+def _i32(u: int) -> int:
+    return u - (1 << 32) if u & 0x8000_0000 else u
+
+
+def status_name(model_name: str) -> str:
+    """The model name as the 8-character status field shows it (truncated)."""
+    return model_name[:NAME_FIELD]
+
+
+@dataclass
+class CardStats:
+    samples: int = 0
+    sync_losses: int = 0  # SYNC timeouts (consumer) or SYNCs not echoed (producer)
+    feedback_missing: int = 0  # samples computed without both TPDOs of this SYNC
+    late_samples: int = 0  # paced: computed more than one period after its SYNC
+    model_overruns: int = 0  # samples whose declared C50 cycles exceeded the budget
+    rpdos: int = 0
+    emcys: int = 0
+    nmt_starts: int = 0
+    log_dropped: int = 0
+    switches: int = 0
+    compute_s: float = 0.0
+    compute_max_s: float = 0.0
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in asdict(self).items())
+
+
+class _Stopped(Exception):
+    pass
+
+
+class JointCard:
+    """One joint controller card (see the module docstring)."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        memory: GlobalMemory,
+        axis: int,
+        drive_node_id: int | None = None,
+        period: float | None = None,
+        *,
+        sync_producer: bool = False,
+        node_id: int | None = None,
+        heartbeat_period: float = 0.1,
+        scale: AxisScale | None = None,
+        scales: dict[int, AxisScale] | None = None,
+        feedback_timeout: float | None = None,
+        sync_timeout: float | None = None,
+        adc: AnalogToDigital | None = None,
+        dac: DigitalToAnalog | None = None,
+        timebase: Timebase | None = None,
+        download_thread: bool = True,
+    ) -> None:
+        if not 1 <= axis <= memory.axes:
+            raise ConfigError(f"axis {axis} does not exist: memory {memory.name!r} has axes 1..{memory.axes}")
+        self.bus = bus
+        self.mem = memory
+        self.axis = axis
+        self.index = axis - 1
+        self.drive_node = axis if drive_node_id is None else drive_node_id
+        if not 1 <= self.drive_node <= 127:
+            raise ConfigError(f"drive node id must be 1..127, got {self.drive_node}")
+        if node_id is not None and not 1 <= node_id <= 127:
+            raise ConfigError(f"card node id must be 1..127, got {node_id}")
+        if node_id is not None and node_id == self.drive_node:
+            raise ConfigError(f"card node id {node_id} is the drive's")
+        self.node_id = node_id
+        self.period = float(memory.sample_period if period is None else period)
+        if not (math.isfinite(self.period) and self.period > 0):
+            raise ConfigError(f"period must be positive, got {period!r}")
+        self.sync_producer = sync_producer
+        self.heartbeat_every = max(1, round(heartbeat_period / self.period)) if heartbeat_period > 0 else 0
+        self.feedback_timeout = self.period / 4 if feedback_timeout is None else feedback_timeout
+        self.sync_timeout = 3 * self.period if sync_timeout is None else sync_timeout
+        self.timebase = timebase if timebase is not None else timebase_for(bus)
+        self.scale = scale if scale is not None else AxisScale.for_axis(axis)
+        self.scales = {n: AxisScale.for_axis(n) for n in range(1, memory.axes + 1)}
+        if scales:
+            self.scales.update(scales)
+        self.scales[axis] = self.scale
+        self.adc = adc if adc is not None else AnalogToDigital()
+        self.dac = dac if dac is not None else DigitalToAnalog()
+        self.slot = FirmwareSlot(card_period=self.period)
+        self.stats = CardStats()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.waiting = False  # True while blocked in the bus (a signal handler may interrupt)
+
+        window = memory.card(self.index)
+        self._status = window.status
+        self._exchange = window.exchange
+        self._log = window.log
+        self._mailbox = window.mailbox
+        self._commands = [memory.card(n).command for n in range(memory.axes)]
+        self._others = [(n, memory.card(n).exchange) for n in range(memory.axes) if n != self.index]
+        self.service = DownloadService(memory, self.index, self._offer) if download_thread else None
+        self._use_thread = download_thread
+
+        # drive feedback
+        self.statusword: int | None = None
+        self.drive_state: State | None = None
+        self.position_counts = 0
+        self.monitor_volts = 0.0
+        self._monitor_prev = 0.0
+        self._got1 = self._got2 = False
+        self.last_emcy: tuple[int, int, int] | None = None  # code, register, alarm number
+        # card state
+        self.servo_active = False
+        self.model_running = False
+        self.sample_counter = 0
+        self.overrun_count = 0
+        self.controlword = CW_DISABLE_VOLTAGE
+        self._reset_seen: int | None = None
+        self._reset_pending = False
+        self._algo_seen: int = AlgorithmControl.NONE
+        self._prev_sp_vel: list[float] | None = None
+        self.last_inputs: SampleInputs | None = None
+        self.last_outputs: SampleOutputs | None = None
+        self.last_sync: float | None = None
+        self._pending_sync: can.Message | None = None
+        self._next_sync: float | None = None
+        self._echo = True
+        self._started = False
+        self._rpdo = can.Message(arbitration_id=RPDO1_BASE + self.drive_node, is_extended_id=False, data=bytes(4))
+        self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
+
+    # -- control -----------------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Ask the loop to end after the current sample (thread-safe)."""
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def _offer(self, data: bytes) -> ImageErrorCode:
+        with self._lock:
+            return self.slot.offer(data, servo_on=self.servo_active)
+
+    def offer_image(self, data: bytes) -> ImageErrorCode:
+        """Hand an image to the slot directly (what a completed transfer does)."""
+        return self._offer(data)
+
+    # -- life cycle --------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Announce the card: status BOOT, NMT start of the drive, own boot-up, the download service."""
+        if self._started:
+            return
+        self._started = True
+        self._publish_status(CardState.BOOT, 0)
+        cmd = self._commands[self.index].read()
+        self._reset_seen = cmd.reset_request
+        self._algo_seen = int(cmd.algorithm_control)
+        self._send_nmt_start()
+        if self.node_id is not None:
+            self._send(can.Message(arbitration_id=HEARTBEAT_BASE + self.node_id, is_extended_id=False, data=b"\x00"))
+        if self.service is not None and self._use_thread:
+            self.service.start()
+        now = self.timebase.now()
+        self._next_sync = (math.floor(now / self.period + 1e-9) + 1) * self.period
+        self.last_sync = None
+
+    def run(self, samples: int | None = None, until: float | None = None) -> CardStats:
+        """Run samples until :meth:`stop`, for ``samples`` samples, or until bus time ``until``."""
+        self.start()
+        done = 0
+        try:
+            while not self._stop.is_set():
+                if samples is not None and done >= samples:
+                    break
+                if until is not None and self.timebase.now() >= until:
+                    break
+                if self.sample():
+                    done += 1
+        except _Stopped:
+            pass
+        finally:
+            self.shutdown()
+        return self.stats
+
+    def shutdown(self) -> None:
+        """Leave cleanly: servo off (shutdown controlword), status OFF, the download service stopped."""
+        if self.service is not None:
+            self.service.stop()
+        if not self._started:
+            return
+        self._started = False
+        with contextlib.suppress(can.CanError):
+            self._send(self._rpdo_frame(CW_SHUTDOWN, 0))
+        try:
+            self._publish_status(CardState.OFF, 0)
+            self._exchange.overwrite(sample_counter=self.sample_counter & 0xFFFFFFFF,
+                                     position=self._clamp32(self.position_counts), velocity=0,
+                                     card_state=int(CardState.OFF))
+        except Exception:  # the memory may be gone (hil down removed it): nothing left to tell
+            log.debug("card %d: final status not written", self.axis, exc_info=True)
+
+    # -- bus helpers -------------------------------------------------------------------------------
+    def _send(self, msg: can.Message) -> None:
+        self.bus.send(msg)
+
+    def _send_nmt_start(self) -> None:
+        self._send(can.Message(arbitration_id=NMT_ID, is_extended_id=False, data=bytes([NMT_START, self.drive_node])))
+        self.stats.nmt_starts += 1
+
+    def _rpdo_frame(self, controlword: int, code: int) -> can.Message:
+        self._rpdo.data = bytearray(_RPDO1.pack(controlword, code))
+        return self._rpdo
+
+    def _recv_until(self, deadline: float) -> can.Message | None:
+        if self._stop.is_set():
+            raise _Stopped
+        self.waiting = True
+        try:
+            return self.timebase.recv_until(deadline)
+        finally:
+            self.waiting = False
+
+    def _handle(self, msg: can.Message) -> bool:
+        """Take one frame that is not this sample's SYNC; True for a TPDO of our drive."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+            return False
+        cob = msg.arbitration_id
+        node = self.drive_node
+        if cob == TPDO1_BASE + node and len(msg.data) >= 7:
+            sw, _mode, pos = _TPDO1.unpack_from(msg.data, 0)
+            self.statusword = sw
+            self.drive_state = state_of(sw)
+            self.position_counts = _i32(pos)
+            self._got1 = True
+            return True
+        if cob == TPDO2_BASE + node and len(msg.data) >= 2:
+            (mv,) = struct.unpack_from("<h", msg.data, 0)
+            self._monitor_prev = self.monitor_volts
+            self.monitor_volts = mv / 1000.0
+            self._got2 = True
+            return True
+        if cob == EMCY_BASE + node and len(msg.data) == 8:
+            code, register, manu = _EMCY.unpack(bytes(msg.data))
+            self.last_emcy = (code, register, manu[0])
+            self.stats.emcys += 1
+            log.info("card %d: drive EMCY 0x%04X register 0x%02X alarm %d", self.axis, code, register, manu[0])
+            try:
+                self._mailbox.send(MSG_DRIVE_EMCY, manu[0], code | register << 16)
+            except Exception:
+                log.debug("card %d: EMCY not posted", self.axis, exc_info=True)
+            return False
+        if cob == HEARTBEAT_BASE + node and len(msg.data) == 1 and msg.data[0] != NMT_OPERATIONAL:
+            self._send_nmt_start()  # boot-up (0x00), pre-operational or stopped: start it again
+        return False
+
+    # -- one sample --------------------------------------------------------------------------------
+    def _take_sync(self) -> can.Message | None:
+        """Wait for this sample's SYNC (sending it first when producing); None on a SYNC loss."""
+        if self._pending_sync is not None:
+            pending, self._pending_sync = self._pending_sync, None
+            return pending
+        msg: can.Message | None
+        if self.sync_producer:
+            assert self._next_sync is not None
+            target = self._next_sync
+            while (msg := self._recv_until(target)) is not None:
+                if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
+                    continue  # another producer's SYNC (or a late echo): not ours
+                self._handle(msg)
+            now = self.timebase.now()
+            late = math.floor((now - target) / self.period + 1e-9)
+            if late > 0:  # paced and late: skip the missed instants, the grid does not drift
+                self.stats.late_samples += late
+                target += late * self.period
+            self._next_sync = target + self.period
+            self._send(self._sync)
+            if not self._echo:
+                return self._sync_stamped(self.timebase.now())
+            give_up = target + self.feedback_timeout
+            while (msg := self._recv_until(give_up)) is not None:
+                if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1:
+                    return msg
+                self._handle(msg)
+            self.stats.sync_losses += 1
+            self._echo = False  # this bus does not deliver our own frames: take SYNC as sent
+            log.warning("card %d: the bus does not echo our SYNC; taking it at the send instant", self.axis)
+            return self._sync_stamped(target)
+        base = self.timebase.now()
+        give_up = base + self.sync_timeout
+        while (msg := self._recv_until(give_up)) is not None:
+            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1:
+                return msg
+            self._handle(msg)
+        self.stats.sync_losses += 1
+        return None
+
+    @staticmethod
+    def _sync_stamped(t: float) -> can.Message:
+        return can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"", timestamp=t)
+
+    def sample(self) -> bool:
+        """One sample (SYNC to heartbeat); False when SYNC did not come (status then shows CAN)."""
+        sync = self._take_sync()
+        if sync is None:
+            self._publish_status(self._card_state(), int(CardFault.CAN))
+            return False
+        t_sync = float(sync.timestamp)
+        self.last_sync = t_sync
+        self._got1 = self._got2 = False
+
+        # at SYNC: the host's commands and the other cards' exchange (both written at other instants)
+        commands = [c.read() for c in self._commands]
+        others = [(n, e.read()) for n, e in self._others]
+
+        # the drive's feedback of this SYNC
+        deadline = t_sync + self.feedback_timeout
+        while not (self._got1 and self._got2):
+            msg = self._recv_until(deadline)
+            if msg is None:
+                break
+            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and not self.sync_producer:
+                self._pending_sync = msg  # the next SYNC came first: this sample goes without feedback
+                break
+            self._handle(msg)
+        t0 = time.perf_counter()
+        fault = 0
+        if not (self._got1 and self._got2):
+            self.stats.feedback_missing += 1
+            fault |= CardFault.CAN
+
+        # A/D: conversion started at SYNC, input sampled 10 us later; the drive's monitor output
+        # (a zero-order hold) changed to this SYNC's value when the drive took SYNC.
+        v_new, v_old = self.monitor_volts, self._monitor_prev if self._got2 else self.monitor_volts
+        t_change = t_sync
+
+        def monitor(t: float) -> float:
+            return v_new if t >= t_change else v_old
+
+        adc = self.adc.convert(monitor, t_sync)
+        if adc.saturated or adc.code in (-2048, 2047):
+            fault |= CardFault.AD_RANGE
+
+        own = commands[self.index]
+        scale = self.scale
+        k = self.sample_counter
+        period = self.period
+        position = scale.from_counts(self.position_counts)
+        velocity = scale.velocity_from_volts(adc.volts)
+
+        # setpoints of every joint (the host's command blocks), accelerations by backward difference
+        sp_pos = [self.scales[n + 1].from_counts(c.setpoint_position) for n, c in enumerate(commands)]
+        sp_vel = [self.scales[n + 1].from_counts(c.setpoint_velocity) for n, c in enumerate(commands)]
+        prev = self._prev_sp_vel
+        sp_acc = [0.0] * len(sp_vel) if prev is None else [(v - p) / period for v, p in zip(sp_vel, prev, strict=True)]
+        self._prev_sp_vel = sp_vel
+        inputs = SampleInputs(
+            k, period, sp_pos[self.index], sp_vel[self.index], sp_acc[self.index], position, velocity, self.axis,
+        )
+        if self.mem.axes > 1:
+            jp = [0.0] * self.mem.axes
+            jv = [0.0] * self.mem.axes
+            for n, e in others:
+                sc = self.scales[n + 1]
+                jp[n] = sc.from_counts(e.position)
+                jv[n] = sc.from_counts(e.velocity)
+            jp[self.index] = position
+            jv[self.index] = velocity
+            inputs.joint_positions = tuple(jp)
+            inputs.joint_velocities = tuple(jv)
+            inputs.joint_setpoint_positions = tuple(sp_pos)
+            inputs.joint_setpoint_velocities = tuple(sp_vel)
+            inputs.joint_setpoint_accelerations = tuple(sp_acc)
+
+        # the servo handshake (CiA 402) from the host's request and the drive's state
+        state = self.drive_state
+        self.servo_active = state is State.OPERATION_ENABLED
+        if own.reset_request != self._reset_seen:
+            self._reset_seen = own.reset_request
+            self._reset_pending = True
+        controlword = self._controlword(state, own.servo_request == ServoRequest.ON)
+        if state in FAULT_STATES:
+            fault |= CardFault.DRIVE_ALARM
+
+        # the firmware model, at the sample boundary
+        mode = own.control_mode
+        algo = own.algorithm_control
+        run_model = self.servo_active and mode in RUN_MODES and algo != AlgorithmControl.STOP
+        out: SampleOutputs | None = None
+        with self._lock:
+            slot = self.slot
+            if slot.boundary(inputs, servo_on=self.servo_active):
+                self.stats.switches += 1
+            if algo != self._algo_seen:
+                if algo == AlgorithmControl.RESET_STATE and slot.active is not None:
+                    slot.active.model.reset()
+                self._algo_seen = algo
+            active = slot.active
+            if run_model and active is not None:
+                if not self.model_running:
+                    active.model.reset()  # a clean start after servo-on or a mode change
+                out = slot.step(inputs, servo_on=True)
+            else:
+                slot.last_command = 0.0
+            self.model_running = run_model and active is not None
+            cycles = active.model.cycle_cost() if (active is not None and self.model_running) else 0
+        volts = 0.0
+        if out is not None:
+            if out.overrun:
+                fault |= CardFault.OVERRUN
+                self.stats.model_overruns += 1
+                self.overrun_count += 1
+            if active is not None and active.model.uses_dac:
+                volts = out.command_volts
+        if self.servo_active and mode != ControlMode.IDLE and (mode in RUN_MODES or mode == ControlMode.CURRENT):
+            volts += own.feedforward * LSB
+        if not self.servo_active:
+            volts = 0.0
+        dac = self.dac.write_volts(volts)
+        if dac.saturated:
+            fault |= CardFault.DA_SATURATED
+        self._send(self._rpdo_frame(controlword, dac.code))
+        self.stats.rpdos += 1
+        self.controlword = controlword
+
+        # publish: status, exchange, log; heartbeats
+        if self.slot.last_error != ImageErrorCode.OK:
+            fault |= CardFault.DOWNLOAD
+        if self.timebase.now() - t_sync > period:
+            fault |= CardFault.OVERRUN
+            self.overrun_count += 1
+        self.sample_counter = (k + 1) & 0xFFFFFFFF
+        vel_counts = scale.velocity_to_counts(velocity)
+        card_state = self._card_state()
+        self._publish_status(card_state, fault, vel_counts=vel_counts, adc_code=adc.code, dac_code=dac.code,
+                             cycles=cycles)
+        self._exchange.overwrite(sample_counter=self.sample_counter, position=self._clamp32(self.position_counts),
+                                 velocity=vel_counts, card_state=int(card_state))
+        if not self._log.append(sample_counter=self.sample_counter, position=self._clamp32(self.position_counts),
+                                setpoint_position=own.setpoint_position, velocity=vel_counts,
+                                dac_code=dac.code, adc_code=adc.code):
+            self.stats.log_dropped += 1
+        if self.node_id is not None and self.heartbeat_every and self.sample_counter % self.heartbeat_every == 0:
+            self._send(can.Message(arbitration_id=HEARTBEAT_BASE + self.node_id, is_extended_id=False,
+                                   data=bytes([NMT_OPERATIONAL])))
+        self.last_inputs = inputs
+        self.last_outputs = out
+        self.stats.samples += 1
+        spent = time.perf_counter() - t0
+        self.stats.compute_s += spent
+        self.stats.compute_max_s = max(self.stats.compute_max_s, spent)
+        return True
+
+    # -- pieces --------------------------------------------------------------------------------------
+    def _controlword(self, state: State | None, servo_on: bool) -> int:
+        if self._reset_pending:
+            self._reset_pending = False
+            return CW_FAULT_RESET  # a rising edge of bit 7 (the previous controlword never has it)
+        if state is None or state is State.NOT_READY_TO_SWITCH_ON:
+            return CW_DISABLE_VOLTAGE
+        if state is State.SWITCH_ON_DISABLED:
+            return CW_SHUTDOWN
+        if servo_on:
+            return CW_ENABLE  # READY -> 3+4, SWITCHED ON -> 4, OPERATION ENABLED stays; ignored in FAULT
+        if state is State.READY_TO_SWITCH_ON:
+            return CW_SWITCH_ON
+        return CW_SWITCH_ON  # servo off = disable operation (5); SWITCHED ON stays
+
+    def _card_state(self) -> CardState:
+        if self.drive_state in FAULT_STATES:
+            return CardState.FAULT
+        if self.service is not None and self.service.active:
+            return CardState.DOWNLOADING
+        if self.slot.active is None:
+            return CardState.IDLE
+        return CardState.RUNNING if self.model_running else CardState.READY
+
+    @staticmethod
+    def _clamp32(v: int) -> int:
+        return max(-(1 << 31), min((1 << 31) - 1, v))
+
+    def _publish_status(
+        self,
+        card_state: CardState,
+        fault: int,
+        *,
+        vel_counts: int = 0,
+        adc_code: int | None = None,
+        dac_code: int | None = None,
+        cycles: int = 0,
+    ) -> None:
+        st = self.slot.status()
+        self._status.overwrite(
+            card_state=int(card_state),
+            fault_bits=int(fault),
+            drive_state=self.statusword or 0,
+            download_error=int(st.last_error),
+            position=self._clamp32(self.position_counts),
+            velocity=vel_counts,
+            dac_code=self.dac.last.code if dac_code is None else dac_code,
+            adc_code=self.adc.last.code if adc_code is None else adc_code,
+            encoder_count=self.position_counts & 0xFFFF,
+            cycles_used=min(cycles, 0xFFFF),
+            sample_counter=self.sample_counter & 0xFFFFFFFF,
+            overrun_count=self.overrun_count & 0xFFFFFFFF,
+            heartbeat=self.sample_counter & 0xFFFF,
+            algorithm_version=st.model_version,
+            algorithm_crc=st.crc32,
+            algorithm_name=status_name(st.model_name),
+        )
+
+
+def run_in_thread(card: JointCard, **kwargs: object) -> threading.Thread:
+    """Start ``card.run(**kwargs)`` in a daemon thread (tests, scripts); stop with ``card.stop()``."""
+    target: Callable[..., object] = card.run
+    thread = threading.Thread(target=target, kwargs=kwargs, name=f"card{card.axis}", daemon=True)
+    thread.start()
+    return thread

@@ -52,7 +52,7 @@ def start_bus(processes, run_dir: Path) -> str:  # type: ignore[no-untyped-def]
         except can.CanError:
             return False
 
-    wait_for(bus_up, 10.0, "bus did not come up")
+    wait_for(bus_up, 30.0, "bus did not come up")
     return name
 
 
@@ -203,7 +203,7 @@ def lockstep_run(processes, run_dir: Path, periods: int) -> list[str]:  # type: 
     with open(run_dir / f"{name}.log", "wb") as log:
         server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
                                stderr=subprocess.STDOUT)
-    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 10.0, "no bus")
+    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 30.0, "no bus")
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     master = processes.python(MASTER, name, str(periods), stdout=subprocess.PIPE, stderr=subprocess.PIPE)

@@ -1,7 +1,10 @@
-"""Bus benchmark: the hil bus between processes against python-can's in-process virtual bus.
+"""Bus benchmark: the hil bus between processes, against python-can's in-process virtual bus.
 
-Prints, in one run: throughput (one sender -> one receiver, 8-byte frames) with lost and reordered
-counts, ping-pong round trip (median, p99) and fan-out (one sender -> 8 receiver processes).
+Prints, in one run: throughput (one sender process -> one receiver process, 8-byte frames) with
+lost and reordered counts, ping-pong round trip (median, p99), fan-out (one sender -> N receiver
+processes), and the per-frame CPU cost of the pieces on the path, which is what limits the rest.
+
+    python bench/bus.py [--frames 200000] [--rounds 10000] [--fanout 8]
 """
 
 from __future__ import annotations
@@ -9,6 +12,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import socket
 import statistics
 import struct
 import subprocess
@@ -16,36 +20,37 @@ import sys
 import tempfile
 import threading
 import time
+import timeit
+from collections.abc import Callable
 from typing import Any
 
 import can
 
 SEQ = struct.Struct("<Q")
+BusMaker = Callable[[], can.BusABC]
 
 
-def _hil(name: str, **kw: Any) -> can.BusABC:
-    return can.Bus(interface="hil", channel=name, **kw)
+class HilMaker:
+    """Picklable bus factory for the child processes."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __call__(self) -> can.BusABC:
+        return can.Bus(interface="hil", channel=self.name)
 
 
-def sender(make: Any, count: int, ready: Any, go: Any) -> None:
-    bus = make()
-    ready.wait()
-    go.wait()
+def send_numbered(bus: can.BusABC, count: int) -> None:
     msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(8))
-    data = msg.data
     for i in range(count):
-        data[:] = SEQ.pack(i)
+        msg.data[:] = SEQ.pack(i)
         bus.send(msg)
-    bus.shutdown()
 
 
-def receiver(make: Any, count: int, results: Any, ready: Any) -> None:
-    bus = make()
-    ready.wait()
-    lost = reordered = 0
-    expected = 0
-    got = 0
-    first = last = 0.0
+def receive_numbered(bus: can.BusABC, count: int) -> tuple[int, int, int, float]:
+    """(received, lost, reordered, seconds from first to last frame)."""
+    lost = reordered = got = expected = 0
+    first = 0.0
     while got < count:
         msg = bus.recv(timeout=10)
         if msg is None:
@@ -53,94 +58,81 @@ def receiver(make: Any, count: int, results: Any, ready: Any) -> None:
         if got == 0:
             first = time.perf_counter()
         (i,) = SEQ.unpack(msg.data)
-        if i != expected:
-            if i < expected:
-                reordered += 1
-            else:
-                lost += i - expected
-        expected = i + 1
+        if i < expected:
+            reordered += 1
+        elif i > expected:
+            lost += i - expected
+        expected = max(expected, i + 1)
         got += 1
-    last = time.perf_counter()
-    lost += count - got if got < count else 0
-    results.put((got, lost, reordered, last - first))
-    bus.shutdown()
+    return got, lost + (count - got), reordered, time.perf_counter() - first
 
 
-def run_throughput(name: str, count: int, receivers: int) -> tuple[float, int, int]:
-    ctx = mp.get_context("fork")
-    ready = ctx.Barrier(receivers + 1)
-    go = ctx.Event()
-    results = ctx.Queue()
-    make = (lambda: _hil(name))
-    procs = [ctx.Process(target=receiver, args=(make, count, results, ready)) for _ in range(receivers)]
-    for p in procs:
-        p.start()
-    snd = ctx.Process(target=sender, args=(make, count, ready, go))
-    snd.start()
-    go.set()
-    outs = [results.get(timeout=120) for _ in range(receivers)]
-    snd.join(30)
-    for p in procs:
-        p.join(30)
-    rate = min(got / max(dt, 1e-9) for got, _l, _r, dt in outs)
-    return rate, sum(o[1] for o in outs), sum(o[2] for o in outs)
-
-
-def run_virtual_throughput(count: int) -> tuple[float, int, int]:
-    channel = f"bench-{os.getpid()}"
-    rx = can.Bus(interface="virtual", channel=channel)
-    tx = can.Bus(interface="virtual", channel=channel)
-    out: list[tuple[int, int, int, float]] = []
-
-    def rx_loop() -> None:
-        class _Q:
-            def put(self, item: Any) -> None:
-                out.append(item)
-
-        class _B:
-            def wait(self) -> None:
-                pass
-
-        receiver(lambda: rx, count, _Q(), _B())
-
-    t = threading.Thread(target=rx_loop)
-    t.start()
-
-    class _E:
-        def wait(self) -> None:
-            pass
-
-    sender(lambda: tx, count, _E(), _E())
-    t.join(60)
-    got, lost, reordered, dt = out[0]
-    return got / max(dt, 1e-9), lost, reordered
-
-
-def echo(make: Any, rounds: int, ready: Any) -> None:
+def _sender_process(make: BusMaker, count: int, ready: Any) -> None:
     bus = make()
     ready.wait()
-    for _ in range(rounds):
-        msg = bus.recv(timeout=10)
-        if msg is None:
-            break
-        bus.send(can.Message(arbitration_id=0x201, is_extended_id=False, data=msg.data))
+    send_numbered(bus, count)
     bus.shutdown()
 
 
-def run_pingpong(make: Any, rounds: int, threads: bool = False) -> tuple[float, float]:
+def _receiver_process(make: BusMaker, count: int, ready: Any, results: Any) -> None:
+    bus = make()
+    ready.wait()
+    results.put(receive_numbered(bus, count))
+    bus.shutdown()
+
+
+def hil_throughput(make: BusMaker, count: int, receivers: int) -> tuple[float, int, int]:
+    ctx = mp.get_context("fork")
+    ready, results = ctx.Barrier(receivers + 1), ctx.Queue()
+    procs = [ctx.Process(target=_receiver_process, args=(make, count, ready, results)) for _ in range(receivers)]
+    procs.append(ctx.Process(target=_sender_process, args=(make, count, ready)))
+    for proc in procs:
+        proc.start()
+    outs = [results.get(timeout=300) for _ in range(receivers)]
+    for proc in procs:
+        proc.join(30)
+    return min(got / dt for got, _, _, dt in outs), sum(o[1] for o in outs), sum(o[2] for o in outs)
+
+
+def virtual_throughput(count: int) -> tuple[float, int, int]:
+    channel = f"bench-{os.getpid()}"
+    rx, tx = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    out: list[tuple[int, int, int, float]] = []
+    thread = threading.Thread(target=lambda: out.append(receive_numbered(rx, count)))
+    thread.start()
+    send_numbered(tx, count)
+    thread.join(120)
+    rx.shutdown()
+    tx.shutdown()
+    got, lost, reordered, dt = out[0]
+    return got / dt, lost, reordered
+
+
+def _echo(make: BusMaker, rounds: int, ready: Any) -> None:
+    bus = make()
+    ready.wait()
+    reply = can.Message(arbitration_id=0x201, is_extended_id=False, data=bytes(8))
+    for _ in range(rounds):
+        if bus.recv(timeout=10) is None:
+            break
+        bus.send(reply)
+    bus.shutdown()
+
+
+def pingpong(make: BusMaker, rounds: int, threads: bool) -> tuple[float, float]:
     if threads:
         ready: Any = threading.Barrier(2)
-        worker: Any = threading.Thread(target=echo, args=(make, rounds, ready))
+        worker: Any = threading.Thread(target=_echo, args=(make, rounds, ready))
     else:
         ctx = mp.get_context("fork")
         ready = ctx.Barrier(2)
-        worker = ctx.Process(target=echo, args=(make, rounds, ready))
+        worker = ctx.Process(target=_echo, args=(make, rounds, ready))
     worker.start()
     bus = make()
     ready.wait()
     time.sleep(0.2)
-    samples = []
     msg = can.Message(arbitration_id=0x200, is_extended_id=False, data=bytes(8))
+    samples = []
     for _ in range(rounds):
         t0 = time.perf_counter()
         bus.send(msg)
@@ -153,39 +145,76 @@ def run_pingpong(make: Any, rounds: int, threads: bool = False) -> tuple[float, 
     return statistics.median(samples) * 1e6, samples[int(len(samples) * 0.99)] * 1e6
 
 
+def component_costs() -> list[tuple[str, float]]:
+    """Per-frame CPU cost (us) of each piece a frame passes through, measured in this process."""
+    from hil.bus import wire
+
+    msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(8))
+    packet = wire.encode_frame(msg)
+    a, b = socket.socketpair()
+    a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
+    b.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    n = 20_000
+
+    def syscall() -> None:
+        for _ in range(n // 500):
+            for _ in range(500):
+                a.send(packet)
+            left = len(packet) * 500
+            while left:
+                left -= len(b.recv(1 << 20))
+
+    costs = [
+        ("can.Message(...) construction", timeit.timeit(
+            lambda: can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(8)), number=n) / n),
+        ("hil encode (flags + header pack)", timeit.timeit(lambda: wire.encode_frame(msg), number=n) / n),
+        ("hil decode (header unpack + Message fill)", timeit.timeit(
+            lambda: wire.decode_frame(0, 8, 0x100, 0, packet[26:], "x"), number=n) / n),
+        ("one Unix-socket send + its share of a batched recv", timeit.timeit(syscall, number=1) / n),
+    ]
+    a.close()
+    b.close()
+    return [(name, seconds * 1e6) for name, seconds in costs]
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=200_000)
     parser.add_argument("--rounds", type=int, default=10_000)
     parser.add_argument("--fanout", type=int, default=8)
     args = parser.parse_args()
     os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-"))
     name = f"bench{os.getpid()}"
-    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name],
-                              stdout=subprocess.DEVNULL)
+    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name], stdout=subprocess.DEVNULL)
+    make = HilMaker(name)
     try:
-        for _ in range(100):
+        for _ in range(200):
             try:
-                _hil(name).shutdown()
+                make().shutdown()
                 break
             except can.CanError:
                 time.sleep(0.05)
-        v_rate, v_lost, v_reord = run_virtual_throughput(args.frames)
-        h_rate, h_lost, h_reord = run_throughput(name, args.frames, 1)
-        print(f"throughput, 1 sender -> 1 receiver, {args.frames} 8-byte frames")
-        print(f"  python-can virtual (2 threads, 1 process): {v_rate:10,.0f} frames/s  lost {v_lost} reordered {v_reord}")
-        print(f"  hil bus (3 processes):                     {h_rate:10,.0f} frames/s  lost {h_lost} reordered {h_reord}"
-              f"  ratio {h_rate / v_rate:.2f}x  (target >= 400,000 and >= 2.5x)")
-        v_med, v_p99 = run_pingpong(lambda: can.Bus(interface="virtual", channel="pp"), args.rounds, threads=True)
-        h_med, h_p99 = run_pingpong(lambda: _hil(name), args.rounds)
-        print(f"ping-pong round trip, {args.rounds} rounds")
-        print(f"  python-can virtual (threads): median {v_med:7.1f} us  p99 {v_p99:7.1f} us")
-        print(f"  hil bus (processes):          median {h_med:7.1f} us  p99 {h_p99:7.1f} us  (target <= 20 / 40 us)")
+        print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+        v_rate, v_lost, v_reord = virtual_throughput(args.frames)
+        h_rate, h_lost, h_reord = hil_throughput(make, args.frames, 1)
+        print(f"throughput, 1 sender -> 1 receiver, {args.frames:,} 8-byte frames")
+        print(f"  python-can virtual, 2 threads in 1 process: {v_rate:10,.0f} frames/s  lost {v_lost}  "
+              f"reordered {v_reord}")
+        print(f"  hil bus, 3 processes (sender, bus, rx):     {h_rate:10,.0f} frames/s  lost {h_lost}  "
+              f"reordered {h_reord}  = {h_rate / v_rate:.2f}x virtual  (target >= 400,000 and >= 2.5x)")
+        v_med, v_p99 = pingpong(lambda: can.Bus(interface="virtual", channel=f"pp-{os.getpid()}"), args.rounds, True)
+        h_med, h_p99 = pingpong(make, args.rounds, False)
+        print(f"ping-pong round trip, {args.rounds:,} rounds")
+        print(f"  python-can virtual, 2 threads: median {v_med:7.1f} us  p99 {v_p99:7.1f} us")
+        print(f"  hil bus, 2 processes + bus:    median {h_med:7.1f} us  p99 {h_p99:7.1f} us  (target <= 20 / 40 us)")
         f_count = max(args.frames // 4, 10_000)
-        f_rate, f_lost, f_reord = run_throughput(name, f_count, args.fanout)
-        print(f"fan-out, 1 sender -> {args.fanout} receiver processes, {f_count} frames")
-        print(f"  hil bus: {f_rate:10,.0f} frames/s per receiver  lost {f_lost} reordered {f_reord}"
-              f"  (target >= 100,000)")
+        f_rate, f_lost, f_reord = hil_throughput(make, f_count, args.fanout)
+        print(f"fan-out, 1 sender -> {args.fanout} receiver processes, {f_count:,} frames")
+        print(f"  hil bus: {f_rate:10,.0f} frames/s per receiver  lost {f_lost}  reordered {f_reord}  "
+              f"(target >= 100,000)")
+        print("per-frame CPU cost of the pieces (this process):")
+        for piece, micros in component_costs():
+            print(f"  {piece:52s} {micros:6.2f} us")
     finally:
         server.terminate()
         server.wait(10)

@@ -128,15 +128,17 @@ def bench_consistent(mem: GlobalMemory, seconds: float, period: float) -> dict[s
                              "--seconds", str(2 * seconds + 1), "--period", str(period)], stdout=subprocess.PIPE)
     try:
         time.sleep(0.3)
-        read, values = st.read, st.values
+        read = st.read
 
         def snap(n: int) -> None:
             for _ in range(n):
                 read()
 
-        def tup(n: int) -> None:
+        mm, a, end, checked = st._mm, st._a, st._b, st._read_checked
+
+        def tup(n: int) -> None:  # the path of a changed record: copy, CRC, unpack, wrap, every time
             for _ in range(n):
-                values()
+                checked(mm[a:end])
 
         retries0 = st.retries
         seq0 = st.seq
@@ -152,7 +154,7 @@ def bench_consistent(mem: GlobalMemory, seconds: float, period: float) -> dict[s
     how = "writer flat out" if period == 0 else f"writer every {period * 1e3:g} ms"
     return {
         f"consistent block reads/s, status.read() -> snapshot ({how})": r_snap,
-        f"consistent block reads/s, status.values() -> tuple ({how})": r_tup,
+        f"consistent block reads/s, every copy CRC-checked (no unchanged-copy shortcut) ({how})": r_tup,
         f"  retried copies during those reads ({how})": float(st.retries - retries0),
         f"  writer record writes/s meanwhile ({how})": writes / (2 * seconds + 1),
         f"  record changes seen by the reader ({how})": float(seq1 - seq0),

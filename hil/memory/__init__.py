@@ -12,6 +12,8 @@ The map is declared once in :mod:`hil.memory.layout`; ``docs/registers.md`` is g
 (``python -m hil.memory.docs --write``). See ``docs/memory.md`` for the consistency protocol.
 """
 
+from typing import TYPE_CHECKING, Any
+
 from hil.memory.addrmap import AddressMap, BlockSpec, FieldInfo, Placement, address_map
 from hil.memory.errors import (
     AccessError,
@@ -58,6 +60,20 @@ from hil.memory.memory import (
     remove,
 )
 
+if TYPE_CHECKING:
+    from firmware_models.errors import ImageErrorCode
+
+
+def __getattr__(name: str) -> Any:
+    """``ImageErrorCode`` (the codes of status.download_error) without importing firmware_models
+    (numpy, scipy) until someone asks for it."""
+    if name == "ImageErrorCode":
+        from firmware_models.errors import ImageErrorCode
+
+        return ImageErrorCode
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "AccessError",
     "AddressMap",
@@ -78,6 +94,7 @@ __all__ = [
     "FieldValueError",
     "GlobalMemory",
     "HandshakeCode",
+    "ImageErrorCode",
     "Lane",
     "LayoutError",
     "LogRing",

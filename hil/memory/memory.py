@@ -152,8 +152,8 @@ def snapshot_class(spec: BlockSpec) -> type[Snapshot]:
 class BlockView:
     """Typed access to one placed block. Field names are attributes (raw values)."""
 
-    __slots__ = ("_a", "_b", "_fields", "_index", "_mem", "_mm", "_place", "_snap", "_spec", "_unpack", "_why_not",
-                 "retries")
+    __slots__ = ("_a", "_b", "_fields", "_index", "_last", "_last_buf", "_mem", "_mm", "_place", "_snap", "_spec",
+                 "_unpack", "_why_not", "retries")
 
     def __init__(self, mem: GlobalMemory, place: Placement) -> None:
         object.__setattr__(self, "_mem", mem)
@@ -168,6 +168,8 @@ class BlockView:
         object.__setattr__(self, "retries", 0)
         object.__setattr__(self, "_snap", snapshot_class(place.block))
         object.__setattr__(self, "_unpack", place.block.codec.unpack)
+        object.__setattr__(self, "_last_buf", b"")  # the last copy that passed its check ...
+        object.__setattr__(self, "_last", None)  # ... and its snapshot
 
     # typing aids: generated subclasses define a property per field
     def __getattr__(self, name: str) -> Any:
@@ -274,16 +276,22 @@ class RecordView(BlockView):
 
     __slots__ = ()
 
-    def values(self) -> tuple[Any, ...]:
-        buf = self._mm[self._a : self._b]
-        if _crc32(buf) == RESIDUE:
-            return self._unpack(buf)
-        return self._values_slow()
-
     def read(self) -> Snapshot:
+        """A consistent snapshot: a fresh copy, accepted when its CRC checks (or when it is byte
+        for byte the copy accepted last time, which needs no second check)."""
         buf = self._mm[self._a : self._b]
+        if buf == self._last_buf:
+            return self._last
+        return self._read_checked(buf)
+
+    values = read  # the snapshot is a tuple of the raw values
+
+    def _read_checked(self, buf: bytes) -> Snapshot:
         if _crc32(buf) == RESIDUE:
-            return _tuple_new(self._snap, self._unpack(buf))
+            snap = _tuple_new(self._snap, self._unpack(buf))
+            object.__setattr__(self, "_last_buf", buf)
+            object.__setattr__(self, "_last", snap)
+            return snap
         return _tuple_new(self._snap, self._values_slow())
 
     def _values_slow(self) -> tuple[Any, ...]:

@@ -269,6 +269,8 @@ def test_scara_has_no_uniq_blocks(host: GlobalMemory) -> None:
 
 def test_a_corrupted_record_is_detected_not_returned(host: GlobalMemory) -> None:
     st = host.card(0).status
+    good = st.read()  # the view now holds a checked copy ...
+    assert st.read() is good  # ... and serves it while the bytes are unchanged
     host._w[st.address + 6] ^= 1  # a raw store that bypasses the protocol
     with pytest.raises(ConsistencyError, match="checksum"):
         st.read()

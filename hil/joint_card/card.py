@@ -186,7 +186,7 @@ class JointCard:
         self._mailbox = window.mailbox
         self._commands = [memory.card(n).command for n in range(memory.axes)]
         self._others = [(n, memory.card(n).exchange) for n in range(memory.axes) if n != self.index]
-        self.service = DownloadService(memory, self.index, self._offer) if download_thread else None
+        self.service = DownloadService(memory, self.index, self._offer, self._note_error) if download_thread else None
         self._use_thread = download_thread
 
         # drive feedback
@@ -229,6 +229,10 @@ class JointCard:
     def _offer(self, data: bytes) -> ImageErrorCode:
         with self._lock:
             return self.slot.offer(data, servo_on=self.servo_active)
+
+    def _note_error(self, code: ImageErrorCode) -> None:
+        with self._lock:
+            self.slot.last_error = code
 
     def offer_image(self, data: bytes) -> ImageErrorCode:
         """Hand an image to the slot directly (what a completed transfer does)."""

@@ -44,10 +44,13 @@ Offer = Callable[[bytes], ImageErrorCode]
 class DownloadService:
     """Serve the download handshake for card ``card`` (0-based) of ``mem``; ``offer`` validates images."""
 
-    def __init__(self, mem: GlobalMemory, card: int, offer: Offer) -> None:
+    def __init__(
+        self, mem: GlobalMemory, card: int, offer: Offer, note_error: Callable[[ImageErrorCode], None] | None = None
+    ) -> None:
         self.mem = mem
         self.card = card
         self.offer = offer
+        self.note_error = note_error  # told of image codes refused by the transfer itself (OVERSIZED)
         area = mem.download
         self.request = area.request
         self.status = area.status
@@ -114,6 +117,8 @@ class DownloadService:
         self._reset()
         if length > MAX_IMAGE_SIZE:
             self._refuse(tag, HandshakeCode.LENGTH, ImageErrorCode.OVERSIZED)
+            if self.note_error is not None:
+                self.note_error(ImageErrorCode.OVERSIZED)
             return
         self.active = True
         self._length = length

@@ -1,0 +1,106 @@
+"""Helpers of the card tests (a uniquely named module: test files import it, never conftest)."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+
+from hil.joint_card.card import JointCard, run_in_thread
+from hil.memory import GlobalMemory
+from hil.servo_drive import ServoDrive
+from hil.servo_drive.link import InertiaLoad
+
+_names = itertools.count()
+
+
+def unique(prefix: str) -> str:
+    return f"{prefix}{os.getpid()}x{next(_names)}"
+
+
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(what)
+        time.sleep(0.005)
+
+
+@dataclass
+class Rig:
+    """Cards and drives in this process on one python-can virtual bus, sharing one real global memory."""
+
+    name: str
+    host: GlobalMemory
+    cards: dict[int, JointCard] = field(default_factory=dict)
+    drives: dict[int, ServoDrive] = field(default_factory=dict)
+    threads: list[threading.Thread] = field(default_factory=list)
+    buses: list[can.BusABC] = field(default_factory=list)
+    memories: list[GlobalMemory] = field(default_factory=list)
+
+    def add_drive(self, axis: int, inertia: float = 3e-4, damping: float = 1e-4) -> ServoDrive:
+        bus = can.Bus(interface="virtual", channel=self.name)
+        self.buses.append(bus)
+        drive = ServoDrive(bus, axis, link=InertiaLoad(axis, inertia, damping), axis=axis)
+        thread = threading.Thread(target=drive.run, daemon=True, name=f"drive{axis}")
+        thread.start()
+        self.threads.append(thread)
+        self.drives[axis] = drive
+        return drive
+
+    def add_card(self, axis: int, *, sync_producer: bool = False, **kwargs: object) -> JointCard:
+        bus = can.Bus(interface="virtual", channel=self.name, receive_own_messages=sync_producer)
+        self.buses.append(bus)
+        mem = GlobalMemory.open(self.name, side="card", card=axis - 1)
+        self.memories.append(mem)
+        card = JointCard(bus, mem, axis, sync_producer=sync_producer, **kwargs)  # type: ignore[arg-type]
+        self.threads.append(run_in_thread(card))
+        self.cards[axis] = card
+        return card
+
+    def close(self) -> None:
+        for card in self.cards.values():
+            card.stop()
+        for drive in self.drives.values():
+            drive.stop()
+        for thread in self.threads:
+            thread.join(timeout=5)
+        alive = [t.name for t in self.threads if t.is_alive()]
+        for bus in self.buses:
+            bus.shutdown()
+        for mem in self.memories:
+            mem.close()
+        assert not alive, f"threads did not stop: {alive}"
+
+
+def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"bus {name} exited with {proc.returncode}")
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return
+        except can.CanError:
+            time.sleep(0.02)
+    raise TimeoutError(f"bus {name} did not come up within {timeout} s")
+
+
+BusFactory = Callable[..., str]
+
+
+def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if len([c for c in ctl.request("info")["clients"] if c["segments"]]) >= count:  # type: ignore[attr-defined]
+                return
+            time.sleep(0.05)
+    raise TimeoutError(f"{count} clients did not join bus {name}")
+

@@ -1,0 +1,72 @@
+"""Fixtures of the card tests: real memories, real drives and cards (in-process or as processes), always stopped."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from card_helpers import BusFactory, Rig, unique, wait_for_bus
+
+from hil.memory import GlobalMemory, remove
+
+
+@pytest.fixture
+def make_rig() -> Iterator[Callable[..., Rig]]:
+    """``make_rig(axes=1)``: a fresh memory (always removed) and an empty rig (always stopped)."""
+    rigs: list[Rig] = []
+
+    def make(axes: int = 1, period: float = 1e-3) -> Rig:
+        name = unique("card")
+        rig = Rig(name, GlobalMemory.create(name, axes=axes, sample_period=period))
+        rigs.append(rig)
+        return rig
+
+    try:
+        yield make
+    finally:
+        for rig in rigs:
+            try:
+                rig.close()
+            finally:
+                rig.host.close()
+                remove(rig.name)
+
+
+@pytest.fixture
+def start_bus(run_dir: Path) -> Iterator[BusFactory]:
+    """Start ``hil bus serve`` with the given options; returns the bus name. Always stopped."""
+    started: list[subprocess.Popen[bytes]] = []
+
+    def start(*options: str, name: str | None = None) -> str:
+        name = name or unique("cb")
+        log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
+        proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name, *options],
+                                stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        started.append(proc)
+        wait_for_bus(name, proc)
+        return name
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in started:
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+@pytest.fixture
+def memory_name() -> Iterator[str]:
+    """A memory name that is removed after the test whatever happens."""
+    name = unique("cm")
+    try:
+        yield name
+    finally:
+        remove(name)

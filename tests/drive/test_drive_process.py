@@ -198,16 +198,21 @@ def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
     raise TimeoutError(f"{count} clients did not join bus {name}")
 
 
-def lockstep_run(processes, run_dir: Path, periods: int) -> list[str]:  # type: ignore[no-untyped-def]
+def lockstep_run(processes, run_dir: Path, periods: int, plant: bool = False) -> list[str]:  # type: ignore[no-untyped-def]
     name = f"drvls{os.getpid()}x{next(_names)}"
     with open(run_dir / f"{name}.log", "wb") as log:
         server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
                                stderr=subprocess.STDOUT)
     wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 30.0, "no bus")
-    drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",
+    mech = "segment" if plant else "inertia"
+    drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", mech,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    plant_proc = None
+    if plant:
+        plant_proc = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech,timed=true",
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     master = processes.python(MASTER, name, str(periods), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    wait_clients(name, 2)
+    wait_clients(name, 3 if plant else 2)
     with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
         assert ctl.request("release")["ok"]
     out, err = master.communicate(timeout=60)
@@ -215,6 +220,9 @@ def lockstep_run(processes, run_dir: Path, periods: int) -> list[str]:  # type: 
     drive.send_signal(signal.SIGTERM)
     drive.communicate(timeout=20)
     assert drive.returncode == 0
+    if plant_proc is not None:
+        plant_proc.send_signal(signal.SIGTERM)
+        plant_proc.wait(timeout=20)
     server.send_signal(signal.SIGTERM)
     server.wait(timeout=10)
     return out.decode().splitlines()
@@ -233,3 +241,17 @@ def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) ->
     last = bytes.fromhex(tpdo1[-1][2])
     assert int.from_bytes(last[0:2], "little") & 0x6F == 0x27  # operation enabled
     assert int.from_bytes(last[3:7], "little", signed=True) > 0  # the inertia turned
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    """Master, drive and SCARA plant all timed on one lock-step bus: the closed loop repeats exactly."""
+    periods = 300
+    first = lockstep_run(processes, run_dir, periods, plant=True)
+    second = lockstep_run(processes, run_dir, periods, plant=True)
+    assert first == second
+    assert [line for line in first if line.split()[1] == "081"] == []
+    tpdo1 = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "181"]
+    assert len(tpdo1) >= periods - 2
+    assert int.from_bytes(tpdo1[-1][3:7], "little", signed=True) > 100  # the plant's joint turned

@@ -24,6 +24,7 @@ from hil.servo_drive.objects import ALARM_CONTROL, PARAM_BY_KEY
 log = logging.getLogger(__name__)
 
 MECH_FORMS = "segment (the bus's 'mech' segment), inertia[:J[:B]] (built-in load), or a bus spec IFACE:CHANNEL"
+STOP_GRACE_S = 2  # s after SIGTERM before the drive leaves a wait that does not end
 DEFAULT_LOAD_INERTIA = 3e-4  # kg*m^2: rotor 6e-5 plus a reflected load four times the rotor's
 
 
@@ -73,10 +74,16 @@ def run_drive(args: argparse.Namespace) -> int:
     stop_requested = threading.Event()
     drive: ServoDrive | None = None
 
+    def on_late(signum: int, frame: FrameType | None) -> None:
+        # the loop did not come round (a lock-step clock held still blocks the wait): leave anyway
+        raise SystemExit(0)
+
     def on_term(signum: int, frame: FrameType | None) -> None:
         stop_requested.set()
         if drive is not None:
             drive.stop()
+        signal.signal(signal.SIGALRM, on_late)
+        signal.alarm(STOP_GRACE_S)
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, on_term)
@@ -89,6 +96,7 @@ def run_drive(args: argparse.Namespace) -> int:
             drive.stop()
         log.info("drive axis %d node %d on %s (mech %s)", args.axis, node_id, args.can, type(link).__name__)
         drive.run(duration=args.duration)
+        signal.alarm(0)
         c, d = drive.counters, drive.drive_counters
         print(f"drive axis {args.axis} node {node_id}: state={drive.state.name} syncs={c.syncs} rpdos={c.rpdos} "
               f"tpdos={c.tpdos} emcys={c.emcys} bad_frames={c.bad_frames} commands_ignored={d.commands_ignored} "

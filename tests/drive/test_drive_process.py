@@ -255,3 +255,21 @@ def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) ->
     tpdo1 = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "181"]
     assert len(tpdo1) >= periods - 2
     assert int.from_bytes(tpdo1[-1][3:7], "little", signed=True) > 100  # the plant's joint turned
+
+
+@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
+def test_sigterm_stops_a_drive_while_the_lockstep_clock_is_held(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    name = f"drvhold{os.getpid()}x{next(_names)}"
+    with open(run_dir / f"{name}.log", "wb") as log:
+        server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
+                               stderr=subprocess.STDOUT)
+    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 30.0, "no bus")
+    drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",
+                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_clients(name, 1)
+    time.sleep(0.5)
+    drive.send_signal(signal.SIGTERM)
+    drive.communicate(timeout=15)
+    assert drive.returncode == 0
+    server.send_signal(signal.SIGTERM)
+    server.wait(timeout=10)

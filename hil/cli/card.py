@@ -74,6 +74,7 @@ def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
 def run(args: argparse.Namespace) -> int:
     if not 1 <= args.axis <= 8:
         raise ConfigError(f"--axis must be 1..8, got {args.axis}")
+    parse_bus_spec(args.can)  # a bad --can fails before anything opens
     default = AxisScale.for_axis(args.axis)
     scale = AxisScale(ratio=default.ratio if args.gear_ratio is None else args.gear_ratio,
                       counts_per_rev=args.counts_per_rev, monitor_v_per_rpm=args.monitor_scale)

@@ -80,7 +80,8 @@ def set_setpoint(
 ) -> None:
     """Position [joint unit] and velocity [joint unit/s] setpoints, written as one consistent record."""
     sc = _scale(axis, scale)
-    _command(mem, axis).write(setpoint_position=sc.to_counts(position), setpoint_velocity=sc.velocity_to_counts(velocity))
+    _command(mem, axis).write(setpoint_position=sc.to_counts(position),
+                              setpoint_velocity=sc.velocity_to_counts(velocity))
 
 
 def set_feedforward(mem: GlobalMemory, axis: int, volts: float) -> None:

@@ -131,7 +131,7 @@ def test_card_refuses_bad_configuration(make_rig: Callable[..., Rig]) -> None:
             can.Bus(interface="virtual", channel=rig.name) as bus:
         with pytest.raises(ConfigError, match="axis 2"):
             JointCard(bus, mem, 2)
-        with pytest.raises(ConfigError, match="1..127"):
+        with pytest.raises(ConfigError, match=r"1\.\.127"):
             JointCard(bus, mem, 1, drive_node_id=200)
         with pytest.raises(ConfigError, match="drive's"):
             JointCard(bus, mem, 1, node_id=1)

@@ -17,6 +17,8 @@ from typing import Any
 
 import can
 
+from hil.bus.client import control
+
 NODE = """
 import sys, can
 from hil.bus import Periodic, timebase_for
@@ -59,9 +61,9 @@ def _demo(args: argparse.Namespace) -> int:
         _wait_for_bus(name)
         procs.append(subprocess.Popen([*hil, "bus", "record", name, str(log), "--count", "61"]))
         procs += [subprocess.Popen([sys.executable, "-c", NODE, name, role]) for role in ("master", "node1", "node2")]
-        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        with control(name) as ctl:
             deadline = time.monotonic() + 20
-            while sum(1 for c in ctl.request("info")["clients"] if c["segments"]) < 4:
+            while len([c for c in ctl.request("info")["clients"] if c["segments"]]) < 4:
                 if time.monotonic() > deadline:
                     raise TimeoutError("the demo's nodes did not join the bus")
                 time.sleep(0.05)

@@ -13,6 +13,7 @@ import can
 import pytest
 from conftest import BusFactory
 
+from hil.bus.client import control
 from hil.bus.timing import frame_length
 
 NODE = str(Path(__file__).with_name("lockstep_node.py"))
@@ -133,9 +134,12 @@ def test_bit_timing_and_arbitration(start_bus: BusFactory) -> None:
             return run
 
         threads = [in_thread(sender(low, 0x200)), in_thread(sender(high, 0x100))]
-        time.sleep(0.2)  # both frames are pending when the clock starts
-        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
-            ctl.request("release")
+        with control(name) as ctl:
+            deadline = time.monotonic() + 20
+            while {c["name"] for c in ctl.request("info")["clients"] if c["submitted"]} != {"hi", "lo"}:
+                assert time.monotonic() < deadline, "the senders' frames did not reach the bus"
+                time.sleep(0.02)
+            ctl.request("release")  # both frames are pending when the clock starts
         first, second = rx.recv(timeout=0.01), rx.recv(timeout=0.01)
         assert first is not None and second is not None
         assert (first.arbitration_id, second.arbitration_id) == (0x100, 0x200), "lowest ID wins arbitration"

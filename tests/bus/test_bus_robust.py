@@ -131,3 +131,39 @@ def test_stale_socket_is_reused(start_bus: BusFactory, run_dir: Path) -> None:
     name = start_bus(name="stale")
     with can.Bus(interface="hil", channel=name) as bus:
         assert bus.request("info")["ok"]  # type: ignore[attr-defined]
+
+
+BURST = """
+import sys, can
+bus = can.Bus(interface="hil", channel=sys.argv[1])
+ident = int(sys.argv[2])
+for i in range(2000):
+    bus.send(can.Message(arbitration_id=ident, is_extended_id=False, data=i.to_bytes(2, "little")))
+bus.request("info")  # a round trip: everything sent has reached the bus
+bus.shutdown()
+"""
+
+
+def test_one_global_order_seen_by_every_receiver(bus_name: str) -> None:
+    receivers = [can.Bus(interface="hil", channel=bus_name) for _ in range(3)]
+    senders = [subprocess.Popen([sys.executable, "-c", BURST, bus_name, str(0x100 + k)]) for k in range(3)]
+    try:
+        for proc in senders:
+            assert proc.wait(timeout=60) == 0
+        seen = []
+        for bus in receivers:
+            frames = []
+            while (msg := bus.recv(timeout=1.0)) is not None:
+                frames.append((msg.arbitration_id, bytes(msg.data), msg.timestamp))
+            seen.append(frames)
+        assert len(seen[0]) == 6000
+        assert seen[0] == seen[1] == seen[2]
+        for ident in (0x100, 0x101, 0x102):  # and each sender's own order is kept
+            assert [f[1] for f in seen[0] if f[0] == ident] == [i.to_bytes(2, "little") for i in range(2000)]
+    finally:
+        for proc in senders:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        for bus in receivers:
+            bus.shutdown()

@@ -49,7 +49,8 @@ def add_subparser(subparsers: Any) -> None:
 
     sp = sub.add_parser("peek", help="read a word address or a field")
     common(sp)
-    sp.add_argument("target", metavar="ADDR|FIELD", help="word address (0x0116) or field (card0.status.position)")
+    sp.add_argument("target", metavar="ADDR|FIELD",
+                    help="word address (0x0116), field (card0.status.position) or block (card0.status)")
     sp.set_defaults(func=cmd_peek)
 
     sp = sub.add_parser("poke", help="write a word address or a field",
@@ -135,6 +136,9 @@ def cmd_peek(args: argparse.Namespace) -> int:
                 print(f"{address:#06x}  {mem.describe_address(address):<40} {word:#06x}")
                 return 0
             place, f, _ = loc
+        elif args.target in mem.amap.by_path:  # a whole block: one consistent snapshot
+            _dump_block(mem, args.target, raw_only=False)
+            return 0
         else:
             place, f = mem.amap.resolve(args.target)
         view = mem.view(place.path)

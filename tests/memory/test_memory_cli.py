@@ -87,6 +87,15 @@ def test_bad_pokes_are_one_line_and_change_nothing(
     assert bytes(named._mm[:]) == before
 
 
+def test_peek_a_whole_block(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:
+    named.card(1).command.write(setpoint_position=99)
+    code, out, _ = run(capsys, "mem", "peek", "-m", named.name, "card1.command")
+    assert code == 0
+    assert [line.split()[1] for line in out.splitlines()][:3] == ["card1.command.seq", "card1.command.servo_request",
+                                                                 "card1.command.reset_request"]
+    assert "99" in next(line for line in out.splitlines() if "setpoint_position" in line)
+
+
 def test_peek_errors(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:
     code, _, err = run(capsys, "mem", "peek", "-m", named.name, "0x0010")
     assert code == 1 and "bus error" in err

@@ -5,8 +5,8 @@
 For every installed model (from the registry, so third-party models are measured too) it prints
 the Python time per ``step()`` (best of several runs, inputs with the inter-card exchange filled),
 the declared C50 cycles against the budget of the model's sample period (20,000 at 1 ms), and the
-host-side build and card-side validation times of the model's image. The end-to-end download time
-through the global memory belongs to the card process and is added in the marked section below.
+host-side build and card-side validation times of the model's image, and the end-to-end download
+time of a 16 KiB image through the global memory to a ``hil card`` process (target <= 20 ms).
 """
 
 from __future__ import annotations
@@ -62,10 +62,94 @@ def time_call(fn: object, repeats: int = 200) -> float:
     return best
 
 
+def full_image() -> bytes:
+    """An image of exactly MAX_IMAGE_SIZE bytes: 815 INT16 entries and 2 Q16.16 entries for ``pid``."""
+    entries = [RawParam(f"p{i}", FixedFormat.INT16, i) for i in range(815)]
+    entries += [RawParam(f"q{i}", FixedFormat.Q16_16, i) for i in range(2)]
+    data = encode_image("pid", 1, 1e-3, entries)
+    assert len(data) == MAX_IMAGE_SIZE, len(data)
+    return data
+
+
+def bench_download(repeats: int) -> None:
+    """Download through a real memory to a ``hil card`` process (paced, on a virtual bus of its own).
+
+    The 16 KiB image is refused by the card (its entries are not pid's parameters) only after the
+    complete transfer, both CRC checks and the parse of all 817 entries, so its time to the answer is
+    the full end-to-end path; the whole call adds the host's own re-check that words the refusal. A
+    real pid image shows the accepted path, and with ``wait_active`` the switch at the next sample
+    boundary.
+    """
+    import os
+    import shutil
+    import statistics
+    import subprocess
+    import sys
+    import tempfile
+
+    from hil.host.download import DownloadRefused, download, download_image
+    from hil.memory import GlobalMemory, remove
+
+    run_dir = tempfile.mkdtemp(prefix="hil-bench-card-")
+    os.environ["HIL_RUN_DIR"] = run_dir
+    name = f"benchcard{os.getpid()}"
+    mem = GlobalMemory.create(name, axes=1)
+    proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "card", "--axis", "1", "--can",
+                             f"virtual:{name}", "--memory", name, "--sync-producer"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+    try:
+        deadline = time.monotonic() + 10
+        while mem.card(0).status.read().sample_counter < 10:
+            if time.monotonic() > deadline or proc.poll() is not None:
+                raise SystemExit("the card process did not start")
+            time.sleep(0.01)
+        data = full_image()
+        pid = {"kp": 80.0, "kd": 12.0}
+
+        def timed(fn: object) -> tuple[list[float], list[float]]:
+            """(seconds to the card's answer, seconds of the whole call) per run."""
+            assert callable(fn)
+            answer, call = [], []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                try:
+                    answer.append(fn().elapsed)
+                except DownloadRefused as exc:  # the full image: refused after the complete path
+                    answer.append(exc.elapsed)
+                call.append(time.perf_counter() - t0)
+            return answer, call
+
+        print(f"Download through global memory to a card process ({repeats} runs; median / max, ms)")
+        print(f"  {'':<28} {'to the answer':>17}   {'whole call':>17}")
+        rows = [
+            ("16 KiB image, 4 KiB chunks", lambda: download_image(mem, 1, data, chunk_size=4096, wait_active=False)),
+            ("16 KiB image, one chunk", lambda: download_image(mem, 1, data, chunk_size=16384, wait_active=False)),
+            ("pid image (146 B), answer", lambda: download(mem, 1, "pid", pid, wait_active=False)),
+            ("pid image, until it runs", lambda: download(mem, 1, "pid", pid, wait_active=True)),
+        ]
+        full = None
+        for label, fn in rows:
+            answer, call = timed(fn)
+            med = statistics.median(answer)
+            if full is None:
+                full = med
+            print(f"  {label:<28} {med * 1e3:7.2f} / {max(answer) * 1e3:7.2f}   "
+                  f"{statistics.median(call) * 1e3:7.2f} / {max(call) * 1e3:7.2f}")
+        assert full is not None
+        print(f"Download of a 16 KiB image: {full * 1e3:.2f} ms (target <= 20 ms)")
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        mem.close()
+        remove(name)
+        shutil.rmtree(run_dir, ignore_errors=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=5000, help="samples per timing run")
     ap.add_argument("--repeats", type=int, default=5, help="timing runs per model (the best is kept)")
+    ap.add_argument("--downloads", type=int, default=20, help="downloads per figure of the download bench")
     args = ap.parse_args()
 
     print("Firmware models: cost per sample")
@@ -111,11 +195,9 @@ def main() -> None:
     print()
     # ---------------------------------------------------------------------------------------------
     # DOWNLOAD TIME (end to end, 16 KiB image through the global memory's download area, with the
-    # card's handshake): to be added by the engineer building the card process and the transfer.
-    # Target: <= 20 ms. Print it here as:
-    #     print(f"Download of a 16 KiB image: {t * 1e3:.2f} ms (target <= 20 ms)")
+    # card's handshake). Target: <= 20 ms.
     # ---------------------------------------------------------------------------------------------
-    print("Download of a 16 KiB image through global memory: not measured here yet (card process pending)")
+    bench_download(args.downloads)
 
 
 if __name__ == "__main__":

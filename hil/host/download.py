@@ -58,6 +58,7 @@ class DownloadRefused(DownloadError):
 
     def __init__(self, axis: int, code: ImageErrorCode, transfer_error: HandshakeCode, detail: str = "") -> None:
         self.axis = axis
+        self.elapsed = 0.0  # s from BEGIN to the card's refusal (set by download_image)
         self.code = ImageErrorCode(code)
         self.transfer_error = HandshakeCode(transfer_error)
         if self.code != ImageErrorCode.OK:
@@ -142,11 +143,14 @@ def download_image(
         tag = area.request.tag
         status_seq = area.status.seq
 
+        answered = 0.0
+
         def ask(**fields: int) -> tuple[int, ...]:
-            nonlocal tag, status_seq
+            nonlocal tag, status_seq, answered
             tag = (tag + 1) & 0xFFFF or 1
             area.request.write(card=card, tag=tag, **fields)
             answer, status_seq = _wait_answer(mem, card, tag, status_seq, deadline, axis)
+            answered = time.perf_counter()
             return answer
 
         try:
@@ -161,12 +165,15 @@ def download_image(
             before = mem.card(card).status.read()
             ans = ask(request=int(DownloadRequest.COMMIT))
             _check(ans, axis, data, DownloadStatus.ACCEPTED)
+        except DownloadRefused as exc:
+            exc.elapsed = answered - t0 if answered else time.perf_counter() - t0
+            raise
         except DownloadTimeout:
             with contextlib.suppress(Exception):
                 tag = (tag + 1) & 0xFFFF or 1
                 area.request.write(request=int(DownloadRequest.ABORT), card=card, tag=tag)
             raise
-        elapsed = time.perf_counter() - t0
+        elapsed = answered - t0
     crc = int.from_bytes(data[-4:], "little") if len(data) >= 4 else 0
     name, version = _identify(data)
     active = False

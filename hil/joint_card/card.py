@@ -40,7 +40,7 @@ from dataclasses import asdict, dataclass
 
 import can
 
-from firmware_models import SampleInputs, SampleOutputs
+from firmware_models import SampleInputs, SampleOutputs, model_names
 from firmware_models.errors import ImageErrorCode
 from hil.bus.timebase import Timebase, timebase_for
 from hil.errors import ConfigError
@@ -244,6 +244,7 @@ class JointCard:
         if self._started:
             return
         self._started = True
+        model_names()  # load third-party models (entry points) now, not during the first download
         self._publish_status(CardState.BOOT, 0)
         cmd = self._commands[self.index].read()
         self._reset_seen = cmd.reset_request

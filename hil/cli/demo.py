@@ -1,96 +1,84 @@
-"""``hil demo``: a first look at the emulated bus (to be replaced by the SCARA experiment).
+"""``hil demo``: the seed 000 §5 experiment on the emulated SCARA, from nothing to plots.
 
-Starts a bus process and three node processes that exchange SYNC-driven traffic in lock-step
-time, records the bus, and prints what it saw.
+Starts the 4-axis SCARA system (hil/systems/scara.toml) in lock-step time, and runs a 1 rad step
+on joints 1 and 2 with a 2 kg payload at 1 ms sampling twice: once with the PID the system file
+gives every axis, once with the adaptive computed-torque controller on joints 1 and 2, each
+downloaded by the host into the cards through the global memory. Writes into the output directory:
+Fig. 7-10 style PNG plots (position tracking and position error of links 1 and 2, both
+controllers), a table of rise time, overshoot, settling time, maximum and final error per joint and
+controller (step-metrics.md and .csv), the logged signals of each run (MATLAB file and CSV) and the
+CAN traffic of each run (python-can .log). Every process it starts is stopped before it returns.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import subprocess
-import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-import can
-
-from hil.bus.client import control
-
-NODE = """
-import sys, can
-from hil.bus import Periodic, timebase_for
-name, role = sys.argv[1], sys.argv[2]
-bus = can.Bus(interface="hil", channel=name, timed=True, client_name=role)
-clock = timebase_for(bus)
-if role == "master":
-    tick = Periodic(clock, 0.001, start=0.0)
-    for k in range(20):
-        tick.wait()
-        bus.send(can.Message(arbitration_id=0x80, is_extended_id=False, data=b""))
-    tick.wait()
-    bus.send(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=b""))
-else:
-    node = int(role[-1])
-    count = 0
-    while (msg := clock.recv_until(clock.now() + 1.0)) is not None and msg.arbitration_id != 0x7FF:
-        if msg.arbitration_id == 0x80:
-            count += 1
-            bus.send(can.Message(arbitration_id=0x180 + node, is_extended_id=False, data=count.to_bytes(2, "little")))
-bus.shutdown()
-"""
-
 
 def add_subparser(subparsers: Any) -> None:
-    parser = subparsers.add_parser("demo", help="run the demo", description=__doc__)
-    parser.add_argument("--output", type=Path, default=Path("demo-output"), help="where to write the bus log")
-    parser.set_defaults(func=_demo)
+    parser = subparsers.add_parser("demo", help="the seed 000 experiment: PID vs adaptive, 1 rad step, plots",
+                                   description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--output", type=Path, default=Path("demo-output"),
+                        help="output directory (default demo-output/)")
+    parser.add_argument("--system", default="scara", help="system file or profile (default scara)")
+    parser.add_argument("--duration", type=float, default=2.0, help="seconds of bus time after the step (default 2)")
+    parser.add_argument("--no-can-log", action="store_true", help="do not record the CAN traffic")
+    parser.set_defaults(func=run)
 
 
-def _demo(args: argparse.Namespace) -> int:
-    args.output.mkdir(parents=True, exist_ok=True)
-    os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-demo-"))
-    name = f"demo{os.getpid()}"
-    log = args.output / "bus.asc"
-    hil = [sys.executable, "-m", "hil.cli.main"]
-    procs: list[subprocess.Popen[bytes]] = []
-    try:
-        procs.append(subprocess.Popen([*hil, "bus", "serve", name, "--mode", "lockstep", "--hold"]))
-        _wait_for_bus(name)
-        procs.append(subprocess.Popen([*hil, "bus", "record", name, str(log), "--count", "61"]))
-        procs += [subprocess.Popen([sys.executable, "-c", NODE, name, role]) for role in ("master", "node1", "node2")]
-        with control(name) as ctl:
-            deadline = time.monotonic() + 20
-            while len([c for c in ctl.request("info")["clients"] if c["segments"]]) < 4:
-                if time.monotonic() > deadline:
-                    raise TimeoutError("the demo's nodes did not join the bus")
-                time.sleep(0.05)
-            ctl.request("release")
-        for proc in procs[1:]:
-            proc.wait(timeout=60)
-        print(f"\n{log.read_text(errors='replace')}")
-        print(f"bus log written to {log}")
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.terminate()
-        for proc in procs:
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+def run(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from hil.host.analysis import markdown_table, metrics_table, plot_step_figures
+    from hil.host.experiment import CONTROLLERS, STEP_JOINTS, StepRun, compare, run_step
+    from hil.host.system import load_system
+
+    console = Console()
+    out: Path = args.output
+    out.mkdir(parents=True, exist_ok=True)
+    system = load_system(args.system)
+    payload = system.plant.payload if system.plant and system.plant.payload is not None else 0.0
+    console.print(f"[bold]hil demo[/bold]: seed 000 §5 on {system.description or system.name}; output in {out}/")
+    runs: dict[str, StepRun] = {}
+    t0 = time.monotonic()
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=console) as progress:
+        task = progress.add_task("starting", total=len(CONTROLLERS) * 4)
+
+        def say(text: str) -> None:
+            progress.update(task, description=text, advance=1)
+
+        for controller in CONTROLLERS:
+            name = f"demo-{controller}-{os.getpid()}"
+            runs[controller] = run_step(system.renamed(name), controller, out, duration=args.duration,
+                                        record=not args.no_can_log, progress=say)
+            say(f"{controller}: done in {runs[controller].wall_seconds:.1f} s")
+    labels = {"pid": "PID", "adaptive": "adaptive computed torque"}
+    figures = plot_step_figures({labels[c]: r.columns for c, r in runs.items()}, STEP_JOINTS, out,
+                                t_step=runs["pid"].t_step, payload=payload)
+    rows = metrics_table({c: r.metrics for c, r in runs.items()})
+    (out / "step-metrics.md").write_text(markdown_table(rows))
+    (out / "step-metrics.csv").write_text("\n".join(",".join(r) for r in rows) + "\n")
+    table = Table(title=f"1 rad step on joints 1 and 2, payload {payload:g} kg, {system.sample_period * 1e3:g} ms")
+    for col in rows[0]:
+        table.add_column(col)
+    for row in rows[1:]:
+        table.add_row(*row)
+    console.print(table)
+    ratios = compare(runs)
+    for joint, ratio in ratios.items():
+        verdict = "smaller" if ratio["max"] < 1 and ratio["final"] < 1 else "NOT smaller"
+        console.print(f"joint {joint}: adaptive error {verdict} than PID's (max after rise x{ratio['max']:.3f}, "
+                      f"final x{ratio['final']:.3f}, rms x{ratio['rms']:.3f})")
+    console.print(f"\nplots: {', '.join(str(p) for p in figures)}")
+    console.print(f"table: {out / 'step-metrics.md'}, {out / 'step-metrics.csv'}")
+    for c, r in runs.items():
+        console.print(f"{c}: signals {r.mat}, {r.csv}" + (f"; CAN {r.can_log}" if r.can_log else "")
+                      + f"; {r.emulated_seconds:.2f} s of bus time in {r.wall_seconds:.1f} s wall")
+    console.print(f"done in {time.monotonic() - t0:.1f} s")
     return 0
-
-
-def _wait_for_bus(name: str) -> None:
-    deadline = time.monotonic() + 10
-    while True:
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return
-        except can.CanError:
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.05)

@@ -1,0 +1,37 @@
+"""``hil status [NAME]``: every node's state, faults, sample counters, overruns and the bus load."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from typing import Any
+
+
+def add_subparser(subparsers: Any) -> None:
+    parser = subparsers.add_parser("status", help="the state of a running system", description=__doc__)
+    parser.add_argument("name", nargs="?", help="system name (default: the only one running)")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    parser.add_argument("--probe", type=float, default=0.05, help="wall seconds between the two readings")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from hil.errors import ConfigError
+    from hil.host.launcher import running_systems
+    from hil.host.status import collect, render
+
+    name = args.name
+    if name is None:
+        names = running_systems()
+        if len(names) > 1:
+            raise ConfigError(f"several systems are up ({', '.join(names)}): name one")
+        name = names[0] if names else "scara"
+    st = collect(name, probe=args.probe)
+    if args.json:
+        print(json.dumps(asdict(st), indent=1, default=str))
+    else:
+        from rich.console import Console
+
+        Console().print(render(st))
+    return 1 if st.problems else 0

@@ -1,0 +1,554 @@
+"""The host PC of the system as a Python API (SYSTEM.md §7), usable from scripts and pytest.
+
+    from hil.host import Host, load_system
+    with Host.up(load_system("scara"), record="run/can.log") as host:   # starts every process
+        host.servo_on()                                  # all axes hold where they are
+        host.step({1: 1.0, 2: 1.0}, duration=2.0, log=["position1", "error1"])
+        host.move({1: 0.0, 2: 0.0})                      # jerk-limited, pre-tested against the limits
+        host.logger.save("run/step.mat")
+    # leaving the block stops every process and removes the memory and the bus socket
+
+    host = Host.attach(load_system("scara"))             # a system started by `hil up`
+
+**Time.** The host reaches the global memory only at its own instants ``(k + 1/2) T`` of the
+bus clock, half a period away from the cards and drives, which work at ``k T + 10 us`` and
+``k T + 20 us``. On a lock-step bus the host is a timed client: the emulated clock does not pass an
+instant until the host has done its work there and waits (:meth:`Host.tick`), so everything the
+host writes lands at the same emulated instant in every run, and a run is deterministic although
+host, cards, drives and plant are separate processes. While the host computes, the whole system
+waits for it; between calls (e.g. while a test asserts) the clock is held.
+
+**Downloads** go through :func:`hil.host.download.download` (the card answers the handshake from a
+thread even while the clock is held) and are checked at the next instant: the card's status must
+show the image's CRC.
+
+**Supervision.** With :meth:`Host.up` the launcher's supervision runs in a thread of this process;
+a restarted card is re-attached by the host at its next instant: its algorithm is downloaded again
+and its drive reset, the command block (servo request and setpoint) being what it was.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import queue
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import can
+
+from hil.errors import ConfigError, HilError
+from hil.host.launcher import Launcher, LaunchError, Node, Role, log_path
+from hil.host.logger import SignalLogger
+from hil.host.system import AxisConfig, System
+from hil.host.trajectory import JointLimits, Pose, Trajectory, cartesian_move, joint_move, step
+from hil.memory import CardState, ControlMode, GlobalMemory, ServoRequest
+
+log = logging.getLogger("hil.host")
+
+EMCY_BASE = 0x080
+HEARTBEAT_BASE = 0x700
+DOWNLOAD_TIMEOUT = 10.0  # wall s: generous, the machine may be loaded
+READY_EMULATED = 5.0  # s of bus time for every card to report ready
+
+
+class HostError(HilError):
+    """A host operation failed (a card refused, did not answer, or the system is not up)."""
+
+
+@dataclass
+class DriveEvent:
+    """An EMCY a drive sent: bus time, error code, error register, alarm number."""
+
+    time: float
+    node: int
+    code: int
+    register: int
+    alarm: int
+
+
+@dataclass
+class NodeWatch:
+    """What the host saw of one CANopen node: last heartbeat (bus time) and its NMT state."""
+
+    last_heartbeat: float | None = None
+    nmt_state: int | None = None
+    emcys: list[DriveEvent] = field(default_factory=list)
+
+
+def axis_scale(system: System, ax: AxisConfig) -> Any:
+    """The :class:`hil.joint_card.scaling.AxisScale` of an axis, as its card uses it."""
+    from hil.joint_card.scaling import AxisScale
+
+    return AxisScale(ratio=gear_ratio(system, ax), counts_per_rev=counts_per_rev(ax),
+                     monitor_v_per_rpm=monitor_scale(ax))
+
+
+def gear_ratio(system: System, ax: AxisConfig) -> float:
+    from hil.plant import registry
+
+    if system.plant is not None:
+        model = registry.create(system.plant.model, payload=system.plant.payload)
+        if ax.axis <= model.n:
+            return float(model.axes[ax.axis - 1].ratio)
+    from hil.joint_card.scaling import AxisScale
+
+    return float(AxisScale.for_axis(ax.axis).ratio)
+
+
+def _drive_default(key: str) -> float:
+    from hil.servo_drive.objects import PARAM_BY_KEY
+
+    return float(PARAM_BY_KEY[key].default)
+
+
+def counts_per_rev(ax: AxisConfig) -> int:
+    return int(ax.drive.get("encoder_lines", _drive_default("encoder_lines"))) * 4
+
+
+def monitor_scale(ax: AxisConfig) -> float:
+    return float(ax.drive.get("speed_monitor_scale", _drive_default("speed_monitor_scale")))
+
+
+def volts_per_joint_torque(system: System, ax: AxisConfig) -> float:
+    """D/A volts per N*m (or N) at the joint with the axis's drive in analog current mode."""
+    scale = float(ax.drive.get("analog_current_scale", _drive_default("analog_current_scale")))
+    kt = float(ax.drive.get("torque_constant", _drive_default("torque_constant")))
+    return abs(gear_ratio(system, ax)) / (scale * kt)
+
+
+class Host:
+    """The host of one running system (see the module docstring)."""
+
+    def __init__(self, system: System, launcher: Launcher | None = None, *, timed: bool | None = None,
+                 client_name: str = "host") -> None:
+        self.system = system
+        self.launcher = launcher
+        self.period = system.sample_period
+        self.mem = GlobalMemory.open(system.memory, side="host")
+        self.scales = {ax.axis: axis_scale(system, ax) for ax in system.axes}
+        self.limits = {ax.axis: JointLimits.of(ax.limits) for ax in system.axes}
+        self.nodes: dict[int, NodeWatch] = {}
+        ids = [ax.drive_node for ax in system.axes] + [ax.card_node for ax in system.axes if ax.card_node]
+        filters = [{"can_id": EMCY_BASE + n, "can_mask": 0x7FF, "extended": False} for n in ids]
+        filters += [{"can_id": HEARTBEAT_BASE + n, "can_mask": 0x7FF, "extended": False} for n in ids]
+        timed = system.lockstep if timed is None else timed
+        options: dict[str, Any] = {"can_filters": filters}
+        if system.bus.emulated:
+            options.update(timed=timed and system.lockstep, client_name=client_name)
+        from hil.bus.spec import open_bus
+        from hil.bus.timebase import timebase_for
+
+        try:
+            self.bus: can.BusABC = open_bus(system.bus.can, **options)
+        except BaseException:
+            self.mem.close()
+            raise
+        self.clock = timebase_for(self.bus)
+        self.k = math.floor(self.clock.now() / self.period - 0.5)  # the last instant passed
+        self.missed = 0
+        self.logger: SignalLogger | None = None
+        self._hooks: list[Callable[[Host], None]] = []
+        self._restarted: queue.SimpleQueue[Node] = queue.SimpleQueue()
+        self._reattach: dict[int, int] = {}  # axis -> instants waited for its new card
+        self.recorder: Node | None = None
+        self._closed = False
+
+    # ------------------------------------------------------------------ life cycle
+    @classmethod
+    def up(cls, system: System, record: str | Path | None = None, download: bool = True,
+           supervise: bool = True) -> Host:
+        """Start ``system`` from nothing and attach a host to it (timed on a lock-step bus).
+
+        ``record``: a python-can log file (``.log`` for byte-comparable logs, ``.asc``, ``.blf``, …)
+        written by ``hil bus record`` from before the clock starts. ``download``: download each
+        axis's firmware from the system file.
+        """
+        launcher = Launcher(system)
+        launcher.start(release=False)
+        host: Host | None = None
+        try:
+            host = cls(system, launcher)
+            if record is not None:
+                host._start_recorder(Path(record))
+            launcher.release()
+            host.wait_ready()
+            if download:
+                host.download_all()
+            if supervise:
+                launcher.on_restart = host._restarted.put
+                launcher.supervise_in_thread()
+            return host
+        except BaseException:
+            if host is not None:
+                host.close()
+            launcher.stop()
+            raise
+
+    @classmethod
+    def attach(cls, system: System, timed: bool | None = None) -> Host:
+        """Attach to a running system (started by ``hil up``)."""
+        from hil.memory import memory_path
+
+        if not memory_path(system.memory).exists():
+            raise HostError(f"system {system.name!r} is not up (no global memory {system.memory!r}); "
+                            f"start it with: hil up {system.source.split(' ')[0]}")
+        return cls(system, None, timed=timed)
+
+    def close(self) -> None:
+        """Detach (and, when this host started the system, stop it). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.recorder is not None:
+                self._stop_recorder()
+        finally:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+            self.mem.close()
+            if self.launcher is not None:
+                self.launcher.stop()
+
+    def __enter__(self) -> Host:
+        return self
+
+    def __exit__(self, et: type[BaseException] | None, ev: BaseException | None, tb: TracebackType | None) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ recording
+    def _start_recorder(self, path: Path) -> None:
+        assert self.launcher is not None
+        if not self.system.bus.emulated:
+            raise ConfigError("recording needs the emulated bus (use python-can's can.logger on a real one)")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.unlink(missing_ok=True)
+        argv = [*self.launcher.nodes[0].argv[:3], "bus", "record", self.system.bus.name, str(path.resolve())]
+        node = Node(Role.RECORDER, None, argv, log_path(self.system.name, "recorder"))
+        self.launcher.nodes.append(node)
+        self.launcher._spawn(node)
+        self.recorder = node
+        deadline = time.monotonic() + self.system.supervise.ready_timeout
+        self.launcher.wait_joined(deadline)
+
+    def _stop_recorder(self, drain_timeout: float = 10.0) -> int:
+        """Stop the recorder once it has every frame the bus delivered to it; returns the frame count."""
+        node, self.recorder = self.recorder, None
+        assert node is not None and node.proc is not None and self.launcher is not None
+        want = None
+        deadline = time.monotonic() + drain_timeout
+        with contextlib.suppress(HilError, OSError):
+            for client in self.launcher.bus_info()["clients"]:
+                if str(client["name"]).endswith(f"-{node.pid}"):
+                    want = int(client["delivered"])
+        # the recorder reads continuously; give it time to empty its socket, then stop it
+        time.sleep(0.3)
+        node.state = "stopping"  # not a crash: the supervision leaves it alone
+        node.proc.terminate()
+        try:
+            node.proc.wait(timeout=max(1.0, deadline - time.monotonic()))
+        except Exception:
+            node.proc.kill()
+            node.proc.wait(timeout=5)
+        node.proc = None
+        node.state = "stopped"
+        text = node.log_path.read_text(errors="replace") if node.log_path.exists() else ""
+        got = None
+        for line in reversed(text.splitlines()):
+            if line.startswith("recorded "):
+                got = int(line.split()[1])
+                break
+        if want is not None and got is not None and got != want:
+            raise HostError(f"the CAN recorder wrote {got} of the {want} frames the bus delivered to it")
+        return got or 0
+
+    # ------------------------------------------------------------------ the clock
+    def now(self) -> float:
+        return self.clock.now()
+
+    @property
+    def instant(self) -> float:
+        """Bus time of the host's current instant."""
+        return (self.k + 0.5) * self.period
+
+    def tick(self, samples: int = 1) -> None:
+        """Advance to the host's next instant(s); at each, handle frames, restarts and the hooks."""
+        for _ in range(samples):
+            target = self.k + 1
+            late = math.floor(self.clock.now() / self.period - 0.5 + 1e-9)
+            if late >= target:  # paced and late (or attached mid-run): skip, the grid does not drift
+                self.missed += late - target + 1
+                target = late + 1
+            deadline = (target + 0.5) * self.period
+            while (msg := self.clock.recv_until(deadline)) is not None:
+                self._on_frame(msg)
+            self.k = target
+            if not self._restarted.empty() or self._reattach:
+                self._handle_restarts()
+            for hook in list(self._hooks):
+                hook(self)
+            if self.logger is not None:
+                self.logger.sample(self.instant, self.k)
+
+    def run(self, duration: float) -> None:
+        """Let ``duration`` seconds of bus time pass (tick through them)."""
+        self.tick(max(0, round(duration / self.period)))
+
+    def run_until(self, condition: Callable[[], bool], timeout: float, what: str = "condition",
+                  wall_timeout: float | None = None) -> None:
+        """Tick until ``condition()`` holds; HostError after ``timeout`` s of bus time (or wall time)."""
+        end = self.instant + timeout
+        wall_end = time.monotonic() + (wall_timeout if wall_timeout is not None else max(60.0, 20 * timeout))
+        while not condition():
+            if self.instant >= end or time.monotonic() > wall_end:
+                raise HostError(f"{what}: not reached within {timeout:g} s of bus time")
+            self.tick()
+
+    def _on_frame(self, msg: can.Message) -> None:
+        cob = msg.arbitration_id
+        if HEARTBEAT_BASE < cob <= HEARTBEAT_BASE + 127 and len(msg.data) == 1:
+            w = self.nodes.setdefault(cob - HEARTBEAT_BASE, NodeWatch())
+            w.last_heartbeat = float(msg.timestamp)
+            w.nmt_state = msg.data[0]
+        elif EMCY_BASE < cob <= EMCY_BASE + 127 and len(msg.data) == 8:
+            node = cob - EMCY_BASE
+            w = self.nodes.setdefault(node, NodeWatch())
+            data = bytes(msg.data)
+            w.emcys.append(DriveEvent(float(msg.timestamp), node, int.from_bytes(data[0:2], "little"), data[2],
+                                      data[3]))
+
+    # ------------------------------------------------------------------ readiness
+    def card_status(self, axis: int) -> Any:
+        return self.mem.card(axis - 1).status.read()
+
+    def not_ready(self) -> list[str]:
+        out = []
+        for ax in self.system.axes:
+            st = self.card_status(ax.axis)
+            if st.sample_counter == 0 or st.card_state in (CardState.OFF, CardState.BOOT):
+                out.append(f"card {ax.axis}: {CardState(st.card_state).name}, {st.sample_counter} samples")
+            elif st.drive_state == 0:
+                out.append(f"card {ax.axis}: no word from its drive (node {ax.drive_node})")
+        return out
+
+    def wait_ready(self, timeout: float = READY_EMULATED) -> None:
+        """Tick until every card runs and sees its drive."""
+        try:
+            self.run_until(lambda: not self.not_ready(), timeout, "system ready")
+        except HostError:
+            raise LaunchError(f"not ready after {timeout:g} s of bus time: {'; '.join(self.not_ready())} "
+                              f"(logs in {log_path(self.system.name, '*')})") from None
+
+    # ------------------------------------------------------------------ downloads
+    def download(self, axis: int, model: str, params: Mapping[str, float] | None = None,
+                 timeout: float = DOWNLOAD_TIMEOUT) -> Any:
+        """Download ``model`` with ``params`` into ``axis``'s card and wait (ticking) until it runs there."""
+        from firmware_models import FirmwareError
+        from hil.host.download import download
+
+        self.system.axis(axis)
+        try:
+            result = download(self.mem, axis, model, dict(params or {}), timeout=timeout, wait_active=False)
+        except FirmwareError as exc:
+            raise HostError(f"axis {axis}: {model}: {exc}") from None
+        self.run_until(lambda: self.card_status(axis).algorithm_crc == result.crc32
+                       or self.card_status(axis).download_error != 0, 1.0, f"axis {axis}: switch to {model}")
+        st = self.card_status(axis)
+        if st.algorithm_crc != result.crc32:
+            from hil.memory import ImageErrorCode
+
+            raise HostError(f"axis {axis}: the card refused {model} at the sample boundary: "
+                            f"{ImageErrorCode(st.download_error).name}")
+        return result
+
+    def download_all(self) -> None:
+        for ax in self.system.axes:
+            if ax.firmware is not None:
+                self.download(ax.axis, ax.firmware.model, ax.firmware.params)
+
+    def _handle_restarts(self) -> None:
+        while not self._restarted.empty():
+            node = self._restarted.get()
+            if node.role is Role.CARD and node.axis is not None:
+                self._reattach[node.axis] = 0
+        for axis in list(self._reattach):
+            self._reattach[axis] += 1
+            st = self.card_status(axis)
+            proc = self.launcher.node(f"card{axis}").proc if self.launcher else None
+            if proc is None or proc.poll() is not None:
+                del self._reattach[axis]
+                continue
+            if st.sample_counter == 0 or st.card_state in (CardState.OFF, CardState.BOOT):
+                continue  # the new card has not run a sample yet
+            del self._reattach[axis]
+            ax = self.system.axis(axis)
+            try:
+                if ax.firmware is not None and self.system.supervise.redownload:
+                    self.download(axis, ax.firmware.model, ax.firmware.params)
+                self.reset([axis])
+                if self.launcher is not None:
+                    self.launcher.event(f"card{axis}", "re-attached: algorithm downloaded again, drive reset")
+            except HilError as exc:
+                if self.launcher is not None:
+                    self.launcher.event(f"card{axis}", f"re-attach failed: {exc}")
+
+    # ------------------------------------------------------------------ servo and setpoints
+    def _axes(self, axes: Iterable[int] | None) -> list[int]:
+        if axes is None:
+            return [ax.axis for ax in self.system.axes]
+        out = list(axes)
+        for a in out:
+            self.system.axis(a)
+        return out
+
+    def position(self, axis: int) -> float:
+        """Actual joint position (rad or m) from the card's status."""
+        return float(self.scales[axis].from_counts(self.card_status(axis).position))
+
+    def setpoint(self, axis: int) -> float:
+        return float(self.scales[axis].from_counts(self.mem.card(axis - 1).command.setpoint_position))
+
+    def set_setpoints(self, positions: Mapping[int, float], velocities: Mapping[int, float] | None = None) -> None:
+        """Write position (and velocity feed-forward) setpoints, joint units, into the command blocks."""
+        for axis, q in positions.items():
+            sc = self.scales[axis]
+            v = 0.0 if velocities is None else float(velocities.get(axis, 0.0))
+            self.mem.card(axis - 1).command.write(setpoint_position=sc.to_counts(q),
+                                                  setpoint_velocity=sc.velocity_to_counts(v))
+
+    def servo_on(self, axes: Iterable[int] | None = None, wait: bool = True, timeout: float = 1.0) -> None:
+        """Servo on, holding the present position (setpoint = actual), position control."""
+        chosen = self._axes(axes)
+        for axis in chosen:
+            st = self.card_status(axis)
+            self.mem.card(axis - 1).command.write(setpoint_position=st.position, setpoint_velocity=0,
+                                                  control_mode=int(ControlMode.POSITION),
+                                                  servo_request=int(ServoRequest.ON))
+        if wait:
+            self.run_until(lambda: all(self.servo_is_on(a) for a in chosen), timeout,
+                           f"servo on of axes {chosen}")
+
+    def servo_off(self, axes: Iterable[int] | None = None, wait: bool = True, timeout: float = 1.0) -> None:
+        chosen = self._axes(axes)
+        for axis in chosen:
+            self.mem.card(axis - 1).command.write(servo_request=int(ServoRequest.OFF))
+        if wait:
+            self.run_until(lambda: not any(self.servo_is_on(a) for a in chosen), timeout,
+                           f"servo off of axes {chosen}")
+
+    def reset(self, axes: Iterable[int] | None = None) -> None:
+        """Servo reset (CSA12 step 2): the card raises the drive's fault-reset bit on every change."""
+        for axis in self._axes(axes):
+            cmd = self.mem.card(axis - 1).command
+            cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
+
+    def servo_is_on(self, axis: int) -> bool:
+        return bool(self.card_status(axis).drive_state & 0x4) and not self.drive_faulted(axis)
+
+    def drive_faulted(self, axis: int) -> bool:
+        return bool(self.card_status(axis).drive_state & 0x8)
+
+    # ------------------------------------------------------------------ moves
+    def start_positions(self, axes: Iterable[int]) -> dict[int, float]:
+        """Where a move starts: the present setpoint of a servo-on axis, else the actual position."""
+        return {a: self.setpoint(a) if self.servo_is_on(a) else self.position(a) for a in axes}
+
+    def plan_move(self, target: Mapping[int, float], scale: float = 1.0) -> Trajectory:
+        return joint_move(self.start_positions(target), target, self.limits, self.period, scale)
+
+    def plan_cartesian(self, pose: Pose, speed: float = 0.5, acceleration: float = 2.0,
+                       jerk: float = 20.0) -> Trajectory:
+        if self.system.plant is None or self.system.plant.model != "scara" or len(self.system.axes) < 4:
+            raise ConfigError("Cartesian moves are for the 4-axis SCARA")
+        start = self.start_positions((1, 2, 3, 4))
+        return cartesian_move([start[a] for a in (1, 2, 3, 4)], pose, self.limits, self.period, speed,
+                              acceleration, jerk)
+
+    def play(self, trajectory: Trajectory, settle: float = 0.0) -> None:
+        """Write the trajectory's setpoints, one sample per host instant, then hold for ``settle`` s."""
+        off = [a for a in trajectory.axes if not self.servo_is_on(a)]
+        if off:
+            raise HostError(f"axes {off} are not servo on (hil host servo on); nothing moved")
+        for k in range(trajectory.samples):
+            self.set_setpoints({a: float(trajectory.positions[k, i]) for i, a in enumerate(trajectory.axes)},
+                               {a: float(trajectory.velocities[k, i]) for i, a in enumerate(trajectory.axes)})
+            self.tick()
+        self.run(settle)
+
+    def move(self, target: Mapping[int, float], scale: float = 1.0, settle: float = 0.0) -> Trajectory:
+        """A joint-space move, planned and pre-tested first (TrajectoryError: nothing moves)."""
+        traj = self.plan_move(target, scale)
+        self.play(traj, settle)
+        return traj
+
+    def move_cartesian(self, pose: Pose, settle: float = 0.0, **limits: float) -> Trajectory:
+        traj = self.plan_cartesian(pose, **limits)
+        self.play(traj, settle)
+        return traj
+
+    def step(self, target: Mapping[int, float], duration: float) -> Trajectory:
+        """A step command: the setpoints jump to ``target`` now and are held for ``duration`` s."""
+        traj = step(self.start_positions(target), target, self.limits, self.period, duration)
+        off = [a for a in traj.axes if not self.servo_is_on(a)]
+        if off:
+            raise HostError(f"axes {off} are not servo on; nothing moved")
+        self.set_setpoints(traj.final)
+        self.run(duration)
+        return traj
+
+    # ------------------------------------------------------------------ logging
+    def start_log(self, signals: Sequence[str] | None = None) -> SignalLogger:
+        """Sample ``signals`` (default: setpoint, position, error, velocity, D/A of every axis) every instant."""
+        chosen = list(signals) if signals else SignalLogger.default_signals([a.axis for a in self.system.axes])
+        self.logger = SignalLogger(self.mem, self.scales, chosen, self.period)
+        return self.logger
+
+    def stop_log(self) -> SignalLogger:
+        if self.logger is None:
+            raise HostError("no log running")
+        logger, self.logger = self.logger, None
+        return logger
+
+    # ------------------------------------------------------------------ hooks
+    def add_hook(self, hook: Callable[[Host], None]) -> None:
+        self._hooks.append(hook)
+
+
+# -------------------------------------------------------------------------------- for the hil up supervisor
+
+
+def download_all(launcher: Launcher, timeout: float = DOWNLOAD_TIMEOUT) -> None:
+    """Download every axis's firmware of the system file (untimed: the clock runs on its own)."""
+    from hil.host.download import download
+
+    for ax in launcher.system.axes:
+        if ax.firmware is not None and launcher.with_cards:
+            download(launcher.memory, ax.axis, ax.firmware.model, ax.firmware.params, timeout=timeout)
+
+
+def redownload(launcher: Launcher, node: Node) -> None:
+    """Re-attach a restarted card (``hil up``'s supervisor): wait for it, download, reset its drive."""
+    if node.role is not Role.CARD or node.axis is None:
+        return
+    ax = launcher.system.axis(node.axis)
+    mem = launcher.memory
+    deadline = time.monotonic() + launcher.system.supervise.ready_timeout
+    while True:
+        st = mem.card(ax.card).status.read()
+        if st.sample_counter > 0 and st.card_state not in (CardState.OFF, CardState.BOOT):
+            break
+        if node.proc is None or node.proc.poll() is not None or time.monotonic() > deadline:
+            raise HostError(f"the restarted card {ax.axis} did not come up")
+        time.sleep(0.01)
+    from hil.host.download import download
+
+    if ax.firmware is not None and launcher.system.supervise.redownload:
+        download(mem, ax.axis, ax.firmware.model, ax.firmware.params, timeout=DOWNLOAD_TIMEOUT)
+    cmd = mem.card(ax.card).command
+    cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
+    launcher.event(node.name, "re-attached: algorithm downloaded again, drive reset")

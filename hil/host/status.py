@@ -1,0 +1,208 @@
+"""What ``hil status`` shows: every node's process, state, faults, sample counters, overruns and bus load.
+
+:func:`collect` reads, from any process, without disturbing the system:
+
+* the supervisor's state file (``run_dir()/NAME.system.json``): pids, restarts, exit codes, events;
+  each pid is checked for life (a zombie counts as dead), so a killed process shows at once;
+* the bus server (``info``): the bus clock, frames, clients, and the bus load (with a bit rate
+  the server's own figure; otherwise frames per second of bus time);
+* the global memory: per card its state, fault bits, drive statusword, running algorithm, sample
+  counter, overruns and memory heartbeat. It reads the cards twice, ``probe`` wall seconds
+  apart, and marks a card **stale** when its sample counter did not move while the bus clock
+  advanced by more than 3 of its heartbeat periods (or while another card's counter advanced that
+  much): a card that died or hangs shows within 3 heartbeat periods even when its process is
+  still there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from hil.errors import HilError
+from hil.host.launcher import _alive, state_path
+from hil.rundir import run_dir
+
+STALE_PERIODS = 3
+
+
+@dataclass
+class CardRow:
+    axis: int
+    state: str
+    faults: list[str]
+    drive: str
+    algorithm: str
+    samples: int
+    overruns: int
+    heartbeat: int
+    stale: bool = False
+
+
+@dataclass
+class NodeRow:
+    name: str
+    pid: int | None
+    alive: bool
+    state: str
+    restarts: int
+    exit_code: int | None
+    log: str
+
+
+@dataclass
+class SystemStatus:
+    name: str
+    state: str
+    time_mode: str
+    bus: dict[str, Any] | None
+    nodes: list[NodeRow] = field(default_factory=list)
+    cards: list[CardRow] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    frames_per_s: float | None = None
+    problems: list[str] = field(default_factory=list)
+
+    def node(self, name: str) -> NodeRow:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+    def card(self, axis: int) -> CardRow:
+        for c in self.cards:
+            if c.axis == axis:
+                return c
+        raise KeyError(axis)
+
+
+def drive_state_text(statusword: int) -> str:
+    if statusword == 0:
+        return "-"
+    from hil.servo_drive.cia402 import state_of
+
+    try:
+        state = state_of(statusword)
+        return state.name if state is not None else f"0x{statusword:04X}"
+    except Exception:
+        return f"0x{statusword:04X}"
+
+
+def _read_cards(mem: Any) -> list[Any]:
+    return [mem.card(n).status.read() for n in range(mem.axes)]
+
+
+def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> SystemStatus:
+    """The status of system ``name`` (see the module docstring)."""
+    from hil.memory import CardFault, CardState, GlobalMemory, memory_path
+
+    path = state_path(name)
+    state: dict[str, Any] = {}
+    if path.exists():
+        with contextlib.suppress(OSError, ValueError):
+            state = json.loads(path.read_text())
+    if not state and not memory_path(name).exists():
+        raise HilError(f"system {name!r} is not up (nothing in {run_dir()}); start it with: hil up")
+    st = SystemStatus(name, state.get("state", "unknown"), state.get("time_mode", "?"), None,
+                      events=state.get("events", [])[-10:])
+    for n in state.get("nodes", []):
+        pid = n.get("pid")
+        alive = bool(pid) and _alive(int(pid))
+        st.nodes.append(NodeRow(n["name"], pid, alive, n.get("state", "?") if alive else
+                                ("dead" if n.get("state") == "running" else n.get("state", "?")),
+                                int(n.get("restarts", 0)), n.get("exit_code"), n.get("log", "")))
+        if n.get("state") == "running" and not alive:
+            st.problems.append(f"{n['name']} (pid {pid}) is not running")
+    bus_name = str(state.get("bus", f"hil:{name}")).split(":", 1)[-1].split(",", 1)[0]
+    period = float(state.get("sample_period", 0.001))
+    hb = heartbeat if heartbeat is not None else 0.1
+
+    def bus_info() -> dict[str, Any] | None:
+        from hil.bus.client import control
+
+        try:
+            with control(bus_name, timeout=1.0) as bus:
+                return bus.request("info")
+        except (HilError, OSError):
+            return None
+
+    mem = None
+    if memory_path(state.get("memory", name)).exists():
+        with contextlib.suppress(HilError, OSError):
+            mem = GlobalMemory.open(state.get("memory", name), side="tool")
+    try:
+        info0 = bus_info()
+        cards0 = _read_cards(mem) if mem is not None else []
+        wall0 = time.monotonic()
+        time.sleep(probe)
+        info1 = bus_info()
+        cards1 = _read_cards(mem) if mem is not None else []
+        wall1 = time.monotonic()
+    finally:
+        if mem is not None:
+            mem.close()
+    st.bus = info1
+    bus_dt = None
+    if info0 is not None and info1 is not None:
+        bus_dt = (info1["now_ns"] - info0["now_ns"]) / 1e9
+        if bus_dt > 0:
+            st.frames_per_s = (info1["frames"] - info0["frames"]) / bus_dt
+    elif info1 is None and state:
+        st.problems.append(f"the bus {bus_name!r} does not answer")
+    moved = [c1.sample_counter - c0.sample_counter for c0, c1 in zip(cards0, cards1, strict=True)]
+    limit = STALE_PERIODS * max(1, round(hb / period))
+    for n, c1 in enumerate(cards1):
+        faults = [f.name or "" for f in CardFault if c1.fault_bits & f]
+        others = max((m for i, m in enumerate(moved) if i != n), default=0)
+        stale = moved[n] == 0 and (
+            (bus_dt is not None and bus_dt > STALE_PERIODS * hb) or others >= limit
+            or (c1.card_state == CardState.OFF and c1.sample_counter > 0))
+        row = CardRow(n + 1, CardState(c1.card_state).name, faults, drive_state_text(c1.drive_state),
+                      bytes(c1.algorithm_name).rstrip(b"\0").decode("ascii", "replace") if isinstance(
+                          c1.algorithm_name, bytes | bytearray) else str(c1.algorithm_name),
+                      int(c1.sample_counter), int(c1.overrun_count), int(c1.heartbeat), stale)
+        if stale:
+            st.problems.append(f"card {n + 1}: stale (sample counter stuck at {c1.sample_counter})")
+        st.cards.append(row)
+    del wall0, wall1
+    return st
+
+
+def render(st: SystemStatus) -> Any:
+    """A rich renderable of the status."""
+    from rich.console import Group
+    from rich.table import Table
+
+    head = f"system {st.name}: {st.state} ({st.time_mode})"
+    if st.bus is not None:
+        load = st.bus.get("load")
+        head += f"; bus clock {st.bus['now_ns'] / 1e9:.3f} s, {st.bus['frames']} frames"
+        if load is not None:
+            head += f", load {100 * load:.1f} %"
+        elif st.frames_per_s is not None:
+            head += f", {st.frames_per_s:.0f} frames/s of bus time"
+    nodes = Table(title=head, title_justify="left")
+    for col in ("node", "pid", "process", "restarts", "exit", "log"):
+        nodes.add_column(col)
+    for n in st.nodes:
+        nodes.add_row(n.name, str(n.pid or "-"), n.state if n.alive else f"[red]{n.state}[/red]", str(n.restarts),
+                      "" if n.exit_code is None else str(n.exit_code), n.log.rsplit("/", 1)[-1])
+    cards = Table(title="cards", title_justify="left")
+    for col in ("axis", "state", "faults", "drive", "algorithm", "samples", "overruns", "heartbeat"):
+        cards.add_column(col)
+    for c in st.cards:
+        state = f"[red]{c.state} (stale)[/red]" if c.stale else c.state
+        cards.add_row(str(c.axis), state, ",".join(c.faults) or "-", c.drive, c.algorithm or "-", str(c.samples),
+                      str(c.overruns), str(c.heartbeat))
+    parts: list[Any] = [nodes, cards]
+    if st.events:
+        ev = Table(title="recent events", title_justify="left")
+        ev.add_column("time")
+        ev.add_column("node")
+        ev.add_column("event")
+        for e in st.events:
+            ev.add_row(time.strftime("%H:%M:%S", time.localtime(e["wall"])), e["node"], e["what"])
+        parts.append(ev)
+    return Group(*parts)

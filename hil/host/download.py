@@ -22,10 +22,13 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
+import sys
 import time
+import types
 import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from firmware_models import FirmwareError, model_names
 from firmware_models.errors import ImageErrorCode
@@ -279,3 +282,15 @@ def _wait_switch(
             raise DownloadTimeout(f"card {axis}: accepted the image but did not switch to it in time "
                                   "(is its sample loop running?)")
         status.wait_change(snap.seq, min(left, 0.002))
+
+
+class _CallableModule(types.ModuleType):
+    """``hil.host.download`` is both this module and its main function: once the module is imported,
+    Python binds the package attribute ``hil.host.download`` to the module, so ``from hil.host import
+    download`` may yield the module. Calling the module calls :func:`download`."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> DownloadResult:
+        return download(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -184,3 +184,17 @@ def test_resolve_model_name_undoes_the_status_truncation() -> None:
         assert resolve_model_name(status_name(name)) == name
     assert resolve_model_name("") == ""
     assert resolve_model_name("nonesuch") == "nonesuch"
+
+
+@pytest.mark.parametrize("first", ["hil.host.download", "hil.host.axes", "hil.host"])
+def test_hil_host_download_is_callable_whatever_was_imported_first(first: str) -> None:
+    import subprocess
+    import sys
+
+    code = (f"import {first}\nfrom hil.host import download, DownloadRefused\n"
+            "import hil.host\nassert callable(download) and callable(hil.host.download)\n"
+            "import inspect\nprint(inspect.signature(download if inspect.isfunction(download) else "
+            "hil.host.download.download))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "model_name" in out.stdout

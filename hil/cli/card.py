@@ -48,6 +48,9 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--heartbeat", type=float, default=0.1, help="CANopen heartbeat period in s (with --node-id)")
     parser.add_argument("--gear-ratio", type=float,
                         help="joint units per motor rad (default: the SCARA's 1/100, 1/80, 1/200, 1/75 by axis)")
+    parser.add_argument("--gear-ratios", metavar="R1,R2,...",
+                        help="the gear ratio of every axis, axis 1 first, for reading the other cards' exchange "
+                             "entries (default: the SCARA's; this axis's own is --gear-ratio when given)")
     parser.add_argument("--counts-per-rev", type=int, default=DEFAULT_COUNTS_PER_REV,
                         help=f"encoder counts per motor revolution (default {DEFAULT_COUNTS_PER_REV})")
     parser.add_argument("--monitor-scale", type=float, default=DEFAULT_MONITOR_V_PER_RPM,
@@ -78,6 +81,16 @@ def run(args: argparse.Namespace) -> int:
     default = AxisScale.for_axis(args.axis)
     scale = AxisScale(ratio=default.ratio if args.gear_ratio is None else args.gear_ratio,
                       counts_per_rev=args.counts_per_rev, monitor_v_per_rpm=args.monitor_scale)
+    scales: dict[int, AxisScale] = {}
+    if args.gear_ratios:
+        try:
+            ratios = [float(part) for part in args.gear_ratios.split(",") if part.strip()]
+        except ValueError:
+            raise ConfigError(f"--gear-ratios {args.gear_ratios!r}: expected comma-separated numbers") from None
+        scales = {n: AxisScale(ratio=r, counts_per_rev=args.counts_per_rev, monitor_v_per_rpm=args.monitor_scale)
+                  for n, r in enumerate(ratios, start=1)}
+        if args.gear_ratio is None and args.axis in scales:
+            scale = scales[args.axis]
     card: JointCard | None = None
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -94,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         mem = GlobalMemory.open(args.memory, side="card", card=args.axis - 1)
         bus = open_card_bus(args.can, args.sync_producer)
         card = JointCard(bus, mem, args.axis, args.drive_node, args.period, sync_producer=args.sync_producer,
-                         node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale)
+                         node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale, scales=scales)
         log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s", args.axis, args.can, args.memory,
                  card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "")
         until = None if args.duration is None else card.timebase.now() + args.duration

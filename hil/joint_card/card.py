@@ -80,6 +80,7 @@ CW_FAULT_RESET = 0x0080
 #: value = error code | error register << 16
 MSG_DRIVE_EMCY = 0x0E01
 
+ECHO_MISSES = 5  # consecutive SYNCs not received back before the producer takes them as sent
 NAME_FIELD = 8  # characters of status.algorithm_name
 RUN_MODES = frozenset({ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY, ControlMode.VOLTAGE})
 FAULT_STATES = frozenset({State.FAULT, State.FAULT_REACTION_ACTIVE})
@@ -213,6 +214,7 @@ class JointCard:
         self._pending_sync: can.Message | None = None
         self._next_sync: float | None = None
         self._echo = True
+        self._echo_misses = 0
         self._started = False
         self._rpdo = can.Message(arbitration_id=RPDO1_BASE + self.drive_node, is_extended_id=False, data=bytes(4))
         self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
@@ -373,11 +375,14 @@ class JointCard:
             give_up = target + self.feedback_timeout
             while (msg := self._recv_until(give_up)) is not None:
                 if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1:
+                    self._echo_misses = 0
                     return msg
                 self._handle(msg)
             self.stats.sync_losses += 1
-            self._echo = False  # this bus does not deliver our own frames: take SYNC as sent
-            log.warning("card %d: the bus does not echo our SYNC; taking it at the send instant", self.axis)
+            self._echo_misses += 1
+            if self._echo_misses >= ECHO_MISSES:  # this bus does not deliver our own frames
+                self._echo = False
+                log.warning("card %d: the bus does not echo our SYNC; taking it at the send instant", self.axis)
             return self._sync_stamped(target)
         base = self.timebase.now()
         give_up = base + self.sync_timeout

@@ -148,3 +148,19 @@ def test_axis_scale_round_trips() -> None:
     assert AxisScale.for_axis(3).ratio == 1 / 200 and AxisScale.for_axis(7).ratio == 1.0
     with pytest.raises(ConfigError):
         AxisScale(ratio=0.0)
+
+
+def test_sync_producer_on_a_bus_without_own_frames_takes_sync_as_sent(make_rig: Callable[..., Rig]) -> None:
+    rig = make_rig(axes=1)
+    with GlobalMemory.open(rig.name, side="card", card=0) as mem, \
+            can.Bus(interface="virtual", channel=rig.name, receive_own_messages=False) as bus, \
+            can.Bus(interface="virtual", channel=rig.name) as sniffer:
+        card = JointCard(bus, mem, 1, sync_producer=True)
+        card.run(samples=40)
+        assert card.stats.samples == 40
+        assert card.stats.sync_losses == 5  # then it stops waiting for an echo that never comes
+        frames = []
+        while (msg := sniffer.recv(timeout=0)) is not None:
+            frames.append(msg.arbitration_id)
+        assert frames.count(0x080) == 40 and frames.count(0x201) >= 40
+    assert axes.read_status(rig.host, 1).card_state == CardState.OFF

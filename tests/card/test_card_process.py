@@ -193,6 +193,7 @@ def test_card_process_downloads_and_stops_on_sigterm(
     (["card", "--axis", "1", "--can", "virtual:x", "--memory", "nonesuch"], "no global memory"),
     (["card", "--axis", "0", "--can", "virtual:x", "--memory", "m"], "--axis must be 1..8"),
     (["card", "--axis", "1", "--can", "nonesuch:x", "--memory", "m"], "unknown CAN interface"),
+    (["card", "--axis", "1", "--can", "virtual:x", "--memory", "m", "--gear-ratios", "0.01,x"], "comma-separated"),
 ])
 def test_card_cli_refuses_bad_options_in_one_line(args: list[str], message: str) -> None:
     proc = subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True, timeout=30)

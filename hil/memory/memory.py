@@ -695,7 +695,11 @@ class GlobalMemory:
             self.close()
             raise
         self._plain_w, self._may_w = self._tables()
-        self._mapped = self.amap.mapped
+        # fast-path tables padded to 65536 zeros: a negative index (Python counts from the end)
+        # lands in the zero half, so the hot path needs no separate "address >= 0" test
+        pad = bytes(L.WORDS)
+        self._mapped = self.amap.mapped + pad
+        self._plain_fast = self._plain_w + pad
 
     # ---- life cycle ----------------------------------------------------------------------------
 
@@ -860,7 +864,7 @@ class GlobalMemory:
     def read_word(self, address: int) -> int:
         """One 16-bit read cycle at a word address."""
         try:
-            if address >= 0 and self._mapped[address]:
+            if self._mapped[address]:
                 return self._w[address]
         except (IndexError, TypeError):
             pass
@@ -869,7 +873,7 @@ class GlobalMemory:
     def write_word(self, address: int, value: int) -> None:
         """One 16-bit write cycle (values -32768..65535; a word inside a record updates the record)."""
         try:
-            if address >= 0 and self._plain_w[address] and 0 <= value <= 0xFFFF:
+            if self._plain_fast[address] and 0 <= value <= 0xFFFF:
                 self._w[address] = value
                 return
         except (IndexError, TypeError):

@@ -132,7 +132,9 @@ def test_byte_cycle_inside_a_record_keeps_it_consistent(host: GlobalMemory) -> N
     assert cmd.retries == 0
 
 
-@pytest.mark.parametrize("address", [-1, -4097, -40000, -70000, 0x8000, 0xFFFF, 0x10000, 0x0010, 0x00FF, 0x7000, 0x7FFF, 0x0500, 0x010E])
+@pytest.mark.parametrize(
+    "address", [-1, -4097, -40000, -70000, 0x8000, 0xFFFF, 0x10000, 0x0010, 0x00FF, 0x7000, 0x7FFF, 0x0500, 0x010E]
+)
 def test_bus_error_outside_map_and_in_holes(host: GlobalMemory, address: int) -> None:
     before = snapshot(host)
     with pytest.raises(BusError, match="bus error"):

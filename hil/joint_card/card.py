@@ -80,6 +80,8 @@ CW_FAULT_RESET = 0x0080
 #: value = error code | error register << 16
 MSG_DRIVE_EMCY = 0x0E01
 
+LOCKSTEP_FEEDBACK = 0.25  # of T: a card whose drive did not answer computes at k*T + T/4
+PACED_FEEDBACK = 0.6  # of T: on the wall clock TPDOs may come late; the RPDO must still beat the next SYNC
 ECHO_MISSES = 5  # consecutive SYNCs not received back before the producer takes them as sent
 NAME_FIELD = 8  # characters of status.algorithm_name
 RUN_MODES = frozenset({ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY, ControlMode.VOLTAGE})
@@ -164,7 +166,10 @@ class JointCard:
             raise ConfigError(f"period must be positive, got {period!r}")
         self.sync_producer = sync_producer
         self.heartbeat_every = max(1, round(heartbeat_period / self.period)) if heartbeat_period > 0 else 0
-        self.feedback_timeout = self.period / 4 if feedback_timeout is None else feedback_timeout
+        if feedback_timeout is None:  # lock-step: a fixed instant of the schedule; paced: room for a loaded host
+            lockstep = getattr(bus, "mode", None) == "lockstep"
+            feedback_timeout = self.period * (LOCKSTEP_FEEDBACK if lockstep else PACED_FEEDBACK)
+        self.feedback_timeout = feedback_timeout
         self.sync_timeout = 3 * self.period if sync_timeout is None else sync_timeout
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.scale = scale if scale is not None else AxisScale.for_axis(axis)

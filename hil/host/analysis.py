@@ -9,9 +9,10 @@ Definitions (step of size S = target - start applied at t_step):
 * overshoot: the largest excursion beyond the target, in % of |S| (0 if none);
 * settling time: from t_step until the error stays inside ±2 % of |S| to the end of the record
   (``inf`` if it never does);
-* maximum error: the largest |target - position| once the response has first come inside the
-  ±2 % band (the overshoot and the tail, which Fig. 8 and 10 show; before that, the error of a
-  step is mostly the step itself); the whole record if it never does;
+* maximum error: the largest |target - position| after the transient: from the first crossing
+  of the target (the overshoot and the tail, which Fig. 8 and 10 show), or, for a response that
+  never crosses it, from its closest approach (so it is then the drift after it); before that the
+  error of a step is the step itself;
 * final error: |target - position| at the last sample.
 """
 
@@ -32,7 +33,7 @@ class StepMetrics:
     rise_time: float  # s
     overshoot: float  # % of the step
     settling_time: float  # s (inf: never settles inside the band)
-    max_error: float  # joint unit: the largest |error| once the response first entered the 2 % band
+    max_error: float  # joint unit: the largest |error| after the first crossing of the target (or closest approach)
     final_error: float  # joint unit
     rms_error: float  # joint unit, over the record after the step
 
@@ -63,8 +64,8 @@ def step_metrics(t: np.ndarray, position: np.ndarray, target: float, start: floa
         settling = math.inf
     else:
         settling = float(ta[outside[-1] + 1] - t_step)
-    inside = np.nonzero(err <= band * abs(size))[0]
-    risen = err[inside[0]:] if inside.size else err
+    crossed = np.nonzero(frac >= 1.0)[0]
+    risen = err[crossed[0]:] if crossed.size else err[int(np.argmin(err)):]
     return StepMetrics(rise, overshoot, settling, float(np.max(risen)), float(err[-1]),
                        float(np.sqrt(np.mean(err**2))))
 

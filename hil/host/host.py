@@ -43,7 +43,7 @@ from typing import Any
 import can
 
 from hil.errors import ConfigError, HilError
-from hil.host.launcher import Launcher, LaunchError, Node, Role, log_path
+from hil.host.launcher import RECORDER_CLIENT, Launcher, LaunchError, Node, Role, log_path
 from hil.host.logger import SignalLogger
 from hil.host.system import AxisConfig, System
 from hil.host.trajectory import JointLimits, Pose, Trajectory, cartesian_move, joint_move, step
@@ -244,7 +244,7 @@ class Host:
         deadline = time.monotonic() + drain_timeout
         with contextlib.suppress(HilError, OSError):
             for client in self.launcher.bus_info()["clients"]:
-                if str(client["name"]).endswith(f"-{node.pid}"):
+                if client["name"] == RECORDER_CLIENT:
                     want = int(client["delivered"])
         # the recorder reads continuously; give it time to empty its socket, then stop it
         time.sleep(0.3)

@@ -46,6 +46,7 @@ log = logging.getLogger("hil.host.launcher")
 HIL = [sys.executable, "-m", "hil.host.node"]  # `hil SUBCOMMAND ...`, importing only that subcommand
 POLL_INTERVAL = 0.01  # s between supervision polls
 EVENTS_KEPT = 100
+RECORDER_CLIENT = "hil-bus-record"  # the client name `hil bus record` uses
 
 
 class LaunchError(HilError):
@@ -315,11 +316,16 @@ class Launcher:
         if not self.system.bus.emulated:
             return {n.name for n in self.nodes if n.proc is not None}
         info = self.bus_info()
-        pids = {str(c["name"]).rsplit("-", 1)[-1] for c in info["clients"] if c["segments"]}
-        return {n.name for n in self.nodes if n.role is not Role.BUS and str(n.pid) in pids}
+        names = [str(c["name"]) for c in info["clients"] if c["segments"]]
+        pids = {name.rsplit("-", 1)[-1] for name in names}
+        out = {n.name for n in self.nodes if n.role is not Role.BUS and str(n.pid) in pids}
+        if RECORDER_CLIENT in names:  # `hil bus record` names its client without a pid
+            out |= {n.name for n in self.nodes if n.role is Role.RECORDER}
+        return out
 
     def wait_joined(self, deadline: float) -> None:
-        want = {n.name for n in self.nodes if n.role not in (Role.BUS, Role.RECORDER)}
+        """Wait until every node (the recorder included) has joined the bus."""
+        want = {n.name for n in self.nodes if n.role is not Role.BUS and n.proc is not None}
         while True:
             self._check_started()
             have = self.joined()

@@ -205,7 +205,10 @@ class _Reader:
         if value is None or (value is default and default is not ...):
             return value
         if not math.isfinite(value) or value < lo or value > hi or (open_lo and value <= lo):
-            rng = f"{'>' if open_lo else '>='} {lo:g}" if hi == math.inf else f"{lo:g}..{hi:g}"
+            if open_lo:
+                rng = f"> {lo:g}" + ("" if hi == math.inf else f" and <= {hi:g}")
+            else:
+                rng = f">= {lo:g}" if hi == math.inf else f"{lo:g}..{hi:g}"
             raise self.error(self.key(name), value, f"must be a finite number {rng}")
         return value
 

@@ -28,6 +28,7 @@ from hil.errors import ConfigError
 
 TOLERANCE = 1e-6  # relative slack of the limit checks (floating-point round-off of the sampled profile)
 MAX_SLOWDOWNS = 40
+SINGULAR_THETA2 = 0.05  # rad: a Cartesian line may not pass closer to the stretched-out arm
 
 
 class TrajectoryError(ConfigError):
@@ -318,9 +319,10 @@ def cartesian_move(start_q: Sequence[float], target: Pose, limits: Mapping[int, 
         for k, sk in enumerate(s):
             pose = Pose(p0.x + delta[0] * sk, p0.y + delta[1] * sk, p0.z + delta[2] * sk, p0.phi + delta[3] * sk)
             qk = kin.inverse(pose, elbow)
-            if abs(qk[1]) < 1e-3 and 0 < k < n - 1:
-                raise TrajectoryError("the straight line passes through the SCARA's stretched-out singularity "
-                                      "(theta2 = 0); refused, nothing moved: move in joint space instead")
+            if abs(qk[1]) < SINGULAR_THETA2 and 0 < k < n - 1:
+                raise TrajectoryError(f"the straight line passes within {SINGULAR_THETA2:g} rad of the SCARA's "
+                                      "stretched-out singularity (theta2 = 0); refused, nothing moved: "
+                                      "move in joint space instead")
             pos[k] = qk
         pos[:, 0] = np.unwrap(pos[:, 0])
         pos[:, 3] = np.unwrap(pos[:, 3])

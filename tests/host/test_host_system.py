@@ -1,0 +1,97 @@
+"""System files: the shipped profiles load; bad files fail with the key and the value named, before anything starts."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil.host.system import RestartPolicy, SystemFileError, TimeMode, load_system, loads_system, profile_names
+
+SCARA = (Path(__file__).parents[2] / "hil" / "systems" / "scara.toml").read_text()
+
+
+def test_shipped_profiles() -> None:
+    assert profile_names() == ["scara", "uniq"]
+    scara = load_system()
+    assert scara.name == "scara" and len(scara.axes) == 4 and scara.time_mode is TimeMode.LOCKSTEP
+    assert scara.sample_period == 0.001 and scara.plant is not None and scara.plant.payload == 2.0
+    assert [a.drive_node for a in scara.axes] == [1, 2, 3, 4]
+    assert all(a.firmware is not None and a.firmware.model == "pid" for a in scara.axes)
+    assert scara.supervise.restart is RestartPolicy.ON_FAILURE
+    uniq = load_system("uniq")
+    assert len(uniq.axes) == 3 and uniq.layout == "uniq" and uniq.plant is not None and uniq.plant.model == "uniq"
+
+
+def test_renamed_changes_bus_and_memory() -> None:
+    s = load_system("scara", name="other")
+    assert s.name == "other" and s.memory == "other" and s.bus.can == "hil:other" and s.bus.name == "other"
+
+
+BAD = [
+    # (replace this, with this, the message must match)
+    ('time_mode = "lockstep"', 'time_mode = "fast"', r"system\.time_mode = 'fast': must be one of lockstep, paced"),
+    ("sample_period = 0.001", "sample_period = 0.5", r"system\.sample_period = 0\.5: must be a finite number"),
+    ('layout = "scara"', 'layout = "scara"\ncolour = "red"', r"system\.colour = 'red': unknown key"),
+    ('can = "hil:scara"', 'can = "udp_multicast:x"', r"bus\.can = 'udp_multicast:x': .*multicast"),
+    ('can = "hil:scara"', 'can = "socketcan:can0"', r"bus\.can = 'socketcan:can0': .*paced"),
+    ('model = "scara"', 'model = "delta"', r"plant\.model = 'delta': unknown plant model; known: scara, uniq"),
+    ("payload = 2.0", "payload = -1.0", r"plant\.payload = -1\.0: must be a finite number"),
+    ("initial = [0.0, 0.0, 0.175, 0.0]", "initial = [0.0, 3.0, 0.175, 0.0]",
+     r"plant\.initial = .*theta2 = 3\.0 is outside"),
+    ('restart = "on-failure"', 'restart = "sometimes"', r"supervise\.restart = 'sometimes': must be one of never"),
+    ('model = "pid"', 'model = "pidd"', r"axis\[0\]\.firmware\.model = 'pidd': unknown firmware model 'pidd'"),
+    ("kp = 8.0", "kp = -8.0", r"axis\[0\]\.firmware\.params = .*kp=-8 V/rad outside 0\.\.10000"),
+    ("kp = 8.0", "kq = 8.0", r"axis\[0\]\.firmware\.params = .*kq"),
+    ("drive_node = 2", "drive_node = 1", r"axis\[\*\]\.drive_node = \[1, 1, 3, 4\]: node ids must be distinct"),
+    ("drive_node = 2", "drive_node = 200", r"axis\[1\]\.drive_node = 200: must be an integer 1\.\.127"),
+    ("axis = 2\n", "axis = 7\n", r"axis\[\*\]\.axis = \[1, 7, 3, 4\]: axes must be numbered 1\.\.4"),
+    ("drive_node = 1\n", "drive_node = 1\ndrive = { peak_current = 9999 }\n",
+     r"axis\[0\]\.drive\.peak_current = 9999: .*300"),
+    ("drive_node = 1\n", "drive_node = 1\ndrive = { colour = 1 }\n", r"axis\[0\]\.drive\.colour = 1: .*unknown"),
+    ("upper = 2.0", "upper = 2.5", r"axis\[0\]\.limits\.lower/upper = \[-2\.0, 2\.5\]: outside the plant's end stops"),
+    ("jerk = 200.0", "jerk = 0", r"axis\[0\]\.limits\.jerk = 0\.0: must be a finite number > 0"),
+    ("velocity = 3.0", 'velocity = "fast"', r"axis\[0\]\.limits\.velocity = 'fast': must be float"),
+]
+
+
+@pytest.mark.parametrize(("old", "new", "message"), BAD, ids=[b[2][:40] for b in BAD])
+def test_bad_system_files_name_the_key_and_value(old: str, new: str, message: str) -> None:
+    assert old in SCARA
+    with pytest.raises(SystemFileError, match=message) as info:
+        loads_system(SCARA.replace(old, new, 1), "bad.toml")
+    assert str(info.value).startswith("system file bad.toml: ")
+
+
+def test_not_toml_and_missing_tables() -> None:
+    with pytest.raises(SystemFileError, match="not valid TOML"):
+        loads_system("[system\nname=", "x.toml")
+    with pytest.raises(SystemFileError, match=r"missing table \[bus\]"):
+        loads_system('[system]\nname = "x"\n', "x.toml")
+    with pytest.raises(SystemFileError, match="no system file 'nosuch'"):
+        load_system("nosuch")
+    with pytest.raises(SystemFileError, match=r"system\.name = 'a b'"):
+        loads_system(SCARA.replace('name = "scara"', 'name = "a b"'), "x.toml")
+
+
+def test_hil_up_refuses_a_bad_file_and_starts_nothing(tmp_path: Path, run_dir: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    text = SCARA.replace('model = "pid"', 'model = "nosuchmodel"', 1).replace('name = "scara"', 'name = "badup"')
+    bad.write_text(text)
+    before = set(run_dir.iterdir())
+    out = subprocess.run([sys.executable, "-m", "hil.cli.main", "up", str(bad)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 1
+    assert re.match(r"error: system file .*bad\.toml: axis\[0\]\.firmware\.model = 'nosuchmodel': unknown firmware",
+                    out.stderr), out.stderr
+    assert set(run_dir.iterdir()) == before  # no socket, no memory, no state file, no log
+
+
+def test_hil_down_is_idempotent(run_dir: Path) -> None:
+    for _ in range(2):
+        out = subprocess.run([sys.executable, "-m", "hil.cli.main", "down", "nothingup"], capture_output=True,
+                             text=True, timeout=60)
+        assert out.returncode == 0 and "nothing running" in out.stdout

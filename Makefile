@@ -23,8 +23,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bus.py
 
+# The socketcan lane on a real kernel CAN stack (vcan0 in a QEMU guest, see docs/socketcan.md); -v -rA list every check.
 test-socketcan: $(STAMP)
-	tools/vcan-guest.sh -- $(abspath $(BIN))/python -m pytest -q -m socketcan tests
+	tools/vcan-guest.sh -- $(abspath $(BIN))/python -m pytest -v -rA -m socketcan tests
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

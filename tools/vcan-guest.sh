@@ -8,8 +8,8 @@
 # stock kernel, whose can, can_raw and vcan modules are the real kernel code, with the host's own
 # "/" as its root: a read-only 9p share under a tmpfs overlay, so the guest runs the host's Python,
 # venv and can-utils at the same paths, and its writes are thrown away. Inside, vcan0 is created with
-# mtu 72 (CAN FD capable), CMD runs as root in a chroot, and its exit status comes back on the
-# serial console. The guest sees all of the host's files (read-only).
+# mtu 72 (CAN FD capable), CMD runs as root in a chroot with its output on the serial console, and
+# its exit status comes back on a second serial port. The guest sees all of the host's files (read-only).
 #
 # Setup, once, cached in $HIL_VCAN_CACHE (default ~/.cache/hil-vcan-guest, about 140 MB):
 #   * qemu-system-x86 and can-utils (candump, cansend) installed with apt-get when missing;
@@ -63,25 +63,28 @@ as_root() {  # run apt-get as root, or say why we cannot
   else cannot "need root (or password-less sudo) to run: $*"
   fi
 }
+need_apt() { command -v apt-get >/dev/null && command -v dpkg >/dev/null || cannot "no apt-get/dpkg to $1"; }
 APT_UPDATED=0
 apt_update() {
   [ "$APT_UPDATED" = 1 ] && return 0
   as_root apt-get update -qq >&2 || cannot "apt-get update failed (no network or no apt sources?)"
   APT_UPDATED=1
 }
-command -v apt-get >/dev/null && command -v dpkg >/dev/null || cannot "no apt-get/dpkg (a Debian host is needed)"
 MISSING=()
 command -v qemu-system-x86_64 >/dev/null || MISSING+=(qemu-system-x86)
 { command -v candump && command -v cansend; } >/dev/null || MISSING+=(can-utils)
 if [ ${#MISSING[@]} -gt 0 ]; then
   log "installing ${MISSING[*]}"
+  need_apt "install ${MISSING[*]}"
   apt_update
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${MISSING[@]}" >&2 \
-    || cannot "apt-get install ${MISSING[*]} failed"
+  mkdir -p "$CACHE"
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends "${MISSING[@]}" \
+    >"$CACHE/apt-install.log" 2>&1 || { cat "$CACHE/apt-install.log" >&2; cannot "apt-get install ${MISSING[*]} failed"; }
 fi
 
 # ------------------------------------------------- 2. kernel and busybox (downloaded, not installed)
 kernel_package() { apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-[0-9]/{print $2; exit}'; }
+need_apt "find and download a Debian kernel"
 KPKG=$(kernel_package)
 [ -n "$KPKG" ] || { apt_update; KPKG=$(kernel_package); }
 [ -n "$KPKG" ] || cannot "apt knows no linux-image-amd64 (not a Debian amd64 apt source?)"
@@ -92,7 +95,7 @@ fetch() {  # fetch PACKAGE: print the path of its .deb in the cache, downloading
   deb=$(find "$CACHE/debs" -name "${1}_*.deb" | head -n1)
   if [ -z "$deb" ]; then
     log "downloading $1"
-    (cd "$CACHE/debs" && apt-get download -q "$1" >&2 2>/dev/null) \
+    (cd "$CACHE/debs" && apt-get download -q "$1" >/dev/null 2>&1) \
       || { apt_update; (cd "$CACHE/debs" && apt-get download -q "$1" >&2); } \
       || cannot "apt-get download $1 failed"
     deb=$(find "$CACHE/debs" -name "${1}_*.deb" | head -n1)
@@ -186,10 +189,11 @@ trap 'exit 130' INT TERM
 log "booting $KPKG (${ACCEL[1]}, $SMP vCPUs, $MEM MiB; HIL_TIME_SCALE=$SCALE)"
 START=$SECONDS
 mkfifo "$RUN/serial"
-tr -d '\r' <"$RUN/serial" | tee "$RUN/console" &
+tr -d '\r' <"$RUN/serial" &
 QRC=0
 timeout -k 10 "$TIMEOUT" qemu-system-x86_64 -nodefaults -no-user-config -no-reboot \
-  -M q35 "${ACCEL[@]}" -smp "$SMP" -m "$MEM" -display none -monitor none -serial stdio \
+  -M q35 "${ACCEL[@]}" -smp "$SMP" -m "$MEM" -display none -monitor none \
+  -serial stdio -serial "file:$RUN/status" \
   -kernel "$BOOT/kernel" -initrd "$BOOT/initrd.gz" \
   -append "console=ttyS0 panic=-1 quiet loglevel=3 tsc=reliable hil.cmd=$RUN/cmd.sh hil.ifaces=${IFACES// /,}" \
   -fsdev local,id=hostroot,path=/,security_model=none,readonly=on,multidevs=remap \
@@ -201,6 +205,6 @@ QEMU=
 wait
 log "guest ran $((SECONDS - START)) s"
 [ "$QRC" -ne 124 ] || { log "timed out after $TIMEOUT s"; exit 124; }
-RC=$(sed -n 's/^hil-vcan-guest: exit \([0-9][0-9]*\)$/\1/p' "$RUN/console" | tail -n1)
+RC=$(tr -dc 0-9 <"$RUN/status" 2>/dev/null || true)
 [ -n "$RC" ] || { log "the guest reported no exit status (qemu exited $QRC)"; exit 125; }
 exit "$RC"

@@ -155,7 +155,7 @@ class Host:
         self.logger: SignalLogger | None = None
         self._hooks: list[Callable[[Host], None]] = []
         self._restarted: queue.SimpleQueue[Node] = queue.SimpleQueue()
-        self._reattach: dict[int, int] = {}  # axis -> instants waited for its new card
+        self._reattach: dict[int, int] = {}  # axis -> the status seq its dead card left
         self.recorder: Node | None = None
         self._closed = False
 
@@ -375,15 +375,16 @@ class Host:
         while not self._restarted.empty():
             node = self._restarted.get()
             if node.role is Role.CARD and node.axis is not None:
-                self._reattach[node.axis] = 0
+                # the dead card's last status stays in memory: wait for a status the new card writes
+                self._reattach[node.axis] = self.mem.card(node.axis - 1).status.seq
         for axis in list(self._reattach):
-            self._reattach[axis] += 1
             st = self.card_status(axis)
             proc = self.launcher.node(f"card{axis}").proc if self.launcher else None
             if proc is None or proc.poll() is not None:
                 del self._reattach[axis]
                 continue
-            if st.sample_counter == 0 or st.card_state in (CardState.OFF, CardState.BOOT):
+            if st.seq == self._reattach[axis] or st.sample_counter == 0 or st.card_state in (
+                    CardState.OFF, CardState.BOOT):
                 continue  # the new card has not run a sample yet
             del self._reattach[axis]
             ax = self.system.axis(axis)
@@ -538,9 +539,10 @@ def redownload(launcher: Launcher, node: Node) -> None:
     ax = launcher.system.axis(node.axis)
     mem = launcher.memory
     deadline = time.monotonic() + launcher.system.supervise.ready_timeout
+    dead_seq = mem.card(ax.card).status.seq  # the dead card's last status stays until the new one writes
     while True:
         st = mem.card(ax.card).status.read()
-        if st.sample_counter > 0 and st.card_state not in (CardState.OFF, CardState.BOOT):
+        if st.seq != dead_seq and st.sample_counter > 0 and st.card_state not in (CardState.OFF, CardState.BOOT):
             break
         if node.proc is None or node.proc.poll() is not None or time.monotonic() > deadline:
             raise HostError(f"the restarted card {ax.axis} did not come up")

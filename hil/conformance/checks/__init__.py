@@ -1,0 +1,1 @@
+"""The conformance checks (collected by pytest with ``-p hil.conformance.plugin``)."""

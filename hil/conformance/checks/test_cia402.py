@@ -1,0 +1,220 @@
+"""CiA 402 power drive state machine and the CSA12 steps of seed 000 §4.2, as byte tables:
+controlword in (RPDO1, encoded with the DBC) at SYNC k, statusword out (TPDO1) of SYNC k.
+
+The suite is the master here, as the joint card is: every period RPDO1 then SYNC
+(:class:`~hil.conformance.tester.CyclicMaster`), with 0x1006 set to that period.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+from collections.abc import Iterator
+
+import pytest
+
+from hil.conformance.clauses import Clause, clause
+from hil.conformance.probe import (
+    CW_DISABLE_VOLTAGE,
+    CW_ENABLE,
+    CW_FAULT_RESET,
+    CW_QUICK_STOP,
+    CW_SHUTDOWN,
+    CW_SWITCH_ON,
+    QUICK_STOP_OPTION,
+    DriveProbe,
+)
+from hil.conformance.tester import SdoAborted, limit
+from hil.servo_drive.cia402 import State, state_of
+
+pytestmark = pytest.mark.hil_profile("drive")
+
+S = State
+# (transition, from state, RPDO1 controlword in, TPDO1 state out)
+TRANSITIONS: list[tuple[str, State, int, State]] = [
+    ("2", S.SWITCH_ON_DISABLED, CW_SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("3", S.READY_TO_SWITCH_ON, CW_SWITCH_ON, S.SWITCHED_ON),
+    ("3+4", S.READY_TO_SWITCH_ON, CW_ENABLE, S.OPERATION_ENABLED),
+    ("4", S.SWITCHED_ON, CW_ENABLE, S.OPERATION_ENABLED),
+    ("5", S.OPERATION_ENABLED, CW_SWITCH_ON, S.SWITCHED_ON),
+    ("6", S.SWITCHED_ON, CW_SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("7", S.READY_TO_SWITCH_ON, CW_DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("7-quick-stop", S.READY_TO_SWITCH_ON, CW_QUICK_STOP, S.SWITCH_ON_DISABLED),
+    ("8", S.OPERATION_ENABLED, CW_SHUTDOWN, S.READY_TO_SWITCH_ON),
+    ("9", S.OPERATION_ENABLED, CW_DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("10", S.SWITCHED_ON, CW_DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("10-quick-stop", S.SWITCHED_ON, CW_QUICK_STOP, S.SWITCH_ON_DISABLED),
+    ("11", S.OPERATION_ENABLED, CW_QUICK_STOP, S.QUICK_STOP_ACTIVE),
+    ("12", S.QUICK_STOP_ACTIVE, CW_DISABLE_VOLTAGE, S.SWITCH_ON_DISABLED),
+    ("16", S.QUICK_STOP_ACTIVE, CW_ENABLE, S.OPERATION_ENABLED),
+]
+del S
+
+
+@pytest.fixture(scope="module")
+def mastered(drive: DriveProbe) -> Iterator[DriveProbe]:
+    """The drive in OPERATIONAL with the suite as its cyclic master; quick stop option 6 (stay in QUICK
+    STOP ACTIVE), so transitions 12 and 16 can be taken."""
+    drive.start_master()
+    try:
+        with contextlib.suppress(SdoAborted):  # if refused, the transition 12 / 16 checks show what it does
+            drive.tester.write_int(drive.node, QUICK_STOP_OPTION, 0, 6, 2)
+        yield drive
+    finally:
+        drive.stop_master()
+
+
+def servo_off(drive: DriveProbe) -> None:
+    drive.command(CW_DISABLE_VOLTAGE, 0)
+
+
+@clause(Clause.DS402_BOOT)
+def test_reset_reaches_switch_on_disabled(drive: DriveProbe) -> None:
+    """after NMT reset node: SWITCH ON DISABLED without a command (transitions 0 and 1)"""
+    drive.reset()
+    word = drive.tester.read_int(drive.node, 0x6041)
+    assert state_of(word) is State.SWITCH_ON_DISABLED, f"statusword 0x{word:04X} after reset node"
+
+
+@pytest.mark.parametrize(("number", "source", "controlword", "target"), TRANSITIONS,
+                         ids=[f"transition-{t[0]}" for t in TRANSITIONS])
+@clause(Clause.DS402_TRANSITION)
+def test_transition(mastered: DriveProbe, number: str, source: State, controlword: int, target: State) -> None:
+    """CiA 402 transition: controlword in, statusword state out"""
+    drive = mastered
+    drive.go(source)
+    state, word = drive.apply(controlword)
+    assert state is target, (f"transition {number}: {source.label} + controlword 0x{controlword:04X} -> "
+                             f"statusword 0x{word:04X} ({state.label if state else '?'}), expected {target.label}")
+    again = drive.statusword(drive.tester.mark(), syncs=2)
+    assert state_of(again) is target, f"transition {number}: {target.label} did not stay (0x{again:04X})"
+
+
+@clause(Clause.SEED_SERVO_ON)
+def test_servo_on_and_off(mastered: DriveProbe) -> None:
+    """servo on = 0x0006, 0x000F (switch on + enable); servo off = 0x0007 (disable operation)"""
+    drive = mastered
+    drive.go(State.SWITCH_ON_DISABLED)
+    table = [(CW_SHUTDOWN, State.READY_TO_SWITCH_ON), (CW_ENABLE, State.OPERATION_ENABLED),
+             (CW_SWITCH_ON, State.SWITCHED_ON), (CW_ENABLE, State.OPERATION_ENABLED),
+             (CW_SWITCH_ON, State.SWITCHED_ON), (CW_SHUTDOWN, State.READY_TO_SWITCH_ON)]
+    for cw, expected in table:
+        state, word = drive.apply(cw)
+        assert state is expected, f"controlword 0x{cw:04X}: statusword 0x{word:04X}, expected {expected.label}"
+
+
+@clause(Clause.DS402_BIT7_HELD)
+def test_bit7_held_decodes_nothing(mastered: DriveProbe) -> None:
+    """while bit 7 stays set a shutdown (0x0086) is not decoded; 0x0006 then is"""
+    drive = mastered
+    drive.go(State.SWITCH_ON_DISABLED)
+    for cw in (CW_FAULT_RESET, CW_FAULT_RESET | CW_SHUTDOWN, CW_FAULT_RESET | CW_SHUTDOWN):
+        state, word = drive.apply(cw)
+        assert state is State.SWITCH_ON_DISABLED, f"controlword 0x{cw:04X} with bit 7 held: statusword 0x{word:04X}"
+    state, word = drive.apply(CW_SHUTDOWN)
+    assert state is State.READY_TO_SWITCH_ON, f"0x0006 after bit 7 fell: statusword 0x{word:04X}"
+
+
+def command_timeout_fault(drive: DriveProbe, controlword: int) -> None:
+    """OPERATION ENABLED with ``controlword``, then RPDO1 stops (SYNC goes on) until FAULT."""
+    drive.go(State.OPERATION_ENABLED)
+    state, word = drive.apply(controlword)
+    assert state is State.OPERATION_ENABLED, f"0x{controlword:04X} in OPERATION ENABLED: statusword 0x{word:04X}"
+    mark = drive.silence()
+    _, seen = drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
+    odd = [s for s in seen if s not in (State.OPERATION_ENABLED, State.FAULT_REACTION_ACTIVE)]
+    assert not odd, f"on the way to FAULT: {[s.label if s else None for s in seen]}"
+
+
+@clause(Clause.DS402_FAULT_RESET_EDGE)
+def test_fault_reset_needs_the_rising_edge(mastered: DriveProbe) -> None:
+    """FAULT with bit 7 already high: the held level does not reset; the next rising edge does, once"""
+    drive = mastered
+    held = CW_ENABLE | CW_FAULT_RESET  # 0x008F: rising edge in OPERATION ENABLED: no effect there
+    command_timeout_fault(drive, held)
+    for _ in range(3):
+        state, word = drive.apply(held)
+        assert state is State.FAULT, (
+            f"bit 7 held high since before the fault: statusword 0x{word:04X} ({state.label if state else '?'}); "
+            "a fault reset needs the rising edge, the level must not count")
+    state, word = drive.apply(CW_ENABLE)  # bit 7 falls; enable operation is not a command in FAULT
+    assert state is State.FAULT, f"0x000F in FAULT: statusword 0x{word:04X}"
+    mark = drive.tester.mark()
+    state, word = drive.apply(held)  # the rising edge
+    assert state is State.SWITCH_ON_DISABLED, f"rising edge of bit 7 in FAULT: statusword 0x{word:04X}"
+    for _ in range(3):
+        state, word = drive.apply(held)
+        assert state is State.SWITCH_ON_DISABLED, f"bit 7 held after the reset: statusword 0x{word:04X}"
+    resets = drive.tester.frames(mark, lambda m: m.arbitration_id == 0x80 + drive.node and bytes(m.data[:2]) == b"\0\0")
+    assert len(resets) == 1, f"{len(resets)} error-reset EMCYs for one rising edge"
+    servo_off(drive)
+
+
+@clause(Clause.COMMAND_TIMEOUT)
+def test_command_timeout_faults_and_reset_clears(mastered: DriveProbe) -> None:
+    """no command while enabled: FAULT (13, 14); not before 3 SYNCs; servo reset (15) clears it"""
+    drive = mastered
+    drive.go(State.OPERATION_ENABLED)
+    mark = drive.silence()
+    for _ in range(3):
+        _, msg = drive.tpdo_after("TPDO1", mark, syncs=1)
+        word = int(drive.decode("TPDO1", msg)["Statusword"])
+        assert state_of(word) is State.OPERATION_ENABLED, f"FAULT within 3 SYNCs of the last command (0x{word:04X})"
+    drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
+    state, word = drive.apply(CW_DISABLE_VOLTAGE)
+    assert state is State.FAULT, f"0x0000 in FAULT: statusword 0x{word:04X}"
+    state, word = drive.apply(CW_FAULT_RESET)
+    assert state is State.SWITCH_ON_DISABLED, f"servo reset (0x0000 -> 0x0080): statusword 0x{word:04X}"
+    assert drive.tester.read_int(drive.node, 0x603F) == 0, "0x603F error code not cleared by the reset"
+    state, word = drive.apply(CW_SHUTDOWN)
+    assert state is State.READY_TO_SWITCH_ON, f"after the reset 0x0006: statusword 0x{word:04X}"
+    servo_off(drive)
+
+
+@clause(Clause.SEED_COMMAND_IGNORED)
+def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
+    """a D/A current command in SWITCHED ON gives no torque, is not kept; enabled it is applied"""
+    drive = mastered
+    drive.go(State.SWITCHED_ON)
+    mark = drive.command(CW_SWITCH_ON, 300)
+    for syncs in (2, 3, 4):
+        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
+        torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
+        assert torque == 0, f"D/A code 300 before servo-on: torque actual {torque} per mille"
+    mark = drive.command(CW_ENABLE, 0)
+    for syncs in (2, 3):
+        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
+        torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
+        assert torque == 0, f"servo on with code 0 after an ignored command: torque actual {torque}"
+    mark = drive.command(CW_ENABLE, 30)
+    _, msg = drive.tpdo_after("TPDO2", mark, 3)
+    torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
+    drive.command(CW_ENABLE, 0)
+    assert torque > 0, f"D/A code +30 while enabled: torque actual {torque}, expected > 0"
+    servo_off(drive)
+
+
+@clause(Clause.SEED_FEEDBACK)
+def test_position_and_speed_every_sync(mastered: DriveProbe) -> None:
+    """enabled with a current command: position and speed change in the TPDOs of every SYNC"""
+    drive = mastered
+    drive.go(State.OPERATION_ENABLED)
+    mark = drive.command(CW_ENABLE, 40)
+    positions, speeds = [], []
+    for syncs in range(3, 9):
+        _, t1 = drive.tpdo_after("TPDO1", mark, syncs)
+        _, t2 = drive.tpdo_after("TPDO2", mark, syncs)
+        positions.append(int(drive.decode("TPDO1", t1)["Position_Actual_Value"]))
+        speeds.append(int(drive.decode("TPDO2", t2)["Velocity_Actual_Value"]))
+    _, t2 = drive.tpdo_after("TPDO2", mark, 9)
+    torque = int(drive.decode("TPDO2", t2)["Torque_Actual_Value"])
+    drive.command(CW_ENABLE, -40)
+    drive.apply(CW_ENABLE, syncs=len(speeds))
+    drive.command(CW_SWITCH_ON, 0)
+    servo_off(drive)
+    if torque > 0 and set(positions) == {positions[0]} and not any(speeds):
+        pytest.skip("torque but no shaft motion: the drive has no mechanics attached "
+                    "(hil drive --mech inertia, or hil plant); position and speed feedback not checkable")
+    assert all(b >= a for a, b in itertools.pairwise(positions)) and positions[-1] > positions[0], (
+        f"position actual under a positive current command: {positions}")
+    assert speeds[-1] > speeds[0], f"velocity actual under a positive current command: {speeds}"

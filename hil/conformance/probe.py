@@ -1,0 +1,200 @@
+"""A drive under test as the checks see it: NMT, SDO and the CiA 402 handshake over the bus only.
+
+:class:`DriveProbe` wraps a :class:`~hil.conformance.tester.Tester` for one node id: reset and boot-up,
+the cyclic master (RPDO1 with the controlword and the D/A code, then SYNC, as the joint card sends
+them), and "the statusword of the TPDO1 after the n-th SYNC from now". Frames are encoded and
+decoded with the node's DBC (:class:`~hil.conformance.plugin.Layouts`), so every PDO a check sends or
+reads also goes through the declared layout.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import can
+
+from hil.conformance.tester import (
+    HEARTBEAT_BASE,
+    SYNC_ID,
+    CheckTimeout,
+    CyclicMaster,
+    Tester,
+    limit,
+    time_scale,
+)
+from hil.servo_drive.cia402 import State, state_of
+
+if TYPE_CHECKING:
+    from hil.conformance.plugin import Layouts
+
+NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x01, 0x02, 0x80, 0x81, 0x82
+HB_OPERATIONAL, HB_STOPPED, HB_PRE_OPERATIONAL, HB_BOOT_UP = 0x05, 0x04, 0x7F, 0x00
+
+CYCLE_PERIOD = 0x1006
+HEARTBEAT_TIME = 0x1017
+QUICK_STOP_OPTION = 0x605A
+
+# controlwords of the CiA 402 device control commands (bits 0-3, 7)
+CW_DISABLE_VOLTAGE = 0x0000
+CW_QUICK_STOP = 0x0002
+CW_SHUTDOWN = 0x0006
+CW_SWITCH_ON = 0x0007  # also "disable operation" from OPERATION ENABLED
+CW_ENABLE = 0x000F
+CW_FAULT_RESET = 0x0080
+
+# from SWITCH ON DISABLED to each state: the controlwords, in order
+PATHS: dict[State, tuple[int, ...]] = {
+    State.SWITCH_ON_DISABLED: (),
+    State.READY_TO_SWITCH_ON: (CW_SHUTDOWN,),
+    State.SWITCHED_ON: (CW_SHUTDOWN, CW_SWITCH_ON),
+    State.OPERATION_ENABLED: (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE),
+    State.QUICK_STOP_ACTIVE: (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_QUICK_STOP),
+}
+
+
+class DriveProbe:
+    """One drive node, seen from the bus (see the module docstring)."""
+
+    def __init__(self, tester: Tester, node: int, layouts: Layouts, period: float) -> None:
+        self.tester = tester
+        self.node = node
+        self.layouts = layouts
+        self.period = period * time_scale()
+        self.master = CyclicMaster(tester, self.period)
+        self.controlword = CW_DISABLE_VOLTAGE
+        self.code = 0
+        self._heartbeat: float | None = None
+
+    # --- NMT -------------------------------------------------------------------------------------
+    def reset(self) -> can.Message:
+        """NMT reset node; the boot-up frame (CheckTimeout when none comes)."""
+        start = self.tester.mark()
+        self.tester.nmt(NMT_RESET_NODE, self.node)
+        _, boot = self.tester.wait_for(self.tester.is_heartbeat(self.node), limit(3.0), start,
+                                       f"boot-up of node {self.node} after NMT reset node")
+        self._heartbeat = None
+        return boot
+
+    def heartbeat_time(self, read: bool = False) -> float:
+        """0x1017 in seconds: as read after the last reset (a STOPPED node answers no SDO), or now."""
+        if read or self._heartbeat is None:
+            self._heartbeat = self.tester.read_int(self.node, HEARTBEAT_TIME) / 1000.0
+        return self._heartbeat
+
+    def next_heartbeat_state(self, since: int, timeout: float | None = None) -> tuple[int, int]:
+        wait = limit(3 * self.heartbeat_time() + 0.5) if timeout is None else timeout
+        position, msg = self.tester.wait_for(self.tester.is_heartbeat(self.node), wait, since,
+                                             f"heartbeat of node {self.node}")
+        return position, (msg.data[0] if msg.data else -1)
+
+    # --- PDO layouts -----------------------------------------------------------------------------
+    def cob(self, kind: str) -> int:
+        return int(self.layouts.message(self.node, kind).frame_id)
+
+    def encode(self, kind: str, **signals: int) -> bytes:
+        message = self.layouts.message(self.node, kind)
+        values: dict[str, Any] = {s.name: 0 for s in message.signals}
+        values.update(signals)
+        return bytes(message.encode(values, strict=True))
+
+    def decode(self, kind: str, msg: can.Message) -> dict[str, Any]:
+        message = self.layouts.message(self.node, kind)
+        if len(msg.data) != message.length:
+            raise AssertionError(f"{message.name}: {len(msg.data)} bytes, the DBC declares {message.length}: "
+                                 f"{bytes(msg.data).hex()}")
+        decoded = message.decode(bytes(msg.data), decode_choices=False)
+        assert isinstance(decoded, dict)
+        return decoded
+
+    # --- the cyclic master (the card's part) -------------------------------------------------------
+    def command(self, controlword: int, code: int | None = None) -> int:
+        """From the next cycle on RPDO1 carries ``controlword`` (and the D/A ``code``); the log mark."""
+        self.controlword = controlword
+        if code is not None:
+            self.code = code
+        mark = self.tester.mark()
+        self.master.set_rpdo(self.cob("RPDO1"), self.encode("RPDO1", Controlword=controlword,
+                                                            Analog_Command_Code=self.code))
+        return mark
+
+    def silence(self) -> int:
+        """Stop sending RPDO1 (SYNC goes on); the log mark."""
+        mark = self.tester.mark()
+        self.master.set_rpdo(self.cob("RPDO1"), None)
+        return mark
+
+    def start_master(self) -> None:
+        """0x1006 = the master's period, NMT start, then RPDO1 + SYNC every period."""
+        self.tester.write_int(self.node, CYCLE_PERIOD, 0, round(self.period * 1e6), 4)
+        self.command(CW_DISABLE_VOLTAGE, 0)
+        self.tester.nmt(NMT_START, self.node)
+        self.master.start()
+
+    def stop_master(self) -> None:
+        self.master.stop()
+        if self.master.error is not None:
+            raise AssertionError(f"the cyclic master failed: {self.master.error}")
+
+    def tpdo_after(self, kind: str, since: int, syncs: int = 2) -> tuple[int, can.Message]:
+        """The ``kind`` TPDO that follows the ``syncs``-th SYNC after ``since``."""
+        position = since
+        for _ in range(syncs):
+            position, _ = self.tester.wait_for(self.tester.is_id(SYNC_ID), limit(1.0) + 5 * self.period, position,
+                                               "the master's SYNC")
+            position += 1
+        cob = self.cob(kind)
+        return self.tester.wait_for(self.tester.is_id(cob), limit(1.0) + 2 * self.period, position,
+                                    f"{kind} (0x{cob:03X}) of node {self.node} after SYNC")
+
+    def statusword(self, since: int, syncs: int = 2) -> int:
+        _, msg = self.tpdo_after("TPDO1", since, syncs)
+        return int(self.decode("TPDO1", msg)["Statusword"])
+
+    def state(self, since: int, syncs: int = 2) -> State | None:
+        return state_of(self.statusword(since, syncs))
+
+    def apply(self, controlword: int, code: int | None = None, syncs: int = 2) -> tuple[State | None, int]:
+        """Send ``controlword``; the state and statusword the TPDO1 of the ``syncs``-th SYNC shows."""
+        mark = self.command(controlword, code)
+        word = self.statusword(mark, syncs)
+        return state_of(word), word
+
+    def wait_state(self, wanted: State, since: int, timeout: float) -> tuple[int, list[State | None]]:
+        """Wait until a TPDO1 after ``since`` shows ``wanted``; its position and the states seen before."""
+        seen: list[State | None] = []
+        position = since
+        cob = self.cob("TPDO1")
+        while True:
+            try:
+                position, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position, "TPDO1")
+            except CheckTimeout:
+                raise CheckTimeout(f"node {self.node}: {wanted.label} not reached within {timeout:.1f} s; "
+                                   f"states seen: {[s.label if s else None for s in seen[-8:]]}") from None
+            state = state_of(int(self.decode("TPDO1", msg)["Statusword"]))
+            if state is wanted:
+                return position, seen
+            if not seen or seen[-1] is not state:
+                seen.append(state)
+            position += 1
+
+    def to_switch_on_disabled(self) -> None:
+        """From any state to SWITCH ON DISABLED (a fault reset edge first if faulted)."""
+        state, word = self.apply(CW_DISABLE_VOLTAGE)
+        if state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            self.wait_state(State.FAULT, self.command(CW_DISABLE_VOLTAGE), limit(5.0))
+            state, word = self.apply(CW_FAULT_RESET)
+            self.apply(CW_DISABLE_VOLTAGE, syncs=1)
+        if state is not State.SWITCH_ON_DISABLED:
+            raise AssertionError(f"node {self.node}: cannot reach SWITCH ON DISABLED (statusword 0x{word:04X})")
+
+    def go(self, target: State) -> None:
+        """SWITCH ON DISABLED, then the path to ``target``; each step checked."""
+        self.to_switch_on_disabled()
+        for cw in PATHS[target]:
+            self.apply(cw)
+        state, word = self.apply(self.controlword)
+        if state is not target:
+            raise AssertionError(f"node {self.node}: setting up {target.label} failed: statusword 0x{word:04X}")
+
+    def heartbeat_id(self) -> int:
+        return HEARTBEAT_BASE + self.node

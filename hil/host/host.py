@@ -299,6 +299,14 @@ class Host:
         """Let ``duration`` seconds of bus time pass (tick through them)."""
         self.tick(max(0, round(duration / self.period)))
 
+    def run_free(self, duration: float) -> None:
+        """Let ``duration`` s of bus time pass without the host's per-sample instants (no logging, no
+        setpoints written): the host waits once, so the system runs as fast as it can without it."""
+        end = self.clock.now() + duration
+        while (msg := self.clock.recv_until(end)) is not None:
+            self._on_frame(msg)
+        self.k = math.floor(self.clock.now() / self.period - 0.5)
+
     def run_until(self, condition: Callable[[], bool], timeout: float, what: str = "condition",
                   wall_timeout: float | None = None) -> None:
         """Tick until ``condition()`` holds; HostError after ``timeout`` s of bus time (or wall time)."""

@@ -165,6 +165,11 @@ class Launcher:
                 argv += ["--initial", ",".join(repr(q) for q in s.plant.initial)]
             if not s.plant.friction:
                 argv.append("--no-friction")
+            from hil.plant import registry
+
+            joints = registry.create(s.plant.model, payload=s.plant.payload).n
+            if len(s.axes) < joints:  # the joints without a drive are braked where they start
+                argv += ["--axes", ",".join(str(a.axis) for a in s.axes)]
             if s.plant.rotor_inertia is not None:
                 argv += ["--rotor-inertia", ",".join(repr(j) for j in s.plant.rotor_inertia)]
             self._add(Role.PLANT, None, argv)

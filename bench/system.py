@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import os
 import statistics
 import sys
@@ -28,8 +29,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hil.host.host import Host  # noqa: E402
-from hil.host.system import System, TimeMode, load_system  # noqa: E402
+from hil.host.host import Host
+from hil.host.system import System, TimeMode, load_system
 
 
 def variant(axes: int, mode: TimeMode, tag: str) -> System:
@@ -95,9 +96,10 @@ def paced_jitter(seconds: float, axes: int = 4) -> dict[str, float]:
                     stamps.append(float(msg.timestamp))
         finally:
             listener.shutdown()
-        overruns = sum(host.card_status(a.axis).overrun_count - o for a, o in zip(system.axes, overruns0, strict=True))
-        samples = min(host.card_status(a.axis).sample_counter - c for a, c in zip(system.axes, counters0, strict=True))
-    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+        now = [host.card_status(a.axis) for a in system.axes]
+        overruns = sum(st.overrun_count - o for st, o in zip(now, overruns0, strict=True))
+        samples = min(st.sample_counter - c for st, c in zip(now, counters0, strict=True))
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
     jitter = [abs(g - period) for g in gaps]
     missed = sum(max(0, round(g / period) - 1) for g in gaps if g > 1.5 * period)
     return {"syncs": len(stamps), "median_us": statistics.median(jitter) * 1e6 if jitter else float("nan"),
@@ -129,9 +131,9 @@ def main() -> None:
         return
     print(f"\nPaced mode, {args.paced_axes} axes, 1 kHz, {args.paced_seconds:g} s (target: p99 <= 100 us, 0 missed)")
     r = paced_jitter(args.paced_seconds, args.paced_axes)
-    print(f"SYNCs {r['syncs']} over {r['seconds']:.2f} s; jitter median {r['median_us']:.0f} us, p99 {r['p99_us']:.0f} us, "
-          f"max {r['max_us']:.0f} us; missed samples {r['missed']}; card overruns {r['card_overruns']} "
-          f"in {r['card_samples']} samples")
+    print(f"SYNCs {r['syncs']} over {r['seconds']:.2f} s; jitter median {r['median_us']:.0f} us, "
+          f"p99 {r['p99_us']:.0f} us, max {r['max_us']:.0f} us; missed samples {r['missed']}; "
+          f"card overruns {r['card_overruns']} in {r['card_samples']} samples")
 
 
 if __name__ == "__main__":

@@ -192,6 +192,12 @@ class CanopenSlave:
             self.counters.internal_errors += 1
             log.exception("node %d: internal error in poll", self.node_id)
 
+    def accepted_ids(self) -> tuple[int, ...]:
+        """The 11-bit COB-IDs this node listens to (NMT, SYNC, its SDO and valid RPDOs), for the
+        bus's acceptance filter: like a real controller's, it keeps other nodes' traffic away (and,
+        in lock-step time, does not wake the node for it)."""
+        return tuple(sorted({FunctionCode.NMT.value, self._sync_cob, self._sdo_rx, *self._rpdo_by_cob}))
+
     def next_deadline(self) -> float | None:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
         candidates = [self._next_heartbeat, self.sdo.deadline, self._hook_deadline()]

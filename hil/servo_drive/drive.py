@@ -530,7 +530,16 @@ class ServoDrive(DriveNode):
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self._stop = threading.Event()
         self._calls: queue.SimpleQueue[Callable[[DriveNode], None]] = queue.SimpleQueue()
+        self._filtered: tuple[int, ...] | None = None
         super().__init__(node_id, bus.send, link, axis, params)
+
+    def _update_filters(self) -> None:
+        """Keep the bus's acceptance filter on what this node listens to (it changes with PDO
+        remapping and NMT resets); other nodes' traffic then never reaches, or wakes, the drive."""
+        ids = self.accepted_ids() + self.link.accepted_ids()
+        if ids != self._filtered:
+            self._filtered = ids
+            self.bus.set_filters([{"can_id": i, "can_mask": 0x7FF} for i in ids])
 
     def call_soon(self, fn: Callable[[DriveNode], None]) -> None:
         """Run ``fn(drive)`` in the drive's loop (thread-safe; e.g. ``lambda d: d.inject(alarm)``)."""
@@ -552,6 +561,7 @@ class ServoDrive(DriveNode):
         due = self.next_deadline()
         if due is not None:
             deadline = min(deadline, max(due, now))
+        self._update_filters()
         msg = tb.recv_until(deadline)
         now = tb.now()
         while not self._calls.empty():

@@ -18,7 +18,7 @@ from abc import ABC, abstractmethod
 
 import can
 
-from hil.plant.link import SEGMENT, ShaftState, parse_shaft, torque_frame
+from hil.plant.link import SEGMENT, SHAFT_ID_BASE, ShaftState, parse_shaft, torque_frame
 
 
 class ShaftLink(ABC):
@@ -34,6 +34,10 @@ class ShaftLink(ABC):
     def offer(self, msg: can.Message) -> bool:
         """True when ``msg`` is a link frame (consumed here); CANopen frames return False."""
         return False
+
+    def accepted_ids(self) -> tuple[int, ...]:
+        """COB-IDs the link needs from the drive's own bus (for its acceptance filter)."""
+        return ()
 
     def latest(self) -> ShaftState | None:
         """The newest shaft state received, None before the first."""
@@ -72,6 +76,9 @@ class SegmentLink(ShaftLink):
         super().__init__(axis)
         self.bus = bus
         self.channel = channel
+
+    def accepted_ids(self) -> tuple[int, ...]:
+        return (SHAFT_ID_BASE + self.axis,)
 
     def offer(self, msg: can.Message) -> bool:
         if msg.channel != self.channel:

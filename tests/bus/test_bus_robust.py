@@ -167,3 +167,17 @@ def test_one_global_order_seen_by_every_receiver(bus_name: str) -> None:
                 proc.wait()
         for bus in receivers:
             bus.shutdown()
+
+
+def test_tcp_listener_on_loopback_when_asked(start_bus: BusFactory, run_dir: Path) -> None:
+    name = start_bus("--tcp", "0")
+    info = __import__("json").loads((run_dir / f"{name}.bus.json").read_text())
+    host, port = info["tcp"]
+    assert host == "127.0.0.1"
+    with can.Bus(interface="hil", channel=name, address=f"127.0.0.1:{port}") as a, \
+            can.Bus(interface="hil", channel=name) as b:
+        a.send(can.Message(arbitration_id=0x42, is_extended_id=False, data=b"tcp"))
+        msg = b.recv(timeout=2)
+        assert msg is not None and bytes(msg.data) == b"tcp"
+    with pytest.raises(BusNotRunningError, match="loopback only"):
+        can.Bus(interface="hil", channel=name, address="192.0.2.1:1")

@@ -60,6 +60,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--duration", type=float, required=True, help="seconds of bus time")
     p.add_argument("--signals", help="comma-separated (default: setpoint, position, error, velocity, dac per axis)")
     p.add_argument("--output", required=True, help=".mat file (the CSV goes beside it)")
+    p.add_argument("--can-log", metavar="FILE", help="also record the CAN traffic (hil bus record; .log .asc .blf ...)")
     p.set_defaults(func=_log)
 
 
@@ -139,8 +140,13 @@ def _step(args: argparse.Namespace) -> int:
 def _log(args: argparse.Namespace) -> int:
     with _host(args) as host:
         signals = [s.strip() for s in args.signals.split(",")] if args.signals else None
-        host.start_log(signals)
+        logger = host.start_log(signals)
+        if args.can_log:
+            host.start_recorder(args.can_log)
         host.run(args.duration)
-        mat, csv = host.stop_log().save(args.output)
-    print(f"logged {args.duration:g} s to {mat} and {csv}")
+        host.stop_log()
+        frames = host.stop_recorder() if args.can_log else 0
+        mat, csv = logger.save(args.output)
+    print(f"logged {args.duration:g} s to {mat} and {csv}" + (f"; {frames} CAN frames to {args.can_log}"
+                                                              if args.can_log else ""))
     return 0

@@ -33,6 +33,7 @@ import contextlib
 import logging
 import math
 import queue
+import subprocess
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -207,7 +208,7 @@ class Host:
         self._closed = True
         try:
             if self.recorder is not None:
-                self._stop_recorder()
+                self.stop_recorder()
         finally:
             with contextlib.suppress(Exception):
                 self.bus.shutdown()
@@ -222,30 +223,61 @@ class Host:
         self.close()
 
     # ------------------------------------------------------------------ recording
-    def _start_recorder(self, path: Path) -> None:
-        assert self.launcher is not None
+    def start_recorder(self, path: str | Path) -> None:
+        """Record the bus's primary segment to ``path`` with ``hil bus record`` (a process of its own).
+
+        Returns once the recorder has joined the bus; on a lock-step bus the host holds the clock
+        meanwhile, so no frame is missed. :meth:`stop_recorder` (or :meth:`close`) ends it.
+        """
         if not self.system.bus.emulated:
             raise ConfigError("recording needs the emulated bus (use python-can's can.logger on a real one)")
+        if self.recorder is not None:
+            raise HostError("a recording is already running")
+        path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.unlink(missing_ok=True)
-        argv = [*self.launcher.nodes[0].argv[:3], "bus", "record", self.system.bus.name, str(path.resolve())]
+        from hil.host.launcher import HIL
+
+        argv = [*HIL, "bus", "record", self.system.bus.name, str(path.resolve())]
         node = Node(Role.RECORDER, None, argv, log_path(self.system.name, "recorder"))
-        self.launcher.nodes.append(node)
-        self.launcher._spawn(node)
+        if self.launcher is not None:
+            self.launcher.nodes.append(node)
+            self.launcher.spawn(node)
+        else:
+            with open(node.log_path, "ab") as out:
+                node.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
+            node.state = "running"
         self.recorder = node
         deadline = time.monotonic() + self.system.supervise.ready_timeout
-        self.launcher.wait_joined(deadline)
+        while RECORDER_CLIENT not in self._client_names():
+            if node.proc is not None and node.proc.poll() is not None:
+                raise HostError(f"hil bus record exited with status {node.proc.returncode}; see {node.log_path}")
+            if time.monotonic() > deadline:
+                raise HostError(f"the CAN recorder did not join the bus in time; see {node.log_path}")
+            time.sleep(0.02)
 
-    def _stop_recorder(self, drain_timeout: float = 10.0) -> int:
+    _start_recorder = start_recorder
+
+    def _client_names(self) -> list[str]:
+        from hil.bus.client import control
+
+        with control(self.system.bus.name, timeout=2.0) as bus:
+            return [str(c["name"]) for c in bus.request("info")["clients"] if c["segments"]]
+
+    def stop_recorder(self, drain_timeout: float = 10.0) -> int:
         """Stop the recorder once it has every frame the bus delivered to it; returns the frame count."""
         node, self.recorder = self.recorder, None
-        assert node is not None and node.proc is not None and self.launcher is not None
+        if node is None or node.proc is None:
+            raise HostError("no recording is running")
         want = None
         deadline = time.monotonic() + drain_timeout
         with contextlib.suppress(HilError, OSError):
-            for client in self.launcher.bus_info()["clients"]:
-                if client["name"] == RECORDER_CLIENT:
-                    want = int(client["delivered"])
+            from hil.bus.client import control
+
+            with control(self.system.bus.name, timeout=2.0) as bus:
+                for client in bus.request("info")["clients"]:
+                    if client["name"] == RECORDER_CLIENT:
+                        want = int(client["delivered"])
         # the recorder reads continuously; give it time to empty its socket, then stop it
         time.sleep(0.3)
         node.state = "stopping"  # not a crash: the supervision leaves it alone

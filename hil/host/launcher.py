@@ -260,7 +260,7 @@ class Launcher:
                                               card_layout=s.layout)
             self._write_state()
             for node in self.nodes:
-                self._spawn(node)
+                self.spawn(node)
                 if node.role is Role.BUS:
                     self._wait_bus(deadline)
             self.wait_joined(deadline)
@@ -272,7 +272,8 @@ class Launcher:
             self.stop()
             raise
 
-    def _spawn(self, node: Node) -> None:
+    def spawn(self, node: Node) -> None:
+        """Start (or restart) one node's process, its output appended to its log file."""
         out = open(node.log_path, "ab")  # noqa: SIM115 - handed to the child
         try:
             out.write(f"--- {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(node.argv[2:])}\n".encode())
@@ -408,7 +409,7 @@ class Launcher:
                     self.event(node.name, f"not restarted: it already was {node.restarts} times (max_restarts)")
                 else:
                     node.restarts += 1
-                    self._spawn(node)
+                    self.spawn(node)
                     self.event(node.name, f"restarted as pid {node.pid} (restart {node.restarts})")
                     restarted.append(node)
         for node in restarted:

@@ -4,8 +4,10 @@
 
 * the supervisor's state file (``run_dir()/NAME.system.json``): pids, restarts, exit codes, events;
   each pid is checked for life (a zombie counts as dead), so a killed process shows at once;
-* the bus server (``info``): the bus clock, frames, clients, and the bus load (with a bit rate
-  the server's own figure; otherwise frames per second of bus time);
+* the bus server (``info``): the bus clock, frames, clients, and the bus load: with a modelled
+  bit rate the server's own figure; always an estimate from the frames of the probe (their exact
+  lengths with stuffing, hil.bus.timing) as a fraction of a 1 Mbit/s wire, and frames per second
+  of bus time;
 * the global memory: per card its state, fault bits, drive statusword, running algorithm, sample
   counter, overruns and memory heartbeat. It reads the cards twice, ``probe`` wall seconds
   apart, and marks a card **stale** when its sample counter did not move while the bus clock
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -27,6 +30,7 @@ from hil.host.launcher import _alive, state_path
 from hil.rundir import run_dir
 
 STALE_PERIODS = 3
+NOMINAL_BITRATE = 1e6  # bit/s: the bus load is estimated as if the wire ran at 1 Mbit/s
 
 
 @dataclass
@@ -63,6 +67,7 @@ class SystemStatus:
     cards: list[CardRow] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     frames_per_s: float | None = None
+    load_estimate: float | None = None  # fraction of a 1 Mbit/s wire the frames of the probe need
     problems: list[str] = field(default_factory=list)
 
     def node(self, name: str) -> NodeRow:
@@ -128,6 +133,28 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         except (HilError, OSError):
             return None
 
+    def listen(seconds: float) -> float | None:
+        """Bus load estimated at NOMINAL_BITRATE from the frames of ``seconds`` (their bus timestamps)."""
+        from hil.bus.client import HilBus
+        from hil.bus.timing import frame_length
+
+        bits, first, last = 0, None, None
+        try:
+            with HilBus(channel=bus_name, client_name=f"status-{os.getpid()}", connect_timeout=1.0) as bus:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    msg = bus.recv(timeout=max(0.0, end - time.monotonic()))
+                    if msg is None:
+                        continue
+                    bits += frame_length(msg).total
+                    first = msg.timestamp if first is None else first
+                    last = msg.timestamp
+        except (HilError, OSError):
+            return None
+        if first is None or last is None or last <= first:
+            return None
+        return bits / NOMINAL_BITRATE / (last - first)
+
     mem = None
     if memory_path(state.get("memory", name)).exists():
         with contextlib.suppress(HilError, OSError):
@@ -135,11 +162,9 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
     try:
         info0 = bus_info()
         cards0 = _read_cards(mem) if mem is not None else []
-        wall0 = time.monotonic()
-        time.sleep(probe)
+        st.load_estimate = listen(probe) if probe > 0 and info0 is not None else None
         info1 = bus_info()
         cards1 = _read_cards(mem) if mem is not None else []
-        wall1 = time.monotonic()
     finally:
         if mem is not None:
             mem.close()
@@ -166,7 +191,6 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         if stale:
             st.problems.append(f"card {n + 1}: stale (sample counter stuck at {c1.sample_counter})")
         st.cards.append(row)
-    del wall0, wall1
     return st
 
 
@@ -179,10 +203,12 @@ def render(st: SystemStatus) -> Any:
     if st.bus is not None:
         load = st.bus.get("load")
         head += f"; bus clock {st.bus['now_ns'] / 1e9:.3f} s, {st.bus['frames']} frames"
-        if load is not None:
-            head += f", load {100 * load:.1f} %"
-        elif st.frames_per_s is not None:
+        if st.frames_per_s is not None:
             head += f", {st.frames_per_s:.0f} frames/s of bus time"
+        if load is not None:
+            head += f", load {100 * load:.1f} % (modelled wire)"
+        elif st.load_estimate is not None:
+            head += f", load {100 * st.load_estimate:.0f} % of 1 Mbit/s (estimated from the frames)"
     nodes = Table(title=head, title_justify="left")
     for col in ("node", "pid", "process", "restarts", "exit", "log"):
         nodes.add_column(col)

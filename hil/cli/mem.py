@@ -11,7 +11,7 @@ from hil.memory import layout as L
 from hil.memory.addrmap import FieldInfo, Placement
 from hil.memory.docs import map_table
 from hil.memory.errors import AccessError, BusError
-from hil.memory.memory import GlobalMemory, list_memories, remove
+from hil.memory.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory.values import parse_text, show
 
 DEFAULT_MEMORY = "default"
@@ -40,8 +40,10 @@ def add_subparser(subparsers: Any) -> None:
     sp = sub.add_parser("list", help="list the memories in the run directory")
     sp.set_defaults(func=cmd_list)
 
-    sp = sub.add_parser("map", help="the address map as a table")
-    common(sp)
+    sp = sub.add_parser("map", help="the address map as a table",
+                        description="The address map of memory NAME; without -m, of the memory 'default' if it "
+                        "exists, else of the 4-axis scara layout.")
+    sp.add_argument("-m", "--mem", default=None, metavar="NAME", help="memory name")
     sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default=None,
                     help="show a layout without opening a memory")
     sp.add_argument("--axes", type=int, default=None)
@@ -112,7 +114,10 @@ def cmd_map(args: argparse.Namespace) -> int:
             raise ConfigError(f"--axes must be 1..{L.MAX_CARDS}")
         print(map_table(L.CardLayout[(args.layout or "scara").upper()], axes))
         return 0
-    with GlobalMemory.open(args.mem) as mem:
+    if args.mem is None and not memory_path(DEFAULT_MEMORY).exists():
+        print(map_table(L.CardLayout.SCARA, 4))
+        return 0
+    with GlobalMemory.open(args.mem or DEFAULT_MEMORY, side="tool") as mem:
         print(map_table(mem.layout, mem.axes))
     return 0
 

@@ -33,6 +33,13 @@ def test_map_table_without_a_memory(capsys: pytest.CaptureFixture[str]) -> None:
     assert any("card0.dpram.torque_command" in line for line in lines)
 
 
+def test_map_of_an_open_memory_and_the_default(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:
+    code, out, _ = run(capsys, "mem", "map", "-m", named.name)
+    assert code == 0 and "card1.sensors.pwm" in out and "card2." not in out  # uniq, 2 axes
+    code, out, _ = run(capsys, "mem", "map")
+    assert code == 0 and "card3.status.position" in out and "sensors" not in out  # scara, 4 axes
+
+
 def test_peek_and_poke_fields_and_addresses(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:
     m = named.name
     assert run(capsys, "mem", "poke", "-m", m, "card1.command.setpoint_position", "-1234")[0] == 0

@@ -28,6 +28,7 @@ from hil.errors import ConfigError
 
 TOLERANCE = 1e-6  # relative slack of the limit checks (floating-point round-off of the sampled profile)
 MAX_SLOWDOWNS = 40
+MIN_DISTANCE = 1e-9  # rad or m: a shorter move is no move (far below one encoder count)
 SINGULAR_THETA2 = 0.05  # rad: a Cartesian line may not pass closer to the stretched-out arm
 
 
@@ -92,6 +93,8 @@ class SCurve:
                     lo = mid
             v = lo
             tj, ta = accel(v)
+        if v <= 0.0:
+            raise ValueError(f"no profile covers {distance!r} within the limits")
         tv = max(0.0, (distance - v * ta) / v)
         j = v / (tj * (ta - tj)) if ta > tj else 0.0  # exact jerk so the peak velocity is v
         tc = ta - 2 * tj
@@ -197,7 +200,7 @@ def joint_move(start: Mapping[int, float], target: Mapping[int, float], limits: 
             raise TrajectoryError(f"axis {ax}: the start position {q0:g} is outside the joint limits "
                                   f"{lim.lower:g}..{lim.upper:g}; move it back by hand (servo off) first")
     dist = {ax: float(target[ax]) - float(start[ax]) for ax in axes}
-    moving = [ax for ax in axes if abs(dist[ax]) > 0]
+    moving = [ax for ax in axes if abs(dist[ax]) > MIN_DISTANCE]
     if moving:
         vmax = min(limits[ax].velocity * scale / abs(dist[ax]) for ax in moving)
         amax = min(limits[ax].acceleration * scale / abs(dist[ax]) for ax in moving)

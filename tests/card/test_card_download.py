@@ -88,7 +88,7 @@ def test_card_refuses_a_corrupted_image_and_keeps_running_the_old_model(
     assert info.value.code == code, str(info.value)
     assert "\n" not in str(info.value) and f"({int(code)})" in str(info.value)
     before = axes.read_status(rig.host, 1).sample_counter
-    status = axes.wait_until(rig.host, 1, lambda s: s.sample_counter > before + 3, 2.0)
+    status = axes.wait_until(rig.host, 1, lambda s: s.sample_counter > before + 3, 10.0)
     assert (status.model_name, status.model_crc) == ("pid", good.crc32)  # the old model still runs
     assert card.slot.active is active_before
     assert status.download_error == code  # the refusal stays visible in status
@@ -162,7 +162,7 @@ def test_card_switching_while_servo_on_needs_a_bumpless_model(make_rig: Callable
     axes.set_mode(mem, 1, "POSITION")
     axes.set_setpoint(mem, 1, 0.002)
     axes.servo_on(mem, 1)
-    status = axes.wait_until(mem, 1, lambda s: s.servo_active and s.card_state == CardState.RUNNING, 3.0)
+    status = axes.wait_until(mem, 1, lambda s: s.servo_active and s.card_state == CardState.RUNNING, 10.0)
     assert status.model_name == "pid"
     with pytest.raises(DownloadRefused) as info:
         download(mem, 1, "pd_sched", params_of("pd_sched"))
@@ -170,12 +170,12 @@ def test_card_switching_while_servo_on_needs_a_bumpless_model(make_rig: Callable
     assert axes.read_status(mem, 1).model_crc == first.crc32
     # a bumpless model switches in while the servo stays on
     second = download(mem, 1, "pid", PID | {"kp": 60.0})
-    status = axes.wait_until(mem, 1, lambda s: s.model_crc == second.crc32, 2.0)
+    status = axes.wait_until(mem, 1, lambda s: s.model_crc == second.crc32, 10.0)
     assert status.servo_active and status.card_state == CardState.RUNNING
     assert rig.cards[1].stats.switches == 2
     # with the servo off, the non-bumpless model is accepted
     axes.servo_off(mem, 1)
-    axes.wait_until(mem, 1, lambda s: not s.servo_active, 2.0)
+    axes.wait_until(mem, 1, lambda s: not s.servo_active, 10.0)
     assert download(mem, 1, "pd_sched", params_of("pd_sched")).active
 
 

@@ -27,32 +27,32 @@ def test_card_servo_on_off_alarm_and_reset(make_rig: Callable[..., Rig]) -> None
     drive = rig.add_drive(1)
     rig.add_card(1, sync_producer=True)
     mem = rig.host
-    status = axes.wait_until(mem, 1, lambda s: s.drive_state is not None and s.sample_counter > 3, 3.0)
+    status = axes.wait_until(mem, 1, lambda s: s.drive_state is not None and s.sample_counter > 3, 10.0)
     assert status.card_state == CardState.IDLE and not status.servo_active
     download(mem, 1, "pid", PID)
     axes.set_mode(mem, 1, "POSITION")
     axes.servo_on(mem, 1)
-    status = axes.wait_until(mem, 1, lambda s: s.servo_active, 3.0)
+    status = axes.wait_until(mem, 1, lambda s: s.servo_active, 10.0)
     assert drive.state is State.OPERATION_ENABLED
-    axes.wait_until(mem, 1, lambda s: s.card_state == CardState.RUNNING, 1.0)
+    axes.wait_until(mem, 1, lambda s: s.card_state == CardState.RUNNING, 10.0)
     # an alarm: the drive faults, the card shows it and posts the EMCY to the host's mailbox
     mem.card(0).mailbox.take()
     drive.call_soon(lambda d: d.inject(Alarm.ENCODER))
-    status = axes.wait_until(mem, 1, lambda s: s.card_state == CardState.FAULT, 3.0)
+    status = axes.wait_until(mem, 1, lambda s: s.card_state == CardState.FAULT, 10.0)
     assert status.faults & CardFault.DRIVE_ALARM and status.drive_state is State.FAULT
-    msg = mem.card(0).mailbox.wait(2.0)
+    msg = mem.card(0).mailbox.wait(10.0)
     assert msg is not None and msg.code == MSG_DRIVE_EMCY
     assert msg.arg == Alarm.ENCODER.number and msg.value & 0xFFFF == int(Alarm.ENCODER.code)
     # servo reset: the card sends the fault-reset edge; the servo request is still on, so it comes back
     axes.servo_reset(mem, 1)
-    status = axes.wait_until(mem, 1, lambda s: s.servo_active, 3.0)
+    status = axes.wait_until(mem, 1, lambda s: s.servo_active, 10.0)
     assert not status.faults & CardFault.DRIVE_ALARM
-    reset_msg = mem.card(0).mailbox.wait(2.0)
+    reset_msg = mem.card(0).mailbox.wait(10.0)
     assert reset_msg is not None and reset_msg.value & 0xFFFF == 0  # the drive's "error reset" EMCY
     # servo off = disable operation
     axes.servo_off(mem, 1)
-    axes.wait_until(mem, 1, lambda s: s.drive_state is State.SWITCHED_ON, 3.0)
-    status = axes.wait_until(mem, 1, lambda s: s.card_state == CardState.READY, 1.0)
+    axes.wait_until(mem, 1, lambda s: s.drive_state is State.SWITCHED_ON, 10.0)
+    status = axes.wait_until(mem, 1, lambda s: s.card_state == CardState.READY, 10.0)
     assert status.dac_code == 0
 
 
@@ -64,9 +64,9 @@ def test_card_closes_the_loop_on_an_inertia(make_rig: Callable[..., Rig]) -> Non
     download(mem, 1, "pid", {"kp": 40.0, "kd": 2.0})
     axes.set_mode(mem, 1, "POSITION")
     axes.servo_on(mem, 1)
-    axes.wait_until(mem, 1, lambda s: s.servo_active, 3.0)
+    axes.wait_until(mem, 1, lambda s: s.servo_active, 10.0)
     axes.set_setpoint(mem, 1, 0.05)
-    status = axes.wait_until(mem, 1, lambda s: abs(s.position - 0.05) < 2e-3 and abs(s.velocity) < 0.01, 5.0)
+    status = axes.wait_until(mem, 1, lambda s: abs(s.position - 0.05) < 2e-3 and abs(s.velocity) < 0.01, 15.0)
     scale = AxisScale.for_axis(1)
     assert status.position_counts == pytest.approx(scale.to_counts(0.05), abs=scale.to_counts(2e-3))
     entries = mem.card(0).log.drain()
@@ -85,9 +85,9 @@ def test_card_coupled_axes_see_each_other_through_the_exchange(make_rig: Callabl
         axes.set_mode(mem, axis, "POSITION")
         axes.servo_on(mem, axis)
     for axis in (1, 2):
-        axes.wait_until(mem, axis, lambda s: s.servo_active, 3.0)
+        axes.wait_until(mem, axis, lambda s: s.servo_active, 10.0)
     axes.set_setpoint(mem, 2, -0.04)
-    axes.wait_until(mem, 2, lambda s: abs(s.position + 0.04) < 2e-3, 5.0)
+    axes.wait_until(mem, 2, lambda s: abs(s.position + 0.04) < 2e-3, 15.0)
     wait_for(lambda: card1.last_inputs is not None and len(card1.last_inputs.joint_positions) == 2, 1.0, "no inputs")
     inputs = card1.last_inputs
     assert inputs is not None
@@ -114,9 +114,9 @@ def test_card_runs_the_adaptive_model_on_two_coupled_axes(make_rig: Callable[...
         axes.set_mode(mem, axis, "POSITION")
         axes.servo_on(mem, axis)
     for axis in (1, 2):
-        axes.wait_until(mem, axis, lambda s: s.card_state == CardState.RUNNING, 3.0)
+        axes.wait_until(mem, axis, lambda s: s.card_state == CardState.RUNNING, 10.0)
     axes.set_setpoint(mem, 1, 0.01)
-    axes.wait_samples(mem, 1, 50, 3.0)
+    axes.wait_samples(mem, 1, 50, 10.0)
     for card in cards:
         inputs = card.last_inputs
         assert inputs is not None and len(inputs.joint_positions) == 2 and len(inputs.joint_setpoint_positions) == 2

@@ -46,6 +46,7 @@ from hil.bus.timebase import Timebase, timebase_for
 from hil.errors import ConfigError
 from hil.joint_card.converters import LSB, AnalogToDigital, DigitalToAnalog
 from hil.joint_card.firmware_slot import FirmwareSlot
+from hil.joint_card.image import validate_image
 from hil.joint_card.scaling import AxisScale
 from hil.joint_card.transfer import DownloadService
 from hil.memory import (
@@ -234,8 +235,9 @@ class JointCard:
         return self._stop.is_set()
 
     def _offer(self, data: bytes) -> ImageErrorCode:
+        result = validate_image(data)  # the slow part (a 16 KiB image: ~4 ms), outside the loop's lock
         with self._lock:
-            return self.slot.offer(data, servo_on=self.servo_active)
+            return self.slot.accept(result, servo_on=self.servo_active)
 
     def _note_error(self, code: ImageErrorCode) -> None:
         with self._lock:

@@ -23,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from firmware_models import SampleInputs, SampleOutputs
-from firmware_models.errors import ImageErrorCode
+from firmware_models.errors import FirmwareError, ImageErrorCode
 from hil.joint_card.image import ValidatedImage, validate_image
 
 PERIOD_TOLERANCE = 1e-9  # s: periods travel in whole nanoseconds
@@ -57,7 +57,10 @@ class FirmwareSlot:
         ``servo_on`` refuses a model without bumpless transfer at once (the rule is checked again at
         the boundary, where the servo state may have changed since).
         """
-        result = validate_image(data)
+        return self.accept(validate_image(data), servo_on=servo_on)
+
+    def accept(self, result: ValidatedImage | FirmwareError, *, servo_on: bool = False) -> ImageErrorCode:
+        """:meth:`offer` for an image already validated (a card validates outside its sample loop's lock)."""
         if not isinstance(result, ValidatedImage):
             self.last_error = result.code
             return result.code

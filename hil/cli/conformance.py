@@ -17,9 +17,11 @@ import os
 from pathlib import Path
 from typing import Any
 
-from hil.bus.spec import parse_bus_spec
+import can
+
+from hil.bus.spec import open_bus, parse_bus_spec
 from hil.cli.common import add_can_argument
-from hil.errors import ConfigError
+from hil.errors import BusUnavailableError, ConfigError
 
 PROFILES = ("drive", "card", "all")
 
@@ -87,6 +89,10 @@ def run(args: argparse.Namespace) -> int:
     for path in (args.eds, args.dbc):
         if path is not None and not path.is_file():
             raise ConfigError(f"no such file: {path}")
+    try:  # the bus must be there: one line, not one error per check
+        open_bus(args.can).shutdown()
+    except can.CanError as exc:
+        raise BusUnavailableError(f"cannot open --can {args.can}: {exc}") from None
     import pytest
 
     code = pytest.main(pytest_args(args))

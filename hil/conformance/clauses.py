@@ -103,6 +103,9 @@ class Clause(Enum):
     SEED_FEEDBACK = ClauseInfo(
         F.CIA402, "seed 000 §4.2 steps 4-5",
         "position and speed back in the TPDOs of every SYNC")
+    DS402_CANOPEN_MASTER = ClauseInfo(
+        F.CIA402, "CiA 402-2 PDS FSA, 0x6040 / 0x6041",
+        "an independent master (canopen's BaseNode402, unmodified) takes the drive to OPERATION ENABLED and back")
     COMMAND_TIMEOUT = ClauseInfo(
         F.CIA402, "CiA 402-2 transitions 13, 14; seed 000 §4.2 step 5",
         "no command while enabled: FAULT REACTION ACTIVE -> FAULT, then servo reset clears it")

@@ -35,6 +35,7 @@ from hil.conformance.report import Outcome, Row, summary_text
 from hil.conformance.tester import Tester
 
 PROFILES = ("drive", "card", "all")
+CHECKS_PACKAGE = "hil.conformance.checks"
 PROFILE_MARKER = "hil_profile"
 
 
@@ -120,7 +121,7 @@ def _config(config: pytest.Config) -> Config:
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
-    if "node_id" in metafunc.fixturenames:
+    if "node_id" in metafunc.fixturenames and metafunc.module.__name__.startswith(CHECKS_PACKAGE):
         nodes = _config(metafunc.config).drive_nodes
         metafunc.parametrize("node_id", nodes, ids=[f"node{n}" for n in nodes], scope="module")
 
@@ -183,6 +184,10 @@ def pytest_runtest_makereport(
         elif report.skipped and isinstance(report.longrepr, tuple):
             reason = str(report.longrepr[2])
         title = (item.obj.__doc__ or item.name).strip().splitlines()[0] if hasattr(item, "obj") else item.name
+        callspec = getattr(item, "callspec", None)
+        variant = "-".join(p for p in (callspec.id if callspec else "").split("-") if not p.startswith("node"))
+        if variant:
+            title = f"{variant}: {title}"
         cfg.rows.append(Row(_node_of(item), outcome, which.text if which else "-", title, item.nodeid, reason))
     return report
 

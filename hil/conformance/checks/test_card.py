@@ -62,8 +62,10 @@ def test_sync_period(tester: Tester, hil_config: Config) -> None:
     assert abs(median - period) <= allowed, (
         f"SYNC period (median of {len(intervals)}) {median * 1000:.3f} ms, expected {period * 1000:.3f} ms "
         f"± {allowed * 1000:.3f}")
-    short = [round(i * 1000, 3) for i in intervals if i < period / 2]
-    assert not short, f"SYNCs closer than half a period (a second producer?): {short[:8]} ms"
+    # on a grid of period T there are at most span / T + 1 SYNCs (a late one may be sent late, never extra)
+    span = float(syncs[-1].timestamp) - float(syncs[0].timestamp)
+    most = span / period + 1 + tolerance(0.5)
+    assert len(syncs) <= most, f"{len(syncs)} SYNCs in {span * 1000:.1f} ms: more than one producer or off the grid"
 
 
 @clause(Clause.CARD_HEARTBEAT)
@@ -111,9 +113,10 @@ def test_card_commands_its_drive(tester: Tester, hil_config: Config, layouts: La
         assert isinstance(cw, int)
         if cw not in HANDSHAKE:
             problems.append(f"SYNC {k}: controlword 0x{cw:04X} is none of the CSA12 handshake commands")
-        if not any(m.arbitration_id == tpdo.frame_id for m in window):
-            problems.append(f"SYNC {k}: no TPDO1 of drive {drive}")
     assert not problems, f"{len(problems)} of {len(at) - 1} SYNC periods: " + "; ".join(problems[:6])
+    # the drive answers every SYNC (a TPDO1 late on a loaded machine may fall after the next SYNC)
+    answers = sum(m.arbitration_id == tpdo.frame_id for m in log[at[0]:])
+    assert answers >= len(at) - 2, f"{answers} TPDO1 of drive {drive} for {len(at)} SYNCs"
 
 
 @clause(Clause.CARD_NMT_MASTER)

@@ -1,0 +1,62 @@
+"""An independent CiA 402 master: the python ``canopen`` library's ``BaseNode402``, unmodified, on its
+own bus connection, configures itself from the drive's PDOs (read by SDO) and switches the drive."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import canopen
+import pytest
+from canopen.profiles.p402 import BaseNode402
+
+from hil.conformance.clauses import Clause, clause
+from hil.conformance.plugin import Config
+from hil.conformance.probe import CYCLE_PERIOD, DriveProbe
+from hil.conformance.tester import limit
+
+pytestmark = pytest.mark.hil_profile("drive")
+
+
+@pytest.fixture
+def network(hil_config: Config, drive: DriveProbe) -> Iterator[canopen.Network]:
+    spec = drive.tester.spec
+    net = canopen.Network()
+    net.connect(interface=spec.interface, channel=spec.channel, **spec.options)
+    try:
+        yield net
+    finally:
+        net.sync.stop()
+        net.disconnect()
+
+
+@clause(Clause.DS402_CANOPEN_MASTER)
+def test_basenode402_switches_the_drive(drive: DriveProbe, network: canopen.Network,
+                                       eds: canopen.ObjectDictionary) -> None:
+    """canopen BaseNode402: OPERATION ENABLED, then SWITCH ON DISABLED"""
+    drive.reset()
+    node = BaseNode402(drive.node, eds)
+    network.add_node(node)
+    node.sdo.RESPONSE_TIMEOUT = limit(1.0)
+    node.TIMEOUT_SWITCH_STATE_FINAL = limit(5.0)
+    node.TIMEOUT_SWITCH_STATE_SINGLE = limit(2.0)
+    node.TIMEOUT_CHECK_TPDO = limit(1.0)
+    node.nmt.wait_for_heartbeat(timeout=limit(3 * drive.heartbeat_time() + 0.5))
+    drive.tester.write_int(drive.node, CYCLE_PERIOD, 0, round(drive.period * 1e6), 4)
+    node.setup_402_state_machine()
+    network.sync.start(drive.period)
+    node.nmt.state = "OPERATIONAL"
+    for rpdo in node.rpdo.values():
+        if rpdo.enabled:
+            rpdo.start(drive.period)
+    try:
+        node.state = "OPERATION ENABLED"
+        assert node.state == "OPERATION ENABLED"
+        node.state = "SWITCHED ON"
+        assert node.state == "SWITCHED ON"
+        node.state = "SWITCH ON DISABLED"
+        assert node.state == "SWITCH ON DISABLED"
+    finally:
+        for rpdo in node.rpdo.values():
+            rpdo.stop()
+        network.sync.stop()
+        node.nmt.state = "PRE-OPERATIONAL"

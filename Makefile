@@ -21,7 +21,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python bench/bus.py
+	for b in bus memory drive plant card system; do $(BIN)/python bench/$$b.py || exit 1; done
 
 # The socketcan lane on a real kernel CAN stack (vcan0 in a QEMU guest, see docs/socketcan.md); -v -rA list every check.
 test-socketcan: $(STAMP)

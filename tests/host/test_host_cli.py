@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from scipy.io import loadmat
 
 from hil.host.launcher import Launcher, LaunchError, _alive
 from hil.host.system import load_system
@@ -22,44 +23,67 @@ def hil(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
                           timeout=timeout)
 
 
+SCARA = Path(__file__).parents[2] / "hil" / "systems" / "scara.toml"
+
+
+def two_axis_scara(path: Path, name: str) -> Path:
+    """scara.toml with joints 1 and 2 only (the plant brakes 3 and 4): fewer processes, a quicker test."""
+    head, *axes = SCARA.read_text().split("[[axis]]")
+    path.write_text("[[axis]]".join([head.replace('name = "scara"', f'name = "{name}"')
+                                     .replace('can = "hil:scara"', f'can = "hil:{name}"'), *axes[:2]]))
+    return path
+
+
 @pytest.mark.timeout(300)
-def test_up_status_host_down(run_dir: Path) -> None:
+def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
     name = f"cli{os.getpid()}"
+    system_file = two_axis_scara(tmp_path / "two.toml", name)
     state = run_dir / f"{name}.system.json"
+    pids: list[int] = []
     try:
-        up = hil("up", "scara", "--name", name)
+        up = hil("up", str(system_file))
         assert up.returncode == 0, up.stderr + up.stdout
-        assert f"system {name} is up" in up.stdout and "card4" in up.stdout
+        assert f"system {name} is up" in up.stdout and "card2" in up.stdout
         nodes = json.loads(state.read_text())["nodes"]
         pids = [n["pid"] for n in nodes]
-        assert len(nodes) == 10 and all(_alive(p) for p in pids)  # bus, plant, 4 drives, 4 cards
+        assert len(nodes) == 6 and all(_alive(p) for p in pids)  # bus, plant, 2 drives, 2 cards
 
         st = hil("status", name, "--json")
         assert st.returncode == 0, st.stdout + st.stderr
         status = json.loads(st.stdout)
-        assert [c["algorithm"] for c in status["cards"]] == ["pid"] * 4  # downloaded by hil up
+        assert [c["algorithm"] for c in status["cards"]] == ["pid"] * 2  # downloaded by hil up
         assert status["bus"]["now_ns"] > 0 and status["frames_per_s"] > 1000
 
         with pytest.raises(LaunchError, match="already up"):
-            Launcher(load_system("scara", name), with_cards=False).check_not_running()
+            Launcher(load_system(system_file), with_cards=False).check_not_running()
 
-        on = hil("host", "servo", "on", "--all", "--name", name)
-        assert on.returncode == 0 and on.stdout.count(": on") == 4, on.stdout + on.stderr
+        on = hil("host", "servo", "on", "--all", "--system", str(system_file))
+        assert on.returncode == 0 and on.stdout.count(": on") == 2, on.stdout + on.stderr
         with GlobalMemory.open(name, side="tool") as mem:
-            before = [mem.card(n).command.read() for n in range(4)]
-        bad_move = hil("host", "move", "1=3.0", "--name", name)
+            before = [mem.card(n).command.read() for n in range(2)]
+        bad_move = hil("host", "move", "1=3.0", "--system", str(system_file))
         assert bad_move.returncode == 1
         assert bad_move.stderr.startswith("error: axis 1: target 3 is beyond the joint limits -2..2; refused")
-        bad_model = hil("host", "download", "--axis", "2", "nosuchmodel", "--name", name)
+        bad_model = hil("host", "download", "--axis", "2", "nosuchmodel", "--system", str(system_file))
         assert bad_model.returncode == 1 and "unknown firmware model 'nosuchmodel'" in bad_model.stderr
         with GlobalMemory.open(name, side="tool") as mem:
-            after = [mem.card(n).command.read() for n in range(4)]
+            after = [mem.card(n).command.read() for n in range(2)]
             assert mem.card(1).status.read().algorithm_crc != 0
         assert [tuple(b) for b in before] == [tuple(a) for a in after]  # nothing moved, nothing written
 
-        move = hil("host", "move", "1=0.2", "2=-0.2", "--name", name)
+        move = hil("host", "move", "1=0.2", "2=-0.2", "--system", str(system_file))
         assert move.returncode == 0, move.stderr
         assert "moved axes 1, 2" in move.stdout
+
+        mat, can_log = tmp_path / "hold.mat", tmp_path / "hold.log"
+        logged = hil("host", "log", "--duration", "0.2", "--signals", "position1,error2,card0.status.cycles_used",
+                     "--output", str(mat), "--can-log", str(can_log), "--system", str(system_file))
+        assert logged.returncode == 0, logged.stderr
+        cols = loadmat(mat)
+        assert cols["position1"].shape == (200, 1) and abs(float(cols["position1"][-1, 0]) - 0.2) < 0.01
+        assert (tmp_path / "hold.csv").read_text().startswith("t,k,position1,error2,card0.status.cycles_used\n")
+        syncs = [line for line in can_log.read_text().splitlines() if " 080#" in line]
+        assert 195 <= len(syncs) <= 205  # every SYNC of the 0.2 s
     finally:
         down = hil("down", name)
     assert down.returncode == 0 and "stopped system" in down.stdout, down.stdout + down.stderr

@@ -16,16 +16,18 @@ import logging
 import signal
 import sys
 from types import FrameType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
-from hil.joint_card.card import JointCard
 from hil.joint_card.scaling import DEFAULT_COUNTS_PER_REV, DEFAULT_MONITOR_V_PER_RPM, AxisScale
-from hil.memory import GlobalMemory
+
+if TYPE_CHECKING:
+    from hil.joint_card.card import JointCard
+    from hil.memory import GlobalMemory
 
 log = logging.getLogger("hil.card")
 
@@ -75,6 +77,10 @@ def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
 
 
 def run(args: argparse.Namespace) -> int:
+    # imported here: the firmware models pull in scipy, which every other hil command can do without
+    from hil.joint_card.card import JointCard
+    from hil.memory import GlobalMemory
+
     if not 1 <= args.axis <= 8:
         raise ConfigError(f"--axis must be 1..8, got {args.axis}")
     parse_bus_spec(args.can)  # a bad --can fails before anything opens

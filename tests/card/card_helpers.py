@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import can
 
-from hil.joint_card.card import JointCard, run_in_thread
+from hil.joint_card.card import JointCard
 from hil.memory import GlobalMemory
 from hil.servo_drive import ServoDrive
 from hil.servo_drive.link import InertiaLoad
@@ -34,33 +34,51 @@ def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
 
 @dataclass
 class Rig:
-    """Cards and drives in this process on one python-can virtual bus, sharing one real global memory."""
+    """Cards and drives in this process, each a thread with its own bus client, sharing one real memory.
+
+    On a ``hil`` bus in lock-step mode (the default of ``make_rig``) every card and drive is a timed
+    client: the loops run in emulated time, so a loaded machine slows them down but cannot make a
+    sample late. ``interface="virtual"`` runs them paced on the wall clock instead.
+    """
 
     name: str
     host: GlobalMemory
+    interface: str = "hil"
+    channel: str = ""
     cards: dict[int, JointCard] = field(default_factory=dict)
     drives: dict[int, ServoDrive] = field(default_factory=dict)
     threads: list[threading.Thread] = field(default_factory=list)
-    buses: list[can.BusABC] = field(default_factory=list)
     memories: list[GlobalMemory] = field(default_factory=list)
 
-    def add_drive(self, axis: int, inertia: float = 3e-4, damping: float = 1e-4) -> ServoDrive:
-        bus = can.Bus(interface="virtual", channel=self.name)
-        self.buses.append(bus)
-        drive = ServoDrive(bus, axis, link=InertiaLoad(axis, inertia, damping), axis=axis)
-        thread = threading.Thread(target=drive.run, daemon=True, name=f"drive{axis}")
+    def open_bus(self, receive_own_messages: bool = False) -> can.BusABC:
+        if self.interface == "hil":
+            return can.Bus(interface="hil", channel=self.channel, timed=True, receive_own_messages=receive_own_messages)
+        return can.Bus(interface=self.interface, channel=self.channel, receive_own_messages=receive_own_messages)
+
+    def _start(self, name: str, bus: can.BusABC, run: Callable[[], object]) -> None:
+        def target() -> None:
+            try:
+                run()
+            finally:
+                bus.shutdown()  # a timed client that leaves lets the clock go on for the others
+
+        thread = threading.Thread(target=target, daemon=True, name=name)
         thread.start()
         self.threads.append(thread)
+
+    def add_drive(self, axis: int, inertia: float = 3e-4, damping: float = 1e-4) -> ServoDrive:
+        bus = self.open_bus()
+        drive = ServoDrive(bus, axis, link=InertiaLoad(axis, inertia, damping), axis=axis)
+        self._start(f"drive{axis}", bus, drive.run)
         self.drives[axis] = drive
         return drive
 
     def add_card(self, axis: int, *, sync_producer: bool = False, **kwargs: object) -> JointCard:
-        bus = can.Bus(interface="virtual", channel=self.name, receive_own_messages=sync_producer)
-        self.buses.append(bus)
+        bus = self.open_bus(receive_own_messages=sync_producer)
         mem = GlobalMemory.open(self.name, side="card", card=axis - 1)
         self.memories.append(mem)
         card = JointCard(bus, mem, axis, sync_producer=sync_producer, **kwargs)  # type: ignore[arg-type]
-        self.threads.append(run_in_thread(card))
+        self._start(f"card{axis}", bus, card.run)
         self.cards[axis] = card
         return card
 
@@ -70,16 +88,14 @@ class Rig:
         for drive in self.drives.values():
             drive.stop()
         for thread in self.threads:
-            thread.join(timeout=5)
+            thread.join(timeout=10)
         alive = [t.name for t in self.threads if t.is_alive()]
-        for bus in self.buses:
-            bus.shutdown()
         for mem in self.memories:
             mem.close()
         assert not alive, f"threads did not stop: {alive}"
 
 
-def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 10.0) -> None:
+def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:

@@ -14,13 +14,18 @@ from hil.memory import GlobalMemory, remove
 
 
 @pytest.fixture
-def make_rig() -> Iterator[Callable[..., Rig]]:
-    """``make_rig(axes=1)``: a fresh memory (always removed) and an empty rig (always stopped)."""
+def make_rig(start_bus: BusFactory) -> Iterator[Callable[..., Rig]]:
+    """``make_rig(axes=1)``: a fresh memory (always removed) and an empty rig (always stopped) on a
+    lock-step ``hil bus serve`` of its own (``clock="virtual"``: a python-can virtual bus, paced)."""
     rigs: list[Rig] = []
 
-    def make(axes: int = 1, period: float = 1e-3) -> Rig:
+    def make(axes: int = 1, period: float = 1e-3, clock: str = "lockstep") -> Rig:
         name = unique("card")
-        rig = Rig(name, GlobalMemory.create(name, axes=axes, sample_period=period))
+        if clock == "lockstep":
+            interface, channel = "hil", start_bus("--mode", "lockstep")
+        else:
+            interface, channel = "virtual", name
+        rig = Rig(name, GlobalMemory.create(name, axes=axes, sample_period=period), interface, channel)
         rigs.append(rig)
         return rig
 

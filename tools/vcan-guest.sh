@@ -189,7 +189,7 @@ trap 'exit 130' INT TERM
 log "booting $KPKG (${ACCEL[1]}, $SMP vCPUs, $MEM MiB; HIL_TIME_SCALE=$SCALE)"
 START=$SECONDS
 mkfifo "$RUN/serial"
-tr -d '\r' <"$RUN/serial" &
+sed -u 's/\r$//' <"$RUN/serial" &   # unbuffered: CI logs show the guest's output live
 QRC=0
 timeout -k 10 "$TIMEOUT" qemu-system-x86_64 -nodefaults -no-user-config -no-reboot \
   -M q35 "${ACCEL[@]}" -smp "$SMP" -m "$MEM" -display none -monitor none \

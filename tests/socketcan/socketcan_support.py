@@ -191,9 +191,10 @@ def recv_matching(bus: can.BusABC, predicate: Callable[[can.Message], bool], tim
     raise TimeoutError(f"{what}: no such frame within {timeout:.0f} s")
 
 
-def recv_all(bus: can.BusABC, quiet: float) -> list[can.Message]:
-    """Every frame until the bus has been quiet for ``quiet`` seconds."""
+def recv_all(bus: can.BusABC, quiet: float, most: int = 100) -> list[can.Message]:
+    """Every frame until the bus has been quiet for ``quiet`` seconds, or ``most`` frames (an echo loop
+    never goes quiet)."""
     got = []
-    while (msg := bus.recv(timeout=quiet)) is not None:
+    while len(got) < most and (msg := bus.recv(timeout=quiet)) is not None:
         got.append(msg)
     return got

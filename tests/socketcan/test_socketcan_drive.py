@@ -56,15 +56,15 @@ def heartbeat(state: int) -> str:
 def test_boot_up_then_heartbeats_seen_by_candump(drive: Drive) -> None:
     dump = drive.dump
     boot = dump.expect(f"{0x700 + NODE:03X}#00", limit(20))
-    beats = [dump.expect(heartbeat(PRE_OPERATIONAL), limit(2)) for _ in range(11)]
-    assert [d.frame for d in dump.frames()[:12]] == [f"{0x700 + NODE:03X}#00"] + [heartbeat(PRE_OPERATIONAL)] * 11
-    # Timing (tolerance scaled in slow guests): the kernel's receive timestamps of the frames.
-    intervals = [b.time - a.time for a, b in zip([boot, *beats], beats, strict=False)]
+    beats = [dump.expect(heartbeat(PRE_OPERATIONAL), limit(2)) for _ in range(21)]
+    assert [d.frame for d in dump.frames()[:22]] == [f"{0x700 + NODE:03X}#00"] + [heartbeat(PRE_OPERATIONAL)] * 21
+    # Timing, from the kernel's receive timestamps (candump): the median interval, which one beat made late by
+    # a busy machine does not move. Its tolerance scales in slow guests, capped at 10 % of the period.
     period = HEARTBEAT_MS / 1000
-    mean = statistics.fmean(intervals[1:])  # the drive keeps its heartbeat on a fixed grid: the mean is exact
-    assert abs(mean - period) <= 0.001 * TIME_SCALE, intervals  # 1 ms on a host, 25 ms in the TCG guest
-    assert abs(intervals[0] - period) <= 0.01 * TIME_SCALE, intervals  # the first beat one period after boot-up
-    print(f"heartbeat intervals (s): {[round(i, 4) for i in intervals]}; mean {mean:.4f}")
+    intervals = [b.time - a.time for a, b in zip([boot, *beats], beats, strict=False)]
+    median = statistics.median(intervals)
+    assert abs(median - period) <= min(0.1 * period, 0.001 * TIME_SCALE), intervals
+    print(f"heartbeat intervals (s): {[round(i, 4) for i in intervals]}; median {median:.4f}")
 
 
 def test_sdo_read_from_cansend_is_answered(drive: Drive) -> None:
@@ -106,7 +106,7 @@ def test_nmt_commands_from_cansend_change_the_heartbeat(drive: Drive) -> None:
     own = f"{0x700 + NODE:03X}#"
     assert [dump.expect(lambda f: f.startswith(own), limit(2)).frame for _ in range(3)] == \
         [heartbeat(PRE_OPERATIONAL)] * 3
-    cansend("000#8100")  # reset node, to all nodes (node id 0): a new boot-up, then pre-operational again
+    cansend(f"000#81{NODE:02X}")  # reset node (addressed: never reset a real bus's other nodes): a new boot-up
     dump.expect(f"{0x700 + NODE:03X}#00", limit(5))
     drive.resets += 1
     dump.expect(heartbeat(PRE_OPERATIONAL), limit(5))

@@ -42,13 +42,16 @@ CW_SWITCH_ON = 0x0007  # also "disable operation" from OPERATION ENABLED
 CW_ENABLE = 0x000F
 CW_FAULT_RESET = 0x0080
 
-# from SWITCH ON DISABLED to each state: the controlwords, in order
-PATHS: dict[State, tuple[int, ...]] = {
+# from SWITCH ON DISABLED to each state: the controlwords, in order, and the state each one gives
+_RTSO = (CW_SHUTDOWN, State.READY_TO_SWITCH_ON)
+_SO = (CW_SWITCH_ON, State.SWITCHED_ON)
+_OE = (CW_ENABLE, State.OPERATION_ENABLED)
+PATHS: dict[State, tuple[tuple[int, State], ...]] = {
     State.SWITCH_ON_DISABLED: (),
-    State.READY_TO_SWITCH_ON: (CW_SHUTDOWN,),
-    State.SWITCHED_ON: (CW_SHUTDOWN, CW_SWITCH_ON),
-    State.OPERATION_ENABLED: (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE),
-    State.QUICK_STOP_ACTIVE: (CW_SHUTDOWN, CW_SWITCH_ON, CW_ENABLE, CW_QUICK_STOP),
+    State.READY_TO_SWITCH_ON: (_RTSO,),
+    State.SWITCHED_ON: (_RTSO, _SO),
+    State.OPERATION_ENABLED: (_RTSO, _SO, _OE),
+    State.QUICK_STOP_ACTIVE: (_RTSO, _SO, _OE, (CW_QUICK_STOP, State.QUICK_STOP_ACTIVE)),
 }
 
 
@@ -153,11 +156,49 @@ class DriveProbe:
     def state(self, since: int, syncs: int = 2) -> State | None:
         return state_of(self.statusword(since, syncs))
 
-    def apply(self, controlword: int, code: int | None = None, syncs: int = 2) -> tuple[State | None, int]:
-        """Send ``controlword``; the state and statusword the TPDO1 of the ``syncs``-th SYNC shows."""
+    def _tpdo1_states(self, since: int, until: int | None = None) -> list[tuple[State | None, int]]:
+        cob = self.cob("TPDO1")
+        frames = self.tester.frames(since, self.tester.is_id(cob), until)
+        words = [int(self.decode("TPDO1", m)["Statusword"]) for m in frames]
+        return [(state_of(w), w) for w in words]
+
+    def apply(self, controlword: int, expect: State, code: int | None = None) -> tuple[State | None, int]:
+        """Send ``controlword`` until a TPDO1 shows ``expect`` (then it must show it once more).
+
+        Returns the state and statusword shown: ``expect``, or at the time limit the last one seen.
+        The TPDO1 of a SYNC can arrive after the next SYNC on a loaded machine, so the state is
+        awaited (at most ``limit(1 s)`` + 20 periods) rather than read at a fixed SYNC.
+        """
         mark = self.command(controlword, code)
-        word = self.statusword(mark, syncs)
+        cob = self.cob("TPDO1")
+        timeout = limit(1.0) + 20 * self.period
+        try:
+            position, _ = self.wait_state(expect, mark, timeout)
+        except CheckTimeout:
+            seen = self._tpdo1_states(mark)
+            return seen[-1] if seen else (None, -1)
+        _, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position + 1, "TPDO1")
+        word = int(self.decode("TPDO1", msg)["Statusword"])
         return state_of(word), word
+
+    def hold(self, controlword: int, stays: State, syncs: int = 4) -> tuple[State | None, int]:
+        """Send ``controlword`` for ``syncs`` SYNCs (and two TPDO1 more, for a late drive): every
+        TPDO1 meanwhile must show ``stays``. Returns ``stays`` or the first other state shown."""
+        mark = self.command(controlword)
+        position = mark
+        for _ in range(syncs):
+            position, _ = self.tester.wait_for(self.tester.is_id(SYNC_ID), limit(1.0) + 5 * self.period, position,
+                                               "the master's SYNC")
+            position += 1
+        cob = self.cob("TPDO1")
+        for _ in range(2):
+            position, _ = self.tester.wait_for(self.tester.is_id(cob), limit(1.0) + 5 * self.period, position, "TPDO1")
+            position += 1
+        seen = self._tpdo1_states(mark, position)
+        for state, word in seen:
+            if state is not stays:
+                return state, word
+        return seen[-1]
 
     def wait_state(self, wanted: State, since: int, timeout: float) -> tuple[int, list[State | None]]:
         """Wait until a TPDO1 after ``since`` shows ``wanted``; its position and the states seen before."""
@@ -179,22 +220,22 @@ class DriveProbe:
 
     def to_switch_on_disabled(self) -> None:
         """From any state to SWITCH ON DISABLED (a fault reset edge first if faulted)."""
-        state, word = self.apply(CW_DISABLE_VOLTAGE)
+        state, word = self.apply(CW_DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED)
         if state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             self.wait_state(State.FAULT, self.command(CW_DISABLE_VOLTAGE), limit(5.0))
-            state, word = self.apply(CW_FAULT_RESET)
-            self.apply(CW_DISABLE_VOLTAGE, syncs=1)
+            state, word = self.apply(CW_FAULT_RESET, State.SWITCH_ON_DISABLED)
+            self.apply(CW_DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED)
         if state is not State.SWITCH_ON_DISABLED:
             raise AssertionError(f"node {self.node}: cannot reach SWITCH ON DISABLED (statusword 0x{word:04X})")
 
     def go(self, target: State) -> None:
         """SWITCH ON DISABLED, then the path to ``target``; each step checked."""
         self.to_switch_on_disabled()
-        for cw in PATHS[target]:
-            self.apply(cw)
-        state, word = self.apply(self.controlword)
-        if state is not target:
-            raise AssertionError(f"node {self.node}: setting up {target.label} failed: statusword 0x{word:04X}")
+        for cw, state in PATHS[target]:
+            reached, word = self.apply(cw, state)
+            if reached is not state:
+                raise AssertionError(f"node {self.node}: setting up {target.label}: controlword 0x{cw:04X} gave "
+                                     f"statusword 0x{word:04X}, expected {state.label}")
 
     def heartbeat_id(self) -> int:
         return HEARTBEAT_BASE + self.node

@@ -268,19 +268,20 @@ class CyclicMaster:
         self.tester = tester
         self.period = period
         self.syncs = 0
-        self._rpdos: dict[int, bytes] = {}
+        self._rpdos: dict[int, bytes | Callable[[], bytes]] = {}
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
 
-    def set_rpdo(self, cob_id: int, data: bytes | None) -> None:
-        """Send ``data`` on ``cob_id`` before every SYNC from now on (None: stop sending it)."""
+    def set_rpdo(self, cob_id: int, data: bytes | Callable[[], bytes] | None) -> None:
+        """Send ``data`` (or what ``data()`` returns then) on ``cob_id`` before every SYNC from now on
+        (None: stop sending it)."""
         with self._lock:
             if data is None:
                 self._rpdos.pop(cob_id, None)
             else:
-                self._rpdos[cob_id] = bytes(data)
+                self._rpdos[cob_id] = data if callable(data) else bytes(data)
 
     def start(self) -> None:
         if self._thread is not None:
@@ -310,7 +311,7 @@ class CyclicMaster:
                 with self._lock:
                     frames = list(self._rpdos.items())
                 for cob, data in frames:
-                    self.tester.send(cob, data)
+                    self.tester.send(cob, data() if callable(data) else data)
                 self.tester.sync()
                 self.syncs += 1
                 next_at += self.period

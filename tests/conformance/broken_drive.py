@@ -6,9 +6,12 @@ Each bug breaks one clause family of the conformance suite, so the tests can sho
 of that family fails, naming its clause, against it:
 
 * ``heartbeat-period`` (NMT): the heartbeat comes every 1.5 x 0x1017;
+* ``sdo-in-stopped`` (NMT): a STOPPED node still answers SDO requests;
 * ``wrong-abort`` (SDO): a missing subindex is answered with 0x06020000 (no object), not 0x06090011;
 * ``pdo-skip`` (PDO): the synchronous TPDOs go out on every second SYNC only;
+* ``stale-mapping`` (PDO): a TPDO mapping written by SDO never takes effect;
 * ``level-reset`` (CiA 402): fault reset on the level of controlword bit 7, not its rising edge;
+* ``command-kept`` (CiA 402 / seed step 3): a command written before servo-on is stored, not ignored;
 * ``emcy-repeat`` (EMCY): the latched alarm's EMCY again on every SYNC in FAULT.
 """
 
@@ -19,13 +22,20 @@ import signal
 import sys
 from types import FrameType
 
+import can
+
 from hil.bus.spec import open_bus
 from hil.canopen.errors import AbortCode, SdoAbort
+from hil.canopen.node import NmtState
+from hil.canopen.od import Entry, Value
+from hil.canopen.pdo import Direction
 from hil.servo_drive.cia402 import State
 from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import InertiaLoad
+from hil.servo_drive.objects import COMMAND_OBJECTS
 
-BUGS = ("heartbeat-period", "wrong-abort", "pdo-skip", "level-reset", "emcy-repeat")
+BUGS = ("heartbeat-period", "sdo-in-stopped", "wrong-abort", "pdo-skip", "stale-mapping", "level-reset",
+        "command-kept", "emcy-repeat")
 
 
 class BrokenDrive(ServoDrive):
@@ -53,6 +63,24 @@ class BrokenDrive(ServoDrive):
                 self.tpdos = tpdos
             return
         super()._handle_sync(now)
+
+    def _dispatch(self, msg: can.Message, now: float) -> None:
+        if self.bug == "sdo-in-stopped" and self.nmt is NmtState.STOPPED and msg.arbitration_id == self._sdo_rx:
+            response = self.sdo.handle(bytes(msg.data), now)
+            if response is not None:
+                self._transmit(self._sdo_tx, response)
+            return
+        super()._dispatch(msg, now)
+
+    def _compile_pdo(self, direction: Direction, number: int) -> None:
+        if self.bug == "stale-mapping" and self.started:
+            return  # the mapping compiled at power-on stays
+        super()._compile_pdo(direction, number)
+
+    def _on_write(self, entry: Entry, value: Value) -> Value:
+        if self.bug == "command-kept" and entry.key in COMMAND_OBJECTS and self.state is not State.OPERATION_ENABLED:
+            return value
+        return super()._on_write(entry, value)
 
     def _controlword(self, value: int) -> None:
         if self.bug == "level-reset" and value & 0x80 and self.state is State.FAULT:

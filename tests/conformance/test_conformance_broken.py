@@ -14,9 +14,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(180)]
 # (bug of broken_drive.py, the checks to run (-k), the clause that must fail)
 BROKEN = [
     ("heartbeat-period", "test_heartbeat_period", Clause.HEARTBEAT_PERIOD),
+    ("sdo-in-stopped", "test_stopped_node_answers_no_sdo", Clause.NMT_STOPPED),
     ("wrong-abort", "test_abort_code", Clause.SDO_ABORT_CODES),
     ("pdo-skip", "test_tpdos_after_every_sync", Clause.PDO_SYNC),
+    ("stale-mapping", "test_mapping_change_takes_effect", Clause.PDO_MAPPING),
     ("level-reset", "test_fault_reset_needs_the_rising_edge", Clause.DS402_FAULT_RESET_EDGE),
+    ("command-kept", "test_command_before_servo_on_is_ignored", Clause.SEED_COMMAND_IGNORED),
     ("emcy-repeat", "test_one_emcy_per_event", Clause.EMCY_ONCE),
 ]
 

@@ -3,7 +3,8 @@ own bus connection, configures itself from the drive's PDOs (read by SDO) and sw
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import canopen
 import pytest
@@ -15,6 +16,10 @@ from hil.conformance.probe import CYCLE_PERIOD, DriveProbe
 from hil.conformance.tester import limit
 
 pytestmark = pytest.mark.hil_profile("drive")
+
+
+def current_data(pdo: Any) -> Callable[[], bytes]:
+    return lambda: bytes(pdo.data)
 
 
 @pytest.fixture
@@ -41,13 +46,16 @@ def test_basenode402_switches_the_drive(drive: DriveProbe, network: canopen.Netw
     node.TIMEOUT_SWITCH_STATE_SINGLE = limit(2.0)
     node.TIMEOUT_CHECK_TPDO = limit(1.0)
     node.nmt.wait_for_heartbeat(timeout=limit(3 * drive.heartbeat_time() + 0.5))
-    drive.tester.write_int(drive.node, CYCLE_PERIOD, 0, round(drive.period * 1e6), 4)
+    node.sdo[CYCLE_PERIOD].raw = round(drive.period * 1e6)
     node.setup_402_state_machine()
-    network.sync.start(drive.period)
-    node.nmt.state = "OPERATIONAL"
+    # The cyclic part from the suite's own master: canopen's network.sync.start() and rpdo.start() use
+    # python-can's send_periodic, which on SocketCAN needs the kernel's can-bcm (a vcan guest may lack
+    # it). Every period the master sends the RPDOs as BaseNode402 has set them, then SYNC.
     for rpdo in node.rpdo.values():
         if rpdo.enabled:
-            rpdo.start(drive.period)
+            drive.master.set_rpdo(rpdo.cob_id, current_data(rpdo))
+    drive.master.start()
+    node.nmt.state = "OPERATIONAL"
     try:
         node.state = "OPERATION ENABLED"
         assert node.state == "OPERATION ENABLED"
@@ -56,7 +64,5 @@ def test_basenode402_switches_the_drive(drive: DriveProbe, network: canopen.Netw
         node.state = "SWITCH ON DISABLED"
         assert node.state == "SWITCH ON DISABLED"
     finally:
-        for rpdo in node.rpdo.values():
-            rpdo.stop()
-        network.sync.stop()
+        drive.master.stop()
         node.nmt.state = "PRE-OPERATIONAL"

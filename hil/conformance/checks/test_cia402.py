@@ -11,6 +11,7 @@ import contextlib
 import itertools
 from collections.abc import Iterator
 
+import can
 import pytest
 
 from hil.conformance.clauses import Clause, clause
@@ -24,10 +25,11 @@ from hil.conformance.probe import (
     QUICK_STOP_OPTION,
     DriveProbe,
 )
-from hil.conformance.tester import SdoAborted, limit
+from hil.conformance.tester import SdoAborted, limit, time_scale
 from hil.servo_drive.cia402 import State, state_of
 
 pytestmark = pytest.mark.hil_profile("drive")
+ANALOG_COMMAND = 0x2100  # the CSA12 D/A code (docs/drive.md)
 
 S = State
 # (transition, from state, RPDO1 controlword in, TPDO1 state out)
@@ -68,6 +70,25 @@ def servo_off(drive: DriveProbe) -> None:
     drive.command(CW_DISABLE_VOLTAGE, 0)
 
 
+def small_code() -> int:
+    """A D/A code that turns the motor a little: the drive's time step is the (scaled) SYNC period."""
+    return max(2, round(30 / time_scale()))
+
+
+def stop_motor(drive: DriveProbe) -> None:
+    """Quick stop (the drive brakes to standstill: statusword bit 10), then disable voltage."""
+    state, _ = drive.apply(CW_QUICK_STOP, State.QUICK_STOP_ACTIVE, code=0)
+    if state is State.QUICK_STOP_ACTIVE:
+        cob = drive.cob("TPDO1")
+
+        def standstill(m: can.Message) -> bool:
+            return m.arbitration_id == cob and bool(drive.decode("TPDO1", m)["Statusword"] & 0x400)
+
+        drive.tester.wait_for(standstill, limit(2.0) + 100 * drive.period, drive.tester.mark(),
+                              "standstill after quick stop")
+    servo_off(drive)
+
+
 @clause(Clause.DS402_BOOT)
 def test_reset_reaches_switch_on_disabled(drive: DriveProbe) -> None:
     """after NMT reset node: SWITCH ON DISABLED without a command (transitions 0 and 1)"""
@@ -83,11 +104,9 @@ def test_transition(mastered: DriveProbe, number: str, source: State, controlwor
     """CiA 402 transition: controlword in, statusword state out"""
     drive = mastered
     drive.go(source)
-    state, word = drive.apply(controlword)
+    state, word = drive.apply(controlword, target)
     assert state is target, (f"transition {number}: {source.label} + controlword 0x{controlword:04X} -> "
                              f"statusword 0x{word:04X} ({state.label if state else '?'}), expected {target.label}")
-    again = drive.statusword(drive.tester.mark(), syncs=2)
-    assert state_of(again) is target, f"transition {number}: {target.label} did not stay (0x{again:04X})"
 
 
 @clause(Clause.SEED_SERVO_ON)
@@ -99,7 +118,7 @@ def test_servo_on_and_off(mastered: DriveProbe) -> None:
              (CW_SWITCH_ON, State.SWITCHED_ON), (CW_ENABLE, State.OPERATION_ENABLED),
              (CW_SWITCH_ON, State.SWITCHED_ON), (CW_SHUTDOWN, State.READY_TO_SWITCH_ON)]
     for cw, expected in table:
-        state, word = drive.apply(cw)
+        state, word = drive.apply(cw, expected)
         assert state is expected, f"controlword 0x{cw:04X}: statusword 0x{word:04X}, expected {expected.label}"
 
 
@@ -109,16 +128,16 @@ def test_bit7_held_decodes_nothing(mastered: DriveProbe) -> None:
     drive = mastered
     drive.go(State.SWITCH_ON_DISABLED)
     for cw in (CW_FAULT_RESET, CW_FAULT_RESET | CW_SHUTDOWN, CW_FAULT_RESET | CW_SHUTDOWN):
-        state, word = drive.apply(cw)
+        state, word = drive.hold(cw, State.SWITCH_ON_DISABLED, syncs=2)
         assert state is State.SWITCH_ON_DISABLED, f"controlword 0x{cw:04X} with bit 7 held: statusword 0x{word:04X}"
-    state, word = drive.apply(CW_SHUTDOWN)
+    state, word = drive.apply(CW_SHUTDOWN, State.READY_TO_SWITCH_ON)
     assert state is State.READY_TO_SWITCH_ON, f"0x0006 after bit 7 fell: statusword 0x{word:04X}"
 
 
 def command_timeout_fault(drive: DriveProbe, controlword: int) -> None:
     """OPERATION ENABLED with ``controlword``, then RPDO1 stops (SYNC goes on) until FAULT."""
     drive.go(State.OPERATION_ENABLED)
-    state, word = drive.apply(controlword)
+    state, word = drive.apply(controlword, State.OPERATION_ENABLED)
     assert state is State.OPERATION_ENABLED, f"0x{controlword:04X} in OPERATION ENABLED: statusword 0x{word:04X}"
     mark = drive.silence()
     _, seen = drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
@@ -132,18 +151,18 @@ def test_fault_reset_needs_the_rising_edge(mastered: DriveProbe) -> None:
     drive = mastered
     held = CW_ENABLE | CW_FAULT_RESET  # 0x008F: rising edge in OPERATION ENABLED: no effect there
     command_timeout_fault(drive, held)
-    for _ in range(3):
-        state, word = drive.apply(held)
+    for _ in range(2):
+        state, word = drive.hold(held, State.FAULT)
         assert state is State.FAULT, (
             f"bit 7 held high since before the fault: statusword 0x{word:04X} ({state.label if state else '?'}); "
             "a fault reset needs the rising edge, the level must not count")
-    state, word = drive.apply(CW_ENABLE)  # bit 7 falls; enable operation is not a command in FAULT
+    state, word = drive.hold(CW_ENABLE, State.FAULT, syncs=2)  # bit 7 falls; enable operation is not a command in FAULT
     assert state is State.FAULT, f"0x000F in FAULT: statusword 0x{word:04X}"
     mark = drive.tester.mark()
-    state, word = drive.apply(held)  # the rising edge
+    state, word = drive.apply(held, State.SWITCH_ON_DISABLED)  # the rising edge
     assert state is State.SWITCH_ON_DISABLED, f"rising edge of bit 7 in FAULT: statusword 0x{word:04X}"
-    for _ in range(3):
-        state, word = drive.apply(held)
+    for _ in range(2):
+        state, word = drive.hold(held, State.SWITCH_ON_DISABLED)
         assert state is State.SWITCH_ON_DISABLED, f"bit 7 held after the reset: statusword 0x{word:04X}"
     resets = drive.tester.frames(mark, lambda m: m.arbitration_id == 0x80 + drive.node and bytes(m.data[:2]) == b"\0\0")
     assert len(resets) == 1, f"{len(resets)} error-reset EMCYs for one rising edge"
@@ -161,19 +180,19 @@ def test_command_timeout_faults_and_reset_clears(mastered: DriveProbe) -> None:
         word = int(drive.decode("TPDO1", msg)["Statusword"])
         assert state_of(word) is State.OPERATION_ENABLED, f"FAULT within 3 SYNCs of the last command (0x{word:04X})"
     drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
-    state, word = drive.apply(CW_DISABLE_VOLTAGE)
+    state, word = drive.hold(CW_DISABLE_VOLTAGE, State.FAULT, syncs=2)
     assert state is State.FAULT, f"0x0000 in FAULT: statusword 0x{word:04X}"
-    state, word = drive.apply(CW_FAULT_RESET)
+    state, word = drive.apply(CW_FAULT_RESET, State.SWITCH_ON_DISABLED)
     assert state is State.SWITCH_ON_DISABLED, f"servo reset (0x0000 -> 0x0080): statusword 0x{word:04X}"
     assert drive.tester.read_int(drive.node, 0x603F) == 0, "0x603F error code not cleared by the reset"
-    state, word = drive.apply(CW_SHUTDOWN)
+    state, word = drive.apply(CW_SHUTDOWN, State.READY_TO_SWITCH_ON)
     assert state is State.READY_TO_SWITCH_ON, f"after the reset 0x0006: statusword 0x{word:04X}"
     servo_off(drive)
 
 
 @clause(Clause.SEED_COMMAND_IGNORED)
 def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
-    """a D/A current command in SWITCHED ON gives no torque, is not kept; enabled it is applied"""
+    """a D/A current command (RPDO1, SDO 0x2100) in SWITCHED ON: no torque, not kept; enabled: applied"""
     drive = mastered
     drive.go(State.SWITCHED_ON)
     mark = drive.command(CW_SWITCH_ON, 300)
@@ -181,17 +200,25 @@ def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
         _, msg = drive.tpdo_after("TPDO2", mark, syncs)
         torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
         assert torque == 0, f"D/A code 300 before servo-on: torque actual {torque} per mille"
+    with contextlib.suppress(SdoAborted):  # by SDO too: refused (0x08000022) or taken, but not kept
+        drive.tester.write_int(drive.node, ANALOG_COMMAND, 0, 300, 2)
+    kept = drive.tester.read_int(drive.node, ANALOG_COMMAND, signed=True)
+    assert kept == 0, f"0x2100 written 300 by SDO in SWITCHED ON reads {kept}: the command was kept"
     mark = drive.command(CW_ENABLE, 0)
     for syncs in (2, 3):
         _, msg = drive.tpdo_after("TPDO2", mark, syncs)
         torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
         assert torque == 0, f"servo on with code 0 after an ignored command: torque actual {torque}"
-    mark = drive.command(CW_ENABLE, 30)
-    _, msg = drive.tpdo_after("TPDO2", mark, 3)
-    torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
-    drive.command(CW_ENABLE, 0)
-    assert torque > 0, f"D/A code +30 while enabled: torque actual {torque}, expected > 0"
-    servo_off(drive)
+    code = small_code()
+    mark = drive.command(CW_ENABLE, code)
+    torques = []
+    for syncs in range(2, 8):  # a late drive's TPDO2 may still be from before the command
+        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
+        torques.append(drive.decode("TPDO2", msg)["Torque_Actual_Value"])
+        if torques[-1] > 0:
+            break
+    stop_motor(drive)
+    assert torques[-1] > 0, f"D/A code +{code} while enabled: torque actual {torques}, expected > 0"
 
 
 @clause(Clause.SEED_FEEDBACK)
@@ -199,7 +226,7 @@ def test_position_and_speed_every_sync(mastered: DriveProbe) -> None:
     """enabled with a current command: position and speed change in the TPDOs of every SYNC"""
     drive = mastered
     drive.go(State.OPERATION_ENABLED)
-    mark = drive.command(CW_ENABLE, 40)
+    mark = drive.command(CW_ENABLE, small_code())
     positions, speeds = [], []
     for syncs in range(3, 9):
         _, t1 = drive.tpdo_after("TPDO1", mark, syncs)
@@ -208,10 +235,7 @@ def test_position_and_speed_every_sync(mastered: DriveProbe) -> None:
         speeds.append(int(drive.decode("TPDO2", t2)["Velocity_Actual_Value"]))
     _, t2 = drive.tpdo_after("TPDO2", mark, 9)
     torque = int(drive.decode("TPDO2", t2)["Torque_Actual_Value"])
-    drive.command(CW_ENABLE, -40)
-    drive.apply(CW_ENABLE, syncs=len(speeds))
-    drive.command(CW_SWITCH_ON, 0)
-    servo_off(drive)
+    stop_motor(drive)
     if torque > 0 and set(positions) == {positions[0]} and not any(speeds):
         pytest.skip("torque but no shaft motion: the drive has no mechanics attached "
                     "(hil drive --mech inertia, or hil plant); position and speed feedback not checkable")

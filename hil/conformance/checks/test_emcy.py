@@ -49,11 +49,12 @@ def scenario(drive: DriveProbe) -> Iterator[Scenario]:
         fault = tester.frames(mark, is_emcy)
         register_in_fault = tester.read_int(drive.node, 0x1001)
         code_in_fault = tester.read_int(drive.node, 0x603F)
-        drive.apply(CW_DISABLE_VOLTAGE)
+        drive.hold(CW_DISABLE_VOLTAGE, State.FAULT, syncs=2)
         reset_mark = drive.command(CW_FAULT_RESET)
-        drive.tpdo_after("TPDO1", reset_mark, syncs=5)
+        position, _ = drive.wait_state(State.SWITCH_ON_DISABLED, reset_mark, limit(2.0) + 20 * drive.period)
+        drive.tpdo_after("TPDO1", position, syncs=5)
         reset = tester.frames(reset_mark, is_emcy)
-        drive.apply(CW_DISABLE_VOLTAGE, syncs=1)
+        drive.apply(CW_DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED)
         yield Scenario(fault, reset, register_in_fault, code_in_fault, tester.read_int(drive.node, 0x1001),
                        tester.read_int(drive.node, 0x603F))
     finally:

@@ -83,25 +83,32 @@ def test_tpdos_after_every_sync(operational: DriveProbe, hil_config: Config) -> 
     tester = drive.tester
     cyclic = [t for t in tpdos(tester, drive.node) if t.trans_type == 1]
     assert cyclic, "no TPDO with transmission type 1 (synchronous, every SYNC)"
-    start, end = sync_cycles(tester, SYNCS, drive.period)
-    log = tester.frames(start, None, end)
-    syncs = [i for i, m in enumerate(log) if m.arbitration_id == SYNC_ID]
-    assert len(syncs) == SYNCS, f"{len(syncs)} of {SYNCS} SYNCs came back from the bus"
+    start, _ = sync_cycles(tester, SYNCS, drive.period)
     deadline = tolerance(hil_config.pdo_deadline)
+    wanted = {t.cob_id for t in cyclic}
+    stop = time.monotonic() + limit(1.0) + deadline
+    while time.monotonic() < stop:  # the last ones may still be on their way
+        if all(len(tester.frames(start, tester.is_id(c))) >= SYNCS for c in wanted):
+            break
+        time.sleep(0.01)
+    time.sleep(drive.period)  # and nothing more may come
+    log = tester.frames(start)
+    syncs = [m for m in log if m.arbitration_id == SYNC_ID]
+    assert len(syncs) == SYNCS, f"{len(syncs)} of {SYNCS} SYNCs came back from the bus"
     problems = []
     late = []
-    for k, at in enumerate(syncs):
-        after = syncs[k + 1] if k + 1 < len(syncs) else len(log)
-        window = log[at + 1:after]
-        for tpdo in cyclic:
-            mine = [m for m in window if m.arbitration_id == tpdo.cob_id]
-            if len(mine) != 1:
-                problems.append(f"SYNC {k}: {len(mine)} TPDO{tpdo.number} (0x{tpdo.cob_id:03X})")
-                continue
-            if len(mine[0].data) != tpdo.length:
-                problems.append(f"SYNC {k}: TPDO{tpdo.number} {frame_text(mine[0])} is not {tpdo.length} bytes")
-            delay = float(mine[0].timestamp) - float(log[at].timestamp)
-            if delay > deadline:
+    for tpdo in cyclic:
+        mine = [m for m in log if m.arbitration_id == tpdo.cob_id]
+        if len(mine) != SYNCS:
+            problems.append(f"{len(mine)} TPDO{tpdo.number} (0x{tpdo.cob_id:03X}) for {SYNCS} SYNCs")
+        problems += [f"TPDO{tpdo.number} {frame_text(m)} is not {tpdo.length} bytes" for m in mine
+                     if len(m.data) != tpdo.length][:3]
+        # one per SYNC, in order: the k-th TPDO answers the k-th SYNC, and never before it
+        for k, (sync, msg) in enumerate(zip(syncs, mine, strict=False)):
+            delay = float(msg.timestamp) - float(sync.timestamp)
+            if delay < 0:
+                problems.append(f"TPDO{tpdo.number} number {k} before SYNC {k}")
+            elif delay > deadline:
                 late.append(round(delay * 1000, 2))
     assert not problems, "; ".join(problems[:8])
     assert not late, f"TPDOs later than {deadline * 1000:.1f} ms after their SYNC: {late} ms"

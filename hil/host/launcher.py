@@ -645,4 +645,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run the imported module's main, not this __main__ copy: hil.host.host imports hil.host.launcher,
+    # and two copies of the module would mean two Role enums that never compare equal.
+    from hil.host import launcher as _launcher
+
+    sys.exit(_launcher.main())

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -68,7 +70,8 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
         assert bad_model.returncode == 1 and "unknown firmware model 'nosuchmodel'" in bad_model.stderr
         with GlobalMemory.open(name, side="tool") as mem:
             after = [mem.card(n).command.read() for n in range(2)]
-            assert mem.card(1).status.read().algorithm_crc != 0
+            before_crc = mem.card(1).status.read().algorithm_crc
+            assert before_crc != 0
         assert [tuple(b) for b in before] == [tuple(a) for a in after]  # nothing moved, nothing written
 
         move = hil("host", "move", "1=0.2", "2=-0.2", "--system", str(system_file))
@@ -84,6 +87,28 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
         assert (tmp_path / "hold.csv").read_text().startswith("t,k,position1,error2,card0.status.cycles_used\n")
         syncs = [line for line in can_log.read_text().splitlines() if " 080#" in line]
         assert 195 <= len(syncs) <= 205  # every SYNC of the 0.2 s
+
+        # the supervisor of hil up restarts a killed card and downloads its algorithm again
+        card2 = next(n for n in nodes if n["name"] == "card2")
+        os.kill(card2["pid"], signal.SIGKILL)
+        deadline = time.monotonic() + 90
+        while True:
+            snap = json.loads(state.read_text())
+            events = [e["what"] for e in snap["events"] if e["node"] == "card2"]
+            if any("re-attached" in e for e in events):
+                break
+            assert time.monotonic() < deadline, events
+            time.sleep(0.1)
+        assert any("SIGKILL" in e for e in events) and any("restarted as pid" in e for e in events), events
+        new = next(n for n in snap["nodes"] if n["name"] == "card2")
+        assert new["restarts"] == 1 and new["pid"] != card2["pid"] and _alive(new["pid"])
+        pids.append(new["pid"])
+        with GlobalMemory.open(name, side="tool") as mem:
+            deadline = time.monotonic() + 30
+            while not (mem.card(1).status.read().drive_state & 0x4):  # its drive reset and enabled again
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            assert mem.card(1).status.read().algorithm_crc == before_crc
     finally:
         down = hil("down", name)
     assert down.returncode == 0 and "stopped system" in down.stdout, down.stdout + down.stderr

@@ -567,8 +567,14 @@ class ServoDrive(DriveNode):
         while not self._calls.empty():
             self._now = now
             self._calls.get_nowait()(self)
-        if msg is not None and not self.link.offer(msg):
-            self.handle(msg, now)
+        if msg is not None:
+            # Everything that arrived with it: the plant's shaft state and SYNC come at the same instant,
+            # and the shaft must be latched before SYNC samples it (else TPDO k carries state k-1).
+            batch = [msg]
+            while (more := self.bus.recv(timeout=0)) is not None:
+                batch.append(more)
+            for frame in [m for m in batch if not self.link.offer(m)]:
+                self.handle(frame, now)
         self.poll(now)
 
     def run(self, duration: float | None = None) -> None:

@@ -6,30 +6,13 @@ import itertools
 import os
 import subprocess
 import sys
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
-import can
 import pytest
+from bus_support import BusFactory, wait_for_bus
 
 _names = itertools.count()
-
-
-def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"bus {name} exited with {proc.returncode}")
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return
-        except can.CanError:
-            time.sleep(0.02)
-    raise TimeoutError(f"bus {name} did not come up within {timeout} s")
-
-
-BusFactory = Callable[..., str]
 
 
 @pytest.fixture

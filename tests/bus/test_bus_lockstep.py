@@ -11,7 +11,7 @@ from pathlib import Path
 
 import can
 import pytest
-from conftest import BusFactory
+from bus_support import BusFactory
 
 from hil.bus.client import control
 from hil.bus.timing import frame_length

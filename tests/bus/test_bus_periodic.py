@@ -6,7 +6,7 @@ import time
 
 import can
 import pytest
-from conftest import BusFactory
+from bus_support import BusFactory
 
 from hil.bus import Periodic, timebase_for
 from hil.bus.timebase import WallTimebase

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import can
 import pytest
-from conftest import BusFactory
+from bus_support import BusFactory
 
 from hil.bus.client import BusGoneError, BusNotRunningError
 from hil.bus.wire import HEADER

@@ -11,7 +11,7 @@ from pathlib import Path
 import can
 import canopen
 import pytest
-from conftest import BusFactory
+from bus_support import BusFactory
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 

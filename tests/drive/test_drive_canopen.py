@@ -7,7 +7,7 @@ import time
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, patient
+from drive_support import EDS, patient
 
 from hil.servo_drive.alarms import Alarm, ErrorCode, TimeoutCause
 from hil.servo_drive.objects import Mode

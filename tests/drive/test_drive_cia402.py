@@ -8,7 +8,7 @@ because no SYNC runs between the writes (except for transition 14, which needs o
 from __future__ import annotations
 
 import pytest
-from conftest import Wire
+from drive_support import Wire
 
 from hil.servo_drive.alarms import Alarm
 from hil.servo_drive.cia402 import Command, State, Transition, decode, state_of

@@ -11,7 +11,7 @@ import canopen
 import cantools
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, ROOT, patient
+from drive_support import EDS, ROOT, patient
 
 from hil.servo_drive import generate
 from hil.servo_drive.objects import DRIVE_OD

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import can
-from conftest import Wire
+from drive_support import Wire
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

@@ -11,7 +11,7 @@ import time
 import can
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, Wire, canopen_network, patient, running_drive
+from drive_support import EDS, Wire, canopen_network, patient, running_drive
 
 from hil.plant import registry
 from hil.plant.link import ShaftState, parse_torque, shaft_frame

@@ -7,7 +7,7 @@ import math
 import struct
 
 import pytest
-from conftest import Wire
+from drive_support import Wire
 
 from hil.servo_drive.alarms import ErrorCode
 from hil.servo_drive.link import InertiaLoad

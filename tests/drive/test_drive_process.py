@@ -15,7 +15,7 @@ import can
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from conftest import EDS, patient
+from drive_support import EDS, patient
 
 from hil.cli.main import main
 from hil.servo_drive.alarms import ErrorCode

@@ -5,7 +5,7 @@ from __future__ import annotations
 import struct
 
 import pytest
-from conftest import Wire
+from drive_support import Wire
 
 from hil.canopen.errors import AbortCode
 

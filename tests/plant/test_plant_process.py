@@ -7,6 +7,7 @@ import contextlib
 import itertools
 import math
 import os
+import select
 import signal
 import struct
 import subprocess
@@ -247,9 +248,13 @@ def test_hil_plant_process_on_the_emulated_bus(processes, run_dir: Path) -> None
 
 
 def test_hil_plant_command_stops_cleanly_on_sigterm(processes, channel: str) -> None:  # type: ignore[no-untyped-def]
-    proc = processes.hil("plant", "--model", "uniq", "--can", f"virtual:{channel}",
+    proc = processes.hil("-v", "plant", "--model", "uniq", "--can", f"virtual:{channel}",
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(1.0)
+    # Wait for its start-up line (logged once its signal handlers are in place), however loaded the machine.
+    assert proc.stderr is not None
+    ready, _, _ = select.select([proc.stderr], [], [], 60)
+    assert ready and b"plant " in proc.stderr.readline()
+    time.sleep(0.5)
     assert proc.poll() is None
     proc.send_signal(signal.SIGTERM)
     out, err = proc.communicate(timeout=10)

@@ -224,6 +224,11 @@ class JointCard:
         self._started = False
         self._rpdo = can.Message(arbitration_id=RPDO1_BASE + self.drive_node, is_extended_id=False, data=bytes(4))
         self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
+        # Acceptance filter: SYNC and this card's own drive. The other axes' traffic then never reaches
+        # the card (nor, in lock-step time, wakes it), as a CAN controller's acceptance mask would do.
+        node = self.drive_node
+        listens = (SYNC_ID, TPDO1_BASE + node, TPDO2_BASE + node, EMCY_BASE + node, HEARTBEAT_BASE + node)
+        self.bus.set_filters([{"can_id": cob, "can_mask": 0x7FF, "extended": False} for cob in listens])
 
     # -- control -----------------------------------------------------------------------------------
     def stop(self) -> None:

@@ -50,6 +50,7 @@ class Config:
     profile: str = "drive"
     card_node: int | None = None
     card_drive: int | None = None
+    card_drive_given: bool = False  # --hil-card-drive named it (else it is the first --hil-node)
     sync_period: float = 0.001
     card_heartbeat: float = 0.1
     period: float = 0.01
@@ -64,7 +65,7 @@ class Config:
         """The drives the drive profile checks (the card's drive is the card's, in profile all)."""
         if self.profile == "card":
             return []
-        if self.profile == "all" and self.card_drive is not None:
+        if self.profile == "all" and self.card_drive is not None and self.card_drive_given:
             return [n for n in self.nodes if n != self.card_drive]
         return list(self.nodes)
 
@@ -99,11 +100,12 @@ def pytest_configure(config: pytest.Config) -> None:
         return
     nodes: list[int] = list(config.getoption("--hil-node") or [])
     card_drive = config.getoption("--hil-card-drive")
+    given = card_drive is not None
     if card_drive is None and nodes:
         card_drive = nodes[0]
     config.stash[CONFIG_KEY] = Config(
         can=can_spec, nodes=nodes, profile=config.getoption("--hil-profile"),
-        card_node=config.getoption("--hil-card-node"), card_drive=card_drive,
+        card_node=config.getoption("--hil-card-node"), card_drive=card_drive, card_drive_given=given,
         sync_period=config.getoption("--hil-sync-period"), card_heartbeat=config.getoption("--hil-card-heartbeat"),
         period=config.getoption("--hil-period"), pdo_deadline=config.getoption("--hil-pdo-deadline"),
         eds=config.getoption("--hil-eds"), dbc=config.getoption("--hil-dbc"), summary=config.getoption("--hil-summary"),

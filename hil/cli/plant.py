@@ -48,6 +48,9 @@ def add_subparser(subparsers: Any) -> None:
                              "the other joints are braked where they start")
     parser.add_argument("--initial", type=lambda s: _numbers(s, float, "initial position"), metavar="Q,Q,...",
                         help="initial joint positions (rad or m, joint side; default all 0)")
+    parser.add_argument("--rotor-inertia", type=lambda s: _numbers(s, float, "rotor inertia"), metavar="J,J,...",
+                        help="motor-side rotor inertia per joint in kg*m^2, reflected through the gears "
+                             "(default: the model's)")
     parser.add_argument("--step", type=float, default=DEFAULT_MAX_STEP,
                         help=f"largest RK4 sub-step in s (default {DEFAULT_MAX_STEP:g})")
     parser.add_argument("--no-friction", action="store_true", help="switch joint friction off")
@@ -64,7 +67,7 @@ def _on_signal(signum: int, frame: FrameType | None) -> None:
 
 
 def build(args: argparse.Namespace) -> tuple[Plant, list[int] | None]:
-    model = registry.create(args.model, payload=args.payload)
+    model = registry.create(args.model, payload=args.payload, rotor_inertia=args.rotor_inertia)
     axes: list[int] | None = args.axes
     active = None
     if axes is not None:

@@ -6,7 +6,7 @@ names a factory ``(payload: float | None) -> Model``) or with :func:`register`.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
 
 from hil.errors import ConfigError
@@ -45,8 +45,9 @@ def names() -> list[str]:
     return sorted(_MODELS)
 
 
-def create(name: str, *, payload: float | None = None) -> Model:
-    """A fresh model by registry name, with an optional payload (kg) instead of its default."""
+def create(name: str, *, payload: float | None = None, rotor_inertia: Sequence[float] | None = None) -> Model:
+    """A fresh model by registry name, with an optional payload (kg) and motor-side rotor inertia per
+    joint (kg*m^2, reflected through the gears) instead of its defaults."""
     _load_entry_points()
     try:
         factory = _MODELS[name]
@@ -54,7 +55,13 @@ def create(name: str, *, payload: float | None = None) -> Model:
         raise ConfigError(f"unknown plant model {name!r}; known models: {', '.join(names())}") from None
     if payload is not None and not payload >= 0.0:
         raise ConfigError(f"payload must be >= 0 kg, got {payload}")
-    return factory(payload=payload)
+    if rotor_inertia is None:
+        return factory(payload=payload)
+    model = factory(payload=payload)
+    if len(rotor_inertia) != model.n or any(not j >= 0.0 for j in rotor_inertia):
+        raise ConfigError(f"rotor inertia: {model.n} values >= 0 kg*m^2 for {model.describe()}, "
+                          f"got {list(rotor_inertia)}")
+    return factory(payload=payload, rotor_inertia=rotor_inertia)
 
 
 register("scara", Scara)

@@ -23,6 +23,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.bus import open_bus
+from hil.errors import ConfigError
 from hil.plant import Plant, Scara, Uniq
 from hil.plant.link import SHAFT_ID_BASE, TORQUE_ID_BASE, parse_shaft, torque_frame
 from hil.plant.process import PlantProcess
@@ -441,3 +442,18 @@ def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, run_dir: 
     line = out.decode().strip().splitlines()[-1]
     applied = int(line.split("torque_frames=")[1].split()[0])
     assert applied >= 20 and "ignored_frames=0" in line, line
+
+
+def test_rotor_inertia_option_builds_the_model_and_refuses_a_wrong_count() -> None:
+    from hil.plant import registry
+
+    plain = registry.create("scara")
+    heavy = registry.create("scara", rotor_inertia=[6e-5] * 4)
+    q, v, tau = [0.0, 0.3, 0.1, 0.0], [0.0] * 4, [1.0, 0.0, 0.0, 0.0]
+    # the reflected rotor inertia (J / n^2 = 6e-5 * 100^2 = 0.6 kg m^2 on joint 1) slows the joint down
+    assert 0 < heavy.free_acceleration(q, v, tau)[0] < 0.9 * plain.free_acceleration(q, v, tau)[0]
+    with pytest.raises(ConfigError, match="4 values"):
+        registry.create("scara", rotor_inertia=[1.0, 2.0])
+    result = subprocess.run([sys.executable, "-m", "hil.cli.main", "plant", "--rotor-inertia", "1,2",
+                             "--can", "virtual:x", "--duration", "0.01"], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 1 and result.stderr.startswith("error: rotor inertia")

@@ -21,7 +21,7 @@
 #   HIL_VCAN_CACHE    cache directory (no spaces or commas)
 #   HIL_VCAN_IFACES   interfaces to create, space separated (default "vcan0")
 #   HIL_VCAN_SMP      guest vCPUs (default 2); HIL_VCAN_MEM guest RAM in MiB (default 1024)
-#   HIL_VCAN_TIMEOUT  wall-clock limit of one boot, in s (default 1800)
+#   HIL_VCAN_TIMEOUT  wall-clock limit of one boot, in s (default 3600)
 #   HIL_TIME_SCALE    passed to CMD: how much slower the guest runs than the host, for tests that
 #                     scale timing tolerances (default 25 under software emulation, 1 under KVM)
 # CMD also gets HIL_SOCKETCAN_REQUIRED=1: a socketcan test that finds no vcan0 fails instead of skipping.
@@ -36,7 +36,7 @@ CACHE=${HIL_VCAN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/hil-vcan-guest}
 IFACES=${HIL_VCAN_IFACES:-vcan0}
 SMP=${HIL_VCAN_SMP:-2}
 MEM=${HIL_VCAN_MEM:-1024}
-TIMEOUT=${HIL_VCAN_TIMEOUT:-1800}
+TIMEOUT=${HIL_VCAN_TIMEOUT:-3600}
 # Kernel modules the guest loads (init's modprobe list); their dependencies come from .modinfo.
 MODULES="virtio_pci 9pnet_virtio 9p overlay can can_raw vcan"
 

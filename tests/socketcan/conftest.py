@@ -12,20 +12,16 @@ from pathlib import Path
 
 import can
 import pytest
-from socketcan_support import REQUIRED, Candump, limit, start_candump, unavailable
+from socketcan_support import Candump, limit, require_socketcan, start_candump
 
 _names = itertools.count()
 
 
 @pytest.fixture(autouse=True)
 def _socketcan_interface() -> None:
-    """Skip where there is no SocketCAN interface; inside the guest (REQUIRED) that is a failure."""
-    reason = unavailable()
-    if reason is None:
-        return
-    if REQUIRED:
-        pytest.fail(f"the socketcan lane must run here, but {reason}")
-    pytest.skip(reason)
+    """Skip where there is no SocketCAN interface; inside the guest that is a failure.
+    (Fixtures of a wider scope run before this one: they call require_socketcan() themselves.)"""
+    require_socketcan()
 
 
 @pytest.fixture

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import can
+import pytest
 
 from hil.bus.spec import parse_bus_spec
 
@@ -54,6 +55,16 @@ def unavailable() -> str | None:
     finally:
         sock.close()
     return None
+
+
+def require_socketcan() -> None:
+    """Skip where there is no SocketCAN interface; inside the guest (REQUIRED) that is a failure."""
+    reason = unavailable()
+    if reason is None:
+        return
+    if REQUIRED:
+        pytest.fail(f"the socketcan lane must run here, but {reason}")
+    pytest.skip(reason)
 
 
 def fd_capable() -> bool:

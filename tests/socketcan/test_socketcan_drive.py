@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import canopen
 import pytest
-from socketcan_support import CHANNEL, EDS, TIME_SCALE, Candump, Lines, cansend, limit, start_candump
+from socketcan_support import CHANNEL, EDS, TIME_SCALE, Candump, Lines, cansend, limit, require_socketcan, start_candump
 
 pytestmark = [pytest.mark.socketcan, pytest.mark.timeout(600)]
 AXIS = NODE = 5
@@ -31,6 +31,7 @@ class Drive:
 def drive() -> Iterator[Drive]:
     """One drive process for the module (each ``hil`` process costs tens of seconds to start in the
     guest): candump first, so it sees the boot-up, then ``hil drive``. The last test stops it."""
+    require_socketcan()
     started: list[subprocess.Popen[bytes]] = []
     try:
         dump = start_candump(started)

@@ -219,11 +219,18 @@ def _bridge(args: argparse.Namespace) -> int:
             while not stop.is_set():
                 try:
                     msg = source.recv(timeout=0.1)
-                    if msg is not None:
-                        msg.channel = None
-                        sink.send(msg)
-                except can.CanError:
+                except can.CanError as exc:  # a side went away: the bridge ends, and says why
+                    print(f"bridge: {source.channel_info}: {exc}", file=sys.stderr, flush=True)
                     stop.set()
+                    return
+                if msg is None:
+                    continue
+                msg.channel = None
+                try:
+                    sink.send(msg, timeout=1.0)
+                except can.CanOperationError as exc:  # this frame cannot cross (e.g. FD to a classic bus)
+                    print(f"bridge: dropped frame 0x{msg.arbitration_id:X} to {sink.channel_info}: {exc}",
+                          file=sys.stderr, flush=True)
 
         threads = [threading.Thread(target=pump, args=pair, daemon=True) for pair in ((ours, theirs), (theirs, ours))]
         for thread in threads:

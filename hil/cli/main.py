@@ -20,23 +20,36 @@ from hil.errors import HilError
 NOT_SUBCOMMANDS = frozenset({"main", "common"})
 
 
-def build_parser() -> argparse.ArgumentParser:
+def subcommand_names() -> list[str]:
+    return sorted(m.name for m in pkgutil.iter_modules(hil.cli.__path__) if m.name not in NOT_SUBCOMMANDS)
+
+
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``only``, just that subcommand's module is imported (a node process then
+    does not pay for importing every other subcommand's dependencies)."""
     parser = argparse.ArgumentParser(prog="hil", description=hil.__doc__.splitlines()[0] if hil.__doc__ else None)
     parser.add_argument("--version", action="version", version=f"hil {hil.__version__}")
     parser.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     subparsers = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
-    for info in sorted(pkgutil.iter_modules(hil.cli.__path__), key=lambda m: m.name):
-        if info.name in NOT_SUBCOMMANDS:
-            continue
-        module = importlib.import_module(f"hil.cli.{info.name}")
+    for name in [only] if only else subcommand_names():
+        module = importlib.import_module(f"hil.cli.{name}")
         if hasattr(module, "add_subparser"):
             module.add_subparser(subparsers)
     return parser
 
 
+def _named_subcommand(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line, if it is one (else the full parser is built)."""
+    words = [a for a in argv if not a.startswith("-")]
+    if not words or "-h" in argv[: argv.index(words[0])] or "--help" in argv[: argv.index(words[0])]:
+        return None
+    return words[0] if words[0] in subcommand_names() else None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_named_subcommand(argv))
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * args.verbose
     logging.basicConfig(level=level, format="%(asctime)s %(name)s %(levelname)s: %(message)s")

@@ -62,7 +62,11 @@ class DriveProbe:
         self.tester = tester
         self.node = node
         self.layouts = layouts
-        self.period = period * time_scale()
+        # The SYNC period the suite sends: longer on a slow machine, but at most 5 times, so the drive's
+        # SYNC-loss timer (0x200A periods of 0x1006) keeps a wide margin. 0x1006 itself stays ``period``:
+        # it is also the drive's time step, and its speed loop needs a short one.
+        self.period = period * min(time_scale(), 5.0)
+        self.cycle_period_us = round(period * 1e6)
         self.master = CyclicMaster(tester, self.period)
         self.controlword = CW_DISABLE_VOLTAGE
         self.code = 0
@@ -127,8 +131,8 @@ class DriveProbe:
         return mark
 
     def start_master(self) -> None:
-        """0x1006 = the master's period, NMT start, then RPDO1 + SYNC every period."""
-        self.tester.write_int(self.node, CYCLE_PERIOD, 0, round(self.period * 1e6), 4)
+        """0x1006 = the nominal period, NMT start, then RPDO1 + SYNC every (scaled) period."""
+        self.tester.write_int(self.node, CYCLE_PERIOD, 0, self.cycle_period_us, 4)
         self.command(CW_DISABLE_VOLTAGE, 0)
         self.tester.nmt(NMT_START, self.node)
         self.master.start()

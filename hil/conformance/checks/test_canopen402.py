@@ -46,7 +46,7 @@ def test_basenode402_switches_the_drive(drive: DriveProbe, network: canopen.Netw
     node.TIMEOUT_SWITCH_STATE_SINGLE = limit(2.0)
     node.TIMEOUT_CHECK_TPDO = limit(1.0)
     node.nmt.wait_for_heartbeat(timeout=limit(3 * drive.heartbeat_time() + 0.5))
-    node.sdo[CYCLE_PERIOD].raw = round(drive.period * 1e6)
+    node.sdo[CYCLE_PERIOD].raw = drive.cycle_period_us
     node.setup_402_state_machine()
     # The cyclic part from the suite's own master: canopen's network.sync.start() and rpdo.start() use
     # python-can's send_periodic, which on SocketCAN needs the kernel's can-bcm (a vcan guest may lack

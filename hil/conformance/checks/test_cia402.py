@@ -25,7 +25,7 @@ from hil.conformance.probe import (
     QUICK_STOP_OPTION,
     DriveProbe,
 )
-from hil.conformance.tester import SdoAborted, limit, time_scale
+from hil.conformance.tester import SdoAborted, limit
 from hil.servo_drive.cia402 import State, state_of
 
 pytestmark = pytest.mark.hil_profile("drive")
@@ -71,8 +71,9 @@ def servo_off(drive: DriveProbe) -> None:
 
 
 def small_code() -> int:
-    """A D/A code that turns the motor a little: the drive's time step is the (scaled) SYNC period."""
-    return max(2, round(30 / time_scale()))
+    """A D/A code that turns the motor a little: about 15 mA, 20 rpm after 8 periods of 10 ms, below
+    the standstill speed, so a quick stop ends at once."""
+    return 4
 
 
 def stop_motor(drive: DriveProbe) -> None:

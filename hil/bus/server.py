@@ -158,6 +158,11 @@ class BusServer:
         self.wire_free_at = 0
         self.busy_ns = 0
         self.faults = FaultRules()
+        # Kept incrementally so that the per-packet loop never scans every client:
+        self.running: set[int] = set()  # lock-step: timed clients running at this instant (not blocked)
+        self.dirty: dict[int, Client] = {}  # clients with output waiting to be written
+        self.stalled: set[int] = set()  # clients with more than HIGH_WATER bytes queued
+        self._last_stall_check = 0.0
         self.stopping = False
         self.listeners: list[socket.socket] = []
         self._bind_unix()
@@ -263,7 +268,7 @@ class BusServer:
         return max(0.0, (nxt - self.clock_ns()) / 1e9)
 
     def run_once(self, timeout: float | None) -> None:
-        holding_back = any(len(c.outbuf) > HIGH_WATER for c in self.clients.values())
+        holding_back = bool(self.stalled)
         for key, mask in self.sel.select(0.2 if holding_back and timeout is None else timeout):
             if key.data is None:
                 self._accept(key.fileobj)  # type: ignore[arg-type]
@@ -282,10 +287,10 @@ class BusServer:
                 pass
         else:
             self._run_paced()
-        for client in list(self.clients.values()):
-            if client.outbuf:
-                self._flush(client)
-        self._check_stalls()
+        for client in list(self.dirty.values()):
+            self._flush(client)
+        if self.stalled or time.monotonic() - self._last_stall_check > 0.5:
+            self._check_stalls()
 
     # ------------------------------------------------------------------ connections
     def _accept(self, listener: socket.socket) -> None:
@@ -308,6 +313,9 @@ class BusServer:
                 client.sock.settimeout(0.1)
                 client.sock.sendall(packet)
         del self.clients[client.cid]
+        self.running.discard(client.cid)
+        self.dirty.pop(client.cid, None)
+        self.stalled.discard(client.cid)
         for subs in self.subscribers.values():
             subs[:] = [(c, i) for c, i in subs if c is not client]
         with contextlib.suppress(KeyError, ValueError):
@@ -354,6 +362,7 @@ class BusServer:
 
     def _send(self, client: Client, packet: bytes) -> None:
         client.outbuf += packet
+        self.dirty[client.cid] = client
 
     def _flush(self, client: Client) -> None:
         if client.cid not in self.clients:
@@ -366,9 +375,11 @@ class BusServer:
             self._drop(client, f"write failed: {exc}")
             return
         del client.outbuf[:sent]
-        if client.overrun_at is not None and not client.outbuf:
-            self._drop(client, None)
-            return
+        if not client.outbuf:
+            self.dirty.pop(client.cid, None)
+            if client.overrun_at is not None:
+                self._drop(client, None)
+                return
         want = bool(client.outbuf)
         if want != client.want_write:
             client.want_write = want
@@ -376,11 +387,13 @@ class BusServer:
             self.sel.modify(client.sock, events, client)
         if len(client.outbuf) > HIGH_WATER and client.overrun_at is None:
             client.stalled_since = client.stalled_since or time.monotonic()
+            self.stalled.add(client.cid)
         else:
             client.stalled_since = None
+            self.stalled.discard(client.cid)
 
     def _check_stalls(self) -> None:
-        now = time.monotonic()
+        now = self._last_stall_check = time.monotonic()
         for client in list(self.clients.values()):
             if client.overrun_at is not None:
                 if now - client.overrun_at > max(10.0, self.stall_timeout):
@@ -395,6 +408,9 @@ class BusServer:
                 client.outbuf += wire.encode_control(Kind.ERROR, {"reason": reason})
                 client.overrun_at = now
                 client.stalled_since = None
+                self.stalled.discard(client.cid)
+                self.running.discard(client.cid)
+                self.dirty[client.cid] = client
                 for subs in self.subscribers.values():
                     subs[:] = [(c, i) for c, i in subs if c is not client]
                 if client.timed:
@@ -412,6 +428,7 @@ class BusServer:
             if not client.timed:
                 raise ProtocolError("BLOCK from a client that is not timed")
             client.blocked = True
+            self.running.discard(client.cid)
             client.wake_at = None if t == wire.FOREVER else max(t, self.now_ns)
         elif kind == Kind.REQUEST:
             self._send(client, wire.encode_control(Kind.REPLY, self._request(client, wire.decode_json(body))))
@@ -434,6 +451,8 @@ class BusServer:
             self.subscribers.setdefault(gid, []).append((client, local))
         client.ready = True
         client.blocked = not client.timed  # a timed client runs at the current instant until its first BLOCK
+        if client.timed:
+            self.running.add(client.cid)
         log.info("bus %s: client %s (%d) joined segments %s%s", self.name, client.name, client.cid, segments,
                  " (timed)" if client.timed else "")
         self._send(client, wire.encode_control(Kind.WELCOME, {
@@ -558,9 +577,11 @@ class BusServer:
             else:
                 packet = tail
             client.outbuf += packet
+            self.dirty[client.cid] = client
             client.delivered += 1
             if client.timed:
                 client.blocked = False
+                self.running.add(client.cid)
 
     def _next_event_ns(self) -> int | None:
         times = []
@@ -603,9 +624,7 @@ class BusServer:
 
     # ------------------------------------------------------------------ lock-step
     def _can_advance(self) -> bool:
-        if self.hold:
-            return False
-        return all(c.blocked for c in self.clients.values() if c.timed and c.ready)
+        return not self.hold and not self.running
 
     def _has_work(self) -> bool:
         return bool(self.scheduled or self.pending) or any(
@@ -621,19 +640,18 @@ class BusServer:
             candidates.append(nxt)
         if not candidates:
             return False
-        self.now_ns = max(self.now_ns, min(candidates))
-        self._deliver_due(self.now_ns)
-        woken = False
+        now = self.now_ns = max(self.now_ns, min(candidates))
+        self._deliver_due(now)  # wakes the timed clients that receive a frame
         for client in self.clients.values():
-            if not client.timed or not client.ready:
-                continue
-            if client.wake_at is not None and client.wake_at <= self.now_ns:
+            if client.timed and client.ready and client.wake_at is not None and client.wake_at <= now:
                 client.blocked = False
-            if not client.blocked:
-                client.wake_at = None
-                client.outbuf += wire.encode_control(Kind.TICK, time_ns=self.now_ns)
-                woken = True
-        return not woken
+                self.running.add(client.cid)
+        tick = wire.encode_control(Kind.TICK, time_ns=now)
+        for cid in self.running:
+            client = self.clients[cid]
+            client.wake_at = None
+            self._send(client, tick)
+        return not self.running
 
 
 def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:

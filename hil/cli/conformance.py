@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 from typing import Any
 
@@ -77,6 +78,18 @@ def pytest_args(args: argparse.Namespace) -> list[str]:
     return argv
 
 
+def sync_on_bus(bus: can.BusABC, seconds: float = 0.3) -> str | None:
+    """A SYNC frame someone else sends, seen within ``seconds`` (scaled by HIL_TIME_SCALE), or None."""
+    from hil.conformance.tester import limit
+
+    deadline = time.monotonic() + limit(seconds)
+    while (left := deadline - time.monotonic()) > 0:
+        msg = bus.recv(timeout=left)
+        if msg is not None and msg.arbitration_id == 0x080 and not msg.is_extended_id and not msg.is_error_frame:
+            return f"SYNC frames, e.g. at t={msg.timestamp:.3f}"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     parse_bus_spec(args.can)  # a bad --can fails here, with the valid forms
     if args.profile in ("drive", "all") and not args.node:
@@ -90,9 +103,16 @@ def run(args: argparse.Namespace) -> int:
         if path is not None and not path.is_file():
             raise ConfigError(f"no such file: {path}")
     try:  # the bus must be there: one line, not one error per check
-        open_bus(args.can).shutdown()
+        bus = open_bus(args.can)
     except can.CanError as exc:
         raise BusUnavailableError(f"cannot open --can {args.can}: {exc}") from None
+    try:
+        if args.profile == "drive" and (producer := sync_on_bus(bus)) is not None:
+            raise ConfigError(
+                f"another master produces SYNC on {args.can} ({producer}): the drive profile must be the only "
+                "master of the drives under test; to check a running system use --profile card --card-drive ID")
+    finally:
+        bus.shutdown()
     import pytest
 
     code = pytest.main(pytest_args(args))

@@ -55,6 +55,13 @@ def test_card_profile_passes_against_card_and_drive(lab: Any) -> None:
         assert {c["clause"] for c in cases} == {c.text for c in Clause if c.info.family is Family.CARD}
         assert all(c["outcome"] == "passed" for c in cases), result.explain()
         print(result.summary)
+        # the drive profile must be the drive's only master: refused while the card produces SYNC
+        refused = subprocess.run([sys.executable, "-m", "hil.cli.main", "conformance", "--can", lab.can,
+                                  "--node", "1"], capture_output=True, timeout=60)
+        assert refused.returncode == 1, refused.stdout.decode()[-3000:]
+        error = refused.stderr.decode().strip()
+        assert error.startswith(f"error: another master produces SYNC on {lab.can}"), error
+        assert "use --profile card --card-drive ID" in error
         card.terminate()
         card.wait(timeout=10)
     finally:

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import itertools
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import can
 import pytest
 
 # Every test run gets its own run directory, so buses and memories never meet a user's.
@@ -77,3 +80,55 @@ def _no_leftovers(run_dir: Path) -> Iterator[None]:
         else:
             path.unlink(missing_ok=True)
     assert not leaked, f"test left files in the run directory: {leaked} {logs}"
+
+
+BusFactory = Callable[..., str]
+_bus_names = itertools.count()
+
+
+def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
+    """Until ``hil bus serve NAME`` answers (a generous timeout: the machine may be loaded)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"bus {name} exited with {proc.returncode}")
+        try:
+            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
+            return
+        except can.CanError:
+            time.sleep(0.02)
+    raise TimeoutError(f"bus {name} did not come up within {timeout} s")
+
+
+@pytest.fixture
+def start_bus(run_dir: Path) -> Iterator[BusFactory]:
+    """``start_bus(*options, name=None)``: a ``hil bus serve`` process (its log in the run
+    directory); returns the bus name. Always stopped, and its socket removed, after the test."""
+    started: list[subprocess.Popen[bytes]] = []
+
+    def start(*options: str, name: str | None = None) -> str:
+        name = name or f"t{os.getpid()}-{next(_bus_names)}"
+        log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
+        proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "-v", "bus", "serve", name, *options],
+                                stdout=log, stderr=subprocess.STDOUT)
+        log.close()
+        started.append(proc)
+        wait_for_bus(name, proc)
+        return name
+
+    yield start
+    for proc in started:
+        if proc.poll() is None:
+            proc.terminate()
+    for proc in started:
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+
+
+@pytest.fixture
+def bus_name(start_bus: BusFactory) -> str:
+    """A fresh paced bus."""
+    return start_bus()

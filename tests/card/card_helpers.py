@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -93,19 +92,6 @@ class Rig:
         for mem in self.memories:
             mem.close()
         assert not alive, f"threads did not stop: {alive}"
-
-
-def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"bus {name} exited with {proc.returncode}")
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return
-        except can.CanError:
-            time.sleep(0.02)
-    raise TimeoutError(f"bus {name} did not come up within {timeout} s")
 
 
 BusFactory = Callable[..., str]

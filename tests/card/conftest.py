@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import pytest
-from card_helpers import BusFactory, Rig, unique, wait_for_bus
+from card_helpers import BusFactory, Rig, unique
 
 from hil.memory import GlobalMemory, remove
 
@@ -38,33 +35,6 @@ def make_rig(start_bus: BusFactory) -> Iterator[Callable[..., Rig]]:
             finally:
                 rig.host.close()
                 remove(rig.name)
-
-
-@pytest.fixture
-def start_bus(run_dir: Path) -> Iterator[BusFactory]:
-    """Start ``hil bus serve`` with the given options; returns the bus name. Always stopped."""
-    started: list[subprocess.Popen[bytes]] = []
-
-    def start(*options: str, name: str | None = None) -> str:
-        name = name or unique("cb")
-        log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name, *options],
-                                stdout=log, stderr=subprocess.STDOUT)
-        log.close()
-        started.append(proc)
-        wait_for_bus(name, proc)
-        return name
-
-    yield start
-    for proc in started:
-        if proc.poll() is None:
-            proc.terminate()
-    for proc in started:
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
 
 
 @pytest.fixture

@@ -44,8 +44,8 @@ def test_both_controllers_settle(runs: dict[str, StepRun]) -> None:
 
 JOINT1_FINDING = (
     "honest finding, not the seed's: on joint 1 the adaptive controller is no better than a PID tuned to the same "
-    "bandwidth (omega_n 7.07 rad/s, zeta 1): max error after the transient 0.0051 vs 0.0045 rad, rms 0.3069 vs "
-    "0.3048 rad, only the final error is smaller (0.00077 vs 0.00094 rad). Joint 1 is dominated by its own inertia "
+    "bandwidth (omega_n 7.07 rad/s, zeta 1): max error after the transient 0.0054 vs 0.0047 rad, rms 0.3068 vs "
+    "0.3047 rad, only the final error is smaller (0.00073 vs 0.00090 rad). Joint 1 is dominated by its own inertia "
     "(H11 = 6.1 kg m^2 with the reflected rotor), so decoupling gains little there; joint 2, which joint 1's "
     "acceleration disturbs through H12, is where the adaptive law wins (see docs/host.md)"
 )

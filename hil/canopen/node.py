@@ -145,6 +145,7 @@ class CanopenSlave:
         self._rpdo_by_cob: dict[int, PdoChannel] = {}
         self._next_heartbeat: float | None = None
         self._sync_cob = FunctionCode.SYNC.value
+        self._accepted: tuple[int, ...] | None = None  # accepted_ids(), recomputed when a COB-ID changes
         self._sdo_rx = FunctionCode.SDO_RX + node_id
         self._sdo_tx = FunctionCode.SDO_TX + node_id
         self._now = 0.0
@@ -196,7 +197,9 @@ class CanopenSlave:
         """The 11-bit COB-IDs this node listens to (NMT, SYNC, its SDO and valid RPDOs), for the
         bus's acceptance filter: like a real controller's, it keeps other nodes' traffic away (and,
         in lock-step time, does not wake the node for it)."""
-        return tuple(sorted({FunctionCode.NMT.value, self._sync_cob, self._sdo_rx, *self._rpdo_by_cob}))
+        if self._accepted is None:
+            self._accepted = tuple(sorted({FunctionCode.NMT.value, self._sync_cob, self._sdo_rx, *self._rpdo_by_cob}))
+        return self._accepted
 
     def next_deadline(self) -> float | None:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
@@ -253,6 +256,7 @@ class CanopenSlave:
             self._next_heartbeat = self._now + period if period > 0 else None
         elif entry.index == COB_ID_SYNC:
             self._sync_cob = int(value) & 0x7FF
+            self._accepted = None
 
     # --- hooks for the device profile ------------------------------------------------------------
     def _on_sync(self, now: float) -> None:
@@ -366,6 +370,7 @@ class CanopenSlave:
             self._apply_overrides(COMMUNICATION_RANGE)
         self.sdo.reset()
         self._sync_cob = self.store.get_int(COB_ID_SYNC) & 0x7FF
+        self._accepted = None
         for direction in Direction:
             for n in range(1, PDO_COUNT + 1):
                 self._compile_pdo(direction, n)
@@ -504,3 +509,4 @@ class CanopenSlave:
         channel.next_event = self._now
         if direction is Direction.RX:
             self._rpdo_by_cob = {c.cob_id: c for c in self.rpdos if c.valid}
+            self._accepted = None

@@ -198,13 +198,7 @@ class HilBus(can.BusABC):
     # ------------------------------------------------------------------ python-can API
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
-        data = msg.data
-        flags = wire.frame_flags(msg)
-        length = len(data)
-        if length > wire.MAX_FRAME_DATA:
-            raise ValueError(f"frame data of {length} bytes: at most {wire.MAX_FRAME_DATA}")
-        self._write(HEADER.pack(wire.FRAME, flags, msg.dlc if msg.is_remote_frame else length, segment,
-                                msg.arbitration_id, 0, 0, length) + bytes(data))
+        self._write(wire.encode_frame(msg, segment))
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.

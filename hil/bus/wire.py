@@ -75,10 +75,11 @@ def frame_flags(msg: can.Message) -> int:
 
 def encode_frame(msg: can.Message, segment: int = 0) -> bytes:
     data = bytes(msg.data) if msg.data is not None else b""
-    if len(data) > MAX_FRAME_DATA:
-        raise ValueError(f"frame data of {len(data)} bytes: at most {MAX_FRAME_DATA}")
-    dlc = msg.dlc if msg.dlc is not None else len(data)
-    return HEADER.pack(Kind.FRAME, frame_flags(msg), dlc & 0xFF, segment, msg.arbitration_id, 0, 0, len(data)) + data
+    length = len(data)
+    if length > MAX_FRAME_DATA:
+        raise ValueError(f"frame data of {length} bytes: at most {MAX_FRAME_DATA}")
+    dlc = msg.dlc & 0xFF if msg.is_remote_frame else length  # a remote frame's DLC asks for data it has not
+    return HEADER.pack(FRAME, frame_flags(msg), dlc, segment, msg.arbitration_id, 0, 0, length) + data
 
 
 def decode_frame(

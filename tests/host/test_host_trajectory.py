@@ -43,7 +43,10 @@ def test_joint_moves_respect_every_limit_and_arrive_together(a0: float, a1: floa
                                                               scale: float) -> None:
     traj = joint_move({1: a0, 2: b0}, {1: a1, 2: b1}, LIMITS, T, scale)
     assert traj.final == {1: a1, 2: b1}
-    assert traj.positions[0, 0] == pytest.approx(a0) and traj.positions[0, 1] == pytest.approx(b0)
+    # the start to 1e-9 rad, as the other checks here (an encoder count is about 8e-6 rad at the joint);
+    # approx's default absolute tolerance at 0 is 1e-12, below the S-curve's rounding (4e-11 seen)
+    assert traj.positions[0, 0] == pytest.approx(a0, abs=1e-9)
+    assert traj.positions[0, 1] == pytest.approx(b0, abs=1e-9)
     for i, ax in enumerate(traj.axes):
         lim = LIMITS[ax]
         assert np.all(traj.positions[:, i] >= lim.lower - 1e-12) and np.all(traj.positions[:, i] <= lim.upper + 1e-12)

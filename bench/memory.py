@@ -134,11 +134,11 @@ def bench_consistent(mem: GlobalMemory, seconds: float, period: float) -> dict[s
             for _ in range(n):
                 read()
 
-        mm, a, end, checked = st._mm, st._a, st._b, st._read_checked
+        checked = st.read_fresh
 
         def tup(n: int) -> None:  # the path of a changed record: copy, CRC, unpack, wrap, every time
             for _ in range(n):
-                checked(mm[a:end])
+                checked()
 
         retries0 = st.retries
         seq0 = st.seq

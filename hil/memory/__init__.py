@@ -15,6 +15,7 @@ The map is declared once in :mod:`hil.memory.layout`; ``docs/registers.md`` is g
 from typing import TYPE_CHECKING, Any
 
 from hil.memory.addrmap import AddressMap, BlockSpec, FieldInfo, Placement, address_map
+from hil.memory.cycles import Lane
 from hil.memory.errors import (
     AccessError,
     BusError,
@@ -27,6 +28,8 @@ from hil.memory.errors import (
     MemoryNotFoundError,
     UnknownFieldError,
 )
+from hil.memory.files import list_memories, memory_path, remove
+from hil.memory.global_memory import GlobalMemory
 from hil.memory.layout import (
     AlgorithmControl,
     CardFault,
@@ -44,21 +47,10 @@ from hil.memory.layout import (
     UniqFault,
     WindowOffset,
 )
-from hil.memory.memory import (
-    BlockView,
-    CardWindow,
-    GlobalMemory,
-    Lane,
-    LogRing,
-    Mailbox,
-    Message,
-    PlainView,
-    RecordView,
-    Snapshot,
-    list_memories,
-    memory_path,
-    remove,
-)
+from hil.memory.protocols import LogRing, Mailbox, Message
+from hil.memory.records import RecordView
+from hil.memory.views import BlockView, PlainView, Snapshot
+from hil.memory.windows import CardWindow
 
 if TYPE_CHECKING:
     from firmware_models.errors import ImageErrorCode

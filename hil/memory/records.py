@@ -1,0 +1,274 @@
+"""The checksummed record protocol: ``seq (u32) | fields | crc (u32)``, and its fast codecs.
+
+A writer composes the whole record privately (seq + 1, fields, CRC-32 of what precedes it) and
+copies it into the mapping with one slice assignment; a reader copies it out with one slice and
+accepts the copy only when ``crc32(copy) == RESIDUE`` (docs/memory.md, "Consistency").
+
+The per-sample writes go through methods generated once per block layout by :func:`record_methods`
+(as :func:`collections.namedtuple` and :mod:`dataclasses` generate theirs): each field is a keyword
+parameter, checked with one inline range test against the limits the declaration gives, then the
+values are packed with the block's precompiled ``struct``. Anything the inline tests do not accept
+(an enum name, an enum member, a ``str``, a bool, an unknown field, a value out of range) goes the
+general path, :meth:`RecordView._write_checked`, which gives exactly the old answers and errors.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+import zlib
+from collections.abc import Callable
+from typing import Any
+
+from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
+from hil.memory.errors import AccessError, ConsistencyError, MapError
+from hil.memory.values import check_raw, default_raw
+from hil.memory.views import BlockView, MemoryHost, Snapshot
+
+_crc32 = zlib.crc32
+_U32 = struct.Struct("<I")
+_tuple_new = tuple.__new__
+MASK32 = 0xFFFFFFFF
+#: CRC-32 of any record followed by its own little-endian CRC: one crc32() call checks a copy
+RESIDUE = _crc32(b"\0\0\0\0" + _U32.pack(_crc32(b"\0\0\0\0")))
+READ_TIMEOUT = 0.05  #: give up on a record that never checks after this long (s)
+
+
+class RecordView(BlockView):
+    """A checksummed record: consistent reads and writes (seq | fields | crc32)."""
+
+    __slots__ = ("_cache",)
+
+    def __init__(self, mem: MemoryHost, place: Placement) -> None:
+        super().__init__(mem, place)
+        # [the last copy that passed its check, its snapshot]: a list, so the hot path updates it
+        # with item stores rather than object.__setattr__
+        object.__setattr__(self, "_cache", [b"", None])
+
+    # ---- reading -------------------------------------------------------------------------------
+
+    def read(self) -> Snapshot:
+        """A consistent snapshot: a fresh copy, accepted when its CRC checks (or when it is byte
+        for byte the copy accepted last time, which needs no second check)."""
+        buf = self._mm[self._a : self._b]
+        cache = self._cache
+        if buf == cache[0]:
+            return cache[1]
+        if _crc32(buf) == RESIDUE:
+            cache[1] = snap = _tuple_new(self._snap, self._unpack(buf))
+            cache[0] = buf
+            return snap
+        return _tuple_new(self._snap, self._values_slow())
+
+    values = read  # the snapshot is a tuple of the raw values
+
+    def read_fresh(self) -> Snapshot:
+        """:meth:`read` without the unchanged-copy shortcut: every copy CRC-checked (benchmarks)."""
+        buf = self._mm[self._a : self._b]
+        if _crc32(buf) == RESIDUE:
+            return _tuple_new(self._snap, self._unpack(buf))
+        return _tuple_new(self._snap, self._values_slow())
+
+    def _values_slow(self) -> tuple[Any, ...]:
+        mm, a, b, codec = self._mm, self._a, self._b, self._spec.codec
+        deadline = time.monotonic() + READ_TIMEOUT
+        tries = 0
+        while True:
+            tries += 1
+            object.__setattr__(self, "retries", self.retries + 1)
+            buf = mm[a:b]
+            if _crc32(buf) == RESIDUE:
+                return codec.unpack(buf)
+            if tries % 32 == 0:
+                if time.monotonic() > deadline:
+                    raise ConsistencyError(
+                        f"{self._place.path}: no copy passed its checksum in {READ_TIMEOUT * 1000:.0f} ms "
+                        "(the writer died mid-write, or a raw write bypassed the protocol)"
+                    )
+                time.sleep(0)
+
+    @property
+    def seq(self) -> int:
+        return int(self.read().seq)
+
+    def read_unchecked(self) -> tuple[Any, ...]:
+        """Raw values read field by field with word bus cycles and NO consistency check.
+
+        This is what a reader that bypasses the protocol would see; tests use it to show tearing.
+        """
+        w = self._mem._w
+        base = self._place.base
+        out = []
+        for f in self._spec.value_fields:
+            words = [w[base + f.offset // 2 + i] for i in range(f.words)]
+            raw = b"".join(x.to_bytes(2, "little") for x in words)
+            out.append(struct.unpack("<" + f.fmt, raw)[0])
+        return tuple(out)
+
+    # ---- writing -------------------------------------------------------------------------------
+    # write() and overwrite() are generated per layout (record_methods); these are the general paths
+
+    def write(self, **fields: Any) -> None:
+        """Write raw values of several fields at once (read-modify-write, one consistent update)."""
+        self._write_checked(fields, keep=True)
+
+    def overwrite(self, **fields: Any) -> None:
+        """Write the given fields and zero/empty all others, without reading the record first."""
+        self._write_checked(fields, keep=False)
+
+    def update(self, **fields: Any) -> None:
+        """The same as :meth:`write`: named fields, the others kept."""
+        self.write(**fields)
+
+    def write_quiet(self, **fields: Any) -> None:
+        """:meth:`write` without waking the record's waiters (a mailbox's ack: no one waits for it)."""
+        changes = self._checked(fields)
+        vals = list(self.read())
+        for i, v in changes.items():
+            vals[i] = v
+        self._store(vals, wake=False)
+
+    def require_writable(self) -> None:
+        """Raise the :class:`AccessError` that says why this side may not write the record."""
+        if self._why_not is not None:
+            raise AccessError(self._why_not)
+
+    def _write_checked(self, fields: dict[str, Any], keep: bool) -> None:
+        changes = self._checked(fields)
+        if keep:
+            vals = list(self.read())
+        else:
+            vals = [default_raw(f) for f in self._spec.value_fields]
+            vals[0] = _U32.unpack_from(self._mm, self._a)[0]
+        for i, v in changes.items():
+            vals[i] = v
+        self._store(vals)
+
+    def _store(self, vals: list[Any] | tuple[Any, ...], wake: bool = True) -> None:
+        """Store already checked values (``vals[0]`` the seq to increment) as one record copy."""
+        body = self._spec.body.pack((vals[0] + 1) & MASK32, *vals[1:])
+        self._mm[self._a : self._b] = body + _U32.pack(_crc32(body))
+        if wake and self._spec.decl.doorbell:
+            self._mem._wake(self._a)
+
+    def encode(self, **fields: Any) -> bytes:
+        """The bytes a write of ``fields`` would store (for bus-cycle-level tests)."""
+        changes = self._checked(fields)
+        vals = list(self.read())
+        for i, v in changes.items():
+            vals[i] = v
+        body = self._spec.body.pack((vals[0] + 1) & MASK32, *vals[1:])
+        return body + _U32.pack(_crc32(body))
+
+    def seq_word(self) -> int:
+        """The live seq word, read without the consistency check (a doorbell's change detector)."""
+        return int(_U32.unpack_from(self._mm, self._a)[0])
+
+    def sleep_while(self, seq: int, timeout: float) -> None:
+        """Sleep (futex) at most ``timeout`` s while the seq word still reads ``seq``; may return early."""
+        self._mem._futex_wait(self._a, seq, timeout)
+
+    def wait_change(self, seq: int, timeout: float) -> bool:
+        """Sleep until the record's seq differs from ``seq`` (doorbell records wake waiters)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            now_seq = _U32.unpack_from(self._mm, self._a)[0]
+            if now_seq != seq:
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            self._mem._futex_wait(self._a, now_seq, remaining)
+
+
+# ------------------------------------------------------------------------------------------------
+# Generated fast writers
+
+
+class _Missing:
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<not given>"
+
+
+MISSING: Any = _Missing()
+
+
+def _inline_test(f: FieldInfo, var: str) -> str:
+    """A Python expression that is true when ``var`` is a raw value ``check_raw`` would accept
+    unchanged (the inline test never accepts anything check_raw would refuse or convert)."""
+    kind = f.meta.kind
+    if kind == "str":
+        return f"(type({var}) is bytes and len({var}) <= {f.size})"  # struct's "Ns" pads with NULs
+    if kind == "flags" and f.meta.enum is not None:
+        allowed = 0
+        for m in f.meta.enum:
+            allowed |= int(m)
+        return f"(type({var}) is int and 0 <= {var} <= 0xFFFF and not {var} & {~allowed & 0xFFFF:#x})"
+    lo, hi = f.raw_range
+    return f"(type({var}) is int and {lo} <= {var} <= {hi})"
+
+
+def record_methods(spec: BlockSpec) -> dict[str, Callable[..., Any]]:
+    """``write`` and ``overwrite`` for one record layout, each field a keyword parameter.
+
+    Raises :class:`MapError` when a field's empty value would not pass its own check (overwrite
+    stores it for every field not given).
+    """
+    fields = spec.value_fields[1:]  # after seq
+    names = [f.name for f in fields]
+    for f in fields:
+        try:
+            check_raw(f"{spec.name}.{f.name}", f, default_raw(f))
+        except ValueError:
+            raise MapError(f"{spec.name}.{f.name}: its empty value {default_raw(f)!r} is outside its range") from None
+    consts: dict[str, Any] = {
+        "_pack": spec.body.pack, "_crc": _crc32, "_pack_crc": _U32.pack, "_seq_of": _U32.unpack_from,
+        "_M": MISSING, "AccessError": AccessError, "_defaults": {f.name: default_raw(f) for f in fields},
+    }
+    wake = "    self._mem._wake(self._a)\n" if spec.decl.doorbell else ""
+    store = (
+        "    if self._why_not is not None:\n"
+        "        raise AccessError(self._why_not)\n"
+        "    body = _pack(seq, {args})\n"
+        "    self._mm[self._a : self._b] = body + _pack_crc(_crc(body))\n"
+        f"{wake}"
+    ).format(args=", ".join(names))
+    tests = " and ".join(_inline_test(f, f.name) for f in fields)
+    given = ", ".join(f"{n}={n}" for n in names)
+
+    # overwrite: every field has its empty value as default, so "not given" needs no test
+    params = ", ".join(f"{n}=_defaults[{n!r}]" for n in names)
+    src = [
+        f"def overwrite(self, *, {params}, **_extra):",
+        f"    if _extra or not ({tests}):",
+        f"        return self._write_checked(dict({given}, **_extra), False)",
+        "    seq = (_seq_of(self._mm, self._a)[0] + 1) & 0xFFFFFFFF",
+        store,
+    ]
+    # write: fields not given keep the record's current value (read first, one consistent copy)
+    params_w = ", ".join(f"{n}=_M" for n in names)
+    src += [
+        f"def write(self, *, {params_w}, **_extra):",
+        "    if _extra:",
+        f"        return self._write_checked(dict({{k: v for k, v in (({', '.join(f'({n!r}, {n})' for n in names)},)) "
+        "if v is not _M}, **_extra), True)",
+        "    cur = self.read()",
+        "    seq = (cur[0] + 1) & 0xFFFFFFFF",
+    ]
+    for i, f in enumerate(fields, start=1):
+        src += [
+            f"    if {f.name} is _M:",
+            f"        {f.name} = cur[{i}]",
+            f"    elif not {_inline_test(f, f.name)}:",
+            f"        return self._write_checked({{k: v for k, v in (({', '.join(f'({n!r}, {n})' for n in names)},)) "
+            "if v is not _M}, True)",
+        ]
+    src.append(store)
+    ns: dict[str, Any] = {}
+    code = "\n".join(src)
+    exec(compile(code, f"<record methods of {spec.name}>", "exec"), consts, ns)
+    ns["write"].__doc__ = RecordView.write.__doc__
+    ns["overwrite"].__doc__ = RecordView.overwrite.__doc__
+    return {"write": ns["write"], "overwrite": ns["overwrite"], "_source": code}

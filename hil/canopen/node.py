@@ -26,19 +26,25 @@ from hil.canopen.od import Entry, ObjectDictionary, ObjectStore, Value
 from hil.canopen.pdo import (
     COB_ID_EXTENDED,
     COB_ID_INVALID,
+    EVENT_PROFILE,
+    INHIBIT_UNIT,
     MAX_BITS,
     MAX_ENTRIES,
+    MAX_FD_BITS,
     PDO_COUNT,
     VALID_TRANS_TYPES,
     Direction,
     PdoChannel,
+    fd_length,
     pdo_number,
+    pdo_sets_for,
 )
 from hil.canopen.sdo import SdoServer
 
 log = logging.getLogger(__name__)
 
 EMCY_LAYOUT = struct.Struct("<HB5s")  # error code, error register, manufacturer-specific bytes
+TIME_EPS = 1e-7  # s: a timer is due this close to its instant (bus clocks count whole nanoseconds)
 
 
 class FunctionCode(IntEnum):
@@ -136,6 +142,8 @@ class CanopenSlave:
         self._send = send
         self.store = ObjectStore(od, node_id)
         self.overrides = dict(overrides or {})  # configured values that replace defaults on every reset
+        self.pdo_sets = pdo_sets_for(od)  # alternative default PDO sets of the node type, if any
+        self.max_pdo_bits = MAX_BITS
         self._apply_overrides(None)
         self.sdo = SdoServer(self)
         self.counters = NodeCounters()
@@ -143,6 +151,7 @@ class CanopenSlave:
         self.rpdos = [PdoChannel(Direction.RX, n) for n in range(1, PDO_COUNT + 1)]
         self.tpdos = [PdoChannel(Direction.TX, n) for n in range(1, PDO_COUNT + 1)]
         self._rpdo_by_cob: dict[int, PdoChannel] = {}
+        self._event_tpdos: list[PdoChannel] = []  # valid TPDOs of type 254/255
         self._next_heartbeat: float | None = None
         self._sync_cob = FunctionCode.SYNC.value
         self._accepted: tuple[int, ...] | None = None  # accepted_ids(), recomputed when a COB-ID changes
@@ -164,6 +173,8 @@ class CanopenSlave:
         self.counters.frames += 1
         try:
             self._dispatch(msg, now)
+            if self._event_tpdos and self.nmt is NmtState.OPERATIONAL:
+                self._service_events(now)
         except Exception:  # the emulator must survive its own bugs too; they are counted and logged
             self.counters.internal_errors += 1
             log.exception("node %d: internal error on frame %s", self.node_id, msg)
@@ -183,12 +194,9 @@ class CanopenSlave:
                     self._next_heartbeat = None
             if (response := self.sdo.poll(now)) is not None:
                 self._transmit(self._sdo_tx, response)
-            if self.nmt is NmtState.OPERATIONAL:
-                for tpdo in self.tpdos:
-                    if tpdo.valid and not tpdo.synchronous and tpdo.event_timer and now >= tpdo.next_event:
-                        self._send_tpdo(tpdo)
-                        tpdo.next_event = now + tpdo.event_timer / 1000.0
             self._on_poll(now)
+            if self._event_tpdos and self.nmt is NmtState.OPERATIONAL:
+                self._service_events(now)
         except Exception:
             self.counters.internal_errors += 1
             log.exception("node %d: internal error in poll", self.node_id)
@@ -205,7 +213,11 @@ class CanopenSlave:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
         candidates = [self._next_heartbeat, self.sdo.deadline, self._hook_deadline()]
         if self.nmt is NmtState.OPERATIONAL:
-            candidates += [t.next_event for t in self.tpdos if t.valid and not t.synchronous and t.event_timer]
+            for tpdo in self._event_tpdos:
+                if tpdo.pending:
+                    candidates.append(tpdo.inhibit_until)
+                elif tpdo.event_timer:
+                    candidates.append(max(tpdo.next_event, tpdo.inhibit_until))
         due = [c for c in candidates if c is not None]
         return min(due) if due else None
 
@@ -286,9 +298,10 @@ class CanopenSlave:
         return None
 
     # --- internals -------------------------------------------------------------------------------
-    def _transmit(self, cob_id: int, data: bytes) -> None:
+    def _transmit(self, cob_id: int, data: bytes, fd: bool = False) -> None:
         try:
-            self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+            self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, is_fd=fd,
+                                   bitrate_switch=fd))
         except can.CanError as exc:
             self.counters.send_failures += 1
             log.warning("node %d: send 0x%03X failed: %s", self.node_id, cob_id, exc)
@@ -354,7 +367,9 @@ class CanopenSlave:
         if old is not state:
             for tpdo in self.tpdos:
                 tpdo.last_sent = None
-                tpdo.next_event = self._now
+                tpdo.next_event = self._now  # event-driven TPDOs go out on entering OPERATIONAL
+                tpdo.inhibit_until = 0.0
+                tpdo.pending = False
             self._on_nmt(old, state)
 
     def _reset(self, application: bool, now: float) -> None:
@@ -364,10 +379,12 @@ class CanopenSlave:
         if application:
             self.store.reset()
             self._apply_overrides(None)
+            self._apply_pdo_set()
             self._on_reset_application()
         else:
             self.store.reset(COMMUNICATION_RANGE)
             self._apply_overrides(COMMUNICATION_RANGE)
+            self._apply_pdo_set()
         self.sdo.reset()
         self._sync_cob = self.store.get_int(COB_ID_SYNC) & 0x7FF
         self._accepted = None
@@ -384,6 +401,18 @@ class CanopenSlave:
         for key, value in self.overrides.items():
             if indices is None or key[0] in indices:
                 self.store[key] = value
+
+    def _apply_pdo_set(self) -> None:
+        """Install the default PDO set the selector object chooses (configured values still win)."""
+        if self.pdo_sets is None:
+            return
+        chosen = self.pdo_sets.for_value(self.store.get_int(*self.pdo_sets.selector))
+        self.max_pdo_bits = MAX_FD_BITS if chosen.fd else MAX_BITS
+        if chosen is self.pdo_sets.sets[self.pdo_sets.default]:
+            return
+        for key, value in chosen.store_values(self.od, self.node_id).items():
+            self.store[key] = value
+        self._apply_overrides(COMMUNICATION_RANGE)
 
     def _send_heartbeat(self) -> None:
         self._transmit(FunctionCode.HEARTBEAT + self.node_id, bytes([self.nmt.value]))
@@ -410,23 +439,50 @@ class CanopenSlave:
                     if tpdo.sync_count >= tpdo.trans_type:
                         tpdo.sync_count = 0
                         self._send_tpdo(tpdo)
-                else:
-                    data = tpdo.pack(self.store)
-                    if data != tpdo.last_sent:
-                        self._send_tpdo(tpdo, data)
+            # event-driven TPDOs are served by handle() after this frame
+
+    def _service_events(self, now: float) -> None:
+        """Send the event-driven TPDOs that are due: changed data (type 255) or an elapsed event
+        timer, each no sooner than its inhibit time after its last transmission."""
+        for tpdo in self._event_tpdos:
+            data = None
+            due = False
+            if tpdo.trans_type == EVENT_PROFILE:
+                data = tpdo.pack(self.store)
+                due = data != tpdo.last_sent
+            if not due and tpdo.event_timer and now + TIME_EPS >= tpdo.next_event:
+                due = True
+            if not due and not tpdo.pending:
+                continue
+            if now + TIME_EPS < tpdo.inhibit_until:
+                tpdo.pending = True  # sent when the inhibit time ends
+                continue
+            tpdo.pending = False
+            self._send_tpdo(tpdo, data)
 
     def _send_tpdo(self, tpdo: PdoChannel, data: bytes | None = None) -> None:
         if data is None:
             data = tpdo.pack(self.store)
         tpdo.last_sent = data
+        now = self._now
+        if tpdo.event_timer:
+            tpdo.next_event = now + tpdo.event_timer / 1000.0
+        if tpdo.inhibit_time:
+            tpdo.inhibit_until = now + tpdo.inhibit_time * INHIBIT_UNIT
         self.counters.tpdos += 1
-        self._transmit(tpdo.cob_id, data)
+        if tpdo.size > MAX_BITS // 8:
+            self._transmit(tpdo.cob_id, data.ljust(fd_length(tpdo.size), b"\x00"), fd=True)
+        else:
+            self._transmit(tpdo.cob_id, data)
 
     def _handle_rpdo(self, rpdo: PdoChannel, msg: can.Message, data: bytes, now: float) -> None:
         if msg.is_remote_frame:
             self.counters.bad_frames += 1
             return
-        if len(data) != rpdo.size:
+        size = rpdo.size
+        if msg.is_fd and size > MAX_BITS // 8 and len(data) == fd_length(size):
+            data = data[:size]  # FD padding
+        if len(data) != size:
             self.counters.bad_frames += 1
             self.counters.pdo_length_errors += 1
             code = EmcyCode.PDO_LENGTH if len(data) < rpdo.size else EmcyCode.PDO_LENGTH_EXCEEDED
@@ -500,7 +556,7 @@ class CanopenSlave:
             word = self.store.get_int(mapping, sub)
             if word:
                 bits += self._mapped_entry(direction, word).dtype.bits
-        if bits > MAX_BITS:
+        if bits > self.max_pdo_bits:
             raise SdoAbort(AbortCode.PDO_LENGTH, f"{bits} bits do not fit a PDO")
 
     def _compile_pdo(self, direction: Direction, number: int) -> None:
@@ -510,3 +566,5 @@ class CanopenSlave:
         if direction is Direction.RX:
             self._rpdo_by_cob = {c.cob_id: c for c in self.rpdos if c.valid}
             self._accepted = None
+        else:
+            self._event_tpdos = [c for c in self.tpdos if c.valid and c.event_driven]

@@ -4,14 +4,37 @@
 node type from its default mappings; :class:`PdoChannel` is one PDO compiled from the live values
 (COB-ID, transmission type, mapped entries, a ``struct`` layout) so packing a TPDO or unpacking an
 RPDO is one ``struct`` call per frame.
+
+:class:`PdoSet` is the peer's side of the same declaration: the codec of a node type's default
+PDOs (:class:`PdoLayout` per PDO: COB-ID base, transmission type, mapped entries, ``struct``),
+derived from the defaults and the object dictionary, so a master (the joint card, the conformance
+suite, the load figure) never restates a layout. A node type may declare alternative default
+sets (e.g. a CAN FD set) selected by one of its objects: :func:`register_pdo_sets`.
+
+Transmission types (0x1400/0x1800 sub 2), as this stack implements them:
+
+* 1..240, synchronous: a TPDO on every n-th SYNC; an RPDO's data is applied at the next SYNC;
+* 0, acyclic synchronous: a TPDO at SYNC when its data changed;
+* 254, event-driven (manufacturer-specific event): a TPDO when its event timer (sub 5, ms)
+  elapses and on entering OPERATIONAL; an RPDO is applied on receipt;
+* 255, event-driven (device-profile event, CiA 402: a mapped object changed): a TPDO whenever its
+  data differs from the last one sent (checked after every received frame, every SYNC and every
+  timer poll), and when its event timer elapses; an RPDO is applied on receipt.
+
+For 254/255 the inhibit time (sub 3, 100 us) is the least time between two transmissions of the
+TPDO: an event within it is sent when it ends (with the data of that moment); the event timer
+restarts with every transmission. The RPDO event timer (deadline monitoring) and the SYNC start
+value are not implemented (the objects are not declared).
 """
 
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+
+import can
 
 from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectStore, Sub, record
 
@@ -21,14 +44,20 @@ TPDO_COMM = 0x1800
 TPDO_MAP = 0x1A00
 PDO_COUNT = 4  # RPDO1..4 and TPDO1..4, the CiA 301 pre-defined connection set
 MAX_ENTRIES = 8
-MAX_BITS = 64
+MAX_BITS = 64  # a classical CAN frame
+MAX_FD_BITS = 512  # a CAN FD frame (64 bytes)
+FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)  # CAN FD data lengths
 COB_ID_INVALID = 1 << 31
 COB_ID_NO_RTR = 1 << 30
 COB_ID_EXTENDED = 1 << 29
 RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
 TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
 SYNCHRONOUS_MAX = 240
-EVENT_TYPES = (254, 255)
+ACYCLIC_SYNCHRONOUS = 0
+EVENT_MANUFACTURER = 254  # event timer only
+EVENT_PROFILE = 255  # on change of the mapped data, and the event timer
+EVENT_TYPES = (EVENT_MANUFACTURER, EVENT_PROFILE)
+INHIBIT_UNIT = 100e-6  # s: 0x1800 sub 3 counts 100 us
 VALID_TRANS_TYPES = frozenset([*range(SYNCHRONOUS_MAX + 1), *EVENT_TYPES])
 
 
@@ -53,6 +82,7 @@ class PdoDefault:
     enabled: bool = False
     trans_type: int = 1
     event_timer: int = 0  # ms, TPDOs with transmission type 254/255 only
+    inhibit_time: int = 0  # 100 us, TPDOs with transmission type 254/255 only
 
 
 def pdo_number(index: int) -> tuple[Direction, bool, int] | None:
@@ -76,6 +106,8 @@ def pdo_objects(
     """
     objects: list[ObjectDef] = []
     for direction, defaults, bases in ((Direction.RX, rpdos, RPDO_BASES), (Direction.TX, tpdos, TPDO_BASES)):
+        if len(defaults) > PDO_COUNT:
+            raise ValueError(f"{len(defaults)} default {direction.value}s, at most {PDO_COUNT}")
         padded = list(defaults) + [PdoDefault()] * (PDO_COUNT - len(defaults))
         for n, default in enumerate(padded[:PDO_COUNT]):
             cob = bases[n] | (0 if default.enabled else COB_ID_INVALID)
@@ -87,9 +119,10 @@ def pdo_objects(
             ]
             if direction is Direction.TX:
                 subs += [
-                    Sub("Inhibit time", DataType.UNSIGNED16, Access.RW, 0, unit="100 us"),
+                    Sub("Inhibit time", DataType.UNSIGNED16, Access.RW, default.inhibit_time, unit="100 us",
+                        description="types 254/255: least time between two transmissions"),
                     Sub("Event timer", DataType.UNSIGNED16, Access.RW, default.event_timer, unit="ms",
-                        subindex=5),
+                        subindex=5, description="types 254/255: a transmission when this elapses, 0 = off"),
                 ]
             objects.append(record(direction.comm_base + n, f"{direction.value}{n + 1} communication parameter", subs))
             words: list[int] = []
@@ -124,12 +157,15 @@ class PdoChannel:
     valid: bool = False
     trans_type: int = 1
     event_timer: int = 0
+    inhibit_time: int = 0
     entries: list[Entry] = field(default_factory=list)
     layout: struct.Struct = field(default_factory=lambda: struct.Struct("<"))
     sync_count: int = 0
     latched: tuple[object, ...] | None = None  # received synchronous RPDO data, applied on SYNC
     last_sent: bytes | None = None
-    next_event: float = 0.0
+    next_event: float = 0.0  # event timer: the next transmission (types 254/255)
+    inhibit_until: float = 0.0  # no transmission before this (types 254/255)
+    pending: bool = False  # an event came during the inhibit time: send when it ends
 
     @property
     def name(self) -> str:
@@ -143,6 +179,10 @@ class PdoChannel:
     def synchronous(self) -> bool:
         return self.trans_type <= SYNCHRONOUS_MAX
 
+    @property
+    def event_driven(self) -> bool:
+        return self.trans_type in EVENT_TYPES
+
     def compile(self, store: ObjectStore, od: ObjectDictionary) -> None:
         comm = self.direction.comm_base + self.number - 1
         mapping = self.direction.map_base + self.number - 1
@@ -151,6 +191,7 @@ class PdoChannel:
         self.cob_id = cob & 0x7FF
         self.trans_type = store.get_int(comm, 2)
         self.event_timer = store.get_int(comm, 5) if (comm, 5) in store.values else 0
+        self.inhibit_time = store.get_int(comm, 3) if (comm, 3) in store.values else 0
         self.entries = []
         fmt = "<"
         for sub in range(1, store.get_int(mapping, 0) + 1):
@@ -164,6 +205,8 @@ class PdoChannel:
         self.sync_count = 0
         self.latched = None
         self.last_sent = None
+        self.inhibit_until = 0.0
+        self.pending = False
 
     def pack(self, store: ObjectStore) -> bytes:
         values = store.values
@@ -171,3 +214,187 @@ class PdoChannel:
 
     def unpack(self, data: bytes) -> tuple[object, ...]:
         return self.layout.unpack(data)
+
+
+def fd_length(size: int) -> int:
+    """The CAN FD data length that carries ``size`` bytes (the frame is padded with zeros)."""
+    for length in FD_LENGTHS:
+        if length >= size:
+            return length
+    raise ValueError(f"{size} bytes do not fit a CAN FD frame")
+
+
+@dataclass(frozen=True)
+class PdoLayout:
+    """One default PDO of a node type, as a peer encodes or decodes it."""
+
+    direction: Direction
+    number: int
+    base: int  # COB-ID without the node id
+    trans_type: int
+    event_timer: int  # ms
+    inhibit_time: int  # 100 us
+    entries: tuple[Entry, ...]
+    layout: struct.Struct
+
+    @property
+    def name(self) -> str:
+        return f"{self.direction.value}{self.number}"
+
+    @property
+    def size(self) -> int:
+        return self.layout.size
+
+    @property
+    def fd(self) -> bool:
+        """More than 8 bytes: a CAN FD frame (padded to the next FD length)."""
+        return self.size > MAX_BITS // 8
+
+    @property
+    def frame_size(self) -> int:
+        return fd_length(self.size) if self.fd else self.size
+
+    @property
+    def keys(self) -> tuple[tuple[int, int], ...]:
+        return tuple(e.key for e in self.entries)
+
+    @property
+    def synchronous(self) -> bool:
+        return self.trans_type <= SYNCHRONOUS_MAX
+
+    def cob_id(self, node_id: int) -> int:
+        return self.base + node_id
+
+    def position(self, index: int, subindex: int = 0) -> int:
+        """Where ``index:subindex`` is in the tuple :meth:`unpack` returns (KeyError if not mapped)."""
+        try:
+            return self.keys.index((index, subindex))
+        except ValueError:
+            raise KeyError(f"{self.name} does not map 0x{index:04X}:{subindex:02X}") from None
+
+    def pack(self, *values: int | float) -> bytes:
+        data = self.layout.pack(*values)
+        return data.ljust(self.frame_size, b"\x00") if self.fd else data
+
+    def unpack(self, data: bytes | bytearray) -> tuple[int | float, ...]:
+        """The mapped values in mapping order (``data`` may be longer: FD padding)."""
+        return self.layout.unpack_from(data, 0)
+
+    def decode(self, data: bytes | bytearray) -> dict[tuple[int, int], int | float]:
+        return dict(zip(self.keys, self.unpack(data), strict=True))
+
+    def encode(self, values: Mapping[tuple[int, int], int | float]) -> bytes:
+        """From values by (index, subindex); unmapped ones are ignored, missing ones are 0."""
+        return self.pack(*[values.get(k, 0) for k in self.keys])
+
+    def message(self, node_id: int, *values: int | float) -> can.Message:
+        """A frame of this PDO (reuse it: set ``msg.data`` per send instead of building a new one)."""
+        data = self.pack(*values) if values else bytes(self.frame_size)
+        return can.Message(arbitration_id=self.cob_id(node_id), data=data, is_extended_id=False,
+                           is_fd=self.fd, bitrate_switch=self.fd)
+
+
+@dataclass(frozen=True)
+class PdoSet:
+    """A node type's default PDOs as its peers see them: the codec derived from the declaration."""
+
+    name: str
+    rpdos: tuple[PdoLayout, ...]
+    tpdos: tuple[PdoLayout, ...]
+    description: str = ""
+    defaults: tuple[tuple[PdoDefault, ...], tuple[PdoDefault, ...]] = ((), ())
+
+    @classmethod
+    def build(cls, name: str, od_entries: Mapping[tuple[int, int], Entry], rpdos: Sequence[PdoDefault],
+              tpdos: Sequence[PdoDefault], description: str = "") -> PdoSet:
+        """The enabled PDOs of these defaults; an unmappable or oversized default raises ValueError."""
+        built: dict[Direction, list[PdoLayout]] = {Direction.RX: [], Direction.TX: []}
+        for direction, defaults, bases in ((Direction.RX, rpdos, RPDO_BASES), (Direction.TX, tpdos, TPDO_BASES)):
+            if len(defaults) > PDO_COUNT:
+                raise ValueError(f"{name}: {len(defaults)} default {direction.value}s, at most {PDO_COUNT}")
+            for n, default in enumerate(defaults):
+                if not default.enabled:
+                    continue
+                entries = []
+                for key in default.entries:
+                    entry = od_entries.get(key)
+                    if entry is None or not entry.pdo_mappable:
+                        raise ValueError(f"{name} {direction.value}{n + 1} maps 0x{key[0]:04X}:{key[1]:02X}, "
+                                         "not mappable")
+                    entries.append(entry)
+                layout = struct.Struct("<" + "".join(e.dtype.fmt or "" for e in entries))
+                if 8 * layout.size > MAX_FD_BITS:
+                    raise ValueError(f"{name} {direction.value}{n + 1}: {layout.size} bytes do not fit a PDO")
+                if default.trans_type not in VALID_TRANS_TYPES:
+                    raise ValueError(f"{name} {direction.value}{n + 1}: transmission type {default.trans_type}")
+                built[direction].append(PdoLayout(direction, n + 1, bases[n], default.trans_type, default.event_timer,
+                                                  default.inhibit_time, tuple(entries), layout))
+        return cls(name, tuple(built[Direction.RX]), tuple(built[Direction.TX]), description,
+                   (tuple(rpdos), tuple(tpdos)))
+
+    @property
+    def pdos(self) -> tuple[PdoLayout, ...]:
+        return self.rpdos + self.tpdos
+
+    @property
+    def fd(self) -> bool:
+        return any(p.fd for p in self.pdos)
+
+    def mapping(self, direction: Direction, index: int, subindex: int = 0) -> PdoLayout:
+        """The PDO of ``direction`` that maps ``index:subindex`` (KeyError if none does)."""
+        for pdo in self.rpdos if direction is Direction.RX else self.tpdos:
+            if (index, subindex) in pdo.keys:
+                return pdo
+        raise KeyError(f"{self.name}: no {direction.value} maps 0x{index:04X}:{subindex:02X}")
+
+    def rpdo(self, index: int, subindex: int = 0) -> PdoLayout:
+        return self.mapping(Direction.RX, index, subindex)
+
+    def tpdo(self, index: int, subindex: int = 0) -> PdoLayout:
+        return self.mapping(Direction.TX, index, subindex)
+
+    def by_name(self, name: str) -> PdoLayout:
+        for pdo in self.pdos:
+            if pdo.name == name:
+                return pdo
+        raise KeyError(f"{self.name}: no {name}")
+
+    def store_values(self, od: ObjectDictionary, node_id: int) -> dict[tuple[int, int], int]:
+        """The communication and mapping values (0x1400.. 0x1A03) that install this set in a node."""
+        entries = {e.key: e for e in od.entries()}
+        values: dict[tuple[int, int], int] = {}
+        for obj in pdo_objects(entries, *self.defaults):
+            for entry in obj.entries:
+                default = entry.default_for(node_id)
+                assert isinstance(default, int)
+                values[entry.key] = default
+        return values
+
+
+@dataclass(frozen=True)
+class PdoSets:
+    """A node type's alternative default PDO sets, chosen by the value of one of its objects."""
+
+    selector: tuple[int, int]  # the object whose value picks the set (applied at every reset)
+    sets: Mapping[int, PdoSet]
+    default: int = 0
+
+    def for_value(self, value: int) -> PdoSet:
+        return self.sets.get(value, self.sets[self.default])
+
+
+_REGISTRY: dict[str, PdoSets] = {}
+
+
+def register_pdo_sets(od: ObjectDictionary, sets: PdoSets) -> None:
+    """Declare the alternative PDO sets of a node type (once, where its dictionary is declared)."""
+    if od.name in _REGISTRY:
+        raise ValueError(f"PDO sets of {od.name!r} already registered")
+    if sets.default not in sets.sets:
+        raise ValueError(f"{od.name}: default PDO set {sets.default} not declared")
+    od.entry(*sets.selector)  # the selector must exist
+    _REGISTRY[od.name] = sets
+
+
+def pdo_sets_for(od: ObjectDictionary) -> PdoSets | None:
+    return _REGISTRY.get(od.name)

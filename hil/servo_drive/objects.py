@@ -8,6 +8,8 @@ Units on the wire (declared per entry, repeated here for the card's author):
 * 0x2101 speed-monitor voltage: INTEGER16 in mV (-10000..+10000), = velocity actual [rpm] x 0x2003
   [V/rpm], clamped at +-10 V like the drive's monitor amplifier. The card's A/D samples this value.
 * 0x6064 position actual: encoder counts, 0x2004 lines x 4 (quadrature) per motor revolution.
+* 0x2103 encoder counter: UNSIGNED16, position actual mod 2^16: what the card's 16-bit up/down
+  counter of the drive's quadrature pulses holds (seed 000's TMS320C50 card); the card unwraps it.
 * 0x606C velocity actual, 0x60FF target velocity: rpm of the motor shaft.
 * 0x6071 target torque, 0x6077 torque actual: per mille of the rated torque 0x6076.
 """
@@ -18,12 +20,21 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from hil.canopen.od import Access, DataType, ObjectDef, ObjectDictionary, Sub, Value, record, var
-from hil.canopen.pdo import PdoDefault, pdo_objects
+from hil.canopen.pdo import (
+    EVENT_MANUFACTURER,
+    EVENT_PROFILE,
+    PdoDefault,
+    PdoSet,
+    PdoSets,
+    pdo_objects,
+    register_pdo_sets,
+)
 from hil.servo_drive.alarms import Alarm
 
 RO, RW, WO, CONST = Access.RO, Access.RW, Access.WO, Access.CONST
 D = DataType
 
+ERROR_REGISTER = 0x1001
 # CiA 402 objects
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
@@ -45,6 +56,8 @@ CYCLE_PERIOD = 0x1006
 ANALOG_COMMAND = 0x2100
 SPEED_MONITOR = 0x2101
 CURRENT_MONITOR = 0x2102
+ENCODER_COUNTER = 0x2103
+PDO_SET_SELECT = 0x2130
 ALARM_CONTROL = 0x2110
 COUNTERS = 0x2120
 
@@ -53,6 +66,7 @@ DAC_FULL_SCALE_V = 10.0
 DAC_LSB_V = 2 * DAC_FULL_SCALE_V / 4096
 MONITOR_LIMIT_MV = 10000
 QUADRATURE = 4
+COUNTER_MODULUS = 1 << 16  # the 16-bit encoder counter (0x2103)
 
 
 def dac_volts(code: int) -> float:
@@ -146,17 +160,46 @@ PARAMS: tuple[Param, ...] = (
     Param("main_power", 0x2013, "Main power", D.UNSIGNED8, 1, "", 0, 1,
           "main circuit power present (the CSA12 has separate control and main power): statusword bit 4; "
           "switch on is refused without it"),
+    Param("pdo_set", PDO_SET_SELECT, "Default PDO set", D.UNSIGNED8, 0, "", 0, 1,
+          "the PDO mapping installed at every reset: 0 = classical CAN (1 Mbit/s), 1 = CAN FD (full feedback in "
+          "one FD TPDO1); configured PDO parameters still win"),
 )
 PARAM_BY_KEY = {p.key: p for p in PARAMS}
 COMM_PARAMS = {"cycle_period": (CYCLE_PERIOD, 0), "heartbeat": (0x1017, 0)}
 
+# The default PDO set: what the joint card exchanges with the drive every sample fits a 1 Mbit/s
+# classical bus for 4 axes at 1 kHz (docs/drive.md "Default PDOs" has the wire-load figures).
+STATUS_INHIBIT = 100  # x 100 us: at most one statusword TPDO per 10 ms
+STATUS_REFRESH = 100  # ms: the statusword TPDO's event timer
+ABSOLUTE_REFRESH = 100  # ms: position actual (absolute, 32 bit), velocity actual
 RPDO_DEFAULTS = (
-    PdoDefault(((CONTROLWORD, 0), (ANALOG_COMMAND, 0)), enabled=True, trans_type=1),
+    # RPDO1: the per-sample command, the D/A code; applied at the next SYNC
+    PdoDefault(((ANALOG_COMMAND, 0),), enabled=True, trans_type=1),
+    # RPDO2: the CiA 402 handshake, sent by the master when it changes; applied on receipt
+    PdoDefault(((CONTROLWORD, 0),), enabled=True, trans_type=EVENT_PROFILE),
+    # RPDO3: the cyclic synchronous modes' targets (third-party masters; no traffic unless one sends)
     PdoDefault(((TARGET_TORQUE, 0), (TARGET_VELOCITY, 0)), enabled=True, trans_type=1),
 )
 TPDO_DEFAULTS = (
-    PdoDefault(((STATUSWORD, 0), (MODES_DISPLAY, 0), (POSITION_ACTUAL, 0)), enabled=True, trans_type=1),
-    PdoDefault(((SPEED_MONITOR, 0), (TORQUE_ACTUAL, 0), (VELOCITY_ACTUAL, 0)), enabled=True, trans_type=1),
+    # TPDO1: the per-sample feedback the card's counter and A/D see, every SYNC
+    PdoDefault(((ENCODER_COUNTER, 0), (SPEED_MONITOR, 0)), enabled=True, trans_type=1),
+    # TPDO2: the statusword on change (inhibit time 10 ms), refreshed every 100 ms
+    PdoDefault(((STATUSWORD, 0), (MODES_DISPLAY, 0)), enabled=True, trans_type=EVENT_PROFILE,
+               event_timer=STATUS_REFRESH, inhibit_time=STATUS_INHIBIT),
+    # TPDO3: absolute position and velocity at 10 Hz and on entering OPERATIONAL (the card's base)
+    PdoDefault(((POSITION_ACTUAL, 0), (VELOCITY_ACTUAL, 0)), enabled=True, trans_type=EVENT_MANUFACTURER,
+               event_timer=ABSOLUTE_REFRESH),
+    # TPDO4: torque actual and error code at 10 Hz (third-party masters; the card does not read it)
+    PdoDefault(((TORQUE_ACTUAL, 0), (ERROR_CODE, 0)), enabled=True, trans_type=EVENT_MANUFACTURER,
+               event_timer=ABSOLUTE_REFRESH),
+)
+# The CAN FD set (0x2130 = 1): the full feedback in one 16-byte FD TPDO1 every SYNC, the same RPDOs.
+FD_TPDO_DEFAULTS = (
+    PdoDefault(((STATUSWORD, 0), (MODES_DISPLAY, 0), (ERROR_REGISTER, 0), (POSITION_ACTUAL, 0),
+                (SPEED_MONITOR, 0), (TORQUE_ACTUAL, 0), (VELOCITY_ACTUAL, 0)), enabled=True, trans_type=1),
+    PdoDefault(((ENCODER_COUNTER, 0), (SPEED_MONITOR, 0))),  # disabled: TPDO1 has everything
+    PdoDefault(((POSITION_ACTUAL, 0), (VELOCITY_ACTUAL, 0))),
+    PdoDefault(((TORQUE_ACTUAL, 0), (ERROR_CODE, 0))),
 )
 COMMAND_OBJECTS = frozenset({(ANALOG_COMMAND, 0), (TARGET_TORQUE, 0), (TARGET_VELOCITY, 0)})
 
@@ -214,6 +257,8 @@ def _application_objects() -> list[ObjectDef]:
         var(SPEED_MONITOR, "Speed monitor voltage", D.INTEGER16, RO, 0, pdo=True, unit="mV",
             description="speed-monitor output for the card's A/D: rpm x 0x2003, clamped at +-10 V"),
         var(CURRENT_MONITOR, "Current actual", D.INTEGER16, RO, 0, pdo=True, unit="mA"),
+        var(ENCODER_COUNTER, "Encoder counter", D.UNSIGNED16, RO, 0, pdo=True, unit="counts",
+            description="position actual mod 2^16: the card's 16-bit up/down counter of the quadrature pulses"),
         record(ALARM_CONTROL, "Alarm injection", ALARM_SUBS),
         record(COUNTERS, "Diagnostic counters", COUNTER_SUBS),
         var(ERROR_CODE, "Error code", D.UNSIGNED16, RO, 0, pdo=True, description="the latched alarm's code"),
@@ -243,13 +288,32 @@ def _application_objects() -> list[ObjectDef]:
     ]
 
 
-def _build() -> ObjectDictionary:
+class PdoSetChoice(IntEnum):
+    """0x2130 values: the default PDO set installed at reset."""
+
+    CLASSICAL = 0
+    FD = 1
+
+
+def _build() -> tuple[ObjectDictionary, PdoSets]:
     objects = _application_objects()
     entries = {e.key: e for obj in objects for e in obj.entries}
-    return ObjectDictionary.build("CSA12-class servo drive", [*objects, *pdo_objects(entries, RPDO_DEFAULTS,
-                                                                                     TPDO_DEFAULTS)])
+    od = ObjectDictionary.build("CSA12-class servo drive", [*objects, *pdo_objects(entries, RPDO_DEFAULTS,
+                                                                                   TPDO_DEFAULTS)])
+    classical = PdoSet.build("classical", entries, RPDO_DEFAULTS, TPDO_DEFAULTS,
+                             "classical CAN: D/A code and counter + speed monitor every SYNC, the rest on change "
+                             "or at 10 Hz")
+    fd = PdoSet.build("fd", entries, RPDO_DEFAULTS, FD_TPDO_DEFAULTS,
+                      "CAN FD: the full feedback in one 16-byte FD TPDO1 every SYNC")
+    if classical.tpdos[0].frame_size == fd.tpdos[0].frame_size:
+        raise ValueError("the two sets' TPDO1 must differ in length: the card tells them apart by it")
+    sets = PdoSets((PDO_SET_SELECT, 0), {PdoSetChoice.CLASSICAL: classical, PdoSetChoice.FD: fd})
+    register_pdo_sets(od, sets)
+    return od, sets
 
 
-DRIVE_OD = _build()
+DRIVE_OD, DRIVE_PDO_SETS = _build()
+DRIVE_PDOS = DRIVE_PDO_SETS.sets[PdoSetChoice.CLASSICAL]  # the default set: the card's and the DBC's codec
+DRIVE_FD_PDOS = DRIVE_PDO_SETS.sets[PdoSetChoice.FD]
 
-__all__ = ["DRIVE_OD", "PARAMS", "Mode", "Param"]
+__all__ = ["DRIVE_FD_PDOS", "DRIVE_OD", "DRIVE_PDOS", "DRIVE_PDO_SETS", "PARAMS", "Mode", "Param", "PdoSetChoice"]

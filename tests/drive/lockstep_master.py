@@ -3,7 +3,7 @@
     python lockstep_master.py BUS PERIODS
 
 Waits for the drive's boot-up (node 1), starts it, then every 1 ms sends SYNC and RPDO1
-(controlword: shutdown, switch on, enable operation; then a D/A code ramp) and prints every TPDO
+(RPDO2, the controlword: shutdown, switch on, enable operation; RPDO1, a D/A code ramp) and prints every TPDO
 and EMCY frame the drive sends as ``bus-time id data`` lines.
 """
 
@@ -23,7 +23,7 @@ def main() -> None:
     lines: list[str] = []
 
     def record(msg: can.Message) -> None:
-        if msg.arbitration_id in (0x081, 0x181, 0x281):
+        if msg.arbitration_id in (0x081, 0x181, 0x281, 0x381):
             lines.append(f"{clock.now():.6f} {msg.arbitration_id:03X} {bytes(msg.data).hex()}")
 
     try:
@@ -40,8 +40,9 @@ def main() -> None:
             bus.send(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
             controlword = (0x06, 0x07)[k] if k < 2 else 0x0F
             code = 0 if k < 5 else min(200, 2 * (k - 5))
-            rpdo = controlword.to_bytes(2, "little") + code.to_bytes(2, "little", signed=True)
-            bus.send(can.Message(arbitration_id=0x201, data=rpdo, is_extended_id=False))
+            bus.send(can.Message(arbitration_id=0x301, data=controlword.to_bytes(2, "little"), is_extended_id=False))
+            bus.send(can.Message(arbitration_id=0x201, data=code.to_bytes(2, "little", signed=True),
+                                 is_extended_id=False))
         ticker.wait()
     finally:
         bus.shutdown()

@@ -80,11 +80,17 @@ def test_tpdos_carry_position_and_speed_monitor(drive_and_network) -> None:  # t
     node = master(network)
     node.state = "OPERATION ENABLED"
     node.rpdo[1]["Analog command code"].raw = 400  # 1.953 V -> 1.52 A in analog current mode
-    assert wait_until(lambda: node.tpdo[2]["Speed monitor voltage"].raw > 1000)
+    # TPDO1 every SYNC: the 16-bit encoder counter and the speed monitor
+    assert wait_until(lambda: node.tpdo[1]["Speed monitor voltage"].raw > 1000)
+    node.tpdo[3].wait_for_reception(timeout=1.0)  # TPDO3 at 10 Hz: absolute position, velocity
+    position = node.tpdo[3]["Position actual value"].raw
+    assert position > 0
+    assert node.tpdo[3]["Velocity actual value"].raw > 400
     node.tpdo[1].wait_for_reception(timeout=1.0)
-    assert node.tpdo[1]["Position actual value"].raw > 0
-    assert node.tpdo[1]["Modes of operation display"].raw == Mode.ANALOG_CURRENT
-    assert node.tpdo[2]["Torque actual value"].raw == pytest.approx(400 * 10 / 2048 * 0.78 / 2.6 * 1000, abs=2)
+    assert 0 <= node.tpdo[1]["Encoder counter"].raw < 1 << 16
+    assert node.tpdo[2]["Modes of operation display"].raw == Mode.ANALOG_CURRENT  # TPDO2 on change
+    node.tpdo[4].wait_for_reception(timeout=1.0)
+    assert node.tpdo[4]["Torque actual value"].raw == pytest.approx(400 * 10 / 2048 * 0.78 / 2.6 * 1000, abs=2)
     node.rpdo[1]["Analog command code"].raw = 0
     node.state = "SWITCH ON DISABLED"
 
@@ -155,7 +161,7 @@ def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> 
     time.sleep(10 * PERIOD)
     assert node.sdo[0x2120][1].raw >= 5  # commands ignored
     assert node.sdo[0x2100].raw == 0  # not taken
-    assert node.tpdo[2]["Torque actual value"].raw == 0
+    assert node.tpdo[4]["Torque actual value"].raw == 0
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x60FF].raw = 100
     assert info.value.code == 0x08000022
@@ -168,26 +174,26 @@ def test_canopen_remaps_a_tpdo_with_the_cia301_procedure(drive_and_network) -> N
     patient(node)
     node.nmt.state = "PRE-OPERATIONAL"
     node.tpdo.read()
-    tpdo = node.tpdo[3]
+    tpdo = node.tpdo[4]
     tpdo.clear()
     tpdo.add_variable(0x6041)
     tpdo.add_variable(0x2102)  # current actual, mA
     tpdo.add_variable(0x603F)
-    tpdo.cob_id = 0x381
+    tpdo.cob_id = 0x481
     tpdo.trans_type = 2  # every second SYNC
     tpdo.enabled = True
     tpdo.save()
-    assert node.sdo[0x1A02][0].raw == 3
-    assert node.sdo[0x1A02][2].raw == 0x21020010
+    assert node.sdo[0x1A03][0].raw == 3
+    assert node.sdo[0x1A03][2].raw == 0x21020010
     node.tpdo.read()
-    assert [v.index for v in node.tpdo[3].map] == [0x6041, 0x2102, 0x603F]
+    assert [v.index for v in node.tpdo[4].map] == [0x6041, 0x2102, 0x603F]
     network.sync.start(PERIOD)
     node.nmt.state = "OPERATIONAL"
-    assert node.tpdo[3].wait_for_reception(timeout=1.0) is not None
-    first = node.tpdo[3].timestamp
-    assert node.tpdo[3].wait_for_reception(timeout=1.0) is not None
-    assert node.tpdo[3].timestamp - first == pytest.approx(2 * PERIOD, abs=PERIOD)
-    assert node.tpdo[3]["Statusword"].raw & 0x4F == 0x40
+    assert node.tpdo[4].wait_for_reception(timeout=1.0) is not None
+    first = node.tpdo[4].timestamp
+    assert node.tpdo[4].wait_for_reception(timeout=1.0) is not None
+    assert node.tpdo[4].timestamp - first == pytest.approx(2 * PERIOD, abs=PERIOD)
+    assert node.tpdo[4]["Statusword"].raw & 0x4F == 0x40
     with pytest.raises(canopen.SdoAbortedError) as info:
-        node.sdo[0x1A02][0].raw = 0  # not in operational
+        node.sdo[0x1A03][0].raw = 0  # not in operational
     assert info.value.code == 0x08000022

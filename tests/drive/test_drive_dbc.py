@@ -53,11 +53,29 @@ def test_eds_imports_with_every_declared_entry() -> None:
 def test_dbc_matches_the_pdo_layouts() -> None:
     db = cantools.database.load_file(str(DBC))
     tpdo1 = db.get_message_by_frame_id(0x182)
-    assert [s.name for s in tpdo1.signals] == ["Statusword", "Modes_Of_Operation_Display", "Position_Actual_Value"]
-    assert tpdo1.length == 7
+    assert [s.name for s in tpdo1.signals] == ["Encoder_Counter", "Speed_Monitor_Voltage"]
+    assert tpdo1.length == 4
     rpdo1 = db.get_message_by_frame_id(0x203)
-    assert rpdo1.decode(struct.pack("<Hh", 0x0F, -2048)) == {"Controlword": 0x0F, "Analog_Command_Code": -2048}
+    assert rpdo1.decode(struct.pack("<h", -2048)) == {"Analog_Command_Code": -2048}
+    rpdo2 = db.get_message_by_frame_id(0x303)
+    assert rpdo2.decode(struct.pack("<H", 0x0F)) == {"Controlword": 0x0F}
     assert db.get_message_by_name("SYNC").length == 0
+
+
+def test_dbc_and_the_codec_agree_on_every_default_pdo() -> None:
+    """The card's codec (derived from the declaration) and the generated DBC encode the same bytes."""
+    from hil.canopen.dbc import identifier
+    from hil.servo_drive.objects import DRIVE_PDOS
+
+    db = cantools.database.load_file(str(DBC))
+    for pdo in DRIVE_PDOS.pdos:
+        message = db.get_message_by_frame_id(pdo.cob_id(3))
+        assert message.name == f"Drive3_{pdo.name}"
+        assert message.length == pdo.size
+        values = [(-1) ** i * (i + 1) if e.dtype.is_signed else i + 1 for i, e in enumerate(pdo.entries)]
+        decoded = message.decode(pdo.pack(*values), decode_choices=False)
+        assert decoded == {identifier(e.name): v for e, v in zip(pdo.entries, values, strict=True)}
+        assert pdo.unpack(message.encode(decoded)) == tuple(values)
 
 
 def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
@@ -95,9 +113,10 @@ def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> N
             continue
         decoded.setdefault(message.name, []).append(message.decode(msg.data, decode_choices=True))
     assert len(decoded["SYNC"]) > 10
-    assert len(decoded["Drive2_TPDO1"]) > 10 and len(decoded["Drive2_TPDO2"]) > 10
-    assert any(d["Statusword"] & 0x6F == 0x27 for d in decoded["Drive2_TPDO1"])  # type: ignore[operator]
-    assert max(d["Speed_Monitor_Voltage"] for d in decoded["Drive2_TPDO2"]) > 500  # type: ignore[type-var]
+    assert len(decoded["Drive2_TPDO1"]) > 10 and len(decoded["Drive2_TPDO2"]) >= 3
+    assert any(d["Statusword"] & 0x6F == 0x27 for d in decoded["Drive2_TPDO2"])  # type: ignore[operator]
+    assert max(d["Speed_Monitor_Voltage"] for d in decoded["Drive2_TPDO1"]) > 500  # type: ignore[type-var]
+    assert decoded["Drive2_TPDO3"]  # absolute position, 10 Hz
     assert any(d["Analog_Command_Code"] == 300 for d in decoded["Drive2_RPDO1"])
     assert [str(d["Error_Code"]) for d in decoded["Drive2_EMCY"]] == ["INCREMENTAL_SENSOR_1"]
     assert "OPERATIONAL" in {str(d["NMT_State"]) for d in decoded["Drive2_Heartbeat"]}

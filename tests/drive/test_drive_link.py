@@ -85,15 +85,16 @@ def test_drive_turns_the_plant(channel: str) -> None:
             node.nmt.state = "OPERATIONAL"
             node.rpdo[1].start(period)
             node.rpdo[2].start(period)
+            node.rpdo[3].start(period)  # the cyclic synchronous targets
             node.state = "OPERATION ENABLED"
-            start = node.tpdo[1]["Position actual value"].raw
-            node.rpdo[2]["Target torque"].raw = 300  # 30 % rated: 0.38 N*m at the motor
+            start = node.tpdo[3]["Position actual value"].raw
+            node.rpdo[3]["Target torque"].raw = 300  # 30 % rated: 0.38 N*m at the motor
             deadline = time.monotonic() + 5.0
-            while time.monotonic() < deadline and node.tpdo[1]["Position actual value"].raw - start < 8192:
+            while time.monotonic() < deadline and node.tpdo[3]["Position actual value"].raw - start < 8192:
                 time.sleep(0.02)
-            assert node.tpdo[1]["Position actual value"].raw - start >= 8192  # a motor turn
-            assert node.tpdo[2]["Speed monitor voltage"].raw > 0
-            node.rpdo[2]["Target torque"].raw = 0
+            assert node.tpdo[3]["Position actual value"].raw - start >= 8192  # a motor turn
+            assert node.tpdo[1]["Speed monitor voltage"].raw > 0
+            node.rpdo[3]["Target torque"].raw = 0
             node.state = "SWITCH ON DISABLED"
             assert drive.link.frames > 10
     finally:

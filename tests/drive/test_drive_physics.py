@@ -60,9 +60,13 @@ def test_torque_saturates_at_peak_current() -> None:
     frames = wire.sync(30)
     assert wire.node.current == pytest.approx(5.0, rel=1e-9)
     assert wire.statusword() & 0x0800  # internal limit active
-    tpdo2 = [bytes(m.data) for m in frames if m.arbitration_id == 0x281][-1]
-    _monitor, torque, _velocity = struct.unpack("<hhi", tpdo2)
+    wire.now += 0.1  # TPDO4 (torque actual, error code) at its 100 ms event timer
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    tpdo4 = [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x481][-1]
+    torque, _error = struct.unpack("<hH", tpdo4)
     assert torque == round(5.0 / RATED * 1000)
+    assert frames
 
 
 def test_inertia_load_gets_kt_times_current() -> None:
@@ -85,7 +89,8 @@ def test_encoder_counts_quadrature(turns: float, counts: int) -> None:
     wire.nmt(0x01)
     frames = wire.sync()
     tpdo1 = next(bytes(m.data) for m in frames if m.arbitration_id == 0x181)
-    assert struct.unpack("<Hbi", tpdo1)[2] == counts
+    assert struct.unpack("<Hh", tpdo1)[0] == counts % 65536  # the 16-bit encoder counter
+    assert wire.node.store.get_int(0x6064) == counts
 
 
 def test_position_wraps_at_32_bits() -> None:
@@ -189,7 +194,7 @@ def test_non_finite_shaft_state_is_an_encoder_fault() -> None:
 
 def test_rpdo_dac_code_out_of_range_is_clamped_and_counted() -> None:
     wire, _ = enabled()
-    wire.frame(0x201, struct.pack("<Hh", 0x0F, 3000))
+    wire.frame(0x201, struct.pack("<h", 3000))
     wire.sync()
     assert wire.node.store.get_int(0x2100) == 2047
     assert wire.node.drive_counters.dac_clamped == 1
@@ -198,7 +203,8 @@ def test_rpdo_dac_code_out_of_range_is_clamped_and_counted() -> None:
 def test_commands_before_servo_on_ignored_and_counted() -> None:
     wire = Wire()
     wire.nmt(0x01)
-    wire.frame(0x201, struct.pack("<Hh", 0x06, 500))  # shutdown + a D/A code
+    wire.frame(0x301, struct.pack("<H", 0x06))  # shutdown (RPDO2, applied at once)
+    wire.frame(0x201, struct.pack("<h", 500))  # a D/A code (RPDO1, at the next SYNC)
     wire.sync()
     assert wire.node.store.get_int(0x2100) == 0
     assert wire.node.current == 0.0

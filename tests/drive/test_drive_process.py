@@ -79,10 +79,10 @@ def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, run_dir: 
         node.rpdo[1].start(PERIOD)
         node.rpdo[2].start(PERIOD)
         node.state = "OPERATION ENABLED"
-        start = node.tpdo[1]["Position actual value"].raw
+        start = node.tpdo[3]["Position actual value"].raw
         node.rpdo[1]["Analog command code"].raw = 200  # D/A 0.977 V -> 0.76 A -> 0.37 N*m
-        wait_for(lambda: node.tpdo[1]["Position actual value"].raw - start > 8192, 10.0, "the joint did not turn")
-        assert node.tpdo[2]["Speed monitor voltage"].raw > 0
+        wait_for(lambda: node.tpdo[3]["Position actual value"].raw - start > 8192, 10.0, "the joint did not turn")
+        assert node.tpdo[1]["Speed monitor voltage"].raw > 0
         node.rpdo[1]["Analog command code"].raw = 0
 
         out = subprocess.run([sys.executable, "-m", "hil.cli.main", "drive", "inject", "--can", f"hil:{name}",
@@ -238,9 +238,12 @@ def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) ->
     assert [line for line in first if line.split()[1] == "081"] == []  # no EMCY
     tpdo1 = [line.split() for line in first if line.split()[1] == "181"]
     assert len(tpdo1) >= periods - 2  # one per SYNC once operational
+    status = bytes.fromhex([line.split() for line in first if line.split()[1] == "281"][-1][2])
+    assert int.from_bytes(status[0:2], "little") & 0x6F == 0x27  # operation enabled
     last = bytes.fromhex(tpdo1[-1][2])
-    assert int.from_bytes(last[0:2], "little") & 0x6F == 0x27  # operation enabled
-    assert int.from_bytes(last[3:7], "little", signed=True) > 0  # the inertia turned
+    assert int.from_bytes(last[0:2], "little") > 0  # the inertia turned: the encoder counter moved
+    absolute = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "381"]
+    assert len(absolute) >= 3 and int.from_bytes(absolute[-1][0:4], "little", signed=True) > 0
 
 
 @pytest.mark.slow
@@ -254,7 +257,8 @@ def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) ->
     assert [line for line in first if line.split()[1] == "081"] == []
     tpdo1 = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "181"]
     assert len(tpdo1) >= periods - 2
-    assert int.from_bytes(tpdo1[-1][3:7], "little", signed=True) > 100  # the plant's joint turned
+    absolute = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "381"]
+    assert int.from_bytes(absolute[-1][0:4], "little", signed=True) > 100  # the plant's joint turned
 
 
 @pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")

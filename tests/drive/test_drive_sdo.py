@@ -155,24 +155,27 @@ def test_reset_communication_and_reset_node(wire: Wire) -> None:
 
 
 def test_pdo_remap_procedure_bytes(wire: Wire) -> None:
-    # TPDO3 (0x1802/0x1A02): disabled by default; map statusword + current actual mA, every 2nd SYNC
-    assert wire.sdo(req(0x2F, 0x1A02, 0, b"\x00")) == req(0x60, 0x1A02, 0)
-    assert wire.sdo(req(0x23, 0x1A02, 1, struct.pack("<I", 0x60410010))) == req(0x60, 0x1A02, 1)
-    assert wire.sdo(req(0x23, 0x1A02, 2, struct.pack("<I", 0x21020010))) == req(0x60, 0x1A02, 2)
-    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x12340010))) == abort(0x1A02, 3, 0x06020000)
-    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x20000020))) == abort(0x1A02, 3, 0x06040041)
-    assert wire.sdo(req(0x23, 0x1A02, 3, struct.pack("<I", 0x60410020))) == abort(0x1A02, 3, 0x06040043)
-    assert wire.sdo(req(0x2F, 0x1A02, 0, b"\x02")) == req(0x60, 0x1A02, 0)
-    assert wire.sdo(req(0x23, 0x1A02, 1, struct.pack("<I", 0x60410010))) == abort(0x1A02, 1, 0x08000022)
-    assert wire.sdo(req(0x2F, 0x1802, 2, b"\x02")) == req(0x60, 0x1802, 2)
-    assert wire.sdo(req(0x2F, 0x1802, 2, b"\xfc")) == abort(0x1802, 2, 0x06090030)  # RTR-only type
-    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x381))) == req(0x60, 0x1802, 1)
-    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x382))) == abort(0x1802, 1, 0x06090030)  # valid
+    # TPDO4 (0x1803/0x1A03): valid by default, so a mapping write is refused until bit 31 is set
+    assert wire.sdo(req(0x2F, 0x1A03, 0, b"\x00")) == abort(0x1A03, 0, 0x08000022)
+    assert wire.sdo(req(0x23, 0x1803, 1, struct.pack("<I", 0x80000481))) == req(0x60, 0x1803, 1)
+    # map statusword + current actual mA, every 2nd SYNC
+    assert wire.sdo(req(0x2F, 0x1A03, 0, b"\x00")) == req(0x60, 0x1A03, 0)
+    assert wire.sdo(req(0x23, 0x1A03, 1, struct.pack("<I", 0x60410010))) == req(0x60, 0x1A03, 1)
+    assert wire.sdo(req(0x23, 0x1A03, 2, struct.pack("<I", 0x21020010))) == req(0x60, 0x1A03, 2)
+    assert wire.sdo(req(0x23, 0x1A03, 3, struct.pack("<I", 0x12340010))) == abort(0x1A03, 3, 0x06020000)
+    assert wire.sdo(req(0x23, 0x1A03, 3, struct.pack("<I", 0x20000020))) == abort(0x1A03, 3, 0x06040041)
+    assert wire.sdo(req(0x23, 0x1A03, 3, struct.pack("<I", 0x60410020))) == abort(0x1A03, 3, 0x06040043)
+    assert wire.sdo(req(0x2F, 0x1A03, 0, b"\x02")) == req(0x60, 0x1A03, 0)
+    assert wire.sdo(req(0x23, 0x1A03, 1, struct.pack("<I", 0x60410010))) == abort(0x1A03, 1, 0x08000022)
+    assert wire.sdo(req(0x2F, 0x1803, 2, b"\x02")) == req(0x60, 0x1803, 2)
+    assert wire.sdo(req(0x2F, 0x1803, 2, b"\xfc")) == abort(0x1803, 2, 0x06090030)  # RTR-only type
+    assert wire.sdo(req(0x23, 0x1803, 1, struct.pack("<I", 0x481))) == req(0x60, 0x1803, 1)
+    assert wire.sdo(req(0x23, 0x1803, 1, struct.pack("<I", 0x482))) == abort(0x1803, 1, 0x06090030)  # valid
     wire.nmt(0x01)
-    assert wire.sdo(req(0x23, 0x1802, 1, struct.pack("<I", 0x80000381))) == abort(0x1802, 1, 0x08000022)
+    assert wire.sdo(req(0x23, 0x1803, 1, struct.pack("<I", 0x80000481))) == abort(0x1803, 1, 0x08000022)
     frames = wire.sync(4)
-    tpdo3 = [bytes(m.data) for m in frames if m.arbitration_id == 0x381]
-    assert len(tpdo3) == 2 and all(len(d) == 4 for d in tpdo3)
+    tpdo4 = [bytes(m.data) for m in frames if m.arbitration_id == 0x481]
+    assert len(tpdo4) == 2 and all(len(d) == 4 for d in tpdo4)
     assert [m.arbitration_id for m in frames].count(0x181) == 4
 
 
@@ -187,21 +190,20 @@ def test_mapping_longer_than_64_bits_refused(wire: Wire) -> None:
 
 def test_wrong_length_pdo_is_counted_ignored_and_reported(wire: Wire) -> None:
     wire.nmt(0x01)
-    out = wire.frame(0x201, b"\x06\x00\x10")  # RPDO1 is 4 bytes
-    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x10, 0x82, 0, 1, 3, 0, 0, 0]))]
-    out = wire.frame(0x201, b"\x06\x00\x10\x00\x00")
-    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x20, 0x82, 0, 1, 5, 0, 0, 0]))]
+    out = wire.frame(0x301, b"\x06")  # RPDO2 (the controlword) is 2 bytes
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x10, 0x82, 0, 2, 1, 0, 0, 0]))]
+    out = wire.frame(0x301, b"\x06\x00\x10")
+    assert [(m.arbitration_id, bytes(m.data)) for m in out] == [(0x081, bytes([0x20, 0x82, 0, 2, 3, 0, 0, 0]))]
     wire.sync()
     assert wire.statusword() & 0x6F == 0x40  # the controlword 0x0006 was not applied
     assert wire.node.counters.pdo_length_errors == 2
     assert int.from_bytes(wire.read(0x2120, 3)[4:8], "little") == 2
-    wire.frame(0x201, b"\x06\x00\x00\x00")
-    wire.sync()
+    wire.frame(0x301, b"\x06\x00")
     assert wire.statusword() & 0x6F == 0x21
 
 
 def test_pdo_ignored_outside_operational(wire: Wire) -> None:
-    wire.frame(0x201, b"\x06\x00\x00\x00")
+    wire.frame(0x301, b"\x06\x00")
     wire.sync()
     assert wire.statusword() & 0x6F == 0x40
     assert not [m for m in wire.sync() if m.arbitration_id == 0x181]  # no TPDO in pre-operational
@@ -209,11 +211,15 @@ def test_pdo_ignored_outside_operational(wire: Wire) -> None:
 
 def test_synchronous_rpdo_applies_on_sync(wire: Wire) -> None:
     wire.nmt(0x01)
-    wire.frame(0x201, b"\x06\x00\x00\x00")
-    assert wire.statusword() & 0x6F == 0x40  # latched, not yet applied
+    for cw in (0x06, 0x07, 0x0F):
+        wire.frame(0x301, struct.pack("<H", cw))  # RPDO2, event-driven: applied on receipt
+    assert wire.statusword() & 0x6F == 0x27
+    wire.frame(0x201, struct.pack("<h", 400))  # RPDO1, the D/A code: latched until SYNC
+    assert wire.read(0x2100)[4:6] == b"\x00\x00"
     frames = wire.sync()
+    assert wire.read(0x2100)[4:6] == struct.pack("<h", 400)
     tpdo1 = [bytes(m.data) for m in frames if m.arbitration_id == 0x181]
-    assert tpdo1 == [struct.pack("<HbI", 0x0231, -1, 0)]  # statusword READY TO SWITCH ON, mode, position
+    assert tpdo1 == [struct.pack("<Hh", 0, 0)]  # encoder counter, speed monitor mV (the shaft at rest)
 
 
 def test_sync_with_bad_length_counted(wire: Wire) -> None:
@@ -292,20 +298,54 @@ def test_fault_reset_sends_the_no_error_emcy(wire: Wire) -> None:
 
 
 def test_event_driven_rpdo_applies_at_once(wire: Wire) -> None:
-    assert wire.sdo(req(0x23, 0x1400, 1, struct.pack("<I", 0x80000201))) == req(0x60, 0x1400, 1)
-    assert wire.sdo(req(0x2F, 0x1400, 2, b"\xff")) == req(0x60, 0x1400, 2)
-    assert wire.sdo(req(0x23, 0x1400, 1, struct.pack("<I", 0x201))) == req(0x60, 0x1400, 1)
+    assert wire.read(0x1401, 2)[4] == 0xFF  # RPDO2 (controlword): event-driven by default
     wire.nmt(0x01)
-    wire.frame(0x201, b"\x06\x00\x00\x00")
+    wire.frame(0x301, b"\x06\x00")
     assert wire.statusword() & 0x6F == 0x21  # no SYNC needed
 
 
 def test_acyclic_synchronous_tpdo_only_on_change(wire: Wire) -> None:
-    wire.sdo(req(0x23, 0x1800, 1, struct.pack("<I", 0x80000181)))
-    wire.sdo(req(0x2F, 0x1800, 2, b"\x00"))
-    wire.sdo(req(0x23, 0x1800, 1, struct.pack("<I", 0x181)))
+    wire.sdo(req(0x23, 0x1801, 1, struct.pack("<I", 0x80000281)))
+    wire.sdo(req(0x2F, 0x1801, 2, b"\x00"))
+    wire.sdo(req(0x23, 0x1801, 1, struct.pack("<I", 0x281)))
     wire.nmt(0x01)
-    first = [m for m in wire.sync(3) if m.arbitration_id == 0x181]
+    first = [m for m in wire.sync(3) if m.arbitration_id == 0x281]
     assert len(first) == 1  # sent once, then unchanged
     wire.controlword(0x06)
-    assert len([m for m in wire.sync(3) if m.arbitration_id == 0x181]) == 1
+    assert len([m for m in wire.sync(3) if m.arbitration_id == 0x281]) == 1
+
+
+def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire) -> None:
+    # TPDO2 (statusword, mode display): type 255, inhibit 10 ms, event timer 100 ms
+    assert wire.read(0x1801, 2)[4] == 0xFF
+    assert wire.read(0x1801, 3)[4:6] == (100).to_bytes(2, "little")
+    assert wire.read(0x1801, 5)[4:6] == (100).to_bytes(2, "little")
+    out = wire.nmt(0x01)  # entering OPERATIONAL sends the event-driven TPDOs at once
+    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0250, -1)]
+    assert [m.arbitration_id for m in out if m.arbitration_id in (0x381, 0x481)] == [0x381, 0x481]
+    wire.now = 0.002
+    out = wire.frame(0x301, b"\x06\x00")  # READY TO SWITCH ON, within the inhibit time: not yet
+    assert [m for m in out if m.arbitration_id == 0x281] == []
+    assert wire.node.next_deadline() == pytest.approx(0.010)
+    wire.now = 0.010
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0231, -1)]
+    wire.now = 0.030
+    out = wire.frame(0x301, b"\x07\x00")  # after the inhibit time: at once
+    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, -1)]
+    assert [m for m in wire.sync(5) if m.arbitration_id == 0x281] == []  # no change, no frame
+    assert wire.node.next_deadline() == pytest.approx(0.100)  # TPDO3/4's timer; TPDO2's is at 0.130
+    wire.now = 0.130
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, -1)]
+
+
+def test_absolute_position_tpdo_at_its_event_timer_only(wire: Wire) -> None:
+    # TPDO3 (position actual, velocity actual): type 254, 100 ms; SYNCs and changes do not send it
+    wire.nmt(0x01)
+    frames = wire.sync(99)
+    assert [m for m in frames if m.arbitration_id == 0x381] == []
+    frames = wire.sync(1)  # 100 ms after NMT start
+    assert [bytes(m.data) for m in frames if m.arbitration_id == 0x381] == [struct.pack("<ii", 0, 0)]

@@ -1,0 +1,261 @@
+"""Per-node loop figures: period, samples, late and missed samples, loop time p99 and max.
+
+    loop = LoopStats("drive1", period=0.001, clock=timebase.now, path=loop_path("scara", "drive1"))
+    loop.begin()              # woke up: the frames of this instant are here
+    ...                       # the sample's work
+    loop.end(t_sync)          # done; t_sync is the instant (bus clock) this sample belongs to
+    # or, with the wake-up time already at hand (time.perf_counter() seconds):
+    loop.sample(t_sync, t_wake)
+
+Definitions, the same for every timed node (SYNC producer, drives, cards, plant):
+
+* *instant*: the bus-clock time the sample belongs to: k T for the SYNC producer and the plant,
+  the SYNC's bus timestamp for a drive or a card;
+* *loop time*: wall time (``time.perf_counter``) from the wake-up to the end of the sample's
+  work, so it is the CPU-and-preemption cost even in lock-step time, where the bus clock stands
+  still while a node computes;
+* *late*: the sample ended more than ``late_after`` after its instant on the bus clock (default
+  one period: it was not done when the next sample began; the SYNC producer uses T/10, its jitter
+  budget). In lock-step time nothing is late;
+* *missed*: instants that got no sample at all, from the gaps between consecutive instants
+  (round(gap / T) - 1).
+
+The window is the last ``window`` seconds of wall time, kept as ``slots`` fixed histograms of
+one slot length each (log-linear bins: 1 us wide below 64 us, then 32 per octave, so a
+percentile is within 1/32 of the true value): a sample costs a few integer operations and two
+array increments, nothing grows; a slot expiring costs one pass over its bins once per slot
+length. With a ``path`` the figures are published every ``publish_every`` seconds of wall time,
+atomically (a temporary file renamed over the old one), as JSON that ``hil status`` reads.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from array import array
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+LINEAR = 64  # us: one bin per microsecond below this
+SUB = 32  # bins per octave above it
+MAX_US = (1 << 31) - 1  # ~36 min: longer loop times land in the last bin
+NBINS = LINEAR + (MAX_US.bit_length() - 6) * SUB
+
+
+def bin_of(us: int) -> int:
+    """The histogram bin of a loop time in whole microseconds."""
+    if us < LINEAR:
+        return us if us > 0 else 0
+    if us > MAX_US:
+        us = MAX_US
+    e = us.bit_length() - 6  # us >> e is 32..63
+    return LINEAR + (e - 1) * SUB + (us >> e) - SUB
+
+
+def bin_upper(index: int) -> int:
+    """The first microsecond value above bin ``index`` (its exclusive upper bound)."""
+    if index < LINEAR:
+        return index + 1
+    e, m = divmod(index - LINEAR, SUB)
+    return (m + SUB + 1) << (e + 1)
+
+
+class LoopStats:
+    """The loop figures of one timed node (see the module docstring)."""
+
+    def __init__(
+        self,
+        node: str,
+        period: float,
+        clock: Callable[[], float],
+        *,
+        late_after: float | None = None,
+        window: float = 10.0,
+        slots: int = 10,
+        path: str | Path | None = None,
+        publish_every: float = 1.0,
+        extra: dict[str, Any] | None = None,
+        wall: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if not period > 0:
+            raise ValueError(f"period must be positive, got {period}")
+        self.node = node
+        self.period = period
+        self.clock = clock
+        self.late_after = period if late_after is None else late_after
+        self.window = window
+        self.slots = max(1, slots)
+        self.slot_length = window / self.slots
+        self.path = None if path is None else Path(path)
+        self.publish_every = publish_every
+        self.extra = dict(extra or {})
+        self.wall = wall  # the loop-time and window clock (seconds, monotonic)
+        self.samples = 0
+        self.late = 0
+        self.missed = 0
+        self.max_s = 0.0  # since start
+        # per slot: a histogram and its counters; ``_total`` is the sum of every slot's histogram
+        self._hist = array("q", bytes(8 * NBINS * self.slots))
+        self._total = array("q", bytes(8 * NBINS))
+        self._zero = array("q", bytes(8 * NBINS))
+        self._slot_samples = array("q", bytes(8 * self.slots))
+        self._slot_late = array("q", bytes(8 * self.slots))
+        self._slot_missed = array("q", bytes(8 * self.slots))
+        self._slot_max = array("d", bytes(8 * self.slots))
+        self._slot = 0
+        now = wall()
+        self._slot_end = now + self.slot_length
+        self._next_publish = now + publish_every
+        self._wake = now
+        self._last_instant: float | None = None
+
+    # ------------------------------------------------------------------ the loop's side
+    def begin(self) -> None:
+        """The node woke up for a sample (call :meth:`end` when it is done)."""
+        self._wake = self.wall()
+
+    def end(self, instant: float) -> None:
+        """The sample of ``instant`` (bus clock) is done; it began at the last :meth:`begin`."""
+        self.sample(instant, self._wake)
+
+    def sample(self, instant: float, wake: float) -> None:
+        """Record one sample: ``instant`` on the bus clock, ``wake`` its start on ``wall``
+        (``time.perf_counter()`` seconds unless the constructor was given another clock)."""
+        self.record(instant, self.wall() - wake)
+
+    def record(self, instant: float, spent: float) -> None:
+        """Record one sample of ``instant`` (bus clock) whose work took ``spent`` seconds."""
+        done = self.wall()
+        late = self.clock() - instant > self.late_after
+        missed = 0
+        last = self._last_instant
+        if last is not None:
+            gap = round((instant - last) / self.period)
+            if gap > 1:
+                missed = gap - 1
+        self._last_instant = instant
+        if done >= self._slot_end:
+            self._advance(done)
+        s = self._slot
+        b = bin_of(int(spent * 1e6))
+        self._hist[s * NBINS + b] += 1
+        self._total[b] += 1
+        self._slot_samples[s] += 1
+        self.samples += 1
+        if late:
+            self._slot_late[s] += 1
+            self.late += 1
+        if missed:
+            self._slot_missed[s] += missed
+            self.missed += missed
+        if spent > self._slot_max[s]:
+            self._slot_max[s] = spent
+            if spent > self.max_s:
+                self.max_s = spent
+        if self.path is not None and done >= self._next_publish:
+            self._next_publish = done + self.publish_every
+            self.publish()
+
+    def _advance(self, now: float) -> None:
+        """Move to the slot that ``now`` falls in, emptying every slot that expired on the way."""
+        steps = min(self.slots, 1 + int((now - self._slot_end) / self.slot_length))
+        for _ in range(steps):
+            self._slot = (self._slot + 1) % self.slots
+            s = self._slot
+            base = s * NBINS
+            hist, total = self._hist, self._total
+            for i in range(NBINS):
+                n = hist[base + i]
+                if n:
+                    total[i] -= n
+            hist[base:base + NBINS] = self._zero
+            self._slot_samples[s] = self._slot_late[s] = self._slot_missed[s] = 0
+            self._slot_max[s] = 0.0
+        self._slot_end += self.slot_length * math.ceil((now - self._slot_end) / self.slot_length + 1e-12)
+        if self._slot_end <= now:
+            self._slot_end = now + self.slot_length
+
+    # ------------------------------------------------------------------ the figures
+    def percentile(self, q: float) -> float | None:
+        """Loop time (s) at quantile ``q`` (0..1) over the window; None without samples.
+
+        The upper edge of the bin holding it, never above the window's exact maximum."""
+        n = sum(self._slot_samples)
+        if n == 0:
+            return None
+        rank = max(1, math.ceil(q * n))
+        seen = 0
+        for i, count in enumerate(self._total):
+            seen += count
+            if seen >= rank:
+                return min(bin_upper(i) * 1e-6, self.window_max())
+        return self.window_max()
+
+    def window_max(self) -> float:
+        return max(self._slot_max)
+
+    def figures(self) -> dict[str, Any]:
+        """Everything ``hil status`` shows, as plain JSON-able values (times in s)."""
+        p50, p99 = self.percentile(0.50), self.percentile(0.99)
+        return {
+            "node": self.node,
+            "pid": os.getpid(),
+            "period": self.period,
+            "late_after": self.late_after,
+            "samples": self.samples,
+            "late": self.late,
+            "missed": self.missed,
+            "loop_max": self.max_s,
+            "window": {
+                "seconds": self.window,
+                "samples": sum(self._slot_samples),
+                "late": sum(self._slot_late),
+                "missed": sum(self._slot_missed),
+                "loop_p50": p50,
+                "loop_p99": p99,
+                "loop_max": self.window_max() if p99 is not None else None,
+            },
+            "updated": time.time(),
+            **self.extra,
+        }
+
+    def publish(self) -> None:
+        """Write :meth:`figures` to ``path`` atomically (no-op without a path)."""
+        if self.path is None:
+            return
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        try:
+            tmp.write_text(json.dumps(self.figures()))
+            tmp.replace(self.path)
+        except OSError:
+            tmp.unlink(missing_ok=True)  # a full or vanished run directory must not stop the loop
+
+    def remove(self) -> None:
+        """Remove the published file (a node that leaves takes its figures with it)."""
+        if self.path is not None:
+            self.path.unlink(missing_ok=True)
+
+    def summary(self) -> str:
+        p99 = self.percentile(0.99)
+        p99_text = "-" if p99 is None else f"{p99 * 1e6:.0f}"
+        return (f"samples={self.samples} late={self.late} missed={self.missed} loop_p99_us={p99_text} "
+                f"loop_max_us={self.max_s * 1e6:.0f}")
+
+
+def add_argument(parser: argparse.ArgumentParser) -> None:
+    """A node's ``--loop-stats PATH`` option (the one declaration of it; hil up passes it)."""
+    parser.add_argument("--loop-stats", type=Path, metavar="PATH",
+                        help="publish the loop figures (period, late/missed, loop time p99/max) here as JSON")
+
+
+def read(path: str | Path) -> dict[str, Any] | None:
+    """A published figures file, or None when it is missing or unreadable."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None

@@ -19,16 +19,39 @@ Best of ``--repeat`` runs (the least disturbed by other processes on the machine
 from __future__ import annotations
 
 import argparse
-import struct
 import time
 
 import can
 
+from hil.servo_drive import objects as o
 from hil.servo_drive.drive import DriveNode
 from hil.servo_drive.link import InertiaLoad
 from hil.servo_drive.objects import Mode
 
+#: DriveNode._on_sync before it was split into phases (the parent of the commit that split it), by
+#: bench_sync interleaved with the new one in one process, load average 3 on this 2-core machine
+SYNC_BASELINE_US = 14
 PARAMS = {(0x200A, 0): 0}  # no command timeout: the bench sends a command every sample anyway
+SYNC = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
+
+
+def rpdo_frame(drive: DriveNode, values: dict[tuple[int, int], int]) -> can.Message:
+    """The frame of the drive's RPDO that maps exactly ``values``' objects, from its live mapping
+    (the bench follows whatever PDO set the drive declares)."""
+    for ch in drive.rpdos:
+        if ch.valid and {e.key for e in ch.entries} == set(values):
+            data = ch.layout.pack(*[values[e.key] for e in ch.entries])
+            return can.Message(arbitration_id=ch.cob_id, data=data, is_extended_id=False)
+    raise LookupError(f"node {drive.node_id}: no RPDO maps exactly {sorted(values)}")
+
+
+def command_frames(drive: DriveNode, controlword: int, dac: int) -> list[can.Message]:
+    """The card's per-sample command: controlword and D/A code, in one RPDO or in two."""
+    cw, dac_key = (o.CONTROLWORD, 0), (o.ANALOG_COMMAND, 0)
+    try:
+        return [rpdo_frame(drive, {cw: controlword, dac_key: dac})]
+    except LookupError:
+        return [rpdo_frame(drive, {cw: controlword}), rpdo_frame(drive, {dac_key: dac})]
 
 
 def enabled_drives(axes: int, send, first: int = 1) -> list[DriveNode]:  # type: ignore[no-untyped-def]
@@ -39,30 +62,45 @@ def enabled_drives(axes: int, send, first: int = 1) -> list[DriveNode]:  # type:
         drive.handle(can.Message(arbitration_id=0x000, data=[0x01, axis], is_extended_id=False), 0.0)
         drive.store[(0x6060, 0)] = int(Mode.ANALOG_CURRENT)
         for cw in (0x06, 0x07, 0x0F):
-            drive.handle(can.Message(arbitration_id=0x200 + axis, data=struct.pack("<Hh", cw, 0),
-                                     is_extended_id=False), 0.0)
-            drive.handle(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False), 0.0)
+            for msg in command_frames(drive, cw, 0):
+                drive.handle(msg, 0.0)
+            drive.handle(SYNC, 0.0)
         assert drive.statusword & 0x6F == 0x27, hex(drive.statusword)
         drives.append(drive)
     return drives
 
 
-def frames(axes: int, samples: int) -> list[list[can.Message]]:
-    """Per sample: each axis's RPDO1 (a D/A sine-ish triangle), then SYNC."""
+def frames(drives: list[DriveNode], samples: int) -> list[list[can.Message]]:
+    """Per sample: each axis's command (a D/A triangle), then SYNC."""
     out = []
     for k in range(samples):
         code = (k % 400) - 200
-        batch = [can.Message(arbitration_id=0x200 + a, data=struct.pack("<Hh", 0x0F, code), is_extended_id=False)
-                 for a in range(1, axes + 1)]
-        batch.append(can.Message(arbitration_id=0x080, data=b"", is_extended_id=False))
+        batch = [m for d in drives for m in command_frames(d, 0x0F, code)]
+        batch.append(SYNC)
         out.append(batch)
     return out
+
+
+def bench_sync(samples: int) -> float:
+    """``DriveNode._on_sync`` alone (the drive physics), µs per call: best batch mean of 5."""
+    sink: list[can.Message] = []
+    drive = enabled_drives(1, sink.append)[0]
+    on_sync = drive._on_sync
+    best = float("inf")
+    n = max(1, samples // 5)
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for k in range(n):
+            on_sync(k * 1e-3)
+        best = min(best, (time.perf_counter() - t0) / n)
+        sink.clear()
+    return best * 1e6
 
 
 def bench_node(axes: int, samples: int) -> float:
     sink: list[can.Message] = []
     drives = enabled_drives(axes, sink.append)
-    work = frames(axes, samples)
+    work = frames(drives, samples)
     t0 = time.perf_counter()
     for k, batch in enumerate(work):
         now = k * 1e-3
@@ -84,7 +122,7 @@ def bench_virtual(axes: int, samples: int) -> float:
     master = can.Bus(interface="virtual", channel=channel)
     try:
         drives = [enabled_drives(1, bus.send, first=axis)[0] for axis, bus in enumerate(buses, start=1)]
-        work = frames(axes, samples)
+        work = frames(drives, samples)
         t0 = time.perf_counter()
         for k, batch in enumerate(work):
             now = k * 1e-3
@@ -117,6 +155,9 @@ def main() -> None:
         node = min(bench_node(axes, args.samples) for _ in range(args.repeat))
         virtual = min(bench_virtual(axes, args.samples) for _ in range(args.repeat))
         print(f"{axes:>4}  {node:>15.1f}  {node / axes:>9.1f}  {virtual:>22.1f}  {virtual / axes:>9.1f}")
+    sync = bench_sync(args.samples * 4)
+    print(f"drive physics (DriveNode._on_sync) alone: {sync:.1f} µs per SYNC "
+          f"(before the phase split: {SYNC_BASELINE_US} µs at load 3)")
 
 
 if __name__ == "__main__":

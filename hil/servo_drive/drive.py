@@ -51,7 +51,38 @@ SW_WARNING = int(Statusword.WARNING)
 SW_TARGET_REACHED = int(Statusword.TARGET_REACHED)
 SW_INTERNAL_LIMIT = int(Statusword.INTERNAL_LIMIT)
 SW_FOLLOWS_COMMAND = int(Statusword.FOLLOWS_COMMAND)
-CYCLIC_MODES = frozenset({o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY})
+# the per-SYNC path compares enum members by identity or in tuples (no hashing: Enum.__hash__ is Python)
+CYCLIC_MODES = (o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY)
+SPEED_MODES = tuple(m for m in o.Mode if m.speed_controlled)
+ANALOG_CURRENT, ANALOG_SPEED = o.Mode.ANALOG_CURRENT, o.Mode.ANALOG_SPEED
+CYCLIC_SYNC_TORQUE = o.Mode.CYCLIC_SYNC_TORQUE
+POWERED_STATES = tuple(s for s in State if s.power_enabled)
+OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
+FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
+#: the alarms in declaration order (the order they trip in when found at the same SYNC), one bit each
+ALARMS = tuple(Alarm)
+ALARM_BIT = {a: 1 << i for i, a in enumerate(ALARMS)}
+BIT_ENCODER, BIT_OVER_SPEED = ALARM_BIT[Alarm.ENCODER], ALARM_BIT[Alarm.OVER_SPEED]
+BIT_OVER_CURRENT, BIT_FOLLOWING_ERROR = ALARM_BIT[Alarm.OVER_CURRENT], ALARM_BIT[Alarm.FOLLOWING_ERROR]
+BIT_COMMAND_TIMEOUT = ALARM_BIT[Alarm.COMMAND_TIMEOUT]
+DAC_V_PER_CODE = o.DAC_FULL_SCALE_V / 2048
+I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
+# store keys of the per-SYNC path, built once
+K_POSITION_ACTUAL = (o.POSITION_ACTUAL, 0)
+K_VELOCITY_ACTUAL = (o.VELOCITY_ACTUAL, 0)
+K_SPEED_MONITOR = (o.SPEED_MONITOR, 0)
+K_ANALOG_COMMAND = (o.ANALOG_COMMAND, 0)
+K_TARGET_TORQUE = (o.TARGET_TORQUE, 0)
+K_TARGET_VELOCITY = (o.TARGET_VELOCITY, 0)
+K_TORQUE_ACTUAL = (o.TORQUE_ACTUAL, 0)
+K_CURRENT_ACTUAL = (o.CURRENT_ACTUAL, 0)
+K_CURRENT_MONITOR = (o.CURRENT_MONITOR, 0)
+K_QUICK_STOP_OPTION = (o.QUICK_STOP_OPTION, 0)
+K_VELOCITY_WINDOW = (o.VELOCITY_WINDOW, 0)
+K_STATUSWORD = (o.STATUSWORD, 0)
+K_MODES_DISPLAY = (o.MODES_DISPLAY, 0)
+K_CONTROLWORD = (o.CONTROLWORD, 0)
+K_MODES_OF_OPERATION = (o.MODES_OF_OPERATION, 0)
 
 
 @dataclass
@@ -153,6 +184,7 @@ class DriveNode(CanopenSlave):
         self.alarms: list[Alarm] = []  # latched, in order of occurrence
         self.held: set[Alarm] = set()  # injected causes that stay until released
         self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
+        self._maps_command: dict[int, tuple[list[Entry], bool]] = {}  # RPDO number -> (entries, maps a command)
         self._init_application()
 
     # --- API -------------------------------------------------------------------------------------
@@ -210,6 +242,7 @@ class DriveNode(CanopenSlave):
         self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
         self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
         self._alpha = 1.0 - math.exp(-TWO_PI * self.p.current_bandwidth * self._dt)
+        self._counts_per_rev = self.p.counts_per_rev
 
     def _on_nmt(self, old: NmtState, new: NmtState) -> None:
         self._params_dirty = True  # a reset communication may have restored 0x1006
@@ -219,7 +252,7 @@ class DriveNode(CanopenSlave):
     # --- object access hooks ---------------------------------------------------------------------
     def _on_write(self, entry: Entry, value: Value) -> Value:
         key = entry.key
-        if key == (o.CONTROLWORD, 0):
+        if key == K_CONTROLWORD:
             assert isinstance(value, int)
             self._controlword(value)
         elif key in o.COMMAND_OBJECTS:
@@ -230,19 +263,19 @@ class DriveNode(CanopenSlave):
                     raise SdoAbort(AbortCode.DEVICE_STATE, "command before servo-on: ignored")
                 return 0
             self._syncs_since_command = 0
-            if key == (o.ANALOG_COMMAND, 0) and not o.DAC_MIN <= value <= o.DAC_MAX:
+            if key == K_ANALOG_COMMAND and not o.DAC_MIN <= value <= o.DAC_MAX:
                 self.drive_counters.dac_clamped += 1
                 value = min(max(value, o.DAC_MIN), o.DAC_MAX)
-        elif key == (o.MODES_OF_OPERATION, 0):
+        elif key == K_MODES_OF_OPERATION:
             assert isinstance(value, int)
             try:
                 mode = o.Mode(value)
             except ValueError:
                 raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
-            self.store[(o.MODES_DISPLAY, 0)] = int(mode)
+            self.store[K_MODES_DISPLAY] = int(mode)
             self._mode = mode
             self.integral = 0.0
-        elif key == (o.QUICK_STOP_OPTION, 0) and value not in (2, 6):
+        elif key == K_QUICK_STOP_OPTION and value not in (2, 6):
             raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
         elif entry.index == o.ALARM_CONTROL and entry.subindex in (1, 2, 3):
             assert isinstance(value, int)
@@ -271,8 +304,15 @@ class DriveNode(CanopenSlave):
         return super()._on_read(entry)
 
     def _on_rpdo(self, pdo: PdoChannel, now: float) -> None:
-        if self.state is State.OPERATION_ENABLED and any(e.key in o.COMMAND_OBJECTS for e in pdo.entries):
-            self._syncs_since_command = 0
+        if self.state is OPERATION_ENABLED:
+            # does this RPDO map a command object? Kept per channel with the mapping it was computed
+            # for (holding the list keeps its identity unique): a remap compiles a new entry list
+            known = self._maps_command.get(pdo.number)
+            if known is None or known[0] is not pdo.entries:
+                known = self._maps_command[pdo.number] = (pdo.entries,
+                                                          any(e.key in o.COMMAND_OBJECTS for e in pdo.entries))
+            if known[1]:
+                self._syncs_since_command = 0
 
     # --- the state machine -----------------------------------------------------------------------
     def _controlword(self, value: int) -> None:
@@ -351,8 +391,8 @@ class DriveNode(CanopenSlave):
             if self.p.main_power:
                 word |= SW_VOLTAGE_ENABLED
         values = self.store.values
-        values[(o.STATUSWORD, 0)] = word | self._dynamic_bits
-        values[(o.MODES_DISPLAY, 0)] = int(self._mode)
+        values[K_STATUSWORD] = word | self._dynamic_bits
+        values[K_MODES_DISPLAY] = int(self._mode)
 
     _dynamic_bits = 0
 
@@ -374,51 +414,71 @@ class DriveNode(CanopenSlave):
             self.link.send_torque(0.0, self._dt)
 
     # --- the physics, every SYNC -----------------------------------------------------------------
+    # One SYNC is six phases in this order: sense, targets, control, alarms, actuate, status. They
+    # pass plain floats and an int of alarm bits (ALARM_BIT) and read the store's dict directly
+    # with the prebuilt keys K_*: no per-SYNC sets, enum hashing or store method calls.
+
     def _on_sync(self, now: float) -> None:
         self._last_sync = now
         if self._params_dirty:
             self._params_dirty = False
             self.p = DriveParams.from_store(self.store.values)
             self._refresh_derived()
-        p, dt, store = self.p, self._dt, self.store
+        found, velocity = self._sense()
+        state = self.state
+        speed_target, current_target, found = self._targets(state, found)
+        found = self._control(state, velocity, speed_target, current_target, found)
+        self._alarms(found)
+        self._actuate()
+        self._status(velocity)
+
+    def _sense(self) -> tuple[int, float]:
+        """Latch the shaft state: encoder counts, velocity, speed monitor; encoder and over-speed alarms."""
+        p, values = self.p, self.store.values
+        found = 0
         shaft = self.link.latest()
-        detected: set[Alarm] = set()
         if shaft is not None:
             if math.isfinite(shaft.angle) and math.isfinite(shaft.velocity):
                 self.last_angle = shaft.angle
                 self.velocity_rpm = shaft.velocity * RPM_PER_RAD_S
             else:
-                detected.add(Alarm.ENCODER)
+                found = BIT_ENCODER
         velocity = self.velocity_rpm
-        counts = math.floor(self.last_angle / TWO_PI * p.counts_per_rev)
-        store[(o.POSITION_ACTUAL, 0)] = ((counts + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
-        store[(o.VELOCITY_ACTUAL, 0)] = max(-(1 << 31), min((1 << 31) - 1, round(velocity)))
-        monitor_mv = round(velocity * p.speed_monitor_scale * 1000.0)
-        store[(o.SPEED_MONITOR, 0)] = max(-o.MONITOR_LIMIT_MV, min(o.MONITOR_LIMIT_MV, monitor_mv))
+        counts = math.floor(self.last_angle / TWO_PI * self._counts_per_rev)
+        values[K_POSITION_ACTUAL] = ((counts + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        values[K_VELOCITY_ACTUAL] = _clamp(round(velocity), I32_MIN, I32_MAX)
+        values[K_SPEED_MONITOR] = _clamp(round(velocity * p.speed_monitor_scale * 1000.0), -o.MONITOR_LIMIT_MV,
+                                         o.MONITOR_LIMIT_MV)
         if abs(velocity) > p.overspeed_threshold:
-            detected.add(Alarm.OVER_SPEED)
+            found |= BIT_OVER_SPEED
+        return found, velocity
 
-        state = self.state
-        mode = self._mode
-        speed_target: float | None = None
-        current_target = 0.0
-        if state is State.OPERATION_ENABLED:
+    def _targets(self, state: State, found: int) -> tuple[float | None, float, int]:
+        """(speed target rpm or None, current target A, alarm bits) from the mode and the latched commands."""
+        p, values = self.p, self.store.values
+        if state is OPERATION_ENABLED:
             self._syncs_since_command += 1
             if p.command_timeout and self._syncs_since_command > p.command_timeout:
-                detected.add(Alarm.COMMAND_TIMEOUT)
-            if mode is o.Mode.ANALOG_CURRENT:
-                current_target = store.get_int(o.ANALOG_COMMAND) * (o.DAC_FULL_SCALE_V / 2048) * p.analog_current_scale
-            elif mode is o.Mode.CYCLIC_SYNC_TORQUE:
-                current_target = store.get_int(o.TARGET_TORQUE) / 1000.0 * p.rated_current
-            elif mode is o.Mode.ANALOG_SPEED:
-                speed_target = store.get_int(o.ANALOG_COMMAND) * (o.DAC_FULL_SCALE_V / 2048) * p.analog_speed_scale
-            else:
-                speed_target = float(store.get_int(o.TARGET_VELOCITY))
-        elif state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
-            speed_target = 0.0
+                found |= BIT_COMMAND_TIMEOUT
+            mode = self._mode
+            if mode is ANALOG_CURRENT:
+                return None, values[K_ANALOG_COMMAND] * DAC_V_PER_CODE * p.analog_current_scale, found  # type: ignore[operator]
+            if mode is CYCLIC_SYNC_TORQUE:
+                return None, values[K_TARGET_TORQUE] / 1000.0 * p.rated_current, found  # type: ignore[operator]
+            if mode is ANALOG_SPEED:
+                return values[K_ANALOG_COMMAND] * DAC_V_PER_CODE * p.analog_speed_scale, 0.0, found  # type: ignore[operator]
+            return float(values[K_TARGET_VELOCITY]), 0.0, found
+        if state is QUICK_STOP_ACTIVE or state is FAULT_REACTION_ACTIVE:
+            return 0.0, 0.0, found
+        return None, 0.0, found
 
+    def _control(self, state: State, velocity: float, speed_target: float | None, current_target: float,
+                 found: int) -> int:
+        """The speed loop (PI, conditional integration), the current limit and the first-order current
+        loop; over-current and following-error alarms."""
+        p = self.p
         self.limited = False
-        if state.power_enabled:
+        if state in POWERED_STATES:
             if speed_target is not None:
                 if abs(speed_target) > p.max_speed:
                     speed_target = math.copysign(p.max_speed, speed_target)
@@ -426,7 +486,7 @@ class DriveNode(CanopenSlave):
                 error = (speed_target - velocity) / RPM_PER_RAD_S
                 current_target = p.speed_kp * error + self.integral
                 if abs(current_target) < p.peak_current:  # conditional integration: no windup
-                    self.integral += p.speed_ki * error * dt
+                    self.integral += p.speed_ki * error * self._dt
                     self.integral = max(-p.peak_current, min(p.peak_current, self.integral))
             if abs(current_target) > p.peak_current:
                 current_target = math.copysign(p.peak_current, current_target)
@@ -438,64 +498,79 @@ class DriveNode(CanopenSlave):
         self.current_command = current_target
         self.speed_command = 0.0 if speed_target is None else speed_target
         if abs(self.current) > p.overcurrent_threshold:
-            detected.add(Alarm.OVER_CURRENT)
-        if state is State.OPERATION_ENABLED and mode.speed_controlled and speed_target is not None:
+            found |= BIT_OVER_CURRENT
+        if state is OPERATION_ENABLED and self._mode in SPEED_MODES and speed_target is not None:
             if abs(speed_target - velocity) > p.following_error_threshold:
                 self._following_count += 1
                 if self._following_count >= p.following_error_time:
-                    detected.add(Alarm.FOLLOWING_ERROR)
+                    found |= BIT_FOLLOWING_ERROR
             else:
                 self._following_count = 0
         else:
             self._following_count = 0
+        return found
 
-        self.causes = detected | self.held
-        for alarm in Alarm:
-            if alarm in detected:
-                detail = TimeoutCause.NO_COMMAND if alarm is Alarm.COMMAND_TIMEOUT else 0
-                self._trip(alarm, detail)
-        if Alarm.ENCODER in self.causes and self.state.power_enabled:
+    def _alarms(self, found: int) -> None:
+        """The causes of this SYNC (found plus held); trip each found alarm in declaration order."""
+        held = self.held
+        if found:
+            self.causes = {a for a in ALARMS if found & ALARM_BIT[a]} | held
+            for alarm in ALARMS:
+                if found & ALARM_BIT[alarm]:
+                    self._trip(alarm, TimeoutCause.NO_COMMAND if alarm is Alarm.COMMAND_TIMEOUT else 0)
+        elif held:
+            self.causes = set(held)
+        elif self.causes:
+            self.causes = set()
+        if (found & BIT_ENCODER or (held and Alarm.ENCODER in held)) and self.state in POWERED_STATES:
             self.current = 0.0
 
-        torque = p.torque_constant * self.current
-        if not self.state.power_enabled:
-            torque = 0.0
-        self.link.send_torque(torque, dt)
+    def _actuate(self) -> None:
+        """The motor torque Kt*i to the shaft link; torque, current and current-monitor actual values."""
+        p, values = self.p, self.store.values
+        torque = p.torque_constant * self.current if self.state in POWERED_STATES else 0.0
+        self.link.send_torque(torque, self._dt)
+        per_mille = _clamp(round(self.current / (p.rated_current or 1.0) * 1000.0), -32768, 32767)
+        values[K_TORQUE_ACTUAL] = per_mille
+        values[K_CURRENT_ACTUAL] = per_mille
+        values[K_CURRENT_MONITOR] = _clamp(round(self.current * 1000.0), -32768, 32767)
 
-        rated = p.rated_current or 1.0
-        per_mille = max(-32768, min(32767, round(self.current / rated * 1000.0)))
-        store[(o.TORQUE_ACTUAL, 0)] = per_mille
-        store[(o.CURRENT_ACTUAL, 0)] = per_mille
-        store[(o.CURRENT_MONITOR, 0)] = max(-32768, min(32767, round(self.current * 1000.0)))
-
-        # automatic transitions: 14 (fault reaction done) and 12 (quick stop done, option 2)
+    def _status(self, velocity: float) -> None:
+        """Transitions 14 (fault reaction done) and 12 (quick stop done, option 2); the statusword's
+        dynamic bits (internal limit, warning, target reached, follows command)."""
+        p, values = self.p, self.store.values
         standstill = abs(velocity) <= STANDSTILL_FRACTION * p.max_speed
-        if self.state is State.FAULT_REACTION_ACTIVE:
+        state = self.state
+        if state is FAULT_REACTION_ACTIVE:
             self._reaction_count += 1
             if standstill or self._reaction_count >= p.fault_reaction_time:
                 self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
-        elif self.state is State.QUICK_STOP_ACTIVE and standstill and store.get_int(o.QUICK_STOP_OPTION) == 2:
+        elif state is QUICK_STOP_ACTIVE and standstill and values[K_QUICK_STOP_OPTION] == 2:
             self._go(State.SWITCH_ON_DISABLED, Transition.QUICK_STOP_DISABLE)
-
-        bits = 0
-        if self.limited:
-            bits |= SW_INTERNAL_LIMIT
+        state = self.state
+        bits = SW_INTERNAL_LIMIT if self.limited else 0
         if (abs(velocity) > WARNING_FRACTION * p.overspeed_threshold
                 or abs(self.current) > WARNING_FRACTION * p.overcurrent_threshold or not p.main_power):
             bits |= SW_WARNING
-        if self.state is State.OPERATION_ENABLED:
-            if mode.speed_controlled:
-                reached = abs(self.speed_command - velocity) <= store.get_int(o.VELOCITY_WINDOW)
+        if state is OPERATION_ENABLED:
+            mode = self._mode
+            if mode in SPEED_MODES:
+                reached = abs(self.speed_command - velocity) <= values[K_VELOCITY_WINDOW]  # type: ignore[operator]
             else:
-                reached = abs(self.current_command - self.current) <= TORQUE_REACHED_FRACTION * rated
+                reached = abs(self.current_command - self.current) <= TORQUE_REACHED_FRACTION * (p.rated_current or 1.0)
             if reached:
                 bits |= SW_TARGET_REACHED
             if mode in CYCLIC_MODES:
                 bits |= SW_FOLLOWS_COMMAND
-        elif self.state is State.QUICK_STOP_ACTIVE and standstill:
+        elif state is QUICK_STOP_ACTIVE and standstill:
             bits |= SW_TARGET_REACHED
         self._dynamic_bits = bits
         self._update_statusword()
+
+
+def _clamp(v: int, lo: int, hi: int) -> int:
+    """``max(lo, min(hi, v))`` for ints."""
+    return hi if v > hi else lo if v < lo else v
 
 
 _IDLE = frozenset(

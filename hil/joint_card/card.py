@@ -14,14 +14,19 @@ Each sample, in this order (docs/card.md has the schedule with its instants):
 1. take SYNC (the producer sends it at k*T and receives it back at k*T + q);
 2. read the host's command blocks and the OTHER cards' inter-card exchange entries (written in the
    previous sample), start the A/D conversion;
-3. read the drive's feedback: TPDO1 (statusword, position actual in encoder counts) and TPDO2
-   (speed-monitor voltage in mV, sampled by the A/D 10 us after the start of conversion), waiting
-   for them until SYNC + ``feedback_timeout``;
+3. read the drive's feedback of this SYNC: the per-sample TPDO (TPDO1: the 16-bit encoder counter,
+   unwrapped to the 32-bit position, and the speed-monitor voltage in mV, sampled by the A/D 10 us
+   after the start of conversion), waiting for it until SYNC + ``feedback_timeout``; the
+   event-driven TPDOs (statusword on change, absolute position at 10 Hz) are taken whenever they come;
 4. run the active firmware model through the :class:`FirmwareSlot` (switching a downloaded image
    in at this boundary) when the servo is on and the mode asks for it;
-5. write the command through the D/A and send RPDO1 (controlword of the CiA 402 handshake, D/A code);
+5. write the command through the D/A and send RPDO1 (the D/A code), and the controlword of the
+   CiA 402 handshake in its own RPDO when it changes (refreshed every :data:`CONTROLWORD_REFRESH`);
 6. publish the status block, this card's exchange entry and a log entry; memory heartbeat, and
    the CANopen heartbeat of the card's own node id when it has one.
+
+Every PDO is encoded and decoded with the codec derived from the drive's default PDO declaration
+(:data:`hil.servo_drive.objects.DRIVE_PDOS`; the CAN FD set's TPDO1 is told apart by its length).
 
 Downloads are answered by a thread (:mod:`hil.joint_card.transfer`); only the switch waits for the
 boundary.
@@ -32,10 +37,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
-import struct
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import can
@@ -43,6 +47,8 @@ import can
 from firmware_models import SampleInputs, SampleOutputs, model_names
 from firmware_models.errors import ImageErrorCode
 from hil.bus.timebase import Timebase, timebase_for
+from hil.canopen.node import EMCY_LAYOUT, FunctionCode, NmtCommand, NmtState
+from hil.canopen.pdo import PdoLayout, PdoSet
 from hil.errors import ConfigError
 from hil.joint_card.converters import LSB, AnalogToDigital, DigitalToAnalog
 from hil.joint_card.firmware_slot import FirmwareSlot
@@ -56,20 +62,20 @@ from hil.memory import (
     ControlMode,
     GlobalMemory,
     ServoRequest,
+    Snapshot,
 )
+from hil.servo_drive import objects as od
 from hil.servo_drive.cia402 import State, state_of
 
 log = logging.getLogger("hil.card")
 
-SYNC_ID = 0x080
-NMT_ID = 0x000
-NMT_START = 0x01
-EMCY_BASE = 0x080
-TPDO1_BASE = 0x180
-TPDO2_BASE = 0x280
-RPDO1_BASE = 0x200
-HEARTBEAT_BASE = 0x700
-NMT_OPERATIONAL = 0x05
+SYNC_ID = int(FunctionCode.SYNC)
+NMT_ID = int(FunctionCode.NMT)
+NMT_START = int(NmtCommand.START)
+EMCY_BASE = int(FunctionCode.EMCY)
+HEARTBEAT_BASE = int(FunctionCode.HEARTBEAT)
+NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
+COUNTER_HALF = od.COUNTER_MODULUS // 2
 
 CW_DISABLE_VOLTAGE = 0x0000
 CW_SHUTDOWN = 0x0006
@@ -87,14 +93,45 @@ ECHO_MISSES = 5  # consecutive SYNCs not received back before the producer takes
 NAME_FIELD = 8  # characters of status.algorithm_name
 RUN_MODES = frozenset({ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY, ControlMode.VOLTAGE})
 FAULT_STATES = frozenset({State.FAULT, State.FAULT_REACTION_ACTIVE})
-
-_TPDO1 = struct.Struct("<HbI")  # statusword, mode display, position actual (read as unsigned, then signed)
-_RPDO1 = struct.Struct("<Hh")  # controlword, D/A code
-_EMCY = struct.Struct("<HB5s")
+CONTROLWORD_REFRESH = 0.1  # s: the controlword RPDO is sent on change and at least this often
+PDO_SETS = (od.DRIVE_PDOS, od.DRIVE_FD_PDOS)  # the TPDO layouts the card reads (told apart by length)
 
 
-def _i32(u: int) -> int:
-    return u - (1 << 32) if u & 0x8000_0000 else u
+@dataclass(frozen=True)
+class _Feedback:
+    """Where the card finds its values in one TPDO layout (-1: not mapped)."""
+
+    layout: PdoLayout
+    statusword: int
+    position: int  # 0x6064, absolute
+    counter: int  # 0x2103, 16 bits
+    monitor: int  # 0x2101, mV
+    per_sample: bool  # synchronous: this SYNC's feedback
+
+    @classmethod
+    def of(cls, layout: PdoLayout) -> _Feedback:
+        keys = layout.keys
+
+        def at(index: int) -> int:
+            return keys.index((index, 0)) if (index, 0) in keys else -1
+
+        return cls(layout, at(od.STATUSWORD), at(od.POSITION_ACTUAL), at(od.ENCODER_COUNTER), at(od.SPEED_MONITOR),
+                   layout.synchronous and at(od.SPEED_MONITOR) >= 0)
+
+
+def _feedback_table(sets: Sequence[PdoSet], node: int) -> dict[tuple[int, int], _Feedback]:
+    """(COB-ID, frame length) -> the layout of every TPDO of ``sets`` that carries what the card reads."""
+    table: dict[tuple[int, int], _Feedback] = {}
+    for pdos in sets:
+        for tpdo in pdos.tpdos:
+            fb = _Feedback.of(tpdo)
+            if max(fb.statusword, fb.position, fb.counter, fb.monitor) < 0:
+                continue
+            key = (tpdo.cob_id(node), tpdo.frame_size)
+            if key in table and table[key].layout.keys != tpdo.keys:
+                raise ValueError(f"two TPDO layouts of {tpdo.frame_size} bytes on 0x{key[0]:03X}")
+            table[key] = fb
+    return table
 
 
 def status_name(model_name: str) -> str:
@@ -197,12 +234,13 @@ class JointCard:
         self._use_thread = download_thread
 
         # drive feedback
-        self.statusword: int | None = None
+        self.statusword: int | None = None  # the last one the drive sent (its TPDO on change)
         self.drive_state: State | None = None
-        self.position_counts = 0
+        self.position_counts = 0  # unwrapped from the 16-bit counter, based on the absolute position
+        self.has_base = False  # an absolute position came (the counter alone gives no base)
+        self._counter: int | None = None  # the last 16-bit counter value
         self.monitor_volts = 0.0
-        self._monitor_prev = 0.0
-        self._got1 = self._got2 = False
+        self._got_feedback = False  # this SYNC's per-sample TPDO
         self.last_emcy: tuple[int, int, int] | None = None  # code, register, alarm number
         # card state
         self.servo_active = False
@@ -210,6 +248,9 @@ class JointCard:
         self.sample_counter = 0
         self.overrun_count = 0
         self.controlword = CW_DISABLE_VOLTAGE
+        self._controlword_sent: int | None = None
+        self._controlword_age = 0  # samples since the controlword RPDO was last sent
+        self._refresh_samples = max(1, round(CONTROLWORD_REFRESH / self.period))
         self._reset_seen: int | None = None
         self._reset_pending = False
         self._algo_seen: int = AlgorithmControl.NONE
@@ -222,12 +263,26 @@ class JointCard:
         self._echo = True
         self._echo_misses = 0
         self._started = False
-        self._rpdo = can.Message(arbitration_id=RPDO1_BASE + self.drive_node, is_extended_id=False, data=bytes(4))
+        self._uses_dac = False
+        self._scale_list = [self.scales[n + 1] for n in range(memory.axes)]
+
+        # the PDOs, from the drive's default declaration; frames built once and reused
+        node = self.drive_node
+        pdos = od.DRIVE_PDOS
+        self._command_pdo = pdos.rpdo(od.ANALOG_COMMAND)
+        self._control_pdo = pdos.rpdo(od.CONTROLWORD)
+        self._command_msg = self._command_pdo.message(node, 0)
+        self._control_msg = self._control_pdo.message(node, CW_DISABLE_VOLTAGE)
         self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
+        self._nmt_start = can.Message(arbitration_id=NMT_ID, is_extended_id=False, data=bytes([NMT_START, node]))
+        self._heartbeat = (can.Message(arbitration_id=HEARTBEAT_BASE + node_id, is_extended_id=False,
+                                       data=bytes([NMT_OPERATIONAL])) if node_id is not None else None)
+        self._feedback = _feedback_table(PDO_SETS, node)
+        self._emcy_id = EMCY_BASE + node
+        self._heartbeat_id = HEARTBEAT_BASE + node
         # Acceptance filter: SYNC and this card's own drive. The other axes' traffic then never reaches
         # the card (nor, in lock-step time, wakes it), as a CAN controller's acceptance mask would do.
-        node = self.drive_node
-        listens = (SYNC_ID, TPDO1_BASE + node, TPDO2_BASE + node, EMCY_BASE + node, HEARTBEAT_BASE + node)
+        listens = sorted({SYNC_ID, self._emcy_id, self._heartbeat_id, *(cob for cob, _ in self._feedback)})
         self.bus.set_filters([{"can_id": cob, "can_mask": 0x7FF, "extended": False} for cob in listens])
 
     # -- control -----------------------------------------------------------------------------------
@@ -264,7 +319,7 @@ class JointCard:
         self._reset_seen = cmd.reset_request
         self._algo_seen = int(cmd.algorithm_control)
         self._send_nmt_start()
-        if self.node_id is not None:
+        if self.node_id is not None:  # boot-up
             self._send(can.Message(arbitration_id=HEARTBEAT_BASE + self.node_id, is_extended_id=False, data=b"\x00"))
         if self.service is not None and self._use_thread:
             self.service.start()
@@ -298,7 +353,8 @@ class JointCard:
             return
         self._started = False
         with contextlib.suppress(can.CanError):
-            self._send(self._rpdo_frame(CW_SHUTDOWN, 0))
+            self._send_command(0)
+            self._send_controlword(CW_SHUTDOWN)
         try:
             self._publish_status(CardState.OFF, 0)
             self._exchange.overwrite(sample_counter=self.sample_counter & 0xFFFFFFFF,
@@ -312,12 +368,20 @@ class JointCard:
         self.bus.send(msg)
 
     def _send_nmt_start(self) -> None:
-        self._send(can.Message(arbitration_id=NMT_ID, is_extended_id=False, data=bytes([NMT_START, self.drive_node])))
+        self._send(self._nmt_start)
         self.stats.nmt_starts += 1
 
-    def _rpdo_frame(self, controlword: int, code: int) -> can.Message:
-        self._rpdo.data = bytearray(_RPDO1.pack(controlword, code))
-        return self._rpdo
+    def _send_command(self, code: int) -> None:
+        """RPDO1: the D/A code (the prebuilt frame, new data)."""
+        self._command_msg.data = bytearray(self._command_pdo.pack(code))
+        self._send(self._command_msg)
+
+    def _send_controlword(self, controlword: int) -> None:
+        """The controlword RPDO (event-driven: the drive applies it on receipt)."""
+        self._control_msg.data = bytearray(self._control_pdo.pack(controlword))
+        self._send(self._control_msg)
+        self._controlword_sent = controlword
+        self._controlword_age = 0
 
     def _recv_until(self, deadline: float) -> can.Message | None:
         if self._stop.is_set():
@@ -329,26 +393,16 @@ class JointCard:
             self.waiting = False
 
     def _handle(self, msg: can.Message) -> bool:
-        """Take one frame that is not this sample's SYNC; True for a TPDO of our drive."""
+        """Take one frame that is not this sample's SYNC; True for this SYNC's per-sample TPDO."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return False
         cob = msg.arbitration_id
-        node = self.drive_node
-        if cob == TPDO1_BASE + node and len(msg.data) >= 7:
-            sw, _mode, pos = _TPDO1.unpack_from(msg.data, 0)
-            self.statusword = sw
-            self.drive_state = state_of(sw)
-            self.position_counts = _i32(pos)
-            self._got1 = True
-            return True
-        if cob == TPDO2_BASE + node and len(msg.data) >= 2:
-            (mv,) = struct.unpack_from("<h", msg.data, 0)
-            self._monitor_prev = self.monitor_volts
-            self.monitor_volts = mv / 1000.0
-            self._got2 = True
-            return True
-        if cob == EMCY_BASE + node and len(msg.data) == 8:
-            code, register, manu = _EMCY.unpack(bytes(msg.data))
+        data = msg.data
+        fb = self._feedback.get((cob, len(data)))
+        if fb is not None:
+            return self._take_tpdo(fb, data)
+        if cob == self._emcy_id and len(data) == EMCY_LAYOUT.size:
+            code, register, manu = EMCY_LAYOUT.unpack(bytes(data))
             self.last_emcy = (code, register, manu[0])
             self.stats.emcys += 1
             log.info("card %d: drive EMCY 0x%04X register 0x%02X alarm %d", self.axis, code, register, manu[0])
@@ -357,9 +411,31 @@ class JointCard:
             except Exception:
                 log.debug("card %d: EMCY not posted", self.axis, exc_info=True)
             return False
-        if cob == HEARTBEAT_BASE + node and len(msg.data) == 1 and msg.data[0] != NMT_OPERATIONAL:
+        if cob == self._heartbeat_id and len(data) == 1 and data[0] != NMT_OPERATIONAL:
             self._send_nmt_start()  # boot-up (0x00), pre-operational or stopped: start it again
         return False
+
+    def _take_tpdo(self, fb: _Feedback, data: bytearray) -> bool:
+        values = fb.layout.unpack(data)
+        if fb.statusword >= 0:
+            sw = int(values[fb.statusword])
+            self.statusword = sw
+            self.drive_state = state_of(sw)
+        if fb.position >= 0:  # absolute: the counter's base
+            position = int(values[fb.position])
+            self.position_counts = position
+            self._counter = position % od.COUNTER_MODULUS
+            self.has_base = True
+        if fb.counter >= 0:
+            counter = int(values[fb.counter])
+            if self._counter is not None:  # the up/down counter's change, never half its range in a sample
+                self.position_counts += (counter - self._counter + COUNTER_HALF) % od.COUNTER_MODULUS - COUNTER_HALF
+            self._counter = counter
+        if fb.monitor >= 0:
+            self.monitor_volts = od.monitor_volts(int(values[fb.monitor]))
+        if fb.per_sample:
+            self._got_feedback = True
+        return fb.per_sample
 
     # -- one sample --------------------------------------------------------------------------------
     def _take_sync(self) -> can.Message | None:
@@ -417,85 +493,99 @@ class JointCard:
             return False
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
-        self._got1 = self._got2 = False
-
         # at SYNC: the host's commands and the other cards' exchange (both written at other instants)
         commands = [c.read() for c in self._commands]
         others = [(n, e.read()) for n, e in self._others]
-
-        # the drive's feedback of this SYNC
-        deadline = t_sync + self.feedback_timeout
-        while not (self._got1 and self._got2):
-            msg = self._recv_until(deadline)
-            if msg is None:
-                break
-            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and not self.sync_producer:
-                self._pending_sync = msg  # the next SYNC came first: this sample goes without feedback
-                break
-            self._handle(msg)
+        self._await_feedback(t_sync)
         t0 = time.perf_counter()
         fault = 0
-        if not (self._got1 and self._got2):
+        if not (self._got_feedback and self.has_base):
             self.stats.feedback_missing += 1
             fault |= CardFault.CAN
-
-        # A/D: conversion started at SYNC, input sampled 10 us later; the drive's monitor output
-        # (a zero-order hold) changed to this SYNC's value when the drive took SYNC.
-        v_new, v_old = self.monitor_volts, self._monitor_prev if self._got2 else self.monitor_volts
-        t_change = t_sync
-
-        def monitor(t: float) -> float:
-            return v_new if t >= t_change else v_old
-
-        adc = self.adc.convert(monitor, t_sync)
+        # A/D: conversion started at SYNC, input sampled 10 us later; the drive's monitor output (a
+        # zero-order hold) changed to this SYNC's value when the drive took SYNC, before the sampling.
+        adc = self.adc.quantise(self.monitor_volts)
         if adc.saturated or adc.code in (-2048, 2047):
             fault |= CardFault.AD_RANGE
-
         own = commands[self.index]
-        scale = self.scale
-        k = self.sample_counter
-        period = self.period
-        position = scale.from_counts(self.position_counts)
-        velocity = scale.velocity_from_volts(adc.volts)
+        inputs = self._inputs(commands, others, adc.volts)
+        controlword = self._handshake(own)
+        if self.drive_state in FAULT_STATES:
+            fault |= CardFault.DRIVE_ALARM
+        out, cycles, fault = self._run_model(inputs, own, fault)
+        dac = self.dac.write_volts(self._command_volts(out, own))
+        if dac.saturated:
+            fault |= CardFault.DA_SATURATED
+        self._send_commands(controlword, dac.code)
+        self._publish(own, inputs, t_sync, fault, adc.code, dac.code, cycles)
+        self.last_inputs = inputs
+        self.last_outputs = out
+        self.stats.samples += 1
+        spent = time.perf_counter() - t0
+        self.stats.compute_s += spent
+        if spent > self.stats.compute_max_s:
+            self.stats.compute_max_s = spent
+        return True
 
+    # -- the phases of a sample ------------------------------------------------------------------------
+    def _await_feedback(self, t_sync: float) -> None:
+        """This SYNC's per-sample TPDO, until SYNC + feedback_timeout; other frames on the way."""
+        self._got_feedback = False
+        deadline = t_sync + self.feedback_timeout
+        while not self._got_feedback:
+            msg = self._recv_until(deadline)
+            if msg is None:
+                return
+            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and not self.sync_producer:
+                self._pending_sync = msg  # the next SYNC came first: this sample goes without feedback
+                return
+            self._handle(msg)
+
+    def _inputs(self, commands: list[Snapshot], others: list[tuple[int, Snapshot]], volts: float) -> SampleInputs:
+        """The model's inputs: own feedback in joint units, every joint's setpoints and exchange."""
+        scale = self.scale
+        period = self.period
+        index = self.index
+        position = scale.from_counts(self.position_counts)
+        velocity = scale.velocity_from_volts(volts)
+        scales = self._scale_list
         # setpoints of every joint (the host's command blocks), accelerations by backward difference
-        sp_pos = [self.scales[n + 1].from_counts(c.setpoint_position) for n, c in enumerate(commands)]
-        sp_vel = [self.scales[n + 1].from_counts(c.setpoint_velocity) for n, c in enumerate(commands)]
+        sp_pos = [sc.from_counts(c.setpoint_position) for sc, c in zip(scales, commands, strict=True)]
+        sp_vel = [sc.from_counts(c.setpoint_velocity) for sc, c in zip(scales, commands, strict=True)]
         prev = self._prev_sp_vel
         sp_acc = [0.0] * len(sp_vel) if prev is None else [(v - p) / period for v, p in zip(sp_vel, prev, strict=True)]
         self._prev_sp_vel = sp_vel
-        inputs = SampleInputs(
-            k, period, sp_pos[self.index], sp_vel[self.index], sp_acc[self.index], position, velocity, self.axis,
-        )
+        inputs = SampleInputs(self.sample_counter, period, sp_pos[index], sp_vel[index], sp_acc[index], position,
+                              velocity, self.axis)
         if self.mem.axes > 1:
             jp = [0.0] * self.mem.axes
             jv = [0.0] * self.mem.axes
             for n, e in others:
-                sc = self.scales[n + 1]
+                sc = scales[n]
                 jp[n] = sc.from_counts(e.position)
                 jv[n] = sc.from_counts(e.velocity)
-            jp[self.index] = position
-            jv[self.index] = velocity
+            jp[index] = position
+            jv[index] = velocity
             inputs.joint_positions = tuple(jp)
             inputs.joint_velocities = tuple(jv)
             inputs.joint_setpoint_positions = tuple(sp_pos)
             inputs.joint_setpoint_velocities = tuple(sp_vel)
             inputs.joint_setpoint_accelerations = tuple(sp_acc)
+        return inputs
 
-        # the servo handshake (CiA 402) from the host's request and the drive's state
+    def _handshake(self, own: Snapshot) -> int | None:
+        """The servo handshake (CiA 402): this sample's controlword from the request and the drive's state."""
         state = self.drive_state
         self.servo_active = state is State.OPERATION_ENABLED
         if own.reset_request != self._reset_seen:
             self._reset_seen = own.reset_request
             self._reset_pending = True
-        controlword = self._controlword(state, own.servo_request == ServoRequest.ON)
-        if state in FAULT_STATES:
-            fault |= CardFault.DRIVE_ALARM
+        return self._controlword(state, own.servo_request == ServoRequest.ON)
 
-        # the firmware model, at the sample boundary
-        mode = own.control_mode
+    def _run_model(self, inputs: SampleInputs, own: Snapshot, fault: int) -> tuple[SampleOutputs | None, int, int]:
+        """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits)."""
         algo = own.algorithm_control
-        run_model = self.servo_active and mode in RUN_MODES and algo != AlgorithmControl.STOP
+        run_model = self.servo_active and own.control_mode in RUN_MODES and algo != AlgorithmControl.STOP
         out: SampleOutputs | None = None
         with self._lock:
             slot = self.slot
@@ -514,55 +604,61 @@ class JointCard:
                 slot.last_command = 0.0
             self.model_running = run_model and active is not None
             cycles = active.model.cycle_cost() if (active is not None and self.model_running) else 0
-        volts = 0.0
-        if out is not None:
-            if out.overrun:
-                fault |= CardFault.OVERRUN
-                self.stats.model_overruns += 1
-                self.overrun_count += 1
-            if active is not None and active.model.uses_dac:
-                volts = out.command_volts
-        if self.servo_active and mode != ControlMode.IDLE and (mode in RUN_MODES or mode == ControlMode.CURRENT):
-            volts += own.feedforward * LSB
+            self._uses_dac = active is not None and active.model.uses_dac
+        if out is not None and out.overrun:
+            fault |= CardFault.OVERRUN
+            self.stats.model_overruns += 1
+            self.overrun_count += 1
+        return out, cycles, fault
+
+    def _command_volts(self, out: SampleOutputs | None, own: Snapshot) -> float:
+        """The D/A voltage: the model's command plus the host's feedforward; 0 V unless enabled."""
         if not self.servo_active:
-            volts = 0.0
-        dac = self.dac.write_volts(volts)
-        if dac.saturated:
-            fault |= CardFault.DA_SATURATED
-        self._send(self._rpdo_frame(controlword, dac.code))
+            return 0.0
+        volts = out.command_volts if out is not None and self._uses_dac else 0.0
+        mode = own.control_mode
+        if mode != ControlMode.IDLE and (mode in RUN_MODES or mode == ControlMode.CURRENT):
+            volts += own.feedforward * LSB
+        return volts
+
+    def _send_commands(self, controlword: int | None, code: int) -> None:
+        """RPDO1 (the D/A code) every sample; the controlword when it changed or is due a refresh."""
+        self._send_command(code)
         self.stats.rpdos += 1
+        self._controlword_age += 1
+        if controlword is None:
+            return  # the drive's state is not known yet: no command to its state machine
+        if controlword != self._controlword_sent or self._controlword_age >= self._refresh_samples:
+            self._send_controlword(controlword)
         self.controlword = controlword
 
-        # publish: status, exchange, log; heartbeats
+    def _publish(self, own: Snapshot, inputs: SampleInputs, t_sync: float, fault: int, adc_code: int, dac_code: int,
+                 cycles: int) -> None:
+        """Status, exchange and log entries; the CANopen heartbeat."""
         if self.slot.last_error != ImageErrorCode.OK:
             fault |= CardFault.DOWNLOAD
-        if self.timebase.now() - t_sync > period:
+        if self.timebase.now() - t_sync > self.period:
             fault |= CardFault.OVERRUN
             self.overrun_count += 1
-        self.sample_counter = (k + 1) & 0xFFFFFFFF
-        vel_counts = scale.velocity_to_counts(velocity)
+        self.sample_counter = counter = (self.sample_counter + 1) & 0xFFFFFFFF
+        vel_counts = self.scale.velocity_to_counts(inputs.velocity)
         card_state = self._card_state()
-        self._publish_status(card_state, fault, vel_counts=vel_counts, adc_code=adc.code, dac_code=dac.code,
+        position = self._clamp32(self.position_counts)
+        self._publish_status(card_state, fault, vel_counts=vel_counts, adc_code=adc_code, dac_code=dac_code,
                              cycles=cycles)
-        self._exchange.overwrite(sample_counter=self.sample_counter, position=self._clamp32(self.position_counts),
-                                 velocity=vel_counts, card_state=int(card_state))
-        if not self._log.append(sample_counter=self.sample_counter, position=self._clamp32(self.position_counts),
-                                setpoint_position=own.setpoint_position, velocity=vel_counts,
-                                dac_code=dac.code, adc_code=adc.code):
+        self._exchange.overwrite(sample_counter=counter, position=position, velocity=vel_counts,
+                                 card_state=int(card_state))
+        if not self._log.append(sample_counter=counter, position=position, setpoint_position=own.setpoint_position,
+                                velocity=vel_counts, dac_code=dac_code, adc_code=adc_code):
             self.stats.log_dropped += 1
-        if self.node_id is not None and self.heartbeat_every and self.sample_counter % self.heartbeat_every == 0:
-            self._send(can.Message(arbitration_id=HEARTBEAT_BASE + self.node_id, is_extended_id=False,
-                                   data=bytes([NMT_OPERATIONAL])))
-        self.last_inputs = inputs
-        self.last_outputs = out
-        self.stats.samples += 1
-        spent = time.perf_counter() - t0
-        self.stats.compute_s += spent
-        self.stats.compute_max_s = max(self.stats.compute_max_s, spent)
-        return True
+        if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
+            self._send(self._heartbeat)
 
     # -- pieces --------------------------------------------------------------------------------------
-    def _controlword(self, state: State | None, servo_on: bool) -> int:
+    def _controlword(self, state: State | None, servo_on: bool) -> int | None:
+        """None while the drive's state is unknown (no statusword yet): nothing to command."""
+        if self.statusword is None:
+            return None
         if self._reset_pending:
             self._reset_pending = False
             return CW_FAULT_RESET  # a rising edge of bit 7 (the previous controlword never has it)

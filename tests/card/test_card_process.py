@@ -10,7 +10,6 @@ error at 2 s is below 1 mrad, with no drive alarm.
 from __future__ import annotations
 
 import signal
-import struct
 import subprocess
 import sys
 import threading
@@ -29,6 +28,7 @@ from hil.host.download import download
 from hil.joint_card.converters import volts_to_code
 from hil.joint_card.scaling import AxisScale
 from hil.memory import CardState, GlobalMemory
+from hil.servo_drive import objects as od
 
 PID = {"kp": 80.0, "kd": 12.0, "ki": 1.0, "i_limit": 0.05, "u_max": 10.0}
 T = 1e-3
@@ -113,11 +113,27 @@ def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
 ) -> None:
     run = lockstep_loop(processes, run_dir, memory_name, 2.0, "a")
     scale = AxisScale.for_axis(1)
-    tpdo1 = [(t, struct.unpack_from("<Hbi", d)) for t, i, d in run.frames if i == 0x181]
+    pdos = od.DRIVE_PDOS
+    feedback, status, absolute = pdos.tpdo(od.ENCODER_COUNTER), pdos.tpdo(od.STATUSWORD), pdos.tpdo(od.POSITION_ACTUAL)
+    command = pdos.rpdo(od.ANALOG_COMMAND)
+    # the drive's position: its absolute TPDO (10 Hz), and in between the 16-bit counter of every TPDO1
+    tpdo1: list[tuple[float, tuple[int, int, int]]] = []  # time, (counter, mV, position unwrapped)
+    base: int | None = None
+    for t, i, d in run.frames:
+        if i == absolute.cob_id(1):
+            base = int(absolute.decode(d)[(od.POSITION_ACTUAL, 0)])
+        elif i == feedback.cob_id(1):
+            counter, mv = (int(v) for v in feedback.unpack(d))
+            if base is not None:
+                base += (counter - base % 65536 + 32768) % 65536 - 32768
+                tpdo1.append((t, (counter, mv, base)))
     assert len(tpdo1) >= 1990, len(tpdo1)
     assert [f for f in run.frames if f[1] == 0x081] == []  # no EMCY: no alarm
-    positions = [(t, scale.from_counts(c)) for t, (_sw, _m, c) in tpdo1]
-    assert all(sw & 0x6F == 0x27 for t, (sw, _m, _c) in tpdo1 if t > 0.01)  # OPERATION ENABLED throughout
+    positions = [(t, scale.from_counts(c)) for t, (_n, _mv, c) in tpdo1]
+    words = [(t, int(status.unpack(d)[0])) for t, i, d in run.frames if i == status.cob_id(1)]
+    assert words and words[-1][1] & 0x6F == 0x27
+    assert all(sw & 0x6F == 0x27 for t, sw in words if t > 0.02)  # OPERATION ENABLED throughout (the
+    # statusword TPDO comes on change, at most every 10 ms: servo on shows within two inhibit times)
     outside = [t for t, q in positions if abs(q - STEP) > BAND]
     settle = max(outside)
     assert settle <= SETTLE_BY, f"settled at {settle:.3f} s"
@@ -128,19 +144,22 @@ def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
     # the schedule: SYNC at k*T + q, TPDOs at k*T + 2q, the card's RPDO at k*T + 3q
     syncs = [t for t, i, _ in run.frames if i == 0x080]
     assert syncs[:3] == pytest.approx([T + Q, 2 * T + Q, 3 * T + Q], abs=1e-9)
-    rpdo = {round((t - 3 * Q) / T): d for t, i, d in run.frames if i == 0x201}
-    assert all(abs(t - (round(t / T) * T + 3 * Q)) < 1e-9 for t, i, _ in run.frames if i == 0x201)
-    # bit-exact converters over the samples the log ring kept: encoder counts as sent, the A/D code of
-    # the speed monitor the drive sent for the same SYNC, the D/A code the card put in its RPDO
-    tpdo2 = {round((t - 2 * Q) / T): struct.unpack_from("<h", d)[0] for t, i, d in run.frames if i == 0x281}
-    counts = {round((t - 2 * Q) / T): c for t, (_sw, _m, c) in tpdo1}
+    cob = command.cob_id(1)
+    rpdo = {round((t - 3 * Q) / T): d for t, i, d in run.frames if i == cob}
+    assert all(abs(t - (round(t / T) * T + 3 * Q)) < 1e-9 for t, i, _ in run.frames if i == cob)
+    # bit-exact converters over the samples the log ring kept: encoder counts as sent (the counter
+    # unwrapped from the absolute base), the A/D code of the speed monitor the drive sent for the same
+    # SYNC, the D/A code the card put in its RPDO
+    monitor = {round((t - 2 * Q) / T): mv for t, (_n, mv, _c) in tpdo1}
+    counts = {round((t - 2 * Q) / T): (n, c) for t, (n, _mv, c) in tpdo1}
     assert len(run.log) == 128
     for entry in run.log:
         _seq, _index, sample_counter, position, setpoint, _velocity, dac_code, adc_code = entry
         k = sample_counter  # sample k answers SYNC k (sent at k*T)
-        assert position == counts[k]
-        assert adc_code == volts_to_code(tpdo2[k] / 1000.0)[0]
-        assert dac_code == struct.unpack_from("<Hh", rpdo[k])[1]
+        assert position % 65536 == counts[k][0]  # the card's 16-bit counter
+        assert position == counts[k][1]
+        assert adc_code == volts_to_code(monitor[k] / 1000.0)[0]
+        assert dac_code == command.unpack(rpdo[k])[0]
         assert setpoint == scale.to_counts(STEP)
     assert any(e[6] == 2047 for e in run.log)  # the step saturates the D/A at first
 

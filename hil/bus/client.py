@@ -24,7 +24,8 @@ from typing import Any
 
 import can
 
-from hil.bus import wire
+from hil.bus import shm, wire
+from hil.bus.ring import OverrunError, RingPort, SharedBus
 from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
 from hil.rundir import run_dir
@@ -100,6 +101,7 @@ class HilBus(can.BusABC):
         self._wlock = threading.Lock()
         self._rlock = threading.RLock()
         self._buffer = bytearray()
+        self._handshake = False
         self._frames: collections.deque[tuple[int, int, int, int, int, bytes]] = collections.deque()
         self._replies: collections.deque[Any] = collections.deque()
         self._closed_reason: str | None = None
@@ -115,16 +117,61 @@ class HilBus(can.BusABC):
             "timed": bool(timed),
             "receive_own": bool(receive_own_messages),
             "filters": None,
+            "ring": not control_only,
         }
         self._write(wire.encode_control(Kind.HELLO, hello))
-        welcome = self._wait_for(Kind.WELCOME, connect_timeout)
+        self._fds: list[int] = []  # a ring bus's file comes with the WELCOME
+        self._handshake = True
+        try:
+            welcome = self._wait_for(Kind.WELCOME, connect_timeout)
+        finally:
+            self._handshake = False
         self.mode: str = welcome["mode"]
         self.timed: bool = bool(welcome["timed"])
         self.quantum_ns: int = int(welcome["quantum_ns"])
         self._epoch_ns: int = int(welcome["epoch_ns"])
         self._now_ns: int = int(welcome["now_ns"])
         self._sock.settimeout(None)
+        self._port: RingPort | None = None
+        self._filter_locally = False
+        if welcome.get("slot") is not None:
+            self._open_ring(welcome)
+        for unused in self._fds:
+            os.close(unused)
+        self._fds.clear()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+
+    def _open_ring(self, welcome: dict[str, Any]) -> None:
+        try:
+            if not self._fds:
+                raise OSError("the server sent no bus file")
+            mapping = shm.Mapping(fd=self._fds.pop(0))
+        except OSError as exc:
+            self._sock.close()
+            raise BusNotRunningError(f"hil bus {self.bus_name!r}: cannot map its rings: {exc}") from None
+        self._mapping = mapping
+        names = {int(g): self._segment_names[i] for i, g in enumerate(welcome["segment_ids"])}
+        self._segment_ids = [int(g) for g in welcome["segment_ids"]]
+        self._port = RingPort(SharedBus(mapping), int(welcome["slot"]), names, self.timed, self._check_alive)
+
+    def _check_alive(self) -> None:
+        """Raise BusGoneError if the server closed our connection (or told us why it will)."""
+        if self._closed_reason:
+            raise BusGoneError(self._closed_reason)
+        try:
+            peek = self._sock.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT)
+        except (BlockingIOError, InterruptedError, TimeoutError):
+            return
+        except OSError as exc:
+            self._closed_reason = f"hil bus {self.bus_name!r} went away: {exc}"
+            raise BusGoneError(self._closed_reason) from None
+        if peek:
+            self._fill(0.0)  # a packet: an ERROR (we are being disconnected) or a late REPLY
+            if self._closed_reason:
+                raise BusGoneError(self._closed_reason)
+            return
+        self._closed_reason = f"hil bus {self.bus_name!r} went away (connection closed)"
+        raise BusGoneError(self._closed_reason)
 
     # ------------------------------------------------------------------ the wire
     def _write(self, packet: bytes) -> None:
@@ -143,7 +190,11 @@ class HilBus(can.BusABC):
             raise BusGoneError(self._closed_reason)
         try:
             self._sock.settimeout(timeout)
-            chunk = self._sock.recv(READ_CHUNK)
+            if self._handshake:  # the WELCOME may carry the bus file's descriptor
+                chunk, fds, _, _ = socket.recv_fds(self._sock, READ_CHUNK, 2)
+                self._fds.extend(fds)
+            else:
+                chunk = self._sock.recv(READ_CHUNK)
         except (TimeoutError, BlockingIOError):
             return False
         except OSError as exc:
@@ -198,7 +249,22 @@ class HilBus(can.BusABC):
     # ------------------------------------------------------------------ python-can API
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
-        self._write(wire.encode_frame(msg, segment))
+        port = self._port
+        if port is None:
+            self._write(wire.encode_frame(msg, segment))
+            return
+        if self._closed_reason:
+            raise BusGoneError(self._closed_reason)
+        if not self._segment_ids:
+            raise can.CanOperationError("a control-only connection sends no frames")
+        data = bytes(msg.data) if msg.data is not None else b""
+        if len(data) > wire.MAX_FRAME_DATA:
+            raise ValueError(f"frame data of {len(data)} bytes: at most {wire.MAX_FRAME_DATA}")
+        arb = msg.arbitration_id
+        if not 0 <= arb < (1 << 29 if msg.is_extended_id else 1 << 11) and not msg.is_error_frame:
+            raise ValueError(f"arbitration id 0x{arb:X} out of range")
+        dlc = msg.dlc & 0xFF if msg.is_remote_frame else len(data)
+        port.send(self._segment_ids[segment], arb, wire.frame_flags(msg), dlc, data)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.
@@ -206,6 +272,13 @@ class HilBus(can.BusABC):
         return msg
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._port is not None:
+            with self._rlock:
+                try:
+                    return self._recv_ring(self._port, timeout), True
+                except OverrunError as exc:
+                    self._closed_reason = f"hil bus {self.bus_name!r} disconnected this client: {exc}"
+                    raise BusGoneError(self._closed_reason) from None
         with self._rlock:
             if self._frames:
                 return self._message(self._frames.popleft()), True
@@ -222,6 +295,36 @@ class HilBus(can.BusABC):
                     return None, True
             return self._message(self._frames.popleft()), True
 
+    def _recv_ring(self, port: RingPort, timeout: float | None) -> can.Message | None:
+        if self._closed_reason:
+            raise BusGoneError(self._closed_reason)
+        local = self._filter_locally
+        if self.timed:
+            rec = port.take()
+            while rec is not None and local and not self._matches_local(rec, port):
+                rec = port.take()
+            if rec is not None or (timeout is not None and timeout <= 0):
+                return None if rec is None else port.message(rec)
+            wake = shm.NEVER if timeout is None else port.now_ns() + max(1, round(timeout * 1e9))
+            port.wait_lockstep(wake)
+            rec = port.take()
+            while rec is not None and local and not self._matches_local(rec, port):
+                rec = port.take()
+            return None if rec is None else port.message(rec)
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while True:
+            rec = port.take()
+            if rec is not None:
+                if local and not self._matches_local(rec, port):
+                    continue
+                return port.message(rec)
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+            port.wait_wall(deadline)
+
+    def _matches_local(self, rec: tuple[Any, ...], port: RingPort) -> bool:
+        return super()._matches_filters(port.message(rec))
+
     def _recv_lockstep(self, timeout: float | None) -> can.Message | None:
         if timeout is not None and timeout <= 0:
             return None  # every frame of this instant arrived before its TICK
@@ -236,6 +339,10 @@ class HilBus(can.BusABC):
     def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         if getattr(self, "_sock", None) is None:
             return
+        port = getattr(self, "_port", None)
+        if port is not None:
+            self._filter_locally = not port.set_filters(_filter_tuples(filters))
+            return
         payload = None if filters is None else [
             {"can_id": f["can_id"], "can_mask": f["can_mask"], "extended": f.get("extended")} for f in filters
         ]
@@ -245,8 +352,14 @@ class HilBus(can.BusABC):
         self._filters = filters or None
         self._apply_filters(self._filters)
 
+    def set_wake_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        """hil only: which accepted frames end a wait (None: all). The others stay queued until the
+        client's next wait ends, so a frame consumed only at the next step does not wake it."""
+        if self._port is not None:
+            self._port.set_wake_filters(_filter_tuples(filters))
+
     def _matches_filters(self, msg: can.Message) -> bool:
-        return True  # the server filters, so frames that do not match never travel
+        return True  # the bus filters, so frames that do not match never travel
 
     def shutdown(self) -> None:
         if self._is_shutdown:
@@ -254,6 +367,10 @@ class HilBus(can.BusABC):
         super().shutdown()
         with contextlib.suppress(OSError):
             self._sock.close()
+        if self._port is not None:
+            self._now_ns = self._port.now_ns()  # now() keeps answering with the last bus time
+            self._port = None
+            self._mapping.close()
 
     # ------------------------------------------------------------------ clock and control
     @property
@@ -262,6 +379,8 @@ class HilBus(can.BusABC):
 
     def now(self) -> float:
         """Seconds on the bus clock: emulated in lock-step mode, the bus's wall clock when paced."""
+        if self._port is not None:
+            return self._port.now_ns() / 1e9
         if self.mode == "lockstep":
             return self._now_ns / 1e9
         return (time.monotonic_ns() - self._epoch_ns) / 1e9
@@ -287,6 +406,16 @@ def control(name: str, address: str | None = None, timeout: float = 5.0) -> HilB
     """A control-only connection to bus ``name``: it joins no segment, so no frame reaches it."""
     return HilBus(channel=name, address=address, client_name=f"control-{os.getpid()}", connect_timeout=timeout,
                   control_only=True)
+
+
+def _filter_tuples(filters: can.typechecking.CanFilters | None) -> list[tuple[int, int, bool | None]] | None:
+    if filters is None:
+        return None
+    out = []
+    for f in filters:
+        ext = f.get("extended")
+        out.append((int(f["can_id"]), int(f["can_mask"]), None if ext is None else bool(ext)))
+    return out
 
 
 def _default_name(role: str | None = None) -> str:

@@ -32,8 +32,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from hil.bus import wire
+from hil import futex
+from hil.bus import shm, wire
 from hil.bus.faults import FaultAction, FaultRule, FaultRules
+from hil.bus.ring import RingPort, SharedBus, store_filters
 from hil.bus.timing import TimingModel, priority
 from hil.bus.wire import ERROR_FRAME, EXTENDED, HEADER, OWN, REMOTE, Kind
 from hil.errors import ConfigError, ProtocolError
@@ -59,6 +61,12 @@ class Mode:
     PACED = "paced"
     LOCKSTEP = "lockstep"
     ALL = (PACED, LOCKSTEP)
+
+
+class Transport:
+    RING = "ring"  # local clients exchange frames through shared-memory rings (hil/bus/ring.py)
+    RELAY = "relay"  # every frame travels through this process (needed for the bit-timing model)
+    ALL = (RING, RELAY)
 
 
 def socket_path(name: str) -> Path:
@@ -93,6 +101,8 @@ class Client:
     overrun_at: float | None = None  # disconnected as overrun: only its ERROR packet is still to go out
     tx_errors: int = 0
     rx_errors: int = 0
+    slot: int | None = None  # ring transport: its slot in the bus file
+    tcp: bool = False
 
     def accepts(self, arbitration_id: int, extended: bool) -> bool:
         if self.filters is None:
@@ -132,9 +142,16 @@ class BusServer:
         tcp_port: int | None = None,
         hold: bool = False,
         stall_timeout: float = 2.0,
+        transport: str | None = None,
     ) -> None:
         if mode not in Mode.ALL:
             raise ConfigError(f"bad time mode {mode!r}: one of {', '.join(Mode.ALL)}")
+        if transport is None:
+            transport = Transport.RELAY if bitrate else Transport.RING
+        if transport not in Transport.ALL:
+            raise ConfigError(f"bad transport {transport!r}: one of {', '.join(Transport.ALL)}")
+        if transport == Transport.RING and bitrate:
+            raise ConfigError("the bit-timing model (--bitrate) runs in the relay: use --transport relay")
         if quantum <= 0 and mode == Mode.LOCKSTEP:
             raise ConfigError("the lock-step quantum must be positive")
         self.name = name
@@ -165,7 +182,12 @@ class BusServer:
         self._last_stall_check = 0.0
         self.stopping = False
         self.listeners: list[socket.socket] = []
+        self.transport = transport
+        self.shared: SharedBus | None = None
+        self.gateway: RingPort | None = None  # ring transport: the relay clients' (TCP) window on the rings
         self._bind_unix()
+        if transport == Transport.RING:
+            self._create_shared()
         self.tcp_address: tuple[str, int] | None = None
         if tcp_port is not None:
             self._bind_tcp(tcp_port)
@@ -205,6 +227,85 @@ class BusServer:
         self.sel.register(listener, selectors.EVENT_READ, None)
         self.listeners.append(listener)
 
+    def _create_shared(self) -> None:
+        mapping = shm.Mapping(name=self.name)
+        h = mapping.header
+        h.magic, h.version = shm.MAGIC, shm.VERSION
+        h.mode = shm.LOCKSTEP if self.mode == Mode.LOCKSTEP else shm.PACED
+        h.hold = int(self.hold)
+        h.epoch_ns = self.epoch_ns
+        h.quantum_ns = self.quantum_ns
+        h.stall_ns = round(self.stall_timeout * 1e9)
+        self.shared = SharedBus(mapping, on_owner_died=self._repair_lock)
+
+    def _segment_id(self, seg_name: str) -> int:
+        gid = self.segment_ids.get(seg_name)
+        if gid is None:
+            if len(self.segment_ids) >= shm.MAX_SEGMENTS:
+                raise ProtocolError(f"too many segments (at most {shm.MAX_SEGMENTS})")
+            gid = self.segment_ids[seg_name] = len(self.segment_ids)
+            if self.shared is not None:
+                with self.shared.locked():
+                    self.shared.header.segment_names[gid].value = seg_name.encode()[:31]
+                    self.shared.header.nsegments = len(self.segment_ids)
+        return gid
+
+    def _attach_slot(self, client: Client) -> int:
+        shared = self.shared
+        assert shared is not None
+        with shared.locked():
+            for index, slot in enumerate(shared.slots):  # noqa: B007 - the loop finds the index
+                if slot.state == shm.FREE:
+                    break
+            else:
+                raise ProtocolError(f"bus {self.name} has no free slot (at most {shm.MAX_SLOTS} local clients)")
+            slot.generation += 1
+            slot.pid = 0
+            slot.timed = int(client.timed)
+            slot.receive_own = int(client.receive_own)
+            slot.blocked = slot.waiting = slot.overrun = slot.busoff = 0
+            slot.tx_errors = slot.rx_errors = 0
+            slot.nfilters = store_filters(slot.filters, client.filters)
+            slot.nwake = shm.ACCEPT_ALL
+            slot.segments = sum(1 << g for g in client.segments)
+            slot.wake_at = slot.due_at = shm.NEVER
+            slot.submitted = slot.delivered = 0
+            slot.head = slot.tail = 0
+            slot.name = client.name.encode()[: shm.NAME_SIZE - 1]
+            slot.state = shm.ACTIVE
+            if client.timed:
+                shared.header.running += 1  # it runs at the current instant until it first waits
+            shared.header.generation += 1
+        return index
+
+    def _free_slot(self, client: Client) -> None:
+        shared = self.shared
+        if shared is None or client.slot is None:
+            return
+        index, client.slot = client.slot, None
+        self._repair_lock()
+        with shared.locked():
+            slot = shared.slots[index]
+            if slot.timed and not slot.blocked:
+                shared.header.running -= 1
+            slot.timed = 0
+            slot.state = shm.FREE
+            shared.header.generation += 1
+            if self.mode == Mode.LOCKSTEP:
+                shared.advance()
+
+    def _repair_lock(self) -> None:
+        """A client killed while holding the bus lock leaves its thread id in the word: free it."""
+        if self.shared is None:
+            return
+        header = self.shared.header
+        owner = futex.owner(header.lock)
+        if owner and not futex.thread_alive(owner):
+            log.warning("bus %s: the bus lock's owner (thread %d) died holding it; released", self.name, owner)
+            header.lock = 0
+        elif owner:
+            time.sleep(0.0005)  # exiting: the kernel reports it dead a moment later
+
     def _write_info(self) -> None:
         info = {"name": self.name, "pid": os.getpid(), "mode": self.mode, "socket": str(self.path),
                 "tcp": list(self.tcp_address) if self.tcp_address else None}
@@ -225,11 +326,14 @@ class BusServer:
         self.sel.close()
         self.path.unlink(missing_ok=True)
         info_path(self.name).unlink(missing_ok=True)
+        if self.shared is not None:
+            self.shared.map.close()
+            self.shared = None
 
     # ------------------------------------------------------------------ clock
     def clock_ns(self) -> int:
         if self.mode == Mode.LOCKSTEP:
-            return self.now_ns
+            return int(self.shared.header.now_ns) if self.shared is not None else self.now_ns
         return time.monotonic_ns() - self.epoch_ns
 
     # ------------------------------------------------------------------ main loop
@@ -260,6 +364,9 @@ class BusServer:
         self.stopping = True
 
     def _select_timeout(self) -> float | None:
+        if self.shared is not None:
+            # the rings need nothing from this loop; relay (TCP) clients get the rings' frames polled
+            return 0.001 if self.gateway is not None else 0.5
         if self.mode == Mode.LOCKSTEP:
             return 0.0 if self._can_advance() and self._has_work() else None
         nxt = self._next_event_ns()
@@ -282,7 +389,10 @@ class BusServer:
                 self._flush(client)
             if mask & selectors.EVENT_READ and client.cid in self.clients and not holding_back:
                 self._read(client)
-        if self.mode == Mode.LOCKSTEP:
+        if self.shared is not None:
+            self._pump_gateway()
+            self._repair_lock()
+        elif self.mode == Mode.LOCKSTEP:
             while self._can_advance() and self._advance():
                 pass
         else:
@@ -299,7 +409,7 @@ class BusServer:
         except BlockingIOError:
             return
         sock.setblocking(False)
-        client = Client(next(self.ids), sock)
+        client = Client(next(self.ids), sock, tcp=sock.family != socket.AF_UNIX)
         self.clients[client.cid] = client
         self.sel.register(sock, selectors.EVENT_READ, client)
 
@@ -313,6 +423,8 @@ class BusServer:
                 client.sock.settimeout(0.1)
                 client.sock.sendall(packet)
         del self.clients[client.cid]
+        self._free_slot(client)
+        self._drop_gateway_if_unused()
         self.running.discard(client.cid)
         self.dirty.pop(client.cid, None)
         self.stalled.discard(client.cid)
@@ -445,20 +557,41 @@ class BusServer:
         client.timed = bool(hello.get("timed", False)) and self.mode == Mode.LOCKSTEP
         client.receive_own = bool(hello.get("receive_own", False))
         client.filters = _parse_filters(hello.get("filters"))
+        on_ring = self.shared is not None and not client.tcp and bool(hello.get("ring"))
+        if self.shared is not None and not on_ring and client.timed:
+            client.timed = False  # a relay client of a ring bus does not take part in the clock
+            log.warning("bus %s: client %s joins untimed (only local clients take part in the lock-step clock)",
+                        self.name, client.name)
         for local, seg_name in enumerate(segments):
-            gid = self.segment_ids.setdefault(seg_name, len(self.segment_ids))
+            gid = self._segment_id(seg_name)
             client.segments.append(gid)
-            self.subscribers.setdefault(gid, []).append((client, local))
+            if not on_ring:
+                self.subscribers.setdefault(gid, []).append((client, local))
+        if on_ring:
+            client.slot = self._attach_slot(client)
+        elif self.shared is not None and client.segments:
+            self._ensure_gateway(client.segments)
         client.ready = True
         client.blocked = not client.timed  # a timed client runs at the current instant until its first BLOCK
-        if client.timed:
+        if client.timed and client.slot is None:
             self.running.add(client.cid)
         log.info("bus %s: client %s (%d) joined segments %s%s", self.name, client.name, client.cid, segments,
                  " (timed)" if client.timed else "")
         self._send(client, wire.encode_control(Kind.WELCOME, {
             "client": client.cid, "mode": self.mode, "epoch_ns": self.epoch_ns, "now_ns": self.clock_ns(),
-            "quantum_ns": self.quantum_ns, "timed": client.timed,
+            "quantum_ns": self.quantum_ns, "timed": client.timed, "transport": self.transport,
+            **({"slot": client.slot, "segment_ids": client.segments}
+               if self.shared is not None and client.slot is not None else {}),
         }, time_ns=self.clock_ns()))
+        if client.slot is not None and self.shared is not None:
+            # the bus file's descriptor travels with the WELCOME bytes, which go out now and first
+            packet = bytes(client.outbuf)
+            client.outbuf.clear()
+            client.sock.setblocking(True)
+            try:
+                socket.send_fds(client.sock, [packet], [self.shared.map.fd])
+            finally:
+                client.sock.setblocking(False)
 
     def _request(self, client: Client, request: Any) -> Any:
         if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
@@ -469,22 +602,40 @@ class BusServer:
                 return {"ok": True, **self.info()}
             if cmd == "hold":
                 self.hold = True
+                if self.shared is not None:
+                    self.shared.header.hold = 1
                 return {"ok": True}
             if cmd == "release":
                 self.hold = False
+                if self.shared is not None:
+                    with self.shared.locked():
+                        self.shared.header.hold = 0
+                        if self.mode == Mode.LOCKSTEP:
+                            self.shared.advance()
                 return {"ok": True}
             if cmd == "inject":
                 rule = FaultRule.from_request(request)
-                self.faults.add(rule)
+                if self.shared is not None:
+                    self._arm_shared(rule)
+                else:
+                    self.faults.add(rule)
                 log.warning("bus %s: fault injected by %s: %s", self.name, client.name, rule.describe())
                 return {"ok": True, "rule": rule.describe()}
             if cmd == "busoff":
                 target = self._find_client(request.get("client"))
                 target.busoff = bool(request.get("on", True))
+                if self.shared is not None and target.slot is not None:
+                    slot = self.shared.slots[target.slot]
+                    slot.busoff = int(target.busoff)
+                    if not target.busoff:
+                        slot.tx_errors = 0
                 log.warning("bus %s: client %s %s by %s", self.name, target.name,
                             "forced bus-off" if target.busoff else "recovered from bus-off", client.name)
                 if target.busoff:
-                    self._deliver_error_to(target)
+                    if self.shared is not None and target.slot is not None:
+                        self.shared.deliver_error(target.slot)
+                    else:
+                        self._deliver_error_to(target)
                 return {"ok": True}
             if cmd == "shutdown":
                 self.stopping = True
@@ -500,6 +651,8 @@ class BusServer:
         raise KeyError(f"no client {ref!r} on bus {self.name}")
 
     def info(self) -> dict[str, Any]:
+        if self.shared is not None:
+            return self._shared_info()
         now = self.clock_ns()
         return {
             "name": self.name, "mode": self.mode, "now_ns": now, "frames": self.seq, "hold": self.hold,
@@ -514,6 +667,93 @@ class BusServer:
             ],
         }
 
+    # ------------------------------------------------------------------ the rings (ring transport)
+    def _shared_info(self) -> dict[str, Any]:
+        shared = self.shared
+        assert shared is not None
+        header = shared.header
+        clients = []
+        for c in self.clients.values():
+            if not c.ready:
+                continue
+            entry = {"id": c.cid, "name": c.name, "timed": c.timed, "submitted": c.submitted,
+                     "delivered": c.delivered, "busoff": c.busoff, "tx_errors": c.tx_errors,
+                     "rx_errors": c.rx_errors, "transport": "ring" if c.slot is not None else "relay",
+                     "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
+            if c.slot is not None:
+                slot = shared.slots[c.slot]
+                entry.update(submitted=int(slot.submitted), delivered=int(slot.delivered),
+                             busoff=bool(slot.busoff), tx_errors=int(slot.tx_errors), queued=int(slot.head - slot.tail),
+                             overrun=bool(slot.overrun))
+            clients.append(entry)
+        rules = [_describe_rule(r) for r in header.rules if r.active]
+        return {"name": self.name, "mode": self.mode, "transport": self.transport, "now_ns": self.clock_ns(),
+                "frames": int(header.frames) + self.seq, "hold": bool(header.hold), "bitrate": None,
+                "data_bitrate": None, "load": None, "faults": rules, "injected": shared.fault_log()[-50:],
+                "clients": clients}
+
+    def _arm_shared(self, rule: FaultRule) -> None:
+        shared = self.shared
+        assert shared is not None
+        with shared.locked():
+            for r in shared.header.rules:
+                if not r.active:
+                    break
+            else:
+                raise ConfigError(f"at most {shm.MAX_RULES} fault rules armed at once")
+            r.action = list(FaultAction).index(rule.action)
+            r.can_id, r.can_mask = rule.can_id & 0x1FFFFFFF, rule.can_mask & 0x1FFFFFFF
+            r.extended = -1 if rule.extended is None else int(rule.extended)
+            r.count = rule.count
+            r.delay_ns = round(rule.delay * 1e9)
+            r.sender = (rule.sender or "").encode()[: shm.NAME_SIZE - 1]
+            r.active = 1
+            shared.header.nrules = sum(1 for x in shared.header.rules if x.active)
+            shared.note_fault(f"armed: {rule.describe()}")
+
+    def _ensure_gateway(self, segments: list[int]) -> None:
+        """The server's own slot, through which relay (TCP) clients and the rings see each other."""
+        shared = self.shared
+        assert shared is not None
+        bits = sum(1 << g for g in segments)
+        if self.gateway is None:
+            gateway = Client(0, socket.socket(socket.AF_UNIX), name=f"gateway-{self.name}", segments=sorted(
+                set(segments)))
+            gateway.sock.close()
+            index = self._attach_slot(gateway)
+            names = {g: n for n, g in self.segment_ids.items()}
+            self.gateway = RingPort(shared, index, names, timed=False, alive=lambda: None)
+            self._gateway_client = gateway
+            return
+        with shared.locked():
+            slot = shared.slots[self.gateway.index]
+            if slot.segments | bits != slot.segments:
+                slot.segments |= bits
+                shared.header.generation += 1
+        self.gateway.segment_names.update({g: n for n, g in self.segment_ids.items()})
+
+    def _drop_gateway_if_unused(self) -> None:
+        if self.gateway is None or any(c.slot is None and c.ready for c in self.clients.values()):
+            return
+        gateway, self.gateway = self.gateway, None
+        self._gateway_client.slot = gateway.index
+        self._free_slot(self._gateway_client)
+
+    def _pump_gateway(self) -> None:
+        gateway = self.gateway
+        if gateway is None:
+            return
+        for _ in range(10_000):
+            try:
+                rec = gateway.take()
+            except Exception as exc:  # an overrun of the gateway: the relay clients lose the rings' frames
+                log.warning("bus %s: gateway: %s", self.name, exc)
+                return
+            if rec is None:
+                return
+            t, _seq, arb, flags, dlc, gseg, _sender, length, data = rec
+            self._deliver(-1, flags & 0x7F & ~OWN, dlc, gseg, arb, data[:length], t)
+
     # ------------------------------------------------------------------ frames in
     def _on_frame(self, client: Client, flags: int, dlc: int, seg: int, arb: int, data: bytes) -> None:
         if not client.ready:
@@ -523,6 +763,11 @@ class BusServer:
         if arb >= (1 << 29 if flags & EXTENDED else 1 << 11) and not flags & ERROR_FRAME:
             raise ProtocolError(f"arbitration id 0x{arb:X} out of range")
         client.submitted += 1
+        if self.gateway is not None:  # a relay client of a ring bus: to the other relay clients and the rings
+            gseg = client.segments[seg]
+            self._deliver(client.cid, flags, dlc, gseg, arb, data, self.clock_ns())
+            self.gateway.send(gseg, arb, flags, dlc, data)
+            return
         if client.busoff:
             self.faults.note(f"{client.name} is bus-off: frame 0x{arb:X} not sent")
             return
@@ -652,6 +897,13 @@ class BusServer:
             client.wake_at = None
             self._send(client, tick)
         return not self.running
+
+
+def _describe_rule(rule: Any) -> str:
+    action = list(FaultAction)[rule.action]
+    return FaultRule(action, can_id=rule.can_id, can_mask=rule.can_mask,
+                     extended=None if rule.extended < 0 else bool(rule.extended), count=rule.count,
+                     delay=rule.delay_ns / 1e9, sender=rule.sender.decode() or None).describe()
 
 
 def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:

@@ -34,6 +34,9 @@ def add_subparser(subparsers: Any) -> None:
     serve.add_argument("--data-bitrate", type=float, help="CAN FD data phase bit rate")
     serve.add_argument("--tcp", type=int, metavar="PORT", help="also listen on 127.0.0.1:PORT (0 = any free port)")
     serve.add_argument("--hold", action="store_true", help="lock-step: keep the clock still until 'hil bus release'")
+    serve.add_argument("--transport", choices=["ring", "relay"], default=None,
+                       help="ring: local clients exchange frames through shared-memory rings (the default); "
+                            "relay: every frame through this process (the default with --bitrate)")
     serve.add_argument("--stall-timeout", type=float, default=2.0,
                        help="seconds a client may stop reading before it is disconnected as overrun")
     serve.set_defaults(func=_serve)
@@ -88,7 +91,7 @@ def _serve(args: argparse.Namespace) -> int:
     block_stop_signals()
     server = BusServer(args.name, mode=args.mode, quantum=args.quantum, bitrate=args.bitrate,
                        data_bitrate=args.data_bitrate, tcp_port=args.tcp, hold=args.hold,
-                       stall_timeout=args.stall_timeout)
+                       stall_timeout=args.stall_timeout, transport=args.transport)
     tcp = f", tcp 127.0.0.1:{server.tcp_address[1]}" if server.tcp_address else ""
     print(f"bus {args.name}: {server.mode} mode, socket {server.path}{tcp}", flush=True)
     server.serve_forever()

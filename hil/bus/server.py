@@ -19,6 +19,7 @@ Time (see docs/architecture.md, "Time"):
 from __future__ import annotations
 
 import contextlib
+import enum
 import heapq
 import itertools
 import json
@@ -63,10 +64,9 @@ class Mode:
     ALL = (PACED, LOCKSTEP)
 
 
-class Transport:
+class Transport(enum.Enum):
     RING = "ring"  # local clients exchange frames through shared-memory rings (hil/bus/ring.py)
     RELAY = "relay"  # every frame travels through this process (needed for the bit-timing model)
-    ALL = (RING, RELAY)
 
 
 def socket_path(name: str) -> Path:
@@ -147,10 +147,10 @@ class BusServer:
         if mode not in Mode.ALL:
             raise ConfigError(f"bad time mode {mode!r}: one of {', '.join(Mode.ALL)}")
         if transport is None:
-            transport = Transport.RELAY if bitrate else Transport.RING
-        if transport not in Transport.ALL:
-            raise ConfigError(f"bad transport {transport!r}: one of {', '.join(Transport.ALL)}")
-        if transport == Transport.RING and bitrate:
+            transport = Transport.RELAY.value if bitrate else Transport.RING.value
+        if transport not in {t.value for t in Transport}:
+            raise ConfigError(f"bad transport {transport!r}: one of {', '.join(t.value for t in Transport)}")
+        if transport == Transport.RING.value and bitrate:
             raise ConfigError("the bit-timing model (--bitrate) runs in the relay: use --transport relay")
         if quantum <= 0 and mode == Mode.LOCKSTEP:
             raise ConfigError("the lock-step quantum must be positive")
@@ -186,7 +186,7 @@ class BusServer:
         self.shared: SharedBus | None = None
         self.gateway: RingPort | None = None  # ring transport: the relay clients' (TCP) window on the rings
         self._bind_unix()
-        if transport == Transport.RING:
+        if transport == Transport.RING.value:
             self._create_shared()
         self.tcp_address: tuple[str, int] | None = None
         if tcp_port is not None:

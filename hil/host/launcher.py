@@ -1,4 +1,5 @@
-"""Start, supervise and stop a whole system: the bus, the global memory, the plant, a drive and a card per axis.
+"""Start, supervise and stop a whole system: the bus, the global memory, the plant, a drive and a card per
+axis, and the SYNC producer.
 
     from hil.host.launcher import Launcher
     launcher = Launcher(load_system("scara"))
@@ -7,7 +8,11 @@
     ...
     launcher.stop()               # idempotent; removes the memory file and the bus socket
 
-Each node is started as ``python -m hil.cli.main ...`` (the same commands a user types). On an
+Each node is started as ``python -m hil.host.node ...`` (the same commands a user types). SYNC
+comes from a node of its own (``hil sync``, hil.sync_producer), started after the cards; no card
+produces it, so a late or restarted card never moves SYNC. Every timed node (SYNC producer, drives,
+cards, plant) publishes its loop figures in ``run_dir()/NAME.NODE.loop.json`` (:func:`loop_path`,
+hil.loopstats), which ``hil status`` shows. On an
 emulated lock-step bus the bus is started held (``--hold``), so the clock stays at 0 until every
 node (and a timed host, if one attaches) has joined; :meth:`Launcher.release` lets it run. The state
 of a running system is kept in ``run_dir()/NAME.system.json`` (pids, logs, restarts, exit codes,
@@ -16,7 +21,8 @@ events), which ``hil status`` and ``hil down`` read from other processes.
 Supervision (:meth:`Launcher.poll`, called from a loop or a thread): a process that exits while the
 system is up is reported; drives and cards are restarted per the file's ``supervise.restart`` policy
 (at most ``max_restarts`` times each) and ``on_restart`` is called so the host can download a
-restarted card's algorithm again. The bus and the plant hold state no restart can restore: their
+restarted card's algorithm again. The SYNC producer is restarted like them (it holds no state: it
+resumes on the same k T grid). The bus and the plant hold state no restart can restore: their
 loss puts the system in FAULT.
 """
 
@@ -67,6 +73,7 @@ class Role(Enum):
     PLANT = "plant"
     DRIVE = "drive"
     CARD = "card"
+    SYNC = "sync"
 
 
 @dataclass
@@ -93,7 +100,12 @@ class Node:
 
     @property
     def restartable(self) -> bool:
-        return self.role in (Role.DRIVE, Role.CARD)
+        return self.role in (Role.DRIVE, Role.CARD, Role.SYNC)
+
+    @property
+    def timed(self) -> bool:
+        """A node with a sample loop, which publishes its loop figures (hil.loopstats)."""
+        return self.role in (Role.PLANT, Role.DRIVE, Role.CARD, Role.SYNC)
 
 
 def state_path(name: str) -> Path:
@@ -102,6 +114,11 @@ def state_path(name: str) -> Path:
 
 def log_path(name: str, role: str) -> Path:
     return run_dir() / f"{name}.{role}.log"
+
+
+def loop_path(name: str, node: str) -> Path:
+    """Where node ``node`` of system ``name`` publishes its loop figures (hil.loopstats)."""
+    return run_dir() / f"{name}.{node}.loop.json"
 
 
 def card_available() -> bool:
@@ -151,6 +168,8 @@ class Launcher:
             argv = [*HIL, "bus", "serve", s.bus.name, "--mode", s.time_mode.value, "--quantum", repr(s.bus.quantum)]
             if s.bus.bitrate:
                 argv += ["--bitrate", repr(s.bus.bitrate)]
+            if s.bus.transport:
+                argv += ["--transport", s.bus.transport]
             if s.lockstep:
                 argv.append("--hold")
             self._add(Role.BUS, None, argv)
@@ -191,14 +210,16 @@ class Launcher:
                         "--monitor-scale", repr(monitor_scale(ax))]
                 if ax.card_node:
                     argv += ["--node-id", str(ax.card_node), "--heartbeat", repr(s.heartbeat)]
-                if ax.axis == 1:
-                    argv.append("--sync-producer")
                 self._add(Role.CARD, ax.axis, argv)
+        # SYNC from its own timer (after the cards: the drives then get commands from the first SYNC on)
+        self._add(Role.SYNC, None, [*HIL, "sync", "--can", can_spec, "--period", period])
         del name
 
     def _add(self, role: Role, axis: int | None, argv: list[str]) -> None:
         node = Node(role, axis, argv, Path())
         node.log_path = log_path(self.system.name, node.name)
+        if node.timed:
+            node.argv += ["--loop-stats", str(loop_path(self.system.name, node.name))]
         self.nodes.append(node)
 
     def node(self, name: str) -> Node:
@@ -443,7 +464,8 @@ class Launcher:
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2)
         self._thread = None
-        order = [Role.CARD, Role.DRIVE, Role.PLANT, Role.RECORDER, Role.BUS]
+        # SYNC after the cards and drives: a card's last command (servo off) is applied on a SYNC
+        order = [Role.CARD, Role.DRIVE, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
         timeout = self.system.supervise.stop_timeout
         for role in order:
             group = [n for n in self.nodes if n.role is role and n.proc is not None]
@@ -534,6 +556,16 @@ def _remove_files(system: System) -> None:
     state_path(system.name).unlink(missing_ok=True)
     for tmp in run_dir().glob(f".{system.name}.system.json.*.tmp"):
         tmp.unlink(missing_ok=True)
+    _remove_loop_files(system.name)
+
+
+def _remove_loop_files(name: str) -> list[str]:
+    """The loop figures a system's nodes left (a killed node cannot remove its own)."""
+    gone = []
+    for path in [*run_dir().glob(f"{name}.*.loop.json"), *run_dir().glob(f".{name}.*.loop.json.*.tmp")]:
+        path.unlink(missing_ok=True)
+        gone.append(path.name)
+    return gone
 
 
 # ---------------------------------------------------------------------------------------------- down
@@ -585,6 +617,7 @@ def down(name: str, timeout: float = 15.0) -> list[str]:
         if leftover.exists():
             leftover.unlink(missing_ok=True)
             done.append(f"removed {leftover.name}")
+    done += [f"removed {gone}" for gone in _remove_loop_files(name)]
     return done
 
 

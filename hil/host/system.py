@@ -23,6 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hil.bus.server import Transport
 from hil.errors import ConfigError
 
 PROFILE_PACKAGE = "hil"  # profiles are package data: hil/systems/*.toml
@@ -52,6 +53,7 @@ class BusConfig:
     can: str  # "hil:NAME" (the emulated bus, started by hil up) or any python-can "IFACE:CHANNEL"
     quantum: float = 10e-6  # s, lock-step frame latency
     bitrate: float | None = None  # bit/s: model the wire's timing and measure bus load
+    transport: str | None = None  # emulated bus: "ring" (shared-memory rings) or "relay"; None: the server's default
 
     @property
     def emulated(self) -> bool:
@@ -153,7 +155,7 @@ class System:
         if bus.emulated:
             rest = bus.can.split(":", 1)[1]
             options = rest.split(",", 1)[1:] if "," in rest else []
-            bus = BusConfig(",".join([f"hil:{name}", *options]), bus.quantum, bus.bitrate)
+            bus = BusConfig(",".join([f"hil:{name}", *options]), bus.quantum, bus.bitrate, bus.transport)
         return System(name, self.description, self.time_mode, self.sample_period, self.layout, self.heartbeat, bus,
                       self.plant, self.supervise, self.axes, self.source)
 
@@ -222,7 +224,7 @@ class _Reader:
 
     def choice(self, name: str, enum: type[Enum], default: Any = ...) -> Any:
         value = self.get(name, str, default)
-        if isinstance(value, enum):
+        if value is None or isinstance(value, enum):
             return value
         try:
             return enum(value)
@@ -282,8 +284,9 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
         raise busr.error("bus.can", can_text, "the emulated bus needs a plain name: hil:NAME")
     if spec.interface != "hil" and time_mode is TimeMode.LOCKSTEP:
         raise busr.error("bus.can", can_text, "a real CAN interface needs system.time_mode = \"paced\"")
+    transport = busr.choice("transport", Transport, None)
     bus = BusConfig(str(spec), busr.number("quantum", 10e-6, 1e-7, 1e-4),
-                    busr.number("bitrate", None, 1e4, 8e6))
+                    busr.number("bitrate", None, 1e4, 8e6), None if transport is None else transport.value)
     busr.done()
 
     plant: PlantConfig | None = None

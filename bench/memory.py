@@ -2,6 +2,10 @@
 
     .venv/bin/python bench/memory.py [--seconds S] [--wakeups N]
 
+Also the global-memory work of one joint card's sample (the calls of ``JointCard.sample()``: 4
+command reads, 3 exchange reads, status, exchange and log writes), against its figure before the
+records got generated writers (:data:`CARD_SAMPLE_BASELINE_US`).
+
 Targets (issue 3, 2-core machine): >= 5,000,000 raw word operations/s, >= 1,000,000 consistent
 block reads/s through the typed API, doorbell wake-up p99 <= 100 us between processes.
 """
@@ -18,6 +22,52 @@ import time
 from collections.abc import Callable
 
 from hil.memory import GlobalMemory, remove
+
+#: the card sample's memory work before the generated record writers (same harness, load 0.0)
+CARD_SAMPLE_BASELINE_US = 71.0
+
+
+def bench_card_sample(mem: GlobalMemory, samples: int = 5000) -> dict[str, float]:
+    """µs of one card's per-sample memory calls, every record changed by its writer in between
+    (the host's commands and the other cards' exchange change every sample in a moving system)."""
+    cards = [GlobalMemory.open(mem.name, side="card", card=n) for n in range(mem.axes)]
+    try:
+        me = cards[0]
+        commands = [me.card(n).command for n in range(mem.axes)]
+        others = [me.card(n).exchange for n in range(1, mem.axes)]
+        writers = [cards[n].card(n).exchange for n in range(1, mem.axes)]
+        host_commands = [mem.card(n).command for n in range(mem.axes)]
+        status, exchange, ring, host_ring = me.card(0).status, me.card(0).exchange, me.card(0).log, mem.card(0).log
+        best = float("inf")
+        for _ in range(5):
+            spent = 0.0
+            for k in range(samples // 5):
+                for i, w in enumerate(writers):
+                    w.overwrite(sample_counter=k, position=k + i, velocity=k, card_state=5)
+                for i, c in enumerate(host_commands):
+                    c.write(setpoint_position=k + i, setpoint_velocity=i)
+                t0 = time.perf_counter()
+                snaps = [c.read() for c in commands]
+                own = snaps[0]
+                for e in others:
+                    e.read()
+                status.overwrite(card_state=5, fault_bits=0, drive_state=0x1237, download_error=0, position=k,
+                                 velocity=-k, dac_code=100, adc_code=-100, encoder_count=k & 0xFFFF, cycles_used=1234,
+                                 sample_counter=k, overrun_count=0, heartbeat=k & 0xFFFF, algorithm_version=1,
+                                 algorithm_crc=0x12345678, algorithm_name=b"pid")
+                exchange.overwrite(sample_counter=k, position=k, velocity=-k, card_state=5)
+                ring.append(sample_counter=k, position=k, setpoint_position=own.setpoint_position, velocity=-k,
+                            dac_code=100, adc_code=-100)
+                spent += time.perf_counter() - t0
+                if k % 64 == 63:
+                    host_ring.drain()
+            best = min(best, spent / (samples // 5))
+    finally:
+        for c in cards:
+            c.close()
+    return {"card sample: memory work per sample (us)": best * 1e6,
+            f"  the same before the generated record writers (us, baseline {CARD_SAMPLE_BASELINE_US:g})":
+                CARD_SAMPLE_BASELINE_US}
 
 
 def rate(fn: Callable[[int], None], seconds: float) -> float:
@@ -228,6 +278,7 @@ def main() -> int:
     try:
         with GlobalMemory.create(name, axes=4) as mem:
             figures = {}
+            figures.update(bench_card_sample(mem))
             figures.update(bench_cycles(mem, args.seconds))
             figures.update(bench_consistent(mem, args.seconds, 0.0))
             figures.update(bench_consistent(mem, args.seconds, 0.001))

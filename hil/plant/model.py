@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
 
@@ -73,6 +73,24 @@ class AxisParams:
     def reflected_inertia(self) -> float:
         """The rotor inertia seen at the joint: J / n^2 (kg*m^2, or kg for a prismatic joint)."""
         return self.rotor_inertia / (self.ratio * self.ratio)
+
+
+#: acc(q, v, tau, lock) -> q'': joint friction applied, the axes with lock[i] set held (q''_i = 0)
+AccelKernel = Callable[[Sequence[float], Sequence[float], Sequence[float], Sequence[bool]], list[float]]
+#: rk4(q, v, a1, tau, h, lock) -> (q, v) after one RK4 sub-step whose first stage is a1
+Rk4Kernel = Callable[[Sequence[float], Sequence[float], Sequence[float], Sequence[float], float, Sequence[bool]],
+                     tuple[list[float], list[float]]]
+
+
+@dataclass(frozen=True)
+class Kernels:
+    """A model's fused per-sub-step code, valid when the locked axes form whole decoupled blocks
+    (then locking an axis is zeroing its acceleration): the same floating-point operations, in
+    the same order, as :meth:`Plant._accel` with :meth:`Model.free_acceleration` and
+    :meth:`Plant._rk4`, in plain local floats."""
+
+    accel: AccelKernel
+    rk4: Rk4Kernel
 
 
 def solve(matrix: Sequence[Sequence[float]], rhs: Sequence[float]) -> list[float]:
@@ -159,6 +177,12 @@ class Model(ABC):
         """
         b = self._bias(q, v)
         return solve(self.mass_matrix(q), [t - bi for t, bi in zip(tau, b, strict=True)])
+
+    def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
+                inv_coulomb_velocity: Sequence[float]) -> Kernels | None:
+        """Fused kernels for this model with the plant's friction constants, or None (the plant then
+        uses the generic path). Models with a closed form override this."""
+        return None
 
     def describe(self) -> str:
         return f"{self.name}: {self.n} axes ({', '.join(a.name for a in self.axes)})"

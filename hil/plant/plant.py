@@ -76,6 +76,10 @@ class Plant:
         self.stop_hits = 0  # impacts on an end stop
         self._block_cache: dict[frozenset[int], bool] = {}
         self._free_cache: dict[frozenset[int], list[int]] = {}
+        #: the model's fused kernels (None: the generic path), and per locked set the lock flags
+        #: they take (an empty tuple for no lock), or None where the set is not whole blocks
+        self._kernels = model.kernels(self._fv, self._fc, self._inv_vc)
+        self._lock_flags: dict[frozenset[int], tuple[bool, ...] | None] = {}
         if friction:
             self._check_friction_stiffness()
 
@@ -104,14 +108,42 @@ class Plant:
         steps = max(1, math.ceil(dt / self.max_step - 1e-9))
         h = dt / steps
         tau = self.joint_torques()
+        kernels = self._kernels
         for _ in range(steps):
             locked, a1 = self._locked_set(tau)
-            self._rk4(h, tau, locked, a1)
+            flags = self._flags(locked) if kernels is not None else None
+            if flags is not None:
+                assert kernels is not None
+                self.q, self.v = kernels.rk4(self.q, self.v, a1, tau, h, flags)
+            else:
+                self._rk4(h, tau, locked, a1)
             if self.stops:
                 self._enforce_stops(locked)
         self.time += dt
 
+    def _flags(self, locked: frozenset[int]) -> tuple[bool, ...] | None:
+        """The kernels' lock flags for ``locked``: () when nothing is locked, None when ``locked`` is
+        not a union of whole blocks (the generic constrained solve is needed then)."""
+        try:
+            return self._lock_flags[locked]
+        except KeyError:
+            pass
+        flags: tuple[bool, ...] | None
+        if not locked:
+            flags = ()
+        elif self._whole_blocks(locked):
+            flags = tuple(i in locked for i in range(self.n))
+        else:
+            flags = None
+        self._lock_flags[locked] = flags
+        return flags
+
     def _accel(self, q: list[float], v: list[float], tau: list[float], locked: frozenset[int]) -> list[float]:
+        kernels = self._kernels
+        if kernels is not None:
+            flags = self._flags(locked)
+            if flags is not None:
+                return kernels.accel(q, v, tau, flags)
         fv, fc, ivc = self._fv, self._fc, self._inv_vc
         net = [tau[i] - fv[i] * v[i] - fc[i] * math.tanh(v[i] * ivc[i]) for i in range(self.n)]
         if not locked:

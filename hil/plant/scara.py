@@ -24,7 +24,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from hil.plant.model import GRAVITY, AxisParams, JointKind, Model
+from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, Model
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,3 +135,81 @@ class Scara(Model):
             (tau[2] + self.weight) / (self.mt + ref[2]),
             (c13 * r1 + c23 * r2 + c33 * r4) * inv_det,
         ]
+
+    def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
+                inv_coulomb_velocity: Sequence[float]) -> Kernels:
+        """:meth:`free_acceleration` with the friction, and the RK4 sub-step, in local floats.
+
+        Only theta2 enters M and b, so the RK4 stages compute the intermediate theta2 alone.
+        """
+        a, b, c, i4, weight = self.a, self.b, self.c, self.i4, self.weight
+        ref0, ref1, ref2, ref3 = self.reflected
+        fv0, fv1, fv2, fv3 = viscous
+        fc0, fc1, fc2, fc3 = coulomb
+        iv0, iv1, iv2, iv3 = inv_coulomb_velocity
+        cos, sin, tanh = math.cos, math.sin, math.tanh
+        m22 = c + ref1
+        d = -i4
+        m44 = i4 + ref3
+        dd = d * d
+        c11 = m22 * m44 - dd
+        m_quill = self.mt + ref2
+
+        def acc4(q1: float, w0: float, w1: float, w2: float, w3: float, t0: float, t1: float, t2: float, t3: float,
+                 lock: Sequence[bool]) -> tuple[float, float, float, float]:
+            n0 = t0 - fv0 * w0 - fc0 * tanh(w0 * iv0)
+            n1 = t1 - fv1 * w1 - fc1 * tanh(w1 * iv1)
+            n2 = t2 - fv2 * w2 - fc2 * tanh(w2 * iv2)
+            n3 = t3 - fv3 * w3 - fc3 * tanh(w3 * iv3)
+            c2 = cos(q1)
+            bs = b * sin(q1)
+            m11 = a + 2.0 * b * c2 + ref0
+            m12 = c + b * c2
+            r1 = n0 + bs * (2.0 * w0 + w1) * w1
+            r2 = n1 - bs * w0 * w0
+            c12 = dd - m12 * m44
+            c13 = m12 * d - m22 * d
+            c22 = m11 * m44 - dd
+            c23 = m12 * d - m11 * d
+            c33 = m11 * m22 - m12 * m12
+            inv_det = 1.0 / (m11 * c11 + m12 * c12 + d * c13)
+            x0 = (c11 * r1 + c12 * r2 + c13 * n3) * inv_det
+            x1 = (c12 * r1 + c22 * r2 + c23 * n3) * inv_det
+            x2 = (n2 + weight) / m_quill
+            x3 = (c13 * r1 + c23 * r2 + c33 * n3) * inv_det
+            if lock:
+                if lock[0]:
+                    x0 = 0.0
+                if lock[1]:
+                    x1 = 0.0
+                if lock[2]:
+                    x2 = 0.0
+                if lock[3]:
+                    x3 = 0.0
+            return x0, x1, x2, x3
+
+        def accel(q: Sequence[float], v: Sequence[float], tau: Sequence[float], lock: Sequence[bool]) -> list[float]:
+            return list(acc4(q[1], v[0], v[1], v[2], v[3], tau[0], tau[1], tau[2], tau[3], lock))
+
+        def rk4(q: Sequence[float], v: Sequence[float], a1: Sequence[float], tau: Sequence[float], h: float,
+                lock: Sequence[bool]) -> tuple[list[float], list[float]]:
+            q0, q1, q2, q3 = q
+            v0, v1, v2, v3 = v
+            a10, a11, a12, a13 = a1
+            t0, t1, t2, t3 = tau
+            hh = 0.5 * h
+            u0, u1, u2, u3 = v0 + hh * a10, v1 + hh * a11, v2 + hh * a12, v3 + hh * a13
+            a20, a21, a22, a23 = acc4(q1 + hh * v1, u0, u1, u2, u3, t0, t1, t2, t3, lock)
+            s0, s1, s2, s3 = v0 + hh * a20, v1 + hh * a21, v2 + hh * a22, v3 + hh * a23
+            a30, a31, a32, a33 = acc4(q1 + hh * u1, s0, s1, s2, s3, t0, t1, t2, t3, lock)
+            e0, e1, e2, e3 = v0 + h * a30, v1 + h * a31, v2 + h * a32, v3 + h * a33
+            a40, a41, a42, a43 = acc4(q1 + h * s1, e0, e1, e2, e3, t0, t1, t2, t3, lock)
+            h6 = h / 6.0
+            return (
+                [q0 + h6 * (v0 + 2.0 * (u0 + s0) + e0), q1 + h6 * (v1 + 2.0 * (u1 + s1) + e1),
+                 q2 + h6 * (v2 + 2.0 * (u2 + s2) + e2), q3 + h6 * (v3 + 2.0 * (u3 + s3) + e3)],
+                [v0 + h6 * (a10 + 2.0 * (a20 + a30) + a40), v1 + h6 * (a11 + 2.0 * (a21 + a31) + a41),
+                 v2 + h6 * (a12 + 2.0 * (a22 + a32) + a42), v3 + h6 * (a13 + 2.0 * (a23 + a33) + a43)],
+            )
+
+        return Kernels(accel, rk4)

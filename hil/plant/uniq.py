@@ -27,7 +27,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
-from hil.plant.model import GRAVITY, AxisParams, JointKind, Model
+from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, Model
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,3 +157,86 @@ class Uniq(Model):
             (m33 * r2 - m23 * r3) * inv_det,
             (m22 * r3 - m23 * r2) * inv_det,
         ]
+
+    def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
+                inv_coulomb_velocity: Sequence[float]) -> Kernels:
+        """:meth:`free_acceleration` (with :meth:`_m11_terms`) and the friction, and the RK4 sub-step,
+        in local floats. Only the shoulder and elbow angles enter M and b."""
+        p = self.params
+        mp = p.payload
+        I1, m2, I2a, I2t, m3, I3a, I3t = p.I1, p.m2, p.I2a, p.I2t, p.m3, p.I3a, p.I3t
+        Lc2, L2, Lc3, L3 = p.Lc2, p.L2, p.Lc3, p.L3
+        e, g2_, g3_, m22_0, m23_0 = self.e, self.g2, self.g3, self.m22_0, self.m23_0
+        ref0, ref1, ref2 = self.reflected
+        fv0, fv1, fv2 = viscous
+        fc0, fc1, fc2 = coulomb
+        iv0, iv1, iv2 = inv_coulomb_velocity
+        cos, sin, tanh = math.cos, math.sin, math.tanh
+        k2f = 2.0 * (I2a - I2t)
+        k3f = 2.0 * (I3a - I3t)
+        m33 = m23_0 + ref2
+
+        def acc3(q1: float, q2: float, w1: float, w2: float, w3: float, t0: float, t1: float, t2: float,
+                 lock: Sequence[bool]) -> tuple[float, float, float]:
+            n0 = t0 - fv0 * w1 - fc0 * tanh(w1 * iv0)
+            n1 = t1 - fv1 * w2 - fc1 * tanh(w2 * iv1)
+            n2 = t2 - fv2 * w3 - fc2 * tanh(w3 * iv2)
+            s2, c2 = sin(q1), cos(q1)
+            s23, c23 = sin(q1 + q2), cos(q1 + q2)
+            r2 = Lc2 * c2
+            r3 = L2 * c2 + Lc3 * c23
+            rp = L2 * c2 + L3 * c23
+            z3 = L2 * s2 + Lc3 * s23
+            zp = L2 * s2 + L3 * s23
+            m11 = I1 + m2 * r2 * r2 + I2a * s2 * s2 + I2t * c2 * c2 + m3 * r3 * r3 + I3a * s23 * s23 \
+                + I3t * c23 * c23 + mp * rp * rp
+            k2 = k2f * s2 * c2
+            k3 = k3f * s23 * c23
+            d3 = k3 - 2.0 * (m3 * r3 * Lc3 + mp * rp * L3) * s23
+            d2 = -2.0 * m2 * r2 * Lc2 * s2 + k2 - 2.0 * (m3 * r3 * z3 + mp * rp * zp) + k3
+            s3, c3 = sin(q2), cos(q2)
+            es3 = e * s3
+            g3 = g3_ * c23
+            r1 = n0 - (d2 * w2 + d3 * w3) * w1
+            rr2 = n1 + 0.5 * d2 * w1 * w1 + es3 * (2.0 * w2 + w3) * w3 - g2_ * c2 - g3
+            rr3 = n2 + 0.5 * d3 * w1 * w1 - es3 * w2 * w2 - g3
+            m22 = m22_0 + 2.0 * e * c3 + ref1
+            m23 = m23_0 + e * c3
+            inv_det = 1.0 / (m22 * m33 - m23 * m23)
+            x0 = r1 / (m11 + ref0)
+            x1 = (m33 * rr2 - m23 * rr3) * inv_det
+            x2 = (m22 * rr3 - m23 * rr2) * inv_det
+            if lock:
+                if lock[0]:
+                    x0 = 0.0
+                if lock[1]:
+                    x1 = 0.0
+                if lock[2]:
+                    x2 = 0.0
+            return x0, x1, x2
+
+        def accel(q: Sequence[float], v: Sequence[float], tau: Sequence[float], lock: Sequence[bool]) -> list[float]:
+            return list(acc3(q[1], q[2], v[0], v[1], v[2], tau[0], tau[1], tau[2], lock))
+
+        def rk4(q: Sequence[float], v: Sequence[float], a1: Sequence[float], tau: Sequence[float], h: float,
+                lock: Sequence[bool]) -> tuple[list[float], list[float]]:
+            q0, q1, q2 = q
+            v0, v1, v2 = v
+            a10, a11, a12 = a1
+            t0, t1, t2 = tau
+            hh = 0.5 * h
+            u0, u1, u2 = v0 + hh * a10, v1 + hh * a11, v2 + hh * a12
+            a20, a21, a22 = acc3(q1 + hh * v1, q2 + hh * v2, u0, u1, u2, t0, t1, t2, lock)
+            s0, s1, s2 = v0 + hh * a20, v1 + hh * a21, v2 + hh * a22
+            a30, a31, a32 = acc3(q1 + hh * u1, q2 + hh * u2, s0, s1, s2, t0, t1, t2, lock)
+            e0, e1, e2 = v0 + h * a30, v1 + h * a31, v2 + h * a32
+            a40, a41, a42 = acc3(q1 + h * s1, q2 + h * s2, e0, e1, e2, t0, t1, t2, lock)
+            h6 = h / 6.0
+            return (
+                [q0 + h6 * (v0 + 2.0 * (u0 + s0) + e0), q1 + h6 * (v1 + 2.0 * (u1 + s1) + e1),
+                 q2 + h6 * (v2 + 2.0 * (u2 + s2) + e2)],
+                [v0 + h6 * (a10 + 2.0 * (a20 + a30) + a40), v1 + h6 * (a11 + 2.0 * (a21 + a31) + a41),
+                 v2 + h6 * (a12 + 2.0 * (a22 + a32) + a42)],
+            )
+
+        return Kernels(accel, rk4)

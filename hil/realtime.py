@@ -217,7 +217,7 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
     elif env_disabled():
         status.disabled = f"{ENV}={os.environ.get(ENV)}"
     if status.disabled is not None:
-        log.info("%s: real-time scheduling off (%s)", role.value, status.disabled)
+        log.debug("%s: real-time scheduling off (%s)", role.value, status.disabled)
         _applied = status
         return status
     libc = _libc()
@@ -237,7 +237,7 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
         log.warning("%s: real-time scheduling not fully permitted: %s; running best effort (%s)",
                     role.value, "; ".join(status.failed), status.summary())
     else:
-        log.info("%s: %s", role.value, status.summary())
+        log.debug("%s: %s", role.value, status.summary())  # the node's own start-up line shows it
     _applied = status
     return status
 

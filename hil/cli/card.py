@@ -15,11 +15,13 @@ import argparse
 import logging
 import signal
 import sys
+from collections.abc import Callable
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 import can
 
+from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
@@ -58,6 +60,8 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--monitor-scale", type=float, default=DEFAULT_MONITOR_V_PER_RPM,
                         help=f"drive speed monitor in V/rpm (default {DEFAULT_MONITOR_V_PER_RPM})")
     parser.add_argument("--duration", type=float, help="stop after this many seconds of bus time")
+    realtime.add_argument(parser)
+    loopstats.add_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -74,6 +78,24 @@ def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
     if sync_producer and "receive_own_messages" not in spec.options:
         overrides["receive_own_messages"] = True
     return open_bus(spec, **overrides)
+
+
+def measured(card_class: type[JointCard], loop: Callable[[], loopstats.LoopStats | None]) -> type[JointCard]:
+    """``card_class`` whose every sample is recorded in ``loop()`` (hil.loopstats), from outside the
+    card: the instant is the SYNC the sample took (``last_sync``), the loop time the card's own
+    compute time of it (``stats.compute_s``: from the drive's feedback to the last frame sent)."""
+
+    class MeasuredCard(card_class):  # type: ignore[valid-type, misc]
+        def sample(self) -> bool:
+            compute = self.stats.compute_s
+            if not super().sample():
+                return False
+            stats = loop()
+            if stats is not None and self.last_sync is not None:
+                stats.record(self.last_sync, self.stats.compute_s - compute)
+            return True
+
+    return MeasuredCard
 
 
 def run(args: argparse.Namespace) -> int:
@@ -109,13 +131,19 @@ def run(args: argparse.Namespace) -> int:
     old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     mem: GlobalMemory | None = None
     bus: can.BusABC | None = None
+    loop: loopstats.LoopStats | None = None
     try:
         mem = GlobalMemory.open(args.memory, side="card", card=args.axis - 1)
         bus = open_card_bus(args.can, args.sync_producer)
-        card = JointCard(bus, mem, args.axis, args.drive_node, args.period, sync_producer=args.sync_producer,
-                         node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale, scales=scales)
-        log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s", args.axis, args.can, args.memory,
-                 card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "")
+        rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
+        card = measured(JointCard, lambda: loop)(bus, mem, args.axis, args.drive_node, args.period,
+                                   sync_producer=args.sync_producer, node_id=args.node_id,
+                                   heartbeat_period=args.heartbeat, scale=scale, scales=scales)
+        loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now, path=args.loop_stats,
+                                   extra={"realtime": rt.as_dict()})
+        log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s (%s)", args.axis, args.can,
+                 args.memory, card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "",
+                 rt.summary())
         until = None if args.duration is None else card.timebase.now() + args.duration
         try:
             card.run(until=until)
@@ -128,10 +156,13 @@ def run(args: argparse.Namespace) -> int:
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+        if loop is not None:
+            loop.remove()
         if bus is not None:
             bus.shutdown()
         if mem is not None:
             mem.close()
     if card is not None:
-        print(f"card axis {args.axis}: {card.stats.summary()}", file=sys.stdout, flush=True)
+        print(f"card axis {args.axis}: {card.stats.summary()}{' ' + loop.summary() if loop else ''}",
+              file=sys.stdout, flush=True)
     return 0

@@ -11,6 +11,7 @@ from types import FrameType
 
 import can
 
+from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.canopen.client import sdo_download
 from hil.cli.common import add_can_argument
@@ -19,7 +20,7 @@ from hil.plant.link import SEGMENT
 from hil.servo_drive.alarms import Alarm
 from hil.servo_drive.drive import ServoDrive, parse_params
 from hil.servo_drive.link import BusLink, InertiaLoad, SegmentLink, ShaftLink
-from hil.servo_drive.objects import ALARM_CONTROL, PARAM_BY_KEY
+from hil.servo_drive.objects import ALARM_CONTROL, CYCLE_PERIOD, PARAM_BY_KEY
 
 log = logging.getLogger(__name__)
 
@@ -89,19 +90,26 @@ def run_drive(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, on_term)
     bus = open_drive_bus(args.can, mech)
     link: ShaftLink | None = None
+    loop: loopstats.LoopStats | None = None
     try:
+        rt = realtime.apply_for_bus(bus, realtime.Role.DRIVE, enabled=not args.no_realtime)
         link = build_link(mech, bus, args.axis)
         drive = ServoDrive(bus, node_id, link=link, axis=args.axis, params=params)
+        loop = loopstats.LoopStats(f"drive{args.axis}", drive.store.get_int(CYCLE_PERIOD) * 1e-6, drive.timebase.now,
+                                   path=args.loop_stats, extra={"realtime": rt.as_dict()})
         if stop_requested.is_set():
             drive.stop()
-        log.info("drive axis %d node %d on %s (mech %s)", args.axis, node_id, args.can, type(link).__name__)
-        drive.run(duration=args.duration)
+        log.info("drive axis %d node %d on %s (mech %s; %s)", args.axis, node_id, args.can, type(link).__name__,
+                 rt.summary())
+        drive.run(duration=args.duration, on_wake=loop.begin, on_sample=loop.end)
         signal.alarm(0)
         c, d = drive.counters, drive.drive_counters
         print(f"drive axis {args.axis} node {node_id}: state={drive.state.name} syncs={c.syncs} rpdos={c.rpdos} "
               f"tpdos={c.tpdos} emcys={c.emcys} bad_frames={c.bad_frames} commands_ignored={d.commands_ignored} "
-              f"internal_errors={c.internal_errors}", flush=True)
+              f"internal_errors={c.internal_errors} {loop.summary()}", flush=True)
     finally:
+        if loop is not None:
+            loop.remove()
         if link is not None:
             link.close()
         bus.shutdown()
@@ -138,6 +146,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--mech", metavar="SPEC", help=f"shaft link: {MECH_FORMS}")
     parser.add_argument("--param", action="append", metavar="KEY=VALUE", help="set a drive parameter (repeatable)")
     parser.add_argument("--duration", type=float, help="stop after this many seconds of bus time")
+    realtime.add_argument(parser)
+    loopstats.add_argument(parser)
     parser.set_defaults(func=run_drive)
     sub = parser.add_subparsers(title="drive commands", metavar="COMMAND", required=False)
     inject = sub.add_parser("inject", help="trip an alarm in a running drive (through SDO 0x2110)")

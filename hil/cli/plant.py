@@ -17,6 +17,7 @@ import threading
 from types import FrameType
 from typing import Any
 
+from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
@@ -55,6 +56,8 @@ def add_subparser(subparsers: Any) -> None:
                         help=f"largest RK4 sub-step in s (default {DEFAULT_MAX_STEP:g})")
     parser.add_argument("--no-friction", action="store_true", help="switch joint friction off")
     parser.add_argument("--duration", type=float, help="stop after this many seconds of bus time")
+    realtime.add_argument(parser)
+    loopstats.add_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -88,19 +91,28 @@ def run(args: argparse.Namespace) -> int:
     old = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     process: PlantProcess | None = None
     bus = None
+    loop: loopstats.LoopStats | None = None
     try:
         bus = open_bus(spec)
+        rt = realtime.apply_for_bus(bus, realtime.Role.PLANT, enabled=not args.no_realtime)
         process = PlantProcess(bus, plant, args.period, axes=axes)
-        log.info("plant %s on %s: %d axes, period %g s", plant.model.describe(), spec, len(plant.active), args.period)
+        loop = loopstats.LoopStats("plant", args.period, process.timebase.now, path=args.loop_stats,
+                                   extra={"realtime": rt.as_dict()})
+        log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
+                 args.period, rt.summary())
         until = None if args.duration is None else process.timebase.now() + args.duration
-        process.run(until=until if until is not None else threading.Event())
+        process.run(until=until if until is not None else threading.Event(), on_wake=loop.begin,
+                    on_sample=loop.end)
     except _Stop:
         log.info("plant: stopping on signal")
     finally:
         for sig, handler in old.items():
             signal.signal(sig, handler)
+        if loop is not None:
+            loop.remove()
         if bus is not None:
             bus.shutdown()
     if process is not None:
-        print(f"plant {args.model}: {process.stats.summary()}", file=sys.stdout, flush=True)
+        print(f"plant {args.model}: {process.stats.summary()}{' ' + loop.summary() if loop else ''}",
+              file=sys.stdout, flush=True)
     return 0

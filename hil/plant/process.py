@@ -14,7 +14,7 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 
 import can
@@ -136,8 +136,12 @@ class PlantProcess:
         self._periodic = Periodic(self.timebase, self.period, on_frame=self.handle_frame)
         self.publish()
 
-    def step(self) -> int:
-        """Wait for the next boundary (applying frames as they come), integrate to it, send the state."""
+    def step(self, on_wake: Callable[[], None] | None = None,
+             on_sample: Callable[[float], None] | None = None) -> int:
+        """Wait for the next boundary (applying frames as they come), integrate to it, send the state.
+
+        ``on_wake()`` at the boundary, ``on_sample(t)`` once the state of boundary ``t`` is sent
+        (hil.loopstats measures the loop between the two)."""
         if self._periodic is None:
             self.start()
         periodic = self._periodic
@@ -146,9 +150,13 @@ class PlantProcess:
         missed = periodic.missed
         index = periodic.wait()
         t0 = time.perf_counter()
+        if on_wake is not None:
+            on_wake()
         self.plant.advance((index - before) * self.period)
         self.publish()
         spent = time.perf_counter() - t0
+        if on_sample is not None:
+            on_sample(periodic.deadline(index))
         stats = self.stats
         stats.periods += index - before
         stats.overruns += periodic.missed - missed
@@ -156,8 +164,10 @@ class PlantProcess:
         stats.compute_max_s = max(stats.compute_max_s, spent)
         return index
 
-    def run(self, until: threading.Event | float | None = None, periods: int | None = None) -> PlantStats:
-        """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``."""
+    def run(self, until: threading.Event | float | None = None, periods: int | None = None,
+            on_wake: Callable[[], None] | None = None, on_sample: Callable[[float], None] | None = None) -> PlantStats:
+        """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``;
+        the hooks as in :meth:`step`."""
         if self._periodic is None:
             self.start()
         done = 0
@@ -168,6 +178,6 @@ class PlantProcess:
                 break
             if periods is not None and done >= periods:
                 break
-            self.step()
+            self.step(on_wake, on_sample)
             done += 1
         return self.stats

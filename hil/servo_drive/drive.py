@@ -627,7 +627,10 @@ class ServoDrive(DriveNode):
     def stopping(self) -> bool:
         return self._stop.is_set()
 
-    def step(self) -> None:
+    def step(self, on_wake: Callable[[], None] | None = None,
+             on_sample: Callable[[float], None] | None = None) -> None:
+        """One iteration. ``on_wake()`` when frames arrived; ``on_sample(t)`` after a SYNC stamped ``t``
+        was processed (hil.loopstats measures the loop between the two)."""
         tb = self.timebase
         if not self.started:
             self.start(tb.now())
@@ -639,6 +642,9 @@ class ServoDrive(DriveNode):
         self._update_filters()
         msg = tb.recv_until(deadline)
         now = tb.now()
+        if on_wake is not None and msg is not None:
+            on_wake()
+        syncs = self.counters.syncs
         while not self._calls.empty():
             self._now = now
             self._calls.get_nowait()(self)
@@ -651,10 +657,14 @@ class ServoDrive(DriveNode):
             for frame in [m for m in batch if not self.link.offer(m)]:
                 self.handle(frame, now)
         self.poll(now)
+        if on_sample is not None and self.counters.syncs != syncs:
+            sync_cob = self._sync_cob
+            on_sample(next((float(m.timestamp) for m in batch if m.arbitration_id == sync_cob), now))
 
-    def run(self, duration: float | None = None) -> None:
-        """Serve until :meth:`stop` (or ``duration`` seconds of bus time)."""
+    def run(self, duration: float | None = None, on_wake: Callable[[], None] | None = None,
+            on_sample: Callable[[float], None] | None = None) -> None:
+        """Serve until :meth:`stop` (or ``duration`` seconds of bus time); the hooks as in :meth:`step`."""
         tb = self.timebase
         end = None if duration is None else tb.now() + duration
         while not self._stop.is_set() and (end is None or tb.now() < end):
-            self.step()
+            self.step(on_wake, on_sample)

@@ -1,4 +1,5 @@
-"""``hil status [NAME]``: every node's state, faults, sample counters, overruns and the bus load."""
+"""``hil status [NAME]``: every node's state, faults, sample counters, overruns, the bus load, and per timed
+node its loop figures (period, late/missed samples, loop time p99/max)."""
 
 from __future__ import annotations
 

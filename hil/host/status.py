@@ -13,7 +13,12 @@
   apart, and marks a card **stale** when its sample counter did not move while the bus clock
   advanced by more than 3 of its heartbeat periods (or while another card's counter advanced that
   much): a card that died or hangs shows within 3 heartbeat periods even when its process is
-  still there.
+  still there;
+* per timed node (SYNC producer, drives, cards, plant) its loop figures, which it publishes once a
+  second in ``run_dir()/NAME.NODE.loop.json`` (hil.loopstats): period, samples, late and missed
+  samples since it started, loop time p99 and max over the last 10 s, and its real-time
+  scheduling; figures older than ``LOOP_STALE`` wall seconds are marked (a lock-step clock held
+  still, or a hung node).
 """
 
 from __future__ import annotations
@@ -25,11 +30,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil import loopstats
 from hil.errors import HilError
-from hil.host.launcher import _alive, state_path
+from hil.host.launcher import _alive, loop_path, state_path
 from hil.rundir import run_dir
 
 STALE_PERIODS = 3
+LOOP_STALE = 3.0  # wall s: loop figures older than this are marked stale (nodes publish once a second)
 NOMINAL_BITRATE = 1e6  # bit/s: the bus load is estimated as if the wire ran at 1 Mbit/s
 
 
@@ -44,6 +51,47 @@ class CardRow:
     overruns: int
     heartbeat: int
     stale: bool = False
+
+
+@dataclass
+class LoopRow:
+    """One timed node's loop figures (hil.loopstats), as it last published them."""
+
+    node: str
+    period: float
+    samples: int
+    late: int
+    missed: int
+    loop_p99: float | None  # s, over the window
+    loop_max: float | None  # s, over the window
+    realtime: str  # its scheduling in a few words, e.g. "FIFO 50, mlock" (hil.realtime)
+    age: float  # wall s since it published
+
+    @property
+    def stale(self) -> bool:
+        return self.age > LOOP_STALE
+
+    @classmethod
+    def of(cls, node: str, data: dict[str, Any], now: float) -> LoopRow:
+        window = data.get("window") or {}
+        rt = data.get("realtime") or {}
+        return cls(node, float(data.get("period", 0.0)), int(data.get("samples", 0)), int(data.get("late", 0)),
+                   int(data.get("missed", 0)), window.get("loop_p99"), window.get("loop_max"),
+                   _scheduling(rt), max(0.0, now - float(data.get("updated", now))))
+
+
+def _scheduling(rt: dict[str, Any]) -> str:
+    """A node's real-time status in a few words: ``FIFO 50, mlock``, ``other (EPERM)``, ``off (lock-step)``."""
+    if not rt:
+        return "-"
+    if rt.get("disabled"):
+        return f"off ({rt['disabled']})"
+    text = f"FIFO {rt.get('priority')}" if rt.get("policy") == "SCHED_FIFO" else "other"
+    if rt.get("memory_locked"):
+        text += ", mlock"
+    if rt.get("failed"):
+        text += " (not permitted: see its log)"
+    return text
 
 
 @dataclass
@@ -69,6 +117,7 @@ class SystemStatus:
     frames_per_s: float | None = None
     load_estimate: float | None = None  # fraction of a 1 Mbit/s wire the frames of the probe need
     problems: list[str] = field(default_factory=list)
+    loops: list[LoopRow] = field(default_factory=list)  # per timed node that has published its figures
 
     def node(self, name: str) -> NodeRow:
         for n in self.nodes:
@@ -120,6 +169,8 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
                                 int(n.get("restarts", 0)), n.get("exit_code"), n.get("log", "")))
         if n.get("state") == "running" and not alive:
             st.problems.append(f"{n['name']} (pid {pid}) is not running")
+        if alive and (figures := loopstats.read(loop_path(name, n["name"]))) is not None:
+            st.loops.append(LoopRow.of(n["name"], figures, time.time()))
     bus_name = str(state.get("bus", f"hil:{name}")).split(":", 1)[-1].split(",", 1)[0]
     period = float(state.get("sample_period", 0.001))
     hb = heartbeat if heartbeat is not None else 0.1
@@ -223,6 +274,8 @@ def render(st: SystemStatus) -> Any:
         cards.add_row(str(c.axis), state, ",".join(c.faults) or "-", c.drive, c.algorithm or "-", str(c.samples),
                       str(c.overruns), str(c.heartbeat))
     parts: list[Any] = [nodes, cards]
+    if st.loops:
+        parts.append(render_loops(st.loops))
     if st.events:
         ev = Table(title="recent events", title_justify="left")
         ev.add_column("time")
@@ -232,3 +285,23 @@ def render(st: SystemStatus) -> Any:
             ev.add_row(time.strftime("%H:%M:%S", time.localtime(e["wall"])), e["node"], e["what"])
         parts.append(ev)
     return Group(*parts)
+
+
+def _us(seconds: float | None) -> str:
+    return "-" if seconds is None else f"{seconds * 1e6:.0f}"
+
+
+def render_loops(rows: list[LoopRow]) -> Any:
+    """The loop figures table: per node its period, late/missed samples, loop time p99/max (10 s)."""
+    from rich.table import Table
+
+    table = Table(title="loops (late/missed since start; loop time over the last 10 s)", title_justify="left")
+    for col in ("node", "period [ms]", "samples", "late", "missed", "loop p99 [us]", "loop max [us]", "scheduling"):
+        table.add_column(col)
+    for r in rows:
+        late = f"[red]{r.late}[/red]" if r.late else "0"
+        missed = f"[red]{r.missed}[/red]" if r.missed else "0"
+        name = f"{r.node} [yellow](figures {r.age:.0f} s old)[/yellow]" if r.stale else r.node
+        table.add_row(name, f"{r.period * 1e3:g}", str(r.samples), late, missed, _us(r.loop_p99), _us(r.loop_max),
+                      r.realtime)
+    return table

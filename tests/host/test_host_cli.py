@@ -48,7 +48,7 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
         assert f"system {name} is up" in up.stdout and "card2" in up.stdout
         nodes = json.loads(state.read_text())["nodes"]
         pids = [n["pid"] for n in nodes]
-        assert len(nodes) == 6 and all(_alive(p) for p in pids)  # bus, plant, 2 drives, 2 cards
+        assert len(nodes) == 7 and all(_alive(p) for p in pids)  # bus, plant, 2 drives, 2 cards, sync
 
         st = hil("status", name, "--json")
         assert st.returncode == 0, st.stdout + st.stderr

@@ -1,0 +1,105 @@
+"""The SYNC producer (hil sync) as a real process: exact k T stamps and the SYNC counter on a
+lock-step bus, its period on a paced bus, and whole lock-step systems with it that stay bit-identical."""
+
+from __future__ import annotations
+
+import os
+import statistics
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from hil.canopen.node import FunctionCode
+from hil.host import Host
+from hil.host.launcher import Role
+from hil.host.system import load_system
+
+SYNC = int(FunctionCode.SYNC)
+QUANTUM_NS = 10_000  # the bus's default lock-step frame latency
+SCARA = Path(__file__).parents[2] / "hil" / "systems" / "scara.toml"
+
+
+def wait_client(name: str, prefix: str, timeout: float = 30.0) -> None:
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(str(c["name"]).startswith(prefix) for c in ctl.request("info")["clients"] if c["segments"]):
+                return
+            time.sleep(0.02)
+    raise TimeoutError(f"no client {prefix}* joined bus {name} within {timeout} s")
+
+
+def syncs_of(bus: can.BusABC, count: int, timeout: float = 30.0) -> list[can.Message]:
+    got: list[can.Message] = []
+    deadline = time.monotonic() + timeout
+    while len(got) < count and time.monotonic() < deadline:
+        msg = bus.recv(timeout=0.1)
+        if msg is not None and msg.arbitration_id == SYNC:
+            got.append(msg)
+    return got
+
+
+def test_lockstep_sync_at_exactly_k_t_with_its_counter(start_bus: object, processes: object) -> None:
+    name = start_bus("--mode", "lockstep", "--hold")  # type: ignore[operator]
+    with can.Bus(interface="hil", channel=name, client_name="listener") as listener:
+        proc = processes.hil("sync", "--can", f"hil:{name}", "--period", "0.002", "--counter", "4",  # type: ignore[attr-defined]
+                             "--duration", "0.1", stdout=-1, stderr=-1)
+        wait_client(name, f"sync-{proc.pid}")
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            assert ctl.request("release")["ok"]
+        frames = syncs_of(listener, 50)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert [round(float(m.timestamp) * 1e9) for m in frames] == [k * 2_000_000 + QUANTUM_NS for k in range(1, 51)]
+    assert [bytes(m.data) for m in frames] == [bytes([(k - 1) % 4 + 1]) for k in range(1, 51)]
+    assert b"sent=50 late=0 missed=0 foreign=0" in out, out
+
+
+def test_paced_sync_period_without_data(bus_name: str, processes: object) -> None:
+    with can.Bus(interface="hil", channel=bus_name, client_name="listener") as listener:
+        proc = processes.hil("sync", "--can", f"hil:{bus_name}", "--period", "0.001", "--duration", "0.6",  # type: ignore[attr-defined]
+                             stdout=-1, stderr=-1)
+        frames = syncs_of(listener, 400)
+        out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert len(frames) == 400 and all(len(m.data) == 0 for m in frames)
+    intervals = [float(b.timestamp) - float(a.timestamp) for a, b in zip(frames, frames[1:], strict=False)]
+    assert abs(statistics.median(intervals) - 0.001) < 50e-6  # its own timer, on the 1 ms grid
+    stamps = [float(m.timestamp) for m in frames]
+    phase = statistics.median((t % 0.001) for t in stamps)
+    assert phase < 0.0005, phase  # aligned to k T of the bus clock (stamped just after k T)
+    assert b"sent=" in out and b"late=" in out and b"missed=" in out
+
+
+def one_axis(tmp_path: Path, name: str) -> Path:
+    head, *axes = SCARA.read_text().split("[[axis]]")
+    path = tmp_path / f"{name}.toml"
+    path.write_text("[[axis]]".join([head.replace('name = "scara"', f'name = "{name}"')
+                                     .replace('can = "hil:scara"', f'can = "hil:{name}"'), axes[0]]))
+    return path
+
+
+def lockstep_run(tmp_path: Path, tag: str) -> bytes:
+    name = f"det{os.getpid()}"  # the same name both times: the log carries it
+    system = load_system(one_axis(tmp_path, name))
+    log = tmp_path / f"{tag}.log"
+    with Host.up(system, record=log) as host:
+        assert [n.name for n in host.launcher.nodes if n.role is Role.SYNC] == ["sync"]  # type: ignore[union-attr]
+        assert not any("--sync-producer" in n.argv for n in host.launcher.nodes)  # type: ignore[union-attr]
+        host.servo_on()
+        host.run(0.2)
+        host.stop_recorder()
+    return log.read_bytes()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_lockstep_system_with_its_own_sync_node_is_bit_identical(tmp_path: Path) -> None:
+    first, second = lockstep_run(tmp_path, "a"), lockstep_run(tmp_path, "b")
+    syncs = [line for line in first.decode().splitlines() if " 080#" in line]
+    assert len(syncs) > 200  # SYNC every ms from the sync node, through readiness, download and the run
+    stamps = [round(float(line.split(")")[0].lstrip("(")) * 1e9) for line in syncs]
+    assert all((t - QUANTUM_NS) % 1_000_000 == 0 for t in stamps)  # every one at k T + q
+    assert first == second

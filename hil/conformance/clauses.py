@@ -128,7 +128,7 @@ class Clause(Enum):
     CARD_HEARTBEAT = ClauseInfo(F.CARD, "CiA 301 §7.2.8.3.2.2", "the card's heartbeat: OPERATIONAL, at its period")
     CARD_COMMANDS_DRIVE = ClauseInfo(
         F.CARD, "seed 000 §4.2 steps 1, 3, 5",
-        "after each SYNC one RPDO1 to its drive with a CSA12 handshake controlword")
+        "after each SYNC one D/A-code RPDO to its drive; CSA12 handshake controlwords in their RPDO")
     CARD_NMT_MASTER = ClauseInfo(
         F.CARD, "CiA 301 §7.2.8.3.1.1; seed 000 §4.2 step 1",
         "the card starts its drive: NMT start after the drive's boot-up")

@@ -29,6 +29,7 @@ import cantools
 import pytest
 from cantools.database.can import Database
 
+from hil.canopen.pdo import PDO_COUNT, TPDO_BASES
 from hil.conformance.clauses import MARKER, Clause
 from hil.conformance.probe import DriveProbe
 from hil.conformance.report import Outcome, Row, summary_text
@@ -250,7 +251,7 @@ class Layouts:
         self._generated: dict[int, Database] = {}
 
     def database(self, node: int) -> Database:
-        if self._file is not None and any(m.frame_id == 0x180 + node for m in self._file.messages):
+        if self._file is not None and any(m.frame_id == TPDO_BASES[0] + node for m in self._file.messages):
             return self._file
         if node not in self._generated:
             from hil.canopen.dbc import cyclic_database
@@ -265,6 +266,19 @@ class Layouts:
     def message(self, node: int, kind: str) -> cantools.database.can.Message:
         """``kind``: RPDO1, TPDO1, Heartbeat, EMCY, ... of ``node``."""
         return self.database(node).get_message_by_name(f"Drive{node}_{kind}")
+
+    def kind(self, node: int, signal: str, direction: str) -> str:
+        """The PDO (``TPDO2``, ...) of ``node`` whose layout carries ``signal``: the lowest-numbered one.
+        ``direction``: "TPDO" or "RPDO". KeyError when none does."""
+        db = self.database(node)
+        for number in range(1, PDO_COUNT + 1):
+            try:
+                message = db.get_message_by_name(f"Drive{node}_{direction}{number}")
+            except KeyError:
+                continue
+            if any(s.name == signal for s in message.signals):
+                return f"{direction}{number}"
+        raise KeyError(f"no {direction} of node {node} carries {signal} ({self.source})")
 
 
 @pytest.fixture(scope="session")

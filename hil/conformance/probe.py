@@ -1,10 +1,11 @@
 """A drive under test as the checks see it: NMT, SDO and the CiA 402 handshake over the bus only.
 
 :class:`DriveProbe` wraps a :class:`~hil.conformance.tester.Tester` for one node id: reset and boot-up,
-the cyclic master (RPDO1 with the controlword and the D/A code, then SYNC, as the joint card sends
-them), and "the statusword of the TPDO1 after the n-th SYNC from now". Frames are encoded and
+the cyclic master (the RPDOs with the controlword and the D/A code, then SYNC, as the joint card
+sends them), and "the statusword of the TPDO after the n-th SYNC from now". Frames are encoded and
 decoded with the node's DBC (:class:`~hil.conformance.plugin.Layouts`), so every PDO a check sends or
-reads also goes through the declared layout.
+reads also goes through the declared layout; which PDO carries what is found by signal name
+(:attr:`DriveProbe.status_kind` is the TPDO with the statusword, ...), never assumed by number.
 """
 
 from __future__ import annotations
@@ -71,6 +72,13 @@ class DriveProbe:
         self.controlword = CW_DISABLE_VOLTAGE
         self.code = 0
         self._heartbeat: float | None = None
+        # which PDO carries what, from the layouts
+        self.status_kind = layouts.kind(node, "Statusword", "TPDO")
+        self.feedback_kind = layouts.kind(node, "Speed_Monitor_Voltage", "TPDO")
+        self.position_kind = layouts.kind(node, "Position_Actual_Value", "TPDO")
+        self.torque_kind = layouts.kind(node, "Torque_Actual_Value", "TPDO")
+        self.control_kind = layouts.kind(node, "Controlword", "RPDO")
+        self.command_kind = layouts.kind(node, "Analog_Command_Code", "RPDO")
 
     # --- NMT -------------------------------------------------------------------------------------
     def reset(self) -> can.Message:
@@ -115,23 +123,32 @@ class DriveProbe:
 
     # --- the cyclic master (the card's part) -------------------------------------------------------
     def command(self, controlword: int, code: int | None = None) -> int:
-        """From the next cycle on RPDO1 carries ``controlword`` (and the D/A ``code``); the log mark."""
+        """From the next cycle on the RPDOs carry ``controlword`` (and the D/A ``code``); the log mark.
+
+        Both go every cycle, the controlword too: its RPDO is event-driven (applied on receipt), and
+        sending an unchanged controlword again changes nothing in CiA 402."""
         self.controlword = controlword
         if code is not None:
             self.code = code
         mark = self.tester.mark()
-        self.master.set_rpdo(self.cob("RPDO1"), self.encode("RPDO1", Controlword=controlword,
-                                                            Analog_Command_Code=self.code))
+        if self.control_kind == self.command_kind:
+            self.master.set_rpdo(self.cob(self.control_kind), self.encode(
+                self.control_kind, Controlword=controlword, Analog_Command_Code=self.code))
+        else:
+            self.master.set_rpdo(self.cob(self.control_kind), self.encode(self.control_kind, Controlword=controlword))
+            self.master.set_rpdo(self.cob(self.command_kind), self.encode(self.command_kind,
+                                                                          Analog_Command_Code=self.code))
         return mark
 
     def silence(self) -> int:
-        """Stop sending RPDO1 (SYNC goes on); the log mark."""
+        """Stop sending the RPDOs (SYNC goes on); the log mark."""
         mark = self.tester.mark()
-        self.master.set_rpdo(self.cob("RPDO1"), None)
+        self.master.set_rpdo(self.cob(self.control_kind), None)
+        self.master.set_rpdo(self.cob(self.command_kind), None)
         return mark
 
     def start_master(self) -> None:
-        """0x1006 = the nominal period, NMT start, then RPDO1 + SYNC every (scaled) period."""
+        """0x1006 = the nominal period, NMT start, then the RPDOs + SYNC every (scaled) period."""
         self.tester.write_int(self.node, CYCLE_PERIOD, 0, self.cycle_period_us, 4)
         self.command(CW_DISABLE_VOLTAGE, 0)
         self.tester.nmt(NMT_START, self.node)
@@ -154,16 +171,16 @@ class DriveProbe:
                                     f"{kind} (0x{cob:03X}) of node {self.node} after SYNC")
 
     def statusword(self, since: int, syncs: int = 2) -> int:
-        _, msg = self.tpdo_after("TPDO1", since, syncs)
-        return int(self.decode("TPDO1", msg)["Statusword"])
+        _, msg = self.tpdo_after(self.status_kind, since, syncs)
+        return int(self.decode(self.status_kind, msg)["Statusword"])
 
     def state(self, since: int, syncs: int = 2) -> State | None:
         return state_of(self.statusword(since, syncs))
 
     def _tpdo1_states(self, since: int, until: int | None = None) -> list[tuple[State | None, int]]:
-        cob = self.cob("TPDO1")
+        cob = self.cob(self.status_kind)
         frames = self.tester.frames(since, self.tester.is_id(cob), until)
-        words = [int(self.decode("TPDO1", m)["Statusword"]) for m in frames]
+        words = [int(self.decode(self.status_kind, m)["Statusword"]) for m in frames]
         return [(state_of(w), w) for w in words]
 
     def apply(self, controlword: int, expect: State, code: int | None = None) -> tuple[State | None, int]:
@@ -174,15 +191,15 @@ class DriveProbe:
         awaited (at most ``limit(1 s)`` + 20 periods) rather than read at a fixed SYNC.
         """
         mark = self.command(controlword, code)
-        cob = self.cob("TPDO1")
+        cob = self.cob(self.status_kind)
         timeout = limit(1.0) + 20 * self.period
         try:
             position, _ = self.wait_state(expect, mark, timeout)
         except CheckTimeout:
             seen = self._tpdo1_states(mark)
             return seen[-1] if seen else (None, -1)
-        _, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position + 1, "TPDO1")
-        word = int(self.decode("TPDO1", msg)["Statusword"])
+        _, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position + 1, self.status_kind)
+        word = int(self.decode(self.status_kind, msg)["Statusword"])
         return state_of(word), word
 
     def hold(self, controlword: int, stays: State, syncs: int = 4) -> tuple[State | None, int]:
@@ -194,9 +211,10 @@ class DriveProbe:
             position, _ = self.tester.wait_for(self.tester.is_id(SYNC_ID), limit(1.0) + 5 * self.period, position,
                                                "the master's SYNC")
             position += 1
-        cob = self.cob("TPDO1")
+        cob = self.cob(self.status_kind)
         for _ in range(2):
-            position, _ = self.tester.wait_for(self.tester.is_id(cob), limit(1.0) + 5 * self.period, position, "TPDO1")
+            position, _ = self.tester.wait_for(self.tester.is_id(cob), limit(1.0) + 5 * self.period, position,
+                                               self.status_kind)
             position += 1
         seen = self._tpdo1_states(mark, position)
         for state, word in seen:
@@ -208,14 +226,14 @@ class DriveProbe:
         """Wait until a TPDO1 after ``since`` shows ``wanted``; its position and the states seen before."""
         seen: list[State | None] = []
         position = since
-        cob = self.cob("TPDO1")
+        cob = self.cob(self.status_kind)
         while True:
             try:
-                position, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position, "TPDO1")
+                position, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position, self.status_kind)
             except CheckTimeout:
                 raise CheckTimeout(f"node {self.node}: {wanted.label} not reached within {timeout:.1f} s; "
                                    f"states seen: {[s.label if s else None for s in seen[-8:]]}") from None
-            state = state_of(int(self.decode("TPDO1", msg)["Statusword"]))
+            state = state_of(int(self.decode(self.status_kind, msg)["Statusword"]))
             if state is wanted:
                 return position, seen
             if not seen or seen[-1] is not state:

@@ -1,6 +1,6 @@
 """The joint card, as much as it shows on CAN (docs/card.md): it has no SDO server and no NMT slave,
 so the checks are its SYNC production, its heartbeat (when it has a node id) and the drive it
-commands: one RPDO1 per SYNC with a CSA12 handshake controlword, NMT start after the drive's boot-up.
+commands: one D/A-code RPDO per SYNC, CSA12 handshake controlwords in their RPDO, NMT start after the drive's boot-up.
 The card's own boot-up is sent once, when it starts; it cannot be asked for again, so it is not checked.
 """
 
@@ -91,10 +91,12 @@ def test_card_heartbeat(tester: Tester, hil_config: Config) -> None:
 
 @clause(Clause.CARD_COMMANDS_DRIVE)
 def test_card_commands_its_drive(tester: Tester, hil_config: Config, layouts: Layouts) -> None:
-    """between two SYNCs one RPDO1 (the DBC's layout, a CSA12 handshake controlword) and the drive's TPDO1"""
+    """between two SYNCs one D/A-code RPDO (the DBC's layout) and the drive's per-SYNC TPDO; every
+    controlword RPDO (sent on change and as a refresh) a CSA12 handshake command"""
     drive = card_drive(hil_config)
-    rpdo = layouts.message(drive, "RPDO1")
-    tpdo = layouts.message(drive, "TPDO1")
+    rpdo = layouts.message(drive, layouts.kind(drive, "Analog_Command_Code", "RPDO"))
+    control = layouts.message(drive, layouts.kind(drive, "Controlword", "RPDO"))
+    tpdo = layouts.message(drive, layouts.kind(drive, "Speed_Monitor_Voltage", "TPDO"))
     log = sync_log(tester, hil_config.sync_period, SYNC_COUNT)
     at = [i for i, m in enumerate(log) if m.arbitration_id == SYNC_ID]
     problems = []
@@ -102,21 +104,24 @@ def test_card_commands_its_drive(tester: Tester, hil_config: Config, layouts: La
         window = log[a + 1:b]
         mine = [m for m in window if m.arbitration_id == rpdo.frame_id]
         if len(mine) != 1:
-            problems.append(f"SYNC {k}: {len(mine)} RPDO1")
+            problems.append(f"SYNC {k}: {len(mine)} {rpdo.name}")
             continue
         if len(mine[0].data) != rpdo.length:
-            problems.append(f"SYNC {k}: RPDO1 {frame_text(mine[0])} is not {rpdo.length} bytes")
+            problems.append(f"SYNC {k}: {rpdo.name} {frame_text(mine[0])} is not {rpdo.length} bytes")
+    for msg in (m for m in log[at[0]:] if m.arbitration_id == control.frame_id):
+        if len(msg.data) != control.length:
+            problems.append(f"{control.name} {frame_text(msg)} is not {control.length} bytes")
             continue
-        decoded = rpdo.decode(bytes(mine[0].data), decode_choices=False)
+        decoded = control.decode(bytes(msg.data), decode_choices=False)
         assert isinstance(decoded, dict)
         cw = decoded["Controlword"]
         assert isinstance(cw, int)
         if cw not in HANDSHAKE:
-            problems.append(f"SYNC {k}: controlword 0x{cw:04X} is none of the CSA12 handshake commands")
-    assert not problems, f"{len(problems)} of {len(at) - 1} SYNC periods: " + "; ".join(problems[:6])
-    # the drive answers every SYNC (a TPDO1 late on a loaded machine may fall after the next SYNC)
+            problems.append(f"controlword 0x{cw:04X} is none of the CSA12 handshake commands")
+    assert not problems, f"{len(problems)} problems in {len(at) - 1} SYNC periods: " + "; ".join(problems[:6])
+    # the drive answers every SYNC (a TPDO late on a loaded machine may fall after the next SYNC)
     answers = sum(m.arbitration_id == tpdo.frame_id for m in log[at[0]:])
-    assert answers >= len(at) - 2, f"{answers} TPDO1 of drive {drive} for {len(at)} SYNCs"
+    assert answers >= len(at) - 2, f"{answers} {tpdo.name} of drive {drive} for {len(at)} SYNCs"
 
 
 @clause(Clause.CARD_NMT_MASTER)

@@ -1,7 +1,7 @@
 """CiA 402 power drive state machine and the CSA12 steps of seed 000 §4.2, as byte tables:
-controlword in (RPDO1, encoded with the DBC) at SYNC k, statusword out (TPDO1) of SYNC k.
+controlword in (its RPDO, encoded with the DBC), statusword out (its TPDO, on change).
 
-The suite is the master here, as the joint card is: every period RPDO1 then SYNC
+The suite is the master here, as the joint card is: every period the RPDOs then SYNC
 (:class:`~hil.conformance.tester.CyclicMaster`), with 0x1006 set to that period.
 """
 
@@ -32,7 +32,7 @@ pytestmark = pytest.mark.hil_profile("drive")
 ANALOG_COMMAND = 0x2100  # the CSA12 D/A code (docs/drive.md)
 
 S = State
-# (transition, from state, RPDO1 controlword in, TPDO1 state out)
+# (transition, from state, controlword in, state out)
 TRANSITIONS: list[tuple[str, State, int, State]] = [
     ("2", S.SWITCH_ON_DISABLED, CW_SHUTDOWN, S.READY_TO_SWITCH_ON),
     ("3", S.READY_TO_SWITCH_ON, CW_SWITCH_ON, S.SWITCHED_ON),
@@ -80,10 +80,10 @@ def stop_motor(drive: DriveProbe) -> None:
     """Quick stop (the drive brakes to standstill: statusword bit 10), then disable voltage."""
     state, _ = drive.apply(CW_QUICK_STOP, State.QUICK_STOP_ACTIVE, code=0)
     if state is State.QUICK_STOP_ACTIVE:
-        cob = drive.cob("TPDO1")
+        cob = drive.cob(drive.status_kind)
 
         def standstill(m: can.Message) -> bool:
-            return m.arbitration_id == cob and bool(drive.decode("TPDO1", m)["Statusword"] & 0x400)
+            return m.arbitration_id == cob and bool(drive.decode(drive.status_kind, m)["Statusword"] & 0x400)
 
         drive.tester.wait_for(standstill, limit(2.0) + 100 * drive.period, drive.tester.mark(),
                               "standstill after quick stop")
@@ -136,7 +136,7 @@ def test_bit7_held_decodes_nothing(mastered: DriveProbe) -> None:
 
 
 def command_timeout_fault(drive: DriveProbe, controlword: int) -> None:
-    """OPERATION ENABLED with ``controlword``, then RPDO1 stops (SYNC goes on) until FAULT."""
+    """OPERATION ENABLED with ``controlword``, then the RPDOs stop (SYNC goes on) until FAULT."""
     drive.go(State.OPERATION_ENABLED)
     state, word = drive.apply(controlword, State.OPERATION_ENABLED)
     assert state is State.OPERATION_ENABLED, f"0x{controlword:04X} in OPERATION ENABLED: statusword 0x{word:04X}"
@@ -177,8 +177,8 @@ def test_command_timeout_faults_and_reset_clears(mastered: DriveProbe) -> None:
     drive.go(State.OPERATION_ENABLED)
     mark = drive.silence()
     for _ in range(3):
-        _, msg = drive.tpdo_after("TPDO1", mark, syncs=1)
-        word = int(drive.decode("TPDO1", msg)["Statusword"])
+        _, msg = drive.tpdo_after(drive.status_kind, mark, syncs=1)
+        word = int(drive.decode(drive.status_kind, msg)["Statusword"])
         assert state_of(word) is State.OPERATION_ENABLED, f"FAULT within 3 SYNCs of the last command (0x{word:04X})"
     drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
     state, word = drive.hold(CW_DISABLE_VOLTAGE, State.FAULT, syncs=2)
@@ -193,13 +193,13 @@ def test_command_timeout_faults_and_reset_clears(mastered: DriveProbe) -> None:
 
 @clause(Clause.SEED_COMMAND_IGNORED)
 def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
-    """a D/A current command (RPDO1, SDO 0x2100) in SWITCHED ON: no torque, not kept; enabled: applied"""
+    """a D/A current command (its RPDO, SDO 0x2100) in SWITCHED ON: no torque, not kept; enabled: applied"""
     drive = mastered
     drive.go(State.SWITCHED_ON)
     mark = drive.command(CW_SWITCH_ON, 300)
     for syncs in (2, 3, 4):
-        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
-        torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
+        _, msg = drive.tpdo_after(drive.torque_kind, mark, syncs)
+        torque = drive.decode(drive.torque_kind, msg)["Torque_Actual_Value"]
         assert torque == 0, f"D/A code 300 before servo-on: torque actual {torque} per mille"
     with contextlib.suppress(SdoAborted):  # by SDO too: refused (0x08000022) or taken, but not kept
         drive.tester.write_int(drive.node, ANALOG_COMMAND, 0, 300, 2)
@@ -207,15 +207,15 @@ def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
     assert kept == 0, f"0x2100 written 300 by SDO in SWITCHED ON reads {kept}: the command was kept"
     mark = drive.command(CW_ENABLE, 0)
     for syncs in (2, 3):
-        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
-        torque = drive.decode("TPDO2", msg)["Torque_Actual_Value"]
+        _, msg = drive.tpdo_after(drive.torque_kind, mark, syncs)
+        torque = drive.decode(drive.torque_kind, msg)["Torque_Actual_Value"]
         assert torque == 0, f"servo on with code 0 after an ignored command: torque actual {torque}"
     code = small_code()
     mark = drive.command(CW_ENABLE, code)
     torques = []
     for syncs in range(2, 8):  # a late drive's TPDO2 may still be from before the command
-        _, msg = drive.tpdo_after("TPDO2", mark, syncs)
-        torques.append(drive.decode("TPDO2", msg)["Torque_Actual_Value"])
+        _, msg = drive.tpdo_after(drive.torque_kind, mark, syncs)
+        torques.append(drive.decode(drive.torque_kind, msg)["Torque_Actual_Value"])
         if torques[-1] > 0:
             break
     stop_motor(drive)
@@ -224,22 +224,31 @@ def test_command_before_servo_on_is_ignored(mastered: DriveProbe) -> None:
 
 @clause(Clause.SEED_FEEDBACK)
 def test_position_and_speed_every_sync(mastered: DriveProbe) -> None:
-    """enabled with a current command: position and speed change in the TPDOs of every SYNC"""
+    """enabled with a current command: position and speed change in the TPDO of every SYNC"""
     drive = mastered
     drive.go(State.OPERATION_ENABLED)
     mark = drive.command(CW_ENABLE, small_code())
-    positions, speeds = [], []
+    positions: list[int] = []
+    speeds: list[int] = []
+    kind = drive.feedback_kind  # the per-SYNC TPDO: its position (absolute, or the 16-bit counter) and speed
+    signals = [sig.name for sig in drive.layouts.message(drive.node, kind).signals]
+    counter = "Position_Actual_Value" not in signals
     for syncs in range(3, 9):
-        _, t1 = drive.tpdo_after("TPDO1", mark, syncs)
-        _, t2 = drive.tpdo_after("TPDO2", mark, syncs)
-        positions.append(int(drive.decode("TPDO1", t1)["Position_Actual_Value"]))
-        speeds.append(int(drive.decode("TPDO2", t2)["Velocity_Actual_Value"]))
-    _, t2 = drive.tpdo_after("TPDO2", mark, 9)
-    torque = int(drive.decode("TPDO2", t2)["Torque_Actual_Value"])
+        _, t1 = drive.tpdo_after(kind, mark, syncs)
+        values = drive.decode(kind, t1)
+        if counter:
+            count = int(values["Encoder_Counter"])
+            previous = positions[-1] if positions else count
+            positions.append(previous + (count - previous % 65536 + 32768) % 65536 - 32768)  # unwrapped
+        else:
+            positions.append(int(values["Position_Actual_Value"]))
+        speeds.append(int(values["Speed_Monitor_Voltage"]))
+    _, t2 = drive.tpdo_after(drive.torque_kind, mark, 9)
+    torque = int(drive.decode(drive.torque_kind, t2)["Torque_Actual_Value"])
     stop_motor(drive)
     if torque > 0 and set(positions) == {positions[0]} and not any(speeds):
         pytest.skip("torque but no shaft motion: the drive has no mechanics attached "
                     "(hil drive --mech inertia, or hil plant); position and speed feedback not checkable")
     assert all(b >= a for a, b in itertools.pairwise(positions)) and positions[-1] > positions[0], (
         f"position actual under a positive current command: {positions}")
-    assert speeds[-1] > speeds[0], f"velocity actual under a positive current command: {speeds}"
+    assert speeds[-1] > speeds[0], f"speed monitor under a positive current command: {speeds}"

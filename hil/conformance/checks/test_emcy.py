@@ -1,7 +1,7 @@
 """EMCY: one frame per error event with its code and the error register, and the error reset.
 
 The event is the CSA12 command timeout (seed 000 §4.2 step 5 stops): the suite, as master, stops
-RPDO1 while the drive is enabled and SYNC goes on. The frames of that one scenario are checked by
+its RPDOs while the drive is enabled and SYNC goes on. The frames of that one scenario are checked by
 the tests below.
 """
 
@@ -45,14 +45,14 @@ def scenario(drive: DriveProbe) -> Iterator[Scenario]:
         drive.go(State.OPERATION_ENABLED)
         mark = drive.silence()
         position, _ = drive.wait_state(State.FAULT, mark, limit(5.0) + 200 * drive.period)
-        drive.tpdo_after("TPDO1", position, syncs=QUIET_SYNCS)
+        drive.tpdo_after(drive.feedback_kind, position, syncs=QUIET_SYNCS)
         fault = tester.frames(mark, is_emcy)
         register_in_fault = tester.read_int(drive.node, 0x1001)
         code_in_fault = tester.read_int(drive.node, 0x603F)
         drive.hold(CW_DISABLE_VOLTAGE, State.FAULT, syncs=2)
         reset_mark = drive.command(CW_FAULT_RESET)
         position, _ = drive.wait_state(State.SWITCH_ON_DISABLED, reset_mark, limit(2.0) + 20 * drive.period)
-        drive.tpdo_after("TPDO1", position, syncs=5)
+        drive.tpdo_after(drive.feedback_kind, position, syncs=5)
         reset = tester.frames(reset_mark, is_emcy)
         drive.apply(CW_DISABLE_VOLTAGE, State.SWITCH_ON_DISABLED)
         yield Scenario(fault, reset, register_in_fault, code_in_fault, tester.read_int(drive.node, 0x1001),

@@ -15,24 +15,29 @@ pytestmark = pytest.mark.hil_profile("drive")
 
 @clause(Clause.LAYOUT_TPDO)
 def test_tpdo_and_heartbeat_layouts(drive: DriveProbe) -> None:
-    """TPDO1, TPDO2 and the heartbeat: the DBC's length; statusword, mode and NMT state as read by SDO"""
+    """the per-SYNC TPDO, the statusword TPDO and the heartbeat: the DBC's length; statusword, mode and
+    NMT state as read by SDO"""
     tester = drive.tester
     node = drive.node
     statusword = tester.read_int(node, 0x6041)
     mode = tester.read_int(node, 0x6061, signed=True)
-    tester.nmt(NMT_START, node)
+    start = tester.mark()
+    tester.nmt(NMT_START, node)  # event-driven TPDOs (the statusword's) go out on entering OPERATIONAL
     try:
         time.sleep(limit(0.05))
         mark = tester.mark()
         tester.sync()
         _, sync = tester.wait_for(tester.is_id(SYNC_ID), limit(1.0), mark, "SYNC")
         assert len(sync.data) == drive.layouts.database(node).get_message_by_name("SYNC").length
-        _, t1 = tester.wait_for(tester.is_id(drive.cob("TPDO1")), limit(1.0), mark, "TPDO1")
-        _, t2 = tester.wait_for(tester.is_id(drive.cob("TPDO2")), limit(1.0), mark, "TPDO2")
-        one = drive.decode("TPDO1", t1)
-        drive.decode("TPDO2", t2)
-        assert one["Statusword"] == statusword, f"TPDO1 statusword 0x{one['Statusword']:04X}, SDO 0x{statusword:04X}"
-        assert one["Modes_Of_Operation_Display"] == mode, f"TPDO1 mode {one['Modes_Of_Operation_Display']}, SDO {mode}"
+        feedback, status = drive.feedback_kind, drive.status_kind
+        _, t1 = tester.wait_for(tester.is_id(drive.cob(feedback)), limit(1.0), mark, feedback)
+        _, t2 = tester.wait_for(tester.is_id(drive.cob(status)), limit(1.0), start, status)
+        drive.decode(feedback, t1)
+        two = drive.decode(status, t2)
+        assert two["Statusword"] == statusword, (
+            f"{status} statusword 0x{two['Statusword']:04X}, SDO 0x{statusword:04X}")
+        assert two["Modes_Of_Operation_Display"] == mode, (
+            f"{status} mode {two['Modes_Of_Operation_Display']}, SDO {mode}")
         _, beat = tester.wait_for(tester.is_heartbeat(node), limit(3 * drive.heartbeat_time() + 0.5), mark, "heartbeat")
         assert drive.decode("Heartbeat", beat)["NMT_State"] in (0x05, 0x7F)
     finally:
@@ -41,17 +46,18 @@ def test_tpdo_and_heartbeat_layouts(drive: DriveProbe) -> None:
 
 @clause(Clause.LAYOUT_RPDO)
 def test_rpdo_encoded_with_the_dbc(drive: DriveProbe) -> None:
-    """RPDO1 built by the DBC (Controlword = 6): 0x6040 reads 6 after the SYNC"""
+    """the controlword's RPDO built by the DBC (Controlword = 6): 0x6040 reads 6 after the SYNC"""
     tester = drive.tester
     node = drive.node
+    kind = drive.control_kind
     tester.nmt(NMT_START, node)
     try:
         time.sleep(limit(0.05))
-        tester.send(drive.cob("RPDO1"), drive.encode("RPDO1", Controlword=CW_SHUTDOWN, Analog_Command_Code=0))
+        tester.send(drive.cob(kind), drive.encode(kind, Controlword=CW_SHUTDOWN))
         tester.sync()
         time.sleep(limit(0.05))
-        assert tester.read_int(node, 0x6040) == CW_SHUTDOWN, "the RPDO1 controlword did not reach 0x6040"
-        tester.send(drive.cob("RPDO1"), drive.encode("RPDO1", Controlword=CW_DISABLE_VOLTAGE, Analog_Command_Code=0))
+        assert tester.read_int(node, 0x6040) == CW_SHUTDOWN, f"the {kind} controlword did not reach 0x6040"
+        tester.send(drive.cob(kind), drive.encode(kind, Controlword=CW_DISABLE_VOLTAGE))
         tester.sync()
         time.sleep(limit(0.05))
     finally:

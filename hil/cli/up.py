@@ -37,7 +37,11 @@ def run(args: argparse.Namespace) -> int:
     Launcher(system, with_cards=False).check_not_running()  # a clear error before anything starts
     from rich.console import Console
 
+    from hil.host.traffic import warning
+
     console = Console()
+    if (too_much := warning(system)) is not None:  # one line: the system's PDO set overloads its wire
+        console.print(too_much, style="yellow", highlight=False)
     if args.foreground:
         return run_supervisor(system, ready=lambda launcher: console.print(render(collect(system.name))))
     sup_log = log_path(system.name, "supervisor")

@@ -116,6 +116,7 @@ class SystemStatus:
     events: list[dict[str, Any]] = field(default_factory=list)
     frames_per_s: float | None = None
     load_estimate: float | None = None  # fraction of a 1 Mbit/s wire the frames of the probe need
+    computed_load: Any = None  # hil.host.traffic.WireLoad of the system file (its PDO set), None if unreadable
     problems: list[str] = field(default_factory=list)
     loops: list[LoopRow] = field(default_factory=list)  # per timed node that has published its figures
 
@@ -214,6 +215,13 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         info0 = bus_info()
         cards0 = _read_cards(mem) if mem is not None else []
         st.load_estimate = listen(probe) if probe > 0 and info0 is not None else None
+        if state.get("source"):
+            from hil.host.traffic import WARN_LOAD, load_of_source
+
+            st.computed_load = load_of_source(str(state["source"]), name)
+            if st.computed_load is not None and st.computed_load.load > WARN_LOAD:
+                st.problems.append(f"CAN traffic needs {st.computed_load.summary()}: more than "
+                                   f"{100 * WARN_LOAD:.0f} % of the wire")
         info1 = bus_info()
         cards1 = _read_cards(mem) if mem is not None else []
     finally:
@@ -260,6 +268,8 @@ def render(st: SystemStatus) -> Any:
             head += f", load {100 * load:.1f} % (modelled wire)"
         elif st.load_estimate is not None:
             head += f", load {100 * st.load_estimate:.0f} % of 1 Mbit/s (estimated from the frames)"
+    if st.computed_load is not None:
+        head += f"; computed CAN load {st.computed_load.summary()}"
     nodes = Table(title=head, title_justify="left")
     for col in ("node", "pid", "process", "restarts", "exit", "log"):
         nodes.add_column(col)

@@ -122,7 +122,9 @@ def test_nmt_states_and_heartbeat(wire: Wire) -> None:
     wire.now = 0.2
     before = len(wire.sent)
     node.poll(wire.now)
-    assert [(m.arbitration_id, bytes(m.data)) for m in wire.sent[before:]] == [(0x701, b"\x05")]
+    out = wire.sent[before:]
+    assert [(m.arbitration_id, bytes(m.data)) for m in out if m.arbitration_id == 0x701] == [(0x701, b"\x05")]
+    assert sorted(m.arbitration_id for m in out if m.arbitration_id != 0x701) == [0x281, 0x381, 0x481]  # 100 ms timers
     wire.nmt(0x02)  # stopped: no SDO answer
     assert wire.frame(0x601, req(0x40, 0x1000, 0)) == []
     wire.now = 0.31
@@ -349,3 +351,16 @@ def test_absolute_position_tpdo_at_its_event_timer_only(wire: Wire) -> None:
     assert [m for m in frames if m.arbitration_id == 0x381] == []
     frames = wire.sync(1)  # 100 ms after NMT start
     assert [bytes(m.data) for m in frames if m.arbitration_id == 0x381] == [struct.pack("<ii", 0, 0)]
+
+
+def test_fd_pdo_set_selected_by_0x2130() -> None:
+    wire = Wire(params={(0x2130, 0): 1})
+    assert wire.read(0x1A00, 0)[4] == 7
+    wire.nmt(0x82)  # reset communication installs the chosen set again
+    assert wire.read(0x1A00, 0)[4] == 7 and wire.read(0x1801, 1)[7] & 0x80  # TPDO2 not valid
+    wire.nmt(0x01)
+    frames = wire.sync()
+    tpdo1 = [m for m in frames if m.arbitration_id == 0x181]
+    assert len(tpdo1) == 1 and tpdo1[0].is_fd and len(tpdo1[0].data) == 16
+    assert struct.unpack_from("<HbB", bytes(tpdo1[0].data))[0] & 0x6F == 0x40  # statusword first
+    assert not [m for m in frames if m.arbitration_id in (0x281, 0x381, 0x481)]

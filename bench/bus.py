@@ -1,8 +1,11 @@
 """Bus benchmark: the hil bus between processes, against python-can's in-process virtual bus.
 
-Prints, in one run: throughput (one sender process -> one receiver process, 8-byte frames) with
-lost and reordered counts, ping-pong round trip (median, p99), fan-out (one sender -> N receiver
-processes), and the per-frame CPU cost of the pieces on the path, which is what limits the rest.
+Prints, in one run, for the ring transport (shared-memory rings; with the compiled accelerator and
+on the pure-Python path) and the relay transport (every frame through the bus process: the
+previous design, as the baseline), beside python-can's own virtual bus: throughput (one sender
+process -> one receiver process, 8-byte frames) with lost and reordered counts, ping-pong round
+trip (median, p99), fan-out (one sender -> N receiver processes), and the per-frame CPU cost of
+the pieces on the path.
 
     python bench/bus.py [--frames 200000] [--rounds 10000] [--fanout 8]
 """
@@ -10,6 +13,7 @@ processes), and the per-frame CPU cost of the pieces on the path, which is what 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import os
 import socket
@@ -177,47 +181,88 @@ def component_costs() -> list[tuple[str, float]]:
     return [(name, seconds * 1e6) for name, seconds in costs]
 
 
+def start_server(name: str, transport: str) -> subprocess.Popen[bytes]:
+    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name, "--transport", transport],
+                              stdout=subprocess.DEVNULL)
+    for _ in range(200):
+        try:
+            HilMaker(name)().shutdown()
+            return server
+        except can.CanError:
+            time.sleep(0.05)
+    server.kill()
+    raise SystemExit(f"bus {name} did not start")
+
+
+def measure_hil(transport: str, args: argparse.Namespace, fanout: bool) -> dict[str, Any]:
+    name = f"bench{transport}{os.getpid()}"
+    server = start_server(name, transport)
+    make = HilMaker(name)
+    try:
+        rate, lost, reordered = hil_throughput(make, args.frames, 1)
+        med, p99 = pingpong(make, args.rounds, False)
+        out: dict[str, Any] = {"rate": rate, "lost": lost, "reordered": reordered, "median": med, "p99": p99}
+        if fanout:
+            f_count = max(args.frames // 4, 10_000)
+            out["fanout"] = hil_throughput(make, f_count, args.fanout)
+            out["fanout_count"] = f_count
+        return out
+    finally:
+        server.terminate()
+        server.wait(10)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=200_000)
     parser.add_argument("--rounds", type=int, default=10_000)
     parser.add_argument("--fanout", type=int, default=8)
+    parser.add_argument("--variant", choices=["all", "pure"], default="all", help=argparse.SUPPRESS)
     args = parser.parse_args()
     os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-"))
-    name = f"bench{os.getpid()}"
-    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name], stdout=subprocess.DEVNULL)
-    make = HilMaker(name)
-    try:
-        for _ in range(200):
-            try:
-                make().shutdown()
-                break
-            except can.CanError:
-                time.sleep(0.05)
-        print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-        v_rate, v_lost, v_reord = virtual_throughput(args.frames)
-        h_rate, h_lost, h_reord = hil_throughput(make, args.frames, 1)
-        print(f"throughput, 1 sender -> 1 receiver, {args.frames:,} 8-byte frames")
-        print(f"  python-can virtual, 2 threads in 1 process: {v_rate:10,.0f} frames/s  lost {v_lost}  "
-              f"reordered {v_reord}")
-        print(f"  hil bus, 3 processes (sender, bus, rx):     {h_rate:10,.0f} frames/s  lost {h_lost}  "
-              f"reordered {h_reord}  = {h_rate / v_rate:.2f}x virtual  (target >= 400,000 and >= 2.5x)")
-        v_med, v_p99 = pingpong(lambda: can.Bus(interface="virtual", channel=f"pp-{os.getpid()}"), args.rounds, True)
-        h_med, h_p99 = pingpong(make, args.rounds, False)
-        print(f"ping-pong round trip, {args.rounds:,} rounds")
-        print(f"  python-can virtual, 2 threads: median {v_med:7.1f} us  p99 {v_p99:7.1f} us")
-        print(f"  hil bus, 2 processes + bus:    median {h_med:7.1f} us  p99 {h_p99:7.1f} us  (target <= 20 / 40 us)")
-        f_count = max(args.frames // 4, 10_000)
-        f_rate, f_lost, f_reord = hil_throughput(make, f_count, args.fanout)
-        print(f"fan-out, 1 sender -> {args.fanout} receiver processes, {f_count:,} frames")
-        print(f"  hil bus: {f_rate:10,.0f} frames/s per receiver  lost {f_lost}  reordered {f_reord}  "
-              f"(target >= 100,000)")
-        print("per-frame CPU cost of the pieces (this process):")
-        for piece, micros in component_costs():
-            print(f"  {piece:52s} {micros:6.2f} us")
-    finally:
-        server.terminate()
-        server.wait(10)
+    if args.variant == "pure":  # run by the parent with HIL_PURE_PYTHON=1: prints one JSON line
+        print(json.dumps(measure_hil("ring", args, fanout=False)))
+        return
+    from hil import futex
+
+    print(f"load average before the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs; "
+          f"compiled accelerator: {'yes' if futex.native is not None else 'no (the pure-Python path)'}")
+    v_rate, v_lost, v_reord = virtual_throughput(args.frames)
+    v_med, v_p99 = pingpong(lambda: can.Bus(interface="virtual", channel=f"pp-{os.getpid()}"), args.rounds, True)
+    ring = measure_hil("ring", args, fanout=True)
+    relay = measure_hil("relay", args, fanout=True)
+    pure_run = subprocess.run([sys.executable, __file__, "--variant", "pure", "--frames", str(args.frames),
+                               "--rounds", str(args.rounds)], capture_output=True, text=True,
+                              env={**os.environ, "HIL_PURE_PYTHON": "1"}, timeout=600)
+    pure = json.loads(pure_run.stdout.strip().splitlines()[-1]) if pure_run.returncode == 0 else None
+
+    print(f"\nthroughput, 1 sender process -> 1 receiver process, {args.frames:,} 8-byte frames, through python-can")
+    print(f"  python-can virtual (2 threads, 1 process): {v_rate:10,.0f} frames/s  lost {v_lost}  reordered {v_reord}")
+    rows = [("hil ring (compiled accelerator)", ring), ("hil ring (pure Python)", pure),
+            ("hil relay (the previous design)", relay)]
+    for label, r in rows:
+        if r is None:
+            print(f"  {label:41s}: failed: {pure_run.stderr.strip()[-300:]}")
+            continue
+        print(f"  {label:41s}: {r['rate']:10,.0f} frames/s  lost {r['lost']}  reordered {r['reordered']}  "
+              f"= {r['rate'] / v_rate:.2f}x virtual")
+    print("  target: >= 400,000 frames/s, 0 lost")
+    print(f"\nping-pong round trip through python-can, {args.rounds:,} rounds")
+    print(f"  python-can virtual (2 threads):            median {v_med:7.1f} us  p99 {v_p99:7.1f} us")
+    for label, r in rows:
+        if r is not None:
+            print(f"  {label:41s}: median {r['median']:7.1f} us  p99 {r['p99']:7.1f} us")
+    print("  target: median <= 20 us, p99 <= 40 us")
+    print(f"\nfan-out, 1 sender -> {args.fanout} receiver processes")
+    for label, r in rows:
+        if r is not None and "fanout" in r:
+            f_rate, f_lost, f_reord = r["fanout"]
+            print(f"  {label:41s}: {f_rate:10,.0f} frames/s per receiver ({r['fanout_count']:,} frames)  "
+                  f"lost {f_lost}  reordered {f_reord}")
+    print("  target: >= 100,000 frames/s per receiver, 0 lost")
+    print("\nper-frame CPU cost of the pieces (this process):")
+    for piece, micros in component_costs():
+        print(f"  {piece:52s} {micros:6.2f} us")
 
 
 if __name__ == "__main__":

@@ -1,18 +1,19 @@
-"""System bench: lock-step speed for 1 and 4 axes, paced-mode cycle jitter and missed samples.
+"""System bench: the 4-axis SCARA in lock-step and paced time, on the ring transport and, as the
+baseline measured in the same run, on the relay transport (the previous design).
 
-    .venv/bin/python bench/system.py [--lockstep-seconds 3] [--paced-seconds 30] [--skip-paced]
+    .venv/bin/python bench/system.py [--lockstep-seconds 3] [--paced-seconds 60] [--skip-paced]
 
 Lock-step: the SCARA system file (hil/systems/scara.toml) with 1 axis (joint 1 driven, the others
 braked) and with all 4, every node its own process, servos on holding position; it reports
 emulated seconds per wall second (a) with the host waiting once for the whole stretch (the system
 alone) and (b) with the host taking its instant every sample (k T + T/2) and logging 20 signals,
-as the demo does.
+as the demo does; and the CPU seconds all processes spend per emulated second.
 
-Paced: the same 4-axis system with ``time_mode = "paced"`` (the bus clock is the wall clock); a
-listener on the bus takes the SYNC frames the SYNC-producing card sends, stamped by the bus on
-arrival. Cycle jitter = |interval between consecutive SYNCs - T| (median, p99, max); missed
-samples = SYNC intervals longer than 1.5 T (counted in periods missed), and the cards' overrun
-counters from their status blocks.
+Paced: the same 4-axis system with ``time_mode = "paced"`` (the bus clock is the wall clock),
+measured from outside through python-can: an untimed listener records the bus-stamped SYNC and
+every axis's RPDO1 (its per-sample command). Cycle jitter = |interval between consecutive SYNCs -
+T| (median, p99, max). A sample is missed when some axis's RPDO1 does not arrive between its SYNC
+and the next. The same paced run is repeated beside two CPU-bound processes.
 """
 
 from __future__ import annotations
@@ -20,22 +21,32 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import itertools
+import multiprocessing as mp
 import os
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+import can
+
+from hil.canopen.node import FunctionCode
+from hil.canopen.pdo import RPDO_BASES
 from hil.host.host import Host
 from hil.host.system import System, TimeMode, load_system
 
+SYNC_COB = int(FunctionCode.SYNC)
+RPDO1_BASE = RPDO_BASES[0]
 
-def variant(axes: int, mode: TimeMode, tag: str) -> System:
+
+def variant(axes: int, mode: TimeMode, transport: str, tag: str) -> System:
     base = load_system("scara", name=f"bench{tag}{os.getpid()}")
-    return dataclasses.replace(base, axes=base.axes[:axes], time_mode=mode)
+    bus = dataclasses.replace(base.bus, transport=transport)
+    return dataclasses.replace(base, axes=base.axes[:axes], time_mode=mode, bus=bus)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -47,28 +58,30 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def lockstep_speed(axes: int, seconds: float, cpu: dict[str, float] | None = None) -> tuple[float, float]:
-    system = variant(axes, TimeMode.LOCKSTEP, f"l{axes}")
+def lockstep_speed(axes: int, seconds: float, transport: str) -> tuple[float, float, dict[str, float]]:
+    system = variant(axes, TimeMode.LOCKSTEP, transport, f"l{axes}{transport[0]}")
+    cpu: dict[str, float] = {}
     with Host.up(system) as host:
         assert host.launcher is not None
         host.servo_on()
         host.run(0.05)
         pids = {n.name: n.pid for n in host.launcher.nodes if n.pid}
         before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        host_before = time.process_time()
         t0, e0 = time.perf_counter(), host.now()
         host.run_free(seconds)
         free = (host.now() - e0) / (time.perf_counter() - t0)
-        if cpu is not None:
-            emulated = host.now() - e0
-            for name, pid in pids.items():
-                role = name.rstrip("0123456789")
-                cpu[role] = cpu.get(role, 0.0) + (cpu_seconds(pid) - before[name]) / emulated
+        emulated = host.now() - e0
+        for name, pid in pids.items():
+            role = name.rstrip("0123456789")
+            cpu[role] = cpu.get(role, 0.0) + (cpu_seconds(pid) - before[name]) / emulated
+        cpu["host"] = (time.process_time() - host_before) / emulated
         host.start_log()
         t0, e0 = time.perf_counter(), host.instant
         host.run(seconds)
         ticked = (host.instant - e0) / (time.perf_counter() - t0)
         host.stop_log()
-    return free, ticked
+    return free, ticked, cpu
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -76,64 +89,95 @@ def percentile(values: list[float], q: float) -> float:
     return s[min(len(s) - 1, max(0, round(q * (len(s) - 1))))]
 
 
-def paced_jitter(seconds: float, axes: int = 4) -> dict[str, float]:
-    import can
+def _hog(stop: Any) -> None:
+    while not stop.is_set():
+        sum(range(10_000))
 
-    system = variant(axes, TimeMode.PACED, f"p{axes}")
+
+def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> dict[str, Any]:
+    system = variant(axes, TimeMode.PACED, transport, f"p{transport[0]}{hogs}")
     period = system.sample_period
+    nodes = [a.drive_node for a in system.axes]
+    ctx = mp.get_context("fork")
+    stop = ctx.Event()
+    hog_procs = [ctx.Process(target=_hog, args=(stop,), daemon=True) for _ in range(hogs)]
     with Host.up(system, supervise=False) as host:
         host.servo_on()
-        overruns0 = [host.card_status(a.axis).overrun_count for a in system.axes]
-        counters0 = [host.card_status(a.axis).sample_counter for a in system.axes]
-        stamps: list[float] = []
-        listener = can.Bus(interface="hil", channel=system.bus.name, client_name="bench-sync",
-                           can_filters=[{"can_id": 0x080, "can_mask": 0x7FF, "extended": False}])
+        ids = [SYNC_COB, *(RPDO1_BASE + n for n in nodes)]
+        listener = can.Bus(interface="hil", channel=system.bus.name, client_name="bench-listener",
+                           can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
+        for proc in hog_procs:
+            proc.start()
+        frames: list[tuple[float, int]] = []
         try:
             end = time.monotonic() + seconds
             while time.monotonic() < end:
                 msg = listener.recv(timeout=0.1)
-                if msg is not None and msg.arbitration_id == 0x080:
-                    stamps.append(float(msg.timestamp))
+                if msg is not None:
+                    frames.append((float(msg.timestamp), msg.arbitration_id))
         finally:
+            stop.set()
+            for proc in hog_procs:
+                proc.join(5)
             listener.shutdown()
-        now = [host.card_status(a.axis) for a in system.axes]
-        overruns = sum(st.overrun_count - o for st, o in zip(now, overruns0, strict=True))
-        samples = min(st.sample_counter - c for st, c in zip(now, counters0, strict=True))
-    gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    jitter = [abs(g - period) for g in gaps]
-    missed = sum(max(0, round(g / period) - 1) for g in gaps if g > 1.5 * period)
-    return {"syncs": len(stamps), "median_us": statistics.median(jitter) * 1e6 if jitter else float("nan"),
+    syncs = [t for t, cob in frames if cob == SYNC_COB]
+    jitter = [abs(b - a - period) for a, b in itertools.pairwise(syncs)]
+    # a period k (between SYNC k and SYNC k+1) is missed when some axis's command did not arrive in it
+    missed = 0
+    seen: set[int] = set()
+    counting = False
+    for _t, cob in frames:
+        if cob == SYNC_COB:
+            if counting and len(seen) < len(nodes):
+                missed += 1
+            seen = set()
+            counting = True
+        else:
+            seen.add(cob)
+    periods = max(0, len(syncs) - 1)
+    return {"syncs": len(syncs), "periods": periods, "missed": missed,
+            "median_us": statistics.median(jitter) * 1e6 if jitter else float("nan"),
             "p99_us": percentile(jitter, 0.99) * 1e6 if jitter else float("nan"),
-            "max_us": max(jitter) * 1e6 if jitter else float("nan"), "missed": missed,
-            "card_overruns": overruns, "card_samples": samples, "seconds": stamps[-1] - stamps[0] if stamps else 0.0}
+            "max_us": max(jitter) * 1e6 if jitter else float("nan"),
+            "mean_period_us": (syncs[-1] - syncs[0]) / periods * 1e6 if periods else float("nan")}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lockstep-seconds", type=float, default=3.0, help="emulated seconds per lock-step measurement")
-    ap.add_argument("--paced-seconds", type=float, default=30.0, help="wall seconds of the paced measurement")
-    ap.add_argument("--paced-axes", type=int, default=4)
+    ap.add_argument("--paced-seconds", type=float, default=60.0, help="wall seconds of each paced measurement")
     ap.add_argument("--skip-paced", action="store_true")
+    ap.add_argument("--skip-baseline", action="store_true", help="measure the ring transport only")
     args = ap.parse_args()
     os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-"))
     load = os.getloadavg()
     print(f"System bench on {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
-    print("\nLock-step speed (emulated s per wall s; target for 4 axes: >= 5)")
-    print(f"{'axes':>4} {'system alone':>13} {'host every sample + log':>24}")
-    cpu: dict[str, float] = {}
-    for axes in (1, 4):
-        free, ticked = lockstep_speed(axes, args.lockstep_seconds, cpu if axes == 4 else None)
-        print(f"{axes:>4} {free:>13.3f} {ticked:>24.3f}", flush=True)
-    print("CPU seconds per emulated second, 4 axes, system alone (all processes of a role together): "
-          + ", ".join(f"{role} {v:.2f}" for role, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
-          + f"; total {sum(cpu.values()):.2f} on {os.cpu_count()} CPUs")
+    transports = ["ring"] if args.skip_baseline else ["ring", "relay"]
+    print("\nLock-step speed (emulated s per wall s; target for 4 axes: >= 5; CPU target <= 0.3 s per emulated s)")
+    print(f"{'transport':>10} {'axes':>4} {'system alone':>13} {'host every sample + log':>24} "
+          f"{'CPU s / emulated s':>19}")
+    cpus: dict[str, dict[str, float]] = {}
+    for transport in transports:
+        for axes in (1, 4):
+            free, ticked, cpu = lockstep_speed(axes, args.lockstep_seconds, transport)
+            print(f"{transport:>10} {axes:>4} {free:>13.3f} {ticked:>24.3f} {sum(cpu.values()):>19.3f}", flush=True)
+            if axes == 4:
+                cpus[transport] = cpu
+    for transport, cpu in cpus.items():
+        print(f"CPU s per emulated s, 4 axes, system alone, {transport}: "
+              + ", ".join(f"{role} {v:.3f}" for role, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+              + f"; total {sum(cpu.values()):.3f}")
     if args.skip_paced:
         return
-    print(f"\nPaced mode, {args.paced_axes} axes, 1 kHz, {args.paced_seconds:g} s (target: p99 <= 100 us, 0 missed)")
-    r = paced_jitter(args.paced_seconds, args.paced_axes)
-    print(f"SYNCs {r['syncs']} over {r['seconds']:.2f} s; jitter median {r['median_us']:.0f} us, "
-          f"p99 {r['p99_us']:.0f} us, max {r['max_us']:.0f} us; missed samples {r['missed']}; "
-          f"card overruns {r['card_overruns']} in {r['card_samples']} samples")
+    print(f"\nPaced mode, 4 axes, 1 kHz, {args.paced_seconds:g} s each "
+          "(targets: 0 missed samples, SYNC jitter p99 <= 100 us, max <= 500 us)")
+    runs = [("ring", 0), ("ring", 2)] + ([] if args.skip_baseline else [("relay", 0)])
+    for transport, hogs in runs:
+        r = paced_run(args.paced_seconds, transport, hogs)
+        beside = f"beside {hogs} CPU hogs" if hogs else "quiet"
+        print(f"{transport:>6}, {beside:>20}: SYNCs {r['syncs']}, mean period {r['mean_period_us']:.1f} us; "
+              f"jitter median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us, max {r['max_us']:.1f} us; "
+              f"missed samples {r['missed']} of {r['periods']}", flush=True)
 
 
 if __name__ == "__main__":

@@ -229,6 +229,7 @@ static int advance(char *base, int *wake, int nwake)
             } else if (is_due) {
                 I64(s, off[S_DUE_AT]) = -1;
                 if (U32(s, off[S_WAITING])) {
+                    U32(s, off[S_WAITING]) = 0;
                     U32(s, off[S_FUTEX]) += 1;
                     wake[nwake++] = i;
                 }
@@ -353,6 +354,7 @@ static PyObject *native_send(PyObject *self, PyObject *const *args, Py_ssize_t n
                 if (due < 0 || t < due)
                     I64(s, off[S_DUE_AT]) = t;
             } else if (U32(s, off[S_WAITING])) {
+                U32(s, off[S_WAITING]) = 0; /* one wake-up per wait: later frames find it awake */
                 U32(s, off[S_FUTEX]) += 1;
                 wake[nwake++] = index[k];
             }

@@ -228,6 +228,7 @@ class SharedBus:
                 elif is_due:
                     slot.due_at = NEVER
                     if slot.waiting:
+                        slot.waiting = 0
                         slot.futex += 1
                         futex.wake(futexes[index])
 
@@ -243,6 +244,7 @@ class SharedBus:
                          header.frames, ERROR_FRAME_ID, ERROR_FRAME | EXTENDED | WAKES, 8, 0, index, 8, bytes(8))
             slot.head += 1
             if slot.waiting:
+                slot.waiting = 0
                 slot.futex += 1
                 futex.wake(self.futex_addresses[index])
 
@@ -300,7 +302,6 @@ class RingPort:
         self._alive = alive  # raises when the bus server went away
         self._ready: collections.deque[tuple[Any, ...]] = collections.deque()
         self._future: list[tuple[Any, ...]] = []  # heap: frames delivered later than now (delays)
-        self._sent = 0
         self.closed_reason: str | None = None
 
     # -- clock -------------------------------------------------------------------------------
@@ -376,8 +377,7 @@ class RingPort:
                 seq = header.frames
                 header.frames = seq + 1
                 if self.lockstep:
-                    self._sent += 1
-                    seq = self._sent
+                    seq = slot.submitted  # the sender's own count: the same tie-break as hil._native.send
                 length = len(data)
                 for index, target, base, extra in targets:
                     head = target.head
@@ -391,6 +391,7 @@ class RingPort:
                             if due < 0 or t < due:
                                 target.due_at = t
                         elif target.waiting:
+                            target.waiting = 0  # one wake-up per wait: later frames find it awake
                             target.futex += 1
                             futex.wake(shared.futex_addresses[index])
                 if self.lockstep and header.running == 0:
@@ -400,34 +401,33 @@ class RingPort:
                 shared.release()
 
     # -- receiving ---------------------------------------------------------------------------
-    def _pull(self, now: int) -> None:
-        """Move the frames in the ring to the ready queue (those due by ``now``) or the future heap."""
+    def _pull(self) -> None:
+        """Move the frames in the ring to the ready queue (those due by now) or the future heap
+        (frames delayed by a fault rule)."""
         slot = self.slot
         head = slot.head
         tail = slot.tail
-        if head == tail and not self._future:
+        future = self._future
+        if head == tail and not future:
             return
+        now = self.now_ns()  # read after the head: every frame below it was stamped before now
         mm = self.shared.mm
         base = self.ring_base
-        fresh = []
-        for i in range(tail, head):
-            fresh.append(_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE))
+        fresh = [_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE) for i in range(tail, head)]
         slot.tail = head
-        future = self._future
-        ready = []
-        for rec in fresh:
-            if rec[0] <= now:
-                ready.append(rec)
-            else:
-                heapq.heappush(future, (*self._key(rec), rec))
+        ready = [rec for rec in fresh if rec[0] <= now]
+        if len(ready) != len(fresh):
+            for rec in fresh:
+                if rec[0] > now:
+                    heapq.heappush(future, (*self._key(rec), rec))
+        merged = False
         while future and future[0][0] <= now:
             ready.append(heapq.heappop(future)[-1])
+            merged = True
         if not ready:
             return
-        if self.lockstep and len(ready) > 1:
+        if len(ready) > 1 and (self.lockstep or merged):
             ready.sort(key=self._key)
-        elif len(ready) > 1 and len(ready) != len(fresh):
-            ready.sort(key=lambda r: (r[0], r[1]))
         self._ready.extend(ready)
 
     def _key(self, rec: tuple[Any, ...]) -> tuple[Any, ...]:
@@ -451,7 +451,7 @@ class RingPort:
         """The next ready frame record, without waiting."""
         if self._ready:
             return self._ready.popleft()
-        self._pull(self.now_ns())
+        self._pull()
         if self._ready:
             return self._ready.popleft()
         self._check_overrun()
@@ -468,7 +468,7 @@ class RingPort:
         slot = self.slot
         address = self.futex_address
         if _native is not None:
-            self._pull(header.now_ns)
+            self._pull()
             if self._ready:
                 return
             result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake())
@@ -484,7 +484,7 @@ class RingPort:
             return
         shared.acquire()
         try:
-            self._pull(header.now_ns)
+            self._pull()
             if self._ready:
                 return
             slot.blocked = 1
@@ -509,7 +509,7 @@ class RingPort:
         shared = self.shared
         slot = self.slot
         if _native is not None:
-            self._pull(self.now_ns())
+            self._pull()
             if self._ready:
                 return
             self._check_overrun()
@@ -520,7 +520,7 @@ class RingPort:
         else:
             shared.acquire()
             try:
-                self._pull(self.now_ns())
+                self._pull()
                 if self._ready:
                     return
                 self._check_overrun()

@@ -134,6 +134,9 @@ class PlantProcess:
     def start(self) -> None:
         """Start the period grid at the bus clock's now and send x_0."""
         self._periodic = Periodic(self.timebase, self.period, on_frame=self.handle_frame)
+        set_wake = getattr(self.bus, "set_wake_filters", None)  # the hil bus: see docs/architecture.md
+        if set_wake is not None:
+            set_wake([])  # torque frames are held until the next boundary: none needs to wake the plant
         self.publish()
 
     def step(self, on_wake: Callable[[], None] | None = None,

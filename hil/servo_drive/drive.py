@@ -69,6 +69,7 @@ DAC_V_PER_CODE = o.DAC_FULL_SCALE_V / 2048
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
 # store keys of the per-SYNC path, built once
 K_POSITION_ACTUAL = (o.POSITION_ACTUAL, 0)
+K_ENCODER_COUNTER = (o.ENCODER_COUNTER, 0)
 K_VELOCITY_ACTUAL = (o.VELOCITY_ACTUAL, 0)
 K_SPEED_MONITOR = (o.SPEED_MONITOR, 0)
 K_ANALOG_COMMAND = (o.ANALOG_COMMAND, 0)
@@ -446,6 +447,7 @@ class DriveNode(CanopenSlave):
         velocity = self.velocity_rpm
         counts = math.floor(self.last_angle / TWO_PI * self._counts_per_rev)
         values[K_POSITION_ACTUAL] = ((counts + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        values[K_ENCODER_COUNTER] = counts & (o.COUNTER_MODULUS - 1)
         values[K_VELOCITY_ACTUAL] = _clamp(round(velocity), I32_MIN, I32_MAX)
         values[K_SPEED_MONITOR] = _clamp(round(velocity * p.speed_monitor_scale * 1000.0), -o.MONITOR_LIMIT_MV,
                                          o.MONITOR_LIMIT_MV)
@@ -605,16 +607,23 @@ class ServoDrive(DriveNode):
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self._stop = threading.Event()
         self._calls: queue.SimpleQueue[Callable[[DriveNode], None]] = queue.SimpleQueue()
-        self._filtered: tuple[int, ...] | None = None
+        self._filtered: tuple[tuple[int, ...], tuple[bool, ...]] | None = None
         super().__init__(node_id, bus.send, link, axis, params)
 
     def _update_filters(self) -> None:
         """Keep the bus's acceptance filter on what this node listens to (it changes with PDO
         remapping and NMT resets); other nodes' traffic then never reaches, or wakes, the drive."""
         ids = self.accepted_ids() + self.link.accepted_ids()
-        if ids != self._filtered:
-            self._filtered = ids
+        key = (ids, tuple(r.valid and r.synchronous for r in self.rpdos))  # a changed transmission type too
+        if key != self._filtered:
+            self._filtered = key
             self.bus.set_filters([{"can_id": i, "can_mask": 0x7FF} for i in ids])
+            set_wake = getattr(self.bus, "set_wake_filters", None)  # the hil bus: see docs/architecture.md
+            if set_wake is not None:
+                # a synchronous RPDO is applied at the next SYNC and the shaft state comes with SYNC:
+                # neither needs to wake the drive before then
+                later = {r.cob_id for r in self.rpdos if r.valid and r.synchronous} | set(self.link.accepted_ids())
+                set_wake([{"can_id": i, "can_mask": 0x7FF} for i in ids if i not in later])
 
     def call_soon(self, fn: Callable[[DriveNode], None]) -> None:
         """Run ``fn(drive)`` in the drive's loop (thread-safe; e.g. ``lambda d: d.inject(alarm)``)."""

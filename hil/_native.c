@@ -151,7 +151,7 @@ static PyObject *native_configure(PyObject *self, PyObject *arg)
  * kernel (which boosts the owner if we are real-time). Returns 0 or an errno. */
 static int bus_lock(uint32_t *word, uint32_t tid)
 {
-    for (int spin = 0; spin < 400; spin++) {
+    for (int spin = 0; spin < 100; spin++) { /* ~5 us: the owner holds it for about one */
         uint32_t expected = 0;
         if (__atomic_compare_exchange_n(word, &expected, tid, 0, __ATOMIC_ACQUIRE, __ATOMIC_RELAXED))
             return 0;

@@ -8,6 +8,10 @@ then ``Message.channel`` names the segment a frame came from or goes to.
 With ``timed=True`` on a lock-step bus, the client takes part in the emulated clock: ``recv``
 timeouts are emulated time, ``now()`` is the emulated clock, and the bus advances only when this
 client waits. The client is its own :class:`hil.bus.Timebase` (``bus.timebase``).
+
+On the ring transport (hil/bus/ring.py) an untimed client that is not real-time watches its ring
+for ``poll`` seconds (default 50 µs, ``HIL_BUS_POLL_US``) before it sleeps in ``recv``; ``poll=0``
+turns that off. ``set_wake_filters`` (hil only) says which accepted frames end a wait.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from typing import Any
 import can
 
 from hil.bus import shm, wire
-from hil.bus.ring import OverrunError, RingPort, SharedBus
+from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SharedBus
 from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
 from hil.rundir import run_dir
@@ -89,6 +93,7 @@ class HilBus(can.BusABC):
         connect_timeout: float = 5.0,
         fd: bool = True,
         control_only: bool = False,
+        poll: float | None = None,
         **kwargs: Any,
     ) -> None:
         self.bus_name, primary = _split_channel(channel)
@@ -134,6 +139,7 @@ class HilBus(can.BusABC):
         self._sock.settimeout(None)
         self._port: RingPort | None = None
         self._filter_locally = False
+        self._poll = poll
         if welcome.get("slot") is not None:
             self._open_ring(welcome)
         for unused in self._fds:
@@ -152,7 +158,8 @@ class HilBus(can.BusABC):
         self._mapping = mapping
         names = {int(g): self._segment_names[i] for i, g in enumerate(welcome["segment_ids"])}
         self._segment_ids = [int(g) for g in welcome["segment_ids"]]
-        self._port = RingPort(SharedBus(mapping), int(welcome["slot"]), names, self.timed, self._check_alive)
+        poll = DEFAULT_POLL if self._poll is None else float(self._poll)
+        self._port = RingPort(SharedBus(mapping), int(welcome["slot"]), names, self.timed, self._check_alive, poll)
 
     def _check_alive(self) -> None:
         """Raise BusGoneError if the server closed our connection (or told us why it will)."""

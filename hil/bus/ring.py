@@ -30,6 +30,7 @@ import collections
 import contextlib
 import ctypes
 import heapq
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -50,6 +51,9 @@ _pack_record = RECORD.pack_into
 _unpack_record = RECORD.unpack_from
 _monotonic_ns = time.monotonic_ns
 _get_native_id = threading.get_native_id
+_REALTIME_POLICIES = frozenset({os.SCHED_FIFO, os.SCHED_RR})
+#: how long an untimed, non-real-time client watches its ring before it sleeps (HilBus ``poll=``)
+DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
 
 _native = futex.native
 
@@ -286,7 +290,7 @@ class RingPort:
     """One client's end of the shared bus: its slot, its ring, its place in the clock."""
 
     def __init__(self, shared: SharedBus, slot: int, segment_names: dict[int, str], timed: bool,
-                 alive: Callable[[], None]) -> None:
+                 alive: Callable[[], None], poll: float = 0.0) -> None:
         self.shared = shared
         self.header = shared.header
         self.index = slot
@@ -300,6 +304,7 @@ class RingPort:
         self.ring_base = shm.ring_offset(slot)
         self.futex_address = shared.futex_addresses[slot]
         self._alive = alive  # raises when the bus server went away
+        self.poll = poll
         self._ready: collections.deque[tuple[Any, ...]] = collections.deque()
         self._future: list[tuple[Any, ...]] = []  # heap: frames delivered later than now (delays)
         self.closed_reason: str | None = None
@@ -505,9 +510,22 @@ class RingPort:
 
     def wait_wall(self, deadline: float | None) -> None:
         """An untimed client (or any client when paced) sleeps until a waking frame or ``deadline``
-        (``time.monotonic()``), at most half a second at a time."""
+        (``time.monotonic()``), at most half a second at a time.
+
+        A process that is not real-time first watches its ring for ``poll`` seconds, yielding the core
+        to any other runnable process between looks: a frame that comes that soon is taken without
+        the sleep and wake-up (tens of µs on an idle VM core). A real-time process (SCHED_FIFO/RR)
+        never spins: it would take the core from the others."""
         shared = self.shared
         slot = self.slot
+        if self.poll > 0 and os.sched_getscheduler(0) not in _REALTIME_POLICIES:
+            end = time.perf_counter() + self.poll
+            if deadline is not None:
+                end = min(end, time.perf_counter() + deadline - time.monotonic())
+            while time.perf_counter() < end:
+                if slot.head != slot.tail:
+                    return
+                os.sched_yield()  # a sender waiting for this core runs first
         if _native is not None:
             self._pull()
             if self._ready:

@@ -20,8 +20,9 @@ for runs first:
 * ``card`` 49: computes the command from the drive's feedback; its deadline is the next SYNC.
 * ``plant`` 48: sends the shaft state at the boundary and then integrates for the rest of the
   period; it has almost a whole period of slack.
-* ``bus`` 45: the emulated wire. Every frame passes through it, but it only relays: it wakes when
-  a node has sent, so below the nodes it still runs as soon as the one that sent it a frame blocks.
+* ``bus`` 45: the emulated wire. On the ring transport (the default) frames do not pass through it
+  (senders write into the receivers' rings); on the relay transport every frame does, but it only
+  relays: it wakes when a node has sent, so below the nodes it still runs as soon as that node blocks.
 * ``host`` 40: commands and logging at (k + 1/2) T; a late host delays nothing the others need.
 
 Processes above 50 are rare on a desktop (threaded IRQs run at 50; ours stay close to them, not

@@ -667,8 +667,11 @@ class ServoDrive(DriveNode):
                 self.handle(frame, now)
         self.poll(now)
         if on_sample is not None and self.counters.syncs != syncs:
+            # one sample per SYNC taken; two in one batch means the first was taken late, not missed
             sync_cob = self._sync_cob
-            on_sample(next((float(m.timestamp) for m in batch if m.arbitration_id == sync_cob), now))
+            for m in batch:
+                if m.arbitration_id == sync_cob:
+                    on_sample(float(m.timestamp))
 
     def run(self, duration: float | None = None, on_wake: Callable[[], None] | None = None,
             on_sample: Callable[[float], None] | None = None) -> None:

@@ -78,6 +78,9 @@ def lockstep_loop(processes: Any, run_dir: Path, memory_name: str, duration: flo
         thread.start()
         try:
             wait_clients(name, 4)
+            # the card has joined the bus before it starts its download service: wait for its BOOT status
+            # (it ignores requests written before it started)
+            axes.wait_until(mem, 1, lambda s: s.card_state != CardState.OFF, 30.0)
             # while the clock is held: the card answers the download at once and switches at its first sample
             result = download(mem, 1, "pid", PID, wait_active=False)
             assert result.model_name == "pid"

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -42,7 +43,8 @@ def child(role: str, env: dict[str, str] | None = None,
 
 
 def permitted() -> bool:
-    caps = int(next(line for line in open("/proc/self/status") if line.startswith("CapEff:")).split()[1], 16)
+    status = Path("/proc/self/status").read_text().splitlines()
+    caps = int(next(line for line in status if line.startswith("CapEff:")).split()[1], 16)
     soft = resource.getrlimit(resource.RLIMIT_RTPRIO)[0]
     return bool(caps & (1 << CAP_SYS_NICE)) or soft == resource.RLIM_INFINITY or soft >= max(PRIORITY.values())
 

@@ -3,10 +3,13 @@ lock-step bus, its period on a paced bus, and whole lock-step systems with it th
 
 from __future__ import annotations
 
+import itertools
 import os
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -41,10 +44,10 @@ def syncs_of(bus: can.BusABC, count: int, timeout: float = 30.0) -> list[can.Mes
     return got
 
 
-def test_lockstep_sync_at_exactly_k_t_with_its_counter(start_bus: object, processes: object) -> None:
-    name = start_bus("--mode", "lockstep", "--hold")  # type: ignore[operator]
+def test_lockstep_sync_at_exactly_k_t_with_its_counter(start_bus: Callable[..., str], processes: Any) -> None:
+    name = start_bus("--mode", "lockstep", "--hold")
     with can.Bus(interface="hil", channel=name, client_name="listener") as listener:
-        proc = processes.hil("sync", "--can", f"hil:{name}", "--period", "0.002", "--counter", "4",  # type: ignore[attr-defined]
+        proc = processes.hil("sync", "--can", f"hil:{name}", "--period", "0.002", "--counter", "4",
                              "--duration", "0.1", stdout=-1, stderr=-1)
         wait_client(name, f"sync-{proc.pid}")
         with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
@@ -57,15 +60,15 @@ def test_lockstep_sync_at_exactly_k_t_with_its_counter(start_bus: object, proces
     assert b"sent=50 late=0 missed=0 foreign=0" in out, out
 
 
-def test_paced_sync_period_without_data(bus_name: str, processes: object) -> None:
+def test_paced_sync_period_without_data(bus_name: str, processes: Any) -> None:
     with can.Bus(interface="hil", channel=bus_name, client_name="listener") as listener:
-        proc = processes.hil("sync", "--can", f"hil:{bus_name}", "--period", "0.001", "--duration", "0.6",  # type: ignore[attr-defined]
+        proc = processes.hil("sync", "--can", f"hil:{bus_name}", "--period", "0.001", "--duration", "0.6",
                              stdout=-1, stderr=-1)
         frames = syncs_of(listener, 400)
         out, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
     assert len(frames) == 400 and all(len(m.data) == 0 for m in frames)
-    intervals = [float(b.timestamp) - float(a.timestamp) for a, b in zip(frames, frames[1:], strict=False)]
+    intervals = [float(b.timestamp) - float(a.timestamp) for a, b in itertools.pairwise(frames)]
     assert abs(statistics.median(intervals) - 0.001) < 50e-6  # its own timer, on the 1 ms grid
     stamps = [float(m.timestamp) for m in frames]
     phase = statistics.median((t % 0.001) for t in stamps)
@@ -86,8 +89,9 @@ def lockstep_run(tmp_path: Path, tag: str) -> bytes:
     system = load_system(one_axis(tmp_path, name))
     log = tmp_path / f"{tag}.log"
     with Host.up(system, record=log) as host:
-        assert [n.name for n in host.launcher.nodes if n.role is Role.SYNC] == ["sync"]  # type: ignore[union-attr]
-        assert not any("--sync-producer" in n.argv for n in host.launcher.nodes)  # type: ignore[union-attr]
+        assert host.launcher is not None
+        assert [n.name for n in host.launcher.nodes if n.role is Role.SYNC] == ["sync"]
+        assert not any("--sync-producer" in n.argv for n in host.launcher.nodes)
         host.servo_on()
         host.run(0.2)
         host.stop_recorder()

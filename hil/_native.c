@@ -125,6 +125,7 @@ enum { H_LOCK, H_RUNNING, H_GENERATION, H_NOW, H_QUANTUM, H_EPOCH, H_FRAMES, H_N
        F_WAKES, F_LOCKSTEP, N_OFFSETS };
 static long off[N_OFFSETS];
 static int configured = 0;
+#define WAKE_MAX 256 /* slots to wake after an unlock; one missed here is seen at its 0.5 s re-check */
 
 #define U32(base, o) (*(volatile uint32_t *)((char *)(base) + (o)))
 #define I64(base, o) (*(volatile int64_t *)((char *)(base) + (o)))
@@ -149,16 +150,24 @@ static PyObject *native_configure(PyObject *self, PyObject *arg)
 
 /* Take the PI lock: a few hundred tries while the owner is likely running on another core, then the
  * kernel (which boosts the owner if we are real-time). Returns 0 or an errno. */
+static unsigned long long lock_fast, lock_spun, lock_slept, wakes_sent;
+
 static int bus_lock(uint32_t *word, uint32_t tid)
 {
     for (int spin = 0; spin < 100; spin++) { /* ~5 us: the owner holds it for about one */
         uint32_t expected = 0;
-        if (__atomic_compare_exchange_n(word, &expected, tid, 0, __ATOMIC_ACQUIRE, __ATOMIC_RELAXED))
+        if (__atomic_compare_exchange_n(word, &expected, tid, 0, __ATOMIC_ACQUIRE, __ATOMIC_RELAXED)) {
+            if (spin)
+                lock_spun++;
+            else
+                lock_fast++;
             return 0;
+        }
 #if defined(__x86_64__) || defined(__i386__)
         __builtin_ia32_pause();
 #endif
     }
+    lock_slept++;
     for (;;) {
         long r;
         int err = 0;
@@ -224,14 +233,16 @@ static int advance(char *base, int *wake, int nwake)
                     I64(s, off[S_DUE_AT]) = -1;
                     U32(base, off[H_RUNNING]) += 1;
                     U32(s, off[S_FUTEX]) += 1;
-                    wake[nwake++] = i;
+                    if (nwake < WAKE_MAX)
+                        wake[nwake++] = i;
                 }
             } else if (is_due) {
                 I64(s, off[S_DUE_AT]) = -1;
                 if (U32(s, off[S_WAITING])) {
                     U32(s, off[S_WAITING]) = 0;
                     U32(s, off[S_FUTEX]) += 1;
-                    wake[nwake++] = i;
+                    if (nwake < WAKE_MAX)
+                        wake[nwake++] = i;
                 }
             }
         }
@@ -242,7 +253,7 @@ static int advance(char *base, int *wake, int nwake)
 static void wake_slots(char *base, const int *wake, int nwake, int except)
 {
     for (int k = 0; k < nwake; k++)
-        if (wake[k] != except)
+        if (wake[k] != except && ++wakes_sent)
             sys_futex((uint32_t *)(SLOT(base, wake[k]) + off[S_FUTEX]), FUTEX_WAKE, 0x7FFFFFFF, NULL);
 }
 
@@ -259,11 +270,113 @@ static int parse_base(PyObject *obj, char **base)
     return 0;
 }
 
+/* One frame to write: its targets (slot index, extra flags) and fields. */
+struct frame {
+    int ntargets;
+    int index[64];
+    int extra[64];
+    long gseg;
+    uint32_t arb;
+    long flags;
+    long dlc;
+    Py_buffer data;
+};
+
+/* Fill *f from (targets, gseg, arb, flags, dlc, data); 0, or -1 with an exception set. */
+static int parse_frame(PyObject *targets, PyObject *gseg, PyObject *arb, PyObject *flags, PyObject *dlc,
+                       PyObject *data, struct frame *f)
+{
+    if (!PyTuple_Check(targets)) {
+        PyErr_SetString(PyExc_TypeError, "frame targets must be a tuple");
+        return -1;
+    }
+    f->ntargets = (int)PyTuple_GET_SIZE(targets);
+    if (f->ntargets > 64)
+        f->ntargets = 64;
+    for (int k = 0; k < f->ntargets; k++) {
+        PyObject *t = PyTuple_GET_ITEM(targets, k);
+        f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
+        f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
+    }
+    f->gseg = PyLong_AsLong(gseg);
+    f->arb = (uint32_t)PyLong_AsUnsignedLong(arb);
+    f->flags = PyLong_AsLong(flags);
+    f->dlc = PyLong_AsLong(dlc);
+    if (PyErr_Occurred())
+        return -1;
+    if (PyObject_GetBuffer(data, &f->data, PyBUF_SIMPLE) < 0)
+        return -1;
+    if (f->data.len > off[R_DATA_SIZE]) {
+        PyBuffer_Release(&f->data);
+        PyErr_SetString(PyExc_ValueError, "frame data of more than 64 bytes");
+        return -1;
+    }
+    return 0;
+}
+
+/* Lock held: may these frames go on the fast path? 0, -2 (routes out of date, fault rules armed, bus-off)
+ * or -3 (a target ring has no room for them). */
+static int frames_ok(char *base, long sender, uint32_t generation, struct frame *f, int n)
+{
+    if (U32(base, off[H_GENERATION]) != generation || U32(base, off[H_NRULES]) || U32(SLOT(base, sender), off[S_BUSOFF]))
+        return -2;
+    uint64_t records = (uint64_t)off[L_RING_RECORDS];
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < f[i].ntargets; k++) {
+            char *s = SLOT(base, f[i].index[k]);
+            if (U64(s, off[S_HEAD]) - U64(s, off[S_TAIL]) + (uint64_t)n > records)
+                return -3;
+        }
+    return 0;
+}
+
+/* Lock held: write one frame into its targets' rings (ring.py RingPort._send_python, the same steps). */
+static void write_frame(char *base, long sender, int lockstep, struct frame *f, int *wake, int *nwake)
+{
+    char *me = SLOT(base, sender);
+    uint64_t records = (uint64_t)off[L_RING_RECORDS];
+    int64_t t = lockstep ? I64(base, off[H_NOW]) + I64(base, off[H_QUANTUM]) : monotonic_ns() - I64(base, off[H_EPOCH]);
+    uint64_t frames = U64(base, off[H_FRAMES]);
+    U64(base, off[H_FRAMES]) = frames + 1;
+    uint64_t submitted = U64(me, off[S_SUBMITTED]) + 1;
+    U64(me, off[S_SUBMITTED]) = submitted;
+    uint64_t seq = lockstep ? submitted : frames;
+    for (int k = 0; k < f->ntargets; k++) {
+        char *s = SLOT(base, f->index[k]);
+        uint64_t head = U64(s, off[S_HEAD]);
+        char *rec = RING(base, f->index[k]) + (head % records) * off[L_RECORD_SIZE];
+        memset(rec, 0, off[L_RECORD_SIZE]);
+        *(int64_t *)(rec + off[R_T]) = t;
+        *(uint64_t *)(rec + off[R_SEQ]) = seq;
+        *(uint32_t *)(rec + off[R_ARB]) = f->arb;
+        rec[off[R_FLAGS]] = (char)(f->flags | f->extra[k]);
+        rec[off[R_DLC]] = (char)f->dlc;
+        rec[off[R_GSEG]] = (char)f->gseg;
+        rec[off[R_SENDER]] = (char)sender;
+        rec[off[R_LENGTH]] = (char)f->data.len;
+        memcpy(rec + off[R_DATA], f->data.buf, f->data.len);
+        __atomic_store_n((uint64_t *)(s + off[S_HEAD]), head + 1, __ATOMIC_RELEASE);
+        U64(s, off[S_DELIVERED]) += 1;
+        if (f->extra[k] & off[F_WAKES]) {
+            if (lockstep) {
+                int64_t due = I64(s, off[S_DUE_AT]);
+                if (due < 0 || t < due)
+                    I64(s, off[S_DUE_AT]) = t;
+            } else if (U32(s, off[S_WAITING]) && *nwake < WAKE_MAX) {
+                U32(s, off[S_WAITING]) = 0; /* one wake-up per wait: later frames find it awake */
+                U32(s, off[S_FUTEX]) += 1;
+                wake[(*nwake)++] = f->index[k];
+            }
+        }
+    }
+}
+
+static int is_lockstep(char *base) { return (int)off[F_LOCKSTEP] == (int)U32(base, off[H_MODE]); }
+
 /* send(base, tid, sender, generation, targets, gseg, arb, flags, dlc, data) -> status
- *  0 sent; 1 sent and the lock-step clock must be advanced by the caller (an untimed sender while
- *  every timed client waits); -2 take the pure-Python path (routes out of date, fault rules armed,
- *  bus-off); -3 a target's ring is full (back-pressure: the caller waits and retries); > 0x100: errno
- *  of the lock + 0x100. targets: a tuple of (slot index, extra flags). */
+ *  0 sent; 1 sent and the lock-step clock was advanced (an untimed sender while every timed client
+ *  waits); -2 take the pure-Python path (routes out of date, fault rules armed, bus-off); -3 a target's
+ *  ring is full (back-pressure: the Python path waits); > 0x100: errno of the lock + 0x100. */
 static PyObject *native_send(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     char *base;
@@ -276,108 +389,84 @@ static PyObject *native_send(PyObject *self, PyObject *const *args, Py_ssize_t n
     uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
     long sender = PyLong_AsLong(args[2]);
     uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
-    PyObject *targets = args[4];
-    long gseg = PyLong_AsLong(args[5]);
-    uint32_t arb = (uint32_t)PyLong_AsUnsignedLong(args[6]);
-    long flags = PyLong_AsLong(args[7]);
-    long dlc = PyLong_AsLong(args[8]);
     if (PyErr_Occurred())
         return NULL;
-    Py_buffer data;
-    if (PyObject_GetBuffer(args[9], &data, PyBUF_SIMPLE) < 0)
+    struct frame f;
+    if (parse_frame(args[4], args[5], args[6], args[7], args[8], args[9], &f) < 0)
         return NULL;
-    if (!PyTuple_Check(targets) || data.len > off[R_DATA_SIZE]) {
-        PyBuffer_Release(&data);
-        PyErr_SetString(PyExc_ValueError, "send(): targets must be a tuple; data at most 64 bytes");
-        return NULL;
-    }
-    Py_ssize_t ntargets = PyTuple_GET_SIZE(targets);
-    int index[64], extra[64];
-    if (ntargets > 64)
-        ntargets = 64;
-    for (Py_ssize_t k = 0; k < ntargets; k++) {
-        PyObject *t = PyTuple_GET_ITEM(targets, k);
-        index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
-        extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
-    }
-    if (PyErr_Occurred()) {
-        PyBuffer_Release(&data);
-        return NULL;
-    }
     uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
     int err = bus_lock(word, tid);
     if (err) {
-        PyBuffer_Release(&data);
+        PyBuffer_Release(&f.data);
         return PyLong_FromLong(0x100 + err);
     }
-    char *me = SLOT(base, sender);
-    long status = 0;
-    int wake[64], nwake = 0;
-    int lockstep = (int)off[F_LOCKSTEP] == (int)U32(base, off[H_MODE]);
-    uint64_t records = (uint64_t)off[L_RING_RECORDS];
-    if (U32(base, off[H_GENERATION]) != generation || U32(base, off[H_NRULES]) || U32(me, off[S_BUSOFF])) {
-        status = -2;
-        goto out;
-    }
-    for (Py_ssize_t k = 0; k < ntargets; k++) {
-        char *s = SLOT(base, index[k]);
-        if (U64(s, off[S_HEAD]) - U64(s, off[S_TAIL]) >= records) {
-            status = -3;
-            goto out;
+    int wake[WAKE_MAX], nwake = 0;
+    int lockstep = is_lockstep(base);
+    long status = frames_ok(base, sender, generation, &f, 1);
+    if (status == 0) {
+        write_frame(base, sender, lockstep, &f, wake, &nwake);
+        if (lockstep && U32(base, off[H_RUNNING]) == 0) {
+            nwake = advance(base, wake, nwake);
+            status = 1;
         }
     }
-    int64_t t = lockstep ? I64(base, off[H_NOW]) + I64(base, off[H_QUANTUM]) : monotonic_ns() - I64(base, off[H_EPOCH]);
-    uint64_t frames = U64(base, off[H_FRAMES]);
-    U64(base, off[H_FRAMES]) = frames + 1;
-    uint64_t submitted = U64(me, off[S_SUBMITTED]) + 1;
-    U64(me, off[S_SUBMITTED]) = submitted;
-    uint64_t seq = lockstep ? submitted : frames;
-    for (Py_ssize_t k = 0; k < ntargets; k++) {
-        char *s = SLOT(base, index[k]);
-        uint64_t head = U64(s, off[S_HEAD]);
-        char *rec = RING(base, index[k]) + (head % records) * off[L_RECORD_SIZE];
-        memset(rec, 0, off[L_RECORD_SIZE]);
-        *(int64_t *)(rec + off[R_T]) = t;
-        *(uint64_t *)(rec + off[R_SEQ]) = seq;
-        *(uint32_t *)(rec + off[R_ARB]) = arb;
-        rec[off[R_FLAGS]] = (char)(flags | extra[k]);
-        rec[off[R_DLC]] = (char)dlc;
-        rec[off[R_GSEG]] = (char)gseg;
-        rec[off[R_SENDER]] = (char)sender;
-        rec[off[R_LENGTH]] = (char)data.len;
-        memcpy(rec + off[R_DATA], data.buf, data.len);
-        __atomic_store_n((uint64_t *)(s + off[S_HEAD]), head + 1, __ATOMIC_RELEASE);
-        U64(s, off[S_DELIVERED]) += 1;
-        if (extra[k] & off[F_WAKES]) {
-            if (lockstep) {
-                int64_t due = I64(s, off[S_DUE_AT]);
-                if (due < 0 || t < due)
-                    I64(s, off[S_DUE_AT]) = t;
-            } else if (U32(s, off[S_WAITING])) {
-                U32(s, off[S_WAITING]) = 0; /* one wake-up per wait: later frames find it awake */
-                U32(s, off[S_FUTEX]) += 1;
-                wake[nwake++] = index[k];
-            }
-        }
-    }
-    if (lockstep && U32(base, off[H_RUNNING]) == 0) {
-        nwake = advance(base, wake, nwake);
-        status = 1;
-    }
-out:
     bus_unlock(word, tid);
-    PyBuffer_Release(&data);
+    PyBuffer_Release(&f.data);
     wake_slots(base, wake, nwake, -1);
     return PyLong_FromLong(status);
 }
 
-/* block(base, tid, index, wake_at, pending_due) -> (still blocked, futex value to wait on) or an int errno
- * A timed client waits in lock-step time: ring.py RingPort.wait_lockstep(). */
+/* pull(base, index) -> list of records (t, seq, arb, flags, dlc, gseg, sender, length, data) from the
+ * slot's ring, oldest first; the ring's tail moves past them. ring.py RingPort._pull's read. */
+static PyObject *native_pull(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    char *base;
+    if (nargs != 2 || parse_base(args[0], &base) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "pull(base, index)");
+        return NULL;
+    }
+    long index = PyLong_AsLong(args[1]);
+    if (PyErr_Occurred())
+        return NULL;
+    char *s = SLOT(base, index);
+    uint64_t records = (uint64_t)off[L_RING_RECORDS];
+    uint64_t head = __atomic_load_n((uint64_t *)(s + off[S_HEAD]), __ATOMIC_ACQUIRE);
+    uint64_t tail = U64(s, off[S_TAIL]);
+    PyObject *out = PyList_New((Py_ssize_t)(head - tail));
+    if (out == NULL)
+        return NULL;
+    for (uint64_t i = tail; i < head; i++) {
+        char *rec = RING(base, index) + (i % records) * off[L_RECORD_SIZE];
+        int length = (unsigned char)rec[off[R_LENGTH]];
+        if (length > off[R_DATA_SIZE])
+            length = (int)off[R_DATA_SIZE];
+        PyObject *item = Py_BuildValue("(LKkiiiiiy#)", (long long)*(int64_t *)(rec + off[R_T]),
+                                       (unsigned long long)*(uint64_t *)(rec + off[R_SEQ]),
+                                       (unsigned long)*(uint32_t *)(rec + off[R_ARB]),
+                                       (int)(unsigned char)rec[off[R_FLAGS]], (int)(unsigned char)rec[off[R_DLC]],
+                                       (int)(unsigned char)rec[off[R_GSEG]], (int)(unsigned char)rec[off[R_SENDER]],
+                                       length, rec + off[R_DATA], (Py_ssize_t)length);
+        if (item == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, (Py_ssize_t)(i - tail), item);
+    }
+    U64(s, off[S_TAIL]) = head;
+    return out;
+}
+
+/* block(base, tid, index, wake_at, pending_due, generation, frames) -> (still blocked, futex value to
+ * wait on), or an int: -2/-3 (the frames could not take the fast path: nothing written, not blocked) or
+ * an errno. A timed client writes the frames it sent at this instant (a list of (targets, gseg, arb, flags,
+ * dlc, data): nobody can see them before the clock moves, and it cannot move before this call) and waits
+ * in lock-step time: ring.py RingPort.wait_lockstep(). */
 static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     char *base;
-    if (nargs != 5) {
-        PyErr_SetString(PyExc_TypeError, "block() takes 5 arguments");
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "block() takes 7 arguments");
         return NULL;
     }
     if (parse_base(args[0], &base) < 0)
@@ -386,14 +475,46 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
     long index = PyLong_AsLong(args[2]);
     int64_t wake_at = PyLong_AsLongLong(args[3]);
     int64_t pending = PyLong_AsLongLong(args[4]);
+    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[5]);
+    PyObject *list = args[6];
     if (PyErr_Occurred())
         return NULL;
+    if (!PyList_Check(list) || PyList_GET_SIZE(list) > 32) {
+        PyErr_SetString(PyExc_ValueError, "block(): frames must be a list of at most 32");
+        return NULL;
+    }
+    int n = (int)PyList_GET_SIZE(list);
+    struct frame f[32];
+    for (int i = 0; i < n; i++) {
+        PyObject *t = PyList_GET_ITEM(list, i);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+            parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2),
+                        PyTuple_GET_ITEM(t, 3), PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &f[i]) < 0) {
+            for (int j = 0; j < i; j++)
+                PyBuffer_Release(&f[j].data);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "block(): a frame is (targets, gseg, arb, flags, dlc, data)");
+            return NULL;
+        }
+    }
     uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
     int err = bus_lock(word, tid);
-    if (err)
+    if (err) {
+        for (int i = 0; i < n; i++)
+            PyBuffer_Release(&f[i].data);
         return PyLong_FromLong(err);
+    }
+    int wake[WAKE_MAX], nwake = 0;
+    int ok = n ? frames_ok(base, index, generation, f, n) : 0;
+    if (ok) {
+        bus_unlock(word, tid);
+        for (int i = 0; i < n; i++)
+            PyBuffer_Release(&f[i].data);
+        return PyLong_FromLong(ok);
+    }
+    for (int i = 0; i < n; i++)
+        write_frame(base, index, 1, &f[i], wake, &nwake);
     char *s = SLOT(base, index);
-    int wake[64], nwake = 0;
     U32(s, off[S_BLOCKED]) = 1;
     I64(s, off[S_WAKE_AT]) = wake_at;
     int64_t due = I64(s, off[S_DUE_AT]);
@@ -401,10 +522,12 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
         I64(s, off[S_DUE_AT]) = pending;
     U32(base, off[H_RUNNING]) -= 1;
     if (U32(base, off[H_RUNNING]) == 0)
-        nwake = advance(base, wake, 0);
+        nwake = advance(base, wake, nwake);
     uint32_t blocked = U32(s, off[S_BLOCKED]);
     uint32_t expected = U32(s, off[S_FUTEX]);
     bus_unlock(word, tid);
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&f[i].data);
     wake_slots(base, wake, nwake, (int)index);
     return Py_BuildValue("(kk)", (unsigned long)blocked, (unsigned long)expected);
 }
@@ -423,7 +546,7 @@ static PyObject *native_advance(PyObject *self, PyObject *const *args, Py_ssize_
     int err = bus_lock(word, tid);
     if (err)
         return PyLong_FromLong(err);
-    int wake[64];
+    int wake[WAKE_MAX];
     int nwake = advance(base, wake, 0);
     bus_unlock(word, tid);
     wake_slots(base, wake, nwake, -1);
@@ -468,7 +591,15 @@ static PyObject *native_prepare_sleep(PyObject *self, PyObject *const *args, Py_
     return PyLong_FromLong(result);
 }
 
+static PyObject *native_stats(PyObject *self, PyObject *unused)
+{
+    return Py_BuildValue("{sKsKsKsK}", "lock_fast", lock_fast, "lock_spun", lock_spun, "lock_slept", lock_slept,
+                         "wakes_sent", wakes_sent);
+}
+
 static PyMethodDef methods[] = {
+    {"stats", (PyCFunction)native_stats, METH_NOARGS, "counts of this process: locks taken at once, after "
+     "spinning, after sleeping in the kernel; futex wake-ups sent"},
     {"lock", (PyCFunction)(void (*)(void))native_lock, METH_FASTCALL, "lock(address, tid) -> 0 or errno"},
     {"unlock", (PyCFunction)(void (*)(void))native_unlock, METH_FASTCALL, "unlock(address, tid) -> 0 or errno"},
     {"wait", (PyCFunction)(void (*)(void))native_wait, METH_FASTCALL,
@@ -476,7 +607,9 @@ static PyMethodDef methods[] = {
     {"wake", (PyCFunction)(void (*)(void))native_wake, METH_FASTCALL, "wake(address, count) -> 0 or errno"},
     {"configure", (PyCFunction)native_configure, METH_O, "configure(offsets): the bus layout"},
     {"send", (PyCFunction)(void (*)(void))native_send, METH_FASTCALL, "send a frame into its target rings"},
-    {"block", (PyCFunction)(void (*)(void))native_block, METH_FASTCALL, "a timed client waits (lock-step)"},
+    {"block", (PyCFunction)(void (*)(void))native_block, METH_FASTCALL,
+     "a timed client writes its frames of this instant and waits (lock-step)"},
+    {"pull", (PyCFunction)(void (*)(void))native_pull, METH_FASTCALL, "the records waiting in a slot's ring"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,
      "register a wait on the wall clock"},

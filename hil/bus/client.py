@@ -371,6 +371,9 @@ class HilBus(can.BusABC):
     def shutdown(self) -> None:
         if self._is_shutdown:
             return
+        if self._port is not None and not self._closed_reason:
+            with contextlib.suppress(Exception):  # frames a timed client sent at its last instant
+                self._port.flush()
         super().shutdown()
         with contextlib.suppress(OSError):
             self._sock.close()

@@ -54,6 +54,7 @@ _get_native_id = threading.get_native_id
 _REALTIME_POLICIES = frozenset({os.SCHED_FIFO, os.SCHED_RR})
 #: how long an untimed, non-real-time client watches its ring before it sleeps (HilBus ``poll=``)
 DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
+OUTBOX = 32  # frames a timed client holds until its wait (hil/_native.c block() takes at most this many)
 
 _native = futex.native
 
@@ -122,7 +123,7 @@ class SharedBus:
         self._routes: dict[tuple[int, int, bool], tuple[Target, ...]] = {}
         #: the same routes as (slot index, extra flags) for hil._native.send, valid for native_generation
         self.native_routes: dict[tuple[int, int, bool], tuple[tuple[int, int], ...]] = {}
-        self.native_generation = -1
+        self.native_generation = 0xFFFFFFFF  # matches no generation until the first refresh
         self._active: list[tuple[int, Slot]] = []
         self._names: dict[int, str] = {}
         self._tlock = threading.Lock()  # PI futexes are per thread; this keeps our own threads apart too
@@ -305,6 +306,8 @@ class RingPort:
         self.futex_address = shared.futex_addresses[slot]
         self._alive = alive  # raises when the bus server went away
         self.poll = poll
+        self._outbox: list[tuple[Any, ...]] = []  # a timed client's frames of this instant (hil._native only)
+        self._outbox_generation = 0xFFFFFFFF
         self._ready: collections.deque[tuple[Any, ...]] = collections.deque()
         self._future: list[tuple[Any, ...]] = []  # heap: frames delivered later than now (delays)
         self.closed_reason: str | None = None
@@ -321,13 +324,35 @@ class RingPort:
             shared = self.shared
             targets = shared.native_routes.get((gseg, arb, bool(flags & EXTENDED)))
             if targets is not None:
+                if self.timed:
+                    # nobody can see a frame of this instant before the clock moves, and the clock cannot move
+                    # before this client waits: the frames go out with that wait, under one lock. The outbox
+                    # holds frames routed under one generation, which goes with them.
+                    if self._outbox and self._outbox_generation != shared.native_generation:
+                        self.flush()
+                    self._outbox_generation = shared.native_generation
+                    self._outbox.append((targets, gseg, arb, flags, dlc, data))
+                    if len(self._outbox) >= OUTBOX:
+                        self.flush()
+                    return
                 status = _native.send(shared.base, _get_native_id(), self.index, shared.native_generation, targets,
                                       gseg, arb, flags, dlc, data)
-                if status >= 0 and status < 0x100:
+                if 0 <= status < 0x100:
                     return
                 # -2 (routes out of date, fault rules armed, bus-off), -3 (a ring is full), or a lock error:
                 # the pure-Python path below handles them all
+            self.flush()
         self._send_python(gseg, arb, flags, dlc, data)
+
+    def flush(self) -> None:
+        """Write the frames a timed client sent at this instant (they wait for its next wait otherwise)."""
+        outbox, self._outbox = self._outbox, []
+        generation = self._outbox_generation  # the targets' generation: the C side refuses them once it moved
+        for targets, gseg, arb, flags, dlc, data in outbox:
+            status = _native.send(self.shared.base, _get_native_id(), self.index,  # type: ignore[union-attr]
+                                  generation, targets, gseg, arb, flags, dlc, data)
+            if not 0 <= status < 0x100:
+                self._send_python(gseg, arb, flags, dlc, data)
 
     def _send_python(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes) -> None:
         shared = self.shared
@@ -409,17 +434,29 @@ class RingPort:
     def _pull(self) -> None:
         """Move the frames in the ring to the ready queue (those due by now) or the future heap
         (frames delayed by a fault rule)."""
-        slot = self.slot
-        head = slot.head
-        tail = slot.tail
         future = self._future
-        if head == tail and not future:
-            return
-        now = self.now_ns()  # read after the head: every frame below it was stamped before now
-        mm = self.shared.mm
-        base = self.ring_base
-        fresh = [_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE) for i in range(tail, head)]
-        slot.tail = head
+        # Which frames are due: lock-step, every frame due by an instant is in the ring before the clock
+        # reaches it, so the clock is read before the ring; paced, a frame is stamped before it is in
+        # the ring, so the clock is read after it.
+        lockstep = self.lockstep
+        if lockstep:
+            now = self.now_ns()
+        if _native is not None:
+            fresh = _native.pull(self.shared.base, self.index)
+            if not fresh and not future:
+                return
+        else:
+            slot = self.slot
+            head = slot.head
+            tail = slot.tail
+            if head == tail and not future:
+                return
+            mm = self.shared.mm
+            base = self.ring_base
+            fresh = [_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE) for i in range(tail, head)]
+            slot.tail = head
+        if not lockstep:
+            now = self.now_ns()
         ready = [rec for rec in fresh if rec[0] <= now]
         if len(ready) != len(fresh):
             for rec in fresh:
@@ -476,7 +513,14 @@ class RingPort:
             self._pull()
             if self._ready:
                 return
-            result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake())
+            outbox, self._outbox = self._outbox, []
+            result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
+                                   self._outbox_generation, outbox)
+            if isinstance(result, int) and result in (-2, -3):  # not on the fast path: one by one, then wait
+                self._outbox = outbox
+                self.flush()
+                result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
+                                       shared.native_generation, [])
             if isinstance(result, int):
                 raise OSError(result, "bus lock failed")
             blocked, expected = result

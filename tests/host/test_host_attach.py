@@ -40,6 +40,10 @@ class Collect(can.Listener):
             self.marker.set()
 
 
+def brief(frames: list[Frame]) -> list[tuple[float, str]]:
+    return [(round(t, 6), hex(cob)) for t, cob, _ in frames]
+
+
 def test_recorder_viewer_and_canopen_see_every_frame_in_the_global_order() -> None:
     base = load_system("scara", name=f"attach{os.getpid()}")
     system = dataclasses.replace(base, axes=base.axes[:2], time_mode=TimeMode.LOCKSTEP)
@@ -78,15 +82,19 @@ def test_recorder_viewer_and_canopen_see_every_frame_in_the_global_order() -> No
         return frames[: [f[1] for f in frames].index(MARKER) + 1]
 
     seen = upto_marker(recorded.frames)
-    assert upto_marker(viewer.frames) == seen
-    assert upto_marker(by_canopen.frames) == seen
+    for who, frames in (("viewer", viewer.frames), ("canopen", by_canopen.frames)):
+        other = upto_marker(frames)
+        if other != seen:
+            i = next((k for k, (x, y) in enumerate(zip(seen, other, strict=False)) if x != y), len(other))
+            raise AssertionError(f"the {who} differs from the recorder at frame {i}: {brief(other[i - 3: i + 6])} "
+                                 f"instead of {brief(seen[i - 3: i + 6])}")
     syncs = [i for i, f in enumerate(seen) if f[1] == SYNC]
     assert len(syncs) >= SAMPLES
     per_sample = {RPDO_BASES[0] + n for n in nodes} | {TPDO_BASES[0] + n for n in nodes}
     for a, b in itertools.pairwise(syncs):
         ids = [f[1] for f in seen[a + 1: b]]
         for cob in per_sample:
-            assert ids.count(cob) == 1, f"COB-ID 0x{cob:X} {ids.count(cob)} times between SYNCs at {seen[a][0]}"
+            assert ids.count(cob) == 1, f"COB-ID 0x{cob:X} {ids.count(cob)} times in {brief(seen[a: b + 1])}"
     assert [f[0] for f in seen] == sorted(f[0] for f in seen)  # bus time never goes back
     for _, instant in itertools.groupby(seen, key=lambda f: f[0]):
         ids = [f[1] for f in instant]

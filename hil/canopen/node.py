@@ -14,6 +14,7 @@ clock), so the same node runs in paced wall-clock mode and in the emulated bus's
 from __future__ import annotations
 
 import logging
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,6 +27,7 @@ from hil.canopen.od import Entry, ObjectDictionary, ObjectStore, Value
 from hil.canopen.pdo import (
     COB_ID_EXTENDED,
     COB_ID_INVALID,
+    EVENT_MANUFACTURER,
     EVENT_PROFILE,
     INHIBIT_UNIT,
     MAX_BITS,
@@ -216,7 +218,7 @@ class CanopenSlave:
             for tpdo in self._event_tpdos:
                 if tpdo.pending:
                     candidates.append(tpdo.inhibit_until)
-                elif tpdo.event_timer:
+                elif tpdo.event_timer and tpdo.next_event != math.inf:
                     candidates.append(max(tpdo.next_event, tpdo.inhibit_until))
         due = [c for c in candidates if c is not None]
         return min(due) if due else None
@@ -367,7 +369,8 @@ class CanopenSlave:
         if old is not state:
             for tpdo in self.tpdos:
                 tpdo.last_sent = None
-                tpdo.next_event = self._now  # event-driven TPDOs go out on entering OPERATIONAL
+                # type 255 goes out on entering OPERATIONAL; type 254 (data sampled at SYNC) at the first SYNC
+                tpdo.next_event = math.inf if tpdo.trans_type == EVENT_MANUFACTURER else self._now
                 tpdo.inhibit_until = 0.0
                 tpdo.pending = False
             self._on_nmt(old, state)
@@ -439,6 +442,9 @@ class CanopenSlave:
                     if tpdo.sync_count >= tpdo.trans_type:
                         tpdo.sync_count = 0
                         self._send_tpdo(tpdo)
+            for tpdo in self._event_tpdos:
+                if tpdo.next_event == math.inf:
+                    tpdo.next_event = now  # the first type-254 TPDO: with this SYNC's data
             # event-driven TPDOs are served by handle() after this frame
 
     def _service_events(self, now: float) -> None:

@@ -16,7 +16,8 @@ Transmission types (0x1400/0x1800 sub 2), as this stack implements them:
 * 1..240, synchronous: a TPDO on every n-th SYNC; an RPDO's data is applied at the next SYNC;
 * 0, acyclic synchronous: a TPDO at SYNC when its data changed;
 * 254, event-driven (manufacturer-specific event): a TPDO when its event timer (sub 5, ms)
-  elapses and on entering OPERATIONAL; an RPDO is applied on receipt;
+  elapses, the first one at the first SYNC after entering OPERATIONAL (so it carries data the
+  application computed at a SYNC); an RPDO is applied on receipt;
 * 255, event-driven (device-profile event, CiA 402: a mapped object changed): a TPDO whenever its
   data differs from the last one sent (checked after every received frame, every SYNC and every
   timer poll), and when its event timer elapses; an RPDO is applied on receipt.

@@ -76,6 +76,9 @@ EMCY_BASE = int(FunctionCode.EMCY)
 HEARTBEAT_BASE = int(FunctionCode.HEARTBEAT)
 NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
 COUNTER_HALF = od.COUNTER_MODULUS // 2
+#: a counter change of this many counts or more in one TPDO is not motion (the drive moves at most a few
+#: hundred counts per sample) but a lost base, e.g. a restarted drive: the card waits for the absolute position
+COUNTER_PLAUSIBLE = od.COUNTER_MODULUS // 4
 
 CW_DISABLE_VOLTAGE = 0x0000
 CW_SHUTDOWN = 0x0006
@@ -428,8 +431,14 @@ class JointCard:
             self.has_base = True
         if fb.counter >= 0:
             counter = int(values[fb.counter])
-            if self._counter is not None:  # the up/down counter's change, never half its range in a sample
-                self.position_counts += (counter - self._counter + COUNTER_HALF) % od.COUNTER_MODULUS - COUNTER_HALF
+            if self._counter is not None:  # the up/down counter's change, in -32768..32767
+                delta = (counter - self._counter + COUNTER_HALF) % od.COUNTER_MODULUS - COUNTER_HALF
+                if -COUNTER_PLAUSIBLE < delta < COUNTER_PLAUSIBLE:
+                    self.position_counts += delta
+                elif self.has_base:
+                    self.has_base = False
+                    log.warning("card %d: encoder counter jumped by %d counts: waiting for the absolute position",
+                                self.axis, delta)
             self._counter = counter
         if fb.monitor >= 0:
             self.monitor_volts = od.monitor_volts(int(values[fb.monitor]))
@@ -529,10 +538,11 @@ class JointCard:
 
     # -- the phases of a sample ------------------------------------------------------------------------
     def _await_feedback(self, t_sync: float) -> None:
-        """This SYNC's per-sample TPDO, until SYNC + feedback_timeout; other frames on the way."""
+        """This SYNC's per-sample TPDO (and the absolute position while the card has none: the drive
+        sends it with the TPDOs of its first SYNC), until SYNC + feedback_timeout; other frames on the way."""
         self._got_feedback = False
         deadline = t_sync + self.feedback_timeout
-        while not self._got_feedback:
+        while not (self._got_feedback and self.has_base):
             msg = self._recv_until(deadline)
             if msg is None:
                 return
@@ -585,7 +595,8 @@ class JointCard:
     def _run_model(self, inputs: SampleInputs, own: Snapshot, fault: int) -> tuple[SampleOutputs | None, int, int]:
         """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits)."""
         algo = own.algorithm_control
-        run_model = self.servo_active and own.control_mode in RUN_MODES and algo != AlgorithmControl.STOP
+        run_model = (self.servo_active and self.has_base and own.control_mode in RUN_MODES
+                     and algo != AlgorithmControl.STOP)
         out: SampleOutputs | None = None
         with self._lock:
             slot = self.slot

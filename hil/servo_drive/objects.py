@@ -186,7 +186,7 @@ TPDO_DEFAULTS = (
     # TPDO2: the statusword on change (inhibit time 10 ms), refreshed every 100 ms
     PdoDefault(((STATUSWORD, 0), (MODES_DISPLAY, 0)), enabled=True, trans_type=EVENT_PROFILE,
                event_timer=STATUS_REFRESH, inhibit_time=STATUS_INHIBIT),
-    # TPDO3: absolute position and velocity at 10 Hz and on entering OPERATIONAL (the card's base)
+    # TPDO3: absolute position and velocity at 10 Hz from the first SYNC in OPERATIONAL (the card's base)
     PdoDefault(((POSITION_ACTUAL, 0), (VELOCITY_ACTUAL, 0)), enabled=True, trans_type=EVENT_MANUFACTURER,
                event_timer=ABSOLUTE_REFRESH),
     # TPDO4: torque actual and error code at 10 Hz (third-party masters; the card does not read it)

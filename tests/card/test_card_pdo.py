@@ -47,11 +47,16 @@ def test_counter_unwraps_across_the_16_bit_rail(card: JointCard) -> None:
     card._handle(frame(ABSOLUTE, 65530 + 3 * 65536, 0))  # the absolute position: base
     assert card.has_base and card.position_counts == 65530 + 3 * 65536
     for counter, expected in ((65535, 4 * 65536 - 1), (4, 4 * 65536 + 4), (65000, 4 * 65536 - 536),
-                              (30000, 4 * 65536 + 30000)):
+                              (65000 + 16383 - 65536, 4 * 65536 - 536 + 16383)):
         assert card._handle(frame(FEEDBACK, counter, 1234))  # the per-sample TPDO
         assert card.position_counts == expected, counter
         assert card.position_counts % 65536 == counter
     assert card.monitor_volts == pytest.approx(1.234)
+    card._handle(frame(FEEDBACK, 40000, 0))  # a jump no motor makes in a sample: the base is lost
+    assert not card.has_base
+    card._handle(frame(ABSOLUTE, 40000 + 65536, 0))
+    card._handle(frame(FEEDBACK, 40010, 0))
+    assert card.has_base and card.position_counts == 40010 + 65536
 
 
 def test_negative_positions_and_the_fd_layout(card: JointCard) -> None:

@@ -122,12 +122,18 @@ def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
     # the drive's position: its absolute TPDO (10 Hz), and in between the 16-bit counter of every TPDO1
     tpdo1: list[tuple[float, tuple[int, int, int]]] = []  # time, (counter, mV, position unwrapped)
     base: int | None = None
+    unbased: tuple[float, int, int] | None = None  # a TPDO1 before the first absolute position
     for t, i, d in run.frames:
         if i == absolute.cob_id(1):
             base = int(absolute.decode(d)[(od.POSITION_ACTUAL, 0)])
+            if unbased is not None and unbased[0] == t:  # the first SYNC's TPDO1 and TPDO3: one instant
+                tpdo1.append((t, (unbased[1], unbased[2], base)))
+            unbased = None
         elif i == feedback.cob_id(1):
             counter, mv = (int(v) for v in feedback.unpack(d))
-            if base is not None:
+            if base is None:
+                unbased = (t, counter, mv)
+            else:
                 base += (counter - base % 65536 + 32768) % 65536 - 32768
                 tpdo1.append((t, (counter, mv, base)))
     assert len(tpdo1) >= 1990, len(tpdo1)

@@ -124,7 +124,8 @@ def test_nmt_states_and_heartbeat(wire: Wire) -> None:
     node.poll(wire.now)
     out = wire.sent[before:]
     assert [(m.arbitration_id, bytes(m.data)) for m in out if m.arbitration_id == 0x701] == [(0x701, b"\x05")]
-    assert sorted(m.arbitration_id for m in out if m.arbitration_id != 0x701) == [0x281, 0x381, 0x481]  # 100 ms timers
+    # the statusword's 100 ms timer; TPDO3/4 (type 254) start with the first SYNC, and none came
+    assert sorted(m.arbitration_id for m in out if m.arbitration_id != 0x701) == [0x281]
     wire.nmt(0x02)  # stopped: no SDO answer
     assert wire.frame(0x601, req(0x40, 0x1000, 0)) == []
     wire.now = 0.31
@@ -322,9 +323,9 @@ def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire)
     assert wire.read(0x1801, 2)[4] == 0xFF
     assert wire.read(0x1801, 3)[4:6] == (100).to_bytes(2, "little")
     assert wire.read(0x1801, 5)[4:6] == (100).to_bytes(2, "little")
-    out = wire.nmt(0x01)  # entering OPERATIONAL sends the event-driven TPDOs at once
+    out = wire.nmt(0x01)  # entering OPERATIONAL sends the type-255 TPDOs at once
     assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0250, -1)]
-    assert [m.arbitration_id for m in out if m.arbitration_id in (0x381, 0x481)] == [0x381, 0x481]
+    assert [m.arbitration_id for m in out if m.arbitration_id in (0x381, 0x481)] == []  # type 254: first SYNC
     wire.now = 0.002
     out = wire.frame(0x301, b"\x06\x00")  # READY TO SWITCH ON, within the inhibit time: not yet
     assert [m for m in out if m.arbitration_id == 0x281] == []
@@ -337,7 +338,7 @@ def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire)
     out = wire.frame(0x301, b"\x07\x00")  # after the inhibit time: at once
     assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, -1)]
     assert [m for m in wire.sync(5) if m.arbitration_id == 0x281] == []  # no change, no frame
-    assert wire.node.next_deadline() == pytest.approx(0.100)  # TPDO3/4's timer; TPDO2's is at 0.130
+    assert wire.node.next_deadline() == pytest.approx(0.100)  # the heartbeat; TPDO2's timer is at 0.130
     wire.now = 0.130
     before = len(wire.sent)
     wire.node.poll(wire.now)
@@ -345,11 +346,13 @@ def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire)
 
 
 def test_absolute_position_tpdo_at_its_event_timer_only(wire: Wire) -> None:
-    # TPDO3 (position actual, velocity actual): type 254, 100 ms; SYNCs and changes do not send it
-    wire.nmt(0x01)
+    # TPDO3 (position actual, velocity actual): type 254, 100 ms from the first SYNC in OPERATIONAL
+    assert not [m for m in wire.nmt(0x01) if m.arbitration_id == 0x381]  # its data: computed at a SYNC
+    frames = wire.sync(1)
+    assert [bytes(m.data) for m in frames if m.arbitration_id == 0x381] == [struct.pack("<ii", 0, 0)]
     frames = wire.sync(99)
-    assert [m for m in frames if m.arbitration_id == 0x381] == []
-    frames = wire.sync(1)  # 100 ms after NMT start
+    assert [m for m in frames if m.arbitration_id == 0x381] == []  # SYNCs and changes do not send it
+    frames = wire.sync(1)  # 100 ms after the first
     assert [bytes(m.data) for m in frames if m.arbitration_id == 0x381] == [struct.pack("<ii", 0, 0)]
 
 

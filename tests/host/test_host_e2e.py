@@ -66,7 +66,8 @@ def test_same_system_file_twice_is_bit_identical(runs: dict[str, StepRun]) -> No
     first, again = runs["pid"], runs["pid-again"]
     assert first.can_log is not None and again.can_log is not None
     a, b = first.can_log.read_bytes(), again.can_log.read_bytes()
-    assert len(a) > 500_000 and a.count(b"\n") > 20_000  # every SYNC, PDO and EMCY of 2.1 s
+    # every SYNC, PDO and EMCY of 2.1 s: per sample SYNC, 4 RPDO1 and 4 TPDO1 (18,900), the rest on change
+    assert len(a) > 400_000 and a.count(b"\n") > 18_900
     assert a == b, "the CAN logs of two runs differ"
     assert first.csv is not None and again.csv is not None
     assert first.csv.read_bytes() == again.csv.read_bytes(), "the logged signals differ"

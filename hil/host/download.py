@@ -165,9 +165,11 @@ def download_image(
                 ans = ask(request=int(DownloadRequest.CHUNK), chunk_index=i, chunk_length=len(chunk),
                           chunk_crc=zlib.crc32(chunk))
                 _check(ans, axis, data, DownloadStatus.CHUNK_OK)
-            before = mem.card(card).status.read()
             ans = ask(request=int(DownloadRequest.COMMIT))
             _check(ans, axis, data, DownloadStatus.ACCEPTED)
+            # counted from the acceptance: samples that passed while the card validated the image (a lock-step
+            # clock runs on meanwhile) show the old model and the previous download's error
+            before = mem.card(card).status.read()
         except DownloadRefused as exc:
             exc.elapsed = answered - t0 if answered else time.perf_counter() - t0
             raise

@@ -86,7 +86,10 @@ def test_gravity_acts_on_the_uniq_shoulder_and_elbow_not_its_waist(q: tuple[floa
     assert b[0] == 0.0
     ref = reference(model).gravity_forces(np.array(q))
     np.testing.assert_allclose(b, ref, atol=1e-9)
-    assert abs(b[1]) > 1.0 or abs(math.cos(q[1])) < 0.2  # the shoulder carries the arm's weight
+    # with the elbow straight the shoulder carries the whole arm's weight (bent, the two links' moments
+    # about it can cancel, as at q = (0, 1.14, 1.19))
+    straight = model.bias([q[0], q[1], 0.0], [0.0] * 3)
+    assert abs(straight[1]) > 1.0 or abs(math.cos(q[1])) < 0.2
 
 
 def test_released_scara_moves_only_along_d3_and_uniq_falls_without_turning_its_waist() -> None:

@@ -20,6 +20,7 @@ import collections
 import contextlib
 import logging
 import os
+import select
 import socket
 import sys
 import threading
@@ -196,7 +197,11 @@ class HilBus(can.BusABC):
         if self._closed_reason:
             raise BusGoneError(self._closed_reason)
         try:
-            self._sock.settimeout(timeout)
+            # the socket stays blocking (a send under back-pressure waits instead of failing with EAGAIN):
+            # the timeout is the wait for data, not a socket option
+            readable, _, _ = select.select([self._sock], [], [], None if timeout is None else max(0.0, timeout))
+            if not readable:
+                return False
             if self._handshake:  # the WELCOME may carry the bus file's descriptor
                 chunk, fds, _, _ = socket.recv_fds(self._sock, READ_CHUNK, 2)
                 self._fds.extend(fds)
@@ -423,8 +428,11 @@ def _filter_tuples(filters: can.typechecking.CanFilters | None) -> list[tuple[in
         return None
     out = []
     for f in filters:
-        ext = f.get("extended")
-        out.append((int(f["can_id"]), int(f["can_mask"]), None if ext is None else bool(ext)))
+        try:
+            ext = f.get("extended")
+            out.append((int(f["can_id"]), int(f["can_mask"]), None if ext is None else bool(ext)))
+        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
+            raise ValueError(f"bad CAN filter {f!r}: {exc}") from None
     return out
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -11,6 +12,10 @@ from typing import Any
 from hil.errors import ConfigError
 
 log = logging.getLogger("hil.bus")
+
+
+MAX_DELAY = 3600.0  # s: a longer delay is a mistake, not a fault model
+MAX_COUNT = 1 << 30  # frames a rule may touch (the ring's rule table holds a signed 32-bit count)
 
 
 class FaultAction(enum.Enum):
@@ -45,8 +50,12 @@ class FaultRule:
                 delay=float(request.get("delay", 0.0)),
                 sender=None if request.get("sender") is None else str(request["sender"]),
             )
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"bad fault request: {exc}") from exc
+        if not math.isfinite(rule.delay) or not 0 <= rule.delay <= MAX_DELAY:
+            raise ConfigError(f"a fault's delay must be 0..{MAX_DELAY:g} s")
+        if rule.count > MAX_COUNT:
+            raise ConfigError(f"a fault's count must be 1..{MAX_COUNT}")
         if rule.count < 1 or rule.delay < 0 or (rule.action == FaultAction.DELAY and rule.delay == 0):
             raise ConfigError("a fault needs count >= 1 and, to delay, a positive delay")
         return rule

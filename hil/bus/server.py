@@ -470,6 +470,10 @@ class BusServer:
         except ProtocolError as exc:
             self._drop(client, f"protocol error: {exc}")
             return
+        except Exception as exc:  # a bug meeting odd input: that client goes, the bus stays
+            log.exception("bus %s: client %s (%d): packet not handled", self.name, client.name, client.cid)
+            self._drop(client, f"internal error handling its packet: {exc!r}")
+            return
         del buf[:offset]
 
     def _send(self, client: Client, packet: bytes) -> None:
@@ -618,6 +622,8 @@ class BusServer:
                 if self.shared is not None:
                     self._arm_shared(rule)
                 else:
+                    if len(self.faults.rules) >= shm.MAX_RULES:
+                        raise ConfigError(f"at most {shm.MAX_RULES} fault rules armed at once")
                     self.faults.add(rule)
                 log.warning("bus %s: fault injected by %s: %s", self.name, client.name, rule.describe())
                 return {"ok": True, "rule": rule.describe()}
@@ -916,6 +922,6 @@ def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:
         try:
             ext = item.get("extended")
             parsed.append((int(item["can_id"]), int(item["can_mask"]), None if ext is None else bool(ext)))
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
             raise ProtocolError(f"bad filter {item!r}") from exc
     return parsed

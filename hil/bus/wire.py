@@ -104,17 +104,42 @@ def decode_frame(
 
 
 def encode_control(kind: Kind, payload: Any = None, time_ns: int = 0, aux: int = 0) -> bytes:
-    body = b"" if payload is None else json.dumps(payload, separators=(",", ":")).encode()
+    try:
+        body = b"" if payload is None else json.dumps(payload, separators=(",", ":"), allow_nan=False).encode()
+    except ValueError as exc:  # NaN or infinity: not JSON, and no control value may be one
+        raise ValueError(f"a control payload carries only finite numbers: {payload!r}") from exc
     if len(body) > MAX_PAYLOAD:
         raise ValueError("control payload too large")
     return HEADER.pack(kind, 0, 0, 0, aux, time_ns, 0, len(body)) + body
 
 
+MAX_JSON_DEPTH = 8  # control payloads are flat objects and lists of filters: nothing nests deeper
+
+
+def _depth(value: Any, level: int = 0) -> int:
+    if level > MAX_JSON_DEPTH:
+        return level
+    if isinstance(value, dict):
+        return max((_depth(v, level + 1) for v in value.values()), default=level + 1)
+    if isinstance(value, list):
+        return max((_depth(v, level + 1) for v in value), default=level + 1)
+    return level
+
+
 def decode_json(body: bytes) -> Any:
+    """A control payload; ProtocolError for anything malformed, too deeply nested or non-finite."""
     try:
-        return json.loads(body) if body else None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ProtocolError(f"malformed control payload: {exc}") from exc
+        value = json.loads(body, parse_constant=_no_constant) if body else None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as exc:
+        reason = "nested too deeply" if isinstance(exc, RecursionError) else exc
+        raise ProtocolError(f"malformed control payload: {reason}") from None
+    if _depth(value) > MAX_JSON_DEPTH:
+        raise ProtocolError(f"malformed control payload: nested deeper than {MAX_JSON_DEPTH}")
+    return value
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not a number a control payload may carry")
 
 
 def check_header(kind: int, length: int) -> None:

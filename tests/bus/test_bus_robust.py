@@ -181,3 +181,73 @@ def test_tcp_listener_on_loopback_when_asked(start_bus: BusFactory, run_dir: Pat
         assert msg is not None and bytes(msg.data) == b"tcp"
     with pytest.raises(BusNotRunningError, match="loopback only"):
         can.Bus(interface="hil", channel=name, address="192.0.2.1:1")
+
+
+def _raw_client(run_dir: Path, name: str) -> socket.socket:
+    raw = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    raw.settimeout(5)
+    raw.connect(str(run_dir / f"{name}.bus"))
+    return raw
+
+
+def _bus_still_serves(name: str) -> None:
+    with can.Bus(interface="hil", channel=name) as a, can.Bus(interface="hil", channel=name) as b:
+        a.send(can.Message(arbitration_id=0x2, is_extended_id=False, data=b"ok"))
+        msg = b.recv(timeout=5)
+        assert msg is not None and bytes(msg.data) == b"ok"
+
+
+@pytest.mark.parametrize("body", [
+    b"[" * 100_000 + b"]" * 100_000,  # nested far beyond the recursion limit
+    b'{"name": "x", "segments": [[[[[[[[[[[[""]]]]]]]]]]]]}',
+    b'{"name": "x", "segments": [""], "filters": [{"can_id": 1e400, "can_mask": 2047}]}',  # 1e400: infinity
+    b'{"name": "x", "segments": [""], "filters": [{"can_id": NaN, "can_mask": 2047}]}',
+])
+def test_hostile_hello_disconnects_only_its_sender(bus_name: str, run_dir: Path, body: bytes) -> None:
+    raw = _raw_client(run_dir, bus_name)
+    raw.sendall(HEADER.pack(2, 0, 0, 0, 0, 0, 0, len(body)) + body if len(body) < 60_000 else
+                HEADER.pack(2, 0, 0, 0, 0, 0, 0, 59_999) + body[:59_999])
+    reply = b""
+    while chunk := raw.recv(65536):
+        reply += chunk
+    raw.close()
+    assert b"reason" in reply
+    _bus_still_serves(bus_name)
+
+
+def test_non_finite_filter_is_refused_by_the_client_with_a_clear_error(bus_name: str) -> None:
+    with pytest.raises(ValueError, match="bad CAN filter"):
+        can.Bus(interface="hil", channel=bus_name, can_filters=[{"can_id": float("inf"), "can_mask": 0x7FF}])
+    _bus_still_serves(bus_name)
+
+
+@pytest.mark.parametrize("transport", ["ring", "relay"])
+def test_fault_requests_are_checked_and_bounded(start_bus: BusFactory, transport: str) -> None:
+    name = start_bus("--transport", transport)
+    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+        for bad in ({"delay": float("inf")}, {"delay": float("nan")}, {"count": float("inf")}):
+            with pytest.raises(ValueError, match="finite"):  # refused before it leaves the client
+                ctl.request("inject", action="delay", can_id=0x1, **{"delay": 0.1, **bad})  # type: ignore[attr-defined]
+        for bad in ({"delay": 1e300}, {"count": 1e300}, {"count": 2**40}):
+            reply = ctl.request("inject", action="delay", can_id=0x1, **{"delay": 0.1, **bad})  # type: ignore[attr-defined]
+            assert reply["ok"] is False and "fault" in reply["error"]
+        answers = [ctl.request("inject", action="drop", can_id=0x5, count=1)["ok"]  # type: ignore[attr-defined]
+                   for _ in range(1000)]
+        assert answers.count(True) == 32 and not any(answers[32:])
+        info = ctl.request("info")  # type: ignore[attr-defined]
+        assert info["ok"] and len(info["faults"]) == 32
+    _bus_still_serves(name)
+
+
+def test_relay_sender_waits_under_back_pressure_after_a_short_recv(start_bus: BusFactory) -> None:
+    """A send after recv(timeout=0.01) waits for the wire; it neither fails with EAGAIN nor ends the bus."""
+    name = start_bus("--transport", "relay", "--stall-timeout", "0.5")
+    with can.Bus(interface="hil", channel=name) as sender, can.Bus(interface="hil", channel=name) as slow:
+        assert sender.recv(timeout=0.01) is None  # leaves no timeout behind on the socket
+        msg = can.Message(arbitration_id=0x10, is_extended_id=False, data=bytes(8))
+        for _ in range(200_000):  # far beyond what the server queues for the slow reader
+            sender.send(msg)
+        with pytest.raises(BusGoneError, match="overrun"):
+            while slow.recv(timeout=2) is not None:
+                pass
+        sender.send(msg)  # the sender is still connected

@@ -280,6 +280,10 @@ class HilBus(can.BusABC):
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.
+        port = self._port
+        if port is not None and port.ready and not self._filter_locally:
+            with contextlib.suppress(IndexError):  # another thread may have taken the last one meanwhile
+                return port.message(port.ready.popleft())  # the common case under load: frames already pulled
         msg, _ = self._recv_internal(timeout)
         return msg
 

@@ -308,7 +308,7 @@ class RingPort:
         self.poll = poll
         self._outbox: list[tuple[Any, ...]] = []  # a timed client's frames of this instant (hil._native only)
         self._outbox_generation = 0xFFFFFFFF
-        self._ready: collections.deque[tuple[Any, ...]] = collections.deque()
+        self.ready: collections.deque[tuple[Any, ...]] = collections.deque()  # pulled and due: handed out in order
         self._future: list[tuple[Any, ...]] = []  # heap: frames delivered later than now (delays)
         self.closed_reason: str | None = None
 
@@ -470,7 +470,7 @@ class RingPort:
             return
         if len(ready) > 1 and (self.lockstep or merged):
             ready.sort(key=self._key)
-        self._ready.extend(ready)
+        self.ready.extend(ready)
 
     def _key(self, rec: tuple[Any, ...]) -> tuple[Any, ...]:
         t, seq, arb, flags, _dlc, _gseg, sender = rec[:7]
@@ -484,18 +484,18 @@ class RingPort:
 
     def _check_overrun(self) -> None:
         slot = self.slot
-        if slot.overrun and slot.head == slot.tail and not self._ready:
+        if slot.overrun and slot.head == slot.tail and not self.ready:
             self.closed_reason = (f"receive overrun: {self.name} stopped reading for longer than the bus's "
                                   f"stall time; it was disconnected")
             raise OverrunError(self.closed_reason)
 
     def take(self) -> tuple[Any, ...] | None:
         """The next ready frame record, without waiting."""
-        if self._ready:
-            return self._ready.popleft()
+        if self.ready:
+            return self.ready.popleft()
         self._pull()
-        if self._ready:
-            return self._ready.popleft()
+        if self.ready:
+            return self.ready.popleft()
         self._check_overrun()
         return None
 
@@ -511,7 +511,7 @@ class RingPort:
         address = self.futex_address
         if _native is not None:
             self._pull()
-            if self._ready:
+            if self.ready:
                 return
             outbox, self._outbox = self._outbox, []
             result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
@@ -534,7 +534,7 @@ class RingPort:
         shared.acquire()
         try:
             self._pull()
-            if self._ready:
+            if self.ready:
                 return
             slot.blocked = 1
             slot.wake_at = wake_at
@@ -572,7 +572,7 @@ class RingPort:
                 os.sched_yield()  # a sender waiting for this core runs first
         if _native is not None:
             self._pull()
-            if self._ready:
+            if self.ready:
                 return
             self._check_overrun()
             expected = _native.prepare_sleep(shared.base, _get_native_id(), self.index, self._pending_wake(),
@@ -583,7 +583,7 @@ class RingPort:
             shared.acquire()
             try:
                 self._pull()
-                if self._ready:
+                if self.ready:
                     return
                 self._check_overrun()
                 if self.lockstep:

@@ -59,7 +59,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def lockstep_speed(axes: int, seconds: float, transport: str) -> tuple[float, float, dict[str, float]]:
-    system = variant(axes, TimeMode.LOCKSTEP, transport, f"l{axes}{transport[0]}")
+    system = variant(axes, TimeMode.LOCKSTEP, transport, f"l{axes}{transport}")
     cpu: dict[str, float] = {}
     with Host.up(system) as host:
         assert host.launcher is not None
@@ -95,7 +95,7 @@ def _hog(stop: Any) -> None:
 
 
 def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> dict[str, Any]:
-    system = variant(axes, TimeMode.PACED, transport, f"p{transport[0]}{hogs}")
+    system = variant(axes, TimeMode.PACED, transport, f"p{transport}{hogs}")
     period = system.sample_period
     nodes = [a.drive_node for a in system.axes]
     ctx = mp.get_context("fork")

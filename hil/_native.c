@@ -98,6 +98,51 @@ static PyObject *native_wait(PyObject *self, PyObject *const *args, Py_ssize_t n
     return PyLong_FromLong(err);
 }
 
+static PyObject *native_wait_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    uint32_t *addr;
+    if (nargs != 4 || parse_addr(args[0], &addr) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "wait_bits(address, expected, bits, timeout)");
+        return NULL;
+    }
+    uint32_t expected = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    uint32_t bits = (uint32_t)PyLong_AsUnsignedLong(args[2]);
+    double timeout = PyFloat_AsDouble(args[3]);
+    if (PyErr_Occurred())
+        return NULL;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts); /* FUTEX_WAIT_BITSET takes an absolute time */
+    long long ns = (long long)ts.tv_nsec + (long long)(timeout * 1e9);
+    ts.tv_sec += (time_t)(ns / 1000000000LL);
+    ts.tv_nsec = (long)(ns % 1000000000LL);
+    long r;
+    int err = 0;
+    Py_BEGIN_ALLOW_THREADS
+    r = syscall(SYS_futex, addr, FUTEX_WAIT_BITSET, expected, &ts, NULL, bits);
+    if (r == -1)
+        err = errno;
+    Py_END_ALLOW_THREADS
+    if (err == EAGAIN || err == ETIMEDOUT || err == EINTR)
+        err = 0;
+    return PyLong_FromLong(err);
+}
+
+static PyObject *native_wake_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    uint32_t *addr;
+    if (nargs != 2 || parse_addr(args[0], &addr) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "wake_bits(address, bits)");
+        return NULL;
+    }
+    uint32_t bits = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    if (PyErr_Occurred())
+        return NULL;
+    long r = syscall(SYS_futex, addr, FUTEX_WAKE_BITSET, 0x7FFFFFFF, NULL, NULL, bits);
+    return PyLong_FromLong(r == -1 ? errno : 0);
+}
+
 static PyObject *native_wake(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     uint32_t *addr;
@@ -122,7 +167,7 @@ enum { H_LOCK, H_RUNNING, H_GENERATION, H_NOW, H_QUANTUM, H_EPOCH, H_FRAMES, H_N
        S_DELIVERED, S_HEAD, S_TAIL,
        L_SLOTS, L_SLOT_SIZE, L_MAX_SLOTS, L_RINGS, L_RING_BYTES, L_RING_RECORDS, L_RECORD_SIZE,
        R_T, R_SEQ, R_ARB, R_FLAGS, R_DLC, R_GSEG, R_SENDER, R_LENGTH, R_DATA, R_DATA_SIZE,
-       F_WAKES, F_LOCKSTEP, N_OFFSETS };
+       F_WAKES, F_LOCKSTEP, H_CLOCK_WORDS, N_OFFSETS };
 static long off[N_OFFSETS];
 static int configured = 0;
 #define WAKE_MAX 256 /* slots to wake after an unlock; one missed here is seen at its 0.5 s re-check */
@@ -196,7 +241,7 @@ static int64_t monotonic_ns(void)
 }
 
 /* The lock-step clock (lock held): ring.py SharedBus.advance(). Slots to wake go to wake[]. */
-static int advance(char *base, int *wake, int nwake)
+static int advance(char *base, int *wake, int nwake, uint32_t *masks)
 {
     int max_slots = (int)off[L_MAX_SLOTS];
     while (!U32(base, off[H_HOLD]) && U32(base, off[H_RUNNING]) == 0) {
@@ -233,8 +278,7 @@ static int advance(char *base, int *wake, int nwake)
                     I64(s, off[S_DUE_AT]) = -1;
                     U32(base, off[H_RUNNING]) += 1;
                     U32(s, off[S_FUTEX]) += 1;
-                    if (nwake < WAKE_MAX)
-                        wake[nwake++] = i;
+                    masks[i / 32] |= 1u << (i % 32); /* woken together, by one FUTEX_WAKE_BITSET */
                 }
             } else if (is_due) {
                 I64(s, off[S_DUE_AT]) = -1;
@@ -247,11 +291,20 @@ static int advance(char *base, int *wake, int nwake)
             }
         }
     }
+    for (int g = 0; g < 2; g++)
+        if (masks[g])
+            U32(base, off[H_CLOCK_WORDS] + 4 * g) += 1;
     return nwake;
 }
 
-static void wake_slots(char *base, const int *wake, int nwake, int except)
+static void wake_slots(char *base, const int *wake, int nwake, int except, const uint32_t *masks)
 {
+    for (int g = 0; masks != NULL && g < 2; g++)
+        if (masks[g]) {
+            wakes_sent++;
+            syscall(SYS_futex, (uint32_t *)(base + off[H_CLOCK_WORDS] + 4 * g), FUTEX_WAKE_BITSET, 0x7FFFFFFF, NULL, NULL,
+                    masks[g]);
+        }
     for (int k = 0; k < nwake; k++)
         if (wake[k] != except && ++wakes_sent)
             sys_futex((uint32_t *)(SLOT(base, wake[k]) + off[S_FUTEX]), FUTEX_WAKE, 0x7FFFFFFF, NULL);
@@ -401,18 +454,19 @@ static PyObject *native_send(PyObject *self, PyObject *const *args, Py_ssize_t n
         return PyLong_FromLong(0x100 + err);
     }
     int wake[WAKE_MAX], nwake = 0;
+    uint32_t masks[2] = {0, 0};
     int lockstep = is_lockstep(base);
     long status = frames_ok(base, sender, generation, &f, 1);
     if (status == 0) {
         write_frame(base, sender, lockstep, &f, wake, &nwake);
         if (lockstep && U32(base, off[H_RUNNING]) == 0) {
-            nwake = advance(base, wake, nwake);
+            nwake = advance(base, wake, nwake, masks);
             status = 1;
         }
     }
     bus_unlock(word, tid);
     PyBuffer_Release(&f.data);
-    wake_slots(base, wake, nwake, -1);
+    wake_slots(base, wake, nwake, -1, masks);
     return PyLong_FromLong(status);
 }
 
@@ -505,6 +559,7 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
         return PyLong_FromLong(err);
     }
     int wake[WAKE_MAX], nwake = 0;
+    uint32_t masks[2] = {0, 0};
     int ok = n ? frames_ok(base, index, generation, f, n) : 0;
     if (ok) {
         bus_unlock(word, tid);
@@ -522,14 +577,15 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
         I64(s, off[S_DUE_AT]) = pending;
     U32(base, off[H_RUNNING]) -= 1;
     if (U32(base, off[H_RUNNING]) == 0)
-        nwake = advance(base, wake, nwake);
+        nwake = advance(base, wake, nwake, masks);
     uint32_t blocked = U32(s, off[S_BLOCKED]);
     uint32_t expected = U32(s, off[S_FUTEX]);
+    uint32_t clock_word = U32(base, off[H_CLOCK_WORDS] + 4 * (index / 32));
     bus_unlock(word, tid);
     for (int i = 0; i < n; i++)
         PyBuffer_Release(&f[i].data);
-    wake_slots(base, wake, nwake, (int)index);
-    return Py_BuildValue("(kk)", (unsigned long)blocked, (unsigned long)expected);
+    wake_slots(base, wake, nwake, (int)index, masks);
+    return Py_BuildValue("(kkk)", (unsigned long)blocked, (unsigned long)expected, (unsigned long)clock_word);
 }
 
 /* advance(base, tid) -> 0 or errno: take the lock, run the lock-step clock, wake who is due. */
@@ -547,9 +603,10 @@ static PyObject *native_advance(PyObject *self, PyObject *const *args, Py_ssize_
     if (err)
         return PyLong_FromLong(err);
     int wake[WAKE_MAX];
-    int nwake = advance(base, wake, 0);
+    uint32_t masks[2] = {0, 0};
+    int nwake = advance(base, wake, 0, masks);
     bus_unlock(word, tid);
-    wake_slots(base, wake, nwake, -1);
+    wake_slots(base, wake, nwake, -1, masks);
     return PyLong_FromLong(0);
 }
 
@@ -594,18 +651,21 @@ static PyObject *native_prepare_sleep(PyObject *self, PyObject *const *args, Py_
 static PyObject *native_stats(PyObject *self, PyObject *unused)
 {
     return Py_BuildValue("{sKsKsKsK}", "lock_fast", lock_fast, "lock_spun", lock_spun, "lock_slept", lock_slept,
-                         "wakes_sent", wakes_sent);
+                         "wake_calls", wakes_sent);
 }
 
 static PyMethodDef methods[] = {
     {"stats", (PyCFunction)native_stats, METH_NOARGS, "counts of this process: locks taken at once, after "
-     "spinning, after sleeping in the kernel; futex wake-ups sent"},
+     "spinning, after sleeping in the kernel; futex wake calls made (one per instant for all timed clients due then)"},
     {"lock", (PyCFunction)(void (*)(void))native_lock, METH_FASTCALL, "lock(address, tid) -> 0 or errno"},
     {"unlock", (PyCFunction)(void (*)(void))native_unlock, METH_FASTCALL, "unlock(address, tid) -> 0 or errno"},
     {"wait", (PyCFunction)(void (*)(void))native_wait, METH_FASTCALL,
      "wait(address, expected, timeout) -> 0 or errno"},
     {"wake", (PyCFunction)(void (*)(void))native_wake, METH_FASTCALL, "wake(address, count) -> 0 or errno"},
     {"configure", (PyCFunction)native_configure, METH_O, "configure(offsets): the bus layout"},
+    {"wait_bits", (PyCFunction)(void (*)(void))native_wait_bits, METH_FASTCALL,
+     "wait_bits(address, expected, bits, timeout) -> 0 or errno"},
+    {"wake_bits", (PyCFunction)(void (*)(void))native_wake_bits, METH_FASTCALL, "wake_bits(address, bits) -> 0 or errno"},
     {"send", (PyCFunction)(void (*)(void))native_send, METH_FASTCALL, "send a frame into its target rings"},
     {"block", (PyCFunction)(void (*)(void))native_block, METH_FASTCALL,
      "a timed client writes its frames of this instant and waits (lock-step)"},

@@ -33,6 +33,8 @@ FUTEX_WAIT = 0
 FUTEX_WAKE = 1
 FUTEX_LOCK_PI = 6
 FUTEX_UNLOCK_PI = 7
+FUTEX_WAIT_BITSET = 9
+FUTEX_WAKE_BITSET = 10
 FUTEX_TID_MASK = 0x3FFFFFFF
 POLL_STEP = 0.0002  #: sleep step (s) where there is no futex at all
 
@@ -76,14 +78,15 @@ native = _load_native()
 AVAILABLE = _syscall is not None
 
 
-def _call(address: int, op: int, value: int, timeout: float | None = None) -> int:
-    """One futex syscall through ctypes: 0 or the errno it failed with."""
+def _call(address: int, op: int, value: int, timeout: float | None = None, bitset: int = 0) -> int:
+    """One futex syscall through ctypes: 0 or the errno it failed with (``timeout`` absolute on
+    CLOCK_MONOTONIC for FUTEX_WAIT_BITSET, relative otherwise)."""
     ts = None
     if timeout is not None:
         sec = int(timeout)
         ts = ctypes.byref(_Timespec(sec, int((timeout - sec) * 1e9)))
     assert _syscall is not None
-    r = _syscall(_NR, address, op, value & 0xFFFFFFFF, ts, None, 0)  # type: ignore[operator]
+    r = _syscall(_NR, address, op, value & 0xFFFFFFFF, ts, None, bitset)  # type: ignore[operator]
     return 0 if r != -1 else ctypes.get_errno()
 
 
@@ -104,6 +107,29 @@ def wait(address: int, expected: int, timeout: float) -> None:
     err = _call(address, FUTEX_WAIT, expected, timeout)
     if err not in (0, errno.EAGAIN, errno.ETIMEDOUT, errno.EINTR):
         raise OSError(err, f"futex wait: {os.strerror(err)}")
+
+
+def wait_bits(address: int, expected: int, bits: int, timeout: float) -> None:
+    """:func:`wait`, woken only by :func:`wake_bits` calls whose bits share one of ``bits``."""
+    if timeout <= 0:
+        return
+    if native is not None:
+        native.wait_bits(address, expected & 0xFFFFFFFF, bits & 0xFFFFFFFF, timeout)
+        return
+    if _syscall is None:
+        time.sleep(min(timeout, POLL_STEP))
+        return
+    err = _call(address, FUTEX_WAIT_BITSET, expected, time.monotonic() + timeout, bits & 0xFFFFFFFF)
+    if err not in (0, errno.EAGAIN, errno.ETIMEDOUT, errno.EINTR):
+        raise OSError(err, f"futex wait: {os.strerror(err)}")
+
+
+def wake_bits(address: int, bits: int) -> None:
+    """Wake every process waiting on the u32 at ``address`` with one of ``bits``, in one call."""
+    if native is not None:
+        native.wake_bits(address, bits & 0xFFFFFFFF)
+    elif _syscall is not None:
+        _call(address, FUTEX_WAKE_BITSET, 0x7FFFFFFF, None, bits & 0xFFFFFFFF)
 
 
 def wake(address: int, waiters: int = 0x7FFFFFFF) -> None:

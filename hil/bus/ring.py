@@ -69,7 +69,7 @@ def _native_layout() -> tuple[int, ...]:
             sl.delivered.offset, sl.head.offset, sl.tail.offset,
             shm.SLOT_OFFSET, shm.SLOT_SIZE, shm.MAX_SLOTS, shm.RINGS_OFFSET, shm.RING_BYTES, RING_RECORDS,
             RECORD_SIZE, r["t"], r["seq"], r["arb"], r["flags"], r["dlc"], r["gseg"], r["sender"], r["length"],
-            r["data"], shm.DATA_SIZE, WAKES, LOCKSTEP)
+            r["data"], shm.DATA_SIZE, WAKES, LOCKSTEP, h.clock_words.offset)
 
 
 if _native is not None:
@@ -204,6 +204,16 @@ class SharedBus:
         """Move the clock to the next event and wake the slots due then, while no timed client runs."""
         header = self.header
         futexes = self.futex_addresses
+        masks = [0, 0]  # timed clients due now, woken together on the clock words
+        try:
+            self._advance(header, futexes, masks)
+        finally:
+            for group, bits in enumerate(masks):
+                if bits:
+                    header.clock_words[group] += 1
+                    futex.wake_bits(self.map.clock_word_addresses[group], bits)
+
+    def _advance(self, header: Any, futexes: list[int], masks: list[int]) -> None:
         while not header.hold and header.running == 0:
             nxt = None
             for _, slot in self.active():
@@ -229,7 +239,7 @@ class SharedBus:
                         slot.due_at = NEVER
                         header.running += 1
                         slot.futex += 1
-                        futex.wake(futexes[index])
+                        masks[index // 32] |= 1 << (index % 32)
                 elif is_due:
                     slot.due_at = NEVER
                     if slot.waiting:
@@ -508,7 +518,6 @@ class RingPort:
         shared = self.shared
         header = self.header
         slot = self.slot
-        address = self.futex_address
         if _native is not None:
             self._pull()
             if self.ready:
@@ -523,13 +532,9 @@ class RingPort:
                                        shared.native_generation, [])
             if isinstance(result, int):
                 raise OSError(result, "bus lock failed")
-            blocked, expected = result
-            if not blocked:
-                return
-            while slot.futex == expected:
-                futex.wait(address, expected, 0.5)
-                if slot.futex == expected:
-                    self._alive()
+            blocked, expected, word = result
+            if blocked:
+                self._sleep_on_clock(expected, word)
             return
         shared.acquire()
         try:
@@ -545,12 +550,29 @@ class RingPort:
             if not slot.blocked:
                 return  # our own advance made us due
             expected = slot.futex
+            word = header.clock_words[self.index // 32]
         finally:
             shared.release()
+        self._sleep_on_clock(expected, word)
+
+    def _sleep_on_clock(self, expected: int, word: int) -> None:
+        """Sleep until the clock makes this client due (its slot's futex word moves past ``expected``).
+
+        The wait is on the shared clock word for this slot's bit, so the advancer wakes every client
+        due at an instant with one call; ``word`` is that word's value read with ``expected``."""
+        slot = self.slot
+        group = self.index // 32
+        bit = 1 << (self.index % 32)
+        address = self.shared.map.clock_word_addresses[group]
+        words = self.header.clock_words
         while slot.futex == expected:
-            futex.wait(address, expected, 0.5)
-            if slot.futex == expected:
-                self._alive()
+            futex.wait_bits(address, word, bit, 0.5)
+            if slot.futex != expected:
+                return
+            now_word = words[group]
+            if now_word == word:
+                self._alive()  # half a second without a move of the clock: is the bus still there?
+            word = now_word
 
     def wait_wall(self, deadline: float | None) -> None:
         """An untimed client (or any client when paced) sleeps until a waking frame or ``deadline``

@@ -32,7 +32,7 @@ import os
 import struct
 
 MAGIC = 0x48494C42  # "HILB"
-VERSION = 1
+VERSION = 2
 MAX_SLOTS = 64
 MAX_SEGMENTS = 16
 MAX_FILTERS = 16
@@ -125,6 +125,9 @@ class BusHeader(ctypes.Structure):
         ("frames", ctypes.c_uint64),
         ("nrules", ctypes.c_uint32),
         ("fault_log_next", ctypes.c_uint32),
+        # lock-step: timed clients wait on clock_words[slot // 32] for bit slot % 32, so one
+        # FUTEX_WAKE_BITSET wakes every client due at an instant at once (not one after the other)
+        ("clock_words", ctypes.c_uint32 * 2),
         ("segment_names", (ctypes.c_char * 32) * MAX_SEGMENTS),
         ("rules", Rule * MAX_RULES),
         ("fault_log", (ctypes.c_char * 120) * FAULT_LOG),
@@ -167,6 +170,7 @@ class Mapping:
         base = ctypes.addressof(self.header)
         self.lock_address = base + BusHeader.lock.offset
         self.futex_addresses = [base + SLOT_OFFSET + i * SLOT_SIZE + Slot.futex.offset for i in range(MAX_SLOTS)]
+        self.clock_word_addresses = [base + BusHeader.clock_words.offset + 4 * g for g in range(2)]
 
     def close(self) -> None:
         # the ctypes views export the buffer: drop them before the mapping closes

@@ -35,6 +35,7 @@ boundary.
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import math
 import threading
@@ -140,6 +141,12 @@ def _feedback_table(sets: Sequence[PdoSet], node: int) -> dict[tuple[int, int], 
 def status_name(model_name: str) -> str:
     """The model name as the 8-character status field shows it (truncated)."""
     return model_name[:NAME_FIELD]
+
+
+@functools.lru_cache(maxsize=64)
+def _status_name_field(model_name: str) -> bytes:
+    # the record writer's fast path takes a str field as bytes; a str costs the checked path every sample
+    return status_name(model_name).encode("ascii", errors="replace")
 
 
 @dataclass
@@ -723,7 +730,7 @@ class JointCard:
             heartbeat=self.sample_counter & 0xFFFF,
             algorithm_version=st.model_version,
             algorithm_crc=st.crc32,
-            algorithm_name=status_name(st.model_name),
+            algorithm_name=_status_name_field(st.model_name),
         )
 
 

@@ -71,55 +71,37 @@ static PyObject *native_unlock(PyObject *self, PyObject *const *args, Py_ssize_t
     return PyLong_FromLong(r == -1 ? errno : 0);
 }
 
+/* wait(address, expected, timeout[, bits]) -> 0 or errno: sleep while *address == expected, at most
+ * timeout s; with bits, FUTEX_WAIT_BITSET (woken only by a wake whose bits share one of them). */
 static PyObject *native_wait(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     uint32_t *addr;
-    if (nargs != 3 || parse_addr(args[0], &addr) < 0) {
+    if ((nargs != 3 && nargs != 4) || parse_addr(args[0], &addr) < 0) {
         if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "wait(address, expected, timeout)");
+            PyErr_SetString(PyExc_TypeError, "wait(address, expected, timeout[, bits])");
         return NULL;
     }
     uint32_t expected = (uint32_t)PyLong_AsUnsignedLong(args[1]);
     double timeout = PyFloat_AsDouble(args[2]);
+    uint32_t bits = nargs == 4 ? (uint32_t)PyLong_AsUnsignedLong(args[3]) : 0;
     if (PyErr_Occurred())
         return NULL;
     struct timespec ts;
-    ts.tv_sec = (time_t)timeout;
-    ts.tv_nsec = (long)((timeout - (double)ts.tv_sec) * 1e9);
-    long r;
-    int err = 0;
-    Py_BEGIN_ALLOW_THREADS
-    r = sys_futex(addr, FUTEX_WAIT, expected, &ts);
-    if (r == -1)
-        err = errno;
-    Py_END_ALLOW_THREADS
-    if (err == EAGAIN || err == ETIMEDOUT || err == EINTR)
-        err = 0;
-    return PyLong_FromLong(err);
-}
-
-static PyObject *native_wait_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    uint32_t *addr;
-    if (nargs != 4 || parse_addr(args[0], &addr) < 0) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "wait_bits(address, expected, bits, timeout)");
-        return NULL;
+    int op = FUTEX_WAIT;
+    if (bits) {
+        op = FUTEX_WAIT_BITSET;
+        clock_gettime(CLOCK_MONOTONIC, &ts); /* FUTEX_WAIT_BITSET takes an absolute time */
+    } else {
+        ts.tv_sec = 0;
+        ts.tv_nsec = 0;
     }
-    uint32_t expected = (uint32_t)PyLong_AsUnsignedLong(args[1]);
-    uint32_t bits = (uint32_t)PyLong_AsUnsignedLong(args[2]);
-    double timeout = PyFloat_AsDouble(args[3]);
-    if (PyErr_Occurred())
-        return NULL;
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts); /* FUTEX_WAIT_BITSET takes an absolute time */
     long long ns = (long long)ts.tv_nsec + (long long)(timeout * 1e9);
     ts.tv_sec += (time_t)(ns / 1000000000LL);
     ts.tv_nsec = (long)(ns % 1000000000LL);
     long r;
     int err = 0;
     Py_BEGIN_ALLOW_THREADS
-    r = syscall(SYS_futex, addr, FUTEX_WAIT_BITSET, expected, &ts, NULL, bits);
+    r = syscall(SYS_futex, addr, op, expected, &ts, NULL, bits);
     if (r == -1)
         err = errno;
     Py_END_ALLOW_THREADS
@@ -128,33 +110,21 @@ static PyObject *native_wait_bits(PyObject *self, PyObject *const *args, Py_ssiz
     return PyLong_FromLong(err);
 }
 
-static PyObject *native_wake_bits(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
-{
-    uint32_t *addr;
-    if (nargs != 2 || parse_addr(args[0], &addr) < 0) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "wake_bits(address, bits)");
-        return NULL;
-    }
-    uint32_t bits = (uint32_t)PyLong_AsUnsignedLong(args[1]);
-    if (PyErr_Occurred())
-        return NULL;
-    long r = syscall(SYS_futex, addr, FUTEX_WAKE_BITSET, 0x7FFFFFFF, NULL, NULL, bits);
-    return PyLong_FromLong(r == -1 ? errno : 0);
-}
-
+/* wake(address, count[, bits]) -> 0 or errno: wake up to count waiters (with bits: FUTEX_WAKE_BITSET). */
 static PyObject *native_wake(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     uint32_t *addr;
-    if (nargs != 2 || parse_addr(args[0], &addr) < 0) {
+    if ((nargs != 2 && nargs != 3) || parse_addr(args[0], &addr) < 0) {
         if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "wake(address, count)");
+            PyErr_SetString(PyExc_TypeError, "wake(address, count[, bits])");
         return NULL;
     }
     int count = (int)PyLong_AsLong(args[1]);
+    uint32_t bits = nargs == 3 ? (uint32_t)PyLong_AsUnsignedLong(args[2]) : 0;
     if (PyErr_Occurred())
         return NULL;
-    long r = sys_futex(addr, FUTEX_WAKE, (uint32_t)count, NULL);
+    long r = bits ? syscall(SYS_futex, addr, FUTEX_WAKE_BITSET, count, NULL, NULL, bits)
+                  : sys_futex(addr, FUTEX_WAKE, (uint32_t)count, NULL);
     return PyLong_FromLong(r == -1 ? errno : 0);
 }
 
@@ -660,12 +630,9 @@ static PyMethodDef methods[] = {
     {"lock", (PyCFunction)(void (*)(void))native_lock, METH_FASTCALL, "lock(address, tid) -> 0 or errno"},
     {"unlock", (PyCFunction)(void (*)(void))native_unlock, METH_FASTCALL, "unlock(address, tid) -> 0 or errno"},
     {"wait", (PyCFunction)(void (*)(void))native_wait, METH_FASTCALL,
-     "wait(address, expected, timeout) -> 0 or errno"},
-    {"wake", (PyCFunction)(void (*)(void))native_wake, METH_FASTCALL, "wake(address, count) -> 0 or errno"},
+     "wait(address, expected, timeout[, bits]) -> 0 or errno"},
+    {"wake", (PyCFunction)(void (*)(void))native_wake, METH_FASTCALL, "wake(address, count[, bits]) -> 0 or errno"},
     {"configure", (PyCFunction)native_configure, METH_O, "configure(offsets): the bus layout"},
-    {"wait_bits", (PyCFunction)(void (*)(void))native_wait_bits, METH_FASTCALL,
-     "wait_bits(address, expected, bits, timeout) -> 0 or errno"},
-    {"wake_bits", (PyCFunction)(void (*)(void))native_wake_bits, METH_FASTCALL, "wake_bits(address, bits) -> 0 or errno"},
     {"send", (PyCFunction)(void (*)(void))native_send, METH_FASTCALL, "send a frame into its target rings"},
     {"block", (PyCFunction)(void (*)(void))native_block, METH_FASTCALL,
      "a timed client writes its frames of this instant and waits (lock-step)"},

@@ -114,7 +114,7 @@ def wait_bits(address: int, expected: int, bits: int, timeout: float) -> None:
     if timeout <= 0:
         return
     if native is not None:
-        native.wait_bits(address, expected & 0xFFFFFFFF, bits & 0xFFFFFFFF, timeout)
+        native.wait(address, expected & 0xFFFFFFFF, timeout, bits & 0xFFFFFFFF)
         return
     if _syscall is None:
         time.sleep(min(timeout, POLL_STEP))
@@ -127,7 +127,7 @@ def wait_bits(address: int, expected: int, bits: int, timeout: float) -> None:
 def wake_bits(address: int, bits: int) -> None:
     """Wake every process waiting on the u32 at ``address`` with one of ``bits``, in one call."""
     if native is not None:
-        native.wake_bits(address, bits & 0xFFFFFFFF)
+        native.wake(address, 0x7FFFFFFF, bits & 0xFFFFFFFF)
     elif _syscall is not None:
         _call(address, FUTEX_WAKE_BITSET, 0x7FFFFFFF, None, bits & 0xFFFFFFFF)
 

@@ -357,7 +357,7 @@ class HilBus(can.BusABC):
             return
         port = getattr(self, "_port", None)
         if port is not None:
-            self._filter_locally = not port.set_filters(_filter_tuples(filters))
+            self._filter_locally = not port.set_filters(wire.filter_tuples(filters))
             return
         payload = None if filters is None else [
             {"can_id": f["can_id"], "can_mask": f["can_mask"], "extended": f.get("extended")} for f in filters
@@ -372,7 +372,7 @@ class HilBus(can.BusABC):
         """hil only: which accepted frames end a wait (None: all). The others stay queued until the
         client's next wait ends, so a frame consumed only at the next step does not wake it."""
         if self._port is not None:
-            self._port.set_wake_filters(_filter_tuples(filters))
+            self._port.set_wake_filters(wire.filter_tuples(filters))
 
     def _matches_filters(self, msg: can.Message) -> bool:
         return True  # the bus filters, so frames that do not match never travel
@@ -425,19 +425,6 @@ def control(name: str, address: str | None = None, timeout: float = 5.0) -> HilB
     """A control-only connection to bus ``name``: it joins no segment, so no frame reaches it."""
     return HilBus(channel=name, address=address, client_name=f"control-{os.getpid()}", connect_timeout=timeout,
                   control_only=True)
-
-
-def _filter_tuples(filters: can.typechecking.CanFilters | None) -> list[tuple[int, int, bool | None]] | None:
-    if filters is None:
-        return None
-    out = []
-    for f in filters:
-        try:
-            ext = f.get("extended")
-            out.append((int(f["can_id"]), int(f["can_mask"]), None if ext is None else bool(ext)))
-        except (KeyError, TypeError, ValueError, OverflowError, AttributeError) as exc:
-            raise ValueError(f"bad CAN filter {f!r}: {exc}") from None
-    return out
 
 
 def _default_name(role: str | None = None) -> str:

@@ -913,15 +913,7 @@ def _describe_rule(rule: Any) -> str:
 
 
 def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:
-    if raw is None:
-        return None
-    if not isinstance(raw, list):
-        raise ProtocolError("filters must be a list")
-    parsed = []
-    for item in raw:
-        try:
-            ext = item.get("extended")
-            parsed.append((int(item["can_id"]), int(item["can_mask"]), None if ext is None else bool(ext)))
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
-            raise ProtocolError(f"bad filter {item!r}") from exc
-    return parsed
+    try:
+        return wire.filter_tuples(raw)
+    except ValueError as exc:
+        raise ProtocolError(str(exc)) from None

@@ -149,3 +149,20 @@ def check_header(kind: int, length: int) -> None:
     limit = MAX_FRAME_DATA if kind == Kind.FRAME else MAX_PAYLOAD
     if length > limit:
         raise ProtocolError(f"packet of kind {Kind(kind).name} with {length} payload bytes (at most {limit})")
+
+
+def filter_tuples(raw: Any) -> list[tuple[int, int, bool | None]] | None:
+    """python-can filters (dicts with can_id, can_mask and optionally extended) as (id, mask, extended)
+    tuples; None stays None. ValueError names the first bad one (missing key, not a number, infinite)."""
+    if raw is None:
+        return None
+    if not isinstance(raw, list | tuple):
+        raise ValueError("filters must be a list")
+    out = []
+    for item in raw:
+        try:
+            ext = item.get("extended")
+            out.append((int(item["can_id"]), int(item["can_mask"]), None if ext is None else bool(ext)))
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
+            raise ValueError(f"bad CAN filter {item!r}: {exc}") from None
+    return out

@@ -23,8 +23,8 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any
 
+from hil import futex
 from hil.errors import ConfigError
-from hil.memory import futex
 from hil.memory import layout as L
 from hil.memory.addrmap import AddressMap, FieldInfo, Placement, address_map
 from hil.memory.cycles import BusCycles, LEWords

@@ -88,6 +88,17 @@ class Plant:
         """Hold ``torque`` (N*m, motor side) on joint index ``axis`` until changed."""
         self.tau_motor[axis] = float(torque)
 
+    def set_brake(self, axis: int, on: bool) -> None:
+        """Brake joint index ``axis`` (held where it is, as the axes outside ``active``) or release it.
+
+        A brake engaging stops the joint at once (a rigid lock, like a stop, without the other joints'
+        reaction to the impulse); releasing never moves an axis that is not active."""
+        if on and axis not in self.braked:
+            self.braked = self.braked | {axis}
+            self.v[axis] = 0.0
+        elif not on and axis in self.active:
+            self.braked = self.braked - {axis}
+
     def motor_angle(self, axis: int) -> float:
         return self.q[axis] * self._inv_ratio[axis]
 

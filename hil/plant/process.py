@@ -29,6 +29,9 @@ log = logging.getLogger("hil.plant")
 #: N*m, motor side: a torque frame beyond this is refused as a bad value (no servo motor comes near;
 #: it keeps a garbage frame from driving the state to infinity).
 MAX_MOTOR_TORQUE = 1.0e4
+#: s of bus time without a torque frame from a drive that sent one: its amplifier is off. Far above a
+#: paced system's longest stall seen (RT throttling, ~75 ms), far below a restart (seconds).
+DRIVE_LOST_AFTER = 0.2
 
 
 @dataclass
@@ -41,6 +44,7 @@ class PlantStats:
     ignored_frames: int = 0  # not a torque frame: other ID, extended, remote, error frame, wrong length
     unknown_axis: int = 0  # a well-formed torque frame for an axis this plant does not drive
     bad_values: int = 0  # a torque frame carrying NaN, infinity or more than MAX_MOTOR_TORQUE
+    drive_losses: int = 0  # times a driven axis's torque frames stopped and its brake engaged
     compute_s: float = 0.0  # total time spent integrating and sending
     compute_max_s: float = 0.0
 
@@ -84,6 +88,9 @@ class PlantProcess:
         self._periodic: Periodic | None = None
         self._frames: list[can.Message] | None = None
         self._joint_scale = [(j, 1.0 / plant.ratio[j]) for j in self.axis_of_joint]
+        self._heard: dict[int, int] = {}  # joint -> period index of its last torque frame
+        self._lost: set[int] = set()  # joints whose drive went silent (braked)
+        self._lost_after = max(1, round(DRIVE_LOST_AFTER / period))
 
     # -- frames ---------------------------------------------------------------------------------
     def handle_frame(self, msg: can.Message) -> None:
@@ -106,6 +113,24 @@ class PlantProcess:
             return
         self.plant.set_motor_torque(joint, torque)
         self.stats.torque_frames += 1
+        self._heard[joint] = self._periodic.index if self._periodic is not None else 0
+        if joint in self._lost:
+            self._lost.discard(joint)
+            self.plant.set_brake(joint, False)
+            log.warning("axis %d: torque frames again: brake released", axis)
+
+    def _check_drives(self, index: int) -> None:
+        """An axis whose drive sent torque and then went silent for DRIVE_LOST_AFTER: its amplifier is
+        off, its phases shorted (seed 002 §3.5): no torque, the brake holds it until frames come back."""
+        limit = self._lost_after
+        for joint, heard in self._heard.items():
+            if joint not in self._lost and index - heard > limit:
+                self._lost.add(joint)
+                self.plant.set_motor_torque(joint, 0.0)
+                self.plant.set_brake(joint, True)
+                self.stats.drive_losses += 1
+                log.warning("axis %d: no torque frame for %d periods: the drive is gone, brake engaged",
+                            self.axis_of_joint[joint], index - heard)
 
     def shaft_states(self) -> list[ShaftState]:
         p = self.plant
@@ -155,6 +180,8 @@ class PlantProcess:
         t0 = time.perf_counter()
         if on_wake is not None:
             on_wake()
+        if self._heard:
+            self._check_drives(index)
         self.plant.advance((index - before) * self.period)
         self.publish()
         spent = time.perf_counter() - t0

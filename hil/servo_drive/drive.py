@@ -39,6 +39,9 @@ from hil.servo_drive.link import InertiaLoad, ShaftLink
 log = logging.getLogger(__name__)
 
 TWO_PI = 2.0 * math.pi
+#: s without a new shaft state (after there was one) before the encoder alarm: the plant is gone. Far
+#: above a paced system's longest stall seen (RT throttling, ~75 ms), far below a restart (seconds).
+SHAFT_LOST_AFTER = 0.2
 RPM_PER_RAD_S = 60.0 / TWO_PI
 STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends below this
 TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
@@ -242,6 +245,7 @@ class DriveNode(CanopenSlave):
     def _refresh_derived(self) -> None:
         self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
         self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
+        self._shaft_lost_syncs = max(1, round(SHAFT_LOST_AFTER / self._dt)) if self._dt > 0 else 1
         self._alpha = 1.0 - math.exp(-TWO_PI * self.p.current_bandwidth * self._dt)
         self._counts_per_rev = self.p.counts_per_rev
 
@@ -438,7 +442,9 @@ class DriveNode(CanopenSlave):
         p, values = self.p, self.store.values
         found = 0
         shaft = self.link.latest()
-        if shaft is not None:
+        if self.link.lost(self._shaft_lost_syncs):
+            found = BIT_ENCODER  # frozen feedback: the mechanics (plant) went away
+        elif shaft is not None:
             if math.isfinite(shaft.angle) and math.isfinite(shaft.velocity):
                 self.last_angle = shaft.angle
                 self.velocity_rpm = shaft.velocity * RPM_PER_RAD_S

@@ -28,6 +28,8 @@ class ShaftLink(ABC):
         self.axis = axis
         self._latest: ShaftState | None = None
         self.frames = 0
+        self._frames_seen = 0
+        self.quiet = 0  # latest() calls (SYNCs) since the last new shaft state, once one came
         self.foreign = 0  # link frames for other axes or malformed
         self.send_failures = 0
 
@@ -40,9 +42,18 @@ class ShaftLink(ABC):
         return ()
 
     def latest(self) -> ShaftState | None:
-        """The newest shaft state received, None before the first."""
+        """The newest shaft state received, None before the first (called once per SYNC)."""
         self._drain()
+        if self.frames != self._frames_seen:
+            self._frames_seen = self.frames
+            self.quiet = 0
+        elif self.frames:
+            self.quiet += 1
         return self._latest
+
+    def lost(self, syncs: int) -> bool:
+        """True once no new shaft state came for ``syncs`` SYNCs after there was one: the plant is gone."""
+        return self.quiet >= syncs
 
     def send_torque(self, torque: float, period: float) -> None:
         """The motor torque [N*m] for the coming period."""

@@ -9,8 +9,11 @@ import struct
 import pytest
 from drive_support import Wire
 
-from hil.servo_drive.alarms import ErrorCode
-from hil.servo_drive.link import InertiaLoad
+from hil.plant.link import ShaftState, shaft_frame
+from hil.servo_drive.alarms import Alarm, ErrorCode
+from hil.servo_drive.cia402 import State
+from hil.servo_drive.drive import SHAFT_LOST_AFTER
+from hil.servo_drive.link import InertiaLoad, ShaftLink
 from hil.servo_drive.objects import Mode
 
 KT, PEAK, RATED = 0.49, 7.8, 2.6
@@ -222,3 +225,44 @@ def test_dac_volts_and_monitor_volts_helpers() -> None:
     assert dac_volts(-2048) == -10.0
     assert dac_volts(5000) == dac_volts(2047)
     assert monitor_volts(-4321) == -4.321
+
+
+class FeedLink(ShaftLink):
+    """A plant that sends a new shaft state each SYNC while ``alive`` (the drive's SegmentLink, minus the bus)."""
+
+    def __init__(self, axis: int) -> None:
+        super().__init__(axis)
+        self.alive = True
+        self.angle = 0.0
+
+    def _drain(self) -> None:
+        if self.alive:
+            self.angle += 1e-3
+            self._accept(shaft_frame(ShaftState(self.axis, self.angle, 0.0)))
+
+    def _send_torque(self, torque: float, period: float) -> None:
+        pass
+
+
+def test_frozen_shaft_state_trips_the_encoder_alarm_and_a_reset_clears_it_once_it_moves_again() -> None:
+    link = FeedLink(1)
+    wire = Wire(link=link, params={(0x200A, 0): 0})  # no command timeout: only the link can fault it
+    wire.nmt(0x01)
+    for cw in (0x06, 0x07, 0x0F):
+        wire.controlword(cw)
+    wire.sync(50)
+    assert wire.node.state is State.OPERATION_ENABLED
+    link.alive = False  # the plant process died: its last shaft state stays, frozen
+    quiet = round(SHAFT_LOST_AFTER / wire.node._dt)
+    wire.sync(quiet - 1)
+    assert wire.node.state is State.OPERATION_ENABLED
+    frames = wire.sync(2)
+    assert wire.node.state is State.FAULT and Alarm.ENCODER in wire.node.alarms
+    assert int(Alarm.ENCODER.code) in emcy_codes(frames)
+    wire.controlword(0x80)
+    assert wire.node.state is State.FAULT  # the cause is still there
+    link.alive = True
+    wire.sync(2)
+    wire.controlword(0x00)
+    wire.controlword(0x80)
+    assert wire.node.state is State.SWITCH_ON_DISABLED

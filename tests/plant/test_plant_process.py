@@ -26,7 +26,7 @@ from hil.bus import open_bus
 from hil.errors import ConfigError
 from hil.plant import Plant, Scara, Uniq
 from hil.plant.link import SHAFT_ID_BASE, TORQUE_ID_BASE, parse_shaft, torque_frame
-from hil.plant.process import PlantProcess
+from hil.plant.process import DRIVE_LOST_AFTER, PlantProcess
 
 _names = itertools.count()
 
@@ -457,3 +457,33 @@ def test_rotor_inertia_option_builds_the_model_and_refuses_a_wrong_count() -> No
     result = subprocess.run([sys.executable, "-m", "hil.cli.main", "plant", "--rotor-inertia", "1,2",
                              "--can", "virtual:x", "--duration", "0.01"], capture_output=True, text=True, timeout=60)
     assert result.returncode == 1 and result.stderr.startswith("error: rotor inertia")
+
+
+def test_a_silent_drive_stops_pushing_its_axis_is_braked_until_its_frames_come_back(
+        pair: tuple[can.BusABC, can.BusABC]) -> None:
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Scara(), q0=[0.0, 0.0, 0.175, 0.0]), period=1e-3)
+    process.start()
+    drive_bus.send(torque_frame(2, 0.02))  # then the drive of axis 2 dies (no more frames)
+    deadline = time.monotonic() + 10.0
+    while process.stats.torque_frames == 0 and time.monotonic() < deadline:
+        process.step()
+    assert process.plant.tau_motor[1] == 0.02
+    lost_after = round(DRIVE_LOST_AFTER / process.period)
+    start = process._periodic.index  # type: ignore[union-attr]
+    while process.stats.drive_losses == 0 and time.monotonic() < deadline:
+        process.step()
+        drain(drive_bus)
+    assert process.stats.drive_losses == 1
+    assert process._periodic.index - start >= lost_after  # type: ignore[union-attr]
+    assert process.plant.tau_motor[1] == 0.0 and process.plant.v[1] == 0.0
+    held = process.plant.q[1]
+    for _ in range(20):
+        process.step()
+    assert process.plant.q[1] == held  # braked: it stays where it stopped
+    drive_bus.send(torque_frame(2, 0.01))  # the restarted drive
+    while process.plant.tau_motor[1] != 0.01 and time.monotonic() < deadline:
+        process.step()
+    for _ in range(20):
+        process.step()
+    assert process.plant.q[1] != held and 1 not in process.plant.braked

@@ -148,8 +148,24 @@ def pdo_objects(
     return objects
 
 
+class _Named:
+    """What a live PDO channel and a declared PDO layout both say of themselves."""
+
+    direction: Direction
+    number: int
+    layout: struct.Struct
+
+    @property
+    def name(self) -> str:
+        return f"{self.direction.value}{self.number}"
+
+    @property
+    def size(self) -> int:
+        return self.layout.size
+
+
 @dataclass
-class PdoChannel:
+class PdoChannel(_Named):
     """One PDO compiled from the store: what the node needs per frame."""
 
     direction: Direction
@@ -168,13 +184,6 @@ class PdoChannel:
     inhibit_until: float = 0.0  # no transmission before this (types 254/255)
     pending: bool = False  # an event came during the inhibit time: send when it ends
 
-    @property
-    def name(self) -> str:
-        return f"{self.direction.value}{self.number}"
-
-    @property
-    def size(self) -> int:
-        return self.layout.size
 
     @property
     def synchronous(self) -> bool:
@@ -226,7 +235,7 @@ def fd_length(size: int) -> int:
 
 
 @dataclass(frozen=True)
-class PdoLayout:
+class PdoLayout(_Named):
     """One default PDO of a node type, as a peer encodes or decodes it."""
 
     direction: Direction
@@ -238,13 +247,6 @@ class PdoLayout:
     entries: tuple[Entry, ...]
     layout: struct.Struct
 
-    @property
-    def name(self) -> str:
-        return f"{self.direction.value}{self.number}"
-
-    @property
-    def size(self) -> int:
-        return self.layout.size
 
     @property
     def fd(self) -> bool:

@@ -43,6 +43,30 @@ POLL_STEP = 0.0002  #: sleep step (s) where there is no futex at all
 ORDERED_MEMORY = platform.machine().lower() in ("x86_64", "amd64")
 
 
+class _ThreadIds(threading.local):
+    tid = 0
+
+
+_thread_ids = _ThreadIds()
+
+
+def _forget_thread_ids() -> None:
+    global _thread_ids
+    _thread_ids = _ThreadIds()  # a forked child's thread has its own id
+
+
+os.register_at_fork(after_in_child=_forget_thread_ids)
+
+
+def thread_id() -> int:
+    """The calling thread's kernel id (what a PI lock word holds), without a system call per use."""
+    ids = _thread_ids
+    tid = ids.tid
+    if not tid:
+        tid = ids.tid = threading.get_native_id()
+    return tid
+
+
 class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
@@ -150,7 +174,7 @@ def lock(address: int, patience: float = 10.0, on_owner_died: Callable[[], None]
     If its owner died holding it, ``on_owner_died`` runs (the bus server repairs the word there);
     other callers wait up to ``patience`` seconds for that repair."""
     if native is not None:
-        if native.lock(address, threading.get_native_id()) == 0:
+        if native.lock(address, thread_id()) == 0:
             return
     elif _syscall is None:
         raise OSError(errno.ENOSYS, "no futex on this platform: the shared-memory bus needs Linux")
@@ -180,7 +204,7 @@ def lock(address: int, patience: float = 10.0, on_owner_died: Callable[[], None]
 def unlock(address: int) -> None:
     """Release the PI lock at ``address`` (taken by this thread)."""
     if native is not None:
-        native.unlock(address, threading.get_native_id())
+        native.unlock(address, thread_id())
         return
     err = _call(address, FUTEX_UNLOCK_PI, 0)
     if err:

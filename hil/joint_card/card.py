@@ -294,6 +294,11 @@ class JointCard:
         # the card (nor, in lock-step time, wakes it), as a CAN controller's acceptance mask would do.
         listens = sorted({SYNC_ID, self._emcy_id, self._heartbeat_id, *(cob for cob, _ in self._feedback)})
         self.bus.set_filters([{"can_id": cob, "can_mask": 0x7FF, "extended": False} for cob in listens])
+        set_wake = getattr(self.bus, "set_wake_filters", None)  # the hil bus: see docs/architecture.md
+        if set_wake is not None and not self.sync_producer:
+            # SYNC does not wake the card: the drive's feedback to it follows SYNC at once, so the card
+            # wakes once per sample, with SYNC already in its queue (or at SYNC + feedback_timeout)
+            set_wake([{"can_id": cob, "can_mask": 0x7FF, "extended": False} for cob in listens if cob != SYNC_ID])
 
     # -- control -----------------------------------------------------------------------------------
     def stop(self) -> None:
@@ -490,7 +495,16 @@ class JointCard:
             return self._sync_stamped(target)
         base = self.timebase.now()
         give_up = base + self.sync_timeout
-        while (msg := self._recv_until(give_up)) is not None:
+        # SYNC does not wake the card: look for it when its feedback would be overdue (the next SYNC
+        # on the grid + feedback_timeout), a period later again while it does not come
+        look = give_up if self.last_sync is None else max(base, self.last_sync + self.period + self.feedback_timeout)
+        while True:
+            msg = self._recv_until(min(look, give_up))
+            if msg is None:
+                if self.timebase.now() >= give_up:
+                    break
+                look += self.period
+                continue
             if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1:
                 return msg
             self._handle(msg)

@@ -30,7 +30,8 @@ from typing import Any
 import can
 
 from hil.bus import shm, wire
-from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SharedBus
+from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort
+from hil.bus.shared_bus import SharedBus
 from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
 from hil.rundir import run_dir

@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING, Any
 from hil import futex
 from hil.bus import shm
 from hil.bus.faults import FaultAction, FaultRule
-from hil.bus.ring import RingPort, SharedBus, store_filters
+from hil.bus.ring import RingPort
+from hil.bus.shared_bus import SharedBus, store_filters
 from hil.bus.wire import OWN
 from hil.errors import ConfigError, ProtocolError
 

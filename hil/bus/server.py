@@ -35,10 +35,11 @@ from typing import Any
 
 from hil.bus import shm, wire
 from hil.bus.faults import FaultAction, FaultRule, FaultRules
-from hil.bus.ring import RingPort, SharedBus
+from hil.bus.ring import RingPort
 from hil.bus.ring_hosting import Client, Mode, RingHosting
+from hil.bus.shared_bus import SharedBus
 from hil.bus.timing import TimingModel, priority
-from hil.bus.wire import ERROR_FRAME, EXTENDED, HEADER, OWN, REMOTE, Kind
+from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED, HEADER, OWN, REMOTE, Kind
 from hil.errors import ConfigError, ProtocolError
 from hil.rundir import run_dir
 
@@ -47,7 +48,6 @@ log = logging.getLogger("hil.bus")
 READ_CHUNK = 1 << 18
 HIGH_WATER = 4 << 20  # bytes queued to one client before senders are held back
 DEFAULT_QUANTUM_NS = 10_000
-ERROR_FRAME_ID = 0x20000000 | 0x004  # SocketCAN error class "controller problem"-style error frame
 
 
 STOP_SIGNALS = {signal.SIGTERM, signal.SIGINT}

@@ -53,6 +53,8 @@ class Flag(enum.IntFlag):
 EXTENDED, REMOTE, ERROR_FRAME, FD, BRS, ESI, OWN = (int(f) for f in (
     Flag.EXTENDED, Flag.REMOTE, Flag.ERROR_FRAME, Flag.FD, Flag.BRS, Flag.ESI, Flag.OWN))
 FRAME = int(Kind.FRAME)
+#: the identifier of the error frame a client gets (SocketCAN's CAN_ERR_FLAG | CAN_ERR_CRTL, "controller problem")
+ERROR_FRAME_ID = 0x20000000 | 0x004
 _new_message = can.Message.__new__
 
 

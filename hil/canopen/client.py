@@ -13,7 +13,18 @@ import can
 
 from hil.bus.timebase import Timebase, timebase_for
 from hil.canopen.errors import AbortCode, CanopenError
-from hil.canopen.node import FunctionCode
+from hil.canopen.protocol import (
+    SDO_EXPEDITED,
+    SDO_EXPEDITED_MAX,
+    SDO_SIZE_INDICATED,
+    ClientCommand,
+    FunctionCode,
+    ServerCommand,
+    cob_id,
+    sdo_expedited_size,
+    sdo_initiate,
+    sdo_specifier,
+)
 
 HEADER = struct.Struct("<BHB")
 
@@ -35,16 +46,16 @@ def _abort_text(code: int) -> str:
 
 def _exchange(bus: can.BusABC, node_id: int, request: bytes, timeout: float, timebase: Timebase | None) -> bytes:
     tb = timebase if timebase is not None else timebase_for(bus)
-    bus.send(can.Message(arbitration_id=FunctionCode.SDO_RX + node_id, data=request, is_extended_id=False))
+    bus.send(can.Message(arbitration_id=cob_id(FunctionCode.SDO_RX, node_id), data=request, is_extended_id=False))
     index_sub = request[1:4]
     deadline = tb.now() + timeout
     while (msg := tb.recv_until(deadline)) is not None:
-        if msg.arbitration_id != FunctionCode.SDO_TX + node_id or msg.is_extended_id or len(msg.data) != 8:
+        if msg.arbitration_id != cob_id(FunctionCode.SDO_TX, node_id) or msg.is_extended_id or len(msg.data) != 8:
             continue
         data = bytes(msg.data)
         if data[1:4] != index_sub:
             continue
-        if data[0] >> 5 == 4:
+        if sdo_specifier(data[0]) == ServerCommand.ABORT:
             code = struct.unpack_from("<I", data, 4)[0]
             raise SdoClientError(f"node {node_id} aborted: {_abort_text(code)}", code)
         return data
@@ -56,12 +67,10 @@ def sdo_download(
     timebase: Timebase | None = None,
 ) -> None:
     """Write 1..4 bytes to ``index:subindex`` with an expedited download."""
-    if not 1 <= len(data) <= 4:
-        raise ValueError("expedited download carries 1..4 bytes")
-    command = 0x23 | (4 - len(data)) << 2
-    request = HEADER.pack(command, index, subindex) + data.ljust(4, b"\x00")
+    command = sdo_initiate(ClientCommand.INITIATE_DOWNLOAD, len(data))  # ValueError outside 1..4 bytes
+    request = HEADER.pack(command, index, subindex) + data.ljust(SDO_EXPEDITED_MAX, b"\x00")
     response = _exchange(bus, node_id, request, timeout, timebase)
-    if response[0] != 0x60:
+    if response[0] != sdo_initiate(ServerCommand.INITIATE_DOWNLOAD):
         raise SdoClientError(f"node {node_id}: unexpected response 0x{response[0]:02X}")
 
 
@@ -70,7 +79,9 @@ def sdo_upload(
     timebase: Timebase | None = None,
 ) -> bytes:
     """Read ``index:subindex`` (expedited responses only)."""
-    response = _exchange(bus, node_id, HEADER.pack(0x40, index, subindex) + bytes(4), timeout, timebase)
-    if response[0] & 0xE3 != 0x43:
+    request = HEADER.pack(sdo_initiate(ClientCommand.INITIATE_UPLOAD), index, subindex) + bytes(SDO_EXPEDITED_MAX)
+    response = _exchange(bus, node_id, request, timeout, timebase)
+    expedited = SDO_EXPEDITED | SDO_SIZE_INDICATED
+    if sdo_specifier(response[0]) != ServerCommand.INITIATE_UPLOAD or response[0] & expedited != expedited:
         raise SdoClientError(f"node {node_id}: not an expedited upload response (0x{response[0]:02X})")
-    return response[4 : 8 - ((response[0] >> 2) & 0x3)]
+    return response[4 : 4 + sdo_expedited_size(response[0])]

@@ -15,9 +15,9 @@ from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 from cantools.database.namedsignalvalue import NamedSignalValue
 
-from hil.canopen.node import FunctionCode, NmtState
 from hil.canopen.od import Entry, ObjectDictionary
 from hil.canopen.pdo import COB_ID_INVALID, PDO_COUNT, Direction
+from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, FunctionCode, NmtState
 
 MASTER = "Master"
 
@@ -81,7 +81,7 @@ def _pdo_messages(
                 start += entry.dtype.bits
             trans = comm.entry(2).default
             messages.append(Message(
-                frame_id=(cob.default & 0x7FF) + node_id,
+                frame_id=(cob.default & COB_ID_MASK) + node_id,
                 name=f"{device}_{direction.value}{n + 1}",
                 length=start // 8,
                 signals=signals,
@@ -119,7 +119,7 @@ def cyclic_database(
         ))
         code_conv = BaseConversion.factory(choices=_choices(emcy_codes))
         messages.append(Message(
-            frame_id=FunctionCode.EMCY + node_id, name=f"{name}_EMCY", length=8,
+            frame_id=EMCY_BASE + node_id, name=f"{name}_EMCY", length=8,
             signals=[
                 Signal("Error_Code", 0, 16, conversion=code_conv, receivers=[MASTER],
                        comment="CiA 301/402 error code; 0 = error reset / no error"),

@@ -41,48 +41,23 @@ from hil.canopen.pdo import (
     pdo_number,
     pdo_sets_for,
 )
+from hil.canopen.protocol import (
+    COB_ID_MASK,
+    EMCY_BASE,
+    NODE_ID_MAX,
+    NODE_ID_MIN,
+    FunctionCode,
+    NmtCommand,
+    NmtState,
+)
 from hil.canopen.sdo import SdoServer
+
+__all__ = ["EMCY_BASE", "FunctionCode", "NmtCommand", "NmtState"]  # re-exported: declared in hil.canopen.protocol
 
 log = logging.getLogger(__name__)
 
 EMCY_LAYOUT = struct.Struct("<HB5s")  # error code, error register, manufacturer-specific bytes
 TIME_EPS = 1e-7  # s: a timer is due this close to its instant (bus clocks count whole nanoseconds)
-
-
-class FunctionCode(IntEnum):
-    """COB-ID bases of the CiA 301 pre-defined connection set."""
-
-    NMT = 0x000
-    SYNC = 0x080
-    EMCY = 0x080
-    TPDO1 = 0x180
-    RPDO1 = 0x200
-    TPDO2 = 0x280
-    RPDO2 = 0x300
-    TPDO3 = 0x380
-    RPDO3 = 0x400
-    TPDO4 = 0x480
-    RPDO4 = 0x500
-    SDO_TX = 0x580
-    SDO_RX = 0x600
-    HEARTBEAT = 0x700
-
-
-class NmtState(IntEnum):
-    """NMT states, valued as in the heartbeat byte."""
-
-    INITIALISING = 0x00
-    STOPPED = 0x04
-    OPERATIONAL = 0x05
-    PRE_OPERATIONAL = 0x7F
-
-
-class NmtCommand(IntEnum):
-    START = 0x01
-    STOP = 0x02
-    ENTER_PRE_OPERATIONAL = 0x80
-    RESET_NODE = 0x81
-    RESET_COMMUNICATION = 0x82
 
 
 class EmcyCode(IntEnum):
@@ -137,8 +112,8 @@ class CanopenSlave:
         send: Callable[[can.Message], None],
         overrides: dict[tuple[int, int], Value] | None = None,
     ) -> None:
-        if not 1 <= node_id <= 127:
-            raise ValueError(f"node id must be 1..127, got {node_id}")
+        if not NODE_ID_MIN <= node_id <= NODE_ID_MAX:
+            raise ValueError(f"node id must be {NODE_ID_MIN}..{NODE_ID_MAX}, got {node_id}")
         self.od = od
         self.node_id = node_id
         self._send = send
@@ -232,7 +207,7 @@ class CanopenSlave:
             return
         data = EMCY_LAYOUT.pack(code, self.store.get_int(ERROR_REGISTER), manufacturer[:5].ljust(5, b"\x00"))
         self.counters.emcys += 1
-        self._transmit(cob & 0x7FF, data)
+        self._transmit(cob & COB_ID_MASK, data)
 
     # --- SDO object access (the SdoServer's ObjectAccess) ----------------------------------------
     def sdo_read(self, index: int, subindex: int) -> bytes:
@@ -269,7 +244,7 @@ class CanopenSlave:
             period = int(value) / 1000.0
             self._next_heartbeat = self._now + period if period > 0 else None
         elif entry.index == COB_ID_SYNC:
-            self._sync_cob = int(value) & 0x7FF
+            self._sync_cob = int(value) & COB_ID_MASK
             self._accepted = None
 
     # --- hooks for the device profile ------------------------------------------------------------
@@ -389,7 +364,7 @@ class CanopenSlave:
             self._apply_overrides(COMMUNICATION_RANGE)
             self._apply_pdo_set()
         self.sdo.reset()
-        self._sync_cob = self.store.get_int(COB_ID_SYNC) & 0x7FF
+        self._sync_cob = self.store.get_int(COB_ID_SYNC) & COB_ID_MASK
         self._accepted = None
         for direction in Direction:
             for n in range(1, PDO_COUNT + 1):
@@ -524,7 +499,7 @@ class CanopenSlave:
             if entry.subindex == 1:
                 if value & COB_ID_EXTENDED or (value & 0x1FFFF800):
                     raise SdoAbort(AbortCode.VALUE_RANGE, "only 11-bit COB-IDs")
-                if channel.valid and not value & COB_ID_INVALID and (value & 0x7FF) != channel.cob_id:
+                if channel.valid and not value & COB_ID_INVALID and (value & COB_ID_MASK) != channel.cob_id:
                     raise SdoAbort(AbortCode.VALUE_RANGE, "disable the PDO (bit 31) before changing its COB-ID")
                 if not value & COB_ID_INVALID:
                     self._check_mapping_fits(direction, number, self.store.get_int(direction.map_base + number - 1))

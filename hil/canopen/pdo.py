@@ -38,6 +38,7 @@ from enum import Enum
 import can
 
 from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectStore, Sub, record
+from hil.canopen.protocol import COB_ID_MASK, RPDO_BASES, TPDO_BASES
 
 RPDO_COMM = 0x1400
 RPDO_MAP = 0x1600
@@ -51,8 +52,6 @@ FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)  # CAN FD d
 COB_ID_INVALID = 1 << 31
 COB_ID_NO_RTR = 1 << 30
 COB_ID_EXTENDED = 1 << 29
-RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
-TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
 SYNCHRONOUS_MAX = 240
 ACYCLIC_SYNCHRONOUS = 0
 EVENT_MANUFACTURER = 254  # event timer only
@@ -198,7 +197,7 @@ class PdoChannel(_Named):
         mapping = self.direction.map_base + self.number - 1
         cob = store.get_int(comm, 1)
         self.valid = not cob & COB_ID_INVALID
-        self.cob_id = cob & 0x7FF
+        self.cob_id = cob & COB_ID_MASK
         self.trans_type = store.get_int(comm, 2)
         self.event_timer = store.get_int(comm, 5) if (comm, 5) in store.values else 0
         self.inhibit_time = store.get_int(comm, 3) if (comm, 3) in store.values else 0

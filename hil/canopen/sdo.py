@@ -14,38 +14,31 @@ from __future__ import annotations
 import logging
 import struct
 from dataclasses import dataclass
-from enum import Enum, IntEnum
+from enum import Enum
 from typing import Protocol
 
 from hil.canopen.errors import AbortCode, SdoAbort
+from hil.canopen.protocol import (
+    SDO_EXPEDITED,
+    SDO_EXPEDITED_MAX,
+    SDO_LAST_SEGMENT,
+    SDO_SEGMENT_DATA,
+    SDO_SIZE_INDICATED,
+    ClientCommand,
+    ServerCommand,
+    sdo_expedited_size,
+    sdo_initiate,
+    sdo_segment,
+    sdo_specifier,
+)
+
+__all__ = ["ClientCommand", "ServerCommand"]  # re-exported: declared in hil.canopen.protocol
 
 log = logging.getLogger(__name__)
 
 HEADER = struct.Struct("<BHB")  # command byte, index, subindex
 SIZE = struct.Struct("<I")
 DEFAULT_TIMEOUT = 1.0  # s without a segment before the server aborts a segmented transfer
-
-
-class ClientCommand(IntEnum):
-    """Client command specifier (bits 7..5 of byte 0 of a request)."""
-
-    DOWNLOAD_SEGMENT = 0
-    INITIATE_DOWNLOAD = 1
-    INITIATE_UPLOAD = 2
-    UPLOAD_SEGMENT = 3
-    ABORT = 4
-    BLOCK_UPLOAD = 5
-    BLOCK_DOWNLOAD = 6
-
-
-class ServerCommand(IntEnum):
-    """Server command specifier (bits 7..5 of byte 0 of a response)."""
-
-    UPLOAD_SEGMENT = 0
-    DOWNLOAD_SEGMENT = 1
-    INITIATE_UPLOAD = 2
-    INITIATE_DOWNLOAD = 3
-    ABORT = 4
 
 
 class Transfer(Enum):
@@ -84,7 +77,7 @@ class SdoCounters:
 
 
 def abort_frame(index: int, subindex: int, code: int) -> bytes:
-    return HEADER.pack(ServerCommand.ABORT << 5, index, subindex) + SIZE.pack(code)
+    return HEADER.pack(sdo_initiate(ServerCommand.ABORT), index, subindex) + SIZE.pack(code)
 
 
 class SdoServer:
@@ -136,7 +129,7 @@ class SdoServer:
             if len(data) != 8:
                 self.counters.malformed += 1
                 raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"SDO request of {len(data)} bytes")
-            ccs = command >> 5
+            ccs = sdo_specifier(command)
             if ccs == ClientCommand.ABORT:
                 self.counters.aborts_received += 1
                 self._reset()
@@ -165,11 +158,11 @@ class SdoServer:
     # --- download (client writes) ----------------------------------------------------------------
     def _initiate_download(self, command: int, index: int, subindex: int, data: bytes, now: float) -> bytes:
         self._reset()
-        expedited = bool(command & 0x02)
-        size_indicated = bool(command & 0x01)
+        expedited = bool(command & SDO_EXPEDITED)
+        size_indicated = bool(command & SDO_SIZE_INDICATED)
         self.access.sdo_check_write(index, subindex)
         if expedited:
-            payload = data[4 : 8 - ((command >> 2) & 0x3)] if size_indicated else data[4:8]
+            payload = data[4 : 4 + sdo_expedited_size(command)]
             if not size_indicated:
                 payload = self._unsized(index, subindex, payload)
             self.access.sdo_write(index, subindex, payload)
@@ -182,7 +175,7 @@ class SdoServer:
             self._index, self._subindex = index, subindex
             self._expected = expected
             self._deadline = now + self.timeout
-        return HEADER.pack(ServerCommand.INITIATE_DOWNLOAD << 5, index, subindex) + bytes(4)
+        return HEADER.pack(sdo_initiate(ServerCommand.INITIATE_DOWNLOAD), index, subindex) + bytes(4)
 
     def _unsized(self, index: int, subindex: int, payload: bytes) -> bytes:
         """An expedited download without size: the object's own size decides how many bytes count."""
@@ -190,7 +183,7 @@ class SdoServer:
             size = len(self.access.sdo_read(index, subindex))
         except SdoAbort:
             return payload
-        return payload[:size] if size <= 4 else payload
+        return payload[:size] if size <= SDO_EXPEDITED_MAX else payload
 
     def _download_segment(self, command: int, data: bytes, now: float) -> bytes:
         if self.state is not Transfer.DOWNLOADING:
@@ -200,9 +193,9 @@ class SdoServer:
         if toggle != self._toggle:
             raise SdoAbort(AbortCode.TOGGLE_BIT, "download segment toggle bit")
         unused = (command >> 1) & 0x7
-        self._buffer += data[1 : 8 - unused]
-        response = bytes([ServerCommand.DOWNLOAD_SEGMENT << 5 | toggle << 4]) + bytes(7)
-        if command & 0x01:  # last segment
+        self._buffer += data[1 : 1 + SDO_SEGMENT_DATA - unused]
+        response = bytes([sdo_segment(ServerCommand.DOWNLOAD_SEGMENT, toggle)]) + bytes(SDO_SEGMENT_DATA)
+        if command & SDO_LAST_SEGMENT:
             index, subindex, payload, expected = self._index, self._subindex, bytes(self._buffer), self._expected
             self._reset()
             if expected is not None and len(payload) != expected:
@@ -220,15 +213,16 @@ class SdoServer:
     def _initiate_upload(self, index: int, subindex: int, now: float) -> bytes:
         self._reset()
         payload = self.access.sdo_read(index, subindex)
-        if len(payload) <= 4:
-            unused = 4 - len(payload)
-            command = ServerCommand.INITIATE_UPLOAD << 5 | unused << 2 | 0x03
-            return HEADER.pack(command, index, subindex) + payload.ljust(4, b"\x00")
+        if len(payload) <= SDO_EXPEDITED_MAX:
+            unused = SDO_EXPEDITED_MAX - len(payload)
+            command = sdo_initiate(ServerCommand.INITIATE_UPLOAD) | unused << 2 | SDO_EXPEDITED | SDO_SIZE_INDICATED
+            return HEADER.pack(command, index, subindex) + payload.ljust(SDO_EXPEDITED_MAX, b"\x00")
         self.state = Transfer.UPLOADING
         self._index, self._subindex = index, subindex
         self._buffer = bytearray(payload)
         self._deadline = now + self.timeout
-        return HEADER.pack(ServerCommand.INITIATE_UPLOAD << 5 | 0x01, index, subindex) + SIZE.pack(len(payload))
+        command = sdo_initiate(ServerCommand.INITIATE_UPLOAD) | SDO_SIZE_INDICATED
+        return HEADER.pack(command, index, subindex) + SIZE.pack(len(payload))
 
     def _upload_segment(self, command: int, now: float) -> bytes:
         if self.state is not Transfer.UPLOADING:
@@ -237,12 +231,11 @@ class SdoServer:
         toggle = (command >> 4) & 1
         if toggle != self._toggle:
             raise SdoAbort(AbortCode.TOGGLE_BIT, "upload segment toggle bit")
-        chunk = bytes(self._buffer[:7])
-        del self._buffer[:7]
+        chunk = bytes(self._buffer[:SDO_SEGMENT_DATA])
+        del self._buffer[:SDO_SEGMENT_DATA]
         last = not self._buffer
-        unused = 7 - len(chunk)
-        response = bytes([ServerCommand.UPLOAD_SEGMENT << 5 | toggle << 4 | unused << 1 | int(last)])
-        response += chunk.ljust(7, b"\x00")
+        response = bytes([sdo_segment(ServerCommand.UPLOAD_SEGMENT, toggle, SDO_SEGMENT_DATA - len(chunk), last)])
+        response += chunk.ljust(SDO_SEGMENT_DATA, b"\x00")
         if last:
             self._reset()
         else:

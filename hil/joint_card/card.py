@@ -48,8 +48,9 @@ import can
 from firmware_models import SampleInputs, SampleOutputs, model_names
 from firmware_models.errors import ImageErrorCode
 from hil.bus.timebase import Timebase, timebase_for
-from hil.canopen.node import EMCY_LAYOUT, FunctionCode, NmtCommand, NmtState
+from hil.canopen.node import EMCY_LAYOUT
 from hil.canopen.pdo import PdoLayout, PdoSet
+from hil.canopen.protocol import EMCY_BASE, FunctionCode, NmtCommand, NmtState
 from hil.errors import ConfigError
 from hil.joint_card.converters import LSB, AnalogToDigital, DigitalToAnalog
 from hil.joint_card.firmware_slot import FirmwareSlot
@@ -73,7 +74,6 @@ log = logging.getLogger("hil.card")
 SYNC_ID = int(FunctionCode.SYNC)
 NMT_ID = int(FunctionCode.NMT)
 NMT_START = int(NmtCommand.START)
-EMCY_BASE = int(FunctionCode.EMCY)
 HEARTBEAT_BASE = int(FunctionCode.HEARTBEAT)
 NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
 COUNTER_HALF = od.COUNTER_MODULUS // 2

@@ -1,4 +1,7 @@
-"""The CiA 402 power drive state machine, as data: states, commands and the transition table.
+"""The CiA 402 power drive state machine, as data: the transition table over the protocol's states.
+
+The states, the commands, the controlword and statusword bits are protocol facts
+(:mod:`hil.canopen.protocol`, re-exported here); this module is the drive's side of them.
 
 :func:`decode` turns a controlword (and the one before it) into a :class:`Command`;
 :data:`TRANSITIONS` maps (state, command) to (next state, transition numbers). A command with no
@@ -9,69 +12,13 @@ REACTION ACTIVE, from any state) and 14 (fault reaction done -> FAULT); the driv
 
 from __future__ import annotations
 
-from enum import Enum, IntEnum, IntFlag
+from enum import IntEnum
 
+from hil.canopen.protocol import Command, Controlword, State, Statusword, state_of
 
-class Statusword(IntFlag):
-    """0x6041 bits."""
-
-    READY_TO_SWITCH_ON = 1 << 0
-    SWITCHED_ON = 1 << 1
-    OPERATION_ENABLED = 1 << 2
-    FAULT = 1 << 3
-    VOLTAGE_ENABLED = 1 << 4
-    QUICK_STOP = 1 << 5  # 1 = quick stop NOT active
-    SWITCH_ON_DISABLED = 1 << 6
-    WARNING = 1 << 7
-    REMOTE = 1 << 9
-    TARGET_REACHED = 1 << 10
-    INTERNAL_LIMIT = 1 << 11
-    FOLLOWS_COMMAND = 1 << 12  # cyclic synchronous modes: the drive follows the command value
-
-
-class Controlword(IntFlag):
-    """0x6040 bits."""
-
-    SWITCH_ON = 1 << 0
-    ENABLE_VOLTAGE = 1 << 1
-    QUICK_STOP = 1 << 2  # 0 = quick stop
-    ENABLE_OPERATION = 1 << 3
-    FAULT_RESET = 1 << 7
-    HALT = 1 << 8
-
-
-STATE_BITS_MASK = 0x006F
-
-
-class State(Enum):
-    """The eight states, each with its statusword pattern (bits 0-3, 5, 6)."""
-
-    NOT_READY_TO_SWITCH_ON = 0x0000
-    SWITCH_ON_DISABLED = 0x0040
-    READY_TO_SWITCH_ON = 0x0021
-    SWITCHED_ON = 0x0023
-    OPERATION_ENABLED = 0x0027
-    QUICK_STOP_ACTIVE = 0x0007
-    FAULT_REACTION_ACTIVE = 0x000F
-    FAULT = 0x0008
-
-    @property
-    def label(self) -> str:
-        return self.name.replace("_", " ")
-
-    @property
-    def power_enabled(self) -> bool:
-        """The power stage drives the motor (torque can be produced)."""
-        return self in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE)
-
-
-class Command(Enum):
-    SHUTDOWN = "shutdown"
-    SWITCH_ON = "switch on"  # also "disable operation" from OPERATION ENABLED (same bits: 0111)
-    ENABLE_OPERATION = "enable operation"  # "switch on + enable operation" from READY TO SWITCH ON
-    DISABLE_VOLTAGE = "disable voltage"
-    QUICK_STOP = "quick stop"
-    FAULT_RESET = "fault reset"
+__all__ = [
+    "TRANSITIONS", "Command", "Controlword", "State", "Statusword", "Transition", "decode", "state_of",
+]  # State, Command, the words and state_of are declared in hil.canopen.protocol
 
 
 class Transition(IntEnum):
@@ -142,17 +89,3 @@ def decode(controlword: int, previous: int) -> Command | None:
     if controlword & _ENABLE_OPERATION:
         return Command.ENABLE_OPERATION
     return Command.SWITCH_ON
-
-
-def state_of(statusword: int) -> State | None:
-    """The state a statusword shows (the masks BaseNode402 and CiA 402 use)."""
-    for state in State:
-        mask = 0x4F if state in _SHORT_MASK else 0x6F
-        if statusword & mask == state.value & mask:
-            return state
-    return None
-
-
-_SHORT_MASK = frozenset(
-    {State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED, State.FAULT_REACTION_ACTIVE, State.FAULT}
-)

@@ -1,11 +1,12 @@
 """Control algorithms as firmware models: the code a joint card runs, installed with the package.
 
-Importing this package registers the built-in models (``pid``, ``pd_sched``, ``state_space``,
-``adaptive_ct``, ``current_pi``); third-party models arrive through the ``hil.firmware_models``
-entry point group (see :mod:`firmware_models.registry`).
+Every model, built-in (``pid``, ``pd_sched``, ``state_space``, ``adaptive_ct``, ``current_pi``) or
+third-party, is found through one list: the ``hil.firmware_models`` entry point group (the
+built-ins are declared in ``pyproject.toml``; see :mod:`firmware_models.registry`). Importing this
+package loads no model: the base class, errors, fixed point and registry only (no numpy), so the
+global memory can read :class:`ImageErrorCode` from here at import time.
 """
 
-from firmware_models import adaptive, current_pi, pid, state_space
 from firmware_models.base import (
     C50_INSTRUCTIONS_PER_SECOND,
     FirmwareModel,
@@ -33,12 +34,8 @@ __all__ = [
     "SampleInputs",
     "SampleOutputs",
     "StabilityReport",
-    "adaptive",
-    "current_pi",
     "cycle_budget",
     "get_model",
     "model_names",
-    "pid",
     "register",
-    "state_space",
 ]

@@ -51,7 +51,6 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from firmware_models.base import FirmwareModel, ParamSpec, SampleInputs, SampleOutputs, StabilityReport
 from firmware_models.fixedpoint import FixedFormat
-from firmware_models.registry import register
 
 Q16 = FixedFormat.Q16_16
 Q24 = FixedFormat.Q8_24
@@ -93,7 +92,6 @@ def _specs() -> tuple[ParamSpec, ...]:
     return tuple(specs)
 
 
-@register
 class AdaptiveComputedTorqueModel(FirmwareModel):
     name = "adaptive_ct"
     version = 1

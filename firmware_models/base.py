@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar, TypeVar
 
 from firmware_models.errors import (
     ImageErrorCode,
@@ -40,6 +40,7 @@ from firmware_models.fixedpoint import FixedFormat
 C50_INSTRUCTIONS_PER_SECOND = 20_000_000  # 20 MIPS at a 40 MHz clock (seed 000 §4.5)
 DEFAULT_SAMPLE_PERIOD = 1e-3
 MAX_NAME_LENGTH = 15  # names are stored NUL-padded in 16 bytes
+_V = TypeVar("_V", int, float)
 
 
 def cycle_budget(sample_period: float) -> int:
@@ -76,13 +77,15 @@ class ParamSpec:
         if self.default is not None and not self.minimum <= self.fmt.quantise(self.default) <= self.maximum:
             raise TypeError(f"parameter {self.name}: default {self.default} outside its range")
 
-    def encode(self, value: float) -> int:
-        """Physical value -> raw word, checked against the declared range (ParameterError otherwise)."""
+    def encode(self, value: float, *, check_range: bool = True) -> int:
+        """Physical value -> raw word in its format, checked against the declared range unless
+        ``check_range`` is false (ParameterError otherwise)."""
         try:
             raw = self.fmt.to_raw(float(value))
         except (ValueError, TypeError, OverflowError) as exc:
             raise ParameterError(f"parameter {self.name}={value!r}: {exc}", ImageErrorCode.OUT_OF_RANGE) from exc
-        self.check_raw(raw)
+        if check_range:
+            self.check_raw(raw)
         return raw
 
     def check_raw(self, raw: int) -> float:
@@ -233,18 +236,7 @@ class FirmwareModel(ABC):
     def __init__(
         self, params: Mapping[str, float], sample_period: float | None = None, *, check: bool = True
     ) -> None:
-        values: dict[str, ParamValue] = {}
-        for key in params:
-            if key not in self._specs:
-                raise ParameterError(f"{self.name}: unknown parameter {key!r}", ImageErrorCode.UNKNOWN_PARAMETER)
-        for spec in self.parameters:
-            if spec.name in params:
-                value = params[spec.name]
-            elif spec.default is not None:
-                value = spec.default
-            else:
-                raise ParameterError(f"{self.name}: missing parameter {spec.name!r}", ImageErrorCode.MISSING_PARAMETER)
-            values[spec.name] = ParamValue(spec, spec.encode(value))
+        values = self._parameter_values(params, lambda spec, value: spec.encode(value), defaults=True)
         self._init_from_values(values, sample_period, check)
 
     @classmethod
@@ -252,18 +244,40 @@ class FirmwareModel(ABC):
         cls, raw: Mapping[str, int], sample_period: float | None = None, *, check: bool = True
     ) -> FirmwareModel:
         """Instantiate from raw fixed-point words (as decoded from an image). Every parameter must be given."""
-        values: dict[str, ParamValue] = {}
-        for key in raw:
-            if key not in cls._specs:
-                raise ParameterError(f"{cls.name}: unknown parameter {key!r}", ImageErrorCode.UNKNOWN_PARAMETER)
-        for spec in cls.parameters:
-            if spec.name not in raw:
-                raise ParameterError(f"{cls.name}: missing parameter {spec.name!r}", ImageErrorCode.MISSING_PARAMETER)
-            spec.check_raw(raw[spec.name])
-            values[spec.name] = ParamValue(spec, raw[spec.name])
+        values = cls._parameter_values(raw, _checked_raw, defaults=False)
         self = cls.__new__(cls)
         self._init_from_values(values, sample_period, check)
         return self
+
+    @classmethod
+    def encode_parameters(cls, params: Mapping[str, float], *, check_range: bool = True) -> dict[str, int]:
+        """Physical values -> raw words, with the same checks as the constructor (unknown and missing
+        names, defaults filled in, each value quantised to its format and, unless ``check_range`` is
+        false, inside its declared range) but without instantiating the model."""
+        values = cls._parameter_values(params, lambda spec, value: spec.encode(value, check_range=check_range),
+                                       defaults=True)
+        return {name: v.raw for name, v in values.items()}
+
+    @classmethod
+    def _parameter_values(
+        cls, given: Mapping[str, _V], raw_of: Callable[[ParamSpec, _V], int], *, defaults: bool
+    ) -> dict[str, ParamValue]:
+        """The one parameter check: no unknown name, every declared one given (or, with ``defaults``,
+        defaulted), each value turned into its raw word by ``raw_of`` (which raises ParameterError)."""
+        for key in given:
+            if key not in cls._specs:
+                raise ParameterError(f"{cls.name}: unknown parameter {key!r}", ImageErrorCode.UNKNOWN_PARAMETER)
+        values: dict[str, ParamValue] = {}
+        for spec in cls.parameters:
+            value: Any
+            if spec.name in given:
+                value = given[spec.name]
+            elif defaults and spec.default is not None:
+                value = spec.default
+            else:
+                raise ParameterError(f"{cls.name}: missing parameter {spec.name!r}", ImageErrorCode.MISSING_PARAMETER)
+            values[spec.name] = ParamValue(spec, raw_of(spec, value))
+        return values
 
     def _init_from_values(self, values: dict[str, ParamValue], sample_period: float | None, check: bool) -> None:
         if sample_period is None:
@@ -366,5 +380,7 @@ class FirmwareModel(ABC):
         return f"<{type(self).__name__} {self.name} v{self.version} T={self.sample_period * 1e3:g} ms>"
 
 
-def clamp(x: float, lo: float, hi: float) -> float:
-    return lo if x < lo else hi if x > hi else x
+def _checked_raw(spec: ParamSpec, raw: int) -> int:
+    """A raw word from an image, checked against its format and range; returned unchanged."""
+    spec.check_raw(raw)
+    return raw

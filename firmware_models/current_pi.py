@@ -38,7 +38,6 @@ from typing import ClassVar
 
 from firmware_models.base import FirmwareModel, ParamSpec, SampleInputs, SampleOutputs
 from firmware_models.fixedpoint import FixedFormat
-from firmware_models.registry import register
 
 Q16 = FixedFormat.Q16_16
 PWM_MAX = 255
@@ -51,7 +50,6 @@ class Mode:
     VOLTAGE = 1
 
 
-@register
 class CurrentPiModel(FirmwareModel):
     name = "current_pi"
     version = 1

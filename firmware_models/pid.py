@@ -21,13 +21,11 @@ from typing import ClassVar
 
 from firmware_models.base import FirmwareModel, ParamSpec, SampleInputs, SampleOutputs, StabilityReport
 from firmware_models.fixedpoint import FixedFormat
-from firmware_models.registry import register
 
 Q16 = FixedFormat.Q16_16
 Q8 = FixedFormat.Q8_8
 
 
-@register
 class PidModel(FirmwareModel):
     name = "pid"
     version = 1
@@ -85,7 +83,6 @@ class PidModel(FirmwareModel):
         return {"kp": 40.0, "kd": 1.5, "ki": 20.0, "i_limit": 2.0, "u_max": 10.0}
 
 
-@register
 class ScheduledPdModel(FirmwareModel):
     """PD with two gain sets, switched at a velocity tolerance (seed 002 §5.3).
 

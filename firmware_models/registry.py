@@ -1,15 +1,18 @@
-"""Firmware models found by name: built-ins register themselves, third parties through entry points.
+"""Firmware models found by name, through one list: the ``hil.firmware_models`` entry point group.
 
-A third-party package declares, in its ``pyproject.toml``::
+The built-in models are declared there in hil's own ``pyproject.toml``, exactly as a third party
+declares its models; nothing registers itself on import. A package declares, in its
+``pyproject.toml``::
 
     [project.entry-points."hil.firmware_models"]
     my_law = "my_package.my_module:MyLawModel"
 
 where ``MyLawModel`` subclasses :class:`firmware_models.base.FirmwareModel` and its ``name`` is the
-entry point's name. Entry points are loaded the first time a name is looked up or listed. A second,
-different class under a name already taken is refused with :class:`DuplicateModelError`; the same
-class met twice (decorator and entry point, as the built-ins are) is not a duplicate. A plugin that
-fails to import is skipped with a warning so one broken package does not stop every card.
+entry point's name. Entry points are loaded the first time a name is looked up or listed.
+:meth:`Registry.register` adds a class by hand (tests, interactive use); a second, different class
+under a name already taken is refused with :class:`DuplicateModelError`, the same class met twice
+is not a duplicate. A plugin that fails to import is skipped with a warning so one broken package
+does not stop every card.
 """
 
 from __future__ import annotations

@@ -28,7 +28,6 @@ from scipy import signal
 from firmware_models.base import FirmwareModel, ParamSpec, SampleInputs, SampleOutputs, StabilityReport
 from firmware_models.errors import ImageErrorCode, ParameterError
 from firmware_models.fixedpoint import FixedFormat
-from firmware_models.registry import register
 
 MAX_ORDER = 4
 STABILITY_TOLERANCE = 1e-6
@@ -48,7 +47,6 @@ def _matrix_specs() -> tuple[ParamSpec, ...]:
     return tuple(specs)
 
 
-@register
 class StateSpaceModel(FirmwareModel):
     name = "state_space"
     version = 1

@@ -46,7 +46,7 @@ from dataclasses import asdict, dataclass
 import can
 
 from firmware_models import SampleInputs, SampleOutputs, model_names
-from firmware_models.errors import ImageErrorCode
+from firmware_models.errors import FirmwareError, ImageErrorCode
 from hil.bus.timebase import Timebase, timebase_for
 from hil.canopen.node import EMCY_LAYOUT
 from hil.canopen.pdo import PdoLayout, PdoSet
@@ -311,6 +311,8 @@ class JointCard:
 
     def _offer(self, data: bytes) -> ImageErrorCode:
         result = validate_image(data)  # the slow part (a 16 KiB image: ~4 ms), outside the loop's lock
+        if isinstance(result, FirmwareError):
+            log.warning("card %d: image of %d bytes refused: %s", self.axis, len(data), result)
         with self._lock:
             return self.slot.accept(result, servo_on=self.servo_active)
 

@@ -33,6 +33,7 @@ UNKNOWN_PARAMETER, PARAMETER_FORMAT_MISMATCH, MISSING_PARAMETER, OUT_OF_RANGE), 
 
 from __future__ import annotations
 
+import struct
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -230,7 +231,8 @@ def image_length(prefix: bytes) -> int:
 def parse_image(data: bytes) -> cs.Container[Any]:
     """Check the bytes (size, magic, version, length, CRC, structure) and return the parsed ``Body``.
 
-    Raises :class:`ImageError` with the code of the first failing check; no model is consulted.
+    Raises :class:`ImageError` with the code of the first failing check, and nothing else whatever
+    the bytes; no model is consulted.
     """
     data = bytes(data)
     if len(data) > MAX_IMAGE_SIZE:
@@ -254,7 +256,7 @@ def parse_image(data: bytes) -> cs.Container[Any]:
         raise ImageError(f"CRC-32 0x{crc:08X} does not match the contents", ImageErrorCode.BAD_CRC)
     try:
         body = _BODY_COMPILED.parse(data[:-CRC_SIZE])
-    except cs.StreamError as exc:
+    except (cs.StreamError, struct.error) as exc:  # the compiled parser reads short words with struct
         raise ImageError(f"entries run past the declared length: {exc}", ImageErrorCode.MALFORMED) from exc
     except (cs.ConstructError, UnicodeError) as exc:
         raise ImageError(f"malformed image: {exc}", ImageErrorCode.MALFORMED) from exc

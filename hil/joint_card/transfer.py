@@ -154,7 +154,11 @@ class DownloadService:
         if zlib.crc32(data) != self._crc:
             self._refuse(tag, HandshakeCode.CHUNK_CRC)
             return
-        code = self.offer(data)
+        try:
+            code = self.offer(data)
+        except Exception:  # a bug in a check: the host still gets an answer, the log the traceback
+            log.exception("card %d: checking an image of %d bytes failed; refused as MALFORMED", self.card, len(data))
+            code = ImageErrorCode.MALFORMED
         received = len(data)
         self._reset()
         if code == ImageErrorCode.OK:

@@ -7,6 +7,7 @@ holds while the servo is on; a card that does not answer times the host out.
 
 from __future__ import annotations
 
+import logging
 import zlib
 from collections.abc import Callable
 
@@ -60,6 +61,17 @@ def _flip(data: bytes, offset: int) -> bytes:
     return bytes(bad)
 
 
+def _longer_last_word() -> bytes:
+    """A pid image whose last entry (u_max, Q8.8: a 2-byte word) claims Q16.16 (4 bytes), with its CRC fixed:
+    the entries then run past the declared length (issue 12: the card raised ``struct.error`` and never answered)."""
+    bad = bytearray(build_image("pid", PID, T))
+    fmt = len(bad) - 4 - 2 - 2  # before the CRC: the 2-byte word, the reserved byte, the format code
+    assert bad[fmt] == FixedFormat.Q8_8
+    bad[fmt] = FixedFormat.Q16_16
+    bad[-4:] = zlib.crc32(bytes(bad[:-4])).to_bytes(4, "little")
+    return bytes(bad)
+
+
 CORRUPTIONS: dict[str, tuple[ImageErrorCode, Callable[[], bytes]]] = {
     "bad_crc": (ImageErrorCode.BAD_CRC, lambda: _flip(build_image("pd_sched", params_of("pd_sched"), T), 40)),
     "truncated": (ImageErrorCode.TRUNCATED, lambda: build_image("pd_sched", params_of("pd_sched"), T)[:-6]),
@@ -71,6 +83,7 @@ CORRUPTIONS: dict[str, tuple[ImageErrorCode, Callable[[], bytes]]] = {
                   lambda: encode_image("pid", 1, T, [RawParam(f"p{i}", FixedFormat.Q15, 0) for i in range(900)])),
     "sample_rate": (ImageErrorCode.UNSUPPORTED_SAMPLE_RATE, lambda: build_image("pid", PID, 2e-3)),
     "model_version": (ImageErrorCode.MODEL_VERSION_MISMATCH, lambda: encode_image("pid", 7, T, [])),
+    "entry_format": (ImageErrorCode.MALFORMED, _longer_last_word),
 }
 
 
@@ -92,6 +105,16 @@ def test_card_refuses_a_corrupted_image_and_keeps_running_the_old_model(
     assert (status.model_name, status.model_crc) == ("pid", good.crc32)  # the old model still runs
     assert card.slot.active is active_before
     assert status.download_error == code  # the refusal stays visible in status
+
+
+def test_card_logs_a_refused_image_in_one_line(make_rig: Callable[..., Rig], caplog: pytest.LogCaptureFixture) -> None:
+    rig = one_card(make_rig, drive=False)
+    with caplog.at_level(logging.INFO, logger="hil"), pytest.raises(DownloadRefused) as info:
+        download_image(rig.host, 1, _longer_last_word())
+    assert info.value.code == ImageErrorCode.MALFORMED
+    lines = [r for r in caplog.records if r.name.startswith("hil.card") or r.name.startswith("hil.joint_card")]
+    assert any("refused" in r.getMessage() and "MALFORMED" in r.getMessage() for r in lines), lines
+    assert not any(r.exc_info for r in caplog.records), "a refused image is no internal error: no traceback"
 
 
 def _raw_request(mem: GlobalMemory, tag: int, **fields: int) -> tuple[int, int, int]:

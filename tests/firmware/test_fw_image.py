@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import struct
 import zlib
 from typing import Any
@@ -15,9 +16,13 @@ from firmware_models import FirmwareError, FixedFormat, ImageErrorCode, get_mode
 from firmware_models.state_space import StateSpaceModel, design_state_space
 from hil.errors import HilError
 from hil.joint_card.image import (
+    ENTRY_FIXED_SIZE,
     FORMAT_VERSION,
+    HEADER_SIZE,
     MAGIC,
     MAX_IMAGE_SIZE,
+    NAME_SIZE,
+    PARAM_VALUE,
     Body,
     Image,
     ImageError,
@@ -33,6 +38,7 @@ from hil.joint_card.image import (
     validate_image,
 )
 
+PREAMBLE_BYTES = 12  # magic, format version, reserved, total length: kept so the CRC and length checks pass
 MODELS = ["pid", "pd_sched", "state_space", "adaptive_ct", "current_pi"]
 
 
@@ -275,6 +281,19 @@ def test_unknown_format_code_is_malformed(pid_image: bytes) -> None:
     expect(with_crc(bytes(body)), ImageErrorCode.MALFORMED)
 
 
+def test_a_longer_word_in_the_last_entry_is_malformed(pid_image: bytes) -> None:
+    """Issue 12: a format code of a 32-bit word in place of a 16-bit one, the CRC fixed: the entries
+    run past the body (the compiled parser's short read raised ``struct.error``)."""
+    body = bytearray(pid_image[:-4])
+    fmt = len(body) - 2 - 2  # the last entry: format code, reserved byte, its 2-byte word
+    assert body[fmt] == FixedFormat.Q8_8
+    body[fmt] = FixedFormat.Q16_16
+    err = expect(with_crc(bytes(body)), ImageErrorCode.MALFORMED)
+    assert isinstance(err, ImageError) and "run past" in str(err)
+    with pytest.raises(ImageError):
+        parse_image(with_crc(bytes(body)))
+
+
 def test_parameter_count_beyond_the_data_is_malformed(pid_image: bytes) -> None:
     body = bytearray(pid_image[:-4])
     body[34:36] = struct.pack("<H", 6)
@@ -325,6 +344,46 @@ def test_mutated_images_never_crash(name: str, data: st.DataObject) -> None:
     blob = with_crc(bytes(image[:-4])) if fix_crc else bytes(image)
     result = validate_image(blob)  # must not raise, whatever the bytes
     assert isinstance(result, ValidatedImage | FirmwareError)
+
+
+def format_offsets(image: bytes) -> list[int]:
+    """Where each entry's format code sits in ``image``."""
+    offsets, offset = [], HEADER_SIZE
+    for entry in parse_image(image).params:
+        offsets.append(offset + NAME_SIZE)
+        offset += ENTRY_FIXED_SIZE + PARAM_VALUE[entry.fmt].sizeof()
+    return offsets
+
+
+def test_seeded_fuzz_with_recomputed_crc_raises_only_image_errors() -> None:
+    """A few thousand images past the CRC check: mutated bytes of every model's image (entry formats,
+    counts, lengths, names) and random bodies behind a valid preamble; the parser raises ImageError only."""
+    rng = random.Random(12)
+    images = [build_image(name, get_model(name).example_params()) for name in MODELS]
+    format_bytes = [format_offsets(image) for image in images]
+    codes = [int(f) for f in FixedFormat]
+    outcomes: dict[str, int] = {}
+    for case in range(4000):
+        which = rng.randrange(len(images))
+        image = bytearray(images[which])
+        if case % 4 == 3:  # a random body behind a valid preamble of the right length
+            image[PREAMBLE_BYTES:-4] = rng.randbytes(len(image) - PREAMBLE_BYTES - 4)
+        elif case % 4 == 2:  # entries declaring other (valid) formats: words of another size
+            for offset in rng.sample(format_bytes[which], rng.randint(1, len(format_bytes[which]))):
+                image[offset] = rng.choice(codes)
+        else:
+            for _ in range(rng.randint(1, 6)):
+                image[rng.randrange(PREAMBLE_BYTES, len(image) - 4)] = rng.randrange(256)
+        blob = with_crc(bytes(image[:-4]))
+        try:
+            parse_image(blob)
+            outcome = "parsed"
+        except ImageError as exc:
+            outcome = exc.code.name
+        result = validate_image(blob)
+        assert isinstance(result, ValidatedImage | FirmwareError)
+        outcomes[outcome] = outcomes.get(outcome, 0) + 1
+    assert outcomes.get("MALFORMED", 0) > 100 and outcomes.get("parsed", 0) > 100, outcomes
 
 
 def test_every_code_is_stable() -> None:

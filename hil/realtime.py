@@ -59,6 +59,8 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from hil.bus.modes import TimeMode
+
 log = logging.getLogger("hil.realtime")
 
 ENV = "HIL_REALTIME"  # "0", "off", "no", "false": do not apply
@@ -245,7 +247,7 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
 
 def is_lockstep(bus: object) -> bool:
     """Whether ``bus`` runs on an emulated lock-step clock (the hil bus client's ``mode``)."""
-    return getattr(bus, "mode", None) == "lockstep"
+    return getattr(bus, "mode", None) == TimeMode.LOCKSTEP
 
 
 def apply_for_bus(bus: object, role: Role | str, *, enabled: bool = True) -> RealtimeStatus:

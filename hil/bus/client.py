@@ -30,6 +30,7 @@ from typing import Any
 import can
 
 from hil.bus import shm, wire
+from hil.bus.modes import TimeMode
 from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort
 from hil.bus.shared_bus import SharedBus
 from hil.bus.wire import HEADER, Kind
@@ -133,7 +134,7 @@ class HilBus(can.BusABC):
             welcome = self._wait_for(Kind.WELCOME, connect_timeout)
         finally:
             self._handshake = False
-        self.mode: str = welcome["mode"]
+        self.mode = TimeMode(welcome["mode"])
         self.timed: bool = bool(welcome["timed"])
         self.quantum_ns: int = int(welcome["quantum_ns"])
         self._epoch_ns: int = int(welcome["epoch_ns"])
@@ -401,7 +402,7 @@ class HilBus(can.BusABC):
         """Seconds on the bus clock: emulated in lock-step mode, the bus's wall clock when paced."""
         if self._port is not None:
             return self._port.now_ns() / 1e9
-        if self.mode == "lockstep":
+        if self.mode == TimeMode.LOCKSTEP:
             return self._now_ns / 1e9
         return (time.monotonic_ns() - self._epoch_ns) / 1e9
 

@@ -18,20 +18,13 @@ from typing import TYPE_CHECKING, Any
 from hil import futex
 from hil.bus import shm
 from hil.bus.faults import FaultAction, FaultRule
+from hil.bus.modes import TimeMode
 from hil.bus.ring import RingPort
 from hil.bus.shared_bus import SharedBus, store_filters
 from hil.bus.wire import OWN
 from hil.errors import ConfigError, ProtocolError
 
 log = logging.getLogger("hil.bus")
-
-
-class Mode:
-    """The bus's time modes (docs/architecture.md, "Time")."""
-
-    PACED = "paced"
-    LOCKSTEP = "lockstep"
-    ALL = (PACED, LOCKSTEP)
 
 
 @dataclass
@@ -75,7 +68,7 @@ class RingHosting:
 
     # what it uses of the server (declared here for the type checker)
     name: str
-    mode: str
+    mode: TimeMode
     hold: bool
     epoch_ns: int
     quantum_ns: int
@@ -95,7 +88,7 @@ class RingHosting:
         mapping = shm.Mapping(name=self.name)
         h = mapping.header
         h.magic, h.version = shm.MAGIC, shm.VERSION
-        h.mode = shm.LOCKSTEP if self.mode == Mode.LOCKSTEP else shm.PACED
+        h.mode = shm.LOCKSTEP if self.mode == TimeMode.LOCKSTEP else shm.PACED
         h.hold = int(self.hold)
         h.epoch_ns = self.epoch_ns
         h.quantum_ns = self.quantum_ns
@@ -143,7 +136,7 @@ class RingHosting:
             slot.timed = 0
             slot.state = shm.FREE
             shared.header.generation += 1
-            if self.mode == Mode.LOCKSTEP:
+            if self.mode == TimeMode.LOCKSTEP:
                 shared.advance()
 
     def _repair_lock(self) -> None:

@@ -16,7 +16,8 @@ from rich.table import Table
 
 from hil.bus.client import HilBus, control
 from hil.bus.faults import FaultAction
-from hil.bus.server import BusServer, Mode, block_stop_signals
+from hil.bus.modes import TimeMode
+from hil.bus.server import BusServer, block_stop_signals
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.errors import ConfigError
 from hil.rundir import run_dir
@@ -28,7 +29,7 @@ def add_subparser(subparsers: Any) -> None:
 
     serve = sub.add_parser("serve", help="run a bus (the CAN wire and the bus clock) in this process")
     serve.add_argument("name")
-    serve.add_argument("--mode", choices=Mode.ALL, default=Mode.PACED, help="time mode (default paced)")
+    serve.add_argument("--mode", choices=tuple(TimeMode), default=TimeMode.PACED, help="time mode (default paced)")
     serve.add_argument("--quantum", type=float, default=10e-6, help="lock-step frame latency in s (default 10 us)")
     serve.add_argument("--bitrate", type=float, help="model the wire at this bit rate (default: instantaneous)")
     serve.add_argument("--data-bitrate", type=float, help="CAN FD data phase bit rate")

@@ -9,12 +9,11 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import can
 import pytest
+from support import start_bus_process, stop_process
 
 # Every test run gets its own run directory, so buses and memories never meet a user's.
 _RUN_DIR = Path(tempfile.mkdtemp(prefix="hil-test-"))
@@ -86,20 +85,6 @@ BusFactory = Callable[..., str]
 _bus_names = itertools.count()
 
 
-def wait_for_bus(name: str, proc: subprocess.Popen[bytes], timeout: float = 30.0) -> None:
-    """Until ``hil bus serve NAME`` answers (a generous timeout: the machine may be loaded)."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"bus {name} exited with {proc.returncode}")
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return
-        except can.CanError:
-            time.sleep(0.02)
-    raise TimeoutError(f"bus {name} did not come up within {timeout} s")
-
-
 @pytest.fixture
 def start_bus(run_dir: Path) -> Iterator[BusFactory]:
     """``start_bus(*options, name=None)``: a ``hil bus serve`` process (its log in the run
@@ -108,12 +93,7 @@ def start_bus(run_dir: Path) -> Iterator[BusFactory]:
 
     def start(*options: str, name: str | None = None) -> str:
         name = name or f"t{os.getpid()}-{next(_bus_names)}"
-        log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed with the process
-        proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "-v", "bus", "serve", name, *options],
-                                stdout=log, stderr=subprocess.STDOUT)
-        log.close()
-        started.append(proc)
-        wait_for_bus(name, proc)
+        started.append(start_bus_process(name, *options, run_dir=run_dir))
         return name
 
     yield start
@@ -121,11 +101,7 @@ def start_bus(run_dir: Path) -> Iterator[BusFactory]:
         if proc.poll() is None:
             proc.terminate()
     for proc in started:
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
+        stop_process(proc)
 
 
 @pytest.fixture

@@ -12,22 +12,12 @@ from pathlib import Path
 import can
 import pytest
 from bus_support import BusFactory
+from support import wait_clients, wait_for
 
 from hil.bus.client import control
 from hil.bus.timing import frame_length
 
 NODE = str(Path(__file__).with_name("lockstep_node.py"))
-
-
-def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
-    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            clients = [c for c in ctl.request("info")["clients"] if c["segments"]]
-            if len(clients) >= count:
-                return
-            time.sleep(0.05)
-    raise TimeoutError(f"{count} clients did not join bus {name}")
 
 
 def scripted_run(start_bus: BusFactory, tmp_path: Path, tag: str, periods: int = 40) -> bytes:
@@ -135,10 +125,8 @@ def test_bit_timing_and_arbitration(start_bus: BusFactory) -> None:
 
         threads = [in_thread(sender(low, 0x200)), in_thread(sender(high, 0x100))]
         with control(name) as ctl:
-            deadline = time.monotonic() + 20
-            while {c["name"] for c in ctl.request("info")["clients"] if c["submitted"]} != {"hi", "lo"}:
-                assert time.monotonic() < deadline, "the senders' frames did not reach the bus"
-                time.sleep(0.02)
+            wait_for(lambda: {c["name"] for c in ctl.request("info")["clients"] if c["submitted"]} == {"hi", "lo"},
+                     20, "the senders' frames reaching the bus")
             ctl.request("release")  # both frames are pending when the clock starts
         first, second = rx.recv(timeout=0.01), rx.recv(timeout=0.01)
         assert first is not None and second is not None

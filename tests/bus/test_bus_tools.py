@@ -12,6 +12,7 @@ import can
 import canopen
 import pytest
 from bus_support import BusFactory
+from support import wait_clients, wait_for
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 
@@ -31,9 +32,7 @@ def test_canopen_network_attaches(bus_name: str) -> None:
             seen: list[int] = []
             network.subscribe(0x701, lambda cob, data, ts: seen.append(cob))
             peer.send(can.Message(arbitration_id=0x701, is_extended_id=False, data=b"\x05"))
-            deadline = time.monotonic() + 2
-            while not seen and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_for(lambda: seen, 5, "the canopen subscription seeing 0x701")
             assert seen == [0x701]
     finally:
         network.disconnect()
@@ -45,10 +44,7 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         with can.Bus(interface="hil", channel=bus_name) as bus:
-            deadline = time.monotonic() + 20
-            while len(bus.request("info")["clients"]) < 2:  # type: ignore[attr-defined]
-                assert time.monotonic() < deadline, "can.logger did not attach"
-                time.sleep(0.05)
+            wait_clients(bus_name, 2)  # can.logger attached
             for i in range(3):
                 bus.send(can.Message(arbitration_id=0x321, is_extended_id=False, data=bytes([i])))
             bus.request("info")  # type: ignore[attr-defined]
@@ -64,7 +60,7 @@ def test_record_writes_asc_with_bus_timestamps(bus_name: str, tmp_path: Path) ->
     out = tmp_path / "rec.asc"
     rec = subprocess.Popen([*HIL, "bus", "record", bus_name, str(out), "--count", "2"], stdout=subprocess.PIPE)
     try:
-        time.sleep(1.0)
+        wait_clients(bus_name, 1)  # the recorder attached
         assert hil("bus", "send", bus_name, "123#DEADBEEF").returncode == 0
         assert hil("bus", "send", bus_name, "1ABCDEF0#00").returncode == 0
         assert rec.wait(timeout=20) == 0
@@ -82,11 +78,8 @@ def test_bridge_joins_two_buses_without_echo(start_bus: BusFactory) -> None:
     bridge = subprocess.Popen([*HIL, "bus", "bridge", left, "--to", f"hil:{right}"], stdout=subprocess.DEVNULL)
     try:
         with can.Bus(interface="hil", channel=left) as a, can.Bus(interface="hil", channel=right) as b:
-            deadline = time.monotonic() + 20
-            while len(a.request("info")["clients"]) < 2:  # type: ignore[attr-defined]
-                assert time.monotonic() < deadline
-                time.sleep(0.05)
-            time.sleep(0.3)
+            wait_clients(left, 2)  # the bridge attached to both sides
+            wait_clients(right, 2)
             a.send(can.Message(arbitration_id=0x10, is_extended_id=False, data=b"L"))
             b.send(can.Message(arbitration_id=0x20, is_extended_id=False, data=b"R"))
             got_b, got_a = b.recv(timeout=5), a.recv(timeout=5)

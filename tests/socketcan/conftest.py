@@ -6,13 +6,12 @@ import itertools
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
-import can
 import pytest
 from socketcan_support import Candump, limit, require_socketcan, start_candump
+from support import stop_process, wait_for_bus
 
 _names = itertools.count()
 
@@ -41,24 +40,12 @@ def hil_bus(run_dir: Path) -> Iterator[Callable[[], str]]:
             proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "-v", "bus", "serve", name],
                                     stdout=log, stderr=subprocess.STDOUT)
         started.append(proc)
-        deadline = time.monotonic() + limit(10)
-        while True:
-            assert proc.poll() is None, f"hil bus serve {name} exited with {proc.returncode}"
-            try:
-                can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-                return name
-            except can.CanError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.05)
+        wait_for_bus(name, proc, limit(10))
+        return name
 
     yield start
     for proc in started:
         if proc.poll() is None:
             proc.terminate()
     for proc in started:
-        try:
-            proc.wait(timeout=limit(5))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=5)
+        stop_process(proc, limit(5))

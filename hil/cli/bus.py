@@ -14,6 +14,7 @@ import can
 from rich.console import Console
 from rich.table import Table
 
+from hil import realtime
 from hil.bus.client import HilBus, control
 from hil.bus.faults import FaultAction
 from hil.bus.modes import TimeMode
@@ -40,6 +41,7 @@ def add_subparser(subparsers: Any) -> None:
                             "relay: every frame through this process (the default with --bitrate)")
     serve.add_argument("--stall-timeout", type=float, default=2.0,
                        help="seconds a client may stop reading before it is disconnected as overrun")
+    realtime.add_argument(serve)
     serve.set_defaults(func=_serve)
 
     lister = sub.add_parser("list", help="running buses and their clients")
@@ -89,6 +91,8 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    if args.mode == TimeMode.PACED:  # the wire of a paced system: its latency adds to every frame
+        realtime.apply_realtime(realtime.Role.BUS, enabled=not args.no_realtime)
     block_stop_signals()
     server = BusServer(args.name, mode=args.mode, quantum=args.quantum, bitrate=args.bitrate,
                        data_bitrate=args.data_bitrate, tcp_port=args.tcp, hold=args.hold,

@@ -1,7 +1,10 @@
-"""``hil down [NAME ...]``: stop systems and remove their sockets and memory files (idempotent).
+"""``hil down [NAME ...] [--all]``: stop systems and remove their sockets and memory files (idempotent).
 
-Without a name every system of the run directory is stopped (or the default one's leftovers
-removed). The supervisor is asked to stop (cards, drives, plant, then the bus); if it is gone,
+Without a name only the default system is stopped: the one ``hil up`` starts without arguments
+(the shipped profile ``scara``); the other systems of the run directory are listed, not touched, so
+a bare ``hil down`` never stops a system another terminal started under a name of its own (``hil
+demo`` runs in a run directory of its own as well). ``--all`` stops every system of the run
+directory. The supervisor is asked to stop (cards, drives, plant, then the bus); if it is gone,
 the processes its state file lists are terminated directly.
 """
 
@@ -12,17 +15,24 @@ from typing import Any
 
 
 def add_subparser(subparsers: Any) -> None:
-    parser = subparsers.add_parser("down", help="stop systems started by hil up", description=__doc__)
-    parser.add_argument("names", nargs="*", metavar="NAME", help="system names (default: all running)")
+    parser = subparsers.add_parser("down", help="stop systems started by hil up", description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("names", nargs="*", metavar="NAME", help="system names (default: the default system)")
+    parser.add_argument("--all", action="store_true", help="every system of the run directory")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.host.launcher import down, running_systems
+    from hil.errors import ConfigError
     from hil.host.system import DEFAULT_PROFILE
+    from hil.host.teardown import down, running_systems
 
-    names = args.names or running_systems() or [DEFAULT_PROFILE]
+    if args.all and args.names:
+        raise ConfigError("give system names or --all, not both")
+    names = running_systems() if args.all else args.names or [DEFAULT_PROFILE]
     for name in names:
         done = down(name)
         print(f"{name}: " + ("; ".join(done) if done else "nothing running"))
+    if not args.all and not args.names and (others := [n for n in running_systems() if n not in names]):
+        print(f"also up, not stopped: {', '.join(others)} (stop one with: hil down NAME; all with: hil down --all)")
     return 0

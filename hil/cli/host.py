@@ -80,7 +80,7 @@ def _pairs(items: list[str], what: str, kind: type = float) -> dict[Any, float]:
 
 
 def _host(args: argparse.Namespace) -> Any:
-    from hil.host.host import Host
+    from hil.host.session import Host
     from hil.host.system import load_system
 
     return Host.attach(load_system(args.system, args.name))

@@ -19,15 +19,16 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.errors import ConfigError
-    from hil.host.launcher import running_systems
     from hil.host.status import collect, render
+    from hil.host.system import DEFAULT_PROFILE
+    from hil.host.teardown import running_systems
 
     name = args.name
     if name is None:
         names = running_systems()
         if len(names) > 1:
             raise ConfigError(f"several systems are up ({', '.join(names)}): name one")
-        name = names[0] if names else "scara"
+        name = names[0] if names else DEFAULT_PROFILE
     st = collect(name, probe=args.probe)
     if args.json:
         print(json.dumps(asdict(st), indent=1, default=str))

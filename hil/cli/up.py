@@ -29,8 +29,10 @@ def add_subparser(subparsers: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from hil.errors import ConfigError
-    from hil.host.launcher import Launcher, log_path, run_supervisor, state_path
+    from hil.host.launcher import Launcher
+    from hil.host.processes import log_path, state_path
     from hil.host.status import collect, render
+    from hil.host.supervisor import run_supervisor
     from hil.host.system import load_system
 
     system = load_system(args.system, args.name)
@@ -48,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     spec = args.system or "scara"
     if os.path.exists(spec):
         spec = os.path.abspath(spec)
-    cmd = [sys.executable, "-m", "hil.host.launcher", spec]
+    cmd = [sys.executable, "-m", "hil.host.supervisor", spec]
     if args.name:
         cmd += ["--name", args.name]
     with open(sup_log, "ab") as out:

@@ -21,26 +21,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from firmware_models.errors import ImageErrorCode
+from hil.canopen.protocol import State, state_of
 from hil.errors import ConfigError
-from hil.host.download import resolve_model_name
-from hil.joint_card.converters import LSB
+from hil.host.transfer import resolve_model_name
+from hil.joint_card.converters import LSB, volts_to_code
 from hil.joint_card.scaling import AxisScale
 from hil.memory import AlgorithmControl, CardFault, CardState, ControlMode, GlobalMemory, ServoRequest
-from hil.servo_drive.cia402 import State, state_of
-
-__all__ = [
-    "AxisStatus",
-    "algorithm_control",
-    "read_status",
-    "servo_off",
-    "servo_on",
-    "servo_reset",
-    "set_feedforward",
-    "set_mode",
-    "set_setpoint",
-    "wait_samples",
-    "wait_until",
-]
 
 
 def _command(mem: GlobalMemory, axis: int):  # type: ignore[no-untyped-def]
@@ -85,8 +71,9 @@ def set_setpoint(
 
 
 def set_feedforward(mem: GlobalMemory, axis: int, volts: float) -> None:
-    """Current feedforward in D/A volts (added to the model's output; the command itself in CURRENT mode)."""
-    code = max(-2048, min(2047, round(volts / LSB)))
+    """Current feedforward in D/A volts (added to the model's output; the command itself in CURRENT mode),
+    as the D/A code nearest it, saturated at the rails."""
+    code, _ = volts_to_code(volts)
     _command(mem, axis).write(feedforward=code)
 
 

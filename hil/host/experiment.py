@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from hil.host.analysis import StepMetrics, step_metrics
-from hil.host.host import Host, volts_per_joint_torque
+from hil.host.scales import gear_ratio, volts_per_joint_torque
+from hil.host.session import Host
 from hil.host.system import System
 
 CONTROLLERS = ("pid", "adaptive")
@@ -38,7 +39,6 @@ def adaptive_params(system: System, axis: int) -> dict[str, float]:
     drive and gear (:func:`volts_per_joint_torque`).
     """
     from firmware_models.adaptive import AdaptiveComputedTorqueModel
-    from hil.host.host import gear_ratio
 
     params = AdaptiveComputedTorqueModel.example_params(system.sample_period)
     rotor = system.plant.rotor_inertia if system.plant is not None and system.plant.rotor_inertia else (0.0, 0.0)

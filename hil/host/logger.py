@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 
 from hil.errors import ConfigError
+from hil.joint_card.converters import LSB
 
 SIGNAL_RE = re.compile(r"^(position|velocity|setpoint|error|dac|adc|cycles)(\d+)$")
 DEFAULT_SIGNALS = ("setpoint", "position", "error", "velocity", "dac")
-DAC_VOLTS = 10.0 / 2048
 
 
 class SignalLogger:
@@ -91,9 +91,9 @@ class SignalLogger:
         if kind == "error":
             return lambda st, cmd: (cmd[axis].setpoint_position - st[axis].position) / per
         if kind == "dac":
-            return lambda st, cmd: st[axis].dac_code * DAC_VOLTS
+            return lambda st, cmd: st[axis].dac_code * LSB
         if kind == "adc":
-            return lambda st, cmd: st[axis].adc_code * DAC_VOLTS
+            return lambda st, cmd: st[axis].adc_code * LSB
         return lambda st, cmd: float(st[axis].cycles_used)
 
     def sample(self, t: float, k: int) -> None:

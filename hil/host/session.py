@@ -1,4 +1,4 @@
-"""The host PC of the system as a Python API (SYSTEM.md §7), usable from scripts and pytest.
+"""The host session: the host PC of a running system as a Python API (SYSTEM.md §7), for scripts and pytest.
 
     from hil.host import Host, load_system
     with Host.up(load_system("scara"), record="run/can.log") as host:   # starts every process
@@ -43,19 +43,27 @@ from typing import Any
 
 import can
 
+from firmware_models import FirmwareError
+from firmware_models.errors import ImageErrorCode
+from hil.bus.spec import open_bus
+from hil.bus.timebase import timebase_for
+from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, FunctionCode, Statusword, node_of
 from hil.errors import ConfigError, HilError
-from hil.host.launcher import RECORDER_CLIENT, Launcher, LaunchError, Node, Role, log_path
+from hil.host.launcher import Launcher, LaunchError
 from hil.host.logger import SignalLogger
-from hil.host.system import AxisConfig, System
+from hil.host.processes import RECORDER_CLIENT, Node, NodeState, Role, log_path, recorder_node
+from hil.host.readiness import card_running, not_ready
+from hil.host.scales import axis_scale
+from hil.host.system import System
 from hil.host.trajectory import JointLimits, Pose, Trajectory, cartesian_move, joint_move, step
-from hil.memory import CardState, ControlMode, GlobalMemory, ServoRequest
+from hil.host.transfer import SYSTEM_TIMEOUT, download
+from hil.memory import ControlMode, GlobalMemory, ServoRequest
 
 log = logging.getLogger("hil.host")
 
-EMCY_BASE = 0x080
-HEARTBEAT_BASE = 0x700
-DOWNLOAD_TIMEOUT = 10.0  # wall s: generous, the machine may be loaded
 READY_EMULATED = 5.0  # s of bus time for every card to report ready
+EMCY_LENGTH = 8  # bytes of an EMCY frame
+HEARTBEAT_LENGTH = 1  # bytes of a heartbeat (or boot-up) frame
 
 
 class HostError(HilError):
@@ -82,47 +90,6 @@ class NodeWatch:
     emcys: list[DriveEvent] = field(default_factory=list)
 
 
-def axis_scale(system: System, ax: AxisConfig) -> Any:
-    """The :class:`hil.joint_card.scaling.AxisScale` of an axis, as its card uses it."""
-    from hil.joint_card.scaling import AxisScale
-
-    return AxisScale(ratio=gear_ratio(system, ax), counts_per_rev=counts_per_rev(ax),
-                     monitor_v_per_rpm=monitor_scale(ax))
-
-
-def gear_ratio(system: System, ax: AxisConfig) -> float:
-    from hil.plant import registry
-
-    if system.plant is not None:
-        model = registry.create(system.plant.model, payload=system.plant.payload)
-        if ax.axis <= model.n:
-            return float(model.axes[ax.axis - 1].ratio)
-    from hil.joint_card.scaling import AxisScale
-
-    return float(AxisScale.for_axis(ax.axis).ratio)
-
-
-def _drive_default(key: str) -> float:
-    from hil.servo_drive.objects import PARAM_BY_KEY
-
-    return float(PARAM_BY_KEY[key].default)
-
-
-def counts_per_rev(ax: AxisConfig) -> int:
-    return int(ax.drive.get("encoder_lines", _drive_default("encoder_lines"))) * 4
-
-
-def monitor_scale(ax: AxisConfig) -> float:
-    return float(ax.drive.get("speed_monitor_scale", _drive_default("speed_monitor_scale")))
-
-
-def volts_per_joint_torque(system: System, ax: AxisConfig) -> float:
-    """D/A volts per N*m (or N) at the joint with the axis's drive in analog current mode."""
-    scale = float(ax.drive.get("analog_current_scale", _drive_default("analog_current_scale")))
-    kt = float(ax.drive.get("torque_constant", _drive_default("torque_constant")))
-    return abs(gear_ratio(system, ax)) / (scale * kt)
-
-
 class Host:
     """The host of one running system (see the module docstring)."""
 
@@ -136,17 +103,14 @@ class Host:
         self.limits = {ax.axis: JointLimits.of(ax.limits) for ax in system.axes}
         self.nodes: dict[int, NodeWatch] = {}
         ids = [ax.drive_node for ax in system.axes] + [ax.card_node for ax in system.axes if ax.card_node]
-        filters = [{"can_id": EMCY_BASE + n, "can_mask": 0x7FF, "extended": False} for n in ids]
-        filters += [{"can_id": HEARTBEAT_BASE + n, "can_mask": 0x7FF, "extended": False} for n in ids]
+        filters = [{"can_id": base + n, "can_mask": COB_ID_MASK, "extended": False}
+                   for base in (EMCY_BASE, FunctionCode.HEARTBEAT) for n in ids]
         timed = system.lockstep if timed is None else timed
         options: dict[str, Any] = {"can_filters": filters}
         if system.bus.emulated:
             options.update(timed=timed and system.lockstep, client_name=client_name)
-        from hil.bus.spec import open_bus
-        from hil.bus.timebase import timebase_for
-
         try:
-            self.bus: can.BusABC = open_bus(system.bus.can, **options)
+            self.bus: can.BusABC = open_bus(system.bus.spec, **options)
         except BaseException:
             self.mem.close()
             raise
@@ -176,7 +140,7 @@ class Host:
         try:
             host = cls(system, launcher)
             if record is not None:
-                host._start_recorder(Path(record))
+                host.start_recorder(Path(record))
             launcher.release()
             host.wait_ready()
             if download:
@@ -236,17 +200,15 @@ class Host:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.unlink(missing_ok=True)
-        from hil.host.launcher import HIL
-
-        argv = [*HIL, "bus", "record", self.system.bus.name, str(path.resolve())]
-        node = Node(Role.RECORDER, None, argv, log_path(self.system.name, "recorder"))
+        node = recorder_node(self.system, path)
         if self.launcher is not None:
             self.launcher.nodes.append(node)
             self.launcher.spawn(node)
         else:
             with open(node.log_path, "ab") as out:
-                node.proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT)
-            node.state = "running"
+                node.proc = subprocess.Popen(node.argv, stdin=subprocess.DEVNULL, stdout=out,
+                                             stderr=subprocess.STDOUT)
+            node.state = NodeState.RUNNING
         self.recorder = node
         deadline = time.monotonic() + self.system.supervise.ready_timeout
         while RECORDER_CLIENT not in self._client_names():
@@ -255,8 +217,6 @@ class Host:
             if time.monotonic() > deadline:
                 raise HostError(f"the CAN recorder did not join the bus in time; see {node.log_path}")
             time.sleep(0.02)
-
-    _start_recorder = start_recorder
 
     def _client_names(self) -> list[str]:
         from hil.bus.client import control
@@ -280,7 +240,7 @@ class Host:
                         want = int(client["delivered"])
         # the recorder reads continuously; give it time to empty its socket, then stop it
         time.sleep(0.3)
-        node.state = "stopping"  # not a crash: the supervision leaves it alone
+        node.state = NodeState.STOPPING  # not a crash: the supervision leaves it alone
         node.proc.terminate()
         try:
             node.proc.wait(timeout=max(1.0, deadline - time.monotonic()))
@@ -288,7 +248,7 @@ class Host:
             node.proc.kill()
             node.proc.wait(timeout=5)
         node.proc = None
-        node.state = "stopped"
+        node.state = NodeState.STOPPED
         text = node.log_path.read_text(errors="replace") if node.log_path.exists() else ""
         got = None
         for line in reversed(text.splitlines()):
@@ -351,12 +311,11 @@ class Host:
 
     def _on_frame(self, msg: can.Message) -> None:
         cob = msg.arbitration_id
-        if HEARTBEAT_BASE < cob <= HEARTBEAT_BASE + 127 and len(msg.data) == 1:
-            w = self.nodes.setdefault(cob - HEARTBEAT_BASE, NodeWatch())
+        if (node := node_of(cob, FunctionCode.HEARTBEAT)) is not None and len(msg.data) == HEARTBEAT_LENGTH:
+            w = self.nodes.setdefault(node, NodeWatch())
             w.last_heartbeat = float(msg.timestamp)
             w.nmt_state = msg.data[0]
-        elif EMCY_BASE < cob <= EMCY_BASE + 127 and len(msg.data) == 8:
-            node = cob - EMCY_BASE
+        elif (node := node_of(cob, EMCY_BASE)) is not None and len(msg.data) == EMCY_LENGTH:
             w = self.nodes.setdefault(node, NodeWatch())
             data = bytes(msg.data)
             w.emcys.append(DriveEvent(float(msg.timestamp), node, int.from_bytes(data[0:2], "little"), data[2],
@@ -367,14 +326,8 @@ class Host:
         return self.mem.card(axis - 1).status.read()
 
     def not_ready(self) -> list[str]:
-        out = []
-        for ax in self.system.axes:
-            st = self.card_status(ax.axis)
-            if st.sample_counter == 0 or st.card_state in (CardState.OFF, CardState.BOOT):
-                out.append(f"card {ax.axis}: {CardState(st.card_state).name}, {st.sample_counter} samples")
-            elif st.drive_state == 0:
-                out.append(f"card {ax.axis}: no word from its drive (node {ax.drive_node})")
-        return out
+        """Why the cards are not ready yet (empty when every card runs and has heard its drive)."""
+        return not_ready(self.mem, self.system)
 
     def wait_ready(self, timeout: float = READY_EMULATED) -> None:
         """Tick until every card runs and sees its drive."""
@@ -386,11 +339,8 @@ class Host:
 
     # ------------------------------------------------------------------ downloads
     def download(self, axis: int, model: str, params: Mapping[str, float] | None = None,
-                 timeout: float = DOWNLOAD_TIMEOUT) -> Any:
+                 timeout: float = SYSTEM_TIMEOUT) -> Any:
         """Download ``model`` with ``params`` into ``axis``'s card and wait (ticking) until it runs there."""
-        from firmware_models import FirmwareError
-        from hil.host.download import download
-
         self.system.axis(axis)
         try:
             result = download(self.mem, axis, model, dict(params or {}), timeout=timeout, wait_active=False)
@@ -400,8 +350,6 @@ class Host:
                        or self.card_status(axis).download_error != 0, 1.0, f"axis {axis}: switch to {model}")
         st = self.card_status(axis)
         if st.algorithm_crc != result.crc32:
-            from hil.memory import ImageErrorCode
-
             raise HostError(f"axis {axis}: the card refused {model} at the sample boundary: "
                             f"{ImageErrorCode(st.download_error).name}")
         return result
@@ -423,8 +371,7 @@ class Host:
             if proc is None or proc.poll() is not None:
                 del self._reattach[axis]
                 continue
-            if st.seq == self._reattach[axis] or st.sample_counter == 0 or st.card_state in (
-                    CardState.OFF, CardState.BOOT):
+            if st.seq == self._reattach[axis] or not card_running(st):
                 continue  # the new card has not run a sample yet
             del self._reattach[axis]
             ax = self.system.axis(axis)
@@ -489,10 +436,11 @@ class Host:
             cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
 
     def servo_is_on(self, axis: int) -> bool:
-        return bool(self.card_status(axis).drive_state & 0x4) and not self.drive_faulted(axis)
+        """The axis's drive shows OPERATION ENABLED and no fault (its statusword in the card's status)."""
+        return bool(self.card_status(axis).drive_state & Statusword.OPERATION_ENABLED) and not self.drive_faulted(axis)
 
     def drive_faulted(self, axis: int) -> bool:
-        return bool(self.card_status(axis).drive_state & 0x8)
+        return bool(self.card_status(axis).drive_state & Statusword.FAULT)
 
     # ------------------------------------------------------------------ moves
     def start_positions(self, axes: Iterable[int]) -> dict[int, float]:
@@ -558,39 +506,3 @@ class Host:
     # ------------------------------------------------------------------ hooks
     def add_hook(self, hook: Callable[[Host], None]) -> None:
         self._hooks.append(hook)
-
-
-# -------------------------------------------------------------------------------- for the hil up supervisor
-
-
-def download_all(launcher: Launcher, timeout: float = DOWNLOAD_TIMEOUT) -> None:
-    """Download every axis's firmware of the system file (untimed: the clock runs on its own)."""
-    from hil.host.download import download
-
-    for ax in launcher.system.axes:
-        if ax.firmware is not None and launcher.with_cards:
-            download(launcher.memory, ax.axis, ax.firmware.model, ax.firmware.params, timeout=timeout)
-
-
-def redownload(launcher: Launcher, node: Node) -> None:
-    """Re-attach a restarted card (``hil up``'s supervisor): wait for it, download, reset its drive."""
-    if node.role is not Role.CARD or node.axis is None:
-        return
-    ax = launcher.system.axis(node.axis)
-    mem = launcher.memory
-    deadline = time.monotonic() + launcher.system.supervise.ready_timeout
-    dead_seq = mem.card(ax.card).status.seq  # the dead card's last status stays until the new one writes
-    while True:
-        st = mem.card(ax.card).status.read()
-        if st.seq != dead_seq and st.sample_counter > 0 and st.card_state not in (CardState.OFF, CardState.BOOT):
-            break
-        if node.proc is None or node.proc.poll() is not None or time.monotonic() > deadline:
-            raise HostError(f"the restarted card {ax.axis} did not come up")
-        time.sleep(0.01)
-    from hil.host.download import download
-
-    if ax.firmware is not None and launcher.system.supervise.redownload:
-        download(mem, ax.axis, ax.firmware.model, ax.firmware.params, timeout=DOWNLOAD_TIMEOUT)
-    cmd = mem.card(ax.card).command
-    cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
-    launcher.event(node.name, "re-attached: algorithm downloaded again, drive reset")

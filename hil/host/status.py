@@ -24,18 +24,21 @@
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
 
 from hil import loopstats
+from hil.canopen.protocol import state_of
 from hil.errors import HilError
-from hil.host.launcher import _alive, loop_path, state_path
+from hil.host.processes import alive, is_hil_process, loop_path
+from hil.host.teardown import bus_name_of, read_state
 from hil.rundir import run_dir
 
 STALE_PERIODS = 3
+STALL_LIMIT = 2.0  # wall s a lock-step clock may wait on one running client before hil status names it
+LIVE_STATES = frozenset({"starting", "running", "fault"})  # a supervisor in these states must be alive
 LOOP_STALE = 3.0  # wall s: loop figures older than this are marked stale (nodes publish once a second)
 NOMINAL_BITRATE = 1e6  # bit/s: the bus load is estimated as if the wire ran at 1 Mbit/s
 
@@ -136,13 +139,28 @@ class SystemStatus:
 def drive_state_text(statusword: int) -> str:
     if statusword == 0:
         return "-"
-    from hil.servo_drive.cia402 import state_of
+    state = state_of(statusword)
+    return state.name if state is not None else f"0x{statusword:04X}"
 
-    try:
-        state = state_of(statusword)
-        return state.name if state is not None else f"0x{statusword:04X}"
-    except Exception:
-        return f"0x{statusword:04X}"
+
+def supervisor_problem(state: dict[str, Any]) -> str | None:
+    """A problem line when the state file says the system is up but its supervisor is gone."""
+    pid = state.get("supervisor_pid")
+    if state.get("state") not in LIVE_STATES or not pid:
+        return None
+    if alive(int(pid)) and is_hil_process(int(pid)):
+        return None
+    return (f"the supervisor (pid {pid}) is not running: nothing watches or restarts the nodes; "
+            f"stop the system with: hil down {state.get('name', '')}".rstrip())
+
+
+def stalled_clients(info: dict[str, Any] | None, limit: float = STALL_LIMIT) -> list[str]:
+    """A problem line per bus client the lock-step clock has waited on for more than ``limit`` wall s."""
+    if not info:
+        return []
+    return [f"the bus clock has waited {float(c.get('stalled_s', 0)):.1f} s on client {c.get('name')} "
+            f"(id {c.get('id')}): it is alive but does not go on"
+            for c in info.get("clients", []) if float(c.get("stalled_s", 0) or 0) > limit]
 
 
 def _read_cards(mem: Any) -> list[Any]:
@@ -153,28 +171,26 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
     """The status of system ``name`` (see the module docstring)."""
     from hil.memory import CardFault, CardState, GlobalMemory, memory_path
 
-    path = state_path(name)
-    state: dict[str, Any] = {}
-    if path.exists():
-        with contextlib.suppress(OSError, ValueError):
-            state = json.loads(path.read_text())
+    state = read_state(name)
     if not state and not memory_path(name).exists():
         raise HilError(f"system {name!r} is not up (nothing in {run_dir()}); start it with: hil up")
     st = SystemStatus(name, state.get("state", "unknown"), state.get("time_mode", "?"), None,
                       events=state.get("events", [])[-10:])
+    if (problem := supervisor_problem(state)) is not None:
+        st.problems.append(problem)
     for n in state.get("nodes", []):
         pid = n.get("pid")
-        alive = bool(pid) and _alive(int(pid))
-        st.nodes.append(NodeRow(n["name"], pid, alive, n.get("state", "?") if alive else
+        running = bool(pid) and alive(int(pid))
+        st.nodes.append(NodeRow(n["name"], pid, running, n.get("state", "?") if running else
                                 ("dead" if n.get("state") == "running" else n.get("state", "?")),
                                 int(n.get("restarts", 0)), n.get("exit_code"), n.get("log", "")))
-        if n.get("state") == "running" and not alive:
+        if n.get("state") == "running" and not running:
             st.problems.append(f"{n['name']} (pid {pid}) is not running")
-        if alive and (figures := loopstats.read(loop_path(name, n["name"]))) is not None:
+        if running and (figures := loopstats.read(loop_path(name, n["name"]))) is not None:
             st.loops.append(LoopRow.of(n["name"], figures, time.time()))
-    bus_name = str(state.get("bus", f"hil:{name}")).split(":", 1)[-1].split(",", 1)[0]
+    bus_name = bus_name_of(state, name)
     period = float(state.get("sample_period", 0.001))
-    hb = heartbeat if heartbeat is not None else 0.1
+    hb = heartbeat if heartbeat is not None else float(state.get("heartbeat", 0.1))
 
     def bus_info() -> dict[str, Any] | None:
         from hil.bus.client import control
@@ -235,6 +251,7 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
             st.frames_per_s = (info1["frames"] - info0["frames"]) / bus_dt
     elif info1 is None and state:
         st.problems.append(f"the bus {bus_name!r} does not answer")
+    st.problems += stalled_clients(info1)
     moved = [c1.sample_counter - c0.sample_counter for c0, c1 in zip(cards0, cards1, strict=True)]
     limit = STALE_PERIODS * max(1, round(hb / period))
     for n, c1 in enumerate(cards1):

@@ -16,14 +16,17 @@ from __future__ import annotations
 
 import math
 import re
+import reprlib
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from hil.bus.modes import TimeMode
 from hil.bus.server import Transport
+from hil.bus.spec import BusSpec, parse_bus_spec
 from hil.errors import ConfigError
 
 PROFILE_PACKAGE = "hil"  # profiles are package data: hil/systems/*.toml
@@ -31,15 +34,14 @@ PROFILE_DIR = "systems"
 DEFAULT_PROFILE = "scara"
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
 MAX_AXES = 8
+MAX_FILE_BYTES = 256 * 1024  # a system file is a few KiB; anything this large is not one
+MAX_NESTING = 8  # levels of tables and arrays a system file needs at most ([[axis]] > firmware > params: 4)
+_SHOWN = reprlib.Repr()  # a value in an error message: one short line, however nested
+_SHOWN.maxlevel, _SHOWN.maxstring, _SHOWN.maxother = 3, 60, 60
 
 
 class SystemFileError(ConfigError):
     """A system file that cannot be used; the message names the file, the key and the value."""
-
-
-class TimeMode(Enum):
-    LOCKSTEP = "lockstep"
-    PACED = "paced"
 
 
 class RestartPolicy(Enum):
@@ -50,19 +52,29 @@ class RestartPolicy(Enum):
 
 @dataclass(frozen=True)
 class BusConfig:
-    can: str  # "hil:NAME" (the emulated bus, started by hil up) or any python-can "IFACE:CHANNEL"
+    spec: BusSpec  # hil:NAME (the emulated bus, started by hil up) or any python-can IFACE:CHANNEL
     quantum: float = 10e-6  # s, lock-step frame latency
     bitrate: float | None = None  # bit/s: model the wire's timing and measure bus load
     transport: str | None = None  # emulated bus: "ring" (shared-memory rings) or "relay"; None: the server's default
 
     @property
+    def can(self) -> str:
+        """The ``--can`` text of the bus (what the state file and the nodes' command lines carry)."""
+        return str(self.spec)
+
+    @property
     def emulated(self) -> bool:
-        return self.can.split(":", 1)[0] == "hil"
+        return self.spec.is_emulated
 
     @property
     def name(self) -> str:
         """The emulated bus's name (the channel of ``hil:NAME``)."""
-        return self.can.split(":", 1)[1].split(",", 1)[0]
+        return self.spec.channel
+
+    @property
+    def mech(self) -> BusSpec:
+        """The mechanical link segment of the emulated bus (``hil:NAME/mech``), where the plant sits."""
+        return BusSpec("hil", f"{self.spec.channel}/mech")
 
 
 @dataclass(frozen=True)
@@ -153,11 +165,8 @@ class System:
         _check_name(name, self.source, "system.name")
         bus = self.bus
         if bus.emulated:
-            rest = bus.can.split(":", 1)[1]
-            options = rest.split(",", 1)[1:] if "," in rest else []
-            bus = BusConfig(",".join([f"hil:{name}", *options]), bus.quantum, bus.bitrate, bus.transport)
-        return System(name, self.description, self.time_mode, self.sample_period, self.layout, self.heartbeat, bus,
-                      self.plant, self.supervise, self.axes, self.source)
+            bus = replace(bus, spec=BusSpec(bus.spec.interface, name, dict(bus.spec.options)))
+        return replace(self, name=name, bus=bus)
 
 
 def _num(value: float) -> str:
@@ -183,7 +192,7 @@ class _Reader:
         return f"{self.path}.{name}" if self.path else name
 
     def error(self, key: str, value: Any, why: str) -> SystemFileError:
-        return SystemFileError(f"system file {self.source}: {key} = {value!r}: {why}")
+        return SystemFileError(f"system file {self.source}: {key} = {_shown(value)}: {why}")
 
     def get(self, name: str, kind: type | tuple[type, ...], default: Any = ..., why: str = "") -> Any:
         self.used.add(name)
@@ -246,6 +255,10 @@ class _Reader:
                 raise self.error(self.key(name), self.table[name], f"unknown key (known: {known})")
 
 
+def _shown(value: Any) -> str:
+    return _SHOWN.repr(value)
+
+
 def _check_name(name: str, source: str, key: str) -> None:
     if not NAME_RE.match(name):
         raise SystemFileError(f"system file {source}: {key} = {name!r}: must be 1-32 letters, digits, '-' or '_'")
@@ -274,8 +287,6 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
     busr = top.sub("bus")
     assert busr is not None
     can_text = busr.get("can", str)
-    from hil.bus.spec import parse_bus_spec
-
     try:
         spec = parse_bus_spec(can_text)
     except ConfigError as exc:
@@ -285,7 +296,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
     if spec.interface != "hil" and time_mode is TimeMode.LOCKSTEP:
         raise busr.error("bus.can", can_text, "a real CAN interface needs system.time_mode = \"paced\"")
     transport = busr.choice("transport", Transport, None)
-    bus = BusConfig(str(spec), busr.number("quantum", 10e-6, 1e-7, 1e-4),
+    bus = BusConfig(spec, busr.number("quantum", 10e-6, 1e-7, 1e-4),
                     busr.number("bitrate", None, 1e4, 8e6), None if transport is None else transport.value)
     busr.done()
 
@@ -447,9 +458,11 @@ def resolve(spec: str | Path | None) -> tuple[str, str]:
     path = Path(spec)
     if path.suffix == ".toml" or path.exists() or "/" in str(spec):
         try:
-            return str(path), path.read_text(encoding="utf-8")
+            with open(path, "rb") as f:
+                data = f.read(MAX_FILE_BYTES + 1)
         except OSError as exc:
             raise SystemFileError(f"system file {path}: {exc.strerror or exc}") from None
+        return str(path), _text(str(path), data)
     name = str(spec)
     if name not in profile_names():
         raise SystemFileError(f"no system file {name!r}: give a path to a .toml file or one of "
@@ -458,19 +471,56 @@ def resolve(spec: str | Path | None) -> tuple[str, str]:
     return f"{name} ({res})", res.read_text(encoding="utf-8")
 
 
+def _text(source: str, data: bytes) -> str:
+    """The file's bytes as text: at most MAX_FILE_BYTES of UTF-8 without NUL (a binary file is refused)."""
+    if len(data) > MAX_FILE_BYTES:
+        raise SystemFileError(f"system file {source}: larger than {MAX_FILE_BYTES // 1024} KiB: not a system file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SystemFileError(f"system file {source}: not UTF-8 text (byte 0x{data[exc.start]:02X} at offset "
+                              f"{exc.start}): not a system file") from None
+    if (nul := text.find("\0")) >= 0:
+        raise SystemFileError(f"system file {source}: binary data (a NUL byte at offset {nul}): not a system file")
+    return text
+
+
+def _nesting(value: Any, limit: int) -> int | None:
+    """``limit + 1`` when tables and arrays nest deeper than ``limit`` (None when not), without recursion."""
+    stack: list[tuple[Any, int]] = [(value, 0)]
+    while stack:
+        item, depth = stack.pop()
+        if depth > limit:
+            return depth
+        if isinstance(item, dict):
+            stack.extend((v, depth + 1) for v in item.values())
+        elif isinstance(item, list):
+            stack.extend((v, depth + 1) for v in item)
+    return None
+
+
 def load_system(spec: str | Path | None = None, name: str | None = None) -> System:
     """Load and validate a system file (profile name, path or None for the default profile).
 
     ``name`` overrides ``system.name`` (the bus and memory names), e.g. for parallel test runs.
+    Every file that cannot be used raises :class:`SystemFileError`, whatever is wrong with it.
     """
     source, text = resolve(spec)
     return loads_system(text, source, name)
 
 
 def loads_system(text: str, source: str = "<string>", name: str | None = None) -> System:
+    if len(text) > MAX_FILE_BYTES:
+        raise SystemFileError(f"system file {source}: larger than {MAX_FILE_BYTES // 1024} KiB: not a system file")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SystemFileError(f"system file {source}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise SystemFileError(f"system file {source}: not valid TOML: arrays or tables nested too deeply "
+                              f"(a system file needs {MAX_NESTING} levels at most)") from None
+    if (depth := _nesting(data, MAX_NESTING)) is not None:
+        raise SystemFileError(f"system file {source}: arrays or tables nested more than {depth - 1} levels deep "
+                              "(a system file needs no more)")
     system = parse_system(data, source)
     return system.renamed(name) if name else system

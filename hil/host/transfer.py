@@ -1,6 +1,6 @@
-"""Host side of the verified download (SYSTEM.md §5; the handshake is in hil.joint_card.transfer).
+"""Host side of the verified download (SYSTEM.md §5; the card's side is hil.joint_card.transfer).
 
-    from hil.host.download import download, DownloadRefused
+    from hil.host.transfer import download, DownloadRefused
     with GlobalMemory.open("lab") as mem:
         result = download(mem, axis=1, model_name="pid", params={"kp": 20, "kd": 6})
         print(result.model_name, hex(result.crc32), f"{result.elapsed * 1e3:.2f} ms")
@@ -14,7 +14,8 @@ sends bytes as they are (fault tests, images built elsewhere). A refusal raises
 raises :class:`DownloadTimeout`.
 
 Only one download runs at a time on a memory (the download area is shared by all cards): the
-host takes an exclusive ``flock`` on the memory file for the duration.
+host takes an exclusive ``flock`` on the memory file for the duration. ``from hil.host import
+download`` gives the function (this module is ``hil.host.transfer``, so no module shadows it).
 """
 
 from __future__ import annotations
@@ -22,9 +23,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import os
-import sys
 import time
-import types
 import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ from firmware_models.errors import ImageErrorCode
 from hil.errors import HilError
 from hil.joint_card.image import build_image, validate_image
 from hil.memory import DownloadRequest, DownloadStatus, GlobalMemory, HandshakeCode
+from hil.memory.layout import STAGING_WORDS
 
 __all__ = [
     "DEFAULT_CHUNK",
@@ -48,8 +48,9 @@ __all__ = [
 ]
 
 DEFAULT_CHUNK = 4096  # bytes per chunk; the staging buffer holds 16 KiB
-STAGING_BYTES = 2 * 0x2000
+STAGING_BYTES = 2 * STAGING_WORDS
 DEFAULT_TIMEOUT = 2.0  # s for the whole download
+SYSTEM_TIMEOUT = 10.0  # wall s for a download into a running system: generous, the machine may be loaded
 
 
 class DownloadError(HilError):
@@ -148,7 +149,7 @@ def download_image(
 
         answered = 0.0
 
-        def ask(**fields: int) -> tuple[int, ...]:
+        def ask(**fields: int) -> Any:
             nonlocal tag, status_seq, answered
             tag = (tag + 1) & 0xFFFF or 1
             area.request.write(card=card, tag=tag, **fields)
@@ -209,14 +210,13 @@ def _exclusive(mem: GlobalMemory, deadline: float) -> Iterator[None]:
         os.close(fd)  # releases the lock
 
 
-def _wait_answer(
-    mem: GlobalMemory, card: int, tag: int, seq: int, deadline: float, axis: int
-) -> tuple[tuple[int, ...], int]:
+def _wait_answer(mem: GlobalMemory, card: int, tag: int, seq: int, deadline: float, axis: int) -> tuple[Any, int]:
+    """The card's answer to request ``tag`` (a record of the download status block) and its seq."""
     status = mem.download.status
     while True:
         snap = status.read()
         if snap.seq != seq and snap.card == card and snap.tag == tag:
-            return tuple(snap), snap.seq
+            return snap, snap.seq
         seq = snap.seq
         left = deadline - time.monotonic()
         if left <= 0:
@@ -225,15 +225,11 @@ def _wait_answer(
         status.wait_change(seq, left)
 
 
-_STATUS_FIELDS = ("seq", "status", "error_code", "tag", "card", "chunk_index", "transfer_error", "received")
-
-
-def _check(answer: tuple[int, ...], axis: int, data: bytes, expected: DownloadStatus) -> None:
-    fields = dict(zip(_STATUS_FIELDS, answer, strict=False))
-    if fields["status"] == expected:
+def _check(answer: Any, axis: int, data: bytes, expected: DownloadStatus) -> None:
+    if answer.status == expected:
         return
-    code = ImageErrorCode(fields["error_code"])
-    why = HandshakeCode(fields["transfer_error"])
+    code = ImageErrorCode(answer.error_code)
+    why = HandshakeCode(answer.transfer_error)
     raise DownloadRefused(axis, code, why, _explain(code, why, data))
 
 
@@ -284,15 +280,3 @@ def _wait_switch(
             raise DownloadTimeout(f"card {axis}: accepted the image but did not switch to it in time "
                                   "(is its sample loop running?)")
         status.wait_change(snap.seq, min(left, 0.002))
-
-
-class _CallableModule(types.ModuleType):
-    """``hil.host.download`` is both this module and its main function: once the module is imported,
-    Python binds the package attribute ``hil.host.download`` to the module, so ``from hil.host import
-    download`` may yield the module. Calling the module calls :func:`download`."""
-
-    def __call__(self, *args: Any, **kwargs: Any) -> DownloadResult:
-        return download(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule

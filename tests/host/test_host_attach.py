@@ -20,7 +20,7 @@ import canopen
 
 from hil.canopen.node import FunctionCode
 from hil.canopen.pdo import RPDO_BASES, TPDO_BASES
-from hil.host.host import Host
+from hil.host.session import Host
 from hil.host.system import TimeMode, load_system
 
 MARKER = 0x7EE  # an identifier no node uses

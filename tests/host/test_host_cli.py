@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 from scipy.io import loadmat
 
-from hil.host.launcher import Launcher, LaunchError, _alive
+from hil.host.launcher import Launcher, LaunchError
+from hil.host.processes import alive
 from hil.host.system import load_system
 from hil.memory import GlobalMemory
 
@@ -48,7 +49,7 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
         assert f"system {name} is up" in up.stdout and "card2" in up.stdout
         nodes = json.loads(state.read_text())["nodes"]
         pids = [n["pid"] for n in nodes]
-        assert len(nodes) == 7 and all(_alive(p) for p in pids)  # bus, plant, 2 drives, 2 cards, sync
+        assert len(nodes) == 7 and all(alive(p) for p in pids)  # bus, plant, 2 drives, 2 cards, sync
 
         st = hil("status", name, "--json")
         assert st.returncode == 0, st.stdout + st.stderr
@@ -101,7 +102,7 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
             time.sleep(0.1)
         assert any("SIGKILL" in e for e in events) and any("restarted as pid" in e for e in events), events
         new = next(n for n in snap["nodes"] if n["name"] == "card2")
-        assert new["restarts"] == 1 and new["pid"] != card2["pid"] and _alive(new["pid"])
+        assert new["restarts"] == 1 and new["pid"] != card2["pid"] and alive(new["pid"])
         pids.append(new["pid"])
         with GlobalMemory.open(name, side="tool") as mem:
             deadline = time.monotonic() + 30
@@ -112,7 +113,7 @@ def test_up_status_host_down(run_dir: Path, tmp_path: Path) -> None:
     finally:
         down = hil("down", name)
     assert down.returncode == 0 and "stopped system" in down.stdout, down.stdout + down.stderr
-    assert not any(_alive(p) for p in pids)
+    assert not any(alive(p) for p in pids)
     left = [p.name for p in run_dir.iterdir() if p.name.startswith(name) and not p.name.endswith(".log")]
     assert left == []
     assert "nothing running" in hil("down", name).stdout  # idempotent

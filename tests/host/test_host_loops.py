@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 
-from hil.host.launcher import loop_path
+from hil.host.processes import loop_path
 from hil.realtime import PRIORITY, Role, rt_throttling
 
 pytestmark = pytest.mark.slow

@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from hil.host.host import Host
-from hil.host.launcher import _alive
+from hil.host.processes import alive
+from hil.host.session import Host
 from hil.host.status import collect
 from hil.host.system import load_system
 from hil.joint_card.image import build_image
@@ -49,9 +49,9 @@ def test_killed_card_is_reported_its_drive_faults_others_run_and_it_comes_back(r
         t_kill = host.instant
         os.kill(old_pid, signal.SIGKILL)
         deadline = time.monotonic() + 10
-        while _alive(old_pid) and time.monotonic() < deadline:
+        while alive(old_pid) and time.monotonic() < deadline:
             time.sleep(0.005)
-        assert not _alive(old_pid)
+        assert not alive(old_pid)
 
         # 1. hil status shows it within 3 heartbeat periods (bus time)
         shown = None
@@ -88,7 +88,7 @@ def test_killed_card_is_reported_its_drive_faults_others_run_and_it_comes_back(r
         host.run_until(back, 30.0, "card 3 restarted and re-attached", wall_timeout=90.0)
         events = [e.what for e in host.launcher.events if e.node == "card3"]
         assert any("SIGKILL" in e for e in events) and any("re-attached" in e for e in events), events
-        assert _alive(card3.pid or 0)
+        assert alive(card3.pid or 0)
 
         # hil status (the command) agrees
         out = subprocess.run([sys.executable, "-m", "hil.cli.main", "status", system.name, "--json"],
@@ -97,4 +97,4 @@ def test_killed_card_is_reported_its_drive_faults_others_run_and_it_comes_back(r
         node = next(n for n in status["nodes"] if n["name"] == "card3")
         assert node["alive"] and node["restarts"] == 1
         assert [c["state"] for c in status["cards"]] == ["RUNNING"] * 4
-    assert not any(_alive(n.pid) for n in host.launcher.nodes if n.pid)
+    assert not any(alive(n.pid) for n in host.launcher.nodes if n.pid)

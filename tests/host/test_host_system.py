@@ -33,7 +33,7 @@ def test_renamed_changes_bus_and_memory() -> None:
 
 BAD = [
     # (replace this, with this, the message must match)
-    ('time_mode = "lockstep"', 'time_mode = "fast"', r"system\.time_mode = 'fast': must be one of lockstep, paced"),
+    ('time_mode = "lockstep"', 'time_mode = "fast"', r"system\.time_mode = 'fast': must be one of paced, lockstep"),
     ("sample_period = 0.001", "sample_period = 0.5", r"system\.sample_period = 0\.5: must be a finite number"),
     ('layout = "scara"', 'layout = "scara"\ncolour = "red"', r"system\.colour = 'red': unknown key"),
     # (the interface name is spelt in two pieces so that a search of the tree for it finds only real uses)
@@ -96,3 +96,43 @@ def test_hil_down_is_idempotent(run_dir: Path) -> None:
         out = subprocess.run([sys.executable, "-m", "hil.cli.main", "down", "nothingup"], capture_output=True,
                              text=True, timeout=60)
         assert out.returncode == 0 and "nothing running" in out.stdout
+
+
+UNUSABLE = [
+    # (file bytes, the message must match): every one a SystemFileError of one line, never a traceback
+    (b"\xff\xfe[system]\n", r"not UTF-8 text \(byte 0xFF at offset 0\)"),
+    (SCARA.replace('description = "', 'description = "\xe9', 1).encode("latin-1"), r"not UTF-8 text \(byte 0xE9"),
+    (b"\x7fELF\x02\x01\x01\x00" + bytes(range(256)) * 4, r"not UTF-8 text|binary data"),
+    (b"[system]\nname = \"x\"\x00\n", r"binary data \(a NUL byte at offset 19\)"),
+    (b"a = " + b"[" * 5000 + b"]" * 5000, r"nested too deeply"),
+    (b"a = " + b"{b = " * 3000 + b"1" + b"}" * 3000, r"nested too deeply"),
+    (b"[" + b".".join([b"t"] * 3000) + b"]\n", r"nested more than 8 levels deep"),
+    (b"[system]\nname = " + b"[" * 40 + b"]" * 40 + b"\n", r"nested more than 8 levels deep"),
+    (b"# " + b"x" * (300 * 1024) + b"\n", r"larger than 256 KiB"),
+]
+
+
+@pytest.mark.parametrize(("data", "message"), UNUSABLE, ids=[u[1][:30] for u in UNUSABLE])
+def test_unusable_files_are_one_typed_error(tmp_path: Path, data: bytes, message: str) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_bytes(data)
+    with pytest.raises(SystemFileError, match=message) as info:
+        load_system(path)
+    assert str(info.value).startswith(f"system file {path}: ") and "\n" not in str(info.value)
+
+
+def test_a_deeply_nested_value_is_shown_short() -> None:
+    with pytest.raises(SystemFileError) as info:
+        loads_system(SCARA.replace("payload = 2.0", "payload = " + "[" * 6 + "1" + "]" * 6), "x.toml")
+    assert len(str(info.value)) < 200, str(info.value)
+
+
+def test_hil_up_says_one_line_for_a_binary_file(tmp_path: Path, run_dir: Path) -> None:
+    bad = tmp_path / "binary.toml"
+    bad.write_bytes(b"a = " + b"[" * 5000 + b"]" * 5000)
+    before = set(run_dir.iterdir())
+    out = subprocess.run([sys.executable, "-m", "hil.cli.main", "up", str(bad)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 1
+    assert out.stderr.count("\n") == 1 and out.stderr.startswith(f"error: system file {bad}: "), out.stderr
+    assert set(run_dir.iterdir()) == before

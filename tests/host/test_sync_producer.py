@@ -16,7 +16,7 @@ import pytest
 
 from hil.canopen.node import FunctionCode
 from hil.host import Host
-from hil.host.launcher import Role
+from hil.host.processes import Role
 from hil.host.system import load_system
 
 SYNC = int(FunctionCode.SYNC)

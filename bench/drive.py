@@ -23,16 +23,20 @@ import time
 
 import can
 
+from hil.canopen.protocol import Command, FunctionCode, NmtCommand, State, state_of
 from hil.servo_drive import objects as o
-from hil.servo_drive.drive import DriveNode
 from hil.servo_drive.link import InertiaLoad
+from hil.servo_drive.node import DriveNode
 from hil.servo_drive.objects import Mode
 
 #: DriveNode._on_sync before it was split into phases (the parent of the commit that split it), by
 #: bench_sync interleaved with the new one in one process, load average 3 on this 2-core machine
 SYNC_BASELINE_US = 14
-PARAMS = {(0x200A, 0): 0}  # no command timeout: the bench sends a command every sample anyway
-SYNC = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
+#: no command timeout: the bench sends a command every sample anyway
+PARAMS = {(o.PARAM_BY_KEY["command_timeout"].index, 0): 0}
+SERVO_ON = [c.controlword for c in (Command.SHUTDOWN, Command.SWITCH_ON, Command.ENABLE_OPERATION)]
+ENABLED = Command.ENABLE_OPERATION.controlword
+SYNC = can.Message(arbitration_id=FunctionCode.SYNC, data=b"", is_extended_id=False)
 
 
 def rpdo_frame(drive: DriveNode, values: dict[tuple[int, int], int]) -> can.Message:
@@ -59,13 +63,14 @@ def enabled_drives(axes: int, send, first: int = 1) -> list[DriveNode]:  # type:
     for axis in range(first, first + axes):
         drive = DriveNode(axis, send, link=InertiaLoad(axis, 3e-4, 1e-4), params=PARAMS)
         drive.start(0.0)
-        drive.handle(can.Message(arbitration_id=0x000, data=[0x01, axis], is_extended_id=False), 0.0)
-        drive.store[(0x6060, 0)] = int(Mode.ANALOG_CURRENT)
-        for cw in (0x06, 0x07, 0x0F):
+        start = can.Message(arbitration_id=FunctionCode.NMT, data=[NmtCommand.START, axis], is_extended_id=False)
+        drive.handle(start, 0.0)
+        drive.store[(o.MODES_OF_OPERATION, 0)] = int(Mode.ANALOG_CURRENT)
+        for cw in SERVO_ON:
             for msg in command_frames(drive, cw, 0):
                 drive.handle(msg, 0.0)
             drive.handle(SYNC, 0.0)
-        assert drive.statusword & 0x6F == 0x27, hex(drive.statusword)
+        assert state_of(drive.statusword) is State.OPERATION_ENABLED, hex(drive.statusword)
         drives.append(drive)
     return drives
 
@@ -75,7 +80,7 @@ def frames(drives: list[DriveNode], samples: int) -> list[list[can.Message]]:
     out = []
     for k in range(samples):
         code = (k % 400) - 200
-        batch = [m for d in drives for m in command_frames(d, 0x0F, code)]
+        batch = [m for d in drives for m in command_frames(d, ENABLED, code)]
         batch.append(SYNC)
         out.append(batch)
     return out
@@ -112,7 +117,7 @@ def bench_node(axes: int, samples: int) -> float:
     elapsed = time.perf_counter() - t0
     for drive in drives:
         assert drive.counters.internal_errors == 0
-        assert drive.statusword & 0x6F == 0x27, "a drive left OPERATION ENABLED during the bench"
+        assert state_of(drive.statusword) is State.OPERATION_ENABLED, "a drive left OPERATION ENABLED during the bench"
     return elapsed / samples * 1e6
 
 
@@ -136,7 +141,7 @@ def bench_virtual(axes: int, samples: int) -> float:
         elapsed = time.perf_counter() - t0
         for drive in drives:
             assert drive.counters.internal_errors == 0
-            assert drive.statusword & 0x6F == 0x27
+            assert state_of(drive.statusword) is State.OPERATION_ENABLED
     finally:
         for bus in buses:
             bus.shutdown()

@@ -28,6 +28,11 @@ lie within ``[t0, t1]``), for a card that only knows the speed monitor at frame 
 noise``, with Gaussian noise of ``noise_rms`` volts from a seeded ``random.Random`` so faulty runs
 are reproducible. For the A/D the fault acts on the input before quantisation; for the D/A on the
 analog output after it (:meth:`DigitalToAnalog.output`).
+
+**One declaration.** :data:`LSB` (volts per code), :data:`CODE_MIN` / :data:`CODE_MAX`, :data:`V_MIN` /
+:data:`V_MAX` and :func:`volts_to_code` are the converters' scale for every reader: the drive's D/A
+command object (:mod:`hil.servo_drive.objects`, :mod:`hil.servo_drive.node`), the memory layout and
+the host. This module imports nothing from ``hil``, so any layer can read it.
 """
 
 from __future__ import annotations

@@ -72,3 +72,9 @@ class Alarm(Enum):
             if key in (alarm.cli_name, str(alarm.number)):
                 return alarm
         raise ValueError(f"unknown alarm {text!r}; known: {', '.join(a.cli_name for a in cls)}")
+
+
+#: the alarms in declaration order (the order they trip in when found at the same SYNC)
+ALARMS = tuple(Alarm)
+#: one bit per alarm: the per-SYNC path collects the alarms it finds in an int (no set, no enum hashing)
+ALARM_BIT = {a: 1 << i for i, a in enumerate(ALARMS)}

@@ -2,8 +2,8 @@
 
 Units on the wire (declared per entry, repeated here for the card's author):
 
-* 0x2100 analog command code: INTEGER16, the card's 12-bit D/A code, two's complement,
-  -2048..+2047; volts = code x 10 V / 2048 (1 LSB = 4.8828 mV). In "analog current" mode
+* 0x2100 analog command code: INTEGER16, the card's 12-bit D/A code, two's complement, read as
+  :mod:`hil.joint_card.converters` declares it (volts = code x ``LSB``). In "analog current" mode
   10 V = 0x200E A, in "analog speed" mode 10 V = 10 x 0x200F rpm.
 * 0x2101 speed-monitor voltage: INTEGER16 in mV (-10000..+10000), = velocity actual [rpm] x 0x2003
   [V/rpm], clamped at +-10 V like the drive's monitor amplifier. The card's A/D samples this value.
@@ -29,12 +29,15 @@ from hil.canopen.pdo import (
     pdo_objects,
     register_pdo_sets,
 )
+from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, FunctionCode
+from hil.joint_card.converters import CODE_MAX, CODE_MIN, V_MAX
 from hil.servo_drive.alarms import Alarm
 
 RO, RW, WO, CONST = Access.RO, Access.RW, Access.WO, Access.CONST
 D = DataType
 
 ERROR_REGISTER = 0x1001
+SERIAL_NUMBER = (0x1018, 4)  # the identity object's serial number: the drive's axis
 # CiA 402 objects
 ERROR_CODE = 0x603F
 CONTROLWORD = 0x6040
@@ -60,18 +63,13 @@ ENCODER_COUNTER = 0x2103
 PDO_SET_SELECT = 0x2130
 ALARM_CONTROL = 0x2110
 COUNTERS = 0x2120
+# 0x2110's sub-indices (ALARM_SUBS below)
+ALARM_INJECT_SUB, ALARM_HOLD_SUB, ALARM_RELEASE_SUB, ALARM_CAUSES_SUB, ALARM_LATCHED_SUB = 1, 2, 3, 4, 5
+ALARM_WRITE_SUBS = (ALARM_INJECT_SUB, ALARM_HOLD_SUB, ALARM_RELEASE_SUB)
 
-DAC_MIN, DAC_MAX = -2048, 2047
-DAC_FULL_SCALE_V = 10.0
-DAC_LSB_V = 2 * DAC_FULL_SCALE_V / 4096
-MONITOR_LIMIT_MV = 10000
+MONITOR_LIMIT_MV = 10000  # the drive's monitor amplifier clamps at +-10 V
 QUADRATURE = 4
 COUNTER_MODULUS = 1 << 16  # the 16-bit encoder counter (0x2103)
-
-
-def dac_volts(code: int) -> float:
-    """The voltage of a D/A code as the drive reads it (saturating at the 12-bit rails)."""
-    return min(max(code, DAC_MIN), DAC_MAX) * (DAC_FULL_SCALE_V / 2048)
 
 
 def monitor_volts(millivolts: int) -> float:
@@ -218,7 +216,7 @@ COUNTER_SUBS = (
     Sub("Bad frames", D.UNSIGNED32, RO, 0, description="malformed NMT/SYNC/SDO frames, PDOs of the wrong length"),
     Sub("PDO length errors", D.UNSIGNED32, RO, 0),
     Sub("SDO aborts sent", D.UNSIGNED32, RO, 0),
-    Sub("D/A codes clamped", D.UNSIGNED32, RO, 0, description="RPDO D/A codes outside -2048..2047"),
+    Sub("D/A codes clamped", D.UNSIGNED32, RO, 0, description=f"RPDO D/A codes outside {CODE_MIN}..{CODE_MAX}"),
     Sub("SYNCs", D.UNSIGNED32, RO, 0),
     Sub("Internal errors", D.UNSIGNED32, RO, 0, description="exceptions caught in the node (a bug if not 0)"),
     Sub("Controlword commands refused", D.UNSIGNED32, RO, 0, description="illegal commands for the state"),
@@ -234,13 +232,13 @@ def _application_objects() -> list[ObjectDef]:
         var(0x1000, "Device type", D.UNSIGNED32, CONST, 0x00020192,
             description="CiA 402 (0x192), servo drive (additional information 0x0002)"),
         var(0x1001, "Error register", D.UNSIGNED8, RO, 0, pdo=True),
-        var(0x1005, "COB-ID SYNC", D.UNSIGNED32, RW, 0x80, low=0, high=0x7FF),
+        var(0x1005, "COB-ID SYNC", D.UNSIGNED32, RW, int(FunctionCode.SYNC), low=0, high=COB_ID_MASK),
         var(CYCLE_PERIOD, "Communication cycle period", D.UNSIGNED32, RW, 1000, low=100, high=1_000_000,
             unit="us", description="the SYNC period: the drive's time step and the SYNC-loss timer's unit"),
         var(0x1008, "Manufacturer device name", D.VISIBLE_STRING, CONST, "hil CSA12-class AC servo drive"),
         var(0x1009, "Manufacturer hardware version", D.VISIBLE_STRING, CONST, "emulated"),
         var(0x100A, "Manufacturer software version", D.VISIBLE_STRING, CONST, "hil 0.1"),
-        var(0x1014, "COB-ID EMCY", D.UNSIGNED32, RW, 0x80, node_relative=True),
+        var(0x1014, "COB-ID EMCY", D.UNSIGNED32, RW, EMCY_BASE, node_relative=True),
         var(0x1017, "Producer heartbeat time", D.UNSIGNED16, RW, 100, unit="ms"),
         record(0x1018, "Identity object", [
             Sub("Vendor-ID", D.UNSIGNED32, RO, 0, description="no CiA vendor id: an emulator"),
@@ -249,11 +247,11 @@ def _application_objects() -> list[ObjectDef]:
             Sub("Serial number", D.UNSIGNED32, RO, 0, description="the axis number"),
         ]),
         record(0x1200, "SDO server parameter", [
-            Sub("COB-ID client to server", D.UNSIGNED32, RO, 0x600, node_relative=True),
-            Sub("COB-ID server to client", D.UNSIGNED32, RO, 0x580, node_relative=True),
+            Sub("COB-ID client to server", D.UNSIGNED32, RO, int(FunctionCode.SDO_RX), node_relative=True),
+            Sub("COB-ID server to client", D.UNSIGNED32, RO, int(FunctionCode.SDO_TX), node_relative=True),
         ]),
-        var(ANALOG_COMMAND, "Analog command code", D.INTEGER16, RW, 0, pdo=True, low=DAC_MIN, high=DAC_MAX,
-            unit="LSB", description="the card's 12-bit D/A code, two's complement; V = code x 10/2048"),
+        var(ANALOG_COMMAND, "Analog command code", D.INTEGER16, RW, 0, pdo=True, low=CODE_MIN, high=CODE_MAX,
+            unit="LSB", description=f"the card's 12-bit D/A code, two's complement; V = code x {V_MAX:g}/{-CODE_MIN}"),
         var(SPEED_MONITOR, "Speed monitor voltage", D.INTEGER16, RO, 0, pdo=True, unit="mV",
             description="speed-monitor output for the card's A/D: rpm x 0x2003, clamped at +-10 V"),
         var(CURRENT_MONITOR, "Current actual", D.INTEGER16, RO, 0, pdo=True, unit="mA"),

@@ -14,8 +14,9 @@ import canopen
 import pytest
 
 from hil.canopen.od import Value
-from hil.servo_drive.drive import DriveNode, ServoDrive
+from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import ShaftLink
+from hil.servo_drive.node import DriveNode
 
 ROOT = Path(__file__).resolve().parents[2]
 EDS = ROOT / "docs" / "generated" / "servo_drive.eds"

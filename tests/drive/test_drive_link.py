@@ -43,7 +43,7 @@ def test_bus_link_reads_the_latest_shaft_state_and_sends_torque(channel: str) ->
         assert msg is not None
         parsed = parse_torque(msg)
         assert parsed is not None and parsed[0] == 2
-        assert parsed[1] == pytest.approx(0.49 * wire.node.current)
+        assert parsed[1] == pytest.approx(0.49 * wire.node.amplifier.current)
     finally:
         mech_drive.shutdown()
         plant_side.shutdown()

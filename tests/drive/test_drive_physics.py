@@ -11,8 +11,8 @@ from drive_support import Wire
 
 from hil.plant.link import ShaftState, shaft_frame
 from hil.servo_drive.alarms import Alarm, ErrorCode
+from hil.servo_drive.amplifier import SHAFT_LOST_AFTER
 from hil.servo_drive.cia402 import State
-from hil.servo_drive.drive import SHAFT_LOST_AFTER
 from hil.servo_drive.link import InertiaLoad, ShaftLink
 from hil.servo_drive.objects import Mode
 
@@ -42,10 +42,10 @@ def test_dac_code_is_the_current_command(code: int) -> None:
     wire.write(0x2100, 0, struct.pack("<h", code))
     wire.sync()
     command = code * 10.0 / 2048 * 0.78
-    assert wire.node.current_command == pytest.approx(command, rel=1e-12, abs=1e-12)
-    assert wire.node.current == pytest.approx(command * ALPHA, rel=1e-12, abs=1e-12)  # one period of the loop
+    assert wire.node.amplifier.current_command == pytest.approx(command, rel=1e-12, abs=1e-12)
+    assert wire.node.amplifier.current == pytest.approx(command * ALPHA, rel=1e-12, abs=1e-12)  # one period of the loop
     wire.sync(20)
-    assert wire.node.current == pytest.approx(command, rel=1e-9, abs=1e-9)
+    assert wire.node.amplifier.current == pytest.approx(command, rel=1e-9, abs=1e-9)
 
 
 def test_current_loop_is_first_order_with_the_bandwidth() -> None:
@@ -54,14 +54,15 @@ def test_current_loop_is_first_order_with_the_bandwidth() -> None:
     target = 1024 * 10.0 / 2048 * 0.78
     for k in range(1, 11):
         wire.sync()
-        assert wire.node.current == pytest.approx(target * (1 - math.exp(-2 * math.pi * 100 * 1e-3 * k)), rel=1e-9)
+        expected = target * (1 - math.exp(-2 * math.pi * 100 * 1e-3 * k))
+        assert wire.node.amplifier.current == pytest.approx(expected, rel=1e-9)
 
 
 def test_torque_saturates_at_peak_current() -> None:
     wire, _load = enabled(Mode.CYCLIC_SYNC_TORQUE, inertia=1.0, params={(0x2001, 0): 5.0})
     wire.write(0x6071, 0, struct.pack("<h", 3000))  # 300 % rated = 7.8 A demanded
     frames = wire.sync(30)
-    assert wire.node.current == pytest.approx(5.0, rel=1e-9)
+    assert wire.node.amplifier.current == pytest.approx(5.0, rel=1e-9)
     assert wire.statusword() & 0x0800  # internal limit active
     wire.now += 0.1  # TPDO4 (torque actual, error code) at its 100 ms event timer
     before = len(wire.sent)
@@ -78,7 +79,7 @@ def test_inertia_load_gets_kt_times_current() -> None:
     w = 0.0
     for _ in range(50):
         wire.sync()
-        w += KT * wire.node.current / 0.01 * 1e-3
+        w += KT * wire.node.amplifier.current / 0.01 * 1e-3
     assert load.velocity == pytest.approx(w, rel=1e-9)
 
 
@@ -210,20 +211,22 @@ def test_commands_before_servo_on_ignored_and_counted() -> None:
     wire.frame(0x201, struct.pack("<h", 500))  # a D/A code (RPDO1, at the next SYNC)
     wire.sync()
     assert wire.node.store.get_int(0x2100) == 0
-    assert wire.node.current == 0.0
+    assert wire.node.amplifier.current == 0.0
     assert wire.node.drive_counters.commands_ignored == 1
     assert wire.write(0x6071, 0, struct.pack("<h", 10)) == struct.pack("<BHBI", 0x80, 0x6071, 0, 0x08000022)
     assert wire.node.drive_counters.commands_ignored == 2
     assert int.from_bytes(wire.read(0x2120, 1)[4:8], "little") == 2
 
 
-def test_dac_volts_and_monitor_volts_helpers() -> None:
-    from hil.servo_drive.objects import DAC_LSB_V, dac_volts, monitor_volts
+def test_the_dac_code_reads_as_the_converters_declare_and_the_monitor_in_millivolts() -> None:
+    from hil.joint_card.converters import LSB
+    from hil.servo_drive.objects import monitor_volts
 
-    assert DAC_LSB_V == 20 / 4096
-    assert dac_volts(2047) == pytest.approx(9.9951171875)
-    assert dac_volts(-2048) == -10.0
-    assert dac_volts(5000) == dac_volts(2047)
+    wire, _ = enabled(Mode.ANALOG_SPEED, params={(0x200F, 0): 100.0})  # 100 rpm/V
+    wire.write(0x2100, 0, struct.pack("<h", 2047))
+    wire.sync()
+    assert wire.node.amplifier.speed_command == pytest.approx(2047 * LSB * 100.0, rel=1e-12)
+    assert 2047 * LSB == 9.9951171875
     assert monitor_volts(-4321) == -4.321
 
 

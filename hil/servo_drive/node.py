@@ -1,0 +1,417 @@
+"""The CSA12-style servo drive's logic as a CANopen CiA 402 node, without any I/O loop.
+
+:class:`DriveNode` is :class:`~hil.canopen.node.CanopenSlave` plus the power state machine
+(:mod:`hil.servo_drive.cia402`), the alarms and the drive physics (:mod:`hil.servo_drive.amplifier`)
+run once per SYNC. Frames go to a ``send`` callable; :class:`~hil.servo_drive.drive.ServoDrive` adds
+the bus.
+
+One SYNC (period T = 0x1006) is six phases in this order, after the base class applied the latched
+synchronous RPDOs (controlword, D/A code, targets) and before it transmits the TPDOs:
+
+1. sense (amplifier): the latest shaft state from the link, encoder counts, velocity, speed monitor;
+2. targets (node): the speed or current target from the mode and the latched commands;
+3. control (amplifier): the speed loop and the first-order current loop;
+4. alarms (node): the causes found, each new alarm tripped (EMCY, fault reaction);
+5. actuate (amplifier): the motor torque Kt*i to the link, the actual values;
+6. status (node): the automatic transitions 12 and 14 and the statusword's dynamic bits.
+
+The phases pass plain floats and an int of alarm bits (:data:`~hil.servo_drive.alarms.ALARM_BIT`)
+and read the store's dict directly with prebuilt keys: no per-SYNC sets, enum hashing or store
+method calls.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from collections.abc import Callable
+
+import can
+
+from hil.canopen.errors import AbortCode, SdoAbort
+from hil.canopen.node import CanopenSlave, ErrorRegister, NmtState
+from hil.canopen.od import Entry, Value
+from hil.canopen.pdo import PdoChannel
+from hil.canopen.protocol import Command, State, Statusword
+from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB
+from hil.servo_drive import objects as o
+from hil.servo_drive.alarms import ALARM_BIT, ALARMS, Alarm, ErrorCode, TimeoutCause
+from hil.servo_drive.amplifier import Amplifier
+from hil.servo_drive.cia402 import TRANSITIONS, Transition, decode
+from hil.servo_drive.link import InertiaLoad, ShaftLink
+from hil.servo_drive.params import PARAM_INDICES, DriveCounters, DriveParams
+
+log = logging.getLogger(__name__)
+
+STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends below this
+TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
+WARNING_FRACTION = 0.9  # of an alarm threshold: statusword bit 7
+QUICK_STOP_OPTIONS = (2, 6)  # 0x605A: 2 = stop, then SWITCH ON DISABLED; 6 = stop and stay
+# statusword bits as plain ints for the per-SYNC path
+SW_REMOTE = int(Statusword.REMOTE)
+SW_VOLTAGE_ENABLED = int(Statusword.VOLTAGE_ENABLED)
+SW_WARNING = int(Statusword.WARNING)
+SW_TARGET_REACHED = int(Statusword.TARGET_REACHED)
+SW_INTERNAL_LIMIT = int(Statusword.INTERNAL_LIMIT)
+SW_FOLLOWS_COMMAND = int(Statusword.FOLLOWS_COMMAND)
+# the per-SYNC path compares enum members by identity or in tuples (no hashing: Enum.__hash__ is Python)
+CYCLIC_MODES = (o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY)
+SPEED_MODES = tuple(m for m in o.Mode if m.speed_controlled)
+ANALOG_CURRENT, ANALOG_SPEED = o.Mode.ANALOG_CURRENT, o.Mode.ANALOG_SPEED
+CYCLIC_SYNC_TORQUE = o.Mode.CYCLIC_SYNC_TORQUE
+POWERED_STATES = tuple(s for s in State if s.power_enabled)
+OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
+FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
+BIT_COMMAND_TIMEOUT = ALARM_BIT[Alarm.COMMAND_TIMEOUT]
+BIT_ENCODER = ALARM_BIT[Alarm.ENCODER]
+# store keys of the per-SYNC path, built once
+K_ANALOG_COMMAND = (o.ANALOG_COMMAND, 0)
+K_TARGET_TORQUE = (o.TARGET_TORQUE, 0)
+K_TARGET_VELOCITY = (o.TARGET_VELOCITY, 0)
+K_QUICK_STOP_OPTION = (o.QUICK_STOP_OPTION, 0)
+K_VELOCITY_WINDOW = (o.VELOCITY_WINDOW, 0)
+K_STATUSWORD = (o.STATUSWORD, 0)
+K_MODES_DISPLAY = (o.MODES_DISPLAY, 0)
+K_CONTROLWORD = (o.CONTROLWORD, 0)
+K_MODES_OF_OPERATION = (o.MODES_OF_OPERATION, 0)
+K_ERROR_REGISTER = (o.ERROR_REGISTER, 0)
+K_ERROR_CODE = (o.ERROR_CODE, 0)
+
+
+class DriveNode(CanopenSlave):
+    """The drive's CANopen node and physics, without any I/O loop (frames go to ``send``)."""
+
+    def __init__(
+        self,
+        node_id: int,
+        send: Callable[[can.Message], None],
+        link: ShaftLink | None = None,
+        axis: int | None = None,
+        params: dict[tuple[int, int], Value] | None = None,
+    ) -> None:
+        self.axis = node_id if axis is None else axis
+        # the serial number is the axis: an override, so it survives reset communication too
+        super().__init__(o.DRIVE_OD, node_id, send, {o.SERIAL_NUMBER: self.axis, **(params or {})})
+        self.link = link if link is not None else InertiaLoad(self.axis, 3e-4)
+        self.amplifier = Amplifier(self.link)
+        self.drive_counters = DriveCounters()
+        self.transitions: deque[Transition] = deque(maxlen=256)
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.alarms: list[Alarm] = []  # latched, in order of occurrence
+        self.held: set[Alarm] = set()  # injected causes that stay until released
+        self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
+        self._maps_command: dict[int, tuple[list[Entry], bool]] = {}  # RPDO number -> (entries, maps a command)
+        self._init_application()
+
+    # --- API -------------------------------------------------------------------------------------
+    def inject(self, alarm: Alarm, hold: bool = False) -> None:
+        """Trip ``alarm`` now; with ``hold`` its cause stays until :meth:`release`."""
+        if hold:
+            self.held.add(alarm)
+            self.causes.add(alarm)
+        self._trip(alarm, 0)
+
+    def release(self, alarm: Alarm) -> None:
+        """Remove a held cause (the alarm stays latched until a servo reset)."""
+        self.held.discard(alarm)
+        self.causes.discard(alarm)
+
+    @property
+    def statusword(self) -> int:
+        return self.store.get_int(o.STATUSWORD)
+
+    @property
+    def mode(self) -> o.Mode:
+        return self._mode
+
+    # --- application state -----------------------------------------------------------------------
+    def _init_application(self) -> None:
+        self._dynamic_bits = 0
+        self._mode = o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
+        self.p = DriveParams.from_store(self.store.values)
+        self._params_dirty = False
+        self.state = State.NOT_READY_TO_SWITCH_ON
+        self.transitions.clear()
+        self.transitions.append(Transition.POWER_ON)
+        self.alarms.clear()
+        self.causes = set(self.held)
+        self.amplifier.reset()
+        self.previous_controlword = 0
+        self._syncs_since_command = 0
+        self._last_sync: float | None = None
+        self._reaction_count = 0
+        self._refresh_derived()
+        self._update_statusword()
+
+    def _on_reset_application(self) -> None:
+        self._init_application()
+
+    def _refresh_derived(self) -> None:
+        self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
+        self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
+        self.amplifier.configure(self.p, self._dt)
+
+    def _on_nmt(self, old: NmtState, new: NmtState) -> None:
+        self._params_dirty = True  # a reset communication may have restored 0x1006
+        if self.state is State.NOT_READY_TO_SWITCH_ON and new is not NmtState.INITIALISING:
+            self._go(State.SWITCH_ON_DISABLED, Transition.SELF_TEST_DONE)
+
+    # --- object access hooks ---------------------------------------------------------------------
+    def _on_write(self, entry: Entry, value: Value) -> Value:
+        key = entry.key
+        if key == K_CONTROLWORD:
+            assert isinstance(value, int)
+            self._controlword(value)
+        elif key in o.COMMAND_OBJECTS:
+            assert isinstance(value, int)
+            if self.state is not State.OPERATION_ENABLED:
+                if value != 0:
+                    self.drive_counters.commands_ignored += 1
+                    raise SdoAbort(AbortCode.DEVICE_STATE, "command before servo-on: ignored")
+                return 0
+            self._syncs_since_command = 0
+            if key == K_ANALOG_COMMAND and not CODE_MIN <= value <= CODE_MAX:
+                self.drive_counters.dac_clamped += 1
+                value = min(max(value, CODE_MIN), CODE_MAX)
+        elif key == K_MODES_OF_OPERATION:
+            assert isinstance(value, int)
+            try:
+                mode = o.Mode(value)
+            except ValueError:
+                raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
+            self.store[K_MODES_DISPLAY] = int(mode)
+            self._mode = mode
+            self.amplifier.integral = 0.0
+        elif key == K_QUICK_STOP_OPTION and value not in QUICK_STOP_OPTIONS:
+            raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
+        elif entry.index == o.ALARM_CONTROL and entry.subindex in o.ALARM_WRITE_SUBS:
+            assert isinstance(value, int)
+            if value:
+                alarm = Alarm.by_number(value)
+                if entry.subindex == o.ALARM_RELEASE_SUB:
+                    self.release(alarm)
+                else:
+                    self.inject(alarm, hold=entry.subindex == o.ALARM_HOLD_SUB)
+        elif entry.index in PARAM_INDICES or entry.index == o.CYCLE_PERIOD:
+            self._params_dirty = True
+        return value
+
+    def _on_read(self, entry: Entry) -> Value:
+        if entry.index == o.ALARM_CONTROL:
+            if entry.subindex == o.ALARM_CAUSES_SUB:
+                return sum(1 << (a.number - 1) for a in self.causes)
+            if entry.subindex == o.ALARM_LATCHED_SUB:
+                return self.alarms[0].number if self.alarms else 0
+        if entry.index == o.COUNTERS:
+            c, d = self.counters, self.drive_counters
+            sdo = self.sdo.counters
+            live = {1: d.commands_ignored, 2: c.bad_frames + sdo.malformed, 3: c.pdo_length_errors,
+                    4: sdo.aborts_sent, 5: d.dac_clamped, 6: c.syncs, 7: c.internal_errors, 8: d.commands_refused}
+            return live.get(entry.subindex, 0) & 0xFFFFFFFF
+        return super()._on_read(entry)
+
+    def _on_rpdo(self, pdo: PdoChannel, now: float) -> None:
+        if self.state is OPERATION_ENABLED:
+            # does this RPDO map a command object? Kept per channel with the mapping it was computed
+            # for (holding the list keeps its identity unique): a remap compiles a new entry list
+            known = self._maps_command.get(pdo.number)
+            if known is None or known[0] is not pdo.entries:
+                known = self._maps_command[pdo.number] = (pdo.entries,
+                                                          any(e.key in o.COMMAND_OBJECTS for e in pdo.entries))
+            if known[1]:
+                self._syncs_since_command = 0
+
+    # --- the state machine -----------------------------------------------------------------------
+    def _controlword(self, value: int) -> None:
+        command = decode(value, self.previous_controlword)
+        self.previous_controlword = value
+        if command is None:
+            return
+        if command is Command.FAULT_RESET:
+            if self.state is State.FAULT:
+                self._fault_reset()
+            return
+        target = TRANSITIONS.get((self.state, command))
+        if target is None:
+            if (self.state, command) not in _IDLE:
+                self.drive_counters.commands_refused += 1
+            return
+        state, numbers = target
+        if Transition.SWITCH_ON in numbers and not self.p.main_power:
+            self.drive_counters.commands_refused += 1
+            return
+        for number in numbers:
+            self.transitions.append(number)
+        self._go(state, None)
+
+    def _go(self, state: State, transition: Transition | None) -> None:
+        if transition is not None:
+            self.transitions.append(transition)
+        old, self.state = self.state, state
+        self._dynamic_bits = 0  # recomputed at the next SYNC
+        amplifier = self.amplifier
+        if old is State.OPERATION_ENABLED and state is not State.OPERATION_ENABLED:
+            for key in o.COMMAND_OBJECTS:
+                self.store[key] = 0
+        if state is State.OPERATION_ENABLED and old is not State.OPERATION_ENABLED:
+            self._syncs_since_command = 0
+            amplifier.following_count = 0
+            amplifier.integral = 0.0
+            if self._last_sync is None:
+                self._last_sync = self._now
+        if not state.power_enabled:
+            amplifier.power_off()
+        if state in (State.FAULT_REACTION_ACTIVE, State.QUICK_STOP_ACTIVE):
+            self._reaction_count = 0
+        self._update_statusword()
+
+    def _fault_reset(self) -> None:
+        if any(a in self.causes for a in self.alarms):
+            return  # the cause is still there: stay in FAULT
+        self.alarms.clear()
+        self.store[K_ERROR_REGISTER] = 0
+        self.store[K_ERROR_CODE] = 0
+        self.emcy(ErrorCode.NO_ERROR)
+        self._go(State.SWITCH_ON_DISABLED, Transition.FAULT_RESET)
+
+    def _trip(self, alarm: Alarm, detail: int) -> None:
+        if alarm in self.alarms:
+            return  # one EMCY per event: a latched alarm does not repeat
+        self.alarms.append(alarm)
+        register = self.store.get_int(o.ERROR_REGISTER) | ErrorRegister.GENERIC | alarm.value.register
+        self.store[K_ERROR_REGISTER] = register
+        self.store[K_ERROR_CODE] = int(alarm.code)
+        log.info("node %d: alarm %s (%s)", self.node_id, alarm.value.text, detail)
+        self.emcy(alarm.code, bytes([alarm.number]) + detail.to_bytes(4, "little"))
+        if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
+            return
+        reacts = self.state.power_enabled and alarm is not Alarm.ENCODER and self.p.fault_reaction_time > 0
+        self._go(State.FAULT_REACTION_ACTIVE, Transition.FAULT_DETECTED)
+        if not reacts:
+            self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+
+    def _update_statusword(self) -> None:
+        state = self.state
+        word: int = state.value
+        if state is not State.NOT_READY_TO_SWITCH_ON:
+            word |= SW_REMOTE
+            if self.p.main_power:
+                word |= SW_VOLTAGE_ENABLED
+        values = self.store.values
+        values[K_STATUSWORD] = word | self._dynamic_bits
+        values[K_MODES_DISPLAY] = int(self._mode)
+
+    _dynamic_bits = 0
+
+    # --- timers ----------------------------------------------------------------------------------
+    def _hook_deadline(self) -> float | None:
+        """When the SYNC-loss timer expires: operation enabled, a command timeout set, SYNC seen."""
+        if self.state is not State.OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
+            return None
+        return self._last_sync + self.p.command_timeout * self._dt
+
+    def _on_poll(self, now: float) -> None:
+        deadline = self._hook_deadline()
+        if deadline is not None and now >= deadline:
+            self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_SYNC)
+            if self.state is State.FAULT_REACTION_ACTIVE:  # no SYNC, no time base: no ramp
+                self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+            self.link.send_torque(0.0, self._dt)
+
+    # --- every SYNC ------------------------------------------------------------------------------
+    def _on_sync(self, now: float) -> None:
+        self._last_sync = now
+        if self._params_dirty:
+            self._params_dirty = False
+            self.p = DriveParams.from_store(self.store.values)
+            self._refresh_derived()
+        values = self.store.values
+        amplifier = self.amplifier
+        found, velocity = amplifier.sense(values)
+        state = self.state
+        speed_target, current_target, found = self._targets(state, found)
+        following = state is OPERATION_ENABLED and self._mode in SPEED_MODES
+        found |= amplifier.control(state in POWERED_STATES, velocity, speed_target, current_target, following)
+        self._alarms(found)
+        amplifier.actuate(self.state in POWERED_STATES, values)
+        self._status(velocity)
+
+    def _targets(self, state: State, found: int) -> tuple[float | None, float, int]:
+        """(speed target rpm or None, current target A, alarm bits) from the mode and the latched commands;
+        the command-timeout alarm."""
+        p, values = self.p, self.store.values
+        if state is OPERATION_ENABLED:
+            self._syncs_since_command += 1
+            if p.command_timeout and self._syncs_since_command > p.command_timeout:
+                found |= BIT_COMMAND_TIMEOUT
+            mode = self._mode
+            if mode is ANALOG_CURRENT:
+                return None, values[K_ANALOG_COMMAND] * LSB * p.analog_current_scale, found  # type: ignore[operator]
+            if mode is CYCLIC_SYNC_TORQUE:
+                return None, values[K_TARGET_TORQUE] / 1000.0 * p.rated_current, found  # type: ignore[operator]
+            if mode is ANALOG_SPEED:
+                return values[K_ANALOG_COMMAND] * LSB * p.analog_speed_scale, 0.0, found  # type: ignore[operator]
+            return float(values[K_TARGET_VELOCITY]), 0.0, found
+        if state is QUICK_STOP_ACTIVE or state is FAULT_REACTION_ACTIVE:
+            return 0.0, 0.0, found
+        return None, 0.0, found
+
+    def _alarms(self, found: int) -> None:
+        """The causes of this SYNC (found plus held); trip each found alarm in declaration order."""
+        held = self.held
+        if found:
+            self.causes = {a for a in ALARMS if found & ALARM_BIT[a]} | held
+            for alarm in ALARMS:
+                if found & ALARM_BIT[alarm]:
+                    self._trip(alarm, TimeoutCause.NO_COMMAND if alarm is Alarm.COMMAND_TIMEOUT else 0)
+        elif held:
+            self.causes = set(held)
+        elif self.causes:
+            self.causes = set()
+        if (found & BIT_ENCODER or (held and Alarm.ENCODER in held)) and self.state in POWERED_STATES:
+            self.amplifier.current = 0.0
+
+    def _status(self, velocity: float) -> None:
+        """Transitions 14 (fault reaction done) and 12 (quick stop done, option 2); the statusword's
+        dynamic bits (internal limit, warning, target reached, follows command)."""
+        p, values, amplifier = self.p, self.store.values, self.amplifier
+        standstill = abs(velocity) <= STANDSTILL_FRACTION * p.max_speed
+        state = self.state
+        if state is FAULT_REACTION_ACTIVE:
+            self._reaction_count += 1
+            if standstill or self._reaction_count >= p.fault_reaction_time:
+                self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
+        elif state is QUICK_STOP_ACTIVE and standstill and values[K_QUICK_STOP_OPTION] == QUICK_STOP_OPTIONS[0]:
+            self._go(State.SWITCH_ON_DISABLED, Transition.QUICK_STOP_DISABLE)
+        state = self.state
+        current = amplifier.current
+        bits = SW_INTERNAL_LIMIT if amplifier.limited else 0
+        if (abs(velocity) > WARNING_FRACTION * p.overspeed_threshold
+                or abs(current) > WARNING_FRACTION * p.overcurrent_threshold or not p.main_power):
+            bits |= SW_WARNING
+        if state is OPERATION_ENABLED:
+            mode = self._mode
+            if mode in SPEED_MODES:
+                reached = abs(amplifier.speed_command - velocity) <= values[K_VELOCITY_WINDOW]  # type: ignore[operator]
+            else:
+                reached = (abs(amplifier.current_command - current)
+                           <= TORQUE_REACHED_FRACTION * (p.rated_current or 1.0))
+            if reached:
+                bits |= SW_TARGET_REACHED
+            if mode in CYCLIC_MODES:
+                bits |= SW_FOLLOWS_COMMAND
+        elif state is QUICK_STOP_ACTIVE and standstill:
+            bits |= SW_TARGET_REACHED
+        self._dynamic_bits = bits
+        self._update_statusword()
+
+
+_IDLE = frozenset(
+    # commands that keep the state by design (not counted as refused)
+    {(State.SWITCH_ON_DISABLED, Command.DISABLE_VOLTAGE), (State.SWITCH_ON_DISABLED, Command.QUICK_STOP),
+     (State.READY_TO_SWITCH_ON, Command.SHUTDOWN), (State.SWITCHED_ON, Command.SWITCH_ON),
+     (State.OPERATION_ENABLED, Command.ENABLE_OPERATION), (State.QUICK_STOP_ACTIVE, Command.QUICK_STOP),
+     (State.FAULT, Command.DISABLE_VOLTAGE), (State.FAULT, Command.QUICK_STOP),
+     (State.FAULT, Command.SHUTDOWN), (State.FAULT, Command.SWITCH_ON), (State.FAULT, Command.ENABLE_OPERATION)}
+)
+

@@ -8,15 +8,25 @@ Fig. 7-10 style PNG plots (position tracking and position error of links 1 and 2
 controllers), a table of rise time, overshoot, settling time, maximum and final error per joint and
 controller (step-metrics.md and .csv), the logged signals of each run (MATLAB file and CSV) and the
 CAN traffic of each run (python-can .log). Every process it starts is stopped before it returns.
+
+Each run's system is named ``demo-CONTROLLER-PID`` and lives in a run directory of the demo's own
+(``RUN_DIR/demo-PID-*``, removed at the end unless a run failed), so ``hil down`` in another
+terminal never stops a demo, and two demos run side by side.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import shutil
+import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from hil.rundir import ENV_VAR, run_dir
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -28,6 +38,30 @@ def add_subparser(subparsers: Any) -> None:
     parser.add_argument("--duration", type=float, default=2.0, help="seconds of bus time after the step (default 2)")
     parser.add_argument("--no-can-log", action="store_true", help="do not record the CAN traffic")
     parser.set_defaults(func=run)
+
+
+def system_name(controller: str) -> str:
+    """The name of this demo's system for ``controller``: its own, beside any other demo's."""
+    return f"demo-{controller}-{os.getpid()}"
+
+
+@contextlib.contextmanager
+def own_run_dir() -> Iterator[Path]:
+    """A run directory of this process's own, below the user's, for the nodes it starts (they inherit it)."""
+    path = Path(tempfile.mkdtemp(prefix=f"demo-{os.getpid()}-", dir=run_dir()))
+    old = os.environ.get(ENV_VAR)
+    os.environ[ENV_VAR] = str(path)
+    ok = False
+    try:
+        yield path
+        ok = True
+    finally:
+        if old is None:
+            del os.environ[ENV_VAR]
+        else:
+            os.environ[ENV_VAR] = old
+        if ok:
+            shutil.rmtree(path, ignore_errors=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -53,11 +87,11 @@ def run(args: argparse.Namespace) -> int:
         def say(text: str) -> None:
             progress.update(task, description=text, advance=1)
 
-        for controller in CONTROLLERS:
-            name = f"demo-{controller}-{os.getpid()}"
-            runs[controller] = run_step(system.renamed(name), controller, out, duration=args.duration,
-                                        record=not args.no_can_log, progress=say)
-            say(f"{controller}: done in {runs[controller].wall_seconds:.1f} s")
+        with own_run_dir():
+            for controller in CONTROLLERS:
+                runs[controller] = run_step(system.renamed(system_name(controller)), controller, out,
+                                            duration=args.duration, record=not args.no_can_log, progress=say)
+                say(f"{controller}: done in {runs[controller].wall_seconds:.1f} s")
     labels = {"pid": "PID", "adaptive": "adaptive computed torque"}
     figures = plot_step_figures({labels[c]: r.columns for c, r in runs.items()}, STEP_JOINTS, out,
                                 t_step=runs["pid"].t_step, payload=payload)

@@ -79,7 +79,8 @@ class Launcher:
         self.memory: Any = None
         self._lock = threading.RLock()
         self._thread: threading.Thread | None = None
-        self._stop_thread = threading.Event()
+        self.stopping = threading.Event()  # set when stop() begins: helpers (re-attach threads) give up
+        self.helpers: list[threading.Thread] = []  # threads working for the supervision, joined by stop()
 
     def node(self, name: str) -> Node:
         for node in self.nodes:
@@ -310,7 +311,7 @@ class Launcher:
             return
 
         def loop() -> None:
-            while not self._stop_thread.wait(POLL_INTERVAL):
+            while not self.stopping.wait(POLL_INTERVAL):
                 self.poll()
 
         self._thread = threading.Thread(target=loop, name=f"supervise-{self.system.name}", daemon=True)
@@ -323,10 +324,12 @@ class Launcher:
             remove_files(self.system)
             return
         self._set_state(SystemState.STOPPING)
-        self._stop_thread.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=2)
+        self.stopping.set()
+        for thread in [self._thread, *self.helpers]:
+            if thread is not None and thread is not threading.current_thread():
+                thread.join(timeout=self.system.supervise.stop_timeout)
         self._thread = None
+        self.helpers.clear()
         # SYNC after the cards and drives: a card's last command (servo off) is applied on a SYNC
         order = [Role.CARD, Role.DRIVE, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
         timeout = self.system.supervise.stop_timeout

@@ -51,7 +51,8 @@ class Reattach(threading.Thread):
         try:
             self.reattach()
         except HilError as exc:
-            self.launcher.event(self.node.name, f"re-attach failed: {exc}")
+            if not self.launcher.stopping.is_set():
+                self.launcher.event(self.node.name, f"re-attach failed: {exc}")
 
     def reattach(self) -> None:
         launcher, ax = self.launcher, self.ax
@@ -67,7 +68,8 @@ class Reattach(threading.Thread):
             if time.monotonic() > deadline:
                 raise HilError(f"the restarted card {ax.axis} did not come up in "
                                f"{launcher.system.supervise.ready_timeout:g} s")
-            time.sleep(POLL_INTERVAL)
+            if launcher.stopping.wait(POLL_INTERVAL):
+                return  # the system stops: nothing to re-attach
         if ax.firmware is not None and launcher.system.supervise.redownload:
             download(mem, ax.axis, ax.firmware.model, ax.firmware.params, timeout=SYSTEM_TIMEOUT)
         cmd = mem.card(ax.card).command
@@ -80,7 +82,9 @@ def reattach_in_thread(launcher: Launcher) -> Callable[[Node], None]:
 
     def on_restart(node: Node) -> None:
         if node.role is Role.CARD and node.axis is not None and launcher.memory is not None:
-            Reattach(launcher, node).start()
+            helper = Reattach(launcher, node)
+            launcher.helpers[:] = [t for t in launcher.helpers if t.is_alive()] + [helper]
+            helper.start()
 
     return on_restart
 

@@ -13,8 +13,8 @@ function code 0b0001: SYNC is 0x080 itself, EMCY is 0x080 + node id, so EMCY is 
 
 CiA 402 (IEC 61800-7-201): the controlword bits (:class:`Controlword`), the device control
 commands and the controlword that requests each (:class:`Command`, :data:`CONTROLWORDS`), the
-statusword bits (:class:`Statusword`) and the state each statusword shows (:class:`State`,
-:func:`state_of`).
+statusword bits (:class:`Statusword`), the state each statusword shows (:class:`State`,
+:func:`state_of`) and the power-up path a master walks (:data:`POWER_UP`).
 """
 
 from __future__ import annotations
@@ -242,6 +242,13 @@ class State(Enum):
         """The statusword bits that tell this state (bit 5 is "don't care" in four of them)."""
         return STATE_MASK_SHORT if self in _SHORT_MASK else STATE_MASK
 
+
+#: the power-up path from SWITCH ON DISABLED: each command and the state it gives (transitions 2, 3, 4)
+POWER_UP: Final[tuple[tuple[Command, State], ...]] = (
+    (Command.SHUTDOWN, State.READY_TO_SWITCH_ON),
+    (Command.SWITCH_ON, State.SWITCHED_ON),
+    (Command.ENABLE_OPERATION, State.OPERATION_ENABLED),
+)
 
 _SHORT_MASK = frozenset(
     {State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED, State.FAULT_REACTION_ACTIVE, State.FAULT}

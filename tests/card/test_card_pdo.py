@@ -9,7 +9,8 @@ import can
 import pytest
 
 from hil.canopen.pdo import PdoLayout
-from hil.joint_card.card import CONTROLWORD_REFRESH, CW_SHUTDOWN, JointCard
+from hil.canopen.protocol import Command
+from hil.joint_card.card import CONTROLWORD_REFRESH, JointCard
 from hil.memory import GlobalMemory
 from hil.servo_drive import objects as od
 
@@ -78,7 +79,8 @@ def test_controlword_only_on_change_and_refresh(card: JointCard) -> None:
     sent.clear()
     refresh = round(CONTROLWORD_REFRESH / card.period)
     for _ in range(2 * refresh):
-        card._send_commands(CW_SHUTDOWN, 0)
+        card._send_commands(Command.SHUTDOWN.controlword, 0)
     controls = [m for m in sent if m.arbitration_id == 0x301]
     assert len([m for m in sent if m.arbitration_id == 0x201]) == 2 * refresh
-    assert len(controls) == 2 and all(bytes(m.data) == CW_SHUTDOWN.to_bytes(2, "little") for m in controls)
+    shutdown = Command.SHUTDOWN.controlword.to_bytes(2, "little")
+    assert len(controls) == 2 and all(bytes(m.data) == shutdown for m in controls)

@@ -6,8 +6,8 @@ Build a model by name (``registry.create("scara", payload=2.0)``), integrate it 
 """
 
 from hil.plant import registry
+from hil.plant.integrator import Plant
 from hil.plant.model import AxisParams, JointKind, Model
-from hil.plant.plant import Plant
 from hil.plant.scara import Scara, ScaraParams
 from hil.plant.uniq import Uniq, UniqParams
 

@@ -5,7 +5,7 @@ A model is the joint-side equation of motion
     M(q) q'' + b(q, q') = tau_joint - friction(q')
 
 with ``M`` the mass matrix (reflected rotor inertia included on its diagonal) and ``b`` the
-Coriolis/centrifugal and gravity terms. The integrator (:mod:`hil.plant.plant`) owns friction,
+Coriolis/centrifugal and gravity terms. The integrator (:mod:`hil.plant.integrator`) owns friction,
 stops and gears; a model owns only ``M``, ``b`` and the potential energy.
 
 Subclasses implement :meth:`Model._mass_matrix`, :meth:`Model._bias` and :meth:`Model.potential`
@@ -18,8 +18,9 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
+from typing import Generic, Protocol, TypeVar
 
 from hil.errors import ConfigError
 
@@ -190,3 +191,49 @@ class Model(ABC):
     def _check(self, values: Sequence[float]) -> None:
         if len(values) != self.n:
             raise ValueError(f"{self.name}: expected {self.n} values, got {len(values)}")
+
+
+class ModelParams(Protocol):
+    """What :class:`ParametrisedModel` needs of a model's parameter record (a frozen dataclass)."""
+
+    @property
+    def payload(self) -> float:
+        """kg"""
+
+    @property
+    def gravity(self) -> float:
+        """m/s^2"""
+
+
+ParamsT = TypeVar("ParamsT", bound=ModelParams)
+
+
+class ParametrisedModel(Model, Generic[ParamsT]):
+    """A model built from a parameter record and its axes, with the overrides the registry passes: the
+    payload (kg) and the motor-side rotor inertia per axis (kg*m^2). Subclasses declare the record's
+    type and their default axes, and derive their constants in :meth:`_derive`."""
+
+    params_type: type[ParamsT]
+    default_axes: tuple[AxisParams, ...]
+
+    def __init__(
+        self,
+        params: ParamsT | None = None,
+        axes: Sequence[AxisParams] | None = None,
+        *,
+        payload: float | None = None,
+        rotor_inertia: Sequence[float] | None = None,
+    ) -> None:
+        p = params if params is not None else self.params_type()
+        axes = self.default_axes if axes is None else axes
+        if payload is not None:
+            p = replace(p, payload=payload)  # type: ignore[type-var]
+        if rotor_inertia is not None:
+            axes = [replace(a, rotor_inertia=j) for a, j in zip(axes, rotor_inertia, strict=True)]
+        super().__init__(axes, gravity=p.gravity)
+        self.params = p
+        self._derive(p)
+
+    @abstractmethod
+    def _derive(self, p: ParamsT) -> None:
+        """The constants of the dynamics from the parameters."""

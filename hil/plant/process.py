@@ -21,8 +21,8 @@ import can
 
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
+from hil.plant.integrator import Plant
 from hil.plant.link import MAX_AXES, SEGMENT, SHAFT_LAYOUT, ShaftState, parse_torque, shaft_frame
-from hil.plant.plant import Plant
 
 log = logging.getLogger("hil.plant")
 

@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, Model
+from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, ParametrisedModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,25 +58,14 @@ SCARA_AXES: tuple[AxisParams, ...] = (
 )
 
 
-class Scara(Model):
+class Scara(ParametrisedModel[ScaraParams]):
     name = "scara"
     blocks = ((0, 1, 3), (2,))
 
-    def __init__(
-        self,
-        params: ScaraParams | None = None,
-        axes: Sequence[AxisParams] = SCARA_AXES,
-        *,
-        payload: float | None = None,
-        rotor_inertia: Sequence[float] | None = None,
-    ) -> None:
-        p = params or ScaraParams()
-        if payload is not None:
-            p = replace(p, payload=payload)
-        if rotor_inertia is not None:
-            axes = [replace(a, rotor_inertia=j) for a, j in zip(axes, rotor_inertia, strict=True)]
-        super().__init__(axes, gravity=p.gravity)
-        self.params = p
+    params_type = ScaraParams
+    default_axes = SCARA_AXES
+
+    def _derive(self, p: ScaraParams) -> None:
         i4 = p.I4 + p.payload_inertia
         mt = p.m3 + p.m4 + p.payload
         self.mt = mt

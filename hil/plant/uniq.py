@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
-from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, Model
+from hil.plant.model import GRAVITY, AxisParams, JointKind, Kernels, ParametrisedModel
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,25 +59,14 @@ UNIQ_AXES: tuple[AxisParams, ...] = (
 )
 
 
-class Uniq(Model):
+class Uniq(ParametrisedModel[UniqParams]):
     name = "uniq"
     blocks = ((0,), (1, 2))
 
-    def __init__(
-        self,
-        params: UniqParams | None = None,
-        axes: Sequence[AxisParams] = UNIQ_AXES,
-        *,
-        payload: float | None = None,
-        rotor_inertia: Sequence[float] | None = None,
-    ) -> None:
-        p = params or UniqParams()
-        if payload is not None:
-            p = replace(p, payload=payload)
-        if rotor_inertia is not None:
-            axes = [replace(a, rotor_inertia=j) for a, j in zip(axes, rotor_inertia, strict=True)]
-        super().__init__(axes, gravity=p.gravity)
-        self.params = p
+    params_type = UniqParams
+    default_axes = UNIQ_AXES
+
+    def _derive(self, p: UniqParams) -> None:
         mp = p.payload
         self.e = p.m3 * p.L2 * p.Lc3 + mp * p.L2 * p.L3
         self.m22_0 = p.m2 * p.Lc2**2 + p.I2t + p.m3 * (p.L2**2 + p.Lc3**2) + p.I3t + mp * (p.L2**2 + p.L3**2)

@@ -14,8 +14,8 @@ from canopen.profiles.p402 import BaseNode402
 from drive_support import EDS, Wire, canopen_network, patient, running_drive
 
 from hil.plant import registry
+from hil.plant.integrator import Plant
 from hil.plant.link import ShaftState, parse_torque, shaft_frame
-from hil.plant.plant import Plant
 from hil.plant.process import PlantProcess
 from hil.servo_drive.link import BusLink, SegmentLink
 from hil.servo_drive.objects import Mode

@@ -7,7 +7,10 @@ then ``Message.channel`` names the segment a frame came from or goes to.
 
 With ``timed=True`` on a lock-step bus, the client takes part in the emulated clock: ``recv``
 timeouts are emulated time, ``now()`` is the emulated clock, and the bus advances only when this
-client waits. The client is its own :class:`hil.bus.Timebase` (``bus.timebase``).
+client waits. The client is its own :class:`hil.bus.Timebase` (``bus.timebase``). A timed client
+that keeps the clock between its own runs on purpose (the host session) says so with
+``holds_clock=True``; any other timed client that runs while the clock stands still is reported by
+the bus's ``info`` (``stalled_s``, shown by ``hil status``).
 
 On the ring transport (hil/bus/ring.py) an untimed client that is not real-time watches its ring
 for ``poll`` seconds (default 50 µs, ``HIL_BUS_POLL_US``) before it sleeps in ``recv``; ``poll=0``
@@ -97,6 +100,7 @@ class HilBus(can.BusABC):
         fd: bool = True,
         control_only: bool = False,
         poll: float | None = None,
+        holds_clock: bool = False,
         **kwargs: Any,
     ) -> None:
         self.bus_name, primary = _split_channel(channel)
@@ -126,6 +130,7 @@ class HilBus(can.BusABC):
             "receive_own": bool(receive_own_messages),
             "filters": None,
             "ring": not control_only,
+            "holds_clock": bool(holds_clock),
         }
         self._write(wire.encode_control(Kind.HELLO, hello))
         self._fds: list[int] = []  # a ring bus's file comes with the WELCOME

@@ -39,6 +39,7 @@ class Client:
     filters: list[tuple[int, int, bool | None]] | None = None
     inbuf: bytearray = field(default_factory=bytearray)
     outbuf: bytearray = field(default_factory=bytearray)
+    partial: int = 0  # bytes at the head of outbuf that finish a packet already partly sent
     want_write: bool = False
     blocked: bool = True
     wake_at: int | None = None
@@ -51,6 +52,7 @@ class Client:
     rx_errors: int = 0
     slot: int | None = None  # ring transport: its slot in the bus file
     tcp: bool = False
+    holds_clock: bool = False  # a session that keeps the lock-step clock between its runs (the host)
 
     def accepts(self, arbitration_id: int, extended: bool) -> bool:
         if self.filters is None:
@@ -82,6 +84,7 @@ class RingHosting:
 
     if TYPE_CHECKING:
         def clock_ns(self) -> int: ...
+        def stalled_s(self, client: Client) -> float: ...
         def _deliver(self, sender: int, flags: int, dlc: int, gseg: int, arb: int, data: bytes, t: int) -> None: ...
 
     def _create_shared(self) -> None:
@@ -163,6 +166,7 @@ class RingHosting:
                      "delivered": c.delivered, "busoff": c.busoff, "tx_errors": c.tx_errors,
                      "rx_errors": c.rx_errors, "transport": "ring" if c.slot is not None else "relay",
                      "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
+            entry["stalled_s"] = self.stalled_s(c)
             if c.slot is not None:
                 slot = shared.slots[c.slot]
                 entry.update(submitted=int(slot.submitted), delivered=int(slot.delivered),

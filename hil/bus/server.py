@@ -47,6 +47,10 @@ log = logging.getLogger("hil.bus")
 
 READ_CHUNK = 1 << 18
 HIGH_WATER = 4 << 20  # bytes queued to one client before senders are held back
+#: a client whose queue has not come back under this since it passed HIGH_WATER is still behind:
+#: its stall time keeps running although the senders go on, so a steady slow reader is overrun
+LOW_WATER = HIGH_WATER // 4
+_LENGTH_AT = HEADER.size - 2  # the packet header's last field is the body length (u16)
 DEFAULT_QUANTUM_NS = 10_000
 
 
@@ -122,6 +126,8 @@ class BusServer(RingHosting, RelayHosting):
         self.dirty: dict[int, Client] = {}  # clients with output waiting to be written
         self.stalled: set[int] = set()  # clients with more than HIGH_WATER bytes queued
         self._last_stall_check = 0.0
+        self._clock_seen_ns = -1  # the lock-step clock as last seen, and when it last moved (stalled_s)
+        self._clock_moved_at = time.monotonic()
         self.stopping = False
         self.listeners: list[socket.socket] = []
         self.transport = transport
@@ -211,6 +217,25 @@ class BusServer(RingHosting, RelayHosting):
             return int(self.shared.header.now_ns) if self.shared is not None else self.now_ns
         return time.monotonic_ns() - self.epoch_ns
 
+    def _watch_clock(self) -> None:
+        now = self.clock_ns()
+        if now != self._clock_seen_ns:
+            self._clock_seen_ns = now
+            self._clock_moved_at = time.monotonic()
+
+    def stalled_s(self, client: Client) -> float:
+        """Wall seconds the lock-step clock has stood still while ``client`` runs (0 when it waits):
+        a node that is alive but never waits holds every other node, and ``hil status`` names it."""
+        if self.mode != TimeMode.LOCKSTEP or not client.timed or client.holds_clock or self.hold:
+            return 0.0
+        if self.shared is not None and client.slot is not None:
+            if self.shared.header.hold or self.shared.slots[client.slot].blocked:
+                return 0.0
+        elif client.blocked:
+            return 0.0
+        self._watch_clock()
+        return round(time.monotonic() - self._clock_moved_at, 3)
+
     # ------------------------------------------------------------------ main loop
     def serve_forever(self) -> None:
         # A signal only sets a flag; the wake-up socket makes select() return so the loop sees it.
@@ -276,6 +301,8 @@ class BusServer(RingHosting, RelayHosting):
             self._flush(client)
         if self.stalled or time.monotonic() - self._last_stall_check > 0.5:
             self._check_stalls()
+        if self.mode == TimeMode.LOCKSTEP:
+            self._watch_clock()
 
     # ------------------------------------------------------------------ connections
     def _accept(self, listener: socket.socket) -> None:
@@ -296,7 +323,7 @@ class BusServer(RingHosting, RelayHosting):
             packet = wire.encode_control(Kind.ERROR, {"reason": reason})
             with contextlib.suppress(OSError):  # best effort: the client may not be reading at all
                 client.sock.settimeout(0.1)
-                client.sock.sendall(packet)
+                client.sock.sendall(bytes(client.outbuf[:client.partial]) + packet)  # at a packet boundary
         del self.clients[client.cid]
         self._free_slot(client)
         self._drop_gateway_if_unused()
@@ -308,6 +335,15 @@ class BusServer(RingHosting, RelayHosting):
         with contextlib.suppress(KeyError, ValueError):
             self.sel.unregister(client.sock)
         client.sock.close()
+
+    def _drop_overrun(self, client: Client) -> None:
+        """An overrun client that did not read its ERROR in time: what is left of it (the end of a
+        packet, then the ERROR) goes into the socket if there is room, so a late reader still learns why."""
+        with contextlib.suppress(OSError):
+            client.sock.settimeout(0.1)
+            client.sock.sendall(bytes(client.outbuf))
+        client.outbuf.clear()
+        self._drop(client, None)
 
     def _read(self, client: Client) -> None:
         try:
@@ -365,6 +401,8 @@ class BusServer(RingHosting, RelayHosting):
         except OSError as exc:
             self._drop(client, f"write failed: {exc}")
             return
+        if sent:
+            self._note_sent(client, sent)
         del client.outbuf[:sent]
         if not client.outbuf:
             self.dirty.pop(client.cid, None)
@@ -376,26 +414,37 @@ class BusServer(RingHosting, RelayHosting):
             client.want_write = want
             events = selectors.EVENT_READ | (selectors.EVENT_WRITE if want else 0)
             self.sel.modify(client.sock, events, client)
-        if len(client.outbuf) > HIGH_WATER and client.overrun_at is None:
+        queued = len(client.outbuf)
+        if queued > HIGH_WATER and client.overrun_at is None:
             client.stalled_since = client.stalled_since or time.monotonic()
-            self.stalled.add(client.cid)
+            self.stalled.add(client.cid)  # the senders wait for it
         else:
-            client.stalled_since = None
             self.stalled.discard(client.cid)
+            if queued <= LOW_WATER:
+                client.stalled_since = None
+
+    @staticmethod
+    def _note_sent(client: Client, sent: int) -> None:
+        """Keep ``client.partial`` (the rest of a packet whose start went out) across a send of ``sent`` bytes."""
+        buf = client.outbuf
+        end = client.partial
+        while end < sent:  # packets are queued whole, so a header is always there to read
+            end += HEADER.size + int.from_bytes(buf[end + _LENGTH_AT:end + HEADER.size], "little")
+        client.partial = end - sent
 
     def _check_stalls(self) -> None:
         now = self._last_stall_check = time.monotonic()
         for client in list(self.clients.values()):
             if client.overrun_at is not None:
                 if now - client.overrun_at > max(10.0, self.stall_timeout):
-                    self._drop(client, None)
+                    self._drop_overrun(client)
             elif client.stalled_since is not None and now - client.stalled_since > self.stall_timeout:
                 # Like a CAN controller's receive FIFO overrun: the frames still queued for this client are
                 # discarded, and it is told so (after what it already has in its socket) before it is closed.
                 reason = (f"receive overrun: {client.name} stopped reading for more than {self.stall_timeout:g} s; "
                           f"{len(client.outbuf)} queued bytes were discarded and the client was disconnected")
                 log.warning("bus %s: client %s (%d): %s", self.name, client.name, client.cid, reason)
-                client.outbuf.clear()
+                del client.outbuf[client.partial:]  # the packet it is in the middle of goes out whole
                 client.outbuf += wire.encode_control(Kind.ERROR, {"reason": reason})
                 client.overrun_at = now
                 client.stalled_since = None
@@ -435,6 +484,7 @@ class BusServer(RingHosting, RelayHosting):
         client.name = str(hello.get("name", f"client-{client.cid}"))[:64]
         client.timed = bool(hello.get("timed", False)) and self.mode == TimeMode.LOCKSTEP
         client.receive_own = bool(hello.get("receive_own", False))
+        client.holds_clock = bool(hello.get("holds_clock", False))
         client.filters = _parse_filters(hello.get("filters"))
         on_ring = self.shared is not None and not client.tcp and bool(hello.get("ring"))
         if self.shared is not None and not on_ring and client.timed:
@@ -543,6 +593,7 @@ class BusServer(RingHosting, RelayHosting):
             "clients": [
                 {"id": c.cid, "name": c.name, "timed": c.timed, "submitted": c.submitted, "delivered": c.delivered,
                  "busoff": c.busoff, "tx_errors": c.tx_errors, "rx_errors": c.rx_errors,
+                 "stalled_s": self.stalled_s(c),
                  "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
                 for c in self.clients.values() if c.ready
             ],

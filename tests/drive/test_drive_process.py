@@ -3,8 +3,6 @@ the python canopen library; ``hil drive inject``; SIGTERM; bad options."""
 
 from __future__ import annotations
 
-import itertools
-import os
 import signal
 import subprocess
 import sys
@@ -16,50 +14,17 @@ import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
 from drive_support import EDS, patient
+from support import wait_clients, wait_for
 
 from hil.cli.main import main
 from hil.servo_drive.alarms import ErrorCode
 
-_names = itertools.count()
 PERIOD = 0.01
 
 
-def hil_bus_available() -> bool:
-    try:
-        import hil.bus.client  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def wait_for(predicate, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise TimeoutError(what)
-        time.sleep(0.02)
-
-
-def start_bus(processes, run_dir: Path) -> str:  # type: ignore[no-untyped-def]
-    name = f"drv{os.getpid()}x{next(_names)}"
-    with open(run_dir / f"{name}.log", "wb") as log:
-        processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
-
-    def bus_up() -> bool:
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return True
-        except can.CanError:
-            return False
-
-    wait_for(bus_up, 30.0, "bus did not come up")
-    return name
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    name = start_bus(processes, run_dir)
+def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus()
     plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--period", str(PERIOD),
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name}",
@@ -109,9 +74,8 @@ def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, run_dir: 
     plant.wait(timeout=10)
 
 
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_inject_without_a_drive_fails_with_one_line(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    name = start_bus(processes, run_dir)
+def test_inject_without_a_drive_fails_with_one_line(start_bus) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus()
     out = subprocess.run([sys.executable, "-m", "hil.cli.main", "drive", "inject", "--can", f"hil:{name}",
                           "--node-id", "7", "encoder", "--timeout", "0.3"], capture_output=True, timeout=30)
     assert out.returncode == 1
@@ -188,22 +152,8 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
 MASTER = str(Path(__file__).with_name("lockstep_master.py"))
 
 
-def wait_clients(name: str, count: int, timeout: float = 20.0) -> None:
-    with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if len([c for c in ctl.request("info")["clients"] if c["segments"]]) >= count:
-                return
-            time.sleep(0.05)
-    raise TimeoutError(f"{count} clients did not join bus {name}")
-
-
-def lockstep_run(processes, run_dir: Path, periods: int, plant: bool = False) -> list[str]:  # type: ignore[no-untyped-def]
-    name = f"drvls{os.getpid()}x{next(_names)}"
-    with open(run_dir / f"{name}.log", "wb") as log:
-        server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
-                               stderr=subprocess.STDOUT)
-    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 30.0, "no bus")
+def lockstep_run(processes, start_bus, periods: int, plant: bool = False) -> list[str]:  # type: ignore[no-untyped-def]
+    name = start_bus("--mode", "lockstep", "--hold")
     mech = "segment" if plant else "inertia"
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", mech,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -223,17 +173,14 @@ def lockstep_run(processes, run_dir: Path, periods: int, plant: bool = False) ->
     if plant_proc is not None:
         plant_proc.send_signal(signal.SIGTERM)
         plant_proc.wait(timeout=20)
-    server.send_signal(signal.SIGTERM)
-    server.wait(timeout=10)
     return out.decode().splitlines()
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+def test_lockstep_drive_is_bit_identical_run_to_run(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     periods = 300
-    first = lockstep_run(processes, run_dir, periods)
-    second = lockstep_run(processes, run_dir, periods)
+    first = lockstep_run(processes, start_bus, periods)
+    second = lockstep_run(processes, start_bus, periods)
     assert first == second
     assert [line for line in first if line.split()[1] == "081"] == []  # no EMCY
     tpdo1 = [line.split() for line in first if line.split()[1] == "181"]
@@ -247,12 +194,11 @@ def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) ->
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+def test_lockstep_drive_and_plant_are_bit_identical(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     """Master, drive and SCARA plant all timed on one lock-step bus: the closed loop repeats exactly."""
     periods = 300
-    first = lockstep_run(processes, run_dir, periods, plant=True)
-    second = lockstep_run(processes, run_dir, periods, plant=True)
+    first = lockstep_run(processes, start_bus, periods, plant=True)
+    second = lockstep_run(processes, start_bus, periods, plant=True)
     assert first == second
     assert [line for line in first if line.split()[1] == "081"] == []
     tpdo1 = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "181"]
@@ -261,13 +207,8 @@ def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) ->
     assert int.from_bytes(absolute[-1][0:4], "little", signed=True) > 100  # the plant's joint turned
 
 
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_sigterm_stops_a_drive_while_the_lockstep_clock_is_held(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    name = f"drvhold{os.getpid()}x{next(_names)}"
-    with open(run_dir / f"{name}.log", "wb") as log:
-        server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log,
-                               stderr=subprocess.STDOUT)
-    wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 30.0, "no bus")
+def test_sigterm_stops_a_drive_while_the_lockstep_clock_is_held(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus("--mode", "lockstep", "--hold")
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     wait_clients(name, 1)
@@ -275,5 +216,3 @@ def test_sigterm_stops_a_drive_while_the_lockstep_clock_is_held(processes, run_d
     drive.send_signal(signal.SIGTERM)
     drive.communicate(timeout=15)
     assert drive.returncode == 0
-    server.send_signal(signal.SIGTERM)
-    server.wait(timeout=10)

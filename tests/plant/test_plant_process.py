@@ -3,7 +3,6 @@ and the real ``hil plant`` command line on the emulated ``hil`` bus."""
 
 from __future__ import annotations
 
-import contextlib
 import itertools
 import math
 import os
@@ -21,6 +20,7 @@ import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import wait_clients, wait_for
 
 from hil.bus import open_bus
 from hil.errors import ConfigError
@@ -180,38 +180,9 @@ def test_drive_in_the_loop_holds_the_uniq_arm_against_gravity(pair: tuple[can.Bu
     assert abs(seen[2] - 30.0) < 6.0 and abs(seen[3] - 50.0) < 6.0  # within 0.06 rad at the joint
 
 
-def hil_bus_available() -> bool:
-    try:
-        import hil.bus.client  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
-def wait_for(predicate, timeout: float, what: str) -> None:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise TimeoutError(what)
-        time.sleep(0.02)
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_hil_plant_process_on_the_emulated_bus(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    name = f"plant{os.getpid()}{next(_names)}"
-    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed below, the process keeps its copy
-    processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
-    log.close()
-
-    def bus_up() -> bool:
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return True
-        except can.CanError:
-            return False
-
-    wait_for(bus_up, 10.0, "bus did not come up")
+def test_hil_plant_process_on_the_emulated_bus(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+    name = start_bus()
     plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--payload", "2",
                           "--initial", "0,0,0.175,0", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     drive = can.Bus(interface="hil", channel=f"{name}/mech")
@@ -274,31 +245,16 @@ def test_hil_plant_rejects_bad_options() -> None:
         assert b"Traceback" not in proc.stderr, proc.stderr.decode()
 
 
-def lockstep_loop(processes, run_dir: Path, tag: str) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
+def lockstep_loop(processes, start_bus) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
     """One closed loop in lock-step time: ``hil plant`` (UNIQ, 0.2 s) and a PD drive in this process."""
-    name = f"pls{os.getpid()}{tag}{next(_names)}"
-    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - the process keeps its copy
-    server = processes.hil("bus", "serve", name, "--mode", "lockstep", "--hold", stdout=log, stderr=subprocess.STDOUT)
-    log.close()
-
-    def bus_up() -> bool:
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return True
-        except can.CanError:
-            return False
-
-    wait_for(bus_up, 10.0, "bus did not come up")
+    name = start_bus("--mode", "lockstep", "--hold")
     plant = processes.hil("plant", "--model", "uniq", "--can", f"hil:{name}/mech,timed=true", "--duration", "0.2",
                           "--initial", "0,0.3,0.5", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     drive = can.Bus(interface="hil", channel=f"{name}/mech", timed=True)
     control = can.Bus(interface="hil", channel=name, control_only=True)
     seen: list[tuple[float, int, bytes]] = []
     try:
-        def joined() -> bool:
-            return len([c for c in control.request("info")["clients"] if c["segments"]]) >= 2
-
-        wait_for(joined, 15.0, "the plant did not join the bus")
+        wait_clients(name, 2)
         assert control.request("release")["ok"]
         target = {1: 0.0, 2: 30.0, 3: 50.0}
         clock = drive.timebase  # type: ignore[attr-defined]
@@ -313,18 +269,14 @@ def lockstep_loop(processes, run_dir: Path, tag: str) -> tuple[list[tuple[float,
         assert plant.returncode == 0, err.decode()
     finally:
         drive.shutdown()
-        with contextlib.suppress(can.CanError):
-            control.request("shutdown")
         control.shutdown()
-        server.wait(timeout=10)
     return seen, out.decode().strip().splitlines()[-1]
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_bus_available(), reason="the hil bus interface is not installed")
-def test_plant_and_drive_in_lockstep_are_deterministic(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    first, stats1 = lockstep_loop(processes, run_dir, "a")
-    second, stats2 = lockstep_loop(processes, run_dir, "b")
+def test_plant_and_drive_in_lockstep_are_deterministic(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+    first, stats1 = lockstep_loop(processes, start_bus)
+    second, stats2 = lockstep_loop(processes, start_bus)
     assert len(first) == 3 * 201  # x_0 .. x_200, three axes
     assert first == second  # bit for bit, timestamps included
     # every torque arrived within its period: one per axis per shaft frame, none missed
@@ -380,30 +332,11 @@ def test_cli_axes_brake_the_other_joints() -> None:
         process.bus.shutdown()
 
 
-def hil_drive_available() -> bool:
-    try:
-        import hil.cli.drive  # noqa: F401
-    except ImportError:
-        return False
-    return hil_bus_available()
-
-
 @pytest.mark.slow
-@pytest.mark.skipif(not hil_drive_available(), reason="hil drive is not installed")
-def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, start_bus, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
     """The real drive process reads the plant's shaft state into 0x6064 and sends its torque every SYNC."""
-    name = f"pld{os.getpid()}{next(_names)}"
-    log = open(run_dir / f"{name}.log", "wb")  # noqa: SIM115 - the processes keep their copies
-    processes.hil("bus", "serve", name, stdout=log, stderr=subprocess.STDOUT)
-
-    def bus_up() -> bool:
-        try:
-            can.Bus(interface="hil", channel=name, control_only=True).shutdown()
-            return True
-        except can.CanError:
-            return False
-
-    wait_for(bus_up, 10.0, "bus did not come up")
+    name = start_bus()
+    log = open(run_dir / f"{name}.nodes.log", "wb")  # noqa: SIM115 - the processes keep their copies
     plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--initial", "0.5,0,0,0",
                           stdout=subprocess.PIPE, stderr=log)
     processes.hil("drive", "--axis", "1", "--can", f"hil:{name}", "--mech", "segment", stdout=log, stderr=log)

@@ -13,23 +13,20 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 from collections.abc import Callable
-from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 import can
 
 from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
-from hil.cli.common import add_can_argument
+from hil.cli.common import NodeStop, add_can_argument, node_resources, stop_handler
 from hil.errors import ConfigError
 from hil.joint_card.scaling import DEFAULT_COUNTS_PER_REV, DEFAULT_MONITOR_V_PER_RPM, AxisScale
 
 if TYPE_CHECKING:
     from hil.joint_card.card import JointCard
-    from hil.memory import GlobalMemory
 
 log = logging.getLogger("hil.card")
 
@@ -63,10 +60,6 @@ def add_subparser(subparsers: Any) -> None:
     realtime.add_argument(parser)
     loopstats.add_argument(parser)
     parser.set_defaults(func=run)
-
-
-class _Stop(BaseException):
-    """Raised by the signal handler while the card is blocked on the bus, so a held clock cannot keep it."""
 
 
 def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
@@ -120,48 +113,32 @@ def run(args: argparse.Namespace) -> int:
         if args.gear_ratio is None and args.axis in scales:
             scale = scales[args.axis]
     card: JointCard | None = None
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        if card is None:
-            raise _Stop
-        card.stop()
-        if card.waiting:
-            raise _Stop
-
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
-    mem: GlobalMemory | None = None
-    bus: can.BusABC | None = None
     loop: loopstats.LoopStats | None = None
-    try:
-        mem = GlobalMemory.open(args.memory, side="card", card=args.axis - 1)
-        bus = open_card_bus(args.can, args.sync_producer)
-        rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
-        card = measured(JointCard, lambda: loop)(bus, mem, args.axis, args.drive_node, args.period,
-                                   sync_producer=args.sync_producer, node_id=args.node_id,
-                                   heartbeat_period=args.heartbeat, scale=scale, scales=scales)
-        loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now, path=args.loop_stats,
-                                   extra={"realtime": rt.as_dict()})
-        log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s (%s)", args.axis, args.can,
-                 args.memory, card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "",
-                 rt.summary())
-        until = None if args.duration is None else card.timebase.now() + args.duration
+    with node_resources(stop_handler(lambda: card)) as resources:
         try:
-            card.run(until=until)
-        except _Stop:
-            card.shutdown()
-    except _Stop:
-        log.info("card: stopped on signal")
-        if card is not None:
-            card.shutdown()
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if loop is not None:
-            loop.remove()
-        if bus is not None:
-            bus.shutdown()
-        if mem is not None:
-            mem.close()
+            mem = GlobalMemory.open(args.memory, side="card", card=args.axis - 1)
+            resources.callback(mem.close)
+            bus = open_card_bus(args.can, args.sync_producer)
+            resources.callback(bus.shutdown)
+            rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
+            card = measured(JointCard, lambda: loop)(bus, mem, args.axis, args.drive_node, args.period,
+                                       sync_producer=args.sync_producer, node_id=args.node_id,
+                                       heartbeat_period=args.heartbeat, scale=scale, scales=scales)
+            loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now, path=args.loop_stats,
+                                       extra={"realtime": rt.as_dict()})
+            resources.callback(loop.remove)
+            log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s (%s)", args.axis, args.can,
+                     args.memory, card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "",
+                     rt.summary())
+            until = None if args.duration is None else card.timebase.now() + args.duration
+            try:
+                card.run(until=until)
+            except NodeStop:
+                card.shutdown()
+        except NodeStop:
+            log.info("card: stopped on signal")
+            if card is not None:
+                card.shutdown()
     if card is not None:
         print(f"card axis {args.axis}: {card.stats.summary()}{' ' + loop.summary() if loop else ''}",
               file=sys.stdout, flush=True)

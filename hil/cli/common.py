@@ -1,10 +1,18 @@
-"""Arguments shared by every subcommand."""
+"""What the subcommands share: the ``--can`` option, and a node process's stop signals and resources."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
+from collections.abc import Callable, Iterator
+from types import FrameType
+from typing import Protocol
 
 from hil.bus.spec import DEFAULT_BUS, FORMS
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+SignalHandler = Callable[[int, FrameType | None], None]
 
 
 def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_BUS) -> None:
@@ -15,3 +23,54 @@ def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_BUS
         metavar="IFACE:CHANNEL",
         help=f"CAN bus to use (default {default}): {FORMS}",
     )
+
+
+class NodeStop(BaseException):
+    """Raised by a node's stop-signal handler, so that a blocked receive or a held lock-step clock cannot
+    keep the node (a BaseException: no ``except Exception`` on the way swallows it)."""
+
+
+class Stoppable(Protocol):
+    """A node's loop that stops at its next sample boundary; ``waiting`` while it is blocked on the bus."""
+
+    waiting: bool
+
+    def stop(self) -> None: ...
+
+
+def raise_stop(signum: int, frame: FrameType | None) -> None:
+    """The stop-signal handler of a node that may be interrupted anywhere."""
+    raise NodeStop
+
+
+def stop_handler(running: Callable[[], Stoppable | None]) -> SignalHandler:
+    """The stop-signal handler of a node that finishes its sample: ``running()`` is its loop once built.
+
+    Before the loop exists, and while it waits on the bus, the signal interrupts (:class:`NodeStop`);
+    otherwise the loop is asked to stop at its next sample boundary.
+    """
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        node = running()
+        if node is None:
+            raise NodeStop
+        node.stop()
+        if node.waiting:
+            raise NodeStop
+
+    return on_signal
+
+
+@contextlib.contextmanager
+def node_resources(handler: SignalHandler) -> Iterator[contextlib.ExitStack]:
+    """The stop signals go to ``handler`` while the node runs. On leaving, the previous handlers come
+    back first (a second signal then ends the process at once), then every resource registered on the
+    yielded stack is released, the last registered first."""
+    old = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
+    resources = contextlib.ExitStack()
+    try:
+        yield resources
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
+        resources.close()

@@ -11,15 +11,13 @@ from __future__ import annotations
 
 import argparse
 import logging
-import signal
 import sys
 import threading
-from types import FrameType
 from typing import Any
 
 from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
-from hil.cli.common import add_can_argument
+from hil.cli.common import NodeStop, add_can_argument, node_resources, raise_stop
 from hil.errors import ConfigError
 from hil.plant import registry
 from hil.plant.plant import DEFAULT_MAX_STEP, Plant
@@ -61,14 +59,6 @@ def add_subparser(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
-class _Stop(BaseException):
-    """Raised by the stop-signal handler so that even a blocked receive ends promptly."""
-
-
-def _on_signal(signum: int, frame: FrameType | None) -> None:
-    raise _Stop
-
-
 def build(args: argparse.Namespace) -> tuple[Plant, list[int] | None]:
     model = registry.create(args.model, payload=args.payload, rotor_inertia=args.rotor_inertia)
     axes: list[int] | None = args.axes
@@ -88,30 +78,24 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--period must be positive, got {args.period}")
     plant, axes = build(args)
     spec = parse_bus_spec(args.can)
-    old = {sig: signal.signal(sig, _on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     process: PlantProcess | None = None
-    bus = None
     loop: loopstats.LoopStats | None = None
-    try:
-        bus = open_bus(spec)
-        rt = realtime.apply_for_bus(bus, realtime.Role.PLANT, enabled=not args.no_realtime)
-        process = PlantProcess(bus, plant, args.period, axes=axes)
-        loop = loopstats.LoopStats("plant", args.period, process.timebase.now, path=args.loop_stats,
-                                   extra={"realtime": rt.as_dict()})
-        log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
-                 args.period, rt.summary())
-        until = None if args.duration is None else process.timebase.now() + args.duration
-        process.run(until=until if until is not None else threading.Event(), on_wake=loop.begin,
-                    on_sample=loop.end)
-    except _Stop:
-        log.info("plant: stopping on signal")
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if loop is not None:
-            loop.remove()
-        if bus is not None:
-            bus.shutdown()
+    with node_resources(raise_stop) as resources:
+        try:
+            bus = open_bus(spec)
+            resources.callback(bus.shutdown)
+            rt = realtime.apply_for_bus(bus, realtime.Role.PLANT, enabled=not args.no_realtime)
+            process = PlantProcess(bus, plant, args.period, axes=axes)
+            loop = loopstats.LoopStats("plant", args.period, process.timebase.now, path=args.loop_stats,
+                                       extra={"realtime": rt.as_dict()})
+            resources.callback(loop.remove)
+            log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
+                     args.period, rt.summary())
+            until = None if args.duration is None else process.timebase.now() + args.duration
+            process.run(until=until if until is not None else threading.Event(), on_wake=loop.begin,
+                        on_sample=loop.end)
+        except NodeStop:
+            log.info("plant: stopping on signal")
     if process is not None:
         print(f"plant {args.model}: {process.stats.summary()}{' ' + loop.summary() if loop else ''}",
               file=sys.stdout, flush=True)

@@ -12,13 +12,11 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import signal
 import sys
-from types import FrameType
 from typing import Any
 
 from hil import loopstats, realtime
-from hil.cli.common import add_can_argument
+from hil.cli.common import NodeStop, add_can_argument, node_resources, stop_handler
 from hil.errors import ConfigError
 
 log = logging.getLogger("hil.sync")
@@ -37,10 +35,6 @@ def add_subparser(subparsers: Any) -> None:
     parser.set_defaults(func=run)
 
 
-class _Stop(BaseException):
-    """Raised by the signal handler while the producer waits, so a held lock-step clock cannot keep it."""
-
-
 def run(args: argparse.Namespace) -> int:
     from hil.bus.spec import open_bus, parse_bus_spec
     from hil.loopstats import LoopStats
@@ -56,37 +50,23 @@ def run(args: argparse.Namespace) -> int:
         if "timed" not in spec.options:
             overrides["timed"] = True  # takes part in a lock-step clock; harmless when paced
     producer: SyncProducer | None = None
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        if producer is None:
-            raise _Stop
-        producer.stop()
-        if producer.waiting:
-            raise _Stop
-
-    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
-    bus = None
     loop: LoopStats | None = None
-    try:
-        bus = open_bus(spec, **overrides)
-        rt = apply_for_bus(bus, Role.SYNC, enabled=not args.no_realtime)
-        producer = SyncProducer(bus, args.period, counter=args.counter)
-        loop = LoopStats("sync", args.period, producer.timebase.now, late_after=LATE_FRACTION * args.period,
-                         path=args.loop_stats, extra={"realtime": rt.as_dict()})
-        producer.loop = loop
-        log.info("SYNC every %g s on %s (%s; %s)", args.period, spec, "lock-step" if producer.lockstep else "paced",
-                 rt.summary())
-        until = None if args.duration is None else producer.timebase.now() + args.duration
-        producer.run(until=until)
-    except _Stop:
-        log.info("sync: stopped on signal")
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if bus is not None:
-            bus.shutdown()
-        if loop is not None:
-            loop.remove()
+    with node_resources(stop_handler(lambda: producer)) as resources:
+        try:
+            bus = open_bus(spec, **overrides)
+            resources.callback(bus.shutdown)
+            rt = apply_for_bus(bus, Role.SYNC, enabled=not args.no_realtime)
+            producer = SyncProducer(bus, args.period, counter=args.counter)
+            loop = LoopStats("sync", args.period, producer.timebase.now, late_after=LATE_FRACTION * args.period,
+                             path=args.loop_stats, extra={"realtime": rt.as_dict()})
+            resources.callback(loop.remove)
+            producer.loop = loop
+            log.info("SYNC every %g s on %s (%s; %s)", args.period, spec,
+                     "lock-step" if producer.lockstep else "paced", rt.summary())
+            until = None if args.duration is None else producer.timebase.now() + args.duration
+            producer.run(until=until)
+        except NodeStop:
+            log.info("sync: stopped on signal")
     if producer is not None:
         print(f"sync: {producer.stats.summary()} {loop.summary() if loop else ''}".rstrip(), file=sys.stdout,
               flush=True)

@@ -7,11 +7,11 @@ import time
 from typing import Any
 
 from hil.errors import ConfigError
+from hil.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory import layout as L
 from hil.memory.addrmap import FieldInfo, Placement
 from hil.memory.docs import map_table
 from hil.memory.errors import AccessError, BusError
-from hil.memory.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory.values import parse_text, show
 
 DEFAULT_MEMORY = "default"
@@ -176,7 +176,7 @@ def cmd_poke(args: argparse.Namespace) -> int:
         if f.name == "seq":
             raise AccessError(f"{path} is kept by the consistency protocol")
         view = mem.view(place.path)
-        why = mem._why_not_writable(place, f)
+        why = mem.why_not_writable(place, f)
         if why is not None:
             raise AccessError(why + ("" if args.force else " (use --force to write it anyway)"))
         raw = parse_text(path, f, args.value, args.phys)

@@ -12,8 +12,7 @@ The map is declared once in :mod:`hil.memory.layout`; ``docs/registers.md`` is g
 (``python -m hil.memory.docs --write``). See ``docs/memory.md`` for the consistency protocol.
 """
 
-from typing import TYPE_CHECKING, Any
-
+from firmware_models.errors import ImageErrorCode  # the codes of status.download_error
 from hil.memory.addrmap import AddressMap, BlockSpec, FieldInfo, Placement, address_map
 from hil.memory.cycles import Lane
 from hil.memory.errors import (
@@ -51,20 +50,6 @@ from hil.memory.protocols import LogRing, Mailbox, Message
 from hil.memory.records import RecordView
 from hil.memory.views import BlockView, PlainView, Snapshot
 from hil.memory.windows import CardWindow
-
-if TYPE_CHECKING:
-    from firmware_models.errors import ImageErrorCode
-
-
-def __getattr__(name: str) -> Any:
-    """``ImageErrorCode`` (the codes of status.download_error) without importing firmware_models
-    (numpy, scipy) until someone asks for it."""
-    if name == "ImageErrorCode":
-        from firmware_models.errors import ImageErrorCode
-
-        return ImageErrorCode
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = [
     "AccessError",

@@ -21,6 +21,7 @@ import construct as c
 
 from hil.memory import layout as L
 from hil.memory.errors import MapError, UnknownFieldError
+from hil.memory.fields import FieldMeta, Meta
 
 NONE16 = 0xFFFF
 
@@ -38,8 +39,10 @@ class FieldInfo:
     offset: int  #: byte offset inside the block
     size: int  #: bytes
     fmt: str  #: struct format character(s), little-endian implied
-    meta: L.FieldMeta
+    meta: FieldMeta
     doc: str
+    #: why the field (or its whole block) is declared but not implemented; "" when it is
+    not_implemented: str = ""
 
     @property
     def words(self) -> int:
@@ -103,7 +106,7 @@ class BlockSpec:
         return ", ".join(f.name for f in self.value_fields)
 
 
-def _fmt_of(meta: L.FieldMeta, size: int, name: str) -> str:
+def _fmt_of(meta: FieldMeta, size: int, name: str) -> str:
     if meta.kind == "str":
         return f"{size}s"
     table = {("uint", 2): "H", ("uint", 4): "I", ("int", 2): "h", ("int", 4): "i"}
@@ -140,8 +143,8 @@ def derive(decl: L.BlockDecl) -> BlockSpec:
         inner: Any = getattr(sub, "subcon", None)
         while isinstance(inner, c.Renamed):  # name / con * doc nests Renamed
             inner = inner.subcon
-        if not isinstance(inner, L.Meta):
-            raise MapError(f"{decl.name}.{sub.name}: declare fields with layout.num/enum/flags/bits16/text")
+        if not isinstance(inner, Meta):
+            raise MapError(f"{decl.name}.{sub.name}: declare fields with hil.memory.fields num/enum/flags/bits16/text")
         f_fmt = _fmt_of(inner.meta, size, f"{decl.name}.{sub.name}")
         cfmt = _construct_fmt(inner.subcon)
         if cfmt is not None and cfmt.replace("L", "I").replace("l", "i") != "<" + f_fmt:
@@ -150,7 +153,9 @@ def derive(decl: L.BlockDecl) -> BlockSpec:
             raise MapError(f"{decl.name}.{sub.name}: {size} bytes is not a whole number of 16-bit words")
         if size == 4 and offset % 4:
             raise MapError(f"{decl.name}.{sub.name}: 32-bit field at byte offset {offset} is not 32-bit aligned")
-        fields.append(FieldInfo(str(sub.name), offset, size, f_fmt, inner.meta, str(sub.docs or "")))
+        protocol = decl.consistent and sub.name in ("seq", "crc")  # the record protocol is implemented
+        tag = inner.meta.not_implemented or ("" if protocol else decl.not_implemented)
+        fields.append(FieldInfo(str(sub.name), offset, size, f_fmt, inner.meta, str(sub.docs or ""), tag))
         fmt += f_fmt
         offset += size
     if offset != decl.struct.sizeof():

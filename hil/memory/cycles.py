@@ -16,6 +16,7 @@ from hil.memory import layout as L
 from hil.memory.addrmap import NONE16, AddressMap, FieldInfo, Placement
 from hil.memory.errors import AccessError, BusError, FieldValueError
 from hil.memory.records import RESIDUE, RecordView
+from hil.memory.values import note_unimplemented
 
 
 class Lane(IntEnum):
@@ -66,7 +67,7 @@ class BusCycles:
     def view(self, block_path: str) -> Any:
         raise NotImplementedError
 
-    def _why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None:
+    def why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None:
         raise NotImplementedError
 
     def read_word(self, address: int) -> int:
@@ -148,10 +149,11 @@ class BusCycles:
                 raise self._bus_error(address)
         except (IndexError, TypeError):
             raise self._bus_error(address) from None
+        loc = self.amap.locate(address)
         if not self._may_w[address]:
-            loc = self.amap.locate(address)
             if loc is not None:
-                why = self._why_not_writable(loc[0], loc[1])
+                place, f, _ = loc
+                why = self.why_not_writable(place, f)
             else:
                 why = (f"{self.describe_address(address)} is written by the host; "
                        f"this memory is open as {self.side.value}")
@@ -163,22 +165,29 @@ class BusCycles:
                 self._w[address] = word
             else:
                 self._bytes[2 * address + lane] = value
+            if loc is not None:
+                place, f, _ = loc
+                view = self.view(place.path)
+                note_unimplemented(f"{place.path}.{f.name}", f, view.get(f.name))
             return
         place = self.amap.placements[ri]
-        loc = self.amap.locate(address)
         assert loc is not None
-        if loc[1].name in ("seq", "crc"):
-            raise AccessError(f"{place.path}.{loc[1].name} is kept by the consistency protocol")
+        f = loc[1]
+        if f.name in ("seq", "crc"):
+            raise AccessError(f"{place.path}.{f.name} is kept by the consistency protocol")
         view = self.view(place.path)
         assert isinstance(view, RecordView)
         a = 2 * place.base
         spec = place.block
         buf = bytearray(self._mm[a : a + spec.size])
-        if zlib.crc32(buf) != RESIDUE:
-            buf = bytearray(spec.body.pack(*view.read()) + b"\0\0\0\0")
+        current = view.read()
+        if zlib.crc32(buf) != RESIDUE:  # a torn copy: patch the consistent one instead
+            buf = bytearray(spec.body.pack(*current) + b"\0\0\0\0")
         off = 2 * address - a
         if lane is None:
             buf[off : off + 2] = word.to_bytes(2, "little")
         else:
             buf[off + lane] = value
-        view._store(list(spec.codec.unpack(bytes(buf))))
+        snapshot = current._make(spec.codec.unpack(bytes(buf)))
+        note_unimplemented(f"{place.path}.{f.name}", f, getattr(snapshot, f.name))
+        view.store(snapshot)

@@ -60,8 +60,13 @@ def _block_rows(b: BlockSpec) -> Iterator[tuple[str, ...]]:
         if f.offset > at:
             yield (f"+{at // 2:#04x}", "(reserved)", f"{8 * (f.offset - at)}", "", "", "", "", "",
                    "reserved, unmapped (bus error)")
+        doc = f.doc
+        if f.not_implemented:
+            whole = f.not_implemented == b.decl.not_implemented
+            doc += " (**not implemented**, as the whole block)" if whole else \
+                f". **Not implemented:** {f.not_implemented}"
         yield (f"+{f.offset // 2:#04x}", f.name, str(8 * f.size), f.type_name, _access(b.decl, f), f.meta.unit,
-               _scale(f), _range(f), _cell(f.doc))
+               _scale(f), _range(f), _cell(doc))
         at = f.offset + f.size
     if at < b.size:
         yield (f"+{at // 2:#04x}", "(reserved)", f"{8 * (b.size - at)}", "", "", "", "", "", "reserved")
@@ -80,12 +85,20 @@ def _enum_tables() -> list[str]:
         for f in spec(decl).fields:
             if f.meta.enum is not None and f.meta.enum not in seen:
                 seen.append(f.meta.enum)
+    todo: dict[type[IntEnum] | type[IntFlag], dict[int, str]] = {}
+    for _, decl, _ in _PLACED:
+        for f in spec(decl).fields:
+            if f.meta.enum is not None and f.meta.not_implemented_values:
+                todo.setdefault(f.meta.enum, {}).update(f.meta.not_implemented_values)
     for e in seen:
         kind = "bit set" if issubclass(e, IntFlag) else "enumeration"
         out += ["", f"### {e.__name__} ({kind})", ""]
-        out += _table(("value", "name"), [(f"{int(m):#06x}" if kind == "bit set" else str(int(m)), str(m.name))
-                                          for m in e])
-    out += ["", "### drive_state bits (CiA 402 statusword)", ""]
+        missing = todo.get(e, {})
+        out += _table(("value", "name"), [
+            (f"{int(m):#06x}" if kind == "bit set" else str(int(m)),
+             _cell(f"{m.name} (not implemented: {missing[int(m)]})" if int(m) in missing else str(m.name)))
+            for m in e])
+    out += ["", "### drive_state bits (CiA 402 statusword, hil.canopen.protocol.Statusword)", ""]
     n = len(L.STATUSWORD_BITS)
     out += _table(("bit", "name"), [(str(n - 1 - i), name) for i, name in enumerate(L.STATUSWORD_BITS)][::-1])
     return out
@@ -103,7 +116,8 @@ def generate() -> str:
         "(the card owning the window / entry / ring), `ro` (set at creation). Every block except the "
         "header is a *record*: `seq` first, `crc` (CRC-32 of the preceding bytes) last, read and written "
         "whole by the consistency protocol of docs/memory.md. Physical value = raw x scale. An access to "
-        "reserved space or outside the map is a bus error.",
+        "reserved space or outside the map is a bus error. A field or value marked **not implemented** is "
+        "declared but nothing in hil acts on it yet; a write of one through the memory API logs a warning once.",
         "",
         "## Regions",
         "",
@@ -120,14 +134,17 @@ def generate() -> str:
         rows = []
         for off, d in L.WINDOW_BLOCKS[lay]:
             b = spec(d)
+            doc = f"{d.doc} **Not implemented:** {d.not_implemented}." if d.not_implemented else d.doc
             rows.append((f"+{off:#04x}", f"+{off + b.words - 1:#04x}", d.name, str(b.words), d.access.value,
-                         "yes" if d.doorbell else "", _cell(d.doc)))
+                         "yes" if d.doorbell else "", _cell(doc)))
         out += _table(("from", "to", "block", "words", "writer", "doorbell", "description"), rows)
     out += ["", "## Blocks"]
     for title, decl, where in _PLACED:
         b = spec(decl)
         kind = "record" if decl.consistent else "plain words"
-        out += ["", f"### {title} (`{decl.name}`, {b.words} words, {kind})", "", f"Address: {where}. {decl.doc}", ""]
+        note = f" **Not implemented:** {decl.not_implemented}." if decl.not_implemented else ""
+        out += ["", f"### {title} (`{decl.name}`, {b.words} words, {kind})", "", f"Address: {where}. {decl.doc}{note}",
+                ""]
         out += _table(("offset", "field", "bits", "type", "access", "unit", "scale", "raw range", "description"),
                       _block_rows(b))
     out += ["", "## Values", *_enum_tables(), ""]

@@ -66,7 +66,11 @@ class GlobalMemory(BusCycles):
         # lands in the zero half, so the hot path needs no separate "address >= 0" test
         pad = bytes(L.WORDS)
         self._mapped = self.amap.mapped + pad
-        self._plain_fast = self._plain_w + pad
+        plain_fast = bytearray(self._plain_w)
+        for _, address, _, f in self.amap.iter_fields():
+            if f.not_implemented:  # the slow path logs the write (hil.memory.values.note_unimplemented)
+                plain_fast[address : address + f.words] = bytes(f.words)
+        self._plain_fast = bytes(plain_fast) + pad
 
     # ---- life cycle ----------------------------------------------------------------------------
 
@@ -190,8 +194,20 @@ class GlobalMemory(BusCycles):
 
     # ---- who may write what --------------------------------------------------------------------
 
-    def _why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None:
+    def why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None:
+        """None when this memory's side may write the block (or one field of it), else why not."""
         return why_not_writable(self.side, self.card_index, place, f)
+
+    @property
+    def mapping(self) -> mmap.mmap:
+        """The mmap of the whole memory (what the views read and write)."""
+        return self._mm
+
+    def image(self) -> bytes:
+        """A copy of the whole memory, byte for byte (for comparisons and dumps)."""
+        if self._closed:
+            raise BusError(f"memory {self.name!r} is closed")
+        return bytes(self._mm[:])
 
     # ---- typed access --------------------------------------------------------------------------
 
@@ -264,11 +280,13 @@ class GlobalMemory(BusCycles):
 
     # ---- doorbell plumbing ---------------------------------------------------------------------
 
-    def _wake(self, byte_offset: int) -> None:
+    def doorbell_wake(self, byte_offset: int) -> None:
+        """Wake the processes sleeping on the record at ``byte_offset`` (a doorbell record's write)."""
         if self._base_address:
             futex.wake(self._base_address + byte_offset)
 
-    def _futex_wait(self, byte_offset: int, expected: int, timeout: float) -> None:
+    def doorbell_wait(self, byte_offset: int, expected: int, timeout: float) -> None:
+        """Sleep at most ``timeout`` s while the 32-bit word at ``byte_offset`` reads ``expected``."""
         if self._base_address:
             # capped: a writer without futexes (HIL_NO_FUTEX, another OS) cannot wake us; we still see it
             futex.wait(self._base_address + byte_offset, expected, min(timeout, MAX_SLEEP))

@@ -12,15 +12,15 @@ sequence number and ends with a CRC-32 of everything before it; see ``docs/memor
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from enum import Enum, IntEnum, IntFlag
 
 import construct as c
 
-#: the image error codes are firmware_models' (one list, shared with the cards); resolved lazily
-#: because importing firmware_models loads numpy and scipy (~1.4 s)
-IMAGE_ERROR_CODE = "firmware_models.errors:ImageErrorCode"
+from firmware_models.errors import ImageErrorCode  # the codes a card writes when it refuses an image
+from hil.canopen.protocol import Statusword
+from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB
+from hil.memory.fields import bit_names, bits16, crc, enum, flags, num, reserved, seq, text
 
 # --------------------------------------------------------------------------------------------
 # Sizes
@@ -121,7 +121,7 @@ class CardFault(IntFlag):
     FOLLOWING_ERROR = 0x0004
     ENCODER = 0x0008
     DOWNLOAD = 0x0010  #: last download refused (see download_error)
-    HOST_HEARTBEAT = 0x0020  #: host heartbeat stopped
+    HOST_HEARTBEAT = 0x0020  #: host heartbeat stopped (not implemented: see STATUS.fault_bits)
     DA_SATURATED = 0x0040
     AD_RANGE = 0x0080
     CAN = 0x0100
@@ -138,7 +138,7 @@ class ControlMode(IntEnum):
     POSITION = 1
     VELOCITY = 2
     CURRENT = 3  #: D/A code = current command (seed 000)
-    TRAJECTORY = 4  #: follow trajectory_slot
+    TRAJECTORY = 4  #: runs the model as POSITION does; following trajectory_slot is not implemented
     VOLTAGE = 5  #: seed 002 voltage control
 
 
@@ -198,147 +198,17 @@ class DriveMode(IntEnum):
     VOLTAGE = 1
 
 
-#: CiA 402 statusword bits, declared from bit 15 down (see :data:`STATUSWORD_BITS`)
-STATUSWORD_BITS: tuple[str, ...] = (
-    "manufacturer_15",
-    "manufacturer_14",
-    "op_mode_13",
-    "op_mode_12",
-    "internal_limit",
-    "target_reached",
-    "remote",
-    "manufacturer_8",
-    "warning",
-    "switch_on_disabled",
-    "quick_stop",
-    "voltage_enabled",
-    "fault",
-    "operation_enabled",
-    "switched_on",
-    "ready_to_switch_on",
-)
-
-
-# --------------------------------------------------------------------------------------------
-# Field declaration: a construct subcon wrapped with its metadata
-
-
-@dataclass(frozen=True)
-class FieldMeta:
-    """What sits beside a field in the declaration: how to show and check it."""
-
-    kind: str  #: "uint", "int", "enum", "flags", "bits", "str"
-    unit: str = ""
-    scale: float = 1.0  #: physical = raw * scale
-    lo: int | None = None  #: raw range, inclusive (default: the type's range)
-    hi: int | None = None
-    enum_cls: type[IntEnum] | type[IntFlag] | None = None
-    bits: tuple[str, ...] = ()
-    enum_ref: str | None = None  #: "module:Name" of an enum owned elsewhere, imported on first use
-
-    @property
-    def enum(self) -> type[IntEnum] | type[IntFlag] | None:
-        if self.enum_cls is None and self.enum_ref is not None:
-            return _resolve(self.enum_ref)
-        return self.enum_cls
-
-    @property
-    def enum_name(self) -> str | None:
-        """The enum's name without importing it."""
-        if self.enum_cls is not None:
-            return self.enum_cls.__name__
-        return self.enum_ref.rpartition(":")[2] if self.enum_ref else None
-
-
-_RESOLVED: dict[str, type[IntEnum] | type[IntFlag]] = {}
-
-
-def _resolve(ref: str) -> type[IntEnum] | type[IntFlag]:
-    e = _RESOLVED.get(ref)
-    if e is None:
-        module, _, name = ref.partition(":")
-        e = getattr(importlib.import_module(module), name)
-        if not (isinstance(e, type) and issubclass(e, IntEnum | IntFlag)):
-            raise TypeError(f"{ref} is not an IntEnum")
-        _RESOLVED[ref] = e
-    return e
-
-
-class Meta(c.Subconstruct):
-    """Pass-through subconstruct that carries a field's :class:`FieldMeta`."""
-
-    def __init__(self, subcon: c.Construct, meta: FieldMeta) -> None:
-        super().__init__(subcon)
-        self.meta = meta
-
-
-_INTS: dict[str, c.Construct] = {
-    "u16": c.Int16ul,
-    "i16": c.Int16sl,
-    "u32": c.Int32ul,
-    "i32": c.Int32sl,
-}
-
-
-def num(
-    name: str,
-    typ: str,
-    doc: str,
-    *,
-    unit: str = "",
-    scale: float = 1.0,
-    lo: int | None = None,
-    hi: int | None = None,
-) -> c.Construct:
-    """An integer field (``typ`` in u16, i16, u32, i32)."""
-    kind = "int" if typ.startswith("i") else "uint"
-    return name / Meta(_INTS[typ], FieldMeta(kind, unit, scale, lo, hi)) * doc
-
-
-def enum(name: str, e: type[IntEnum], doc: str) -> c.Construct:
-    return name / Meta(c.Enum(c.Int16ul, e), FieldMeta("enum", enum_cls=e)) * doc
-
-
-def enum_ref(name: str, ref: str, doc: str) -> c.Construct:
-    """A u16 holding an enum owned by another package (``module:Name``), imported only when a
-    name or a physical view is asked for: the memory does not pull that package in on import."""
-    return name / Meta(c.Int16ul, FieldMeta("enum", enum_ref=ref)) * doc
-
-
-def flags(name: str, f: type[IntFlag], doc: str) -> c.Construct:
-    return name / Meta(c.FlagsEnum(c.Int16ul, f), FieldMeta("flags", enum_cls=f)) * doc
-
-
-def bits16(name: str, names: tuple[str, ...], doc: str) -> c.Construct:
-    """A 16-bit little-endian register of single-bit flags, ``names`` from bit 15 down.
-
-    construct's BitStruct reads the first byte first, most significant bit first; a little-endian
-    register therefore needs ByteSwapped around it (STYLE.md traps).
-    """
-    if len(names) != 16:
-        raise ValueError(f"{name}: a 16-bit register needs 16 bit names, got {len(names)}")
-    inner = c.ByteSwapped(c.BitStruct(*[n / c.Flag for n in names]))
-    return name / Meta(inner, FieldMeta("bits", bits=names)) * doc
-
-
-def text(name: str, length: int, doc: str) -> c.Construct:
-    return name / Meta(c.PaddedString(length, "ascii"), FieldMeta("str")) * doc
-
-
-def seq() -> c.Construct:
-    return num("seq", "u32", "Record sequence number, +1 on every write (consistency protocol)")
-
-
-def crc() -> c.Construct:
-    return num("crc", "u32", "CRC-32 (zlib) of the record's preceding bytes (consistency protocol)")
-
-
-def reserved(words: int) -> c.Construct:
-    return c.Padding(2 * words)
+#: CiA 402 statusword bits (hil.canopen.protocol.Statusword), from bit 15 down
+STATUSWORD_BITS: tuple[str, ...] = bit_names(Statusword)
 
 
 # --------------------------------------------------------------------------------------------
 # Blocks
+
+
+def converter_code(name: str, doc: str) -> c.Construct:
+    """A 12-bit converter code in an i16, in volts through the converters' own LSB and code range."""
+    return num(name, "i16", doc, unit="V", scale=LSB, lo=CODE_MIN, hi=CODE_MAX)
 
 
 @dataclass(frozen=True)
@@ -351,6 +221,8 @@ class BlockDecl:
     consistent: bool
     doc: str
     doorbell: bool = False  #: a write wakes processes waiting on this record
+    #: why the whole block is declared but nothing in hil reads or writes it yet ("" = implemented)
+    not_implemented: str = ""
 
 
 HEADER = BlockDecl(
@@ -367,13 +239,15 @@ HEADER = BlockDecl(
         num("staging_words", "u16", "Size of the download staging buffer in words"),
         num("log_entries", "u16", "Entries in each card's logging ring"),
         reserved(2),  # nothing run-specific in the image: lock-step runs give bit-identical memories
-        num("host_heartbeat", "u16", "Incremented by the host every sample; cards watch it"),
-        enum("system_state", SystemState, "System state set by the host"),
+        num("host_heartbeat", "u16", "Host heartbeat word",
+            not_implemented="no host increments it and no card watches it, so no HOST_HEARTBEAT fault"),
+        enum("system_state", SystemState, "System state",
+             not_implemented="no host writes it; the launcher keeps the system's state to itself"),
     ),
     Access.RO,
     False,
-    "Identification and system constants, written once at creation; the host's heartbeat and "
-    "system state are single words the host writes.",
+    "Identification and system constants, written once at creation, and two single words the host "
+    "may write (host_heartbeat, system_state; neither implemented yet).",
 )
 
 #: header fields the host writes after creation (the rest are read-only constants)
@@ -385,11 +259,13 @@ COMMAND = BlockDecl(
         seq(),
         enum("servo_request", ServoRequest, "Servo on/off request (CSA12 step 1)"),
         num("reset_request", "u16", "Servo reset request: the card acts on every change (CSA12 step 2)"),
-        enum("control_mode", ControlMode, "Control mode"),
-        num("trajectory_slot", "u16", "Trajectory slot to follow in TRAJECTORY mode"),
+        enum("control_mode", ControlMode, "Control mode", not_implemented_values={
+            ControlMode.TRAJECTORY: "the card runs the model as in POSITION; no trajectory is followed"}),
+        num("trajectory_slot", "u16", "Trajectory slot to follow in TRAJECTORY mode",
+            not_implemented="no card reads it: there are no trajectory tables"),
         num("setpoint_position", "i32", "Position setpoint", unit="count"),
         num("setpoint_velocity", "i32", "Velocity setpoint / feedforward", unit="count/s"),
-        num("feedforward", "i16", "Current feedforward in D/A units", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
+        converter_code("feedforward", "Current feedforward in D/A units"),
         enum("algorithm_control", AlgorithmControl, "Algorithm control request"),
         crc(),
     ),
@@ -403,13 +279,18 @@ STATUS = BlockDecl(
     c.Struct(
         seq(),
         enum("card_state", CardState, "Card state"),
-        flags("fault_bits", CardFault, "Fault bits"),
+        flags("fault_bits", CardFault, "Fault bits", not_implemented_values={
+            CardFault.FOLLOWING_ERROR: "the card does not set it; a drive's following error shows as DRIVE_ALARM",
+            CardFault.ENCODER: "the card does not set it; a drive's encoder alarm shows as DRIVE_ALARM",
+            CardFault.HOST_HEARTBEAT: "no host heartbeat is kept (see header.host_heartbeat)",
+            CardFault.WATCHDOG: "the card has no watchdog",
+        }),
         bits16("drive_state", STATUSWORD_BITS, "Drive state: CiA 402 statusword of the card's drive"),
-        enum_ref("download_error", IMAGE_ERROR_CODE, "Error code of the last download image (0 = accepted)"),
+        enum("download_error", ImageErrorCode, "Error code of the last download image (0 = accepted)"),
         num("position", "i32", "Actual position (32-bit encoder counts)", unit="count"),
         num("velocity", "i32", "Actual velocity", unit="count/s"),
-        num("dac_code", "i16", "Last 12-bit D/A code, two's complement", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
-        num("adc_code", "i16", "Last 12-bit A/D code, two's complement", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
+        converter_code("dac_code", "Last 12-bit D/A code, two's complement"),
+        converter_code("adc_code", "Last 12-bit A/D code, two's complement"),
         num("encoder_count", "u16", "Raw 16-bit encoder counter (wraps)", unit="count"),
         num("cycles_used", "u16", "DSP cycles used by the last sample (20 MIPS: 20000 = 1 ms)", unit="cycle"),
         num("sample_counter", "u32", "Samples run since boot"),
@@ -491,6 +372,7 @@ SENSORS = BlockDecl(
     Access.CARD,
     True,
     "Seed 002 card memory structure: digitised sensor readings and the fault status variable.",
+    not_implemented="declared only: no card writes it and no host reads it",
 )
 
 DPRAM = BlockDecl(
@@ -506,6 +388,7 @@ DPRAM = BlockDecl(
     Access.HOST,
     True,
     "Seed 002 dual-port RAM: torque command at its designated address.",
+    not_implemented="declared only: no card reads the torque command",
 )
 
 EXCHANGE = BlockDecl(
@@ -551,7 +434,7 @@ DOWNLOAD_STATUS = BlockDecl(
     c.Struct(
         seq(),
         enum("status", DownloadStatus, "Handshake status"),
-        enum_ref("error_code", IMAGE_ERROR_CODE, "Why the image was refused (firmware_models ImageErrorCode)"),
+        enum("error_code", ImageErrorCode, "Why the image was refused (firmware_models ImageErrorCode)"),
         num("tag", "u16", "Tag of the request answered"),
         num("card", "u16", "Card answering"),
         num("chunk_index", "u16", "Last chunk accepted"),
@@ -574,8 +457,8 @@ LOG_ENTRY = BlockDecl(
         num("position", "i32", "Actual position", unit="count"),
         num("setpoint_position", "i32", "Position setpoint", unit="count"),
         num("velocity", "i32", "Actual velocity", unit="count/s"),
-        num("dac_code", "i16", "D/A code", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
-        num("adc_code", "i16", "A/D code", unit="V", scale=20 / 4096, lo=-2048, hi=2047),
+        converter_code("dac_code", "D/A code"),
+        converter_code("adc_code", "A/D code"),
         crc(),
     ),
     Access.CARD,

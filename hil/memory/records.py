@@ -22,7 +22,7 @@ from typing import Any
 
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
 from hil.memory.errors import AccessError, ConsistencyError, MapError
-from hil.memory.values import check_raw, default_raw
+from hil.memory.values import check_raw, default_raw, note_unimplemented
 from hil.memory.views import BlockView, MemoryHost, Snapshot
 
 _crc32 = zlib.crc32
@@ -96,11 +96,11 @@ class RecordView(BlockView):
 
         This is what a reader that bypasses the protocol would see; tests use it to show tearing.
         """
-        w = self._mem._w
+        read_word = self._mem.read_word
         base = self._place.base
         out = []
         for f in self._spec.value_fields:
-            words = [w[base + f.offset // 2 + i] for i in range(f.words)]
+            words = [read_word(base + f.offset // 2 + i) for i in range(f.words)]
             raw = b"".join(x.to_bytes(2, "little") for x in words)
             out.append(struct.unpack("<" + f.fmt, raw)[0])
         return tuple(out)
@@ -123,10 +123,7 @@ class RecordView(BlockView):
     def write_quiet(self, **fields: Any) -> None:
         """:meth:`write` without waking the record's waiters (a mailbox's ack: no one waits for it)."""
         changes = self._checked(fields)
-        vals = list(self.read())
-        for i, v in changes.items():
-            vals[i] = v
-        self._store(vals, wake=False)
+        self.store(self.read()._replace(**changes), wake=False)
 
     def require_writable(self) -> None:
         """Raise the :class:`AccessError` that says why this side may not write the record."""
@@ -136,29 +133,25 @@ class RecordView(BlockView):
     def _write_checked(self, fields: dict[str, Any], keep: bool) -> None:
         changes = self._checked(fields)
         if keep:
-            vals = list(self.read())
+            base = self.read()
         else:
-            vals = [default_raw(f) for f in self._spec.value_fields]
-            vals[0] = _U32.unpack_from(self._mm, self._a)[0]
-        for i, v in changes.items():
-            vals[i] = v
-        self._store(vals)
+            base = self._snap._make(default_raw(f) for f in self._spec.value_fields)._replace(seq=self.seq_word())
+        self.store(base._replace(**changes))
 
-    def _store(self, vals: list[Any] | tuple[Any, ...], wake: bool = True) -> None:
-        """Store already checked values (``vals[0]`` the seq to increment) as one record copy."""
-        body = self._spec.body.pack((vals[0] + 1) & MASK32, *vals[1:])
-        self._mm[self._a : self._b] = body + _U32.pack(_crc32(body))
+    def store(self, snapshot: Snapshot, wake: bool = True) -> None:
+        """Store a snapshot's raw values, UNCHECKED, as the record's next copy (its seq + 1, a fresh
+        CRC). The checked writes end here; so does a bus cycle's read-modify-write of one word."""
+        self._mm[self._a : self._b] = self._copy_of(snapshot)
         if wake and self._spec.decl.doorbell:
-            self._mem._wake(self._a)
+            self._mem.doorbell_wake(self._a)
+
+    def _copy_of(self, snapshot: Snapshot) -> bytes:
+        body = self._spec.body.pack(*snapshot._replace(seq=(snapshot.seq + 1) & MASK32))
+        return body + _U32.pack(_crc32(body))
 
     def encode(self, **fields: Any) -> bytes:
         """The bytes a write of ``fields`` would store (for bus-cycle-level tests)."""
-        changes = self._checked(fields)
-        vals = list(self.read())
-        for i, v in changes.items():
-            vals[i] = v
-        body = self._spec.body.pack((vals[0] + 1) & MASK32, *vals[1:])
-        return body + _U32.pack(_crc32(body))
+        return self._copy_of(self.read()._replace(**self._checked(fields)))
 
     def seq_word(self) -> int:
         """The live seq word, read without the consistency check (a doorbell's change detector)."""
@@ -166,7 +159,7 @@ class RecordView(BlockView):
 
     def sleep_while(self, seq: int, timeout: float) -> None:
         """Sleep (futex) at most ``timeout`` s while the seq word still reads ``seq``; may return early."""
-        self._mem._futex_wait(self._a, seq, timeout)
+        self._mem.doorbell_wait(self._a, seq, timeout)
 
     def wait_change(self, seq: int, timeout: float) -> bool:
         """Sleep until the record's seq differs from ``seq`` (doorbell records wake waiters)."""
@@ -178,7 +171,7 @@ class RecordView(BlockView):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return False
-            self._mem._futex_wait(self._a, now_seq, remaining)
+            self._mem.doorbell_wait(self._a, now_seq, remaining)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -210,6 +203,16 @@ def _inline_test(f: FieldInfo, var: str) -> str:
     return f"(type({var}) is int and {lo} <= {var} <= {hi})"
 
 
+def _hit_test(f: FieldInfo) -> str:
+    """The rest of the condition under which a write of a given (checked) value is noted."""
+    if f.not_implemented:
+        return ""
+    values = sorted(f.meta.not_implemented_values)
+    if f.meta.kind == "flags":
+        return f" and {f.name} & {f.meta.unimplemented_mask:#x}"
+    return f" and {f.name} in {tuple(values)!r}"
+
+
 def record_methods(spec: BlockSpec) -> dict[str, Callable[..., Any]]:
     """``write`` and ``overwrite`` for one record layout, each field a keyword parameter.
 
@@ -226,24 +229,41 @@ def record_methods(spec: BlockSpec) -> dict[str, Callable[..., Any]]:
     consts: dict[str, Any] = {
         "_pack": spec.body.pack, "_crc": _crc32, "_pack_crc": _U32.pack, "_seq_of": _U32.unpack_from,
         "_M": MISSING, "AccessError": AccessError, "_defaults": {f.name: default_raw(f) for f in fields},
+        "_note": note_unimplemented, "_fields": {f.name: f for f in fields},
     }
-    wake = "    self._mem._wake(self._a)\n" if spec.decl.doorbell else ""
+    # fields (or values) declared but not implemented: a write of one is noted (logged once)
+    tagged = [f for f in fields if f.not_implemented or f.meta.not_implemented_values]
+    notes = "".join(
+        f"    if _g_{f.name}{_hit_test(f)}:\n"
+        f"        _note(self._place.path + '.{f.name}', _fields[{f.name!r}], {f.name})\n"
+        for f in tagged
+    )
+    wake = "    self._mem.doorbell_wake(self._a)\n" if spec.decl.doorbell else ""
     store = (
         "    if self._why_not is not None:\n"
         "        raise AccessError(self._why_not)\n"
+        f"{notes}"
         "    body = _pack(seq, {args})\n"
         "    self._mm[self._a : self._b] = body + _pack_crc(_crc(body))\n"
         f"{wake}"
     ).format(args=", ".join(names))
     tests = " and ".join(_inline_test(f, f.name) for f in fields)
-    given = ", ".join(f"{n}={n}" for n in names)
+    given_only = f"{{k: v for k, v in (({', '.join(f'({n!r}, {n})' for n in names)},)) if v is not _M}}"
+    mark_given = [f"    _g_{f.name} = {f.name} is not _M" for f in tagged]
 
-    # overwrite: every field has its empty value as default, so "not given" needs no test
-    params = ", ".join(f"{n}=_defaults[{n!r}]" for n in names)
+    # overwrite: every field has its empty value as default, so "not given" needs no test (but a
+    # tagged field's default is _M, to tell a write of it from its absence)
+    untagged = {f.name for f in fields} - {f.name for f in tagged}
+    params = ", ".join(f"{n}=_defaults[{n!r}]" if n in untagged else f"{n}=_M" for n in names)
+    given_ow = ("{k: v for k, v, g in (("
+                + ", ".join(f"({n!r}, {n}, {'True' if n in untagged else f'_g_{n}'})" for n in names)
+                + ",)) if g and v is not _M}")
     src = [
         f"def overwrite(self, *, {params}, **_extra):",
+        *mark_given,
+        *(f"    if not _g_{f.name}:\n        {f.name} = _defaults[{f.name!r}]" for f in tagged),
         f"    if _extra or not ({tests}):",
-        f"        return self._write_checked(dict({given}, **_extra), False)",
+        f"        return self._write_checked(dict({given_ow}, **_extra), False)",
         "    seq = (_seq_of(self._mm, self._a)[0] + 1) & 0xFFFFFFFF",
         store,
     ]
@@ -252,18 +272,17 @@ def record_methods(spec: BlockSpec) -> dict[str, Callable[..., Any]]:
     src += [
         f"def write(self, *, {params_w}, **_extra):",
         "    if _extra:",
-        f"        return self._write_checked(dict({{k: v for k, v in (({', '.join(f'({n!r}, {n})' for n in names)},)) "
-        "if v is not _M}, **_extra), True)",
+        f"        return self._write_checked(dict({given_only}, **_extra), True)",
+        *mark_given,
         "    cur = self.read()",
-        "    seq = (cur[0] + 1) & 0xFFFFFFFF",
+        "    seq = (cur.seq + 1) & 0xFFFFFFFF",
     ]
-    for i, f in enumerate(fields, start=1):
+    for f in fields:  # (a tagged field replaced by its current value is not a write of it: given_ow)
         src += [
             f"    if {f.name} is _M:",
-            f"        {f.name} = cur[{i}]",
+            f"        {f.name} = cur.{f.name}",
             f"    elif not {_inline_test(f, f.name)}:",
-            f"        return self._write_checked({{k: v for k, v in (({', '.join(f'({n!r}, {n})' for n in names)},)) "
-            "if v is not _M}, True)",
+            f"        return self._write_checked({given_ow}, True)",
         ]
     src.append(store)
     ns: dict[str, Any] = {}

@@ -2,12 +2,41 @@
 
 from __future__ import annotations
 
+import logging
 import math
 from enum import IntEnum, IntFlag
 from typing import Any
 
 from hil.memory.addrmap import FieldInfo
 from hil.memory.errors import FieldValueError
+
+log = logging.getLogger("hil.memory")
+_WARNED: set[str] = set()
+
+
+def note_unimplemented(path: str, f: FieldInfo, raw: Any) -> None:
+    """Log a warning, once per field (or per value of it), when a write reaches something the map
+    declares but hil does not implement (``not_implemented`` in the declaration). ``raw`` is the
+    checked raw value written."""
+    if f.not_implemented:
+        hits = [(path, f.not_implemented)]
+    else:
+        todo = f.meta.not_implemented_values
+        if not todo or type(raw) is not int:
+            return
+        if f.meta.kind == "flags":
+            hits = [(f"{path} bit {bit:#06x}", why) for bit, why in todo.items() if raw & bit]
+        else:
+            hits = [(f"{path} = {raw}", todo[raw])] if raw in todo else []
+    for key, why in hits:
+        if key not in _WARNED:
+            _WARNED.add(key)
+            log.warning("write to %s, which is declared but not implemented: %s", key, why)
+
+
+def forget_unimplemented_warnings() -> None:
+    """Warn again about every not-implemented field (tests)."""
+    _WARNED.clear()
 
 
 def default_raw(f: FieldInfo) -> int | bytes:

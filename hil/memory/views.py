@@ -14,20 +14,23 @@ from typing import Any, Protocol
 
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
 from hil.memory.errors import AccessError, UnknownFieldError
-from hil.memory.values import check_raw, from_phys, to_phys
+from hil.memory.values import check_raw, from_phys, note_unimplemented, to_phys
 
 
 class MemoryHost(Protocol):
     """What a view needs from the memory that holds it (:class:`hil.memory.GlobalMemory`)."""
 
-    _mm: Any  #: the mmap
-    _w: Any  #: word access (a memoryview cast to 16-bit words)
+    @property
+    def mapping(self) -> Any:  #: the mmap of the whole memory
+        ...
 
-    def _why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None: ...
+    def why_not_writable(self, place: Placement, f: FieldInfo | None = None) -> str | None: ...
 
-    def _wake(self, byte_offset: int) -> None: ...
+    def doorbell_wake(self, byte_offset: int) -> None: ...
 
-    def _futex_wait(self, byte_offset: int, expected: int, timeout: float) -> None: ...
+    def doorbell_wait(self, byte_offset: int, expected: int, timeout: float) -> None: ...
+
+    def read_word(self, address: int) -> int: ...
 
     def view(self, block_path: str) -> Any: ...
 
@@ -82,12 +85,12 @@ class BlockView:
         object.__setattr__(self, "_mem", mem)
         object.__setattr__(self, "_place", place)
         object.__setattr__(self, "_spec", place.block)
-        object.__setattr__(self, "_mm", mem._mm)
+        object.__setattr__(self, "_mm", mem.mapping)
         object.__setattr__(self, "_a", 2 * place.base)
         object.__setattr__(self, "_b", 2 * place.base + place.block.size)
         object.__setattr__(self, "_index", place.block.index)
         object.__setattr__(self, "_fields", {f.name: f for f in place.block.value_fields})
-        object.__setattr__(self, "_why_not", mem._why_not_writable(place))
+        object.__setattr__(self, "_why_not", mem.why_not_writable(place))
         object.__setattr__(self, "retries", 0)
         object.__setattr__(self, "_snap", snapshot_class(place.block))
         object.__setattr__(self, "_unpack", place.block.codec.unpack)
@@ -162,16 +165,20 @@ class BlockView:
         except KeyError:
             raise UnknownFieldError(f"{self._place.path} has no field {name!r}; fields: {self._spec.names()}") from None
 
-    def _checked(self, fields: dict[str, Any]) -> dict[int, Any]:
-        """Every value checked (side, name, range, enum names, ASCII): {position: raw value}."""
+    def _checked(self, fields: dict[str, Any]) -> dict[str, Any]:
+        """Every value checked (side, name, range, enum names, ASCII): {field name: raw value}.
+
+        Nothing is written here: the caller stores all of them or, on the first error, none."""
         if self._why_not is not None:
             raise AccessError(self._why_not)
-        out: dict[int, Any] = {}
+        out: dict[str, Any] = {}
         for k, v in fields.items():
-            i = self._index_of(k)
+            self._index_of(k)  # UnknownFieldError for a name the block does not declare
             if k == "seq":
                 raise AccessError(f"{self._place.path}.seq is kept by the consistency protocol")
-            out[i] = check_raw(f"{self._place.path}.{k}", self._fields[k], v)
+            out[k] = check_raw(f"{self._place.path}.{k}", self._fields[k], v)
+        for k, raw in out.items():
+            note_unimplemented(f"{self._place.path}.{k}", self._fields[k], raw)
         return out
 
 
@@ -206,9 +213,10 @@ class PlainView(BlockView):
         checked: list[tuple[FieldInfo, Any]] = []
         for k, v in fields.items():
             f = self.info(k)
-            why = self._mem._why_not_writable(place, f)
+            why = self._mem.why_not_writable(place, f)
             if why is not None:
                 raise AccessError(why)
             checked.append((f, check_raw(f"{place.path}.{k}", f, v)))
         for f, v in checked:
+            note_unimplemented(f"{place.path}.{f.name}", f, v)
             struct.pack_into("<" + f.fmt, self._mm, self._a + f.offset, v)

@@ -100,12 +100,12 @@ class Staging:
         if offset < 0 or offset % 2 or offset + len(data) > self.SIZE:
             raise BusError(f"staging write of {len(data)} bytes at {offset} does not fit {self.SIZE} bytes "
                            "(offset must be even)")
-        self._mem._mm[self._a + offset : self._a + offset + len(data)] = bytes(data)
+        self._mem.mapping[self._a + offset : self._a + offset + len(data)] = bytes(data)
 
     def read(self, length: int, offset: int = 0) -> bytes:
         if offset < 0 or length < 0 or offset + length > self.SIZE:
             raise BusError(f"staging read of {length} bytes at {offset} is outside {self.SIZE} bytes")
-        return bytes(self._mem._mm[self._a + offset : self._a + offset + length])
+        return bytes(self._mem.mapping[self._a + offset : self._a + offset + length])
 
 
 class DownloadArea:

@@ -1,10 +1,15 @@
 """Worker processes for the cross-process memory tests (run as a script, not collected by pytest).
 
     python memory_workers.py writer NAME SECONDS api|words
-    python memory_workers.py reader NAME SECONDS checked|unchecked
+    python memory_workers.py reader NAME SECONDS checked|unchecked [WANT ...]
     python memory_workers.py echo NAME CARD SECONDS
     python memory_workers.py card NAME CARD SAMPLES
 Each prints one JSON line with its counts when done.
+
+The writer writes until the reader is done (the reader bumps card0.command.reset_request when it
+has what it came for) and the reader reads until it has seen ``CHANGES`` changes and a non-zero
+count of every WANT (torn, retries): conditions, not wall time. SECONDS only bounds a run that
+never gets there (a broken protocol), which the test's assertions then report.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import time
 from hil.memory import GlobalMemory
 
 M32 = 0xFFFFFFFF
+CHANGES = 200  #: record changes the reader waits to see
 
 
 def record_for(k: int) -> dict[str, int]:
@@ -42,11 +48,13 @@ def consistent(position: int, velocity: int, sample_counter: int, overrun_count:
 def writer(name: str, seconds: float, mode: str) -> None:
     with GlobalMemory.open(name, side="card", card=0) as mem:
         st = mem.card(0).status
-        words = mem._w
+        stop = mem.card(0).command
+        started = stop.reset_request
+        raw_words = mem._w  # below the API: what a DSP's word stores do
         base = st.address
         end = time.monotonic() + seconds
         k = 0
-        while time.monotonic() < end:
+        while time.monotonic() < end and stop.reset_request == started:
             for _ in range(100):
                 k += 1
                 if mode == "api":
@@ -54,29 +62,34 @@ def writer(name: str, seconds: float, mode: str) -> None:
                 else:  # a 16-bit DSP storing the record one bus cycle at a time
                     data = st.encode(**record_for(k))
                     for i in range(0, len(data), 2):
-                        words[base + i // 2] = data[i] | data[i + 1] << 8
+                        raw_words[base + i // 2] = data[i] | data[i + 1] << 8
         print(json.dumps({"writes": k}), flush=True)
 
 
-def reader(name: str, seconds: float, mode: str) -> None:
+def reader(name: str, seconds: float, mode: str, want: list[str]) -> None:
     names = ("position", "velocity", "sample_counter", "overrun_count", "algorithm_crc", "heartbeat")
     with GlobalMemory.open(name, side="host") as mem:
         st = mem.card(0).status
         idx = [st.spec.index[n] for n in names]
-        reads = torn = changes = 0
-        last = -1
+        counts = {"reads": 0, "torn": 0, "changes": 0, "retries": 0}
+        last = st.read().sample_counter
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             for _ in range(200):
                 vals = st.values() if mode == "checked" else st.read_unchecked()
                 sel = [vals[i] for i in idx]
-                reads += 1
+                counts["reads"] += 1
                 if not consistent(*sel):
-                    torn += 1
+                    counts["torn"] += 1
                 if sel[2] != last:
-                    changes += 1
+                    counts["changes"] += 1
                     last = sel[2]
-        print(json.dumps({"reads": reads, "torn": torn, "changes": changes, "retries": st.retries}), flush=True)
+            counts["retries"] = st.retries
+            if counts["changes"] >= CHANGES and all(counts[w] for w in want):
+                break
+        cmd = mem.card(0).command
+        cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)  # the writer may stop
+        print(json.dumps(counts), flush=True)
 
 
 def echo(name: str, card: int, seconds: float) -> None:
@@ -126,7 +139,7 @@ if __name__ == "__main__":
     if role == "writer":
         writer(name, float(rest[0]), rest[1])
     elif role == "reader":
-        reader(name, float(rest[0]), rest[1])
+        reader(name, float(rest[0]), rest[1], rest[2:])
     elif role == "echo":
         echo(name, int(rest[0]), float(rest[1]))
     elif role == "card":

@@ -10,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hil.canopen.protocol import Statusword
 from hil.memory import MapError, address_map
 from hil.memory import layout as L
 from hil.memory.addrmap import BlockSpec, derive, spec
@@ -118,10 +119,11 @@ def test_statusword_bit_order_is_pinned() -> None:
     struct.pack_into("<H", data, con.offset, 0x0001 | 0x0400)  # ready_to_switch_on, target_reached
     parsed = reg.parse(bytes(data))
     assert parsed.drive_state.ready_to_switch_on and parsed.drive_state.target_reached
-    assert not parsed.drive_state.manufacturer_15 and not parsed.drive_state.fault
+    assert not parsed.drive_state.bit15 and not parsed.drive_state.fault
     phys = to_phys(con, 0x0401)
     assert phys["ready_to_switch_on"] and phys["target_reached"] and sum(phys.values()) == 2
     assert reg.build(parsed) == bytes(data)
+    assert L.STATUSWORD_BITS[-1 - 2] == Statusword.OPERATION_ENABLED.name.lower()  # read from hil.canopen.protocol
 
 
 @pytest.mark.parametrize("decl", ALL_BLOCKS, ids=IDS)
@@ -170,11 +172,13 @@ def test_docs_list_every_block_field() -> None:
 
 
 def test_importing_the_memory_stays_light() -> None:
-    """Card, host and `hil mem` processes open the memory quickly: no numpy/scipy behind it."""
+    """Card, host and `hil mem` processes open the memory quickly: no numpy/scipy behind it. The memory
+    reads ImageErrorCode from firmware_models at import, which loads no model."""
     import subprocess
     import sys
 
-    code = "import sys, hil.memory; bad = [m for m in ('scipy', 'numpy', 'firmware_models') if m in sys.modules]; " \
+    code = "import sys, hil.memory; bad = [m for m in ('scipy', 'numpy', 'firmware_models.pid', " \
+           "'firmware_models.adaptive', 'firmware_models.state_space') if m in sys.modules]; " \
            "sys.exit(', '.join(bad) or None)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr

@@ -14,7 +14,7 @@ import pytest
 from hil.memory import GlobalMemory
 
 sys.path.insert(0, str(Path(__file__).parent))
-from memory_workers import record_for
+from memory_workers import CHANGES, record_for
 
 WORKERS = str(Path(__file__).with_name("memory_workers.py"))
 pytestmark = pytest.mark.slow
@@ -46,18 +46,18 @@ def test_cards_in_separate_processes_exchange_through_the_mapping(processes: obj
 
 
 def test_torn_reads_never_pass_the_protocol_and_do_tear_without_it(processes: object, mem_name: str) -> None:
-    """A writer updates a multi-word record flat out; a reader checks the invariant for 2 s."""
+    """A writer updates a multi-word record flat out; a reader checks the invariant until it saw CHANGES changes."""
     with GlobalMemory.create(mem_name, axes=1, side="tool") as mem:
         mem.card(0).status.write(**record_for(0))  # the invariant holds from the start
-        w = start(processes, "writer", mem_name, "2.2", "api")
-        r = result(start(processes, "reader", mem_name, "2", "checked"))
-        result(w)
-        assert r["changes"] > 100, r  # the reader really saw the writer move
+        w = start(processes, "writer", mem_name, "60", "api")
+        r = result(start(processes, "reader", mem_name, "30", "checked"), timeout=60)
+        result(w, timeout=60)
+        assert r["changes"] >= CHANGES, r  # the reader really saw the writer move
         assert r["torn"] == 0, r
 
-        w = start(processes, "writer", mem_name, "2.2", "api")
-        bypass = result(start(processes, "reader", mem_name, "2", "unchecked"))
-        result(w)
+        w = start(processes, "writer", mem_name, "60", "api")
+        bypass = result(start(processes, "reader", mem_name, "30", "unchecked", "torn"), timeout=60)
+        result(w, timeout=60)
         assert bypass["torn"] > 0, bypass  # the check can fail: without the protocol, reads tear
 
 
@@ -65,12 +65,12 @@ def test_word_by_word_writer_is_rejected_until_whole(processes: object, mem_name
     """A 16-bit writer storing one word per cycle: the checksum rejects every half-written copy."""
     with GlobalMemory.create(mem_name, axes=1, side="tool") as mem:
         mem.card(0).status.write(**record_for(0))
-        w = start(processes, "writer", mem_name, "2.2", "words")
-        r = result(start(processes, "reader", mem_name, "2", "checked"))
-        result(w)
+        w = start(processes, "writer", mem_name, "60", "words")
+        r = result(start(processes, "reader", mem_name, "30", "checked", "retries"), timeout=60)
+        result(w, timeout=60)
         assert r["torn"] == 0, r
         assert r["retries"] > 0, r  # half-written copies were seen and refused
-        assert r["changes"] > 100, r
+        assert r["changes"] >= CHANGES, r
 
 
 @pytest.mark.parametrize("futex", ["futex", "polling-fallback"])

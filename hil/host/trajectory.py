@@ -177,6 +177,21 @@ def _start_positions(start: Mapping[int, float], target: Mapping[int, float]) ->
         raise TrajectoryError(f"no start position for axes {missing}")
 
 
+def _checked_targets(start: Mapping[int, float], target: Mapping[int, float], limits: Mapping[int, JointLimits],
+                     what: str) -> tuple[int, ...]:
+    """The axes of ``target``, sorted, once each exists, has a start and a finite target within its limits."""
+    _start_positions(start, target)
+    axes = tuple(sorted(target))
+    for ax in axes:
+        if ax not in limits:
+            raise TrajectoryError(f"axis {ax} does not exist (axes: {', '.join(map(str, sorted(limits)))})")
+        lim, q = limits[ax], float(target[ax])
+        if not math.isfinite(q) or not lim.lower <= q <= lim.upper:
+            raise TrajectoryError(f"axis {ax}: {what} {q:g} is beyond the joint limits {lim.lower:g}..{lim.upper:g}; "
+                                  "refused, nothing moved")
+    return axes
+
+
 def joint_move(start: Mapping[int, float], target: Mapping[int, float], limits: Mapping[int, JointLimits],
                period: float, scale: float = 1.0) -> Trajectory:
     """A synchronised jerk-limited joint-space move of the axes in ``target`` from ``start``.
@@ -186,16 +201,9 @@ def joint_move(start: Mapping[int, float], target: Mapping[int, float], limits: 
     """
     if not 0 < scale <= 1:
         raise TrajectoryError(f"speed scale must be in (0, 1], got {scale}")
-    _start_positions(start, target)
-    axes = tuple(sorted(target))
+    axes = _checked_targets(start, target, limits, "target")
     for ax in axes:
-        if ax not in limits:
-            raise TrajectoryError(f"axis {ax} does not exist (axes: {', '.join(map(str, sorted(limits)))})")
-        lim, q = limits[ax], float(target[ax])
-        if not math.isfinite(q) or not lim.lower <= q <= lim.upper:
-            raise TrajectoryError(f"axis {ax}: target {q:g} is beyond the joint limits {lim.lower:g}..{lim.upper:g}; "
-                                  f"refused, nothing moved")
-        q0 = float(start[ax])
+        lim, q0 = limits[ax], float(start[ax])
         if not lim.lower - 1e-9 <= q0 <= lim.upper + 1e-9:
             raise TrajectoryError(f"axis {ax}: the start position {q0:g} is outside the joint limits "
                                   f"{lim.lower:g}..{lim.upper:g}; move it back by hand (servo off) first")
@@ -229,15 +237,7 @@ def step(start: Mapping[int, float], target: Mapping[int, float], limits: Mappin
     Only the targets are checked against the joint limits (a step has no velocity profile: it is
     the controller's test input, as in seed 000 §5).
     """
-    _start_positions(start, target)
-    axes = tuple(sorted(target))
-    for ax in axes:
-        if ax not in limits:
-            raise TrajectoryError(f"axis {ax} does not exist (axes: {', '.join(map(str, sorted(limits)))})")
-        lim, q = limits[ax], float(target[ax])
-        if not math.isfinite(q) or not lim.lower <= q <= lim.upper:
-            raise TrajectoryError(f"axis {ax}: step target {q:g} is beyond the joint limits "
-                                  f"{lim.lower:g}..{lim.upper:g}; refused, nothing moved")
+    axes = _checked_targets(start, target, limits, "step target")
     n = max(1, round(duration / period)) + 1
     pos = np.tile([float(target[ax]) for ax in axes], (n, 1))
     zeros = np.zeros_like(pos)

@@ -1,0 +1,227 @@
+"""Soak bench (issue 12): the paced 4-axis SCARA for 30 minutes (10 with --short), servos on.
+
+    .venv/bin/python bench/soak.py [--short | --seconds S] [--hold] [--transport ring|relay]
+
+The system is hil/systems/scara.toml with ``time_mode = "paced"`` (the bus clock is the wall clock),
+started by ``Host.up`` as bench/system.py does, every node its own process. The host switches the servos
+on and then follows a trajectory (each axis 0.2 rad out and back, one move every few seconds) or, with
+``--hold``, holds position.
+
+Measured:
+
+* RSS and open file descriptors of every process (the host, the bus server, plant, drives, cards, the
+  SYNC producer) from /proc at the start (after servo-on) and at the end;
+* frames lost, through an untimed python-can listener on SYNC and every axis's RPDO1 (its per-sample
+  command): a period (SYNC k to SYNC k+1) in which some axis's RPDO1 did not arrive is one lost sample,
+  and a gap of more than 1.5 periods between bus-stamped SYNCs counts the SYNCs missing from it; an
+  overrun or error reported to the listener, and every client's rx/tx errors and overrun flag in the bus's
+  ``info``, are counted too.
+
+Verdict (printed): PASS when 0 frames are lost, no error or overrun was reported, and per process the RSS
+grew by at most ``--rss-bound`` MiB (default 5) and the fd count did not grow (``--fd-bound``, default 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-soak-"))
+
+import can  # noqa: E402
+
+from hil.canopen.node import FunctionCode  # noqa: E402
+from hil.canopen.pdo import RPDO_BASES  # noqa: E402
+from hil.host.session import Host, HostError  # noqa: E402
+from hil.host.system import System, TimeMode, load_system  # noqa: E402
+
+SYNC_COB = int(FunctionCode.SYNC)
+RPDO1_BASE = RPDO_BASES[0]
+MIB = 1024 * 1024
+
+
+def soak_system(transport: str) -> System:
+    base = load_system("scara", name=f"soak{os.getpid()}")
+    return dataclasses.replace(base, time_mode=TimeMode.PACED, bus=dataclasses.replace(base.bus, transport=transport))
+
+
+def rss_bytes(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def fd_count(pid: int) -> int | None:
+    try:
+        return len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        return None
+
+
+def snapshot(pids: dict[str, int]) -> dict[str, tuple[int | None, int | None]]:
+    return {name: (rss_bytes(pid), fd_count(pid)) for name, pid in pids.items()}
+
+
+@dataclasses.dataclass
+class Listener:
+    """Counts SYNCs and per-axis RPDO1s in each period, on its own thread (an untimed python-can client)."""
+
+    bus: can.BusABC
+    nodes: list[int]
+    period: float
+    syncs: int = 0
+    lost_samples: int = 0
+    missing_syncs: int = 0
+    errors: list[str] = dataclasses.field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, name="soak-listener", daemon=True)
+
+    def run(self) -> None:
+        wanted = {RPDO1_BASE + n for n in self.nodes}
+        seen: set[int] = set()
+        last_sync: float | None = None
+        try:
+            while not self.stop.is_set():
+                msg = self.bus.recv(timeout=0.1)
+                if msg is None:
+                    continue
+                if msg.is_error_frame:
+                    self.errors.append(f"error frame at {msg.timestamp:.6f}")
+                    continue
+                if msg.arbitration_id == SYNC_COB:
+                    if last_sync is not None:
+                        if seen != wanted:
+                            self.lost_samples += 1
+                        gap = msg.timestamp - last_sync
+                        if gap > 1.5 * self.period:
+                            self.missing_syncs += round(gap / self.period) - 1
+                    seen = set()
+                    last_sync = msg.timestamp
+                    self.syncs += 1
+                elif msg.arbitration_id in wanted:
+                    seen.add(msg.arbitration_id)
+        except can.CanError as exc:  # an overrun or the bus going away: the listener lost frames
+            self.errors.append(f"listener: {exc}")
+
+
+def bus_problems(system: System) -> list[str]:
+    with can.Bus(interface="hil", channel=system.bus.name, control_only=True) as ctl:
+        info = ctl.request("info")  # type: ignore[attr-defined]
+    out = []
+    for c in info.get("clients", []):
+        for key in ("rx_errors", "tx_errors"):
+            if c.get(key):
+                out.append(f"{c['name']}: {key} {c[key]}")
+        if c.get("overrun") or c.get("busoff"):
+            out.append(f"{c['name']}: overrun {c.get('overrun')} busoff {c.get('busoff')}")
+    return out
+
+
+def exercise(host: Host, axes: list[int], end: float, hold: bool) -> int:
+    """Until ``end`` (monotonic): hold, or move every axis 0.2 rad out and back; returns the moves made."""
+    if hold:
+        while time.monotonic() < end:
+            time.sleep(min(1.0, max(0.0, end - time.monotonic())))
+        return 0
+    home = {a: host.position(a) for a in axes}
+    moves = 0
+    while time.monotonic() < end - 3.0:
+        sign = 1 if moves % 2 == 0 else 0
+        host.move({a: home[a] + 0.2 * sign for a in axes}, settle=0.5)
+        moves += 1
+    while time.monotonic() < end:
+        time.sleep(min(1.0, max(0.0, end - time.monotonic())))
+    return moves
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+    ap.add_argument("--seconds", type=float, default=1800.0, help="wall seconds (default 1800)")
+    ap.add_argument("--short", action="store_true", help="10 minutes")
+    ap.add_argument("--hold", action="store_true", help="hold position instead of following a trajectory")
+    ap.add_argument("--transport", default="ring", choices=["ring", "relay"])
+    ap.add_argument("--rss-bound", type=float, default=5.0, help="MiB of RSS growth allowed per process")
+    ap.add_argument("--fd-bound", type=int, default=0, help="open fds of growth allowed per process")
+    args = ap.parse_args()
+    seconds = 600.0 if args.short else args.seconds
+    system = soak_system(args.transport)
+    nodes = [a.drive_node for a in system.axes]
+    axes = list(range(1, len(system.axes) + 1))
+    load = os.getloadavg()
+    print(f"Soak: {system.name}, {len(axes)} axes, paced, {args.transport} transport, {seconds:g} s, "
+          f"{'holding' if args.hold else 'following a trajectory'}; load average {load[0]:.2f}", flush=True)
+    with Host.up(system, supervise=False) as host:
+        assert host.launcher is not None
+        try:
+            host.servo_on(timeout=10.0)  # bus seconds; generous: the machine may be loaded
+        except HostError as exc:
+            faulted = [a for a in axes if host.drive_faulted(a)]
+            print(f"verdict: FAIL: {exc} (drives in FAULT: axes {faulted}; logs in {os.environ['HIL_RUN_DIR']}; "
+                  f"load average {os.getloadavg()[0]:.2f}: paced 1 kHz needs a quiet machine)")
+            return 1
+        pids = {n.name: n.pid for n in host.launcher.nodes if n.pid}
+        pids["host"] = os.getpid()
+        listener_bus = can.Bus(interface="hil", channel=system.bus.name, client_name="soak-listener",
+                               can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False}
+                                            for i in (SYNC_COB, *(RPDO1_BASE + n for n in nodes))])
+        listener = Listener(listener_bus, nodes, system.sample_period)
+        try:
+            listener.thread.start()
+            time.sleep(1.0)  # let the listener's first period start before the baseline
+            start = snapshot(pids)
+            t0 = time.monotonic()
+            moves = exercise(host, axes, t0 + seconds, args.hold)
+            elapsed = time.monotonic() - t0
+            end = snapshot(pids)
+            dead = [name for name, pid in pids.items() if rss_bytes(pid) is None]
+            problems = bus_problems(system)
+        finally:
+            listener.stop.set()
+            listener.thread.join(5)
+            listener_bus.shutdown()
+    print(f"{elapsed:.0f} s, {moves} moves, {listener.syncs} SYNCs seen")
+    print(f"{'process':>10} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8} {'fds start':>10} {'fds end':>8}")
+    worst: list[str] = []
+    for name in pids:
+        (r0, f0), (r1, f1) = start[name], end[name]
+        growth = (r1 - r0) / MIB if r0 is not None and r1 is not None else float("nan")
+        fd_growth = f1 - f0 if f0 is not None and f1 is not None else None
+        print(f"{name:>10} {_mib(r0):>14} {_mib(r1):>12} {growth:>8.2f} {f0!s:>10} {f1!s:>8}")
+        if not growth <= args.rss_bound:
+            worst.append(f"{name} RSS +{growth:.2f} MiB")
+        if fd_growth is None or fd_growth > args.fd_bound:
+            worst.append(f"{name} fds {f0} -> {f1}")
+    lost = listener.lost_samples + listener.missing_syncs
+    print(f"frames lost: {lost} (samples without every axis's RPDO1 {listener.lost_samples}, SYNCs missing "
+          f"{listener.missing_syncs}); listener errors {listener.errors[:5]}; bus reports {problems[:10]}")
+    failures = [*worst, *(f"{n} died" for n in dead)]
+    if lost:
+        failures.append(f"{lost} frames lost")
+    if listener.errors or problems:
+        failures.append("errors or overruns reported")
+    bound = f"bound: 0 lost, RSS growth <= {args.rss_bound:g} MiB and fd growth <= {args.fd_bound} per process"
+    print(f"verdict: {'PASS' if not failures else 'FAIL: ' + '; '.join(failures)} ({bound})")
+    return 0 if not failures else 1
+
+
+def _mib(value: Any) -> str:
+    return "-" if value is None else f"{value / MIB:.2f}"
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -3,17 +3,19 @@
 :class:`DriveProbe` wraps a :class:`~hil.conformance.tester.Tester` for one node id: reset and boot-up,
 the cyclic master (the RPDOs with the controlword and the D/A code, then SYNC, as the joint card
 sends them), and "the statusword of the TPDO after the n-th SYNC from now". Frames are encoded and
-decoded with the node's DBC (:class:`~hil.conformance.plugin.Layouts`), so every PDO a check sends or
+decoded with the node's DBC (:class:`~hil.conformance.layouts.Layouts`), so every PDO a check sends or
 reads also goes through the declared layout; which PDO carries what is found by signal name
 (:attr:`DriveProbe.status_kind` is the TPDO with the statusword, ...), never assumed by number.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import can
 
+from hil.canopen.protocol import POWER_UP, Command, NmtCommand, NmtState, State, cob_id, state_of
+from hil.conformance.layouts import Layouts
 from hil.conformance.tester import (
     HEARTBEAT_BASE,
     SYNC_ID,
@@ -23,36 +25,32 @@ from hil.conformance.tester import (
     limit,
     time_scale,
 )
-from hil.servo_drive.cia402 import State, state_of
 
-if TYPE_CHECKING:
-    from hil.conformance.plugin import Layouts
-
-NMT_START, NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x01, 0x02, 0x80, 0x81, 0x82
-HB_OPERATIONAL, HB_STOPPED, HB_PRE_OPERATIONAL, HB_BOOT_UP = 0x05, 0x04, 0x7F, 0x00
+# the NMT commands and heartbeat states, as the checks' byte tables name them
+NMT_START, NMT_STOP = int(NmtCommand.START), int(NmtCommand.STOP)
+NMT_PRE_OPERATIONAL = int(NmtCommand.ENTER_PRE_OPERATIONAL)
+NMT_RESET_NODE, NMT_RESET_COMMUNICATION = int(NmtCommand.RESET_NODE), int(NmtCommand.RESET_COMMUNICATION)
+HB_OPERATIONAL, HB_STOPPED = int(NmtState.OPERATIONAL), int(NmtState.STOPPED)
+HB_PRE_OPERATIONAL, HB_BOOT_UP = int(NmtState.PRE_OPERATIONAL), int(NmtState.INITIALISING)
 
 CYCLE_PERIOD = 0x1006
 HEARTBEAT_TIME = 0x1017
 QUICK_STOP_OPTION = 0x605A
 
-# controlwords of the CiA 402 device control commands (bits 0-3, 7)
-CW_DISABLE_VOLTAGE = 0x0000
-CW_QUICK_STOP = 0x0002
-CW_SHUTDOWN = 0x0006
-CW_SWITCH_ON = 0x0007  # also "disable operation" from OPERATION ENABLED
-CW_ENABLE = 0x000F
-CW_FAULT_RESET = 0x0080
+# controlwords of the CiA 402 device control commands (the protocol's table)
+CW_DISABLE_VOLTAGE = Command.DISABLE_VOLTAGE.controlword
+CW_QUICK_STOP = Command.QUICK_STOP.controlword
+CW_SHUTDOWN = Command.SHUTDOWN.controlword
+CW_SWITCH_ON = Command.SWITCH_ON.controlword  # also "disable operation" from OPERATION ENABLED
+CW_ENABLE = Command.ENABLE_OPERATION.controlword
+CW_FAULT_RESET = Command.FAULT_RESET.controlword
 
 # from SWITCH ON DISABLED to each state: the controlwords, in order, and the state each one gives
-_RTSO = (CW_SHUTDOWN, State.READY_TO_SWITCH_ON)
-_SO = (CW_SWITCH_ON, State.SWITCHED_ON)
-_OE = (CW_ENABLE, State.OPERATION_ENABLED)
+_POWER_UP = tuple((command.controlword, state) for command, state in POWER_UP)
 PATHS: dict[State, tuple[tuple[int, State], ...]] = {
     State.SWITCH_ON_DISABLED: (),
-    State.READY_TO_SWITCH_ON: (_RTSO,),
-    State.SWITCHED_ON: (_RTSO, _SO),
-    State.OPERATION_ENABLED: (_RTSO, _SO, _OE),
-    State.QUICK_STOP_ACTIVE: (_RTSO, _SO, _OE, (CW_QUICK_STOP, State.QUICK_STOP_ACTIVE)),
+    **{state: _POWER_UP[: n + 1] for n, (_, state) in enumerate(POWER_UP)},
+    State.QUICK_STOP_ACTIVE: (*_POWER_UP, (CW_QUICK_STOP, State.QUICK_STOP_ACTIVE)),
 }
 
 
@@ -260,4 +258,4 @@ class DriveProbe:
                                      f"statusword 0x{word:04X}, expected {state.label}")
 
     def heartbeat_id(self) -> int:
-        return HEARTBEAT_BASE + self.node
+        return cob_id(HEARTBEAT_BASE, self.node)

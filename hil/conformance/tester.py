@@ -24,15 +24,38 @@ from dataclasses import dataclass
 import can
 
 from hil.bus.spec import BusSpec, open_bus, parse_bus_spec
+from hil.canopen.protocol import (
+    EMCY_BASE,
+    RPDO_BASES,
+    SDO_EXPEDITED,
+    SDO_EXPEDITED_MAX,
+    SDO_LAST_SEGMENT,
+    SDO_SEGMENT_DATA,
+    SDO_SIZE_INDICATED,
+    SDO_TOGGLE,
+    TPDO_BASES,
+    ClientCommand,
+    FunctionCode,
+    ServerCommand,
+    sdo_expedited_size,
+    sdo_initiate,
+    sdo_segment,
+    sdo_specifier,
+)
 
-NMT_ID = 0x000
-SYNC_ID = 0x080
-EMCY_BASE = 0x080
-TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
-RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
-SDO_TX_BASE = 0x580  # server -> client
-SDO_RX_BASE = 0x600  # client -> server
-HEARTBEAT_BASE = 0x700
+# the names the checks use, from the protocol's declaration
+NMT_ID = int(FunctionCode.NMT)
+SYNC_ID = int(FunctionCode.SYNC)
+SDO_TX_BASE = int(FunctionCode.SDO_TX)  # server -> client
+SDO_RX_BASE = int(FunctionCode.SDO_RX)  # client -> server
+HEARTBEAT_BASE = int(FunctionCode.HEARTBEAT)
+SDO_FRAME = struct.Struct("<BHB4s")  # command, index, subindex, data
+ABORT_FRAME = struct.Struct("<BHBI")  # command, index, subindex, abort code
+MAX_UPLOAD = 1 << 16  # bytes: a segmented upload longer than this has no end
+
+__all__ = ["EMCY_BASE", "HEARTBEAT_BASE", "NMT_ID", "RPDO_BASES", "SDO_RX_BASE", "SDO_TX_BASE", "SYNC_ID",
+           "TPDO_BASES", "Abort", "CheckTimeout", "CyclicMaster", "SdoAborted", "Tester", "abort_of", "frame_text",
+           "limit", "time_scale", "tolerance"]
 
 Predicate = Callable[[can.Message], bool]
 
@@ -197,28 +220,28 @@ class Tester:
 
     def upload(self, node: int, index: int, subindex: int = 0) -> bytes:
         """Read an object (expedited or segmented); SdoAborted on an abort."""
-        reply = self.sdo(node, struct.pack("<BHB4x", 0x40, index, subindex))
+        request = SDO_FRAME.pack(sdo_initiate(ClientCommand.INITIATE_UPLOAD), index, subindex, b"")
+        reply = self.sdo(node, request)
         _check_reply(reply, index, subindex)
         command = reply[0]
-        if command & 0xE0 != 0x40:
+        if sdo_specifier(command) != ServerCommand.INITIATE_UPLOAD:
             raise AssertionError(f"SDO upload 0x{index:04X}:{subindex:02X}: bad answer {reply.hex()}")
-        if command & 0x02:  # expedited
-            size = 4 - ((command >> 2) & 3) if command & 0x01 else 4
-            return reply[4:4 + size]
-        total = struct.unpack_from("<I", reply, 4)[0] if command & 0x01 else None
+        if command & SDO_EXPEDITED:
+            return reply[4:4 + sdo_expedited_size(command)]
+        total = struct.unpack_from("<I", reply, 4)[0] if command & SDO_SIZE_INDICATED else None
         data = bytearray()
         toggle = 0
         while True:
-            seg = self.sdo(node, bytes([0x60 | toggle]) + bytes(7))
+            seg = self.sdo(node, bytes([sdo_segment(ClientCommand.UPLOAD_SEGMENT, toggle)]) + bytes(SDO_SEGMENT_DATA))
             _check_reply(seg, index, subindex, segment=True)
-            if seg[0] & 0xE0 != 0x00 or seg[0] & 0x10 != toggle:
-                raise AssertionError(f"SDO upload segment: bad answer {seg.hex()} (toggle {toggle >> 4})")
+            if sdo_specifier(seg[0]) != ServerCommand.UPLOAD_SEGMENT or bool(seg[0] & SDO_TOGGLE) != bool(toggle):
+                raise AssertionError(f"SDO upload segment: bad answer {seg.hex()} (toggle {toggle})")
             unused = (seg[0] >> 1) & 7
-            data += seg[1:8 - unused]
-            if seg[0] & 0x01:
+            data += seg[1:1 + SDO_SEGMENT_DATA - unused]
+            if seg[0] & SDO_LAST_SEGMENT:
                 break
-            toggle ^= 0x10
-            if len(data) > 1 << 16:
+            toggle ^= 1
+            if len(data) > MAX_UPLOAD:
                 raise AssertionError("SDO upload: more than 64 KiB without an end")
         if total is not None and total != len(data):
             raise AssertionError(f"SDO upload: {len(data)} bytes, initiate said {total}")
@@ -226,12 +249,12 @@ class Tester:
 
     def download(self, node: int, index: int, subindex: int, data: bytes) -> None:
         """Write an object with an expedited download (1..4 bytes); SdoAborted on an abort."""
-        if not 1 <= len(data) <= 4:
-            raise ValueError("expedited download takes 1..4 bytes")
-        command = 0x23 | (4 - len(data)) << 2
-        reply = self.sdo(node, struct.pack("<BHB", command, index, subindex) + data.ljust(4, b"\0"))
+        if not 1 <= len(data) <= SDO_EXPEDITED_MAX:
+            raise ValueError(f"expedited download takes 1..{SDO_EXPEDITED_MAX} bytes")
+        command = sdo_initiate(ClientCommand.INITIATE_DOWNLOAD, len(data))
+        reply = self.sdo(node, SDO_FRAME.pack(command, index, subindex, data))
         _check_reply(reply, index, subindex)
-        if reply[0] != 0x60:
+        if reply[0] != sdo_initiate(ServerCommand.INITIATE_DOWNLOAD):
             raise AssertionError(f"SDO download 0x{index:04X}:{subindex:02X}: bad answer {reply.hex()}")
 
     def read_int(self, node: int, index: int, subindex: int = 0, signed: bool = False) -> int:
@@ -241,9 +264,12 @@ class Tester:
         self.download(node, index, subindex, value.to_bytes(size, "little", signed=value < 0))
 
 
+_ABORT = sdo_initiate(ServerCommand.ABORT)
+
+
 def _check_reply(reply: bytes, index: int, subindex: int, segment: bool = False) -> None:
-    if reply[0] == 0x80:
-        idx, sub, code = struct.unpack_from("<HBI", reply, 1)
+    if reply[0] == _ABORT:
+        _, idx, sub, code = ABORT_FRAME.unpack(reply)
         raise SdoAborted(idx, sub, code)
     if not segment and struct.unpack_from("<HB", reply, 1) != (index, subindex):
         raise AssertionError(f"SDO answer for 0x{index:04X}:{subindex:02X} names another object: {reply.hex()}")
@@ -251,9 +277,9 @@ def _check_reply(reply: bytes, index: int, subindex: int, segment: bool = False)
 
 def abort_of(reply: bytes) -> Abort | None:
     """The abort an SDO answer carries, or None."""
-    if len(reply) != 8 or reply[0] != 0x80:
+    if len(reply) != ABORT_FRAME.size or reply[0] != _ABORT:
         return None
-    idx, sub, code = struct.unpack_from("<HBI", reply, 1)
+    _, idx, sub, code = ABORT_FRAME.unpack(reply)
     return Abort(idx, sub, code)
 
 

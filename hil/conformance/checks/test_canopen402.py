@@ -11,7 +11,7 @@ import pytest
 from canopen.profiles.p402 import BaseNode402
 
 from hil.conformance.clauses import Clause, clause
-from hil.conformance.plugin import Config
+from hil.conformance.options import Config
 from hil.conformance.probe import CYCLE_PERIOD, DriveProbe
 from hil.conformance.tester import limit
 

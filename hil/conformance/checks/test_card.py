@@ -13,7 +13,8 @@ import can
 import pytest
 
 from hil.conformance.clauses import Clause, clause
-from hil.conformance.plugin import Config, Layouts
+from hil.conformance.layouts import Layouts
+from hil.conformance.options import Config
 from hil.conformance.probe import (
     CW_DISABLE_VOLTAGE,
     CW_ENABLE,

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 import can
 import pytest
 
+from hil.canopen.protocol import State, Statusword, state_of
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.probe import (
     CW_DISABLE_VOLTAGE,
@@ -25,8 +26,7 @@ from hil.conformance.probe import (
     QUICK_STOP_OPTION,
     DriveProbe,
 )
-from hil.conformance.tester import SdoAborted, limit
-from hil.servo_drive.cia402 import State, state_of
+from hil.conformance.tester import EMCY_BASE, SdoAborted, limit
 
 pytestmark = pytest.mark.hil_profile("drive")
 ANALOG_COMMAND = 0x2100  # the CSA12 D/A code (docs/drive.md)
@@ -83,7 +83,8 @@ def stop_motor(drive: DriveProbe) -> None:
         cob = drive.cob(drive.status_kind)
 
         def standstill(m: can.Message) -> bool:
-            return m.arbitration_id == cob and bool(drive.decode(drive.status_kind, m)["Statusword"] & 0x400)
+            reached = Statusword.TARGET_REACHED
+            return m.arbitration_id == cob and bool(drive.decode(drive.status_kind, m)["Statusword"] & reached)
 
         drive.tester.wait_for(standstill, limit(2.0) + 100 * drive.period, drive.tester.mark(),
                               "standstill after quick stop")
@@ -165,7 +166,8 @@ def test_fault_reset_needs_the_rising_edge(mastered: DriveProbe) -> None:
     for _ in range(2):
         state, word = drive.hold(held, State.SWITCH_ON_DISABLED)
         assert state is State.SWITCH_ON_DISABLED, f"bit 7 held after the reset: statusword 0x{word:04X}"
-    resets = drive.tester.frames(mark, lambda m: m.arbitration_id == 0x80 + drive.node and bytes(m.data[:2]) == b"\0\0")
+    emcy = EMCY_BASE + drive.node
+    resets = drive.tester.frames(mark, lambda m: m.arbitration_id == emcy and bytes(m.data[:2]) == b"\0\0")
     assert len(resets) == 1, f"{len(resets)} error-reset EMCYs for one rising edge"
     servo_off(drive)
 

@@ -9,8 +9,9 @@ from dataclasses import dataclass
 
 import pytest
 
+from hil.canopen.protocol import COB_ID_MASK
 from hil.conformance.clauses import Clause, clause
-from hil.conformance.plugin import Config
+from hil.conformance.options import Config
 from hil.conformance.probe import NMT_PRE_OPERATIONAL, NMT_START, DriveProbe
 from hil.conformance.tester import SYNC_ID, TPDO_BASES, Tester, frame_text, limit, tolerance
 
@@ -41,7 +42,7 @@ def tpdos(tester: Tester, node: int) -> list[Tpdo]:
         trans = tester.read_int(node, 0x1800 + n, 2)
         count = tester.read_int(node, 0x1A00 + n, 0)
         bits = sum(tester.read_int(node, 0x1A00 + n, s) & 0xFF for s in range(1, count + 1))
-        found.append(Tpdo(n + 1, cob & 0x7FF, trans, bits // 8))
+        found.append(Tpdo(n + 1, cob & COB_ID_MASK, trans, bits // 8))
     return found
 
 
@@ -131,7 +132,7 @@ def test_transmission_type_n(drive: DriveProbe) -> None:
         start, end = sync_cycles(tester, 10, drive.period)
         log = tester.frames(start, None, end)
         pattern = "".join("S" if m.arbitration_id == SYNC_ID else "T" for m in log
-                          if m.arbitration_id in (SYNC_ID, cob & 0x7FF))
+                          if m.arbitration_id in (SYNC_ID, cob & COB_ID_MASK))
         counts = [len(part) for part in pattern.split("S")[1:]]
         assert sum(counts) == 5 and all(c <= 1 for c in counts), (
             f"type 2: TPDO1 per SYNC {counts}, expected one every second SYNC (5 in 10)")
@@ -165,7 +166,7 @@ def test_mapping_change_takes_effect(drive: DriveProbe) -> None:
         tester.nmt(NMT_START, node)
         time.sleep(limit(0.05))
         start, end = sync_cycles(tester, 3, drive.period)
-        got = tester.frames(start, tester.is_id(cob & 0x7FF), end)
+        got = tester.frames(start, tester.is_id(cob & COB_ID_MASK), end)
         assert len(got) == 3, f"{len(got)} TPDO1 for 3 SYNCs after the remapping"
         expected = statusword.to_bytes(2, "little") + bytes([register])
         assert all(bytes(m.data) == expected for m in got), (

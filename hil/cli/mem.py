@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from typing import Any
 
@@ -214,8 +215,10 @@ def cmd_dump(args: argparse.Namespace) -> int:
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
-    if args.interval <= 0:
-        raise ConfigError("--interval must be > 0")
+    if not 0 < args.interval < math.inf:
+        raise ConfigError(f"--interval must be a finite number of seconds > 0, got {args.interval}")
+    if args.count < 0:
+        raise ConfigError(f"--count must be >= 0, got {args.count}")
     with GlobalMemory.open(args.mem, side="tool") as mem:
         fields = [mem.field(name) for name in args.fields]  # unknown names fail before any output
         print("  ".join(["time", *args.fields]))

@@ -17,6 +17,7 @@ from hil.memory.addrmap import AddressMap, BlockSpec, FieldInfo, Placement, addr
 from hil.memory.cycles import Lane
 from hil.memory.errors import (
     AccessError,
+    ArgumentError,
     BusError,
     ConsistencyError,
     FieldValueError,
@@ -55,6 +56,7 @@ __all__ = [
     "AccessError",
     "AddressMap",
     "AlgorithmControl",
+    "ArgumentError",
     "BlockSpec",
     "BlockView",
     "BusError",

@@ -15,15 +15,20 @@ from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from functools import cache
-from typing import Any
+from typing import Any, TypeGuard
 
 import construct as c
 
 from hil.memory import layout as L
-from hil.memory.errors import MapError, UnknownFieldError
+from hil.memory.errors import BusError, MapError, UnknownFieldError
 from hil.memory.fields import FieldMeta, Meta
 
 NONE16 = 0xFFFF
+
+
+def is_address(value: object) -> TypeGuard[int]:
+    """An integer (an ``IntEnum`` member too) that can be a word address; bools are not."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 #: per-word access codes
 HOLE, RO, HOST, CARD = 0, 1, 2, 3
@@ -244,6 +249,8 @@ class AddressMap:
     fields: list[tuple[Placement, FieldInfo]] = field(default_factory=list, repr=False)
 
     def placement(self, path: str) -> Placement:
+        if not isinstance(path, str):
+            raise UnknownFieldError(f"a block path is a string such as 'card0.status', not {path!r}")
         try:
             return self.by_path[path]
         except KeyError:
@@ -251,6 +258,8 @@ class AddressMap:
 
     def resolve(self, path: str) -> tuple[Placement, FieldInfo]:
         """``card2.status.position`` -> (placement, field)."""
+        if not isinstance(path, str):
+            raise UnknownFieldError(f"a field path is a string such as 'card0.status.position', not {path!r}")
         block_path, _, name = path.rpartition(".")
         if not block_path:
             raise UnknownFieldError(f"{path!r} is not BLOCK.FIELD (for example card0.status.position)")
@@ -261,7 +270,12 @@ class AddressMap:
         return p, f
 
     def locate(self, address: int) -> tuple[Placement, FieldInfo, int] | None:
-        """The field holding a word address, and the word's index inside the field."""
+        """The field holding a word address, and the word's index inside the field (None: no field
+        there, or an address outside the map)."""
+        if not is_address(address):
+            raise BusError(f"bus error: address {address!r} is not an integer word address")
+        if not 0 <= address < L.WORDS:
+            return None
         i = self.field_at[address]
         if i == NONE16:
             return None

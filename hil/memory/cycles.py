@@ -13,8 +13,8 @@ from enum import IntEnum
 from typing import Any
 
 from hil.memory import layout as L
-from hil.memory.addrmap import NONE16, AddressMap, FieldInfo, Placement
-from hil.memory.errors import AccessError, BusError, FieldValueError
+from hil.memory.addrmap import NONE16, AddressMap, FieldInfo, Placement, is_address
+from hil.memory.errors import AccessError, ArgumentError, BusError, FieldValueError
 from hil.memory.records import RESIDUE, RecordView
 from hil.memory.values import note_unimplemented
 
@@ -75,7 +75,7 @@ class BusCycles:
         try:
             if self._mapped[address]:
                 return int(self._w[address])
-        except (IndexError, TypeError):
+        except Exception:
             pass
         raise self._bus_error(address)
 
@@ -85,7 +85,7 @@ class BusCycles:
             if self._plain_fast[address] and 0 <= value <= 0xFFFF:
                 self._w[address] = value
                 return
-        except (IndexError, TypeError):
+        except Exception:
             pass
         self._write_slow(address, value, None)
 
@@ -103,10 +103,14 @@ class BusCycles:
 
     def read_words(self, address: int, count: int) -> list[int]:
         """Consecutive word reads (each checked like a single cycle)."""
+        if not is_address(address):
+            raise self._bus_error(address)
+        if not is_address(count) or not 0 <= count <= L.WORDS:
+            raise ArgumentError(f"read_words: count must be an integer 0..{L.WORDS}, got {count!r}")
         return [self.read_word(a) for a in range(address, address + count)]
 
     def _bus_error(self, address: object) -> BusError:
-        if not isinstance(address, int) or isinstance(address, bool):
+        if not is_address(address):
             return BusError(f"bus error: address {address!r} is not an integer word address")
         if not 0 <= address < L.WORDS:
             return BusError(f"bus error: word address {address:#x} is outside the map (0x0000..{L.WORDS - 1:#06x})",
@@ -115,7 +119,7 @@ class BusCycles:
 
     def describe_address(self, address: int) -> str:
         """What the map has at a word address (for messages and ``hil mem peek``)."""
-        loc = self.amap.locate(address) if 0 <= address < L.WORDS else None
+        loc = self.amap.locate(address)  # BusError for what is not an integer address
         if loc is not None:
             p, f, i = loc
             return f"{p.path}.{f.name}" + (f" (word {i} of {f.words})" if f.words > 1 else "")
@@ -144,11 +148,8 @@ class BusCycles:
             raise FieldValueError(f"a word value must be an integer, got {value!r}")
         if lane is None and not -0x8000 <= value <= 0xFFFF:
             raise FieldValueError(f"a 16-bit word is -32768..65535, got {value}")
-        try:
-            if not (address >= 0 and self.amap.mapped[address]):
-                raise self._bus_error(address)
-        except (IndexError, TypeError):
-            raise self._bus_error(address) from None
+        if not (is_address(address) and 0 <= address < L.WORDS and self.amap.mapped[address]):
+            raise self._bus_error(address)
         loc = self.amap.locate(address)
         if not self._may_w[address]:
             if loc is not None:

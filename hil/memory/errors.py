@@ -5,6 +5,8 @@
      |                       multi-word access (the VME BERR)
      +-- AccessError         a write to a field the other side owns, or to a read-only constant
      +-- FieldValueError     a value that does not fit the field (range, type, unknown enum name)
+     +-- ArgumentError       an argument of the wrong type or value that is no address, field or
+     |                       value (a count, a length, an offset, a timeout); also a TypeError
      +-- UnknownFieldError   a field or block name that the map does not declare
      +-- LayoutError         a memory file of the wrong size, magic or layout version
      +-- ConsistencyError    no consistent copy of a record could be read within the timeout
@@ -19,6 +21,7 @@ from hil.errors import MemoryFault
 
 __all__ = [
     "AccessError",
+    "ArgumentError",
     "BusError",
     "ConsistencyError",
     "FieldValueError",
@@ -45,6 +48,11 @@ class AccessError(MemoryFault, PermissionError):
 
 class FieldValueError(MemoryFault, ValueError):
     """A value that the field cannot hold."""
+
+
+class ArgumentError(MemoryFault, TypeError):
+    """An argument of the wrong type or out of its range (a count, a length, a timeout...); the
+    memory is left as it was."""
 
 
 class UnknownFieldError(MemoryFault, KeyError):

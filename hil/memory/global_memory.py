@@ -26,9 +26,9 @@ from typing import Any
 from hil import futex
 from hil.errors import ConfigError
 from hil.memory import layout as L
-from hil.memory.addrmap import AddressMap, FieldInfo, Placement, address_map
+from hil.memory.addrmap import AddressMap, FieldInfo, Placement, address_map, is_address
 from hil.memory.cycles import BusCycles, LEWords
-from hil.memory.errors import BusError, LayoutError, MemoryExistsError, MemoryNotFoundError
+from hil.memory.errors import BusError, LayoutError, MemoryExistsError, MemoryNotFoundError, UnknownFieldError
 from hil.memory.files import SUFFIX, initialise, memory_path, parse_layout, parse_side
 from hil.memory.policy import why_not_writable, word_tables
 from hil.memory.views import BlockView, Snapshot
@@ -89,7 +89,8 @@ class GlobalMemory(BusCycles):
         lay = parse_layout(card_layout)
         if isinstance(axes, bool) or not isinstance(axes, int) or not 1 <= axes <= L.MAX_CARDS:
             raise ConfigError(f"axes must be an integer 1..{L.MAX_CARDS}, got {axes!r}")
-        if not isinstance(sample_period, int | float) or not 1e-6 <= sample_period <= 4294.0:
+        if isinstance(sample_period, bool) or not isinstance(sample_period, int | float) \
+                or not 1e-6 <= sample_period <= 4294.0:
             raise ConfigError(f"sample period must be 1 us..4294 s, got {sample_period!r}")
         sd = parse_side(side)
         if path.exists():
@@ -121,7 +122,7 @@ class GlobalMemory(BusCycles):
     def open(cls, name: str, side: L.Side | str = L.Side.HOST, card: int | None = None) -> GlobalMemory:
         path = memory_path(name)
         sd = parse_side(side)
-        if card is not None and (sd is not L.Side.CARD or not 0 <= card < L.MAX_CARDS):
+        if card is not None and (sd is not L.Side.CARD or not is_address(card) or not 0 <= card < L.MAX_CARDS):
             raise ConfigError("card=N is for side='card', with N in 0..7")
         try:
             fd = os.open(path, os.O_RDWR)
@@ -225,6 +226,8 @@ class GlobalMemory(BusCycles):
 
     def view(self, block_path: str) -> Any:
         """The typed view of a block by its map path (``card2.status``, ``download.request``...)."""
+        if not isinstance(block_path, str):
+            raise UnknownFieldError(f"a block path is a string such as 'card0.status', not {block_path!r}")
         v = self._views.get(block_path)
         if v is None:
             if self._closed:
@@ -234,9 +237,11 @@ class GlobalMemory(BusCycles):
         return v
 
     def card(self, n: int) -> CardWindow:
+        if not is_address(n):
+            raise BusError(f"no card {n!r}: memory {self.name!r} has cards 0..{self.axes - 1}")
         w = self._cards.get(n)
         if w is None:
-            if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n < self.axes:
+            if not 0 <= n < self.axes:
                 raise BusError(f"no card {n!r}: memory {self.name!r} has cards 0..{self.axes - 1}")
             w = self._cards[n] = CardWindow(self, n)
         return w

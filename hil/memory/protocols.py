@@ -10,8 +10,9 @@ import time
 from typing import Any, NamedTuple
 
 from hil.memory import layout as L
-from hil.memory.errors import ConsistencyError, FieldValueError
+from hil.memory.errors import ArgumentError, ConsistencyError, FieldValueError
 from hil.memory.records import MASK32, READ_TIMEOUT, RecordView
+from hil.memory.values import count_arg, seconds_arg
 from hil.memory.views import MemoryHost, Snapshot
 
 
@@ -71,6 +72,8 @@ class Mailbox:
         ``spin`` > 0 first polls the doorbell word for up to that many seconds before sleeping:
         lower wake-up latency for messages expected soon, at the cost of a busy core meanwhile.
         """
+        timeout = seconds_arg("timeout", timeout)
+        spin = seconds_arg("spin", spin)
         inc = self.incoming
         seq_word = inc.seq_word
         now = time.monotonic()
@@ -104,7 +107,8 @@ class LogRing:
         self.capacity = L.LOG_ENTRIES
 
     def entry(self, slot: int) -> RecordView:
-        e = self._entries[slot]
+        """The record of one slot of the ring, 0..capacity - 1."""
+        e = self._entries[count_arg("slot", slot, self.capacity - 1)]
         if e is None:
             e = self._entries[slot] = self._mem.view(f"log{self.card}[{slot}]")
         assert isinstance(e, RecordView)
@@ -127,6 +131,8 @@ class LogRing:
 
     def append(self, **fields: Any) -> bool:
         """Card side: log one entry; False (and overruns + 1) when the host has not drained."""
+        if "index" in fields:
+            raise ArgumentError(f"log{self.card}: the entry's index is kept by the ring")
         card = self.card_side.read()
         head = card.head
         if (head - self.host_side.read().tail) & MASK32 >= self.capacity:
@@ -139,6 +145,8 @@ class LogRing:
 
     def drain(self, limit: int | None = None) -> list[Snapshot]:
         """Host side: the entries written since the last drain, oldest first."""
+        if limit is not None:
+            limit = count_arg("limit", limit, MASK32)
         head = self.card_side.read().head
         tail = self.host_side.read().tail
         n = (head - tail) & MASK32

@@ -22,7 +22,7 @@ from typing import Any
 
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
 from hil.memory.errors import AccessError, ConsistencyError, MapError
-from hil.memory.values import check_raw, default_raw, note_unimplemented
+from hil.memory.values import check_raw, count_arg, default_raw, note_unimplemented, seconds_arg
 from hil.memory.views import BlockView, MemoryHost, Snapshot
 
 _crc32 = zlib.crc32
@@ -159,11 +159,12 @@ class RecordView(BlockView):
 
     def sleep_while(self, seq: int, timeout: float) -> None:
         """Sleep (futex) at most ``timeout`` s while the seq word still reads ``seq``; may return early."""
-        self._mem.doorbell_wait(self._a, seq, timeout)
+        self._mem.doorbell_wait(self._a, count_arg("seq", seq, MASK32), seconds_arg("timeout", timeout))
 
     def wait_change(self, seq: int, timeout: float) -> bool:
         """Sleep until the record's seq differs from ``seq`` (doorbell records wake waiters)."""
-        deadline = time.monotonic() + timeout
+        seq = count_arg("seq", seq, MASK32)
+        deadline = time.monotonic() + seconds_arg("timeout", timeout)
         while True:
             now_seq = _U32.unpack_from(self._mm, self._a)[0]
             if now_seq != seq:

@@ -7,8 +7,8 @@ import math
 from enum import IntEnum, IntFlag
 from typing import Any
 
-from hil.memory.addrmap import FieldInfo
-from hil.memory.errors import FieldValueError
+from hil.memory.addrmap import FieldInfo, is_address
+from hil.memory.errors import ArgumentError, FieldValueError
 
 log = logging.getLogger("hil.memory")
 _WARNED: set[str] = set()
@@ -37,6 +37,20 @@ def note_unimplemented(path: str, f: FieldInfo, raw: Any) -> None:
 def forget_unimplemented_warnings() -> None:
     """Warn again about every not-implemented field (tests)."""
     _WARNED.clear()
+
+
+def seconds_arg(what: str, value: object) -> float:
+    """A timeout or a spin time: a finite number of seconds >= 0, else :class:`ArgumentError`."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < math.inf:
+        raise ArgumentError(f"{what} must be a finite number of seconds >= 0, got {value!r}")
+    return float(value)
+
+
+def count_arg(what: str, value: object, hi: int) -> int:
+    """A count, an index, a length or an offset: an integer 0..hi, else :class:`ArgumentError`."""
+    if not is_address(value) or not 0 <= value <= hi:
+        raise ArgumentError(f"{what} must be an integer 0..{hi}, got {value!r}")
+    return int(value)
 
 
 def default_raw(f: FieldInfo) -> int | bytes:

@@ -133,7 +133,7 @@ class BlockView:
     def info(self, name: str) -> FieldInfo:
         try:
             return self._fields[name]
-        except KeyError:
+        except (KeyError, TypeError):  # TypeError: an unhashable "name"
             raise UnknownFieldError(f"{self._place.path} has no field {name!r}; fields: {self._spec.names()}") from None
 
     def values(self) -> tuple[Any, ...]:
@@ -162,7 +162,7 @@ class BlockView:
     def _index_of(self, name: str) -> int:
         try:
             return self._index[name]
-        except KeyError:
+        except (KeyError, TypeError):  # TypeError: an unhashable "name"
             raise UnknownFieldError(f"{self._place.path} has no field {name!r}; fields: {self._spec.names()}") from None
 
     def _checked(self, fields: dict[str, Any]) -> dict[str, Any]:

@@ -11,9 +11,10 @@ from typing import Any
 
 from hil.memory import layout as L
 from hil.memory.addrmap import BlockSpec
-from hil.memory.errors import AccessError, BusError
+from hil.memory.errors import AccessError, ArgumentError, BusError
 from hil.memory.protocols import LogRing, Mailbox
 from hil.memory.records import RecordView, record_methods
+from hil.memory.values import count_arg
 from hil.memory.views import BlockView, MemoryHost, PlainView
 
 _VIEW_CLASSES: dict[tuple[int, bool], type[BlockView]] = {}
@@ -97,13 +98,18 @@ class Staging:
     def write(self, data: bytes, offset: int = 0) -> None:
         if self._mem.side is L.Side.CARD:
             raise AccessError("staging is written by the host; this memory is open as card")
-        if offset < 0 or offset % 2 or offset + len(data) > self.SIZE:
+        if not isinstance(data, bytes | bytearray | memoryview):
+            raise ArgumentError(f"staging write: data must be bytes, got {type(data).__name__}")
+        offset = count_arg("staging offset", offset, self.SIZE)
+        if offset % 2 or offset + len(data) > self.SIZE:
             raise BusError(f"staging write of {len(data)} bytes at {offset} does not fit {self.SIZE} bytes "
                            "(offset must be even)")
         self._mem.mapping[self._a + offset : self._a + offset + len(data)] = bytes(data)
 
     def read(self, length: int, offset: int = 0) -> bytes:
-        if offset < 0 or length < 0 or offset + length > self.SIZE:
+        length = count_arg("staging read length", length, self.SIZE)
+        offset = count_arg("staging offset", offset, self.SIZE)
+        if offset + length > self.SIZE:
             raise BusError(f"staging read of {length} bytes at {offset} is outside {self.SIZE} bytes")
         return bytes(self._mem.mapping[self._a + offset : self._a + offset + length])
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import stat
 import struct
@@ -14,6 +15,7 @@ from hil.errors import ConfigError, HilError, MemoryFault
 from hil.memory import (
     AccessError,
     BusError,
+    CardFault,
     CardState,
     ConsistencyError,
     ControlMode,
@@ -24,14 +26,17 @@ from hil.memory import (
     MemoryExistsError,
     MemoryNotFoundError,
     UnknownFieldError,
+    address_map,
     memory_path,
     remove,
 )
 from hil.memory import layout as L
+from hil.memory.docs import generate
+from hil.memory.values import forget_unimplemented_warnings
 
 
 def snapshot(mem: GlobalMemory) -> bytes:
-    return bytes(mem._mm[:])
+    return mem.image()
 
 
 # ---- the mapping ---------------------------------------------------------------------------------
@@ -358,3 +363,58 @@ def test_download_records_ring_a_doorbell(host: GlobalMemory) -> None:
         card.download.status.write(status="BUSY", card=0)
     assert status.wait_change(seq, timeout=1.0) is True
     assert status.read().phys.status is L.DownloadStatus.BUSY
+
+
+# ---- declared but not implemented ----------------------------------------------------------------
+
+
+def _unimplemented(caplog: pytest.LogCaptureFixture) -> list[str]:
+    return [r.getMessage() for r in caplog.records if "declared but not implemented" in r.getMessage()]
+
+
+def test_a_write_to_a_field_declared_but_not_implemented_logs_once(host: GlobalMemory,
+                                                                   caplog: pytest.LogCaptureFixture) -> None:
+    forget_unimplemented_warnings()
+    caplog.set_level(logging.WARNING, logger="hil.memory")
+    host.card(0).command.write(setpoint_position=5, servo_request="ON")  # implemented fields: silent
+    host.header.host_heartbeat = 1  # a plain view
+    host.write_word(0x000E, 2)  # a bus cycle (the fast path leaves it to the slow one)
+    host.card(0).command.write(trajectory_slot=3)  # a generated record writer
+    host.card(0).command.write(trajectory_slot=4, control_mode="TRAJECTORY")  # the general path
+    messages = _unimplemented(caplog)
+    assert len(messages) == 3, messages  # host_heartbeat, trajectory_slot, control_mode = TRAJECTORY: once each
+    assert any("header.host_heartbeat" in m and "no card watches it" in m for m in messages)
+    assert any("card0.command.trajectory_slot" in m for m in messages)
+    assert any("card0.command.control_mode = 4" in m for m in messages)
+    assert host.card(0).command.trajectory_slot == 4 and host.read_word(0x000E) == 2  # written all the same
+
+
+def test_unimplemented_flag_bits_and_blocks_are_logged_by_bit_and_field(
+        mem_name: str, caplog: pytest.LogCaptureFixture) -> None:
+    forget_unimplemented_warnings()
+    caplog.set_level(logging.WARNING, logger="hil.memory")
+    with GlobalMemory.create(mem_name, axes=1, card_layout="uniq", side="tool") as mem:
+        st = mem.card(0).status
+        st.write(fault_bits=int(CardFault.OVERRUN | CardFault.CAN))  # implemented bits: silent
+        assert _unimplemented(caplog) == []
+        st.write(fault_bits=int(CardFault.WATCHDOG | CardFault.OVERRUN))
+        st.overwrite(fault_bits=int(CardFault.WATCHDOG))  # the same bit again: already said
+        mem.card(0).sensors.write(pwm=24)  # a block declared only
+        messages = _unimplemented(caplog)
+    assert len(messages) == 2, messages
+    assert "card0.status.fault_bits bit 0x0200" in messages[0] and "no watchdog" in messages[0]
+    assert "card0.sensors.pwm" in messages[1]
+
+
+def test_the_declaration_and_the_docs_say_what_is_not_implemented() -> None:
+    status = address_map(L.CardLayout.UNIQ, 1).placement("card0.status").block
+    assert status.field("fault_bits").meta.not_implemented_values.keys() >= {CardFault.HOST_HEARTBEAT,
+                                                                              CardFault.WATCHDOG}
+    header = address_map(L.CardLayout.SCARA, 1).placement("header").block
+    assert header.field("host_heartbeat").not_implemented and not header.field("axes").not_implemented
+    assert address_map(L.CardLayout.UNIQ, 1).placement("card0.sensors").block.field("pwm").not_implemented
+    assert not address_map(L.CardLayout.UNIQ, 1).placement("card0.sensors").block.field("seq").not_implemented
+    text = generate()
+    assert "| host_heartbeat |" in text and "**Not implemented:** no host increments it" in text
+    assert "WATCHDOG (not implemented" in text and "TRAJECTORY (not implemented" in text
+    assert "Incremented by the host every sample; cards watch it" not in text  # what the code does not do

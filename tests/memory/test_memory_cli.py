@@ -85,13 +85,13 @@ def test_peek_and_poke_fields_and_addresses(capsys: pytest.CaptureFixture[str], 
 def test_bad_pokes_are_one_line_and_change_nothing(
     capsys: pytest.CaptureFixture[str], named: GlobalMemory, argv: list[str], message: str
 ) -> None:
-    before = bytes(named._mm[:])
+    before = named.image()
     code, out, err = run(capsys, "mem", "poke", "-m", named.name, *argv)
     assert code == 1
     assert err.startswith("error: ") and err.count("\n") == 1, err
     assert message in err
     assert out == ""
-    assert bytes(named._mm[:]) == before
+    assert named.image() == before
 
 
 def test_peek_a_whole_block(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:
@@ -132,6 +132,30 @@ def test_watch_prints_live_values(capsys: pytest.CaptureFixture[str], named: Glo
     assert lines[0].split() == ["time", "header.host_heartbeat", "card0.status.position"] and len(lines) == 4
     code, _, err = run(capsys, "mem", "watch", "-m", named.name, "card0.status.nope", "--count", "1")
     assert code == 1 and "no field" in err
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["watch", "header.axes", "--interval", "nan"], "--interval must be"),
+    (["watch", "header.axes", "--interval", "inf"], "--interval must be"),
+    (["watch", "header.axes", "--interval", "-1"], "--interval must be"),
+    (["watch", "header.axes", "--count", "-2"], "--count must be"),
+    (["peek", "1.5"], "no block"),
+    (["peek", "[]"], "is not BLOCK.FIELD"),
+    (["poke", "0x1000", "1.5"], "not an integer word value"),
+    (["poke", "card0.command.feedforward", "nan", "--phys"], "not a finite number"),
+    (["poke", "card0.command.feedforward", "1e400", "--phys"], "not a finite number"),
+    (["poke", "card0.command.setpoint_position", "0x"], "not an integer"),
+    (["dump", "--card", "9"], "--card must be"),
+], ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+def test_bad_arguments_are_one_typed_line_and_change_nothing(
+    capsys: pytest.CaptureFixture[str], named: GlobalMemory, argv: list[str], message: str
+) -> None:
+    before = named.image()
+    code, out, err = run(capsys, "mem", argv[0], "-m", named.name, *argv[1:])
+    assert code == 1, (out, err)
+    assert err.startswith("error: ") and err.count("\n") == 1, err
+    assert message in err
+    assert named.image() == before
 
 
 def test_real_command_line_process(processes: object, mem_name: str) -> None:

@@ -129,7 +129,6 @@ class RingPort:
     def _send_python(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes) -> None:
         shared = self.shared
         header = self.header
-        stall_until: float | None = None
         retry = False
         while True:
             if retry:
@@ -163,19 +162,32 @@ class RingPort:
                 targets = shared.route(gseg, arb, extended, self.index)
                 full = [target for target in targets if target[1].head - target[1].tail >= RING_RECORDS]
                 if full:
-                    now = time.monotonic()
-                    if stall_until is None:
-                        stall_until = now + header.stall_ns / 1e9
-                    if now < stall_until:
+                    # A reader is behind from the moment a sender first finds its ring full until it
+                    # drains it below DRAINED; behind for longer than the stall time, it is overrun,
+                    # even if it keeps taking frames, so it cannot pace every sender down to its rate.
+                    now = _monotonic_ns()
+                    overdue = []
+                    for entry in full:
+                        behind = entry[1]
+                        if not behind.full_since:
+                            behind.full_since = now
+                        elif now - behind.full_since > header.stall_ns:
+                            overdue.append(entry)
+                    if not overdue:
                         slot.submitted -= 1
                         retry = True  # after the lock is released: the reader gets a chance to drain
                         continue
-                    for index, target, _, _ in full:
+                    for index, target, _, _ in overdue:
                         target.overrun = 1
                         header.generation += 1
-                        shared.note_fault(f"receive overrun: {shared.name_of(index)} stopped reading")
+                        shared.note_fault(f"receive overrun: {shared.name_of(index)} fell behind for longer "
+                                          f"than the stall time")
                     shared.refresh()
                     targets = shared.route(gseg, arb, extended, self.index)
+                    if any(entry[1].head - entry[1].tail >= RING_RECORDS for entry in targets):
+                        slot.submitted -= 1
+                        retry = True  # another reader is full but not yet overdue
+                        continue
                 seq = header.frames
                 header.frames = seq + 1
                 if self.lockstep:
@@ -227,6 +239,8 @@ class RingPort:
             base = self.ring_base
             fresh = [_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE) for i in range(tail, head)]
             slot.tail = head
+        if self.slot.full_since:
+            self.slot.full_since = 0  # drained (see _send_python)
         if not lockstep:
             now = self.now_ns()
         ready = [rec for rec in fresh if rec[0] <= now]

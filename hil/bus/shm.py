@@ -32,7 +32,7 @@ import os
 import struct
 
 MAGIC = 0x48494C42  # "HILB"
-VERSION = 2
+VERSION = 3
 MAX_SLOTS = 64
 MAX_SEGMENTS = 16
 MAX_FILTERS = 16
@@ -102,6 +102,7 @@ class Slot(ctypes.Structure):
         ("delivered", ctypes.c_uint64),
         ("head", ctypes.c_uint64),
         ("tail", ctypes.c_uint64),
+        ("full_since", ctypes.c_int64),  # monotonic ns a sender first found the ring full; 0 once it drained
         ("name", ctypes.c_char * NAME_SIZE),
         ("filters", Filter * MAX_FILTERS),
         ("wake", Filter * MAX_FILTERS),

@@ -1,4 +1,4 @@
-"""A reader that falls behind on the relay: overrun at a packet boundary, within its stall time."""
+"""A reader that falls behind: overrun within its stall time, at a packet boundary on the relay."""
 
 from __future__ import annotations
 
@@ -22,18 +22,19 @@ while True:
 """
 
 
-def test_steady_slow_reader_is_overrun_with_whole_frames_then_the_reason(start_bus: BusFactory) -> None:
-    """A reader taking ~1,000 frames/s never lets its queue drain: it is declared overrun (before, it
+@pytest.mark.parametrize("transport", ["relay", "ring"])
+def test_steady_slow_reader_is_overrun_with_whole_frames_then_the_reason(start_bus: BusFactory, transport: str) -> None:
+    """A reader taking ~8,000 frames/s never lets its queue drain: it is declared overrun (before, it
     paced every sender down to its own rate and never was), and what it reads up to the ERROR is
     whole frames in order (before, the ERROR could land inside a partly sent frame)."""
-    name = start_bus("--transport", "relay", "--stall-timeout", "0.5")
+    name = start_bus("--transport", transport, "--stall-timeout", "0.5")
     with can.Bus(interface="hil", channel=name) as slow:
         sender = subprocess.Popen([sys.executable, "-c", COUNTING_SENDER, name])
         try:
             expected = None
             frames = 0
             with pytest.raises(BusGoneError, match="overrun"):
-                for _ in range(200_000):  # ~200 s at this pace: far beyond the stall time
+                for _ in range(400_000):  # ~50 s at this pace: far beyond the stall time
                     msg = slow.recv(timeout=60 if expected is None else 10)  # the sender's start may be slow
                     assert msg is not None, "the sender stopped: the bus held it back for good"
                     assert msg.arbitration_id == 0x500 and msg.dlc == 8 and len(msg.data) == 8
@@ -41,7 +42,8 @@ def test_steady_slow_reader_is_overrun_with_whole_frames_then_the_reason(start_b
                     assert expected is None or counter == expected, "a frame was lost or corrupted"
                     expected = counter + 1
                     frames += 1
-                    time.sleep(0.001)
+                    if frames % 8 == 0:
+                        time.sleep(0.001)  # a steady ~8,000 frames/s, well below the sender's rate
             assert frames > 0
         finally:
             sender.kill()

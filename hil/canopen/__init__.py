@@ -1,5 +1,8 @@
 """A small generic CANopen slave stack (CiA 301): object dictionary as data, SDO, NMT, PDO, EMCY.
 
+The protocol's numbers (COB-IDs, NMT, SDO command specifiers, CiA 402 words) are declared once in
+:mod:`hil.canopen.protocol`, for the stack and for every master that talks to it.
+
 The python ``canopen`` library is used as the independent peer in tests, never inside the stack.
 """
 

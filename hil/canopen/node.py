@@ -25,6 +25,7 @@ import can
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.od import Entry, ObjectDictionary, ObjectStore, Value
 from hil.canopen.pdo import (
+    ACYCLIC_SYNCHRONOUS,
     COB_ID_EXTENDED,
     COB_ID_INVALID,
     EVENT_MANUFACTURER,
@@ -44,6 +45,7 @@ from hil.canopen.pdo import (
 from hil.canopen.protocol import (
     COB_ID_MASK,
     EMCY_BASE,
+    NMT_ALL_NODES,
     NODE_ID_MAX,
     NODE_ID_MIN,
     FunctionCode,
@@ -81,7 +83,6 @@ class ErrorRegister(IntEnum):
 
 
 # Communication objects the base class reads (declared by the node type's dictionary).
-DEVICE_TYPE = 0x1000
 ERROR_REGISTER = 0x1001
 COB_ID_SYNC = 0x1005
 COB_ID_EMCY = 0x1014
@@ -321,7 +322,7 @@ class CanopenSlave:
             self.counters.bad_frames += 1
             return
         command, target = data
-        if target not in (0, self.node_id):
+        if target not in (NMT_ALL_NODES, self.node_id):
             return
         try:
             cmd = NmtCommand(command)
@@ -408,7 +409,7 @@ class CanopenSlave:
             for tpdo in self.tpdos:
                 if not tpdo.valid:
                     continue
-                if tpdo.trans_type == 0:
+                if tpdo.trans_type == ACYCLIC_SYNCHRONOUS:
                     data = tpdo.pack(self.store)
                     if data != tpdo.last_sent:
                         self._send_tpdo(tpdo, data)

@@ -11,6 +11,7 @@ import pytest
 from card_helpers import Rig, wait_for
 
 from firmware_models import get_model
+from hil.canopen.protocol import FunctionCode
 from hil.errors import ConfigError
 from hil.host import axes
 from hil.host.download import download
@@ -162,5 +163,5 @@ def test_sync_producer_on_a_bus_without_own_frames_takes_sync_as_sent(make_rig: 
         frames = []
         while (msg := sniffer.recv(timeout=0)) is not None:
             frames.append(msg.arbitration_id)
-        assert frames.count(0x080) == 40 and frames.count(0x201) >= 40
+        assert frames.count(FunctionCode.SYNC) == 40 and frames.count(0x201) >= 40
     assert axes.read_status(rig.host, 1).card_state == CardState.OFF

@@ -23,6 +23,7 @@ import pytest
 from card_helpers import BusFactory, wait_clients, wait_for
 
 from firmware_models import get_model
+from hil.canopen.protocol import FunctionCode
 from hil.host import axes
 from hil.host.download import download
 from hil.joint_card.converters import volts_to_code
@@ -151,7 +152,7 @@ def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
     assert "samples=2000" in run.card_out and "feedback_missing=0" in run.card_out, run.card_out
 
     # the schedule: SYNC at k*T + q, TPDOs at k*T + 2q, the card's RPDO at k*T + 3q
-    syncs = [t for t, i, _ in run.frames if i == 0x080]
+    syncs = [t for t, i, _ in run.frames if i == FunctionCode.SYNC]
     assert syncs[:3] == pytest.approx([T + Q, 2 * T + Q, 3 * T + Q], abs=1e-9)
     cob = command.cob_id(1)
     rpdo = {round((t - 3 * Q) / T): d for t, i, d in run.frames if i == cob}

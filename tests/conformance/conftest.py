@@ -17,6 +17,8 @@ from typing import Any
 import can
 import pytest
 
+from hil.canopen.protocol import FunctionCode, cob_id
+
 HERE = Path(__file__).resolve().parent
 _names = itertools.count()
 
@@ -52,7 +54,7 @@ class Lab:
             while time.monotonic() < deadline:
                 assert proc.poll() is None, f"node {node} exited with {proc.returncode}"
                 msg = bus.recv(timeout=0.2)
-                if msg is not None and msg.arbitration_id == 0x700 + node:
+                if msg is not None and msg.arbitration_id == cob_id(FunctionCode.HEARTBEAT, node):
                     return
         raise TimeoutError(f"no heartbeat of node {node} within {timeout} s")
 

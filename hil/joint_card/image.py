@@ -234,6 +234,8 @@ def parse_image(data: bytes) -> cs.Container[Any]:
     Raises :class:`ImageError` with the code of the first failing check, and nothing else whatever
     the bytes; no model is consulted.
     """
+    if not isinstance(data, bytes | bytearray | memoryview):  # bytes(5) would be five zero bytes
+        raise ImageError(f"an image is bytes, not {type(data).__name__}", ImageErrorCode.MALFORMED)
     data = bytes(data)
     if len(data) > MAX_IMAGE_SIZE:
         raise ImageError(f"{len(data)} bytes exceed the {MAX_IMAGE_SIZE}-byte limit", ImageErrorCode.OVERSIZED)

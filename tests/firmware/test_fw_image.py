@@ -294,6 +294,12 @@ def test_a_longer_word_in_the_last_entry_is_malformed(pid_image: bytes) -> None:
         parse_image(with_crc(bytes(body)))
 
 
+@pytest.mark.parametrize("wrong", [None, 146, "HILF", [0x48, 0x49], 1.5])
+def test_what_is_not_bytes_is_a_typed_error(wrong: Any) -> None:
+    err = expect(wrong, ImageErrorCode.MALFORMED)
+    assert isinstance(err, ImageError) and "bytes" in str(err)
+
+
 def test_parameter_count_beyond_the_data_is_malformed(pid_image: bytes) -> None:
     body = bytearray(pid_image[:-4])
     body[34:36] = struct.pack("<H", 6)

@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
                 "master of the drives under test; to check a running system use --profile card --card-drive ID")
     finally:
         bus.shutdown()
-    import pytest
+    import pytest  # only when the suite runs: every ``hil`` command loads this module to build its parser
 
     code = pytest.main(pytest_args(args))
     return 0 if code == pytest.ExitCode.OK else 1

@@ -33,7 +33,6 @@ def is_address(value: object) -> TypeGuard[int]:
 #: per-word access codes
 HOLE, RO, HOST, CARD = 0, 1, 2, 3
 _ACCESS_CODE = {L.Access.RO: RO, L.Access.HOST: HOST, L.Access.CARD: CARD}
-ACCESS_NAME = {RO: "ro", HOST: "host", CARD: "card"}
 
 
 @dataclass(frozen=True)
@@ -216,9 +215,7 @@ class Placement:
         return self.base + self.block.words
 
     def access_of(self, f: FieldInfo) -> L.Access:
-        if self.block.decl is L.HEADER:
-            return L.Access.HOST if f.name in L.HEADER_HOST_FIELDS else L.Access.RO
-        return self.block.decl.access
+        return self.block.decl.access_of(f.name)
 
 
 @dataclass(frozen=True)

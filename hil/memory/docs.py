@@ -33,12 +33,6 @@ _PLACED: tuple[tuple[str, L.BlockDecl, str], ...] = (
 )
 
 
-def _access(decl: L.BlockDecl, f: FieldInfo) -> str:
-    if decl is L.HEADER:
-        return "host" if f.name in L.HEADER_HOST_FIELDS else "ro"
-    return decl.access.value
-
-
 def _range(f: FieldInfo) -> str:
     if f.meta.kind in ("str", "bits", "flags", "enum"):
         return ""
@@ -65,8 +59,9 @@ def _block_rows(b: BlockSpec) -> Iterator[tuple[str, ...]]:
             whole = f.not_implemented == b.decl.not_implemented
             doc += " (**not implemented**, as the whole block)" if whole else \
                 f". **Not implemented:** {f.not_implemented}"
-        yield (f"+{f.offset // 2:#04x}", f.name, str(8 * f.size), f.type_name, _access(b.decl, f), f.meta.unit,
-               _scale(f), _range(f), _cell(doc))
+        access = b.decl.access_of(f.name).value
+        yield (f"+{f.offset // 2:#04x}", f.name, str(8 * f.size), f.type_name, access, f.meta.unit, _scale(f),
+               _range(f), _cell(doc))
         at = f.offset + f.size
     if at < b.size:
         yield (f"+{at // 2:#04x}", "(reserved)", f"{8 * (b.size - at)}", "", "", "", "", "", "reserved")

@@ -44,6 +44,14 @@ class FieldMeta:
         return self.enum.__name__ if self.enum is not None else None
 
     @property
+    def flag_mask(self) -> int:
+        """For a flags field: every bit its IntFlag declares."""
+        mask = 0
+        for m in self.enum or ():
+            mask |= int(m)
+        return mask
+
+    @property
     def unimplemented_mask(self) -> int:
         """For a flags field: the bits declared but not implemented."""
         mask = 0

@@ -223,6 +223,12 @@ class BlockDecl:
     doorbell: bool = False  #: a write wakes processes waiting on this record
     #: why the whole block is declared but nothing in hil reads or writes it yet ("" = implemented)
     not_implemented: str = ""
+    #: fields another side than ``access`` writes (the header's host words)
+    host_fields: frozenset[str] = frozenset()
+
+    def access_of(self, field_name: str) -> Access:
+        """Who writes one field of the block."""
+        return Access.HOST if field_name in self.host_fields else self.access
 
 
 HEADER = BlockDecl(
@@ -248,10 +254,8 @@ HEADER = BlockDecl(
     False,
     "Identification and system constants, written once at creation, and two single words the host "
     "may write (host_heartbeat, system_state; neither implemented yet).",
+    host_fields=frozenset({"host_heartbeat", "system_state"}),  # the rest are read-only constants
 )
-
-#: header fields the host writes after creation (the rest are read-only constants)
-HEADER_HOST_FIELDS = frozenset({"host_heartbeat", "system_state"})
 
 COMMAND = BlockDecl(
     "command",

@@ -10,7 +10,7 @@ import time
 from typing import Any, NamedTuple
 
 from hil.memory import layout as L
-from hil.memory.errors import ArgumentError, ConsistencyError, FieldValueError
+from hil.memory.errors import ArgumentError, ConsistencyError
 from hil.memory.records import MASK32, READ_TIMEOUT, RecordView
 from hil.memory.values import count_arg, seconds_arg
 from hil.memory.views import MemoryHost, Snapshot
@@ -47,13 +47,9 @@ class Mailbox:
     def send(self, code: int, arg: int = 0, value: int = 0) -> int:
         """Write the outgoing mailbox and ring the doorbell; returns the message number."""
         out = self.outgoing
-        out.require_writable()
-        for what, v, hi in (("code", code, 0xFFFF), ("arg", arg, 0xFFFF), ("value", value, 0xFFFFFFFF)):
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
-                raise FieldValueError(f"{out.path}.{what}: {v!r} is not an integer 0..{hi}")
         mine: Any = out.read()
         count = (mine.count + 1) & MASK32
-        out.write(count=count, code=int(code), arg=int(arg), value=int(value))  # a doorbell record: wakes
+        out.write(count=count, code=code, arg=arg, value=value)  # checked like every write; a doorbell: wakes
         return count
 
     def take(self) -> Message | None:

@@ -125,11 +125,6 @@ class RecordView(BlockView):
         changes = self._checked(fields)
         self.store(self.read()._replace(**changes), wake=False)
 
-    def require_writable(self) -> None:
-        """Raise the :class:`AccessError` that says why this side may not write the record."""
-        if self._why_not is not None:
-            raise AccessError(self._why_not)
-
     def _write_checked(self, fields: dict[str, Any], keep: bool) -> None:
         changes = self._checked(fields)
         if keep:
@@ -196,10 +191,7 @@ def _inline_test(f: FieldInfo, var: str) -> str:
     if kind == "str":
         return f"(type({var}) is bytes and len({var}) <= {f.size})"  # struct's "Ns" pads with NULs
     if kind == "flags" and f.meta.enum is not None:
-        allowed = 0
-        for m in f.meta.enum:
-            allowed |= int(m)
-        return f"(type({var}) is int and 0 <= {var} <= 0xFFFF and not {var} & {~allowed & 0xFFFF:#x})"
+        return f"(type({var}) is int and 0 <= {var} <= 0xFFFF and not {var} & {~f.meta.flag_mask & 0xFFFF:#x})"
     lo, hi = f.raw_range
     return f"(type({var}) is int and {lo} <= {var} <= {hi})"
 

@@ -78,10 +78,7 @@ def check_raw(path: str, f: FieldInfo, value: Any) -> int | bytes:
     value = int(value)
     lo, hi = f.raw_range
     if kind == "flags" and f.meta.enum is not None:
-        allowed = 0
-        for m in f.meta.enum:
-            allowed |= int(m)
-        if value & ~allowed & 0xFFFF or not 0 <= value <= 0xFFFF:
+        if value & ~f.meta.flag_mask & 0xFFFF or not 0 <= value <= 0xFFFF:
             raise FieldValueError(f"{path}: {value:#06x} sets bits that {f.meta.enum.__name__} does not define")
         return value
     if not lo <= value <= hi:

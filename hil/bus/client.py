@@ -34,7 +34,7 @@ import can
 
 from hil.bus import shm, wire
 from hil.bus.modes import TimeMode
-from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort
+from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError
 from hil.bus.shared_bus import SharedBus
 from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
@@ -189,11 +189,17 @@ class HilBus(can.BusABC):
         raise BusGoneError(self._closed_reason)
 
     # ------------------------------------------------------------------ the wire
-    def _write(self, packet: bytes) -> None:
+    def _write(self, packet: bytes, timeout: float | None = None) -> None:
+        """Send one packet whole; with ``timeout``, wait at most that long for the socket to take it
+        (the server holds senders back while a reader is behind), then raise CanOperationError."""
         if self._closed_reason:
             raise BusGoneError(self._closed_reason)
         try:
             with self._wlock:
+                if timeout is not None:
+                    _, writable, _ = select.select([], [self._sock], [], max(0.0, timeout))
+                    if not writable:
+                        raise can.CanOperationError(f"not sent within {timeout:g} s: the bus holds senders back")
                 self._sock.sendall(packet)
         except OSError as exc:
             self._closed_reason = f"hil bus {self.bus_name!r} went away: {exc}"
@@ -270,7 +276,7 @@ class HilBus(can.BusABC):
         segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
         port = self._port
         if port is None:
-            self._write(wire.encode_frame(msg, segment))
+            self._write(wire.encode_frame(msg, segment), timeout)
             return
         if self._closed_reason:
             raise BusGoneError(self._closed_reason)
@@ -283,7 +289,10 @@ class HilBus(can.BusABC):
         if not 0 <= arb < (1 << 29 if msg.is_extended_id else 1 << 11) and not msg.is_error_frame:
             raise ValueError(f"arbitration id 0x{arb:X} out of range")
         dlc = msg.dlc & 0xFF if msg.is_remote_frame else len(data)
-        port.send(self._segment_ids[segment], arb, wire.frame_flags(msg), dlc, data)
+        try:
+            port.send(self._segment_ids[segment], arb, wire.frame_flags(msg), dlc, data, timeout)
+        except SendTimeoutError as exc:
+            raise can.CanOperationError(str(exc)) from None
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.

@@ -59,6 +59,10 @@ class OverrunError(Exception):
     """This client's ring stayed full for longer than the bus's stall time."""
 
 
+class SendTimeoutError(Exception):
+    """A receiver's ring stayed full for the whole of a send's timeout (nothing was sent)."""
+
+
 class RingPort:
     """One client's end of the shared bus: its slot, its ring, its place in the clock."""
 
@@ -91,7 +95,7 @@ class RingPort:
         return _monotonic_ns() - self.epoch_ns
 
     # -- sending -----------------------------------------------------------------------------
-    def send(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes) -> None:
+    def send(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes, timeout: float | None = None) -> None:
         if _native is not None:
             shared = self.shared
             targets = shared.native_routes.get((gseg, arb, bool(flags & EXTENDED)))
@@ -114,7 +118,7 @@ class RingPort:
                 # -2 (routes out of date, fault rules armed, bus-off), -3 (a ring is full), or a lock error:
                 # the pure-Python path below handles them all
             self.flush()
-        self._send_python(gseg, arb, flags, dlc, data)
+        self._send_python(gseg, arb, flags, dlc, data, timeout)
 
     def flush(self) -> None:
         """Write the frames a timed client sent at this instant (they wait for its next wait otherwise)."""
@@ -126,12 +130,18 @@ class RingPort:
             if not 0 <= status < 0x100:
                 self._send_python(gseg, arb, flags, dlc, data)
 
-    def _send_python(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes) -> None:
+    def _send_python(self, gseg: int, arb: int, flags: int, dlc: int, data: bytes,
+                     timeout: float | None = None) -> None:
+        """Send under the lock; a full target ring is waited for (up to ``timeout`` seconds, then
+        :class:`SendTimeoutError`; the bus's stall time in any case, then that reader is overrun)."""
         shared = self.shared
         header = self.header
         retry = False
+        give_up = None if timeout is None else time.monotonic() + timeout
         while True:
             if retry:
+                if give_up is not None and time.monotonic() >= give_up:
+                    raise SendTimeoutError(f"frame 0x{arb:X} not sent within {timeout:g} s: a receiver's queue is full")
                 time.sleep(0.0002)
                 retry = False
             shared.acquire()

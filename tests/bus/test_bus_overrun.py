@@ -48,3 +48,29 @@ def test_steady_slow_reader_is_overrun_with_whole_frames_then_the_reason(start_b
         finally:
             sender.kill()
             sender.wait(timeout=10)
+
+
+@pytest.mark.parametrize("transport", ["relay", "ring"])
+def test_send_with_a_timeout_raises_when_held_back_and_the_bus_stays(start_bus: BusFactory, transport: str) -> None:
+    """python-can's send(timeout): wait at most that long, then CanOperationError; the sender is not
+    disconnected and sends again once the reader that held it back is gone."""
+    name = start_bus("--transport", transport, "--stall-timeout", "60")
+    with can.Bus(interface="hil", channel=name) as sender:
+        slow = can.Bus(interface="hil", channel=name)  # never reads
+        msg = can.Message(arbitration_id=0x10, is_extended_id=False, data=bytes(8))
+        try:
+            with pytest.raises(can.CanOperationError) as refused:
+                for _ in range(2_000_000):  # far more than the bus queues for one reader
+                    sender.send(msg, timeout=0.05)
+            assert not isinstance(refused.value, BusGoneError)
+        finally:
+            slow.shutdown()
+        for _ in range(100):  # the full reader left: nothing holds the sender back any more
+            try:
+                sender.send(msg, timeout=1.0)
+                break
+            except can.CanOperationError as exc:
+                assert not isinstance(exc, BusGoneError)
+                time.sleep(0.05)
+        else:
+            pytest.fail("the sender stayed held back after the slow reader left")

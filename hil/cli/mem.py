@@ -187,11 +187,10 @@ def cmd_poke(args: argparse.Namespace) -> int:
 
 
 def _dump_block(mem: GlobalMemory, path: str, raw_only: bool) -> None:
-    view = mem.view(path)
+    snapshot = mem.view(path).read()  # one consistent copy of the whole block
     place = mem.amap.placement(path)
-    values = view.values()
-    for f, raw in zip(place.block.value_fields, values, strict=True):
-        print(_field_line(mem, place, f, raw, raw_only))
+    for f in place.block.value_fields:
+        print(_field_line(mem, place, f, getattr(snapshot, f.name), raw_only))
 
 
 def cmd_dump(args: argparse.Namespace) -> int:

@@ -13,6 +13,7 @@ Targets (tests/fuzz/fuzz_targets.py, the same generators the suite runs a few hu
   readable after every batch;
 * ``system``: mutated system files (loads_system, and load_system on a file of random bytes);
 * ``memory``: random arguments to the memory API of a private global memory;
+* ``image``: mutated firmware images (CRC fixed) through the card's ``validate_image``;
 * ``cli``: random argument lists through the parser, ``hil status`` through main().
 
 Per target it prints cases, cases/s, server crashes, untyped exceptions (anything that is not a
@@ -41,6 +42,7 @@ from fuzz_targets import (  # noqa: E402
     drive_on_bus,
     fuzz_bus,
     fuzz_cli,
+    fuzz_image,
     fuzz_memory,
     fuzz_sdo,
     fuzz_system,
@@ -76,6 +78,7 @@ TARGETS: dict[str, Callable[[int, int, Path], Report]] = {
     "sdo": run_sdo,
     "system": lambda cases, seed, d: fuzz_system(cases, seed, d),
     "memory": lambda cases, seed, _d: fuzz_memory(f"fuzzmem{os.getpid()}", cases, seed),
+    "image": lambda cases, seed, _d: fuzz_image(cases, seed),
     "cli": lambda cases, seed, _d: fuzz_cli(cases, seed),
 }
 

@@ -24,6 +24,7 @@ import socket
 import subprocess
 import sys
 import time
+import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -484,6 +485,60 @@ def fuzz_memory(name: str, cases: int, seed: int) -> Report:
     finally:
         mem.close()
         mem.remove()
+    report.seconds = time.perf_counter() - t0
+    return report
+
+
+# --- firmware images, in process (the card's validate_image) --------------------------------------------
+
+IMAGE_MODELS = (("pid", {"kp": 40.0, "kd": 1.5, "ki": 20.0, "i_limit": 2.0, "u_max": 10.0}),
+                ("pd_sched", {"kp_hi": 60.0, "kd_hi": 2.0, "kp_lo": 25.0, "kd_lo": 0.8, "v_tol": 0.2, "u_max": 10.0}))
+
+
+def image_case(rng: random.Random, images: list[bytes]) -> bytes:
+    """A valid image mutated (bytes flipped or set, entries cut, lengths changed), its CRC fixed most of the
+    time so the mutation reaches the structure and parameter checks behind it."""
+    data = bytearray(rng.choice(images))
+    body = data[:-4]
+    for _ in range(rng.randint(1, 4)):
+        roll = rng.random()
+        at = rng.randrange(len(body))
+        if roll < 0.4:
+            body[at] = rng.getrandbits(8)
+        elif roll < 0.55 and len(body) > 36:
+            entry = 36 + 20 * rng.randrange(max(1, (len(body) - 36) // 20))
+            body[min(entry + 16, len(body) - 1)] = rng.choice([0, 1, 2, 3, 4, 5, 6, 7, 99, 255])  # format code
+        elif roll < 0.65:
+            body[34:36] = rng.getrandbits(16).to_bytes(2, "little")  # parameter count
+        elif roll < 0.75:
+            del body[at:at + rng.randint(1, 22)]
+        elif roll < 0.85:
+            body[at:at] = rng.randbytes(rng.randint(1, 22))
+        else:
+            body[12:16] = rng.getrandbits(32).to_bytes(4, "little")  # sample period
+    if rng.random() < 0.8:  # the declared length agrees, the CRC matches
+        body[8:12] = (len(body) + 4).to_bytes(4, "little")
+    data = body + zlib.crc32(bytes(body)).to_bytes(4, "little") if rng.random() < 0.9 else body + rng.randbytes(4)
+    return bytes(data)
+
+
+def fuzz_image(cases: int, seed: int) -> Report:
+    """``validate_image`` never raises: every bad image comes back as a FirmwareError with its code."""
+    from hil.joint_card.image import build_image, validate_image
+
+    rng = random.Random(seed)
+    report = Report("image")
+    images = [build_image(model, params, 1e-3) for model, params in IMAGE_MODELS]
+    t0 = time.perf_counter()
+    for i in range(cases):
+        data = image_case(rng, images)
+        try:
+            validate_image(data)
+        except Exception as exc:  # validate_image returns errors; anything raised is a finding
+            report.untyped += 1
+            report.note(f"validate_image(bytes.fromhex({data.hex()!r})) (case {i}, seed {seed}) -> "
+                        f"{type(exc).__name__}: {exc}"[:600])
+        report.cases += 1
     report.seconds = time.perf_counter() - t0
     return report
 

@@ -7,7 +7,17 @@ import os
 from pathlib import Path
 
 import pytest
-from fuzz_targets import Report, drive_on_bus, fuzz_bus, fuzz_cli, fuzz_memory, fuzz_sdo, fuzz_system, fuzz_wire
+from fuzz_targets import (
+    Report,
+    drive_on_bus,
+    fuzz_bus,
+    fuzz_cli,
+    fuzz_image,
+    fuzz_memory,
+    fuzz_sdo,
+    fuzz_system,
+    fuzz_wire,
+)
 from support import bus_still_serves, start_bus_process, stop_process
 
 SEED = int(os.environ.get("HIL_FUZZ_SEED", "12"))
@@ -50,6 +60,10 @@ def test_system_files_fail_with_one_typed_error(tmp_path: Path) -> None:
                    "TypeError/AttributeError on wrong argument types until hil/memory checks them")
 def test_memory_api_raises_only_typed_errors() -> None:
     assert_clean(fuzz_memory(f"fzmem{os.getpid()}", 3000, SEED), 3000)
+
+
+def test_firmware_images_are_refused_with_an_error_code_never_raised() -> None:
+    assert_clean(fuzz_image(2000, SEED), 2000)
 
 
 def test_cli_arguments_end_in_a_usage_error_or_a_return_code() -> None:

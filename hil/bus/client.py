@@ -380,18 +380,11 @@ class HilBus(can.BusABC):
         ]
         self._write(wire.encode_control(Kind.FILTERS, payload))
 
-    def set_filters(self, filters: can.typechecking.CanFilters | None = None) -> None:
-        self._filters = filters or None
-        self._apply_filters(self._filters)
-
     def set_wake_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         """hil only: which accepted frames end a wait (None: all). The others stay queued until the
         client's next wait ends, so a frame consumed only at the next step does not wake it."""
         if self._port is not None:
             self._port.set_wake_filters(wire.filter_tuples(filters))
-
-    def _matches_filters(self, msg: can.Message) -> bool:
-        return True  # the bus filters, so frames that do not match never travel
 
     def shutdown(self) -> None:
         if self._is_shutdown:

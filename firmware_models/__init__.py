@@ -19,7 +19,7 @@ from firmware_models.base import (
 )
 from firmware_models.errors import FirmwareError, ImageErrorCode
 from firmware_models.fixedpoint import FixedFormat
-from firmware_models.registry import REGISTRY, Registry, get_model, model_names, register
+from firmware_models.registry import REGISTRY, Registry, get_model, model_names
 
 __all__ = [
     "C50_INSTRUCTIONS_PER_SECOND",
@@ -37,5 +37,4 @@ __all__ = [
     "cycle_budget",
     "get_model",
     "model_names",
-    "register",
 ]

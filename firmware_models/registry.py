@@ -94,11 +94,8 @@ class Registry:
         return iter([self._models[n] for n in sorted(self._models)])
 
 
+#: the registry of the installed models: the entry point group's
 REGISTRY = Registry()
-
-def register(cls: M) -> M:
-    """Register a model class in the default registry (a decorator)."""
-    return REGISTRY.register(cls)
 
 
 def get_model(name: str) -> type[FirmwareModel]:

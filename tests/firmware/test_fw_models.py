@@ -445,3 +445,27 @@ def test_reset_restores_the_initial_state(name: str) -> None:
     assert model.samples == 0
     again = model.step(inp)
     assert again.command == first.command
+
+
+def test_one_parameter_check_for_the_constructor_from_raw_and_encode_parameters() -> None:
+    params = PidModel.example_params()
+    raw = PidModel(params).params.raw()
+    assert PidModel.encode_parameters(params) == raw == PidModel.from_raw(raw).params.raw()
+    assert PidModel.encode_parameters({"kp": 1.0}) == PidModel({"kp": 1.0}).params.raw()  # defaults filled in
+    for call in (PidModel, PidModel.encode_parameters, PidModel.from_raw):
+        with pytest.raises(ParameterError) as unknown:
+            call({**raw, "nope": 1})
+        assert unknown.value.code == ImageErrorCode.UNKNOWN_PARAMETER
+    for call in (PidModel, PidModel.encode_parameters):
+        with pytest.raises(ParameterError) as missing:
+            call({"kd": 1.0})
+        assert missing.value.code == ImageErrorCode.MISSING_PARAMETER
+    with pytest.raises(ParameterError) as no_default:
+        PidModel.from_raw({k: v for k, v in raw.items() if k != "u_max"})  # an image carries every parameter
+    assert no_default.value.code == ImageErrorCode.MISSING_PARAMETER
+    with pytest.raises(ParameterError) as out:
+        PidModel.encode_parameters({**params, "u_max": 20.0})
+    assert out.value.code == ImageErrorCode.OUT_OF_RANGE
+    assert PidModel.encode_parameters({**params, "u_max": 20.0}, check_range=False)["u_max"] == 20 * 256  # Q8.8
+    with pytest.raises(ParameterError):
+        PidModel.encode_parameters({**params, "u_max": 1e9}, check_range=False)  # not even its format

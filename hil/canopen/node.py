@@ -48,6 +48,7 @@ from hil.canopen.protocol import (
     NMT_ALL_NODES,
     NODE_ID_MAX,
     NODE_ID_MIN,
+    CommObject,
     FunctionCode,
     NmtCommand,
     NmtState,
@@ -83,10 +84,10 @@ class ErrorRegister(IntEnum):
 
 
 # Communication objects the base class reads (declared by the node type's dictionary).
-ERROR_REGISTER = 0x1001
-COB_ID_SYNC = 0x1005
-COB_ID_EMCY = 0x1014
-HEARTBEAT_TIME = 0x1017
+ERROR_REGISTER = int(CommObject.ERROR_REGISTER)
+COB_ID_SYNC = int(CommObject.COB_ID_SYNC)
+COB_ID_EMCY = int(CommObject.COB_ID_EMCY)
+HEARTBEAT_TIME = int(CommObject.HEARTBEAT_TIME)
 COMMUNICATION_RANGE = range(0x1000, 0x2000)
 
 

@@ -69,6 +69,21 @@ def node_of(cob: int, base: int) -> int | None:
     return node if NODE_ID_MIN <= node <= NODE_ID_MAX else None
 
 
+# --- communication objects (CiA 301 §7.5.2) -------------------------------------------------------
+
+
+class CommObject(IntEnum):
+    """Indices of the communication objects a peer reads or writes to run a node."""
+
+    DEVICE_TYPE = 0x1000
+    ERROR_REGISTER = 0x1001
+    COB_ID_SYNC = 0x1005
+    CYCLE_PERIOD = 0x1006  # us: the SYNC period
+    COB_ID_EMCY = 0x1014
+    HEARTBEAT_TIME = 0x1017  # ms: the producer heartbeat time
+    IDENTITY = 0x1018
+
+
 # --- NMT ----------------------------------------------------------------------------------------
 
 

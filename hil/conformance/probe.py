@@ -14,7 +14,7 @@ from typing import Any
 
 import can
 
-from hil.canopen.protocol import POWER_UP, Command, NmtCommand, NmtState, State, cob_id, state_of
+from hil.canopen.protocol import POWER_UP, Command, CommObject, NmtCommand, NmtState, State, cob_id, state_of
 from hil.conformance.layouts import Layouts
 from hil.conformance.tester import (
     HEARTBEAT_BASE,
@@ -33,8 +33,8 @@ NMT_RESET_NODE, NMT_RESET_COMMUNICATION = int(NmtCommand.RESET_NODE), int(NmtCom
 HB_OPERATIONAL, HB_STOPPED = int(NmtState.OPERATIONAL), int(NmtState.STOPPED)
 HB_PRE_OPERATIONAL, HB_BOOT_UP = int(NmtState.PRE_OPERATIONAL), int(NmtState.INITIALISING)
 
-CYCLE_PERIOD = 0x1006
-HEARTBEAT_TIME = 0x1017
+CYCLE_PERIOD = int(CommObject.CYCLE_PERIOD)
+HEARTBEAT_TIME = int(CommObject.HEARTBEAT_TIME)
 QUICK_STOP_OPTION = 0x605A
 
 # controlwords of the CiA 402 device control commands (the protocol's table)

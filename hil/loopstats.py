@@ -25,15 +25,19 @@ one slot length each (log-linear bins: 1 us wide below 64 us, then 32 per octave
 percentile is within 1/32 of the true value): a sample costs a few integer operations and two
 array increments, nothing grows; a slot expiring costs one pass over its bins once per slot
 length. With a ``path`` the figures are published every ``publish_every`` seconds of wall time,
-atomically (a temporary file renamed over the old one), as JSON that ``hil status`` reads.
+atomically (a temporary file renamed over the old one), as JSON that ``hil status`` reads. The
+loop only takes the figures; a writer thread at normal priority writes the file, because a
+rename can block for milliseconds on a loaded machine, which a real-time loop must not.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
+import threading
 import time
 from array import array
 from collections.abc import Callable
@@ -64,6 +68,64 @@ def bin_upper(index: int) -> int:
     return (m + SUB + 1) << (e + 1)
 
 
+def write_atomically(path: Path, figures: dict[str, Any]) -> None:
+    """``figures`` as JSON at ``path``, through a temporary file renamed over it."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(json.dumps(figures))
+        tmp.replace(path)
+    except OSError:
+        tmp.unlink(missing_ok=True)  # a full or vanished run directory must not stop the loop
+
+
+class _Writer:
+    """The thread that writes a node's figures file, off its loop (the latest figures win)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._cond = threading.Condition()
+        self._pending: dict[str, Any] | None = None
+        self._busy = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name=f"loopstats-{path.name}", daemon=True)
+        self._thread.start()
+
+    def submit(self, figures: dict[str, Any]) -> None:
+        with self._cond:
+            self._pending = figures
+            self._cond.notify_all()
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until what was submitted is written; False on timeout."""
+        with self._cond:
+            return self._cond.wait_for(lambda: self._pending is None and not self._busy, timeout)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._pending = None
+            self._cond.notify_all()
+            self._cond.wait_for(lambda: not self._busy, 5.0)
+
+    def _run(self) -> None:
+        with contextlib.suppress(OSError, AttributeError):  # not the loop's real-time priority
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._closed)
+                if self._closed:
+                    return
+                figures, self._pending = self._pending, None
+                self._busy = True
+            try:
+                assert figures is not None
+                write_atomically(self.path, figures)
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+
+
 class LoopStats:
     """The loop figures of one timed node (see the module docstring)."""
 
@@ -92,6 +154,7 @@ class LoopStats:
         self.slot_length = window / self.slots
         self.path = None if path is None else Path(path)
         self.publish_every = publish_every
+        self._writer: _Writer | None = None
         self.extra = dict(extra or {})
         self.wall = wall  # the loop-time and window clock (seconds, monotonic)
         self.samples = 0
@@ -158,7 +221,9 @@ class LoopStats:
                 self.max_s = spent
         if self.path is not None and done >= self._next_publish:
             self._next_publish = done + self.publish_every
-            self.publish()
+            if self._writer is None:
+                self._writer = _Writer(self.path)
+            self._writer.submit(self.figures())
 
     def _advance(self, now: float) -> None:
         """Move to the slot that ``now`` falls in, emptying every slot that expired on the way."""
@@ -224,18 +289,19 @@ class LoopStats:
         }
 
     def publish(self) -> None:
-        """Write :meth:`figures` to ``path`` atomically (no-op without a path)."""
-        if self.path is None:
-            return
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        try:
-            tmp.write_text(json.dumps(self.figures()))
-            tmp.replace(self.path)
-        except OSError:
-            tmp.unlink(missing_ok=True)  # a full or vanished run directory must not stop the loop
+        """Write :meth:`figures` to ``path`` now, in this thread (no-op without a path)."""
+        if self.path is not None:
+            write_atomically(self.path, self.figures())
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until the figures the loop published are in the file; False on timeout."""
+        return self._writer is None or self._writer.flush(timeout)
 
     def remove(self) -> None:
         """Remove the published file (a node that leaves takes its figures with it)."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
         if self.path is not None:
             self.path.unlink(missing_ok=True)
 

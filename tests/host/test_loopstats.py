@@ -110,6 +110,7 @@ def test_published_atomically_once_per_interval(tmp_path: Path) -> None:
     assert not path.exists()  # not before the first interval
     wall.t += 1.0
     stats.record(10 * T, 30e-6)
+    assert stats.flush()  # written by the figures' writer thread, off the loop
     data = loopstats.read(path)
     assert data is not None and data["samples"] == 11 and data["period"] == T and data["realtime"] == {"x": 1}
     assert data["window"]["loop_p99"] == pytest.approx(30e-6)  # the bin edge, capped at the exact maximum

@@ -8,6 +8,8 @@ Targets (tests/fuzz/fuzz_targets.py, the same generators the suite runs a few hu
   transport): garbage, truncated and oversize packets, HELLO/FILTERS/REQUEST with random JSON (deep
   nesting, non-finite and huge numbers, huge rule lists, wrong types); after every batch the server must
   be alive and carry a python-can client's frames;
+* ``client``: ``can.Bus(interface="hil", ...)`` opened with random filters, names and segments, then a
+  send: a typed error or a working bus, and the server serving after every batch;
 * ``wire``: the decoding side of hil/bus/wire.py in process (headers, JSON payloads, frames, filters);
 * ``sdo``: SDO requests to a real ``hil drive`` process, each full request answered, 0x1000 still
   readable after every batch;
@@ -42,6 +44,7 @@ from fuzz_targets import (  # noqa: E402
     drive_on_bus,
     fuzz_bus,
     fuzz_cli,
+    fuzz_client,
     fuzz_image,
     fuzz_memory,
     fuzz_sdo,
@@ -66,6 +69,15 @@ def run_bus(transport: str) -> Callable[[int, int, Path], Report]:
     return run
 
 
+def run_client(cases: int, seed: int, run_dir: Path) -> Report:
+    name = f"fuzzclient{os.getpid()}"
+    server = start_bus_process(name, run_dir=run_dir)
+    try:
+        return fuzz_client(name, server, run_dir, cases, seed, batch=1000)
+    finally:
+        stop_process(server)
+
+
 def run_sdo(cases: int, seed: int, run_dir: Path) -> Report:
     with drive_on_bus(run_dir, f"fuzzsdo{os.getpid()}") as (name, drive, log):
         return fuzz_sdo(name, drive, log, cases, seed, batch=1000)
@@ -74,6 +86,7 @@ def run_sdo(cases: int, seed: int, run_dir: Path) -> Report:
 TARGETS: dict[str, Callable[[int, int, Path], Report]] = {
     "bus": run_bus("ring"),
     "bus-relay": run_bus("relay"),
+    "client": run_client,
     "wire": lambda cases, seed, _d: fuzz_wire(cases, seed),
     "sdo": run_sdo,
     "system": lambda cases, seed, d: fuzz_system(cases, seed, d),

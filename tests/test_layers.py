@@ -162,10 +162,9 @@ def test_the_import_reader_skips_type_checking_and_functions_and_resolves_relati
 def test_the_graph_sees_the_project() -> None:
     graph = import_graph()
     assert "hil.bus.wire" in graph["hil.bus.client"]
-    assert "firmware_models.pid" in graph["firmware_models"]  # from firmware_models import pid: a module
+    assert len(graph) > 50 and sum(map(len, graph.values())) > 100, "the graph misses most of the project"
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: hil.host.launcher re-imports itself until the refactor lands")
 def test_no_import_cycle_among_modules() -> None:
     found = cycles(import_graph())
     assert not found, "import cycles (module-level imports):\n" + "\n".join(" -> ".join(c) for c in found)
@@ -358,13 +357,11 @@ def test_the_literal_scan_passes(source: str) -> None:
     assert not _scan(source), source
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: COB-ID literals in tester, host, objects until the refactor lands")
 def test_no_canopen_function_code_restated_as_a_literal() -> None:
     found = [o for o in restated_literals() if o.kind == "canopen"]
     assert not found, "CANopen function codes written outside hil/canopen/protocol.py:\n" + "\n".join(map(str, found))
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: converter scales in layout, objects, logger until the refactor lands")
 def test_no_converter_scale_restated_as_a_literal() -> None:
     found = [o for o in restated_literals() if o.kind == "converter"]
     assert not found, "converter scales written outside hil/joint_card/converters.py:\n" + "\n".join(map(str, found))

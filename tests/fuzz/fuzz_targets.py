@@ -255,6 +255,69 @@ def fuzz_bus(name: str, proc: subprocess.Popen[bytes], run_dir: Path, cases: int
     return report
 
 
+# --- the python-can client API: what an ordinary program passes to can.Bus(interface="hil") -------------
+
+CLIENT_VALUES: tuple[Any, ...] = (math.inf, -math.inf, math.nan, 1e400, -1, 0, 0x7FF, 0x1FFFFFFF, 1 << 64, 1.5, "1",
+                                  "x", "", None, True, [], {}, [1], b"\x01")
+
+
+def client_case(rng: random.Random) -> dict[str, Any]:
+    def value() -> Any:
+        return rng.choice(CLIENT_VALUES)
+
+    kwargs: dict[str, Any] = {}
+    if rng.random() < 0.7:
+        filt: dict[str, Any] = {"can_id": value() if rng.random() < 0.5 else rng.randint(0, 0x7FF),
+                                "can_mask": value() if rng.random() < 0.5 else 0x7FF}
+        if rng.random() < 0.3:
+            filt["extended"] = value()
+        if rng.random() < 0.1:
+            del filt[rng.choice(sorted(filt))]
+        kwargs["can_filters"] = rng.choice([[filt], [filt] * rng.randint(2, 300), filt, value()])
+    if rng.random() < 0.3:
+        kwargs["client_name"] = rng.choice(["é" * 50, "x" * 5000, "\x00", "a/b", value()])
+    if rng.random() < 0.2:
+        kwargs["receive_own_messages"] = value()
+    if rng.random() < 0.2:
+        kwargs["extra_segments"] = rng.choice(["mech", "a+b", "+", "x" * 300, value()])
+    return kwargs
+
+
+def fuzz_client(name: str, proc: subprocess.Popen[bytes], run_dir: Path, cases: int, seed: int,
+                batch: int = 100) -> Report:
+    """``can.Bus(interface="hil", channel=NAME, **random)`` then a send: the client raises a typed error
+    (HilError, can.CanError, ValueError) or works, and the server lives on and serves."""
+    rng = random.Random(seed)
+    report = Report("client")
+    t0 = time.perf_counter()
+    for i in range(cases):
+        kwargs = client_case(rng)
+        try:
+            with can.Bus(interface="hil", channel=name, **kwargs) as bus:
+                bus.send(can.Message(arbitration_id=0x3, is_extended_id=False, data=b"f"))
+        except (HilError, can.CanError, ValueError):
+            pass
+        except Exception as exc:
+            report.untyped += 1
+            report.note(f"can.Bus(interface='hil', channel=..., **{kwargs!r:.300}) -> "
+                        f"{type(exc).__name__}: {exc}"[:500])
+        report.cases += 1
+        if (i + 1) % batch == 0 or i + 1 == cases:
+            if proc.poll() is not None:
+                report.crashes += 1
+                report.note(f"server exited with {proc.returncode} in cases {i + 1 - batch}..{i} (seed {seed})")
+                break
+            try:
+                bus_still_serves(name)
+            except (can.CanError, AssertionError, OSError) as exc:
+                report.dead += 1
+                report.note(f"bus dead after cases {i + 1 - batch}..{i} (seed {seed}): {exc}")
+                break
+    report.seconds = time.perf_counter() - t0
+    report.tracebacks = tracebacks_in(run_dir / f"{name}.log")
+    return report
+
+
 # --- the wire decoder, in process -------------------------------------------------------------------------
 
 

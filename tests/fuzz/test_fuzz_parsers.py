@@ -12,6 +12,7 @@ from fuzz_targets import (
     drive_on_bus,
     fuzz_bus,
     fuzz_cli,
+    fuzz_client,
     fuzz_image,
     fuzz_memory,
     fuzz_sdo,
@@ -41,6 +42,31 @@ def test_bus_server_survives_hostile_clients(run_dir: Path, transport: str) -> N
     assert_clean(report, 600)
 
 
+@pytest.fixture(params=["ring", "relay"])
+def client_fuzz(request: pytest.FixtureRequest, run_dir: Path) -> Report:
+    """200 python-can clients opened with random arguments on a bus of the transport; the report."""
+    name = f"fzc{os.getpid()}{request.param}"
+    server = start_bus_process(name, "--transport", request.param, run_dir=run_dir)
+    try:
+        report = fuzz_client(name, server, run_dir, cases=200, seed=SEED, batch=50)
+        bus_still_serves(name)
+    finally:
+        stop_process(server)
+    return report
+
+
+def test_bus_server_survives_clients_opened_with_random_arguments(client_fuzz: Report) -> None:
+    assert not (client_fuzz.crashes or client_fuzz.dead or client_fuzz.tracebacks), client_fuzz.examples
+    assert client_fuzz.cases == 200
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="issue 12: HilBus(can_filters=a dict / a filter without can_mask, "
+                   "extra_segments=1, client_name=b'..') raises TypeError/KeyError until hil/bus/client.py checks them")
+def test_client_arguments_are_refused_with_typed_errors(client_fuzz: Report) -> None:
+    assert client_fuzz.untyped == 0, client_fuzz.examples
+
+
 def test_wire_decoder_raises_only_typed_errors() -> None:
     assert_clean(fuzz_wire(1000, SEED), 1000)
 
@@ -56,8 +82,6 @@ def test_system_files_fail_with_one_typed_error(tmp_path: Path) -> None:
     assert_clean(fuzz_system(300, SEED, tmp_path), 300)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12: GlobalMemory.get/set/field and read_words/describe_address raise "
-                   "TypeError/AttributeError on wrong argument types until hil/memory checks them")
 def test_memory_api_raises_only_typed_errors() -> None:
     assert_clean(fuzz_memory(f"fzmem{os.getpid()}", 3000, SEED), 3000)
 

@@ -22,7 +22,7 @@ import can
 import pytest
 from support import pid_alive, wait_for
 
-from hil.host.session import Host
+from hil.host.session import Host, HostError
 from hil.host.system import System, load_system
 from hil.servo_drive.alarms import Alarm
 
@@ -90,7 +90,8 @@ def test_killed_drive_is_restarted_then_a_killed_plant_faults_the_drives_by_emcy
     assert any("SIGKILL" in e for e in events(host, "plant")), events(host, "plant")
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12: on the ring transport no SYNC of the restarted producer reaches "
+@pytest.mark.xfail(strict=True, raises=HostError,
+                   reason="issue 12: on the ring transport no SYNC of the restarted producer reaches "
                    "any node (relay: it does) until hil/bus ring slot reuse or hil/sync_producer.py is fixed")
 def test_killed_sync_producer_is_restarted_and_sync_resumes(host: Host) -> None:
     system = host.system

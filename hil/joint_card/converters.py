@@ -22,7 +22,8 @@ transitions lie at half-LSB voltages; every input >= +9.99755859375 V reads +204
 and the code reflects the input then (SYSTEM.md §4). :meth:`AnalogToDigital.convert` takes the
 input as a function of time; :meth:`AnalogToDigital.convert_samples` takes two samples
 ``(t0, v0), (t1, v1)`` of the input and interpolates linearly to the sampling instant (which must
-lie within ``[t0, t1]``), for a card that only knows the speed monitor at frame times.
+lie within ``[t0, t1]``). The joint card calls :meth:`AnalogToDigital.quantise` with the monitor
+voltage at the sampling instant: the drive's monitor output is a zero-order hold over the period.
 
 **Faults** (:class:`ConverterFaults`, off by default): ``v' = v * (1 + gain_error) + offset +
 noise``, with Gaussian noise of ``noise_rms`` volts from a seeded ``random.Random`` so faulty runs
@@ -197,10 +198,6 @@ class AnalogToDigital(_Faulty):
     def convert(self, signal: Callable[[float], float], start: float) -> ConverterCode:
         """Start a conversion at ``start`` [s]: the code of ``signal(start + 10 us)``."""
         return self.quantise(signal(start + ADC_CONVERSION_TIME))
-
-    @staticmethod
-    def sampling_instant(start: float) -> float:
-        return start + ADC_CONVERSION_TIME
 
     def convert_samples(self, start: float, t0: float, v0: float, t1: float, v1: float) -> ConverterCode:
         """Start a conversion at ``start`` given the input at two instants: linear interpolation.

@@ -4,8 +4,13 @@ Per period T, on the bus clock: at boundary k*T the plant sends the shaft state 
 driven axis (motor side); torque frames that arrive during [k*T, (k+1)*T) replace the held torque
 of their axis; at (k+1)*T the plant integrates x_k -> x_{k+1} with the torques held then and sends
 x_{k+1}. A boundary missed because the process was late (an overrun) is integrated too, so the
-plant's time stays on the bus clock. Frames that are not valid torque frames are counted and
-ignored; nothing a peer sends can stop the loop.
+plant's time stays on the bus clock. Frames that are not valid torque or brake frames are counted
+and ignored; nothing a peer sends can stop the loop.
+
+The amplifier's brake (seed 002 §3.5: with its power off an amplifier shorts the motor phases, which
+keeps the arm from falling under gravity): an axis is braked (no torque, held where it is, by
+:meth:`Plant.set_brake`) while its drive sends brake frames (servo off, fault) and when its drive
+goes silent for :data:`DRIVE_LOST_AFTER` (the drive died); its next torque frame releases it.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ import can
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
 from hil.plant.integrator import Plant
-from hil.plant.link import MAX_AXES, SEGMENT, SHAFT_LAYOUT, ShaftState, parse_torque, shaft_frame
+from hil.plant.link import MAX_AXES, SEGMENT, SHAFT_LAYOUT, ShaftState, parse_brake, parse_torque, shaft_frame
 
 log = logging.getLogger("hil.plant")
 
@@ -41,8 +46,9 @@ class PlantStats:
     periods: int = 0  # boundaries integrated to (overruns included)
     overruns: int = 0  # boundaries that passed while the plant was still busy
     torque_frames: int = 0  # valid torque frames applied
-    ignored_frames: int = 0  # not a torque frame: other ID, extended, remote, error frame, wrong length
-    unknown_axis: int = 0  # a well-formed torque frame for an axis this plant does not drive
+    brake_frames: int = 0  # valid brake frames (the drive's amplifier is off) applied
+    ignored_frames: int = 0  # not a torque or brake frame: other ID, extended, remote, error frame, wrong length
+    unknown_axis: int = 0  # a well-formed torque or brake frame for an axis this plant does not drive
     bad_values: int = 0  # a torque frame carrying NaN, infinity or more than MAX_MOTOR_TORQUE
     drive_losses: int = 0  # times a driven axis's torque frames stopped and its brake engaged
     compute_s: float = 0.0  # total time spent integrating and sending
@@ -88,19 +94,21 @@ class PlantProcess:
         self._periodic: Periodic | None = None
         self._frames: list[can.Message] | None = None
         self._joint_scale = [(j, 1.0 / plant.ratio[j]) for j in self.axis_of_joint]
-        self._heard: dict[int, int] = {}  # joint -> period index of its last torque frame
-        self._lost: set[int] = set()  # joints whose drive went silent (braked)
+        self._heard: dict[int, int] = {}  # joint -> period index of its drive's last frame
+        self._lost: set[int] = set()  # joints whose drive went silent
+        self._braked: set[int] = set()  # joints this process braked (a silent drive, an amplifier off)
         self._lost_after = max(1, round(DRIVE_LOST_AFTER / period))
 
     # -- frames ---------------------------------------------------------------------------------
     def handle_frame(self, msg: can.Message) -> None:
-        """Apply one received frame: a torque frame sets its axis's held torque; anything else is counted."""
+        """Apply one received frame: a torque frame sets its axis's held torque (and releases its brake), a
+        brake frame brakes its axis; anything else is counted."""
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.ignored_frames += 1
             return
         parsed = parse_torque(msg)
         if parsed is None:
-            self.stats.ignored_frames += 1
+            self._brake_frame(msg)
             return
         axis, torque = parsed
         joint = self.joint_of_axis.get(axis)
@@ -114,22 +122,46 @@ class PlantProcess:
         self.plant.set_motor_torque(joint, torque)
         self.stats.torque_frames += 1
         self._heard[joint] = self._periodic.index if self._periodic is not None else 0
+        if joint in self._braked:
+            self._braked.discard(joint)
+            self.plant.set_brake(joint, False)
+            if joint in self._lost:
+                self._lost.discard(joint)
+                log.warning("axis %d: torque frames again: brake released", axis)
+
+    def _brake_frame(self, msg: can.Message) -> None:
+        """The drive's amplifier is off, its motor phases shorted: no torque, the axis held (seed 002 §3.5)."""
+        axis = parse_brake(msg)
+        if axis is None:
+            self.stats.ignored_frames += 1
+            return
+        joint = self.joint_of_axis.get(axis)
+        if joint is None:
+            self.stats.unknown_axis += 1
+            return
+        self.stats.brake_frames += 1
+        self._heard[joint] = self._periodic.index if self._periodic is not None else 0
         if joint in self._lost:
             self._lost.discard(joint)
-            self.plant.set_brake(joint, False)
-            log.warning("axis %d: torque frames again: brake released", axis)
+            log.warning("axis %d: its drive is back with the amplifier off: brake held", axis)
+        self._engage(joint)
+
+    def _engage(self, joint: int) -> None:
+        if joint not in self._braked:
+            self._braked.add(joint)
+            self.plant.set_motor_torque(joint, 0.0)
+            self.plant.set_brake(joint, True)
 
     def _check_drives(self, index: int) -> None:
-        """An axis whose drive sent torque and then went silent for DRIVE_LOST_AFTER: its amplifier is
+        """An axis whose drive sent frames and then went silent for DRIVE_LOST_AFTER: its amplifier is
         off, its phases shorted (seed 002 §3.5): no torque, the brake holds it until frames come back."""
         limit = self._lost_after
         for joint, heard in self._heard.items():
             if joint not in self._lost and index - heard > limit:
                 self._lost.add(joint)
-                self.plant.set_motor_torque(joint, 0.0)
-                self.plant.set_brake(joint, True)
+                self._engage(joint)
                 self.stats.drive_losses += 1
-                log.warning("axis %d: no torque frame for %d periods: the drive is gone, brake engaged",
+                log.warning("axis %d: no frame from its drive for %d periods: the drive is gone, brake engaged",
                             self.axis_of_joint[joint], index - heard)
 
     def shaft_states(self) -> list[ShaftState]:

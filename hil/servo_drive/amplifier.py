@@ -7,8 +7,9 @@ and runs three of the SYNC's phases for :class:`~hil.servo_drive.node.DriveNode`
   update encoder counts, velocity and the speed-monitor voltage;
 * :meth:`Amplifier.control`: the speed loop (PI with conditional integration, speed modes and quick
   stop), the current limit and the first-order current loop;
-* :meth:`Amplifier.actuate`: the motor torque Kt*i to the link; torque, current and current-monitor
-  actual values.
+* :meth:`Amplifier.actuate`: the motor torque Kt*i to the link, or the brake with the power stage off
+  (the amplifier shorts the motor phases, seed 002 §3.5); torque, current and current-monitor actual
+  values.
 
 Each phase reads and writes the store's value dict with prebuilt keys and returns the alarms it finds
 as bits of :data:`~hil.servo_drive.alarms.ALARM_BIT` (encoder, over-speed, over-current, following
@@ -149,12 +150,14 @@ class Amplifier:
         return found
 
     def actuate(self, powered: bool, values: Values) -> None:
-        """The motor torque Kt*i to the shaft link (0 with the power stage off); torque, current and
-        current-monitor actual values."""
+        """The motor torque Kt*i to the shaft link, or with the power stage off the amplifier's brake
+        (phases shorted); torque, current and current-monitor actual values."""
         p = self.p
         current = self.current
-        torque = p.torque_constant * current if powered else 0.0
-        self.link.send_torque(torque, self.dt)
+        if powered:
+            self.link.send_torque(p.torque_constant * current, self.dt)
+        else:
+            self.link.send_brake(self.dt)
         per_mille = _clamp(round(current / (p.rated_current or 1.0) * 1000.0), I16_MIN, I16_MAX)
         values[K_TORQUE_ACTUAL] = per_mille
         values[K_CURRENT_ACTUAL] = per_mille

@@ -19,7 +19,7 @@ from cantools.database.conversion import BaseConversion
 
 from hil.canopen.dbc import cyclic_database
 from hil.canopen.eds import DeviceInfo, generate_eds
-from hil.plant.link import SHAFT_ID_BASE, SHAFT_LAYOUT, TORQUE_ID_BASE, TORQUE_LAYOUT
+from hil.plant.link import BRAKE_ID_BASE, BRAKE_LAYOUT, SHAFT_ID_BASE, SHAFT_LAYOUT, TORQUE_ID_BASE, TORQUE_LAYOUT
 from hil.servo_drive.alarms import ErrorCode
 from hil.servo_drive.objects import DRIVE_OD, MODES_DISPLAY, Mode
 
@@ -84,6 +84,10 @@ def mech_dbc_text() -> str:
             frame_id=SHAFT_ID_BASE + axis, name=f"Axis{axis}_Shaft", length=SHAFT_LAYOUT.size, is_fd=True,
             signals=_float_signals(SHAFT_LAYOUT, [("Motor_Angle", "rad"), ("Motor_Velocity", "rad/s")], drive),
             senders=["Plant"], send_type="Cyclic", cycle_time=1, comment="motor shaft state at the boundary"))
+        messages.append(Message(
+            frame_id=BRAKE_ID_BASE + axis, name=f"{drive}_Brake", length=BRAKE_LAYOUT.size, signals=[],
+            senders=[drive], send_type="Cyclic", cycle_time=1,
+            comment="instead of the torque with the power stage off: phases shorted, the plant holds the axis"))
     return str(Database(messages=messages, nodes=nodes, version="").as_dbc_string())
 
 

@@ -9,6 +9,10 @@ One small interface, :class:`ShaftLink`, with three implementations:
   the plant over a ``hil`` bus, or a second ``virtual`` channel in tests); drained without blocking.
 * :class:`InertiaLoad`: no plant; a rigid inertia with viscous friction integrated exactly over
   each period with the torque held (zero-order hold), for unit tests and a drive on its own.
+
+Once per SYNC the drive sends either its motor torque (:meth:`ShaftLink.send_torque`, the power stage
+on) or the amplifier's brake (:meth:`ShaftLink.send_brake`, the power stage off: the motor phases
+shorted, seed 002 §3.5).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from abc import ABC, abstractmethod
 
 import can
 
-from hil.plant.link import SEGMENT, SHAFT_ID_BASE, ShaftState, parse_shaft, torque_frame
+from hil.plant.link import SEGMENT, SHAFT_ID_BASE, ShaftState, brake_frame, parse_shaft, torque_frame
 
 
 class ShaftLink(ABC):
@@ -62,6 +66,13 @@ class ShaftLink(ABC):
         except can.CanError:
             self.send_failures += 1
 
+    def send_brake(self, period: float) -> None:
+        """The power stage is off for the coming period: the amplifier shorts the motor phases (a brake)."""
+        try:
+            self._send_brake(period)
+        except can.CanError:
+            self.send_failures += 1
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release what the link opened (idempotent)."""
 
@@ -78,6 +89,10 @@ class ShaftLink(ABC):
 
     @abstractmethod
     def _send_torque(self, torque: float, period: float) -> None: ...
+
+    def _send_brake(self, period: float) -> None:
+        """A link without a brake message: no torque."""
+        self._send_torque(0.0, period)
 
 
 class SegmentLink(ShaftLink):
@@ -100,6 +115,9 @@ class SegmentLink(ShaftLink):
     def _send_torque(self, torque: float, period: float) -> None:
         self.bus.send(torque_frame(self.axis, torque, channel=self.channel))
 
+    def _send_brake(self, period: float) -> None:
+        self.bus.send(brake_frame(self.axis, channel=self.channel))
+
 
 class BusLink(ShaftLink):
     """Link frames on a separate bus object (every frame on it is a link frame)."""
@@ -116,13 +134,17 @@ class BusLink(ShaftLink):
     def _send_torque(self, torque: float, period: float) -> None:
         self.bus.send(torque_frame(self.axis, torque, channel=None))
 
+    def _send_brake(self, period: float) -> None:
+        self.bus.send(brake_frame(self.axis, channel=None))
+
     def close(self) -> None:
         if self.owns_bus:
             self.bus.shutdown()
 
 
 class InertiaLoad(ShaftLink):
-    """A rigid inertia J with viscous friction b: J*w' = T - b*w, exact over each held-torque period."""
+    """A rigid inertia J with viscous friction b: J*w' = T - b*w, exact over each held-torque period; the
+    amplifier's brake stops it where it is (as the plant's brake does)."""
 
     def __init__(self, axis: int, inertia: float, damping: float = 0.0) -> None:
         super().__init__(axis)
@@ -147,3 +169,7 @@ class InertiaLoad(ShaftLink):
             self.velocity = w0 + accel * period
             self.angle += w0 * period + 0.5 * accel * period * period
         self._latest = ShaftState(self.axis, self.angle, self.velocity)
+
+    def _send_brake(self, period: float) -> None:
+        self.velocity = 0.0
+        self._latest = ShaftState(self.axis, self.angle, 0.0)

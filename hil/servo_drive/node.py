@@ -301,8 +301,6 @@ class DriveNode(CanopenSlave):
         values[K_STATUSWORD] = word | self._dynamic_bits
         values[K_MODES_DISPLAY] = int(self._mode)
 
-    _dynamic_bits = 0
-
     # --- timers ----------------------------------------------------------------------------------
     def _hook_deadline(self) -> float | None:
         """When the SYNC-loss timer expires: operation enabled, a command timeout set, SYNC seen."""
@@ -316,7 +314,7 @@ class DriveNode(CanopenSlave):
             self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_SYNC)
             if self.state is State.FAULT_REACTION_ACTIVE:  # no SYNC, no time base: no ramp
                 self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
-            self.link.send_torque(0.0, self._dt)
+            self.link.send_brake(self._dt)  # FAULT: the power stage is off
 
     # --- every SYNC ------------------------------------------------------------------------------
     def _on_sync(self, now: float) -> None:

@@ -112,9 +112,10 @@ def test_speed_monitor_voltage(rpm: float, millivolts: int) -> None:
     wire = Wire(link=load)
     load.velocity = rpm * 2 * math.pi / 60
     load.send_torque(0.0, 0.0)
-    wire.sync()
+    wire.sync()  # the shaft state latched; then, servo off, the amplifier's brake stops the load
     assert wire.node.store.get_int(0x2101) == millivolts
-    assert wire.node.store.get_int(0x606C) == round(load.velocity * 60 / (2 * math.pi))
+    assert wire.node.store.get_int(0x606C) == rpm
+    assert load.velocity == 0.0
 
 
 def test_speed_monitor_clamps_at_10_volts() -> None:

@@ -25,7 +25,7 @@ from support import wait_clients, wait_for
 from hil.bus import open_bus
 from hil.errors import ConfigError
 from hil.plant import Plant, Scara, Uniq
-from hil.plant.link import SHAFT_ID_BASE, TORQUE_ID_BASE, parse_shaft, torque_frame
+from hil.plant.link import BRAKE_ID_BASE, SHAFT_ID_BASE, TORQUE_ID_BASE, brake_frame, parse_shaft, torque_frame
 from hil.plant.process import DRIVE_LOST_AFTER, PlantProcess
 
 _names = itertools.count()
@@ -207,9 +207,12 @@ def test_hil_plant_process_on_the_emulated_bus(processes, start_bus) -> None:  #
             drive.send(torque_frame(1, 0.3))
             time.sleep(0.002)
         start = shafts[1][-1]
-        shafts.clear()
-        wait_for(got_all, 5.0, "shaft frames stopped")
-        assert shafts[1][-1] > start + 0.1  # joint 1 turned under the torque
+
+        def turned() -> bool:  # the backlog of shaft frames read up to one showing the turn
+            got_all()
+            return shafts[1][-1] > start + 0.1
+
+        wait_for(turned, 15.0, "joint 1 turning under the torque")
     finally:
         drive.shutdown()
     plant.send_signal(signal.SIGTERM)
@@ -304,7 +307,7 @@ def test_random_frames_never_break_the_plant(frames: list[can.Message]) -> None:
             process.handle_frame(msg)
             process.plant.advance(1e-3)
         s = process.stats
-        assert s.torque_frames + s.ignored_frames + s.unknown_axis + s.bad_values == len(frames)
+        assert s.torque_frames + s.brake_frames + s.ignored_frames + s.unknown_axis + s.bad_values == len(frames)
         assert all(math.isfinite(x) for x in process.plant.q + process.plant.v)
         assert all(a.lower <= x <= a.upper for a, x in zip(process.plant.model.axes, process.plant.q, strict=True))
     finally:
@@ -334,7 +337,8 @@ def test_cli_axes_brake_the_other_joints() -> None:
 
 @pytest.mark.slow
 def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, start_bus, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
-    """The real drive process reads the plant's shaft state into 0x6064 and sends its torque every SYNC."""
+    """The real drive process reads the plant's shaft state into 0x6064 and, servo off, sends its amplifier's
+    brake every SYNC."""
     name = start_bus()
     log = open(run_dir / f"{name}.nodes.log", "wb")  # noqa: SIM115 - the processes keep their copies
     plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--initial", "0.5,0,0,0",
@@ -363,7 +367,7 @@ def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, start_bus
             return bool(counts) and counts[-1] > 0
 
         wait_for(positive_position, 20.0, f"the drive never reported the plant's 50 rad shaft angle: {counts}")
-        for _ in range(20):  # more SYNCs: one torque frame each
+        for _ in range(20):  # more SYNCs: one brake frame each
             master.send(can.Message(arbitration_id=0x080, is_extended_id=False, data=b""))
             time.sleep(0.005)
         time.sleep(0.1)
@@ -373,8 +377,8 @@ def test_hil_drive_and_hil_plant_talk_over_the_mech_segment(processes, start_bus
     out, _ = plant.communicate(timeout=10)
     assert plant.returncode == 0
     line = out.decode().strip().splitlines()[-1]
-    applied = int(line.split("torque_frames=")[1].split()[0])
-    assert applied >= 20 and "ignored_frames=0" in line, line
+    braked = int(line.split("brake_frames=")[1].split()[0])  # servo off: the amplifier's brake each SYNC
+    assert braked >= 20 and "ignored_frames=0" in line, line
 
 
 def test_rotor_inertia_option_builds_the_model_and_refuses_a_wrong_count() -> None:
@@ -420,3 +424,39 @@ def test_a_silent_drive_stops_pushing_its_axis_is_braked_until_its_frames_come_b
     for _ in range(20):
         process.step()
     assert process.plant.q[1] != held and 1 not in process.plant.braked
+
+
+def test_an_amplifier_off_brakes_its_axis_until_torque_frames_come(pair: tuple[can.BusABC, can.BusABC]) -> None:
+    """Seed 002 §3.5: with the power off the amplifier shorts the motor phases, a brake that keeps the arm
+    from falling: the UNIQ shoulder stays where it is under gravity while its drive sends brake frames."""
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Uniq(), q0=[0.0, 0.3, 0.5]), period=1e-3)
+    process.start()
+    drive_bus.send(brake_frame(2))
+    while process.stats.brake_frames == 0:
+        process.step()
+    assert 1 in process.plant.braked and process.plant.tau_motor[1] == 0.0
+    for _ in range(50):
+        drive_bus.send(brake_frame(2))  # servo off: a brake frame every period, the drive is alive
+        process.step()
+    assert process.plant.q[1] == 0.3 and process.plant.v[1] == 0.0
+    assert process.plant.q[2] != 0.5  # the elbow, whose drive sent nothing, fell under gravity
+    assert process.stats.drive_losses == 0
+    drive_bus.send(torque_frame(2, 0.0))  # servo on, no torque yet: gravity takes the shoulder
+    while process.stats.torque_frames == 0:
+        process.step()
+    for _ in range(20):
+        process.step()
+    assert 1 not in process.plant.braked and process.plant.q[1] < 0.3
+    assert process.stats.brake_frames == 51
+
+
+def test_a_brake_frame_from_an_unknown_axis_or_of_the_wrong_length_is_counted_not_applied() -> None:
+    process = PlantProcess(can.Bus(interface="virtual", channel="unused-brake"), Plant(Scara()), period=1e-3)
+    try:
+        process.handle_frame(brake_frame(9))
+        process.handle_frame(can.Message(arbitration_id=BRAKE_ID_BASE + 1, is_extended_id=False, data=b"\x01"))
+        assert (process.stats.unknown_axis, process.stats.ignored_frames, process.stats.brake_frames) == (1, 1, 0)
+        assert not process.plant.braked
+    finally:
+        process.bus.shutdown()

@@ -367,7 +367,7 @@ class BusServer(RingHosting, RelayHosting):
             while end - offset >= size:
                 kind, flags, dlc, seg, arb, t, _seq, length = HEADER.unpack_from(buf, offset)
                 if kind != wire.FRAME or length > wire.MAX_FRAME_DATA:
-                    wire.check_header(kind, length)
+                    wire.check_header(kind, length, wire.MAX_CLIENT_CONTROL)
                 if end - offset - size < length:
                     break
                 body = bytes(buf[offset + size: offset + size + length])

@@ -13,7 +13,9 @@ packets carry a small JSON payload or use ``time`` alone (BLOCK/TICK of lock-ste
 from __future__ import annotations
 
 import enum
+import itertools
 import json
+import re
 import struct
 from typing import Any
 
@@ -116,39 +118,48 @@ def encode_control(kind: Kind, payload: Any = None, time_ns: int = 0, aux: int =
 
 
 MAX_JSON_DEPTH = 8  # control payloads are flat objects and lists of filters: nothing nests deeper
+#: what a client may send in one control packet: a HELLO with 64 filters is ~4 KB (the server's
+#: replies may be larger, up to MAX_PAYLOAD), so one client cannot make the server parse much
+MAX_CLIENT_CONTROL = 16 << 10
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+_NOT_BRACKETS = bytes(b for b in range(256) if b not in b"[]{}")
+_BRACKET_STEP = tuple(1 if b in b"[{" else -1 for b in range(256))
 
 
-def _depth(value: Any, level: int = 0) -> int:
-    if level > MAX_JSON_DEPTH:
-        return level
-    if isinstance(value, dict):
-        return max((_depth(v, level + 1) for v in value.values()), default=level + 1)
-    if isinstance(value, list):
-        return max((_depth(v, level + 1) for v in value), default=level + 1)
-    return level
+MAX_JSON_BRACKETS = 2048  # a HELLO with 1,000 filters has ~2,000; nothing legitimate has more
+
+
+def _nesting(body: bytes) -> int:
+    """The deepest bracket nesting of a JSON text, outside its strings (C-speed scans: no parse);
+    ProtocolError when it has more brackets than any control payload needs."""
+    brackets = _JSON_STRING.sub(b"", body).translate(None, _NOT_BRACKETS)
+    if len(brackets) > MAX_JSON_BRACKETS:
+        raise ProtocolError(f"malformed control payload: more than {MAX_JSON_BRACKETS} arrays and objects")
+    return max(itertools.accumulate(map(_BRACKET_STEP.__getitem__, brackets)), default=0)
 
 
 def decode_json(body: bytes) -> Any:
-    """A control payload; ProtocolError for anything malformed, too deeply nested or non-finite."""
+    """A control payload; ProtocolError for anything malformed, too deeply nested or non-finite.
+    The nesting is checked on the bytes before the parse, so a hostile payload costs a scan only."""
+    if body and _nesting(body) > MAX_JSON_DEPTH:
+        raise ProtocolError(f"malformed control payload: nested deeper than {MAX_JSON_DEPTH}")
     try:
-        value = json.loads(body, parse_constant=_no_constant) if body else None
+        return json.loads(body, parse_constant=_no_constant) if body else None
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError, ValueError) as exc:
         reason = "nested too deeply" if isinstance(exc, RecursionError) else exc
         raise ProtocolError(f"malformed control payload: {reason}") from None
-    if _depth(value) > MAX_JSON_DEPTH:
-        raise ProtocolError(f"malformed control payload: nested deeper than {MAX_JSON_DEPTH}")
-    return value
 
 
 def _no_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a number a control payload may carry")
 
 
-def check_header(kind: int, length: int) -> None:
-    """Reject what no well-behaved peer sends: unknown kinds and oversized packets."""
+def check_header(kind: int, length: int, control_limit: int = MAX_PAYLOAD) -> None:
+    """Reject what no well-behaved peer sends: unknown kinds and oversized packets (control
+    packets above ``control_limit``: the server passes MAX_CLIENT_CONTROL)."""
     if kind not in Kind._value2member_map_:
         raise ProtocolError(f"unknown packet kind {kind}")
-    limit = MAX_FRAME_DATA if kind == Kind.FRAME else MAX_PAYLOAD
+    limit = MAX_FRAME_DATA if kind == Kind.FRAME else control_limit
     if length > limit:
         raise ProtocolError(f"packet of kind {Kind(kind).name} with {length} payload bytes (at most {limit})")
 

@@ -198,6 +198,9 @@ def _stop_on_signals(event: threading.Event) -> None:
         signal.signal(sig, lambda *_: event.set())
 
 
+DRAIN_LIMIT = 5.0  # wall s a stopped recorder may spend writing what it had received (a paced bus goes on)
+
+
 def _record(args: argparse.Namespace) -> int:
     stop = threading.Event()
     _stop_on_signals(stop)
@@ -213,6 +216,11 @@ def _record(args: argparse.Namespace) -> int:
             count += 1
             if args.count is not None and count >= args.count:
                 break
+        if stop.is_set():  # stopped on a signal: the frames the bus has delivered already are still recorded
+            drain_end = time.monotonic() + DRAIN_LIMIT
+            while time.monotonic() < drain_end and (msg := bus.recv(timeout=0)) is not None:
+                writer.on_message_received(msg)
+                count += 1
     print(f"recorded {count} frames", flush=True)
     return 0
 

@@ -129,12 +129,3 @@ class SignalLogger:
                 writer.writerow([repr(v) for v in row])
         return mat, out_csv
 
-
-def load_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a logger CSV back into columns."""
-    with open(path, newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader)
-        rows = [[float(v) for v in row] for row in reader]
-    data = np.array(rows, dtype=float).reshape(len(rows), len(header))
-    return {name: data[:, i] for i, name in enumerate(header)}

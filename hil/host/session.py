@@ -225,7 +225,8 @@ class Host:
             return [str(c["name"]) for c in bus.request("info")["clients"] if c["segments"]]
 
     def stop_recorder(self, drain_timeout: float = 10.0) -> int:
-        """Stop the recorder once it has every frame the bus delivered to it; returns the frame count."""
+        """Stop the recorder; it writes every frame the bus delivered to it before it exits (HostError if
+        it wrote fewer). Returns the frame count."""
         node, self.recorder = self.recorder, None
         if node is None or node.proc is None:
             raise HostError("no recording is running")
@@ -238,8 +239,6 @@ class Host:
                 for client in bus.request("info")["clients"]:
                     if client["name"] == RECORDER_CLIENT:
                         want = int(client["delivered"])
-        # the recorder reads continuously; give it time to empty its socket, then stop it
-        time.sleep(0.3)
         node.state = NodeState.STOPPING  # not a crash: the supervision leaves it alone
         node.proc.terminate()
         try:
@@ -255,7 +254,7 @@ class Host:
             if line.startswith("recorded "):
                 got = int(line.split()[1])
                 break
-        if want is not None and got is not None and got != want:
+        if want is not None and got is not None and got < want:
             raise HostError(f"the CAN recorder wrote {got} of the {want} frames the bus delivered to it")
         return got or 0
 

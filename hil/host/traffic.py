@@ -89,11 +89,6 @@ class WireLoad:
     def frames_per_s(self) -> float:
         return sum(f.rate for f in self.frames)
 
-    @property
-    def bits_per_s(self) -> float:
-        """Typical wire time per second expressed in bits at the nominal rate."""
-        return self.load * self.bitrate
-
     def summary(self) -> str:
         return (f"{100 * self.load:.1f} % of {self.bitrate / 1e6:g} Mbit/s ({self.frames_per_s:.0f} frames/s; "
                 f"worst case {100 * self.worst_load:.1f} %)")

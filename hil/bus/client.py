@@ -53,6 +53,18 @@ class BusGoneError(BusUnavailableError, can.CanOperationError):
     """The bus process went away or disconnected this client."""
 
 
+def _check_arguments(can_filters: Any, extra_segments: Any, client_name: Any) -> None:
+    """What the constructor is given, refused with CanInitializationError before anything is opened."""
+    try:
+        wire.filter_tuples(can_filters)
+    except ValueError as exc:
+        raise can.CanInitializationError(f"can_filters: {exc}") from None
+    if not isinstance(extra_segments, list | tuple) or not all(isinstance(s, str) for s in extra_segments):
+        raise can.CanInitializationError(f"extra_segments must be segment names joined by '+', not {extra_segments!r}")
+    if client_name is not None and not isinstance(client_name, str):
+        raise can.CanInitializationError(f"client_name must be a string, not {client_name!r}")
+
+
 def _split_channel(channel: str) -> tuple[str, str]:
     name, _, segment = str(channel).partition("/")
     return name, segment
@@ -106,6 +118,7 @@ class HilBus(can.BusABC):
         self.bus_name, primary = _split_channel(channel)
         if isinstance(extra_segments, str):
             extra_segments = [s for s in extra_segments.split("+") if s]
+        _check_arguments(can_filters, extra_segments, client_name)
         self.segments = [] if control_only else [primary, *extra_segments]
         self.channel = str(channel)
         self.channel_info = f"hil bus {self.channel}"
@@ -375,8 +388,9 @@ class HilBus(can.BusABC):
         if port is not None:
             self._filter_locally = not port.set_filters(wire.filter_tuples(filters))
             return
-        payload = None if filters is None else [
-            {"can_id": f["can_id"], "can_mask": f["can_mask"], "extended": f.get("extended")} for f in filters
+        tuples = wire.filter_tuples(filters)
+        payload = None if tuples is None else [
+            {"can_id": can_id, "can_mask": can_mask, "extended": ext} for can_id, can_mask, ext in tuples
         ]
         self._write(wire.encode_control(Kind.FILTERS, payload))
 

@@ -60,9 +60,6 @@ def test_bus_server_survives_clients_opened_with_random_arguments(client_fuzz: R
     assert client_fuzz.cases == 200
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 12: HilBus(can_filters=a dict / a filter without can_mask, "
-                   "extra_segments=1, client_name=b'..') raises TypeError/KeyError until hil/bus/client.py checks them")
 def test_client_arguments_are_refused_with_typed_errors(client_fuzz: Report) -> None:
     assert client_fuzz.untyped == 0, client_fuzz.examples
 

@@ -25,8 +25,7 @@ from hil.canopen.protocol import (
     sdo_initiate,
     sdo_specifier,
 )
-
-HEADER = struct.Struct("<BHB")
+from hil.canopen.sdo import HEADER  # command byte, index, subindex: the server's layout
 
 
 class SdoClientError(CanopenError):

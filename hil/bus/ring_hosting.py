@@ -53,6 +53,7 @@ class Client:
     slot: int | None = None  # ring transport: its slot in the bus file
     tcp: bool = False
     holds_clock: bool = False  # a session that keeps the lock-step clock between its runs (the host)
+    pid: int | None = None  # the peer process (SO_PEERCRED), for a Unix-socket client
 
     def accepts(self, arbitration_id: int, extended: bool) -> bool:
         if self.filters is None:
@@ -167,6 +168,7 @@ class RingHosting:
                      "rx_errors": c.rx_errors, "transport": "ring" if c.slot is not None else "relay",
                      "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
             entry["stalled_s"] = self.stalled_s(c)
+            entry["pid"] = c.pid
             if c.slot is not None:
                 slot = shared.slots[c.slot]
                 entry.update(submitted=int(slot.submitted), delivered=int(slot.delivered),

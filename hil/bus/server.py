@@ -27,6 +27,7 @@ import os
 import selectors
 import signal
 import socket
+import struct
 import time
 from pathlib import Path
 from typing import Any
@@ -312,6 +313,9 @@ class BusServer(RingHosting, RelayHosting):
             return
         sock.setblocking(False)
         client = Client(next(self.ids), sock, tcp=sock.family != socket.AF_UNIX)
+        if not client.tcp:
+            with contextlib.suppress(OSError):
+                client.pid = struct.unpack("3i", sock.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, 12))[0]
         self.clients[client.cid] = client
         self.sel.register(sock, selectors.EVENT_READ, client)
 
@@ -593,7 +597,7 @@ class BusServer(RingHosting, RelayHosting):
             "clients": [
                 {"id": c.cid, "name": c.name, "timed": c.timed, "submitted": c.submitted, "delivered": c.delivered,
                  "busoff": c.busoff, "tx_errors": c.tx_errors, "rx_errors": c.rx_errors,
-                 "stalled_s": self.stalled_s(c),
+                 "stalled_s": self.stalled_s(c), "pid": c.pid,
                  "segments": [n for n, g in self.segment_ids.items() if g in c.segments]}
                 for c in self.clients.values() if c.ready
             ],

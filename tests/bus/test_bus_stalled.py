@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
 import can
+import pytest
 from bus_support import BusFactory
 
 
@@ -47,3 +49,12 @@ def test_relay_lockstep_reports_the_same(start_bus: BusFactory) -> None:
         while (stalls := _stalls(control))["hung-card"] < 1.0:
             assert time.monotonic() < deadline, f"the hung client was never reported: {stalls}"
             time.sleep(0.1)
+
+
+@pytest.mark.parametrize("transport", ["ring", "relay"])
+def test_info_names_each_local_client_by_process(start_bus: BusFactory, transport: str) -> None:
+    """The pid of a local client's process (a supervisor finds a restarted node's connection by it)."""
+    name = start_bus("--transport", transport)
+    with can.Bus(interface="hil", channel=name, client_name="me") as me:
+        info = me.request("info")  # type: ignore[attr-defined]
+    assert {c["name"]: c["pid"] for c in info["clients"]}["me"] == os.getpid()

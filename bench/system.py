@@ -34,8 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import can
 
-from hil.canopen.node import FunctionCode
-from hil.canopen.pdo import RPDO_BASES
+from hil.canopen.protocol import RPDO_BASES, FunctionCode
 from hil.host.host import Host
 from hil.host.system import System, TimeMode, load_system
 

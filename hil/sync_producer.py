@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass
 import can
 
 from hil.bus.timebase import Timebase, timebase_for
-from hil.canopen.node import FunctionCode
+from hil.canopen.protocol import FunctionCode
 from hil.errors import ConfigError
 from hil.loopstats import LoopStats
 from hil.realtime import AbsoluteSleeper, is_lockstep

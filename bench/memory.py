@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import statistics
 import subprocess
@@ -118,6 +119,8 @@ def bench_cycles(mem: GlobalMemory, seconds: float) -> dict[str, float]:
             hdr.host_heartbeat  # noqa: B018
 
     def typed_plain_write(n: int) -> None:
+        # host_heartbeat is declared but not implemented: the first write logs a warning (silenced
+        # in main), the rest pay only the check
         for i in range(n):
             hdr.host_heartbeat = i & 0xFFFF
 
@@ -257,6 +260,7 @@ def bench_doorbell(mem: GlobalMemory, count: int, spin: float = 0.0) -> dict[str
 
 
 def main() -> int:
+    logging.getLogger("hil.memory").setLevel(logging.ERROR)  # the not-implemented host_heartbeat's warning
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     ap.add_argument("--seconds", type=float, default=1.0, help="per figure")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON too")

@@ -244,6 +244,8 @@ class AddressMap:
     record: array[int] = field(default_factory=lambda: array("H"), repr=False)  #: placement index of records
     field_at: array[int] = field(default_factory=lambda: array("H"), repr=False)  #: index into fields
     fields: list[tuple[Placement, FieldInfo]] = field(default_factory=list, repr=False)
+    #: (word address, words) of every field declared but not implemented
+    unimplemented: tuple[tuple[int, int], ...] = field(default=(), repr=False)
 
     def placement(self, path: str) -> Placement:
         if not isinstance(path, str):
@@ -382,6 +384,7 @@ def address_map(layout: L.CardLayout = L.CardLayout.SCARA, axes: int = L.MAX_CAR
             users[w] = r.path
             mapped[w] = 1
             access[w] = _ACCESS_CODE[r.access]
+    amap.unimplemented = tuple((address, f.words) for _, address, _, f in amap.iter_fields() if f.not_implemented)
     amap.mapped = bytes(mapped)
     amap.access = bytes(access)
     amap.owner = bytes(owner)

@@ -67,9 +67,8 @@ class GlobalMemory(BusCycles):
         pad = bytes(L.WORDS)
         self._mapped = self.amap.mapped + pad
         plain_fast = bytearray(self._plain_w)
-        for _, address, _, f in self.amap.iter_fields():
-            if f.not_implemented:  # the slow path logs the write (hil.memory.values.note_unimplemented)
-                plain_fast[address : address + f.words] = bytes(f.words)
+        for address, words in self.amap.unimplemented:  # the slow path logs a write of one of them
+            plain_fast[address : address + words] = bytes(words)
         self._plain_fast = bytes(plain_fast) + pad
 
     # ---- life cycle ----------------------------------------------------------------------------

@@ -32,6 +32,7 @@ LAYOUT_VERSION = 1
 MAX_CARDS = 8
 WINDOW_WORDS = 0x100
 STAGING_WORDS = 0x2000  #: 8192 words = 16 KiB: a whole algorithm image fits
+STAGING_BYTES = 2 * STAGING_WORDS  #: the staging buffer in bytes: the largest chunk of a download
 LOG_WORDS_PER_CARD = 0x800
 LOG_ENTRY_WORDS = 16
 LOG_ENTRIES = LOG_WORDS_PER_CARD // LOG_ENTRY_WORDS  #: 128 entries per card = 128 ms at 1 ms

@@ -89,7 +89,7 @@ class CardWindow:
 class Staging:
     """The download staging buffer as bytes (little-endian words)."""
 
-    SIZE = 2 * L.STAGING_WORDS
+    SIZE = L.STAGING_BYTES
 
     def __init__(self, mem: Any) -> None:
         self._mem = mem

@@ -61,7 +61,7 @@ def test_both_full_maps_are_valid_and_fit() -> None:
         assert m.placement("card7.status").base == 0x0100 + 7 * 0x100 + 0x10
     assert sum(r.words for r in L.REGIONS) == L.WORDS
     assert address_map(L.CardLayout.SCARA, 1).placement("download.request").base == L.Region.DOWNLOAD
-    assert L.STAGING_WORDS * 2 >= 16384
+    assert L.STAGING_WORDS * 2 == L.STAGING_BYTES >= 16384
 
 
 def test_status_and_command_hold_what_the_other_engineers_need() -> None:

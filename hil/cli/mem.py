@@ -110,7 +110,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 
 def cmd_map(args: argparse.Namespace) -> int:
     if args.layout is not None or args.axes is not None:
-        axes = args.axes or 4
+        axes = 4 if args.axes is None else args.axes
         if not 1 <= axes <= L.MAX_CARDS:
             raise ConfigError(f"--axes must be 1..{L.MAX_CARDS}")
         print(map_table(L.CardLayout[(args.layout or "scara").upper()], axes))

@@ -31,6 +31,9 @@ def test_map_table_without_a_memory(capsys: pytest.CaptureFixture[str]) -> None:
     assert any(line.split()[:3] == ["0x0116", "2", "card0.status.position"] for line in lines)
     assert any("card0.sensors.motor_resolver" in line for line in lines)
     assert any("card0.dpram.torque_command" in line for line in lines)
+    for axes in ("0", "9", "-1"):  # refused, not taken for the default
+        code, _, err = run(capsys, "mem", "map", "--axes", axes)
+        assert code == 1 and "--axes must be 1..8" in err, err
 
 
 def test_map_of_an_open_memory_and_the_default(capsys: pytest.CaptureFixture[str], named: GlobalMemory) -> None:

@@ -78,3 +78,6 @@ class Alarm(Enum):
 ALARMS = tuple(Alarm)
 #: one bit per alarm: the per-SYNC path collects the alarms it finds in an int (no set, no enum hashing)
 ALARM_BIT = {a: 1 << i for i, a in enumerate(ALARMS)}
+BIT_OVER_CURRENT, BIT_OVER_SPEED = ALARM_BIT[Alarm.OVER_CURRENT], ALARM_BIT[Alarm.OVER_SPEED]
+BIT_FOLLOWING_ERROR, BIT_ENCODER = ALARM_BIT[Alarm.FOLLOWING_ERROR], ALARM_BIT[Alarm.ENCODER]
+BIT_COMMAND_TIMEOUT = ALARM_BIT[Alarm.COMMAND_TIMEOUT]

@@ -22,8 +22,17 @@ import math
 
 from hil.canopen.od import Value
 from hil.servo_drive import objects as o
-from hil.servo_drive.alarms import ALARM_BIT, Alarm
+from hil.servo_drive.alarms import BIT_ENCODER, BIT_FOLLOWING_ERROR, BIT_OVER_CURRENT, BIT_OVER_SPEED
 from hil.servo_drive.link import ShaftLink
+from hil.servo_drive.objects import (
+    K_CURRENT_ACTUAL,
+    K_CURRENT_MONITOR,
+    K_ENCODER_COUNTER,
+    K_POSITION_ACTUAL,
+    K_SPEED_MONITOR,
+    K_TORQUE_ACTUAL,
+    K_VELOCITY_ACTUAL,
+)
 from hil.servo_drive.params import DriveParams
 
 TWO_PI = 2.0 * math.pi
@@ -33,17 +42,6 @@ RPM_PER_RAD_S = 60.0 / TWO_PI
 SHAFT_LOST_AFTER = 0.2
 I16_MIN, I16_MAX = -(1 << 15), (1 << 15) - 1
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
-BIT_ENCODER, BIT_OVER_SPEED = ALARM_BIT[Alarm.ENCODER], ALARM_BIT[Alarm.OVER_SPEED]
-BIT_OVER_CURRENT, BIT_FOLLOWING_ERROR = ALARM_BIT[Alarm.OVER_CURRENT], ALARM_BIT[Alarm.FOLLOWING_ERROR]
-# store keys of the per-SYNC path, built once
-K_POSITION_ACTUAL = (o.POSITION_ACTUAL, 0)
-K_ENCODER_COUNTER = (o.ENCODER_COUNTER, 0)
-K_VELOCITY_ACTUAL = (o.VELOCITY_ACTUAL, 0)
-K_SPEED_MONITOR = (o.SPEED_MONITOR, 0)
-K_TORQUE_ACTUAL = (o.TORQUE_ACTUAL, 0)
-K_CURRENT_ACTUAL = (o.CURRENT_ACTUAL, 0)
-K_CURRENT_MONITOR = (o.CURRENT_MONITOR, 0)
-
 Values = dict[tuple[int, int], Value]
 
 

@@ -35,10 +35,23 @@ from hil.canopen.pdo import PdoChannel
 from hil.canopen.protocol import Command, State, Statusword
 from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB
 from hil.servo_drive import objects as o
-from hil.servo_drive.alarms import ALARM_BIT, ALARMS, Alarm, ErrorCode, TimeoutCause
+from hil.servo_drive.alarms import ALARM_BIT, ALARMS, BIT_COMMAND_TIMEOUT, BIT_ENCODER, Alarm, ErrorCode, TimeoutCause
 from hil.servo_drive.amplifier import Amplifier
 from hil.servo_drive.cia402 import TRANSITIONS, Transition, decode
 from hil.servo_drive.link import InertiaLoad, ShaftLink
+from hil.servo_drive.objects import (
+    K_ANALOG_COMMAND,
+    K_CONTROLWORD,
+    K_ERROR_CODE,
+    K_ERROR_REGISTER,
+    K_MODES_DISPLAY,
+    K_MODES_OF_OPERATION,
+    K_QUICK_STOP_OPTION,
+    K_STATUSWORD,
+    K_TARGET_TORQUE,
+    K_TARGET_VELOCITY,
+    K_VELOCITY_WINDOW,
+)
 from hil.servo_drive.params import PARAM_INDICES, DriveCounters, DriveParams
 
 log = logging.getLogger(__name__)
@@ -62,20 +75,6 @@ CYCLIC_SYNC_TORQUE = o.Mode.CYCLIC_SYNC_TORQUE
 POWERED_STATES = tuple(s for s in State if s.power_enabled)
 OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
 FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
-BIT_COMMAND_TIMEOUT = ALARM_BIT[Alarm.COMMAND_TIMEOUT]
-BIT_ENCODER = ALARM_BIT[Alarm.ENCODER]
-# store keys of the per-SYNC path, built once
-K_ANALOG_COMMAND = (o.ANALOG_COMMAND, 0)
-K_TARGET_TORQUE = (o.TARGET_TORQUE, 0)
-K_TARGET_VELOCITY = (o.TARGET_VELOCITY, 0)
-K_QUICK_STOP_OPTION = (o.QUICK_STOP_OPTION, 0)
-K_VELOCITY_WINDOW = (o.VELOCITY_WINDOW, 0)
-K_STATUSWORD = (o.STATUSWORD, 0)
-K_MODES_DISPLAY = (o.MODES_DISPLAY, 0)
-K_CONTROLWORD = (o.CONTROLWORD, 0)
-K_MODES_OF_OPERATION = (o.MODES_OF_OPERATION, 0)
-K_ERROR_REGISTER = (o.ERROR_REGISTER, 0)
-K_ERROR_CODE = (o.ERROR_CODE, 0)
 
 
 class DriveNode(CanopenSlave):

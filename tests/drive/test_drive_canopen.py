@@ -158,8 +158,7 @@ def test_commands_before_servo_on_are_ignored_and_counted(drive_and_network) -> 
     node = master(network)
     assert node.state == "SWITCH ON DISABLED"
     node.rpdo[1]["Analog command code"].raw = 1000
-    time.sleep(10 * PERIOD)
-    assert node.sdo[0x2120][1].raw >= 5  # commands ignored
+    assert wait_until(lambda: node.sdo[0x2120][1].raw >= 5)  # commands ignored
     assert node.sdo[0x2100].raw == 0  # not taken
     assert node.tpdo[4]["Torque actual value"].raw == 0
     with pytest.raises(canopen.SdoAbortedError) as info:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import struct
-import time
 from pathlib import Path
 
 import can
@@ -12,7 +11,9 @@ import cantools
 import pytest
 from canopen.profiles.p402 import BaseNode402
 from drive_support import EDS, ROOT, patient
+from support import wait_for
 
+from hil.canopen.protocol import EMCY_BASE, FunctionCode
 from hil.servo_drive import generate
 from hil.servo_drive.objects import DRIVE_OD
 
@@ -83,7 +84,8 @@ def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> N
     _drive, network = drive_and_network(node_id=2, params={(0x1006, 0): 10000})
     recorder_bus = can.Bus(interface="virtual", channel=network.bus.channel_id)
     writer = can.Logger(str(log_path))
-    notifier = can.Notifier(recorder_bus, [writer], timeout=0.05)
+    recorded: list[can.Message] = []
+    notifier = can.Notifier(recorder_bus, [writer, recorded.append], timeout=0.05)
     try:
         node = BaseNode402(2, str(EDS))
         network.add_node(node)
@@ -95,9 +97,11 @@ def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> N
         node.rpdo[1].start(0.01)
         node.state = "OPERATION ENABLED"
         node.rpdo[1]["Analog command code"].raw = 300
-        time.sleep(0.3)
+        # the inertia speeds up (it reaches the over-speed alarm ~0.3 s after): 11 TPDO1s, 0.5 V on the monitor
+        wait_for(lambda: sum(m.arbitration_id == FunctionCode.TPDO1 + 2 for m in recorded) > 10
+                 and node.tpdo[1]["Speed monitor voltage"].raw > 500, 10.0, "TPDO1s and the speed monitor")
         node.sdo[0x2110][1].raw = 4  # encoder fault -> EMCY
-        time.sleep(0.1)
+        wait_for(lambda: any(m.arbitration_id == EMCY_BASE + 2 for m in recorded), 10.0, "the EMCY in the log")
         network.sync.stop()
         node.rpdo[1].stop()
     finally:

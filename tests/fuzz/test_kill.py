@@ -131,9 +131,19 @@ def test_killed_bus_server_stops_the_system_without_futile_restarts() -> None:
         path.unlink(missing_ok=True)
 
 
-def test_killed_supervisor_shows_in_hil_status() -> None:
+def one_axis_file(tmp_path: Path) -> Path:
+    """The shipped SCARA profile cut to its first axis (a lighter system for ``hil up``)."""
+    text = (Path(__file__).resolve().parents[2] / "hil" / "systems" / "scara.toml").read_text()
+    second = text.index("\n[[axis]]", text.index("\n[[axis]]") + 1)
+    path = tmp_path / "one_axis.toml"
+    path.write_text(text[:second] + "\n")
+    return path
+
+
+def test_killed_supervisor_shows_in_hil_status(tmp_path: Path) -> None:
     name = f"ksup{os.getpid()}"
-    up = subprocess.run([*HIL, "up", "--name", name], capture_output=True, text=True, timeout=120)
+    up = subprocess.run([*HIL, "up", str(one_axis_file(tmp_path)), "--name", name], capture_output=True, text=True,
+                        timeout=120)
     try:
         assert up.returncode == 0, up.stderr
         state = json.loads((Path(os.environ["HIL_RUN_DIR"]) / f"{name}.system.json").read_text())

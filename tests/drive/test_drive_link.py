@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import struct
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -41,8 +40,7 @@ def test_bus_link_reads_the_latest_shaft_state_and_sends_torque(channel: str) ->
         for cw in (0x06, 0x07, 0x0F):
             wire.controlword(cw)
         wire.write(0x6071, 0, struct.pack("<h", 500))
-        time.sleep(0.05)
-        wire.sync()
+        wire.sync()  # the virtual bus queued the shaft frames at send: the link drains them now
         assert wire.node.store.get_int(0x6064) == 8192
         assert wire.node.store.get_int(0x606C) == round(100.0 * 60 / (2 * math.pi))
         assert link.foreign == 1

@@ -49,6 +49,7 @@ from hil.bus.spec import open_bus
 from hil.bus.timebase import timebase_for
 from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, FunctionCode, Statusword, node_of
 from hil.errors import ConfigError, HilError
+from hil.host import axes as axes_api
 from hil.host.launcher import Launcher, LaunchError
 from hil.host.logger import SignalLogger
 from hil.host.processes import RECORDER_CLIENT, Node, NodeState, Role, log_path, recorder_node
@@ -423,7 +424,7 @@ class Host:
     def servo_off(self, axes: Iterable[int] | None = None, wait: bool = True, timeout: float = 1.0) -> None:
         chosen = self._axes(axes)
         for axis in chosen:
-            self.mem.card(axis - 1).command.write(servo_request=int(ServoRequest.OFF))
+            axes_api.servo_off(self.mem, axis)
         if wait:
             self.run_until(lambda: not any(self.servo_is_on(a) for a in chosen), timeout,
                            f"servo off of axes {chosen}")
@@ -431,8 +432,7 @@ class Host:
     def reset(self, axes: Iterable[int] | None = None) -> None:
         """Servo reset (CSA12 step 2): the card raises the drive's fault-reset bit on every change."""
         for axis in self._axes(axes):
-            cmd = self.mem.card(axis - 1).command
-            cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
+            axes_api.servo_reset(self.mem, axis)
 
     def servo_is_on(self, axis: int) -> bool:
         """The axis's drive shows OPERATION ENABLED and no fault (its statusword in the card's status)."""

@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 
 from hil.errors import ConfigError, HilError
+from hil.host.axes import servo_reset
 from hil.host.launcher import POLL_INTERVAL, Launcher
 from hil.host.processes import Node, Role
 from hil.host.readiness import card_running
@@ -72,8 +73,7 @@ class Reattach(threading.Thread):
                 return  # the system stops: nothing to re-attach
         if ax.firmware is not None and launcher.system.supervise.redownload:
             download(mem, ax.axis, ax.firmware.model, ax.firmware.params, timeout=SYSTEM_TIMEOUT)
-        cmd = mem.card(ax.card).command
-        cmd.write(reset_request=(cmd.reset_request + 1) & 0xFFFF)
+        servo_reset(mem, ax.axis)
         launcher.event(self.node.name, "re-attached: algorithm downloaded again, drive reset")
 
 

@@ -11,7 +11,9 @@ Prints the frame round trip between two legitimate clients, quiet and while a th
 attack; ring 0.05 / 2.6 ms quiet, 0.06 / 8.5 ms under attack (its frames bypass the server's loop).
 The fix belongs in hil/bus/wire.py (bound the work before json.loads, e.g. a bracket-depth scan of
 the raw bytes, and an iterative depth check that stops at the limit) and hil/bus/server.py (a
-per-client budget for control payloads). Not collected by pytest (no test_ prefix).
+per-client budget for control payloads). Fixed by 976ed9c (control packets at most 16 KiB, nesting checked
+on the bytes before any parse): relay 0.29 / 5.7 ms quiet, 0.25 / 7.5 ms under attack. Kept as the check
+of that fix. Not collected by pytest (no test_ prefix).
 """
 
 from __future__ import annotations

@@ -5,13 +5,12 @@ from __future__ import annotations
 import itertools
 import os
 import subprocess
-import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 from socketcan_support import Candump, limit, require_socketcan, start_candump
-from support import stop_process, wait_for_bus
+from support import start_bus_process, stop_process
 
 _names = itertools.count()
 
@@ -36,11 +35,7 @@ def hil_bus(run_dir: Path) -> Iterator[Callable[[], str]]:
 
     def start() -> str:
         name = f"sc{os.getpid()}-{next(_names)}"
-        with open(run_dir / f"{name}.log", "wb") as log:
-            proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "-v", "bus", "serve", name],
-                                    stdout=log, stderr=subprocess.STDOUT)
-        started.append(proc)
-        wait_for_bus(name, proc, limit(10))
+        started.append(start_bus_process(name, run_dir=run_dir, timeout=limit(10)))
         return name
 
     yield start

@@ -34,7 +34,7 @@ from firmware_models.errors import ImageErrorCode
 from hil.errors import HilError
 from hil.joint_card.image import build_image, validate_image
 from hil.memory import DownloadRequest, DownloadStatus, GlobalMemory, HandshakeCode
-from hil.memory.layout import STAGING_WORDS
+from hil.memory.layout import STAGING_BYTES
 
 __all__ = [
     "DEFAULT_CHUNK",
@@ -48,7 +48,6 @@ __all__ = [
 ]
 
 DEFAULT_CHUNK = 4096  # bytes per chunk; the staging buffer holds 16 KiB
-STAGING_BYTES = 2 * STAGING_WORDS
 DEFAULT_TIMEOUT = 2.0  # s for the whole download
 SYSTEM_TIMEOUT = 10.0  # wall s for a download into a running system: generous, the machine may be loaded
 

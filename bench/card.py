@@ -87,7 +87,7 @@ def bench_download(repeats: int) -> None:
     import sys
     import tempfile
 
-    from hil.host.download import DownloadRefused, download, download_image
+    from hil.host.transfer import DownloadRefused, download, download_image
     from hil.memory import GlobalMemory, remove
 
     run_dir = tempfile.mkdtemp(prefix="hil-bench-card-")

@@ -35,7 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import can
 
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
-from hil.host.host import Host
+from hil.host.session import Host
 from hil.host.system import System, TimeMode, load_system
 
 SYNC_COB = int(FunctionCode.SYNC)

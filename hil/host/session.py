@@ -18,7 +18,7 @@ host writes lands at the same emulated instant in every run, and a run is determ
 host, cards, drives and plant are separate processes. While the host computes, the whole system
 waits for it; between calls (e.g. while a test asserts) the clock is held.
 
-**Downloads** go through :func:`hil.host.download.download` (the card answers the handshake from a
+**Downloads** go through :func:`hil.host.transfer.download` (the card answers the handshake from a
 thread even while the clock is held) and are checked at the next instant: the card's status must
 show the image's CRC.
 

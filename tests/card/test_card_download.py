@@ -16,7 +16,7 @@ from card_helpers import Rig, wait_for
 
 from firmware_models import FixedFormat, ImageErrorCode, get_model, model_names
 from hil.host import axes
-from hil.host.download import DownloadRefused, DownloadTimeout, download, download_image, resolve_model_name
+from hil.host.transfer import DownloadRefused, DownloadTimeout, download, download_image, resolve_model_name
 from hil.joint_card.card import status_name
 from hil.joint_card.image import RawParam, build_image, encode_image
 from hil.memory import CardState, DownloadRequest, DownloadStatus, GlobalMemory, HandshakeCode
@@ -209,15 +209,14 @@ def test_resolve_model_name_undoes_the_status_truncation() -> None:
     assert resolve_model_name("nonesuch") == "nonesuch"
 
 
-@pytest.mark.parametrize("first", ["hil.host.download", "hil.host.axes", "hil.host"])
-def test_hil_host_download_is_callable_whatever_was_imported_first(first: str) -> None:
+@pytest.mark.parametrize("first", ["hil.host.transfer", "hil.host.axes", "hil.host"])
+def test_hil_host_download_is_the_function_whatever_was_imported_first(first: str) -> None:
     import subprocess
     import sys
 
     code = (f"import {first}\nfrom hil.host import download, DownloadRefused\n"
-            "import hil.host\nassert callable(download) and callable(hil.host.download)\n"
-            "import inspect\nprint(inspect.signature(download if inspect.isfunction(download) else "
-            "hil.host.download.download))")
+            "import hil.host, inspect\nassert inspect.isfunction(download) and hil.host.download is download\n"
+            "print(inspect.signature(download))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "model_name" in out.stdout

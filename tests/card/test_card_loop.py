@@ -14,7 +14,7 @@ from firmware_models import get_model
 from hil.canopen.protocol import FunctionCode
 from hil.errors import ConfigError
 from hil.host import axes
-from hil.host.download import download
+from hil.host.transfer import download
 from hil.joint_card.card import MSG_DRIVE_EMCY, JointCard
 from hil.joint_card.scaling import AxisScale
 from hil.memory import CardFault, CardState, GlobalMemory

@@ -25,7 +25,7 @@ from card_helpers import BusFactory, wait_clients, wait_for
 from firmware_models import get_model
 from hil.canopen.protocol import FunctionCode
 from hil.host import axes
-from hil.host.download import download
+from hil.host.transfer import download
 from hil.joint_card.converters import volts_to_code
 from hil.joint_card.scaling import AxisScale
 from hil.memory import CardState, GlobalMemory

@@ -207,8 +207,9 @@ class Launcher:
         if not self.system.bus.emulated:
             return {n.name for n in self.nodes if n.proc is not None}
         info = self.bus_info()
-        names = [str(c["name"]) for c in info["clients"] if c["segments"]]
-        pids = {name.rsplit("-", 1)[-1] for name in names}
+        clients = [c for c in info["clients"] if c["segments"]]
+        names = [str(c["name"]) for c in clients]
+        pids = {str(c.get("pid")) for c in clients} | {name.rsplit("-", 1)[-1] for name in names}
         out = {n.name for n in self.nodes if n.role is not Role.BUS and str(n.pid) in pids}
         if RECORDER_CLIENT in names:  # `hil bus record` names its client without a pid
             out |= {n.name for n in self.nodes if n.role is Role.RECORDER}

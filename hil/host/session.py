@@ -109,7 +109,8 @@ class Host:
         timed = system.lockstep if timed is None else timed
         options: dict[str, Any] = {"can_filters": filters}
         if system.bus.emulated:
-            options.update(timed=timed and system.lockstep, client_name=client_name)
+            # the session keeps the lock-step clock between its runs on purpose: not a stalled client
+            options.update(timed=timed and system.lockstep, client_name=client_name, holds_clock=True)
         try:
             self.bus: can.BusABC = open_bus(system.bus.spec, **options)
         except BaseException:

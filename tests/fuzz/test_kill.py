@@ -22,7 +22,7 @@ import can
 import pytest
 from support import pid_alive, wait_for
 
-from hil.host.session import Host, HostError
+from hil.host.session import Host
 from hil.host.system import System, load_system
 from hil.servo_drive.alarms import Alarm
 
@@ -90,13 +90,14 @@ def test_killed_drive_is_restarted_then_a_killed_plant_faults_the_drives_by_emcy
     assert any("SIGKILL" in e for e in events(host, "plant")), events(host, "plant")
 
 
-@pytest.mark.xfail(strict=True, raises=HostError,
-                   reason="issue 12: on the ring transport no SYNC of the restarted producer reaches "
-                   "any node (relay: it does) until hil/bus ring slot reuse or hil/sync_producer.py is fixed")
 def test_killed_sync_producer_is_restarted_and_sync_resumes(host: Host) -> None:
     system = host.system
     old = sigkill(host, "sync")
     host.run_until(lambda: restarted(host, "sync", old), 10.0, "the SYNC producer restarted", wall_timeout=60.0)
+    # the clock runs on while the new process starts (the drives see SYNC lost, as they would): SYNC
+    # resumes once it has joined the bus
+    assert host.launcher is not None
+    host.run_until(lambda: "sync" in host.launcher.joined(), 30.0, "the SYNC producer rejoined", wall_timeout=60.0)
     with can.Bus(interface="hil", channel=system.bus.name, client_name="kill-sync-listener",
                  can_filters=[{"can_id": 0x080, "can_mask": 0x7FF, "extended": False}]) as listener:
         seen: list[float] = []

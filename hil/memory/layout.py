@@ -248,13 +248,13 @@ HEADER = BlockDecl(
         reserved(2),  # nothing run-specific in the image: lock-step runs give bit-identical memories
         num("host_heartbeat", "u16", "Host heartbeat word",
             not_implemented="no host increments it and no card watches it, so no HOST_HEARTBEAT fault"),
-        enum("system_state", SystemState, "System state",
-             not_implemented="no host writes it; the launcher keeps the system's state to itself"),
+        enum("system_state", SystemState, "System state (the launcher writes it as the system starts, runs, "
+             "faults and stops)"),
     ),
     Access.RO,
     False,
     "Identification and system constants, written once at creation, and two single words the host "
-    "may write (host_heartbeat, system_state; neither implemented yet).",
+    "may write (system_state, written by the launcher; host_heartbeat, not implemented yet).",
     host_fields=frozenset({"host_heartbeat", "system_state"}),  # the rest are read-only constants
 )
 

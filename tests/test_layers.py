@@ -170,6 +170,53 @@ def test_no_import_cycle_among_modules() -> None:
     assert not found, "import cycles (module-level imports):\n" + "\n".join(" -> ".join(c) for c in found)
 
 
+# --- (a') the layers of docs/architecture.md -------------------------------------------------------------
+
+ARCHITECTURE = ROOT / "docs" / "architecture.md"
+
+
+def layer_table() -> dict[str, int]:
+    """The ```layers block of docs/architecture.md: package or module -> its layer number."""
+    block = re.search(r"```layers\n(.*?)```", ARCHITECTURE.read_text(), re.S)
+    assert block, "docs/architecture.md has no ```layers block"
+    layers: dict[str, int] = {}
+    for line in block.group(1).splitlines():
+        number, _, names = line.partition(" ")
+        for name in names.split():
+            assert name not in layers, f"{name} is in two layers"
+            layers[name] = int(number)
+    return layers
+
+
+def unit_of(module: str, layers: dict[str, int]) -> str | None:
+    """The table entry a module belongs to: its longest listed prefix."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        if ".".join(parts[:n]) in layers:
+            return ".".join(parts[:n])
+    return None
+
+
+def test_every_module_has_a_layer_in_the_architecture_doc() -> None:
+    layers = layer_table()
+    missing = sorted(m for m in source_files() if m not in PACKAGES and unit_of(m, layers) is None)
+    assert not missing, f"not in docs/architecture.md's layer table: {missing}"
+
+
+def test_imports_go_only_to_lower_layers_as_the_architecture_doc_draws_them() -> None:
+    layers = layer_table()
+    wrong = []
+    for module, targets in sorted(import_graph().items()):
+        here = unit_of(module, layers)
+        for target in sorted(targets):
+            there = unit_of(target, layers)
+            if here is None or there is None or there == here:
+                continue
+            if layers[there] >= layers[here]:
+                wrong.append(f"{module} (layer {layers[here]}) imports {target} (layer {layers[there]})")
+    assert not wrong, "imports against docs/architecture.md's layers:\n" + "\n".join(wrong)
+
+
 # --- (b) literals restated outside their declaring module -------------------------------------------------
 
 #: CANopen function codes (CiA 301): SYNC/EMCY, TIME, the four TPDO/RPDO pairs, SDO, heartbeat (NMT is 0).

@@ -8,18 +8,9 @@ import time
 
 import can
 import pytest
-from bus_support import BusFactory
+from bus_support import COUNTING_SENDER, BusFactory
 
 from hil.bus.client import BusGoneError
-
-COUNTING_SENDER = """
-import sys, can
-bus = can.Bus(interface="hil", channel=sys.argv[1])
-i = 0
-while True:
-    bus.send(can.Message(arbitration_id=0x500, is_extended_id=False, data=i.to_bytes(8, "little")))
-    i += 1
-"""
 
 
 @pytest.mark.parametrize("transport", ["relay", "ring"])

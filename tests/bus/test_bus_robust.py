@@ -12,19 +12,10 @@ from pathlib import Path
 
 import can
 import pytest
-from bus_support import BusFactory
+from bus_support import COUNTING_SENDER, BusFactory
 
 from hil.bus.client import BusGoneError, BusNotRunningError
 from hil.bus.wire import HEADER
-
-SENDER = """
-import sys, can
-bus = can.Bus(interface="hil", channel=sys.argv[1])
-i = 0
-while True:
-    bus.send(can.Message(arbitration_id=0x500, is_extended_id=False, data=i.to_bytes(4, "little")))
-    i += 1
-"""
 
 
 def test_garbage_client_is_disconnected_and_others_keep_going(bus_name: str, run_dir: Path) -> None:
@@ -83,7 +74,7 @@ def test_slow_reader_is_overrun_and_disconnected_never_silent(start_bus: BusFact
 
 def test_client_killed_mid_stream(bus_name: str) -> None:
     with can.Bus(interface="hil", channel=bus_name) as rx, can.Bus(interface="hil", channel=bus_name) as tx:
-        proc = subprocess.Popen([sys.executable, "-c", SENDER, bus_name])
+        proc = subprocess.Popen([sys.executable, "-c", COUNTING_SENDER, bus_name])
         try:
             got = 0
             deadline = time.monotonic() + 20

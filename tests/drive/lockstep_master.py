@@ -27,10 +27,11 @@ def main() -> None:
             lines.append(f"{clock.now():.6f} {msg.arbitration_id:03X} {bytes(msg.data).hex()}")
 
     try:
+        deadline = clock.now() + 10.0  # bus time: heartbeats alone must not keep it waiting
         while True:
-            msg = clock.recv_until(clock.now() + 10.0)
+            msg = clock.recv_until(deadline)
             if msg is None:
-                raise SystemExit("no boot-up from the drive")
+                raise SystemExit("no boot-up from the drive within 10 s of bus time")
             if msg.arbitration_id == 0x701 and bytes(msg.data) == b"\x00":
                 break
         bus.send(can.Message(arbitration_id=0x000, data=[0x01, 0x01], is_extended_id=False))

@@ -14,7 +14,7 @@ import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
 from drive_support import EDS, patient
-from support import wait_clients, wait_for
+from support import start_bus_process, stop_process, unique_name, wait_clients, wait_for
 
 from hil.cli.main import main
 from hil.servo_drive.alarms import ErrorCode
@@ -152,8 +152,20 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
 MASTER = str(Path(__file__).with_name("lockstep_master.py"))
 
 
-def lockstep_run(processes, start_bus, periods: int, plant: bool = False) -> list[str]:  # type: ignore[no-untyped-def]
-    name = start_bus("--mode", "lockstep", "--hold")
+def lockstep_run(processes, run_dir: Path, periods: int, plant: bool = False) -> list[str]:  # type: ignore[no-untyped-def]
+    """One lock-step run on a bus of its own, stopped at the end (a run leaves nothing for the next)."""
+    name = unique_name("drvls")
+    server = start_bus_process(name, "--mode", "lockstep", "--hold", run_dir=run_dir)
+    try:
+        return _lockstep_run(processes, name, periods, plant)
+    finally:
+        stop_process(server)
+
+
+def _lockstep_run(processes, name: str, periods: int, plant: bool) -> list[str]:  # type: ignore[no-untyped-def]
+    # the master first: it must have joined to see the drive's boot-up (the bus delivers to joined clients)
+    master = processes.python(MASTER, name, str(periods), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    wait_clients(name, 1)
     mech = "segment" if plant else "inertia"
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", mech,
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -161,7 +173,6 @@ def lockstep_run(processes, start_bus, periods: int, plant: bool = False) -> lis
     if plant:
         plant_proc = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech,timed=true",
                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    master = processes.python(MASTER, name, str(periods), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     wait_clients(name, 3 if plant else 2)
     with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
         assert ctl.request("release")["ok"]
@@ -177,10 +188,10 @@ def lockstep_run(processes, start_bus, periods: int, plant: bool = False) -> lis
 
 
 @pytest.mark.slow
-def test_lockstep_drive_is_bit_identical_run_to_run(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
     periods = 300
-    first = lockstep_run(processes, start_bus, periods)
-    second = lockstep_run(processes, start_bus, periods)
+    first = lockstep_run(processes, run_dir, periods)
+    second = lockstep_run(processes, run_dir, periods)
     assert first == second
     assert [line for line in first if line.split()[1] == "081"] == []  # no EMCY
     tpdo1 = [line.split() for line in first if line.split()[1] == "181"]
@@ -194,11 +205,11 @@ def test_lockstep_drive_is_bit_identical_run_to_run(processes, start_bus) -> Non
 
 
 @pytest.mark.slow
-def test_lockstep_drive_and_plant_are_bit_identical(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
+def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
     """Master, drive and SCARA plant all timed on one lock-step bus: the closed loop repeats exactly."""
     periods = 300
-    first = lockstep_run(processes, start_bus, periods, plant=True)
-    second = lockstep_run(processes, start_bus, periods, plant=True)
+    first = lockstep_run(processes, run_dir, periods, plant=True)
+    second = lockstep_run(processes, run_dir, periods, plant=True)
     assert first == second
     assert [line for line in first if line.split()[1] == "081"] == []
     tpdo1 = [bytes.fromhex(line.split()[2]) for line in first if line.split()[1] == "181"]

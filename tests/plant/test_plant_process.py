@@ -20,7 +20,7 @@ import can
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support import wait_clients, wait_for
+from support import start_bus_process, stop_process, unique_name, wait_clients, wait_for
 
 from hil.bus import open_bus
 from hil.errors import ConfigError
@@ -248,9 +248,18 @@ def test_hil_plant_rejects_bad_options() -> None:
         assert b"Traceback" not in proc.stderr, proc.stderr.decode()
 
 
-def lockstep_loop(processes, start_bus) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
-    """One closed loop in lock-step time: ``hil plant`` (UNIQ, 0.2 s) and a PD drive in this process."""
-    name = start_bus("--mode", "lockstep", "--hold")
+def lockstep_loop(processes, run_dir: Path) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
+    """One closed loop in lock-step time on a bus of its own, stopped at the end: ``hil plant`` (UNIQ,
+    0.2 s) and a PD drive in this process."""
+    name = unique_name("pls")
+    server = start_bus_process(name, "--mode", "lockstep", "--hold", run_dir=run_dir)
+    try:
+        return _lockstep_loop(processes, name)
+    finally:
+        stop_process(server)
+
+
+def _lockstep_loop(processes, name: str) -> tuple[list[tuple[float, int, bytes]], str]:  # type: ignore[no-untyped-def]
     plant = processes.hil("plant", "--model", "uniq", "--can", f"hil:{name}/mech,timed=true", "--duration", "0.2",
                           "--initial", "0,0.3,0.5", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     drive = can.Bus(interface="hil", channel=f"{name}/mech", timed=True)
@@ -277,9 +286,9 @@ def lockstep_loop(processes, start_bus) -> tuple[list[tuple[float, int, bytes]],
 
 
 @pytest.mark.slow
-def test_plant_and_drive_in_lockstep_are_deterministic(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
-    first, stats1 = lockstep_loop(processes, start_bus)
-    second, stats2 = lockstep_loop(processes, start_bus)
+def test_plant_and_drive_in_lockstep_are_deterministic(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
+    first, stats1 = lockstep_loop(processes, run_dir)
+    second, stats2 = lockstep_loop(processes, run_dir)
     assert len(first) == 3 * 201  # x_0 .. x_200, three axes
     assert first == second  # bit for bit, timestamps included
     # every torque arrived within its period: one per axis per shaft frame, none missed

@@ -18,9 +18,10 @@ from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
 from hil.plant.link import SEGMENT
 from hil.servo_drive.alarms import Alarm
-from hil.servo_drive.drive import ServoDrive, parse_params
+from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import BusLink, InertiaLoad, SegmentLink, ShaftLink
 from hil.servo_drive.objects import ALARM_CONTROL, CYCLE_PERIOD, PARAM_BY_KEY
+from hil.servo_drive.params import parse_params
 
 log = logging.getLogger(__name__)
 

@@ -20,7 +20,7 @@ from hil.bus.spec import open_bus, parse_bus_spec
 from hil.cli.common import NodeStop, add_can_argument, node_resources, raise_stop
 from hil.errors import ConfigError
 from hil.plant import registry
-from hil.plant.plant import DEFAULT_MAX_STEP, Plant
+from hil.plant.integrator import DEFAULT_MAX_STEP, Plant
 from hil.plant.process import PlantProcess
 
 log = logging.getLogger("hil.plant")

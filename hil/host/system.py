@@ -382,7 +382,7 @@ def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: li
     drive: dict[str, float] = {}
     driver = r.sub("drive", None)
     if driver is not None:
-        from hil.servo_drive.drive import parse_params
+        from hil.servo_drive.params import parse_params
 
         for key, value in driver.table.items():
             driver.used.add(key)

@@ -6,8 +6,7 @@ so the same loop runs paced and lock-step, keeps the bus's acceptance filter on 
 to, and stops on :meth:`ServoDrive.stop` (thread-safe; the CLI calls it on SIGTERM).
 
 The node (:mod:`hil.servo_drive.node`), its parameters (:mod:`hil.servo_drive.params`) and its
-physics (:mod:`hil.servo_drive.amplifier`) live in modules of their own; ``DriveNode`` and
-``parse_params`` are importable from here too.
+physics (:mod:`hil.servo_drive.amplifier`) live in modules of their own.
 """
 
 from __future__ import annotations
@@ -23,9 +22,8 @@ from hil.canopen.od import Value
 from hil.canopen.protocol import COB_ID_MASK
 from hil.servo_drive.link import ShaftLink
 from hil.servo_drive.node import DriveNode
-from hil.servo_drive.params import parse_params
 
-__all__ = ["DriveNode", "ServoDrive", "parse_params"]
+__all__ = ["ServoDrive"]
 
 
 class ServoDrive(DriveNode):

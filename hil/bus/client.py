@@ -53,16 +53,20 @@ class BusGoneError(BusUnavailableError, can.CanOperationError):
     """The bus process went away or disconnected this client."""
 
 
+class BusArgumentError(can.CanInitializationError, ValueError):
+    """A constructor argument the hil bus cannot use (python-can's initialisation error, and a ValueError)."""
+
+
 def _check_arguments(can_filters: Any, extra_segments: Any, client_name: Any) -> None:
-    """What the constructor is given, refused with CanInitializationError before anything is opened."""
+    """What the constructor is given, refused with BusArgumentError before anything is opened."""
     try:
         wire.filter_tuples(can_filters)
     except ValueError as exc:
-        raise can.CanInitializationError(f"can_filters: {exc}") from None
+        raise BusArgumentError(f"can_filters: {exc}") from None
     if not isinstance(extra_segments, list | tuple) or not all(isinstance(s, str) for s in extra_segments):
-        raise can.CanInitializationError(f"extra_segments must be segment names joined by '+', not {extra_segments!r}")
+        raise BusArgumentError(f"extra_segments must be segment names joined by '+', not {extra_segments!r}")
     if client_name is not None and not isinstance(client_name, str):
-        raise can.CanInitializationError(f"client_name must be a string, not {client_name!r}")
+        raise BusArgumentError(f"client_name must be a string, not {client_name!r}")
 
 
 def _split_channel(channel: str) -> tuple[str, str]:

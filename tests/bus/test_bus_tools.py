@@ -47,8 +47,13 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
             wait_clients(bus_name, 2)  # can.logger attached
             for i in range(3):
                 bus.send(can.Message(arbitration_id=0x321, is_extended_id=False, data=bytes([i])))
-            bus.request("info")  # type: ignore[attr-defined]
-            time.sleep(0.5)
+
+            def logger_took_them() -> bool:  # delivered to its process and taken from its queue
+                clients = bus.request("info")["clients"]  # type: ignore[attr-defined]
+                mine = [c for c in clients if c.get("pid") == logger.pid]
+                return bool(mine) and mine[0]["delivered"] >= 3 and not mine[0].get("queued")
+
+            wait_for(logger_took_them, 30, "can.logger taking the three frames")
     finally:
         logger.send_signal(signal.SIGINT)  # can.logger closes its file on Ctrl-C
         logger.wait(timeout=10)

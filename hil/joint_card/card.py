@@ -199,9 +199,11 @@ class JointCard:
         listens = sorted({SYNC_ID, self._emcy_id, self._heartbeat_id, *(cob for cob, _ in self._feedback)})
         self.bus.set_filters([{"can_id": cob, "can_mask": COB_ID_MASK, "extended": False} for cob in listens])
         set_wake = getattr(self.bus, "set_wake_filters", None)  # the hil bus: see docs/architecture.md
-        if set_wake is not None and not self.sync_producer:
-            # SYNC does not wake the card: the drive's feedback to it follows SYNC at once, so the card
-            # wakes once per sample, with SYNC already in its queue (or at SYNC + feedback_timeout)
+        if set_wake is not None and not self.sync_producer and not self._others:
+            # SYNC does not wake a card alone in its memory: the drive's feedback follows SYNC at once,
+            # so it wakes once per sample, with SYNC already in its queue (or at SYNC + feedback_timeout).
+            # Beside other cards it wakes at SYNC: it reads their exchange there, an instant before
+            # they write this sample's, and reading it at the feedback instant would race their writes
             set_wake([{"can_id": cob, "can_mask": COB_ID_MASK, "extended": False} for cob in listens if cob != SYNC_ID])
 
     # -- control -----------------------------------------------------------------------------------

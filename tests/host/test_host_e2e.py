@@ -25,7 +25,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, StepRun]:
     out = tmp_path_factory.mktemp("e2e")
     system = load_system("scara", name=f"e2e{os.getpid()}")
     done = {}
-    for tag, controller in (("pid", "pid"), ("adaptive", "adaptive"), ("pid-again", "pid")):
+    # the repeated run is the adaptive one: it reads the other cards' exchange every sample, so it is the
+    # one a race between cards would make differ
+    for tag, controller in (("pid", "pid"), ("adaptive", "adaptive"), ("adaptive-again", "adaptive")):
         done[tag] = run_step(system, controller, out, tag=tag)
     return done
 
@@ -63,7 +65,7 @@ def test_adaptive_error_smaller_than_pid_under_the_payload(runs: dict[str, StepR
 
 @pytest.mark.timeout(400)
 def test_same_system_file_twice_is_bit_identical(runs: dict[str, StepRun]) -> None:
-    first, again = runs["pid"], runs["pid-again"]
+    first, again = runs["adaptive"], runs["adaptive-again"]
     assert first.can_log is not None and again.can_log is not None
     a, b = first.can_log.read_bytes(), again.can_log.read_bytes()
     # every SYNC, PDO and EMCY of 2.1 s: per sample SYNC, 4 RPDO1 and 4 TPDO1 (18,900), the rest on change
@@ -78,7 +80,7 @@ def test_same_system_file_twice_is_bit_identical(runs: dict[str, StepRun]) -> No
     for name in names:
         assert np.array_equal(ma[name], mb[name]), name
     # and the controllers' runs really differ (the comparison is not between copies)
-    assert runs["adaptive"].can_log is not None and runs["adaptive"].can_log.read_bytes() != a
+    assert runs["pid"].can_log is not None and runs["pid"].can_log.read_bytes() != a
 
 
 def test_logged_columns_are_consistent(runs: dict[str, StepRun]) -> None:

@@ -56,7 +56,7 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
             wait_for(logger_took_them, 30, "can.logger taking the three frames")
     finally:
         logger.send_signal(signal.SIGINT)  # can.logger closes its file on Ctrl-C
-        logger.wait(timeout=10)
+        logger.wait(timeout=60)  # a loaded machine: its interpreter may take a while to exit
     lines = [line for line in log.read_text().splitlines() if "321#" in line]
     assert [line.split()[2] for line in lines] == ["321#00", "321#01", "321#02"]
 

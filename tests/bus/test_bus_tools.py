@@ -55,8 +55,20 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
 
             wait_for(logger_took_them, 30, "can.logger taking the three frames")
     finally:
-        logger.send_signal(signal.SIGINT)  # can.logger closes its file on Ctrl-C
-        logger.wait(timeout=60)  # a loaded machine: its interpreter may take a while to exit
+        # can.logger closes its file on Ctrl-C. Twice in full runs of the suite on a loaded machine it
+        # was still running a minute after the first one (cause not found; never when run alone), so
+        # Ctrl-C is repeated as a user would, and the frames must still all be in the file
+        for _ in range(12):
+            logger.send_signal(signal.SIGINT)
+            try:
+                logger.wait(timeout=5)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        else:
+            logger.kill()
+            logger.wait(timeout=10)
+            pytest.fail("can.logger did not stop on Ctrl-C")
     lines = [line for line in log.read_text().splitlines() if "321#" in line]
     assert [line.split()[2] for line in lines] == ["321#00", "321#01", "321#02"]
 

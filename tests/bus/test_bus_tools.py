@@ -40,8 +40,11 @@ def test_canopen_network_attaches(bus_name: str) -> None:
 
 def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
     log = tmp_path / "out.log"
+    # SIGINT back to its default in the child: a suite started in the background (`make test &`) ignores
+    # it, the child would inherit that, and Python then never turns Ctrl-C into KeyboardInterrupt
     logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "hil", "-c", bus_name, "-f", str(log)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         with can.Bus(interface="hil", channel=bus_name) as bus:
             wait_clients(bus_name, 2)  # can.logger attached
@@ -55,17 +58,10 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
 
             wait_for(logger_took_them, 30, "can.logger taking the three frames")
     finally:
-        # can.logger closes its file on Ctrl-C. Twice in full runs of the suite on a loaded machine it
-        # was still running a minute after the first one (cause not found; never when run alone), so
-        # Ctrl-C is repeated as a user would, and the frames must still all be in the file
-        for _ in range(12):
-            logger.send_signal(signal.SIGINT)
-            try:
-                logger.wait(timeout=5)
-                break
-            except subprocess.TimeoutExpired:
-                continue
-        else:
+        logger.send_signal(signal.SIGINT)  # can.logger closes its file on Ctrl-C
+        try:
+            logger.wait(timeout=60)
+        except subprocess.TimeoutExpired:
             logger.kill()
             logger.wait(timeout=10)
             pytest.fail("can.logger did not stop on Ctrl-C")

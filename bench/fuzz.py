@@ -39,16 +39,13 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
 os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-fuzz-"))
 
+from fuzz_inputs import fuzz_cli, fuzz_image, fuzz_memory, fuzz_system  # noqa: E402
 from fuzz_targets import (  # noqa: E402
     Report,
     drive_on_bus,
     fuzz_bus,
-    fuzz_cli,
     fuzz_client,
-    fuzz_image,
-    fuzz_memory,
     fuzz_sdo,
-    fuzz_system,
     fuzz_wire,
 )
 from support import start_bus_process, stop_process  # noqa: E402

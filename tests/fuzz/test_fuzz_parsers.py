@@ -7,16 +7,13 @@ import os
 from pathlib import Path
 
 import pytest
+from fuzz_inputs import fuzz_cli, fuzz_image, fuzz_memory, fuzz_system
 from fuzz_targets import (
     Report,
     drive_on_bus,
     fuzz_bus,
-    fuzz_cli,
     fuzz_client,
-    fuzz_image,
-    fuzz_memory,
     fuzz_sdo,
-    fuzz_system,
     fuzz_wire,
 )
 from support import bus_still_serves, start_bus_process, stop_process

@@ -3,11 +3,13 @@
     hil conformance --can hil:lab --node 1                     # an emulated drive
     hil conformance --can socketcan:can0 --node 3 --eds my.eds --dbc my.dbc   # a real one
     hil conformance --can hil:lab --profile card --card-node 0x21 --card-drive 1
-    hil conformance --can hil:lab --node 1 --report out/conformance.xml      # JUnit XML + out/conformance.txt
+    hil conformance --can hil:lab --node 1 --report out/conformance.xml      # JUnit XML + .txt + .md
 
-Runs pytest in this process on the checks of :mod:`hil.conformance.checks` with the plugin
-``hil.conformance.plugin``; prints one line per node and check with its clause. The exit status is
-0 when every check passed (or was skipped), 1 when any failed.
+Runs pytest in this process on the cases of :mod:`hil.conformance.checks` with the plugin
+``hil.conformance.plugin``; prints per node the counts of passed, skipped and failed cases of each
+group (the groups of CiA's conformance test tool, then CiA 402), and every case with its clause, the
+reason of a skip, the message and frames of a failure. The exit status is 0 when no case failed
+(skips included), 1 when any failed.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ def add_subparser(subparsers: Any) -> None:
     add_can_argument(parser)
     add_cli_options(parser)
     parser.add_argument("--report", type=Path, metavar="FILE",
-                        help="write JUnit XML to FILE and the summary to FILE with the suffix .txt")
+                        help="write JUnit XML to FILE, the summary to FILE with the suffix .txt and the one-page "
+                             "Markdown report with the suffix .md")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="only the checks whose id matches (pytest -k)")
     parser.add_argument("--pytest-verbose", action="store_true", help="one pytest line per check")
     parser.set_defaults(func=run)
@@ -53,7 +56,8 @@ def pytest_args(args: argparse.Namespace) -> list[str]:
         argv += ["-k", args.keyword]
     if args.report is not None:
         args.report.parent.mkdir(parents=True, exist_ok=True)
-        argv += ["--junitxml", str(args.report), "--hil-summary", str(args.report.with_suffix(".txt"))]
+        argv += ["--junitxml", str(args.report), "--hil-summary", str(args.report.with_suffix(".txt")),
+                 "--hil-markdown", str(args.report.with_suffix(".md"))]
     return argv
 
 

@@ -77,6 +77,7 @@ OPTIONS: tuple[Option, ...] = (
     Option("eds", "the device's EDS (default: hil's drive)", Path, metavar="FILE"),
     Option("dbc", "the frame layouts (default: hil's drive DBC)", Path, metavar="FILE"),
     Option("summary", "also write the summary table to FILE", Path, metavar="FILE", cli=False),
+    Option("markdown", "also write the one-page Markdown report to FILE", Path, metavar="FILE", cli=False),
 )
 _BY_FIELD = {o.attr: o for o in OPTIONS}
 
@@ -102,6 +103,7 @@ class Config:
     eds: Path | None = None
     dbc: Path | None = None
     summary: Path | None = None
+    markdown: Path | None = None
     rows: list[Row] = field(default_factory=list)
 
     @classmethod

@@ -18,7 +18,6 @@ the summary table: one line per node and check with PASS / FAIL / SKIP and the c
 from __future__ import annotations
 
 import contextlib
-import io
 from collections.abc import Generator, Iterator
 
 import can
@@ -26,12 +25,22 @@ import canopen
 import pytest
 
 from hil.conformance.clauses import MARKER, Clause
+from hil.conformance.declaration import load_eds
 from hil.conformance.layouts import Layouts
 from hil.conformance.options import PROFILES, Config, add_pytest_options, plugin_values
 from hil.conformance.probe import DriveProbe
-from hil.conformance.report import Outcome, Row, summary_text
-from hil.conformance.tester import Tester
-from hil.servo_drive.generate import eds_text
+from hil.conformance.report import TRACE_LINES, Outcome, Row, markdown_text, summary_text
+from hil.conformance.tester import (
+    EMCY_BASE,
+    HEARTBEAT_BASE,
+    NMT_ID,
+    SDO_TX_BASE,
+    TPDO_BASES,
+    Tester,
+    frame_text,
+)
+
+NODE_MASK = 0x7F  # the node id bits of a COB-ID of the pre-defined connection set
 
 __all__ = ["PROFILES", "Config", "Layouts"]  # Config and Layouts live in their own modules
 
@@ -62,9 +71,14 @@ def _config(config: pytest.Config) -> Config:
 
 
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
-    if "node_id" in metafunc.fixturenames and metafunc.module.__name__.startswith(CHECKS_PACKAGE):
+    if not metafunc.module.__name__.startswith(CHECKS_PACKAGE):
+        return
+    if "node_id" in metafunc.fixturenames:
         nodes = _config(metafunc.config).drive_nodes
         metafunc.parametrize("node_id", nodes, ids=[f"node{n}" for n in nodes], scope="module")
+    if "eds_index" in metafunc.fixturenames:  # one case per object of the device's EDS
+        indices = sorted(load_eds(_config(metafunc.config).eds))
+        metafunc.parametrize("eds_index", indices, ids=[f"0x{i:04X}" for i in indices])
 
 
 def _profile_of(item: pytest.Item) -> str:
@@ -85,7 +99,8 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
         which = _clause_of(item)
         if which is not None:
             item.user_properties.append(("clause", which.text))
-            item.user_properties.append(("family", which.info.family.value))
+            item.user_properties.append(("group", which.info.group.value))
+            item.user_properties.append(("family", which.info.group.value))
         item.user_properties.append(("node", _node_of(item)))
     if drop:
         config.hook.pytest_deselected(items=drop)
@@ -106,6 +121,48 @@ def _node_of(item: pytest.Item) -> str:
     return "card" if _profile_of(item) == "card" else "-"
 
 
+TRACE_KEY = pytest.StashKey[int]()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_call(item: pytest.Item) -> Generator[None, None, None]:
+    tester = getattr(item, "funcargs", {}).get("tester")
+    if isinstance(tester, Tester):
+        item.stash[TRACE_KEY] = tester.mark()  # the frames from here on are the case's
+    return (yield)
+
+
+def title_of(item: pytest.Item) -> str:
+    """The case's title: its docstring's first paragraph on one line (never cut), after its variant."""
+    doc = getattr(getattr(item, "obj", None), "__doc__", None) or item.name
+    title = " ".join(doc.strip().split("\n\n")[0].split())
+    callspec = getattr(item, "callspec", None)
+    node = f"node{callspec.params['node_id']}" if callspec and "node_id" in callspec.params else None
+    variant = "-".join(p for p in (callspec.id if callspec else "").split("-") if p != node)
+    return f"{variant}: {title}" if variant else title
+
+
+def trace_of(item: pytest.Item) -> tuple[str, ...]:
+    """The frames of the node under test (and NMT) while the case ran: TX sent by the suite, RX by the node."""
+    tester = getattr(item, "funcargs", {}).get("tester")
+    if not isinstance(tester, Tester) or TRACE_KEY not in item.stash:
+        return ()
+    node = getattr(getattr(item, "callspec", None), "params", {}).get("node_id")
+    lines = []
+    for msg in tester.frames(item.stash[TRACE_KEY]):
+        cob = msg.arbitration_id
+        if cob != NMT_ID and (node is None or cob & NODE_MASK != node or cob >= HEARTBEAT_BASE):
+            continue
+        lines.append(f"{direction_of(cob, node)} {frame_text(msg)}")
+    return tuple(lines[-TRACE_LINES:])
+
+
+def direction_of(cob: int, node: int | None) -> str:
+    """RX for what a node sends (SDO answers, TPDOs, EMCY, heartbeats), TX for the suite's requests."""
+    sent_by_node = (SDO_TX_BASE, EMCY_BASE, HEARTBEAT_BASE, *TPDO_BASES)
+    return "RX" if node is not None and any(cob == base + node for base in sent_by_node) else "TX"
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(
     item: pytest.Item, call: pytest.CallInfo[None]
@@ -120,16 +177,17 @@ def pytest_runtest_makereport(
     if cfg is not None and (report.when == "call" or (report.when == "setup" and not report.passed)):
         outcome = Outcome.PASS if report.passed else Outcome.SKIP if report.skipped else Outcome.FAIL
         reason = ""
+        trace: tuple[str, ...] = ()
         if report.failed:
             reason = report.longreprtext.strip().splitlines()[-1] if report.longreprtext else ""
+            trace = trace_of(item)
+            if trace:
+                report.sections.append(("hil conformance frames", "\n".join(trace)))
         elif report.skipped and isinstance(report.longrepr, tuple):
-            reason = str(report.longrepr[2])
-        title = (item.obj.__doc__ or item.name).strip().splitlines()[0] if hasattr(item, "obj") else item.name
-        callspec = getattr(item, "callspec", None)
-        variant = "-".join(p for p in (callspec.id if callspec else "").split("-") if not p.startswith("node"))
-        if variant:
-            title = f"{variant}: {title}"
-        cfg.rows.append(Row(_node_of(item), outcome, which.text if which else "-", title, item.nodeid, reason))
+            reason = str(report.longrepr[2]).removeprefix("Skipped: ")
+        cfg.rows.append(Row(_node_of(item), outcome, which.text if which else "-", title_of(item), item.nodeid,
+                            reason, which.info.group.value if which else "", which.info.reference if which else "",
+                            trace))
     return report
 
 
@@ -142,6 +200,8 @@ def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, exitstatu
     terminalreporter.write(text)
     if cfg.summary is not None:
         cfg.summary.write_text(text)
+    if cfg.markdown is not None:
+        cfg.markdown.write_text(markdown_text(cfg.can, cfg.rows))
 
 
 # --- fixtures ------------------------------------------------------------------------------------
@@ -161,12 +221,14 @@ def tester(hil_config: Config) -> Iterator[Tester]:
 
 @pytest.fixture(scope="session")
 def eds(hil_config: Config) -> canopen.ObjectDictionary:
-    """The device's declaration (an EDS), as the canopen library reads it."""
-    if hil_config.eds is not None:
-        return canopen.import_od(str(hil_config.eds))
-    text = io.StringIO(eds_text())
-    text.name = "servo_drive.eds"  # canopen picks the format by the name
-    return canopen.import_od(text)
+    """The device's declaration (an EDS), as the canopen library reads it ($NODEID unresolved)."""
+    return load_eds(hil_config.eds)
+
+
+@pytest.fixture(scope="module")
+def node_eds(hil_config: Config, node_id: int) -> canopen.ObjectDictionary:
+    """The EDS with $NODEID resolved for the node under test."""
+    return load_eds(hil_config.eds, node_id)
 
 
 @pytest.fixture(scope="session")

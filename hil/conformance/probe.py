@@ -15,6 +15,7 @@ from typing import Any
 import can
 
 from hil.canopen.protocol import POWER_UP, Command, CommObject, NmtCommand, NmtState, State, cob_id, state_of
+from hil.conformance.declaration import Object
 from hil.conformance.layouts import Layouts
 from hil.conformance.tester import (
     HEARTBEAT_BASE,
@@ -35,7 +36,7 @@ HB_PRE_OPERATIONAL, HB_BOOT_UP = int(NmtState.PRE_OPERATIONAL), int(NmtState.INI
 
 CYCLE_PERIOD = int(CommObject.CYCLE_PERIOD)
 HEARTBEAT_TIME = int(CommObject.HEARTBEAT_TIME)
-QUICK_STOP_OPTION = 0x605A
+QUICK_STOP_OPTION = int(Object.QUICK_STOP_OPTION)
 
 # controlwords of the CiA 402 device control commands (the protocol's table)
 CW_DISABLE_VOLTAGE = Command.DISABLE_VOLTAGE.controlword

@@ -50,7 +50,7 @@ def variable(od: canopen.ObjectDictionary, index: int, subindex: int = 0) -> ODV
     obj = od[index]
     if isinstance(obj, ODVariable):
         return obj if subindex == 0 else None
-    return obj[subindex] if subindex in obj.subindices else None  # type: ignore[no-any-return]
+    return obj[subindex] if subindex in obj.subindices else None
 
 
 def require(od: canopen.ObjectDictionary, index: int, subindex: int = 0, what: str = "") -> ODVariable:
@@ -64,7 +64,7 @@ def require(od: canopen.ObjectDictionary, index: int, subindex: int = 0, what: s
 
 def size_of(var: ODVariable) -> int | None:
     """Bytes of the data type, None for the variable-length ones (strings, domains)."""
-    fmt = ODVariable.STRUCT_TYPES.get(var.data_type)
+    fmt = ODVariable.STRUCT_TYPES.get(var.data_type) if var.data_type is not None else None
     return fmt.size if isinstance(fmt, struct.Struct) else None
 
 
@@ -88,6 +88,13 @@ class Code(IntEnum):
     STORE_SIGNATURE = 0x65766173  # "save", little endian (0x1010)
     RESTORE_SIGNATURE = 0x64616F6C  # "load" (0x1011)
     GUARD_TOGGLE = 0x80  # node guarding answer: bit 7 toggles
+
+
+# SDO block transfer (CiA 301 §7.2.4.3.9-15): the server's command specifiers and the initiate flags
+BLOCK_UPLOAD_ANSWER = 6  # scs of the answers to a block upload
+BLOCK_DOWNLOAD_ANSWER = 5  # scs of the answers to a block download
+BLOCK_CRC = 0x04  # cc / sc: CRC supported
+BLOCK_SIZE = 0x02  # s: size indicated
 
 
 class Object(IntEnum):

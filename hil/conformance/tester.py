@@ -257,6 +257,28 @@ class Tester:
         if reply[0] != sdo_initiate(ServerCommand.INITIATE_DOWNLOAD):
             raise AssertionError(f"SDO download 0x{index:04X}:{subindex:02X}: bad answer {reply.hex()}")
 
+    def download_segmented(self, node: int, index: int, subindex: int, data: bytes) -> None:
+        """Write an object with a segmented download, size indicated; SdoAborted on an abort."""
+        command = sdo_initiate(ClientCommand.INITIATE_DOWNLOAD) | SDO_SIZE_INDICATED
+        reply = self.sdo(node, SDO_FRAME.pack(command, index, subindex, struct.pack("<I", len(data))))
+        _check_reply(reply, index, subindex)
+        if reply[0] != sdo_initiate(ServerCommand.INITIATE_DOWNLOAD):
+            raise AssertionError(f"SDO download 0x{index:04X}:{subindex:02X}: bad answer {reply.hex()}")
+        toggle = 0
+        for offset in range(0, max(len(data), 1), SDO_SEGMENT_DATA):
+            chunk = data[offset:offset + SDO_SEGMENT_DATA]
+            last = offset + SDO_SEGMENT_DATA >= len(data)
+            command = sdo_segment(ClientCommand.DOWNLOAD_SEGMENT, toggle, SDO_SEGMENT_DATA - len(chunk), last)
+            seg = self.sdo(node, bytes([command]) + chunk.ljust(SDO_SEGMENT_DATA, b"\0"))
+            _check_reply(seg, index, subindex, segment=True)
+            if seg[0] != sdo_segment(ServerCommand.DOWNLOAD_SEGMENT, toggle):
+                raise AssertionError(f"SDO download segment: bad answer {seg.hex()} (toggle {toggle})")
+            toggle ^= 1
+
+    def abort_transfer(self, node: int, index: int, subindex: int, code: int) -> None:
+        """The client's abort (no answer expected)."""
+        self.send(SDO_RX_BASE + node, ABORT_FRAME.pack(_ABORT, index, subindex, code))
+
     def read_int(self, node: int, index: int, subindex: int = 0, signed: bool = False) -> int:
         return int.from_bytes(self.upload(node, index, subindex), "little", signed=signed)
 

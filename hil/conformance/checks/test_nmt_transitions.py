@@ -96,7 +96,8 @@ def test_reset_scope(drive: DriveProbe, node_eds: canopen.ObjectDictionary) -> N
         pytest.skip("the EDS declares no 0x1017 default or no read-write application parameter with limits")
     app, value = found
     size = size_of(app) or 4
-    default = int(app.default)
+    default = app.default
+    assert isinstance(default, int)
     reset_and_boot(drive, NMT_RESET_NODE)
     tester.write_int(drive.node, HEARTBEAT_TIME, 0, heartbeat.default + 50, 2)
     tester.write_int(drive.node, app.index, app.subindex, value, size)

@@ -83,7 +83,6 @@ class Code(IntEnum):
     VALUE_TOO_LOW = 0x06090032  # SDO abort: value of parameter written too low
     CANNOT_STORE = 0x08000020  # SDO abort: data cannot be transferred or stored
     HEARTBEAT_CONSUMER = 0x8130  # EMCY: life guard error or heartbeat error (Table 21)
-    COB_ID_INVALID = 1 << 31  # bit 31 of a COB-ID object: not valid / no EMCY
     SYNC_PRODUCER = 1 << 30  # bit 30 of 0x1005: the node produces SYNC
     STORE_SIGNATURE = 0x65766173  # "save", little endian (0x1010)
     RESTORE_SIGNATURE = 0x64616F6C  # "load" (0x1011)

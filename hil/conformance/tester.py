@@ -146,6 +146,11 @@ class Tester:
         with self._send_lock:
             self.bus.send(can.Message(arbitration_id=cob_id, data=bytes(data), is_extended_id=False))
 
+    def send_remote(self, cob_id: int, dlc: int) -> None:
+        """A remote frame (RTR), e.g. a node guarding request."""
+        with self._send_lock:
+            self.bus.send(can.Message(arbitration_id=cob_id, is_remote_frame=True, dlc=dlc, is_extended_id=False))
+
     def mark(self) -> int:
         """A position in the log: frames received from now on come after it."""
         with self._cond:

@@ -1,4 +1,13 @@
-"""What the subcommands share: the ``--can`` option, and a node process's stop signals and resources."""
+"""What the subcommands share: the ``--can`` option, naming a system, and a node process's stop signals and
+resources.
+
+**One rule for names.** Every command that addresses a system defaults to the default system,
+``scara`` (:data:`hil.host.system.DEFAULT_PROFILE`, what ``hil up`` starts): its bus ``hil:scara``
+(the ``--can`` default), its global memory ``scara`` (``hil mem -m``), its name (``hil status``,
+``hil down``, ``hil host``, ``hil monitor``). ``--system NAME`` names another one everywhere: a
+running system's name, a shipped profile or a ``.toml`` file; the older spellings (a positional
+NAME, ``--name``, ``-m/--mem``) still work.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +16,20 @@ import contextlib
 import signal
 from collections.abc import Callable, Iterator
 from types import FrameType
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from hil.bus.spec import DEFAULT_BUS, FORMS
+from hil.bus.spec import FORMS
+from hil.host.system import DEFAULT_PROFILE
+
+if TYPE_CHECKING:
+    from hil.host.system import System
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 SignalHandler = Callable[[int, FrameType | None], None]
+DEFAULT_CAN = f"hil:{DEFAULT_PROFILE}"  # the default system's bus
 
 
-def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_BUS) -> None:
+def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_CAN) -> None:
     """The one ``--can`` option; parsed later with :func:`hil.bus.parse_bus_spec`."""
     parser.add_argument(
         "--can",
@@ -23,6 +37,18 @@ def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_BUS
         metavar="IFACE:CHANNEL",
         help=f"CAN bus to use (default {default}): {FORMS}",
     )
+
+
+def load_named_system(spec: str | None, name: str | None = None) -> System:
+    """The system ``--system SPEC`` names: a running system's name (its supervisor's state file says which
+    file it was started from), else a shipped profile or a ``.toml`` file; None is the default system.
+    ``name``: the name it runs under when that differs (``hil up --name``)."""
+    from hil.host.system import load_system, source_path
+    from hil.host.teardown import read_state
+
+    if spec is not None and name is None and (state := read_state(spec)).get("source"):
+        return load_system(source_path(str(state["source"])), spec)
+    return load_system(spec, name)
 
 
 class NodeStop(BaseException):

@@ -18,6 +18,8 @@ def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser("down", help="stop systems started by hil up", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("names", nargs="*", metavar="NAME", help="system names (default: the default system)")
+    parser.add_argument("--system", action="append", default=[], metavar="NAME",
+                        help="the same as NAME (the option every command takes; repeatable)")
     parser.add_argument("--all", action="store_true", help="every system of the run directory")
     parser.set_defaults(func=run)
 
@@ -27,12 +29,13 @@ def run(args: argparse.Namespace) -> int:
     from hil.host.system import DEFAULT_PROFILE
     from hil.host.teardown import down, running_systems
 
-    if args.all and args.names:
+    given = [*args.names, *args.system]
+    if args.all and given:
         raise ConfigError("give system names or --all, not both")
-    names = running_systems() if args.all else args.names or [DEFAULT_PROFILE]
+    names = running_systems() if args.all else given or [DEFAULT_PROFILE]
     for name in names:
         done = down(name)
         print(f"{name}: " + ("; ".join(done) if done else "nothing running"))
-    if not args.all and not args.names and (others := [n for n in running_systems() if n not in names]):
+    if not args.all and not given and (others := [n for n in running_systems() if n not in names]):
         print(f"also up, not stopped: {', '.join(others)} (stop one with: hil down NAME; all with: hil down --all)")
     return 0

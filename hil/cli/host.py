@@ -2,19 +2,30 @@
 
     hil host download --axis 1 pid --param kp=8 --param kd=2.26
     hil host servo on --all            (off, reset; --axis N for one)
-    hil host move 1=0.5 2=-0.3 [--scale 0.5]       joint space, jerk-limited, pre-tested
+    hil host move 1=0.5 2=-0.3 [--scale 0.5]       joint space, jerk-limited, pre-tested, checked on arrival
     hil host move --cartesian 0.4,0.2,0.1,0        SCARA tool x,y,z,phi (m, m, m, rad)
     hil host step 1=1.0 2=1.0 --duration 2
-    hil host log --duration 5 --signals position1,error1 --output run.mat [--can run.log]
+    hil host log --duration 5 --signals position1,error1 --output run.mat [--can-log run.log]
 
-Every command attaches to the system named by ``--system`` (a profile or .toml file; default:
-scara). A move that is not permissible is refused with a one-line error and nothing moves.
+Every command attaches to the system named by --system: a running system's name, a shipped
+profile or a .toml file (default: scara, the system a bare hil up starts).
+
+A move whose target is beyond an axis's soft limits ([axis.limits] of the system file) is refused
+with a one-line error and nothing moves. A move that is played succeeds (exit 0) only when, within
+--timeout s of bus time after its end, every axis is within --tolerance of its target and no axis
+went beyond its soft limits on the way (a controller's overshoot); otherwise it prints where each
+axis is and exits 1.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+from pathlib import Path
 from typing import Any
+
+DEFAULT_TOLERANCE = 0.005  # rad or m: how close to its target a move must end
+DEFAULT_ARRIVAL = 2.0  # s of bus time a move may take, after its trajectory, to come within the tolerance
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -23,8 +34,9 @@ def add_subparser(subparsers: Any) -> None:
     sub = parser.add_subparsers(title="host commands", metavar="ACTION", required=True)
 
     def common(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--system", help="system file or profile (default scara)")
-        p.add_argument("--name", help="the system's name if it was started under another (hil up --name)")
+        p.add_argument("--system", metavar="SYSTEM",
+                       help="a running system's name, a profile or a .toml file (default scara)")
+        p.add_argument("--name", help="with a profile or file: the name it runs under (hil up --name)")
 
     p = sub.add_parser("download", help="download a control algorithm into a card")
     common(p)
@@ -46,7 +58,11 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("targets", nargs="*", metavar="AXIS=POSITION", help="joint targets (rad or m)")
     p.add_argument("--cartesian", metavar="X,Y,Z,PHI", help="SCARA tool pose instead (m, m, m down, rad)")
     p.add_argument("--scale", type=float, default=1.0, help="fraction of the velocity/acceleration/jerk limits")
-    p.add_argument("--settle", type=float, default=0.2, help="seconds to hold at the end")
+    p.add_argument("--settle", type=float, default=0.2, help="seconds to hold at the end (default 0.2)")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE,
+                   help=f"how close to its target each axis must end, rad or m (default {DEFAULT_TOLERANCE:g})")
+    p.add_argument("--timeout", type=float, default=DEFAULT_ARRIVAL,
+                   help=f"seconds of bus time after the settle to come within it (default {DEFAULT_ARRIVAL:g})")
     p.set_defaults(func=_move)
 
     p = sub.add_parser("step", help="step the setpoints and hold them")
@@ -57,9 +73,9 @@ def add_subparser(subparsers: Any) -> None:
 
     p = sub.add_parser("log", help="log signals every sample into a MATLAB file and CSV")
     common(p)
-    p.add_argument("--duration", type=float, required=True, help="seconds of bus time")
+    p.add_argument("--duration", type=float, required=True, help="seconds of bus time (> 0)")
     p.add_argument("--signals", help="comma-separated (default: setpoint, position, error, velocity, dac per axis)")
-    p.add_argument("--output", required=True, help=".mat file (the CSV goes beside it)")
+    p.add_argument("--output", required=True, help=".mat file (the CSV goes beside it); checked before recording")
     p.add_argument("--can-log", metavar="FILE", help="also record the CAN traffic (hil bus record; .log .asc .blf ...)")
     p.set_defaults(func=_log)
 
@@ -80,10 +96,20 @@ def _pairs(items: list[str], what: str, kind: type = float) -> dict[Any, float]:
 
 
 def _host(args: argparse.Namespace) -> Any:
+    from hil.cli.common import load_named_system
     from hil.host.session import Host
-    from hil.host.system import load_system
 
-    return Host.attach(load_system(args.system, args.name))
+    return Host.attach(load_named_system(args.system, args.name))
+
+
+def _seconds(value: float, option: str, allow_zero: bool = True) -> float:
+    """A number of seconds an option gives: finite and >= 0 (> 0 unless ``allow_zero``), else a one-line error."""
+    from hil.errors import ConfigError
+
+    if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise ConfigError(f"{option} must be a finite number of seconds {'>=' if allow_zero else '>'} 0, "
+                          f"got {value:g}")
+    return value
 
 
 def _download(args: argparse.Namespace) -> int:
@@ -111,8 +137,13 @@ def _servo(args: argparse.Namespace) -> int:
 
 def _move(args: argparse.Namespace) -> int:
     from hil.errors import ConfigError
+    from hil.host.session import HostError
     from hil.host.trajectory import Pose
 
+    _seconds(args.settle, "--settle")
+    _seconds(args.timeout, "--timeout")
+    if not (math.isfinite(args.tolerance) and args.tolerance > 0):
+        raise ConfigError(f"--tolerance must be a finite number > 0 (rad or m), got {args.tolerance:g}")
     with _host(args) as host:
         if args.cartesian:
             try:
@@ -124,20 +155,89 @@ def _move(args: argparse.Namespace) -> int:
             if not args.targets:
                 raise ConfigError("give joint targets AXIS=POSITION or --cartesian X,Y,Z,PHI")
             traj = host.plan_move(_pairs(args.targets, "target", int), args.scale)
+        target = traj.final
+        seen = {a: (host.position(a), host.position(a)) for a in traj.axes}  # lowest, highest actual position
+
+        def watch(h: Any) -> None:
+            for a in traj.axes:
+                q = h.position(a)
+                seen[a] = (min(seen[a][0], q), max(seen[a][1], q))
+
+        def arrived() -> bool:
+            return all(abs(host.position(a) - target[a]) <= args.tolerance for a in traj.axes)
+
+        host.add_hook(watch)
         host.play(traj, args.settle)
-        print(f"moved axes {', '.join(map(str, traj.axes))} in {traj.duration:.3f} s: "
-              + ", ".join(f"{a}={host.position(a):.4f}" for a in traj.axes))
+        try:
+            host.run_until(arrived, args.timeout, "arrival")
+        except HostError:
+            pass  # reported per axis below
+        finally:
+            host.remove_hook(watch)
+        problems: list[str] = []
+        for a in traj.axes:
+            q, lim = host.position(a), host.limits[a]
+            err = q - target[a]
+            line = f"axis {a}: target {target[a]:.4f}, at {q:.4f} (error {err:+.4f})"
+            if abs(err) > args.tolerance:
+                problems.append(f"axis {a} is {abs(err):.4f} from its target {target[a]:g} (tolerance "
+                                f"{args.tolerance:g}) {args.settle + args.timeout:g} s after the trajectory")
+            lo, hi = seen[a]
+            if lo < lim.lower or hi > lim.upper:
+                worst = lo if lo < lim.lower else hi
+                problems.append(f"axis {a} went to {worst:.4f} on the way, beyond its soft limits "
+                                f"{lim.lower:g}..{lim.upper:g} (the controller's overshoot)")
+                line += f", went to {worst:.4f}: beyond the soft limits"
+            print(line)
+        if problems:
+            raise HostError("move not completed: " + "; ".join(problems))
+        print(f"moved axes {', '.join(map(str, traj.axes))} in {traj.duration:.3f} s, each within "
+              f"{args.tolerance:g} of its target")
     return 0
 
 
 def _step(args: argparse.Namespace) -> int:
+    _seconds(args.duration, "--duration")
     with _host(args) as host:
         traj = host.step(_pairs(args.targets, "target", int), args.duration)
         print(", ".join(f"axis {a}: setpoint {traj.final[a]:.4f}, at {host.position(a):.4f}" for a in traj.axes))
     return 0
 
 
+def _writable(path: Path, option: str) -> None:
+    """Fail now, with one line, when ``path`` cannot be written (not after the recording)."""
+    from hil.errors import ConfigError
+
+    existed = path.exists()
+    if path.is_dir():
+        raise ConfigError(f"{option} {path}: is a directory")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise ConfigError(f"{option} {path}: cannot be written: {exc.strerror or exc}") from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
 def _log(args: argparse.Namespace) -> int:
+    import can
+
+    from hil.errors import ConfigError
+
+    _seconds(args.duration, "--duration", allow_zero=False)
+    mat = Path(args.output)
+    if mat.suffix != ".mat":
+        raise ConfigError(f"--output {args.output}: give a .mat file (the CSV goes beside it)")
+    for path in (mat, mat.with_suffix(".csv")):
+        _writable(path, "--output")
+    if args.can_log:
+        suffix = Path(args.can_log).suffix.lower()
+        if suffix not in can.io.logger.MESSAGE_WRITERS:
+            raise ConfigError(f"--can-log {args.can_log}: unknown log format {suffix or '(no suffix)'!r}; use one "
+                              f"of {', '.join(sorted(can.io.logger.MESSAGE_WRITERS))}")
+        _writable(Path(args.can_log), "--can-log")
     with _host(args) as host:
         signals = [s.strip() for s in args.signals.split(",")] if args.signals else None
         logger = host.start_log(signals)
@@ -146,7 +246,7 @@ def _log(args: argparse.Namespace) -> int:
         host.run(args.duration)
         host.stop_log()
         frames = host.stop_recorder() if args.can_log else 0
-        mat, csv = logger.save(args.output)
+        mat, csv = logger.save(mat)
     print(f"logged {args.duration:g} s to {mat} and {csv}" + (f"; {frames} CAN frames to {args.can_log}"
                                                               if args.can_log else ""))
     return 0

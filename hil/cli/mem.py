@@ -1,4 +1,9 @@
-"""``hil mem``: look at and poke the global memory (map, peek, poke, dump, watch, create, remove)."""
+"""``hil mem``: look at and poke the global memory (map, peek, poke, dump, watch, create, remove).
+
+The memory is the default system's (``scara``, what ``hil up`` starts) unless ``-m NAME`` or
+``--system SYSTEM`` names another (hil.cli.common: one rule for names); a memory called ``default``,
+the name older versions used, is still found when no ``scara`` memory exists.
+"""
 
 from __future__ import annotations
 
@@ -7,15 +12,41 @@ import math
 import time
 from typing import Any
 
+from hil.cli.common import load_named_system
 from hil.errors import ConfigError
+from hil.host.system import DEFAULT_PROFILE
 from hil.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory import layout as L
 from hil.memory.addrmap import FieldInfo, Placement
 from hil.memory.docs import map_table
-from hil.memory.errors import AccessError, BusError
+from hil.memory.errors import AccessError, BusError, MemoryNotFoundError
 from hil.memory.values import parse_text, show
 
-DEFAULT_MEMORY = "default"
+DEFAULT_MEMORY = DEFAULT_PROFILE  # the default system's memory
+OLD_DEFAULT_MEMORY = "default"  # what older versions called it: still found when DEFAULT_MEMORY is not there
+
+
+def memory_name(args: argparse.Namespace) -> str:
+    """The memory ``-m NAME`` or ``--system SYSTEM`` names, else the default system's."""
+    if getattr(args, "mem", None):
+        return str(args.mem)
+    if getattr(args, "system", None):
+        return load_named_system(args.system).memory
+    if not memory_path(DEFAULT_MEMORY).exists() and memory_path(OLD_DEFAULT_MEMORY).exists():
+        return OLD_DEFAULT_MEMORY
+    return DEFAULT_MEMORY
+
+
+def open_memory(args: argparse.Namespace, side: str) -> GlobalMemory:
+    name = memory_name(args)
+    try:
+        return GlobalMemory.open(name, side=side)
+    except MemoryNotFoundError:
+        there = list_memories()
+        raise MemoryNotFoundError(
+            f"no global memory {name!r}: is its system up (hil up{'' if name == DEFAULT_MEMORY else ' ...'})? "
+            + (f"memories here: {', '.join(there)} (name one with -m NAME)" if there else "no memory is up")
+        ) from None
 
 
 def add_subparser(subparsers: Any) -> None:
@@ -24,8 +55,11 @@ def add_subparser(subparsers: Any) -> None:
     sub = p.add_subparsers(title="actions", metavar="ACTION", required=True)
 
     def common(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("-m", "--mem", default=DEFAULT_MEMORY, metavar="NAME",
-                        help=f"memory name (default {DEFAULT_MEMORY})")
+        which = sp.add_mutually_exclusive_group()
+        which.add_argument("-m", "--mem", default=None, metavar="NAME",
+                           help=f"memory name (default {DEFAULT_MEMORY}, the default system's)")
+        which.add_argument("--system", metavar="SYSTEM", help="the memory of this system (a running system's "
+                           "name, a profile or a .toml file)")
 
     sp = sub.add_parser("create", help="create a memory")
     common(sp)
@@ -42,8 +76,8 @@ def add_subparser(subparsers: Any) -> None:
     sp.set_defaults(func=cmd_list)
 
     sp = sub.add_parser("map", help="the address map as a table",
-                        description="The address map of memory NAME; without -m, of the memory 'default' if it "
-                        "exists, else of the 4-axis scara layout.")
+                        description=f"The address map of memory NAME; without -m, of the memory "
+                        f"{DEFAULT_MEMORY!r} if it exists, else of the 4-axis scara layout.")
     sp.add_argument("-m", "--mem", default=None, metavar="NAME", help="memory name")
     sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default=None,
                     help="show a layout without opening a memory")
@@ -70,7 +104,9 @@ def add_subparser(subparsers: Any) -> None:
 
     sp = sub.add_parser("dump", help="every block: names, raw and physical values")
     common(sp)
-    sp.add_argument("--card", type=int, default=None, metavar="N", help="only card N")
+    only = sp.add_mutually_exclusive_group()
+    only.add_argument("--axis", type=int, default=None, metavar="N", help="only axis N (1-based)")
+    only.add_argument("--card", type=int, default=None, metavar="I", help="only card window I (axis I + 1)")
     sp.add_argument("--raw", action="store_true", help="raw values only")
     sp.set_defaults(func=cmd_dump)
 
@@ -91,14 +127,15 @@ def _parse_address(text: str) -> int | None:
 
 
 def cmd_create(args: argparse.Namespace) -> int:
-    with GlobalMemory.create(args.mem, axes=args.axes, sample_period=args.sample_period,
+    with GlobalMemory.create(memory_name(args), axes=args.axes, sample_period=args.sample_period,
                              card_layout=args.layout) as mem:
         print(f"created {mem.path} ({mem.layout.name.lower()}, {mem.axes} axes, {mem.sample_period * 1e3:g} ms)")
     return 0
 
 
 def cmd_remove(args: argparse.Namespace) -> int:
-    print(f"removed {args.mem}" if remove(args.mem) else f"no memory {args.mem!r} (nothing to do)")
+    name = memory_name(args)
+    print(f"removed {name}" if remove(name) else f"no memory {name!r} (nothing to do)")
     return 0
 
 
@@ -115,10 +152,10 @@ def cmd_map(args: argparse.Namespace) -> int:
             raise ConfigError(f"--axes must be 1..{L.MAX_CARDS}")
         print(map_table(L.CardLayout[(args.layout or "scara").upper()], axes))
         return 0
-    if args.mem is None and not memory_path(DEFAULT_MEMORY).exists():
+    if args.mem is None and not memory_path(memory_name(args)).exists():
         print(map_table(L.CardLayout.SCARA, 4))
         return 0
-    with GlobalMemory.open(args.mem or DEFAULT_MEMORY, side="tool") as mem:
+    with open_memory(args, "tool") as mem:
         print(map_table(mem.layout, mem.axes))
     return 0
 
@@ -133,7 +170,7 @@ def _field_line(mem: GlobalMemory, place: Placement, f: FieldInfo, raw: Any, raw
 
 
 def cmd_peek(args: argparse.Namespace) -> int:
-    with GlobalMemory.open(args.mem, side="tool") as mem:
+    with open_memory(args, "tool") as mem:
         address = _parse_address(args.target)
         if address is not None:
             word = mem.read_word(address)  # bus error for holes and outside the map
@@ -154,7 +191,7 @@ def cmd_peek(args: argparse.Namespace) -> int:
 
 def cmd_poke(args: argparse.Namespace) -> int:
     side = "tool" if args.force else args.side
-    with GlobalMemory.open(args.mem, side=side) as mem:
+    with open_memory(args, side) as mem:
         address = _parse_address(args.target)
         if address is not None:
             mem.read_word(address)  # bus errors first
@@ -194,9 +231,13 @@ def _dump_block(mem: GlobalMemory, path: str, raw_only: bool) -> None:
 
 
 def cmd_dump(args: argparse.Namespace) -> int:
-    with GlobalMemory.open(args.mem, side="tool") as mem:
+    with open_memory(args, "tool") as mem:
+        if args.axis is not None:
+            if not 1 <= args.axis <= mem.axes:
+                raise ConfigError(f"--axis must be 1..{mem.axes} (memory {mem.name!r} has {mem.axes} axes)")
+            args.card = args.axis - 1
         if args.card is not None and not 0 <= args.card < mem.axes:
-            raise ConfigError(f"--card must be 0..{mem.axes - 1}")
+            raise ConfigError(f"--card must be 0..{mem.axes - 1} (card windows of axes 1..{mem.axes})")
         cards = [args.card] if args.card is not None else list(range(mem.axes))
         paths = [] if args.card is not None else ["header"]
         for n in cards:
@@ -218,17 +259,17 @@ def cmd_watch(args: argparse.Namespace) -> int:
         raise ConfigError(f"--interval must be a finite number of seconds > 0, got {args.interval}")
     if args.count < 0:
         raise ConfigError(f"--count must be >= 0, got {args.count}")
-    with GlobalMemory.open(args.mem, side="tool") as mem:
+    with open_memory(args, "tool") as mem:
         fields = [mem.field(name) for name in args.fields]  # unknown names fail before any output
         print("  ".join(["time", *args.fields]))
         t0 = time.monotonic()
         n = 0
         while True:
-            cells = [f"{time.monotonic() - t0:8.3f}"]
-            for view, f in fields:
+            cells = [f"t={time.monotonic() - t0:.3f} s"]  # each value labelled: lines stay readable alone
+            for name, (view, f) in zip(args.fields, fields, strict=True):
                 raw = view.get(f.name)
                 raw_text, phys_text = show(f, raw)
-                cells.append(phys_text if args.phys else raw_text)
+                cells.append(f"{name}={phys_text if args.phys else raw_text}")
             print("  ".join(cells), flush=True)
             n += 1
             if args.count and n >= args.count:

@@ -11,7 +11,8 @@ from typing import Any
 
 def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser("status", help="the state of a running system", description=__doc__)
-    parser.add_argument("name", nargs="?", help="system name (default: the only one running)")
+    parser.add_argument("name", nargs="?", help="system name (default: the only one running, else scara)")
+    parser.add_argument("--system", metavar="SYSTEM", help="the same as NAME (the option every command takes)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of tables")
     parser.add_argument("--probe", type=float, default=0.05, help="wall seconds between the two readings")
     parser.set_defaults(func=run)
@@ -23,7 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from hil.host.system import DEFAULT_PROFILE
     from hil.host.teardown import running_systems
 
-    name = args.name
+    if args.name and args.system and args.name != args.system:
+        raise ConfigError(f"give the system once: NAME {args.name!r} or --system {args.system!r}")
+    name = args.name or args.system
     if name is None:
         names = running_systems()
         if len(names) > 1:

@@ -22,6 +22,8 @@ def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser("up", help="start a system from its system file", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("system", nargs="?", help="system file (.toml) or profile name (default: scara)")
+    parser.add_argument("--system", dest="system_option", metavar="SYSTEM",
+                        help="the same as SYSTEM (the option every command takes)")
     parser.add_argument("--name", help="run it under another name (bus and memory)")
     parser.add_argument("--foreground", action="store_true", help="supervise in this process until Ctrl-C")
     parser.set_defaults(func=run)
@@ -35,6 +37,9 @@ def run(args: argparse.Namespace) -> int:
     from hil.host.supervisor import run_supervisor
     from hil.host.system import load_system
 
+    if args.system and args.system_option and args.system != args.system_option:
+        raise ConfigError(f"give the system once: SYSTEM {args.system!r} or --system {args.system_option!r}")
+    args.system = args.system or args.system_option
     system = load_system(args.system, args.name)
     Launcher(system, with_cards=False).check_not_running()  # a clear error before anything starts
     from rich.console import Console

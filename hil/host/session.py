@@ -506,3 +506,8 @@ class Host:
     # ------------------------------------------------------------------ hooks
     def add_hook(self, hook: Callable[[Host], None]) -> None:
         self._hooks.append(hook)
+
+    def remove_hook(self, hook: Callable[[Host], None]) -> None:
+        """Stop calling ``hook`` (one added with :meth:`add_hook`; no error if it is not there)."""
+        with contextlib.suppress(ValueError):
+            self._hooks.remove(hook)

@@ -52,8 +52,10 @@ class CardRow:
     algorithm: str
     samples: int
     overruns: int
-    heartbeat: int
+    heartbeat: int  # the card's memory heartbeat, a 16-bit counter (it wraps at 65,536)
     stale: bool = False
+    position: float | None = None  # joint units (rad or m), when the system file gives the axis's scale
+    unit: str = ""
 
 
 @dataclass
@@ -252,6 +254,7 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
     elif info1 is None and state:
         st.problems.append(f"the bus {bus_name!r} does not answer")
     st.problems += stalled_clients(info1)
+    scales = _scales(state, name)
     moved = [c1.sample_counter - c0.sample_counter for c0, c1 in zip(cards0, cards1, strict=True)]
     limit = STALE_PERIODS * max(1, round(hb / period))
     for n, c1 in enumerate(cards1):
@@ -264,10 +267,38 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
                       bytes(c1.algorithm_name).rstrip(b"\0").decode("ascii", "replace") if isinstance(
                           c1.algorithm_name, bytes | bytearray) else str(c1.algorithm_name),
                       int(c1.sample_counter), int(c1.overrun_count), int(c1.heartbeat), stale)
+        if (scale := scales.get(n + 1)) is not None:
+            row.position, row.unit = float(scale[0].from_counts(c1.position)), scale[1]
         if stale:
             st.problems.append(f"card {n + 1}: stale (sample counter stuck at {c1.sample_counter})")
         st.cards.append(row)
     return st
+
+
+def _scales(state: dict[str, Any], name: str) -> dict[int, tuple[Any, str]]:
+    """Per axis its AxisScale and joint unit, from the system file the state file names ({} when unreadable)."""
+    from hil.errors import ConfigError
+    from hil.host.scales import axis_scale
+    from hil.host.system import load_system, source_path
+
+    if not state.get("source"):
+        return {}
+    try:
+        system = load_system(source_path(str(state["source"])), name)
+        return {ax.axis: (axis_scale(system, ax), joint_unit(system, ax.axis)) for ax in system.axes}
+    except (ConfigError, OSError):
+        return {}
+
+
+def joint_unit(system: Any, axis: int) -> str:
+    """rad, or m for a prismatic joint (the SCARA's d3)."""
+    from hil.plant import registry
+
+    if system.plant is not None:
+        model = registry.create(system.plant.model, payload=system.plant.payload)
+        if axis <= model.n:
+            return str(model.axes[axis - 1].unit)
+    return "rad"
 
 
 def render(st: SystemStatus) -> Any:
@@ -289,17 +320,18 @@ def render(st: SystemStatus) -> Any:
         head += f"; computed CAN load {st.computed_load.summary()}"
     nodes = Table(title=head, title_justify="left")
     for col in ("node", "pid", "process", "restarts", "exit", "log"):
-        nodes.add_column(col)
+        nodes.add_column(col, overflow="fold")
     for n in st.nodes:
         nodes.add_row(n.name, str(n.pid or "-"), n.state if n.alive else f"[red]{n.state}[/red]", str(n.restarts),
                       "" if n.exit_code is None else str(n.exit_code), n.log.rsplit("/", 1)[-1])
     cards = Table(title="cards", title_justify="left")
-    for col in ("axis", "state", "faults", "drive", "algorithm", "samples", "overruns", "heartbeat"):
-        cards.add_column(col)
+    for col in ("axis", "state", "faults", "drive", "algorithm", "position", "samples", "overruns"):
+        cards.add_column(col, overflow="fold")  # a long state name wraps; it is never cut
     for c in st.cards:
         state = f"[red]{c.state} (stale)[/red]" if c.stale else c.state
-        cards.add_row(str(c.axis), state, ",".join(c.faults) or "-", c.drive, c.algorithm or "-", str(c.samples),
-                      str(c.overruns), str(c.heartbeat))
+        position = "-" if c.position is None else f"{c.position:.4f} {c.unit}"
+        cards.add_row(str(c.axis), state, ", ".join(c.faults) or "-", c.drive, c.algorithm or "-", position,
+                      str(c.samples), str(c.overruns))
     parts: list[Any] = [nodes, cards]
     if st.loops:
         parts.append(render_loops(st.loops))
@@ -324,7 +356,7 @@ def render_loops(rows: list[LoopRow]) -> Any:
 
     table = Table(title="loops (late/missed since start; loop time over the last 10 s)", title_justify="left")
     for col in ("node", "period [ms]", "samples", "late", "missed", "loop p99 [us]", "loop max [us]", "scheduling"):
-        table.add_column(col)
+        table.add_column(col, overflow="fold")
     for r in rows:
         late = f"[red]{r.late}[/red]" if r.late else "0"
         missed = f"[red]{r.missed}[/red]" if r.missed else "0"

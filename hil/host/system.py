@@ -499,6 +499,13 @@ def _nesting(value: Any, limit: int) -> int | None:
     return None
 
 
+def source_path(source: str) -> str:
+    """The file a :attr:`System.source` names: a path, or ``"PROFILE (PATH)"`` for a shipped profile."""
+    if source.endswith(")") and " (" in source:
+        return source.split(" (", 1)[1][:-1]
+    return source
+
+
 def load_system(spec: str | Path | None = None, name: str | None = None) -> System:
     """Load and validate a system file (profile name, path or None for the default profile).
 

@@ -17,15 +17,23 @@ We therefore implement the standard law of the seed's reference [7], Craig, Hsu 
 
 which gives V = x^T P x + (nu - nu^)^T Gamma^-1 (nu - nu^), V_dot = -x^T Q x.
 
-**Parametrisation** (joints 1 and 2 of seed 000 eq. (2), linear in nu = [a1, a2, a3, f1, f2, c1, c2])::
+**Parametrisation** (joints 1 and 2 of seed 000 eq. (2), linear in nu = [a1, a2, a3, f1, f2, c1, c2, j2])::
 
-    H11 = a1 + 2 a2 cos q2,  H12 = H21 = a3 + a2 cos q2,  H22 = a3
+    H11 = a1 + 2 a2 cos q2,  H12 = H21 = a3 + a2 cos q2,  H22 = a3 + j2
     V1  = -a2 sin q2 (2 q1_dot q2_dot + q2_dot^2),   V2 = a2 sin q2 q1_dot^2
     Fi  = fi qi_dot + ci sgn(qi_dot)          (viscous and Coulomb friction, seed 000 Table 2)
 
 so a1 = I1 + m1 Lc1^2 + I2 + (m2 + m3 + m4) L1^2 + m2 Lc2^2 + (m3 + m4) L2^2 + I4-ish terms, a2 =
 L1 (m2 Lc2 + (m3 + m4) L2), a3 = I2 + m2 Lc2^2 + (m3 + m4) L2^2 + I4 (the seed mixes Lc2 and L2
-for the distal masses; the parametrisation does not care, the estimates absorb it).
+for the distal masses; the parametrisation does not care, the estimates absorb it). j2 is ours: the
+inertia joint 2 has beyond a3, the reflected rotor (default 0 with gain 0, the seed's law).
+
+**Adaptation gains** (:func:`gain_check`, docs/campaigns.md): the Lyapunov argument gives V_dot =
+-x^T Q x for every Gamma > 0, so e -> 0; the estimates converge only along a persistently exciting
+trajectory, and at a rate the averaged parameter-error dynamics d/dt nu~ = -Gamma G nu~ set, with
+G = mean(W^T H^-1 B^T P (-A)^-1 B H^-1 W). B^T P (-A)^-1 B = q / (2 Kp^2) per joint: with Kp = 50
+that is 2e-4, so the example gains (Gamma ~ 0.5) give time constants of hours. :func:`converging_gains`
+sets Gamma_i = 1 / (tau G_ii) for a chosen time constant tau.
 
 **Discretisation and safeguards (ours).** At the card's period T: the torque of sample k uses the
 estimates nu^_k; then nu^_{k+1} = nu^_k + T Gamma W^T H^^-1 B^T P x_k (forward Euler). The joint
@@ -44,6 +52,7 @@ Output: ``command`` is the joint torque [N*m]; ``command_volts = k_volt * tau`` 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
@@ -56,7 +65,12 @@ Q16 = FixedFormat.Q16_16
 Q24 = FixedFormat.Q8_24
 Q8 = FixedFormat.Q8_8
 
-ESTIMATES = ("a1", "a2", "a3", "f1", "f2", "c1", "c2")
+ESTIMATES = ("a1", "a2", "a3", "f1", "f2", "c1", "c2")  # seed 000's nu (and the law's first seven estimates)
+#: Joint 2's own inertia beyond a3 (the rotor reflected through its gear, J2/n2^2: 0.38 kg*m^2 on the SCARA):
+#: seed 000's H22 = a3 cannot hold it (H12 = a3 + a2 cos q2 does not see it), so without j2 the estimates
+#: converge to a compromise, not to the plant (docs/campaigns.md). Default 0, gain 0: the seed's law.
+EXTRA_ESTIMATES = ("j2",)
+ALL_ESTIMATES = ESTIMATES + EXTRA_ESTIMATES
 DET_MIN = 1e-6
 
 
@@ -70,6 +84,15 @@ def lyapunov_p(kp: tuple[float, float], kv: tuple[float, float], q: float) -> np
     return p
 
 
+def definiteness(a1: float, a2: float, a3: float, j2: float) -> float:
+    """The smallest det H^(q2) over q2: det(c) = (a1 + 2 a2 c)(a3 + j2) - (a3 + a2 c)^2 with c = cos q2,
+    = a1 (a3 + j2) - a3^2 + 2 a2 j2 c - a2^2 c^2, concave in c, so smallest at c = +-1; with j2 = 0 the
+    seed's a3 (a1 - a3) - a2^2, written as before."""
+    if not j2:
+        return a3 * (a1 - a3) - a2 * a2
+    return min(a1 * (a3 + j2) - a3 * a3 + 2.0 * a2 * j2 * c - a2 * a2 * c * c for c in (-1.0, 1.0))
+
+
 def _specs() -> tuple[ParamSpec, ...]:
     est_units = {"a1": "kg*m^2", "a2": "kg*m^2", "a3": "kg*m^2", "f1": "N*m*s/rad", "f2": "N*m*s/rad",
                  "c1": "N*m", "c2": "N*m"}
@@ -79,6 +102,9 @@ def _specs() -> tuple[ParamSpec, ...]:
                                f"initial estimate of {name}; also the projection box [0, 1000]"))
     for name in ESTIMATES:
         specs.append(ParamSpec(f"gamma_{name}", Q24, 0.0, 100.0, "", f"adaptation gain Gamma for {name}"))
+    specs += [ParamSpec("j2_hat", Q16, 0.0, 1000.0, "kg*m^2", "initial estimate of joint 2's inertia beyond a3 "
+                        "(reflected rotor); also the projection box", 0.0),
+              ParamSpec("gamma_j2", Q24, 0.0, 100.0, "", "adaptation gain Gamma for j2", 0.0)]
     specs += [
         ParamSpec("kp1", Q16, 0.001, 30000.0, "1/s^2", "position error gain, joint 1"),
         ParamSpec("kp2", Q16, 0.001, 30000.0, "1/s^2", "position error gain, joint 2"),
@@ -112,16 +138,16 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
         self.P = lyapunov_p(self._kp, self._kv, p["q"])
         # B^T P: the rows of P for e_dot (rows 2, 3), as plain floats for the per-sample loop.
         self._bp = [[float(v) for v in self.P[2]], [float(v) for v in self.P[3]]]
-        self._gamma_t = [p[f"gamma_{n}"] * self.sample_period for n in ESTIMATES]
-        self._lo = [self.param_spec(f"{n}_hat").minimum for n in ESTIMATES]
-        self._hi = [self.param_spec(f"{n}_hat").maximum for n in ESTIMATES]
+        self._gamma_t = [p[f"gamma_{n}"] * self.sample_period for n in ALL_ESTIMATES]
+        self._lo = [self.param_spec(f"{n}_hat").minimum for n in ALL_ESTIMATES]
+        self._hi = [self.param_spec(f"{n}_hat").maximum for n in ALL_ESTIMATES]
         self._kvolt = p["k_volt"]
         self._umax = p["u_max"]
         tau = p["acc_tau"]
         self._alpha = self.sample_period / (tau + self.sample_period)
 
     def _reset(self) -> None:
-        self.nu = [self.p[f"{n}_hat"] for n in ESTIMATES]
+        self.nu = [self.p[f"{n}_hat"] for n in ALL_ESTIMATES]
         self.acc = [0.0, 0.0]
         self._prev_vel: list[float] | None = None
         self.rejected_updates = 0
@@ -143,7 +169,7 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
 
     def _step(self, inputs: SampleInputs) -> SampleOutputs:
         q, qd, r, rd, rdd = self._joint_vectors(inputs)
-        a1, a2, a3, f1, f2, c1, c2 = self.nu
+        a1, a2, a3, f1, f2, c1, c2, j2 = self.nu
         cq, sq = math.cos(q[1]), math.sin(q[1])
         e0, e1 = r[0] - q[0], r[1] - q[1]
         ed0, ed1 = rd[0] - qd[0], rd[1] - qd[1]
@@ -151,7 +177,7 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
         v1 = rdd[1] + self._kv[1] * ed1 + self._kp[1] * e1
         h11 = a1 + 2.0 * a2 * cq
         h12 = a3 + a2 * cq
-        h22 = a3
+        h22 = a3 + j2
         w0, w1 = qd
         sg0 = 1.0 if w0 > 0 else -1.0 if w0 < 0 else 0.0
         sg1 = 1.0 if w1 > 0 else -1.0 if w1 < 0 else 0.0
@@ -187,13 +213,14 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
             w1 * y1,
             sg0 * y0,
             sg1 * y1,
+            d1 * y1,
         )
         lo, hi = self._lo, self._hi
         new = []
-        for k in range(7):
+        for k in range(8):
             v = self.nu[k] + g[k] * wty[k]
             new.append(lo[k] if v < lo[k] else hi[k] if v > hi[k] else v)
-        if new[2] > 0.0 and new[2] * (new[0] - new[2]) - new[1] * new[1] >= DET_MIN:
+        if new[2] > 0.0 and definiteness(new[0], new[1], new[2], new[7]) >= DET_MIN:
             self.nu = new
         else:
             self.rejected_updates += 1
@@ -209,8 +236,8 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
 
     def _stability(self) -> StabilityReport | None:
         lam = np.linalg.eigvalsh(self.P)
-        a1, a2, a3 = (self.p[f"{n}_hat"] for n in ("a1", "a2", "a3"))
-        hdet = a3 * (a1 - a3) - a2 * a2
+        a1, a2, a3, j2 = (self.p[f"{n}_hat"] for n in ("a1", "a2", "a3", "j2"))
+        hdet = definiteness(a1, a2, a3, j2)
         margin = float(min(lam.min(), hdet))
         ok = bool(lam.min() > 0) and a3 > 0 and hdet >= DET_MIN
         return StabilityReport(
@@ -218,7 +245,7 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
         )
 
     def _state(self) -> dict[str, float]:
-        return {f"{n}_hat": v for n, v in zip(ESTIMATES, self.nu, strict=True)}
+        return {f"{n}_hat": v for n, v in zip(ALL_ESTIMATES, self.nu, strict=True)}
 
     @classmethod
     def example_params(cls, sample_period: float | None = None) -> dict[str, float]:
@@ -236,3 +263,70 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
                        "acc_tau": 0.005, "u_max": 10.0})
         return params
 
+
+
+# ----------------------------------------------------------------------------------------------- gains
+
+
+def regressor(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """W(q, q', q''), 2 x 8 in the order of ALL_ESTIMATES: tau = W nu (the law's model of joints 1-2)."""
+    c, s = math.cos(q[1]), math.sin(q[1])
+    sg = np.sign(qd)
+    return np.array([
+        [qdd[0], c * (2 * qdd[0] + qdd[1]) - s * (2 * qd[0] * qd[1] + qd[1] ** 2), qdd[1], qd[0], 0.0, sg[0], 0.0,
+         0.0],
+        [0.0, c * qdd[0] + s * qd[0] ** 2, qdd[0] + qdd[1], 0.0, qd[1], 0.0, sg[1], qdd[1]],
+    ])
+
+
+def parameter_gram(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, nu: np.ndarray, kp: tuple[float, float],
+                   kv: tuple[float, float], q_lyap: float) -> np.ndarray:
+    """G = mean over the samples of W^T H^-1 M H^-1 W, M = B^T P (-A)^-1 B (2 x 2): the averaged
+    parameter-error dynamics are d/dt nu~ = -Gamma G nu~ (error dynamics fast against the adaptation).
+    ``q``, ``qd``, ``qdd``: (n, 2) arrays of a trajectory; ``nu``: the true parameters (ALL_ESTIMATES)."""
+    a = np.zeros((4, 4))
+    a[0, 2] = a[1, 3] = 1.0
+    a[2, 0], a[3, 1] = -kp[0], -kp[1]
+    a[2, 2], a[3, 3] = -kv[0], -kv[1]
+    b = np.vstack([np.zeros((2, 2)), np.eye(2)])
+    m = b.T @ lyapunov_p(kp, kv, q_lyap) @ np.linalg.solve(-a, b)
+    gram = np.zeros((len(ALL_ESTIMATES), len(ALL_ESTIMATES)))
+    a1, a2, a3, j2 = nu[0], nu[1], nu[2], nu[7]
+    for qk, vk, ak in zip(q, qd, qdd, strict=True):
+        c = math.cos(qk[1])
+        h = np.array([[a1 + 2 * a2 * c, a3 + a2 * c], [a3 + a2 * c, a3 + j2]])
+        hw = np.linalg.solve(h, regressor(qk, vk, ak))
+        gram += hw.T @ m @ hw
+    result: np.ndarray = gram / max(1, len(q))
+    return result
+
+
+@dataclass(frozen=True)
+class GainCheck:
+    """What the averaged dynamics say of a choice of gains (docs/campaigns.md, "The adaptation gains")."""
+
+    rates: tuple[float, ...]  # 1/s: real parts of the eigenvalues of Gamma G, slowest first
+    euler_margin: float  # T * fastest rate: < 2 for the forward-Euler update to be stable
+    bandwidth_ratio: float  # fastest rate / the error dynamics' slowest pole: << 1 for the averaging to hold
+
+    @property
+    def converges(self) -> bool:
+        return self.rates[0] > 0 and self.euler_margin < 2.0
+
+    @property
+    def slowest_time_constant(self) -> float:
+        return 1.0 / self.rates[0] if self.rates[0] > 0 else math.inf
+
+
+def gain_check(gram: np.ndarray, gammas: dict[str, float], period: float, kp: tuple[float, float],
+               kv: tuple[float, float]) -> GainCheck:
+    rates = np.sort(np.linalg.eigvals(np.diag([gammas[n] for n in ALL_ESTIMATES]) @ gram).real)
+    poles = [min(abs(r.real) for r in np.roots([1.0, kv[i], kp[i]])) for i in (0, 1)]
+    return GainCheck(tuple(float(r) for r in rates), float(period * rates[-1]), float(rates[-1] / min(poles)))
+
+
+def converging_gains(gram: np.ndarray, time_constant: float, limit: float = 100.0) -> dict[str, float]:
+    """Gamma_i = 1 / (time_constant G_ii): each estimate alone converges with that time constant
+    (a diagonal preconditioning of G); clipped to the declared range [0, limit]."""
+    return {f"gamma_{n}": float(min(limit, 1.0 / (time_constant * gram[i, i])) if gram[i, i] > 0 else 0.0)
+            for i, n in enumerate(ALL_ESTIMATES)}

@@ -179,7 +179,7 @@ def pytest_runtest_makereport(
         reason = ""
         trace: tuple[str, ...] = ()
         if report.failed:
-            reason = report.longreprtext.strip().splitlines()[-1] if report.longreprtext else ""
+            reason = failure_message(report)
             trace = trace_of(item)
             if trace:
                 report.sections.append(("hil conformance frames", "\n".join(trace)))
@@ -189,6 +189,14 @@ def pytest_runtest_makereport(
                             reason, which.info.group.value if which else "", which.info.reference if which else "",
                             trace))
     return report
+
+
+def failure_message(report: pytest.TestReport) -> str:
+    """The assertion's own message (its first line), not pytest's ``assert False`` after it."""
+    crash = getattr(report.longrepr, "reprcrash", None)
+    if crash is not None and crash.message:
+        return str(crash.message).strip().splitlines()[0]
+    return report.longreprtext.strip().splitlines()[-1] if report.longreprtext else ""
 
 
 def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter, exitstatus: int, config: pytest.Config) -> None:

@@ -11,7 +11,6 @@ import pytest
 
 from hil.canopen.protocol import Controlword, State
 from hil.conformance.checks.test_cia402 import mastered  # noqa: F401  (the module's master fixture)
-# (the fixture is imported under its name: the cases name it as their argument, hence the F811s)
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.declaration import Object, require
 from hil.conformance.probe import CW_ENABLE, CW_QUICK_STOP, QUICK_STOP_OPTION, DriveProbe

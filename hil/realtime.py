@@ -38,6 +38,12 @@ SCHED_FIFO when it finds throttling switched off (``-1``).
 real-time priority would only let a system that runs flat out starve the machine. ``HIL_REALTIME=0``
 (or ``off``/``no``/``false``) or a node's ``--no-realtime`` turns it off.
 
+**The collector.** Both modes first move what the process allocated at start-up (the modules of
+numpy, scipy, construct, the object dictionary: ~56 k objects) out of the cyclic collector's view
+(:func:`settle_heap`): a full collection would otherwise walk all of it at some random sample
+(15-270 ms here, the machine quiet or loaded) -- a missed deadline in paced time, wasted CPU in
+lock-step. Young objects are still collected as usual.
+
 **Not permitted** (EPERM: no CAP_SYS_NICE and RLIMIT_RTPRIO below the priority, or a container
 without an RT budget): one warning line naming what failed, then best effort: timer slack 1 ns and
 mlockall still apply on their own when they can. ``mlockall(MCL_FUTURE)`` is skipped when
@@ -50,6 +56,7 @@ from __future__ import annotations
 import argparse
 import ctypes
 import errno
+import gc
 import logging
 import os
 import resource
@@ -201,6 +208,13 @@ def _lock_memory(libc: ctypes.CDLL) -> str | None:
     return None
 
 
+def settle_heap() -> None:
+    """Collect once, then freeze the survivors (gc.freeze): later collections walk only what the
+    process allocates from here on."""
+    gc.collect()
+    gc.freeze()
+
+
 def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
     """Make this process real-time for ``role``: SCHED_FIFO at ``PRIORITY[role]``, timer slack 1 ns,
     ``mlockall(MCL_CURRENT | MCL_FUTURE)``.
@@ -212,6 +226,7 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
     global _applied
     if _applied is not None:
         return _applied
+    settle_heap()
     role = Role(role)
     priority = PRIORITY[role]
     status = RealtimeStatus(role.value, priority)
@@ -255,6 +270,7 @@ def apply_for_bus(bus: object, role: Role | str, *, enabled: bool = True) -> Rea
     global _applied
     if is_lockstep(bus):
         if _applied is None:
+            settle_heap()
             _applied = RealtimeStatus(Role(role).value, PRIORITY[Role(role)], disabled="lock-step")
         return _applied
     return apply_realtime(role, enabled=enabled)

@@ -7,10 +7,10 @@
 
 One chain of modules, each importing only those before it:
 
-    spec        the campaign file: base system, fixed, swept and sampled parameters, metrics (RunSpec)
+    trajectory  the persistently exciting trajectory and the adaptive estimates replayed from the log
     params      what each parameter does to the system and the experiment (applied in the run's process)
     metrics     the metrics a campaign can ask for: the demo's step figures and signal statistics
-    trajectory  the persistently exciting trajectory and the adaptive estimates replayed from the log
+    spec        the campaign file: base system, fixed, swept and sampled parameters, metrics (RunSpec)
     run         one run, isolated in a child process of its own (own names and run directory)
     table       the results table (CSV and Parquet), what resume reads
     engine      the local process pool or a Dask distributed cluster, progress

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from firmware_models.adaptive import ALL_ESTIMATES, AdaptiveComputedTorqueModel, converging_gains, parameter_gram
+from hil.campaign.trajectory import multisine
 from hil.errors import ConfigError
 from hil.host.experiment import ADAPTIVE_GAINS
 from hil.host.scales import volts_per_joint_torque
@@ -28,6 +29,7 @@ from hil.plant.scara import SCARA_AXES
 
 CONTROLLERS = ("pid", "adaptive")
 TRAJECTORIES = ("step", "pe")
+DEFAULT_DURATION = {"step": 2.0, "pe": 20.0}  # s: the §5 step's record; long enough for the estimates
 FRICTION_READINGS = ("joint", "motor")  # Table 2 read at the joint (as the plant applies it) or at the motor
 ADAPTATIONS = ("example", "converging")
 CONVERGING_Q = 1000.0  # Q = q I: P, and so the update, scale with q (its declared maximum)
@@ -121,7 +123,8 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("plant_friction", "the plant applies joint friction (Table 2, joint side) or none", _flag),
     Parameter("trajectory", "step: the seed 000 §5 step of joints 1-2; pe: a persistently exciting multi-sine",
               _choice(TRAJECTORIES)),
-    Parameter("duration", "s of bus time the trajectory lasts (logged)", _number(0.01, 3600.0), True),
+    Parameter("duration", "s of bus time the trajectory lasts (logged); default 2 for the step, 20 for pe",
+              _number(0.01, 3600.0), True),
     Parameter("settle", "s holding the start pose, servos on, before the trajectory", _number(0.0, 60.0), True),
     Parameter("step", "rad: the step of joints 1 and 2", _number(-2.0, 2.0), True),
     Parameter("pe_amplitude", "rad: the multi-sine's amplitude on each joint", _number(0.0, 1.5), True),
@@ -161,7 +164,7 @@ class Experiment:
 
     controller: str = "pid"
     trajectory: str = "step"
-    duration: float = 2.0
+    duration: float = 0.0  # 0: the trajectory's default (DEFAULT_DURATION)
     settle: float = 0.1
     step: float = 1.0
     pe_amplitude: float = 0.5
@@ -193,8 +196,6 @@ def true_estimates(system: System) -> dict[str, float]:
 
 def converging(system: System) -> dict[str, float]:
     """q and Gamma for which the estimates converge along the multisine (firmware_models.adaptive.gain_check)."""
-    from hil.campaign.trajectory import multisine
-
     true = true_estimates(system)
     nu = np.array([true[n] for n in ALL_ESTIMATES])
     traj = multisine({1: 0.0, 2: 0.0}, 0.8, 20.0, 0.01)
@@ -239,6 +240,7 @@ def configure(base: System, params: dict[str, Any]) -> tuple[System, Experiment]
     for key in ("controller", "trajectory", "duration", "settle", "step", "pe_amplitude", "seed"):
         if key in params:
             setattr(exp, key, params[key])
+    exp.duration = exp.duration or DEFAULT_DURATION[exp.trajectory]
     fault = params.get("fault", "none")
     exp.faults = [] if fault == "none" else list(fault) if isinstance(fault, list) else [fault]
     for ax in system.axes:

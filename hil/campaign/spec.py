@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hil.campaign.metrics import check_metric
 from hil.campaign.params import PARAMETERS, check_value, describe_parameters
 from hil.errors import ConfigError
 from hil.host.system import System, load_system, resolve
@@ -157,8 +158,6 @@ def parse_campaign(data: dict[str, Any], source: str, base_dir: Path, quick: boo
     metrics = head.get("metrics", list(DEFAULT_METRICS))
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise f.error("campaign.metrics", metrics, "must be a list of metric names")
-    from hil.campaign.metrics import check_metric
-
     for m in metrics:
         try:
             check_metric(m)

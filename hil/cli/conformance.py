@@ -2,6 +2,7 @@
 
     hil conformance --can hil:lab --node 1                     # an emulated drive
     hil conformance --can socketcan:can0 --node 3 --eds my.eds --dbc my.dbc   # a real one
+    hil conformance --can hil:lab --node 1 --profile 301                     # CiA 301 only (no 402 group)
     hil conformance --can hil:lab --profile card --card-node 0x21 --card-drive 1
     hil conformance --can hil:lab --node 1 --report out/conformance.xml      # JUnit XML + .txt + .md
 
@@ -26,7 +27,7 @@ from hil.bus.spec import open_bus, parse_bus_spec
 from hil.canopen.protocol import NODE_IDS, FunctionCode
 from hil.cli.common import add_can_argument
 from hil.conformance import CHECKS_DIR
-from hil.conformance.options import add_cli_options, plugin_argv
+from hil.conformance.options import DRIVE_PROFILES, add_cli_options, plugin_argv
 from hil.conformance.tester import limit
 from hil.errors import BusUnavailableError, ConfigError
 
@@ -73,7 +74,7 @@ def sync_on_bus(bus: can.BusABC, seconds: float = 0.3) -> str | None:
 
 def run(args: argparse.Namespace) -> int:
     parse_bus_spec(args.can)  # a bad --can fails here, with the valid forms
-    if args.profile in ("drive", "all") and not args.nodes:
+    if args.profile in DRIVE_PROFILES and not args.nodes:
         raise ConfigError(f"--profile {args.profile} needs the drives under test: --node ID (repeatable)")
     if args.profile == "card" and args.card_drive is None and not args.nodes:
         raise ConfigError("--profile card needs the drive the card commands: --card-drive ID (or --node ID)")
@@ -88,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     except can.CanError as exc:
         raise BusUnavailableError(f"cannot open --can {args.can}: {exc}") from None
     try:
-        if args.profile == "drive" and (producer := sync_on_bus(bus)) is not None:
+        if args.profile in ("drive", "301") and (producer := sync_on_bus(bus)) is not None:
             raise ConfigError(
                 f"another master produces SYNC on {args.can} ({producer}): the drive profile must be the only "
                 "master of the drives under test; to check a running system use --profile card --card-drive ID")

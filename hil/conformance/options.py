@@ -16,7 +16,8 @@ from typing import Any
 
 from hil.conformance.report import Row
 
-PROFILES = ("drive", "card", "all")
+PROFILES = ("drive", "301", "card", "all")  # 301: the drive checks without the CiA 402 group
+DRIVE_PROFILES = ("drive", "301", "all")  # the profiles that check the --node drives
 PLUGIN_PREFIX = "--hil-"
 
 
@@ -66,7 +67,8 @@ class Option:
 OPTIONS: tuple[Option, ...] = (
     Option("can", "the bus the nodes are on (hil:NAME, socketcan:can0, ...)", metavar="IFACE:CH", cli=False),
     Option("node", "node id of a drive under test (repeatable)", node_id, metavar="ID", repeat=True, dest="nodes"),
-    Option("profile", "which checks (default drive)", default="drive", choices=PROFILES),
+    Option("profile", "which checks: drive (CiA 301 and 402), 301 (CiA 301 only), card, all (default drive)",
+           default="drive", choices=PROFILES),
     Option("card-node", "the joint card's own node id (its heartbeat)", node_id, metavar="ID"),
     Option("card-drive", "the drive the card commands (default: the first node)", node_id, metavar="ID"),
     Option("sync-period", "the SYNC period the card produces (default 0.001)", float, 0.001, "S"),

@@ -24,7 +24,7 @@ import can
 import canopen
 import pytest
 
-from hil.conformance.clauses import MARKER, Clause
+from hil.conformance.clauses import MARKER, Clause, Group
 from hil.conformance.declaration import load_eds
 from hil.conformance.layouts import Layouts
 from hil.conformance.options import PROFILES, Config, add_pytest_options, plugin_values
@@ -92,11 +92,16 @@ def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config
         return
     keep, drop = [], []
     for item in items:
-        if cfg.profile in ("all", _profile_of(item)):
+        profile = _profile_of(item)
+        which = _clause_of(item)
+        if cfg.profile == "301":
+            wanted = profile == "drive" and (which is None or which.info.group is not Group.CIA402)
+        else:
+            wanted = cfg.profile in ("all", profile)
+        if wanted:
             keep.append(item)
         else:
             drop.append(item)
-        which = _clause_of(item)
         if which is not None:
             item.user_properties.append(("clause", which.text))
             item.user_properties.append(("group", which.info.group.value))

@@ -12,7 +12,21 @@ of that family fails, naming its clause, against it:
 * ``stale-mapping`` (PDO): a TPDO mapping written by SDO never takes effect;
 * ``level-reset`` (CiA 402): fault reset on the level of controlword bit 7, not its rising edge;
 * ``command-kept`` (CiA 402 / seed step 3): a command written before servo-on is stored, not ignored;
-* ``emcy-repeat`` (EMCY): the latched alarm's EMCY again on every SYNC in FAULT.
+* ``emcy-repeat`` (EMCY): the latched alarm's EMCY again on every SYNC in FAULT;
+* ``eds-default`` (EDS): the const 0x2005 reads another value than the EDS's default;
+* ``ro-writable`` (EDS, SDO): a download into the read-only 0x1001 is taken;
+* ``no-error-register`` (OD, EDS): 0x1001 answers "no object";
+* ``specifier-code`` (SDO): an unknown command specifier is aborted 0x08000000, not 0x05040001;
+* ``range-code`` (SDO): a value outside the limits is aborted 0x08000000, not 0x06090030;
+* ``answer-client-abort`` (SDO): the server answers a client's abort with an abort;
+* ``stop-ignored`` (NMT): NMT stop is ignored in PRE-OPERATIONAL;
+* ``reset-comm-all`` (NMT): reset communication restores the application objects too;
+* ``unknown-nmt-resets`` (NMT): an unknown NMT command resets the node;
+* ``pdo-rules-off`` (PDO): PDO parameters written without the CiA 301 rules (valid bit, sub 0, limits);
+* ``rpdo-length-silent`` (PDO, EMCY): an RPDO of the wrong length is dropped without EMCY;
+* ``sync-fixed`` (SYNC): the SYNC consumer stays on 0x080 whatever 0x1005 says;
+* ``mode-display-stuck`` (CiA 402): 0x6061 always shows the power-on mode;
+* ``halt-disables`` (CiA 402): controlword bit 8 (halt) disables operation.
 """
 
 from __future__ import annotations
@@ -28,14 +42,25 @@ from hil.bus.spec import open_bus
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.node import NmtState
 from hil.canopen.od import Entry, Value
-from hil.canopen.pdo import Direction
+from hil.canopen.pdo import Direction, PdoChannel
+from hil.canopen.protocol import ClientCommand, CommObject, Controlword, FunctionCode, NmtCommand, sdo_specifier
+from hil.canopen.sdo import abort_frame
 from hil.servo_drive.cia402 import State
 from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import InertiaLoad
-from hil.servo_drive.objects import COMMAND_OBJECTS
+from hil.servo_drive.objects import COMMAND_OBJECTS, DRIVE_OD, K_MODES_DISPLAY
+
+MODES_DISPLAY_KEY = K_MODES_DISPLAY
+MODES_DISPLAY_DEFAULT = DRIVE_OD.entry(*K_MODES_DISPLAY).default
 
 BUGS = ("heartbeat-period", "sdo-in-stopped", "wrong-abort", "pdo-skip", "stale-mapping", "level-reset",
-        "command-kept", "emcy-repeat")
+        "command-kept", "emcy-repeat", "eds-default", "ro-writable", "no-error-register", "specifier-code",
+        "range-code", "answer-client-abort", "stop-ignored", "reset-comm-all", "unknown-nmt-resets", "pdo-rules-off",
+        "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables")
+ENCODER_MULTIPLIER = 0x2005  # const 4 in the drive's EDS
+ERROR_REGISTER = int(CommObject.ERROR_REGISTER)
+UNKNOWN_SPECIFIER = 7
+HALT = int(Controlword.HALT)
 
 
 class BrokenDrive(ServoDrive):
@@ -47,12 +72,62 @@ class BrokenDrive(ServoDrive):
             self._next_heartbeat += 0.5 * self.store.get_int(0x1017) / 1000.0  # poll() adds the other period
 
     def sdo_read(self, index: int, subindex: int) -> bytes:
+        if self.bug == "no-error-register" and index == ERROR_REGISTER:
+            raise SdoAbort(AbortCode.NO_OBJECT, "mandatory object missing on purpose")
         try:
-            return super().sdo_read(index, subindex)
+            data = super().sdo_read(index, subindex)
         except SdoAbort as exc:
             if self.bug == "wrong-abort" and exc.code is AbortCode.NO_SUBINDEX:
                 raise SdoAbort(AbortCode.NO_OBJECT, "wrong code on purpose") from None
             raise
+        if self.bug == "eds-default" and index == ENCODER_MULTIPLIER:
+            return bytes([data[0] + 1]) + data[1:]
+        return data
+
+    def sdo_check_write(self, index: int, subindex: int) -> None:
+        if self.bug == "ro-writable" and index == ERROR_REGISTER:
+            return
+        super().sdo_check_write(index, subindex)
+
+    def sdo_write(self, index: int, subindex: int, data: bytes) -> None:
+        if self.bug == "ro-writable" and index == ERROR_REGISTER:
+            return  # taken (and dropped)
+        try:
+            super().sdo_write(index, subindex, data)
+        except SdoAbort as exc:
+            if self.bug == "range-code" and exc.code is AbortCode.VALUE_RANGE:
+                raise SdoAbort(AbortCode.GENERAL, "wrong code on purpose") from None
+            raise
+
+    def write(self, entry: Entry, value: Value) -> None:
+        super().write(entry, value)
+        if self.bug == "sync-fixed" and entry.index == CommObject.COB_ID_SYNC:
+            self._sync_cob = int(FunctionCode.SYNC)
+            self._accepted = None
+
+    def _check_pdo_write(self, entry: Entry, value: Value, direction: Direction, is_map: bool, number: int) -> None:
+        if self.bug != "pdo-rules-off":
+            super()._check_pdo_write(entry, value, direction, is_map, number)
+
+    def _handle_rpdo(self, rpdo: PdoChannel, msg: can.Message, data: bytes, now: float) -> None:
+        if self.bug == "rpdo-length-silent" and len(data) != rpdo.size:
+            return
+        super()._handle_rpdo(rpdo, msg, data, now)
+
+    def _handle_nmt(self, msg: can.Message, data: bytes, now: float) -> None:
+        if len(data) == 2 and data[1] in (0, self.node_id):
+            if self.bug == "stop-ignored" and data[0] == NmtCommand.STOP and self.nmt is NmtState.PRE_OPERATIONAL:
+                return
+            if self.bug == "unknown-nmt-resets" and data[0] not in set(NmtCommand):
+                data = bytes([NmtCommand.RESET_NODE, data[1]])
+            if self.bug == "reset-comm-all" and data[0] == NmtCommand.RESET_COMMUNICATION:
+                data = bytes([NmtCommand.RESET_NODE, data[1]])
+        super()._handle_nmt(msg, data, now)
+
+    def _on_read(self, entry: Entry) -> Value:
+        if self.bug == "mode-display-stuck" and entry.key == MODES_DISPLAY_KEY:
+            return MODES_DISPLAY_DEFAULT
+        return super()._on_read(entry)
 
     def _handle_sync(self, now: float) -> None:
         if self.bug == "pdo-skip" and self.counters.syncs % 2 == 1:
@@ -65,6 +140,16 @@ class BrokenDrive(ServoDrive):
         super()._handle_sync(now)
 
     def _dispatch(self, msg: can.Message, now: float) -> None:
+        if msg.arbitration_id == self._sdo_rx and len(msg.data) == 8 and self.nmt is not NmtState.STOPPED:
+            command = sdo_specifier(msg.data[0])
+            index, subindex = int.from_bytes(bytes(msg.data[1:3]), "little"), msg.data[3]
+            if self.bug == "specifier-code" and command == UNKNOWN_SPECIFIER:
+                self._transmit(self._sdo_tx, abort_frame(index, subindex, AbortCode.GENERAL))
+                return
+            if self.bug == "answer-client-abort" and command == ClientCommand.ABORT:
+                super()._dispatch(msg, now)
+                self._transmit(self._sdo_tx, abort_frame(index, subindex, AbortCode.GENERAL))
+                return
         if self.bug == "sdo-in-stopped" and self.nmt is NmtState.STOPPED and msg.arbitration_id == self._sdo_rx:
             response = self.sdo.handle(bytes(msg.data), now)
             if response is not None:
@@ -83,6 +168,8 @@ class BrokenDrive(ServoDrive):
         return super()._on_write(entry, value)
 
     def _controlword(self, value: int) -> None:
+        if self.bug == "halt-disables" and value & HALT:
+            value &= ~(HALT | int(Controlword.ENABLE_OPERATION))
         if self.bug == "level-reset" and value & 0x80 and self.state is State.FAULT:
             self.previous_controlword = value
             self._fault_reset()  # the level counts: a bug

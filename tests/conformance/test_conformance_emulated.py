@@ -3,16 +3,31 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from typing import Any
 
 import pytest
 
-from hil.conformance.clauses import Clause, Family
+from hil.conformance.clauses import Clause, Group
 from hil.memory import GlobalMemory
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(480)]
+CCT_CASES = 127  # the published CCT run against CANopenNode's demo device: 127 cases in 10 groups
+# Where hil's drive breaks a rule the suite checks (hil/servo_drive belongs to the drive's owner: these are
+# reported there). A case here may fail; any other failure fails this test. Remove an entry once fixed.
+KNOWN_DRIVE_FINDINGS = {
+    "test_eds_object[0x2120]": "0x2120:00 (record's highest subindex, const 8 in the EDS) reads 0: "
+                               "hil/servo_drive/node.py _on_read answers every subindex of 0x2120 from its live table",
+    **{f"test_quick_stop_option[option-{c}]": "the EDS declares 0x605A 2..6, the drive takes only 2 and 6 "
+                                              "(hil/servo_drive/node.py QUICK_STOP_OPTIONS)" for c in (3, 4, 5)},
+}
+
+
+def normalized(name: str) -> str:
+    """``test_x[node1-a]`` -> ``test_x[a]``, ``test_x[node1]`` -> ``test_x``."""
+    return re.sub(r"\[node\d+\]$", "", re.sub(r"\[node\d+-", "[", name))
 # The card's sample period here: 5 ms, so its heartbeat (counted in samples) keeps time on a loaded
 # 2-core machine; at 1 ms it stretches there (see docs/conformance.md, findings).
 CARD_PERIOD = 0.005
@@ -21,20 +36,29 @@ CARD_PERIOD = 0.005
 def test_suite_passes_against_two_emulated_drives(lab: Any) -> None:
     lab.drive(1)
     lab.drive(2)
-    result = lab.conformance("--node", "1", "--node", "2")
-    assert result.returncode == 0, result.explain()
+    result = lab.conformance("--node", "1", "--node", "2", timeout=420)
     cases = result.cases()
-    assert cases and all(c["outcome"] != "failed" for c in cases), result.explain()
+    failed = {normalized(c["name"]) for c in cases if c["outcome"] == "failed"}
+    assert failed <= set(KNOWN_DRIVE_FINDINGS), result.explain()
+    assert result.returncode == (1 if failed else 0), result.explain()
     for node in ("1", "2"):
         mine = [c for c in cases if c["node"] == node]
-        families = {c["family"] for c in mine}
-        assert families >= {f.value for f in Family if f is not Family.CARD}, families
+        assert len(mine) >= CCT_CASES, len(mine)
+        groups = {c["group"] for c in mine}
+        assert groups >= {g.value for g in Group if g is not Group.CARD}, groups
         assert all(c["clause"] for c in mine)
-        assert f"node {node}: PASS" in result.summary
+        assert f"node {node}: {'FAIL' if failed else 'PASS'} (" in result.summary
     named = {c["clause"] for c in cases}
-    drive_clauses = {c.text for c in Clause if c.info.family is not Family.CARD}
+    drive_clauses = {c.text for c in Clause if c.info.group is not Group.CARD}
     assert drive_clauses <= named, drive_clauses - named  # every drive clause was checked
-    assert sum(c["outcome"] == "skipped" for c in cases) == 0, [c["name"] for c in cases if c["outcome"] == "skipped"]
+    skipped = [c for c in cases if c["outcome"] == "skipped"]
+    # a skip only for what the drive's EDS does not offer (or block transfer, refused with 0x05040001)
+    summary = result.summary
+    assert summary.count("skipped: ") == len(skipped), summary
+    for line in (ln.strip() for ln in summary.splitlines() if "skipped: " in ln):
+        assert ("the EDS declares no" in line or "block transfer not offered" in line), line
+    markdown = result.report.with_suffix(".md").read_text()
+    assert markdown.startswith(f"# hil conformance on `{lab.can}`") and "| node | group |" in markdown
     print(result.summary)
 
 
@@ -52,7 +76,7 @@ def test_card_profile_passes_against_card_and_drive(lab: Any) -> None:
                                  "--sync-period", str(CARD_PERIOD))
         assert result.returncode == 0, result.explain()
         cases = result.cases()
-        assert {c["clause"] for c in cases} == {c.text for c in Clause if c.info.family is Family.CARD}
+        assert {c["clause"] for c in cases} == {c.text for c in Clause if c.info.group is Group.CARD}
         assert all(c["outcome"] == "passed" for c in cases), result.explain()
         print(result.summary)
         # the drive profile must be the drive's only master: refused while the card produces SYNC

@@ -5,24 +5,22 @@ refuses a download with 0x06010002, a read-write one takes its own value back); 
 read-write one holds its declared default after NMT reset node; no subindex past the declared ones.
 
 Read-only values are live (counters, actual values): their default is only the initial value, so it
-is not compared. A read-only check opens a segmented download with the size (no data yet) and aborts
-it itself if the device takes it, so even a wrong device is not written.
+is not compared. Every download sends the value just read, so even a device that wrongly takes it
+keeps its value.
 """
 
 from __future__ import annotations
-
-import struct
 
 import canopen
 import pytest
 from canopen.objectdictionary import ODVariable
 
 from hil.canopen.errors import AbortCode
-from hil.canopen.protocol import SDO_SIZE_INDICATED, ClientCommand, sdo_initiate
+from hil.canopen.protocol import SDO_EXPEDITED_MAX
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.declaration import Object, readable, size_of, variables, writable
 from hil.conformance.probe import DriveProbe
-from hil.conformance.tester import SDO_FRAME, SdoAborted, Tester, abort_of
+from hil.conformance.tester import SdoAborted, Tester
 
 pytestmark = pytest.mark.hil_profile("drive")
 
@@ -34,18 +32,19 @@ def name_of(var: ODVariable) -> str:
     return f"0x{var.index:04X}:{var.subindex:02X} {var.name}"
 
 
-def refuses_write(tester: Tester, node: int, var: ODVariable, size: int) -> str | None:
-    """None when a download into ``var`` is aborted with 0x06010002, else what happened."""
-    command = sdo_initiate(ClientCommand.INITIATE_DOWNLOAD) | SDO_SIZE_INDICATED
-    request = SDO_FRAME.pack(command, var.index, var.subindex, struct.pack("<I", size))
-    reply = tester.sdo(node, request)
-    abort = abort_of(reply)
-    if abort is None:
-        tester.abort_transfer(node, var.index, var.subindex, AbortCode.GENERAL)
-        return f"download of the {var.access_type} {name_of(var)} taken: RX {reply.hex(' ')}"
-    if abort.code != AbortCode.READ_ONLY:
-        return f"download of the {var.access_type} {name_of(var)}: abort 0x{abort.code:08X}, expected 0x06010002"
-    return None
+def refuses_write(tester: Tester, node: int, var: ODVariable, raw: bytes) -> str | None:
+    """None when a download of ``var``'s own value ``raw`` is aborted with 0x06010002 (at the initiate or
+    at any segment: CiA 301 lets the server abort at any point), else what happened."""
+    try:
+        if len(raw) <= SDO_EXPEDITED_MAX:
+            tester.download(node, var.index, var.subindex, raw)
+        else:
+            tester.download_segmented(node, var.index, var.subindex, raw)
+    except SdoAborted as exc:
+        if exc.code != AbortCode.READ_ONLY:
+            return f"download into the {var.access_type} {name_of(var)}: abort 0x{exc.code:08X}, expected 0x06010002"
+        return None
+    return f"download of its own value into the {var.access_type} {name_of(var)} taken"
 
 
 def check_variable(tester: Tester, node: int, var: ODVariable) -> list[str]:
@@ -72,11 +71,11 @@ def check_variable(tester: Tester, node: int, var: ODVariable) -> list[str]:
             problems.append(f"{name_of(var)} = {raw.hex(' ')} ({var.decode_raw(raw)!r}), the EDS default is "
                             f"{expected.hex(' ')} ({var.default!r})")
     if not writable(var):
-        if (refused := refuses_write(tester, node, var, len(raw))) is not None:
+        if (refused := refuses_write(tester, node, var, raw)) is not None:
             problems.append(refused)
     elif var.index not in PDO_PARAMETERS:
         try:  # its own value back: a read-write object takes it
-            if len(raw) <= 4:
+            if len(raw) <= SDO_EXPEDITED_MAX:
                 tester.download(node, var.index, var.subindex, raw)
             else:
                 tester.download_segmented(node, var.index, var.subindex, raw)

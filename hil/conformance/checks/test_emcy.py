@@ -14,6 +14,7 @@ import can
 import pytest
 
 from hil.conformance.clauses import Clause, clause
+from hil.conformance.options import Config
 from hil.conformance.probe import CW_DISABLE_VOLTAGE, CW_FAULT_RESET, DriveProbe
 from hil.conformance.tester import EMCY_BASE, frame_text, limit
 from hil.servo_drive.cia402 import State
@@ -37,7 +38,9 @@ class Scenario:
 
 
 @pytest.fixture(scope="module")
-def scenario(drive: DriveProbe) -> Iterator[Scenario]:
+def scenario(drive: DriveProbe, hil_config: Config) -> Iterator[Scenario]:
+    if hil_config.profile == "301":
+        pytest.skip("the EMCY event of these cases is the CiA 402 command timeout: not in profile 301")
     tester = drive.tester
     is_emcy = tester.is_id(EMCY_BASE + drive.node)
     drive.start_master()

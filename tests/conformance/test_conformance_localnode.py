@@ -1,0 +1,95 @@
+"""The suite against a stack no one here wrote: python canopen's ``LocalNode`` serving hil's drive EDS
+(local_node.py, a real process on a fresh ``hil bus serve``), profile 301 (LocalNode has no CiA 402
+application). Its verdicts must be exactly the documented limits of that stack, case by case: each
+expected failure below names where the limit comes from (canopen 2.4's source, the module and the
+function; the one canopen issue that documents one). Every other case must pass or skip."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
+NODE = 5
+HERE = Path(__file__).resolve().parent
+
+NMT_RESET = ("canopen/nmt.py NmtSlave.on_command -> NmtBase.on_command: an NMT reset sets the state to "
+             "INITIALISING (0) and leaves it there; no boot-up is sent (send_command does that, on_command "
+             "does not), the heartbeat goes on with state 00, and no object is restored")
+NO_PDO = ("canopen/node/local.py LocalNode: the tpdo/rpdo objects hold configuration only; nothing sends a "
+          "TPDO on SYNC or on an event timer, nothing consumes an RPDO, so no PDO or SYNC behaviour")
+NO_RULES = ("canopen/node/local.py LocalNode.set_data: stores any value of the right size after the "
+            "writable check; no limits (LowLimit/HighLimit), no CiA 301 PDO rules, no transmission type check")
+NO_EMCY = "canopen/emcy.py EmcyProducer: sends only when the application calls it; LocalNode never does"
+SDO_SERVER = "canopen/sdo/server.py SdoServer.on_request: "
+
+EXPECTED_FAILURES: dict[str, str] = {
+    "test_boot_up_after_reset[reset-node]": NMT_RESET,
+    "test_boot_up_after_reset[reset-comm]": NMT_RESET,
+    **{f"test_nmt_transition[{s}-{r}]": NMT_RESET for s in ("pre-operational", "operational", "stopped")
+       for r in ("reset-node", "reset-comm")},
+    "test_reset_scope": NMT_RESET,
+    "test_stopped_node_answers_no_sdo": ("canopen/node/local.py: the SdoServer is subscribed to 0x600+id in every "
+                                         "NMT state (STOPPED included)"),
+    "test_tpdos_after_every_sync": NO_PDO,
+    "test_transmission_type_n": NO_PDO,
+    "test_mapping_change_takes_effect": NO_PDO,
+    "test_event_timer": NO_PDO,
+    "test_rpdo_length_error[shorter]": NO_PDO,
+    "test_rpdo_length_error[longer]": NO_PDO,
+    "test_sync_follows_0x1005": NO_PDO,
+    "test_tpdo_and_heartbeat_layouts": NO_PDO,
+    "test_rpdo_encoded_with_the_dbc": NO_PDO,
+    "test_emcy_cob_id": NO_EMCY,
+    "test_cob_id_change_only_while_invalid": NO_RULES,
+    **{f"test_mapping_rule[{c}]": NO_RULES for c in ("while-valid", "count-not-zero", "no-object", "not-mappable",
+                                                     "over-64-bits")},
+    "test_transmission_type[type-241]": NO_RULES,
+    "test_transmission_type[type-251]": NO_RULES,
+    "test_value_outside_the_limits[below]": NO_RULES,
+    "test_value_outside_the_limits[above]": NO_RULES,
+    "test_abort_code[segmented-write-of-4-bytes-into-0x1017]": (
+        SDO_SERVER + "init_download takes a segmented download's announced size without comparing it to the "
+        "object's"),
+    "test_bad_command_specifier[upload-segment-alone]": (
+        SDO_SERVER + "segmented_upload answers an upload segment outside a transfer (an empty last segment)"),
+    "test_bad_command_specifier[download-segment-alone]": (
+        SDO_SERVER + "segmented_download checks the toggle bit first: 0x05030000, not 0x05040001"),
+    "test_download_to_missing_object": (
+        "canopen/node/local.py LocalNode.set_data -> ODVariable: a VAR ignores the subindex; the length check "
+        "answers 0x06070010 for 0x1017:01"),
+    "test_client_abort_gets_no_answer": SDO_SERVER + "request_aborted only logs: the open upload goes on",
+    "test_block_transfer[upload]": (
+        SDO_SERVER + "block_upload ('We currently don't support BLOCK UPLOAD') answers the block initiate as a "
+        "segmented upload (0x41), not with an abort"),
+}
+
+
+def normalized(name: str) -> str:
+    """``test_x[node5-a-b]`` -> ``test_x[a-b]``, ``test_x[node5]`` -> ``test_x``."""
+    return re.sub(r"\[node\d+\]$", "", re.sub(r"\[node\d+-", "[", name))
+
+
+def test_localnode_verdicts_are_its_documented_limits(lab: Any) -> None:
+    with open(lab.run_dir / f"{lab.name}.localnode.log", "wb") as log:
+        proc = lab.processes.python(str(HERE / "local_node.py"), "--can", lab.can, "--node", str(NODE),
+                                    stdout=log, stderr=subprocess.STDOUT)
+    lab.wait_heartbeat(NODE, proc)
+    result = lab.conformance("--node", str(NODE), "--profile", "301", timeout=360)
+    assert result.returncode == 1, result.explain()  # it fails: canopen's LocalNode is no complete slave
+    cases = result.cases()
+    failed = {normalized(c["name"]) for c in cases if c["outcome"] == "failed"}
+    unexpected = failed - set(EXPECTED_FAILURES)
+    missing = set(EXPECTED_FAILURES) - failed
+    assert not unexpected and not missing, (
+        f"failed but not a documented limit: {sorted(unexpected)}; documented but passed: {sorted(missing)}\n"
+        + result.summary)
+    groups = {c["group"] for c in cases}
+    assert {"EDS", "OD", "SDO", "PDO", "SYNC", "EMCY", "error control", "NMT"} <= groups, groups
+    assert "CiA 402" not in groups  # profile 301
+    assert sum(c["outcome"] == "passed" for c in cases) >= 100, result.summary
+    print(result.summary)

@@ -206,6 +206,23 @@ def test_hostile_hello_disconnects_only_its_sender(bus_name: str, run_dir: Path,
     _bus_still_serves(bus_name)
 
 
+@pytest.mark.parametrize("body", [
+    b'{"name": "\\ud800", "segments": [""]}',  # JSON admits a lone surrogate; UTF-8 does not (found by bench/fuzz.py)
+    b'{"name": "x", "segments": ["\\udfff"]}',
+])
+def test_hello_with_a_name_that_is_not_text_is_refused_without_a_traceback(bus_name: str, run_dir: Path,
+                                                                           body: bytes) -> None:
+    raw = _raw_client(run_dir, bus_name)
+    raw.sendall(HEADER.pack(2, 0, 0, 0, 0, 0, 0, len(body)) + body)
+    reply = b""
+    while chunk := raw.recv(65536):
+        reply += chunk
+    raw.close()
+    assert b"UTF-8 text" in reply
+    _bus_still_serves(bus_name)
+    assert "Traceback" not in (run_dir / f"{bus_name}.log").read_text(errors="replace")
+
+
 def test_non_finite_filter_is_refused_by_the_client_with_a_clear_error(bus_name: str) -> None:
     with pytest.raises(ValueError, match="bad CAN filter"):
         can.Bus(interface="hil", channel=bus_name, can_filters=[{"can_id": float("inf"), "can_mask": 0x7FF}])

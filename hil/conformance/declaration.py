@@ -96,6 +96,9 @@ BLOCK_CRC = 0x04  # cc / sc: CRC supported
 BLOCK_SIZE = 0x02  # s: size indicated
 
 
+PDO_PARAMETERS_END = 0x1C00  # 0x1400-0x1BFF: the PDO communication and mapping parameters (CiA 301 Table 43)
+
+
 class Object(IntEnum):
     """CiA 301 / 402 objects the cases look for that hil.canopen.protocol.CommObject does not list."""
 

@@ -18,14 +18,14 @@ from canopen.objectdictionary import ODVariable
 from hil.canopen.errors import AbortCode
 from hil.canopen.protocol import SDO_EXPEDITED_MAX
 from hil.conformance.clauses import Clause, clause
-from hil.conformance.declaration import Object, readable, size_of, variables, writable
+from hil.conformance.declaration import PDO_PARAMETERS_END, Object, readable, size_of, variables, writable
 from hil.conformance.probe import DriveProbe
 from hil.conformance.tester import SdoAborted, Tester
 
 pytestmark = pytest.mark.hil_profile("drive")
 
 # PDO parameters (0x1400-0x1BFF) change only by the CiA 301 procedure: the PDO group writes them
-PDO_PARAMETERS = range(int(Object.RPDO_COMM), int(Object.TPDO_MAP) + 0x200)
+PDO_PARAMETERS = range(int(Object.RPDO_COMM), PDO_PARAMETERS_END)
 
 
 def name_of(var: ODVariable) -> str:

@@ -10,7 +10,7 @@ import pytest
 
 from hil.canopen.errors import AbortCode
 from hil.canopen.pdo import COB_ID_INVALID
-from hil.canopen.protocol import COB_ID_MASK, CommObject
+from hil.canopen.protocol import COB_ID_MASK, NODE_ID_MAX, CommObject
 from hil.conformance.checks.test_pdo import sync_cycles
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.declaration import Object, require
@@ -79,7 +79,8 @@ def provoke_emcy(drive: DriveProbe) -> tuple[int, list[str]]:
     start = tester.mark()
     tester.send(drive.cob(kind), drive.encode(kind, Controlword=0) + b"\0")
     time.sleep(limit(0.2))
-    return start, [frame_text(m) for m in tester.frames(start, lambda m: EMCY_BASE < m.arbitration_id <= 0xFF)]
+    emcys = tester.frames(start, lambda m: EMCY_BASE < m.arbitration_id <= EMCY_BASE + NODE_ID_MAX)
+    return start, [frame_text(m) for m in emcys]
 
 
 @clause(Clause.EMCY_COB_ID)

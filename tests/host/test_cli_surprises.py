@@ -17,7 +17,7 @@ import pytest
 from hil.cli.main import main
 from hil.memory import GlobalMemory
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]  # the first test also waits for hil up
 
 SCARA = Path(__file__).parents[2] / "hil" / "systems" / "scara.toml"
 
@@ -194,3 +194,25 @@ def test_mem_watch_labels_its_numbers(capsys: pytest.CaptureFixture[str]) -> Non
     lines = capsys.readouterr().out.splitlines()
     assert lines[1].startswith("t=") and " header.axes=1" in lines[1] and " card0.status.dac_code=" in lines[1]
     assert lines[1].rstrip().endswith(" V"), lines[1]
+
+
+# ----------------------------------------------------------------------------------------------- DBC
+
+def test_cantools_decodes_every_frame_of_a_recorded_run(system: str, tmp_path: Path) -> None:
+    # before: heartbeats (0x701.., the cards' 0x721..), NMT and SDO were "Unknown frame id"; the D/A in LSB
+    can_log = tmp_path / "run.log"
+    log = hil("host", "log", "--duration", "0.5", "--output", str(tmp_path / "run.mat"), "--can-log", str(can_log),
+              "--system", system)
+    assert log.returncode == 0, log.stdout + log.stderr
+    dbc = Path(__file__).parents[2] / "docs" / "generated" / "hil.dbc"
+    with open(can_log) as stdin:
+        decoded = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(dbc)],
+                                 stdin=stdin, capture_output=True, text=True, timeout=120)
+    assert decoded.returncode == 0, decoded.stderr
+    lines = decoded.stdout.splitlines()
+    assert len(lines) == len(can_log.read_text().splitlines()) > 500
+    assert [line for line in lines if "Unknown frame id" in line] == []
+    names = {line.split(" :: ")[1].split("(")[0] for line in lines}
+    assert {"SYNC", "Drive1_RPDO1", "Drive2_TPDO1", "Node33_Heartbeat", "Node34_Heartbeat"} <= names, names
+    command = next(line for line in lines if "Drive1_RPDO1(" in line)
+    assert command.rstrip().endswith(" V)"), command  # Analog_Command_Code in volts

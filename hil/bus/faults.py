@@ -52,6 +52,11 @@ class FaultRule:
             )
         except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"bad fault request: {exc}") from exc
+        if rule.sender is not None:
+            try:
+                rule.sender.encode()
+            except UnicodeEncodeError:
+                raise ConfigError("a fault's sender must be UTF-8 text (a client name)") from None
         if not math.isfinite(rule.delay) or not 0 <= rule.delay <= MAX_DELAY:
             raise ConfigError(f"a fault's delay must be 0..{MAX_DELAY:g} s")
         if rule.count > MAX_COUNT:

@@ -236,7 +236,7 @@ def test_fault_requests_are_checked_and_bounded(start_bus: BusFactory, transport
         for bad in ({"delay": float("inf")}, {"delay": float("nan")}, {"count": float("inf")}):
             with pytest.raises(ValueError, match="finite"):  # refused before it leaves the client
                 ctl.request("inject", action="delay", can_id=0x1, **{"delay": 0.1, **bad})  # type: ignore[attr-defined]
-        for bad in ({"delay": 1e300}, {"count": 1e300}, {"count": 2**40}):
+        for bad in ({"delay": 1e300}, {"count": 1e300}, {"count": 2**40}, {"sender": "\ud800"}):
             reply = ctl.request("inject", action="delay", can_id=0x1, **{"delay": 0.1, **bad})  # type: ignore[attr-defined]
             assert reply["ok"] is False and "fault" in reply["error"]
         answers = [ctl.request("inject", action="drop", can_id=0x5, count=1)["ok"]  # type: ignore[attr-defined]

@@ -55,7 +55,7 @@ from hil.joint_card.handshake import CONTROLWORD_REFRESH, DISABLE_VOLTAGE, SHUTD
 from hil.joint_card.image import validate_image
 from hil.joint_card.inputs import InputBuilder
 from hil.joint_card.scaling import AxisScale
-from hil.joint_card.status import CardStats, clamp32, status_name, write_status
+from hil.joint_card.status import CardRecords, CardStats, clamp32, status_name
 from hil.joint_card.transfer import DownloadService
 from hil.memory import AlgorithmControl, CardFault, CardState, ControlMode, GlobalMemory, ServoRequest, Snapshot
 from hil.servo_drive import objects as od
@@ -72,11 +72,23 @@ NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
 #: value = error code | error register << 16
 MSG_DRIVE_EMCY = 0x0E01
 
+# plain ints for the per-sample path (the enums' values; the memory stores them as such)
+_F_OVERRUN, _F_DRIVE_ALARM, _F_DOWNLOAD, _F_DA_SATURATED, _F_AD_RANGE, _F_CAN = (int(f) for f in (
+    CardFault.OVERRUN, CardFault.DRIVE_ALARM, CardFault.DOWNLOAD, CardFault.DA_SATURATED, CardFault.AD_RANGE,
+    CardFault.CAN))
+_S_OFF, _S_BOOT, _S_IDLE, _S_DOWNLOADING, _S_READY, _S_RUNNING, _S_FAULT = (int(s) for s in (
+    CardState.OFF, CardState.BOOT, CardState.IDLE, CardState.DOWNLOADING, CardState.READY, CardState.RUNNING,
+    CardState.FAULT))
+_SERVO_ON = int(ServoRequest.ON)
+_ALGO_STOP, _ALGO_RESET_STATE = int(AlgorithmControl.STOP), int(AlgorithmControl.RESET_STATE)
+_MODE_IDLE, _MODE_CURRENT = int(ControlMode.IDLE), int(ControlMode.CURRENT)
+_IMAGE_OK = int(ImageErrorCode.OK)
+
 LOCKSTEP_FEEDBACK = 0.25  # of T: a card whose drive did not answer computes at k*T + T/4
 PACED_FEEDBACK = 0.6  # of T: on the wall clock TPDOs may come late; the RPDO must still beat the next SYNC
 ECHO_MISSES = 5  # consecutive SYNCs not received back before the producer takes them as sent
-RUN_MODES = frozenset({ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY, ControlMode.VOLTAGE})
-FAULT_STATES = frozenset({State.FAULT, State.FAULT_REACTION_ACTIVE})
+RUN_MODES = frozenset(int(m) for m in (ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY,
+                                         ControlMode.VOLTAGE))
 ADC_RAILS = (CODE_MIN, CODE_MAX)  # an A/D code at a rail: the input may be beyond it
 
 __all__ = ["CONTROLWORD_REFRESH", "PDO_SETS", "CardStats", "JointCard", "status_name"]
@@ -148,15 +160,17 @@ class JointCard:
         self.stats = CardStats()
         self._lock = threading.Lock()
         self._stop = threading.Event()
+        self._stopping = False  # the event's flag, read per frame without a call
         self.waiting = False  # True while blocked in the bus (a signal handler may interrupt)
 
         window = memory.card(self.index)
-        self._status = window.status
+        self._records = CardRecords(window, self.slot)
         self._exchange = window.exchange
-        self._log = window.log
         self._mailbox = window.mailbox
         self._commands = [memory.card(n).command for n in range(memory.axes)]
         self._others = [(n, memory.card(n).exchange) for n in range(memory.axes) if n != self.index]
+        self._read_commands = tuple(c.read for c in self._commands)
+        self._read_others = tuple((n, e.read) for n, e in self._others)
         self.service = DownloadService(memory, self.index, self._offer, self._note_error) if download_thread else None
         self._use_thread = download_thread
 
@@ -186,6 +200,8 @@ class JointCard:
         self._command_pdo = pdos.rpdo(od.ANALOG_COMMAND)
         self._control_pdo = pdos.rpdo(od.CONTROLWORD)
         self._command_msg = self._command_pdo.message(node, 0)
+        # RPDO1's struct straight (PdoLayout.pack pads only an FD frame)
+        self._pack_command = self._command_pdo.pack if self._command_pdo.fd else self._command_pdo.layout.pack
         self._control_msg = self._control_pdo.message(node, DISABLE_VOLTAGE)
         self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
         self._nmt_start = can.Message(arbitration_id=NMT_ID, is_extended_id=False, data=bytes([NMT_START, node]))
@@ -209,6 +225,7 @@ class JointCard:
     # -- control -----------------------------------------------------------------------------------
     def stop(self) -> None:
         """Ask the loop to end after the current sample (thread-safe)."""
+        self._stopping = True
         self._stop.set()
 
     @property
@@ -262,7 +279,7 @@ class JointCard:
             return
         self._started = True
         model_names()  # load third-party models (entry points) now, not during the first download
-        self._publish_status(CardState.BOOT, 0)
+        self._publish_status(_S_BOOT, 0)
         cmd = self._commands[self.index].read()
         self.handshake.start(cmd.reset_request)
         self._algo_seen = int(cmd.algorithm_control)
@@ -281,7 +298,7 @@ class JointCard:
         self.start()
         done = 0
         try:
-            while not self._stop.is_set():
+            while not self._stopping:
                 if samples is not None and done >= samples:
                     break
                 if until is not None and self.timebase.now() >= until:
@@ -305,10 +322,9 @@ class JointCard:
             self._send_command(0)
             self._send_controlword(SHUTDOWN)
         try:
-            self._publish_status(CardState.OFF, 0)
-            self._exchange.overwrite(sample_counter=self.sample_counter & 0xFFFFFFFF,
-                                     position=clamp32(self.feedback.position_counts), velocity=0,
-                                     card_state=int(CardState.OFF))
+            self._publish_status(_S_OFF, 0)
+            self._records.write_exchange(self.sample_counter & 0xFFFFFFFF, clamp32(self.feedback.position_counts), 0,
+                                         _S_OFF)
         except Exception:  # the memory may be gone (hil down removed it): nothing left to tell
             log.debug("card %d: final status not written", self.axis, exc_info=True)
 
@@ -322,7 +338,7 @@ class JointCard:
 
     def _send_command(self, code: int) -> None:
         """RPDO1: the D/A code (the prebuilt frame, new data)."""
-        self._command_msg.data = bytearray(self._command_pdo.pack(code))
+        self._command_msg.data = bytearray(self._pack_command(code))
         self._send(self._command_msg)
 
     def _send_controlword(self, controlword: int) -> None:
@@ -332,7 +348,7 @@ class JointCard:
         self.handshake.was_sent(controlword)
 
     def _recv_until(self, deadline: float) -> can.Message | None:
-        if self._stop.is_set():
+        if self._stopping:
             raise _Stopped
         self.waiting = True
         try:
@@ -368,28 +384,29 @@ class JointCard:
         """One sample (SYNC to heartbeat); False when SYNC did not come (status then shows CAN)."""
         sync = self._take_sync()
         if sync is None:
-            self._publish_status(self._card_state(), int(CardFault.CAN))
+            self._publish_status(self._card_state(), _F_CAN)
             return False
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
         # at SYNC: the host's commands and the other cards' exchange (both written at other instants)
-        commands = [c.read() for c in self._commands]
-        others = [(n, e.read()) for n, e in self._others]
+        commands = [read() for read in self._read_commands]
+        others = [(n, read()) for n, read in self._read_others]
         self._await_feedback(t_sync)
         t0 = time.perf_counter()
-        fault = 0 if self.feedback.complete else self._feedback_missing()
+        feedback = self.feedback
+        fault = 0 if feedback.got_sample and feedback.has_base else self._feedback_missing()
         adc_code, volts, fault = self._convert(fault)
         own = commands[self.index]
-        inputs = self._inputs.build(self.sample_counter, commands, others, self.feedback.position_counts, volts)
+        inputs = self._inputs.build(self.sample_counter, commands, others, feedback.position_counts, volts)
         controlword = self._handshake(own)
-        if self.feedback.drive_state in FAULT_STATES:
-            fault |= CardFault.DRIVE_ALARM
+        if feedback.faulted:
+            fault |= _F_DRIVE_ALARM
         out, cycles, fault = self._run_model(inputs, own, fault)
-        dac = self.dac.write_volts(self._command_volts(out, own))
-        if dac.saturated:
-            fault |= CardFault.DA_SATURATED
-        self._send_commands(controlword, dac.code)
-        self._publish(own, inputs, t_sync, fault, adc_code, dac.code, cycles)
+        dac_code, saturated = self.dac.latch_volts(self._command_volts(out, own))
+        if saturated:
+            fault |= _F_DA_SATURATED
+        self._send_commands(controlword, dac_code)
+        self._publish(own, inputs, t_sync, fault, adc_code, dac_code, cycles)
         self.last_inputs = inputs
         self.last_outputs = out
         self._account(time.perf_counter() - t0)
@@ -463,7 +480,7 @@ class JointCard:
         feedback = self.feedback
         feedback.got_sample = False
         deadline = t_sync + self.feedback_timeout
-        while not feedback.complete:
+        while not (feedback.got_sample and feedback.has_base):  # feedback.complete
             msg = self._recv_until(deadline)
             if msg is None:
                 return
@@ -474,50 +491,54 @@ class JointCard:
 
     def _feedback_missing(self) -> int:
         self.stats.feedback_missing += 1
-        return int(CardFault.CAN)
+        return _F_CAN
 
     def _convert(self, fault: int) -> tuple[int, float, int]:
         """The A/D phase: (code, volts, fault bits). The conversion started at SYNC and sampled the input
         10 us later; the drive's monitor output (a zero-order hold) changed to this SYNC's value when the
         drive took SYNC, before the sampling."""
-        adc = self.adc.quantise(self.feedback.monitor_volts)
-        if adc.saturated or adc.code in ADC_RAILS:
-            fault |= CardFault.AD_RANGE
-        return adc.code, adc.volts, fault
+        code, saturated = self.adc.convert_volts(self.feedback.monitor_volts)
+        if saturated or code in ADC_RAILS:
+            fault |= _F_AD_RANGE
+        return code, code * LSB, fault  # the code's volts (ConverterCode.volts)
 
     def _handshake(self, own: Snapshot) -> int | None:
         """The servo handshake (CiA 402): this sample's controlword from the request and the drive's state."""
         feedback = self.feedback
-        self.servo_active = feedback.drive_state is State.OPERATION_ENABLED
+        self.servo_active = feedback.enabled
         return self.handshake.command(feedback.drive_state, feedback.statusword is not None,
-                                      own.servo_request == ServoRequest.ON, own.reset_request)
+                                      own.servo_request == _SERVO_ON, own.reset_request)
 
     def _run_model(self, inputs: SampleInputs, own: Snapshot, fault: int) -> tuple[SampleOutputs | None, int, int]:
         """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits)."""
         algo = own.algorithm_control
-        run_model = (self.servo_active and self.feedback.has_base and own.control_mode in RUN_MODES
-                     and algo != AlgorithmControl.STOP)
+        servo = self.servo_active
+        run_model = servo and self.feedback.has_base and own.control_mode in RUN_MODES and algo != _ALGO_STOP
         out: SampleOutputs | None = None
         with self._lock:
             slot = self.slot
-            if slot.boundary(inputs, servo_on=self.servo_active):
+            if slot.pending is not None and slot.boundary(inputs, servo_on=servo):
                 self.stats.switches += 1
             if algo != self._algo_seen:
-                if algo == AlgorithmControl.RESET_STATE and slot.active is not None:
+                if algo == _ALGO_RESET_STATE and slot.active is not None:
                     slot.active.model.reset()
                 self._algo_seen = algo
             active = slot.active
             if run_model and active is not None:
+                model = active.model
                 if not self.model_running:
-                    active.model.reset()  # a clean start after servo-on or a mode change
-                out = slot.step(inputs, servo_on=True)
+                    model.reset()  # a clean start after servo-on or a mode change
+                out = slot.run(inputs)
+                self.model_running = True
+                cycles = model.cycle_cost()
+                self._uses_dac = model.uses_dac
             else:
                 slot.last_command = 0.0
-            self.model_running = run_model and active is not None
-            cycles = active.model.cycle_cost() if (active is not None and self.model_running) else 0
-            self._uses_dac = active is not None and active.model.uses_dac
+                self.model_running = False
+                cycles = 0
+                self._uses_dac = active is not None and active.model.uses_dac
         if out is not None and out.overrun:
-            fault |= CardFault.OVERRUN
+            fault |= _F_OVERRUN
             self.stats.model_overruns += 1
             self.overrun_count += 1
         return out, cycles, fault
@@ -528,7 +549,7 @@ class JointCard:
             return 0.0
         volts = out.command_volts if out is not None and self._uses_dac else 0.0
         mode = own.control_mode
-        if mode != ControlMode.IDLE and (mode in RUN_MODES or mode == ControlMode.CURRENT):
+        if mode != _MODE_IDLE and (mode in RUN_MODES or mode == _MODE_CURRENT):
             volts += own.feedforward * LSB
         return volts
 
@@ -543,21 +564,21 @@ class JointCard:
     def _publish(self, own: Snapshot, inputs: SampleInputs, t_sync: float, fault: int, adc_code: int, dac_code: int,
                  cycles: int) -> None:
         """Status, exchange and log entries; the CANopen heartbeat."""
-        if self.slot.last_error != ImageErrorCode.OK:
-            fault |= CardFault.DOWNLOAD
+        if self.slot.last_error != _IMAGE_OK:
+            fault |= _F_DOWNLOAD
         if self.timebase.now() - t_sync > self.period:
-            fault |= CardFault.OVERRUN
+            fault |= _F_OVERRUN
             self.overrun_count += 1
         self.sample_counter = counter = (self.sample_counter + 1) & 0xFFFFFFFF
         vel_counts = self.scale.velocity_to_counts(inputs.velocity)
         card_state = self._card_state()
-        position = clamp32(self.feedback.position_counts)
-        self._publish_status(card_state, fault, vel_counts=vel_counts, adc_code=adc_code, dac_code=dac_code,
-                             cycles=cycles)
-        self._exchange.overwrite(sample_counter=counter, position=position, velocity=vel_counts,
-                                 card_state=int(card_state))
-        if not self._log.append(sample_counter=counter, position=position, setpoint_position=own.setpoint_position,
-                                velocity=vel_counts, dac_code=dac_code, adc_code=adc_code):
+        position_counts = self.feedback.position_counts
+        position = clamp32(position_counts)
+        records = self._records
+        records.write_status(card_state, fault, self.feedback.statusword, position_counts, counter,
+                             self.overrun_count, vel_counts, adc_code, dac_code, cycles)
+        records.write_exchange(counter, position, vel_counts, card_state)
+        if not records.append_log(counter, position, own.setpoint_position, vel_counts, dac_code, adc_code):
             self.stats.log_dropped += 1
         if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
             self._send(self._heartbeat)
@@ -570,20 +591,18 @@ class JointCard:
             stats.compute_max_s = spent
 
     # -- pieces --------------------------------------------------------------------------------------
-    def _card_state(self) -> CardState:
-        if self.feedback.drive_state in FAULT_STATES:
-            return CardState.FAULT
+    def _card_state(self) -> int:
+        """The card's :class:`~hil.memory.CardState`, as its value."""
+        if self.feedback.faulted:
+            return _S_FAULT
         if self.service is not None and self.service.active:
-            return CardState.DOWNLOADING
+            return _S_DOWNLOADING
         if self.slot.active is None:
-            return CardState.IDLE
-        return CardState.RUNNING if self.model_running else CardState.READY
+            return _S_IDLE
+        return _S_RUNNING if self.model_running else _S_READY
 
-    def _publish_status(self, card_state: CardState, fault: int, *, vel_counts: int = 0, adc_code: int | None = None,
-                        dac_code: int | None = None, cycles: int = 0) -> None:
+    def _publish_status(self, card_state: int, fault: int) -> None:
+        """The status block outside a sample (boot, a lost SYNC, shutdown): the last codes, no velocity."""
         feedback = self.feedback
-        write_status(self._status, self.slot.status(), card_state, fault, statusword=feedback.statusword,
-                     position_counts=feedback.position_counts, sample_counter=self.sample_counter,
-                     overrun_count=self.overrun_count, vel_counts=vel_counts,
-                     adc_code=self.adc.last.code if adc_code is None else adc_code,
-                     dac_code=self.dac.last.code if dac_code is None else dac_code, cycles=cycles)
+        self._records.write_status(card_state, fault, feedback.statusword, feedback.position_counts,
+                                   self.sample_counter, self.overrun_count, 0, self.adc.code, self.dac.code, 0)

@@ -161,26 +161,39 @@ class DigitalToAnalog(_Faulty):
 
     def __init__(self, faults: ConverterFaults | None = None) -> None:
         super().__init__(faults)
-        self.last = ConverterCode(0)
+        self.code = 0  # the latched code (the per-sample path keeps a plain int)
+
+    @property
+    def last(self) -> ConverterCode:
+        """The latched code."""
+        return ConverterCode(self.code)
+
+    def latch_volts(self, volts: float) -> tuple[int, bool]:
+        """:meth:`write_volts` as (code, saturated), without the :class:`ConverterCode` (per sample)."""
+        code, saturated = volts_to_code(volts)
+        self.code = code
+        return code, saturated
 
     def write_volts(self, volts: float) -> ConverterCode:
         """Latch the code nearest ``volts`` (saturating at the rails); returns it."""
-        self.last = ConverterCode.from_volts(volts)
-        return self.last
+        code, saturated = self.latch_volts(volts)
+        return ConverterCode(code, saturated)
 
     def write_code(self, code: int) -> ConverterCode:
         """Latch a signed code (-2048..2047); ValueError outside."""
-        self.last = ConverterCode(code)
-        return self.last
+        latched = ConverterCode(code)
+        self.code = latched.code
+        return latched
 
     def write_raw(self, raw: int) -> ConverterCode:
         """Latch a 12-bit two's complement word."""
-        self.last = ConverterCode.from_raw(raw)
-        return self.last
+        latched = ConverterCode.from_raw(raw)
+        self.code = latched.code
+        return latched
 
     def output(self) -> float:
         """The analog output now, with the configured faults (ideal: ``last.volts`` exactly)."""
-        return self._apply(self.last.volts)
+        return self._apply(self.code * LSB)
 
 
 class AnalogToDigital(_Faulty):
@@ -188,12 +201,23 @@ class AnalogToDigital(_Faulty):
 
     def __init__(self, faults: ConverterFaults | None = None) -> None:
         super().__init__(faults)
-        self.last = ConverterCode(0)
+        self.code = 0  # the last conversion's code
+
+    @property
+    def last(self) -> ConverterCode:
+        """The last conversion's code."""
+        return ConverterCode(self.code)
+
+    def convert_volts(self, volts: float) -> tuple[int, bool]:
+        """:meth:`quantise` as (code, saturated), without the :class:`ConverterCode` (per sample)."""
+        code, saturated = volts_to_code(volts if self._ideal else self._apply(volts))
+        self.code = code
+        return code, saturated
 
     def quantise(self, volts: float) -> ConverterCode:
         """Convert one input voltage (already at the sampling instant)."""
-        self.last = ConverterCode.from_volts(self._apply(volts))
-        return self.last
+        code, saturated = self.convert_volts(volts)
+        return ConverterCode(code, saturated)
 
     def convert(self, signal: Callable[[float], float], start: float) -> ConverterCode:
         """Start a conversion at ``start`` [s]: the code of ``signal(start + 10 us)``."""

@@ -90,10 +90,16 @@ class FirmwareSlot:
         """One sample: switch a pending model in (sample boundary), then run the active model."""
         if self.pending is not None:
             self._switch(inputs, servo_on)
-        if self.active is None:
+        return self.run(inputs)
+
+    def run(self, inputs: SampleInputs) -> SampleOutputs:
+        """The active model's sample, the boundary already passed (:meth:`boundary`, or :meth:`step`)."""
+        active = self.active
+        if active is None:
             return SampleOutputs()  # no algorithm loaded: 0 V to the drive
-        out = self.active.model.step(inputs)
-        self.last_command = out.command_volts if self.active.model.uses_dac else out.command
+        model = active.model
+        out = model.step(inputs)
+        self.last_command = out.command_volts if model.uses_dac else out.command
         return out
 
     def _switch(self, inputs: SampleInputs, servo_on: bool) -> None:

@@ -50,6 +50,8 @@ class Handshake:
         self.refresh_samples = max(1, round(CONTROLWORD_REFRESH / period))
         self._reset_seen: int | None = None
         self._reset_pending = False
+        self._state: State | None = None  # the state _words are of (looked up when it changes)
+        self._words = _WORDS[None]
 
     def start(self, reset_request: int) -> None:
         """The host's reset count at start: only a later change asks for a fault reset."""
@@ -66,7 +68,10 @@ class Handshake:
         if self._reset_pending:
             self._reset_pending = False
             return FAULT_RESET
-        return _WORDS[state][servo_on]
+        if state is not self._state:
+            self._state = state
+            self._words = _WORDS[state]
+        return self._words[servo_on]
 
     def due(self, controlword: int | None) -> bool:
         """One more sample: True when ``controlword`` must go on the bus (changed, or refresh due);

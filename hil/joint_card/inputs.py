@@ -24,36 +24,38 @@ class InputBuilder:
         self.period = period
         self.scales = list(scales)  # of every axis, in axis order
         self.scale = self.scales[self.index]
-        self._prev_sp_vel: list[float] | None = None
+        # AxisScale.from_counts is counts / counts_per_unit: the divisors of every axis, once
+        self._per_unit = tuple(sc.counts_per_unit for sc in self.scales)
+        self._prev_sp_vel: tuple[float, ...] | None = None
 
     def build(self, counter: int, commands: Sequence[Snapshot], others: Sequence[tuple[int, Snapshot]],
               position_counts: int, volts: float) -> SampleInputs:
-        scale = self.scale
         period = self.period
         index = self.index
-        scales = self.scales
-        position = scale.from_counts(position_counts)
-        velocity = scale.velocity_from_volts(volts)
-        sp_pos = [sc.from_counts(c.setpoint_position) for sc, c in zip(scales, commands, strict=True)]
-        sp_vel = [sc.from_counts(c.setpoint_velocity) for sc, c in zip(scales, commands, strict=True)]
+        per_unit = self._per_unit
+        position = position_counts / per_unit[index]
+        velocity = self.scale.velocity_from_volts(volts)
+        if len(per_unit) == 1:  # alone in its memory: no exchange, no other setpoints
+            own = commands[0]
+            sp_vel1 = own.setpoint_velocity / per_unit[0]
+            prev = self._prev_sp_vel
+            self._prev_sp_vel = (sp_vel1,)
+            acc = 0.0 if prev is None else (sp_vel1 - prev[0]) / period
+            return SampleInputs(counter, period, own.setpoint_position / per_unit[0], sp_vel1, acc, position,
+                                velocity, self.axis)
+        sp_pos = tuple([c.setpoint_position / k for c, k in zip(commands, per_unit, strict=True)])
+        sp_vel = tuple([c.setpoint_velocity / k for c, k in zip(commands, per_unit, strict=True)])
         prev = self._prev_sp_vel
-        sp_acc = [0.0] * len(sp_vel) if prev is None else [(v - p) / period for v, p in zip(sp_vel, prev, strict=True)]
+        sp_acc = (0.0,) * len(sp_vel) if prev is None else tuple([(v - p) / period for v, p in zip(sp_vel, prev,
+                                                                                                  strict=True)])
         self._prev_sp_vel = sp_vel
-        inputs = SampleInputs(counter, period, sp_pos[index], sp_vel[index], sp_acc[index], position, velocity,
-                              self.axis)
-        axes = len(scales)
-        if axes > 1:
-            jp = [0.0] * axes
-            jv = [0.0] * axes
-            for n, e in others:
-                sc = scales[n]
-                jp[n] = sc.from_counts(e.position)
-                jv[n] = sc.from_counts(e.velocity)
-            jp[index] = position
-            jv[index] = velocity
-            inputs.joint_positions = tuple(jp)
-            inputs.joint_velocities = tuple(jv)
-            inputs.joint_setpoint_positions = tuple(sp_pos)
-            inputs.joint_setpoint_velocities = tuple(sp_vel)
-            inputs.joint_setpoint_accelerations = tuple(sp_acc)
-        return inputs
+        jp = [0.0] * len(per_unit)
+        jv = jp.copy()
+        for n, e in others:
+            k = per_unit[n]
+            jp[n] = e.position / k
+            jv[n] = e.velocity / k
+        jp[index] = position
+        jv[index] = velocity
+        return SampleInputs(counter, period, sp_pos[index], sp_vel[index], sp_acc[index], position, velocity,
+                            self.axis, tuple(jp), tuple(jv), sp_pos, sp_vel, sp_acc)

@@ -15,7 +15,7 @@ encoder and speed-monitor scale; docs/drive.md, docs/plant.md).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from hil.errors import ConfigError
 
@@ -33,6 +33,8 @@ class AxisScale:
     ratio: float = SCARA_RATIOS[0]  # joint unit per motor rad
     counts_per_rev: int = DEFAULT_COUNTS_PER_REV  # encoder counts per motor revolution
     monitor_v_per_rpm: float = DEFAULT_MONITOR_V_PER_RPM  # speed monitor volts per motor rpm
+    #: encoder counts per joint unit (rad or m), derived once: the per-sample conversions divide by it
+    counts_per_unit: float = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.ratio) and self.ratio != 0.0):
@@ -41,17 +43,13 @@ class AxisScale:
             raise ConfigError(f"counts per revolution must be positive, got {self.counts_per_rev!r}")
         if not (math.isfinite(self.monitor_v_per_rpm) and self.monitor_v_per_rpm > 0):
             raise ConfigError(f"speed monitor scale must be positive, got {self.monitor_v_per_rpm!r}")
+        object.__setattr__(self, "counts_per_unit", self.counts_per_rev / (2.0 * math.pi * self.ratio))
 
     @classmethod
     def for_axis(cls, axis: int) -> AxisScale:
         """The default of axis N (1-based): the SCARA's gear for axes 1..4, a 1:1 gear beyond."""
         ratio = SCARA_RATIOS[axis - 1] if 1 <= axis <= len(SCARA_RATIOS) else 1.0
         return cls(ratio=ratio)
-
-    @property
-    def counts_per_unit(self) -> float:
-        """Encoder counts per joint unit (rad or m)."""
-        return self.counts_per_rev / (2.0 * math.pi * self.ratio)
 
     def to_counts(self, q: float) -> int:
         """Joint position -> encoder counts (nearest), as the host writes setpoints."""

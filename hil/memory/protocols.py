@@ -11,7 +11,7 @@ from typing import Any, NamedTuple
 
 from hil.memory import layout as L
 from hil.memory.errors import ArgumentError, ConsistencyError
-from hil.memory.records import MASK32, READ_TIMEOUT, RecordView
+from hil.memory.records import MASK32, READ_TIMEOUT, RecordView, RecordWriter
 from hil.memory.values import count_arg, seconds_arg
 from hil.memory.views import MemoryHost, Snapshot
 
@@ -139,6 +139,10 @@ class LogRing:
         self.card_side.write(head=(head + 1) & MASK32)
         return True
 
+    def appender(self) -> LogAppender:
+        """The card side's per-sample writer of this ring (its only writer from then on)."""
+        return LogAppender(self)
+
     def drain(self, limit: int | None = None) -> list[Snapshot]:
         """Host side: the entries written since the last drain, oldest first."""
         if limit is not None:
@@ -164,3 +168,51 @@ class LogRing:
             self.host_side.write(tail=(tail + n) & MASK32)
         return out
 
+
+
+class LogAppender:
+    """The card side of a :class:`LogRing`, per sample: what :meth:`LogRing.append` does, cheaper.
+
+    The card is the only writer of its side of the ring, so the head and the overrun count are kept
+    here (read once, when built); the host's tail only moves forward, so it is read again only when
+    the ring looks full with the tail seen last. The entry's fields are set by name in
+    ``entry.values`` (``entry.index``) and :meth:`append` stores them with the next index.
+    """
+
+    def __init__(self, ring: LogRing) -> None:
+        self._ring = ring
+        self._host_side = ring.host_side
+        card = ring.card_side.read()
+        self.head: int = card.head
+        self.overruns: int = card.overruns
+        self._tail: int = ring.host_side.read().tail
+        self.capacity = ring.capacity
+        self._views = [ring.entry(slot) for slot in range(ring.capacity)]
+        self.entry = RecordWriter(self._views[0])
+        self._index = self.entry.index["index"]
+        self._card = RecordWriter(ring.card_side)
+        self._card_index = (self._card.index["head"], self._card.index["overruns"])
+
+    def append(self) -> bool:
+        """Log ``entry.values`` as the next entry; False (and overruns + 1) when the host has not drained."""
+        head = self.head
+        if (head - self._tail) & MASK32 >= self.capacity:
+            self._tail = self._host_side.read().tail
+            if (head - self._tail) & MASK32 >= self.capacity:
+                self.overruns = (self.overruns + 1) & MASK32
+                self._store_card()
+                return False
+        entry = self.entry
+        entry.values[self._index] = head
+        entry.retarget(self._views[head % self.capacity])
+        entry.store()
+        self.head = (head + 1) & MASK32
+        self._store_card()
+        return True
+
+    def _store_card(self) -> None:
+        card = self._card
+        h, o = self._card_index
+        card.values[h] = self.head
+        card.values[o] = self.overruns
+        card.store()

@@ -21,7 +21,7 @@ from collections.abc import Callable
 from typing import Any
 
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
-from hil.memory.errors import AccessError, ConsistencyError, MapError
+from hil.memory.errors import AccessError, ConsistencyError, FieldValueError, MapError
 from hil.memory.values import check_raw, count_arg, default_raw, note_unimplemented, seconds_arg
 from hil.memory.views import BlockView, MemoryHost, Snapshot
 
@@ -168,6 +168,70 @@ class RecordView(BlockView):
             if remaining <= 0:
                 return False
             self._mem.doorbell_wait(self._a, now_seq, remaining)
+
+
+# ------------------------------------------------------------------------------------------------
+# The per-sample writer of a record with one writer
+
+
+def body_index(spec: BlockSpec) -> dict[str, int]:
+    """A record's field name -> its place in :attr:`RecordWriter.values` (declaration order, seq left out)."""
+    if not spec.consistent:
+        raise MapError(f"{spec.name} is not a checksummed record")
+    return {f.name: i for i, f in enumerate(spec.value_fields[1:])}
+
+
+class RecordWriter:
+    """A record's field values kept in a list and stored whole, unchecked: the per-sample writer of a
+    record that one process alone writes (a card's status, exchange entry and log).
+
+    ``values`` holds the raw values in declaration order (without seq); ``index`` gives a field's place
+    by name, looked up once (``values[index["position"]] = p``). A store writes seq + 1, the values
+    and the CRC with the block's precompiled struct, in one slice assignment, as every record write
+    does. The values are not checked per store: each is in range where the caller computes it, struct
+    refuses one outside its C type, and :meth:`check` runs the checks of the memory API (tests; the
+    empty start values pass them). The side's write permission is checked when the writer is built.
+    """
+
+    __slots__ = ("_a", "_b", "_mem", "_mm", "_pack", "_path", "_spec", "_wake", "index", "values")
+
+    def __init__(self, view: RecordView) -> None:
+        if view._why_not is not None:
+            raise AccessError(view._why_not)
+        spec = view._spec
+        fields = spec.value_fields[1:]  # after seq
+        self._spec = spec
+        self._path = view._place.path
+        self._mem = view._mem
+        self._mm = view._mm
+        self._pack = spec.body.pack
+        self._wake = bool(spec.decl.doorbell)
+        self._a, self._b = view._a, view._b
+        self.index = body_index(spec)
+        self.values: list[Any] = [default_raw(f) for f in fields]
+
+    def retarget(self, view: RecordView) -> None:
+        """Store into another placement of the same layout from now on (the slots of a log ring)."""
+        if view._spec is not self._spec:
+            raise MapError(f"{view._place.path} is not a {self._spec.name} record")
+        self._a, self._b = view._a, view._b
+        self._path = view._place.path
+
+    def store(self) -> None:
+        """Write the values as the record's next copy (seq + 1, fresh CRC)."""
+        mm = self._mm
+        a = self._a
+        body = self._pack((_U32.unpack_from(mm, a)[0] + 1) & MASK32, *self.values)
+        mm[a : self._b] = body + _U32.pack(_crc32(body))
+        if self._wake:
+            self._mem.doorbell_wake(a)
+
+    def check(self) -> None:
+        """The memory API's checks on the current values (range, flags, enums); the first error raises."""
+        for f, v in zip(self._spec.value_fields[1:], self.values, strict=True):
+            stored = v.ljust(f.size, b"\0") if isinstance(v, bytes) else v  # struct pads a string with NULs
+            if check_raw(f"{self._path}.{f.name}", f, v) != stored:
+                raise FieldValueError(f"{self._path}.{f.name}: {v!r} is not a raw value the record stores as is")
 
 
 # ------------------------------------------------------------------------------------------------

@@ -22,14 +22,16 @@ ABSOLUTE = PDOS.tpdo(od.POSITION_ACTUAL)
 
 @pytest.fixture
 def card(memory_name: str) -> Iterator[JointCard]:
-    mem = GlobalMemory.create(memory_name, axes=1, sample_period=1e-3)
+    host = GlobalMemory.create(memory_name, axes=1, sample_period=1e-3)
+    mem = GlobalMemory.open(memory_name, side="card", card=0)  # the card writes its records from its side
     bus = can.Bus(interface="virtual", channel=f"{memory_name}-pdo")
     try:
         yield JointCard(bus, mem, 1, download_thread=False)
     finally:
         bus.shutdown()
-        mem.remove()
         mem.close()
+        host.remove()
+        host.close()
 
 
 def frame(layout: PdoLayout, *values: int) -> can.Message:

@@ -1,6 +1,6 @@
 """An independent CANopen stack as a process: python canopen's ``LocalNode`` serving hil's drive EDS.
 
-    python local_node.py --can hil:NAME --node 5
+    python local_node.py --can hil:NAME --node 5 [--eds FILE]
 
 canopen's documented way to run a slave: ``LocalNode(id, od)``, ``network.add_node``, then the NMT
 slave's boot-up (``nmt.send_command(0x81)``, which sends 0x700+id 00) and PRE-OPERATIONAL (which
@@ -15,6 +15,7 @@ import argparse
 import signal
 import sys
 import threading
+from pathlib import Path
 from types import FrameType
 
 import canopen
@@ -27,11 +28,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--can", required=True, help="IFACE:CHANNEL, e.g. hil:lab")
     parser.add_argument("--node", type=int, default=5)
+    parser.add_argument("--eds", type=Path, help="the EDS to serve (default: hil's drive's)")
     args = parser.parse_args()
     interface, channel = args.can.split(":", 1)
     network = canopen.Network()
     network.connect(interface=interface, channel=channel)
-    node = canopen.LocalNode(args.node, load_eds(None, args.node))
+    node = canopen.LocalNode(args.node, load_eds(args.eds, args.node))
     network.add_node(node)
     node.nmt.send_command(int(NmtCommand.RESET_NODE))  # INITIALISING: canopen sends the boot-up
     node.nmt.send_command(int(NmtCommand.ENTER_PRE_OPERATIONAL))  # starts the heartbeat

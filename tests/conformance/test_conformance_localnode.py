@@ -13,6 +13,8 @@ from typing import Any
 
 import pytest
 
+from hil.servo_drive.generate import eds_text
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 NODE = 5
 HERE = Path(__file__).resolve().parent
@@ -74,11 +76,15 @@ def normalized(name: str) -> str:
     return re.sub(r"\[node\d+\]$", "", re.sub(r"\[node\d+-", "[", name))
 
 
-def test_localnode_verdicts_are_its_documented_limits(lab: Any) -> None:
+def start_local_node(lab: Any, *options: str) -> None:
     with open(lab.run_dir / f"{lab.name}.localnode.log", "wb") as log:
-        proc = lab.processes.python(str(HERE / "local_node.py"), "--can", lab.can, "--node", str(NODE),
+        proc = lab.processes.python(str(HERE / "local_node.py"), "--can", lab.can, "--node", str(NODE), *options,
                                     stdout=log, stderr=subprocess.STDOUT)
     lab.wait_heartbeat(NODE, proc)
+
+
+def test_localnode_verdicts_are_its_documented_limits(lab: Any) -> None:
+    start_local_node(lab)
     result = lab.conformance("--node", str(NODE), "--profile", "301", timeout=360)
     assert result.returncode == 1, result.explain()  # it fails: canopen's LocalNode is no complete slave
     cases = result.cases()
@@ -92,4 +98,32 @@ def test_localnode_verdicts_are_its_documented_limits(lab: Any) -> None:
     assert {"EDS", "OD", "SDO", "PDO", "SYNC", "EMCY", "error control", "NMT"} <= groups, groups
     assert "CiA 402" not in groups  # profile 301
     assert sum(c["outcome"] == "passed" for c in cases) >= 100, result.summary
+    print(result.summary)
+
+
+# The cases of the optional objects hil's drive lacks (they skip there): run against LocalNode serving hil's
+# EDS plus those objects (optional_objects.eds). LocalNode stores whatever is written and produces nothing.
+OPTIONAL_FAILURES = {
+    "test_error_history": NO_RULES + " (0x1003:00 = 1 taken)",
+    "test_store_restore_signature[store-0x1010]": NO_RULES + " (a wrong signature taken)",
+    "test_store_restore_signature[restore-0x1011]": NO_RULES + " (a wrong signature taken)",
+    "test_optional_sync_object[counter-0x1019]": NO_RULES + " (the reserved value 1 taken)",
+    "test_heartbeat_consumer": "canopen/node/local.py: no heartbeat consumer (0x1016 is only stored)",
+    "test_node_guarding": "canopen/nmt.py NmtSlave: no answer to a node guarding RTR (heartbeat only)",
+    "test_emcy_inhibit_time": NO_EMCY,
+}
+OPTIONAL_PASSES = {"test_optional_sync_object[window-0x1007]", "test_fault_reaction_option"}
+OPTIONAL_CASES = ("test_error_history or test_store_restore or test_optional_sync_object or test_heartbeat_consumer"
+                  " or test_node_guarding or test_emcy_inhibit_time or test_fault_reaction_option")
+
+
+def test_optional_object_cases_run_where_declared(lab: Any) -> None:
+    eds = lab.tmp / "with_optional_objects.eds"
+    eds.write_text(eds_text() + "\n" + (HERE / "optional_objects.eds").read_text())
+    start_local_node(lab, "--eds", str(eds))
+    result = lab.conformance("--node", str(NODE), "--eds", str(eds), "-k", OPTIONAL_CASES, timeout=240)
+    outcomes = {normalized(c["name"]): c["outcome"] for c in result.cases()}
+    assert {n for n, o in outcomes.items() if o == "failed"} == set(OPTIONAL_FAILURES), result.summary
+    assert {n for n, o in outcomes.items() if o == "passed"} == OPTIONAL_PASSES, result.summary
+    assert "skipped" not in outcomes.values(), result.summary  # declared now: none skips
     print(result.summary)

@@ -29,6 +29,7 @@ from hil.plant.scara import SCARA_AXES
 
 CONTROLLERS = ("pid", "adaptive")
 TRAJECTORIES = ("step", "pe")
+READY_TIMEOUT = 180.0  # wall s for a run's nodes to join and report ready (the system file's, if longer)
 DEFAULT_DURATION = {"step": 2.0, "pe": 20.0}  # s: the §5 step's record; long enough for the estimates
 FRICTION_READINGS = ("joint", "motor")  # Table 2 read at the joint (as the plant applies it) or at the motor
 ADAPTATIONS = ("example", "converging")
@@ -228,7 +229,9 @@ def adaptive_params(system: System, axis: int, mismatch: float, reading: str,
 
 def configure(base: System, params: dict[str, Any]) -> tuple[System, Experiment]:
     """The system and the experiment of one run (``params`` already checked by :func:`check_value`)."""
-    system = base
+    # a campaign loads the machine on purpose (a pool of runs beside each other): more time to start
+    system = replace(base, supervise=replace(base.supervise,
+                                             ready_timeout=max(base.supervise.ready_timeout, READY_TIMEOUT)))
     if system.plant is not None:
         plant = system.plant
         if "payload" in params:

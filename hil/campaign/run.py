@@ -130,7 +130,8 @@ def execute(spec: RunSpec, out_dir: Path) -> dict[str, Any]:
         arrays.update({f"{n}_true": np.array(v) for n, v in exp.true_estimates.items()})
         np.savez_compressed(run_out / "estimates.npz", **arrays)
     digest, frames = can_log_hash(can_log)
-    can_log.unlink()
+    if not spec.keep_logs:
+        can_log.unlink()
     with contextlib.suppress(OSError):
         run_out.rmdir()  # nothing kept for this run
     return {"metrics": compute(spec.metrics, record), "can_hash": digest, "can_frames": frames,

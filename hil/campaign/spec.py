@@ -51,16 +51,18 @@ class RunSpec:
     system_spec: str  # profile name or path of the base system
     metrics: tuple[str, ...]
     timeout: float
+    keep_logs: bool = False  # keep the run's CAN log (OUT/runs/RUN_ID/can.log); not part of the run's id
 
     def to_json(self) -> str:
         return json.dumps({"run_id": self.run_id, "index": self.index, "params": self.params,
                            "system_spec": self.system_spec, "metrics": list(self.metrics),
-                           "timeout": self.timeout}, sort_keys=True)
+                           "timeout": self.timeout, "keep_logs": self.keep_logs}, sort_keys=True)
 
     @classmethod
     def from_json(cls, text: str) -> RunSpec:
         d = json.loads(text)
-        return cls(d["run_id"], d["index"], d["params"], d["system_spec"], tuple(d["metrics"]), d["timeout"])
+        return cls(d["run_id"], d["index"], d["params"], d["system_spec"], tuple(d["metrics"]), d["timeout"],
+                   bool(d.get("keep_logs", False)))
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,7 @@ class _File:
             raise self.error(f"{key}.{name}", value, str(exc)) from None
 
 
-CAMPAIGN_KEYS = ("name", "system", "metrics", "timeout", "description")
+CAMPAIGN_KEYS = ("name", "system", "metrics", "timeout", "description", "keep_logs")
 SAMPLE_KEYS = ("count", "seed", "ranges")
 TOP_KEYS = ("campaign", "fixed", "sweep", "sample", "quick")
 
@@ -167,6 +169,9 @@ def parse_campaign(data: dict[str, Any], source: str, base_dir: Path, quick: boo
     if isinstance(timeout, bool) or not isinstance(timeout, int | float) or not 1 <= timeout <= 86400:
         raise f.error("campaign.timeout", timeout, "must be wall seconds 1..86400")
 
+    keep_logs = head.get("keep_logs", False)
+    if not isinstance(keep_logs, bool):
+        raise f.error("campaign.keep_logs", keep_logs, "must be true or false")
     fixed = {k: f.param("fixed", k, v) for k, v in f.table(tables, "fixed").items()}
     sweep: dict[str, list[Any]] = {}
     for k, values in f.table(tables, "sweep").items():
@@ -216,7 +221,7 @@ def parse_campaign(data: dict[str, Any], source: str, base_dir: Path, quick: boo
         if rid in seen:
             continue
         seen.add(rid)
-        runs.append(RunSpec(rid, len(runs), params, system_spec, tuple(metrics), float(timeout)))
+        runs.append(RunSpec(rid, len(runs), params, system_spec, tuple(metrics), float(timeout), keep_logs))
     swept = tuple(k for k in [*sweep, *ranges] if len({canonical(r.params.get(k)) for r in runs}) > 1)
     return Campaign(name, source, system_spec, system, tuple(metrics), swept, tuple(runs), float(timeout))
 

@@ -26,7 +26,8 @@ of that family fails, naming its clause, against it:
 * ``rpdo-length-silent`` (PDO, EMCY): an RPDO of the wrong length is dropped without EMCY;
 * ``sync-fixed`` (SYNC): the SYNC consumer stays on 0x080 whatever 0x1005 says;
 * ``mode-display-stuck`` (CiA 402): 0x6061 always shows the power-on mode;
-* ``halt-disables`` (CiA 402): controlword bit 8 (halt) disables operation.
+* ``halt-disables`` (CiA 402): controlword bit 8 (halt) disables operation;
+* ``wo-readable`` (SDO, EDS): a write-only object uploads (0 bytes of its size) instead of 0x06010001.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ MODES_DISPLAY_DEFAULT = DRIVE_OD.entry(*K_MODES_DISPLAY).default
 BUGS = ("heartbeat-period", "sdo-in-stopped", "wrong-abort", "pdo-skip", "stale-mapping", "level-reset",
         "command-kept", "emcy-repeat", "eds-default", "ro-writable", "no-error-register", "specifier-code",
         "range-code", "answer-client-abort", "stop-ignored", "reset-comm-all", "unknown-nmt-resets", "pdo-rules-off",
-        "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables")
+        "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables", "wo-readable")
 ENCODER_MULTIPLIER = 0x2005  # const 4 in the drive's EDS
 ERROR_REGISTER = int(CommObject.ERROR_REGISTER)
 UNKNOWN_SPECIFIER = 7
@@ -77,6 +78,8 @@ class BrokenDrive(ServoDrive):
         try:
             data = super().sdo_read(index, subindex)
         except SdoAbort as exc:
+            if self.bug == "wo-readable" and exc.code is AbortCode.WRITE_ONLY:
+                return bytes(self.od.entry(index, subindex).dtype.size or 1)
             if self.bug == "wrong-abort" and exc.code is AbortCode.NO_SUBINDEX:
                 raise SdoAbort(AbortCode.NO_OBJECT, "wrong code on purpose") from None
             raise

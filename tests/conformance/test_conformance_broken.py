@@ -38,6 +38,7 @@ BROKEN: list[tuple[str, str, set[Clause]]] = [
     ("sync-fixed", "test_sync_follows", {C.SYNC_COB_ID}),
     ("mode-display-stuck", "test_mode_of_operation", {C.DS402_MODES}),
     ("halt-disables", "test_halt_keeps_state", {C.DS402_HALT}),
+    ("wo-readable", "test_read_write_only or test_eds_object and 0x2110", {C.SDO_ACCESS, C.EDS_OBJECT}),
 ]
 
 

@@ -58,7 +58,7 @@ def test_the_local_pool_fills_the_table(local: Path) -> None:
 def test_dask_gives_the_same_metrics_and_log_hashes(local: Path, tmp_path: Path) -> None:
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, host="127.0.0.1",
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp://", host="127.0.0.1",
                       dashboard_address=None) as cluster:
         run_campaign(load_campaign(HERE / "tiny.toml"), tmp_path, scheduler=cluster.scheduler_address)
     a, b = rows_by_id(local), rows_by_id(tmp_path)

@@ -34,6 +34,7 @@ from hil.conformance.tester import (
     EMCY_BASE,
     HEARTBEAT_BASE,
     NMT_ID,
+    RPDO_BASES,
     SDO_TX_BASE,
     TPDO_BASES,
     Tester,
@@ -41,6 +42,7 @@ from hil.conformance.tester import (
 )
 
 NODE_MASK = 0x7F  # the node id bits of a COB-ID of the pre-defined connection set
+PDO_LINES = 4  # of the TRACE_LINES frames shown with a failure, at most this many PDOs
 
 __all__ = ["PROFILES", "Config", "Layouts"]  # Config and Layouts live in their own modules
 
@@ -148,18 +150,19 @@ def title_of(item: pytest.Item) -> str:
 
 
 def trace_of(item: pytest.Item) -> tuple[str, ...]:
-    """The frames of the node under test (and NMT) while the case ran: TX sent by the suite, RX by the node."""
+    """The frames of the node under test (and NMT) while the case ran: TX sent by the suite, RX by the node.
+    The last SDO, NMT and EMCY frames (the exchange that failed, usually) and the last few PDOs."""
     tester = getattr(item, "funcargs", {}).get("tester")
     if not isinstance(tester, Tester) or TRACE_KEY not in item.stash:
         return ()
     node = getattr(getattr(item, "callspec", None), "params", {}).get("node_id")
-    lines = []
-    for msg in tester.frames(item.stash[TRACE_KEY]):
-        cob = msg.arbitration_id
-        if cob != NMT_ID and (node is None or cob & NODE_MASK != node or cob >= HEARTBEAT_BASE):
-            continue
-        lines.append(f"{direction_of(cob, node)} {frame_text(msg)}")
-    return tuple(lines[-TRACE_LINES:])
+    frames = [m for m in tester.frames(item.stash[TRACE_KEY]) if m.arbitration_id == NMT_ID or (
+        node is not None and m.arbitration_id & NODE_MASK == node and m.arbitration_id < HEARTBEAT_BASE)]
+    pdo = {base + node for base in (*TPDO_BASES, *RPDO_BASES)} if node is not None else set()
+    services = [i for i, m in enumerate(frames) if m.arbitration_id not in pdo][-(TRACE_LINES - PDO_LINES):]
+    pdos = [i for i, m in enumerate(frames) if m.arbitration_id in pdo][-PDO_LINES:]
+    return tuple(f"{direction_of(frames[i].arbitration_id, node)} {frame_text(frames[i])}"
+                 for i in sorted(services + pdos))
 
 
 def direction_of(cob: int, node: int | None) -> str:

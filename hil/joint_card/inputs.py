@@ -43,12 +43,14 @@ class InputBuilder:
             acc = 0.0 if prev is None else (sp_vel1 - prev[0]) / period
             return SampleInputs(counter, period, own.setpoint_position / per_unit[0], sp_vel1, acc, position,
                                 velocity, self.axis)
-        sp_pos = tuple([c.setpoint_position / k for c, k in zip(commands, per_unit, strict=True)])
-        sp_vel = tuple([c.setpoint_velocity / k for c, k in zip(commands, per_unit, strict=True)])
+        sp_pos = []
+        sp_vel = []
+        for c, k in zip(commands, per_unit, strict=True):
+            sp_pos.append(c.setpoint_position / k)
+            sp_vel.append(c.setpoint_velocity / k)
         prev = self._prev_sp_vel
-        sp_acc = (0.0,) * len(sp_vel) if prev is None else tuple([(v - p) / period for v, p in zip(sp_vel, prev,
-                                                                                                  strict=True)])
-        self._prev_sp_vel = sp_vel
+        self._prev_sp_vel = vel = tuple(sp_vel)
+        acc = (0.0,) * len(vel) if prev is None else tuple([(v - p) / period for v, p in zip(vel, prev, strict=True)])
         jp = [0.0] * len(per_unit)
         jv = jp.copy()
         for n, e in others:
@@ -57,5 +59,5 @@ class InputBuilder:
             jv[n] = e.velocity / k
         jp[index] = position
         jv[index] = velocity
-        return SampleInputs(counter, period, sp_pos[index], sp_vel[index], sp_acc[index], position, velocity,
-                            self.axis, tuple(jp), tuple(jv), sp_pos, sp_vel, sp_acc)
+        return SampleInputs(counter, period, sp_pos[index], vel[index], acc[index], position, velocity, self.axis,
+                            tuple(jp), tuple(jv), tuple(sp_pos), vel, acc)

@@ -24,6 +24,7 @@ SCARA_RATIOS: tuple[float, ...] = (1 / 100, 1 / 80, 1 / 200, 1 / 75)
 DEFAULT_COUNTS_PER_REV = 2048 * 4  # the drive's default encoder: 2048 lines, quadrature
 DEFAULT_MONITOR_V_PER_RPM = 0.002  # the drive's default 0x2003: 10 V at 5000 rpm
 RAD_S_PER_RPM = 2.0 * math.pi / 60.0
+INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,4 +69,5 @@ class AxisScale:
         c = velocity * self.counts_per_unit
         if not math.isfinite(c):
             return 0
-        return max(-(1 << 31), min((1 << 31) - 1, round(c)))
+        counts = round(c)
+        return INT32_MIN if counts < INT32_MIN else INT32_MAX if counts > INT32_MAX else counts

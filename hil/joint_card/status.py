@@ -113,7 +113,7 @@ class CardRecords:
                    dac_code: int, adc_code: int) -> bool:
         """One log entry; False when the host has not drained the ring (the entry is dropped)."""
         log = self.log
-        v = log.entry.values
+        v = log.values
         v[L_SAMPLE_COUNTER] = sample_counter
         v[L_POSITION] = position
         v[L_SETPOINT] = setpoint_position

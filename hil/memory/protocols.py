@@ -176,25 +176,28 @@ class LogAppender:
     The card is the only writer of its side of the ring, so the head and the overrun count are kept
     here (read once, when built); the host's tail only moves forward, so it is read again only when
     the ring looks full with the tail seen last. The entry's fields are set by name in
-    ``entry.values`` (``entry.index``) and :meth:`append` stores them with the next index.
+    :attr:`values` (:attr:`index`) and :meth:`append` stores them, with the next index, into the
+    next slot: one :class:`RecordWriter` per slot, all sharing the one list of values.
     """
 
     def __init__(self, ring: LogRing) -> None:
-        self._ring = ring
         self._host_side = ring.host_side
         card = ring.card_side.read()
         self.head: int = card.head
         self.overruns: int = card.overruns
         self._tail: int = ring.host_side.read().tail
         self.capacity = ring.capacity
-        self._views = [ring.entry(slot) for slot in range(ring.capacity)]
-        self.entry = RecordWriter(self._views[0])
-        self._index = self.entry.index["index"]
+        self._slots = [RecordWriter(ring.entry(slot)) for slot in range(ring.capacity)]
+        self.values = self._slots[0].values
+        for slot in self._slots:
+            slot.values = self.values
+        self.index = self._slots[0].index
+        self._entry_index = self.index["index"]
         self._card = RecordWriter(ring.card_side)
-        self._card_index = (self._card.index["head"], self._card.index["overruns"])
+        self._head_at, self._overruns_at = self._card.index["head"], self._card.index["overruns"]
 
     def append(self) -> bool:
-        """Log ``entry.values`` as the next entry; False (and overruns + 1) when the host has not drained."""
+        """Log :attr:`values` as the next entry; False (and overruns + 1) when the host has not drained."""
         head = self.head
         if (head - self._tail) & MASK32 >= self.capacity:
             self._tail = self._host_side.read().tail
@@ -202,17 +205,14 @@ class LogAppender:
                 self.overruns = (self.overruns + 1) & MASK32
                 self._store_card()
                 return False
-        entry = self.entry
-        entry.values[self._index] = head
-        entry.retarget(self._views[head % self.capacity])
-        entry.store()
+        self.values[self._entry_index] = head
+        self._slots[head % self.capacity].store()
         self.head = (head + 1) & MASK32
         self._store_card()
         return True
 
     def _store_card(self) -> None:
         card = self._card
-        h, o = self._card_index
-        card.values[h] = self.head
-        card.values[o] = self.overruns
+        card.values[self._head_at] = self.head
+        card.values[self._overruns_at] = self.overruns
         card.store()

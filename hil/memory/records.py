@@ -210,13 +210,6 @@ class RecordWriter:
         self.index = body_index(spec)
         self.values: list[Any] = [default_raw(f) for f in fields]
 
-    def retarget(self, view: RecordView) -> None:
-        """Store into another placement of the same layout from now on (the slots of a log ring)."""
-        if view._spec is not self._spec:
-            raise MapError(f"{view._place.path} is not a {self._spec.name} record")
-        self._a, self._b = view._a, view._b
-        self._path = view._place.path
-
     def store(self) -> None:
         """Write the values as the record's next copy (seq + 1, fresh CRC)."""
         mm = self._mm

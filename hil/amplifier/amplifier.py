@@ -1,0 +1,211 @@
+"""One UNIQ PWM power amplifier and its brushless motor, advanced exactly per switching interval.
+
+The card calls :meth:`PwmAmplifier.command` at its sample (PWM count 0..255, direction, the motor
+resolver angle it commutates from, and whether the bridge is motoring or braking, with the
+regenerated power shunted into the load resistors); the mechanics call
+:meth:`PwmAmplifier.advance` with the motor angle and velocity at the start of the interval and get
+the mean electromagnetic torque over it. Between the two, time runs in PWM periods of 64 µs: a
+command takes effect at the next period start (the N80C196KC's PWM register reloads there), each
+period is on for ``count/255`` of it and off for the rest, and every on/off sub-interval is solved
+in closed form (:mod:`hil.amplifier.rl`), with the back-EMF frozen at the sub-interval's midpoint
+angle. So the winding current has its real ripple, and a reading taken at an arbitrary instant
+(the card's 8 kHz sample) sees one point of it.
+
+**The bridge's two ways of switching** ("switching over from torquing to braking", §3.3):
+
+* *motoring* (``regen`` false): on, the pair's high and low sides close, ``u = +V`` (``-V``
+  reversed); off, the high side opens and the current freewheels through the diodes. It cannot
+  brake below the bus voltage: with a light load the current goes discontinuous and the motor
+  runs ahead of ``D V / k_e``.
+* *braking* (``regen`` true): on, the pair is shorted (``u = 0``) and the back-EMF builds a
+  braking current; off, every switch opens and that current returns through the diodes into the
+  bus (a boost converter). The mean loop voltage in continuous conduction is ``(1 - D) V``; at
+  count 0 nothing conducts (``|e| < V``) and the amplifier produces no torque at all.
+
+**Connections.** ``SIX_STEP`` (the motor): the conducting pair (2 L, 2 R in series) chosen by the
+commutation sector of the commanded resolver angle; torque = pair factor * ``k_phase`` * current.
+``SINGLE_PHASE``: one winding (L, R) on the bridge with the rotor held, the §7.1 test circuit.
+
+**Power off** shorts the phases (every low side closed, §3.5): the loop sees ``u = 0`` whatever
+the PWM, and the back-EMF drives a braking current; the supply is disconnected and the bus bleeds
+down through a 1 kΩ bleeder (so the card can see the amplifier is off from the bus voltage).
+
+**Bus** (updated once per :meth:`advance`, its time constant 100 µs is solved exactly with the
+mean bridge current as a source): ``C dV/dt = i_supply - i_bridge - V/R_shunt [shunt] - V/R_bleed
+[off]``, the supply ``(V_s - V)/R_s`` only while positive (a rectifier cannot sink). Energy
+regenerated into the shunt is counted in :attr:`PwmAmplifier.shunt_energy`.
+
+**Temperature**: first order, copper loss ``R ∫i² dt`` in, ``(T - T_amb)/R_th`` out.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from hil.amplifier import commutation, rl
+from hil.amplifier.params import PWM_COUNTS, BusParams, MotorParams
+from hil.errors import HilError
+
+BLEEDER_RESISTANCE = 1000.0  # Ω across the bus: what discharges it once the supply is off
+_EPS = 1e-12  # s: times closer than this to a switching edge are on it
+
+
+class AmplifierError(HilError, ValueError):
+    """A command the amplifier cannot take (count outside 0..255, a non-finite angle or step)."""
+
+
+class Connection(Enum):
+    SIX_STEP = "six-step"
+    SINGLE_PHASE = "single-phase"
+
+
+@dataclass(frozen=True, slots=True)
+class Sensed:
+    """What the amplifier's sensors report to the card."""
+
+    phase_current: float  # A, instantaneous current of the conducting pair (positive = forward torque)
+    bus_voltage: float  # V
+    bus_current: float  # A, mean over the last interval (drawn > 0, regenerated < 0)
+    motor_temperature: float  # °C
+    powered: bool
+
+
+class PwmAmplifier:
+    """See the module docstring."""
+
+    def __init__(self, motor: MotorParams | None = None, bus: BusParams | None = None,
+                 connection: Connection = Connection.SIX_STEP, *, pwm_phase: float = 0.0,
+                 trace: bool = False) -> None:
+        self.motor = motor or MotorParams()
+        self.bus = bus or BusParams()
+        self.connection = connection
+        single = connection is Connection.SINGLE_PHASE
+        self._l = self.motor.inductance * (1.0 if single else 2.0)
+        self._r = self.motor.resistance * (1.0 if single else 2.0)
+        self._tau = self._l / self._r
+        self._period = self.bus.pwm_period
+        self.time = 0.0  # s since construction
+        self.current = 0.0  # A in the loop
+        self.bus_voltage = self.bus.supply_voltage
+        self.bus_current = 0.0
+        self.temperature = self.motor.ambient
+        self.powered = True
+        self.shunt_energy = 0.0  # J dumped into the load resistors
+        # the PWM period runs from construction shifted by pwm_phase (0..1 of a period)
+        self._in_period = (pwm_phase % 1.0) * self._period or self._period  # == period: at a start
+        self._pending = (0, False, 0, False, False)  # count, reverse, sector, braking, shunt
+        self._count, self._reverse, self._sector, self._braking, self._shunt = self._pending
+        self.mean_current = 0.0  # A, over the last advance
+        self.trace: list[tuple[float, float]] | None = [(0.0, 0.0)] if trace else None
+
+    # --- the card's side ----------------------------------------------------------------------
+
+    def command(self, count: int, reverse: bool = False, resolver_angle: float = 0.0, regen: bool = False,
+                shunt: bool | None = None) -> None:
+        """Latch a PWM command; it takes effect at the next PWM period start. ``regen`` switches the
+        bridge to braking; ``shunt`` (default: as ``regen``) puts the load resistors on the bus."""
+        if not (isinstance(count, int) and 0 <= count <= PWM_COUNTS):
+            raise AmplifierError(f"PWM count must be an integer 0..{PWM_COUNTS}, got {count!r}")
+        if not math.isfinite(resolver_angle):
+            raise AmplifierError(f"resolver angle must be finite, got {resolver_angle!r}")
+        sec = commutation.sector(commutation.electrical_angle(resolver_angle, self.motor.pole_pairs))
+        self._pending = (count, bool(reverse), sec, bool(regen), bool(regen if shunt is None else shunt))
+
+    def power(self, on: bool) -> None:
+        """Amplifier power on, or off (phases shorted: a brake)."""
+        self.powered = bool(on)
+
+    def sensed(self) -> Sensed:
+        return Sensed(self.current, self.bus_voltage, self.bus_current, self.temperature, self.powered)
+
+    @property
+    def duty(self) -> float:
+        return self._count / PWM_COUNTS
+
+    # --- the mechanics' side ------------------------------------------------------------------
+
+    def advance(self, dt: float, motor_angle: float = 0.0, motor_velocity: float = 0.0) -> float:
+        """Run ``dt`` seconds with the rotor at ``motor_angle + motor_velocity * t``; return the mean
+        electromagnetic torque (N·m, motor side) over the interval."""
+        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(motor_angle) and math.isfinite(motor_velocity)):
+            raise AmplifierError(f"advance needs a finite dt > 0 and a finite angle and velocity, got {dt!r}")
+        six = self.connection is Connection.SIX_STEP
+        kph = self.motor.k_phase
+        pp = self.motor.pole_pairs
+        r, tau, period = self._r, self._tau, self._period
+        v_bus = self.bus_voltage
+        powered = self.powered
+        trace = self.trace
+        i = self.current
+        torque_impulse = q_sum = q2_sum = qb_sum = 0.0
+        t = 0.0
+        while dt - t > _EPS:
+            if self._in_period >= period - _EPS:  # a PWM period starts: the command reloads
+                self._in_period = 0.0
+                self._count, self._reverse, self._sector, self._braking, self._shunt = self._pending
+            t_on = self._count * period / PWM_COUNTS
+            on = self._in_period < t_on - _EPS
+            edge = t_on if on else period
+            h = min(edge - self._in_period, dt - t)
+            if six:
+                theta_e = commutation.electrical_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
+                sec = self._sector if powered else commutation.sector(theta_e)
+                k = kph * commutation.pair_factor(sec, theta_e)
+            else:
+                k = 0.0
+            e = k * motor_velocity
+            if not powered or (on and self._braking):
+                seg = rl.on_state(i, 0.0, e, h, r, tau, v_bus)  # phases shorted
+            elif on:
+                seg = rl.on_state(i, -v_bus if self._reverse else v_bus, e, h, r, tau, v_bus)
+            elif self._braking:
+                seg = rl.diode_state(i, -v_bus, v_bus, e, h, r, tau, v_bus)  # all open: back to the bus
+            elif self._reverse:
+                seg = rl.diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
+            else:
+                seg = rl.diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
+            i = seg.i_end
+            torque_impulse += k * seg.charge
+            q_sum += seg.charge
+            q2_sum += seg.square
+            qb_sum += seg.bus_charge
+            t += h
+            self._in_period += h
+            if trace is not None:
+                trace.append((self.time + t, i))
+        self.current = i
+        self.time += dt
+        self.bus_current = qb_sum / dt
+        self.mean_current = q_sum / dt
+        self._advance_bus(dt)
+        self._advance_temperature(dt, r * q2_sum / dt)
+        return torque_impulse / dt
+
+    def _advance_bus(self, dt: float) -> None:
+        b = self.bus
+        g_load = (1.0 / b.shunt_resistance if self._shunt and self.powered else 0.0) + (
+            0.0 if self.powered else 1.0 / BLEEDER_RESISTANCE)
+        v0 = self.bus_voltage
+        v_end = self._rc(v0, dt, g_load, with_supply=self.powered)
+        if self.powered and v_end > b.supply_voltage:
+            v_end = self._rc(v0, dt, g_load, with_supply=False)  # the rectifier blocks
+        if self._shunt and self.powered:
+            v_mean = 0.5 * (v0 + v_end)
+            self.shunt_energy += v_mean * v_mean / b.shunt_resistance * dt
+        self.bus_voltage = max(0.0, v_end)
+
+    def _rc(self, v0: float, dt: float, g_load: float, *, with_supply: bool) -> float:
+        b = self.bus
+        g = g_load + (1.0 / b.supply_resistance if with_supply else 0.0)
+        source = (b.supply_voltage / b.supply_resistance if with_supply else 0.0) - self.bus_current
+        if g == 0.0:
+            return v0 + source * dt / b.capacitance
+        v_inf = source / g
+        return v_inf + (v0 - v_inf) * math.exp(-dt * g / b.capacitance)
+
+    def _advance_temperature(self, dt: float, power: float) -> None:
+        m = self.motor
+        t_inf = m.ambient + power * m.thermal_resistance
+        self.temperature = t_inf + (self.temperature - t_inf) * math.exp(-dt / m.thermal_time_constant)

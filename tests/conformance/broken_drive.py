@@ -43,8 +43,15 @@ from hil.bus.spec import open_bus
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.node import NmtState
 from hil.canopen.od import Entry, Value
-from hil.canopen.pdo import Direction, PdoChannel
-from hil.canopen.protocol import ClientCommand, CommObject, Controlword, FunctionCode, NmtCommand, sdo_specifier
+from hil.canopen.pdo import SYNCHRONOUS_MAX, Direction, PdoChannel
+from hil.canopen.protocol import (
+    ClientCommand,
+    CommObject,
+    Controlword,
+    FunctionCode,
+    NmtCommand,
+    sdo_specifier,
+)
 from hil.canopen.sdo import abort_frame
 from hil.servo_drive.cia402 import State
 from hil.servo_drive.drive import ServoDrive
@@ -132,15 +139,11 @@ class BrokenDrive(ServoDrive):
             return MODES_DISPLAY_DEFAULT
         return super()._on_read(entry)
 
-    def _handle_sync(self, now: float) -> None:
-        if self.bug == "pdo-skip" and self.counters.syncs % 2 == 1:
-            tpdos, self.tpdos = self.tpdos, []  # this SYNC: no TPDOs
-            try:
-                super()._handle_sync(now)
-            finally:
-                self.tpdos = tpdos
+    def _send_tpdo(self, tpdo: PdoChannel, data: bytes | None = None) -> None:
+        # pdo-skip: no synchronous TPDO during every second SYNC (the stack's own SYNC count, odd ones)
+        if self.bug == "pdo-skip" and 1 <= tpdo.trans_type <= SYNCHRONOUS_MAX and self.counters.syncs % 2 == 1:
             return
-        super()._handle_sync(now)
+        super()._send_tpdo(tpdo, data)
 
     def _dispatch(self, msg: can.Message, now: float) -> None:
         if msg.arbitration_id == self._sdo_rx and len(msg.data) == 8 and self.nmt is not NmtState.STOPPED:

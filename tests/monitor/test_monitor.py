@@ -1,0 +1,110 @@
+"""hil monitor against a running system (hil up): the screen, driven headless by textual's test pilot,
+shows every axis with live values and the decoded frames, says in one line that the system stopped
+and keeps running; --json streams the same snapshots."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from hil.monitor.app import MonitorApp, headline
+from hil.monitor.model import Monitor
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
+
+SCARA = Path(__file__).parents[2] / "hil" / "systems" / "scara.toml"
+WAIT = 120.0  # wall s: a limit for the loaded machine, never a figure
+
+
+def hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "hil.cli.main", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def two_axis_scara(path: Path, name: str) -> Path:
+    """scara.toml with joints 1 and 2 only (the plant brakes 3 and 4): fewer processes, a quicker test."""
+    head, *axes = SCARA.read_text().split("[[axis]]")
+    path.write_text("[[axis]]".join([head.replace('name = "scara"', f'name = "{name}"')
+                                     .replace('can = "hil:scara"', f'can = "hil:{name}"'), *axes[:2]]))
+    return path
+
+
+@pytest.fixture
+def system(tmp_path: Path) -> Iterator[str]:
+    """A 2-axis SCARA up, its axes servo on; its name. Stopped after the test (idempotent)."""
+    name = f"mon{os.getpid()}"
+    try:
+        up = hil("up", str(two_axis_scara(tmp_path / "two.toml", name)))
+        assert up.returncode == 0, up.stdout + up.stderr
+        on = hil("host", "servo", "on", "--all", "--system", name)
+        assert on.returncode == 0, on.stdout + on.stderr
+        yield name
+    finally:
+        assert hil("down", name).returncode == 0
+
+
+async def until(pilot: object, condition: object, what: str) -> None:
+    deadline = time.monotonic() + WAIT
+    while not condition():  # type: ignore[operator]
+        assert time.monotonic() < deadline, f"{what} did not happen within {WAIT:g} s"
+        await pilot.pause(0.1)  # type: ignore[attr-defined]
+
+
+def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str) -> None:
+    async def drive() -> None:
+        app = MonitorApp(Monitor(system), interval=0.2)
+        async with app.run_test(size=(160, 60)) as pilot:
+            axes = app.query_one("#axes")
+            ids = app.query_one("#ids")
+
+            def live() -> bool:
+                snap = app.snapshot
+                return (snap is not None and snap.problem is None and axes.row_count == 2  # type: ignore[attr-defined]
+                        and all(a.drive_state == "OPERATION_ENABLED" for a in snap.axes)
+                        and snap.frames_per_s is not None and snap.frames_per_s > 0)
+
+            await until(pilot, live, "two live axes")
+            first = app.snapshot.axes[0].samples  # type: ignore[union-attr]
+            await until(pilot, lambda: app.snapshot.axes[0].samples > first, "the sample counter moving")  # type: ignore[union-attr]
+            row = axes.get_row_at(0)  # type: ignore[attr-defined]
+            assert row[0] == "1" and row[2].endswith(" rad") and row[5] == "OPERATION_ENABLED", row
+            await until(pilot, lambda: any(i.name == "Node33_Heartbeat" and i.decoded == "NMT_State=OPERATIONAL"
+                                           for i in app.snapshot.ids), "a card's heartbeat decoded")  # type: ignore[union-attr]
+            names = {ids.get_row_at(r)[1] for r in range(ids.row_count)}  # type: ignore[attr-defined]
+            assert {"SYNC", "Drive1_RPDO1", "Drive2_TPDO1", "Drive1_Heartbeat"} <= names, names
+            drive1 = next(n for n in app.snapshot.nodes if n.name == "drive1")  # type: ignore[union-attr]
+            assert drive1.nmt == "OPERATIONAL" and drive1.late is not None
+
+            down = await asyncio.to_thread(hil, "down", system)
+            assert down.returncode == 0, down.stdout + down.stderr
+            await until(pilot, lambda: app.snapshot.problem is not None, "the stop seen")  # type: ignore[union-attr]
+            text = headline(app.snapshot)  # type: ignore[arg-type]
+            assert "\n" not in text and system in text and ("not running" in text or "went away" in text), text
+            assert "Traceback" not in text
+            await pilot.pause(1.0)  # still refreshing, nothing raised
+            assert app.is_running and app.snapshot.problem is not None  # type: ignore[union-attr]
+            await pilot.press("q")
+        assert app.return_code in (0, None)
+
+    asyncio.run(drive())
+
+
+def test_json_streams_snapshots_and_one_line_when_stopped(system: str) -> None:
+    out = hil("monitor", system, "--json", "--count", "3", "--interval", "0.2")
+    assert out.returncode == 0, out.stderr
+    snaps = [json.loads(line) for line in out.stdout.splitlines()]
+    assert len(snaps) == 3 and all(s["problem"] is None for s in snaps)
+    assert [a["axis"] for a in snaps[-1]["axes"]] == [1, 2] and snaps[-1]["axes"][0]["unit"] == "rad"
+    assert snaps[-1]["frames_per_s"] > 0
+    assert hil("down", system).returncode == 0
+    gone = hil("monitor", system, "--json", "--count", "1")
+    assert gone.returncode == 0 and gone.stderr == ""
+    assert json.loads(gone.stdout)["problem"] == f"system {system} is not running: waiting for it (hil up)"

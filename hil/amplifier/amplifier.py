@@ -148,7 +148,9 @@ class PwmAmplifier:
             t_on = self._count * period / PWM_COUNTS
             on = self._in_period < t_on - _EPS
             edge = t_on if on else period
-            h = min(edge - self._in_period, dt - t)
+            h = edge - self._in_period
+            if h > dt - t:
+                h = dt - t
             if six:
                 theta_e = commutation.electrical_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
                 sec = self._sector if powered else commutation.sector(theta_e)
@@ -166,11 +168,11 @@ class PwmAmplifier:
                 seg = rl.diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
             else:
                 seg = rl.diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
-            i = seg.i_end
-            torque_impulse += k * seg.charge
-            q_sum += seg.charge
-            q2_sum += seg.square
-            qb_sum += seg.bus_charge
+            i, dq, dq2, dqb = seg
+            torque_impulse += k * dq
+            q_sum += dq
+            q2_sum += dq2
+            qb_sum += dqb
             t += h
             self._in_period += h
             if trace is not None:

@@ -55,6 +55,8 @@ def phase_shape(x: float) -> float:
 def pair_factor(sec: int, theta_e: float) -> float:
     """Line-to-line EMF (and torque) factor of sector ``sec``'s pair at ``theta_e``, in units of
     ``k_phase``: 2 on the flat tops, less when the rotor has left the sector."""
+    if (theta_e - _FLAT_START - sec * _SECTOR_WIDTH) % TWO_PI < _SECTOR_WIDTH:
+        return 2.0  # inside its own sector: both phases on their flat tops (the usual case)
     hi, lo = SECTOR_PAIRS[sec]
     step = TWO_PI / PHASES
     return phase_shape(theta_e - hi * step) - phase_shape(theta_e - lo * step)

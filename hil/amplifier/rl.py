@@ -26,17 +26,10 @@ from the bus only while ``|u| = V``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
-
-@dataclass(slots=True)
-class Segment:
-    """What one sub-interval did: the end current and the integrals over it."""
-
-    i_end: float
-    charge: float  # ∫ i dt (A s)
-    square: float  # ∫ i^2 dt (A^2 s)
-    bus_charge: float  # ∫ i_bus dt (A s): drawn from the bus > 0, returned to it < 0
+#: What one sub-interval did, a plain tuple (the hot path builds one per sub-interval):
+#: (end current A, ∫ i dt A s, ∫ i² dt A² s, ∫ i_bus dt A s: drawn from the bus > 0, returned < 0).
+Segment = tuple[float, float, float, float]
 
 
 def linear(i0: float, i_inf: float, dt: float, tau: float) -> tuple[float, float, float]:
@@ -54,7 +47,7 @@ def on_state(i0: float, u: float, e: float, dt: float, r: float, tau: float, v_b
     """Switches closed both ways: ``u`` (``+-v_bus`` through the bus, or 0 with the phases shorted)
     applies whatever the current's sign."""
     i_end, q, q2 = linear(i0, (u - e) / r, dt, tau)
-    return Segment(i_end, q, q2, q * u / v_bus if u else 0.0)
+    return i_end, q, q2, (q * u / v_bus if u else 0.0)
 
 
 def diode_state(i: float, u_pos: float, u_neg: float, e: float, dt: float, r: float, tau: float,
@@ -72,7 +65,7 @@ def diode_state(i: float, u_pos: float, u_neg: float, e: float, dt: float, r: fl
         elif e > u_neg:
             u = u_neg  # the EMF drives a negative current
         else:
-            return Segment(0.0, q, q2, qb)  # no path conducts: the current stays at zero
+            return 0.0, q, q2, qb  # no path conducts: the current stays at zero
         i_inf = (u - e) / r
         h = left
         crossing = i != 0.0 and i_inf != 0.0 and (i > 0.0) != (i_inf > 0.0)
@@ -89,5 +82,5 @@ def diode_state(i: float, u_pos: float, u_neg: float, e: float, dt: float, r: fl
         left -= h
         i = 0.0 if crossing else i_end
         if not crossing or left <= 0.0:
-            return Segment(i, q, q2, qb)
-    return Segment(i, q, q2, qb)
+            return i, q, q2, qb
+    return i, q, q2, qb

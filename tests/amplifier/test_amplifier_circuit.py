@@ -60,13 +60,14 @@ def test_closed_form_matches_brute_force(i0: float, rule: tuple[float, float] | 
     else:
         seg = rl.diode_state(i0, rule[0], rule[1], e, dt, R, TAU, V)
     i_ref, q_ref = brute(i0, rule, e, dt)
-    assert seg.i_end == pytest.approx(i_ref, abs=2e-3)
-    assert seg.charge == pytest.approx(q_ref, abs=2e-8 + 1e-3 * abs(q_ref))
+    i_end, charge, _, _ = seg
+    assert i_end == pytest.approx(i_ref, abs=2e-3)
+    assert charge == pytest.approx(q_ref, abs=2e-8 + 1e-3 * abs(q_ref))
 
 
 def test_zero_current_rests_where_no_path_conducts() -> None:
-    seg = rl.diode_state(0.0, 0.0, V, 40.0, 1e-4, R, TAU, V)
-    assert (seg.i_end, seg.charge, seg.bus_charge) == (0.0, 0.0, 0.0)
+    i_end, charge, _, bus_charge = rl.diode_state(0.0, 0.0, V, 40.0, 1e-4, R, TAU, V)
+    assert (i_end, charge, bus_charge) == (0.0, 0.0, 0.0)
 
 
 def test_flat_torque_constant_in_every_sector_and_late_commutation_costs_torque() -> None:

@@ -27,6 +27,12 @@ switch into regeneration mode". With ``regen_dropout = 1`` (the delivered firmwa
 the same and reports ``dropout``; with 0 it applies the sum unchanged (the "modest changes to the
 PWM equations" the seed recommends).
 
+**Superseded for seed 002 (issue 13).** The dropout above is a shortcut (the PWM zeroed on *any*
+regeneration), not §7.3's mechanism, and the model drives no amplifier. The paper's routines are
+:mod:`firmware_models.uniq_current` and :mod:`firmware_models.uniq_voltage` (seed and fixed
+regeneration routines, in the card's integers), driving :mod:`hil.amplifier`; see docs/uniq.md.
+This model stays as it is until the card process is wired to those (its tests pin the shortcut).
+
 The loop runs at the seed's 8 kHz (period 125 us; the model accepts 62.5 us..1 ms). It drives the
 PWM amplifier, not the D/A: ``uses_dac = False``, ``command_volts = 0``.
 """

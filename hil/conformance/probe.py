@@ -106,17 +106,18 @@ class DriveProbe:
         return int(self.layouts.message(self.node, kind).frame_id)
 
     def encode(self, kind: str, **signals: int) -> bytes:
+        """The frame's bytes for raw signal values (a D/A code, not volts: the DBC may scale it)."""
         message = self.layouts.message(self.node, kind)
         values: dict[str, Any] = {s.name: 0 for s in message.signals}
         values.update(signals)
-        return bytes(message.encode(values, strict=True))
+        return bytes(message.encode(values, scaling=False, strict=True))
 
     def decode(self, kind: str, msg: can.Message) -> dict[str, Any]:
         message = self.layouts.message(self.node, kind)
         if len(msg.data) != message.length:
             raise AssertionError(f"{message.name}: {len(msg.data)} bytes, the DBC declares {message.length}: "
                                  f"{bytes(msg.data).hex()}")
-        decoded = message.decode(bytes(msg.data), decode_choices=False)
+        decoded = message.decode(bytes(msg.data), decode_choices=False, scaling=False)  # raw values
         assert isinstance(decoded, dict)
         return decoded
 

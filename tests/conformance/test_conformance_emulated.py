@@ -39,7 +39,9 @@ def test_suite_passes_against_two_emulated_drives(lab: Any) -> None:
     result = lab.conformance("--node", "1", "--node", "2", timeout=420)
     cases = result.cases()
     failed = {normalized(c["name"]) for c in cases if c["outcome"] == "failed"}
-    assert failed <= set(KNOWN_DRIVE_FINDINGS), result.explain()
+    unexpected = sorted(failed - set(KNOWN_DRIVE_FINDINGS))
+    assert not unexpected, f"failed, not a known drive finding: {unexpected}\n" + "\n".join(
+        line for line in result.summary.splitlines() if "->" in line)
     assert result.returncode == (1 if failed else 0), result.explain()
     for node in ("1", "2"):
         mine = [c for c in cases if c["node"] == node]

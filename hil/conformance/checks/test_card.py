@@ -113,7 +113,7 @@ def test_card_commands_its_drive(tester: Tester, hil_config: Config, layouts: La
         if len(msg.data) != control.length:
             problems.append(f"{control.name} {frame_text(msg)} is not {control.length} bytes")
             continue
-        decoded = control.decode(bytes(msg.data), decode_choices=False)
+        decoded = control.decode(bytes(msg.data), decode_choices=False, scaling=False)
         assert isinstance(decoded, dict)
         cw = decoded["Controlword"]
         assert isinstance(cw, int)

@@ -6,7 +6,7 @@ elbow load (tests/amplifier/amp_rig.py), never read from a constant.
 * §5.1, Fig. 4: the current read at 8 kHz misrepresents the true current by the order of the ripple.
 * §7.2: the PWM count for maximum torque at zero velocity is about 24.
 * §6, §7.3, Fig. 7: with the delivered regeneration routine the PWM drops to zero whenever the torque
-  command turns negative; the fixed routine has no dropout.
+  command turns negative, more often with the gain x20; the fixed routine has no dropout.
 """
 
 from __future__ import annotations
@@ -96,16 +96,18 @@ def test_pwm_count_for_maximum_torque_at_zero_velocity_is_about_24() -> None:
     assert torque == pytest.approx(m.torque_limit, rel=0.05)  # and that count does give the maximum torque
 
 
-def elbow_under_voltage_control(routine: RegenRoutine, kp: float) -> tuple[int, int, int]:
+def elbow_under_voltage_control(routine: RegenRoutine, kp: float) -> tuple[int, int, int, int]:
     """A 1.2 rad cycloidal lift of the elbow in 2.4 s under §5.2 voltage control, torque command by
-    eq. 2 at 1 kHz (Kp only). Returns (dropouts, of them with a negative torque command, samples
-    moving); a dropout is a PWM count of 0 while the velocity command is at least 0.2 rad/s."""
+    eq. 2 at 1 kHz (Kp only). Returns (dropout samples, of them with a negative torque command,
+    samples moving, dropouts): a dropout sample has a PWM count of 0 while the velocity command is
+    at least 0.2 rad/s, a dropout is a run of them."""
     m = MotorParams()
     amp, load = PwmAmplifier(m), ElbowLoad(q=-0.6)
     rig, loop = Rig(amp, load), voltage_loop(m, routine)
     q0, q1, move = -0.6, 0.6, 2.4
     tau_word = 0
-    dropouts = negative = moving = 0
+    dropouts = negative = moving = events = 0
+    out = False
     for k in range(round(3.0 / T)):
         u = min(1.0, k * T / move)
         qd = q0 + (q1 - q0) * (u - math.sin(2 * math.pi * u) / (2 * math.pi))
@@ -114,21 +116,27 @@ def elbow_under_voltage_control(routine: RegenRoutine, kp: float) -> tuple[int, 
             tau_word = round(kp * (qd - load.q) / TORQUE_LSB)
         velocity_word = round(wd / VELOCITY_LSB)
         s = rig.step_voltage(loop, tau_word, velocity_word)
+        dropped = abs(velocity_word) * VELOCITY_LSB >= 0.2 and s.count == 0
         if abs(velocity_word) * VELOCITY_LSB >= 0.2:
             moving += 1
-            if s.count == 0:
+            if dropped:
                 dropouts += 1
                 negative += tau_word < 0
-    return dropouts, negative, moving
+        events += dropped and not out
+        out = dropped
+    return dropouts, negative, moving, events
 
 
-@pytest.mark.parametrize("kp", [2000.0, 40000.0])  # the paper's reduced gain, and x20
-def test_seed_routine_drops_out_on_negative_torque_and_the_fixed_one_never(kp: float) -> None:
-    dropouts, negative, moving = elbow_under_voltage_control(RegenRoutine.SEED, kp)
-    assert dropouts > 0.02 * moving
-    assert negative >= 0.9 * dropouts  # Fig. 7: "drops to zero whenever ... the torque command becomes negative"
-    fixed, _, _ = elbow_under_voltage_control(RegenRoutine.FIXED, kp)
-    assert fixed == 0
+def test_seed_routine_drops_out_on_negative_torque_and_the_fixed_one_never() -> None:
+    runs = []
+    for kp in (2000.0, 40000.0):  # a reduced gain (§6), and x20
+        dropouts, negative, moving, events = elbow_under_voltage_control(RegenRoutine.SEED, kp)
+        assert dropouts > 0.02 * moving
+        assert negative >= 0.9 * dropouts  # Fig. 7: "drops to zero whenever ... the torque command becomes negative"
+        fixed = elbow_under_voltage_control(RegenRoutine.FIXED, kp)
+        assert fixed[0] == fixed[3] == 0
+        runs.append(events)
+    assert runs[1] > runs[0]  # §6: with the gain x20 "the number of dropouts increases"
 
 
 def test_seed_regeneration_term_falls_with_the_velocity_command_and_truncates_to_zero() -> None:

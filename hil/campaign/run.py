@@ -182,28 +182,30 @@ def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
     error: str | None = None
     result: dict[str, Any] | None = None
     try:
-        stdout, stderr = proc.communicate(spec.to_json().encode(), timeout=spec.timeout)
-    except subprocess.TimeoutExpired:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate()
-        error = f"timeout: the run took more than {spec.timeout:g} s of wall time"
+        try:
+            stdout, stderr = proc.communicate(spec.to_json().encode(), timeout=spec.timeout)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            stdout, stderr = proc.communicate()
+            error = f"timeout: the run took more than {spec.timeout:g} s of wall time"
+        finally:  # also on Ctrl-C: nothing of the run's session outlives it
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+        lines = [ln for ln in stdout.decode(errors="replace").splitlines() if ln.startswith(RESULT_MARK)]
+        if lines:
+            reply = json.loads(lines[-1][len(RESULT_MARK):])
+            result, error = reply.get("result"), reply.get("error") or error
+        elif error is None:
+            tail = stderr.decode(errors="replace").strip().splitlines()[-3:]
+            error = f"the run's process exited with status {proc.returncode}: {' | '.join(tail)}"
+        if error is not None:
+            keep = out / "runs" / spec.run_id
+            keep.mkdir(parents=True, exist_ok=True)
+            for log in own.glob("*.log"):
+                shutil.copy(log, keep / log.name)
     finally:
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)  # anything of the run's session still alive
-    lines = [ln for ln in stdout.decode(errors="replace").splitlines() if ln.startswith(RESULT_MARK)]
-    if lines:
-        reply = json.loads(lines[-1][len(RESULT_MARK):])
-        result, error = reply.get("result"), reply.get("error") or error
-    elif error is None:
-        tail = stderr.decode(errors="replace").strip().splitlines()[-3:]
-        error = f"the run's process exited with status {proc.returncode}: {' | '.join(tail)}"
-    if error is not None:
-        keep = out / "runs" / spec.run_id
-        keep.mkdir(parents=True, exist_ok=True)
-        for log in own.glob("*.log"):
-            shutil.copy(log, keep / log.name)
-    shutil.rmtree(own, ignore_errors=True)
+        shutil.rmtree(own, ignore_errors=True)
     return row_for(spec, result, error, time.monotonic() - wall0)
 
 

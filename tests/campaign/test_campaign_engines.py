@@ -95,3 +95,36 @@ def test_a_failed_run_is_a_row_with_its_error(tmp_path: Path) -> None:
     for r in rows.values():
         assert r["status"] == "failed" and "axis 2 runs no firmware" in r["error"] and r["max_error.1"] == "", r
     assert (tmp_path / "out" / "results.parquet").exists()
+
+
+@pytest.mark.timeout(900)
+def test_ctrl_c_stops_the_campaign_and_a_restart_runs_only_the_rest(tmp_path: Path, run_dir: Path) -> None:
+    """Ctrl-C (SIGINT to the campaign's process group) after its first row; the restart runs the other run."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from support import wait_for
+
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "hil.cli.main", "campaign", str(HERE / "tiny.toml"), "--output", str(out),
+            "--workers", "1"]
+    # SIGINT at its default (a suite started in the background ignores it, and children inherit that)
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        wait_for(lambda: (out / "results.csv").exists() and len(rows_by_id(out)) == 1, 600, "the first row")
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+    assert proc.returncode != 0 and len(rows_by_id(out)) == 1
+    wait_for(lambda: not list(run_dir.glob("campaign-*")), 60, "the interrupted run's directory to go")
+    first = next(iter(rows_by_id(out)))
+    seen: list[dict[str, Any]] = []
+    run_campaign(load_campaign(HERE / "tiny.toml"), out, workers=1, on_row=lambda r, *_: seen.append(r))
+    assert len(seen) == 1 and seen[0]["run_id"] != first and seen[0]["status"] == "ok"
+    assert len(rows_by_id(out)) == 2

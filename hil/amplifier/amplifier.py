@@ -139,44 +139,49 @@ class PwmAmplifier:
         powered = self.powered
         trace = self.trace
         i = self.current
+        # the latched command and the period's clock as locals: this loop is the 8 kHz hot path
+        in_period = self._in_period
+        count, reverse, sector_, braking = self._count, self._reverse, self._sector, self._braking
+        on_state, diode_state = rl.on_state, rl.diode_state
+        el_angle, pair_factor, sector_of = commutation.electrical_angle, commutation.pair_factor, commutation.sector
         torque_impulse = q_sum = q2_sum = qb_sum = 0.0
         t = 0.0
         while dt - t > _EPS:
-            if self._in_period >= period - _EPS:  # a PWM period starts: the command reloads
-                self._in_period = 0.0
-                self._count, self._reverse, self._sector, self._braking, self._shunt = self._pending
-            t_on = self._count * period / PWM_COUNTS
-            on = self._in_period < t_on - _EPS
-            edge = t_on if on else period
-            h = edge - self._in_period
+            if in_period >= period - _EPS:  # a PWM period starts: the command reloads
+                in_period = 0.0
+                count, reverse, sector_, braking, self._shunt = self._pending
+            t_on = count * period / PWM_COUNTS
+            on = in_period < t_on - _EPS
+            h = (t_on if on else period) - in_period
             if h > dt - t:
                 h = dt - t
             if six:
-                theta_e = commutation.electrical_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
-                sec = self._sector if powered else commutation.sector(theta_e)
-                k = kph * commutation.pair_factor(sec, theta_e)
+                theta_e = el_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
+                k = kph * pair_factor(sector_ if powered else sector_of(theta_e), theta_e)
             else:
                 k = 0.0
             e = k * motor_velocity
-            if not powered or (on and self._braking):
-                seg = rl.on_state(i, 0.0, e, h, r, tau, v_bus)  # phases shorted
+            if not powered or (on and braking):
+                seg = on_state(i, 0.0, e, h, r, tau, v_bus)  # phases shorted
             elif on:
-                seg = rl.on_state(i, -v_bus if self._reverse else v_bus, e, h, r, tau, v_bus)
-            elif self._braking:
-                seg = rl.diode_state(i, -v_bus, v_bus, e, h, r, tau, v_bus)  # all open: back to the bus
-            elif self._reverse:
-                seg = rl.diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
+                seg = on_state(i, -v_bus if reverse else v_bus, e, h, r, tau, v_bus)
+            elif braking:
+                seg = diode_state(i, -v_bus, v_bus, e, h, r, tau, v_bus)  # all open: back to the bus
+            elif reverse:
+                seg = diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
             else:
-                seg = rl.diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
+                seg = diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
             i, dq, dq2, dqb = seg
             torque_impulse += k * dq
             q_sum += dq
             q2_sum += dq2
             qb_sum += dqb
             t += h
-            self._in_period += h
+            in_period += h
             if trace is not None:
                 trace.append((self.time + t, i))
+        self._in_period = in_period
+        self._count, self._reverse, self._sector, self._braking = count, reverse, sector_, braking
         self.current = i
         self.time += dt
         self.bus_current = qb_sum / dt

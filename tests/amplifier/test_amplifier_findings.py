@@ -18,7 +18,7 @@ import pytest
 from amp_rig import TORQUE_LSB, VELOCITY_LSB, ElbowLoad, Rig, Sample, T, current_loop, voltage_loop
 
 from firmware_models.uniq_voltage import RegenRoutine, VoltageLoop
-from hil.amplifier import PWM_FREQUENCY, BusParams, Connection, MotorParams, PwmAmplifier
+from hil.amplifier import GEAR_RATIO, PWM_FREQUENCY, BusParams, Connection, MotorParams, PwmAmplifier
 
 
 def single_phase_ripple(inductance_factor: float = 1.0, frequency_factor: float = 1.0) -> float:
@@ -153,3 +153,16 @@ def test_seed_regeneration_term_falls_with_the_velocity_command_and_truncates_to
     assert seed_counts == sorted(seed_counts, reverse=True) and seed_counts[0] > seed_counts[-1]
     assert seed_counts[-1] == 0  # §7.3: "a small torque command may make the PWM signal ... zero"
     assert all(count(fixed, w) > 0 for w in (0.02, 0.05, 0.2, 1.0))
+
+
+def test_voltage_control_holds_maximum_torque_at_zero_velocity_with_about_24_counts() -> None:
+    """§5.2's holding term at zero velocity: the motor limit asked for, the count and the torque the
+    amplifier then delivers to a locked rotor."""
+    m = MotorParams()
+    amp, load = PwmAmplifier(m), ElbowLoad(locked=True)
+    rig, loop = Rig(amp, load), voltage_loop(m, RegenRoutine.SEED)
+    limit_word = round(m.torque_limit * GEAR_RATIO / TORQUE_LSB)
+    samples = [rig.step_voltage(loop, limit_word, 0) for _ in range(2000)]
+    assert 21 <= samples[-1].count <= 27
+    torque = sum(s.torque for s in samples[-800:]) / 800
+    assert torque == pytest.approx(m.torque_limit, rel=0.1)

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.campaign.metrics import check_metric
-from hil.campaign.params import PARAMETERS, check_value, describe_parameters
+from hil.campaign.params import check_value, describe_parameters, lookup
 from hil.errors import ConfigError
 from hil.host.system import System, load_system, resolve
 
@@ -191,8 +191,7 @@ def parse_campaign(data: dict[str, Any], source: str, base_dir: Path, quick: boo
     for k, r in ranges.items():
         if not isinstance(r, list) or not r:
             raise f.error(f"sample.ranges.{k}", r, "must be [lo, hi] or a list of values")
-        if k not in PARAMETERS:
-            f.param("sample.ranges", k, r[0])  # the unknown-parameter message
+        f.param("sample.ranges", k, r[0])  # an unknown parameter, or a value it does not take
     overlap = (set(fixed) & set(sweep)) | (set(sweep) & set(ranges)) | (set(fixed) & set(ranges))
     if overlap:
         raise f.error("sweep", sorted(overlap), "a parameter is fixed, swept or sampled, not two of these")
@@ -206,7 +205,7 @@ def parse_campaign(data: dict[str, Any], source: str, base_dir: Path, quick: boo
             draw: dict[str, Any] = {}
             for k, r in ranges.items():
                 if len(r) == 2 and all(isinstance(v, int | float) and not isinstance(v, bool) for v in r) \
-                        and isinstance(r[0], float | int) and r[0] < r[1] and PARAMETERS[k].continuous:
+                        and r[0] < r[1] and lookup(k).continuous:
                     draw[k] = f.param("sample.ranges", k, round(rng.uniform(float(r[0]), float(r[1])), 6))
                 else:
                     draw[k] = f.param("sample.ranges", k, rng.choice(r))

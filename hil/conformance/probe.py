@@ -84,8 +84,9 @@ class DriveProbe:
         """NMT reset node; the boot-up frame (CheckTimeout when none comes)."""
         start = self.tester.mark()
         self.tester.nmt(NMT_RESET_NODE, self.node)
-        _, boot = self.tester.wait_for(self.tester.is_heartbeat(self.node), limit(3.0), start,
-                                       f"boot-up of node {self.node} after NMT reset node")
+        _, boot = self.tester.wait_for(  # the first 00 frame: a heartbeat may leave before the reset
+            lambda m: self.tester.is_heartbeat(self.node)(m) and bytes(m.data) == b"\x00", limit(3.0), start,
+            f"boot-up of node {self.node} after NMT reset node")
         self._heartbeat = None
         return boot
 

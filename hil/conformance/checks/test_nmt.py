@@ -60,7 +60,9 @@ def test_boot_up_after_reset(drive: DriveProbe, command: int) -> None:
     start = tester.mark()
     tester.nmt(command, drive.node)
     period = drive.heartbeat_time()
-    pos, boot = tester.wait_for(tester.is_heartbeat(drive.node), limit(3.0), start, "boot-up")
+    # the first frame starting 00 (a heartbeat may leave before the node takes the command)
+    pos, boot = tester.wait_for(lambda m: tester.is_heartbeat(drive.node)(m) and bytes(m.data[:1]) == b"\x00",
+                                limit(3.0), start, "boot-up")
     # (RX, 0x700+id, [0x00]): exactly one data byte, zero
     assert (boot.dlc, bytes(boot.data)) == (1, b"\x00"), f"boot-up frame {frame_text(boot)}, expected 1 byte 00"
     states = tester.heartbeat_states(drive.node, 2, pos + 1, limit(2 * period + 0.5))

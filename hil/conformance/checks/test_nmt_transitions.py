@@ -48,9 +48,14 @@ def reset_and_boot(drive: DriveProbe, command: int) -> list[int]:
     tester = drive.tester
     start = tester.mark()
     tester.nmt(command, drive.node)
-    pos, boot = tester.wait_for(tester.is_heartbeat(drive.node), limit(3.0), start, f"boot-up after NMT {command:02X}")
-    assert bytes(boot.data) == b"\x00", f"first frame after NMT {command:02X}: {frame_text(boot)}, expected boot-up 00"
-    return tester.heartbeat_states(drive.node, 2, pos + 1, limit(3 * drive.heartbeat_time() + 0.5))
+    # (a heartbeat may leave before the node takes the command: the boot-up is the first 00 frame)
+    pos, _ = tester.wait_for(lambda m: tester.is_heartbeat(drive.node)(m) and bytes(m.data) == b"\x00", limit(3.0),
+                             start, f"boot-up (700+id: 00) after NMT {command:02X}")
+    states = tester.heartbeat_states(drive.node, 2, pos + 1, limit(3 * drive.heartbeat_time() + 0.5))
+    boots = tester.frames(start, lambda m: tester.is_heartbeat(drive.node)(m) and bytes(m.data) == b"\x00")
+    assert len(boots) == 1 or states[0] == 0, (
+        f"{len(boots)} boot-ups for one NMT {command:02X}: {[frame_text(b) for b in boots]}")
+    return states
 
 
 @pytest.mark.parametrize(("source", "command"), TRANSITIONS,

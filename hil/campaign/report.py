@@ -3,7 +3,7 @@
     paths = write_report(campaign, table.rows(), out_dir)     # out_dir/report.md and out_dir/plots/*.png
 
 For every metric and every swept parameter, one figure: the metric against the parameter, one
-series per controller when the controller is swept (else one), each point the mean over the runs
+series per controller when the controller is swept with other parameters (else one), each point the mean over the runs
 that share that value, the bar from their minimum to their maximum. A parameter with text values
 (friction reading, trajectory) is drawn as categories. Adaptive runs that left estimate histories
 (``runs/RUN_ID/estimates.npz``) get a figure of their inertial estimates against the true values.
@@ -44,11 +44,12 @@ def _plt() -> Any:
 def metric_figures(campaign: Campaign, rows: list[dict[str, str]], out: Path) -> list[Path]:
     plt = _plt()
     ok = [r for r in rows if r["status"] == STATUS_OK]
-    group = GROUP if GROUP in campaign.swept else None
+    swept_group = GROUP if GROUP in campaign.swept else None
     paths: list[Path] = []
     for param in campaign.swept:
-        if param == group:
-            continue
+        if param == swept_group and len(campaign.swept) > 1:
+            continue  # the series of every other figure
+        group = None if param == swept_group else swept_group
         values = sorted({r[param] for r in ok}, key=lambda v: (math.isnan(_num(v)), _num(v), v))
         categorical = any(math.isnan(_num(v)) for v in values)
         for metric in campaign.metrics:
@@ -68,7 +69,8 @@ def metric_figures(campaign: Campaign, rows: list[dict[str, str]], out: Path) ->
                 mean = np.array([np.mean(points[v]) for v in xs])
                 lo = mean - np.array([np.min(points[v]) for v in xs])
                 hi = np.array([np.max(points[v]) for v in xs]) - mean
-                ax.errorbar(x, mean, yerr=[lo, hi], marker="o", capsize=3, lw=1.2, label=label)
+                ax.errorbar(x, mean, yerr=[lo, hi], marker="o", capsize=3, lw=1.2, label=label,
+                            ls="none" if categorical else "-")
             if categorical:
                 ax.set_xticks(range(len(values)), values)
             ax.set_xlabel(param)

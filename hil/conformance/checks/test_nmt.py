@@ -42,10 +42,16 @@ NMT_TABLE = [
 ]
 
 
+def heartbeat_wait(drive: DriveProbe) -> float:
+    """How long to wait for the next heartbeat: three periods and 2 s (a loaded 2-core machine once held
+    a drive's heartbeat 0.8 s). A wait limit only: the period itself is checked in test_heartbeat_period."""
+    return limit(3 * drive.heartbeat_time() + 2.0)
+
+
 def settled_state(drive: DriveProbe, since: int) -> int:
     """The state byte once it is stable: the first heartbeat after ``since`` may have left before the
     command was taken, so the state is the one the second heartbeat shows (and the third confirms)."""
-    states = drive.tester.heartbeat_states(drive.node, 3, since, limit(3 * drive.heartbeat_time() + 0.5))
+    states = drive.tester.heartbeat_states(drive.node, 3, since, heartbeat_wait(drive))
     if states[1] != states[2]:
         raise AssertionError(f"node {drive.node}: heartbeat states after one command: {states}")
     return states[1]

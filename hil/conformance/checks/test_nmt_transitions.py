@@ -7,7 +7,7 @@ import canopen
 import pytest
 from canopen.objectdictionary import ODVariable
 
-from hil.conformance.checks.test_nmt import NAMES, settled_state
+from hil.conformance.checks.test_nmt import NAMES, heartbeat_wait, settled_state
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.declaration import size_of, variable, variables, writable
 from hil.conformance.probe import (
@@ -51,7 +51,7 @@ def reset_and_boot(drive: DriveProbe, command: int) -> list[int]:
     # (a heartbeat may leave before the node takes the command: the boot-up is the first 00 frame)
     pos, _ = tester.wait_for(lambda m: tester.is_heartbeat(drive.node)(m) and bytes(m.data) == b"\x00", limit(3.0),
                              start, f"boot-up (700+id: 00) after NMT {command:02X}")
-    states = tester.heartbeat_states(drive.node, 2, pos + 1, limit(3 * drive.heartbeat_time() + 0.5))
+    states = tester.heartbeat_states(drive.node, 2, pos + 1, heartbeat_wait(drive))
     boots = tester.frames(start, lambda m: tester.is_heartbeat(drive.node)(m) and bytes(m.data) == b"\x00")
     assert len(boots) == 1 or states[0] == 0, (
         f"{len(boots)} boot-ups for one NMT {command:02X}: {[frame_text(b) for b in boots]}")

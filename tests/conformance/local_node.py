@@ -48,7 +48,10 @@ def main() -> int:
         stop.wait()
     finally:
         node.nmt.stop_heartbeat()
-        network.disconnect()
+        # canopen's disconnect joins its notifier; with the bus server already gone it may wait long
+        closer = threading.Thread(target=network.disconnect, daemon=True)
+        closer.start()
+        closer.join(timeout=2.0)
     return 0
 
 

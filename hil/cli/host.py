@@ -20,6 +20,7 @@ axis is and exits 1.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -63,6 +64,7 @@ def add_subparser(subparsers: Any) -> None:
                    help=f"how close to its target each axis must end, rad or m (default {DEFAULT_TOLERANCE:g})")
     p.add_argument("--timeout", type=float, default=DEFAULT_ARRIVAL,
                    help=f"seconds of bus time after the settle to come within it (default {DEFAULT_ARRIVAL:g})")
+    p.add_argument("--json", action="store_true", help="print the outcome per axis as JSON")
     p.set_defaults(func=_move)
 
     p = sub.add_parser("step", help="step the setpoints and hold them")
@@ -77,6 +79,7 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--signals", help="comma-separated (default: setpoint, position, error, velocity, dac per axis)")
     p.add_argument("--output", required=True, help=".mat file (the CSV goes beside it); checked before recording")
     p.add_argument("--can-log", metavar="FILE", help="also record the CAN traffic (hil bus record; .log .asc .blf ...)")
+    p.add_argument("--json", action="store_true", help="print the files written as JSON")
     p.set_defaults(func=_log)
 
 
@@ -143,7 +146,7 @@ def _move(args: argparse.Namespace) -> int:
     _seconds(args.settle, "--settle")
     _seconds(args.timeout, "--timeout")
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
-        raise ConfigError(f"--tolerance must be a finite number > 0 (rad or m), got {args.tolerance:g}")
+        raise ConfigError(f"--tolerance must be a finite number > 0, got {args.tolerance:g} (rad or m)")
     with _host(args) as host:
         if args.cartesian:
             try:
@@ -156,7 +159,8 @@ def _move(args: argparse.Namespace) -> int:
                 raise ConfigError("give joint targets AXIS=POSITION or --cartesian X,Y,Z,PHI")
             traj = host.plan_move(_pairs(args.targets, "target", int), args.scale)
         target = traj.final
-        seen = {a: (host.position(a), host.position(a)) for a in traj.axes}  # lowest, highest actual position
+        start = {a: host.position(a) for a in traj.axes}
+        seen = {a: (start[a], start[a]) for a in traj.axes}  # lowest, highest actual position
 
         def watch(h: Any) -> None:
             for a in traj.axes:
@@ -175,24 +179,37 @@ def _move(args: argparse.Namespace) -> int:
         finally:
             host.remove_hook(watch)
         problems: list[str] = []
+        lines: list[str] = []
+        outcome: dict[str, Any] = {"axes": {}, "duration": traj.duration, "tolerance": args.tolerance}
         for a in traj.axes:
             q, lim = host.position(a), host.limits[a]
             err = q - target[a]
+            lo, hi = seen[a]
+            # an axis that starts beyond a soft limit (after an overshoot) may move back from there
+            arrived_a = abs(err) <= args.tolerance
+            inside = min(lim.lower, start[a]) <= lo and hi <= max(lim.upper, start[a])
+            outcome["axes"][str(a)] = {"target": target[a], "position": q, "error": err, "lowest": lo,
+                                       "highest": hi, "within_tolerance": arrived_a, "inside_soft_limits": inside}
             line = f"axis {a}: target {target[a]:.4f}, at {q:.4f} (error {err:+.4f})"
-            if abs(err) > args.tolerance:
+            if not arrived_a:
                 problems.append(f"axis {a} is {abs(err):.4f} from its target {target[a]:g} (tolerance "
                                 f"{args.tolerance:g}) {args.settle + args.timeout:g} s after the trajectory")
-            lo, hi = seen[a]
-            if lo < lim.lower or hi > lim.upper:
-                worst = lo if lo < lim.lower else hi
+            if not inside:
+                worst = lo if lo < min(lim.lower, start[a]) else hi
                 problems.append(f"axis {a} went to {worst:.4f} on the way, beyond its soft limits "
                                 f"{lim.lower:g}..{lim.upper:g} (the controller's overshoot)")
                 line += f", went to {worst:.4f}: beyond the soft limits"
-            print(line)
+            lines.append(line)
+        outcome["ok"] = not problems
+        if args.json:
+            print(json.dumps(outcome))
+        else:
+            print("\n".join(lines))
         if problems:
             raise HostError("move not completed: " + "; ".join(problems))
-        print(f"moved axes {', '.join(map(str, traj.axes))} in {traj.duration:.3f} s, each within "
-              f"{args.tolerance:g} of its target")
+        if not args.json:
+            print(f"moved axes {', '.join(map(str, traj.axes))} in {traj.duration:.3f} s, each within "
+                  f"{args.tolerance:g} of its target")
     return 0
 
 
@@ -247,6 +264,10 @@ def _log(args: argparse.Namespace) -> int:
         host.stop_log()
         frames = host.stop_recorder() if args.can_log else 0
         mat, csv = logger.save(mat)
-    print(f"logged {args.duration:g} s to {mat} and {csv}" + (f"; {frames} CAN frames to {args.can_log}"
-                                                              if args.can_log else ""))
+    if args.json:
+        print(json.dumps({"duration": args.duration, "mat": str(mat), "csv": str(csv), "can_log": args.can_log,
+                          "can_frames": frames if args.can_log else None, "samples": len(logger.rows)}))
+    else:
+        print(f"logged {args.duration:g} s to {mat} and {csv}" + (f"; {frames} CAN frames to {args.can_log}"
+                                                                  if args.can_log else ""))
     return 0

@@ -24,6 +24,21 @@ def subcommand_names() -> list[str]:
     return sorted(m.name for m in pkgutil.iter_modules(hil.cli.__path__) if m.name not in NOT_SUBCOMMANDS)
 
 
+def plain(text: str | None) -> str | None:
+    """A module docstring as help text: without its reST markup (````code````)."""
+    return None if text is None else text.replace("``", "")
+
+
+def _plain_help(parser: argparse.ArgumentParser) -> None:
+    """Every (sub)command's description without reST markup: the docstrings serve the API docs too."""
+    parser.description = plain(parser.description)
+    for action in parser._actions:
+        action.help = plain(action.help) if isinstance(action.help, str) else action.help
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in set(action.choices.values()):
+                _plain_help(sub)
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser; with ``only``, just that subcommand's module is imported (a node process then
     does not pay for importing every other subcommand's dependencies)."""
@@ -36,6 +51,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         module = importlib.import_module(f"hil.cli.{name}")
         if hasattr(module, "add_subparser"):
             module.add_subparser(subparsers)
+    _plain_help(parser)
     return parser
 
 

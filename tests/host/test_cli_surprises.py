@@ -4,6 +4,7 @@ axes, status columns that are never cut and show joint positions, labelled hil m
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -78,10 +79,40 @@ def test_a_move_within_tolerance_succeeds_and_says_so(system: str) -> None:
         assert abs(at - target) <= 0.005, line
 
 
+def test_move_and_log_speak_json(system: str, tmp_path: Path) -> None:
+    move = hil("host", "move", "2=0.05", "--json", "--system", system)
+    assert move.returncode == 0, move.stdout + move.stderr
+    outcome = json.loads(move.stdout)
+    assert outcome["ok"] is True and outcome["tolerance"] == 0.005
+    axis = outcome["axes"]["2"]
+    assert axis["within_tolerance"] and axis["inside_soft_limits"] and abs(axis["position"] - 0.05) <= 0.005
+    log = hil("host", "log", "--duration", "0.1", "--output", str(tmp_path / "j.mat"), "--json", "--system", system)
+    assert log.returncode == 0, log.stderr
+    written = json.loads(log.stdout)
+    assert written["mat"] == str(tmp_path / "j.mat") and written["samples"] == 100 and written["can_log"] is None
+
+
+def test_help_has_no_raw_markup() -> None:
+    # before: hil host --help showed ``--system`` and named a wrong option (--can for --can-log)
+    from hil.cli.main import build_parser
+
+    parser = build_parser()
+    texts = [parser.format_help()]
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    for action in subs:
+        for sub in action.choices.values():
+            texts.append(sub.format_help())
+            texts += [s.format_help() for a in sub._actions if isinstance(a, argparse._SubParsersAction)
+                      for s in a.choices.values()]
+    assert len(texts) > 30 and not [t.splitlines()[0] for t in texts if "``" in t]
+    host = next(t for t in texts if t.startswith("usage: hil host [-h]"))
+    assert "[--can-log run.log]" in host and "[--can run.log]" not in host
+
+
 def test_a_move_that_overshoots_the_soft_limit_fails(system: str) -> None:
     # before: 1=2.0 printed success at 2.0789 rad, beyond the 2.0 soft limit, exit 0
     move = hil("host", "move", "1=2.0", "--system", system)
-    back = hil("host", "move", "1=0", "--system", system)
+    back = hil("host", "move", "1=0", "--timeout", "5", "--system", system)  # from beyond the limit, back
     assert back.returncode == 0, back.stdout + back.stderr
     if move.returncode == 0:  # the controller did not overshoot: then every sample stayed inside
         assert "beyond" not in move.stdout

@@ -27,9 +27,8 @@ Each sample, in this order (docs/card.md has the schedule with its instants):
 
 Every PDO is encoded and decoded with the codec derived from the drive's default PDO declaration
 (:data:`hil.servo_drive.objects.DRIVE_PDOS`; the CAN FD set's TPDO1 is told apart by its length).
-
 Downloads are answered by a thread (:mod:`hil.joint_card.transfer`); only the switch waits for the
-boundary.
+boundary. The per-sample path keeps plain ints and prebuilt objects (docs/card.md "Cost per sample").
 """
 
 from __future__ import annotations
@@ -48,6 +47,7 @@ from hil.bus.timebase import Timebase, timebase_for
 from hil.canopen.node import EMCY_LAYOUT
 from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, NODE_IDS, FunctionCode, NmtCommand, NmtState, State, cob_id
 from hil.errors import ConfigError
+from hil.joint_card import status
 from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB, AnalogToDigital, DigitalToAnalog
 from hil.joint_card.feedback import PDO_SETS, DriveFeedback, FeedbackLayout, feedback_table
 from hil.joint_card.firmware_slot import FirmwareSlot
@@ -57,7 +57,7 @@ from hil.joint_card.inputs import InputBuilder
 from hil.joint_card.scaling import AxisScale
 from hil.joint_card.status import CardRecords, CardStats, clamp32, status_name
 from hil.joint_card.transfer import DownloadService
-from hil.memory import AlgorithmControl, CardFault, CardState, ControlMode, GlobalMemory, ServoRequest, Snapshot
+from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest, Snapshot
 from hil.servo_drive import objects as od
 
 log = logging.getLogger("hil.card")
@@ -72,13 +72,7 @@ NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
 #: value = error code | error register << 16
 MSG_DRIVE_EMCY = 0x0E01
 
-# plain ints for the per-sample path (the enums' values; the memory stores them as such)
-_F_OVERRUN, _F_DRIVE_ALARM, _F_DOWNLOAD, _F_DA_SATURATED, _F_AD_RANGE, _F_CAN = (int(f) for f in (
-    CardFault.OVERRUN, CardFault.DRIVE_ALARM, CardFault.DOWNLOAD, CardFault.DA_SATURATED, CardFault.AD_RANGE,
-    CardFault.CAN))
-_S_OFF, _S_BOOT, _S_IDLE, _S_DOWNLOADING, _S_READY, _S_RUNNING, _S_FAULT = (int(s) for s in (
-    CardState.OFF, CardState.BOOT, CardState.IDLE, CardState.DOWNLOADING, CardState.READY, CardState.RUNNING,
-    CardState.FAULT))
+# plain ints for the per-sample path (the enums' values, as the memory stores them)
 _SERVO_ON = int(ServoRequest.ON)
 _ALGO_STOP, _ALGO_RESET_STATE = int(AlgorithmControl.STOP), int(AlgorithmControl.RESET_STATE)
 _MODE_IDLE, _MODE_CURRENT = int(ControlMode.IDLE), int(ControlMode.CURRENT)
@@ -96,6 +90,10 @@ __all__ = ["CONTROLWORD_REFRESH", "PDO_SETS", "CardStats", "JointCard", "status_
 
 def _is_sync(msg: can.Message) -> bool:
     return msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1
+
+
+def _sync_stamped(t: float) -> can.Message:
+    return can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"", timestamp=t)
 
 
 class _Stopped(Exception):
@@ -159,8 +157,7 @@ class JointCard:
         self.slot = FirmwareSlot(card_period=self.period)
         self.stats = CardStats()
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._stopping = False  # the event's flag, read per frame without a call
+        self._stopping = False  # set by stop() from any thread (one store: atomic)
         self.waiting = False  # True while blocked in the bus (a signal handler may interrupt)
 
         window = memory.card(self.index)
@@ -226,11 +223,10 @@ class JointCard:
     def stop(self) -> None:
         """Ask the loop to end after the current sample (thread-safe)."""
         self._stopping = True
-        self._stop.set()
 
     @property
     def stopping(self) -> bool:
-        return self._stop.is_set()
+        return self._stopping
 
     # what the drive's feedback said (kept by :attr:`feedback`)
     @property
@@ -279,7 +275,7 @@ class JointCard:
             return
         self._started = True
         model_names()  # load third-party models (entry points) now, not during the first download
-        self._publish_status(_S_BOOT, 0)
+        self._publish_status(status.S_BOOT, 0)
         cmd = self._commands[self.index].read()
         self.handshake.start(cmd.reset_request)
         self._algo_seen = int(cmd.algorithm_control)
@@ -322,9 +318,9 @@ class JointCard:
             self._send_command(0)
             self._send_controlword(SHUTDOWN)
         try:
-            self._publish_status(_S_OFF, 0)
+            self._publish_status(status.S_OFF, 0)
             self._records.write_exchange(self.sample_counter & 0xFFFFFFFF, clamp32(self.feedback.position_counts), 0,
-                                         _S_OFF)
+                                         status.S_OFF)
         except Exception:  # the memory may be gone (hil down removed it): nothing left to tell
             log.debug("card %d: final status not written", self.axis, exc_info=True)
 
@@ -384,7 +380,7 @@ class JointCard:
         """One sample (SYNC to heartbeat); False when SYNC did not come (status then shows CAN)."""
         sync = self._take_sync()
         if sync is None:
-            self._publish_status(self._card_state(), _F_CAN)
+            self._publish_status(self._card_state(), status.F_CAN)
             return False
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
@@ -395,21 +391,34 @@ class JointCard:
         t0 = time.perf_counter()
         feedback = self.feedback
         fault = 0 if feedback.got_sample and feedback.has_base else self._feedback_missing()
-        adc_code, volts, fault = self._convert(fault)
+        # the A/D: the conversion started at SYNC and sampled the input 10 us later; the drive's monitor
+        # output (a zero-order hold) changed to this SYNC's value when the drive took SYNC, before that
+        adc_code, saturated = self.adc.convert_volts(feedback.monitor_volts)
+        if saturated or adc_code in ADC_RAILS:
+            fault |= status.F_AD_RANGE
         own = commands[self.index]
-        inputs = self._inputs.build(self.sample_counter, commands, others, feedback.position_counts, volts)
-        controlword = self._handshake(own)
+        inputs = self._inputs.build(self.sample_counter, commands, others, feedback.position_counts,
+                                    adc_code * LSB)  # the code's volts (ConverterCode.volts)
+        # the servo handshake (CiA 402): this sample's controlword from the request and the drive's state
+        self.servo_active = feedback.enabled
+        controlword = self.handshake.command(feedback.drive_state, feedback.statusword is not None,
+                                             own.servo_request == _SERVO_ON, own.reset_request)
         if feedback.faulted:
-            fault |= _F_DRIVE_ALARM
+            fault |= status.F_DRIVE_ALARM
         out, cycles, fault = self._run_model(inputs, own, fault)
         dac_code, saturated = self.dac.latch_volts(self._command_volts(out, own))
         if saturated:
-            fault |= _F_DA_SATURATED
+            fault |= status.F_DA_SATURATED
         self._send_commands(controlword, dac_code)
         self._publish(own, inputs, t_sync, fault, adc_code, dac_code, cycles)
         self.last_inputs = inputs
         self.last_outputs = out
-        self._account(time.perf_counter() - t0)
+        spent = time.perf_counter() - t0
+        stats = self.stats
+        stats.samples += 1
+        stats.compute_s += spent
+        if spent > stats.compute_max_s:
+            stats.compute_max_s = spent
         return True
 
     # -- the phases of a sample ------------------------------------------------------------------------
@@ -436,7 +445,7 @@ class JointCard:
         self._next_sync = target + self.period
         self._send(self._sync)
         if not self._echo:
-            return self._sync_stamped(self.timebase.now())
+            return _sync_stamped(self.timebase.now())
         give_up = target + self.feedback_timeout
         while (msg := self._recv_until(give_up)) is not None:
             if _is_sync(msg):
@@ -448,7 +457,7 @@ class JointCard:
         if self._echo_misses >= ECHO_MISSES:  # this bus does not deliver our own frames
             self._echo = False
             log.warning("card %d: the bus does not echo our SYNC; taking it at the send instant", self.axis)
-        return self._sync_stamped(target)
+        return _sync_stamped(target)
 
     def _consume_sync(self) -> can.Message | None:
         """A consumer: SYNC within ``sync_timeout``. SYNC does not wake the card: it looks for it when
@@ -464,15 +473,11 @@ class JointCard:
                     break
                 look += self.period
                 continue
-            if _is_sync(msg):
+            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1:  # _is_sync
                 return msg
             self._handle(msg)
         self.stats.sync_losses += 1
         return None
-
-    @staticmethod
-    def _sync_stamped(t: float) -> can.Message:
-        return can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"", timestamp=t)
 
     def _await_feedback(self, t_sync: float) -> None:
         """This SYNC's per-sample TPDO (and the absolute position while the card has none: the drive
@@ -491,23 +496,7 @@ class JointCard:
 
     def _feedback_missing(self) -> int:
         self.stats.feedback_missing += 1
-        return _F_CAN
-
-    def _convert(self, fault: int) -> tuple[int, float, int]:
-        """The A/D phase: (code, volts, fault bits). The conversion started at SYNC and sampled the input
-        10 us later; the drive's monitor output (a zero-order hold) changed to this SYNC's value when the
-        drive took SYNC, before the sampling."""
-        code, saturated = self.adc.convert_volts(self.feedback.monitor_volts)
-        if saturated or code in ADC_RAILS:
-            fault |= _F_AD_RANGE
-        return code, code * LSB, fault  # the code's volts (ConverterCode.volts)
-
-    def _handshake(self, own: Snapshot) -> int | None:
-        """The servo handshake (CiA 402): this sample's controlword from the request and the drive's state."""
-        feedback = self.feedback
-        self.servo_active = feedback.enabled
-        return self.handshake.command(feedback.drive_state, feedback.statusword is not None,
-                                      own.servo_request == _SERVO_ON, own.reset_request)
+        return status.F_CAN
 
     def _run_model(self, inputs: SampleInputs, own: Snapshot, fault: int) -> tuple[SampleOutputs | None, int, int]:
         """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits)."""
@@ -538,7 +527,7 @@ class JointCard:
                 cycles = 0
                 self._uses_dac = active is not None and active.model.uses_dac
         if out is not None and out.overrun:
-            fault |= _F_OVERRUN
+            fault |= status.F_OVERRUN
             self.stats.model_overruns += 1
             self.overrun_count += 1
         return out, cycles, fault
@@ -555,7 +544,9 @@ class JointCard:
 
     def _send_commands(self, controlword: int | None, code: int) -> None:
         """RPDO1 (the D/A code) every sample; the controlword when it changed or is due a refresh."""
-        self._send_command(code)
+        msg = self._command_msg
+        msg.data = bytearray(self._pack_command(code))  # (the prebuilt frame, new data: _send_command)
+        self._send(msg)
         self.stats.rpdos += 1
         if self.handshake.due(controlword):
             assert controlword is not None
@@ -565,9 +556,9 @@ class JointCard:
                  cycles: int) -> None:
         """Status, exchange and log entries; the CANopen heartbeat."""
         if self.slot.last_error != _IMAGE_OK:
-            fault |= _F_DOWNLOAD
+            fault |= status.F_DOWNLOAD
         if self.timebase.now() - t_sync > self.period:
-            fault |= _F_OVERRUN
+            fault |= status.F_OVERRUN
             self.overrun_count += 1
         self.sample_counter = counter = (self.sample_counter + 1) & 0xFFFFFFFF
         vel_counts = self.scale.velocity_to_counts(inputs.velocity)
@@ -575,7 +566,7 @@ class JointCard:
         position_counts = self.feedback.position_counts
         position = clamp32(position_counts)
         records = self._records
-        records.write_status(card_state, fault, self.feedback.statusword, position_counts, counter,
+        records.write_status(card_state, fault, self.feedback.statusword, position_counts, position, counter,
                              self.overrun_count, vel_counts, adc_code, dac_code, cycles)
         records.write_exchange(counter, position, vel_counts, card_state)
         if not records.append_log(counter, position, own.setpoint_position, vel_counts, dac_code, adc_code):
@@ -583,26 +574,20 @@ class JointCard:
         if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
             self._send(self._heartbeat)
 
-    def _account(self, spent: float) -> None:
-        stats = self.stats
-        stats.samples += 1
-        stats.compute_s += spent
-        if spent > stats.compute_max_s:
-            stats.compute_max_s = spent
-
     # -- pieces --------------------------------------------------------------------------------------
     def _card_state(self) -> int:
         """The card's :class:`~hil.memory.CardState`, as its value."""
         if self.feedback.faulted:
-            return _S_FAULT
+            return status.S_FAULT
         if self.service is not None and self.service.active:
-            return _S_DOWNLOADING
+            return status.S_DOWNLOADING
         if self.slot.active is None:
-            return _S_IDLE
-        return _S_RUNNING if self.model_running else _S_READY
+            return status.S_IDLE
+        return status.S_RUNNING if self.model_running else status.S_READY
 
     def _publish_status(self, card_state: int, fault: int) -> None:
         """The status block outside a sample (boot, a lost SYNC, shutdown): the last codes, no velocity."""
         feedback = self.feedback
-        self._records.write_status(card_state, fault, feedback.statusword, feedback.position_counts,
+        counts = feedback.position_counts
+        self._records.write_status(card_state, fault, feedback.statusword, counts, clamp32(counts),
                                    self.sample_counter, self.overrun_count, 0, self.adc.code, self.dac.code, 0)

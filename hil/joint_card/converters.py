@@ -55,14 +55,6 @@ ADC_CONVERSION_TIME = 10e-6  # s: the input is sampled 10 us after the start of 
 WORD_MASK = CODES - 1
 
 
-def _saturate(code: int) -> tuple[int, bool]:
-    if code > CODE_MAX:
-        return CODE_MAX, True
-    if code < CODE_MIN:
-        return CODE_MIN, True
-    return code, False
-
-
 def code_from_raw(raw: int) -> int:
     """The signed code of a 12-bit two's complement word (0..4095)."""
     if not 0 <= raw <= WORD_MASK:
@@ -72,13 +64,16 @@ def code_from_raw(raw: int) -> int:
 
 def volts_to_code(volts: float) -> tuple[int, bool]:
     """Nearest code (ties toward +inf) and whether it saturated; NaN reads as 0 V, flagged saturated."""
+    if V_MIN - LSB < volts < V_MAX:  # (NaN is not)
+        code = math.floor(volts / LSB + 0.5)
+        if code > CODE_MAX:
+            return CODE_MAX, True
+        if code < CODE_MIN:
+            return CODE_MIN, True
+        return code, False
     if math.isnan(volts):
         return 0, True
-    if volts >= V_MAX:
-        return CODE_MAX, True
-    if volts <= V_MIN - LSB:
-        return CODE_MIN, True
-    return _saturate(math.floor(volts / LSB + 0.5))
+    return (CODE_MAX, True) if volts >= V_MAX else (CODE_MIN, True)
 
 
 @dataclass(frozen=True, slots=True)

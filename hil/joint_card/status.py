@@ -14,6 +14,7 @@ import functools
 from dataclasses import asdict, dataclass
 
 from hil.joint_card.firmware_slot import FirmwareSlot
+from hil.memory import CardFault, CardState
 from hil.memory import layout as L
 from hil.memory.addrmap import spec
 from hil.memory.records import RecordWriter, body_index
@@ -22,6 +23,14 @@ from hil.memory.windows import CardWindow
 NAME_FIELD = 8  # characters of status.algorithm_name
 INT32_MIN, INT32_MAX = -(1 << 31), (1 << 31) - 1
 U16, U32 = 0xFFFF, 0xFFFFFFFF
+
+# the states and fault bits as plain ints, for the per-sample path (the enums' values, as the memory stores them)
+S_OFF, S_BOOT, S_IDLE, S_DOWNLOADING, S_READY, S_RUNNING, S_FAULT = (int(s) for s in (
+    CardState.OFF, CardState.BOOT, CardState.IDLE, CardState.DOWNLOADING, CardState.READY, CardState.RUNNING,
+    CardState.FAULT))
+F_OVERRUN, F_DRIVE_ALARM, F_DOWNLOAD, F_DA_SATURATED, F_AD_RANGE, F_CAN = (int(f) for f in (
+    CardFault.OVERRUN, CardFault.DRIVE_ALARM, CardFault.DOWNLOAD, CardFault.DA_SATURATED, CardFault.AD_RANGE,
+    CardFault.CAN))
 
 # where each field sits in a RecordWriter's values, from the declaration
 _STATUS = body_index(spec(L.STATUS))
@@ -69,10 +78,11 @@ class CardRecords:
         self.log = window.log.appender()
         self._shown: tuple[object, int] | None = None  # the slot's (active image, error) the status shows
 
-    def write_status(self, card_state: int, fault: int, statusword: int | None, position_counts: int,
+    def write_status(self, card_state: int, fault: int, statusword: int | None, position_counts: int, position: int,
                      sample_counter: int, overrun_count: int, vel_counts: int, adc_code: int, dac_code: int,
                      cycles: int) -> None:
-        """One store of the status block (its heartbeat: the sample counter's low word)."""
+        """One store of the status block (its heartbeat: the sample counter's low word); ``position`` is
+        ``position_counts`` clamped to 32 bits (:func:`clamp32`)."""
         slot = self._slot
         if self._shown is None or slot.active is not self._shown[0] or slot.last_error != self._shown[1]:
             self._show_slot()
@@ -80,7 +90,7 @@ class CardRecords:
         v[CARD_STATE] = card_state
         v[FAULT_BITS] = fault
         v[DRIVE_STATE] = statusword or 0
-        v[POSITION] = clamp32(position_counts)
+        v[POSITION] = position
         v[VELOCITY] = vel_counts
         v[DAC_CODE] = dac_code
         v[ADC_CODE] = adc_code

@@ -195,6 +195,8 @@ class LogAppender:
         self._entry_index = self.index["index"]
         self._card = RecordWriter(ring.card_side)
         self._head_at, self._overruns_at = self._card.index["head"], self._card.index["overruns"]
+        self._card.values[self._head_at] = self.head
+        self._card.values[self._overruns_at] = self.overruns
 
     def append(self) -> bool:
         """Log :attr:`values` as the next entry; False (and overruns + 1) when the host has not drained."""
@@ -207,8 +209,10 @@ class LogAppender:
                 return False
         self.values[self._entry_index] = head
         self._slots[head % self.capacity].store()
-        self.head = (head + 1) & MASK32
-        self._store_card()
+        self.head = head = (head + 1) & MASK32
+        card = self._card
+        card.values[self._head_at] = head
+        card.store()
         return True
 
     def _store_card(self) -> None:

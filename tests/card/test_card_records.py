@@ -98,6 +98,10 @@ def test_log_appender_writes_what_log_ring_append_writes(pair: tuple[GlobalMemor
             assert _region(a, view_a) == _region(b, view_b)
         again = a.card(0).log.appender()  # a restarted card goes on where the ring is
         assert (again.head, again.overruns) == (fast.head, fast.overruns)
+        host.card(0).log.drain()
+        assert again.append()
+        side = a.card(0).log.card_side.read()
+        assert (side.head, side.overruns) == (fast.head + 1, fast.overruns) and fast.overruns > 0
     finally:
         hosts[1].close()
 

@@ -29,6 +29,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -171,27 +172,46 @@ def row_for(spec: RunSpec, result: dict[str, Any] | None, error: str | None, wal
     return row
 
 
+def _start(out: Path, own: Path) -> subprocess.Popen[bytes]:
+    """The run's child process. In a process's main thread (a local pool worker) Ctrl-C is held back
+    while it starts, so it arrives once ``proc`` exists and the caller's cleanup can stop the child."""
+    argv = [sys.executable, "-m", "hil.campaign.run", str(out)]
+    options: dict[str, Any] = {"stdin": subprocess.PIPE, "stdout": subprocess.PIPE, "stderr": subprocess.PIPE,
+                               "env": {**os.environ, ENV_VAR: str(own)}, "start_new_session": True}
+    if threading.current_thread() is not threading.main_thread():
+        return subprocess.Popen(argv, **options)  # signals go to the main thread: nothing to hold back
+    blocked = {signal.SIGINT}
+    signal.pthread_sigmask(signal.SIG_BLOCK, blocked)
+    try:
+        return subprocess.Popen(argv, preexec_fn=lambda: signal.pthread_sigmask(signal.SIG_UNBLOCK, blocked),
+                                **options)
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, blocked)
+
+
+def _kill_session(proc: subprocess.Popen[bytes]) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, signal.SIGKILL)
+
+
 def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
     """Run ``spec`` in a child process and return its row (never raises for the run's own failure)."""
     out = Path(out_dir)
     wall0 = time.monotonic()
-    own = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.run_id[:8]}-", dir=run_dir()))
-    env = {**os.environ, ENV_VAR: str(own)}
-    proc = subprocess.Popen([sys.executable, "-m", "hil.campaign.run", str(out)], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True)
     error: str | None = None
     result: dict[str, Any] | None = None
-    try:
+    proc: subprocess.Popen[bytes] | None = None
+    own: Path | None = None
+    try:  # also on Ctrl-C: nothing of the run's session and no directory of it outlives it
+        own = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.run_id[:8]}-", dir=run_dir()))
+        proc = _start(out, own)
         try:
             stdout, stderr = proc.communicate(spec.to_json().encode(), timeout=spec.timeout)
         except subprocess.TimeoutExpired:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
+            _kill_session(proc)
             stdout, stderr = proc.communicate()
             error = f"timeout: the run took more than {spec.timeout:g} s of wall time"
-        finally:  # also on Ctrl-C: nothing of the run's session outlives it
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
+        _kill_session(proc)  # anything of the run's session still alive
         lines = [ln for ln in stdout.decode(errors="replace").splitlines() if ln.startswith(RESULT_MARK)]
         if lines:
             reply = json.loads(lines[-1][len(RESULT_MARK):])
@@ -205,7 +225,12 @@ def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
             for log in own.glob("*.log"):
                 shutil.copy(log, keep / log.name)
     finally:
-        shutil.rmtree(own, ignore_errors=True)
+        if proc is not None:
+            _kill_session(proc)
+            with contextlib.suppress(Exception):
+                proc.wait(timeout=10)
+        if own is not None:
+            shutil.rmtree(own, ignore_errors=True)
     return row_for(spec, result, error, time.monotonic() - wall0)
 
 

@@ -9,6 +9,12 @@ error (an SDO abort, an EMCY 0x8210 for a PDO of the wrong length).
 
 The node never blocks and has no clock of its own: every call carries ``now`` (seconds on the bus
 clock), so the same node runs in paced wall-clock mode and in the emulated bus's lock-step mode.
+
+The per-frame path is lean: PDO channels are compiled when their parameters change (a ``struct``
+layout, the store keys, a TPDO's reusable frame, the lists of synchronous and event-driven
+channels); NMT states and function codes are compared as module globals and plain ints. ``send``
+must not keep the frame it is given: a TPDO goes out in the same :class:`can.Message` every time
+(python-can buses serialise or copy a frame before ``send`` returns; a collector copies it).
 """
 
 from __future__ import annotations
@@ -89,6 +95,11 @@ COB_ID_SYNC = int(CommObject.COB_ID_SYNC)
 COB_ID_EMCY = int(CommObject.COB_ID_EMCY)
 HEARTBEAT_TIME = int(CommObject.HEARTBEAT_TIME)
 COMMUNICATION_RANGE = range(0x1000, 0x2000)
+# per-frame comparisons against module globals and plain ints (an Enum class attribute costs a lookup
+# through the metaclass, an IntEnum comparison a Python-level call)
+NMT_COB = int(FunctionCode.NMT)
+OPERATIONAL, STOPPED, INITIALISING = NmtState.OPERATIONAL, NmtState.STOPPED, NmtState.INITIALISING
+CLASSICAL_BYTES = MAX_BITS // 8
 
 
 @dataclass
@@ -130,7 +141,11 @@ class CanopenSlave:
         self.rpdos = [PdoChannel(Direction.RX, n) for n in range(1, PDO_COUNT + 1)]
         self.tpdos = [PdoChannel(Direction.TX, n) for n in range(1, PDO_COUNT + 1)]
         self._rpdo_by_cob: dict[int, PdoChannel] = {}
+        self._sync_rpdos: list[PdoChannel] = []  # valid RPDOs of types 0..240 (their data waits for SYNC)
+        self._sync_tpdos: list[PdoChannel] = []  # valid TPDOs of types 0..240
         self._event_tpdos: list[PdoChannel] = []  # valid TPDOs of type 254/255
+        #: bumped whenever accepted_ids() or an RPDO's transmission type may have changed (acceptance filters)
+        self.listen_generation = 0
         self._next_heartbeat: float | None = None
         self._sync_cob = FunctionCode.SYNC.value
         self._accepted: tuple[int, ...] | None = None  # accepted_ids(), recomputed when a COB-ID changes
@@ -152,7 +167,7 @@ class CanopenSlave:
         self.counters.frames += 1
         try:
             self._dispatch(msg, now)
-            if self._event_tpdos and self.nmt is NmtState.OPERATIONAL:
+            if self._event_tpdos and self.nmt is OPERATIONAL:
                 self._service_events(now)
         except Exception:  # the emulator must survive its own bugs too; they are counted and logged
             self.counters.internal_errors += 1
@@ -174,7 +189,7 @@ class CanopenSlave:
             if (response := self.sdo.poll(now)) is not None:
                 self._transmit(self._sdo_tx, response)
             self._on_poll(now)
-            if self._event_tpdos and self.nmt is NmtState.OPERATIONAL:
+            if self._event_tpdos and self.nmt is OPERATIONAL:
                 self._service_events(now)
         except Exception:
             self.counters.internal_errors += 1
@@ -190,15 +205,21 @@ class CanopenSlave:
 
     def next_deadline(self) -> float | None:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
-        candidates = [self._next_heartbeat, self.sdo.deadline, self._hook_deadline()]
-        if self.nmt is NmtState.OPERATIONAL:
+        due = self._next_heartbeat
+        for c in (self.sdo.deadline, self._hook_deadline()):
+            if c is not None and (due is None or c < due):
+                due = c
+        if self.nmt is OPERATIONAL:
             for tpdo in self._event_tpdos:
                 if tpdo.pending:
-                    candidates.append(tpdo.inhibit_until)
+                    c = tpdo.inhibit_until
                 elif tpdo.event_timer and tpdo.next_event != math.inf:
-                    candidates.append(max(tpdo.next_event, tpdo.inhibit_until))
-        due = [c for c in candidates if c is not None]
-        return min(due) if due else None
+                    c = max(tpdo.next_event, tpdo.inhibit_until)
+                else:
+                    continue
+                if due is None or c < due:
+                    due = c
+        return due
 
     def emcy(self, code: int, manufacturer: bytes = b"") -> None:
         """Send one EMCY frame: ``code``, the current error register, up to 5 manufacturer bytes."""
@@ -248,6 +269,7 @@ class CanopenSlave:
         elif entry.index == COB_ID_SYNC:
             self._sync_cob = int(value) & COB_ID_MASK
             self._accepted = None
+            self.listen_generation += 1
 
     # --- hooks for the device profile ------------------------------------------------------------
     def _on_sync(self, now: float) -> None:
@@ -278,12 +300,16 @@ class CanopenSlave:
 
     # --- internals -------------------------------------------------------------------------------
     def _transmit(self, cob_id: int, data: bytes, fd: bool = False) -> None:
+        """Send a new frame (the occasional ones: NMT error control, SDO, EMCY)."""
+        self._send_frame(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, is_fd=fd,
+                                     bitrate_switch=fd))
+
+    def _send_frame(self, msg: can.Message) -> None:
         try:
-            self._send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False, is_fd=fd,
-                                   bitrate_switch=fd))
+            self._send(msg)
         except can.CanError as exc:
             self.counters.send_failures += 1
-            log.warning("node %d: send 0x%03X failed: %s", self.node_id, cob_id, exc)
+            log.warning("node %d: send 0x%03X failed: %s", self.node_id, msg.arbitration_id, exc)
 
     def _dispatch(self, msg: can.Message, now: float) -> None:
         if msg.is_error_frame:
@@ -292,10 +318,11 @@ class CanopenSlave:
         if msg.is_extended_id:
             return  # not CANopen (CiA 301 uses 11-bit identifiers); not ours
         data = bytes(msg.data)
-        if cob == FunctionCode.NMT:
+        if cob == NMT_COB:
             self._handle_nmt(msg, data, now)
             return
-        if self.nmt is NmtState.INITIALISING:
+        nmt = self.nmt
+        if nmt is INITIALISING:
             return
         if cob == self._sync_cob:
             # SYNC clocks the application in every state; PDOs only move in OPERATIONAL
@@ -304,7 +331,7 @@ class CanopenSlave:
                 return
             self._handle_sync(now)
             return
-        if self.nmt is NmtState.STOPPED:
+        if nmt is STOPPED:
             return
         if cob == self._sdo_rx:
             if msg.is_remote_frame:
@@ -315,7 +342,7 @@ class CanopenSlave:
                 self._transmit(self._sdo_tx, response)
             return
         rpdo = self._rpdo_by_cob.get(cob)
-        if rpdo is not None and self.nmt is NmtState.OPERATIONAL:
+        if rpdo is not None and nmt is OPERATIONAL:
             self._handle_rpdo(rpdo, msg, data, now)
 
     def _handle_nmt(self, msg: can.Message, data: bytes, now: float) -> None:
@@ -368,6 +395,7 @@ class CanopenSlave:
         self.sdo.reset()
         self._sync_cob = self.store.get_int(COB_ID_SYNC) & COB_ID_MASK
         self._accepted = None
+        self.listen_generation += 1
         for direction in Direction:
             for n in range(1, PDO_COUNT + 1):
                 self._compile_pdo(direction, n)
@@ -399,22 +427,21 @@ class CanopenSlave:
 
     def _handle_sync(self, now: float) -> None:
         self.counters.syncs += 1
-        operational = self.nmt is NmtState.OPERATIONAL
+        operational = self.nmt is OPERATIONAL
         if operational:
-            for rpdo in self.rpdos:
+            for rpdo in self._sync_rpdos:
                 if rpdo.latched is not None:
                     values, rpdo.latched = rpdo.latched, None
                     self._apply_rpdo(rpdo, values, now)
         self._on_sync(now)
         if operational:
-            for tpdo in self.tpdos:
-                if not tpdo.valid:
-                    continue
+            store = self.store.values
+            for tpdo in self._sync_tpdos:
                 if tpdo.trans_type == ACYCLIC_SYNCHRONOUS:
-                    data = tpdo.pack(self.store)
+                    data = tpdo.pack_values(store)
                     if data != tpdo.last_sent:
                         self._send_tpdo(tpdo, data)
-                elif tpdo.synchronous:
+                else:
                     tpdo.sync_count += 1
                     if tpdo.sync_count >= tpdo.trans_type:
                         tpdo.sync_count = 0
@@ -427,11 +454,12 @@ class CanopenSlave:
     def _service_events(self, now: float) -> None:
         """Send the event-driven TPDOs that are due: changed data (type 255) or an elapsed event
         timer, each no sooner than its inhibit time after its last transmission."""
+        values = self.store.values
         for tpdo in self._event_tpdos:
             data = None
             due = False
             if tpdo.trans_type == EVENT_PROFILE:
-                data = tpdo.pack(self.store)
+                data = tpdo.pack_values(values)
                 due = data != tpdo.last_sent
             if not due and tpdo.event_timer and now + TIME_EPS >= tpdo.next_event:
                 due = True
@@ -445,7 +473,7 @@ class CanopenSlave:
 
     def _send_tpdo(self, tpdo: PdoChannel, data: bytes | None = None) -> None:
         if data is None:
-            data = tpdo.pack(self.store)
+            data = tpdo.pack_values(self.store.values)
         tpdo.last_sent = data
         now = self._now
         if tpdo.event_timer:
@@ -453,17 +481,17 @@ class CanopenSlave:
         if tpdo.inhibit_time:
             tpdo.inhibit_until = now + tpdo.inhibit_time * INHIBIT_UNIT
         self.counters.tpdos += 1
-        if tpdo.size > MAX_BITS // 8:
-            self._transmit(tpdo.cob_id, data.ljust(fd_length(tpdo.size), b"\x00"), fd=True)
-        else:
-            self._transmit(tpdo.cob_id, data)
+        frame = tpdo.frame
+        assert frame is not None  # compiled for every valid TPDO
+        frame.data[:len(data)] = data  # an FD frame's padding stays zero
+        self._send_frame(frame)
 
     def _handle_rpdo(self, rpdo: PdoChannel, msg: can.Message, data: bytes, now: float) -> None:
         if msg.is_remote_frame:
             self.counters.bad_frames += 1
             return
         size = rpdo.size
-        if msg.is_fd and size > MAX_BITS // 8 and len(data) == fd_length(size):
+        if msg.is_fd and size > CLASSICAL_BYTES and len(data) == fd_length(size):
             data = data[:size]  # FD padding
         if len(data) != size:
             self.counters.bad_frames += 1
@@ -472,18 +500,19 @@ class CanopenSlave:
             self.emcy(code, bytes([rpdo.number, len(data)]))
             return
         self.counters.rpdos += 1
-        values = rpdo.unpack(data)
+        values = rpdo.layout.unpack(data)
         if rpdo.synchronous:
             rpdo.latched = values
         else:
             self._apply_rpdo(rpdo, values, now)
 
     def _apply_rpdo(self, rpdo: PdoChannel, values: tuple[object, ...], now: float) -> None:
-        store = self.store
+        store = self.store.values
+        on_write = self._on_write
         for entry, value in zip(rpdo.entries, values, strict=True):
             assert isinstance(value, (int, float))
             try:
-                store[entry.key] = self._on_write(entry, value)
+                store[entry.key] = on_write(entry, value)
             except SdoAbort as exc:
                 log.debug("node %d: %s value refused: %s", self.node_id, rpdo.name, exc)
         self._on_rpdo(rpdo, now)
@@ -548,6 +577,9 @@ class CanopenSlave:
         channel.next_event = self._now
         if direction is Direction.RX:
             self._rpdo_by_cob = {c.cob_id: c for c in self.rpdos if c.valid}
+            self._sync_rpdos = [c for c in self.rpdos if c.valid and c.synchronous]
             self._accepted = None
+            self.listen_generation += 1
         else:
+            self._sync_tpdos = [c for c in self.tpdos if c.valid and c.synchronous]
             self._event_tpdos = [c for c in self.tpdos if c.valid and c.event_driven]

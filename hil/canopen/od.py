@@ -141,10 +141,11 @@ class Entry:
     unit: str = ""
     description: str = ""
     node_relative: bool = False  # default is "$NODEID + default" (COB-IDs)
+    #: (index, subindex), the store's key: built once here, read on every PDO and SDO access
+    key: tuple[int, int] = field(init=False, repr=False, compare=False)
 
-    @property
-    def key(self) -> tuple[int, int]:
-        return self.index, self.subindex
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "key", (self.index, self.subindex))
 
     @property
     def mapping_word(self) -> int:

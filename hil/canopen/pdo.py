@@ -2,8 +2,9 @@
 
 :func:`pdo_objects` declares 0x1400+n/0x1600+n (RPDO n+1) and 0x1800+n/0x1A00+n (TPDO n+1) for a
 node type from its default mappings; :class:`PdoChannel` is one PDO compiled from the live values
-(COB-ID, transmission type, mapped entries, a ``struct`` layout) so packing a TPDO or unpacking an
-RPDO is one ``struct`` call per frame.
+(COB-ID, transmission type, mapped entries, a ``struct`` layout, the store keys fetched by one
+``itemgetter``, a TPDO's frame) so packing a TPDO or unpacking an RPDO is one ``struct`` call per
+frame, and a TPDO goes out in the same :class:`can.Message` every time.
 
 :class:`PdoSet` is the peer's side of the same declaration: the codec of a node type's default
 PDOs (:class:`PdoLayout` per PDO: COB-ID base, transmission type, mapped entries, ``struct``),
@@ -31,13 +32,14 @@ value are not implemented (the objects are not declared).
 from __future__ import annotations
 
 import struct
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from operator import itemgetter
 
 import can
 
-from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectStore, Sub, record
+from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectStore, Sub, Value, record
 from hil.canopen.protocol import COB_ID_MASK, RPDO_BASES, TPDO_BASES
 
 RPDO_COMM = 0x1400
@@ -163,9 +165,27 @@ class _Named:
         return self.layout.size
 
 
+Packer = Callable[[Mapping[tuple[int, int], Value]], bytes]
+
+
+def packer(layout: struct.Struct, keys: Sequence[tuple[int, int]]) -> Packer:
+    """``values -> layout.pack(values[k] for k in keys)``, built once: one ``itemgetter`` and one
+    ``struct`` call per frame."""
+    pack = layout.pack
+    if not keys:
+        return lambda values: pack()
+    get = itemgetter(*keys)
+    if len(keys) == 1:  # itemgetter of one key returns the value itself, not a tuple
+        return lambda values: pack(get(values))
+    return lambda values: pack(*get(values))
+
+
 @dataclass
 class PdoChannel(_Named):
-    """One PDO compiled from the store: what the node needs per frame."""
+    """One PDO compiled from the store: what the node needs per frame.
+
+    A TPDO's :attr:`frame` is built once per compilation and sent with new data each time (every
+    bus serialises or copies a frame before ``send`` returns; a collector that keeps frames copies)."""
 
     direction: Direction
     number: int
@@ -182,7 +202,9 @@ class PdoChannel(_Named):
     next_event: float = 0.0  # event timer: the next transmission (types 254/255)
     inhibit_until: float = 0.0  # no transmission before this (types 254/255)
     pending: bool = False  # an event came during the inhibit time: send when it ends
-
+    keys: tuple[tuple[int, int], ...] = ()  # the mapped entries' store keys, in mapping order
+    pack_values: Packer = field(default=lambda values: b"", repr=False)  # store values -> the PDO's data
+    frame: can.Message | None = field(default=None, repr=False)  # a valid TPDO's frame (data set per send)
 
     @property
     def synchronous(self) -> bool:
@@ -211,6 +233,13 @@ class PdoChannel(_Named):
             self.entries.append(entry)
             fmt += entry.dtype.fmt or ""
         self.layout = struct.Struct(fmt)
+        self.keys = tuple(e.key for e in self.entries)
+        self.pack_values = packer(self.layout, self.keys)
+        self.frame = None
+        if self.valid and self.direction is Direction.TX:
+            fd = self.size > MAX_BITS // 8
+            self.frame = can.Message(arbitration_id=self.cob_id, data=bytes(fd_length(self.size) if fd else self.size),
+                                     is_extended_id=False, is_fd=fd, bitrate_switch=fd)
         self.sync_count = 0
         self.latched = None
         self.last_sent = None
@@ -218,8 +247,7 @@ class PdoChannel(_Named):
         self.pending = False
 
     def pack(self, store: ObjectStore) -> bytes:
-        values = store.values
-        return self.layout.pack(*[values[e.key] for e in self.entries])
+        return self.pack_values(store.values)
 
     def unpack(self, data: bytes) -> tuple[object, ...]:
         return self.layout.unpack(data)

@@ -47,6 +47,9 @@ class Transfer(Enum):
     UPLOADING = "uploading"
 
 
+IDLE = Transfer.IDLE  # compared on every poll: a module global, not an Enum class attribute
+
+
 class ObjectAccess(Protocol):
     """What the server needs of its node."""
 
@@ -104,16 +107,16 @@ class SdoServer:
 
     @property
     def busy(self) -> bool:
-        return self.state is not Transfer.IDLE
+        return self.state is not IDLE
 
     @property
     def deadline(self) -> float | None:
         """When an open segmented transfer times out, None when idle."""
-        return self._deadline if self.busy else None
+        return None if self.state is IDLE else self._deadline
 
     def poll(self, now: float) -> bytes | None:
         """The abort frame of a segmented transfer that timed out at ``now``, else None."""
-        if self.busy and now >= self._deadline:
+        if self.state is not IDLE and now >= self._deadline:
             index, subindex = self._index, self._subindex
             self.counters.timeouts += 1
             self._reset()

@@ -16,7 +16,7 @@ from hil.bus.spec import open_bus, parse_bus_spec
 from hil.canopen.client import sdo_download
 from hil.cli.common import add_can_argument
 from hil.errors import ConfigError
-from hil.plant.link import SEGMENT
+from hil.plant.link import MAX_AXES, SEGMENT
 from hil.servo_drive.alarms import Alarm
 from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import BusLink, InertiaLoad, SegmentLink, ShaftLink
@@ -68,6 +68,8 @@ def build_link(spec: str, bus: can.BusABC, axis: int) -> ShaftLink:
 def run_drive(args: argparse.Namespace) -> int:
     if args.axis is None:
         raise ConfigError("hil drive: --axis is required (or use 'hil drive inject')")
+    if not 1 <= args.axis <= MAX_AXES:
+        raise ConfigError(f"--axis must be 1..{MAX_AXES}, got {args.axis}")
     node_id = args.node_id if args.node_id is not None else args.axis
     if not 1 <= node_id <= 127:
         raise ConfigError(f"--node-id must be 1..127, got {node_id}")

@@ -13,18 +13,35 @@
   outwards is locked (q'' = 0, the constraint force taken by the stop) for the next sub-step.
 * **Braked axes**: axes not in ``active`` are held where they are (a brake), by the same lock.
 * **Gears**: motor angle = q / n, motor velocity = q' / n, joint torque = motor torque / n.
+
+Cost (docs/plant.md "Cost per sample"): how a sub-step is computed depends only on the set of locked
+axes, so it is decided once per set (:class:`_Plan`): the model's fused kernels where the locked axes
+are whole decoupled blocks; a scalar RK4 of the one free axis where all others are held (a single
+driven joint, the others braked); the generic constrained solve otherwise. Each gives the same
+floating-point operations, in the same order, as the generic path: the results are bit-identical.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
 from hil.errors import ConfigError
 from hil.plant.model import Model, solve
 
 DEFAULT_MAX_STEP = 0.25e-3  # s: the RK4 sub-step bound (4 sub-steps per 1 ms sample)
 FRICTION_STABILITY = 2.0  # max h * lambda of the linearised Coulomb term (RK4's real-axis limit is 2.785)
+
+
+@dataclass(frozen=True, slots=True)
+class _Plan:
+    """How q'' is computed while the axes of one locked set are held (built once per set)."""
+
+    flags: tuple[bool, ...] | None  # the fused kernels' lock flags (() for no lock), None: not whole blocks
+    whole: bool  # the set is a union of decoupled blocks: locking an axis is zeroing its q''
+    free: tuple[int, ...]  # the axes not in the set
+    single: int  # the one free axis when the constrained solve has a single unknown, else -1
 
 
 class Plant:
@@ -75,11 +92,13 @@ class Plant:
                                       f"[{a.lower}, {a.upper}]")
         self.stop_hits = 0  # impacts on an end stop
         self._block_cache: dict[frozenset[int], bool] = {}
-        self._free_cache: dict[frozenset[int], list[int]] = {}
-        #: the model's fused kernels (None: the generic path), and per locked set the lock flags
-        #: they take (an empty tuple for no lock), or None where the set is not whole blocks
+        #: the model's fused kernels (None: the generic path), and per locked set its _Plan
         self._kernels = model.kernels(self._fv, self._fc, self._inv_vc)
-        self._lock_flags: dict[frozenset[int], tuple[bool, ...] | None] = {}
+        #: the scalar path of a single free axis (off: the generic constrained solve, for comparison)
+        self.single_axis_path = True
+        self._plans: dict[frozenset[int], _Plan] = {}
+        self._substeps = (math.nan, 1, 0.0)  # (dt, steps, h) of the last advance
+        self._active_bounds = [(i, self._lower[i], self._upper[i]) for i in self.active]
         if friction:
             self._check_friction_stiffness()
 
@@ -116,55 +135,53 @@ class Plant:
         """Integrate over ``dt`` seconds with the held motor torques."""
         if dt <= 0.0:
             return
-        steps = max(1, math.ceil(dt / self.max_step - 1e-9))
-        h = dt / steps
+        last_dt, steps, h = self._substeps
+        if dt != last_dt:
+            steps = max(1, math.ceil(dt / self.max_step - 1e-9))
+            h = dt / steps
+            self._substeps = (dt, steps, h)
         tau = self.joint_torques()
         kernels = self._kernels
+        plans = self._plans
         for _ in range(steps):
             locked, a1 = self._locked_set(tau)
-            flags = self._flags(locked) if kernels is not None else None
-            if flags is not None:
-                assert kernels is not None
-                self.q, self.v = kernels.rk4(self.q, self.v, a1, tau, h, flags)
+            plan = plans.get(locked) or self._plan(locked)
+            if kernels is not None and plan.flags is not None:
+                self.q, self.v = kernels.rk4(self.q, self.v, a1, tau, h, plan.flags)
+            elif plan.single >= 0:
+                self._rk4_single(plan.single, h, tau, a1)
             else:
                 self._rk4(h, tau, locked, a1)
             if self.stops:
                 self._enforce_stops(locked)
         self.time += dt
 
-    def _flags(self, locked: frozenset[int]) -> tuple[bool, ...] | None:
-        """The kernels' lock flags for ``locked``: () when nothing is locked, None when ``locked`` is
-        not a union of whole blocks (the generic constrained solve is needed then)."""
-        try:
-            return self._lock_flags[locked]
-        except KeyError:
-            pass
-        flags: tuple[bool, ...] | None
-        if not locked:
-            flags = ()
-        elif self._whole_blocks(locked):
-            flags = tuple(i in locked for i in range(self.n))
-        else:
-            flags = None
-        self._lock_flags[locked] = flags
-        return flags
+    def _plan(self, locked: frozenset[int]) -> _Plan:
+        """The _Plan of ``locked``, built on first use."""
+        whole = self._whole_blocks(locked)
+        flags = () if not locked else tuple(i in locked for i in range(self.n)) if whole else None
+        free = tuple(i for i in range(self.n) if i not in locked)
+        single = free[0] if locked and not whole and len(free) == 1 and self.single_axis_path else -1
+        plan = self._plans[locked] = _Plan(flags, whole, free, single)
+        return plan
 
     def _accel(self, q: list[float], v: list[float], tau: list[float], locked: frozenset[int]) -> list[float]:
+        plan = self._plans.get(locked) or self._plan(locked)
         kernels = self._kernels
-        if kernels is not None:
-            flags = self._flags(locked)
-            if flags is not None:
-                return kernels.accel(q, v, tau, flags)
+        if kernels is not None and plan.flags is not None:
+            return kernels.accel(q, v, tau, plan.flags)
+        if plan.single >= 0:
+            return self._accel_single(q, v, tau, plan.single)
         fv, fc, ivc = self._fv, self._fc, self._inv_vc
         net = [tau[i] - fv[i] * v[i] - fc[i] * math.tanh(v[i] * ivc[i]) for i in range(self.n)]
         if not locked:
             return self.model.free_acceleration(q, v, net)
-        if self._whole_blocks(locked):
+        if plan.whole:
             acc = self.model.free_acceleration(q, v, net)
             for i in locked:
                 acc[i] = 0.0
             return acc
-        return self._constrained(q, v, net, locked)
+        return self._constrained(q, v, net, plan.free)
 
     def _whole_blocks(self, locked: frozenset[int]) -> bool:
         """Whether ``locked`` is a union of the model's decoupled blocks (then locking = zeroing)."""
@@ -174,11 +191,8 @@ class Plant:
             self._block_cache[locked] = known
         return known
 
-    def _constrained(self, q: list[float], v: list[float], net: list[float], locked: frozenset[int]) -> list[float]:
+    def _constrained(self, q: list[float], v: list[float], net: list[float], free: tuple[int, ...]) -> list[float]:
         """q'' with q''_i = 0 on the locked axes: solve the free axes' rows of M q'' = net - b."""
-        free = self._free_cache.get(locked)
-        if free is None:
-            free = self._free_cache[locked] = [i for i in range(self.n) if i not in locked]
         acc = [0.0] * self.n
         if not free:
             return acc
@@ -204,6 +218,45 @@ class Plant:
         for i, xi in zip(free, x, strict=True):
             acc[i] = xi
         return acc
+
+    def _accel_single(self, q: list[float], v: list[float], tau: list[float], i: int) -> list[float]:
+        """:meth:`_constrained` with the one free axis ``i``."""
+        acc = [0.0] * self.n
+        acc[i] = self._free_axis_accel(q, v, tau, i)
+        return acc
+
+    def _free_axis_accel(self, q: list[float], v: list[float], tau: list[float], i: int) -> float:
+        """q''_i with every other axis held: (net_i - b_i) / (M_ii + reflected_i), the operations of
+        :meth:`_accel` and :meth:`_constrained`, from the model's terms of that axis alone."""
+        m_ii, b_i = self.model.axis_terms(q, v, i)
+        vi = v[i]
+        net_i = tau[i] - self._fv[i] * vi - self._fc[i] * math.tanh(vi * self._inv_vc[i])
+        return (net_i - b_i) / (m_ii + self.model.reflected[i])
+
+    def _rk4_single(self, i: int, h: float, tau: list[float], a1: list[float]) -> None:
+        """:meth:`_rk4` with every axis but ``i`` held, in scalars. A held axis has q' = +0.0 and
+        q'' = 0.0, so at every stage and after the step :meth:`_rk4` gives it q + 0.0 and q' = 0.0:
+        those are computed once; the free axis's stages are the same operations as there."""
+        q, v = self.q, self.v
+        held = [x + 0.0 for x in q]  # the held axes' positions at every stage
+        qs, vs = held[:], [0.0] * self.n  # one stage's state: the free axis's entries set per stage
+        accel = self._free_axis_accel
+        qi, vi, a1i = q[i], v[i], a1[i]
+        hh = 0.5 * h
+        v2 = vi + hh * a1i
+        qs[i], vs[i] = qi + hh * vi, v2
+        a2i = accel(qs, vs, tau, i)
+        v3 = vi + hh * a2i
+        qs[i], vs[i] = qi + hh * v2, v3
+        a3i = accel(qs, vs, tau, i)
+        v4 = vi + h * a3i
+        qs[i], vs[i] = qi + h * v3, v4
+        a4i = accel(qs, vs, tau, i)
+        h6 = h / 6.0
+        held[i] = qi + h6 * (vi + 2.0 * (v2 + v3) + v4)
+        velocity = [0.0] * self.n
+        velocity[i] = vi + h6 * (a1i + 2.0 * (a2i + a3i) + a4i)
+        self.q, self.v = held, velocity
 
     def _rk4(self, h: float, tau: list[float], locked: frozenset[int], a1: list[float]) -> None:
         """One RK4 step of (q, v) with the first stage's acceleration ``a1`` already known."""
@@ -233,11 +286,10 @@ class Plant:
         acc = self._accel(q, v, tau, self.braked)
         if not self.stops:
             return self.braked, acc
-        lo, hi = self._lower, self._upper
         pressed = [
             i
-            for i in self.active
-            if (q[i] >= hi[i] and v[i] >= 0.0 and acc[i] > 0.0) or (q[i] <= lo[i] and v[i] <= 0.0 and acc[i] < 0.0)
+            for i, lo, hi in self._active_bounds
+            if (q[i] >= hi and v[i] >= 0.0 and acc[i] > 0.0) or (q[i] <= lo and v[i] <= 0.0 and acc[i] < 0.0)
         ]
         if not pressed:
             return self.braked, acc
@@ -252,15 +304,15 @@ class Plant:
         return locked, self._accel(q, v, tau, locked)
 
     def _enforce_stops(self, locked: frozenset[int]) -> None:
-        q, v, lo, hi = self.q, self.v, self._lower, self._upper
+        q, v = self.q, self.v
         hit: list[int] = []
-        for i in self.active:
-            if q[i] > hi[i]:
-                q[i] = hi[i]
+        for i, lo, hi in self._active_bounds:
+            if q[i] > hi:
+                q[i] = hi
                 if v[i] > 0.0:
                     hit.append(i)
-            elif q[i] < lo[i]:
-                q[i] = lo[i]
+            elif q[i] < lo:
+                q[i] = lo
                 if v[i] < 0.0:
                     hit.append(i)
         if hit:

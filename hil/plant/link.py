@@ -40,13 +40,13 @@ class ShaftState:
     velocity: float  # rad/s, motor side
 
 
-def _check_axis(axis: int) -> None:
+def check_axis(axis: int) -> None:
     if not 1 <= axis <= MAX_AXES:
         raise ValueError(f"axis must be 1..{MAX_AXES}, got {axis}")
 
 
 def torque_frame(axis: int, torque: float, channel: str | None = SEGMENT) -> can.Message:
-    _check_axis(axis)
+    check_axis(axis)
     return can.Message(
         arbitration_id=TORQUE_ID_BASE + axis,
         is_extended_id=False,
@@ -56,12 +56,12 @@ def torque_frame(axis: int, torque: float, channel: str | None = SEGMENT) -> can
 
 
 def brake_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
-    _check_axis(axis)
+    check_axis(axis)
     return can.Message(arbitration_id=BRAKE_ID_BASE + axis, is_extended_id=False, data=b"", channel=channel)
 
 
 def shaft_frame(state: ShaftState, channel: str | None = SEGMENT) -> can.Message:
-    _check_axis(state.axis)
+    check_axis(state.axis)
     return can.Message(
         arbitration_id=SHAFT_ID_BASE + state.axis,
         is_extended_id=False,

@@ -171,6 +171,13 @@ class Model(ABC):
     def energy(self, q: Sequence[float], v: Sequence[float]) -> float:
         return self.kinetic(q, v) + self.potential(q)
 
+    def axis_terms(self, q: Sequence[float], v: Sequence[float], i: int) -> tuple[float, float]:
+        """(M_ii without the reflected inertia, b_i): what q''_i needs when every other axis is held.
+
+        Models override it with the very expressions of :meth:`_mass_matrix` and :meth:`_bias` for
+        that entry (the plant's single-axis path must give the generic path's floats exactly)."""
+        return self._mass_matrix(q)[i][i], self._bias(q, v)[i]
+
     def free_acceleration(self, q: Sequence[float], v: Sequence[float], tau: Sequence[float]) -> list[float]:
         """q'' of the unconstrained system for net joint forces ``tau`` (friction already applied).
 

@@ -27,7 +27,17 @@ import can
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
 from hil.plant.integrator import Plant
-from hil.plant.link import MAX_AXES, SEGMENT, SHAFT_LAYOUT, ShaftState, parse_brake, parse_torque, shaft_frame
+from hil.plant.link import (
+    MAX_AXES,
+    SEGMENT,
+    SHAFT_LAYOUT,
+    TORQUE_ID_BASE,
+    TORQUE_LAYOUT,
+    ShaftState,
+    parse_brake,
+    parse_torque,
+    shaft_frame,
+)
 
 log = logging.getLogger("hil.plant")
 
@@ -37,6 +47,7 @@ MAX_MOTOR_TORQUE = 1.0e4
 #: s of bus time without a torque frame from a drive that sent one: its amplifier is off. Far above a
 #: paced system's longest stall seen (RT throttling, ~75 ms), far below a restart (seconds).
 DRIVE_LOST_AFTER = 0.2
+TORQUE_SIZE = TORQUE_LAYOUT.size
 
 
 @dataclass
@@ -89,6 +100,7 @@ class PlantProcess:
             raise ConfigError(f"axis numbers must be 1..{MAX_AXES}, got {numbers}")
         self.axis_of_joint = dict(zip(joints, numbers, strict=True))
         self.joint_of_axis = {a: j for j, a in self.axis_of_joint.items()}
+        self._joint_of_torque_id = {TORQUE_ID_BASE + a: j for a, j in self.joint_of_axis.items()}
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.stats = PlantStats()
         self._periodic: Periodic | None = None
@@ -103,6 +115,13 @@ class PlantProcess:
     def handle_frame(self, msg: can.Message) -> None:
         """Apply one received frame: a torque frame sets its axis's held torque (and releases its brake), a
         brake frame brakes its axis; anything else is counted."""
+        joint = self._joint_of_torque_id.get(msg.arbitration_id)
+        if joint is not None and len(msg.data) == TORQUE_SIZE and not (
+                msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame):
+            # the frame of every driven axis every period: what parse_torque would accept, parsed here
+            (torque,) = TORQUE_LAYOUT.unpack(msg.data)
+            self._apply_torque(joint, torque)
+            return
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.ignored_frames += 1
             return
@@ -115,19 +134,24 @@ class PlantProcess:
         if joint is None:
             self.stats.unknown_axis += 1
             return
+        self._apply_torque(joint, torque)
+
+    def _apply_torque(self, joint: int, torque: float) -> None:
         if not abs(torque) <= MAX_MOTOR_TORQUE:  # also catches NaN
             self.stats.bad_values += 1
-            log.warning("axis %d: ignored a torque of %r N*m (limit %g)", axis, torque, MAX_MOTOR_TORQUE)
+            log.warning("axis %d: ignored a torque of %r N*m (limit %g)", self.axis_of_joint[joint], torque,
+                        MAX_MOTOR_TORQUE)
             return
-        self.plant.set_motor_torque(joint, torque)
+        self.plant.tau_motor[joint] = torque  # set_motor_torque() without its float(): unpacked as a float
         self.stats.torque_frames += 1
-        self._heard[joint] = self._periodic.index if self._periodic is not None else 0
+        periodic = self._periodic
+        self._heard[joint] = periodic.index if periodic is not None else 0
         if joint in self._braked:
             self._braked.discard(joint)
             self.plant.set_brake(joint, False)
             if joint in self._lost:
                 self._lost.discard(joint)
-                log.warning("axis %d: torque frames again: brake released", axis)
+                log.warning("axis %d: torque frames again: brake released", self.axis_of_joint[joint])
 
     def _brake_frame(self, msg: can.Message) -> None:
         """The drive's amplifier is off, its motor phases shorted: no torque, the axis held (seed 002 §3.5)."""

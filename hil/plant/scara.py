@@ -95,6 +95,18 @@ class Scara(ParametrisedModel[ScaraParams]):
     def potential(self, q: Sequence[float]) -> float:
         return -self.weight * q[2]
 
+    def axis_terms(self, q: Sequence[float], v: Sequence[float], i: int) -> tuple[float, float]:
+        """One diagonal entry of :meth:`_mass_matrix` and one of :meth:`_bias`, as those compute them."""
+        if i == 0:
+            w1, w2 = v[0], v[1]
+            return self.a + 2.0 * self.b * math.cos(q[1]), -(self.b * math.sin(q[1])) * (2.0 * w1 + w2) * w2
+        if i == 1:
+            w1 = v[0]
+            return self.c, self.b * math.sin(q[1]) * w1 * w1
+        if i == 2:
+            return self.mt, -self.weight
+        return self.i4, 0.0
+
     def free_acceleration(self, q: Sequence[float], v: Sequence[float], tau: Sequence[float]) -> list[float]:
         c2 = math.cos(q[1])
         bs = self.b * math.sin(q[1])
@@ -143,6 +155,9 @@ class Scara(ParametrisedModel[ScaraParams]):
         dd = d * d
         c11 = m22 * m44 - dd
         m_quill = self.mt + ref2
+        # products that do not change, taken out of the stages (each still the same one product)
+        b2 = 2.0 * b  # 2.0 * b * c2 is (2.0 * b) * c2
+        m22d = m22 * d
 
         def acc4(q1: float, w0: float, w1: float, w2: float, w3: float, t0: float, t1: float, t2: float, t3: float,
                  lock: Sequence[bool]) -> tuple[float, float, float, float]:
@@ -152,14 +167,15 @@ class Scara(ParametrisedModel[ScaraParams]):
             n3 = t3 - fv3 * w3 - fc3 * tanh(w3 * iv3)
             c2 = cos(q1)
             bs = b * sin(q1)
-            m11 = a + 2.0 * b * c2 + ref0
+            m11 = a + b2 * c2 + ref0
             m12 = c + b * c2
             r1 = n0 + bs * (2.0 * w0 + w1) * w1
             r2 = n1 - bs * w0 * w0
+            m12d = m12 * d
             c12 = dd - m12 * m44
-            c13 = m12 * d - m22 * d
+            c13 = m12d - m22d
             c22 = m11 * m44 - dd
-            c23 = m12 * d - m11 * d
+            c23 = m12d - m11 * d
             c33 = m11 * m22 - m12 * m12
             inv_det = 1.0 / (m11 * c11 + m12 * c12 + d * c13)
             x0 = (c11 * r1 + c12 * r2 + c13 * n3) * inv_det

@@ -19,6 +19,7 @@ error). The node owns the state machine, the alarms and the statusword.
 from __future__ import annotations
 
 import math
+from math import isfinite
 
 from hil.canopen.od import Value
 from hil.servo_drive import objects as o
@@ -87,13 +88,14 @@ class Amplifier:
         p = self.p
         found = 0
         link = self.link
-        shaft = link.latest()
-        if link.lost(self._shaft_lost_syncs):
+        shaft = link.latest_values()
+        if link.quiet >= self._shaft_lost_syncs:  # link.lost(): inline, once per SYNC
             found = BIT_ENCODER  # frozen feedback: the mechanics (plant) went away
         elif shaft is not None:
-            if math.isfinite(shaft.angle) and math.isfinite(shaft.velocity):
-                self.last_angle = shaft.angle
-                self.velocity_rpm = shaft.velocity * RPM_PER_RAD_S
+            angle, velocity = shaft
+            if isfinite(angle) and isfinite(velocity):
+                self.last_angle = angle
+                self.velocity_rpm = velocity * RPM_PER_RAD_S
             else:
                 found = BIT_ENCODER
         velocity = self.velocity_rpm

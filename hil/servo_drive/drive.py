@@ -49,11 +49,13 @@ class ServoDrive(DriveNode):
         self._stop = threading.Event()
         self._calls: queue.SimpleQueue[Callable[[DriveNode], None]] = queue.SimpleQueue()
         self._filtered: tuple[tuple[int, ...], tuple[bool, ...]] | None = None
+        self._filtered_generation = -1  # the node's listen_generation the filters were computed for
         super().__init__(node_id, bus.send, link, axis, params)
 
     def _update_filters(self) -> None:
         """Keep the bus's acceptance filter on what this node listens to (it changes with PDO
         remapping and NMT resets); other nodes' traffic then never reaches, or wakes, the drive."""
+        self._filtered_generation = self.listen_generation
         ids = self.accepted_ids() + self.link.accepted_ids()
         key = (ids, tuple(r.valid and r.synchronous for r in self.rpdos))  # a changed transmission type too
         if key != self._filtered:
@@ -87,25 +89,29 @@ class ServoDrive(DriveNode):
         now = tb.now()
         deadline = now + self.SLICE
         due = self.next_deadline()
-        if due is not None:
-            deadline = min(deadline, max(due, now))
-        self._update_filters()
+        if due is not None and due < deadline:
+            deadline = due if due > now else now
+        if self._filtered_generation != self.listen_generation:
+            self._update_filters()
         msg = tb.recv_until(deadline)
         now = tb.now()
         if on_wake is not None and msg is not None:
             on_wake()
         syncs = self.counters.syncs
-        while not self._calls.empty():
+        calls = self._calls
+        while not calls.empty():
             self._now = now
-            self._calls.get_nowait()(self)
+            calls.get_nowait()(self)
         if msg is not None:
             # Everything that arrived with it: the plant's shaft state and SYNC come at the same instant,
             # and the shaft must be latched before SYNC samples it (else TPDO k carries state k-1).
             batch = [msg]
-            while (more := self.bus.recv(timeout=0)) is not None:
+            recv = self.bus.recv
+            while (more := recv(timeout=0)) is not None:
                 batch.append(more)
-            for frame in [m for m in batch if not self.link.offer(m)]:
-                self.handle(frame, now)
+            offer, handle = self.link.offer, self.handle
+            for frame in [m for m in batch if not offer(m)]:
+                handle(frame, now)
         self.poll(now)
         if on_sample is not None and self.counters.syncs != syncs:
             # one sample per SYNC taken; two in one batch means the first was taken late, not missed

@@ -12,7 +12,9 @@ One small interface, :class:`ShaftLink`, with three implementations:
 
 Once per SYNC the drive sends either its motor torque (:meth:`ShaftLink.send_torque`, the power stage
 on) or the amplifier's brake (:meth:`ShaftLink.send_brake`, the power stage off: the motor phases
-shorted, seed 002 §3.5).
+shorted, seed 002 §3.5). The per-SYNC path allocates nothing it can reuse: the shaft state is kept as
+an (angle, velocity) tuple (:meth:`ShaftLink.latest_values`), the torque and brake frames are built
+once and the torque repacked into the same frame each time.
 """
 
 from __future__ import annotations
@@ -22,15 +24,26 @@ from abc import ABC, abstractmethod
 
 import can
 
-from hil.plant.link import SEGMENT, SHAFT_ID_BASE, ShaftState, brake_frame, parse_shaft, torque_frame
+from hil.plant.link import (
+    SEGMENT,
+    SHAFT_ID_BASE,
+    SHAFT_LAYOUT,
+    TORQUE_LAYOUT,
+    ShaftState,
+    brake_frame,
+    check_axis,
+    torque_frame,
+)
 
 
 class ShaftLink(ABC):
     """What the drive needs of the mechanics, once per SYNC."""
 
     def __init__(self, axis: int) -> None:
+        check_axis(axis)
         self.axis = axis
-        self._latest: ShaftState | None = None
+        self._shaft_id = SHAFT_ID_BASE + axis
+        self._latest: tuple[float, float] | None = None  # (angle rad, velocity rad/s), motor side
         self.frames = 0
         self._frames_seen = 0
         self.quiet = 0  # latest() calls (SYNCs) since the last new shaft state, once one came
@@ -45,8 +58,9 @@ class ShaftLink(ABC):
         """COB-IDs the link needs from the drive's own bus (for its acceptance filter)."""
         return ()
 
-    def latest(self) -> ShaftState | None:
-        """The newest shaft state received, None before the first (called once per SYNC)."""
+    def latest_values(self) -> tuple[float, float] | None:
+        """(angle, velocity) of the newest shaft state received, None before the first (called once per
+        SYNC: it counts the SYNCs without a new state, :attr:`quiet`)."""
         self._drain()
         if self.frames != self._frames_seen:
             self._frames_seen = self.frames
@@ -54,6 +68,11 @@ class ShaftLink(ABC):
         elif self.frames:
             self.quiet += 1
         return self._latest
+
+    def latest(self) -> ShaftState | None:
+        """:meth:`latest_values` as a :class:`ShaftState`."""
+        values = self.latest_values()
+        return None if values is None else ShaftState(self.axis, *values)
 
     def lost(self, syncs: int) -> bool:
         """True once no new shaft state came for ``syncs`` SYNCs after there was one: the plant is gone."""
@@ -77,12 +96,13 @@ class ShaftLink(ABC):
         """Release what the link opened (idempotent)."""
 
     def _accept(self, msg: can.Message) -> None:
-        state = parse_shaft(msg)
-        if state is None or state.axis != self.axis:
+        """A shaft frame of this axis (hil.plant.link's format) is the new state; anything else is foreign."""
+        data = msg.data
+        if msg.arbitration_id != self._shaft_id or msg.is_extended_id or len(data) != SHAFT_LAYOUT.size:
             self.foreign += 1
             return
         self.frames += 1
-        self._latest = state
+        self._latest = SHAFT_LAYOUT.unpack(data)
 
     def _drain(self) -> None:  # noqa: B027 - optional hook
         """Pull pending frames (links that own a bus)."""
@@ -102,9 +122,11 @@ class SegmentLink(ShaftLink):
         super().__init__(axis)
         self.bus = bus
         self.channel = channel
+        self._torque = torque_frame(axis, 0.0, channel=channel)
+        self._brake = brake_frame(axis, channel=channel)
 
     def accepted_ids(self) -> tuple[int, ...]:
-        return (SHAFT_ID_BASE + self.axis,)
+        return (self._shaft_id,)
 
     def offer(self, msg: can.Message) -> bool:
         if msg.channel != self.channel:
@@ -113,10 +135,12 @@ class SegmentLink(ShaftLink):
         return True
 
     def _send_torque(self, torque: float, period: float) -> None:
-        self.bus.send(torque_frame(self.axis, torque, channel=self.channel))
+        frame = self._torque
+        TORQUE_LAYOUT.pack_into(frame.data, 0, torque)
+        self.bus.send(frame)
 
     def _send_brake(self, period: float) -> None:
-        self.bus.send(brake_frame(self.axis, channel=self.channel))
+        self.bus.send(self._brake)
 
 
 class BusLink(ShaftLink):
@@ -126,16 +150,20 @@ class BusLink(ShaftLink):
         super().__init__(axis)
         self.bus = bus
         self.owns_bus = owns_bus
+        self._torque = torque_frame(axis, 0.0, channel=None)
+        self._brake = brake_frame(axis, channel=None)
 
     def _drain(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
             self._accept(msg)
 
     def _send_torque(self, torque: float, period: float) -> None:
-        self.bus.send(torque_frame(self.axis, torque, channel=None))
+        frame = self._torque
+        TORQUE_LAYOUT.pack_into(frame.data, 0, torque)
+        self.bus.send(frame)
 
     def _send_brake(self, period: float) -> None:
-        self.bus.send(brake_frame(self.axis, channel=None))
+        self.bus.send(self._brake)
 
     def close(self) -> None:
         if self.owns_bus:
@@ -154,7 +182,7 @@ class InertiaLoad(ShaftLink):
         self.damping = damping
         self.angle = 0.0
         self.velocity = 0.0
-        self._latest = ShaftState(axis, 0.0, 0.0)
+        self._latest = (0.0, 0.0)
 
     def _send_torque(self, torque: float, period: float) -> None:
         j, b, w0 = self.inertia, self.damping, self.velocity
@@ -168,8 +196,8 @@ class InertiaLoad(ShaftLink):
             accel = torque / j
             self.velocity = w0 + accel * period
             self.angle += w0 * period + 0.5 * accel * period * period
-        self._latest = ShaftState(self.axis, self.angle, self.velocity)
+        self._latest = (self.angle, self.velocity)
 
     def _send_brake(self, period: float) -> None:
         self.velocity = 0.0
-        self._latest = ShaftState(self.axis, self.angle, 0.0)
+        self._latest = (self.angle, 0.0)

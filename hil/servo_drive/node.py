@@ -74,7 +74,7 @@ ANALOG_CURRENT, ANALOG_SPEED = o.Mode.ANALOG_CURRENT, o.Mode.ANALOG_SPEED
 CYCLIC_SYNC_TORQUE = o.Mode.CYCLIC_SYNC_TORQUE
 POWERED_STATES = tuple(s for s in State if s.power_enabled)
 OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
-FAULT_REACTION_ACTIVE = State.FAULT_REACTION_ACTIVE
+FAULT_REACTION_ACTIVE, NOT_READY_TO_SWITCH_ON = State.FAULT_REACTION_ACTIVE, State.NOT_READY_TO_SWITCH_ON
 
 
 class DriveNode(CanopenSlave):
@@ -95,7 +95,7 @@ class DriveNode(CanopenSlave):
         self.amplifier = Amplifier(self.link)
         self.drive_counters = DriveCounters()
         self.transitions: deque[Transition] = deque(maxlen=256)
-        self.state = State.NOT_READY_TO_SWITCH_ON
+        self._set_state(State.NOT_READY_TO_SWITCH_ON)
         self.alarms: list[Alarm] = []  # latched, in order of occurrence
         self.held: set[Alarm] = set()  # injected causes that stay until released
         self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
@@ -126,10 +126,10 @@ class DriveNode(CanopenSlave):
     # --- application state -----------------------------------------------------------------------
     def _init_application(self) -> None:
         self._dynamic_bits = 0
-        self._mode = o.Mode(self.store.get_int(o.MODES_OF_OPERATION))
+        self._set_mode(o.Mode(self.store.get_int(o.MODES_OF_OPERATION)))
         self.p = DriveParams.from_store(self.store.values)
         self._params_dirty = False
-        self.state = State.NOT_READY_TO_SWITCH_ON
+        self._set_state(State.NOT_READY_TO_SWITCH_ON)
         self.transitions.clear()
         self.transitions.append(Transition.POWER_ON)
         self.alarms.clear()
@@ -163,7 +163,7 @@ class DriveNode(CanopenSlave):
             self._controlword(value)
         elif key in o.COMMAND_OBJECTS:
             assert isinstance(value, int)
-            if self.state is not State.OPERATION_ENABLED:
+            if self.state is not OPERATION_ENABLED:
                 if value != 0:
                     self.drive_counters.commands_ignored += 1
                     raise SdoAbort(AbortCode.DEVICE_STATE, "command before servo-on: ignored")
@@ -179,7 +179,7 @@ class DriveNode(CanopenSlave):
             except ValueError:
                 raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
             self.store[K_MODES_DISPLAY] = int(mode)
-            self._mode = mode
+            self._set_mode(mode)
             self.amplifier.integral = 0.0
         elif key == K_QUICK_STOP_OPTION and value not in QUICK_STOP_OPTIONS:
             raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
@@ -246,7 +246,8 @@ class DriveNode(CanopenSlave):
     def _go(self, state: State, transition: Transition | None) -> None:
         if transition is not None:
             self.transitions.append(transition)
-        old, self.state = self.state, state
+        old = self.state
+        self._set_state(state)
         self._dynamic_bits = 0  # recomputed at the next SYNC
         amplifier = self.amplifier
         if old is State.OPERATION_ENABLED and state is not State.OPERATION_ENABLED:
@@ -289,21 +290,28 @@ class DriveNode(CanopenSlave):
         if not reacts:
             self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
 
+    def _set_state(self, state: State) -> None:
+        self.state = state
+        self._state_bits: int = state.value  # the statusword pattern, read every SYNC
+
+    def _set_mode(self, mode: o.Mode) -> None:
+        self._mode = mode
+        self._mode_value = int(mode)  # 0x6061, written every SYNC
+
     def _update_statusword(self) -> None:
-        state = self.state
-        word: int = state.value
-        if state is not State.NOT_READY_TO_SWITCH_ON:
+        word = self._state_bits
+        if self.state is not NOT_READY_TO_SWITCH_ON:
             word |= SW_REMOTE
             if self.p.main_power:
                 word |= SW_VOLTAGE_ENABLED
         values = self.store.values
         values[K_STATUSWORD] = word | self._dynamic_bits
-        values[K_MODES_DISPLAY] = int(self._mode)
+        values[K_MODES_DISPLAY] = self._mode_value
 
     # --- timers ----------------------------------------------------------------------------------
     def _hook_deadline(self) -> float | None:
         """When the SYNC-loss timer expires: operation enabled, a command timeout set, SYNC seen."""
-        if self.state is not State.OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
+        if self.state is not OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
             return None
         return self._last_sync + self.p.command_timeout * self._dt
 

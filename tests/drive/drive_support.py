@@ -3,6 +3,7 @@ with the python ``canopen`` library as the peer."""
 
 from __future__ import annotations
 
+import copy
 import itertools
 import threading
 from collections.abc import Callable, Iterator
@@ -29,7 +30,8 @@ class Wire:
     def __init__(self, node_id: int = 1, params: dict[tuple[int, int], Value] | None = None,
                  link: ShaftLink | None = None) -> None:
         self.sent: list[can.Message] = []
-        self.node = DriveNode(node_id, self.sent.append, link=link, params=params)
+        # copied: the node sends its TPDOs in the same frame object every time, as a bus may expect
+        self.node = DriveNode(node_id, lambda msg: self.sent.append(copy.copy(msg)), link=link, params=params)
         self.now = 0.0
         self.node.start(self.now)
 

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from hil.bus.client import control
 from hil.campaign.metrics import RunRecord, compute
 from hil.campaign.params import Experiment, configure
 from hil.campaign.spec import RunSpec, canonical
@@ -71,8 +72,6 @@ def system_name(spec: RunSpec) -> str:
 
 def _inject_hook(system: System, faults: list[dict[str, Any]], t0: float) -> Any:
     """A host hook that arms each fault on the bus at its instant (bus time t0 + at)."""
-    from hil.bus.client import control
-
     pending = sorted(faults, key=lambda f: float(f["at"]))
 
     def hook(host: Host) -> None:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from hil.campaign.params import READY_TIMEOUT
 from hil.campaign.run import can_log_hash, run_isolated
 from hil.campaign.spec import load_campaign
 from hil.host.experiment import STEP_JOINTS, StepRun, run_step
@@ -28,7 +29,10 @@ SEED000 = Path(__file__).resolve().parents[2] / "campaigns" / "seed000.toml"
 
 @pytest.fixture(scope="module")
 def demo_pid(tmp_path_factory: pytest.TempPathFactory) -> StepRun:
-    return run_step(load_system("scara", name=f"e2e{os.getpid()}"), "pid", tmp_path_factory.mktemp("e2e"))
+    system = load_system("scara", name=f"e2e{os.getpid()}")
+    # as long to start as a campaign run gets: the suite loads the machine (30 s were too short beside it)
+    system = dataclasses.replace(system, supervise=dataclasses.replace(system.supervise, ready_timeout=READY_TIMEOUT))
+    return run_step(system, "pid", tmp_path_factory.mktemp("e2e"))
 
 
 @pytest.fixture(scope="module")

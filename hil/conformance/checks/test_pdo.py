@@ -47,12 +47,17 @@ def tpdos(tester: Tester, node: int) -> list[Tpdo]:
 
 
 def sync_cycles(tester: Tester, count: int, period: float) -> tuple[int, int]:
-    """Send ``count`` SYNCs ``period`` apart (and wait one more period); the log marks around them."""
+    """Send ``count`` SYNCs ``period`` apart; the log marks around them, the end once all ``count`` came
+    back from the bus and one period more passed (for the last SYNC's TPDOs, late on a loaded machine)."""
     start = tester.mark()
     for _ in range(count):
         tester.sync()
         time.sleep(period)
-    time.sleep(period)
+    position = start
+    for k in range(count):
+        position, _ = tester.wait_for(tester.is_id(SYNC_ID), limit(1.0), position, f"SYNC {k + 1} of {count} back")
+        position += 1
+    time.sleep(period + tolerance(0.005))
     return start, tester.mark()
 
 

@@ -51,6 +51,26 @@ def load_named_system(spec: str | None, name: str | None = None) -> System:
     return load_system(spec, name)
 
 
+def system_name(name: str | None, system: str | None) -> str:
+    """The running system a command names: NAME or --system (a name, profile or file), else the only one up,
+    else the default system."""
+    from hil.errors import ConfigError
+    from hil.host.system import DEFAULT_PROFILE, profile_names
+    from hil.host.teardown import read_state, running_systems
+
+    if name and system and name != system:
+        raise ConfigError(f"give the system once: SYSTEM {name!r} or --system {system!r}")
+    given = name or system
+    if given is None:
+        names = running_systems()
+        if len(names) > 1:
+            raise ConfigError(f"several systems are up ({', '.join(names)}): name one")
+        return names[0] if names else DEFAULT_PROFILE
+    if read_state(given) or not (given in profile_names() or given.endswith(".toml") or "/" in given):
+        return given  # a system's name: up, or to wait for
+    return load_named_system(given).name
+
+
 class NodeStop(BaseException):
     """Raised by a node's stop-signal handler, so that a blocked receive or a held lock-step clock cannot
     keep the node (a BaseException: no ``except Exception`` on the way swallows it)."""

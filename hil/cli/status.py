@@ -19,19 +19,10 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.errors import ConfigError
+    from hil.cli.common import system_name
     from hil.host.status import collect, render
-    from hil.host.system import DEFAULT_PROFILE
-    from hil.host.teardown import running_systems
 
-    if args.name and args.system and args.name != args.system:
-        raise ConfigError(f"give the system once: NAME {args.name!r} or --system {args.system!r}")
-    name = args.name or args.system
-    if name is None:
-        names = running_systems()
-        if len(names) > 1:
-            raise ConfigError(f"several systems are up ({', '.join(names)}): name one")
-        name = names[0] if names else DEFAULT_PROFILE
+    name = system_name(args.name, args.system)
     st = collect(name, probe=args.probe)
     if args.json:
         print(json.dumps(asdict(st), indent=1, default=str))

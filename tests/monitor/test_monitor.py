@@ -58,7 +58,8 @@ async def until(pilot: object, condition: object, what: str) -> None:
         await pilot.pause(0.1)  # type: ignore[attr-defined]
 
 
-def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str) -> None:
+def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str, tmp_path: Path) -> None:
+    system_file = tmp_path / "two.toml"  # the fixture's file
     async def drive() -> None:
         app = MonitorApp(Monitor(system), interval=0.2)
         async with app.run_test(size=(160, 60)) as pilot:
@@ -91,6 +92,11 @@ def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str
             assert "Traceback" not in text
             await pilot.pause(1.0)  # still refreshing, nothing raised
             assert app.is_running and app.snapshot.problem is not None  # type: ignore[union-attr]
+
+            up = await asyncio.to_thread(hil, "up", str(system_file))  # the same system again: attached again
+            assert up.returncode == 0, up.stdout + up.stderr
+            await until(pilot, lambda: app.snapshot.problem is None and axes.row_count == 2  # type: ignore[union-attr,attr-defined]
+                        and app.snapshot.frames_per_s is not None, "the restarted system seen")  # type: ignore[union-attr]
             await pilot.press("q")
         assert app.return_code in (0, None)
 
@@ -98,12 +104,13 @@ def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str
 
 
 def test_json_streams_snapshots_and_one_line_when_stopped(system: str) -> None:
-    out = hil("monitor", system, "--json", "--count", "3", "--interval", "0.2")
+    out = hil("monitor", system, "--json", "--count", "10", "--interval", "0.3")
     assert out.returncode == 0, out.stderr
     snaps = [json.loads(line) for line in out.stdout.splitlines()]
-    assert len(snaps) == 3 and all(s["problem"] is None for s in snaps)
+    assert len(snaps) == 10 and all(s["problem"] is None for s in snaps)
     assert [a["axis"] for a in snaps[-1]["axes"]] == [1, 2] and snaps[-1]["axes"][0]["unit"] == "rad"
-    assert snaps[-1]["frames_per_s"] > 0
+    # a rate needs frames between two refreshes: the first has none, a loaded machine may lag a few
+    assert snaps[0]["frames_per_s"] is None and any((s["frames_per_s"] or 0) > 0 for s in snaps[1:])
     assert hil("down", system).returncode == 0
     gone = hil("monitor", system, "--json", "--count", "1")
     assert gone.returncode == 0 and gone.stderr == ""

@@ -139,7 +139,7 @@ class GlobalMemory(BusCycles):
         mem = cls(path, fd, sd, card)
         if card is not None and card >= mem.axes:
             mem.close()
-            raise ConfigError(f"card {card} does not exist: memory {name!r} has {mem.axes} axes")
+            raise ConfigError(f"axis {card + 1} does not exist: memory {name!r} has axes 1..{mem.axes}")
         return mem
 
     def _check_header(self) -> None:

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hil.canopen.protocol import Statusword
-from hil.memory import MapError, address_map
+from hil.errors import ConfigError
+from hil.memory import GlobalMemory, MapError, address_map
 from hil.memory import layout as L
 from hil.memory.addrmap import BlockSpec, derive, spec
 from hil.memory.docs import DOCS_PATH, generate
@@ -182,3 +183,8 @@ def test_importing_the_memory_stays_light() -> None:
            "sys.exit(', '.join(bad) or None)"
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_a_card_window_beyond_the_axes_is_named_by_its_one_based_axis(host: GlobalMemory, mem_name: str) -> None:
+    with pytest.raises(ConfigError, match=r"axis 5 does not exist: memory .* has axes 1\.\.4"):
+        GlobalMemory.open(mem_name, side="card", card=4)

@@ -203,8 +203,8 @@ class PdoChannel(_Named):
     inhibit_until: float = 0.0  # no transmission before this (types 254/255)
     pending: bool = False  # an event came during the inhibit time: send when it ends
     keys: tuple[tuple[int, int], ...] = ()  # the mapped entries' store keys, in mapping order
-    pack_values: Packer = field(default=lambda values: b"", repr=False)  # store values -> the PDO's data
-    frame: can.Message | None = field(default=None, repr=False)  # a valid TPDO's frame (data set per send)
+    pack_values: Packer = field(default=lambda values: b"", repr=False, compare=False)  # store values -> data
+    frame: can.Message | None = field(default=None, repr=False, compare=False)  # a valid TPDO's frame
 
     @property
     def synchronous(self) -> bool:

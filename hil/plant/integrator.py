@@ -293,11 +293,13 @@ class Plant:
         ]
         if not pressed:
             return self.braked, acc
-        locked = self.braked | frozenset(pressed)
-        still = all(v[i] == 0.0 for i in pressed)
+        locked = self.braked.union(pressed)
+        still = True
         for i in pressed:
+            if v[i] != 0.0:
+                still = False
             v[i] = 0.0
-        if still and self._whole_blocks(locked):
+        if still and (self._plans.get(locked) or self._plan(locked)).whole:
             for i in pressed:
                 acc[i] = 0.0  # a decoupled block: locking it changes nothing else
             return locked, acc

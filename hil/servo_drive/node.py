@@ -59,7 +59,10 @@ log = logging.getLogger(__name__)
 STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends below this
 TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
 WARNING_FRACTION = 0.9  # of an alarm threshold: statusword bit 7
-QUICK_STOP_OPTIONS = (2, 6)  # 0x605A: 2 = stop, then SWITCH ON DISABLED; 6 = stop and stay
+# 0x605A (CiA 402-2): 1-4 stop (on a ramp or a limit), then SWITCH ON DISABLED; 5-8 stop and stay in
+# QUICK STOP ACTIVE. The drive stops on its quick stop ramp whichever ramp the code names; the EDS's
+# limits (2..6) bound what a master may write.
+QUICK_STOP_TO_DISABLED = range(1, 5)
 # statusword bits as plain ints for the per-SYNC path
 SW_REMOTE = int(Statusword.REMOTE)
 SW_VOLTAGE_ENABLED = int(Statusword.VOLTAGE_ENABLED)
@@ -181,8 +184,6 @@ class DriveNode(CanopenSlave):
             self.store[K_MODES_DISPLAY] = int(mode)
             self._set_mode(mode)
             self.amplifier.integral = 0.0
-        elif key == K_QUICK_STOP_OPTION and value not in QUICK_STOP_OPTIONS:
-            raise SdoAbort(AbortCode.VALUE_RANGE, "quick stop option code 2 or 6")
         elif entry.index == o.ALARM_CONTROL and entry.subindex in o.ALARM_WRITE_SUBS:
             assert isinstance(value, int)
             if value:
@@ -201,7 +202,7 @@ class DriveNode(CanopenSlave):
                 return sum(1 << (a.number - 1) for a in self.causes)
             if entry.subindex == o.ALARM_LATCHED_SUB:
                 return self.alarms[0].number if self.alarms else 0
-        if entry.index == o.COUNTERS:
+        if entry.index == o.COUNTERS and entry.subindex:  # sub-index 0, the record's highest, is its declared const
             c, d = self.counters, self.drive_counters
             sdo = self.sdo.counters
             live = {1: d.commands_ignored, 2: c.bad_frames + sdo.malformed, 3: c.pdo_length_errors,
@@ -386,7 +387,7 @@ class DriveNode(CanopenSlave):
             self._reaction_count += 1
             if standstill or self._reaction_count >= p.fault_reaction_time:
                 self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
-        elif state is QUICK_STOP_ACTIVE and standstill and values[K_QUICK_STOP_OPTION] == QUICK_STOP_OPTIONS[0]:
+        elif state is QUICK_STOP_ACTIVE and standstill and values[K_QUICK_STOP_OPTION] in QUICK_STOP_TO_DISABLED:
             self._go(State.SWITCH_ON_DISABLED, Transition.QUICK_STOP_DISABLE)
         state = self.state
         current = amplifier.current

@@ -15,14 +15,9 @@ from hil.memory import GlobalMemory
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(480)]
 CCT_CASES = 127  # the published CCT run against CANopenNode's demo device: 127 cases in 10 groups
-# Where hil's drive breaks a rule the suite checks (hil/servo_drive belongs to the drive's owner: these are
-# reported there). A case here may fail; any other failure fails this test. Remove an entry once fixed.
-KNOWN_DRIVE_FINDINGS = {
-    "test_eds_object[0x2120]": "0x2120:00 (record's highest subindex, const 8 in the EDS) reads 0: "
-                               "hil/servo_drive/node.py _on_read answers every subindex of 0x2120 from its live table",
-    **{f"test_quick_stop_option[option-{c}]": "the EDS declares 0x605A 2..6, the drive takes only 2 and 6 "
-                                              "(hil/servo_drive/node.py QUICK_STOP_OPTIONS)" for c in (3, 4, 5)},
-}
+# Where hil's drive breaks a rule the suite checks, the case is listed here with why and may fail; any other
+# failure fails this test. Remove an entry once fixed (0x2120:00 and 0x605A 3..5 were, the day they were found).
+KNOWN_DRIVE_FINDINGS: dict[str, str] = {}  # case -> why it fails on the emulated drive (none today)
 
 
 def normalized(name: str) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import pytest
 from drive_support import Wire
 
+from hil.canopen.errors import AbortCode
 from hil.servo_drive.alarms import Alarm
 from hil.servo_drive.cia402 import Command, State, Transition, decode, state_of
 
@@ -136,6 +137,26 @@ def test_quick_stop_option_2_returns_to_switch_on_disabled(wire: Wire) -> None:
     wire.sync()
     assert wire.statusword() & 0x6F == 0x40
     assert Transition.QUICK_STOP_DISABLE in wire.node.transitions
+
+
+@pytest.mark.parametrize(("option", "disabled"), [(2, True), (3, True), (4, True), (5, False), (6, False)])
+def test_every_quick_stop_option_the_eds_declares_is_taken_and_ends_as_cia402_says(wire: Wire, option: int,
+                                                                                  disabled: bool) -> None:
+    """0x605A 1-4: stop, then SWITCH ON DISABLED; 5-8: stop and stay in QUICK STOP ACTIVE (CiA 402-2)."""
+    assert wire.write(0x605A, 0, option.to_bytes(2, "little"))[0] == 0x60
+    reach(wire, "QSA")
+    wire.sync()
+    wire.sync()
+    assert wire.statusword() & 0x6F == (0x40 if disabled else 0x07)
+
+
+def test_a_quick_stop_option_outside_the_eds_limits_is_refused(wire: Wire) -> None:
+    answer = wire.write(0x605A, 0, (7).to_bytes(2, "little"))
+    assert answer[0] == 0x80 and int.from_bytes(answer[4:8], "little") == AbortCode.VALUE_RANGE
+
+
+def test_the_counters_record_answers_its_highest_subindex_at_subindex_0(wire: Wire) -> None:
+    assert wire.read(0x2120, 0)[4] == 8
 
 
 def test_decode_covers_every_command() -> None:

@@ -73,7 +73,7 @@ def test_create_twice_and_open_missing_fail_clearly(host: GlobalMemory) -> None:
         GlobalMemory.create("x-bad-axes", axes=9)
     with pytest.raises(ConfigError):
         GlobalMemory.create("x-bad-axes", card_layout="delta")
-    with pytest.raises(ConfigError, match="has 4 axes"):
+    with pytest.raises(ConfigError, match=r"has axes 1\.\.4"):
         GlobalMemory.open(host.name, side="card", card=5)
     with pytest.raises(ConfigError):
         GlobalMemory.open(host.name, side="sideways")

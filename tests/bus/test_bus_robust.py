@@ -188,6 +188,17 @@ def _bus_still_serves(name: str) -> None:
         assert msg is not None and bytes(msg.data) == b"ok"
 
 
+def _hello_reply(run_dir: Path, name: str, body: bytes) -> bytes:
+    """Everything the server answers a raw HELLO carrying ``body`` until it closes the connection."""
+    raw = _raw_client(run_dir, name)
+    raw.sendall(HEADER.pack(2, 0, 0, 0, 0, 0, 0, len(body)) + body)
+    reply = b""
+    while chunk := raw.recv(65536):
+        reply += chunk
+    raw.close()
+    return reply
+
+
 @pytest.mark.parametrize("body", [
     b"[" * 100_000 + b"]" * 100_000,  # nested far beyond the recursion limit
     b'{"name": "x", "segments": [[[[[[[[[[[[""]]]]]]]]]]]]}',
@@ -195,14 +206,7 @@ def _bus_still_serves(name: str) -> None:
     b'{"name": "x", "segments": [""], "filters": [{"can_id": NaN, "can_mask": 2047}]}',
 ])
 def test_hostile_hello_disconnects_only_its_sender(bus_name: str, run_dir: Path, body: bytes) -> None:
-    raw = _raw_client(run_dir, bus_name)
-    raw.sendall(HEADER.pack(2, 0, 0, 0, 0, 0, 0, len(body)) + body if len(body) < 60_000 else
-                HEADER.pack(2, 0, 0, 0, 0, 0, 0, 59_999) + body[:59_999])
-    reply = b""
-    while chunk := raw.recv(65536):
-        reply += chunk
-    raw.close()
-    assert b"reason" in reply
+    assert b"reason" in _hello_reply(run_dir, bus_name, body[:59_999])
     _bus_still_serves(bus_name)
 
 
@@ -212,13 +216,7 @@ def test_hostile_hello_disconnects_only_its_sender(bus_name: str, run_dir: Path,
 ])
 def test_hello_with_a_name_that_is_not_text_is_refused_without_a_traceback(bus_name: str, run_dir: Path,
                                                                            body: bytes) -> None:
-    raw = _raw_client(run_dir, bus_name)
-    raw.sendall(HEADER.pack(2, 0, 0, 0, 0, 0, 0, len(body)) + body)
-    reply = b""
-    while chunk := raw.recv(65536):
-        reply += chunk
-    raw.close()
-    assert b"UTF-8 text" in reply
+    assert b"UTF-8 text" in _hello_reply(run_dir, bus_name, body)
     _bus_still_serves(bus_name)
     assert "Traceback" not in (run_dir / f"{bus_name}.log").read_text(errors="replace")
 

@@ -58,6 +58,10 @@ def lockstep_loop(processes: Any, run_dir: Path, memory_name: str, duration: flo
                                    stderr=subprocess.STDOUT)
         wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 10.0, "no bus")
         assert server.poll() is None
+        # the listener joins first: a node's boot-up frame, sent as it joins, reaches it in every run
+        frames: list[tuple[float, int, bytes]] = []
+        stop = threading.Event()
+        listener = can.Bus(interface="hil", channel=name, client_name="listener")
         plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech,timed=true", "--axes", "1",
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true",
@@ -65,9 +69,6 @@ def lockstep_loop(processes: Any, run_dir: Path, memory_name: str, duration: flo
         card = processes.hil("card", "--axis", "1", "--can", f"hil:{name}", "--memory", name, "--sync-producer",
                              "--duration", str(duration), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         wait_clients(name, 3)
-        frames: list[tuple[float, int, bytes]] = []
-        stop = threading.Event()
-        listener = can.Bus(interface="hil", channel=name, client_name="listener")
 
         def listen() -> None:
             while not stop.is_set():

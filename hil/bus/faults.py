@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from hil.bus import wire
 from hil.errors import ConfigError
 
 log = logging.getLogger("hil.bus")
@@ -52,11 +53,8 @@ class FaultRule:
             )
         except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"bad fault request: {exc}") from exc
-        if rule.sender is not None:
-            try:
-                rule.sender.encode()
-            except UnicodeEncodeError:
-                raise ConfigError("a fault's sender must be UTF-8 text (a client name)") from None
+        if rule.sender is not None and not wire.is_text(rule.sender):
+            raise ConfigError("a fault's sender must be UTF-8 text (a client name)")
         if not math.isfinite(rule.delay) or not 0 <= rule.delay <= MAX_DELAY:
             raise ConfigError(f"a fault's delay must be 0..{MAX_DELAY:g} s")
         if rule.count > MAX_COUNT:

@@ -484,10 +484,10 @@ class BusServer(RingHosting, RelayHosting, ControlRequests):
         if client.ready or not isinstance(hello, dict):
             raise ProtocolError("bad HELLO")
         segments = hello.get("segments", [""])  # [] is a control-only connection
-        if not isinstance(segments, list) or not all(_is_text(s) for s in segments) or len(segments) > 255:
+        if not isinstance(segments, list) or not all(wire.is_text(s) for s in segments) or len(segments) > 255:
             raise ProtocolError("bad segment list in HELLO (at most 255 names, each UTF-8 text)")
         name = hello.get("name", f"client-{client.cid}")
-        if not _is_text(name):
+        if not wire.is_text(name):
             raise ProtocolError("bad client name in HELLO (UTF-8 text)")
         client.name = name[:64]
         client.timed = bool(hello.get("timed", False)) and self.mode == TimeMode.LOCKSTEP
@@ -529,17 +529,6 @@ class BusServer(RingHosting, RelayHosting, ControlRequests):
                 socket.send_fds(client.sock, [packet], [self.shared.map.fd])
             finally:
                 client.sock.setblocking(False)
-
-
-def _is_text(value: object) -> bool:
-    """A name the bus can store: a string that encodes to UTF-8 (JSON admits lone surrogates, which do not)."""
-    if not isinstance(value, str):
-        return False
-    try:
-        value.encode()
-    except UnicodeEncodeError:
-        return False
-    return True
 
 
 def _parse_filters(raw: Any) -> list[tuple[int, int, bool | None]] | None:

@@ -138,6 +138,17 @@ def _nesting(body: bytes) -> int:
     return max(itertools.accumulate(map(_BRACKET_STEP.__getitem__, brackets)), default=0)
 
 
+def is_text(value: object) -> bool:
+    """A name the bus can store: a string that encodes to UTF-8 (JSON admits lone surrogates, which do not)."""
+    if not isinstance(value, str):
+        return False
+    try:
+        value.encode()
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def decode_json(body: bytes) -> Any:
     """A control payload; ProtocolError for anything malformed, too deeply nested or non-finite.
     The nesting is checked on the bytes before the parse, so a hostile payload costs a scan only."""

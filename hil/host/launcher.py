@@ -26,6 +26,7 @@ is restarted (none could reach it).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import logging
 import os
@@ -34,6 +35,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from hil.errors import HilError
@@ -69,11 +71,11 @@ class Launcher:
     """The processes of one system, started from its :class:`System`."""
 
     def __init__(self, system: System, on_restart: Callable[[Node], None] | None = None,
-                 with_cards: bool | None = None) -> None:
+                 with_cards: bool | None = None, record: Path | None = None) -> None:
         self.system = system
         self.on_restart = on_restart
         self.with_cards = card_available() if with_cards is None else with_cards
-        self.nodes: list[Node] = build_nodes(system, self.with_cards)
+        self.nodes: list[Node] = build_nodes(system, self.with_cards, record)
         self.state = SystemState.STOPPED
         self.events: list[Event] = []
         self.memory: Any = None
@@ -145,11 +147,17 @@ class Launcher:
                                               card_layout=s.layout)
             self._set_state(SystemState.STARTING)
             self._write_state()
-            for node in self.nodes:
-                self.spawn(node)
+            # one role after the other, each once the roles before it have joined: a frame sent while
+            # the clock is held reaches only the nodes joined by then, so in a free-for-all a card
+            # that beat its drive saw the drive's boot-up and sent NMT start again (the log then
+            # depended on which process started first)
+            for _, group in itertools.groupby(self.nodes, key=lambda n: n.role):
+                for node in group:
+                    self.spawn(node)
                 if node.role is Role.BUS:
                     self._wait_bus(deadline)
-            self.wait_joined(deadline)
+                else:
+                    self.wait_joined(deadline)
             if release:
                 self.release()
             self._set_state(SystemState.RUNNING)

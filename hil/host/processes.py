@@ -171,8 +171,9 @@ def _timed(spec: BusSpec) -> BusSpec:
     return spec if "timed" in spec.options else replace(spec, options={**spec.options, "timed": True})
 
 
-def build_nodes(system: System, with_cards: bool) -> list[Node]:
-    """The nodes of ``system`` in start order: bus, plant, drives, cards, SYNC producer."""
+def build_nodes(system: System, with_cards: bool, record: Path | None = None) -> list[Node]:
+    """The nodes of ``system`` in start order: bus, recorder (``record``: its log file), plant, drives,
+    cards, SYNC producer."""
     s = system
     period = repr(s.sample_period)
     nodes: list[Node] = []
@@ -193,6 +194,8 @@ def build_nodes(system: System, with_cards: bool) -> list[Node]:
         if s.lockstep:
             argv.append("--hold")
         add(Role.BUS, None, argv)
+        if record is not None:  # before every node: it sees their first frames in every run
+            nodes.append(recorder_node(s, record))
         if s.plant is not None:
             mech = _timed(s.bus.mech) if s.lockstep else s.bus.mech
             argv = ["plant", "--model", s.plant.model, "--can", str(mech), "--period", period]

@@ -133,16 +133,17 @@ class Host:
         """Start ``system`` from nothing and attach a host to it (timed on a lock-step bus).
 
         ``record``: a python-can log file (``.log`` for byte-comparable logs, ``.asc``, ``.blf``, …)
-        written by ``hil bus record`` from before the clock starts. ``download``: download each
-        axis's firmware from the system file.
+        written by ``hil bus record``, which joins the bus before every node (so the log holds their
+        first frames in every run). ``download``: download each axis's firmware from the system file.
         """
-        launcher = Launcher(system)
+        if record is not None:
+            _check_recordable(system)
+        launcher = Launcher(system, record=None if record is None else _fresh(Path(record)))
         launcher.start(release=False)
         host: Host | None = None
         try:
             host = cls(system, launcher)
-            if record is not None:
-                host.start_recorder(Path(record))
+            host.recorder = next((n for n in launcher.nodes if n.role is Role.RECORDER), None)
             launcher.release()
             host.wait_ready()
             if download:
@@ -195,14 +196,10 @@ class Host:
         Returns once the recorder has joined the bus; on a lock-step bus the host holds the clock
         meanwhile, so no frame is missed. :meth:`stop_recorder` (or :meth:`close`) ends it.
         """
-        if not self.system.bus.emulated:
-            raise ConfigError("recording needs the emulated bus (use python-can's can.logger on a real one)")
+        _check_recordable(self.system)
         if self.recorder is not None:
             raise HostError("a recording is already running")
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.unlink(missing_ok=True)
-        node = recorder_node(self.system, path)
+        node = recorder_node(self.system, _fresh(Path(path)))
         if self.launcher is not None:
             self.launcher.nodes.append(node)
             self.launcher.spawn(node)
@@ -511,3 +508,15 @@ class Host:
         """Stop calling ``hook`` (one added with :meth:`add_hook`; no error if it is not there)."""
         with contextlib.suppress(ValueError):
             self._hooks.remove(hook)
+
+
+def _check_recordable(system: System) -> None:
+    if not system.bus.emulated:
+        raise ConfigError("recording needs the emulated bus (use python-can's can.logger on a real one)")
+
+
+def _fresh(path: Path) -> Path:
+    """``path`` for a new recording: its folder made, an old log removed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.unlink(missing_ok=True)
+    return path

@@ -58,17 +58,20 @@ def lockstep_loop(processes: Any, run_dir: Path, memory_name: str, duration: flo
                                    stderr=subprocess.STDOUT)
         wait_for(lambda: (run_dir / f"{name}.bus").exists() or server.poll() is not None, 10.0, "no bus")
         assert server.poll() is None
-        # the listener joins first: a node's boot-up frame, sent as it joins, reaches it in every run
+        # in the order `hil up` starts them, each once the ones before it joined: a frame sent while
+        # the clock is held reaches only the clients joined by then (the listener first, so it sees
+        # the boot-up; the card after its drive, so it never sees the boot-up and sends NMT start once)
         frames: list[tuple[float, int, bytes]] = []
         stop = threading.Event()
         listener = can.Bus(interface="hil", channel=name, client_name="listener")
         plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech,timed=true", "--axes", "1",
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        wait_clients(name, 2)
         drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true",
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        wait_clients(name, 3)
         card = processes.hil("card", "--axis", "1", "--can", f"hil:{name}", "--memory", name, "--sync-producer",
                              "--duration", str(duration), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        wait_clients(name, 3)
 
         def listen() -> None:
             while not stop.is_set():

@@ -133,7 +133,7 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
 
     result: list[int] = []
     thread = threading.Thread(target=lambda: result.append(main(
-        ["drive", "--axis", "3", "--can", f"virtual:{channel}", "--mech", "inertia:1e-3:1e-4", "--duration", "1.5",
+        ["drive", "--axis", "3", "--can", f"virtual:{channel}", "--mech", "inertia:1e-3:1e-4", "--duration", "4",
          "--param", "heartbeat=50"])))
     network = canopen.Network()
     network.connect(interface="virtual", channel=channel)
@@ -141,7 +141,8 @@ def test_cli_drive_in_process_with_duration(channel: str) -> None:
         thread.start()
         node = network.add_node(3, str(EDS))
         patient(node)
-        wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 2.0, "no heartbeat")
+        # the drive's imports and start-up take seconds on a loaded machine; it then runs 4 s (wall)
+        wait_for(lambda: node.nmt.state == "PRE-OPERATIONAL", 30.0, "no heartbeat")
         assert node.sdo[0x1017].raw == 50
     finally:
         thread.join(timeout=10)

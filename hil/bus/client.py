@@ -15,12 +15,18 @@ the bus's ``info`` (``stalled_s``, shown by ``hil status``).
 On the ring transport (hil/bus/ring.py) an untimed client that is not real-time watches its ring
 for ``poll`` seconds (default 50 µs, ``HIL_BUS_POLL_US``) before it sleeps in ``recv``; ``poll=0``
 turns that off. ``set_wake_filters`` (hil only) says which accepted frames end a wait.
+
+The default channel is the default system's bus (:data:`hil.bus.spec.DEFAULT_SYSTEM`). With
+``on_gone="exit"`` a bus that goes away ends the program with one line (``SystemExit``) instead
+of a :class:`BusGoneError` traceback, for tools that do not catch it:
+``python -m can.viewer -i hil -c NAME --bus-kwargs on_gone=exit``.
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import logging
 import os
 import select
@@ -28,7 +34,8 @@ import socket
 import sys
 import threading
 import time
-from typing import Any
+from collections.abc import Callable
+from typing import Any, ParamSpec, TypeVar
 
 import can
 
@@ -36,13 +43,17 @@ from hil.bus import shm, wire
 from hil.bus.modes import TimeMode
 from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError
 from hil.bus.shared_bus import SharedBus
+from hil.bus.spec import DEFAULT_SYSTEM
 from hil.bus.wire import HEADER, Kind
 from hil.errors import BusUnavailableError
 from hil.rundir import run_dir
 
 log = logging.getLogger("hil.bus.client")
+P = ParamSpec("P")
+R = TypeVar("R")
 
 READ_CHUNK = 1 << 18
+ON_GONE = ("raise", "exit")  # what a client does when its bus goes away: raise BusGoneError, or exit with one line
 
 
 class BusNotRunningError(BusUnavailableError, can.CanInitializationError):
@@ -57,8 +68,10 @@ class BusArgumentError(can.CanInitializationError, ValueError):
     """A constructor argument the hil bus cannot use (python-can's initialisation error, and a ValueError)."""
 
 
-def _check_arguments(can_filters: Any, extra_segments: Any, client_name: Any) -> None:
+def _check_arguments(can_filters: Any, extra_segments: Any, client_name: Any, on_gone: Any) -> None:
     """What the constructor is given, refused with BusArgumentError before anything is opened."""
+    if on_gone not in ON_GONE:
+        raise BusArgumentError(f"on_gone must be one of {', '.join(ON_GONE)}, not {on_gone!r}")
     try:
         wire.filter_tuples(can_filters)
     except ValueError as exc:
@@ -105,7 +118,7 @@ class HilBus(can.BusABC):
 
     def __init__(
         self,
-        channel: Any = "default",
+        channel: Any = DEFAULT_SYSTEM,
         can_filters: can.typechecking.CanFilters | None = None,
         receive_own_messages: bool = False,
         timed: bool = False,
@@ -117,12 +130,13 @@ class HilBus(can.BusABC):
         control_only: bool = False,
         poll: float | None = None,
         holds_clock: bool = False,
+        on_gone: str = "raise",
         **kwargs: Any,
     ) -> None:
         self.bus_name, primary = _split_channel(channel)
         if isinstance(extra_segments, str):
             extra_segments = [s for s in extra_segments.split("+") if s]
-        _check_arguments(can_filters, extra_segments, client_name)
+        _check_arguments(can_filters, extra_segments, client_name, on_gone)
         self.segments = [] if control_only else [primary, *extra_segments]
         self.channel = str(channel)
         self.channel_info = f"hil bus {self.channel}"
@@ -171,6 +185,9 @@ class HilBus(can.BusABC):
             os.close(unused)
         self._fds.clear()
         super().__init__(channel=channel, can_filters=can_filters, **kwargs)
+        if on_gone == "exit":  # instance attributes: the class's recv and send stay as they are for everyone else
+            self.recv = _exit_when_gone(self, self.recv)  # type: ignore[method-assign]
+            self.send = _exit_when_gone(self, self.send)  # type: ignore[method-assign]
 
     def _open_ring(self, welcome: dict[str, Any]) -> None:
         try:
@@ -446,6 +463,22 @@ class HilBus(can.BusABC):
         with contextlib.suppress(OSError):
             return [{"interface": "hil", "channel": p.name[: -len(".bus")]} for p in run_dir(False).glob("*.bus")]
         return []
+
+
+def _exit_when_gone(bus: HilBus, method: Callable[P, R]) -> Callable[P, R]:
+    """``method`` of ``bus``, with a :class:`BusGoneError` turned into ``SystemExit`` with its one-line message
+    (the bus shut down first, so that no warning about it follows the line)."""
+
+    @functools.wraps(method)
+    def call(*args: P.args, **kwargs: P.kwargs) -> R:
+        try:
+            return method(*args, **kwargs)
+        except BusGoneError as exc:
+            with contextlib.suppress(Exception):
+                bus.shutdown()
+            raise SystemExit(f"error: {exc}") from None
+
+    return call
 
 
 def control(name: str, address: str | None = None, timeout: float = 5.0) -> HilBus:

@@ -7,15 +7,20 @@ Every command and the Python API open their CAN bus through :func:`open_bus`, so
 
 from __future__ import annotations
 
+import errno
 from dataclasses import dataclass, field
 from typing import Any
 
 import can
 
-from hil.errors import ConfigError
+from hil.errors import BusUnavailableError, ConfigError
 
-DEFAULT_BUS = "hil:default"
+DEFAULT_SYSTEM = "scara"  # the default system's name: its bus, its memory, what a bare ``hil up`` starts
+DEFAULT_BUS = f"hil:{DEFAULT_SYSTEM}"
 
+
+class NoSocketCanError(BusUnavailableError, can.CanInitializationError):
+    """``--can socketcan:...`` on a kernel without SocketCAN (no AF_CAN address family)."""
 
 
 def _forbidden(interface: str) -> bool:
@@ -63,7 +68,15 @@ class BusSpec:
     def open(self, **overrides: Any) -> can.BusABC:
         """Open the bus through the ordinary python-can factory."""
         kwargs = {**self.options, **overrides}
-        return can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+        try:
+            return can.Bus(interface=self.interface, channel=self.channel, **kwargs)
+        except OSError as exc:
+            if self.interface == "socketcan" and exc.errno == errno.EAFNOSUPPORT:
+                raise NoSocketCanError(
+                    f"--can {self}: this kernel has no SocketCAN (address family AF_CAN not supported); load its "
+                    "modules (modprobe can-raw; vcan for a virtual one) or use --can hil:NAME; make test-socketcan "
+                    "runs the socketcan lane in a guest kernel that has them") from None
+            raise
 
 
 def parse_bus_spec(text: str | BusSpec) -> BusSpec:

@@ -68,7 +68,7 @@ def add_subparser(subparsers: Any) -> None:
     inject.add_argument("action", choices=[a.value for a in FaultAction])
     inject.add_argument("--id", type=lambda s: int(s, 0), help="arbitration id to match (default: any)")
     inject.add_argument("--mask", type=lambda s: int(s, 0), help="id mask (default: all bits of --id)")
-    inject.add_argument("--count", type=int, default=1)
+    inject.add_argument("--count", type=int, default=1, help="how many matching frames (default 1)")
     inject.add_argument("--delay", type=float, default=0.0, help="seconds, for 'delay'")
     inject.add_argument("--sender", help="only frames from this client name")
     inject.set_defaults(func=_inject)

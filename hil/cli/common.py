@@ -2,7 +2,7 @@
 resources.
 
 **One rule for names.** Every command that addresses a system defaults to the default system,
-``scara`` (:data:`hil.host.system.DEFAULT_PROFILE`, what ``hil up`` starts): its bus ``hil:scara``
+``scara`` (:data:`hil.bus.spec.DEFAULT_SYSTEM`, what ``hil up`` starts): its bus ``hil:scara``
 (the ``--can`` default), its global memory ``scara`` (``hil mem -m``), its name (``hil status``,
 ``hil down``, ``hil host``, ``hil monitor``). ``--system NAME`` names another one everywhere: a
 running system's name, a shipped profile or a ``.toml`` file; the older spellings (a positional
@@ -18,15 +18,14 @@ from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import TYPE_CHECKING, Protocol
 
-from hil.bus.spec import FORMS
-from hil.host.system import DEFAULT_PROFILE
+from hil.bus.spec import DEFAULT_BUS, DEFAULT_SYSTEM, FORMS
 
 if TYPE_CHECKING:
     from hil.host.system import System
 
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 SignalHandler = Callable[[int, FrameType | None], None]
-DEFAULT_CAN = f"hil:{DEFAULT_PROFILE}"  # the default system's bus
+DEFAULT_CAN = DEFAULT_BUS  # the default system's bus
 
 
 def add_can_argument(parser: argparse.ArgumentParser, default: str = DEFAULT_CAN) -> None:
@@ -55,7 +54,7 @@ def system_name(name: str | None, system: str | None) -> str:
     """The running system a command names: NAME or --system (a name, profile or file), else the only one up,
     else the default system."""
     from hil.errors import ConfigError
-    from hil.host.system import DEFAULT_PROFILE, profile_names
+    from hil.host.system import profile_names
     from hil.host.teardown import read_state, running_systems
 
     if name and system and name != system:
@@ -65,7 +64,7 @@ def system_name(name: str | None, system: str | None) -> str:
         names = running_systems()
         if len(names) > 1:
             raise ConfigError(f"several systems are up ({', '.join(names)}): name one")
-        return names[0] if names else DEFAULT_PROFILE
+        return names[0] if names else DEFAULT_SYSTEM
     if read_state(given) or not (given in profile_names() or given.endswith(".toml") or "/" in given):
         return given  # a system's name: up, or to wait for
     return load_named_system(given).name

@@ -29,7 +29,7 @@ from hil.cli.common import add_can_argument
 from hil.conformance import CHECKS_DIR
 from hil.conformance.options import DRIVE_PROFILES, add_cli_options, plugin_argv
 from hil.conformance.tester import limit
-from hil.errors import BusUnavailableError, ConfigError
+from hil.errors import BusUnavailableError, ConfigError, HilError
 
 SYNC_ID = int(FunctionCode.SYNC)
 
@@ -86,6 +86,8 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"no such file: {path}")
     try:  # the bus must be there: one line, not one error per check
         bus = open_bus(args.can)
+    except HilError:
+        raise  # says what is wrong itself
     except can.CanError as exc:
         raise BusUnavailableError(f"cannot open --can {args.can}: {exc}") from None
     try:

@@ -25,14 +25,14 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from hil.bus.spec import DEFAULT_SYSTEM
     from hil.errors import ConfigError
-    from hil.host.system import DEFAULT_PROFILE
     from hil.host.teardown import down, running_systems
 
     given = [*args.names, *args.system]
     if args.all and given:
         raise ConfigError("give system names or --all, not both")
-    names = running_systems() if args.all else given or [DEFAULT_PROFILE]
+    names = running_systems() if args.all else given or [DEFAULT_SYSTEM]
     for name in names:
         done = down(name)
         print(f"{name}: " + ("; ".join(done) if done else "nothing running"))

@@ -70,7 +70,7 @@ def add_subparser(subparsers: Any) -> None:
     p = sub.add_parser("step", help="step the setpoints and hold them")
     common(p)
     p.add_argument("targets", nargs="+", metavar="AXIS=POSITION")
-    p.add_argument("--duration", type=float, default=2.0)
+    p.add_argument("--duration", type=float, default=2.0, help="seconds of bus time to hold them (default 2)")
     p.set_defaults(func=_step)
 
     p = sub.add_parser("log", help="log signals every sample into a MATLAB file and CSV")

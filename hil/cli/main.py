@@ -29,11 +29,22 @@ def plain(text: str | None) -> str | None:
     return None if text is None else text.replace("``", "")
 
 
+def _says_default(action: argparse.Action) -> None:
+    """An option's help names its default (argparse fills in %(default)s) unless it says it already."""
+    default = action.default
+    if (not action.option_strings or action.help == argparse.SUPPRESS or default in (None, False, argparse.SUPPRESS)
+            or default == [] or "default" in (action.help or "")):
+        return
+    action.help = f"{action.help} (default %(default)s)" if action.help else "default %(default)s"
+
+
 def _plain_help(parser: argparse.ArgumentParser) -> None:
-    """Every (sub)command's description without reST markup: the docstrings serve the API docs too."""
+    """Every (sub)command's description without reST markup (the docstrings serve the API docs too), every
+    option's help with its default."""
     parser.description = plain(parser.description)
     for action in parser._actions:
         action.help = plain(action.help) if isinstance(action.help, str) else action.help
+        _says_default(action)
         if isinstance(action, argparse._SubParsersAction):
             for sub in set(action.choices.values()):
                 _plain_help(sub)

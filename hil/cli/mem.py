@@ -12,9 +12,9 @@ import math
 import time
 from typing import Any
 
+from hil.bus.spec import DEFAULT_SYSTEM
 from hil.cli.common import load_named_system
 from hil.errors import ConfigError
-from hil.host.system import DEFAULT_PROFILE
 from hil.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory import layout as L
 from hil.memory.addrmap import FieldInfo, Placement
@@ -22,7 +22,7 @@ from hil.memory.docs import map_table
 from hil.memory.errors import AccessError, BusError, MemoryNotFoundError
 from hil.memory.values import parse_text, show
 
-DEFAULT_MEMORY = DEFAULT_PROFILE  # the default system's memory
+DEFAULT_MEMORY = DEFAULT_SYSTEM  # the default system's memory
 OLD_DEFAULT_MEMORY = "default"  # what older versions called it: still found when DEFAULT_MEMORY is not there
 
 
@@ -63,9 +63,10 @@ def add_subparser(subparsers: Any) -> None:
 
     sp = sub.add_parser("create", help="create a memory")
     common(sp)
-    sp.add_argument("--axes", type=int, default=4)
-    sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default="scara")
-    sp.add_argument("--sample-period", type=float, default=0.001, metavar="S")
+    sp.add_argument("--axes", type=int, default=4, help="card windows (default 4)")
+    sp.add_argument("--layout", choices=[m.name.lower() for m in L.CardLayout], default="scara",
+                    help="card-window layout (default scara)")
+    sp.add_argument("--sample-period", type=float, default=0.001, metavar="S", help="s (default 0.001)")
     sp.set_defaults(func=cmd_create)
 
     sp = sub.add_parser("remove", help="remove a memory (idempotent)")
@@ -113,7 +114,7 @@ def add_subparser(subparsers: Any) -> None:
     sp = sub.add_parser("watch", help="print fields live until Ctrl-C")
     common(sp)
     sp.add_argument("fields", nargs="+", metavar="FIELD")
-    sp.add_argument("--interval", type=float, default=0.2, metavar="S")
+    sp.add_argument("--interval", type=float, default=0.2, metavar="S", help="s between readings (default 0.2)")
     sp.add_argument("--count", type=int, default=0, metavar="N", help="stop after N lines (0: until Ctrl-C)")
     sp.add_argument("--phys", action="store_true", help="physical values")
     sp.set_defaults(func=cmd_watch)

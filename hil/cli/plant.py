@@ -17,15 +17,17 @@ from typing import Any
 
 from hil import loopstats, realtime
 from hil.bus.spec import open_bus, parse_bus_spec
+from hil.cli.common import DEFAULT_CAN as DEFAULT_SYSTEM_CAN
 from hil.cli.common import NodeStop, add_can_argument, node_resources, raise_stop
 from hil.errors import ConfigError
 from hil.plant import registry
 from hil.plant.integrator import DEFAULT_MAX_STEP, Plant
+from hil.plant.link import SEGMENT
 from hil.plant.process import PlantProcess
 
 log = logging.getLogger("hil.plant")
 
-DEFAULT_CAN = "hil:default/mech"
+DEFAULT_CAN = f"{DEFAULT_SYSTEM_CAN}/{SEGMENT}"  # the default system's mechanical link segment
 
 
 def _numbers(text: str, kind: type[int] | type[float], what: str) -> list[Any]:

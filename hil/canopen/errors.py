@@ -20,6 +20,9 @@ class AbortCode(IntEnum):
     TOGGLE_BIT = 0x05030000
     TIMEOUT = 0x05040000
     COMMAND_SPECIFIER = 0x05040001
+    BLOCK_SIZE = 0x05040002  # block transfer: blksize 0 or above 127
+    SEQUENCE_NUMBER = 0x05040003  # block transfer: seqno 0 or above blksize
+    CRC = 0x05040004  # block download: the client's CRC is not that of the data
     OUT_OF_MEMORY = 0x05040005
     UNSUPPORTED_ACCESS = 0x06010000
     WRITE_ONLY = 0x06010001

@@ -1,29 +1,34 @@
-"""SDO server (CiA 301 §7.2.4): expedited and segmented upload and download.
+"""SDO server (CiA 301 §7.2.4): expedited, segmented and block upload and download.
 
 :meth:`SdoServer.handle` takes one request (the 8 data bytes of the client's 0x600+id frame) and
 returns the 8-byte response, or None when the protocol wants no answer (an abort from the client).
 Every refused request is answered with an abort frame and a code from
 :class:`~hil.canopen.errors.AbortCode`; nothing a client sends raises out of ``handle``. Object
 access goes through the :class:`ObjectAccess` seam (the node checks access rights, limits and its
-own rules there). Block transfer is not implemented: its command specifiers are answered with
-0x05040001.
+own rules there). Block transfers are :mod:`hil.canopen.sdo_block`'s; an upload's sub-block goes out
+one segment per :meth:`SdoServer.poll` (the node sends one answer per request, and polls again at
+once while :attr:`SdoServer.deadline` is due).
 """
 
 from __future__ import annotations
 
 import logging
 import struct
+from collections import deque
 from dataclasses import dataclass
 from enum import Enum
 from typing import Protocol
 
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.protocol import (
+    SDO_BLOCK_CRC,
+    SDO_BLOCK_SIZE,
     SDO_EXPEDITED,
     SDO_EXPEDITED_MAX,
     SDO_LAST_SEGMENT,
     SDO_SEGMENT_DATA,
     SDO_SIZE_INDICATED,
+    BlockCommand,
     ClientCommand,
     ServerCommand,
     sdo_expedited_size,
@@ -31,6 +36,7 @@ from hil.canopen.protocol import (
     sdo_segment,
     sdo_specifier,
 )
+from hil.canopen.sdo_block import BlockDownload, BlockUpload, Phase, block_size
 
 __all__ = ["ClientCommand", "ServerCommand"]  # re-exported: declared in hil.canopen.protocol
 
@@ -38,13 +44,17 @@ log = logging.getLogger(__name__)
 
 HEADER = struct.Struct("<BHB")  # command byte, index, subindex
 SIZE = struct.Struct("<I")
-DEFAULT_TIMEOUT = 1.0  # s without a segment before the server aborts a segmented transfer
+DEFAULT_TIMEOUT = 1.0  # s without a frame before the server aborts a segmented or block transfer
+BLOCK_SIZE = 127  # segments per sub-block the server asks for in a block download
+_BLOCK_ABORT = sdo_initiate(ClientCommand.ABORT)  # in a download sub-block only this byte is an abort
 
 
 class Transfer(Enum):
     IDLE = "idle"
     DOWNLOADING = "downloading"
     UPLOADING = "uploading"
+    BLOCK_DOWNLOADING = "block downloading"
+    BLOCK_UPLOADING = "block uploading"
 
 
 IDLE = Transfer.IDLE  # compared on every poll: a module global, not an Enum class attribute
@@ -86,9 +96,15 @@ def abort_frame(index: int, subindex: int, code: int) -> bytes:
 class SdoServer:
     """One SDO server channel (the default SDO: 0x600+id requests, 0x580+id responses)."""
 
-    def __init__(self, access: ObjectAccess, timeout: float = DEFAULT_TIMEOUT) -> None:
+    #: the block transfers' classes (a test's broken server replaces one)
+    block_download: type[BlockDownload] = BlockDownload
+    block_upload: type[BlockUpload] = BlockUpload
+
+    def __init__(self, access: ObjectAccess, timeout: float = DEFAULT_TIMEOUT, blksize: int = BLOCK_SIZE) -> None:
         self.access = access
         self.timeout = timeout
+        self.blksize = blksize
+        self._outbox: deque[bytes] = deque()  # an upload sub-block's segments not sent yet
         self.counters = SdoCounters()
         self._reset()
 
@@ -104,6 +120,8 @@ class SdoServer:
         self._buffer = bytearray()
         self._expected: int | None = None
         self._deadline = 0.0
+        self._block: BlockDownload | BlockUpload | None = None
+        self._outbox.clear()
 
     @property
     def busy(self) -> bool:
@@ -111,11 +129,18 @@ class SdoServer:
 
     @property
     def deadline(self) -> float | None:
-        """When an open segmented transfer times out, None when idle."""
+        """When an open transfer times out (or, while a sub-block goes out, its next segment is due), None
+        when idle."""
         return None if self.state is IDLE else self._deadline
 
     def poll(self, now: float) -> bytes | None:
-        """The abort frame of a segmented transfer that timed out at ``now``, else None."""
+        """The next segment of an upload sub-block, the abort frame of a transfer that timed out at
+        ``now``, else None."""
+        if self._outbox:
+            frame = self._outbox.popleft()
+            if not self._outbox:
+                self._deadline = now + self.timeout
+            return frame
         if self.state is not IDLE and now >= self._deadline:
             index, subindex = self._index, self._subindex
             self.counters.timeouts += 1
@@ -133,6 +158,9 @@ class SdoServer:
                 self.counters.malformed += 1
                 raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"SDO request of {len(data)} bytes")
             ccs = sdo_specifier(command)
+            if self._block is not None and command != _BLOCK_ABORT and self._in_block(command, ccs):
+                index, subindex = self._block.index, self._block.subindex
+                return self._block_frame(command, padded, now)
             if ccs == ClientCommand.ABORT:
                 self.counters.aborts_received += 1
                 self._reset()
@@ -147,6 +175,13 @@ class SdoServer:
             if ccs == ClientCommand.UPLOAD_SEGMENT:
                 index, subindex = self._index, self._subindex
                 return self._upload_segment(command, now)
+            if ccs == ClientCommand.BLOCK_DOWNLOAD and _block_initiate(command):
+                return self._initiate_block_download(command, index, subindex, padded, now)
+            if ccs == ClientCommand.BLOCK_UPLOAD and _block_initiate(command):
+                return self._initiate_block_upload(command, index, subindex, padded, now)
+            if ccs in _BLOCK_SPECIFIERS:
+                self.counters.malformed += 1
+                raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"block frame 0x{command:02X} without an initiate")
             self.counters.malformed += 1
             raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"command specifier {ccs} not supported")
         except SdoAbort as exc:
@@ -245,3 +280,67 @@ class SdoServer:
             self._toggle ^= 1
             self._deadline = now + self.timeout
         return response
+
+    # --- block transfer (hil.canopen.sdo_block) ----------------------------------------------------
+    def _initiate_block_download(self, command: int, index: int, subindex: int, data: bytes, now: float) -> bytes:
+        self._reset()
+        self.access.sdo_check_write(index, subindex)
+        expected = SIZE.unpack_from(data, 4)[0] if command & SDO_BLOCK_SIZE else None
+        size = self.access.sdo_size(index, subindex)
+        if expected is not None and size is not None and expected != size:
+            raise SdoAbort(AbortCode.LENGTH_MISMATCH, f"{expected} bytes announced for a {size}-byte object")
+        block = self.block_download(index, subindex, bool(command & SDO_BLOCK_CRC), expected, self.blksize)
+        self._open_block(block, Transfer.BLOCK_DOWNLOADING, now)
+        return block.initiate_answer()
+
+    def _initiate_block_upload(self, command: int, index: int, subindex: int, data: bytes, now: float) -> bytes:
+        self._reset()
+        blksize = block_size(data[4])
+        threshold = data[5]  # pst: at most this many bytes may go as an expedited or segmented upload
+        payload = self.access.sdo_read(index, subindex)
+        if threshold and len(payload) <= threshold:
+            return self._initiate_upload(index, subindex, now)
+        block = self.block_upload(index, subindex, payload, bool(command & SDO_BLOCK_CRC), blksize)
+        self._open_block(block, Transfer.BLOCK_UPLOADING, now)
+        return block.initiate_answer()
+
+    def _open_block(self, block: BlockDownload | BlockUpload, state: Transfer, now: float) -> None:
+        self.state = state
+        self._block = block
+        self._index, self._subindex = block.index, block.subindex
+        self._deadline = now + self.timeout
+
+    def _in_block(self, command: int, ccs: int) -> bool:
+        """Whether a frame belongs to the open block transfer: every frame of a download sub-block, else
+        the block frames but a new initiate (which, as any initiate, ends the open transfer)."""
+        if isinstance(self._block, BlockDownload) and self._block.phase is Phase.SUB_BLOCK:
+            return True
+        return ccs in _BLOCK_SPECIFIERS and not _block_initiate(command)
+
+    def _block_frame(self, command: int, data: bytes, now: float) -> bytes | None:
+        block = self._block
+        self._deadline = now + self.timeout
+        if isinstance(block, BlockDownload):
+            answer = block.on_frame(command, data, self.access)
+            if answer is not None and block.phase is Phase.END and answer[0] & 0x03 == BlockCommand.END:
+                self._reset()
+            return answer
+        assert block is not None
+        self._outbox.clear()  # an answer while a sub-block goes out: the rest of it is not wanted
+        frames = block.on_frame(command, data)
+        if not frames:
+            self._reset()
+            return None
+        self._outbox.extend(frames[1:])
+        if self._outbox:
+            self._deadline = now  # the next segment at once (poll)
+        return frames[0]
+
+
+_BLOCK_SPECIFIERS = (ClientCommand.BLOCK_DOWNLOAD, ClientCommand.BLOCK_UPLOAD)
+
+
+def _block_initiate(command: int) -> bool:
+    """A block initiate: download cs (bit 0) = 0, upload cs (bits 1..0) = 0."""
+    mask = 0x01 if sdo_specifier(command) == ClientCommand.BLOCK_DOWNLOAD else 0x03
+    return command & mask == BlockCommand.INITIATE

@@ -8,6 +8,7 @@ import pytest
 from drive_support import Wire
 
 from hil.canopen.errors import AbortCode
+from hil.canopen.protocol import sdo_crc
 
 
 def req(command: int, index: int, sub: int, data: bytes = b"") -> bytes:
@@ -32,7 +33,12 @@ ABORTS = [
     (req(0x2F, 0x1600, 1, b"\0"), abort(0x1600, 1, 0x06070013)),
     (req(0x23, 0x1600, 1, b"\0\0\0\0"), abort(0x1600, 1, 0x08000022)),  # mapping of a valid PDO
     (req(0xE0, 0x6041, 0), abort(0x6041, 0, 0x05040001)),  # command specifier 7
-    (req(0xC0, 0x6041, 0), abort(0x6041, 0, 0x05040001)),  # block download: not supported
+    (req(0xC0, 0x6041, 0), abort(0x6041, 0, 0x06010002)),  # block download into a read-only object
+    (req(0xC6, 0x1017, 0, struct.pack("<I", 4)), abort(0x1017, 0, 0x06070010)),  # block: 4 bytes for 2
+    (req(0xA4, 0x1008, 0, bytes([0, 0])), abort(0x1008, 0, 0x05040002)),  # block upload, blksize 0
+    (req(0xA4, 0x1008, 0, bytes([128, 0])), abort(0x1008, 0, 0x05040002)),  # block upload, blksize 128
+    (req(0xA3, 0x1008, 0), abort(0x1008, 0, 0x05040001)),  # block upload start without an initiate
+    (req(0xC1, 0x1017, 0), abort(0x1017, 0, 0x05040001)),  # block download end without an initiate
     (req(0x00, 0x0000, 0), abort(0x0000, 0, 0x05040001)),  # download segment without initiate
     (req(0x60, 0x0000, 0), abort(0x0000, 0, 0x05040001)),  # upload segment without initiate
 ]
@@ -110,6 +116,125 @@ def test_client_abort_ends_transfer_silently(wire: Wire) -> None:
     wire.sdo(req(0x40, 0x1008, 0))
     assert wire.frame(0x601, abort(0x1008, 0, 0x05040000)) == []
     assert not wire.node.sdo.busy
+
+
+NAME = b"hil CSA12-class AC servo drive"  # 0x1008: 30 bytes, 5 segments
+
+
+def block_upload_frames(wire: Wire, request_: bytes) -> list[bytes]:
+    """Send one block upload request; every frame the drive sends for it (a sub-block goes out one
+    segment per poll, at once)."""
+    frames = [bytes(m.data) for m in wire.frame(0x601, request_) if m.arbitration_id == 0x581]
+    while wire.node.sdo.deadline is not None and wire.node.sdo.deadline <= wire.now:
+        start = len(wire.sent)
+        wire.node.poll(wire.now)
+        frames += [bytes(m.data) for m in wire.sent[start:] if m.arbitration_id == 0x581]
+    return frames
+
+
+def test_block_upload_with_crc(wire: Wire) -> None:
+    # initiate: cc, blksize 127, pst 0 -> scs 6, sc, s, the size
+    assert block_upload_frames(wire, req(0xA4, 0x1008, 0, bytes([127, 0]))) == [
+        req(0xC6, 0x1008, 0, struct.pack("<I", len(NAME)))]
+    segments = block_upload_frames(wire, bytes([0xA3]) + bytes(7))  # start
+    assert [s[0] for s in segments] == [1, 2, 3, 4, 0x85]
+    assert b"".join(s[1:] for s in segments)[: len(NAME)] == NAME
+    end = block_upload_frames(wire, bytes([0xA2, 5, 127]) + bytes(5))  # all 5 acknowledged
+    assert end == [bytes([0xC1 | 5 << 2]) + sdo_crc(NAME).to_bytes(2, "little") + bytes(5)]  # 5 bytes unused
+    assert block_upload_frames(wire, bytes([0xA1]) + bytes(7)) == []  # the client's end: no answer
+    assert not wire.node.sdo.busy
+
+
+def test_block_upload_small_blocks_repeat_and_no_crc(wire: Wire) -> None:
+    assert block_upload_frames(wire, req(0xA0, 0x1008, 0, bytes([2, 0])))[0] == req(
+        0xC6, 0x1008, 0, struct.pack("<I", len(NAME)))
+    first = block_upload_frames(wire, bytes([0xA3]) + bytes(7))
+    assert [s[0] for s in first] == [1, 2]
+    again = block_upload_frames(wire, bytes([0xA2, 1, 3]) + bytes(5))  # segment 2 lost; blksize 3 from now
+    assert [s[0] for s in again] == [1, 2, 3] and again[0][1:] == first[1][1:]
+    last = block_upload_frames(wire, bytes([0xA2, 3, 3]) + bytes(5))
+    assert [s[0] for s in last] == [0x81] and last[0][1:3] == NAME[28:]
+    end = block_upload_frames(wire, bytes([0xA2, 1, 3]) + bytes(5))
+    assert end == [bytes([0xC1 | 5 << 2]) + bytes(7)]  # no CRC: the client did not ask for it
+    assert block_upload_frames(wire, bytes([0xA2, 4, 3]) + bytes(5)) == [abort(0x1008, 0, 0x05040001)]
+
+
+def test_block_upload_errors(wire: Wire) -> None:
+    block_upload_frames(wire, req(0xA4, 0x1008, 0, bytes([127, 0])))
+    block_upload_frames(wire, bytes([0xA3]) + bytes(7))
+    assert block_upload_frames(wire, bytes([0xA2, 6, 127]) + bytes(5)) == [abort(0x1008, 0, 0x05040003)]  # 5 sent
+    block_upload_frames(wire, req(0xA4, 0x1008, 0, bytes([127, 0])))
+    block_upload_frames(wire, bytes([0xA3]) + bytes(7))
+    assert block_upload_frames(wire, bytes([0xA2, 5, 0]) + bytes(5)) == [abort(0x1008, 0, 0x05040002)]
+    # the protocol switch threshold: 30 bytes within pst 40 -> a segmented upload's initiate
+    assert block_upload_frames(wire, req(0xA4, 0x1008, 0, bytes([127, 40]))) == [
+        req(0x41, 0x1008, 0, struct.pack("<I", len(NAME)))]
+    assert block_upload_frames(wire, req(0xA4, 0x1017, 0, bytes([127, 4]))) == [req(0x4B, 0x1017, 0, b"\x64\x00")]
+
+
+def test_block_upload_times_out(wire: Wire) -> None:
+    block_upload_frames(wire, req(0xA4, 0x1008, 0, bytes([127, 0])))
+    block_upload_frames(wire, bytes([0xA3]) + bytes(7))
+    wire.now += 2.0
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x581] == [abort(0x1008, 0, 0x05040000)]
+    assert not wire.node.sdo.busy
+
+
+def block_download(wire: Wire, data: bytes, crc: int | None, blksize_asked: int = 127) -> list[bytes]:
+    """A block download of ``data`` into 0x1017 (size indicated, CRC if not None): every answer."""
+    command = 0xC2 | (0x04 if crc is not None else 0)
+    answers = [wire.sdo(req(command, 0x1017, 0, struct.pack("<I", len(data))))]
+    assert answers[0] == req(0xA4, 0x1017, 0, bytes([blksize_asked]))
+    segments = [data[i : i + 7] for i in range(0, max(len(data), 1), 7)]
+    for n, chunk in enumerate(segments, 1):
+        answers += [bytes(m.data) for m in wire.frame(0x601, bytes([n | (0x80 if n == len(segments) else 0)])
+                                                      + chunk.ljust(7, b"\0")) if m.arbitration_id == 0x581]
+    unused = 7 - len(segments[-1])
+    answers.append(wire.sdo(bytes([0xC1 | unused << 2]) + (crc or 0).to_bytes(2, "little") + bytes(5)))
+    return answers
+
+
+def test_block_download(wire: Wire) -> None:
+    assert block_download(wire, b"\xc8\x00", sdo_crc(b"\xc8\x00"))[1:] == [
+        bytes([0xA2, 1, 127]) + bytes(5), bytes([0xA1]) + bytes(7)]
+    assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\xc8\x00")
+    assert block_download(wire, b"\x32\x00", None)[-1] == bytes([0xA1]) + bytes(7)  # no CRC: none checked
+    assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\x32\x00")
+
+
+def test_block_download_wrong_crc_and_lengths(wire: Wire) -> None:
+    assert block_download(wire, b"\xc8\x00", sdo_crc(b"\xc8\x01"))[-1] == abort(0x1017, 0, 0x05040004)
+    assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\x64\x00")  # unchanged
+    # 2 bytes announced, 3 delivered (n says 4 unused of 7)
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(bytes([0x81, 1, 2, 3]) + bytes(4)) == bytes([0xA2, 1, 127]) + bytes(5)
+    assert wire.sdo(bytes([0xC1 | 4 << 2]) + bytes(7)) == abort(0x1017, 0, 0x06070012)
+
+
+def test_block_download_sequence_errors(wire: Wire) -> None:
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    # segment 2 first (1 lost): the sub-block ends, the answer acknowledges 0; later ones of it are ignored
+    assert wire.sdo(bytes([0x02, 1, 2]) + bytes(5)) == bytes([0xA2, 0, 127]) + bytes(5)
+    assert wire.frame(0x601, bytes([0x83, 1, 2]) + bytes(5)) == []
+    assert wire.sdo(bytes([0x81, 0x2C, 0x01]) + bytes(5)) == bytes([0xA2, 1, 127]) + bytes(5)  # the repeat
+    assert wire.sdo(bytes([0xC1 | 5 << 2]) + bytes(7)) == bytes([0xA1]) + bytes(7)
+    assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\x2c\x01")  # 300 ms
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(bytes([0x00, 1, 2]) + bytes(5)) == abort(0x1017, 0, 0x05040003)  # seqno 0
+    # a client abort during a sub-block: 0x80 exactly; no answer, the transfer is gone
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.frame(0x601, abort(0x1017, 0, 0x08000000)) == []
+    assert not wire.node.sdo.busy
+
+
+def test_block_download_times_out(wire: Wire) -> None:
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    wire.now += 2.0
+    before = len(wire.sent)
+    wire.node.poll(wire.now)
+    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x581] == [abort(0x1017, 0, 0x05040000)]
 
 
 def test_nmt_states_and_heartbeat(wire: Wire) -> None:

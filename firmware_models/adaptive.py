@@ -41,7 +41,10 @@ acceleration the regressor needs is the backward difference of the measured velo
 filtered with time constant ``acc_tau``. Each estimate is kept inside its declared parameter range
 (projection onto the box) and an update that would make H^ lose positive definiteness for some q2
 (``a3 (a1 - a3) - a2^2 < 1e-6``, or ``a3 <= 0``) is not applied, so H^^-1 always exists, as
-Craig et al. assume.
+Craig et al. assume. With ``k_volt_other`` set (the other joint's volts per N*m) the update is frozen
+in every sample where either joint's command ``k_volt * tau`` exceeds ``u_max``: the error equation
+assumes the law's torque is applied, and a saturated D/A applies less, so the estimates would wind up
+on an error the law did not cause (docs/campaigns.md). Both joints are taken to share ``u_max``.
 
 **Coupled axes.** Every card running this model computes the law for both joints from the
 inter-card exchange (``joint_*`` inputs) and outputs its own joint's torque; the estimates evolve
@@ -114,6 +117,8 @@ def _specs() -> tuple[ParamSpec, ...]:
         ParamSpec("k_volt", Q24, 0.0, 100.0, "V/(N*m)", "D/A volts per N*m of this joint's torque"),
         ParamSpec("acc_tau", Q24, 0.0, 1.0, "s", "time constant of the acceleration filter", 0.005),
         ParamSpec("u_max", Q8, 0.0, 10.0, "V", "output saturation", 10.0),
+        ParamSpec("k_volt_other", Q24, 0.0, 100.0, "V/(N*m)", "D/A volts per N*m of the other joint (1-2), "
+                  "same u_max: the update freezes while either joint's command saturates (0: never)", 0.0),
     ]
     return tuple(specs)
 
@@ -142,6 +147,7 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
         self._lo = [self.param_spec(f"{n}_hat").minimum for n in ALL_ESTIMATES]
         self._hi = [self.param_spec(f"{n}_hat").maximum for n in ALL_ESTIMATES]
         self._kvolt = p["k_volt"]
+        self._kvolt_other = p["k_volt_other"]
         self._umax = p["u_max"]
         tau = p["acc_tau"]
         self._alpha = self.sample_period / (tau + self.sample_period)
@@ -151,6 +157,7 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
         self.acc = [0.0, 0.0]
         self._prev_vel: list[float] | None = None
         self.rejected_updates = 0
+        self.frozen_updates = 0
 
     def _joint_vectors(self, inputs: SampleInputs) -> tuple[list[float], ...]:
         own = inputs.axis - 1
@@ -215,20 +222,25 @@ class AdaptiveComputedTorqueModel(FirmwareModel):
             sg1 * y1,
             d1 * y1,
         )
-        lo, hi = self._lo, self._hi
-        new = []
-        for k in range(8):
-            v = self.nu[k] + g[k] * wty[k]
-            new.append(lo[k] if v < lo[k] else hi[k] if v > hi[k] else v)
-        if new[2] > 0.0 and definiteness(new[0], new[1], new[2], new[7]) >= DET_MIN:
-            self.nu = new
-        else:
-            self.rejected_updates += 1
-
-        tau = tau0 if inputs.axis == 1 else tau1
+        tau, tau_other = (tau0, tau1) if inputs.axis == 1 else (tau1, tau0)
         u = self._kvolt * tau
         umax = self._umax
         sat = u > umax or u < -umax
+        # While a D/A saturates the torque applied is not the law's, so the error equation (and the
+        # update built on it) no longer holds: freeze. Both cards decide alike (both volts known).
+        if self._kvolt_other and (sat or abs(self._kvolt_other * tau_other) > umax):
+            self.frozen_updates += 1
+        else:
+            lo, hi = self._lo, self._hi
+            new = []
+            for k in range(8):
+                v = self.nu[k] + g[k] * wty[k]
+                new.append(lo[k] if v < lo[k] else hi[k] if v > hi[k] else v)
+            if new[2] > 0.0 and definiteness(new[0], new[1], new[2], new[7]) >= DET_MIN:
+                self.nu = new
+            else:
+                self.rejected_updates += 1
+
         if sat:
             u = umax if u > 0 else -umax
         err = e0 if inputs.axis == 1 else e1

@@ -121,6 +121,7 @@ PARAMETERS: dict[str, Parameter] = {p.name: p for p in (
     Parameter("adaptation", "the adaptive law's gains: example (firmware_models' example, Gamma ~ 0.5, q = 1) or "
               "converging (q = 1000, Gamma from the averaged dynamics along the multisine, 1 s per estimate)",
               _choice(ADAPTATIONS)),
+    Parameter("freeze", "the adaptive law's update frozen while either joint's D/A saturates (default true)", _flag),
     Parameter("plant_friction", "the plant applies joint friction (Table 2, joint side) or none", _flag),
     Parameter("trajectory", "step: the seed 000 §5 step of joints 1-2; pe: a persistently exciting multi-sine",
               _choice(TRAJECTORIES)),
@@ -207,10 +208,11 @@ def converging(system: System) -> dict[str, float]:
 
 
 def adaptive_params(system: System, axis: int, mismatch: float, reading: str,
-                    adaptation: str = "converging") -> dict[str, float]:
+                    adaptation: str = "converging", freeze: bool = True) -> dict[str, float]:
     """adaptive_ct's parameters for ``axis`` (1 or 2): inertia estimates (1 + mismatch) x the true ones,
     Table 2's friction read at the joint or the motor (f/n^2, c/n at the joint), the demo's error gains,
-    the adaptation gains ``adaptation`` names."""
+    the adaptation gains ``adaptation`` names; with ``freeze`` the other joint's volts per N*m, so the
+    update stops while either D/A saturates."""
 
     params = AdaptiveComputedTorqueModel.example_params(system.sample_period)
     true = true_estimates(system)
@@ -222,6 +224,9 @@ def adaptive_params(system: System, axis: int, mismatch: float, reading: str,
         params[f"c{i + 1}_hat"] = joint.coulomb / n
     params.update(ADAPTIVE_GAINS)
     params["k_volt"] = volts_per_joint_torque(system, system.axis(axis))
+    other = ADAPTIVE_JOINTS[1] if axis == ADAPTIVE_JOINTS[0] else ADAPTIVE_JOINTS[0]
+    present = any(ax.axis == other for ax in system.axes)  # alone, the other joint is at rest: no D/A
+    params["k_volt_other"] = volts_per_joint_torque(system, system.axis(other)) if freeze and present else 0.0
     if adaptation == "converging":
         params.update(converging(system))
     return params
@@ -257,7 +262,8 @@ def configure(base: System, params: dict[str, Any]) -> tuple[System, Experiment]
         for axis in ADAPTIVE_JOINTS:
             if any(ax.axis == axis for ax in system.axes):
                 p = adaptive_params(system, axis, float(params.get("inertia_mismatch", -0.2)),
-                                    str(params.get("friction", "joint")), str(params.get("adaptation", "converging")))
+                                    str(params.get("friction", "joint")), str(params.get("adaptation", "converging")),
+                                    bool(params.get("freeze", True)))
                 exp.firmware[axis] = ("adaptive_ct", {**p, **overrides})
     for key, value in params.items():
         if m := FIRMWARE_KEY.match(key):

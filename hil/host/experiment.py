@@ -33,21 +33,24 @@ def adaptive_params(system: System, axis: int) -> dict[str, float]:
     """Adaptive computed-torque parameters for ``axis`` (1 or 2) of the SCARA.
 
     The initial inertia estimates are the model's example (seed 000 Tables 1-2 with the payload)
-    plus the reflected rotor inertia of the system file, all 20 % low (the parameter uncertainty of
-    the seed's test); the friction estimates are Table 2's joint-side values, as the plant applies
-    them; the error gains match the PID's bandwidth; the torque-to-volts factor is the axis's
-    drive and gear (:func:`volts_per_joint_torque`).
+    plus the reflected rotor inertia of the system file (joint 1's in a1, joint 2's in j2), all 20 %
+    low (the parameter uncertainty of the seed's test); the friction estimates are Table 2's
+    joint-side values, as the plant applies them; the error gains match the PID's bandwidth; the
+    torque-to-volts factor is the axis's drive and gear (:func:`volts_per_joint_torque`), and the
+    other joint's, so the update freezes while either D/A saturates.
     """
     from firmware_models.adaptive import AdaptiveComputedTorqueModel
 
     params = AdaptiveComputedTorqueModel.example_params(system.sample_period)
     rotor = system.plant.rotor_inertia if system.plant is not None and system.plant.rotor_inertia else (0.0, 0.0)
     reflected = [rotor[i] / gear_ratio(system, system.axis(i + 1)) ** 2 for i in (0, 1)]
+    # joint 1's rotor adds to H11 only (a1); joint 2's to H22 only, which is j2 (a3 is in H12 too)
     params["a1_hat"] += 0.8 * reflected[0]
-    params["a3_hat"] += 0.8 * reflected[1]
+    params["j2_hat"] = 0.8 * reflected[1]
     params.update({"f1_hat": 0.000759, "f2_hat": 0.000328, "c1_hat": 0.06867, "c2_hat": 0.05150})
     params.update(ADAPTIVE_GAINS)
     params["k_volt"] = volts_per_joint_torque(system, system.axis(axis))
+    params["k_volt_other"] = volts_per_joint_torque(system, system.axis(3 - axis))  # freeze while a D/A saturates
     return params
 
 

@@ -80,3 +80,40 @@ def test_the_converging_gains_halve_the_parameter_error_on_the_plant() -> None:
 def test_the_example_gains_leave_the_estimates_where_they_started() -> None:
     first, last = closed_loop("example")
     assert last > 0.9 * first, (first, last)
+
+
+def saturating_step(freeze: bool, step: float = 1.5, seconds: float = 2.0) -> tuple[float, int, int]:
+    """A step of joints 1-2 with the converging gains, the plant driven by the D/A's saturated torque:
+    the inertial estimates' relative error at the end, the samples a D/A saturated, the frozen updates."""
+    system = load_system("scara")
+    params = [adaptive_params(system, axis, -0.3, "joint", "converging", freeze) for axis in (1, 2)]
+    cards = [AdaptiveComputedTorqueModel(p, T) for p in params]
+    plant_model = registry.create("scara", payload=system.plant.payload if system.plant else None,
+                                  rotor_inertia=system.plant.rotor_inertia if system.plant else None)
+    plant = Plant(plant_model, active=[0, 1], q0=[0.0, 0.0, 0.175, 0.0])
+    r, zero = (step, step), (0.0, 0.0)
+    saturated = 0
+    for k in range(round(seconds / T)):
+        q, v = (plant.q[0], plant.q[1]), (plant.v[0], plant.v[1])
+        outs = [card.step(SampleInputs(k, T, r[i], 0.0, 0.0, q[i], v[i], i + 1, q, v, r, zero, zero))
+                for i, card in enumerate(cards)]
+        saturated += any(o.saturated for o in outs)
+        for i, out in enumerate(outs):  # what the drive gets: the clamped volts, back to joint torque
+            plant.set_motor_torque(i, out.command_volts / params[i]["k_volt"] * plant.ratio[i])
+        plant.advance(T)
+    assert cards[0].state() == cards[1].state()  # both cards froze in the same samples
+    true = true_estimates(system)
+    return relative_error({n: cards[0].state()[f"{n}_hat"] for n in INERTIAL}, true), saturated, \
+        cards[0].frozen_updates
+
+
+@pytest.mark.timeout(120)
+def test_the_estimates_do_not_wind_up_while_a_dac_saturates() -> None:
+    """A 1.5 rad step at 2 kg saturates joint 2's D/A (in-process 11 samples with the freeze, 38
+    without): frozen, the estimates end at a relative error of 1.04, free 1.99 (the rest of the
+    drift is the step's own error, which the converging gains are not for: docs/campaigns.md)."""
+    frozen_error, frozen_saturated, frozen = saturating_step(True)
+    free_error, free_saturated, none = saturating_step(False)
+    assert none == 0 and free_saturated > 0
+    assert frozen == frozen_saturated > 0  # every saturated sample, and only those, left the estimates alone
+    assert frozen_error < 0.7 * free_error, (frozen_error, free_error)

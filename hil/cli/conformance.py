@@ -10,13 +10,17 @@ Runs pytest in this process on the cases of :mod:`hil.conformance.checks` with t
 ``hil.conformance.plugin``; prints per node the counts of passed, skipped and failed cases of each
 group (the groups of CiA's conformance test tool, then CiA 402), and every case with its clause, the
 reason of a skip, the message and frames of a failure. The exit status is 0 when no case failed
-(skips included), 1 when any failed.
+(skips included), 1 when any failed. With --json, stdout is one JSON document of the same verdicts,
+counts and cases (pytest's own output goes to stderr).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -44,6 +48,8 @@ def add_subparser(subparsers: Any) -> None:
                              "Markdown report with the suffix .md")
     parser.add_argument("-k", dest="keyword", metavar="EXPR", help="only the checks whose id matches (pytest -k)")
     parser.add_argument("--pytest-verbose", action="store_true", help="one pytest line per check")
+    parser.add_argument("--json", action="store_true",
+                        help="print the verdicts, counts and cases as one JSON document (pytest's output to stderr)")
     parser.set_defaults(func=run)
 
 
@@ -99,5 +105,24 @@ def run(args: argparse.Namespace) -> int:
         bus.shutdown()
     import pytest  # only when the suite runs: every ``hil`` command loads this module to build its parser
 
-    code = pytest.main(pytest_args(args))
+    if not args.json:
+        code = pytest.main(pytest_args(args))
+        return 0 if code == pytest.ExitCode.OK else 1
+    from hil.conformance.plugin import CONFIG_KEY
+    from hil.conformance.report import json_report
+
+    class Rows:
+        """The plugin's rows, taken when pytest ends."""
+
+        def __init__(self) -> None:
+            self.rows: list[Any] = []
+
+        def pytest_unconfigure(self, config: pytest.Config) -> None:
+            cfg = config.stash.get(CONFIG_KEY, None)
+            self.rows = list(cfg.rows) if cfg is not None else []
+
+    rows = Rows()
+    with contextlib.redirect_stdout(sys.stderr):  # one JSON document on stdout, nothing else
+        code = pytest.main(pytest_args(args), plugins=[rows])
+    print(json.dumps(json_report(args.can, rows.rows), indent=1))
     return 0 if code == pytest.ExitCode.OK else 1

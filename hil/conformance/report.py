@@ -116,3 +116,22 @@ def markdown_text(bus: str, rows: list[Row]) -> str:
                     note += "<br>" + "<br>".join(f"`{t}`" for t in r.trace[-TRACE_LINES:])
                 out.append(f"| {r.outcome.value} | {_cell(r.check)} | {_cell(r.clause)} | {_cell(note)} |")
     return "\n".join(out) + "\n"
+
+
+def _counts(rows: Iterable[Row]) -> dict[str, int]:
+    c = Counter(r.outcome for r in rows)
+    return {"passed": c[Outcome.PASS], "skipped": c[Outcome.SKIP], "failed": c[Outcome.FAIL]}
+
+
+def json_report(bus: str, rows: list[Row]) -> dict[str, object]:
+    """The run as one JSON document (``hil conformance --json``): the same verdicts, counts and cases as the
+    console summary."""
+    nodes = []
+    for node in sorted({r.node for r in rows}, key=_node_key):
+        mine = [r for r in rows if r.node == node]
+        nodes.append({"node": node, "verdict": verdict(mine), "counts": _counts(mine),
+                      "groups": [{"group": g, "counts": _counts(rs)} for g, rs in by_group(mine)]})
+    cases = [{"node": r.node, "group": r.group, "outcome": r.outcome.value, "check": r.check, "clause": r.clause,
+              "reference": r.reference, "reason": r.reason, "trace": list(r.trace), "test_id": r.test_id}
+             for r in rows]
+    return {"bus": bus, "verdict": verdict(rows), "counts": _counts(rows), "nodes": nodes, "cases": cases}

@@ -3,10 +3,13 @@ upload, as :class:`~hil.canopen.sdo.SdoServer` drives it.
 
 Each transfer takes the client's frames one at a time and returns the frames to send: none while a
 download sub-block comes in, one answer at the end of a sub-block, a whole sub-block (up to 127
-segments) for an upload. Everything a client gets wrong raises :class:`SdoAbort` with the code CiA
-301 gives it: 0x05040001 a frame the transfer does not expect here, 0x05040002 a block size outside
-1..127, 0x05040003 a sequence number outside 1..blksize (download segment; upload acknowledgement),
-0x05040004 a CRC that is not the data's, 0x06070012/13 more or fewer bytes than announced.
+segments) for an upload. The server supports CRC; its initiate answer says so (sc) only when the
+client's said it does too (cc), since CRC is used only when both do, and a client may take sc alone as
+the answer (canopen 2.4's BlockUploadStream does). Everything a client gets wrong raises
+:class:`SdoAbort` with the code CiA 301 gives it: 0x05040001 a frame the transfer does not expect
+here, 0x05040002 a block size outside 1..127, 0x05040003 a sequence number outside 1..blksize
+(download segment; upload acknowledgement), 0x05040004 a CRC that is not the data's, 0x06070012/13
+more or fewer bytes than announced; the server's timeout (0x05040000) is SdoServer's.
 
 A download segment out of order (one lost or garbled) ends its sub-block at once: the answer
 acknowledges the last segment received in order, and the client repeats the rest (§7.2.4.3.12,
@@ -81,7 +84,7 @@ class BlockDownload:
 
     def __init__(self, index: int, subindex: int, crc: bool, size: int | None, blksize: int) -> None:
         self.index, self.subindex = index, subindex
-        self.crc = crc  # both sides support it: the client said so, and this server does
+        self.crc = crc  # the client supports it (this server always does): both use it
         self.size = size
         self.blksize = blksize
         self.phase = Phase.SUB_BLOCK
@@ -91,7 +94,7 @@ class BlockDownload:
         self._block_start = 0  # len(_data) when this sub-block began
 
     def initiate_answer(self) -> bytes:
-        command = sdo_block(SDO_SCS_BLOCK_DOWNLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC)
+        command = sdo_block(SDO_SCS_BLOCK_DOWNLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC if self.crc else 0)
         return HEADER.pack(command, self.index, self.subindex) + bytes([self.blksize, 0, 0, 0])
 
     def on_frame(self, command: int, data: bytes, access: Writer) -> bytes | None:
@@ -159,7 +162,8 @@ class BlockUpload:
         self._sent = 0  # segments of the sub-block on its way
 
     def initiate_answer(self) -> bytes:
-        command = sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC | SDO_BLOCK_SIZE)
+        flags = (SDO_BLOCK_CRC if self.crc else 0) | SDO_BLOCK_SIZE
+        command = sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.INITIATE, flags)
         return HEADER.pack(command, self.index, self.subindex) + SIZE.pack(len(self.payload))
 
     def on_frame(self, command: int, data: bytes) -> list[bytes]:

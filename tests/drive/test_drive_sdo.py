@@ -147,7 +147,7 @@ def test_block_upload_with_crc(wire: Wire) -> None:
 
 def test_block_upload_small_blocks_repeat_and_no_crc(wire: Wire) -> None:
     assert block_upload_frames(wire, req(0xA0, 0x1008, 0, bytes([2, 0])))[0] == req(
-        0xC6, 0x1008, 0, struct.pack("<I", len(NAME)))
+        0xC2, 0x1008, 0, struct.pack("<I", len(NAME)))  # no sc: the client has no CRC
     first = block_upload_frames(wire, bytes([0xA3]) + bytes(7))
     assert [s[0] for s in first] == [1, 2]
     again = block_upload_frames(wire, bytes([0xA2, 1, 3]) + bytes(5))  # segment 2 lost; blksize 3 from now
@@ -186,7 +186,7 @@ def block_download(wire: Wire, data: bytes, crc: int | None, blksize_asked: int 
     """A block download of ``data`` into 0x1017 (size indicated, CRC if not None): every answer."""
     command = 0xC2 | (0x04 if crc is not None else 0)
     answers = [wire.sdo(req(command, 0x1017, 0, struct.pack("<I", len(data))))]
-    assert answers[0] == req(0xA4, 0x1017, 0, bytes([blksize_asked]))
+    assert answers[0] == req(0xA0 | command & 0x04, 0x1017, 0, bytes([blksize_asked]))  # sc only with cc
     segments = [data[i : i + 7] for i in range(0, max(len(data), 1), 7)]
     for n, chunk in enumerate(segments, 1):
         answers += [bytes(m.data) for m in wire.frame(0x601, bytes([n | (0x80 if n == len(segments) else 0)])
@@ -208,29 +208,29 @@ def test_block_download_wrong_crc_and_lengths(wire: Wire) -> None:
     assert block_download(wire, b"\xc8\x00", sdo_crc(b"\xc8\x01"))[-1] == abort(0x1017, 0, 0x05040004)
     assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\x64\x00")  # unchanged
     # 2 bytes announced, 3 delivered (n says 4 unused of 7)
-    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA0
     assert wire.sdo(bytes([0x81, 1, 2, 3]) + bytes(4)) == bytes([0xA2, 1, 127]) + bytes(5)
     assert wire.sdo(bytes([0xC1 | 4 << 2]) + bytes(7)) == abort(0x1017, 0, 0x06070012)
 
 
 def test_block_download_sequence_errors(wire: Wire) -> None:
-    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA0
     # segment 2 first (1 lost): the sub-block ends, the answer acknowledges 0; later ones of it are ignored
     assert wire.sdo(bytes([0x02, 1, 2]) + bytes(5)) == bytes([0xA2, 0, 127]) + bytes(5)
     assert wire.frame(0x601, bytes([0x83, 1, 2]) + bytes(5)) == []
     assert wire.sdo(bytes([0x81, 0x2C, 0x01]) + bytes(5)) == bytes([0xA2, 1, 127]) + bytes(5)  # the repeat
     assert wire.sdo(bytes([0xC1 | 5 << 2]) + bytes(7)) == bytes([0xA1]) + bytes(7)
     assert wire.read(0x1017) == req(0x4B, 0x1017, 0, b"\x2c\x01")  # 300 ms
-    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA0
     assert wire.sdo(bytes([0x00, 1, 2]) + bytes(5)) == abort(0x1017, 0, 0x05040003)  # seqno 0
     # a client abort during a sub-block: 0x80 exactly; no answer, the transfer is gone
-    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA0
     assert wire.frame(0x601, abort(0x1017, 0, 0x08000000)) == []
     assert not wire.node.sdo.busy
 
 
 def test_block_download_times_out(wire: Wire) -> None:
-    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA4
+    assert wire.sdo(req(0xC2, 0x1017, 0, struct.pack("<I", 2)))[0] == 0xA0
     wire.now += 2.0
     before = len(wire.sent)
     wire.node.poll(wire.now)

@@ -11,6 +11,7 @@ import importlib
 import logging
 import pkgutil
 import sys
+import tomllib
 from collections.abc import Sequence
 
 import hil
@@ -86,6 +87,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, SyntaxError) as exc:  # a file a command read: not valid
+        if args.debug:
+            raise
+        print(f"error: {type(exc).__name__}: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         return 130

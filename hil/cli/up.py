@@ -5,6 +5,10 @@ global memory, the plant, and a drive and a card per axis start as their own pro
 the run directory); the axes' algorithms are downloaded; a status table is printed. A detached
 supervisor keeps watching: a crashed drive or card is reported and, per the file's restart
 policy, restarted and its algorithm downloaded again. Stop with ``hil down``.
+
+``--dry-run`` prints the effective system as TOML (after --name and the profile's resolution, every
+default filled in) and starts nothing: ``hil up --dry-run > my.toml``, edit, ``hil up my.toml``.
+The shipped profiles: ``hil systems list``.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ def add_subparser(subparsers: Any) -> None:
                         help="the same as SYSTEM (the option every command takes)")
     parser.add_argument("--name", help="run it under another name (bus and memory)")
     parser.add_argument("--foreground", action="store_true", help="supervise in this process until Ctrl-C")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print the effective system as TOML and start nothing")
     parser.set_defaults(func=run)
 
 
@@ -41,6 +47,11 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"give the system once: SYSTEM {args.system!r} or --system {args.system_option!r}")
     args.system = args.system or args.system_option
     system = load_system(args.system, args.name)
+    if args.dry_run:
+        from hil.cli.systems import system_toml
+
+        print(system_toml(system), end="")
+        return 0
     Launcher(system, with_cards=False).check_not_running()  # a clear error before anything starts
     from rich.console import Console
 

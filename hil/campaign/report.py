@@ -124,7 +124,8 @@ def summary(campaign: Campaign, rows: list[dict[str, str]], figures: list[Path],
     lines = [f"# Campaign {campaign.name}", "",
              f"{len(rows)} of {len(campaign.runs)} runs in the table ({len(ok)} ok, {len(failed)} failed); "
              f"base system {campaign.system_spec}; swept: {', '.join(campaign.swept) or 'nothing'}.",
-             f"Wall time per run: mean {np.mean(wall):.1f} s, total {sum(wall):.0f} s." if wall else "", ""]
+             f"Wall time per run: mean {np.mean(wall):.1f} s, total {sum(wall):.0f} s{_start_up(ok)}." if wall else "",
+             ""]
     keys = [k for k in campaign.swept]
     head = ["run", *keys, *campaign.metrics]
     lines += ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
@@ -138,6 +139,13 @@ def summary(campaign: Campaign, rows: list[dict[str, str]], figures: list[Path],
         lines += ["", "## Figures", ""]
         lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})" for p in figures]
     return "\n".join(lines) + "\n"
+
+
+def _start_up(ok: list[dict[str, str]]) -> str:
+    """The mean start-up part (spawn to first sample), for a table that has it."""
+    start = [_num(r.get("start_s", "")) for r in ok]
+    start = [v for v in start if math.isfinite(v)]
+    return f"; of it from spawning a run to its first sample: mean {np.mean(start):.1f} s" if start else ""
 
 
 def _fmt(text: str) -> str:

@@ -10,7 +10,13 @@ the start pose ``settle`` s, then logs every sample of the trajectory (the §5 s
 while the faults are injected at their times; then it stops every process and computes the metrics.
 A run that raises, or outlives its timeout (its whole process group is killed), gives a row with
 ``status = "failed"`` and the error; the campaign goes on. A failed run's node logs are kept in
-``OUT_DIR/runs/RUN_ID/``.
+``OUT_DIR/runs/RUN_ID/``. With ``keep_logs`` the run's CAN log and its logged signals (``signals.mat``
+and ``.csv``, :meth:`hil.host.logger.SignalLogger.save`) stay there too.
+
+**The start-up overhead** ``start_s`` is the wall time from spawning the child to its first logged
+sample (CLOCK_MONOTONIC, one clock for every process of the machine): imports, the system's
+processes, downloads, servo on and the settle time; ``wall_s`` - ``start_s`` is the run itself and
+its metrics.
 
 **The CAN-log hash** is SHA-256 over the recorded log (python-can ``.log``) with each line's channel
 column (the run's own bus name, which differs between engines and attempts) left out: two runs of
@@ -109,6 +115,7 @@ def execute(spec: RunSpec, out_dir: Path) -> dict[str, Any]:
         host.start_log(SignalLogger.default_signals(axes))
         host.tick()  # one sample at the old setpoint: the trajectory starts at this instant
         t_start = host.instant
+        first_sample_at = time.monotonic()
         if exp.faults:
             host.add_hook(_inject_hook(system, exp.faults, t_start))
         targets: dict[int, tuple[float, float]] = {}
@@ -129,13 +136,15 @@ def execute(spec: RunSpec, out_dir: Path) -> dict[str, Any]:
         arrays.update({f"{n}_hat": v[::ESTIMATE_DECIMATION] for n, v in record.estimates.items()})
         arrays.update({f"{n}_true": np.array(v) for n, v in exp.true_estimates.items()})
         np.savez_compressed(run_out / "estimates.npz", **arrays)
+    if spec.keep_logs:
+        logger.save(run_out / "signals.mat")
     digest, frames = can_log_hash(can_log)
     if not spec.keep_logs:
         can_log.unlink()
     with contextlib.suppress(OSError):
         run_out.rmdir()  # nothing kept for this run
     return {"metrics": compute(spec.metrics, record), "can_hash": digest, "can_frames": frames,
-            "emulated_s": emulated - t_start, "wall_s": time.monotonic() - wall0}
+            "emulated_s": emulated - t_start, "first_sample_at": first_sample_at, "wall_s": time.monotonic() - wall0}
 
 
 def _estimates(exp: Experiment, cols: dict[str, np.ndarray], traj: Any, period: float) -> dict[str, np.ndarray]:
@@ -167,6 +176,7 @@ def row_for(spec: RunSpec, result: dict[str, Any] | None, error: str | None, wal
     row["can_hash"] = (result or {}).get("can_hash", "")
     row["can_frames"] = int((result or {}).get("can_frames", 0))
     row["emulated_s"] = float((result or {}).get("emulated_s", math.nan))
+    row["start_s"] = float((result or {}).get("start_s", math.nan))
     row["wall_s"] = wall
     return row
 
@@ -203,6 +213,7 @@ def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
     own: Path | None = None
     try:  # also on Ctrl-C: nothing of the run's session and no directory of it outlives it
         own = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.run_id[:8]}-", dir=run_dir()))
+        spawned = time.monotonic()
         proc = _start(out, own)
         try:
             stdout, stderr = proc.communicate(spec.to_json().encode(), timeout=spec.timeout)
@@ -215,6 +226,8 @@ def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
         if lines:
             reply = json.loads(lines[-1][len(RESULT_MARK):])
             result, error = reply.get("result"), reply.get("error") or error
+            if result is not None and "first_sample_at" in result:
+                result["start_s"] = float(result["first_sample_at"]) - spawned
         elif error is None:
             tail = stderr.decode(errors="replace").strip().splitlines()[-3:]
             error = f"the run's process exited with status {proc.returncode}: {' | '.join(tail)}"

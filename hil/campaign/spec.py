@@ -51,7 +51,7 @@ class RunSpec:
     system_spec: str  # profile name or path of the base system
     metrics: tuple[str, ...]
     timeout: float
-    keep_logs: bool = False  # keep the run's CAN log (OUT/runs/RUN_ID/can.log); not part of the run's id
+    keep_logs: bool = False  # keep the run's CAN log and signals (OUT/runs/RUN_ID/); not part of the run's id
 
     def to_json(self) -> str:
         return json.dumps({"run_id": self.run_id, "index": self.index, "params": self.params,

@@ -6,7 +6,8 @@
     table.finish()            # results.parquet from the CSV (the last row of each run id)
 
 Columns: ``run_id``, ``index``, every parameter of the campaign, ``status`` (ok or failed),
-``error``, every metric, ``can_hash``, ``can_frames``, ``emulated_s``, ``wall_s``. A parameter value
+``error``, every metric, ``can_hash``, ``can_frames``, ``emulated_s``, ``start_s`` (wall s from spawning
+the run to its first sample), ``wall_s``. A parameter value
 that is a table (a fault) is its canonical JSON text.
 """
 
@@ -23,7 +24,7 @@ from hil.campaign.spec import Campaign, CampaignError
 CSV_NAME = "results.csv"
 PARQUET_NAME = "results.parquet"
 FIXED_HEAD = ("run_id", "index")
-FIXED_TAIL = ("can_hash", "can_frames", "emulated_s", "wall_s")
+FIXED_TAIL = ("can_hash", "can_frames", "emulated_s", "start_s", "wall_s")
 
 
 def columns(campaign: Campaign) -> list[str]:

@@ -212,11 +212,10 @@ class JointCard:
         listens = sorted({SYNC_ID, self._emcy_id, self._heartbeat_id, *(cob for cob, _ in self._feedback)})
         self.bus.set_filters([{"can_id": cob, "can_mask": COB_ID_MASK, "extended": False} for cob in listens])
         set_wake = getattr(self.bus, "set_wake_filters", None)  # the hil bus: see docs/architecture.md
-        if set_wake is not None and not self.sync_producer and not self._others:
-            # SYNC does not wake a card alone in its memory: the drive's feedback follows SYNC at once,
-            # so it wakes once per sample, with SYNC already in its queue (or at SYNC + feedback_timeout).
-            # Beside other cards it wakes at SYNC: it reads their exchange there, an instant before
-            # they write this sample's, and reading it at the feedback instant would race their writes
+        if set_wake is not None and not self.sync_producer:
+            # SYNC does not wake a card: the drive's feedback follows SYNC at once, so it wakes once
+            # per sample, with SYNC already in its queue (or at SYNC + feedback_timeout). It then reads
+            # the other cards' exchange at the instant they write it: each entry keeps its sample before
             set_wake([{"can_id": cob, "can_mask": COB_ID_MASK, "extended": False} for cob in listens if cob != SYNC_ID])
 
     # -- control -----------------------------------------------------------------------------------
@@ -319,8 +318,8 @@ class JointCard:
             self._send_controlword(SHUTDOWN)
         try:
             self._publish_status(status.S_OFF, 0)
-            self._records.write_exchange(self.sample_counter & 0xFFFFFFFF, clamp32(self.feedback.position_counts), 0,
-                                         status.S_OFF)
+            self._records.write_exchange(self.sample_counter & 0xFFFFFFFF, self._sync_index(self.timebase.now()),
+                                         clamp32(self.feedback.position_counts), 0, status.S_OFF)
         except Exception:  # the memory may be gone (hil down removed it): nothing left to tell
             log.debug("card %d: final status not written", self.axis, exc_info=True)
 
@@ -384,7 +383,8 @@ class JointCard:
             return False
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
-        # at SYNC: the host's commands and the other cards' exchange (both written at other instants)
+        sync_index = self._sync_index(t_sync)
+        # the host's commands (written at T/2) and the other cards' exchange (either way their previous sample)
         commands = [read() for read in self._read_commands]
         others = [(n, read()) for n, read in self._read_others]
         self._await_feedback(t_sync)
@@ -398,7 +398,7 @@ class JointCard:
             fault |= status.F_AD_RANGE
         own = commands[self.index]
         inputs = self._inputs.build(self.sample_counter, commands, others, feedback.position_counts,
-                                    adc_code * LSB)  # the code's volts (ConverterCode.volts)
+                                    adc_code * LSB, sync_index)  # the code's volts (ConverterCode.volts)
         # the servo handshake (CiA 402): this sample's controlword from the request and the drive's state
         self.servo_active = feedback.enabled
         controlword = self.handshake.command(feedback.drive_state, feedback.statusword is not None,
@@ -410,7 +410,7 @@ class JointCard:
         if saturated:
             fault |= status.F_DA_SATURATED
         self._send_commands(controlword, dac_code)
-        self._publish(own, inputs, t_sync, fault, adc_code, dac_code, cycles)
+        self._publish(own, inputs, t_sync, sync_index, fault, adc_code, dac_code, cycles)
         self.last_inputs = inputs
         self.last_outputs = out
         spent = time.perf_counter() - t0
@@ -552,8 +552,8 @@ class JointCard:
             assert controlword is not None
             self._send_controlword(controlword)
 
-    def _publish(self, own: Snapshot, inputs: SampleInputs, t_sync: float, fault: int, adc_code: int, dac_code: int,
-                 cycles: int) -> None:
+    def _publish(self, own: Snapshot, inputs: SampleInputs, t_sync: float, sync_index: int, fault: int,
+                 adc_code: int, dac_code: int, cycles: int) -> None:
         """Status, exchange and log entries; the CANopen heartbeat."""
         if self.slot.last_error != _IMAGE_OK:
             fault |= status.F_DOWNLOAD
@@ -568,13 +568,17 @@ class JointCard:
         records = self._records
         records.write_status(card_state, fault, self.feedback.statusword, position_counts, position, counter,
                              self.overrun_count, vel_counts, adc_code, dac_code, cycles)
-        records.write_exchange(counter, position, vel_counts, card_state)
+        records.write_exchange(counter, sync_index, position, vel_counts, card_state)
         if not records.append_log(counter, position, own.setpoint_position, vel_counts, dac_code, adc_code):
             self.stats.log_dropped += 1
         if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
             self._send(self._heartbeat)
 
     # -- pieces --------------------------------------------------------------------------------------
+    def _sync_index(self, t: float) -> int:
+        """The SYNC at bus time ``t`` on the period grid, as the exchange entries count it."""
+        return round(t / self.period) & 0xFFFFFFFF
+
     def _card_state(self) -> int:
         """The card's :class:`~hil.memory.CardState`, as its value."""
         if self.feedback.faulted:

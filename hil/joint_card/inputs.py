@@ -3,7 +3,8 @@
 Own feedback in joint units (the position from encoder counts, the velocity from the speed-monitor
 voltage the A/D read), every joint's setpoints from the host's command blocks (accelerations by
 backward difference of the setpoint velocities), and, on a card with neighbours, their positions
-and velocities from the inter-card exchange of the previous sample.
+and velocities from the inter-card exchange of the previous sample (an entry its card already wrote at
+this SYNC holds them as ``previous_*``; one not yet written, as ``position``/``velocity``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ class InputBuilder:
         self._prev_sp_vel: tuple[float, ...] | None = None
 
     def build(self, counter: int, commands: Sequence[Snapshot], others: Sequence[tuple[int, Snapshot]],
-              position_counts: int, volts: float) -> SampleInputs:
+              position_counts: int, volts: float, sync_index: int = 0) -> SampleInputs:
+        """``sync_index``: this sample's SYNC as the exchange entries count it (``sync_index`` field)."""
         period = self.period
         index = self.index
         per_unit = self._per_unit
@@ -55,8 +57,12 @@ class InputBuilder:
         jv = jp.copy()
         for n, e in others:
             k = per_unit[n]
-            jp[n] = e.position / k
-            jv[n] = e.velocity / k
+            if e.sync_index == sync_index:  # its card has published this sample already
+                jp[n] = e.previous_position / k
+                jv[n] = e.previous_velocity / k
+            else:
+                jp[n] = e.position / k
+                jv[n] = e.velocity / k
         jp[index] = position
         jv[index] = velocity
         return SampleInputs(counter, period, sp_pos[index], vel[index], acc[index], position, velocity, self.axis,

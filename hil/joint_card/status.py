@@ -42,8 +42,9 @@ SAMPLE_COUNTER, OVERRUN_COUNT, HEARTBEAT = (_STATUS[n] for n in ("sample_counter
 ALGORITHM_VERSION, ALGORITHM_CRC, ALGORITHM_NAME = (_STATUS[n] for n in (
     "algorithm_version", "algorithm_crc", "algorithm_name"))
 _EXCHANGE = body_index(spec(L.EXCHANGE))
-X_SAMPLE_COUNTER, X_POSITION, X_VELOCITY, X_CARD_STATE = (_EXCHANGE[n] for n in (
-    "sample_counter", "position", "velocity", "card_state"))
+X_SAMPLE_COUNTER, X_SYNC_INDEX, X_POSITION, X_VELOCITY, X_PREVIOUS_POSITION, X_PREVIOUS_VELOCITY, X_CARD_STATE = (
+    _EXCHANGE[n] for n in ("sample_counter", "sync_index", "position", "velocity", "previous_position",
+                           "previous_velocity", "card_state"))
 _LOG = body_index(spec(L.LOG_ENTRY))
 L_SAMPLE_COUNTER, L_POSITION, L_SETPOINT, L_VELOCITY, L_DAC_CODE, L_ADC_CODE = (_LOG[n] for n in (
     "sample_counter", "position", "setpoint_position", "velocity", "dac_code", "adc_code"))
@@ -111,9 +112,14 @@ class CardRecords:
         v[ALGORITHM_CRC] = a.crc32 if a else 0
         v[ALGORITHM_NAME] = _status_name_field(a.model_name if a else "")
 
-    def write_exchange(self, sample_counter: int, position: int, vel_counts: int, card_state: int) -> None:
+    def write_exchange(self, sample_counter: int, sync_index: int, position: int, vel_counts: int,
+                       card_state: int) -> None:
+        """The entry of the sample at SYNC ``sync_index``; the values written last move to ``previous_*``."""
         v = self.exchange.values
+        v[X_PREVIOUS_POSITION] = v[X_POSITION]
+        v[X_PREVIOUS_VELOCITY] = v[X_VELOCITY]
         v[X_SAMPLE_COUNTER] = sample_counter
+        v[X_SYNC_INDEX] = sync_index & U32
         v[X_POSITION] = position
         v[X_VELOCITY] = vel_counts
         v[X_CARD_STATE] = card_state

@@ -28,7 +28,7 @@ from hil.memory.fields import bit_names, bits16, crc, enum, flags, num, reserved
 WORDS = 32768  #: 32K x 16-bit words (two 32K x 8 SRAMs, seed 000)
 BYTES = 2 * WORDS
 MAGIC = 0x4D4C4948  #: b"HILM" read as a little-endian 32-bit word
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2  #: 2: the exchange entry holds two samples
 MAX_CARDS = 8
 WINDOW_WORDS = 0x100
 STAGING_WORDS = 0x2000  #: 8192 words = 16 KiB: a whole algorithm image fits
@@ -36,7 +36,7 @@ STAGING_BYTES = 2 * STAGING_WORDS  #: the staging buffer in bytes: the largest c
 LOG_WORDS_PER_CARD = 0x800
 LOG_ENTRY_WORDS = 16
 LOG_ENTRIES = LOG_WORDS_PER_CARD // LOG_ENTRY_WORDS  #: 128 entries per card = 128 ms at 1 ms
-EXCHANGE_STRIDE = 0x10
+EXCHANGE_STRIDE = 0x20  #: 18 words used: the values of a card's last two samples
 
 
 class Region(IntEnum):
@@ -401,15 +401,20 @@ EXCHANGE = BlockDecl(
     c.Struct(
         seq(),
         num("sample_counter", "u32", "Card sample counter when published"),
-        num("position", "i32", "Actual position", unit="count"),
-        num("velocity", "i32", "Actual velocity", unit="count/s"),
+        num("sync_index", "u32", "The sample's SYNC on the bus clock, as round(t_sync / T) mod 2^32"),
+        num("position", "i32", "Actual position at that SYNC", unit="count"),
+        num("velocity", "i32", "Actual velocity at that SYNC", unit="count/s"),
+        num("previous_position", "i32", "Actual position of the card's sample before", unit="count"),
+        num("previous_velocity", "i32", "Actual velocity of the card's sample before", unit="count/s"),
         enum("card_state", CardState, "Card state"),
         reserved(1),
         crc(),
     ),
     Access.CARD,
     True,
-    "Inter-card exchange entry: each card publishes its state every sample; every card reads all.",
+    "Inter-card exchange entry: each card publishes its state every sample; every card reads all. "
+    "It also holds the sample before, so a card that reads it at the instant its owner writes it takes "
+    "the values of the previous SYNC either way (docs/card.md).",
 )
 
 DOWNLOAD_REQUEST = BlockDecl(

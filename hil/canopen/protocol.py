@@ -189,6 +189,10 @@ SDO_BLOCK_LAST: Final = 0x80  #: sub-block segment: c, the last segment of the t
 SDO_BLOCK_SEQNO: Final = 0x7F  #: sub-block segment: seqno, 1..blksize
 SDO_BLOCK_MAX: Final = 127  #: segments a sub-block may have (blksize 1..127)
 SDO_BLOCK_UNUSED_SHIFT: Final = 2  #: end frame: n, bytes of the last segment without data, in bits 4..2
+#: where cs / ss sits: bits 1..0 in the client's upload frames and the server's download answers,
+#: bit 0 alone in the client's download frames and the server's upload frames (bit 1 is s there)
+SDO_BLOCK_COMMAND_WIDE: Final = 0x03
+SDO_BLOCK_COMMAND_NARROW: Final = 0x01
 
 
 def sdo_block(specifier: int, command: BlockCommand, flags: int = 0, unused: int = 0) -> int:

@@ -28,7 +28,6 @@ from hil.canopen.protocol import (
     SDO_LAST_SEGMENT,
     SDO_SEGMENT_DATA,
     SDO_SIZE_INDICATED,
-    BlockCommand,
     ClientCommand,
     ServerCommand,
     sdo_expedited_size,
@@ -36,7 +35,7 @@ from hil.canopen.protocol import (
     sdo_segment,
     sdo_specifier,
 )
-from hil.canopen.sdo_block import BlockDownload, BlockUpload, Phase, block_size
+from hil.canopen.sdo_block import BlockDownload, BlockUpload, Phase, block_size, is_initiate
 
 __all__ = ["ClientCommand", "ServerCommand"]  # re-exported: declared in hil.canopen.protocol
 
@@ -175,9 +174,9 @@ class SdoServer:
             if ccs == ClientCommand.UPLOAD_SEGMENT:
                 index, subindex = self._index, self._subindex
                 return self._upload_segment(command, now)
-            if ccs == ClientCommand.BLOCK_DOWNLOAD and _block_initiate(command):
+            if ccs == ClientCommand.BLOCK_DOWNLOAD and is_initiate(command):
                 return self._initiate_block_download(command, index, subindex, padded, now)
-            if ccs == ClientCommand.BLOCK_UPLOAD and _block_initiate(command):
+            if ccs == ClientCommand.BLOCK_UPLOAD and is_initiate(command):
                 return self._initiate_block_upload(command, index, subindex, padded, now)
             if ccs in _BLOCK_SPECIFIERS:
                 self.counters.malformed += 1
@@ -315,14 +314,14 @@ class SdoServer:
         the block frames but a new initiate (which, as any initiate, ends the open transfer)."""
         if isinstance(self._block, BlockDownload) and self._block.phase is Phase.SUB_BLOCK:
             return True
-        return ccs in _BLOCK_SPECIFIERS and not _block_initiate(command)
+        return ccs in _BLOCK_SPECIFIERS and not is_initiate(command)
 
     def _block_frame(self, command: int, data: bytes, now: float) -> bytes | None:
         block = self._block
         self._deadline = now + self.timeout
         if isinstance(block, BlockDownload):
             answer = block.on_frame(command, data, self.access)
-            if answer is not None and block.phase is Phase.END and answer[0] & 0x03 == BlockCommand.END:
+            if block.done:
                 self._reset()
             return answer
         assert block is not None
@@ -338,9 +337,3 @@ class SdoServer:
 
 
 _BLOCK_SPECIFIERS = (ClientCommand.BLOCK_DOWNLOAD, ClientCommand.BLOCK_UPLOAD)
-
-
-def _block_initiate(command: int) -> bool:
-    """A block initiate: download cs (bit 0) = 0, upload cs (bits 1..0) = 0."""
-    mask = 0x01 if sdo_specifier(command) == ClientCommand.BLOCK_DOWNLOAD else 0x03
-    return command & mask == BlockCommand.INITIATE

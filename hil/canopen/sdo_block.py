@@ -25,6 +25,8 @@ from typing import Protocol
 
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.protocol import (
+    SDO_BLOCK_COMMAND_NARROW,
+    SDO_BLOCK_COMMAND_WIDE,
     SDO_BLOCK_CRC,
     SDO_BLOCK_LAST,
     SDO_BLOCK_MAX,
@@ -46,7 +48,6 @@ SIZE = struct.Struct("<I")
 END_CRC = struct.Struct("<BH")  # an end frame: command byte, CRC
 ACK = struct.Struct("<BBB")  # a block answer: command byte, ackseq, blksize
 MAX_DOWNLOAD = 0xFFFF  # bytes a download may bring (as a segmented one)
-_COMMAND_MASK = 0x03
 _UNUSED_MASK = 0x07
 
 
@@ -67,9 +68,18 @@ def block_size(value: int) -> int:
     return value
 
 
+def _mask(specifier: int) -> int:
+    return SDO_BLOCK_COMMAND_NARROW if specifier == ClientCommand.BLOCK_DOWNLOAD else SDO_BLOCK_COMMAND_WIDE
+
+
+def is_initiate(command: int) -> bool:
+    """Whether a client's block frame is an initiate (download: cs bit 0 = 0; upload: cs bits 1..0 = 0)."""
+    return command & _mask(command >> SDO_CS_SHIFT) == BlockCommand.INITIATE
+
+
 def expect(command: int, specifier: int, which: BlockCommand, what: str) -> None:
-    """0x05040001 unless ``command`` is block frame ``which`` of ``specifier``."""
-    if command >> SDO_CS_SHIFT != specifier or command & _COMMAND_MASK != which:
+    """0x05040001 unless ``command`` is the client's block frame ``which`` of ``specifier``."""
+    if command >> SDO_CS_SHIFT != specifier or command & _mask(specifier) != which:
         raise SdoAbort(AbortCode.COMMAND_SPECIFIER, f"0x{command:02X} where {what} was due")
 
 
@@ -88,6 +98,7 @@ class BlockDownload:
         self.size = size
         self.blksize = blksize
         self.phase = Phase.SUB_BLOCK
+        self.done = False  # the end answered: the transfer is over
         self._seqno = 0  # the last segment of this sub-block received in order
         self._broken = False  # a segment came out of order: ignore until seqno 1 starts the repeat
         self._data = bytearray()
@@ -146,6 +157,7 @@ class BlockDownload:
             if crc != sdo_crc(payload):
                 raise SdoAbort(AbortCode.CRC, f"CRC 0x{crc:04X}, the data's is 0x{sdo_crc(payload):04X}")
         access.sdo_write(self.index, self.subindex, payload)
+        self.done = True
         return _frame(sdo_block(SDO_SCS_BLOCK_DOWNLOAD, BlockCommand.END))
 
 

@@ -180,7 +180,19 @@ class Clause(Enum):
         "a new initiate ends an open transfer; a client abort gets no answer; the server times out")
     SDO_BLOCK = ClauseInfo(
         F.SDO, "CiA 301 §7.2.4.3.9-§7.2.4.3.15",
-        "block upload and download, if offered (else the initiate is aborted 0x05040001)")
+        "block upload and download with and without CRC, sub-blocks of blksize segments, if offered "
+        "(else the initiate is aborted 0x05040001)")
+    SDO_BLOCK_CRC = ClauseInfo(
+        F.SDO, "CiA 301 §7.2.4.3.16, Table 22",
+        "block transfer CRC (CRC-16-CCITT, init 0): a download with a wrong CRC is aborted 0x05040004")
+    SDO_BLOCK_SEQUENCE = ClauseInfo(
+        F.SDO, "CiA 301 §7.2.4.3.12, Table 22",
+        "a download segment out of sequence: acknowledged up to the last in order (then repeated), or "
+        "aborted 0x05040003")
+    SDO_BLOCK_SIZE = ClauseInfo(
+        F.SDO, "CiA 301 §7.2.4.3.13, Table 22", "a block size outside 1..127 is aborted with 0x05040002")
+    SDO_BLOCK_TIMEOUT = ClauseInfo(
+        F.SDO, "CiA 301 §7.2.4.3.17, Table 22", "an open block transfer the client leaves is aborted 0x05040000")
     # --- PDO (CCT group PDO) ---------------------------------------------------------------------
     PDO_COB_ID_VALID = ClauseInfo(
         F.PDO, "CiA 301 §7.5.2 objects 0x1400/0x1800 sub 1",

@@ -89,13 +89,6 @@ class Code(IntEnum):
     GUARD_TOGGLE = 0x80  # node guarding answer: bit 7 toggles
 
 
-# SDO block transfer (CiA 301 §7.2.4.3.9-15): the server's command specifiers and the initiate flags
-BLOCK_UPLOAD_ANSWER = 6  # scs of the answers to a block upload
-BLOCK_DOWNLOAD_ANSWER = 5  # scs of the answers to a block download
-BLOCK_CRC = 0x04  # cc / sc: CRC supported
-BLOCK_SIZE = 0x02  # s: size indicated
-
-
 PDO_PARAMETERS_END = 0x1C00  # 0x1400-0x1BFF: the PDO communication and mapping parameters (CiA 301 Table 43)
 
 

@@ -1,12 +1,11 @@
 """SDO protocol rules and abort codes (CiA 301 §7.2.4, Table 22) beyond the basic transfers of
 test_sdo.py: command specifiers, access, value ranges from the EDS limits, size indication, an open
-transfer superseded, aborted by the client, timed out by the server, and block transfer if offered.
+transfer superseded, aborted by the client, timed out by the server (block transfer: test_sdo_block.py).
 The objects come from the EDS (a write-only one, the limited ones, a missing index)."""
 
 from __future__ import annotations
 
 import struct
-import time
 
 import canopen
 import pytest
@@ -24,10 +23,6 @@ from hil.canopen.protocol import (
 )
 from hil.conformance.clauses import Clause, clause
 from hil.conformance.declaration import (
-    BLOCK_CRC,
-    BLOCK_DOWNLOAD_ANSWER,
-    BLOCK_SIZE,
-    BLOCK_UPLOAD_ANSWER,
     Code,
     readable,
     size_of,
@@ -226,27 +221,3 @@ def test_server_times_out_open_transfer(drive: DriveProbe) -> None:
     abort = abort_of(bytes(msg.data))
     assert abort is not None and abort.code == AbortCode.TIMEOUT, (
         f"unsolicited answer to an open upload: RX {bytes(msg.data).hex(' ')}, expected abort 0x05040000")
-
-
-# (the initiate: upload of 0x1008 with CRC and 127 segments a block; download into 0x1017, 2 bytes, CRC)
-BLOCK = [("upload", request(ClientCommand.BLOCK_UPLOAD << 5 | BLOCK_CRC, DEVICE_NAME, 0, bytes([127])),
-          BLOCK_UPLOAD_ANSWER),
-         ("download", request(ClientCommand.BLOCK_DOWNLOAD << 5 | BLOCK_CRC | BLOCK_SIZE, HEARTBEAT_TIME, 0,
-                              struct.pack("<I", 2)), BLOCK_DOWNLOAD_ANSWER)]
-
-
-@pytest.mark.parametrize(("sent", "answer"), [b[1:] for b in BLOCK], ids=[b[0] for b in BLOCK])
-@clause(Clause.SDO_BLOCK)
-def test_block_transfer(drive: DriveProbe, sent: bytes, answer: int) -> None:
-    """block upload of 0x1008 / block download into 0x1017: the initiate is answered as a block initiate, or
-    aborted with 0x05040001 when block transfer is not offered"""
-    reply = drive.tester.sdo(drive.node, sent)
-    abort = abort_of(reply)
-    if abort is not None and abort.code == AbortCode.COMMAND_SPECIFIER:
-        pytest.skip("block transfer not offered: its initiate aborted with 0x05040001")
-    assert abort is None, f"block initiate: abort 0x{abort.code:08X}, expected 0x05040001 if not offered"
-    assert sdo_specifier(reply[0]) == answer, f"block initiate answered {reply.hex(' ')}"
-    index, subindex = struct.unpack_from("<HB", sent, 1)
-    drive.tester.abort_transfer(drive.node, index, subindex, AbortCode.GENERAL)
-    time.sleep(limit(0.05))
-    pytest.skip("block transfer offered (the initiate is answered): the suite runs no block transfer yet")

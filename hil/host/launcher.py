@@ -134,14 +134,14 @@ class Launcher:
         """Start every process; on failure everything started is stopped again and LaunchError raised.
 
         ``release=False`` leaves a lock-step bus held after every node joined (a timed host then
-        attaches and calls :meth:`release`).
+        attaches and calls :meth:`release`). ``timeout``: wall seconds for each role's nodes to join
+        (default: the system's ``ready_timeout``).
         """
         from hil.memory import GlobalMemory
 
         self.check_not_running()
         s = self.system
         timeout = s.supervise.ready_timeout if timeout is None else timeout
-        deadline = time.monotonic() + timeout
         try:
             self.memory = GlobalMemory.create(s.memory, axes=len(s.axes), sample_period=s.sample_period,
                                               card_layout=s.layout)
@@ -152,6 +152,7 @@ class Launcher:
             # that beat its drive saw the drive's boot-up and sent NMT start again (the log then
             # depended on which process started first)
             for _, group in itertools.groupby(self.nodes, key=lambda n: n.role):
+                deadline = time.monotonic() + timeout  # per role: a loaded machine starts slowly, not never
                 for node in group:
                     self.spawn(node)
                 if node.role is Role.BUS:

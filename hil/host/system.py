@@ -90,7 +90,7 @@ class PlantConfig:
 class SuperviseConfig:
     restart: RestartPolicy = RestartPolicy.ON_FAILURE
     max_restarts: int = 3
-    ready_timeout: float = 30.0  # wall s for every node to report ready
+    ready_timeout: float = 30.0  # wall s for each role's nodes to join, and for the cards to report ready
     stop_timeout: float = 5.0  # wall s a process gets between SIGTERM and SIGKILL
     redownload: bool = True  # download a restarted card's algorithm again
 

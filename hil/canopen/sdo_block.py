@@ -92,6 +92,8 @@ class Phase(Enum):
 class BlockDownload:
     """A block download the server accepted (its initiate answered by :meth:`initiate_answer`)."""
 
+    crc_of = staticmethod(sdo_crc)
+
     def __init__(self, index: int, subindex: int, crc: bool, size: int | None, blksize: int) -> None:
         self.index, self.subindex = index, subindex
         self.crc = crc  # the client supports it (this server always does): both use it
@@ -154,8 +156,8 @@ class BlockDownload:
             raise SdoAbort(code, f"{len(payload)} bytes received, {self.size} announced")
         if self.crc:
             _, crc = END_CRC.unpack_from(data)
-            if crc != sdo_crc(payload):
-                raise SdoAbort(AbortCode.CRC, f"CRC 0x{crc:04X}, the data's is 0x{sdo_crc(payload):04X}")
+            if crc != self.crc_of(payload):
+                raise SdoAbort(AbortCode.CRC, f"CRC 0x{crc:04X}, the data's is 0x{self.crc_of(payload):04X}")
         access.sdo_write(self.index, self.subindex, payload)
         self.done = True
         return _frame(sdo_block(SDO_SCS_BLOCK_DOWNLOAD, BlockCommand.END))
@@ -163,6 +165,8 @@ class BlockDownload:
 
 class BlockUpload:
     """A block upload the server accepted (its initiate answered by :meth:`initiate_answer`)."""
+
+    crc_of = staticmethod(sdo_crc)
 
     def __init__(self, index: int, subindex: int, payload: bytes, crc: bool, blksize: int) -> None:
         self.index, self.subindex = index, subindex
@@ -194,11 +198,14 @@ class BlockUpload:
         self._offset = min(len(self.payload), self._offset + ackseq * SDO_SEGMENT_DATA)
         if ackseq == self._sent and self._last_sent:
             self.phase = Phase.END
-            unused = -len(self.payload) % SDO_SEGMENT_DATA if self.payload else SDO_SEGMENT_DATA
-            crc = sdo_crc(self.payload) if self.crc else 0
-            command = sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.END, unused=unused)
-            return [_frame(command, crc.to_bytes(2, "little"))]
+            return [self.end_frame()]
         return self._sub_block()  # the next one, or the rest of this one again
+
+    def end_frame(self) -> bytes:
+        """The server's end: the unused bytes of the last segment, the CRC (0 without)."""
+        unused = -len(self.payload) % SDO_SEGMENT_DATA if self.payload else SDO_SEGMENT_DATA
+        crc = self.crc_of(self.payload) if self.crc else 0
+        return _frame(sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.END, unused=unused), crc.to_bytes(2, "little"))
 
     @property
     def _last_sent(self) -> bool:

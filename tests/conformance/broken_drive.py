@@ -27,7 +27,16 @@ of that family fails, naming its clause, against it:
 * ``sync-fixed`` (SYNC): the SYNC consumer stays on 0x080 whatever 0x1005 says;
 * ``mode-display-stuck`` (CiA 402): 0x6061 always shows the power-on mode;
 * ``halt-disables`` (CiA 402): controlword bit 8 (halt) disables operation;
-* ``wo-readable`` (SDO, EDS): a write-only object uploads (0 bytes of its size) instead of 0x06010001.
+* ``wo-readable`` (SDO, EDS): a write-only object uploads (0 bytes of its size) instead of 0x06010001;
+* ``timeout-code`` (SDO): a transfer the client left open is aborted 0x08000000, not 0x05040000;
+* ``block-crc-init`` (SDO): the block CRC starts from 0xFFFF (CRC-16/CCITT-FALSE), not 0 (XMODEM);
+* ``block-crc-ignored`` (SDO): a block download's wrong CRC is taken;
+* ``block-crc-forced`` (SDO): the block download CRC is checked when the client said it has none;
+* ``block-seq-ignored`` (SDO): a block download segment is taken whatever its sequence number;
+* ``block-size-any`` (SDO): a block upload takes block sizes 0 and 128 (as 127);
+* ``block-length-code`` (SDO): a block download of more or fewer bytes than announced (or than the
+  object has) is aborted 0x08000000, not 0x06070010/12/13;
+* ``block-last-n`` (SDO): a block upload's end says 0 unused bytes, whatever the last segment held.
 """
 
 from __future__ import annotations
@@ -36,6 +45,7 @@ import argparse
 import signal
 import sys
 from types import FrameType
+from typing import Any
 
 import can
 
@@ -45,14 +55,17 @@ from hil.canopen.node import NmtState
 from hil.canopen.od import Entry, Value
 from hil.canopen.pdo import SYNCHRONOUS_MAX, Direction, PdoChannel
 from hil.canopen.protocol import (
+    SDO_BLOCK_LAST,
     ClientCommand,
     CommObject,
     Controlword,
     FunctionCode,
     NmtCommand,
+    sdo_crc,
     sdo_specifier,
 )
 from hil.canopen.sdo import abort_frame
+from hil.canopen.sdo_block import BlockDownload, BlockUpload, Writer
 from hil.servo_drive.cia402 import State
 from hil.servo_drive.drive import ServoDrive
 from hil.servo_drive.link import InertiaLoad
@@ -64,15 +77,84 @@ MODES_DISPLAY_DEFAULT = DRIVE_OD.entry(*K_MODES_DISPLAY).default
 BUGS = ("heartbeat-period", "sdo-in-stopped", "wrong-abort", "pdo-skip", "stale-mapping", "level-reset",
         "command-kept", "emcy-repeat", "eds-default", "ro-writable", "no-error-register", "specifier-code",
         "range-code", "answer-client-abort", "stop-ignored", "reset-comm-all", "unknown-nmt-resets", "pdo-rules-off",
-        "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables", "wo-readable")
+        "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables", "wo-readable", "timeout-code",
+        "block-crc-init", "block-crc-ignored", "block-crc-forced", "block-seq-ignored", "block-size-any",
+        "block-length-code", "block-last-n")
 ENCODER_MULTIPLIER = 0x2005  # const 4 in the drive's EDS
 ERROR_REGISTER = int(CommObject.ERROR_REGISTER)
 UNKNOWN_SPECIFIER = 7
 HALT = int(Controlword.HALT)
+BLOCK_UPLOAD_INITIATE = (0xA0, 0xA4)  # ccs 5, cs 0, without / with CRC
+SDO_TIMEOUT = int(AbortCode.TIMEOUT).to_bytes(4, "little")
+LENGTH_CODES = (AbortCode.LENGTH_MISMATCH, AbortCode.LENGTH_TOO_HIGH, AbortCode.LENGTH_TOO_LOW)
+
+
+def crc_from_ffff(data: bytes, crc: int = 0) -> int:  # the start value ignored: 0xFFFF
+    return sdo_crc(data, 0xFFFF)
+
+
+class CrcInitDownload(BlockDownload):
+    crc_of = staticmethod(crc_from_ffff)
+
+
+class CrcInitUpload(BlockUpload):
+    crc_of = staticmethod(crc_from_ffff)
+
+
+class CrcIgnoredDownload(BlockDownload):
+    def _end(self, command: int, data: bytes, access: Writer) -> bytes:
+        self.crc = False
+        return super()._end(command, data, access)
+
+
+class CrcForcedDownload(BlockDownload):
+    def __init__(self, index: int, subindex: int, crc: bool, size: int | None, blksize: int) -> None:
+        super().__init__(index, subindex, True, size, blksize)
+
+
+class SeqIgnoredDownload(BlockDownload):
+    def _segment(self, command: int, data: bytes) -> bytes | None:
+        return super()._segment((command & SDO_BLOCK_LAST) | (self._seqno + 1), data)
+
+
+class LengthCodeDownload(BlockDownload):
+    def _end(self, command: int, data: bytes, access: Writer) -> bytes:
+        try:
+            return super()._end(command, data, access)
+        except SdoAbort as exc:
+            if exc.code in LENGTH_CODES:
+                raise SdoAbort(AbortCode.GENERAL, "wrong code on purpose") from None
+            raise
+
+
+class LastNUpload(BlockUpload):
+    def end_frame(self) -> bytes:
+        frame = super().end_frame()
+        return bytes([frame[0] & ~0x1C]) + frame[1:]
+
+
+BLOCK_CLASSES: dict[str, tuple[type[BlockDownload], type[BlockUpload]]] = {
+    "block-crc-init": (CrcInitDownload, CrcInitUpload),
+    "block-crc-ignored": (CrcIgnoredDownload, BlockUpload),
+    "block-crc-forced": (CrcForcedDownload, BlockUpload),
+    "block-seq-ignored": (SeqIgnoredDownload, BlockUpload),
+    "block-length-code": (LengthCodeDownload, BlockUpload),
+    "block-last-n": (BlockDownload, LastNUpload),
+}
 
 
 class BrokenDrive(ServoDrive):
     bug = ""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if self.bug in BLOCK_CLASSES:
+            self.sdo.block_download, self.sdo.block_upload = BLOCK_CLASSES[self.bug]
+
+    def _transmit(self, cob_id: int, data: bytes, *args: Any, **kwargs: Any) -> None:
+        if self.bug == "timeout-code" and cob_id == self._sdo_tx and data[0] == 0x80 and data[4:8] == SDO_TIMEOUT:
+            data = data[:4] + int(AbortCode.GENERAL).to_bytes(4, "little")
+        super()._transmit(cob_id, data, *args, **kwargs)
 
     def _send_heartbeat(self) -> None:
         super()._send_heartbeat()
@@ -152,6 +234,9 @@ class BrokenDrive(ServoDrive):
             if self.bug == "specifier-code" and command == UNKNOWN_SPECIFIER:
                 self._transmit(self._sdo_tx, abort_frame(index, subindex, AbortCode.GENERAL))
                 return
+            if self.bug == "block-size-any" and msg.data[0] in BLOCK_UPLOAD_INITIATE and msg.data[4] in (0, 128):
+                msg = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False,
+                                  data=bytes(msg.data[:4]) + b"\x7f" + bytes(msg.data[5:]))
             if self.bug == "answer-client-abort" and command == ClientCommand.ABORT:
                 super()._dispatch(msg, now)
                 self._transmit(self._sdo_tx, abort_frame(index, subindex, AbortCode.GENERAL))

@@ -28,7 +28,7 @@ BROKEN: list[tuple[str, str, set[Clause]]] = [
     ("no-error-register", "test_mandatory_object", {C.OD_MANDATORY}),
     ("specifier-code", "test_bad_command_specifier", {C.SDO_COMMAND_SPECIFIER}),
     ("range-code", "test_value_outside_the_limits", {C.SDO_VALUE_RANGE}),
-    ("answer-client-abort", "test_client_abort_gets_no_answer", {C.SDO_PROTOCOL}),
+    ("answer-client-abort", "test_client_abort", {C.SDO_PROTOCOL}),
     ("stop-ignored", "test_nmt_transition and pre-operational-stop", {C.NMT_TRANSITION}),
     ("reset-comm-all", "test_reset_scope", {C.NMT_RESET_SCOPE}),
     ("unknown-nmt-resets", "test_unknown_command_ignored", {C.NMT_UNKNOWN_COMMAND}),
@@ -39,6 +39,15 @@ BROKEN: list[tuple[str, str, set[Clause]]] = [
     ("mode-display-stuck", "test_mode_of_operation", {C.DS402_MODES}),
     ("halt-disables", "test_halt_keeps_state", {C.DS402_HALT}),
     ("wo-readable", "test_read_write_only or test_eds_object and 0x2110", {C.SDO_ACCESS, C.EDS_OBJECT}),
+    ("timeout-code", "test_server_times_out_open_transfer or test_block_transfer_times_out",
+     {C.SDO_PROTOCOL, C.SDO_BLOCK_TIMEOUT}),
+    ("block-crc-init", "test_block_upload or test_block_download", {C.SDO_BLOCK}),
+    ("block-crc-ignored", "test_block_download_wrong_crc", {C.SDO_BLOCK_CRC}),
+    ("block-crc-forced", "test_block_download and no-crc", {C.SDO_BLOCK}),
+    ("block-seq-ignored", "test_block_download_segment_out_of_order", {C.SDO_BLOCK_SEQUENCE}),
+    ("block-size-any", "test_block_upload_invalid_block_size", {C.SDO_BLOCK_SIZE}),
+    ("block-length-code", "test_block_download_size_indication", {C.SDO_SIZE}),
+    ("block-last-n", "test_block_upload", {C.SDO_BLOCK}),
 ]
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import time
 from typing import Any
 
@@ -19,7 +20,7 @@ from hil.memory import GlobalMemory, list_memories, memory_path, remove
 from hil.memory import layout as L
 from hil.memory.addrmap import FieldInfo, Placement
 from hil.memory.docs import map_table
-from hil.memory.errors import AccessError, BusError, MemoryNotFoundError
+from hil.memory.errors import AccessError, BusError, MemoryNotFoundError, UnknownFieldError
 from hil.memory.values import parse_text, show
 
 DEFAULT_MEMORY = DEFAULT_SYSTEM  # the default system's memory
@@ -161,6 +162,33 @@ def cmd_map(args: argparse.Namespace) -> int:
     return 0
 
 
+CARD_PATH = re.compile(r"^card(\d+)\.")
+
+
+def _numbered_from_zero(mem: GlobalMemory, path: str, exc: UnknownFieldError) -> UnknownFieldError:
+    """``exc``, saying how card windows are numbered when ``path`` names one beyond the memory's axes (card4
+    of a 4-axis memory is an axis 5 it does not have)."""
+    match = CARD_PATH.match(path)
+    if match is None or int(match.group(1)) < mem.axes:
+        return exc
+    return UnknownFieldError(f"{exc}: the card windows are card0..card{mem.axes - 1}, numbered from 0, for "
+                             f"axes 1..{mem.axes} (memory {mem.name!r} has {mem.axes} axes)")
+
+
+def _resolve(mem: GlobalMemory, path: str) -> tuple[Placement, FieldInfo]:
+    try:
+        return mem.amap.resolve(path)
+    except UnknownFieldError as exc:
+        raise _numbered_from_zero(mem, path, exc) from None
+
+
+def _field(mem: GlobalMemory, path: str) -> Any:
+    try:
+        return mem.field(path)
+    except UnknownFieldError as exc:
+        raise _numbered_from_zero(mem, path, exc) from None
+
+
 def _field_line(mem: GlobalMemory, place: Placement, f: FieldInfo, raw: Any, raw_only: bool = False) -> str:
     addr = place.base + f.offset // 2
     raw_text, phys_text = show(f, raw)
@@ -184,7 +212,7 @@ def cmd_peek(args: argparse.Namespace) -> int:
             _dump_block(mem, args.target, raw_only=False)
             return 0
         else:
-            place, f = mem.amap.resolve(args.target)
+            place, f = _resolve(mem, args.target)
         view = mem.view(place.path)
         print(_field_line(mem, place, f, view.get(f.name)))
     return 0
@@ -210,7 +238,7 @@ def cmd_poke(args: argparse.Namespace) -> int:
                                f"field {place.path}.{f.name} at {address - index:#06x}; poke the field or its "
                                "first word", address)
         else:
-            place, f = mem.amap.resolve(args.target)
+            place, f = _resolve(mem, args.target)
         path = f"{place.path}.{f.name}"
         if f.name == "seq":
             raise AccessError(f"{path} is kept by the consistency protocol")
@@ -261,7 +289,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     if args.count < 0:
         raise ConfigError(f"--count must be >= 0, got {args.count}")
     with open_memory(args, "tool") as mem:
-        fields = [mem.field(name) for name in args.fields]  # unknown names fail before any output
+        fields = [_field(mem, name) for name in args.fields]  # unknown names fail before any output
         print("  ".join(["time", *args.fields]))
         t0 = time.monotonic()
         n = 0

@@ -125,7 +125,7 @@ def summary(campaign: Campaign, rows: list[dict[str, str]], figures: list[Path],
              f"{len(rows)} of {len(campaign.runs)} runs in the table ({len(ok)} ok, {len(failed)} failed); "
              f"base system {campaign.system_spec}; swept: {', '.join(campaign.swept) or 'nothing'}.",
              f"Wall time per run: mean {np.mean(wall):.1f} s, total {sum(wall):.0f} s{_start_up(ok)}." if wall else "",
-             ""]
+             _code_versions(ok), ""]
     keys = [k for k in campaign.swept]
     head = ["run", *keys, *campaign.metrics]
     lines += ["| " + " | ".join(head) + " |", "|" + "|".join(" --- " for _ in head) + "|"]
@@ -139,6 +139,14 @@ def summary(campaign: Campaign, rows: list[dict[str, str]], figures: list[Path],
         lines += ["", "## Figures", ""]
         lines += [f"![{p.stem}]({p.relative_to(out_dir).as_posix()})" for p in figures]
     return "\n".join(lines) + "\n"
+
+
+def _code_versions(ok: list[dict[str, str]]) -> str:
+    """A warning when the runs ran different code (their results and CAN-log hashes need not agree)."""
+    codes = sorted({r.get("code_hash", "") for r in ok} - {""})
+    if len(codes) <= 1:
+        return f"Code hash {codes[0]} in every run." if codes else ""
+    return f"**The runs ran {len(codes)} versions of the code** ({', '.join(codes)}): compare only rows of one."
 
 
 def _start_up(ok: list[dict[str, str]]) -> str:

@@ -20,7 +20,10 @@ its metrics.
 
 **The CAN-log hash** is SHA-256 over the recorded log (python-can ``.log``) with each line's channel
 column (the run's own bus name, which differs between engines and attempts) left out: two runs of
-the same parameters give the same hash whatever they were called.
+the same parameters give the same hash whatever they were called, with the same code. **The code
+hash** is SHA-256 over the source of the packages a run's processes import (hil, firmware_models),
+read as the run starts: rows with different code hashes ran different code (a campaign in a working
+tree that others edit), and their CAN-log hashes need not agree.
 """
 
 from __future__ import annotations
@@ -58,6 +61,7 @@ STATUS_OK = "ok"
 STATUS_FAILED = "failed"
 RESULT_MARK = "CAMPAIGN-RESULT "  # the child's one result line on stdout
 ESTIMATE_DECIMATION = 10  # the saved estimate histories keep every 10th row
+CODE_PACKAGES = ("hil", "firmware_models")  # what a run's processes import: the code the code hash covers
 
 
 def can_log_hash(path: Path) -> tuple[str, int]:
@@ -70,6 +74,18 @@ def can_log_hash(path: Path) -> tuple[str, int]:
             digest.update(parts[0] + b" " + parts[2] if len(parts) == 3 else line)
             frames += 1
     return digest.hexdigest(), frames
+
+
+def code_hash() -> str:
+    """SHA-256 over the Python source of CODE_PACKAGES (relative path and text of each file), 16 hex digits."""
+    import importlib
+
+    digest = hashlib.sha256()
+    for package in CODE_PACKAGES:
+        root = Path(importlib.import_module(package).__file__ or "").parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(path.relative_to(root.parent).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
 
 
 def system_name(spec: RunSpec) -> str:
@@ -98,6 +114,7 @@ def _inject_hook(system: System, faults: list[dict[str, Any]], t0: float) -> Any
 def execute(spec: RunSpec, out_dir: Path) -> dict[str, Any]:
     """The run itself, in this process (the child): returns the row's measured part."""
     wall0 = time.monotonic()
+    code = code_hash()
     base = load_system(spec.system_spec).renamed(system_name(spec))
     system, exp = configure(base, spec.params)
     run_out = out_dir / "runs" / spec.run_id
@@ -143,7 +160,7 @@ def execute(spec: RunSpec, out_dir: Path) -> dict[str, Any]:
         can_log.unlink()
     with contextlib.suppress(OSError):
         run_out.rmdir()  # nothing kept for this run
-    return {"metrics": compute(spec.metrics, record), "can_hash": digest, "can_frames": frames,
+    return {"metrics": compute(spec.metrics, record), "can_hash": digest, "can_frames": frames, "code_hash": code,
             "emulated_s": emulated - t_start, "first_sample_at": first_sample_at, "wall_s": time.monotonic() - wall0}
 
 
@@ -175,6 +192,7 @@ def row_for(spec: RunSpec, result: dict[str, Any] | None, error: str | None, wal
         row[m] = math.nan if value is None else float(value)
     row["can_hash"] = (result or {}).get("can_hash", "")
     row["can_frames"] = int((result or {}).get("can_frames", 0))
+    row["code_hash"] = str((result or {}).get("code_hash", ""))
     row["emulated_s"] = float((result or {}).get("emulated_s", math.nan))
     row["start_s"] = float((result or {}).get("start_s", math.nan))
     row["wall_s"] = wall

@@ -6,7 +6,8 @@
     table.finish()            # results.parquet from the CSV (the last row of each run id)
 
 Columns: ``run_id``, ``index``, every parameter of the campaign, ``status`` (ok or failed),
-``error``, every metric, ``can_hash``, ``can_frames``, ``emulated_s``, ``start_s`` (wall s from spawning
+``error``, every metric, ``can_hash``, ``can_frames``, ``code_hash`` (hil.campaign.run.code_hash),
+``emulated_s``, ``start_s`` (wall s from spawning
 the run to its first sample), ``wall_s``. A parameter value
 that is a table (a fault) is its canonical JSON text.
 """
@@ -24,7 +25,7 @@ from hil.campaign.spec import Campaign, CampaignError
 CSV_NAME = "results.csv"
 PARQUET_NAME = "results.parquet"
 FIXED_HEAD = ("run_id", "index")
-FIXED_TAIL = ("can_hash", "can_frames", "emulated_s", "start_s", "wall_s")
+FIXED_TAIL = ("can_hash", "can_frames", "code_hash", "emulated_s", "start_s", "wall_s")
 
 
 def columns(campaign: Campaign) -> list[str]:
@@ -73,7 +74,8 @@ class ResultsTable:
         import pyarrow.csv as pacsv
         import pyarrow.parquet as pq
 
-        text_columns = {"run_id": pa.string(), "status": pa.string(), "error": pa.string(), "can_hash": pa.string()}
+        text_columns = {"run_id": pa.string(), "status": pa.string(), "error": pa.string(), "can_hash": pa.string(),
+                        "code_hash": pa.string()}
         table = pacsv.read_csv(self.csv, convert_options=pacsv.ConvertOptions(
             column_types=text_columns, strings_can_be_null=False))
         ids = table.column("run_id").to_pylist()

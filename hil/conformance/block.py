@@ -92,19 +92,24 @@ class BlockClient:
 
     # --- upload ----------------------------------------------------------------------------------
     def initiate_upload(self, index: int, subindex: int, crc: bool, blksize: int = SDO_BLOCK_MAX,
-                        threshold: int = 0) -> bytes:
-        """The answer to a block upload initiate (SdoAborted on an abort)."""
+                        threshold: int = 0, check: bool = True) -> bytes:
+        """The answer to a block upload initiate (SdoAborted on an abort), checked to be the block
+        initiate's answer unless not ``check``."""
         self._index, self._subindex = index, subindex
         command = sdo_block(ClientCommand.BLOCK_UPLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC if crc else 0)
-        return self.request(SDO_FRAME.pack(command, index, subindex, bytes([blksize, threshold])),
-                            f"answer to the block upload initiate of 0x{index:04X}:{subindex:02X}")[0]
+        answer = self.request(SDO_FRAME.pack(command, index, subindex, bytes([blksize, threshold])),
+                              f"answer to the block upload initiate of 0x{index:04X}:{subindex:02X}")[0]
+        if check:
+            assert sdo_specifier(answer[0]) == SDO_SCS_BLOCK_UPLOAD and answer[0] & NARROW == BlockCommand.INITIATE, (
+                f"block upload initiate (protocol switch threshold {threshold}) answered {answer.hex(' ')}, "
+                "expected scs 6 ss 0 (0xC0..0xC6)")
+            assert struct.unpack_from("<HB", answer, 1) == (index, subindex), (
+                f"answer names another object: {answer.hex()}")
+        return answer
 
     def upload(self, index: int, subindex: int, crc: bool, blksize: int = SDO_BLOCK_MAX) -> Upload:
         """A whole block upload, every answer checked."""
         answer = self.initiate_upload(index, subindex, crc, blksize)
-        assert sdo_specifier(answer[0]) == SDO_SCS_BLOCK_UPLOAD and answer[0] & NARROW == BlockCommand.INITIATE, (
-            f"block upload initiate answered {answer.hex(' ')}, expected scs 6 ss 0 (0xC0..0xC6)")
-        assert struct.unpack_from("<HB", answer, 1) == (index, subindex), f"answer names another object: {answer.hex()}"
         size = struct.unpack_from("<I", answer, 4)[0] if answer[0] & SDO_BLOCK_SIZE else None
         both_crc = crc and bool(answer[0] & SDO_BLOCK_CRC)
         data = bytearray()

@@ -28,6 +28,9 @@ NO_RULES = ("canopen/node/local.py LocalNode.set_data: stores any value of the r
             "writable check; no limits (LowLimit/HighLimit), no CiA 301 PDO rules, no transmission type check")
 NO_EMCY = "canopen/emcy.py EmcyProducer: sends only when the application calls it; LocalNode never does"
 SDO_SERVER = "canopen/sdo/server.py SdoServer.on_request: "
+BLOCK_UPLOAD = (SDO_SERVER + "block_upload ('We currently don't support BLOCK UPLOAD') answers a block upload "
+                "initiate as a segmented upload (0x41) whatever the protocol switch threshold (0 here: no switch "
+                "allowed) and the block size, and the start (0xA3) the same way")
 
 EXPECTED_FAILURES: dict[str, str] = {
     "test_boot_up_after_reset[reset-node]": NMT_RESET,
@@ -65,10 +68,12 @@ EXPECTED_FAILURES: dict[str, str] = {
         "canopen/node/local.py LocalNode.set_data -> ODVariable: a VAR ignores the subindex; the length check "
         "answers 0x06070010 for 0x1017:01"),
     "test_client_abort_gets_no_answer": SDO_SERVER + "request_aborted only logs: the open upload goes on",
-    "test_block_transfer[upload]": (
-        SDO_SERVER + "block_upload ('We currently don't support BLOCK UPLOAD') answers the block initiate as a "
-        "segmented upload (0x41), not with an abort"),
+    **{f"test_block_upload[{c}]": BLOCK_UPLOAD for c in ("crc", "no-crc", "sub-blocks-of-2")},
+    **{f"test_block_upload_invalid_block_size[{n}]": BLOCK_UPLOAD for n in (0, 128)},
+    "test_block_transfer_times_out[upload]": BLOCK_UPLOAD,
 }
+# (the block download cases skip: SdoServer.block_download aborts every block download initiate with
+# 0x05040001, "Block download is not supported", which is how CiA 301 lets a server decline it)
 
 
 def normalized(name: str) -> str:

@@ -6,6 +6,7 @@ upload's lost segment with raw frames from a python-can client."""
 from __future__ import annotations
 
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -192,3 +193,25 @@ def test_bad_block_requests_get_one_abort_each_and_the_drive_serves_on(hil_drive
         block_write(remote, DEVICE_NAME, b"x" * 20)
     assert read_only.value.code == 0x06010002
     assert block_read(remote, DEVICE_NAME) == NAME
+
+
+def test_conformance_block_cases_against_a_domain(domain_drive: str, tmp_path: Path) -> None:
+    """``hil conformance``'s block cases with an EDS that declares the writable domain: the downloads go
+    there (40 bytes, 6 segments) instead of 0x1017, and every block case passes, none skips."""
+    eds = tmp_path / "with_domain.eds"
+    eds.write_text(eds_text() + "\n" + (HERE / "domain.eds").read_text())
+    report = tmp_path / "report.xml"
+    rx = cob_id(FunctionCode.SDO_RX, NODE)
+    with can.Bus(interface="hil", channel=domain_drive, can_filters=[{"can_id": rx, "can_mask": 0x7FF}]) as bus:
+        out = subprocess.run([sys.executable, "-m", "hil.cli.main", "conformance", "--can", f"hil:{domain_drive}",
+                              "--node", str(NODE), "--eds", str(eds), "-k", "block", "--report", str(report)],
+                             capture_output=True, timeout=150)
+        requests = []
+        while (msg := bus.recv(timeout=0.5)) is not None:
+            requests.append(bytes(msg.data))
+    summary = report.with_suffix(".txt").read_text()
+    assert out.returncode == 0, out.stdout.decode()[-4000:]
+    assert " 0 skipped, 0 failed" in summary and summary.count("PASS ") >= 14, summary
+    initiates = [r for r in requests if r[0] >> 5 == ClientCommand.BLOCK_DOWNLOAD and r[0] & 1 == 0 and len(r) == 8
+                 and r[1:4] == DOMAIN.to_bytes(2, "little") + b"\0"]
+    assert len(initiates) >= 7, f"block download initiates into 0x2FF0: {len(initiates)}"  # every download case

@@ -202,7 +202,7 @@ def test_block_upload_invalid_block_size(drive: DriveProbe, node_eds: canopen.Ob
     var = upload_object(node_eds)
     client = BlockClient(drive.tester, drive.node)
     try:
-        answer = client.initiate_upload(var.index, var.subindex, True, blksize)
+        answer = client.initiate_upload(var.index, var.subindex, True, blksize, check=False)
     except SdoAborted as exc:
         offered(exc)
         assert exc.code == AbortCode.BLOCK_SIZE, f"block size {blksize}: abort 0x{exc.code:08X}, expected 0x05040002"

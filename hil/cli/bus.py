@@ -1,4 +1,9 @@
-"""``hil bus``: serve, list, inspect, record, bridge and disturb emulated CAN buses."""
+"""``hil bus``: serve, list, inspect, record, bridge and disturb emulated CAN buses.
+
+Every command but serve and list takes the bus as NAME or --system SYSTEM (a running system's
+name, a profile or a .toml file: its bus); without either, the bus of the only system up, else of
+the default system (scara).
+"""
 
 from __future__ import annotations
 
@@ -48,23 +53,23 @@ def add_subparser(subparsers: Any) -> None:
     lister.set_defaults(func=_list)
 
     info = sub.add_parser("info", help="one bus's state as JSON")
-    info.add_argument("name")
+    _add_name(info)
     info.set_defaults(func=_info)
 
     record = sub.add_parser("record", help="record a bus to any file python-can writes (.asc .blf .csv .log ...)")
-    record.add_argument("name")
+    _add_name(record)
     record.add_argument("file")
     record.add_argument("--duration", type=float, help="stop after this many seconds (default: until Ctrl-C)")
     record.add_argument("--count", type=int, help="stop after this many frames")
     record.set_defaults(func=_record)
 
     bridge = sub.add_parser("bridge", help="join the bus to another python-can bus in both directions")
-    bridge.add_argument("name")
+    _add_name(bridge)
     bridge.add_argument("--to", required=True, metavar="IFACE:CH", help="the other bus, e.g. socketcan:can0")
     bridge.set_defaults(func=_bridge)
 
     inject = sub.add_parser("inject", help="drop, delay or destroy the next N matching frames")
-    inject.add_argument("name")
+    _add_name(inject)
     inject.add_argument("action", choices=[a.value for a in FaultAction])
     inject.add_argument("--id", type=lambda s: int(s, 0), help="arbitration id to match (default: any)")
     inject.add_argument("--mask", type=lambda s: int(s, 0), help="id mask (default: all bits of --id)")
@@ -74,20 +79,32 @@ def add_subparser(subparsers: Any) -> None:
     inject.set_defaults(func=_inject)
 
     busoff = sub.add_parser("busoff", help="force a client bus-off (or --recover it)")
-    busoff.add_argument("name")
+    _add_name(busoff)
     busoff.add_argument("client", help="client name or id (see 'hil bus list')")
     busoff.add_argument("--recover", action="store_true")
     busoff.set_defaults(func=_busoff)
 
     for verb, text in (("hold", "stop the lock-step clock"), ("release", "let the lock-step clock run")):
         p = sub.add_parser(verb, help=text)
-        p.add_argument("name")
+        _add_name(p)
         p.set_defaults(func=_simple_request, cmd=verb)
 
     send = sub.add_parser("send", help="send one frame, cansend style: ID#DATA (ID of 8 hex digits = extended)")
-    send.add_argument("name")
+    _add_name(send)
     send.add_argument("frame")
     send.set_defaults(func=_send)
+
+
+def _add_name(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", nargs="?", help="the bus (default: the only system up, else scara)")
+    parser.add_argument("--system", metavar="SYSTEM", help="a running system, a profile or a .toml file: its bus")
+
+
+def bus_name(args: argparse.Namespace) -> str:
+    """The bus NAME or --system names (an emulated system's bus has the system's name)."""
+    from hil.cli.common import system_name
+
+    return system_name(args.name, args.system)
 
 
 def _serve(args: argparse.Namespace) -> int:
@@ -140,12 +157,12 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
-    print(json.dumps(_request(args.name, "info"), indent=2))
+    print(json.dumps(_request(bus_name(args), "info"), indent=2))
     return 0
 
 
 def _simple_request(args: argparse.Namespace) -> int:
-    _request(args.name, args.cmd)
+    _request(bus_name(args), args.cmd)
     return 0
 
 
@@ -155,13 +172,13 @@ def _inject(args: argparse.Namespace) -> int:
     if args.id is not None:
         arguments["can_id"] = args.id
         arguments["can_mask"] = args.mask if args.mask is not None else 0x1FFFFFFF
-    print(_request(args.name, "inject", **arguments)["rule"])
+    print(_request(bus_name(args), "inject", **arguments)["rule"])
     return 0
 
 
 def _busoff(args: argparse.Namespace) -> int:
     client: Any = int(args.client) if args.client.isdigit() else args.client
-    _request(args.name, "busoff", client=client, on=not args.recover)
+    _request(bus_name(args), "busoff", client=client, on=not args.recover)
     return 0
 
 
@@ -187,7 +204,7 @@ def parse_cansend(text: str) -> can.Message:
 
 def _send(args: argparse.Namespace) -> int:
     msg = parse_cansend(args.frame)
-    with HilBus(channel=args.name, client_name="hil-bus-send") as bus:
+    with HilBus(channel=bus_name(args), client_name="hil-bus-send") as bus:
         bus.send(msg)
         bus.request("info")  # a round trip: the frame has reached the server when this returns
     return 0
@@ -206,8 +223,9 @@ def _record(args: argparse.Namespace) -> int:
     _stop_on_signals(stop)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     count = 0
-    with HilBus(channel=args.name, client_name="hil-bus-record") as bus, can.Logger(args.file) as writer:
-        print(f"recording bus {args.name} to {args.file}", flush=True)
+    name = bus_name(args)
+    with HilBus(channel=name, client_name="hil-bus-record") as bus, can.Logger(args.file) as writer:
+        print(f"recording bus {name} to {args.file}", flush=True)
         while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
             msg = bus.recv(timeout=0.1)
             if msg is None:
@@ -229,7 +247,8 @@ def _bridge(args: argparse.Namespace) -> int:
     parse_bus_spec(args.to)  # a bad --to fails before anything opens
     stop = threading.Event()
     _stop_on_signals(stop)
-    with HilBus(channel=args.name, client_name=f"bridge-{args.to}") as ours, open_bus(args.to) as theirs:
+    name = bus_name(args)
+    with HilBus(channel=name, client_name=f"bridge-{args.to}") as ours, open_bus(args.to) as theirs:
         # Neither side receives its own frames, so a frame crosses once and never comes back: no echo loop.
         def pump(source: can.BusABC, sink: can.BusABC) -> None:
             while not stop.is_set():
@@ -251,7 +270,7 @@ def _bridge(args: argparse.Namespace) -> int:
         threads = [threading.Thread(target=pump, args=pair, daemon=True) for pair in ((ours, theirs), (theirs, ours))]
         for thread in threads:
             thread.start()
-        print(f"bridging hil:{args.name} <-> {args.to}", flush=True)
+        print(f"bridging hil:{name} <-> {args.to}", flush=True)
         while not stop.is_set():
             stop.wait(0.2)
         for thread in threads:

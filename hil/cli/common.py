@@ -70,6 +70,17 @@ def system_name(name: str | None, system: str | None) -> str:
     return load_named_system(given).name
 
 
+def system_can(system: str) -> str:
+    """The ``--can`` of the system ``--system`` names: a running system's bus, a profile's or a file's, else
+    ``hil:NAME`` (a bus started on its own: ``hil bus serve NAME``)."""
+    from hil.host.system import profile_names
+    from hil.host.teardown import read_state
+
+    if read_state(system) or system in profile_names() or system.endswith(".toml") or "/" in system:
+        return load_named_system(system).bus.can
+    return f"hil:{system}"
+
+
 class NodeStop(BaseException):
     """Raised by a node's stop-signal handler, so that a blocked receive or a held lock-step clock cannot
     keep the node (a BaseException: no ``except Exception`` on the way swallows it)."""

@@ -5,6 +5,7 @@
     hil conformance --can hil:lab --node 1 --profile 301                     # CiA 301 only (no 402 group)
     hil conformance --can hil:lab --profile card --card-node 0x21 --card-drive 1
     hil conformance --can hil:lab --node 1 --report out/conformance.xml      # JUnit XML + .txt + .md
+    hil conformance --system scara --profile card --card-drive 1             # a running system, by its name
 
 Runs pytest in this process on the cases of :mod:`hil.conformance.checks` with the plugin
 ``hil.conformance.plugin``; prints per node the counts of passed, skipped and failed cases of each
@@ -29,7 +30,7 @@ import can
 
 from hil.bus.spec import open_bus, parse_bus_spec
 from hil.canopen.protocol import NODE_IDS, FunctionCode
-from hil.cli.common import add_can_argument
+from hil.cli.common import DEFAULT_CAN, add_can_argument
 from hil.conformance import CHECKS_DIR
 from hil.conformance.options import DRIVE_PROFILES, add_cli_options, plugin_argv
 from hil.conformance.tester import limit
@@ -42,6 +43,8 @@ def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser("conformance", help="run the CANopen / CiA 402 / CSA12 conformance suite",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_can_argument(parser)
+    parser.add_argument("--system", metavar="SYSTEM",
+                        help="a running system's name, a profile or a .toml file: its bus, instead of --can")
     add_cli_options(parser)
     parser.add_argument("--report", type=Path, metavar="FILE",
                         help="write JUnit XML to FILE, the summary to FILE with the suffix .txt and the one-page "
@@ -79,6 +82,13 @@ def sync_on_bus(bus: can.BusABC, seconds: float = 0.3) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.system is not None:
+        from hil.cli.common import system_can
+
+        can_text = system_can(args.system)
+        if args.can not in (DEFAULT_CAN, can_text):
+            raise ConfigError(f"give the bus once: --system {args.system} (bus {can_text}) or --can {args.can}")
+        args.can = can_text
     parse_bus_spec(args.can)  # a bad --can fails here, with the valid forms
     if args.profile in DRIVE_PROFILES and not args.nodes:
         raise ConfigError(f"--profile {args.profile} needs the drives under test: --node ID (repeatable)")

@@ -3,7 +3,9 @@
 :class:`CanopenSlave` is the seam: its public methods :meth:`~CanopenSlave.handle` (one received
 frame), :meth:`~CanopenSlave.poll` (timers) and :meth:`~CanopenSlave.next_deadline` check, count
 and dispatch; a device profile subclasses it and overrides the private hooks ``_on_sync``,
-``_on_rpdo``, ``_on_write``, ``_on_reset_application`` and ``_on_nmt``. Nothing a peer sends makes
+``_on_rpdo``, ``_on_write``, ``_on_reset_application``, ``_on_nmt`` and the two supervision
+reactions ``_on_rpdo_timeout`` (an RPDO's deadline monitoring, 0x1400+n sub 5) and
+``_on_heartbeat_timeout`` (the heartbeat consumer, 0x1016). Nothing a peer sends makes
 ``handle`` raise: bad frames are counted (:class:`NodeCounters`) and answered with the protocol's
 error (an SDO abort, an EMCY 0x8210 for a PDO of the wrong length).
 
@@ -60,6 +62,7 @@ from hil.canopen.protocol import (
     NmtState,
 )
 from hil.canopen.sdo import SdoServer
+from hil.canopen.supervision import CONSUMER_HEARTBEAT, HeartbeatConsumer
 
 __all__ = ["EMCY_BASE", "FunctionCode", "NmtCommand", "NmtState"]  # re-exported: declared in hil.canopen.protocol
 
@@ -144,6 +147,8 @@ class CanopenSlave:
         self._sync_rpdos: list[PdoChannel] = []  # valid RPDOs of types 0..240 (their data waits for SYNC)
         self._sync_tpdos: list[PdoChannel] = []  # valid TPDOs of types 0..240
         self._event_tpdos: list[PdoChannel] = []  # valid TPDOs of type 254/255
+        self._watched_rpdos: list[PdoChannel] = []  # valid RPDOs with deadline monitoring (event timer)
+        self.heartbeat_consumer = HeartbeatConsumer()  # 0x1016
         #: bumped whenever accepted_ids() or an RPDO's transmission type may have changed (acceptance filters)
         self.listen_generation = 0
         self._next_heartbeat: float | None = None
@@ -188,6 +193,7 @@ class CanopenSlave:
                     self._next_heartbeat = None
             if (response := self.sdo.poll(now)) is not None:
                 self._transmit(self._sdo_tx, response)
+            self._supervise(now)
             self._on_poll(now)
             if self._event_tpdos and self.nmt is OPERATIONAL:
                 self._service_events(now)
@@ -200,7 +206,8 @@ class CanopenSlave:
         bus's acceptance filter: like a real controller's, it keeps other nodes' traffic away (and,
         in lock-step time, does not wake the node for it)."""
         if self._accepted is None:
-            self._accepted = tuple(sorted({FunctionCode.NMT.value, self._sync_cob, self._sdo_rx, *self._rpdo_by_cob}))
+            self._accepted = tuple(sorted({FunctionCode.NMT.value, self._sync_cob, self._sdo_rx, *self._rpdo_by_cob,
+                                           *self.heartbeat_consumer.table}))
         return self._accepted
 
     def next_deadline(self) -> float | None:
@@ -209,7 +216,12 @@ class CanopenSlave:
         for c in (self.sdo.deadline, self._hook_deadline()):
             if c is not None and (due is None or c < due):
                 due = c
+        if (c := self.heartbeat_consumer.deadline()) is not None and (due is None or c < due):
+            due = c
         if self.nmt is OPERATIONAL:
+            for rpdo in self._watched_rpdos:
+                if rpdo.deadline != math.inf and (due is None or rpdo.deadline < due):
+                    due = rpdo.deadline
             for tpdo in self._event_tpdos:
                 if tpdo.pending:
                     c = tpdo.inhibit_until
@@ -256,6 +268,9 @@ class CanopenSlave:
     def write(self, entry: Entry, value: Value) -> None:
         """Write one value as an SDO download would (checks, PDO rules, the subclass hook)."""
         entry.check(value)
+        if entry.index == CONSUMER_HEARTBEAT and entry.subindex:
+            assert isinstance(value, int)
+            self.heartbeat_consumer.check_write(self.od, self.store, entry, value)
         which = pdo_number(entry.index)
         if which is not None:
             self._check_pdo_write(entry, value, *which)
@@ -270,6 +285,8 @@ class CanopenSlave:
             self._sync_cob = int(value) & COB_ID_MASK
             self._accepted = None
             self.listen_generation += 1
+        elif entry.index == CONSUMER_HEARTBEAT and entry.subindex:
+            self._compile_consumers()
 
     # --- hooks for the device profile ------------------------------------------------------------
     def _on_sync(self, now: float) -> None:
@@ -294,6 +311,14 @@ class CanopenSlave:
 
     def _on_poll(self, now: float) -> None:
         """On every poll (timers of the profile)."""
+
+    def _on_rpdo_timeout(self, pdo: PdoChannel, now: float) -> None:
+        """An RPDO's deadline passed (0x1400+n sub 5): no RPDO within its event time since the last one."""
+        log.info("node %d: %s deadline missed", self.node_id, pdo.name)
+
+    def _on_heartbeat_timeout(self, node_id: int, now: float) -> None:
+        """A consumed heartbeat (0x1016) did not come within its consumer time."""
+        log.info("node %d: heartbeat of node %d lost", self.node_id, node_id)
 
     def _hook_deadline(self) -> float | None:
         return None
@@ -323,6 +348,11 @@ class CanopenSlave:
             return
         nmt = self.nmt
         if nmt is INITIALISING:
+            return
+        consumer = self.heartbeat_consumer.table
+        if consumer and cob in consumer:
+            if len(data) == 1 and not msg.is_remote_frame:
+                self.heartbeat_consumer.received(cob, now)
             return
         if cob == self._sync_cob:
             # SYNC clocks the application in every state; PDOs only move in OPERATIONAL
@@ -371,6 +401,8 @@ class CanopenSlave:
     def _set_nmt(self, state: NmtState) -> None:
         old, self.nmt = self.nmt, state
         if old is not state:
+            for rpdo in self.rpdos:
+                rpdo.deadline = math.inf  # deadline monitoring runs in OPERATIONAL only, armed by an RPDO
             for tpdo in self.tpdos:
                 tpdo.last_sent = None
                 # type 255 goes out on entering OPERATIONAL; type 254 (data sampled at SYNC) at the first SYNC
@@ -393,6 +425,7 @@ class CanopenSlave:
             self._apply_overrides(COMMUNICATION_RANGE)
             self._apply_pdo_set()
         self.sdo.reset()
+        self._compile_consumers()
         self._sync_cob = self.store.get_int(COB_ID_SYNC) & COB_ID_MASK
         self._accepted = None
         self.listen_generation += 1
@@ -421,6 +454,23 @@ class CanopenSlave:
         for key, value in chosen.store_values(self.od, self.node_id).items():
             self.store[key] = value
         self._apply_overrides(COMMUNICATION_RANGE)
+
+    def _supervise(self, now: float) -> None:
+        """The supervision timers due at ``now``: RPDO deadlines (OPERATIONAL) and consumed heartbeats;
+        each reaction runs once per loss, the next frame arms the timer again."""
+        if self.nmt is OPERATIONAL:
+            for rpdo in self._watched_rpdos:
+                if now + TIME_EPS >= rpdo.deadline:
+                    rpdo.deadline = math.inf
+                    self._on_rpdo_timeout(rpdo, now)
+        if self.heartbeat_consumer.table:
+            for node in self.heartbeat_consumer.expired(now, TIME_EPS):
+                self._on_heartbeat_timeout(node, now)
+
+    def _compile_consumers(self) -> None:
+        if self.heartbeat_consumer.compile(self.od, self.store):
+            self._accepted = None
+            self.listen_generation += 1
 
     def _send_heartbeat(self) -> None:
         self._transmit(FunctionCode.HEARTBEAT + self.node_id, bytes([self.nmt.value]))
@@ -500,6 +550,8 @@ class CanopenSlave:
             self.emcy(code, bytes([rpdo.number, len(data)]))
             return
         self.counters.rpdos += 1
+        if rpdo.event_s:
+            rpdo.deadline = now + rpdo.event_s  # deadline monitoring: the next one is due by then
         values = rpdo.layout.unpack(data)
         if rpdo.synchronous:
             rpdo.latched = values
@@ -578,6 +630,7 @@ class CanopenSlave:
         if direction is Direction.RX:
             self._rpdo_by_cob = {c.cob_id: c for c in self.rpdos if c.valid}
             self._sync_rpdos = [c for c in self.rpdos if c.valid and c.synchronous]
+            self._watched_rpdos = [c for c in self.rpdos if c.valid and c.event_s]
             self._accepted = None
             self.listen_generation += 1
         else:

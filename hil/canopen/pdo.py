@@ -25,12 +25,18 @@ Transmission types (0x1400/0x1800 sub 2), as this stack implements them:
 
 For 254/255 the inhibit time (sub 3, 100 us) is the least time between two transmissions of the
 TPDO: an event within it is sent when it ends (with the data of that moment); the event timer
-restarts with every transmission. The RPDO event timer (deadline monitoring) and the SYNC start
-value are not implemented (the objects are not declared).
+restarts with every transmission.
+
+RPDO deadline monitoring (CiA 301 §7.5.2.35, 0x1400+n sub 5, ms): armed by each RPDO received in
+OPERATIONAL (so never by a master that uses SDO only, nor in PRE-OPERATIONAL), disarmed when the node
+leaves OPERATIONAL or the PDO is reconfigured; when no RPDO comes within the event time the node
+calls its profile's reaction once (:meth:`hil.canopen.node.CanopenSlave._on_rpdo_timeout`) and waits
+for the next RPDO to arm it again. The SYNC start value is not implemented (not declared).
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -83,7 +89,7 @@ class PdoDefault:
     entries: tuple[tuple[int, int], ...] = ()
     enabled: bool = False
     trans_type: int = 1
-    event_timer: int = 0  # ms, TPDOs with transmission type 254/255 only
+    event_timer: int = 0  # ms: a TPDO of type 254/255: its event timer; an RPDO: its deadline monitoring
     inhibit_time: int = 0  # 100 us, TPDOs with transmission type 254/255 only
 
 
@@ -126,6 +132,10 @@ def pdo_objects(
                     Sub("Event timer", DataType.UNSIGNED16, Access.RW, default.event_timer, unit="ms",
                         subindex=5, description="types 254/255: a transmission when this elapses, 0 = off"),
                 ]
+            else:
+                subs.append(Sub("Event timer", DataType.UNSIGNED16, Access.RW, default.event_timer, unit="ms",
+                                subindex=5, description="deadline monitoring: the reaction when no RPDO comes within "
+                                                        "this after the last one (armed by the first); 0 = off"))
             objects.append(record(direction.comm_base + n, f"{direction.value}{n + 1} communication parameter", subs))
             words: list[int] = []
             for key in default.entries:
@@ -202,6 +212,8 @@ class PdoChannel(_Named):
     next_event: float = 0.0  # event timer: the next transmission (types 254/255)
     inhibit_until: float = 0.0  # no transmission before this (types 254/255)
     pending: bool = False  # an event came during the inhibit time: send when it ends
+    deadline: float = math.inf  # an RPDO's deadline monitoring: the next RPDO is due before this
+    event_s: float = 0.0  # event_timer in seconds
     keys: tuple[tuple[int, int], ...] = ()  # the mapped entries' store keys, in mapping order
     pack_values: Packer = field(default=lambda values: b"", repr=False, compare=False)  # store values -> data
     frame: can.Message | None = field(default=None, repr=False, compare=False)  # a valid TPDO's frame
@@ -223,6 +235,8 @@ class PdoChannel(_Named):
         self.trans_type = store.get_int(comm, 2)
         self.event_timer = store.get_int(comm, 5) if (comm, 5) in store.values else 0
         self.inhibit_time = store.get_int(comm, 3) if (comm, 3) in store.values else 0
+        self.event_s = self.event_timer / 1000.0
+        self.deadline = math.inf
         self.entries = []
         fmt = "<"
         for sub in range(1, store.get_int(mapping, 0) + 1):

@@ -1,7 +1,9 @@
 """The drive's alarms: each with its EMCY / 0x603F error code (CiA 402 and CiA 301 lists).
 
 The manufacturer byte 0 of the EMCY frame carries the alarm number (the drive panel's "AL-nn"),
-bytes 1..4 a detail (for the command timeout: 1 = no command, 2 = no SYNC).
+bytes 1..4 a detail (for the command timeout: 1 = no command: RPDO1's deadline (0x1400:5) or the
+0x200A rule, 2 = no SYNC, 3 = connection lost: a consumed heartbeat (0x1016) or NMT STOPPED with
+0x6007 = 1).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ class ErrorCode(IntEnum):
 class TimeoutCause(IntEnum):
     NO_COMMAND = 1
     NO_SYNC = 2
+    CONNECTION_LOST = 3
 
 
 @dataclass(frozen=True)

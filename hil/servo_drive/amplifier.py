@@ -68,6 +68,7 @@ class Amplifier:
         self.velocity_rpm = 0.0
         self.last_angle = 0.0  # rad, motor side: the last finite shaft angle
         self.following_count = 0  # SYNCs the speed deviation has exceeded its threshold
+        self.position_shift = 0  # counts: 0x6064 = encoder counts + this (homing sets it; 0x2103 stays raw)
 
     def configure(self, p: DriveParams, dt: float) -> None:
         """Take the parameters and the SYNC period ``dt`` [s] (after a parameter write)."""
@@ -100,7 +101,7 @@ class Amplifier:
                 found = BIT_ENCODER
         velocity = self.velocity_rpm
         counts = math.floor(self.last_angle / TWO_PI * self._counts_per_rev)
-        values[K_POSITION_ACTUAL] = ((counts + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+        values[K_POSITION_ACTUAL] = ((counts + self.position_shift + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
         values[K_ENCODER_COUNTER] = counts & (o.COUNTER_MODULUS - 1)
         values[K_VELOCITY_ACTUAL] = _clamp(round(velocity), I32_MIN, I32_MAX)
         values[K_SPEED_MONITOR] = _clamp(round(velocity * p.speed_monitor_scale * 1000.0), -o.MONITOR_LIMIT_MV,

@@ -25,6 +25,7 @@ from __future__ import annotations
 import logging
 from collections import deque
 from collections.abc import Callable
+from enum import IntEnum
 
 import can
 
@@ -39,6 +40,7 @@ from hil.servo_drive.alarms import ALARM_BIT, ALARMS, BIT_COMMAND_TIMEOUT, BIT_E
 from hil.servo_drive.amplifier import Amplifier
 from hil.servo_drive.cia402 import TRANSITIONS, Transition, decode
 from hil.servo_drive.link import InertiaLoad, ShaftLink
+from hil.servo_drive.motion import HALT, MOTION_MODES, Motion
 from hil.servo_drive.objects import (
     K_ANALOG_COMMAND,
     K_CONTROLWORD,
@@ -46,6 +48,7 @@ from hil.servo_drive.objects import (
     K_ERROR_REGISTER,
     K_MODES_DISPLAY,
     K_MODES_OF_OPERATION,
+    K_POSITION_ACTUAL,
     K_QUICK_STOP_OPTION,
     K_STATUSWORD,
     K_TARGET_TORQUE,
@@ -55,6 +58,18 @@ from hil.servo_drive.objects import (
 from hil.servo_drive.params import PARAM_INDICES, DriveCounters, DriveParams
 
 log = logging.getLogger(__name__)
+
+
+class AbortOption(IntEnum):
+    """0x6007 abort connection option codes (CiA 402-2)."""
+
+    NONE = 0
+    FAULT = 1
+    DISABLE_VOLTAGE = 2
+    QUICK_STOP = 3
+
+
+CLOCK_EPS = 1e-7  # s: the drive's own clock tick is due this close to its instant (bus clocks count ns)
 
 STANDSTILL_FRACTION = 0.01  # of max speed: the fault reaction / quick stop ends below this
 TORQUE_REACHED_FRACTION = 0.02  # of rated current: "target reached" in the torque modes
@@ -73,7 +88,8 @@ SW_FOLLOWS_COMMAND = int(Statusword.FOLLOWS_COMMAND)
 # the per-SYNC path compares enum members by identity or in tuples (no hashing: Enum.__hash__ is Python)
 CYCLIC_MODES = (o.Mode.CYCLIC_SYNC_TORQUE, o.Mode.CYCLIC_SYNC_VELOCITY)
 SPEED_MODES = tuple(m for m in o.Mode if m.speed_controlled)
-ANALOG_CURRENT, ANALOG_SPEED = o.Mode.ANALOG_CURRENT, o.Mode.ANALOG_SPEED
+ANALOG_CURRENT, ANALOG_SPEED, NO_MODE = o.Mode.ANALOG_CURRENT, o.Mode.ANALOG_SPEED, o.Mode.NO_MODE
+CYCLIC_SYNC_VELOCITY = o.Mode.CYCLIC_SYNC_VELOCITY
 CYCLIC_SYNC_TORQUE = o.Mode.CYCLIC_SYNC_TORQUE
 POWERED_STATES = tuple(s for s in State if s.power_enabled)
 OPERATION_ENABLED, QUICK_STOP_ACTIVE = State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE
@@ -103,6 +119,7 @@ class DriveNode(CanopenSlave):
         self.held: set[Alarm] = set()  # injected causes that stay until released
         self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
         self._maps_command: dict[int, tuple[list[Entry], bool]] = {}  # RPDO number -> (entries, maps a command)
+        self.motion = Motion()
         self._init_application()
 
     # --- API -------------------------------------------------------------------------------------
@@ -140,7 +157,12 @@ class DriveNode(CanopenSlave):
         self.amplifier.reset()
         self.previous_controlword = 0
         self._syncs_since_command = 0
-        self._last_sync: float | None = None
+        self._last_sync: float | None = None  # the SYNC-loss timer's start (0x200A rule)
+        self._sync_seen = False  # a SYNC came since the reset: it clocks the drive
+        self._free_next: float | None = None  # no SYNC yet and power on: the drive's own clock ticks then
+        self._halt = False
+        self.motion.reset()
+        self.motion.shift = 0
         self._reaction_count = 0
         self._refresh_derived()
         self._update_statusword()
@@ -152,11 +174,14 @@ class DriveNode(CanopenSlave):
         self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
         self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
         self.amplifier.configure(self.p, self._dt)
+        self.motion.configure(self.p, self._dt)
 
     def _on_nmt(self, old: NmtState, new: NmtState) -> None:
         self._params_dirty = True  # a reset communication may have restored 0x1006
         if self.state is State.NOT_READY_TO_SWITCH_ON and new is not NmtState.INITIALISING:
             self._go(State.SWITCH_ON_DISABLED, Transition.SELF_TEST_DONE)
+        if new is NmtState.STOPPED and old is not NmtState.STOPPED:
+            self._abort_connection()  # CiA 402: NMT STOPPED is one of the 0x6007 events
 
     # --- object access hooks ---------------------------------------------------------------------
     def _on_write(self, entry: Entry, value: Value) -> Value:
@@ -181,9 +206,11 @@ class DriveNode(CanopenSlave):
                 mode = o.Mode(value)
             except ValueError:
                 raise SdoAbort(AbortCode.VALUE_RANGE, f"mode {value} not supported") from None
-            self.store[K_MODES_DISPLAY] = int(mode)
-            self._set_mode(mode)
-            self.amplifier.integral = 0.0
+            if mode is not self._mode:  # an RPDO4 repeating the mode changes nothing
+                self.store[K_MODES_DISPLAY] = int(mode)
+                self._set_mode(mode)
+                self.amplifier.integral = 0.0
+                self.motion.reset()
         elif entry.index == o.ALARM_CONTROL and entry.subindex in o.ALARM_WRITE_SUBS:
             assert isinstance(value, int)
             if value:
@@ -221,8 +248,39 @@ class DriveNode(CanopenSlave):
             if known[1]:
                 self._syncs_since_command = 0
 
+    # --- supervision (CiA 301 / 402) --------------------------------------------------------------
+    def _on_rpdo_timeout(self, pdo: PdoChannel, now: float) -> None:
+        """An RPDO's deadline (0x1400+n sub 5) passed: enabled, the drive faults (no command)."""
+        if self.state is OPERATION_ENABLED:
+            self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_COMMAND)
+
+    def _on_heartbeat_timeout(self, node_id: int, now: float) -> None:
+        log.info("node %d: heartbeat of node %d lost", self.node_id, node_id)
+        self._abort_connection()
+
+    def _abort_connection(self) -> None:
+        """The 0x6007 reaction, while the power stage is on: 1 fault, 2 disable voltage, 3 quick stop."""
+        if self.state is not OPERATION_ENABLED and self.state is not QUICK_STOP_ACTIVE:
+            return
+        option = self.store.get_int(o.ABORT_CONNECTION_OPTION)
+        if option == AbortOption.FAULT:
+            self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.CONNECTION_LOST)
+        elif option in (AbortOption.DISABLE_VOLTAGE, AbortOption.QUICK_STOP):
+            command = Command.DISABLE_VOLTAGE if option == AbortOption.DISABLE_VOLTAGE else Command.QUICK_STOP
+            target = TRANSITIONS.get((self.state, command))
+            if target is not None:
+                self.transitions.extend(target[1])
+                self._go(target[0], None)
+
     # --- the state machine -----------------------------------------------------------------------
     def _controlword(self, value: int) -> None:
+        previous = self.previous_controlword
+        self._device_control(value)
+        self._halt = bool(value & HALT)
+        if self.state is OPERATION_ENABLED and self._mode in MOTION_MODES:
+            self.motion.controlword(self._mode, value, previous, self.store.values)
+
+    def _device_control(self, value: int) -> None:
         command = decode(value, self.previous_controlword)
         self.previous_controlword = value
         if command is None:
@@ -258,8 +316,11 @@ class DriveNode(CanopenSlave):
             self._syncs_since_command = 0
             amplifier.following_count = 0
             amplifier.integral = 0.0
+            self.motion.reset()
             if self._last_sync is None:
                 self._last_sync = self._now
+        if state.power_enabled and not self._sync_seen and self._free_next is None:
+            self._free_next = self._now + self._dt  # no SYNC: the drive's loops run on its own clock
         if not state.power_enabled:
             amplifier.power_off()
         if state in (State.FAULT_REACTION_ACTIVE, State.QUICK_STOP_ACTIVE):
@@ -310,23 +371,46 @@ class DriveNode(CanopenSlave):
         values[K_MODES_DISPLAY] = self._mode_value
 
     # --- timers ----------------------------------------------------------------------------------
-    def _hook_deadline(self) -> float | None:
-        """When the SYNC-loss timer expires: operation enabled, a command timeout set, SYNC seen."""
+    def _sync_loss_deadline(self) -> float | None:
+        """When the SYNC-loss timer expires: operation enabled, the 0x200A rule set, SYNC seen or enabled."""
         if self.state is not OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
             return None
         return self._last_sync + self.p.command_timeout * self._dt
 
+    def _hook_deadline(self) -> float | None:
+        """The SYNC-loss timer or the drive's own clock, whichever comes first."""
+        deadline = self._sync_loss_deadline()
+        free = self._free_next
+        if free is not None and (deadline is None or free < deadline):
+            return free
+        return deadline
+
     def _on_poll(self, now: float) -> None:
-        deadline = self._hook_deadline()
+        deadline = self._sync_loss_deadline()
         if deadline is not None and now >= deadline:
             self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_SYNC)
             if self.state is State.FAULT_REACTION_ACTIVE:  # no SYNC, no time base: no ramp
                 self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
             self.link.send_brake(self._dt)  # FAULT: the power stage is off
+        free = self._free_next
+        if free is not None and now + CLOCK_EPS >= free:
+            if self._sync_seen or not self.state.power_enabled:
+                self._free_next = None
+            else:
+                self._cycle(now)  # a master without SYNC (SDO only): the loops run on the drive's clock
+                self._free_next = free + self._dt if free + self._dt > now else now + self._dt
+                if not self.state.power_enabled:
+                    self._free_next = None
 
     # --- every SYNC ------------------------------------------------------------------------------
     def _on_sync(self, now: float) -> None:
         self._last_sync = now
+        self._sync_seen = True
+        self._free_next = None
+        self._cycle(now)
+
+    def _cycle(self, now: float) -> None:
+        """One period of the drive: at SYNC, or on its own clock while no SYNC ever came."""
         if self._params_dirty:
             self._params_dirty = False
             self.p = DriveParams.from_store(self.store.values)
@@ -351,13 +435,19 @@ class DriveNode(CanopenSlave):
             if p.command_timeout and self._syncs_since_command > p.command_timeout:
                 found |= BIT_COMMAND_TIMEOUT
             mode = self._mode
-            if mode is ANALOG_CURRENT:
+            if mode is ANALOG_CURRENT or mode is NO_MODE:
                 return None, values[K_ANALOG_COMMAND] * LSB * p.analog_current_scale, found  # type: ignore[operator]
             if mode is CYCLIC_SYNC_TORQUE:
                 return None, values[K_TARGET_TORQUE] / 1000.0 * p.rated_current, found  # type: ignore[operator]
             if mode is ANALOG_SPEED:
                 return values[K_ANALOG_COMMAND] * LSB * p.analog_speed_scale, 0.0, found  # type: ignore[operator]
-            return float(values[K_TARGET_VELOCITY]), 0.0, found
+            if mode is CYCLIC_SYNC_VELOCITY:
+                return float(values[K_TARGET_VELOCITY]), 0.0, found
+            motion = self.motion
+            speed, current = motion.targets(mode, values, values[K_CONTROLWORD], values[K_POSITION_ACTUAL],  # type: ignore[arg-type]
+                                            self.amplifier.velocity_rpm)
+            self.amplifier.position_shift = motion.shift
+            return speed, current, found
         if state is QUICK_STOP_ACTIVE or state is FAULT_REACTION_ACTIVE:
             return 0.0, 0.0, found
         return None, 0.0, found
@@ -397,15 +487,18 @@ class DriveNode(CanopenSlave):
             bits |= SW_WARNING
         if state is OPERATION_ENABLED:
             mode = self._mode
-            if mode in SPEED_MODES:
-                reached = abs(amplifier.speed_command - velocity) <= values[K_VELOCITY_WINDOW]  # type: ignore[operator]
+            if mode in MOTION_MODES:
+                bits |= self.motion.bits  # bits 10, 12, 13 as the mode defines them
             else:
-                reached = (abs(amplifier.current_command - current)
-                           <= TORQUE_REACHED_FRACTION * (p.rated_current or 1.0))
-            if reached:
-                bits |= SW_TARGET_REACHED
-            if mode in CYCLIC_MODES:
-                bits |= SW_FOLLOWS_COMMAND
+                if mode in SPEED_MODES:
+                    reached = abs(amplifier.speed_command - velocity) <= values[K_VELOCITY_WINDOW]  # type: ignore[operator]
+                else:
+                    reached = (abs(amplifier.current_command - current)
+                               <= TORQUE_REACHED_FRACTION * (p.rated_current or 1.0))
+                if reached:
+                    bits |= SW_TARGET_REACHED
+                if mode in CYCLIC_MODES:
+                    bits |= SW_FOLLOWS_COMMAND
         elif state is QUICK_STOP_ACTIVE and standstill:
             bits |= SW_TARGET_REACHED
         self._dynamic_bits = bits

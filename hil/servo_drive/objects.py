@@ -10,8 +10,12 @@ Units on the wire (declared per entry, repeated here for the card's author):
 * 0x6064 position actual: encoder counts, 0x2004 lines x 4 (quadrature) per motor revolution.
 * 0x2103 encoder counter: UNSIGNED16, position actual mod 2^16: what the card's 16-bit up/down
   counter of the drive's quadrature pulses holds (seed 000's TMS320C50 card); the card unwraps it.
-* 0x606C velocity actual, 0x60FF target velocity: rpm of the motor shaft.
-* 0x6071 target torque, 0x6077 torque actual: per mille of the rated torque 0x6076.
+* 0x606C velocity actual, 0x60FF target velocity, 0x6081 profile velocity, 0x6099 homing speeds:
+  rpm of the motor shaft; 0x6083/0x6084 profile acceleration/deceleration, 0x609A homing
+  acceleration: rpm/s.
+* 0x607A target position, 0x607C home offset, 0x6067 position window: encoder counts, like 0x6064.
+* 0x6071 target torque, 0x6077 torque actual: per mille of the rated torque 0x6076; 0x6087 torque
+  slope: per mille per second.
 """
 
 from __future__ import annotations
@@ -19,7 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import IntEnum
 
-from hil.canopen.od import Access, DataType, ObjectDef, ObjectDictionary, Sub, Value, record, var
+from hil.canopen.od import Access, DataType, ObjectDef, ObjectDictionary, Sub, Value, array, record, var
 from hil.canopen.pdo import (
     EVENT_MANUFACTURER,
     EVENT_PROFILE,
@@ -55,6 +59,20 @@ CURRENT_ACTUAL = 0x6078
 TARGET_VELOCITY = 0x60FF
 SUPPORTED_MODES = 0x6502
 CYCLE_PERIOD = 0x1006
+CONSUMER_HEARTBEAT = 0x1016
+ABORT_CONNECTION_OPTION = 0x6007
+TARGET_POSITION = 0x607A
+HOME_OFFSET = 0x607C
+POSITION_WINDOW = 0x6067
+POSITION_WINDOW_TIME = 0x6068
+PROFILE_VELOCITY = 0x6081
+PROFILE_ACCELERATION = 0x6083
+PROFILE_DECELERATION = 0x6084
+TORQUE_SLOPE = 0x6087
+HOMING_METHOD = 0x6098
+HOMING_SPEEDS = 0x6099
+HOMING_ACCELERATION = 0x609A
+CONSUMER_ENTRIES = 4  # 0x1016 sub 1..4: the card, and room for a host and two more masters
 # manufacturer objects
 ANALOG_COMMAND = 0x2100
 SPEED_MONITOR = 0x2101
@@ -72,6 +90,7 @@ K_CONTROLWORD, K_STATUSWORD = (CONTROLWORD, 0), (STATUSWORD, 0)
 K_MODES_OF_OPERATION, K_MODES_DISPLAY = (MODES_OF_OPERATION, 0), (MODES_DISPLAY, 0)
 K_QUICK_STOP_OPTION, K_VELOCITY_WINDOW = (QUICK_STOP_OPTION, 0), (VELOCITY_WINDOW, 0)
 K_ERROR_REGISTER, K_ERROR_CODE = (ERROR_REGISTER, 0), (ERROR_CODE, 0)
+K_ABORT_CONNECTION_OPTION = (ABORT_CONNECTION_OPTION, 0)
 # 0x2110's sub-indices (ALARM_SUBS below)
 ALARM_INJECT_SUB, ALARM_HOLD_SUB, ALARM_RELEASE_SUB, ALARM_CAUSES_SUB, ALARM_LATCHED_SUB = 1, 2, 3, 4, 5
 ALARM_WRITE_SUBS = (ALARM_INJECT_SUB, ALARM_HOLD_SUB, ALARM_RELEASE_SUB)
@@ -87,21 +106,34 @@ def monitor_volts(millivolts: int) -> float:
 
 
 class Mode(IntEnum):
-    """0x6060 values: CiA 402 cyclic synchronous modes and two manufacturer (negative) modes."""
+    """0x6060 values: the CiA 402 modes the drive supports, "no mode" and two manufacturer modes.
+
+    NO_MODE (0) is the power-on value: no CiA 402 mode is assigned, the drive obeys its analog
+    command as the CSA12 does on its own (the D/A code is the current command, the seed's wiring,
+    exactly as ANALOG_CURRENT). A master that wants a CiA 402 mode selects one."""
 
     ANALOG_SPEED = -2  # the card's D/A code is the speed command (CSA12 speed mode)
     ANALOG_CURRENT = -1  # the card's D/A code is the current command (the seed's wiring)
+    NO_MODE = 0  # power on: the analog current command, as ANALOG_CURRENT
+    PROFILE_POSITION = 1
+    PROFILE_VELOCITY = 3
+    PROFILE_TORQUE = 4
+    HOMING = 6
+    CYCLIC_SYNC_POSITION = 8
     CYCLIC_SYNC_VELOCITY = 9
     CYCLIC_SYNC_TORQUE = 10
 
     @property
     def supported_bit(self) -> int:
-        return {Mode.CYCLIC_SYNC_VELOCITY: 1 << 8, Mode.CYCLIC_SYNC_TORQUE: 1 << 9,
-                Mode.ANALOG_CURRENT: 1 << 16, Mode.ANALOG_SPEED: 1 << 17}[self]
+        """The bit of 0x6502 (CiA 402-2: mode n > 0 is bit n - 1; manufacturer modes from bit 16)."""
+        if self > 0:
+            return 1 << (self - 1)
+        return {Mode.ANALOG_CURRENT: 1 << 16, Mode.ANALOG_SPEED: 1 << 17}.get(self, 0)
 
     @property
     def speed_controlled(self) -> bool:
-        return self in (Mode.ANALOG_SPEED, Mode.CYCLIC_SYNC_VELOCITY)
+        """The speed loop runs (the position modes close their position loop around it)."""
+        return self not in (Mode.ANALOG_CURRENT, Mode.NO_MODE, Mode.PROFILE_TORQUE, Mode.CYCLIC_SYNC_TORQUE)
 
 
 @dataclass(frozen=True)
@@ -146,8 +178,9 @@ PARAMS: tuple[Param, ...] = (
           100000.0, "speed modes: |command - actual| above this for the following-error time trips"),
     Param("following_error_time", 0x2009, "Following error time", D.UNSIGNED16, 100, "periods", 1, 65535,
           "periods the speed deviation must persist before the following error trips"),
-    Param("command_timeout", 0x200A, "Command timeout", D.UNSIGNED16, 50, "periods", 0, 65535,
-          "operation enabled: no command (RPDO/SDO) or no SYNC for this many periods trips; 0 = off"),
+    Param("command_timeout", 0x200A, "Command timeout", D.UNSIGNED16, 0, "periods", 0, 65535,
+          "the CSA12's own rule, off by default (CiA supervision: 0x1400:5, 0x1016, 0x6007): operation "
+          "enabled, no command (RPDO/SDO) or no SYNC for this many periods trips; 0 = off"),
     Param("current_bandwidth", 0x200B, "Current loop bandwidth", D.REAL32, 1000.0, "Hz", 1.0, 20000.0,
           "first-order current loop: i' = 2*pi*f*(i_cmd - i)"),
     Param("speed_kp", 0x200C, "Speed loop proportional gain", D.REAL32, 0.15, "A/(rad/s)", 0.0, 100.0,
@@ -167,6 +200,9 @@ PARAMS: tuple[Param, ...] = (
     Param("main_power", 0x2013, "Main power", D.UNSIGNED8, 1, "", 0, 1,
           "main circuit power present (the CSA12 has separate control and main power): statusword bit 4; "
           "switch on is refused without it"),
+    Param("position_kp", 0x2014, "Position loop gain", D.REAL32, 30.0, "1/s", 0.0, 1000.0,
+          "position modes: speed command = set-point velocity + Kp x position error; 30/s is an eighth of "
+          "the speed loop's 40 Hz crossover (2 pi 40 / 30 = 8.4), so the position loop sees it as ideal"),
     Param("pdo_set", PDO_SET_SELECT, "Default PDO set", D.UNSIGNED8, 0, "", 0, 1,
           "the PDO mapping installed at every reset: 0 = classical CAN (1 Mbit/s), 1 = CAN FD (full feedback in "
           "one FD TPDO1); configured PDO parameters still win"),
@@ -179,13 +215,17 @@ COMM_PARAMS = {"cycle_period": (CYCLE_PERIOD, 0), "heartbeat": (0x1017, 0)}
 STATUS_INHIBIT = 100  # x 100 us: at most one statusword TPDO per 10 ms
 STATUS_REFRESH = 100  # ms: the statusword TPDO's event timer
 ABSOLUTE_REFRESH = 100  # ms: position actual (absolute, 32 bit), velocity actual
+COMMAND_DEADLINE = 50  # ms: RPDO1's deadline monitoring: a dead card faults its drive (50 samples at 1 ms)
 RPDO_DEFAULTS = (
-    # RPDO1: the per-sample command, the D/A code; applied at the next SYNC
-    PdoDefault(((ANALOG_COMMAND, 0),), enabled=True, trans_type=1),
+    # RPDO1: the per-sample command, the D/A code; applied at the next SYNC; its deadline is monitored
+    PdoDefault(((ANALOG_COMMAND, 0),), enabled=True, trans_type=1, event_timer=COMMAND_DEADLINE),
     # RPDO2: the CiA 402 handshake, sent by the master when it changes; applied on receipt
     PdoDefault(((CONTROLWORD, 0),), enabled=True, trans_type=EVENT_PROFILE),
     # RPDO3: the cyclic synchronous modes' targets (third-party masters; no traffic unless one sends)
     PdoDefault(((TARGET_TORQUE, 0), (TARGET_VELOCITY, 0)), enabled=True, trans_type=1),
+    # RPDO4: target position (pp, csp) and the mode, applied on receipt (third-party masters:
+    # canopen's BaseNode402 sends it when op_mode is set; no traffic unless one sends it)
+    PdoDefault(((TARGET_POSITION, 0), (MODES_OF_OPERATION, 0)), enabled=True, trans_type=EVENT_PROFILE),
 )
 TPDO_DEFAULTS = (
     # TPDO1: the per-sample feedback the card's counter and A/D see, every SYNC
@@ -248,6 +288,11 @@ def _application_objects() -> list[ObjectDef]:
         var(0x1009, "Manufacturer hardware version", D.VISIBLE_STRING, CONST, "emulated"),
         var(0x100A, "Manufacturer software version", D.VISIBLE_STRING, CONST, "hil 0.1"),
         var(0x1014, "COB-ID EMCY", D.UNSIGNED32, RW, EMCY_BASE, node_relative=True),
+        array(CONSUMER_HEARTBEAT, "Consumer heartbeat time", [
+            Sub(f"Consumer heartbeat time {n}", D.UNSIGNED32, RW, 0, unit="node << 16 | ms",
+                description="node id in bits 23..16, consumer time in ms in bits 15..0; 0 = unused: monitored "
+                            "from that node's first heartbeat, a timeout runs the 0x6007 reaction")
+            for n in range(1, CONSUMER_ENTRIES + 1)]),
         var(0x1017, "Producer heartbeat time", D.UNSIGNED16, RW, 100, unit="ms"),
         record(0x1018, "Identity object", [
             Sub("Vendor-ID", D.UNSIGNED32, RO, 0, description="no CiA vendor id: an emulator"),
@@ -269,17 +314,41 @@ def _application_objects() -> list[ObjectDef]:
         record(ALARM_CONTROL, "Alarm injection", ALARM_SUBS),
         record(COUNTERS, "Diagnostic counters", COUNTER_SUBS),
         var(ERROR_CODE, "Error code", D.UNSIGNED16, RO, 0, pdo=True, description="the latched alarm's code"),
+        var(ABORT_CONNECTION_OPTION, "Abort connection option code", D.INTEGER16, RW, 1, low=0, high=3,
+            description="on a heartbeat consumer timeout or NMT STOPPED while the power stage is on: 0 = nothing, "
+                        "1 = fault, 2 = disable voltage, 3 = quick stop"),
         var(CONTROLWORD, "Controlword", D.UNSIGNED16, RW, 0, pdo=True),
         var(STATUSWORD, "Statusword", D.UNSIGNED16, RO, 0, pdo=True),
         var(QUICK_STOP_OPTION, "Quick stop option code", D.INTEGER16, RW, 6, low=2, high=6,
             description="2 = stop, then SWITCH ON DISABLED; 6 = stop and stay in QUICK STOP ACTIVE"),
-        var(MODES_OF_OPERATION, "Modes of operation", D.INTEGER8, RW, int(Mode.ANALOG_CURRENT), pdo=True,
+        var(MODES_OF_OPERATION, "Modes of operation", D.INTEGER8, RW, int(Mode.NO_MODE), pdo=True,
             description=mode_desc),
-        var(MODES_DISPLAY, "Modes of operation display", D.INTEGER8, RO, int(Mode.ANALOG_CURRENT), pdo=True),
+        var(MODES_DISPLAY, "Modes of operation display", D.INTEGER8, RO, int(Mode.NO_MODE), pdo=True),
         var(POSITION_ACTUAL, "Position actual value", D.INTEGER32, RO, 0, pdo=True, unit="counts"),
         var(VELOCITY_ACTUAL, "Velocity actual value", D.INTEGER32, RO, 0, pdo=True, unit="rpm"),
+        var(POSITION_WINDOW, "Position window", D.UNSIGNED32, RW, 16, unit="counts",
+            description="pp, csp: target reached when |target - actual| is within this for 0x6068"),
+        var(POSITION_WINDOW_TIME, "Position window time", D.UNSIGNED16, RW, 10, unit="ms"),
         var(VELOCITY_WINDOW, "Velocity window", D.UNSIGNED16, RW, 20, unit="rpm",
             description="target reached when |target - actual| is within this"),
+        var(TARGET_POSITION, "Target position", D.INTEGER32, RW, 0, pdo=True, unit="counts",
+            description="pp: taken at the rising edge of controlword bit 4; csp: every cycle"),
+        var(HOME_OFFSET, "Home offset", D.INTEGER32, RW, 0, unit="counts",
+            description="0x6064 at the home position after homing"),
+        var(PROFILE_VELOCITY, "Profile velocity", D.UNSIGNED32, RW, 1000, pdo=True, unit="rpm", high=100000),
+        var(PROFILE_ACCELERATION, "Profile acceleration", D.UNSIGNED32, RW, 10000, unit="rpm/s", low=1),
+        var(PROFILE_DECELERATION, "Profile deceleration", D.UNSIGNED32, RW, 10000, unit="rpm/s", low=1),
+        var(TORQUE_SLOPE, "Torque slope", D.UNSIGNED32, RW, 10000, unit="per mille/s",
+            description="profile torque: the target torque's rate of change"),
+        var(HOMING_METHOD, "Homing method", D.INTEGER8, RW, 37,
+            description="33/34: index pulse negative/positive; 35, 37: the current position is home"),
+        array(HOMING_SPEEDS, "Homing speeds", [
+            Sub("Speed during search for switch", D.UNSIGNED32, RW, 200, unit="rpm",
+                description="not used: no method with a switch"),
+            Sub("Speed during search for zero", D.UNSIGNED32, RW, 60, unit="rpm",
+                description="methods 33/34: the speed to the index pulse"),
+        ]),
+        var(HOMING_ACCELERATION, "Homing acceleration", D.UNSIGNED32, RW, 10000, unit="rpm/s", low=1),
         var(TARGET_TORQUE, "Target torque", D.INTEGER16, RW, 0, pdo=True, low=-3000, high=3000,
             unit="per mille of rated torque"),
         var(RATED_TORQUE, "Motor rated torque", D.UNSIGNED32, RO, 1274, unit="mN*m",
@@ -290,7 +359,7 @@ def _application_objects() -> list[ObjectDef]:
         var(TARGET_VELOCITY, "Target velocity", D.INTEGER32, RW, 0, pdo=True, low=-100000, high=100000,
             unit="rpm"),
         var(SUPPORTED_MODES, "Supported drive modes", D.UNSIGNED32, CONST, supported,
-            description="bit 8 CSV, bit 9 CST, bit 16 analog current, bit 17 analog speed"),
+            description="bit 0 pp, 2 pv, 3 tq, 5 homing, 7 csp, 8 csv, 9 cst, 16 analog current, 17 analog speed"),
         *(p.object() for p in PARAMS),
     ]
 

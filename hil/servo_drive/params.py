@@ -42,6 +42,7 @@ class DriveParams:
     rotor_inertia: float = 0.0
     fault_reaction_time: int = 0
     main_power: int = 0
+    position_kp: float = 0.0
 
     @classmethod
     def from_store(cls, values: dict[tuple[int, int], Value]) -> DriveParams:

@@ -22,6 +22,9 @@ from hil.servo_drive.node import DriveNode
 ROOT = Path(__file__).resolve().parents[2]
 EDS = ROOT / "docs" / "generated" / "servo_drive.eds"
 _names = itertools.count()
+#: RPDO1's deadline (0x1400:5, 50 ms by default) for tests of other things on a shared, loaded machine:
+#: a python master thread may stall longer than 50 ms there (the supervision tests use the default)
+LOADED: dict[tuple[int, int], Value] = {(0x1400, 5): 1000}
 
 
 class Wire:

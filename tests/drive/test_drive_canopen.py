@@ -7,13 +7,13 @@ import time
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from drive_support import EDS, patient
+from drive_support import EDS, LOADED, patient
 
 from hil.servo_drive.alarms import Alarm, ErrorCode, TimeoutCause
 from hil.servo_drive.objects import Mode
 
 PERIOD = 0.01  # s: SYNC and RPDO period of the test master (0x1006 is set to match)
-PARAMS = {(0x1006, 0): int(PERIOD * 1e6)}
+PARAMS = {(0x1006, 0): int(PERIOD * 1e6), **LOADED}
 
 
 def master(network: canopen.Network, node_id: int = 1) -> BaseNode402:
@@ -88,7 +88,7 @@ def test_tpdos_carry_position_and_speed_monitor(drive_and_network) -> None:  # t
     assert node.tpdo[3]["Velocity actual value"].raw > 400
     node.tpdo[1].wait_for_reception(timeout=1.0)
     assert 0 <= node.tpdo[1]["Encoder counter"].raw < 1 << 16
-    assert node.tpdo[2]["Modes of operation display"].raw == Mode.ANALOG_CURRENT  # TPDO2 on change
+    assert node.tpdo[2]["Modes of operation display"].raw == Mode.NO_MODE  # TPDO2 on change; power-on mode
     node.tpdo[4].wait_for_reception(timeout=1.0)
     assert node.tpdo[4]["Torque actual value"].raw == pytest.approx(400 * 10 / 2048 * 0.78 / 2.6 * 1000, abs=2)
     node.rpdo[1]["Analog command code"].raw = 0

@@ -12,7 +12,7 @@ from contextlib import contextmanager
 import can
 import pytest
 from canopen.profiles.p402 import BaseNode402
-from drive_support import EDS, Wire, canopen_network, patient, running_drive
+from drive_support import EDS, LOADED, Wire, canopen_network, patient, running_drive
 from support import wait_for
 
 from hil.plant import registry
@@ -80,7 +80,8 @@ def closed_loop(channel: str, period: float = 0.01) -> Iterator[tuple[ServoDrive
     thread = threading.Thread(target=plant.run, kwargs={"until": stop}, daemon=True)
     thread.start()
     try:
-        with running_drive(channel, 1, link=BusLink(drive_mech, 1), params={(0x1006, 0): round(period * 1e6)}) \
+        params = {(0x1006, 0): round(period * 1e6), **LOADED}
+        with running_drive(channel, 1, link=BusLink(drive_mech, 1), params=params) \
                 as drive, canopen_network(channel) as network:
             node = BaseNode402(1, str(EDS))
             network.add_node(node)

@@ -29,6 +29,7 @@ def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, start_bus
                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name}",
                           "--param", f"cycle_period={int(PERIOD * 1e6)}",
+                          "--param", "0x1400:5=1000",  # RPDO1's deadline: a python master on a loaded machine
                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     network = canopen.Network()
     network.connect(interface="hil", channel=name)

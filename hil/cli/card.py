@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil import loopstats, realtime
-from hil.bus.spec import open_bus, parse_bus_spec
+from hil.bus.spec import DEFAULT_SYSTEM, open_bus, parse_bus_spec
 from hil.cli.common import NodeStop, add_can_argument, node_resources, stop_handler
 from hil.errors import ConfigError
 from hil.joint_card.scaling import DEFAULT_COUNTS_PER_REV, DEFAULT_MONITOR_V_PER_RPM, AxisScale
@@ -40,7 +40,8 @@ def add_subparser(subparsers: Any) -> None:
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--axis", type=int, required=True, help="axis number, 1-based (card window axis - 1)")
     add_can_argument(parser)
-    parser.add_argument("--memory", required=True, metavar="NAME", help="global memory name (created by the host)")
+    parser.add_argument("--memory", default=DEFAULT_SYSTEM, metavar="NAME",
+                        help=f"global memory name, made by the host (default {DEFAULT_SYSTEM}, the default system's)")
     parser.add_argument("--drive-node", type=_int, help="CANopen node id of this axis's drive (default: the axis)")
     parser.add_argument("--period", type=float, help="sample period in s (default: the memory's, normally 0.001)")
     parser.add_argument("--sync-producer", action="store_true", help="send SYNC every period (one card: axis 1)")

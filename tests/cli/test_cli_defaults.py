@@ -56,8 +56,9 @@ def test_every_node_command_defaults_to_the_default_systems_bus() -> None:
     for sub, default in (("plant", f"{DEFAULT_BUS}/mech"), ("drive", DEFAULT_BUS), ("sync", DEFAULT_BUS),
                          ("card", DEFAULT_BUS), ("conformance", DEFAULT_BUS)):
         parser = build_parser(sub)
-        args = parser.parse_args([sub, "--axis", "1", "--memory", "m"] if sub == "card" else [sub])
+        args = parser.parse_args([sub, "--axis", "1"] if sub == "card" else [sub])
         assert args.can == default, sub
+        assert sub != "card" or args.memory == DEFAULT_SYSTEM  # before: hil card needed --memory
         helped = dict(_parsers(parser))[f"hil {sub}"].format_help()
         assert f"(default {default})" in " ".join(helped.split()), sub
 

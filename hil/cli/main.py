@@ -33,8 +33,9 @@ def plain(text: str | None) -> str | None:
 def _says_default(action: argparse.Action) -> None:
     """An option's help names its default (argparse fills in %(default)s) unless it says it already."""
     default = action.default
-    if (not action.option_strings or action.help == argparse.SUPPRESS or default in (None, False, argparse.SUPPRESS)
-            or default == [] or "default" in (action.help or "")):
+    if (not action.option_strings or action.help == argparse.SUPPRESS or default is None or default is False
+            or default == argparse.SUPPRESS or default == [] or isinstance(action, argparse._CountAction)
+            or "default" in (action.help or "")):
         return
     action.help = f"{action.help} (default %(default)s)" if action.help else "default %(default)s"
 

@@ -81,8 +81,9 @@ def test_every_option_with_a_default_names_it_in_its_help() -> None:
     for path, parser in parsers:
         text = " ".join(parser.format_help().split())
         for action in parser._actions:
-            if (not action.option_strings or action.default in (None, False, argparse.SUPPRESS) or action.default == []
-                    or isinstance(action, argparse._HelpAction | argparse._VersionAction)):
+            if (not action.option_strings or action.default is None or action.default is False
+                    or action.default == argparse.SUPPRESS or action.default == []
+                    or isinstance(action, argparse._HelpAction | argparse._VersionAction | argparse._CountAction)):
                 continue
             if "default" not in (action.help or "") % {"default": action.default, "prog": parser.prog}:
                 missing.append(f"{path} {action.option_strings[0]}")

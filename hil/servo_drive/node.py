@@ -446,7 +446,10 @@ class DriveNode(CanopenSlave):
             motion = self.motion
             speed, current = motion.targets(mode, values, values[K_CONTROLWORD], values[K_POSITION_ACTUAL],  # type: ignore[arg-type]
                                             self.amplifier.velocity_rpm)
-            self.amplifier.position_shift = motion.shift
+            amplifier = self.amplifier
+            if motion.shift != amplifier.position_shift:  # homed: 0x6064 of this SYNC already reads it
+                values[K_POSITION_ACTUAL] = values[K_POSITION_ACTUAL] + motion.shift - amplifier.position_shift  # type: ignore[operator]
+                amplifier.position_shift = motion.shift
             return speed, current, found
         if state is QUICK_STOP_ACTIVE or state is FAULT_REACTION_ACTIVE:
             return 0.0, 0.0, found

@@ -87,14 +87,17 @@ def _pairs(items: list[str], what: str, kind: type = float) -> dict[Any, float]:
     from hil.errors import ConfigError
 
     out: dict[Any, float] = {}
+    form = "AXIS=POSITION such as 1=0.5 (axes numbered from 1)" if kind is int else "KEY=VALUE"
     for item in items:
         key, eq, value = item.partition("=")
         try:
             out[kind(key) if kind is int else key.strip()] = float(value)
         except ValueError:
             eq = ""
-        if not eq:
-            raise ConfigError(f"bad {what} {item!r}: expected KEY=VALUE")
+        if not eq or (kind is int and int(key) < 1):
+            raise ConfigError(f"bad {what} {item!r}: expected {form}")
+        if not math.isfinite(float(value)):
+            raise ConfigError(f"bad {what} {item!r}: the value must be a finite number")
     return out
 
 
@@ -116,8 +119,9 @@ def _seconds(value: float, option: str, allow_zero: bool = True) -> float:
 
 
 def _download(args: argparse.Namespace) -> int:
+    params = _pairs(args.param, "--param")  # checked before attaching
     with _host(args) as host:
-        result = host.download(args.axis, args.model, _pairs(args.param, "--param"))
+        result = host.download(args.axis, args.model, params)
     print(f"axis {args.axis}: {result.model_name} v{result.model_version} running, CRC 0x{result.crc32:08X}, "
           f"{result.length} bytes in {result.elapsed * 1e3:.1f} ms")
     return 0
@@ -147,17 +151,20 @@ def _move(args: argparse.Namespace) -> int:
     _seconds(args.timeout, "--timeout")
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise ConfigError(f"--tolerance must be a finite number > 0, got {args.tolerance:g} (rad or m)")
+    pose: Pose | None = None
+    targets: dict[Any, float] = {}
+    if args.cartesian:  # the targets are checked before attaching, like the options
+        try:
+            x, y, z, phi = (float(v) for v in args.cartesian.split(","))
+        except ValueError:
+            raise ConfigError(f"--cartesian {args.cartesian!r}: expected X,Y,Z,PHI") from None
+        pose = Pose(x, y, z, phi)
+    elif not args.targets:
+        raise ConfigError("give joint targets AXIS=POSITION or --cartesian X,Y,Z,PHI")
+    else:
+        targets = _pairs(args.targets, "target", int)
     with _host(args) as host:
-        if args.cartesian:
-            try:
-                x, y, z, phi = (float(v) for v in args.cartesian.split(","))
-            except ValueError:
-                raise ConfigError(f"--cartesian {args.cartesian!r}: expected X,Y,Z,PHI") from None
-            traj = host.plan_cartesian(Pose(x, y, z, phi))
-        else:
-            if not args.targets:
-                raise ConfigError("give joint targets AXIS=POSITION or --cartesian X,Y,Z,PHI")
-            traj = host.plan_move(_pairs(args.targets, "target", int), args.scale)
+        traj = host.plan_cartesian(pose) if pose is not None else host.plan_move(targets, args.scale)
         target = traj.final
         start = {a: host.position(a) for a in traj.axes}
         seen = {a: (start[a], start[a]) for a in traj.axes}  # lowest, highest actual position
@@ -215,8 +222,9 @@ def _move(args: argparse.Namespace) -> int:
 
 def _step(args: argparse.Namespace) -> int:
     _seconds(args.duration, "--duration")
+    targets = _pairs(args.targets, "target", int)
     with _host(args) as host:
-        traj = host.step(_pairs(args.targets, "target", int), args.duration)
+        traj = host.step(targets, args.duration)
         print(", ".join(f"axis {a}: setpoint {traj.final[a]:.4f}, at {host.position(a):.4f}" for a in traj.axes))
     return 0
 

@@ -1,0 +1,28 @@
+"""Fault injection scoped to a segment (issue 14): ``hil bus inject NAME drop --id 0x181`` is meant for the
+CAN wire, but the mechanical link segment (NAME/mech) reuses 0x181-0x184 for its shaft frames, and the rule
+hits them too. The bus server's fault rules (hil/bus/faults.py, the ring's rule table) have no segment yet:
+this test is the reproducer, expected to fail until they do (strict: it says so when it starts passing)."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from hil.cli.main import main
+
+
+@pytest.mark.xfail(strict=True, reason="fault rules match every segment: hil/bus/faults.py has no segment field")
+def test_a_fault_by_identifier_leaves_the_mech_segment_alone(bus_name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with can.Bus(interface="hil", channel=f"{bus_name}/mech") as mech_tx, \
+            can.Bus(interface="hil", channel=f"{bus_name}/mech") as mech_rx, \
+            can.Bus(interface="hil", channel=bus_name) as wire_tx, \
+            can.Bus(interface="hil", channel=bus_name) as wire_rx:
+        assert main(["bus", "inject", bus_name, "drop", "--id", "0x181", "--count", "1"]) == 0
+        capsys.readouterr()
+        mech_tx.send(can.Message(arbitration_id=0x181, is_extended_id=False, data=b"shaft"))
+        wire_tx.send(can.Message(arbitration_id=0x181, is_extended_id=False, data=b"tpdo"))
+        wire_tx.send(can.Message(arbitration_id=0x182, is_extended_id=False, data=b"next"))
+        got = mech_rx.recv(timeout=5)
+        assert got is not None and bytes(got.data) == b"shaft"  # the link's frame is not the wire's TPDO
+        first = wire_rx.recv(timeout=5)
+        assert first is not None and bytes(first.data) == b"next"  # the wire's 0x181 was the one dropped

@@ -277,7 +277,7 @@ class DriveNode(CanopenSlave):
         previous = self.previous_controlword
         self._device_control(value)
         self._halt = bool(value & HALT)
-        if self.state is OPERATION_ENABLED and self._mode in MOTION_MODES:
+        if self.state is OPERATION_ENABLED and self._motion_mode:
             self.motion.controlword(self._mode, value, previous, self.store.values)
 
     def _device_control(self, value: int) -> None:
@@ -359,6 +359,7 @@ class DriveNode(CanopenSlave):
     def _set_mode(self, mode: o.Mode) -> None:
         self._mode = mode
         self._mode_value = int(mode)  # 0x6061, written every SYNC
+        self._motion_mode = mode in MOTION_MODES  # a mode of hil.servo_drive.motion (once per change, not per SYNC)
 
     def _update_statusword(self) -> None:
         word = self._state_bits
@@ -490,7 +491,7 @@ class DriveNode(CanopenSlave):
             bits |= SW_WARNING
         if state is OPERATION_ENABLED:
             mode = self._mode
-            if mode in MOTION_MODES:
+            if self._motion_mode:
                 bits |= self.motion.bits  # bits 10, 12, 13 as the mode defines them
             else:
                 if mode in SPEED_MODES:

@@ -10,6 +10,7 @@ reads also goes through the declared layout; which PDO carries what is found by 
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import can
@@ -228,9 +229,13 @@ class DriveProbe:
         seen: list[State | None] = []
         position = since
         cob = self.cob(self.status_kind)
+        deadline = time.monotonic() + timeout  # for all of it: TPDOs of another state keep coming every SYNC
         while True:
             try:
-                position, msg = self.tester.wait_for(self.tester.is_id(cob), timeout, position, self.status_kind)
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise CheckTimeout(wanted.label)
+                position, msg = self.tester.wait_for(self.tester.is_id(cob), left, position, self.status_kind)
             except CheckTimeout:
                 raise CheckTimeout(f"node {self.node}: {wanted.label} not reached within {timeout:.1f} s; "
                                    f"states seen: {[s.label if s else None for s in seen[-8:]]}") from None

@@ -248,6 +248,23 @@ class Clause(Enum):
     DS402_MODES = ClauseInfo(
         F.CIA402, "CiA 402-2 objects 0x6060, 0x6061, 0x6502",
         "every mode 0x6502 lists is taken (0x6061 shows it); a mode it does not list is not")
+    DS402_MODE_SWITCH = ClauseInfo(
+        F.CIA402, "CiA 402-2 objects 0x6060, 0x6061",
+        "in OPERATION ENABLED 0x6061 follows every 0x6060 of a mode 0x6502 lists")
+    DS402_PROFILE_POSITION = ClauseInfo(
+        F.CIA402, "CiA 402-2 profile position mode, 0x607A, 0x6041 bits 10 and 12",
+        "pp: a new set-point (bit 4) is acknowledged (bit 12), then the target reached (bit 10, 0x6064 within "
+        "0x6067)")
+    DS402_PROFILE_VELOCITY = ClauseInfo(
+        F.CIA402, "CiA 402-2 profile velocity mode, 0x60FF, 0x6041 bit 10",
+        "pv: the target velocity is reached (bit 10, 0x606C within 0x606D)")
+    DS402_HOMING = ClauseInfo(
+        F.CIA402, "CiA 402-2 homing mode, 0x6098, 0x607C, 0x6041 bits 10, 12, 13",
+        "homing: bit 4 starts the method; attained (bit 12) and reached (bit 10), no error (bit 13); "
+        "0x6064 = 0x607C after a method that takes the current position as home")
+    DS402_HALT_STOPS = ClauseInfo(
+        F.CIA402, "CiA 402-2 0x6040 bit 8, profile velocity mode",
+        "halt in pv: the motor stops (0x606C to 0) and stays enabled; cleared, the target velocity again")
     DS402_HALT = ClauseInfo(
         F.CIA402, "CiA 402-2 0x6040 bit 8",
         "halt: bit 8 in OPERATION ENABLED keeps the state; cleared, the drive goes on")

@@ -36,7 +36,11 @@ of that family fails, naming its clause, against it:
 * ``block-size-any`` (SDO): a block upload takes block sizes 0 and 128 (as 127);
 * ``block-length-code`` (SDO): a block download of more or fewer bytes than announced (or than the
   object has) is aborted 0x08000000, not 0x06070010/12/13;
-* ``block-last-n`` (SDO): a block upload's end says 0 unused bytes, whatever the last segment held.
+* ``block-last-n`` (SDO): a block upload's end says 0 unused bytes, whatever the last segment held;
+* ``pp-never-reached`` (CiA 402): in profile position the statusword never shows target reached (bit 10);
+* ``homing-never-attained`` (CiA 402): in homing the statusword never shows homing attained (bit 12);
+* ``pv-half-speed`` (CiA 402): profile velocity runs at half of 0x60FF;
+* ``halt-ignored-pv`` (CiA 402): halt (bit 8) does nothing in profile velocity.
 """
 
 from __future__ import annotations
@@ -61,6 +65,7 @@ from hil.canopen.protocol import (
     Controlword,
     FunctionCode,
     NmtCommand,
+    Statusword,
     sdo_crc,
     sdo_specifier,
 )
@@ -79,11 +84,14 @@ BUGS = ("heartbeat-period", "sdo-in-stopped", "wrong-abort", "pdo-skip", "stale-
         "range-code", "answer-client-abort", "stop-ignored", "reset-comm-all", "unknown-nmt-resets", "pdo-rules-off",
         "rpdo-length-silent", "sync-fixed", "mode-display-stuck", "halt-disables", "wo-readable", "timeout-code",
         "block-crc-init", "block-crc-ignored", "block-crc-forced", "block-seq-ignored", "block-size-any",
-        "block-length-code", "block-last-n")
+        "block-length-code", "block-last-n", "pp-never-reached", "homing-never-attained", "pv-half-speed",
+        "halt-ignored-pv")
 ENCODER_MULTIPLIER = 0x2005  # const 4 in the drive's EDS
 ERROR_REGISTER = int(CommObject.ERROR_REGISTER)
 UNKNOWN_SPECIFIER = 7
 HALT = int(Controlword.HALT)
+CONTROLWORD, STATUSWORD, TARGET_VELOCITY = 0x6040, 0x6041, 0x60FF
+MODE_PP, MODE_PV, MODE_HOMING = 1, 3, 6
 BLOCK_UPLOAD_INITIATE = (0xA0, 0xA4)  # ccs 5, cs 0, without / with CRC
 SDO_TIMEOUT = int(AbortCode.TIMEOUT).to_bytes(4, "little")
 LENGTH_CODES = (AbortCode.LENGTH_MISMATCH, AbortCode.LENGTH_TOO_HIGH, AbortCode.LENGTH_TOO_LOW)
@@ -184,6 +192,8 @@ class BrokenDrive(ServoDrive):
     def sdo_write(self, index: int, subindex: int, data: bytes) -> None:
         if self.bug == "ro-writable" and index == ERROR_REGISTER:
             return  # taken (and dropped)
+        if self.bug == "pv-half-speed" and index == TARGET_VELOCITY:
+            data = self.sdo_write_pv(data)
         try:
             super().sdo_write(index, subindex, data)
         except SdoAbort as exc:
@@ -219,7 +229,17 @@ class BrokenDrive(ServoDrive):
     def _on_read(self, entry: Entry) -> Value:
         if self.bug == "mode-display-stuck" and entry.key == MODES_DISPLAY_KEY:
             return MODES_DISPLAY_DEFAULT
-        return super()._on_read(entry)
+        value = super()._on_read(entry)
+        if entry.index == STATUSWORD and isinstance(value, int):
+            mode = self.store.get_int(*MODES_DISPLAY_KEY)
+            if self.bug == "pp-never-reached" and mode == MODE_PP:
+                return value & ~int(Statusword.TARGET_REACHED)
+            if self.bug == "homing-never-attained" and mode == MODE_HOMING:
+                return value & ~(1 << 12)
+        return value
+
+    def sdo_write_pv(self, data: bytes) -> bytes:
+        return (int.from_bytes(data, "little", signed=True) // 2).to_bytes(len(data), "little", signed=True)
 
     def _send_tpdo(self, tpdo: PdoChannel, data: bytes | None = None) -> None:
         # pdo-skip: no synchronous TPDO during every second SYNC (the stack's own SYNC count, odd ones)
@@ -254,6 +274,9 @@ class BrokenDrive(ServoDrive):
         super()._compile_pdo(direction, number)
 
     def _on_write(self, entry: Entry, value: Value) -> Value:
+        if (self.bug == "halt-ignored-pv" and entry.index == CONTROLWORD and isinstance(value, int)
+                and self.store.get_int(*MODES_DISPLAY_KEY) == MODE_PV):
+            value &= ~HALT  # the stored controlword too: the motion reads it every cycle
         if self.bug == "command-kept" and entry.key in COMMAND_OBJECTS and self.state is not State.OPERATION_ENABLED:
             return value
         return super()._on_write(entry, value)

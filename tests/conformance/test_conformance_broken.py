@@ -36,7 +36,7 @@ BROKEN: list[tuple[str, str, set[Clause]]] = [
      {C.PDO_MAPPING_RULES, C.PDO_TRANSMISSION_TYPES, C.PDO_COB_ID_VALID}),
     ("rpdo-length-silent", "test_rpdo_length_error or test_emcy_cob_id", {C.PDO_RPDO_LENGTH, C.EMCY_COB_ID}),
     ("sync-fixed", "test_sync_follows", {C.SYNC_COB_ID}),
-    ("mode-display-stuck", "test_mode_of_operation", {C.DS402_MODES}),
+    ("mode-display-stuck", "test_mode_of_operation or test_mode_display_follows", {C.DS402_MODES, C.DS402_MODE_SWITCH}),
     ("halt-disables", "test_halt_keeps_state", {C.DS402_HALT}),
     ("wo-readable", "test_read_write_only or test_eds_object and 0x2110", {C.SDO_ACCESS, C.EDS_OBJECT}),
     ("timeout-code", "test_server_times_out_open_transfer or test_block_transfer_times_out",
@@ -48,6 +48,10 @@ BROKEN: list[tuple[str, str, set[Clause]]] = [
     ("block-size-any", "test_block_upload_invalid_block_size", {C.SDO_BLOCK_SIZE}),
     ("block-length-code", "test_block_download_size_indication", {C.SDO_SIZE}),
     ("block-last-n", "test_block_upload", {C.SDO_BLOCK}),
+    ("pp-never-reached", "test_profile_position", {C.DS402_PROFILE_POSITION}),
+    ("homing-never-attained", "test_homing_attains", {C.DS402_HOMING}),
+    ("pv-half-speed", "test_profile_velocity", {C.DS402_PROFILE_VELOCITY}),
+    ("halt-ignored-pv", "test_halt_stops", {C.DS402_HALT_STOPS}),
 ]
 
 

@@ -121,6 +121,14 @@ def test_sleep_until_never_wakes_early_and_does_not_drift(native: bool) -> None:
         if now < target:
             early.append(target - now)
     assert early == []
-    assert time.monotonic_ns() - start < 200 * period + 50_000_000  # absolute targets: lateness does not add up
     assert time.process_time() - cpu < 0.1  # it slept: 200 ms of spinning would cost ~0.2 s of CPU
-    sleeper.until(start)  # a time that has passed returns at once
+    # absolute targets: a wake made late (here by spinning past three of them) does not move the next
+    # ones; the targets already passed return at once, without a sleep each
+    spin_until = start + 203 * period
+    while time.monotonic_ns() < spin_until:
+        pass
+    switches = resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw  # a sleep is a voluntary switch
+    for k in range(201, 204):
+        sleeper.until(start + k * period)
+    sleeper.until(start)
+    assert resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw == switches

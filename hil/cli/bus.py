@@ -172,8 +172,23 @@ def _inject(args: argparse.Namespace) -> int:
     if args.id is not None:
         arguments["can_id"] = args.id
         arguments["can_mask"] = args.mask if args.mask is not None else 0x1FFFFFFF
-    print(_request(bus_name(args), "inject", **arguments)["rule"])
+    name = bus_name(args)
+    print(_request(name, "inject", **arguments)["rule"])
+    if args.sender is None and (hit := _link_ids(arguments.get("can_id", 0), arguments.get("can_mask", 0))):
+        print(f"note: the rule matches every segment of bus {name}, the mech link's {hit} too; to touch one "
+              "node's frames only, add --sender CLIENT (hil bus list names them)", file=sys.stderr)
     return 0
+
+
+def _link_ids(can_id: int, can_mask: int) -> str:
+    """The mechanical link's identifiers (hil.plant.link) a rule matches, named, or '' (a rule has no segment:
+    on the emulated bus the link segment's 0x101.., 0x181.., 0x201.. are also CANopen's PDO identifiers)."""
+    from hil.plant.link import BRAKE_ID_BASE, MAX_AXES, SHAFT_ID_BASE, TORQUE_ID_BASE
+
+    kinds = (("torque", TORQUE_ID_BASE), ("shaft", SHAFT_ID_BASE), ("brake", BRAKE_ID_BASE))
+    hits = [f"0x{base + axis:X} ({kind} of axis {axis})" for kind, base in kinds for axis in range(1, MAX_AXES + 1)
+            if (base + axis ^ can_id) & can_mask == 0]
+    return ", ".join(hits[:3]) + (f" and {len(hits) - 3} more" if len(hits) > 3 else "")
 
 
 def _busoff(args: argparse.Namespace) -> int:

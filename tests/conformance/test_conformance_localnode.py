@@ -12,7 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from canopen.objectdictionary import ODArray
 
+from hil.conformance.declaration import load_eds
 from hil.servo_drive.generate import eds_text
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
@@ -28,6 +30,10 @@ NO_RULES = ("canopen/node/local.py LocalNode.set_data: stores any value of the r
             "writable check; no limits (LowLimit/HighLimit), no CiA 301 PDO rules, no transmission type check")
 NO_EMCY = "canopen/emcy.py EmcyProducer: sends only when the application calls it; LocalNode never does"
 SDO_SERVER = "canopen/sdo/server.py SdoServer.on_request: "
+OD_ARRAY = ("canopen/objectdictionary/__init__.py ODArray.__getitem__: any subindex 1..255 of an ARRAY is made "
+            "from its first, so LocalNode answers a subindex past the EDS's last")
+NO_CONSUMER = "canopen/node/local.py: no heartbeat consumer (0x1016 is only stored)"
+ARRAYS = sorted(i for i, obj in load_eds(None).items() if isinstance(i, int) and isinstance(obj, ODArray))
 BLOCK_UPLOAD = (SDO_SERVER + "block_upload ('We currently don't support BLOCK UPLOAD') answers a block upload "
                 "initiate as a segmented upload (0x41) whatever the protocol switch threshold (0 here: no switch "
                 "allowed) and the block size, and the start (0xA3) the same way")
@@ -71,6 +77,8 @@ EXPECTED_FAILURES: dict[str, str] = {
     **{f"test_block_upload[{c}]": BLOCK_UPLOAD for c in ("crc", "no-crc", "sub-blocks-of-2")},
     **{f"test_block_upload_invalid_block_size[{n}]": BLOCK_UPLOAD for n in (0, 128)},
     "test_block_transfer_times_out[upload]": BLOCK_UPLOAD,
+    **{f"test_eds_object[0x{index:04X}]": OD_ARRAY for index in ARRAYS},
+    "test_heartbeat_consumer": NO_CONSUMER,
 }
 # (the block download cases skip: SdoServer.block_download aborts every block download initiate with
 # 0x05040001, "Block download is not supported", which is how CiA 301 lets a server decline it)
@@ -113,7 +121,7 @@ OPTIONAL_FAILURES = {
     "test_store_restore_signature[store-0x1010]": NO_RULES + " (a wrong signature taken)",
     "test_store_restore_signature[restore-0x1011]": NO_RULES + " (a wrong signature taken)",
     "test_optional_sync_object[counter-0x1019]": NO_RULES + " (the reserved value 1 taken)",
-    "test_heartbeat_consumer": "canopen/node/local.py: no heartbeat consumer (0x1016 is only stored)",
+    "test_heartbeat_consumer": NO_CONSUMER,
     "test_node_guarding": "canopen/nmt.py NmtSlave: no answer to a node guarding RTR (heartbeat only)",
     "test_emcy_inhibit_time": NO_EMCY,
 }
@@ -122,9 +130,18 @@ OPTIONAL_CASES = ("test_error_history or test_store_restore or test_optional_syn
                   " or test_node_guarding or test_emcy_inhibit_time or test_fault_reaction_option")
 
 
+def missing_sections(eds: str, extra: str) -> str:
+    """The sections of ``extra`` whose object ``eds`` does not declare (hil's drive gains objects: a
+    section twice is an error to canopen's EDS reader)."""
+    have = {m.group(1).upper() for m in re.finditer(r"^\[([0-9A-Fa-f]{4})", eds, re.MULTILINE)}
+    kept = [part for part in re.split(r"(?m)^(?=\[)", extra)
+            if not (m := re.match(r"\[([0-9A-Fa-f]{4})", part)) or m.group(1).upper() not in have]
+    return "".join(kept)
+
+
 def test_optional_object_cases_run_where_declared(lab: Any) -> None:
     eds = lab.tmp / "with_optional_objects.eds"
-    eds.write_text(eds_text() + "\n" + (HERE / "optional_objects.eds").read_text())
+    eds.write_text(eds_text() + "\n" + missing_sections(eds_text(), (HERE / "optional_objects.eds").read_text()))
     start_local_node(lab, "--eds", str(eds))
     result = lab.conformance("--node", str(NODE), "--eds", str(eds), "-k", OPTIONAL_CASES, timeout=240)
     outcomes = {normalized(c["name"]): c["outcome"] for c in result.cases()}

@@ -55,7 +55,6 @@ def system_name(controller: str) -> str:
 
 def demo_campaign(args: argparse.Namespace) -> Any:
     """The campaign file's quick subset, with the command line's overrides, keeping every run's logs."""
-    from hil.campaign.params import check_value
     from hil.campaign.spec import CampaignError, parse_campaign
 
     path: Path = args.campaign
@@ -66,8 +65,7 @@ def demo_campaign(args: argparse.Namespace) -> Any:
     if args.system is not None:
         data.setdefault("campaign", {})["system"] = str(Path(args.system).resolve()) \
             if Path(args.system).exists() else args.system
-    if args.duration is not None:
-        check_value("duration", args.duration)
+    if args.duration is not None:  # checked with the file's own values, the error naming quick.fixed.duration
         data.setdefault("quick", {}).setdefault("fixed", {})["duration"] = args.duration
     campaign = parse_campaign(data, str(path), path.resolve().parent, quick=True)
     controllers = [str(r.params.get("controller")) for r in campaign.runs]

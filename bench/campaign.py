@@ -1,6 +1,6 @@
 """Campaign bench (issue 15): runs per hour with the local pool at 1 and at 2 workers, and the start-up part.
 
-    .venv/bin/python bench/campaign.py [--runs 4] [--duration 0.5] [--system scara] [--workers 1 2]
+    .venv/bin/python bench/campaign.py [--runs 4] [--duration 0.5] [--system scara] [--workers 1 2] [--rounds 1]
 
 A small campaign of ``--runs`` runs of the base system (default the 4-axis SCARA that
 campaigns/seed000.toml uses): PID, the seed 000 §5 step held ``--duration`` s of bus time, the runs
@@ -14,7 +14,9 @@ start-up overhead ``start_s`` (wall s from spawning the run's process to its fir
 imports, the system's processes, firmware downloads, servo on, the settle time) against the run itself
 (``wall_s - start_s``: the trajectory, the stop and the metrics); the scaling efficiency
 ``(runs/hour at N) / (N x runs/hour at 1)``; the machine's load average (``os.getloadavg()``) before
-and after each. The figures depend on the load: on a machine others use, say so with them.
+and after each. The figures depend on the load: on a machine others use, say so with them; a load that changes between
+the worker counts makes the efficiency meaningless (136 % once here, the load falling from 43 to 27), so
+``--rounds N`` measures the worker counts N times in turn (1, 2, 1, 2, ...) and reports the median.
 The default finishes in about 1-3 minutes on a quiet 2-core machine, under 10 loaded.
 """
 
@@ -75,17 +77,19 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=0.5, help="s of bus time after the step (default 0.5)")
     parser.add_argument("--system", default="scara", help="base system profile or file (default scara)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="pool sizes (default 1 2)")
+    parser.add_argument("--rounds", type=int, default=1, help="measure the pool sizes this many times in turn")
     args = parser.parse_args()
-    if not 1 <= args.runs <= 64 or not all(1 <= w <= 16 for w in args.workers) or not 0.01 <= args.duration <= 60:
-        print("error: --runs 1..64, --workers 1..16 each, --duration 0.01..60", file=sys.stderr)
+    if not 1 <= args.runs <= 64 or not all(1 <= w <= 16 for w in args.workers) or not 0.01 <= args.duration <= 60 \
+            or not 1 <= args.rounds <= 20:
+        print("error: --runs 1..64, --workers 1..16 each, --duration 0.01..60, --rounds 1..20", file=sys.stderr)
         return 2
     campaign = bench_campaign(args.runs, args.duration, args.system)
     print(f"campaign bench: {args.runs} runs of {args.system}, PID, a step held {args.duration:g} s of bus time; "
           f"{os.cpu_count()} CPUs; load average (1/5/15 min) {load()}")
     results = []
     with tempfile.TemporaryDirectory(prefix="hil-bench-campaign-out-") as tmp:
-        for workers in args.workers:
-            res = measure(campaign, workers, Path(tmp) / f"w{workers}")
+        for n, workers in ((n, w) for n in range(args.rounds) for w in args.workers):
+            res = measure(campaign, workers, Path(tmp) / f"w{workers}-{n}")
             results.append(res)
             s, r = res["start"], res["run"]
             share = float(np.mean(s / (s + r))) if len(s) else float("nan")
@@ -94,12 +98,12 @@ def main() -> int:
                   f"{np.mean(s):.1f} s (min {np.min(s):.1f}, max {np.max(s):.1f}), the run itself "
                   f"{np.mean(r):.1f} s for {np.mean(res['emulated']):.2f} s of bus time; start-up "
                   f"{100 * share:.0f} % of a run; load {res['load_before']} -> {res['load_after']}")
-    base = next((r for r in results if r["workers"] == 1), None)
-    for res in results:
-        if base is not None and res is not base and base["per_hour"] > 0:
-            eff = res["per_hour"] / (res["workers"] * base["per_hour"])
-            print(f"scaling 1 -> {res['workers']} workers: x{res['per_hour'] / base['per_hour']:.2f} runs/hour, "
-                  f"efficiency {100 * eff:.0f} %")
+    rate = {w: float(np.median([r["per_hour"] for r in results if r["workers"] == w])) for w in args.workers}
+    for workers, per_hour in rate.items():
+        if workers != 1 and rate.get(1, 0.0) > 0:
+            eff = per_hour / (workers * rate[1])
+            print(f"scaling 1 -> {workers} workers (median of {args.rounds}): x{per_hour / rate[1]:.2f} runs/hour "
+                  f"({rate[1]:.0f} -> {per_hour:.0f}), efficiency {100 * eff:.0f} %")
     hashes = set().union(*(r["hashes"] for r in results))
     print(f"CAN-log hashes of the {sum(r['ok'] for r in results)} identical runs: {len(hashes)} distinct "
           + ("(deterministic)" if len(hashes) == 1 else "(NOT deterministic)"))

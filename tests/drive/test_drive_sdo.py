@@ -9,6 +9,9 @@ from drive_support import Wire
 
 from hil.canopen.errors import AbortCode
 from hil.canopen.protocol import sdo_crc
+from hil.servo_drive.objects import Mode
+
+MODE0 = int(Mode.NO_MODE)  # 0x6061 after power on (the analog command)
 
 
 def req(command: int, index: int, sub: int, data: bytes = b"") -> bytes:
@@ -449,7 +452,7 @@ def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire)
     assert wire.read(0x1801, 3)[4:6] == (100).to_bytes(2, "little")
     assert wire.read(0x1801, 5)[4:6] == (100).to_bytes(2, "little")
     out = wire.nmt(0x01)  # entering OPERATIONAL sends the type-255 TPDOs at once
-    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0250, -1)]
+    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0250, MODE0)]
     assert [m.arbitration_id for m in out if m.arbitration_id in (0x381, 0x481)] == []  # type 254: first SYNC
     wire.now = 0.002
     out = wire.frame(0x301, b"\x06\x00")  # READY TO SWITCH ON, within the inhibit time: not yet
@@ -458,16 +461,18 @@ def test_statusword_tpdo_on_change_with_inhibit_time_and_event_timer(wire: Wire)
     wire.now = 0.010
     before = len(wire.sent)
     wire.node.poll(wire.now)
-    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0231, -1)]
+    sent = [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281]
+    assert sent == [struct.pack("<Hb", 0x0231, MODE0)]
     wire.now = 0.030
     out = wire.frame(0x301, b"\x07\x00")  # after the inhibit time: at once
-    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, -1)]
+    assert [bytes(m.data) for m in out if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, MODE0)]
     assert [m for m in wire.sync(5) if m.arbitration_id == 0x281] == []  # no change, no frame
     assert wire.node.next_deadline() == pytest.approx(0.100)  # the heartbeat; TPDO2's timer is at 0.130
     wire.now = 0.130
     before = len(wire.sent)
     wire.node.poll(wire.now)
-    assert [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281] == [struct.pack("<Hb", 0x0233, -1)]
+    sent = [bytes(m.data) for m in wire.sent[before:] if m.arbitration_id == 0x281]
+    assert sent == [struct.pack("<Hb", 0x0233, MODE0)]
 
 
 def test_absolute_position_tpdo_at_its_event_timer_only(wire: Wire) -> None:

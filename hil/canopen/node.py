@@ -62,7 +62,7 @@ from hil.canopen.protocol import (
     NmtState,
 )
 from hil.canopen.sdo import SdoServer
-from hil.canopen.supervision import CONSUMER_HEARTBEAT, HeartbeatConsumer
+from hil.canopen.supervision import CONSUMER_HEARTBEAT, HEARTBEAT_COB, HeartbeatConsumer
 
 __all__ = ["EMCY_BASE", "FunctionCode", "NmtCommand", "NmtState"]  # re-exported: declared in hil.canopen.protocol
 
@@ -78,6 +78,7 @@ class EmcyCode(IntEnum):
     NO_ERROR = 0x0000
     PDO_LENGTH = 0x8210  # PDO not processed due to length error
     PDO_LENGTH_EXCEEDED = 0x8220
+    HEARTBEAT = 0x8130  # life guard error or heartbeat error (a consumed heartbeat timed out)
 
 
 class ErrorRegister(IntEnum):
@@ -317,8 +318,20 @@ class CanopenSlave:
         log.info("node %d: %s deadline missed", self.node_id, pdo.name)
 
     def _on_heartbeat_timeout(self, node_id: int, now: float) -> None:
-        """A consumed heartbeat (0x1016) did not come within its consumer time."""
+        """A consumed heartbeat (0x1016) did not come within its consumer time: the heartbeat event,
+        EMCY 0x8130 with the communication bit of 0x1001 (CiA 301), the lost node in byte 3."""
         log.info("node %d: heartbeat of node %d lost", self.node_id, node_id)
+        register = self.store.get_int(ERROR_REGISTER) | ErrorRegister.GENERIC | ErrorRegister.COMMUNICATION
+        self.store[(ERROR_REGISTER, 0)] = register
+        self.emcy(EmcyCode.HEARTBEAT, bytes([node_id]))
+
+    def _on_heartbeat_resumed(self, node_id: int, now: float) -> None:
+        """A lost heartbeat came again: the communication bit cleared, the error reset EMCY (0x0000)."""
+        register = self.store.get_int(ERROR_REGISTER) & ~ErrorRegister.COMMUNICATION
+        if register == ErrorRegister.GENERIC:
+            register = 0
+        self.store[(ERROR_REGISTER, 0)] = register
+        self.emcy(EmcyCode.NO_ERROR)
 
     def _hook_deadline(self) -> float | None:
         return None
@@ -351,8 +364,8 @@ class CanopenSlave:
             return
         consumer = self.heartbeat_consumer.table
         if consumer and cob in consumer:
-            if len(data) == 1 and not msg.is_remote_frame:
-                self.heartbeat_consumer.received(cob, now)
+            if len(data) == 1 and not msg.is_remote_frame and self.heartbeat_consumer.received(cob, now):
+                self._on_heartbeat_resumed(cob - HEARTBEAT_COB, now)
             return
         if cob == self._sync_cob:
             # SYNC clocks the application in every state; PDOs only move in OPERATIONAL

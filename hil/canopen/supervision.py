@@ -32,6 +32,7 @@ class HeartbeatConsumer:
 
     def __init__(self) -> None:
         self.table: dict[int, list[float]] = {}
+        self.lost: set[int] = set()  # nodes whose heartbeat timed out and has not come back
 
     @property
     def cobs(self) -> tuple[int, ...]:
@@ -50,6 +51,7 @@ class HeartbeatConsumer:
                     table[HEARTBEAT_COB + node] = [node, period, old[2] if old and old[1] == period else math.inf]
         changed = table.keys() != self.table.keys()
         self.table = table
+        self.lost &= {int(c[0]) for c in table.values()}
         return changed
 
     @staticmethod
@@ -64,10 +66,15 @@ class HeartbeatConsumer:
                 raise SdoAbort(AbortCode.GENERAL_INCOMPATIBILITY,
                                f"node {node} is already monitored by 0x{CONSUMER_HEARTBEAT:04X}:{other.subindex:02X}")
 
-    def received(self, cob: int, now: float) -> None:
-        """A heartbeat (or boot-up) of a consumed node: (re)start its timer."""
+    def received(self, cob: int, now: float) -> bool:
+        """A heartbeat (or boot-up) of a consumed node: (re)start its timer. True if it had been lost."""
         consumed = self.table[cob]
         consumed[2] = now + consumed[1]
+        node = int(consumed[0])
+        if node in self.lost:
+            self.lost.discard(node)
+            return True
+        return False
 
     def deadline(self) -> float | None:
         due = min((c[2] for c in self.table.values()), default=math.inf)
@@ -80,6 +87,7 @@ class HeartbeatConsumer:
             if now + eps >= consumed[2]:
                 consumed[2] = math.inf
                 lost.append(int(consumed[0]))
+        self.lost.update(lost)
         return lost
 
     def disarm(self) -> None:

@@ -23,6 +23,7 @@ class ErrorCode(IntEnum):
     FOLLOWING_ERROR = 0x8611  # CiA 402: following error (speed deviation in the speed modes)
     INCREMENTAL_SENSOR_1 = 0x7305  # CiA 402: incremental sensor 1 fault (encoder)
     RPDO_TIMEOUT = 0x8250  # CiA 301: RPDO timeout (no command / no SYNC)
+    HEARTBEAT = 0x8130  # CiA 301: heartbeat error, a consumed heartbeat lost (sent by the stack, not latched)
     PDO_LENGTH = 0x8210  # CiA 301: PDO not processed due to length error (not latched)
     PDO_LENGTH_EXCEEDED = 0x8220  # CiA 301: PDO length exceeded (not latched)
 

@@ -255,8 +255,12 @@ class DriveNode(CanopenSlave):
             self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_COMMAND)
 
     def _on_heartbeat_timeout(self, node_id: int, now: float) -> None:
-        log.info("node %d: heartbeat of node %d lost", self.node_id, node_id)
+        super()._on_heartbeat_timeout(node_id, now)  # the heartbeat event: EMCY 0x8130
         self._abort_connection()
+
+    def _on_heartbeat_resumed(self, node_id: int, now: float) -> None:
+        if not self.alarms:  # a latched alarm keeps 0x1001 until the servo reset
+            super()._on_heartbeat_resumed(node_id, now)
 
     def _abort_connection(self) -> None:
         """The 0x6007 reaction, while the power stage is on: 1 fault, 2 disable voltage, 3 quick stop."""

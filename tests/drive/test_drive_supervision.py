@@ -138,8 +138,21 @@ def test_heartbeat_consumer_is_armed_by_the_first_heartbeat() -> None:
         frames = run(wire, 90)
     assert emcys(frames) == [] and state(wire) == ENABLED
     frames = run(wire, 11)  # 101 ms after the last one
-    assert emcys(frames) == [bytes([0x50, 0x82, 0x11, Alarm.COMMAND_TIMEOUT.number, TimeoutCause.CONNECTION_LOST,
-                                    0, 0, 0])]
+    assert emcys(frames) == [
+        bytes([0x30, 0x81, 0x11, CARD, 0, 0, 0, 0]),  # the heartbeat event (CiA 301): 0x8130, the lost node
+        bytes([0x50, 0x82, 0x11, Alarm.COMMAND_TIMEOUT.number, TimeoutCause.CONNECTION_LOST, 0, 0, 0]),  # 0x6007 = 1
+    ]
+
+
+def test_heartbeat_event_when_disabled_and_its_end() -> None:
+    wire = Wire(params={(0x1016, 1): consumer_word(CARD, 100)})
+    wire.frame(0x700 + CARD, [0x7F])
+    frames = run(wire, 101)
+    assert emcys(frames) == [bytes([0x30, 0x81, 0x11, CARD, 0, 0, 0, 0])]
+    assert state(wire) == SWITCH_ON_DISABLED  # no reaction with the power stage off
+    assert wire.read(0x1001)[4] == 0x11
+    assert emcys(wire.frame(0x700 + CARD, [0x7F])) == [bytes(8)]  # back: the error reset EMCY
+    assert wire.read(0x1001)[4] == 0
 
 
 @pytest.mark.parametrize("option, end", [(0, ENABLED), (1, FAULT), (2, SWITCH_ON_DISABLED), (3, QUICK_STOP)])

@@ -76,6 +76,8 @@ def add_subparser(subparsers: Any) -> None:
     inject.add_argument("--count", type=int, default=1, help="how many matching frames (default 1)")
     inject.add_argument("--delay", type=float, default=0.0, help="seconds, for 'delay'")
     inject.add_argument("--sender", help="only frames from this client name")
+    inject.add_argument("--segment", metavar="SEGMENT",
+                        help="the segment it acts on: mech, or '*' for every segment (default: the CAN wire)")
     inject.set_defaults(func=_inject)
 
     busoff = sub.add_parser("busoff", help="force a client bus-off (or --recover it)")
@@ -172,9 +174,14 @@ def _inject(args: argparse.Namespace) -> int:
     if args.id is not None:
         arguments["can_id"] = args.id
         arguments["can_mask"] = args.mask if args.mask is not None else 0x1FFFFFFF
+    if args.segment is not None:
+        arguments["segment"] = args.segment
     name = bus_name(args)
-    print(_request(name, "inject", **arguments)["rule"])
-    if args.sender is None and (hit := _link_ids(arguments.get("can_id", 0), arguments.get("can_mask", 0))):
+    rule = str(_request(name, "inject", **arguments)["rule"])
+    print(rule)
+    scoped = rule.endswith(" on the CAN wire") or " on segment " in rule  # what the server says it armed
+    if not scoped and args.sender is None and (hit := _link_ids(arguments.get("can_id", 0),
+                                                               arguments.get("can_mask", 0))):
         print(f"note: the rule matches every segment of bus {name}, the mech link's {hit} too; to touch one "
               "node's frames only, add --sender CLIENT (hil bus list names them)", file=sys.stderr)
     return 0
@@ -183,7 +190,8 @@ def _inject(args: argparse.Namespace) -> int:
 def _link_ids(can_id: int, can_mask: int) -> str:
     """The mechanical link's identifiers (hil.plant.link) a rule matches, named, or '' (a rule has no segment:
     on the emulated bus the link segment's 0x101.., 0x181.., 0x201.. are also CANopen's PDO identifiers)."""
-    from hil.plant.link import BRAKE_ID_BASE, MAX_AXES, SHAFT_ID_BASE, TORQUE_ID_BASE
+    from hil.host.system import MAX_AXES  # a system's axes (the link could carry more)
+    from hil.plant.link import BRAKE_ID_BASE, SHAFT_ID_BASE, TORQUE_ID_BASE
 
     kinds = (("torque", TORQUE_ID_BASE), ("shaft", SHAFT_ID_BASE), ("brake", BRAKE_ID_BASE))
     hits = [f"0x{base + axis:X} ({kind} of axis {axis})" for kind, base in kinds for axis in range(1, MAX_AXES + 1)

@@ -1,18 +1,21 @@
 """Fault injection scoped to a segment (issue 14): ``hil bus inject NAME drop --id 0x181`` is meant for the
-CAN wire, but the mechanical link segment (NAME/mech) reuses 0x181-0x184 for its shaft frames, and the rule
-hits them too. The bus server's fault rules (hil/bus/faults.py, the ring's rule table) have no segment yet:
-the first test is the reproducer, expected to fail until they do (strict: it says so when it starts passing).
-Until then hil bus inject says when a rule reaches the link's identifiers, and --sender scopes it to one node."""
+CAN wire, but the mechanical link segment (NAME/mech) reuses 0x181-0x184 for its shaft frames, and a rule
+without a segment hit them too. The first test is the reproducer (expected to fail while hil/bus/faults.py's
+rules have no segment); ``--segment`` names one (the CAN wire by default, mech, or '*'); a rule the bus arms
+on every segment that reaches the link's identifiers is noted on stderr, and --sender scopes it to one node."""
 
 from __future__ import annotations
 
 import can
 import pytest
 
+from hil.bus.faults import FaultRule
 from hil.cli.main import main
 
+SEGMENTS = "segment" in FaultRule.__dataclass_fields__  # the bus's fault rules know segments
 
-@pytest.mark.xfail(strict=True, reason="fault rules match every segment: hil/bus/faults.py has no segment field")
+
+@pytest.mark.xfail(not SEGMENTS, strict=True, reason="fault rules match every segment: no segment in hil/bus/faults.py")
 def test_a_fault_by_identifier_leaves_the_mech_segment_alone(bus_name: str, capsys: pytest.CaptureFixture[str]) -> None:
     with can.Bus(interface="hil", channel=f"{bus_name}/mech") as mech_tx, \
             can.Bus(interface="hil", channel=f"{bus_name}/mech") as mech_rx, \
@@ -30,13 +33,20 @@ def test_a_fault_by_identifier_leaves_the_mech_segment_alone(bus_name: str, caps
 
 
 def test_inject_says_when_a_rule_reaches_the_mech_link(bus_name: str, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["bus", "inject", bus_name, "drop", "--id", "0x181"]) == 0
+    every = ["--segment", "*"] if SEGMENTS else []  # unscoped: the bus's default before its rules knew segments
+    assert main(["bus", "inject", bus_name, "drop", "--id", "0x181", *every]) == 0
     out, err = capsys.readouterr()
     assert out.startswith("drop the next 1 frame(s) matching id 0x181")
     assert err == (f"note: the rule matches every segment of bus {bus_name}, the mech link's 0x181 (shaft of axis 1) "
                    "too; to touch one node's frames only, add --sender CLIENT (hil bus list names them)\n")
-    assert main(["bus", "inject", bus_name, "drop", "--id", "0x701"]) == 0  # a heartbeat: no link frame has it
-    assert capsys.readouterr().err == ""
+    for ident in ("0x701", "0x123"):  # a heartbeat; an id of axis 35, which no system has
+        assert main(["bus", "inject", bus_name, "drop", "--id", ident, *every]) == 0
+        assert capsys.readouterr().err == ""
+    if SEGMENTS:  # scoped to the wire (the default) or to the link: no note
+        for where in ([], ["--segment", "mech"]):
+            assert main(["bus", "inject", bus_name, "drop", "--id", "0x181", *where]) == 0
+            out, err = capsys.readouterr()
+            assert err == "" and out.rstrip().endswith(" on the CAN wire" if not where else " on segment mech"), out
 
 
 def test_sender_scopes_a_fault_to_one_nodes_frames(bus_name: str, capsys: pytest.CaptureFixture[str]) -> None:

@@ -69,7 +69,7 @@ def mastered(drive: DriveProbe) -> Iterator[DriveProbe]:
         drive.stop_master()
 
 
-DEADLINE_PERIODS = 20  # the suite's periods an RPDO may be late before the drive's deadline monitoring trips
+DEADLINE_PERIODS = 50  # periods an RPDO may be late: as long as the SYNC-loss timer of the 0x200A rule allowed a stall
 
 
 def widen_rpdo_deadlines(drive: DriveProbe) -> None:

@@ -7,13 +7,20 @@ import pytest
 from hil.canopen.protocol import (
     EMCY_BASE,
     RPDO_BASES,
+    SDO_BLOCK_CRC,
+    SDO_BLOCK_SIZE,
+    SDO_SCS_BLOCK_DOWNLOAD,
+    SDO_SCS_BLOCK_UPLOAD,
     TPDO_BASES,
+    BlockCommand,
     ClientCommand,
     FunctionCode,
     ServerCommand,
     State,
     cob_id,
     node_of,
+    sdo_block,
+    sdo_crc,
     sdo_expedited_size,
     sdo_initiate,
     sdo_segment,
@@ -45,12 +52,24 @@ SDO_BYTES = [
     (0x70, lambda: sdo_segment(ClientCommand.UPLOAD_SEGMENT, 1)),
     (0x0B, lambda: sdo_segment(ServerCommand.UPLOAD_SEGMENT, 0, unused=5, last=True)),
     (0x30, lambda: sdo_segment(ServerCommand.DOWNLOAD_SEGMENT, 1)),
+    # block transfer (CiA 301 §7.2.4.3.9-§7.2.4.3.16)
+    (0xA4, lambda: sdo_block(ClientCommand.BLOCK_UPLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC)),
+    (0xA3, lambda: sdo_block(ClientCommand.BLOCK_UPLOAD, BlockCommand.START)),
+    (0xC6, lambda: sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC | SDO_BLOCK_SIZE)),
+    (0xC6, lambda: sdo_block(ClientCommand.BLOCK_DOWNLOAD, BlockCommand.INITIATE, SDO_BLOCK_CRC | SDO_BLOCK_SIZE)),
+    (0xA2, lambda: sdo_block(SDO_SCS_BLOCK_DOWNLOAD, BlockCommand.ACK)),
+    (0xD5, lambda: sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.END, unused=5)),
 ]
 
 
 @pytest.mark.parametrize(("byte", "make"), SDO_BYTES, ids=[f"0x{b:02X}" for b, _ in SDO_BYTES])
 def test_sdo_command_bytes(byte: int, make: object) -> None:
     assert callable(make) and make() == byte
+
+
+def test_block_crc_is_crc16_ccitt_from_zero() -> None:
+    assert sdo_crc(b"123456789") == 0x31C3  # CRC-16/XMODEM's check value (poly 0x1021, init 0)
+    assert sdo_crc(b"") == 0 and sdo_crc(b"6789", sdo_crc(b"12345")) == 0x31C3
 
 
 def test_expedited_sizes_and_states() -> None:

@@ -42,6 +42,7 @@ class ControlRequests:
         def stalled_s(self, client: Client) -> float: ...
         def _shared_info(self) -> dict[str, Any]: ...
         def _arm_shared(self, rule: FaultRule) -> None: ...
+        def _segment_id(self, seg_name: str) -> int: ...
         def _deliver_error_to(self, client: Client) -> None: ...
 
     def _request(self, client: Client, request: Any) -> Any:
@@ -66,6 +67,8 @@ class ControlRequests:
                 return {"ok": True}
             if cmd == "inject":
                 rule = FaultRule.from_request(request)
+                if rule.segment is not None:
+                    rule.segment_id = self._segment_id(rule.segment)
                 if self.shared is not None:
                     self._arm_shared(rule)
                 else:

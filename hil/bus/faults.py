@@ -1,4 +1,9 @@
-"""Fault injection on the emulated bus: drop, delay or corrupt the next N matching frames."""
+"""Fault injection on the emulated bus: drop, delay or corrupt the next N matching frames.
+
+A rule acts on one segment: the bus's CAN wire (``NAME``, segment ``""``) unless the request names
+another (``"mech"`` for ``NAME/mech``, whose shaft frames reuse 0x181-0x184) or ``"*"`` for every
+segment.
+"""
 
 from __future__ import annotations
 
@@ -17,6 +22,9 @@ log = logging.getLogger("hil.bus")
 
 MAX_DELAY = 3600.0  # s: a longer delay is a mistake, not a fault model
 MAX_COUNT = 1 << 30  # frames a rule may touch (the ring's rule table holds a signed 32-bit count)
+EVERY_SEGMENT = "*"  # a request's segment that matches frames on every segment
+WIRE = ""  # the segment of the bus's own name: the CAN wire
+SEGMENT_NAME_MAX = 31  # bytes of a segment name (the ring's segment-name table)
 
 
 class FaultAction(enum.Enum):
@@ -34,6 +42,8 @@ class FaultRule:
     count: int = 1
     delay: float = 0.0
     sender: str | None = None
+    segment: str | None = WIRE  # None: every segment
+    segment_id: int = -1  # the bus's id of ``segment``, set when the rule is armed; -1: every segment
 
     @classmethod
     def from_request(cls, request: dict[str, Any]) -> FaultRule:
@@ -50,6 +60,7 @@ class FaultRule:
                 count=int(request.get("count", 1)),
                 delay=float(request.get("delay", 0.0)),
                 sender=None if request.get("sender") is None else str(request["sender"]),
+                segment=_segment(request.get("segment", WIRE)),
             )
         except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigError(f"bad fault request: {exc}") from exc
@@ -63,7 +74,9 @@ class FaultRule:
             raise ConfigError("a fault needs count >= 1 and, to delay, a positive delay")
         return rule
 
-    def matches(self, arbitration_id: int, extended: bool, sender: str) -> bool:
+    def matches(self, arbitration_id: int, extended: bool, sender: str, segment_id: int) -> bool:
+        if self.segment_id >= 0 and segment_id != self.segment_id:
+            return False
         if self.extended is not None and self.extended != extended:
             return False
         if self.sender is not None and self.sender != sender:
@@ -74,7 +87,9 @@ class FaultRule:
         what = "every frame" if self.can_mask == 0 else f"id 0x{self.can_id:X} mask 0x{self.can_mask:X}"
         extra = f" by {self.delay * 1e3:g} ms" if self.action == FaultAction.DELAY else ""
         source = f" from {self.sender}" if self.sender else ""
-        return f"{self.action.value}{extra} the next {self.count} frame(s) matching {what}{source}"
+        where = (" on every segment" if self.segment is None else
+                 " on the CAN wire" if self.segment == WIRE else f" on segment {self.segment}")
+        return f"{self.action.value}{extra} the next {self.count} frame(s) matching {what}{source}{where}"
 
 
 @dataclass
@@ -93,9 +108,10 @@ class FaultRules:
         del self.log[:-1000]
         log.warning("fault: %s", event)
 
-    def match(self, arbitration_id: int, extended: bool, sender: str) -> tuple[FaultAction, int] | None:
+    def match(self, arbitration_id: int, extended: bool, sender: str,
+              segment_id: int) -> tuple[FaultAction, int] | None:
         for rule in self.rules:
-            if rule.matches(arbitration_id, extended, sender):
+            if rule.matches(arbitration_id, extended, sender, segment_id):
                 rule.count -= 1
                 if rule.count == 0:
                     self.rules.remove(rule)
@@ -105,3 +121,13 @@ class FaultRules:
 
     def describe_all(self) -> list[str]:
         return [rule.describe() for rule in self.rules]
+
+
+def _segment(value: Any) -> str | None:
+    """A request's segment: a segment name, or ``"*"`` for every segment (None)."""
+    if value == EVERY_SEGMENT:
+        return None
+    if not isinstance(value, str) or not wire.is_text(value) or "/" in value or len(value.encode()) > SEGMENT_NAME_MAX:
+        raise ConfigError(f"a fault's segment is a segment name (mech, ...), '' for the CAN wire or "
+                          f"{EVERY_SEGMENT!r} for every segment; not {value!r}")
+    return value

@@ -87,7 +87,7 @@ class RelayHosting:
         now = self.now_ns if self.mode == TimeMode.LOCKSTEP else self._read_time
         delay_ns = 0
         if self.faults.rules:
-            action = self.faults.match(arb, bool(flags & EXTENDED), client.name)
+            action = self.faults.match(arb, bool(flags & EXTENDED), client.name, gseg)
             if action is not None:
                 kind, delay_ns = action
                 if kind == FaultAction.DROP:

@@ -155,7 +155,7 @@ class RingPort:
                 t = header.now_ns + self.quantum_ns if self.lockstep else _monotonic_ns() - self.epoch_ns
                 extended = bool(flags & EXTENDED)
                 if header.nrules:
-                    action = shared.match_fault(arb, extended, self.name)
+                    action = shared.match_fault(arb, extended, self.name, gseg)
                     if action is not None:
                         kind, delay_ns = action
                         if kind is FaultAction.DROP:

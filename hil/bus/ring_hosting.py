@@ -175,7 +175,8 @@ class RingHosting:
                              busoff=bool(slot.busoff), tx_errors=int(slot.tx_errors), queued=int(slot.head - slot.tail),
                              overrun=bool(slot.overrun))
             clients.append(entry)
-        rules = [_describe_rule(r) for r in header.rules if r.active]
+        names = {g: n for n, g in self.segment_ids.items()}
+        rules = [_describe_rule(r, names) for r in header.rules if r.active]
         return {"name": self.name, "mode": self.mode, "transport": self.transport, "now_ns": self.clock_ns(),
                 "frames": int(header.frames) + self.seq, "hold": bool(header.hold), "bitrate": None,
                 "data_bitrate": None, "load": None, "faults": rules, "injected": shared.fault_log()[-50:],
@@ -196,6 +197,7 @@ class RingHosting:
             r.count = rule.count
             r.delay_ns = round(rule.delay * 1e9)
             r.sender = (rule.sender or "").encode()[: shm.NAME_SIZE - 1]
+            r.segment = rule.segment_id
             r.active = 1
             shared.header.nrules = sum(1 for x in shared.header.rules if x.active)
             shared.note_fault(f"armed: {rule.describe()}")
@@ -245,8 +247,10 @@ class RingHosting:
 
 
 
-def _describe_rule(rule: Any) -> str:
+def _describe_rule(rule: Any, segment_names: dict[int, str]) -> str:
     action = list(FaultAction)[rule.action]
     return FaultRule(action, can_id=rule.can_id, can_mask=rule.can_mask,
                      extended=None if rule.extended < 0 else bool(rule.extended), count=rule.count,
-                     delay=rule.delay_ns / 1e9, sender=rule.sender.decode() or None).describe()
+                     delay=rule.delay_ns / 1e9, sender=rule.sender.decode() or None,
+                     segment=None if rule.segment < 0 else segment_names.get(rule.segment, str(rule.segment)),
+                     segment_id=rule.segment).describe()

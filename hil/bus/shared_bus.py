@@ -239,10 +239,12 @@ class SharedBus:
         first = max(0, n - shm.FAULT_LOG)
         return [header.fault_log[i % shm.FAULT_LOG].value.decode(errors="replace") for i in range(first, n)]
 
-    def match_fault(self, arb: int, extended: bool, sender: str) -> tuple[FaultAction, int] | None:
+    def match_fault(self, arb: int, extended: bool, sender: str, segment: int) -> tuple[FaultAction, int] | None:
         header = self.header
         for rule in header.rules:
             if not rule.active:
+                continue
+            if rule.segment >= 0 and rule.segment != segment:
                 continue
             if rule.extended >= 0 and bool(rule.extended) != extended:
                 continue

@@ -76,6 +76,7 @@ class Rule(ctypes.Structure):
         ("count", ctypes.c_int32),
         ("delay_ns", ctypes.c_int64),
         ("sender", ctypes.c_char * NAME_SIZE),  # empty: any sender
+        ("segment", ctypes.c_int32),  # global segment id; -1 every segment
     ]
 
 

@@ -124,6 +124,12 @@ def test_same_parameters_twice_are_bit_identical(campaign: dict[str, Any]) -> No
         assert first[metric] == again[metric], metric
     # and the controllers' runs really differ (the comparison is not between copies)
     assert campaign["pid"]["can_hash"] != first["can_hash"]
+    # the recorder joined before every node: the log opens with each card's one NMT start of its
+    # drive, then the drives' answers (a card that had seen its drive's boot-up would start it twice)
+    frames = [ln.split(b" ", 2)[2] for ln in a.splitlines()]
+    nmt = [f for f in frames if f.startswith(b"000#")]
+    assert nmt == [b"000#01%02X R" % n for n in range(1, 5)], nmt
+    assert frames[:4] == nmt
 
 
 def test_logged_columns_are_consistent(demo_pid: StepRun) -> None:

@@ -17,11 +17,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(480)]
 CCT_CASES = 127  # the published CCT run against CANopenNode's demo device: 127 cases in 10 groups
 # Where hil's drive breaks a rule the suite checks, the case is listed here with why and may fail; any other
 # failure fails this test. Remove an entry once fixed (0x2120:00 and 0x605A 3..5 were, the day they were found).
-KNOWN_DRIVE_FINDINGS: dict[str, str] = {  # case -> why it fails on the emulated drive
-    "test_heartbeat_consumer": ("the drive's heartbeat consumer (0x1016, since the CiA 402 modes) reacts to a lost "
-                                "heartbeat only with 0x6007 while the power stage is on, and sends no EMCY 0x8130 "
-                                "(hil/servo_drive/node.py _on_heartbeat_timeout)"),
-}
+KNOWN_DRIVE_FINDINGS: dict[str, str] = {}  # case -> why it fails on the emulated drive (none today)
 
 
 def normalized(name: str) -> str:

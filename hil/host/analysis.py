@@ -70,6 +70,22 @@ def step_metrics(t: np.ndarray, position: np.ndarray, target: float, start: floa
                        float(np.sqrt(np.mean(err**2))))
 
 
+def error_scale(runs: Mapping[str, Mapping[str, np.ndarray]], joint: int, t_step: float) -> float:
+    """The half-height of an error figure: 1.3 x the largest |error| of any run after its transient (from
+    the error's first zero crossing after its peak, the step, as :func:`step_metrics`'s max error)."""
+    top = 0.0
+    for cols in runs.values():
+        err = np.asarray(cols[f"error{joint}"], dtype=float)[np.asarray(cols["t"]) >= t_step]
+        if err.size == 0:
+            continue
+        peak = int(np.argmax(np.abs(err)))  # the step itself
+        tail = err[peak:]
+        crossed = np.nonzero(tail * np.sign(tail[0]) <= 0.0)[0]
+        risen = tail[crossed[0]:] if crossed.size else tail[int(np.argmin(np.abs(tail))):]
+        top = max(top, float(np.max(np.abs(risen))))
+    return 1.3 * top
+
+
 def metrics_table(results: Mapping[str, Mapping[int, StepMetrics]], unit: str = "rad") -> list[list[str]]:
     """Rows (header first) of controller, joint, rise, overshoot, settling, max and final error."""
     rows = [["controller", "joint", "rise time [s]", "overshoot [%]", "settling time (2 %) [s]",
@@ -124,8 +140,13 @@ def plot_step_figures(runs: Mapping[str, Mapping[str, np.ndarray]], joints: Sequ
             else:
                 ax.set_ylabel(f"link {joint} position error [rad]")
                 ax.axhline(0.0, color="grey", lw=0.6)
-                ax.set_title(f"Fig. {number}  Position error of link {joint}, 1 rad step, payload {payload:g} kg",
-                             fontsize=9)
+                title = f"Fig. {number}  Position error of link {joint}, 1 rad step, payload {payload:g} kg"
+                if (scale := error_scale(runs, joint, t_step)) > 0:
+                    # scaled to the error after the transient (the step's 1 rad runs off the top), so the
+                    # controllers' millirad differences show
+                    ax.set_ylim(-scale, scale)
+                    title += "\n(scaled to the error after the first crossing; the step itself runs off the top)"
+                ax.set_title(title, fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=8)
             fig.tight_layout()

@@ -41,6 +41,7 @@ STALL_LIMIT = 2.0  # wall s a lock-step clock may wait on one running client bef
 LIVE_STATES = frozenset({"starting", "running", "fault"})  # a supervisor in these states must be alive
 LOOP_STALE = 3.0  # wall s: loop figures older than this are marked stale (nodes publish once a second)
 NOMINAL_BITRATE = 1e6  # bit/s: the bus load is estimated as if the wire ran at 1 Mbit/s
+FAULT_EVENTS = 5  # the bus's last injected faults shown among the events
 
 
 @dataclass
@@ -169,6 +170,13 @@ def _read_cards(mem: Any) -> list[Any]:
     return [mem.card(n).status.read() for n in range(mem.axes)]
 
 
+def fault_events(info: dict[str, Any], now: float) -> list[dict[str, Any]]:
+    """The bus's armed fault rules and its last injected faults, as events (``info``: the bus's info)."""
+    armed = [{"wall": now, "node": "bus", "what": f"fault armed: {rule}"} for rule in info.get("faults", [])]
+    return armed + [{"wall": now, "node": "bus", "what": f"fault: {line}"}
+                    for line in info.get("injected", [])[-FAULT_EVENTS:]]
+
+
 def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> SystemStatus:
     """The status of system ``name`` (see the module docstring)."""
     from hil.memory import CardFault, CardState, GlobalMemory, memory_path
@@ -246,6 +254,8 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         if mem is not None:
             mem.close()
     st.bus = info1
+    if info1 is not None:
+        st.events += fault_events(info1, time.time())
     bus_dt = None
     if info0 is not None and info1 is not None:
         bus_dt = (info1["now_ns"] - info0["now_ns"]) / 1e9

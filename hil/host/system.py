@@ -26,12 +26,12 @@ from typing import Any
 
 from hil.bus.modes import TimeMode
 from hil.bus.server import Transport
-from hil.bus.spec import BusSpec, parse_bus_spec
+from hil.bus.spec import DEFAULT_SYSTEM, BusSpec, parse_bus_spec
 from hil.errors import ConfigError
 
 PROFILE_PACKAGE = "hil"  # profiles are package data: hil/systems/*.toml
 PROFILE_DIR = "systems"
-DEFAULT_PROFILE = "scara"
+DEFAULT_PROFILE = DEFAULT_SYSTEM  # what a bare `hil up` starts: the default system (hil.bus.spec)
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
 MAX_AXES = 8
 MAX_FILE_BYTES = 256 * 1024  # a system file is a few KiB; anything this large is not one
@@ -371,7 +371,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
 
 
 def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: list[Any]) -> AxisConfig:
-    r = _Reader(source, f"axis[{index}]", raw)
+    r = _Reader(source, f"[[axis]] #{index + 1}", raw)  # the file's n-th [[axis]] table, counted from 1
     number = r.integer("axis", lo=1, hi=MAX_AXES)
     node = r.integer("drive_node", number, 1, 127)
     card_node = r.integer("card_node", 0x20 + number, 0, 127)
@@ -421,12 +421,12 @@ def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: li
 
     limr = r.sub("limits", None)
     if limr is None and joint is None:
-        raise SystemFileError(f"system file {source}: axis[{index}] needs a [axis.limits] table "
+        raise SystemFileError(f"system file {source}: [[axis]] #{index + 1} needs a [axis.limits] table "
                               "(no plant to take them from)")
     lower_default = joint.lower if joint is not None else ...
     upper_default = joint.upper if joint is not None else ...
     if limr is None:
-        limr = _Reader(source, f"axis[{index}].limits", {})
+        limr = _Reader(source, f"[[axis]] #{index + 1}.limits", {})
     lower = limr.number("lower", lower_default)
     upper = limr.number("upper", upper_default)
     if not lower < upper:

@@ -44,18 +44,18 @@ BAD = [
     ("initial = [0.0, 0.0, 0.175, 0.0]", "initial = [0.0, 3.0, 0.175, 0.0]",
      r"plant\.initial = .*theta2 = 3\.0 is outside"),
     ('restart = "on-failure"', 'restart = "sometimes"', r"supervise\.restart = 'sometimes': must be one of never"),
-    ('model = "pid"', 'model = "pidd"', r"axis\[0\]\.firmware\.model = 'pidd': unknown firmware model 'pidd'"),
-    ("kp = 8.0", "kp = -8.0", r"axis\[0\]\.firmware\.params = .*kp=-8 V/rad outside 0\.\.10000"),
-    ("kp = 8.0", "kq = 8.0", r"axis\[0\]\.firmware\.params = .*kq"),
+    ('model = "pid"', 'model = "pidd"', r"\[\[axis\]\] #1\.firmware\.model = 'pidd': unknown firmware model 'pidd'"),
+    ("kp = 8.0", "kp = -8.0", r"\[\[axis\]\] #1\.firmware\.params = .*kp=-8 V/rad outside 0\.\.10000"),
+    ("kp = 8.0", "kq = 8.0", r"\[\[axis\]\] #1\.firmware\.params = .*kq"),
     ("drive_node = 2", "drive_node = 1", r"axis\[\*\]\.drive_node = \[1, 1, 3, 4\]: node ids must be distinct"),
-    ("drive_node = 2", "drive_node = 200", r"axis\[1\]\.drive_node = 200: must be an integer 1\.\.127"),
+    ("drive_node = 2", "drive_node = 200", r"\[\[axis\]\] #2\.drive_node = 200: must be an integer 1\.\.127"),
     ("axis = 2\n", "axis = 7\n", r"axis\[\*\]\.axis = \[1, 7, 3, 4\]: axes must be numbered 1\.\.4"),
     ("drive_node = 1\n", "drive_node = 1\ndrive = { peak_current = 9999 }\n",
-     r"axis\[0\]\.drive\.peak_current = 9999: .*300"),
-    ("drive_node = 1\n", "drive_node = 1\ndrive = { colour = 1 }\n", r"axis\[0\]\.drive\.colour = 1: .*unknown"),
-    ("upper = 2.0", "upper = 2.5", r"axis\[0\]\.limits\.lower/upper = \[-2\.0, 2\.5\]: outside the plant's end stops"),
-    ("jerk = 200.0", "jerk = 0", r"axis\[0\]\.limits\.jerk = 0\.0: must be a finite number > 0"),
-    ("velocity = 3.0", 'velocity = "fast"', r"axis\[0\]\.limits\.velocity = 'fast': must be float"),
+     r"\[\[axis\]\] #1\.drive\.peak_current = 9999: .*300"),
+    ("drive_node = 1\n", "drive_node = 1\ndrive = { colour = 1 }\n", r"\[\[axis\]\] #1\.drive\.colour = 1: .*unknown"),
+    ("upper = 2.0", "upper = 2.5", r"\[\[axis\]\] #1\.limits\.lower/upper = \[-2\.0, 2\.5\]: outside the plant's end stops"),
+    ("jerk = 200.0", "jerk = 0", r"\[\[axis\]\] #1\.limits\.jerk = 0\.0: must be a finite number > 0"),
+    ("velocity = 3.0", 'velocity = "fast"', r"\[\[axis\]\] #1\.limits\.velocity = 'fast': must be float"),
 ]
 
 
@@ -86,7 +86,7 @@ def test_hil_up_refuses_a_bad_file_and_starts_nothing(tmp_path: Path, run_dir: P
     out = subprocess.run([sys.executable, "-m", "hil.cli.main", "up", str(bad)], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 1
-    assert re.match(r"error: system file .*bad\.toml: axis\[0\]\.firmware\.model = 'nosuchmodel': unknown firmware",
+    assert re.match(r"error: system file .*bad\.toml: \[\[axis\]\] #1\.firmware\.model = 'nosuchmodel': unknown firmware",
                     out.stderr), out.stderr
     assert set(run_dir.iterdir()) == before  # no socket, no memory, no state file, no log
 

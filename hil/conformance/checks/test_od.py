@@ -75,7 +75,9 @@ def test_heartbeat_consumer(drive: DriveProbe, node_eds: canopen.ObjectDictionar
     """0x1016:01 set to watch a node (200 ms); its heartbeats, then none: EMCY 0x8130"""
     require(node_eds, int(Object.CONSUMER_HEARTBEAT), 1, "consumer heartbeat time")
     tester, node = drive.tester, drive.node
-    watched = node % 127 + 1
+    alive = {m.arbitration_id - HEARTBEAT_BASE for m in tester.frames(where=lambda m: HEARTBEAT_BASE < m.arbitration_id
+                                                                       <= HEARTBEAT_BASE + 127)}
+    watched = next(n for n in range(127, 0, -1) if n != node and n not in alive)  # a node no one else plays
     original = tester.read_int(node, int(Object.CONSUMER_HEARTBEAT), 1)
     tester.write_int(node, int(Object.CONSUMER_HEARTBEAT), 1, watched << 16 | 200, 4)
     try:

@@ -53,7 +53,8 @@ BAD = [
     ("drive_node = 1\n", "drive_node = 1\ndrive = { peak_current = 9999 }\n",
      r"\[\[axis\]\] #1\.drive\.peak_current = 9999: .*300"),
     ("drive_node = 1\n", "drive_node = 1\ndrive = { colour = 1 }\n", r"\[\[axis\]\] #1\.drive\.colour = 1: .*unknown"),
-    ("upper = 2.0", "upper = 2.5", r"\[\[axis\]\] #1\.limits\.lower/upper = \[-2\.0, 2\.5\]: outside the plant's end stops"),
+    ("upper = 2.0", "upper = 2.5",
+     r"\[\[axis\]\] #1\.limits\.lower/upper = \[-2\.0, 2\.5\]: outside the plant's end stops"),
     ("jerk = 200.0", "jerk = 0", r"\[\[axis\]\] #1\.limits\.jerk = 0\.0: must be a finite number > 0"),
     ("velocity = 3.0", 'velocity = "fast"', r"\[\[axis\]\] #1\.limits\.velocity = 'fast': must be float"),
 ]
@@ -86,8 +87,8 @@ def test_hil_up_refuses_a_bad_file_and_starts_nothing(tmp_path: Path, run_dir: P
     out = subprocess.run([sys.executable, "-m", "hil.cli.main", "up", str(bad)], capture_output=True, text=True,
                          timeout=60)
     assert out.returncode == 1
-    assert re.match(r"error: system file .*bad\.toml: \[\[axis\]\] #1\.firmware\.model = 'nosuchmodel': unknown firmware",
-                    out.stderr), out.stderr
+    assert re.match(r"error: system file .*bad\.toml: \[\[axis\]\] #1\.firmware\.model = 'nosuchmodel': "
+                    r"unknown firmware", out.stderr), out.stderr
     assert set(run_dir.iterdir()) == before  # no socket, no memory, no state file, no log
 
 

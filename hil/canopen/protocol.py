@@ -81,6 +81,7 @@ class CommObject(IntEnum):
     COB_ID_SYNC = 0x1005
     CYCLE_PERIOD = 0x1006  # us: the SYNC period
     COB_ID_EMCY = 0x1014
+    CONSUMER_HEARTBEAT = 0x1016  # sub n: node id << 16 | consumer time [ms], 0 = unused
     HEARTBEAT_TIME = 0x1017  # ms: the producer heartbeat time
     IDENTITY = 0x1018
 

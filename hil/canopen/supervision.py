@@ -14,10 +14,9 @@ import math
 
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.od import Entry, ObjectDictionary, ObjectStore
-from hil.canopen.protocol import NODE_ID_MAX, NODE_ID_MIN, FunctionCode
+from hil.canopen.protocol import NODE_ID_MAX, NODE_ID_MIN, CommObject, FunctionCode
 
-#: 0x1016 consumer heartbeat time: sub n = node id << 16 | time in ms, 0 = unused
-CONSUMER_HEARTBEAT = 0x1016
+CONSUMER_HEARTBEAT = int(CommObject.CONSUMER_HEARTBEAT)
 HEARTBEAT_COB = int(FunctionCode.HEARTBEAT)
 NODE_SHIFT, TIME_MASK = 16, 0xFFFF
 

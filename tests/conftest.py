@@ -65,12 +65,25 @@ def processes() -> Iterator[Processes]:
         procs.stop_all()
 
 
+def _in_flight(path: Path) -> bool:
+    """An atomic write's temporary file (``.NAME.PID.tmp``) of a process still running: a module's
+    system writes its loop figures every second, and a snapshot may fall inside one write."""
+    parts = path.name.rsplit(".", 2)
+    if not (path.name.startswith(".") and len(parts) == 3 and parts[2] == "tmp" and parts[1].isdigit()):
+        return False
+    try:
+        os.kill(int(parts[1]), 0)
+    except (ProcessLookupError, PermissionError, OverflowError):
+        return False
+    return True
+
+
 @pytest.fixture(autouse=True)
 def _no_leftovers(run_dir: Path) -> Iterator[None]:
     """A test that leaves a file in the run directory fails (sockets, memories, pid files)."""
     before = set(run_dir.iterdir()) if run_dir.exists() else set()
     yield
-    after = set(run_dir.iterdir()) if run_dir.exists() else set()
+    after = {p for p in run_dir.iterdir() if not _in_flight(p)} if run_dir.exists() else set()
     leaked = sorted(str(p.name) for p in after - before if not p.name.endswith(".log"))
     logs = {p.name: p.read_text(errors="replace")[-2000:] for p in after - before if p.name.endswith(".log")}
     for path in after - before:

@@ -29,20 +29,21 @@ def hil(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
                           timeout=timeout)
 
 
-def two_axis_scara(path: Path, name: str) -> Path:
-    """scara.toml with joints 1 and 2 only (the plant brakes 3 and 4): fewer processes, a quicker test."""
-    head, *axes = SCARA.read_text().split("[[axis]]")
+def scara_file(path: Path, name: str, axes: int) -> Path:
+    """scara.toml under ``name`` with its first ``axes`` joints (the plant brakes the others)."""
+    head, *tables = SCARA.read_text().split("[[axis]]")
     path.write_text("[[axis]]".join([head.replace('name = "scara"', f'name = "{name}"')
-                                     .replace('can = "hil:scara"', f'can = "hil:{name}"'), *axes[:2]]))
+                                     .replace('can = "hil:scara"', f'can = "hil:{name}"'), *tables[:axes]]))
     return path
 
 
-@pytest.fixture
-def system(tmp_path: Path) -> Iterator[str]:
-    """A 2-axis SCARA up, its axes servo on; its name. Stopped after the test (idempotent)."""
+@pytest.fixture(params=[4])
+def system(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """The SCARA up (``request.param`` axes: 4, the whole system, unless a test asks for fewer), its axes
+    servo on; its name. Stopped after the test (idempotent)."""
     name = f"mon{os.getpid()}"
     try:
-        up = hil("up", str(two_axis_scara(tmp_path / "two.toml", name)))
+        up = hil("up", str(scara_file(tmp_path / "system.toml", name, request.param)))
         assert up.returncode == 0, up.stdout + up.stderr
         on = hil("host", "servo", "on", "--all", "--system", name)
         assert on.returncode == 0, on.stdout + on.stderr
@@ -59,7 +60,7 @@ async def until(pilot: object, condition: object, what: str) -> None:
 
 
 def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str, tmp_path: Path) -> None:
-    system_file = tmp_path / "two.toml"  # the fixture's file
+    system_file = tmp_path / "system.toml"  # the fixture's file: the whole 4-axis SCARA
     async def drive() -> None:
         app = MonitorApp(Monitor(system), interval=0.2)
         async with app.run_test(size=(160, 60)) as pilot:
@@ -68,15 +69,18 @@ def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str
 
             def live() -> bool:
                 snap = app.snapshot
-                return (snap is not None and snap.problem is None and axes.row_count == 2  # type: ignore[attr-defined]
+                return (snap is not None and snap.problem is None and axes.row_count == 4  # type: ignore[attr-defined]
                         and all(a.drive_state == "OPERATION_ENABLED" for a in snap.axes)
                         and snap.frames_per_s is not None and snap.frames_per_s > 0)
 
-            await until(pilot, live, "two live axes")
-            first = app.snapshot.axes[0].samples  # type: ignore[union-attr]
-            await until(pilot, lambda: app.snapshot.axes[0].samples > first, "the sample counter moving")  # type: ignore[union-attr]
-            row = axes.get_row_at(0)  # type: ignore[attr-defined]
-            assert row[0] == "1" and row[2].endswith(" rad") and row[5] == "OPERATION_ENABLED", row
+            await until(pilot, live, "four live axes")
+            first = [a.samples for a in app.snapshot.axes]  # type: ignore[union-attr]
+            await until(pilot, lambda: all(a.samples > n for a, n in zip(app.snapshot.axes, first, strict=True)),  # type: ignore[union-attr]
+                        "every axis's sample counter moving")
+            for r in range(4):
+                row = axes.get_row_at(r)  # type: ignore[attr-defined]
+                unit = "m" if r == 2 else "rad"  # joint 3 is the SCARA's prismatic axis
+                assert row[0] == str(r + 1) and row[2].endswith(f" {unit}") and row[5] == "OPERATION_ENABLED", row
             await until(pilot, lambda: any(i.name == "Node33_Heartbeat" and i.decoded == "NMT_State=OPERATIONAL"
                                            for i in app.snapshot.ids), "a card's heartbeat decoded")  # type: ignore[union-attr]
             names = {ids.get_row_at(r)[1] for r in range(ids.row_count)}  # type: ignore[attr-defined]
@@ -95,7 +99,7 @@ def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str
 
             up = await asyncio.to_thread(hil, "up", str(system_file))  # the same system again: attached again
             assert up.returncode == 0, up.stdout + up.stderr
-            await until(pilot, lambda: app.snapshot.problem is None and axes.row_count == 2  # type: ignore[union-attr,attr-defined]
+            await until(pilot, lambda: app.snapshot.problem is None and axes.row_count == 4  # type: ignore[union-attr,attr-defined]
                         and app.snapshot.frames_per_s is not None, "the restarted system seen")  # type: ignore[union-attr]
             await pilot.press("q")
         assert app.return_code in (0, None)
@@ -103,6 +107,7 @@ def test_the_screen_shows_live_axes_and_survives_the_system_stopping(system: str
     asyncio.run(drive())
 
 
+@pytest.mark.parametrize("system", [2], indirect=True)  # two axes: fewer processes, a quicker test
 def test_json_streams_snapshots_and_one_line_when_stopped(system: str) -> None:
     out = hil("monitor", system, "--json", "--count", "10", "--interval", "0.3")
     assert out.returncode == 0, out.stderr

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
+import can
 import canopen
 import pytest
 from canopen.profiles.p402 import BaseNode402
@@ -186,12 +188,20 @@ def test_canopen_remaps_a_tpdo_with_the_cia301_procedure(drive_and_network) -> N
     assert node.sdo[0x1A03][2].raw == 0x21020010
     node.tpdo.read()
     assert [v.index for v in node.tpdo[4].map] == [0x6041, 0x2102, 0x603F]
-    network.sync.start(PERIOD)
-    node.nmt.state = "OPERATIONAL"
-    assert node.tpdo[4].wait_for_reception(timeout=1.0) is not None
-    first = node.tpdo[4].timestamp
-    assert node.tpdo[4].wait_for_reception(timeout=1.0) is not None
-    assert node.tpdo[4].timestamp - first == pytest.approx(2 * PERIOD, abs=PERIOD)
+    # every second SYNC, counted in the bus's order (a loaded machine stretches the wall-clock interval)
+    with can.Bus(interface="virtual", channel=network.bus.channel_id) as listener:
+        network.sync.start(PERIOD)
+        node.nmt.state = "OPERATIONAL"
+        syncs, at_tpdo = 0, list[int]()
+        deadline = time.monotonic() + 30.0
+        while len(at_tpdo) < 4 and time.monotonic() < deadline:
+            msg = listener.recv(timeout=1.0)
+            if msg is not None and msg.arbitration_id == 0x80:
+                syncs += 1
+            elif msg is not None and msg.arbitration_id == 0x481:
+                at_tpdo.append(syncs)
+    assert len(at_tpdo) == 4, at_tpdo
+    assert [b - a for a, b in itertools.pairwise(at_tpdo)] == [2, 2, 2], at_tpdo
     assert node.tpdo[4]["Statusword"].raw & 0x4F == 0x40
     with pytest.raises(canopen.SdoAbortedError) as info:
         node.sdo[0x1A03][0].raw = 0  # not in operational

@@ -25,19 +25,17 @@ one slot length each (log-linear bins: 1 us wide below 64 us, then 32 per octave
 percentile is within 1/32 of the true value): a sample costs a few integer operations and two
 array increments, nothing grows; a slot expiring costs one pass over its bins once per slot
 length. With a ``path`` the figures are published every ``publish_every`` seconds of wall time,
-atomically (a temporary file renamed over the old one), as JSON that ``hil status`` reads. The
-loop only takes the figures; a writer thread at normal priority writes the file, because a
-rename can block for milliseconds on a loaded machine, which a real-time loop must not.
+as JSON that ``hil status`` reads, copied into a file made before the loop starts and mapped into
+the node (:class:`_MappedFile`): the loop makes no system call to publish.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
+import mmap
 import os
-import threading
 import time
 from array import array
 from collections.abc import Callable
@@ -78,52 +76,44 @@ def write_atomically(path: Path, figures: dict[str, Any]) -> None:
         tmp.unlink(missing_ok=True)  # a full or vanished run directory must not stop the loop
 
 
-class _Writer:
-    """The thread that writes a node's figures file, off its loop (the latest figures win)."""
+FILE_BYTES = 16384  # a node's figures are under 2 KiB of JSON
+
+
+class _MappedFile:
+    """A figures file of fixed size written in place through a shared mapping: publishing is a
+    copy into memory, with no system call, lock or thread in the loop.
+
+    A rename can block for milliseconds on a loaded machine, and a writer thread is worse: at
+    normal priority it is preempted by the real-time nodes while it holds the GIL, and the loop
+    that wakes then waits for it (SYNC half a millisecond late once a second). The JSON is padded
+    with spaces to the file's size; a reader that catches a copy half done retries (:func:`read`).
+    """
 
     def __init__(self, path: Path) -> None:
-        self.path = path
-        self._cond = threading.Condition()
-        self._pending: dict[str, Any] | None = None
-        self._busy = False
-        self._closed = False
-        self._thread = threading.Thread(target=self._run, name=f"loopstats-{path.name}", daemon=True)
-        self._thread.start()
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o600)
+            try:
+                os.write(fd, b" " * FILE_BYTES)
+                self._map: mmap.mmap | None = mmap.mmap(fd, FILE_BYTES)
+            finally:
+                os.close(fd)
+            tmp.replace(path)
+        except OSError:
+            tmp.unlink(missing_ok=True)  # no run directory: the loop runs on, unpublished
+            self._map = None
 
-    def submit(self, figures: dict[str, Any]) -> None:
-        with self._cond:
-            self._pending = figures
-            self._cond.notify_all()
-
-    def flush(self, timeout: float = 5.0) -> bool:
-        """Wait until what was submitted is written; False on timeout."""
-        with self._cond:
-            return self._cond.wait_for(lambda: self._pending is None and not self._busy, timeout)
+    def write(self, figures: dict[str, Any]) -> None:
+        if self._map is None:
+            return
+        text = json.dumps(figures).encode()
+        if len(text) <= FILE_BYTES:
+            self._map[:] = text.ljust(FILE_BYTES)
 
     def close(self) -> None:
-        with self._cond:
-            self._closed = True
-            self._pending = None
-            self._cond.notify_all()
-            self._cond.wait_for(lambda: not self._busy, 5.0)
-
-    def _run(self) -> None:
-        with contextlib.suppress(OSError, AttributeError):  # not the loop's real-time priority
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        while True:
-            with self._cond:
-                self._cond.wait_for(lambda: self._pending is not None or self._closed)
-                if self._closed:
-                    return
-                figures, self._pending = self._pending, None
-                self._busy = True
-            try:
-                assert figures is not None
-                write_atomically(self.path, figures)
-            finally:
-                with self._cond:
-                    self._busy = False
-                    self._cond.notify_all()
+        if self._map is not None:
+            self._map.close()
+            self._map = None
 
 
 class LoopStats:
@@ -154,7 +144,8 @@ class LoopStats:
         self.slot_length = window / self.slots
         self.path = None if path is None else Path(path)
         self.publish_every = publish_every
-        self._writer: _Writer | None = None
+        # made now, before the loop: creating and renaming a file is what a loop must not do
+        self._file = None if self.path is None else _MappedFile(self.path)
         self.extra = dict(extra or {})
         self.wall = wall  # the loop-time and window clock (seconds, monotonic)
         self.samples = 0
@@ -219,11 +210,9 @@ class LoopStats:
             self._slot_max[s] = spent
             if spent > self.max_s:
                 self.max_s = spent
-        if self.path is not None and done >= self._next_publish:
+        if self._file is not None and done >= self._next_publish:
             self._next_publish = done + self.publish_every
-            if self._writer is None:
-                self._writer = _Writer(self.path)
-            self._writer.submit(self.figures())
+            self._file.write(self.figures())
 
     def _advance(self, now: float) -> None:
         """Move to the slot that ``now`` falls in, emptying every slot that expired on the way."""
@@ -293,15 +282,11 @@ class LoopStats:
         if self.path is not None:
             write_atomically(self.path, self.figures())
 
-    def flush(self, timeout: float = 5.0) -> bool:
-        """Wait until the figures the loop published are in the file; False on timeout."""
-        return self._writer is None or self._writer.flush(timeout)
-
     def remove(self) -> None:
         """Remove the published file (a node that leaves takes its figures with it)."""
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        if self._file is not None:
+            self._file.close()
+            self._file = None
         if self.path is not None:
             self.path.unlink(missing_ok=True)
 
@@ -318,10 +303,23 @@ def add_argument(parser: argparse.ArgumentParser) -> None:
                         help="publish the loop figures (period, late/missed, loop time p99/max) here as JSON")
 
 
-def read(path: str | Path) -> dict[str, Any] | None:
-    """A published figures file, or None when it is missing or unreadable."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
+def read(path: str | Path, attempts: int = 5) -> dict[str, Any] | None:
+    """A published figures file, or None when it is missing, not yet written or unreadable.
+
+    The node copies its figures into the file in place, so a read can catch a copy half done:
+    it is then read again, a millisecond later."""
+    for attempt in range(attempts):
+        try:
+            text = Path(path).read_bytes()
+        except OSError:
+            return None
+        if not text.strip():
+            return None  # made, nothing published yet
+        try:
+            data = json.loads(text)
+        except ValueError:
+            if attempt + 1 < attempts:
+                time.sleep(0.001)
+            continue
+        return data if isinstance(data, dict) else None
+    return None

@@ -60,6 +60,7 @@ import gc
 import logging
 import os
 import resource
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from enum import Enum
@@ -96,6 +97,7 @@ PRIORITY: dict[Role, int] = {
 }
 
 TIMER_SLACK_NS = 1
+THREAD_STACK_BYTES = 512 * 1024  # threads a node starts once it is locked (Python frames live on the heap)
 PR_SET_TIMERSLACK = 29  # linux/prctl.h
 MCL_CURRENT = 1  # sys/mman.h
 MCL_FUTURE = 2
@@ -200,6 +202,9 @@ def _set_timer_slack(libc: ctypes.CDLL) -> str | None:
 
 def _lock_memory(libc: ctypes.CDLL) -> str | None:
     soft, _ = resource.getrlimit(resource.RLIMIT_MEMLOCK)
+    # MCL_FUTURE faults in a new thread's whole stack when it is created: 8 MiB by default, a
+    # millisecond of page zeroing in the loop that starts the thread
+    threading.stack_size(THREAD_STACK_BYTES)
     if soft != resource.RLIM_INFINITY and not _caps() & (1 << CAP_IPC_LOCK):
         # with MCL_FUTURE every later allocation past the limit would fail: page faults are the lesser evil
         return f"mlockall: skipped (RLIMIT_MEMLOCK {_limit_text(soft)} bytes, no CAP_IPC_LOCK)"

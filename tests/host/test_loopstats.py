@@ -100,18 +100,17 @@ def test_the_window_forgets_old_samples() -> None:
     assert stats.missed == 99
 
 
-def test_published_atomically_once_per_interval(tmp_path: Path) -> None:
+def test_published_in_place_once_per_interval(tmp_path: Path) -> None:
     wall, bus = Clock(), Clock()
     path = tmp_path / "sys.drive1.loop.json"
     stats = LoopStats("drive1", T, bus, path=path, publish_every=1.0, wall=wall, extra={"realtime": {"x": 1}})
     for k in range(10):
         wall.t += 0.05
         stats.record(k * T, 30e-6)
-    assert not path.exists()  # not before the first interval
+    assert path.exists() and loopstats.read(path) is None  # made before the loop, not yet published
     wall.t += 1.0
     stats.record(10 * T, 30e-6)
-    assert stats.flush()  # written by the figures' writer thread, off the loop
-    data = loopstats.read(path)
+    data = loopstats.read(path)  # copied into the mapped file by the loop itself, no system call
     assert data is not None and data["samples"] == 11 and data["period"] == T and data["realtime"] == {"x": 1}
     assert data["window"]["loop_p99"] == pytest.approx(30e-6)  # the bin edge, capped at the exact maximum
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # the temporary file was renamed

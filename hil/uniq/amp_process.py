@@ -1,0 +1,259 @@
+"""One UNIQ axis's PWM amplifier and motor as a process (``hil amp``): the card on one side, the plant on
+the other (docs/uniq.md, "The system as processes").
+
+**Its two links.** To the card, the ``NAME/amp`` segment (:mod:`hil.uniq.link`): every card period
+``T`` = 125 µs at ``t_j`` it sends what its sensors read and takes the card's command. To the plant,
+the ``NAME/mech`` segment, exactly as a servo drive reaches it (:class:`hil.servo_drive.link.SegmentLink`,
+the frames of :mod:`hil.plant.link`): the plant sends the motor shaft state at its 1 ms boundaries
+``k P`` and integrates ``[k P, (k+1) P]`` with the last torque frame it got before ``(k+1) P``.
+
+**A card period**, woken at ``t_j`` (an instant of the bus clock):
+
+1. send the sensed frame of ``t_j`` (the shaft state extrapolated from the plant's last one);
+2. wait for the card's command (it comes at ``t_j + 2q``; the plant's shaft frame of a boundary,
+   at ``t_j + q``, is taken with it and becomes the extrapolation's base);
+3. latch it (:meth:`PwmAmplifier.command`: it reloads at the next PWM period start) and advance the
+   model over ``[t_j, t_{j+1}]`` with the rotor at ``angle + velocity (t - t_shaft)``;
+4. after the last card period of a plant period, send the mean motor torque of that plant period
+   (``(k+1) P - T + 3q``, before the plant integrates at ``(k+1) P``).
+
+So the plant integrates each millisecond with the torque the amplifier's exact switching model
+produced over the same millisecond: the plant stays at 1 ms (its RK4 would cost 8 times as much at
+125 µs) while the electrical side runs at the PWM's own resolution (docs/uniq.md gives the error of
+the linear extrapolation: far below a resolver count).
+
+**No command** for :data:`WATCHDOG_PERIODS` card periods (the card died or hangs): the amplifier
+switches its power off, which shorts the phases (seed 002 §3.5): the back-EMF drives a braking
+current and the torque frames carry that braking torque (a dynamic brake, velocity-proportional),
+while the bus bleeds down so the card would see it. The next command switches it on again.
+
+Bad frames are counted, never raised; nothing the card or the plant sends stops the loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import can
+
+from hil.amplifier import CARD_SAMPLE_PERIOD, AmplifierError, PwmAmplifier
+from hil.bus.timebase import Timebase, timebase_for
+from hil.errors import ConfigError
+from hil.plant.link import SEGMENT as MECH_SEGMENT
+from hil.plant.link import SHAFT_ID_BASE
+from hil.servo_drive.link import SegmentLink
+from hil.uniq.link import (
+    COMMAND_ID_BASE,
+    SEGMENT,
+    CommandFlag,
+    Sensed,
+    check_axis,
+    pack_sensed,
+    parse_command,
+    sensed_frame,
+)
+from hil.uniq.params import RESOLVER_LSB, AxisParams
+
+log = logging.getLogger("hil.amp")
+
+#: card periods without a command after which the amplifier switches its power off (phases shorted):
+#: 8 periods = 1 ms, the plant's period: a card that misses a whole millisecond is gone
+WATCHDOG_PERIODS = 8
+STD_MASK = 0x7FF
+
+
+@dataclass
+class AmpStats:
+    periods: int = 0  # card periods advanced
+    commands: int = 0  # valid commands applied
+    missed_commands: int = 0  # card periods without a command by mid-period
+    bad_frames: int = 0  # frames on its links that are neither its command nor its shaft state
+    shaft_frames: int = 0
+    torque_frames: int = 0
+    power_offs: int = 0  # times the watchdog switched the power off
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v}" for k, v in asdict(self).items())
+
+
+def grid_ns(seconds: float) -> int:
+    return round(seconds * 1e9)
+
+
+class AmpProcess:
+    """Run a :class:`PwmAmplifier` between the card (``amp`` segment) and the plant (``mech`` segment) of
+    ``bus``, a timed hil client joined to both (``Message.channel`` tells them apart)."""
+
+    def __init__(self, bus: can.BusABC, axis: int, params: AxisParams, *, period: float = CARD_SAMPLE_PERIOD,
+                 mech_period: float = 1e-3, watchdog: int = WATCHDOG_PERIODS,
+                 timebase: Timebase | None = None) -> None:
+        check_axis(axis)
+        self.period_ns = grid_ns(period)
+        self.mech_period_ns = grid_ns(mech_period)
+        if self.period_ns <= 0 or self.mech_period_ns % self.period_ns:
+            raise ConfigError(f"the plant period {mech_period:g} s must be a whole number of card periods "
+                              f"{period:g} s")
+        if watchdog < 1:
+            raise ConfigError(f"watchdog must be >= 1 card period, got {watchdog}")
+        self.bus = bus
+        self.axis = axis
+        self.period = self.period_ns / 1e9
+        self.per_mech = self.mech_period_ns // self.period_ns
+        self.watchdog = watchdog
+        self.amp = PwmAmplifier(params.motor, params.bus)
+        self.link = SegmentLink(bus, axis, MECH_SEGMENT)
+        self.timebase = timebase if timebase is not None else timebase_for(bus)
+        self.stats = AmpStats()
+        self._sensed = sensed_frame(axis)
+        self._command_id = COMMAND_ID_BASE + axis
+        self._shaft_frames = 0
+        self._base = (0.0, 0.0, 0.0)  # (angle rad, velocity rad/s, at s): the shaft state extrapolated
+        self._origin_ns: int | None = None
+        self.index = 0  # card periods since the origin
+        self._quiet = 0  # card periods since the last command
+        self._command: tuple[int, CommandFlag, int] | None = None
+        self._torque_sum = 0.0
+        self._last_torque = 0.0
+        self._stop = threading.Event()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # -- frames -------------------------------------------------------------------------------------
+    def _handle(self, msg: can.Message) -> bool:
+        """Take one frame; True when it is this period's command."""
+        if msg.channel == SEGMENT:
+            cmd = parse_command(msg, self.axis)
+            if cmd is None:
+                self.stats.bad_frames += 1
+                return False
+            self._command = cmd
+            return True
+        if self.link.offer(msg) and self.link.frames != self._shaft_frames:
+            self._shaft_frames = self.link.frames
+            self.stats.shaft_frames += 1
+            values = self.link.latest_values()
+            if values is not None:
+                # the state of the plant boundary at or before the frame's stamp
+                ts = grid_ns(msg.timestamp)
+                origin = self._origin_ns or 0
+                boundary = origin + (ts - origin) // self.mech_period_ns * self.mech_period_ns
+                self._base = (values[0], values[1], boundary / 1e9)
+            return False
+        if msg.channel != MECH_SEGMENT:
+            self.stats.bad_frames += 1
+        return False
+
+    def _shaft_at(self, t: float) -> tuple[float, float]:
+        angle, velocity, t0 = self._base
+        return angle + velocity * (t - t0), velocity
+
+    # -- the loop -----------------------------------------------------------------------------------
+    def start(self, timeout: float | None = None) -> bool:
+        """Wait for the plant's first shaft state (bus time; ``timeout`` s, None: for ever) and start the
+        card-period grid at the plant boundary it was sent at. False when none came."""
+        tb = self.timebase
+        deadline = None if timeout is None else tb.now() + timeout
+        set_wake = getattr(self.bus, "set_wake_filters", None)
+        while self._shaft_frames == 0:
+            if self._stop.is_set():
+                return False
+            if deadline is None:
+                msg = self.bus.recv(timeout=None)
+            else:
+                msg = tb.recv_until(deadline)
+                if msg is None:
+                    return False
+            if msg is not None:
+                self._handle(msg)
+        self._origin_ns = round(self._base[2] * 1e9)
+        if set_wake is not None:  # from now on only the card's command ends a wait: a shaft frame waits
+            set_wake([{"can_id": self._command_id, "can_mask": STD_MASK}])
+        return True
+
+    def instant(self, index: int) -> float:
+        assert self._origin_ns is not None
+        return (self._origin_ns + index * self.period_ns) / 1e9
+
+    def step(self, on_wake: Callable[[], None] | None = None,
+             on_sample: Callable[[float], None] | None = None) -> None:
+        """One card period (module docstring)."""
+        tb = self.timebase
+        j = self.index
+        t = self.instant(j)
+        while (msg := tb.recv_until(t)) is not None:  # a late command of the last period is too late now
+            self._handle(msg)
+        self._command = None
+        if on_wake is not None:
+            on_wake()
+        amp = self.amp
+        angle, velocity = self._shaft_at(t)
+        s = amp.sensed()
+        pack_sensed(self._sensed, Sensed(angle, velocity, s.phase_current, s.bus_voltage, s.bus_current,
+                                         s.motor_temperature, self._last_torque, s.powered))
+        try:
+            self.bus.send(self._sensed)
+        except can.CanError:
+            log.debug("sensed frame not sent", exc_info=True)
+        deadline = t + 0.5 * self.period
+        got = False
+        while not got and (msg := tb.recv_until(deadline)) is not None:
+            got = self._handle(msg)
+        self._apply(got)
+        angle, velocity = self._shaft_at(t)
+        torque = amp.advance(self.period, angle, velocity)
+        self._last_torque = torque
+        self._torque_sum += torque
+        self.stats.periods += 1
+        self.index = j + 1
+        if self.index % self.per_mech == 0:
+            self.link.send_torque(self._torque_sum / self.per_mech, self.per_mech * self.period)
+            self.stats.torque_frames += 1
+            self._torque_sum = 0.0
+        if on_sample is not None:
+            on_sample(t)
+
+    def _apply(self, got: bool) -> None:
+        amp = self.amp
+        cmd = self._command
+        if got and cmd is not None:
+            count, flags, resolver = cmd
+            self._quiet = 0
+            if not amp.powered:
+                amp.power(True)
+                log.warning("axis %d: commands again: power on", self.axis)
+            try:
+                amp.command(count, bool(flags & CommandFlag.REVERSE), resolver * RESOLVER_LSB,
+                            bool(flags & CommandFlag.REGEN), bool(flags & CommandFlag.SHUNT))
+            except AmplifierError:
+                self.stats.bad_frames += 1
+                return
+            self.stats.commands += 1
+            return
+        self.stats.missed_commands += 1
+        self._quiet += 1
+        if self._quiet == self.watchdog and amp.powered:
+            amp.power(False)
+            self.stats.power_offs += 1
+            log.warning("axis %d: no command for %d card periods: power off, phases shorted", self.axis,
+                        self._quiet)
+
+    def run(self, until: float | None = None, on_wake: Callable[[], None] | None = None,
+            on_sample: Callable[[float], None] | None = None) -> AmpStats:
+        """Start (:meth:`start`) and step until :meth:`stop` or the bus clock reaches ``until``."""
+        if self._origin_ns is None and not self.start():
+            return self.stats
+        while not self._stop.is_set():
+            if until is not None and self.instant(self.index) >= until:
+                break
+            self.step(on_wake, on_sample)
+        return self.stats
+
+
+def shaft_filters(axis: int) -> list[dict[str, int]]:
+    """The acceptance filters of axis ``axis``'s amplifier: its command and its shaft state."""
+    return [{"can_id": COMMAND_ID_BASE + axis, "can_mask": STD_MASK},
+            {"can_id": SHAFT_ID_BASE + axis, "can_mask": STD_MASK}]

@@ -1,0 +1,104 @@
+"""The card-amplifier link of a UNIQ axis: its frames on the bus's ``NAME/amp`` segment (docs/uniq.md).
+
+Like the mechanical link (:mod:`hil.plant.link`) it is not CANopen traffic: the segment shares the
+bus clock, so the exchange is deterministic in lock-step time and visible to tools
+(``python -m can.logger -i hil -c NAME/amp``). Every 125 µs card period, at ``t_j = j T``:
+
+* the amplifier sends its **sensed** frame (``SENSED_ID_BASE + axis``): what the card's converters
+  read at ``t_j`` (motor resolver angle and velocity, the instantaneous current of the conducting
+  pair, bus voltage and mean bus current, motor temperature, the mean motor torque of the last period
+  for the strain gauge, and whether the amplifier has power);
+* the card answers with its **command** frame (``COMMAND_ID_BASE + axis``): PWM count, direction,
+  braking bridge, shunt, and the resolver word it commutates from;
+* the amplifier applies the command from ``t_j`` and advances its model to ``t_{j+1}``.
+
+The resolvers sit on the motor and the output shaft, not in the amplifier; the amplifier's frame carries
+their angles because the amplifier process is the one that holds the shaft state between the plant's
+1 ms frames (it extrapolates it over the card periods, docs/uniq.md).
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from enum import IntFlag
+
+import can
+
+SEGMENT = "amp"
+SENSED_ID_BASE = 0x280  # amplifier of axis N -> card N
+COMMAND_ID_BASE = 0x300  # card N -> amplifier of axis N
+MAX_AXES = 0x7F
+
+#: motor angle rad, motor velocity rad/s (doubles: the shaft state as the plant sent it, extrapolated),
+#: pair current A, bus voltage V, bus current A, motor temperature degC, motor torque N*m (floats), flags,
+#: padding to a CAN FD length (48 bytes)
+SENSED_LAYOUT = struct.Struct("<ddfffffB11x")
+#: PWM count 0..255, flags, motor resolver word (hil.memory.layout SENSORS.motor_resolver's scale)
+COMMAND_LAYOUT = struct.Struct("<BBH")
+
+
+class SensedFlag(IntFlag):
+    POWERED = 0x01  # the amplifier has power (off: its phases are shorted)
+
+
+class CommandFlag(IntFlag):
+    REVERSE = 0x01
+    REGEN = 0x02  # braking bridge
+    SHUNT = 0x04  # the load resistors on the bus
+
+
+@dataclass(frozen=True, slots=True)
+class Sensed:
+    angle: float  # rad, motor side
+    velocity: float  # rad/s, motor side
+    current: float  # A, the conducting pair, instantaneous
+    bus_voltage: float  # V
+    bus_current: float  # A, mean over the last card period
+    temperature: float  # degC
+    torque: float  # N*m, motor side, mean over the last card period
+    powered: bool
+
+
+def check_axis(axis: int) -> None:
+    if not 1 <= axis <= MAX_AXES:
+        raise ValueError(f"axis must be 1..{MAX_AXES}, got {axis}")
+
+
+def sensed_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
+    """A sensed frame to repack in place each period (:func:`pack_sensed`)."""
+    check_axis(axis)
+    return can.Message(arbitration_id=SENSED_ID_BASE + axis, is_extended_id=False, is_fd=True,
+                       data=bytearray(SENSED_LAYOUT.size), channel=channel)
+
+
+def pack_sensed(msg: can.Message, s: Sensed) -> None:
+    SENSED_LAYOUT.pack_into(msg.data, 0, s.angle, s.velocity, s.current, s.bus_voltage, s.bus_current,
+                            s.temperature, s.torque, SensedFlag.POWERED if s.powered else 0)
+
+
+def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
+    """The sensed values of axis ``axis``'s frame, None for anything else."""
+    if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(msg.data) != SENSED_LAYOUT.size:
+        return None
+    a, w, i, v, ib, temp, tq, flags = SENSED_LAYOUT.unpack(msg.data)
+    return Sensed(a, w, i, v, ib, temp, tq, bool(flags & SensedFlag.POWERED))
+
+
+def command_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
+    """A command frame to repack in place each period (:func:`pack_command`)."""
+    check_axis(axis)
+    return can.Message(arbitration_id=COMMAND_ID_BASE + axis, is_extended_id=False,
+                       data=bytearray(COMMAND_LAYOUT.size), channel=channel)
+
+
+def pack_command(msg: can.Message, count: int, flags: int, resolver: int) -> None:
+    COMMAND_LAYOUT.pack_into(msg.data, 0, count, flags, resolver)
+
+
+def parse_command(msg: can.Message, axis: int) -> tuple[int, CommandFlag, int] | None:
+    """(count, flags, resolver word) of axis ``axis``'s command frame, None for anything else."""
+    if msg.arbitration_id != COMMAND_ID_BASE + axis or msg.is_extended_id or len(msg.data) != COMMAND_LAYOUT.size:
+        return None
+    count, flags, resolver = COMMAND_LAYOUT.unpack(msg.data)
+    return count, CommandFlag(flags & 0x07), resolver

@@ -1,0 +1,227 @@
+"""One UNIQ joint controller card (N80C196KC) as a process (``hil uniq``): its 8 kHz loop between its
+amplifier and the global memory (docs/uniq.md, "The system as processes").
+
+Every 125 µs, woken by its amplifier's sensed frame (:mod:`hil.uniq.link`):
+
+1. fill the card's memory structure, the ``sensors`` record of its window (:data:`hil.memory.layout.SENSORS`):
+   the motor resolver, the coarse and fine output resolvers, motor temperature, the strain-gauge torque,
+   bus voltage and current, the PWM count and regeneration flag it commands, the fault status, the sample
+   counter; each store advances the record's sequence number;
+2. read its commands from its dual-port RAM (``dpram``: torque, drive mode, velocity command);
+3. run current control (:mod:`firmware_models.uniq_current`, §5.1) on the current it just read, or voltage
+   control (:mod:`firmware_models.uniq_voltage`, §5.2) with the regeneration routine it was started with
+   (``SEED`` as delivered, §7.3, or ``FIXED``);
+4. send the PWM command to the amplifier, with the resolver word it commutates from.
+
+The fault status (:class:`hil.memory.UniqFault`): ``TORQUE_LIMIT`` when the torque command exceeds the
+motor limit (it is clamped); ``AMPLIFIER_OFF`` when the amplifier says its power is off, when the bus
+voltage is below :data:`UNDERVOLTAGE_FRACTION` of the nominal (the bus bleeds down once the supply is
+off), or when no sensed frame came for :data:`AMP_LOST_PERIODS` periods (the amplifier is gone: the card
+then samples on its own 125 µs grid, reusing the last readings); ``OVER_TEMPERATURE`` above the
+paper's 60 °C rise (§3.1); ``REGEN_DROPOUT`` when a torque is commanded and the braking bridge's count
+is 0 (the amplifier then produces none, §7.3).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import can
+
+from firmware_models.uniq_current import PwmCommand
+from firmware_models.uniq_voltage import RegenRoutine
+from hil.amplifier import CARD_SAMPLE_PERIOD, GEAR_RATIO
+from hil.bus.timebase import Timebase, timebase_for
+from hil.memory import DriveMode, UniqFault
+from hil.memory.records import RecordWriter
+from hil.uniq.link import (
+    SENSED_ID_BASE,
+    CommandFlag,
+    Sensed,
+    check_axis,
+    command_frame,
+    pack_command,
+    parse_sensed,
+)
+from hil.uniq.params import RESOLVER_LSB, TORQUE_LSB, AxisParams
+
+log = logging.getLogger("hil.uniq")
+
+#: periods without a sensed frame after which the amplifier counts as off (1 ms, as its own watchdog)
+AMP_LOST_PERIODS = 8
+UNDERVOLTAGE_FRACTION = 0.5  # of the nominal bus voltage: below it the amplifier's supply is off
+TEMPERATURE_RISE_LIMIT = 60.0  # K over ambient (§3.1)
+TWO_PI = 2.0 * math.pi
+WORDS = 1 << 16
+STD_MASK = 0x7FF
+_STRAIN_LSB = TORQUE_LSB  # the strain gauge's word has the dual-port torque's scale (layout: both 0.02 N*m)
+
+
+def _i16(x: float) -> int:
+    return max(-32768, min(32767, math.floor(x + 0.5)))
+
+
+def _u16(x: float) -> int:
+    return max(0, min(65535, math.floor(x + 0.5)))
+
+
+@dataclass
+class UniqStats:
+    samples: int = 0
+    sensed: int = 0  # samples with a fresh sensed frame
+    amp_missing: int = 0  # samples without one
+    bad_frames: int = 0
+    current_samples: int = 0
+    voltage_samples: int = 0
+    torque_limits: int = 0
+    dropouts: int = 0  # samples with REGEN_DROPOUT
+    compute_s: float = 0.0
+
+    def summary(self) -> str:
+        return " ".join(f"{k}={v:.6g}" if isinstance(v, float) else f"{k}={v}" for k, v in asdict(self).items())
+
+
+class UniqCard:
+    """See the module docstring. ``mem``: the global memory opened on the card's side for this card."""
+
+    def __init__(self, bus: can.BusABC, mem: Any, axis: int, params: AxisParams,
+                 routine: RegenRoutine = RegenRoutine.SEED, *, period: float = CARD_SAMPLE_PERIOD,
+                 amp_lost_after: int = AMP_LOST_PERIODS, timebase: Timebase | None = None) -> None:
+        check_axis(axis)
+        self.bus = bus
+        self.axis = axis
+        self.params = params
+        self.period = period
+        self.amp_lost_after = max(1, amp_lost_after)
+        self.timebase = timebase if timebase is not None else timebase_for(bus)
+        window = mem.card(axis - 1)
+        self._dpram = window.dpram
+        self._sensors = RecordWriter(window.sensors)
+        ix = self._sensors.index
+        self._ix = [ix[name] for name in ("motor_resolver", "coarse_resolver", "fine_resolver", "motor_temperature",
+                                          "strain_torque", "bus_voltage", "bus_current", "fault_status", "pwm",
+                                          "regenerating", "sample_counter")]
+        self.current = params.current_loop()
+        self.voltage = params.voltage_loop(routine)
+        self.routine = routine
+        self._command = command_frame(axis)
+        self._sensed_id = SENSED_ID_BASE + axis
+        self._undervoltage = UNDERVOLTAGE_FRACTION * params.bus.supply_voltage
+        self._hot = params.motor.ambient + TEMPERATURE_RISE_LIMIT
+        self.stats = UniqStats()
+        self.last: Sensed | None = None
+        self.last_command: PwmCommand | None = None
+        self.faults = UniqFault(0)
+        self._quiet = 0
+        self._last_instant: float | None = None
+        self._stop = threading.Event()
+        set_wake = getattr(bus, "set_wake_filters", None)
+        if set_wake is not None:
+            set_wake([{"can_id": self._sensed_id, "can_mask": STD_MASK}])
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # -- one sample ---------------------------------------------------------------------------------
+    def sample(self, s: Sensed | None) -> PwmCommand:
+        """One 125 µs sample on the amplifier's readings ``s`` (None: none came this period)."""
+        stats = self.stats
+        stats.samples += 1
+        if s is None:
+            stats.amp_missing += 1
+            self._quiet += 1
+            s = self.last
+        else:
+            stats.sensed += 1
+            self._quiet = 0
+            self.last = s
+        dp = self._dpram.read()
+        faults = UniqFault(0)
+        lost = s is None or self._quiet >= self.amp_lost_after
+        if lost or (s is not None and (not s.powered or s.bus_voltage < self._undervoltage)):
+            faults |= UniqFault.AMPLIFIER_OFF
+        angle = s.angle if s is not None else 0.0
+        velocity = s.velocity if s is not None else 0.0
+        current = s.current if s is not None else 0.0
+        if dp.drive_mode == DriveMode.VOLTAGE:
+            cmd = self.voltage.step(dp.torque_command, dp.velocity_command)
+            stats.voltage_samples += 1
+        else:
+            cmd = self.current.step(dp.torque_command * TORQUE_LSB, current, velocity)
+            stats.current_samples += 1
+        if faults & UniqFault.AMPLIFIER_OFF:
+            self.current.reset()  # no integral wind-up against an amplifier that is not there
+        if cmd.torque_limit:
+            faults |= UniqFault.TORQUE_LIMIT
+            stats.torque_limits += 1
+        if cmd.regen and cmd.count == 0 and dp.torque_command != 0:
+            faults |= UniqFault.REGEN_DROPOUT
+            stats.dropouts += 1
+        if s is not None and s.temperature > self._hot:
+            faults |= UniqFault.OVER_TEMPERATURE
+        resolver = math.floor((angle % TWO_PI) / RESOLVER_LSB) % WORDS
+        joint = ((angle / GEAR_RATIO) % TWO_PI) / RESOLVER_LSB
+        coarse = math.floor(joint)
+        values = self._sensors.values
+        ix = self._ix
+        values[ix[0]] = resolver
+        values[ix[1]] = coarse % WORDS
+        values[ix[2]] = math.floor((joint - coarse) * WORDS) % WORDS
+        if s is not None:
+            values[ix[3]] = _i16(s.temperature * 10.0)
+            values[ix[4]] = _i16(s.torque * GEAR_RATIO / _STRAIN_LSB)
+            values[ix[5]] = _u16(s.bus_voltage * 100.0)
+            values[ix[6]] = _i16(s.bus_current * 1000.0)
+        values[ix[7]] = int(faults)
+        values[ix[8]] = cmd.count
+        values[ix[9]] = 1 if cmd.regen else 0
+        values[ix[10]] = (values[ix[10]] + 1) & 0xFFFFFFFF
+        self._sensors.store()
+        flags = (CommandFlag.REVERSE if cmd.reverse else 0) | (CommandFlag.REGEN | CommandFlag.SHUNT if cmd.regen
+                                                                else 0)
+        pack_command(self._command, cmd.count, flags, resolver)
+        try:
+            self.bus.send(self._command)
+        except can.CanError:
+            log.debug("command frame not sent", exc_info=True)
+        self.faults = faults
+        self.last_command = cmd
+        return cmd
+
+    # -- the loop -----------------------------------------------------------------------------------
+    def step(self, on_sample: Callable[[float, float], None] | None = None) -> None:
+        """Wait for the amplifier's next sensed frame (by 1.5 periods after the last one: else a sample on
+        the card's own grid) and run its sample; ``on_sample(instant, compute_s)``."""
+        tb = self.timebase
+        last = self._last_instant
+        if last is None:
+            last = self._last_instant = tb.now() - self.period
+        deadline = last + 1.5 * self.period
+        sensed: Sensed | None = None
+        instant = last + self.period
+        while (msg := tb.recv_until(deadline)) is not None:
+            sensed = parse_sensed(msg, self.axis)
+            if sensed is not None:
+                instant = msg.timestamp
+                break
+            self.stats.bad_frames += 1
+        t0 = time.perf_counter()
+        self.sample(sensed)
+        spent = time.perf_counter() - t0
+        self.stats.compute_s += spent
+        self._last_instant = instant
+        if on_sample is not None:
+            on_sample(instant, spent)
+
+    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None) -> UniqStats:
+        while not self._stop.is_set():
+            if until is not None and self.timebase.now() >= until:
+                break
+            self.step(on_sample)
+        return self.stats

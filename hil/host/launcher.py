@@ -63,6 +63,21 @@ POLL_INTERVAL = 0.01  # s between supervision polls
 EVENTS_KEPT = 100
 
 
+def uniq_not_ready(mem: Any, system: System) -> list[str]:
+    """A seed 002 system is ready once every UNIQ card fills its sensor structure with its amplifier's
+    readings (its sample counter moves and the amplifier-off bit is clear)."""
+    from hil.memory import UniqFault
+
+    out: list[str] = []
+    for ax in system.axes:
+        st = mem.card(ax.card).sensors.read()
+        if st.sample_counter == 0:
+            out.append(f"UNIQ card {ax.axis}: no sample yet")
+        elif st.fault_status & UniqFault.AMPLIFIER_OFF:
+            out.append(f"UNIQ card {ax.axis}: its amplifier is off or silent")
+    return out
+
+
 class LaunchError(HilError):
     """A system could not be started (a node failed or did not become ready in time)."""
 
@@ -264,6 +279,8 @@ class Launcher:
 
         if self.memory is None or not self.with_cards:
             return []
+        if self.system.is_uniq:
+            return uniq_not_ready(self.memory, self.system)
         return not_ready(self.memory, self.system)
 
     # ------------------------------------------------------------------ supervision
@@ -341,7 +358,7 @@ class Launcher:
         self._thread = None
         self.helpers.clear()
         # SYNC after the cards and drives: a card's last command (servo off) is applied on a SYNC
-        order = [Role.CARD, Role.DRIVE, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
+        order = [Role.CARD, Role.UNIQ, Role.DRIVE, Role.AMP, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
         timeout = self.system.supervise.stop_timeout
         for role in order:
             group = [n for n in self.nodes if n.role is role and n.proc is not None]

@@ -40,6 +40,8 @@ class Role(Enum):
     PLANT = "plant"
     DRIVE = "drive"
     CARD = "card"
+    AMP = "amp"  # seed 002: a UNIQ axis's PWM amplifier and motor (hil amp)
+    UNIQ = "uniq"  # seed 002: a UNIQ joint controller card (hil uniq)
     SYNC = "sync"
 
 
@@ -52,8 +54,9 @@ class NodeState(Enum):
     STOPPED = "stopped"  # stopped with the system, or on purpose
 
 
-RESTARTABLE = frozenset({Role.DRIVE, Role.CARD, Role.SYNC})  # they hold no state a restart loses
-TIMED = frozenset({Role.PLANT, Role.DRIVE, Role.CARD, Role.SYNC})  # a sample loop: they publish loop figures
+# they hold no state a restart loses (an amplifier's restart is a power cycle: its winding cools to ambient)
+RESTARTABLE = frozenset({Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.SYNC})
+TIMED = frozenset({Role.PLANT, Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.SYNC})  # they publish loop figures
 
 
 @dataclass
@@ -173,7 +176,8 @@ def _timed(spec: BusSpec) -> BusSpec:
 
 def build_nodes(system: System, with_cards: bool, record: Path | None = None) -> list[Node]:
     """The nodes of ``system`` in start order: bus, recorder (``record``: its log file), plant, drives,
-    cards, SYNC producer."""
+    cards, SYNC producer; in a seed 002 system (``layout = "uniq"``) amplifiers and UNIQ cards take the
+    drives' and the cards' places (:func:`uniq_nodes`)."""
     s = system
     period = repr(s.sample_period)
     nodes: list[Node] = []
@@ -212,14 +216,17 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
                 argv += ["--rotor-inertia", ",".join(repr(j) for j in s.plant.rotor_inertia)]
             add(Role.PLANT, None, argv)
     can = str(_timed(s.bus.spec) if s.lockstep else s.bus.spec)
-    if s.bus.emulated:
+    if s.is_uniq:
+        for role, axis, argv in uniq_nodes(s, with_cards):
+            add(role, axis, argv)
+    elif s.bus.emulated:
         for ax in s.axes:
             argv = ["drive", "--axis", str(ax.axis), "--node-id", str(ax.drive_node), "--can", can,
                     "--param", f"cycle_period={round(s.sample_period * 1e6)}"]
             for p in ax.drive_params():
                 argv += ["--param", p]
             add(Role.DRIVE, ax.axis, argv)
-    if with_cards:
+    if with_cards and not s.is_uniq:
         for ax in s.axes:
             argv = ["card", "--axis", str(ax.axis), "--can", can, "--memory", s.memory,
                     "--drive-node", str(ax.drive_node), "--period", period,
@@ -231,6 +238,28 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
     # SYNC from its own timer (after the cards: the drives then get commands from the first SYNC on)
     add(Role.SYNC, None, ["sync", "--can", can, "--period", period])
     return nodes
+
+
+def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int, list[str]]]:
+    """A seed 002 system's axis nodes, amplifiers first (each waits for the plant's first shaft state),
+    then the UNIQ cards (each wakes on its amplifier's frames): ``(role, axis, argv)``."""
+    s = system
+    can = f"hil:{s.bus.name}"  # both take their segments of it: NAME/amp, and NAME/mech for the amplifier
+    out: list[tuple[Role, int, list[str]]] = []
+    for ax in s.axes:
+        assert ax.uniq is not None
+        argv = ["amp", "--axis", str(ax.axis), "--can", can, "--mech-period", repr(s.sample_period)]
+        for p in ax.uniq.amp_params():
+            argv += ["--param", p]
+        out.append((Role.AMP, ax.axis, argv))
+    if with_cards:
+        for ax in s.axes:
+            assert ax.uniq is not None
+            argv = ["uniq", "--axis", str(ax.axis), "--can", can, "--memory", s.memory, "--routine", ax.uniq.routine]
+            for p in ax.uniq.card_params():
+                argv += ["--param", p]
+            out.append((Role.UNIQ, ax.axis, argv))
+    return out
 
 
 def recorder_node(system: System, path: Path) -> Node:

@@ -60,6 +60,29 @@ class CardRow:
 
 
 @dataclass
+class UniqRow:
+    """A seed 002 axis: its UNIQ card's sensor structure (the card's memory record) and what it says of the
+    amplifier, read twice ``probe`` apart: ``seq_moved`` is how far the record's sequence number advanced."""
+
+    axis: int
+    seq: int
+    seq_moved: int
+    samples: int
+    faults: list[str]
+    pwm: int
+    regenerating: bool
+    bus_voltage: float  # V
+    bus_current: float  # A
+    temperature: float  # degC
+    torque: float  # N*m, strain gauge (joint)
+    stale: bool = False
+
+    @property
+    def moved_text(self) -> str:
+        return f"+{self.seq_moved}" + (" (stale)" if self.stale else "")
+
+
+@dataclass
 class LoopRow:
     """One timed node's loop figures (hil.loopstats), as it last published them."""
 
@@ -125,6 +148,7 @@ class SystemStatus:
     computed_load: Any = None  # hil.host.traffic.WireLoad of the system file (its PDO set), None if unreadable
     problems: list[str] = field(default_factory=list)
     loops: list[LoopRow] = field(default_factory=list)  # per timed node that has published its figures
+    uniq: list[UniqRow] = field(default_factory=list)  # seed 002 systems: per axis its card's sensor structure
 
     def node(self, name: str) -> NodeRow:
         for n in self.nodes:
@@ -167,7 +191,27 @@ def stalled_clients(info: dict[str, Any] | None, limit: float = STALL_LIMIT) -> 
 
 
 def _read_cards(mem: Any) -> list[Any]:
+    from hil.memory import CardLayout
+
+    if mem.layout is CardLayout.UNIQ:
+        return [mem.card(n).sensors.read() for n in range(mem.axes)]
     return [mem.card(n).status.read() for n in range(mem.axes)]
+
+
+def uniq_rows(before: list[Any], after: list[Any]) -> list[UniqRow]:
+    """The seed 002 rows from two reads of every card's sensor structure; a card whose record did not
+    advance between them is stale (its process died or hangs, or the clock stands still)."""
+    from hil.memory import UniqFault
+
+    rows = []
+    for n, (s0, s1) in enumerate(zip(before, after, strict=True)):
+        p = s1.phys
+        moved = (s1.seq - s0.seq) & 0xFFFFFFFF
+        rows.append(UniqRow(n + 1, int(s1.seq), moved, int(s1.sample_counter),
+                            [f.name or "" for f in UniqFault if s1.fault_status & f], int(s1.pwm),
+                            bool(s1.regenerating), float(p.bus_voltage), float(p.bus_current),
+                            float(p.motor_temperature), float(p.strain_torque), moved == 0))
+    return rows
 
 
 def fault_events(info: dict[str, Any], now: float) -> list[dict[str, Any]]:
@@ -264,6 +308,14 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
     elif info1 is None and state:
         st.problems.append(f"the bus {bus_name!r} does not answer")
     st.problems += stalled_clients(info1)
+    if mem is not None and cards1 and hasattr(cards1[0], "fault_status"):  # a seed 002 system
+        st.uniq = uniq_rows(cards0, cards1)
+        moving = bus_dt is None or bus_dt > 0
+        for urow in st.uniq:
+            urow.stale = urow.stale and moving
+            if urow.stale:
+                st.problems.append(f"UNIQ card {urow.axis}: stale (its sensor structure stuck at seq {urow.seq})")
+        return st
     scales = _scales(state, name)
     moved = [c1.sample_counter - c0.sample_counter for c0, c1 in zip(cards0, cards1, strict=True)]
     limit = STALE_PERIODS * max(1, round(hb / period))
@@ -342,7 +394,7 @@ def render(st: SystemStatus) -> Any:
         position = "-" if c.position is None else f"{c.position:.4f} {c.unit}"
         cards.add_row(str(c.axis), state, ", ".join(c.faults) or "-", c.drive, c.algorithm or "-", position,
                       str(c.samples), str(c.overruns))
-    parts: list[Any] = [nodes, cards]
+    parts: list[Any] = [nodes, render_uniq(st.uniq) if st.uniq else cards]
     if st.loops:
         parts.append(render_loops(st.loops))
     if st.events:
@@ -354,6 +406,22 @@ def render(st: SystemStatus) -> Any:
             ev.add_row(time.strftime("%H:%M:%S", time.localtime(e["wall"])), e["node"], e["what"])
         parts.append(ev)
     return Group(*parts)
+
+
+def render_uniq(rows: list[UniqRow]) -> Any:
+    """The seed 002 table: per axis its UNIQ card's sensor structure and its amplifier as the card sees it."""
+    from rich.table import Table
+
+    table = Table(title="UNIQ cards (sensor structure) and amplifiers", title_justify="left")
+    for col in ("axis", "seq", "moved", "samples", "faults", "pwm", "bus [V]", "bus [A]", "motor [degC]",
+                "torque [N*m]"):
+        table.add_column(col, overflow="fold")
+    for r in rows:
+        moved = f"[red]{r.moved_text}[/red]" if r.stale else r.moved_text
+        table.add_row(str(r.axis), str(r.seq), moved, str(r.samples), ", ".join(r.faults) or "-",
+                      f"{r.pwm}{' regen' if r.regenerating else ''}", f"{r.bus_voltage:.2f}", f"{r.bus_current:.3f}",
+                      f"{r.temperature:.1f}", f"{r.torque:.2f}")
+    return table
 
 
 def _us(seconds: float | None) -> str:

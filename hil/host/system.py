@@ -113,6 +113,21 @@ class LimitConfig:
 
 
 @dataclass(frozen=True)
+class UniqCardConfig:
+    """A seed 002 axis (``layout = "uniq"``): its amplifier's parameters and its N80C196KC card's settings."""
+
+    amplifier: dict[str, float] = field(default_factory=dict)  # hil amp --param KEY=VALUE (motor and bus)
+    routine: str = "seed"  # voltage control's regeneration routine: seed (§7.3 as delivered) or fixed
+    kp: float | None = None  # V/A, the current loop's gain (None: hil.uniq.params.DEFAULT_KP)
+
+    def amp_params(self) -> list[str]:
+        return [f"{key}={_num(value)}" for key, value in self.amplifier.items()]
+
+    def card_params(self) -> list[str]:
+        return self.amp_params() + ([] if self.kp is None else [f"kp={_num(self.kp)}"])
+
+
+@dataclass(frozen=True)
 class AxisConfig:
     axis: int  # 1-based joint number: card n-1's window, plant joint n
     drive_node: int  # CANopen node id of the axis's servo drive
@@ -120,6 +135,7 @@ class AxisConfig:
     limits: LimitConfig
     drive: dict[str, float] = field(default_factory=dict)  # hil drive --param KEY=VALUE
     card_node: int | None = None  # the card's own CANopen node id (boot-up, heartbeat); None: silent
+    uniq: UniqCardConfig | None = None  # layout "uniq": an amplifier and a UNIQ card instead of a drive and a card
 
     @property
     def card(self) -> int:
@@ -152,6 +168,11 @@ class System:
     @property
     def lockstep(self) -> bool:
         return self.time_mode is TimeMode.LOCKSTEP
+
+    @property
+    def is_uniq(self) -> bool:
+        """Seed 002's system: per axis a PWM amplifier (hil amp) and a UNIQ card (hil uniq)."""
+        return self.layout == "uniq"
 
     def axis(self, number: int) -> AxisConfig:
         for ax in self.axes:
@@ -355,7 +376,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
         raise top.error("axis", raw_axes, "needs one or more [[axis]] tables")
     if len(raw_axes) > MAX_AXES:
         raise top.error("axis", f"{len(raw_axes)} tables", f"at most {MAX_AXES} axes")
-    axes = [_parse_axis(source, i, raw, period, model_axes) for i, raw in enumerate(raw_axes)]
+    axes = [_parse_axis(source, i, raw, period, model_axes, layout.lower() == "uniq") for i, raw in enumerate(raw_axes)]
     numbers = [a.axis for a in axes]
     if sorted(numbers) != list(range(1, len(axes) + 1)):
         raise top.error("axis[*].axis", numbers, f"axes must be numbered 1..{len(axes)}, each once")
@@ -370,8 +391,51 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
                   tuple(sorted(axes, key=lambda a: a.axis)), source)
 
 
-def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: list[Any]) -> AxisConfig:
+def _parse_uniq(r: _Reader, is_uniq: bool, period: float) -> UniqCardConfig | None:
+    """``[axis.amplifier]`` and ``[axis.uniq]``: only in a ``layout = "uniq"`` system, where every axis has them
+    (defaults when absent); the C50 card's ``[axis.firmware]`` and the drive's ``[axis.drive]`` are refused there."""
+    ampr = r.sub("amplifier", None)
+    cardr = r.sub("uniq", None)
+    if not is_uniq:
+        for sub in (ampr, cardr):
+            if sub is not None:
+                raise sub.error(sub.path, sub.table, 'only a system with layout = "uniq" has UNIQ amplifiers and cards')
+        return None
+    for name in ("firmware", "drive"):
+        if name in r.table:
+            raise r.error(r.key(name), r.table[name], 'a layout = "uniq" axis has a UNIQ card and an amplifier, '
+                          "no C50 firmware or servo drive: use [axis.uniq] and [axis.amplifier]")
+    from hil.amplifier import CARD_SAMPLE_PERIOD
+    from hil.uniq.params import parse_param_items
+
+    if abs(period / CARD_SAMPLE_PERIOD - round(period / CARD_SAMPLE_PERIOD)) > 1e-9:
+        raise r.error("system.sample_period", period, f"a uniq system's plant period must be a whole number of "
+                      f"the cards' {CARD_SAMPLE_PERIOD * 1e6:g} us periods")
+    amplifier: dict[str, float] = {}
+    if ampr is not None:
+        for key, value in ampr.table.items():
+            ampr.used.add(key)
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ampr.error(ampr.key(key), value, "must be a number")
+            amplifier[key] = value
+        try:
+            parse_param_items(amplifier.items())
+        except ConfigError as exc:
+            raise ampr.error(ampr.path, amplifier, str(exc)) from None
+    routine, kp = "seed", None
+    if cardr is not None:
+        from firmware_models.uniq_voltage import RegenRoutine
+
+        routine = cardr.choice("routine", RegenRoutine, RegenRoutine.SEED).value
+        kp = cardr.number("kp", None, 0.0, 1e3, open_lo=True)
+        cardr.done()
+    return UniqCardConfig(amplifier, routine, kp)
+
+
+def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: list[Any],
+                is_uniq: bool = False) -> AxisConfig:
     r = _Reader(source, f"[[axis]] #{index + 1}", raw)  # the file's n-th [[axis]] table, counted from 1
+    uniq = _parse_uniq(r, is_uniq, period)
     number = r.integer("axis", lo=1, hi=MAX_AXES)
     node = r.integer("drive_node", number, 1, 127)
     card_node = r.integer("card_node", 0x20 + number, 0, 127)
@@ -439,7 +503,7 @@ def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: li
                          limr.number("jerk", 50.0, 0.0, 1e9, open_lo=True))
     limr.done()
     r.done()
-    return AxisConfig(number, node, firmware, limits, drive, card_node or None)
+    return AxisConfig(number, node, firmware, limits, drive, card_node or None, uniq)
 
 
 # ----------------------------------------------------------------------------------------------- loading

@@ -26,8 +26,10 @@ from enum import IntFlag
 import can
 
 SEGMENT = "amp"
-SENSED_ID_BASE = 0x280  # amplifier of axis N -> card N
-COMMAND_ID_BASE = 0x300  # card N -> amplifier of axis N
+# the link's own vocabulary (not CANopen: a segment of its own), kept off CANopen's function codes so that
+# a frame of it is never mistaken for a PDO by a tool that decodes every segment alike
+SENSED_ID_BASE = 0x040  # amplifier of axis N -> card N
+COMMAND_ID_BASE = 0x0C0  # card N -> amplifier of axis N
 MAX_AXES = 0x7F
 
 #: motor angle rad, motor velocity rad/s (doubles: the shaft state as the plant sent it, extrapolated),

@@ -1,0 +1,128 @@
+"""``hil up uniq``: the seed 002 system from hil/systems/uniq.toml, every node its own process (bus, plant,
+three amplifiers, three UNIQ cards, SYNC): status shows each card's sensor structure alive, lock-step runs
+are bit-identical, and a killed amplifier brakes its axis while its card reports it."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import can
+from support import unique_name, wait_for
+
+from hil.host.launcher import Launcher
+from hil.host.processes import log_path
+from hil.host.status import collect
+from hil.host.system import RestartPolicy, System, load_system
+from hil.memory import DriveMode, UniqFault
+from hil.uniq.params import TORQUE_LSB
+
+AXES = (1, 2, 3)
+HASHED_UNTIL = 0.06  # s of bus time whose frames the determinism test hashes (every segment)
+
+
+def uniq_system(prefix: str, restart: RestartPolicy = RestartPolicy.NEVER) -> System:
+    base = load_system("uniq", name=unique_name(prefix))
+    return dataclasses.replace(base, supervise=dataclasses.replace(base.supervise, restart=restart,
+                                                                   ready_timeout=120.0))
+
+
+@contextmanager
+def launched(system: System, release: bool = True) -> Iterator[Launcher]:
+    launcher = Launcher(system, with_cards=True)
+    try:
+        launcher.start(release=release)
+        yield launcher
+    finally:
+        launcher.stop()
+
+
+def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_alive() -> None:
+    name = unique_name("uqup")
+    hil = [sys.executable, "-m", "hil.cli.main"]
+    up = subprocess.run([*hil, "up", "uniq", "--name", name], capture_output=True, text=True, timeout=180)
+    try:
+        assert up.returncode == 0, up.stdout + up.stderr
+        out = subprocess.run([*hil, "status", "--system", name, "--json"], capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+        st = json.loads(out.stdout)
+    finally:
+        down = subprocess.run([*hil, "down", name], capture_output=True, text=True, timeout=60)
+    assert down.returncode == 0, down.stdout + down.stderr
+    nodes = {n["name"]: n for n in st["nodes"]}
+    want = {"bus", "plant", "sync"} | {f"amp{a}" for a in AXES} | {f"uniq{a}" for a in AXES}
+    assert set(nodes) == want and all(n["alive"] for n in nodes.values()), nodes
+    assert not any(n.startswith(("drive", "card")) for n in nodes)  # no seed 000 node in the seed 002 system
+    rows = {r["axis"]: r for r in st["uniq"]}
+    assert set(rows) == set(AXES) and not st["cards"]
+    for r in rows.values():  # the sensor structure advancing between the two reads, no fault, the bus at 80 V
+        assert r["seq_moved"] > 0 and not r["stale"] and r["faults"] == [] and abs(r["bus_voltage"] - 80) < 1, r
+    loops = {r["node"]: r for r in st["loops"]}
+    for a in AXES:
+        assert loops[f"amp{a}"]["period"] == loops[f"uniq{a}"]["period"] == 125e-6 and loops[f"amp{a}"]["samples"] > 0
+    assert not st["problems"], st["problems"]
+
+
+def hashed_run(system: System) -> tuple[str, int]:
+    """Run the system with a dual-port torque on every axis; the hash of every frame of every segment
+    (the CAN wire, amp, mech) up to HASHED_UNTIL of bus time, and how many there were."""
+    digest = hashlib.sha256()
+    frames = 0
+    with launched(system, release=False) as launcher:
+        for a, torque in zip(AXES, (30.0, -60.0, 45.0), strict=True):
+            launcher.memory.card(a - 1).dpram.write(torque_command=round(torque / TORQUE_LSB),
+                                                    drive_mode=DriveMode.CURRENT)
+        with can.Bus(interface="hil", channel=system.bus.name, extra_segments="amp+mech") as listener:
+            launcher.release()
+            while True:
+                msg = listener.recv(timeout=60.0)
+                assert msg is not None, "no frame for 60 s"
+                if msg.timestamp >= HASHED_UNTIL:
+                    break
+                segment = msg.channel if msg.channel in ("amp", "mech") else "can"  # the wire is named as the bus
+                digest.update(f"{round(msg.timestamp * 1e9)} {segment} {msg.arbitration_id:x} "
+                              f"{bytes(msg.data).hex()}\n".encode())
+                frames += 1
+    return digest.hexdigest(), frames
+
+
+def test_lockstep_runs_of_the_uniq_system_are_bit_identical() -> None:
+    first, n1 = hashed_run(uniq_system("uqa"))
+    second, n2 = hashed_run(uniq_system("uqb"))
+    # 3 axes x (sensed + command) x 8 kHz, the shaft and torque frames of 1 ms, SYNC: thousands of frames
+    assert n1 == n2 and n1 > 2000 and first == second, (n1, n2)
+
+
+def test_a_killed_amplifier_brakes_its_axis_and_its_card_reports_it() -> None:
+    system = uniq_system("uqk")
+    with launched(system) as launcher:
+        mem = launcher.memory
+        sensors = mem.card(0).sensors
+        mem.card(0).dpram.write(torque_command=round(40.0 / TORQUE_LSB))  # the waist turns (no gravity)
+        wait_for(lambda: sensors.read().phys.coarse_resolver > 0.001, 120, "the waist turning")
+        assert not sensors.read().fault_status & UniqFault.AMPLIFIER_OFF
+        proc = launcher.node("amp1").proc
+        assert proc is not None
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        # the card goes on sampling on its own grid (its record advances) and reports the amplifier off
+        seq = sensors.read().seq
+        wait_for(lambda: sensors.read().fault_status & UniqFault.AMPLIFIER_OFF, 120, "AMPLIFIER_OFF on card 1")
+        wait_for(lambda: sensors.read().seq > seq + 100, 120, "card 1 sampling without its amplifier")
+        # the plant hears no torque from axis 1 for DRIVE_LOST_AFTER and brakes it; the other axes run on
+        plant_log = log_path(system.name, "plant")
+        wait_for(lambda: "axis 1: no frame from its drive" in plant_log.read_text(errors="replace"), 120,
+                 "the plant braking axis 1")
+        st = collect(system.name, probe=0.0)
+        rows = {r.axis: r for r in st.uniq}
+        assert "AMPLIFIER_OFF" in rows[1].faults and rows[2].faults == [] and rows[3].faults == []
+        assert any(p.startswith("amp1 ") and "not running" in p for p in st.problems), st.problems
+        for other in (2, 3):
+            assert not mem.card(other - 1).sensors.read().fault_status & UniqFault.AMPLIFIER_OFF

@@ -193,7 +193,7 @@ class AmpProcess:
         angle, velocity = self._shaft_at(t)
         s = amp.sensed()
         pack_sensed(self._sensed, Sensed(angle, velocity, s.phase_current, s.bus_voltage, s.bus_current,
-                                         s.motor_temperature, self._last_torque, s.powered))
+                                         s.motor_temperature, self._last_torque, s.powered, amp.mean_current))
         try:
             self.bus.send(self._sensed)
         except can.CanError:

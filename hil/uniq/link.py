@@ -33,9 +33,9 @@ COMMAND_ID_BASE = 0x0C0  # card N -> amplifier of axis N
 MAX_AXES = 0x7F
 
 #: motor angle rad, motor velocity rad/s (doubles: the shaft state as the plant sent it, extrapolated),
-#: pair current A, bus voltage V, bus current A, motor temperature degC, motor torque N*m (floats), flags,
-#: padding to a CAN FD length (48 bytes)
-SENSED_LAYOUT = struct.Struct("<ddfffffB11x")
+#: pair current A, bus voltage V, bus current A, motor temperature degC, motor torque N*m, the pair's true
+#: mean current over the last period A (floats), flags, padding to a CAN FD length (48 bytes)
+SENSED_LAYOUT = struct.Struct("<ddffffffB7x")
 #: PWM count 0..255, flags, motor resolver word (hil.memory.layout SENSORS.motor_resolver's scale)
 COMMAND_LAYOUT = struct.Struct("<BBH")
 
@@ -60,6 +60,9 @@ class Sensed:
     temperature: float  # degC
     torque: float  # N*m, motor side, mean over the last card period
     powered: bool
+    #: A, the true mean of the pair's current over the last card period: no sensor of the card reads it (its
+    #: A/D takes one instant); it is in the frame for tools and tests (the 8 kHz reading against the truth)
+    mean_current: float = 0.0
 
 
 def check_axis(axis: int) -> None:
@@ -76,15 +79,15 @@ def sensed_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
 
 def pack_sensed(msg: can.Message, s: Sensed) -> None:
     SENSED_LAYOUT.pack_into(msg.data, 0, s.angle, s.velocity, s.current, s.bus_voltage, s.bus_current,
-                            s.temperature, s.torque, SensedFlag.POWERED if s.powered else 0)
+                            s.temperature, s.torque, s.mean_current, SensedFlag.POWERED if s.powered else 0)
 
 
 def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
     """The sensed values of axis ``axis``'s frame, None for anything else."""
     if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(msg.data) != SENSED_LAYOUT.size:
         return None
-    a, w, i, v, ib, temp, tq, flags = SENSED_LAYOUT.unpack(msg.data)
-    return Sensed(a, w, i, v, ib, temp, tq, bool(flags & SensedFlag.POWERED))
+    a, w, i, v, ib, temp, tq, mean, flags = SENSED_LAYOUT.unpack(msg.data)
+    return Sensed(a, w, i, v, ib, temp, tq, bool(flags & SensedFlag.POWERED), mean)
 
 
 def command_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -74,24 +73,6 @@ def open_card_bus(spec_text: str, sync_producer: bool) -> can.BusABC:
     return open_bus(spec, **overrides)
 
 
-def measured(card_class: type[JointCard], loop: Callable[[], loopstats.LoopStats | None]) -> type[JointCard]:
-    """``card_class`` whose every sample is recorded in ``loop()`` (hil.loopstats), from outside the
-    card: the instant is the SYNC the sample took (``last_sync``), the loop time the card's own
-    compute time of it (``stats.compute_s``: from the drive's feedback to the last frame sent)."""
-
-    class MeasuredCard(card_class):  # type: ignore[valid-type, misc]
-        def sample(self) -> bool:
-            compute = self.stats.compute_s
-            if not super().sample():
-                return False
-            stats = loop()
-            if stats is not None and self.last_sync is not None:
-                stats.record(self.last_sync, self.stats.compute_s - compute)
-            return True
-
-    return MeasuredCard
-
-
 def run(args: argparse.Namespace) -> int:
     # imported here: the firmware models pull in scipy, which every other hil command can do without
     from hil.joint_card.card import JointCard
@@ -122,11 +103,10 @@ def run(args: argparse.Namespace) -> int:
             bus = open_card_bus(args.can, args.sync_producer)
             resources.callback(bus.shutdown)
             rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
-            card = measured(JointCard, lambda: loop)(bus, mem, args.axis, args.drive_node, args.period,
-                                       sync_producer=args.sync_producer, node_id=args.node_id,
-                                       heartbeat_period=args.heartbeat, scale=scale, scales=scales)
-            loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now, path=args.loop_stats,
-                                       extra={"realtime": rt.as_dict()})
+            card = JointCard(bus, mem, args.axis, args.drive_node, args.period, sync_producer=args.sync_producer,
+                             node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale, scales=scales)
+            card.loop = loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now,
+                                                   path=args.loop_stats, extra={"realtime": rt.as_dict()})
             resources.callback(loop.remove)
             log.info("card axis %d on %s, memory %s, drive node %d, period %g s%s (%s)", args.axis, args.can,
                      args.memory, card.drive_node, card.period, ", SYNC producer" if args.sync_producer else "",

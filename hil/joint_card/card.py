@@ -57,6 +57,7 @@ from hil.joint_card.inputs import InputBuilder
 from hil.joint_card.scaling import AxisScale
 from hil.joint_card.status import CardRecords, CardStats, clamp32, status_name
 from hil.joint_card.transfer import DownloadService
+from hil.loopstats import LoopStats
 from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest, Snapshot
 from hil.servo_drive import objects as od
 
@@ -183,6 +184,9 @@ class JointCard:
         self.last_inputs: SampleInputs | None = None
         self.last_outputs: SampleOutputs | None = None
         self.last_sync: float | None = None
+        # every sample is recorded here when set: the instant is its SYNC, the loop time the card's own
+        # compute time of it (from the drive's feedback to the last frame sent)
+        self.loop: LoopStats | None = None
         self._pending_sync: can.Message | None = None
         self._next_sync: float | None = None
         self._echo = True
@@ -419,6 +423,8 @@ class JointCard:
         stats.compute_s += spent
         if spent > stats.compute_max_s:
             stats.compute_max_s = spent
+        if self.loop is not None:
+            self.loop.record(t_sync, spent)
         return True
 
     # -- the phases of a sample ------------------------------------------------------------------------

@@ -7,15 +7,23 @@ the ``NAME/mech`` segment, exactly as a servo drive reaches it (:class:`hil.serv
 the frames of :mod:`hil.plant.link`): the plant sends the motor shaft state at its 1 ms boundaries
 ``k P`` and integrates ``[k P, (k+1) P]`` with the last torque frame it got before ``(k+1) P``.
 
-**A card period**, woken at ``t_j`` (an instant of the bus clock):
+**A card period** ``[t_j, t_{j+1}]``:
 
-1. send the sensed frame of ``t_j`` (the shaft state extrapolated from the plant's last one);
-2. wait for the card's command (it comes at ``t_j + 2q``; the plant's shaft frame of a boundary,
-   at ``t_j + q``, is taken with it and becomes the extrapolation's base);
-3. latch it (:meth:`PwmAmplifier.command`: it reloads at the next PWM period start) and advance the
-   model over ``[t_j, t_{j+1}]`` with the rotor at ``angle + velocity (t - t_shaft)``;
-4. after the last card period of a plant period, send the mean motor torque of that plant period
-   (``(k+1) P - T + 3q``, before the plant integrates at ``(k+1) P``).
+1. at ``t_j`` (an instant of the bus clock) send the sensed frame of ``t_j`` (the shaft state
+   extrapolated from the plant's last one);
+2. the card's command comes at ``t_j + 2q`` (the plant's shaft frame of a boundary at ``t_j + q``
+   becomes the extrapolation's base); neither wakes the amplifier: at its next wake, ``t_{j+1}``,
+   it latches the command (:meth:`PwmAmplifier.command`: it reloads at the first PWM period start
+   after ``t_j``, as it would have at ``t_j + 2q``) and advances the model over ``[t_j, t_{j+1}]``
+   with the rotor at ``angle + velocity (t - t_shaft)``: one wake per card period;
+3. except in the last card period of a plant period: there it wakes once more at ``t_j + T/2``
+   (the command is in by then), advances, and sends the mean motor torque of the plant period
+   (before the plant integrates at ``(k+1) P``).
+
+Either way the model sees the same commands at the same instants as if it woke for each (the same
+sensed frames and commands, bit for bit, as a first version that did); no frame wakes it (its wake
+filters are empty): 1 + 1/8 wake-ups per card period instead of 2, and a wake-up is the largest cost of
+a process per card period (bench/uniq.py).
 
 So the plant integrates each millisecond with the torque the amplifier's exact switching model
 produced over the same millisecond: the plant stays at 1 ms (its RK4 would cost 8 times as much at
@@ -69,7 +77,7 @@ STD_MASK = 0x7FF
 class AmpStats:
     periods: int = 0  # card periods advanced
     commands: int = 0  # valid commands applied
-    missed_commands: int = 0  # card periods without a command by mid-period
+    missed_commands: int = 0  # card periods without a command (by mid-period in a plant period's last one)
     bad_frames: int = 0  # frames on its links that are neither its command nor its shaft state
     shaft_frames: int = 0
     torque_frames: int = 0
@@ -108,13 +116,13 @@ class AmpProcess:
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.stats = AmpStats()
         self._sensed = sensed_frame(axis)
-        self._command_id = COMMAND_ID_BASE + axis
         self._shaft_frames = 0
         self._base = (0.0, 0.0, 0.0)  # (angle rad, velocity rad/s, at s): the shaft state extrapolated
         self._origin_ns: int | None = None
         self.index = 0  # card periods since the origin
         self._quiet = 0  # card periods since the last command
         self._command: tuple[int, CommandFlag, int] | None = None
+        self._pending: float | None = None  # start of the card period whose command is still to apply
         self._torque_sum = 0.0
         self._last_torque = 0.0
         self._stop = threading.Event()
@@ -124,7 +132,7 @@ class AmpProcess:
 
     # -- frames -------------------------------------------------------------------------------------
     def _handle(self, msg: can.Message) -> bool:
-        """Take one frame; True when it is this period's command."""
+        """Take one frame; True when it is a command (of the period under way)."""
         if msg.channel == SEGMENT:
             cmd = parse_command(msg, self.axis)
             if cmd is None:
@@ -170,8 +178,8 @@ class AmpProcess:
             if msg is not None:
                 self._handle(msg)
         self._origin_ns = round(self._base[2] * 1e9)
-        if set_wake is not None:  # from now on only the card's command ends a wait: a shaft frame waits
-            set_wake([{"can_id": self._command_id, "can_mask": STD_MASK}])
+        if set_wake is not None:  # from now on no frame ends a wait: the amplifier wakes at its instants
+            set_wake([])
         return True
 
     def instant(self, index: int) -> float:
@@ -180,15 +188,19 @@ class AmpProcess:
 
     def step(self, on_wake: Callable[[], None] | None = None,
              on_sample: Callable[[float], None] | None = None) -> None:
-        """One card period (module docstring)."""
+        """One card period (module docstring): woken at ``t_j``, finish the period before if it waits (its
+        command came meanwhile without waking the amplifier), send the sensed frame of ``t_j``; in the last
+        card period of a plant period wait for the command at once and finish it now, so that the plant
+        period's torque reaches the plant before its boundary."""
         tb = self.timebase
         j = self.index
         t = self.instant(j)
-        while (msg := tb.recv_until(t)) is not None:  # a late command of the last period is too late now
+        while (msg := tb.recv_until(t)) is not None:
             self._handle(msg)
-        self._command = None
         if on_wake is not None:
             on_wake()
+        if self._pending is not None:
+            self._finish(self._pending)
         amp = self.amp
         angle, velocity = self._shaft_at(t)
         s = amp.sensed()
@@ -198,23 +210,30 @@ class AmpProcess:
             self.bus.send(self._sensed)
         except can.CanError:
             log.debug("sensed frame not sent", exc_info=True)
-        deadline = t + 0.5 * self.period
-        got = False
-        while not got and (msg := tb.recv_until(deadline)) is not None:
-            got = self._handle(msg)
-        self._apply(got)
-        angle, velocity = self._shaft_at(t)
-        torque = amp.advance(self.period, angle, velocity)
-        self._last_torque = torque
-        self._torque_sum += torque
-        self.stats.periods += 1
         self.index = j + 1
         if self.index % self.per_mech == 0:
+            deadline = t + 0.5 * self.period  # the command (t + 2q) is in by then without waking it
+            while (msg := tb.recv_until(deadline)) is not None:
+                self._handle(msg)
+            self._finish(t)
             self.link.send_torque(self._torque_sum / self.per_mech, self.per_mech * self.period)
             self.stats.torque_frames += 1
             self._torque_sum = 0.0
+        else:
+            self._pending = t
         if on_sample is not None:
             on_sample(t)
+
+    def _finish(self, t: float) -> None:
+        """Advance the card period that began at ``t`` with the command that came for it (or none)."""
+        self._apply(self._command is not None)
+        self._command = None
+        self._pending = None
+        angle, velocity = self._shaft_at(t)
+        torque = self.amp.advance(self.period, angle, velocity)
+        self._last_torque = torque
+        self._torque_sum += torque
+        self.stats.periods += 1
 
     def _apply(self, got: bool) -> None:
         amp = self.amp

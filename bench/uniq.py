@@ -1,0 +1,99 @@
+"""UNIQ bench: the seed 002 system (hil/systems/uniq.toml) in lock-step, every node its own process, with the
+8 kHz inner loop: per axis an amplifier (``hil amp``) and a UNIQ card (``hil uniq``) exchanging frames every
+125 µs, the plant at 1 ms, SYNC.
+
+    .venv/bin/python bench/uniq.py [--seconds 1.0] [--axes 3] [--torque 100]
+
+It starts the system (each card in current control with ``--torque`` N*m in its dual-port RAM, so the
+amplifiers switch and the arm moves), lets ``--seconds`` of bus time run, and prints the real-time factor
+(emulated seconds per wall second) and the CPU seconds every role spends per emulated second (user +
+system time from /proc), with the load average before and after: on this shared machine the figures
+depend on what else runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hil.bus.client import control
+from hil.host.launcher import Launcher
+from hil.host.system import System, load_system
+from hil.memory import DriveMode
+from hil.uniq.params import TORQUE_LSB
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (Linux /proc)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bus_now(name: str) -> float:
+    with control(name, timeout=5.0) as bus:
+        return float(bus.request("info")["now_ns"]) / 1e9
+
+
+def system_of(axes: int) -> System:
+    base = load_system("uniq", name=f"benchuniq{axes}x{os.getpid()}")
+    return dataclasses.replace(base, axes=base.axes[:axes])
+
+
+def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, float], float]:
+    """(real-time factor, CPU s per emulated s by role, emulated s measured)."""
+    system = system_of(axes)
+    launcher = Launcher(system, with_cards=True)
+    try:
+        launcher.start(release=False)
+        for ax in system.axes:
+            launcher.memory.card(ax.card).dpram.write(torque_command=round(torque / TORQUE_LSB),
+                                                      drive_mode=DriveMode.CURRENT)
+        launcher.release()
+        launcher.wait_ready()
+        pids = {n.name: n.pid for n in launcher.nodes if n.pid}
+        before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        e0, t0 = bus_now(system.bus.name), time.perf_counter()
+        while (now := bus_now(system.bus.name)) - e0 < seconds:
+            time.sleep(0.05)
+        wall = time.perf_counter() - t0
+        emulated = now - e0
+        cpu: dict[str, float] = {}
+        for name, pid in pids.items():
+            role = name.rstrip("0123456789")
+            cpu[role] = cpu.get(role, 0.0) + (cpu_seconds(pid) - before[name]) / emulated
+    finally:
+        launcher.stop()
+    return emulated / wall, cpu, emulated
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=1.0, help="bus seconds to measure over")
+    parser.add_argument("--axes", type=int, default=3, choices=(1, 2, 3))
+    parser.add_argument("--torque", type=float, default=100.0, help="dual-port torque command, N*m at the joint")
+    args = parser.parse_args()
+    load0 = os.getloadavg()[0]
+    rtf, cpu, emulated = run(args.axes, args.seconds, args.torque)
+    load1 = os.getloadavg()[0]
+    total = sum(cpu.values())
+    per = ", ".join(f"{role} {value:.2f}" for role, value in sorted(cpu.items(), key=lambda kv: -kv[1]))
+    print(f"UNIQ lock-step, {args.axes} axes, 8 kHz inner loop, {emulated:.2f} emulated s "
+          f"(load average {load0:.1f} before, {load1:.1f} after, {os.cpu_count()} CPUs)")
+    print(f"  real-time factor      {rtf:.3f} x")
+    print(f"  CPU s per emulated s  {total:.2f} ({per})")
+    samples = 8000 * args.axes
+    print(f"  per card period and axis: amplifier {cpu.get('amp', 0.0) / samples * 1e6:.0f} us, "
+          f"card {cpu.get('uniq', 0.0) / samples * 1e6:.0f} us of CPU")
+
+
+if __name__ == "__main__":
+    main()

@@ -76,6 +76,7 @@ class UniqRow:
     temperature: float  # degC
     torque: float  # N*m, strain gauge (joint)
     stale: bool = False
+    amplifier: str = "?"  # on, off (the card's AMPLIFIER_OFF bit), or dead (its process is not running)
 
     @property
     def moved_text(self) -> str:
@@ -311,7 +312,10 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
     if mem is not None and cards1 and hasattr(cards1[0], "fault_status"):  # a seed 002 system
         st.uniq = uniq_rows(cards0, cards1)
         moving = bus_dt is None or bus_dt > 0
+        dead = {n.name for n in st.nodes if not n.alive}
         for urow in st.uniq:
+            urow.amplifier = ("dead" if f"amp{urow.axis}" in dead else
+                              "off" if "AMPLIFIER_OFF" in urow.faults else "on")
             urow.stale = urow.stale and moving
             if urow.stale:
                 st.problems.append(f"UNIQ card {urow.axis}: stale (its sensor structure stuck at seq {urow.seq})")
@@ -413,12 +417,13 @@ def render_uniq(rows: list[UniqRow]) -> Any:
     from rich.table import Table
 
     table = Table(title="UNIQ cards (sensor structure) and amplifiers", title_justify="left")
-    for col in ("axis", "seq", "moved", "samples", "faults", "pwm", "bus [V]", "bus [A]", "motor [degC]",
-                "torque [N*m]"):
+    for col in ("axis", "seq", "moved", "samples", "faults", "amplifier", "pwm", "bus [V]", "bus [A]",
+                "motor [degC]", "torque [N*m]"):
         table.add_column(col, overflow="fold")
     for r in rows:
         moved = f"[red]{r.moved_text}[/red]" if r.stale else r.moved_text
-        table.add_row(str(r.axis), str(r.seq), moved, str(r.samples), ", ".join(r.faults) or "-",
+        amp = r.amplifier if r.amplifier == "on" else f"[red]{r.amplifier}[/red]"
+        table.add_row(str(r.axis), str(r.seq), moved, str(r.samples), ", ".join(r.faults) or "-", amp,
                       f"{r.pwm}{' regen' if r.regenerating else ''}", f"{r.bus_voltage:.2f}", f"{r.bus_current:.3f}",
                       f"{r.temperature:.1f}", f"{r.torque:.2f}")
     return table

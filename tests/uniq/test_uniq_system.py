@@ -64,6 +64,7 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     assert set(rows) == set(AXES) and not st["cards"]
     for r in rows.values():  # the sensor structure advancing between the two reads, no fault, the bus at 80 V
         assert r["seq_moved"] > 0 and not r["stale"] and r["faults"] == [] and abs(r["bus_voltage"] - 80) < 1, r
+        assert r["amplifier"] == "on", r
     loops = {r["node"]: r for r in st["loops"]}
     for a in AXES:
         assert loops[f"amp{a}"]["period"] == loops[f"uniq{a}"]["period"] == 125e-6 and loops[f"amp{a}"]["samples"] > 0
@@ -123,6 +124,7 @@ def test_a_killed_amplifier_brakes_its_axis_and_its_card_reports_it() -> None:
         st = collect(system.name, probe=0.0)
         rows = {r.axis: r for r in st.uniq}
         assert "AMPLIFIER_OFF" in rows[1].faults and rows[2].faults == [] and rows[3].faults == []
+        assert [rows[a].amplifier for a in AXES] == ["dead", "on", "on"]
         assert any(p.startswith("amp1 ") and "not running" in p for p in st.problems), st.problems
         for other in (2, 3):
             assert not mem.card(other - 1).sensors.read().fault_status & UniqFault.AMPLIFIER_OFF

@@ -5,7 +5,9 @@ layout and axis count, and derives what the hot path needs without ever calling 
 ``parse``: byte offsets and ``struct`` formats of every field, and per-word tables (mapped?, who
 writes it, which field it belongs to). Building a map checks that blocks do not overlap, that
 records and 32-bit fields are 32-bit aligned, that every block fits its slot and that the regions
-tile the 32K words exactly; the full maps of both layouts are built (and so checked) at import.
+tile the 32K words exactly. A map is built the first time a process asks for it (it costs a fifth
+of a second of CPU, which every node process paid at import when both full maps were built then);
+the full maps of both layouts are checked by tests/memory/test_memory_map.py and ``hil.memory.docs --check``.
 """
 
 from __future__ import annotations
@@ -392,7 +394,3 @@ def address_map(layout: L.CardLayout = L.CardLayout.SCARA, axes: int = L.MAX_CAR
     amap.field_at = field_at
     return amap
 
-
-# Both layouts with every card window: the whole declaration is checked when this module loads.
-for _layout in L.CardLayout:
-    address_map(_layout, L.MAX_CARDS)

@@ -172,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--write", action="store_true", help=f"rewrite {DOCS_PATH}")
     g.add_argument("--check", action="store_true", help="exit 1 when the committed file is stale")
     args = ap.parse_args(argv)
+    for layout in L.CardLayout:
+        address_map(layout, L.MAX_CARDS)  # the whole declaration checked (MapError) before anything is written
     text = generate()
     if args.write:
         DOCS_PATH.write_text(text, encoding="utf-8")

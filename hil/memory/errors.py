@@ -12,7 +12,7 @@
      +-- ConsistencyError    no consistent copy of a record could be read within the timeout
      +-- MemoryExistsError   create() of a name that already exists
      +-- MemoryNotFoundError open() of a name that does not exist
-     +-- MapError            the address-map declaration itself is invalid (raised at import)
+     +-- MapError            the address-map declaration itself is invalid (raised when a map is built)
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ Everything the host, the cards, ``hil mem`` and ``docs/registers.md`` know about
 from this module: the region offsets (:class:`Region`, :class:`WindowOffset`), one ``construct``
 ``Struct`` per block with the unit, scale, range and description beside every field, the enums and
 bit sets the fields hold, and which side writes each block. :mod:`hil.memory.addrmap` derives the
-placed map and the fast accessors from it and validates it at import time.
+placed map and the fast accessors from it and validates it when a map is built.
 
 Words are 16-bit little-endian. A *record* block (``consistent=True``) starts with a 32-bit
 sequence number and ends with a CRC-32 of everything before it; see ``docs/memory.md``.

@@ -60,11 +60,13 @@ def add_subparser(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.uniq.amp_process import AmpProcess, shaft_filters
+    from hil.amplifier import CARD_SAMPLE_PERIOD
+    from hil.uniq.amp_process import AmpProcess, check_periods, shaft_filters
     from hil.uniq.params import parse_params
 
     if not 1 <= args.axis <= MAX_AXES:
         raise ConfigError(f"--axis must be 1..{MAX_AXES}, got {args.axis}")
+    check_periods(CARD_SAMPLE_PERIOD, args.mech_period, args.watchdog)  # before anything opens
     params = parse_params(args.param)
     spec = amp_segment_spec(args.can)
     process: AmpProcess | None = None

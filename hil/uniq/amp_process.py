@@ -41,6 +41,7 @@ Bad frames are counted, never raised; nothing the card or the plant sends stops 
 from __future__ import annotations
 
 import logging
+import math
 import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -71,6 +72,7 @@ log = logging.getLogger("hil.amp")
 #: 8 periods = 1 ms, the plant's period: a card that misses a whole millisecond is gone
 WATCHDOG_PERIODS = 8
 STD_MASK = 0x7FF
+MAX_SHAFT_VELOCITY = 1e4  # rad/s at the motor: a shaft frame beyond this (or NaN) is refused as a bad value
 
 
 @dataclass
@@ -91,6 +93,17 @@ def grid_ns(seconds: float) -> int:
     return round(seconds * 1e9)
 
 
+def check_periods(period: float, mech_period: float, watchdog: int = WATCHDOG_PERIODS) -> None:
+    """The card period must divide the plant's (ConfigError otherwise), the watchdog be >= 1 period."""
+    if not (math.isfinite(period) and math.isfinite(mech_period) and period > 0 and mech_period > 0):
+        raise ConfigError(f"periods must be positive, got {period!r} and {mech_period!r}")
+    card_ns, mech_ns = grid_ns(period), grid_ns(mech_period)
+    if card_ns <= 0 or mech_ns < card_ns or mech_ns % card_ns:
+        raise ConfigError(f"the plant period {mech_period:g} s must be a whole number of card periods {period:g} s")
+    if watchdog < 1:
+        raise ConfigError(f"watchdog must be >= 1 card period, got {watchdog}")
+
+
 class AmpProcess:
     """Run a :class:`PwmAmplifier` between the card (``amp`` segment) and the plant (``mech`` segment) of
     ``bus``, a timed hil client joined to both (``Message.channel`` tells them apart)."""
@@ -99,13 +112,9 @@ class AmpProcess:
                  mech_period: float = 1e-3, watchdog: int = WATCHDOG_PERIODS,
                  timebase: Timebase | None = None) -> None:
         check_axis(axis)
+        check_periods(period, mech_period, watchdog)
         self.period_ns = grid_ns(period)
         self.mech_period_ns = grid_ns(mech_period)
-        if self.period_ns <= 0 or self.mech_period_ns % self.period_ns:
-            raise ConfigError(f"the plant period {mech_period:g} s must be a whole number of card periods "
-                              f"{period:g} s")
-        if watchdog < 1:
-            raise ConfigError(f"watchdog must be >= 1 card period, got {watchdog}")
         self.bus = bus
         self.axis = axis
         self.period = self.period_ns / 1e9
@@ -144,7 +153,9 @@ class AmpProcess:
             self._shaft_frames = self.link.frames
             self.stats.shaft_frames += 1
             values = self.link.latest_values()
-            if values is not None:
+            if values is not None and not (math.isfinite(values[0]) and abs(values[1]) <= MAX_SHAFT_VELOCITY):
+                self.stats.bad_frames += 1  # a shaft state no motor has: the extrapolation keeps its base
+            elif values is not None:
                 # the state of the plant boundary at or before the frame's stamp
                 ts = grid_ns(msg.timestamp)
                 origin = self._origin_ns or 0

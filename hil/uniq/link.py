@@ -19,6 +19,7 @@ their angles because the amplifier process is the one that holds the shaft state
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass
 from enum import IntFlag
@@ -83,10 +84,13 @@ def pack_sensed(msg: can.Message, s: Sensed) -> None:
 
 
 def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
-    """The sensed values of axis ``axis``'s frame, None for anything else."""
+    """The sensed values of axis ``axis``'s frame, None for anything else (a non-finite value too)."""
     if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(msg.data) != SENSED_LAYOUT.size:
         return None
-    a, w, i, v, ib, temp, tq, mean, flags = SENSED_LAYOUT.unpack(msg.data)
+    values = SENSED_LAYOUT.unpack(msg.data)
+    if not all(math.isfinite(x) for x in values[:-1]):
+        return None  # a bad frame: no reading of a real sensor is NaN or infinite
+    a, w, i, v, ib, temp, tq, mean, flags = values
     return Sensed(a, w, i, v, ib, temp, tq, bool(flags & SensedFlag.POWERED), mean)
 
 

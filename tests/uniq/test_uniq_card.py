@@ -12,7 +12,8 @@ from uniq_rig import counters, rig
 
 from hil.amplifier import GEAR_RATIO, MotorParams
 from hil.memory import DriveMode, UniqFault
-from hil.plant.link import TORQUE_ID_BASE, TORQUE_LAYOUT
+from hil.plant.link import TORQUE_ID_BASE, TORQUE_LAYOUT, ShaftState, shaft_frame
+from hil.uniq.link import COMMAND_ID_BASE, Sensed, pack_sensed, sensed_frame
 from hil.uniq.params import TORQUE_LSB
 
 ELBOW = 3
@@ -62,3 +63,24 @@ def test_a_torque_above_the_motor_limit_is_clamped_and_reported(run_dir: Path) -
     delivered = [GEAR_RATIO * t for t in torques[5:]]
     assert len(delivered) > 20 and abs(sum(delivered) / len(delivered) - limit) < 0.05 * limit, delivered
     assert max(delivered) < 1.25 * limit, delivered  # below the request (deterministic: lock-step)
+
+
+def test_bad_frames_on_both_links_are_counted_and_stop_nothing(run_dir: Path) -> None:
+    nan = float("nan")
+    with rig(run_dir, "uqx") as r, can.Bus(interface="hil", channel=f"{r.name}/amp", extra_segments="mech") as evil:
+        r.plant(str(ELBOW), duration=0.02)
+        r.amp(ELBOW, 0.02)
+        r.card(ELBOW, 0.02)
+        sensed = sensed_frame(ELBOW)
+        pack_sensed(sensed, Sensed(nan, 0.0, nan, 80.0, 0.0, 20.0, 0.0, True))
+        for msg in (sensed,  # to the card: a NaN reading
+                    can.Message(arbitration_id=COMMAND_ID_BASE + ELBOW, data=b"\x01", channel="amp"),  # too short
+                    shaft_frame(ShaftState(ELBOW, nan, 1e9), channel="mech")):  # to the amplifier: no such shaft
+            evil.send(msg)
+        r.release()
+        lines = r.finish()
+        s = r.mem.card(ELBOW - 1).sensors.read()
+    amp, card = counters(lines[f"amp{ELBOW}"]), counters(lines[f"uniq{ELBOW}"])
+    assert card["bad_frames"] == 1 and amp["bad_frames"] == 2, (amp, card)
+    assert card["samples"] == s.sample_counter > 150 and amp["commands"] == amp["periods"] > 150
+    assert s.fault_status == 0 and abs(s.phys.bus_voltage - 80.0) < 1.0

@@ -8,13 +8,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import can
+import pytest
 from uniq_rig import counters, rig
 
 from hil.amplifier import GEAR_RATIO, MotorParams
 from hil.memory import DriveMode, UniqFault
 from hil.plant.link import TORQUE_ID_BASE, TORQUE_LAYOUT, ShaftState, shaft_frame
 from hil.uniq.link import COMMAND_ID_BASE, Sensed, pack_sensed, sensed_frame
-from hil.uniq.params import TORQUE_LSB
+from hil.uniq.params import TORQUE_LSB, VELOCITY_LSB
 
 ELBOW = 3
 
@@ -84,3 +85,25 @@ def test_bad_frames_on_both_links_are_counted_and_stop_nothing(run_dir: Path) ->
     assert card["bad_frames"] == 1 and amp["bad_frames"] == 2, (amp, card)
     assert card["samples"] == s.sample_counter > 150 and amp["commands"] == amp["periods"] > 150
     assert s.fault_status == 0 and abs(s.phys.bus_voltage - 80.0) < 1.0
+
+
+@pytest.mark.parametrize("routine", ["seed", "fixed"])
+def test_voltage_control_the_seed_routine_drops_out_on_a_small_opposing_torque(run_dir: Path, routine: str) -> None:
+    """§7.3: a small torque against the velocity command; the delivered routine's regeneration term
+    (k_r |tau| / |w|, truncated) is 0 and the braking bridge never closes; the fixed one brakes."""
+    with rig(run_dir, f"uqv{routine[0]}") as r:
+        r.mem.card(ELBOW - 1).dpram.write(torque_command=round(-0.5 / TORQUE_LSB), drive_mode=DriveMode.VOLTAGE,
+                                          velocity_command=round(0.5 / VELOCITY_LSB))
+        r.plant(str(ELBOW), duration=0.02)
+        r.amp(ELBOW, 0.02)
+        r.card(ELBOW, 0.02, "--routine", routine)
+        r.release()
+        lines = r.finish()
+        s = r.mem.card(ELBOW - 1).sensors.read()
+    card = counters(lines[f"uniq{ELBOW}"])
+    assert card["voltage_samples"] == card["samples"] == s.sample_counter and card["current_samples"] == 0
+    if routine == "seed":
+        assert s.fault_status & UniqFault.REGEN_DROPOUT and s.pwm == 0 and s.regenerating == 1
+        assert card["dropouts"] == card["samples"]
+    else:
+        assert not s.fault_status & UniqFault.REGEN_DROPOUT and s.pwm > 0 and card["dropouts"] == 0

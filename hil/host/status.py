@@ -310,6 +310,9 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         st.problems.append(f"the bus {bus_name!r} does not answer")
     st.problems += stalled_clients(info1)
     if mem is not None and cards1 and hasattr(cards1[0], "fault_status"):  # a seed 002 system
+        # no drive or C50 card on its CAN wire (SYNC alone): the CANopen PDO set's load does not apply
+        st.computed_load = None
+        st.problems = [p for p in st.problems if not p.startswith("CAN traffic needs")]
         st.uniq = uniq_rows(cards0, cards1)
         moving = bus_dt is None or bus_dt > 0
         dead = {n.name for n in st.nodes if not n.alive}

@@ -69,6 +69,7 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     for a in AXES:
         assert loops[f"amp{a}"]["period"] == loops[f"uniq{a}"]["period"] == 125e-6 and loops[f"amp{a}"]["samples"] > 0
     assert not st["problems"], st["problems"]
+    assert st["computed_load"] is None  # the CANopen PDO set of a drive system does not apply: SYNC alone
 
 
 def hashed_run(system: System) -> tuple[str, int]:

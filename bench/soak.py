@@ -11,14 +11,17 @@ Measured:
 
 * RSS and open file descriptors of every process (the host, the bus server, plant, drives, cards, the
   SYNC producer) from /proc at the start (after servo-on) and at the end;
-* frames lost, through an untimed python-can listener on SYNC and every axis's RPDO1 (its per-sample
-  command): a period (SYNC k to SYNC k+1) in which some axis's RPDO1 did not arrive is one lost sample,
-  and a gap of more than 1.5 periods between bus-stamped SYNCs counts the SYNCs missing from it; an
-  overrun or error reported to the listener, and every client's rx/tx errors and overrun flag in the bus's
-  ``info``, are counted too.
+* frames lost: frames a node sent that did not reach a receiver. The bus never drops a frame (a full
+  ring holds its sender back), so a loss shows as an overrun or an error: those reported to an untimed
+  python-can listener on SYNC and every axis's RPDO1 (its per-sample command), and every client's rx/tx
+  errors and overrun flag in the bus's ``info``;
+* missed samples (issue 10's real-time figure, not a loss: the frame was never sent in time): a period
+  (SYNC k to SYNC k+1) in which some axis's RPDO1 did not arrive, and SYNCs missing from a gap of more
+  than 1.5 periods between bus-stamped SYNCs.
 
-Verdict (printed): PASS when 0 frames are lost, no error or overrun was reported, and per process the RSS
-grew by at most ``--rss-bound`` MiB (default 5) and the fd count did not grow (``--fd-bound``, default 0).
+Verdict (printed): PASS when 0 frames are lost, and per process the RSS grew by at most
+``--rss-bound`` MiB (default 5) and the fd count did not grow (``--fd-bound``, default 0). The missed
+samples are printed beside it; ``--strict`` fails on any of them too.
 """
 
 from __future__ import annotations
@@ -83,7 +86,7 @@ class Listener:
     nodes: list[int]
     period: float
     syncs: int = 0
-    lost_samples: int = 0
+    lost_samples: int = 0  # periods without every axis's RPDO1 (missed samples, not lost frames)
     missing_syncs: int = 0
     errors: list[str] = dataclasses.field(default_factory=list)
 
@@ -139,10 +142,14 @@ def exercise(host: Host, axes: list[int], end: float, hold: bool) -> int:
             time.sleep(min(1.0, max(0.0, end - time.monotonic())))
         return 0
     home = {a: host.position(a) for a in axes}
+    away = {}
+    for a in axes:  # 0.2 (rad or m) towards the far end of the joint's range, or 40 % of a shorter range
+        lim = host.limits[a]
+        far = lim.upper if lim.upper - home[a] >= home[a] - lim.lower else lim.lower
+        away[a] = home[a] + max(-0.2, min(0.2, 0.4 * (far - home[a])))
     moves = 0
     while time.monotonic() < end - 3.0:
-        sign = 1 if moves % 2 == 0 else 0
-        host.move({a: home[a] + 0.2 * sign for a in axes}, settle=0.5)
+        host.move(away if moves % 2 == 0 else home, settle=0.5)
         moves += 1
     while time.monotonic() < end:
         time.sleep(min(1.0, max(0.0, end - time.monotonic())))
@@ -157,6 +164,7 @@ def main() -> int:
     ap.add_argument("--transport", default="ring", choices=["ring", "relay"])
     ap.add_argument("--rss-bound", type=float, default=5.0, help="MiB of RSS growth allowed per process")
     ap.add_argument("--fd-bound", type=int, default=0, help="open fds of growth allowed per process")
+    ap.add_argument("--strict", action="store_true", help="fail on a missed sample too (real time, issue 10)")
     args = ap.parse_args()
     seconds = 600.0 if args.short else args.seconds
     system = soak_system(args.transport)
@@ -206,15 +214,19 @@ def main() -> int:
             worst.append(f"{name} RSS +{growth:.2f} MiB")
         if fd_growth is None or fd_growth > args.fd_bound:
             worst.append(f"{name} fds {f0} -> {f1}")
-    lost = listener.lost_samples + listener.missing_syncs
-    print(f"frames lost: {lost} (samples without every axis's RPDO1 {listener.lost_samples}, SYNCs missing "
-          f"{listener.missing_syncs}); listener errors {listener.errors[:5]}; bus reports {problems[:10]}")
+    lost = len(listener.errors) + len(problems)
+    print(f"frames lost: {lost} (listener errors {listener.errors[:5]}; bus reports {problems[:10]})")
+    missed = listener.lost_samples + listener.missing_syncs
+    print(f"missed samples: {missed} of {max(0, listener.syncs - 1)} periods (an axis's RPDO1 not between two "
+          f"SYNCs {listener.lost_samples}, SYNCs missing {listener.missing_syncs}; load average "
+          f"{os.getloadavg()[0]:.2f})")
     failures = [*worst, *(f"{n} died" for n in dead)]
     if lost:
-        failures.append(f"{lost} frames lost")
-    if listener.errors or problems:
-        failures.append("errors or overruns reported")
-    bound = f"bound: 0 lost, RSS growth <= {args.rss_bound:g} MiB and fd growth <= {args.fd_bound} per process"
+        failures.append(f"{lost} losses (errors or overruns) reported")
+    if args.strict and missed:
+        failures.append(f"{missed} missed samples")
+    bound = (f"bound: 0 lost{', 0 missed' if args.strict else ''}, RSS growth <= {args.rss_bound:g} MiB and "
+             f"fd growth <= {args.fd_bound} per process")
     print(f"verdict: {'PASS' if not failures else 'FAIL: ' + '; '.join(failures)} ({bound})")
     return 0 if not failures else 1
 

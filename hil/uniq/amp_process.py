@@ -72,6 +72,7 @@ log = logging.getLogger("hil.amp")
 #: 8 periods = 1 ms, the plant's period: a card that misses a whole millisecond is gone
 WATCHDOG_PERIODS = 8
 STD_MASK = 0x7FF
+BAD_FRAMES_LOGGED = 3  # the first bad frames of a process are logged, the rest only counted
 MAX_SHAFT_VELOCITY = 1e4  # rad/s at the motor: a shaft frame beyond this (or NaN) is refused as a bad value
 
 
@@ -145,7 +146,7 @@ class AmpProcess:
         if msg.channel == SEGMENT:
             cmd = parse_command(msg, self.axis)
             if cmd is None:
-                self.stats.bad_frames += 1
+                self._bad(msg)
                 return False
             self._command = cmd
             return True
@@ -154,7 +155,7 @@ class AmpProcess:
             self.stats.shaft_frames += 1
             values = self.link.latest_values()
             if values is not None and not (math.isfinite(values[0]) and abs(values[1]) <= MAX_SHAFT_VELOCITY):
-                self.stats.bad_frames += 1  # a shaft state no motor has: the extrapolation keeps its base
+                self._bad(msg)
             elif values is not None:
                 # the state of the plant boundary at or before the frame's stamp
                 ts = grid_ns(msg.timestamp)
@@ -163,8 +164,15 @@ class AmpProcess:
                 self._base = (values[0], values[1], boundary / 1e9)
             return False
         if msg.channel != MECH_SEGMENT:
-            self.stats.bad_frames += 1
+            self._bad(msg)
         return False
+
+    def _bad(self, msg: can.Message) -> None:
+        """Count a frame that is neither this axis's command nor a usable shaft state (the first few logged)."""
+        self.stats.bad_frames += 1
+        if self.stats.bad_frames <= BAD_FRAMES_LOGGED:
+            log.warning("axis %d: ignored a frame on %s: id 0x%X, %d bytes %s", self.axis, msg.channel,
+                        msg.arbitration_id, len(msg.data), bytes(msg.data).hex())
 
     def _shaft_at(self, t: float) -> tuple[float, float]:
         angle, velocity, t0 = self._base

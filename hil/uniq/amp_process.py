@@ -128,6 +128,7 @@ class AmpProcess:
         self._sensed = sensed_frame(axis)
         self._shaft_frames = 0
         self._base = (0.0, 0.0, 0.0)  # (angle rad, velocity rad/s, at s): the shaft state extrapolated
+        self._has_base = False  # a usable shaft state came
         self._origin_ns: int | None = None
         self.index = 0  # card periods since the origin
         self._quiet = 0  # card periods since the last command
@@ -162,6 +163,7 @@ class AmpProcess:
                 origin = self._origin_ns or 0
                 boundary = origin + (ts - origin) // self.mech_period_ns * self.mech_period_ns
                 self._base = (values[0], values[1], boundary / 1e9)
+                self._has_base = True
             return False
         if msg.channel != MECH_SEGMENT:
             self._bad(msg)
@@ -185,7 +187,7 @@ class AmpProcess:
         tb = self.timebase
         deadline = None if timeout is None else tb.now() + timeout
         set_wake = getattr(self.bus, "set_wake_filters", None)
-        while self._shaft_frames == 0:
+        while not self._has_base:
             if self._stop.is_set():
                 return False
             if deadline is None:

@@ -12,6 +12,7 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import can
 from support import unique_name, wait_for
@@ -49,10 +50,16 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     up = subprocess.run([*hil, "up", "uniq", "--name", name], capture_output=True, text=True, timeout=180)
     try:
         assert up.returncode == 0, up.stdout + up.stderr
-        out = subprocess.run([*hil, "status", "--system", name, "--json"], capture_output=True, text=True,
-                             timeout=60)
-        assert out.returncode == 0, out.stderr
-        st = json.loads(out.stdout)
+
+        def status() -> dict[str, Any] | None:
+            """hil status once every timed node has published its loop figures (once a wall second)."""
+            out = subprocess.run([*hil, "status", "--system", name, "--json"], capture_output=True, text=True,
+                                 timeout=60)
+            assert out.returncode in (0, 1), out.stderr
+            st: dict[str, Any] = json.loads(out.stdout)
+            return st if len(st["loops"]) == 1 + 2 * len(AXES) + 1 else None
+
+        st = wait_for(status, 120, "every node's loop figures in hil status")
     finally:
         down = subprocess.run([*hil, "down", name], capture_output=True, text=True, timeout=60)
     assert down.returncode == 0, down.stdout + down.stderr
@@ -68,7 +75,7 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     loops = {r["node"]: r for r in st["loops"]}
     for a in AXES:
         assert loops[f"amp{a}"]["period"] == loops[f"uniq{a}"]["period"] == 125e-6 and loops[f"amp{a}"]["samples"] > 0
-    assert not st["problems"], st["problems"]
+    assert not st["problems"], st["problems"]  # and so hil status's exit status was 0
     assert st["computed_load"] is None  # the CANopen PDO set of a drive system does not apply: SYNC alone
 
 

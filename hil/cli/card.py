@@ -102,9 +102,10 @@ def run(args: argparse.Namespace) -> int:
             resources.callback(mem.close)
             bus = open_card_bus(args.can, args.sync_producer)
             resources.callback(bus.shutdown)
-            rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
             card = JointCard(bus, mem, args.axis, args.drive_node, args.period, sync_producer=args.sync_producer,
                              node_id=args.node_id, heartbeat_period=args.heartbeat, scale=scale, scales=scales)
+            # real-time once built: a start-up at a node's priority starves the bus server and the launcher
+            rt = realtime.apply_for_bus(bus, realtime.Role.CARD, enabled=not args.no_realtime)
             card.loop = loop = loopstats.LoopStats(f"card{args.axis}", card.period, card.timebase.now,
                                                    path=args.loop_stats, extra={"realtime": rt.as_dict()})
             resources.callback(loop.remove)

@@ -95,9 +95,10 @@ def run_drive(args: argparse.Namespace) -> int:
     link: ShaftLink | None = None
     loop: loopstats.LoopStats | None = None
     try:
-        rt = realtime.apply_for_bus(bus, realtime.Role.DRIVE, enabled=not args.no_realtime)
         link = build_link(mech, bus, args.axis)
         drive = ServoDrive(bus, node_id, link=link, axis=args.axis, params=params)
+        # real-time once built: a start-up at a node's priority starves the bus server and the launcher
+        rt = realtime.apply_for_bus(bus, realtime.Role.DRIVE, enabled=not args.no_realtime)
         loop = loopstats.LoopStats(f"drive{args.axis}", drive.store.get_int(CYCLE_PERIOD) * 1e-6, drive.timebase.now,
                                    path=args.loop_stats, extra={"realtime": rt.as_dict()})
         if stop_requested.is_set():

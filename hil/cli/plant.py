@@ -86,8 +86,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             bus = open_bus(spec)
             resources.callback(bus.shutdown)
-            rt = realtime.apply_for_bus(bus, realtime.Role.PLANT, enabled=not args.no_realtime)
             process = PlantProcess(bus, plant, args.period, axes=axes)
+            # real-time once built: a start-up at a node's priority starves the bus server and the launcher
+            rt = realtime.apply_for_bus(bus, realtime.Role.PLANT, enabled=not args.no_realtime)
             loop = loopstats.LoopStats("plant", args.period, process.timebase.now, path=args.loop_stats,
                                        extra={"realtime": rt.as_dict()})
             resources.callback(loop.remove)

@@ -55,8 +55,9 @@ def run(args: argparse.Namespace) -> int:
         try:
             bus = open_bus(spec, **overrides)
             resources.callback(bus.shutdown)
-            rt = apply_for_bus(bus, Role.SYNC, enabled=not args.no_realtime)
             producer = SyncProducer(bus, args.period, counter=args.counter)
+            # real-time once built: a start-up at a node's priority starves the bus server and the launcher
+            rt = apply_for_bus(bus, Role.SYNC, enabled=not args.no_realtime)
             loop = LoopStats("sync", args.period, producer.timebase.now, late_after=LATE_FRACTION * args.period,
                              path=args.loop_stats, extra={"realtime": rt.as_dict()})
             resources.callback(loop.remove)

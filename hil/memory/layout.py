@@ -377,7 +377,6 @@ SENSORS = BlockDecl(
     Access.CARD,
     True,
     "Seed 002 card memory structure: digitised sensor readings and the fault status variable.",
-    not_implemented="declared only: no card writes it and no host reads it",
 )
 
 DPRAM = BlockDecl(
@@ -393,7 +392,6 @@ DPRAM = BlockDecl(
     Access.HOST,
     True,
     "Seed 002 dual-port RAM: torque command at its designated address.",
-    not_implemented="declared only: no card reads the torque command",
 )
 
 EXCHANGE = BlockDecl(

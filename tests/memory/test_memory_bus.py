@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import stat
@@ -31,6 +32,7 @@ from hil.memory import (
     remove,
 )
 from hil.memory import layout as L
+from hil.memory.addrmap import spec
 from hil.memory.docs import generate
 from hil.memory.values import forget_unimplemented_warnings
 
@@ -399,11 +401,10 @@ def test_unimplemented_flag_bits_and_blocks_are_logged_by_bit_and_field(
         assert _unimplemented(caplog) == []
         st.write(fault_bits=int(CardFault.WATCHDOG | CardFault.OVERRUN))
         st.overwrite(fault_bits=int(CardFault.WATCHDOG))  # the same bit again: already said
-        mem.card(0).sensors.write(pwm=24)  # a block declared only
+        mem.card(0).sensors.write(pwm=24)  # the UNIQ card's sensor structure (hil uniq writes it): silent
         messages = _unimplemented(caplog)
-    assert len(messages) == 2, messages
+    assert len(messages) == 1, messages
     assert "card0.status.fault_bits bit 0x0200" in messages[0] and "no watchdog" in messages[0]
-    assert "card0.sensors.pwm" in messages[1]
 
 
 def test_the_declaration_and_the_docs_say_what_is_not_implemented() -> None:
@@ -412,8 +413,9 @@ def test_the_declaration_and_the_docs_say_what_is_not_implemented() -> None:
                                                                               CardFault.WATCHDOG}
     header = address_map(L.CardLayout.SCARA, 1).placement("header").block
     assert header.field("host_heartbeat").not_implemented and not header.field("axes").not_implemented
-    assert address_map(L.CardLayout.UNIQ, 1).placement("card0.sensors").block.field("pwm").not_implemented
-    assert not address_map(L.CardLayout.UNIQ, 1).placement("card0.sensors").block.field("seq").not_implemented
+    assert not address_map(L.CardLayout.UNIQ, 1).placement("card0.sensors").block.field("pwm").not_implemented
+    declared_only = spec(dataclasses.replace(L.SENSORS, not_implemented="declared only"))  # a block's tag: its fields
+    assert declared_only.field("pwm").not_implemented and not declared_only.field("seq").not_implemented
     text = generate()
     assert "| host_heartbeat |" in text and "**Not implemented:** no host increments it" in text
     assert "WATCHDOG (not implemented" in text and "TRAJECTORY (not implemented" in text

@@ -68,6 +68,16 @@ class BusArgumentError(can.CanInitializationError, ValueError):
     """A constructor argument the hil bus cannot use (python-can's initialisation error, and a ValueError)."""
 
 
+def _filter_payload(
+    filters: can.typechecking.CanFilters | None, most: int | None = None
+) -> list[dict[str, Any]] | None:
+    """The filters as a control packet carries them; None (accept all) for none or more than ``most``."""
+    tuples = wire.filter_tuples(filters)
+    if tuples is None or (most is not None and len(tuples) > most):
+        return None
+    return [{"can_id": can_id, "can_mask": can_mask, "extended": ext} for can_id, can_mask, ext in tuples]
+
+
 def _check_arguments(can_filters: Any, extra_segments: Any, client_name: Any, on_gone: Any) -> None:
     """What the constructor is given, refused with BusArgumentError before anything is opened."""
     if on_gone not in ON_GONE:
@@ -159,7 +169,9 @@ class HilBus(can.BusABC):
             "segments": self.segments,
             "timed": bool(timed),
             "receive_own": bool(receive_own_messages),
-            "filters": None,
+            # the filters come with the join, so no frame outside them reaches the ring before they are set
+            # (more than a slot holds: none here, and this client filters itself once they are applied)
+            "filters": _filter_payload(can_filters, most=shm.MAX_FILTERS),
             "ring": not control_only,
             "holds_clock": bool(holds_clock),
         }
@@ -409,11 +421,7 @@ class HilBus(can.BusABC):
         if port is not None:
             self._filter_locally = not port.set_filters(wire.filter_tuples(filters))
             return
-        tuples = wire.filter_tuples(filters)
-        payload = None if tuples is None else [
-            {"can_id": can_id, "can_mask": can_mask, "extended": ext} for can_id, can_mask, ext in tuples
-        ]
-        self._write(wire.encode_control(Kind.FILTERS, payload))
+        self._write(wire.encode_control(Kind.FILTERS, _filter_payload(filters)))
 
     def set_wake_filters(self, filters: can.typechecking.CanFilters | None) -> None:
         """hil only: which accepted frames end a wait (None: all). The others stay queued until the

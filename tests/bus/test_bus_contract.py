@@ -6,6 +6,7 @@ Subclasses change only how a bus is opened (python-can back2back_test style).
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -47,6 +48,31 @@ class BusContract:
         assert (msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.dlc) == (0x123, b"\xde\xad", False, 2)
         assert b.recv(timeout=0.05) is None
         assert a.recv(timeout=0.05) is None, "a sender does not see its own frame unless it asks"
+
+    def test_filters_hold_from_the_first_frame(self) -> None:
+        """Frames sent while a filtered bus joins never reach it: its filters come with the join."""
+        sender = self.bus()
+        stop = threading.Event()
+
+        def flood() -> None:
+            while not stop.is_set():
+                sender.send(frame(0x7FF, b"\x00"))
+                time.sleep(0)
+
+        thread = threading.Thread(target=flood, daemon=True)
+        thread.start()
+        strays: list[int] = []
+        try:
+            for _ in range(20):
+                b = self.bus(can_filters=[{"can_id": 0x100, "can_mask": 0x7FF, "extended": False}])
+                while (msg := b.recv(timeout=0.01)) is not None:
+                    strays.append(msg.arbitration_id)
+                b.shutdown()
+                self.opened.remove(b)
+        finally:
+            stop.set()
+            thread.join(5)
+        assert strays == [], f"{len(strays)} frames outside the filters reached a bus that was joining"
 
     def test_extended_id(self) -> None:
         a, b = self.bus(), self.bus()

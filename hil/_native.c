@@ -7,6 +7,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <structmember.h>
 #include <errno.h>
 #include <linux/futex.h>
 #include <stdint.h>
@@ -618,6 +619,101 @@ static PyObject *native_prepare_sleep(PyObject *self, PyObject *const *args, Py_
     return PyLong_FromLong(result);
 }
 
+/* The receive path's can.Message, built here: configure_messages(cls, flag bits, slot names) once, then
+ * message(time_ns, arb, flags, dlc, data, channel) for each frame: the object wire.decode_frame builds
+ * (its slots filled directly, no __init__), at a third of the cost. */
+enum { M_TIMESTAMP, M_ARB, M_EXTENDED, M_REMOTE, M_ERROR, M_FD, M_BRS, M_ESI, M_RX, M_DLC, M_DATA, M_CHANNEL, M_COUNT };
+static PyTypeObject *message_type;
+static PyObject *message_names[M_COUNT];
+static Py_ssize_t message_offsets[M_COUNT]; /* of each __slots__ member in the object, or -1: set as an attribute */
+static long flag_bits[7]; /* EXTENDED, REMOTE, ERROR_FRAME, FD, BRS, ESI, OWN */
+
+static PyObject *native_configure_messages(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3 || !PyType_Check(args[0]) || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 7 ||
+        !PyTuple_Check(args[2]) || PyTuple_GET_SIZE(args[2]) != M_COUNT) {
+        PyErr_SetString(PyExc_TypeError, "configure_messages(cls, 7 flag bits, 12 slot names)");
+        return NULL;
+    }
+    for (int i = 0; i < 7; i++) {
+        flag_bits[i] = PyLong_AsLong(PyTuple_GET_ITEM(args[1], i));
+        if (PyErr_Occurred())
+            return NULL;
+    }
+    for (int i = 0; i < M_COUNT; i++) {
+        PyObject *name = PyTuple_GET_ITEM(args[2], i);
+        if (!PyUnicode_Check(name)) {
+            PyErr_SetString(PyExc_TypeError, "slot names are strings");
+            return NULL;
+        }
+        Py_INCREF(name);
+        PyUnicode_InternInPlace(&name);
+        Py_XSETREF(message_names[i], name);
+        /* a plain __slots__ member is stored straight into the new object, as its descriptor would */
+        PyObject *descr = _PyType_Lookup((PyTypeObject *)args[0], name);
+        message_offsets[i] = -1;
+        if (descr != NULL && Py_IS_TYPE(descr, &PyMemberDescr_Type)) {
+            PyMemberDef *member = ((PyMemberDescrObject *)descr)->d_member;
+            if (member->type == T_OBJECT_EX && !(member->flags & READONLY))
+                message_offsets[i] = member->offset;
+        }
+    }
+    Py_INCREF(args[0]);
+    Py_XSETREF(message_type, (PyTypeObject *)args[0]);
+    Py_RETURN_NONE;
+}
+
+static int set_slot(PyObject *msg, int which, PyObject *value)
+{
+    if (value == NULL)
+        return -1;
+    if (message_offsets[which] >= 0) { /* a fresh object's slot holds nothing yet: it takes the reference */
+        *(PyObject **)((char *)msg + message_offsets[which]) = value;
+        return 0;
+    }
+    int rc = PyObject_SetAttr(msg, message_names[which], value);
+    Py_DECREF(value);
+    return rc;
+}
+
+static PyObject *native_message(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (message_type == NULL || nargs != 6 || !PyBytes_Check(args[4])) {
+        PyErr_SetString(PyExc_TypeError,
+                        "message(time_ns, arb, flags, dlc, data: bytes, channel) after configure_messages");
+        return NULL;
+    }
+    long long t = PyLong_AsLongLong(args[0]);
+    long flags = PyLong_AsLong(args[2]);
+    if (PyErr_Occurred())
+        return NULL;
+    PyObject *empty = PyTuple_New(0);
+    if (empty == NULL)
+        return NULL;
+    PyObject *msg = message_type->tp_new(message_type, empty, NULL);
+    Py_DECREF(empty);
+    if (msg == NULL)
+        return NULL;
+    Py_INCREF(args[1]);
+    Py_INCREF(args[3]);
+    Py_INCREF(args[5]);
+    if (set_slot(msg, M_TIMESTAMP, PyFloat_FromDouble((double)t / 1e9)) < 0 || set_slot(msg, M_ARB, args[1]) < 0 ||
+        set_slot(msg, M_EXTENDED, PyBool_FromLong(flags & flag_bits[0])) < 0 ||
+        set_slot(msg, M_REMOTE, PyBool_FromLong(flags & flag_bits[1])) < 0 ||
+        set_slot(msg, M_ERROR, PyBool_FromLong(flags & flag_bits[2])) < 0 ||
+        set_slot(msg, M_FD, PyBool_FromLong(flags & flag_bits[3])) < 0 ||
+        set_slot(msg, M_BRS, PyBool_FromLong(flags & flag_bits[4])) < 0 ||
+        set_slot(msg, M_ESI, PyBool_FromLong(flags & flag_bits[5])) < 0 ||
+        set_slot(msg, M_RX, PyBool_FromLong(!(flags & flag_bits[6]))) < 0 || set_slot(msg, M_DLC, args[3]) < 0 ||
+        set_slot(msg, M_DATA, PyByteArray_FromStringAndSize(PyBytes_AS_STRING(args[4]),
+                                                            PyBytes_GET_SIZE(args[4]))) < 0 ||
+        set_slot(msg, M_CHANNEL, args[5]) < 0) {
+        Py_DECREF(msg);
+        return NULL;
+    }
+    return msg;
+}
+
 static PyObject *native_stats(PyObject *self, PyObject *unused)
 {
     return Py_BuildValue("{sKsKsKsK}", "lock_fast", lock_fast, "lock_spun", lock_spun, "lock_slept", lock_slept,
@@ -637,6 +733,10 @@ static PyMethodDef methods[] = {
     {"block", (PyCFunction)(void (*)(void))native_block, METH_FASTCALL,
      "a timed client writes its frames of this instant and waits (lock-step)"},
     {"pull", (PyCFunction)(void (*)(void))native_pull, METH_FASTCALL, "the records waiting in a slot's ring"},
+    {"configure_messages", (PyCFunction)(void (*)(void))native_configure_messages, METH_FASTCALL,
+     "configure_messages(cls, flag bits, slot names): the can.Message that message() builds"},
+    {"message", (PyCFunction)(void (*)(void))native_message, METH_FASTCALL,
+     "message(time_ns, arb, flags, dlc, data, channel) -> can.Message"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,
      "register a wait on the wall clock"},

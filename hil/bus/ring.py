@@ -53,6 +53,9 @@ DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
 OUTBOX = 32  # frames a timed client holds until its wait (hil/_native.c block() takes at most this many)
 
 _native = futex.native
+_make_message = getattr(_native, "message", None)  # wire.decode_frame, compiled (absent from an older build)
+if _make_message is not None:
+    _native.configure_messages(can.Message, wire.MESSAGE_FLAGS, wire.MESSAGE_SLOTS)  # type: ignore[union-attr]
 
 
 class OverrunError(Exception):
@@ -297,6 +300,8 @@ class RingPort:
 
     def message(self, rec: tuple[Any, ...]) -> can.Message:
         t, _seq, arb, flags, dlc, gseg, _sender, length, data = rec
+        if _make_message is not None:
+            return _make_message(t, arb, flags, dlc, data[:length], self.segment_names.get(gseg))
         return wire.decode_frame(flags, dlc, arb, t, data[:length], self.segment_names.get(gseg))
 
     def wait_lockstep(self, wake_at: int) -> None:

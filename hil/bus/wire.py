@@ -58,6 +58,11 @@ FRAME = int(Kind.FRAME)
 #: the identifier of the error frame a client gets (SocketCAN's CAN_ERR_FLAG | CAN_ERR_CRTL, "controller problem")
 ERROR_FRAME_ID = 0x20000000 | 0x004
 _new_message = can.Message.__new__
+#: what the receive path sets on a can.Message, in the order hil._native's message() takes them
+#: (its M_* enum), with the flag bits it reads them from
+MESSAGE_SLOTS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "is_fd",
+                 "bitrate_switch", "error_state_indicator", "is_rx", "dlc", "data", "channel")
+MESSAGE_FLAGS = (EXTENDED, REMOTE, ERROR_FRAME, FD, BRS, ESI, OWN)
 
 
 def frame_flags(msg: can.Message) -> int:

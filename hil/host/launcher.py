@@ -241,15 +241,23 @@ class Launcher:
 
     def wait_joined(self, deadline: float) -> None:
         """Wait until every node (the recorder included) has joined the bus."""
+        import can
+
         want = {n.name for n in self.nodes if n.role is not Role.BUS and n.proc is not None}
+        have: set[str] = set()
+        slow = ""
         while True:
             self._check_started()
-            have = self.joined()
+            try:
+                have = self.joined()
+                slow = ""
+            except can.CanTimeoutError as exc:  # a bus that answers late is not a failure before the deadline:
+                slow = f"; {exc}"  # real-time nodes starting on every core can hold it back
             if want <= have:
                 return
             if time.monotonic() > deadline:
                 raise LaunchError(f"nodes did not join the bus in time: {', '.join(sorted(want - have))} "
-                                  f"(logs in {run_dir()})")
+                                  f"(logs in {run_dir()}){slow}")
             time.sleep(0.02)
 
     def release(self) -> None:

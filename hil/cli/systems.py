@@ -102,7 +102,14 @@ def system_toml(system: System) -> str:
             lines += _table("[axis.drive]", a.drive.items())
         if a.firmware is not None:
             lines += _table("[axis.firmware]", [("model", a.firmware.model), ("params", a.firmware.params)])
+        if a.uniq is not None:  # seed 002: the amplifier's parameters and the card's settings
+            if a.uniq.amplifier:
+                lines += _table("[axis.amplifier]", a.uniq.amplifier.items())
+            lines += _table("[axis.uniq]", [("routine", a.uniq.routine), ("kp", a.uniq.kp)])
         lim = a.limits
         lines += _table("[axis.limits]", [("lower", lim.lower), ("upper", lim.upper), ("velocity", lim.velocity),
                                           ("acceleration", lim.acceleration), ("jerk", lim.jerk)])
+    if s.vme is not None:
+        lines += ["", *_table("[vme]", [("mode", s.vme.mode), ("kp", list(s.vme.kp) or None),
+                                        ("kd", list(s.vme.kd) or None)])]
     return "\n".join(lines) + "\n"

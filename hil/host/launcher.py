@@ -366,7 +366,7 @@ class Launcher:
         self._thread = None
         self.helpers.clear()
         # SYNC after the cards and drives: a card's last command (servo off) is applied on a SYNC
-        order = [Role.CARD, Role.UNIQ, Role.DRIVE, Role.AMP, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
+        order = [Role.VME, Role.CARD, Role.UNIQ, Role.DRIVE, Role.AMP, Role.SYNC, Role.PLANT, Role.RECORDER, Role.BUS]
         timeout = self.system.supervise.stop_timeout
         for role in order:
             group = [n for n in self.nodes if n.role is role and n.proc is not None]

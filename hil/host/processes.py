@@ -42,6 +42,7 @@ class Role(Enum):
     CARD = "card"
     AMP = "amp"  # seed 002: a UNIQ axis's PWM amplifier and motor (hil amp)
     UNIQ = "uniq"  # seed 002: a UNIQ joint controller card (hil uniq)
+    VME = "vme"  # seed 002: the VME cage's support modules (hil vme)
     SYNC = "sync"
 
 
@@ -55,8 +56,9 @@ class NodeState(Enum):
 
 
 # they hold no state a restart loses (an amplifier's restart is a power cycle: its winding cools to ambient)
-RESTARTABLE = frozenset({Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.SYNC})
-TIMED = frozenset({Role.PLANT, Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.SYNC})  # they publish loop figures
+RESTARTABLE = frozenset({Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.VME, Role.SYNC})
+# they publish loop figures
+TIMED = frozenset({Role.PLANT, Role.DRIVE, Role.CARD, Role.AMP, Role.UNIQ, Role.VME, Role.SYNC})
 
 
 @dataclass
@@ -240,12 +242,13 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
     return nodes
 
 
-def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int, list[str]]]:
+def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int | None, list[str]]]:
     """A seed 002 system's axis nodes, amplifiers first (each waits for the plant's first shaft state),
-    then the UNIQ cards (each wakes on its amplifier's frames): ``(role, axis, argv)``."""
+    then the UNIQ cards (each wakes on its amplifier's frames), then the VME cage if the system has one
+    (``[vme]``): ``(role, axis, argv)``."""
     s = system
     can = f"hil:{s.bus.name}"  # both take their segments of it: NAME/amp, and NAME/mech for the amplifier
-    out: list[tuple[Role, int, list[str]]] = []
+    out: list[tuple[Role, int | None, list[str]]] = []
     for ax in s.axes:
         assert ax.uniq is not None
         argv = ["amp", "--axis", str(ax.axis), "--can", can, "--mech-period", repr(s.sample_period)]
@@ -259,6 +262,14 @@ def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int, list[s
             for p in ax.uniq.card_params():
                 argv += ["--param", p]
             out.append((Role.UNIQ, ax.axis, argv))
+        if s.vme is not None:  # after the cards: it reads their sensor structures
+            argv = ["vme", "--can", can, "--memory", s.memory, "--axes", ",".join(str(a.axis) for a in s.axes),
+                    *s.vme.argv()]
+            if s.plant is not None and s.plant.initial:
+                argv += ["--start", ",".join(repr(float(q)) for q in s.plant.initial)]
+            if s.plant is not None and s.plant.payload is not None:
+                argv += ["--payload", repr(float(s.plant.payload))]
+            out.append((Role.VME, None, argv))
     return out
 
 

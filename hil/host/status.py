@@ -96,6 +96,7 @@ class LoopRow:
     loop_max: float | None  # s, over the window
     realtime: str  # its scheduling in a few words, e.g. "FIFO 50, mlock" (hil.realtime)
     age: float  # wall s since it published
+    modules: dict[str, int] = field(default_factory=dict)  # seed 002's VME cage: each support module's seq
 
     @property
     def stale(self) -> bool:
@@ -107,7 +108,8 @@ class LoopRow:
         rt = data.get("realtime") or {}
         return cls(node, float(data.get("period", 0.0)), int(data.get("samples", 0)), int(data.get("late", 0)),
                    int(data.get("missed", 0)), window.get("loop_p99"), window.get("loop_max"),
-                   _scheduling(rt), max(0.0, now - float(data.get("updated", now))))
+                   _scheduling(rt), max(0.0, now - float(data.get("updated", now))),
+                   {str(k): int(v) for k, v in (data.get("modules") or {}).items()})
 
 
 def _scheduling(rt: dict[str, Any]) -> str:
@@ -310,9 +312,7 @@ def collect(name: str, probe: float = 0.05, heartbeat: float | None = None) -> S
         st.problems.append(f"the bus {bus_name!r} does not answer")
     st.problems += stalled_clients(info1)
     if mem is not None and cards1 and hasattr(cards1[0], "fault_status"):  # a seed 002 system
-        # no drive or C50 card on its CAN wire (SYNC alone): the CANopen PDO set's load does not apply
-        st.computed_load = None
-        st.problems = [p for p in st.problems if not p.startswith("CAN traffic needs")]
+        # no drive or C50 card on its CAN wire: hil.host.traffic counts its SYNC alone
         st.uniq = uniq_rows(cards0, cards1)
         moving = bus_dt is None or bus_dt > 0
         dead = {n.name for n in st.nodes if not n.alive}
@@ -404,6 +404,8 @@ def render(st: SystemStatus) -> Any:
     parts: list[Any] = [nodes, render_uniq(st.uniq) if st.uniq else cards]
     if st.loops:
         parts.append(render_loops(st.loops))
+        if any(r.modules for r in st.loops):
+            parts.append(render_modules(st.loops))
     if st.events:
         ev = Table(title="recent events", title_justify="left")
         ev.add_column("time")
@@ -429,6 +431,19 @@ def render_uniq(rows: list[UniqRow]) -> Any:
         table.add_row(str(r.axis), str(r.seq), moved, str(r.samples), ", ".join(r.faults) or "-", amp,
                       f"{r.pwm}{' regen' if r.regenerating else ''}", f"{r.bus_voltage:.2f}", f"{r.bus_current:.3f}",
                       f"{r.temperature:.1f}", f"{r.torque:.2f}")
+    return table
+
+
+def render_modules(rows: list[LoopRow]) -> Any:
+    """Seed 002's VME cage: each support module's sequence number (it advances every servo period it runs)."""
+    from rich.table import Table
+
+    table = Table(title="VME cage support modules (seq: runs, from the cage's loop figures)", title_justify="left")
+    for col in ("node", "module", "seq"):
+        table.add_column(col)
+    for r in rows:
+        for module, seq in r.modules.items():
+            table.add_row(r.node, module, str(seq))
     return table
 
 

@@ -128,6 +128,19 @@ class UniqCardConfig:
 
 
 @dataclass(frozen=True)
+class VmeConfig:
+    """A uniq system's ``[vme]``: the VME cage's support modules (``hil vme`` options: mode, gains per axis)."""
+
+    mode: str = "current"  # the cards' drive mode: current (eq. 1) or voltage (eq. 2)
+    kp: tuple[float, ...] = ()  # N*m/rad per axis (() : hil vme's default)
+    kd: tuple[float, ...] = ()  # N*m s/rad per axis, current control
+
+    def argv(self) -> list[str]:
+        gains = [(f"--{k}", ",".join(_num(v) for v in vals)) for k, vals in (("kp", self.kp), ("kd", self.kd)) if vals]
+        return ["--mode", self.mode, *(x for pair in gains for x in pair)]
+
+
+@dataclass(frozen=True)
 class AxisConfig:
     axis: int  # 1-based joint number: card n-1's window, plant joint n
     drive_node: int  # CANopen node id of the axis's servo drive
@@ -159,6 +172,7 @@ class System:
     supervise: SuperviseConfig
     axes: tuple[AxisConfig, ...]
     source: str = "<memory>"
+    vme: VmeConfig | None = None  # a uniq system's VME cage (None: no support modules run)
 
     @property
     def memory(self) -> str:
@@ -386,9 +400,30 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
     if model_axes and len(axes) > len(model_axes):
         raise top.error("axis", f"{len(axes)} tables",
                         f"plant {plant.model if plant else ''} has {len(model_axes)} joints")
+    vme = _parse_vme(top, layout.lower() == "uniq", len(axes))
     top.done()
     return System(name, description, time_mode, period, layout.lower(), heartbeat, bus, plant, supervise,
-                  tuple(sorted(axes, key=lambda a: a.axis)), source)
+                  tuple(sorted(axes, key=lambda a: a.axis)), source, vme)
+
+
+def _parse_vme(top: _Reader, is_uniq: bool, n: int) -> VmeConfig | None:
+    r = top.sub("vme", None)
+    if r is None:
+        return None
+    if not is_uniq:
+        raise r.error(r.path, r.table, 'only a system with layout = "uniq" has a VME cage')
+    mode = r.get("mode", str, "current")
+    gains: dict[str, tuple[float, ...]] = {}
+    for key in ("kp", "kd"):
+        vals = r.get(key, list, [])
+        if vals and (len(vals) != n or not all(isinstance(v, int | float) and not isinstance(v, bool) and v >= 0
+                                               for v in vals)):
+            raise r.error(r.key(key), vals, f"must be {n} numbers >= 0, one per axis")
+        gains[key] = tuple(float(v) for v in vals)
+    if mode not in ("current", "voltage"):
+        raise r.error(r.key("mode"), mode, "must be current or voltage")
+    r.done()
+    return VmeConfig(mode, gains["kp"], gains["kd"])
 
 
 def _parse_uniq(r: _Reader, is_uniq: bool, period: float) -> UniqCardConfig | None:

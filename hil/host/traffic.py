@@ -8,7 +8,8 @@
 
 The frames of a system, per second (each rate follows from a declaration, none is restated):
 
-* SYNC: one per sample period (``system.sample_period``);
+* SYNC: one per sample period (``system.sample_period``); a seed 002 system (``layout = "uniq"``) has
+  nothing else on its wire (its cards and amplifiers exchange on the ``NAME/amp`` segment);
 * per axis, the joint card's RPDOs to its drive: the one that maps the D/A code (0x2100) every
   sample; the one that maps the controlword (0x6040) when it changes, counted at the card's
   refresh rate (:data:`hil.joint_card.card.CONTROLWORD_REFRESH`; a handshake adds a few frames);
@@ -148,6 +149,8 @@ def wire_load(system: System, data_bitrate: float = FD_DATA_BITRATE) -> WireLoad
         frames.append(FrameRate(name, cob, size, fd, rate, max_rate, typical, worst))
 
     add("SYNC", FunctionCode.SYNC, 0, False, 1.0 / period, 1.0 / period)
+    if system.is_uniq:  # seed 002: cards and amplifiers talk on the NAME/amp segment, the wire carries SYNC alone
+        return WireLoad(system.name, bitrate, data_bitrate, tuple(frames))
     for axis in system.axes:
         node = axis.drive_node
         choice = int(axis.drive.get("pdo_set", o.PdoSetChoice.CLASSICAL))

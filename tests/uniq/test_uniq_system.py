@@ -57,14 +57,19 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
                                  timeout=60)
             assert out.returncode in (0, 1), out.stderr
             st: dict[str, Any] = json.loads(out.stdout)
-            return st if len(st["loops"]) == 1 + 2 * len(AXES) + 1 else None
+            return st if len(st["loops"]) == 1 + 2 * len(AXES) + 2 else None  # plant, amps, cards, vme, sync
 
         st = wait_for(status, 120, "every node's loop figures in hil status")
+        modules = {r["node"]: r for r in st["loops"]}["vme"]["modules"]
+        # the support modules alive: every module's sequence number advancing (figures published once a second)
+        later = wait_for(lambda: (s := status()) is not None and all(
+            {r["node"]: r for r in s["loops"]}["vme"]["modules"][m] > seq for m, seq in modules.items()) and s,
+            120, "the VME cage's modules advancing")
     finally:
         down = subprocess.run([*hil, "down", name], capture_output=True, text=True, timeout=60)
     assert down.returncode == 0, down.stdout + down.stderr
     nodes = {n["name"]: n for n in st["nodes"]}
-    want = {"bus", "plant", "sync"} | {f"amp{a}" for a in AXES} | {f"uniq{a}" for a in AXES}
+    want = {"bus", "plant", "sync", "vme"} | {f"amp{a}" for a in AXES} | {f"uniq{a}" for a in AXES}
     assert set(nodes) == want and all(n["alive"] for n in nodes.values()), nodes
     assert not any(n.startswith(("drive", "card")) for n in nodes)  # no seed 000 node in the seed 002 system
     rows = {r["axis"]: r for r in st["uniq"]}
@@ -76,7 +81,10 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     for a in AXES:
         assert loops[f"amp{a}"]["period"] == loops[f"uniq{a}"]["period"] == 125e-6 and loops[f"amp{a}"]["samples"] > 0
     assert not st["problems"], st["problems"]  # and so hil status's exit status was 0
-    assert st["computed_load"] is None  # the CANopen PDO set of a drive system does not apply: SYNC alone
+    assert set(modules) == {"io", "observer", "trajectory", "controller", "logger", "storage"}, modules
+    assert later  # (and the cage holds the hanging arm: no card reports a fault, checked above)
+    # the computed load: the wire carries SYNC alone (the cards and amplifiers are on the amp segment)
+    assert st["computed_load"] is not None and [f["name"] for f in st["computed_load"]["frames"]] == ["SYNC"]
 
 
 def hashed_run(system: System) -> tuple[str, int]:
@@ -110,7 +118,7 @@ def test_lockstep_runs_of_the_uniq_system_are_bit_identical() -> None:
 
 
 def test_a_killed_amplifier_brakes_its_axis_and_its_card_reports_it() -> None:
-    system = uniq_system("uqk")
+    system = dataclasses.replace(uniq_system("uqk"), vme=None)  # the test writes the dual-port torque itself
     with launched(system) as launcher:
         mem = launcher.memory
         sensors = mem.card(0).sensors

@@ -18,7 +18,11 @@ def test_the_uniq_profile_is_three_amplifiers_and_three_uniq_cards() -> None:
     s = load_system("uniq")
     assert s.is_uniq and all(a.uniq is not None and a.firmware is None for a in s.axes)
     nodes = build_nodes(s, with_cards=True)
-    assert [n.name for n in nodes] == ["bus", "plant", "amp1", "amp2", "amp3", "uniq1", "uniq2", "uniq3", "sync"]
+    assert [n.name for n in nodes] == ["bus", "plant", "amp1", "amp2", "amp3", "uniq1", "uniq2", "uniq3", "vme",
+                                       "sync"]
+    vme = next(n for n in nodes if n.name == "vme").argv  # the cage drives every axis from the plant's pose
+    assert vme[vme.index("--axes") + 1] == "1,2,3" and vme[vme.index("--start") + 1] == "0.0,-1.5707963,0.0"
+    assert vme[vme.index("--mode") + 1] == "current" and vme[vme.index("--kp") + 1] == "2000,2000,2000"
     assert not any(n.role in (Role.DRIVE, Role.CARD) for n in nodes)
     card3 = next(n for n in nodes if n.name == "uniq3").argv
     assert card3[card3.index("--routine") + 1] == "seed" and card3[card3.index("--memory") + 1] == "uniq"
@@ -59,3 +63,22 @@ def test_a_scara_system_refuses_uniq_tables() -> None:
     text = scara.replace("drive_node = 1\n", "drive_node = 1\n[axis.amplifier]\ninductance = 1e-4\n", 1)
     with pytest.raises(SystemFileError, match=r"#1\.amplifier = .*only a system with layout = \"uniq\""):
         loads_system(text, "bad.toml")
+
+
+def test_the_vme_table_round_trips_through_the_effective_system_file() -> None:
+    from hil.cli.systems import system_toml
+
+    s = load_system("uniq")
+    again = loads_system(system_toml(s))
+    assert again.vme == s.vme and [a.uniq for a in again.axes] == [a.uniq for a in s.axes]  # --dry-run keeps them
+
+
+@pytest.mark.parametrize(("new", "message"), [
+    ('[vme]\nmode = "torque"', "vme.mode"),
+    ("[vme]\nkp = [1.0, 2.0]", "vme.kp"),
+    ("[vme]\ngain = 3", "unknown key"),
+])
+def test_bad_vme_tables_name_the_key(new: str, message: str) -> None:
+    base = UNIQ.split("[vme]")[0]
+    with pytest.raises(SystemFileError, match=message):
+        loads_system(base + new + "\n")

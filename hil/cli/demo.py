@@ -35,6 +35,10 @@ STEP_METRICS = ("rise_time", "overshoot", "settling_time", "max_error", "final_e
 def add_subparser(subparsers: Any) -> None:
     parser = subparsers.add_parser("demo", help="the seed 000 experiment: PID vs adaptive, 1 rad step, plots",
                                    description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("experiment", nargs="?", choices=("seed000", "uniq"), default="seed000",
+                        help="seed000 (default): the SCARA campaign; uniq: seed 002's Fig. 4-7 on the UNIQ arm "
+                        "(into OUTPUT/uniq/)")
+    parser.add_argument("--only", help="uniq: a comma-separated subset of its runs (default all)")
     parser.add_argument("--output", type=Path, default=Path("demo-output"),
                         help="output directory (default demo-output/)")
     parser.add_argument("--campaign", type=Path, default=SEED000,
@@ -108,6 +112,8 @@ def signals(path: Path) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.experiment == "uniq":
+        return run_uniq(args)
     from rich.console import Console
     from rich.table import Table
 
@@ -174,4 +180,22 @@ def run(args: argparse.Namespace) -> int:
                       f"{_num(r['emulated_s']):.2f} s of bus time, {_num(r['wall_s']):.1f} s wall "
                       f"({_num(r['start_s']):.1f} s of it to the first sample)")
     console.print(f"done in {time.monotonic() - t0:.1f} s")
+    return 0
+
+
+def run_uniq(args: argparse.Namespace) -> int:
+    """``hil demo uniq``: seed 002's experiments (hil/cli/uniq_demo.py) into OUTPUT/uniq/."""
+    import json
+
+    from hil.cli.uniq_demo import RUNS, run_all
+    from hil.errors import ConfigError
+
+    only = RUNS if not args.only else tuple(args.only.split(","))
+    if unknown := [k for k in only if k not in RUNS]:
+        raise ConfigError(f"--only: unknown runs {unknown}; choose among {', '.join(RUNS)}")
+    out: Path = args.output / "uniq"
+    started = time.monotonic()
+    results = run_all(out, only)
+    print(json.dumps(results, indent=2, sort_keys=True))
+    print(f"hil demo uniq: {len(only)} runs in {time.monotonic() - started:.0f} s, output in {out}/")
     return 0

@@ -31,10 +31,19 @@ class Experiment:
     name: str
     axes: tuple[int, ...]
     start: tuple[float, float, float]
-    vme: list[str]
+    vme: list[str] | None  #: None: no cage; the dual-port words of ``dpram`` stay as written
     duration: float
     routine: str = "seed"
-    card_params: list[str] = field(default_factory=list)
+    card_params: list[str] = field(default_factory=list)  #: --param of both the amplifiers and the cards
+    dpram: dict[int, dict[str, Any]] = field(default_factory=dict)  #: axis -> dual-port words before the start
+    listen_amp: bool = False  #: keep every frame of the NAME/amp segment (the cards' readings and commands)
+
+
+@dataclass
+class Result:
+    mat: Path | None
+    lines: dict[str, str]
+    amp_frames: list[can.Message]
 
 
 def _clients(name: str) -> int:
@@ -62,8 +71,8 @@ def _wait(cond: Any, timeout: float, what: str, procs: Sequence[subprocess.Popen
         time.sleep(0.05)
 
 
-def run(exp: Experiment, out_dir: Path) -> tuple[Path, dict[str, str]]:
-    """Run ``exp``; the data logger's MATLAB file and every node's last output line."""
+def run(exp: Experiment, out_dir: Path) -> Result:
+    """Run ``exp``: the data logger's MATLAB file, every node's last output line, the amp segment's frames."""
     from hil.memory import GlobalMemory
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -83,6 +92,8 @@ def run(exp: Experiment, out_dir: Path) -> tuple[Path, dict[str, str]]:
             _wait(lambda: _clients(name) > before, JOIN_TIMEOUT, f"{node} joining bus {name}", [proc])
 
     mem = None
+    listener: can.BusABC | None = None
+    frames: list[can.Message] = []
     try:
         start("bus", "bus", "serve", name, "--mode", "lockstep", "--hold", "--quantum", "1e-5", join=False)
         _wait(lambda: _bus_answers(name), JOIN_TIMEOUT, f"bus {name}", procs)
@@ -90,23 +101,37 @@ def run(exp: Experiment, out_dir: Path) -> tuple[Path, dict[str, str]]:
         axes = ",".join(str(a) for a in exp.axes)
         start("plant", "plant", "--model", "uniq", "--can", f"hil:{name}/mech,timed=true", "--axes", axes,
               "--initial", ",".join(repr(q) for q in exp.start), "--duration", dur)
+        for a, words in exp.dpram.items():
+            mem.card(a - 1).dpram.write(**words)
+        extra = [x for p in exp.card_params for x in ("--param", p)]
         for a in exp.axes:
-            start(f"amp{a}", "amp", "--axis", str(a), "--can", f"hil:{name}", "--duration", dur)
+            start(f"amp{a}", "amp", "--axis", str(a), "--can", f"hil:{name}", "--duration", dur, *extra)
         for a in exp.axes:
-            extra = [x for p in exp.card_params for x in ("--param", p)]
             start(f"uniq{a}", "uniq", "--axis", str(a), "--can", f"hil:{name}", "--memory", name, "--routine",
                   exp.routine, "--duration", dur, *extra)
-        start("vme", "vme", "--can", f"hil:{name}", "--memory", name, "--axes", axes, "--start",
-              ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme)
+        if exp.vme is not None:
+            start("vme", "vme", "--can", f"hil:{name}", "--memory", name, "--axes", axes, "--start",
+                  ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme)
+        if exp.listen_amp:
+            listener = can.Bus(interface="hil", channel=f"{name}/amp")
         with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
             ctl.request("release")  # type: ignore[attr-defined]
         for p in procs[1:]:
-            p.wait(timeout=max(600.0, 200 * exp.duration))
+            while p.poll() is None:
+                if listener is not None and (msg := listener.recv(timeout=0.05)) is not None:
+                    frames.append(msg)
+                elif listener is None:
+                    p.wait(timeout=max(600.0, 200 * exp.duration))
+        if listener is not None:
+            while (msg := listener.recv(timeout=0.5)) is not None:
+                frames.append(msg)
         lines = {node: (path.read_text().strip().splitlines() or [""])[-1] for node, path in logs.items()}
-        if not mat.exists():
+        if exp.vme is not None and not mat.exists():
             raise ConfigError(f"{exp.name}: the data logger wrote no file ({lines.get('vme')})")
-        return mat, lines
+        return Result(mat if exp.vme is not None else None, lines, frames)
     finally:
+        if listener is not None:
+            listener.shutdown()
         for p in reversed(procs):
             if p.poll() is None:
                 p.terminate()

@@ -1,0 +1,94 @@
+"""Seed 002's findings from the emulated system (§5-§7): plant, amplifiers, UNIQ cards and the VME cage as
+processes in lock-step, the runs of ``hil demo uniq`` (hil/cli/uniq_demo.py; parameters in docs/uniq.md).
+Each tracking run is 5.2 s of bus time on shoulder and elbow; every run is made once per module."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from hil.cli import uniq_demo as demo
+from hil.cli.uniq_runs import Result, run
+
+Runner = Callable[[str], Result]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Runner]:
+    out = tmp_path_factory.mktemp("vme-findings")
+    exps = demo.runs()
+    done: dict[str, Result] = {}
+
+    def get(key: str) -> Result:
+        if key not in done:
+            done[key] = run(exps[key], out)
+        return done[key]
+
+    yield get
+
+
+def tracked(runs: Runner, key: str) -> dict[str, Any]:
+    mat = runs(key).mat
+    assert mat is not None
+    return demo.tracking(mat)
+
+
+def test_elbow_tracking_current_control_of_the_order_of_0_0104_rad(runs: Runner) -> None:
+    err = tracked(runs, "current")["max_error_rad"]
+    assert 0.0104 / 2 <= err <= 0.0104 * 2, err  # Fig. 5
+
+
+def test_voltage_control_tracks_worse_of_the_order_of_0_0424_rad_and_drops_out_on_negative_torque(
+        runs: Runner) -> None:
+    v, c = tracked(runs, "voltage"), tracked(runs, "current")
+    assert 0.0424 / 2 <= v["max_error_rad"] <= 0.0424 * 2, v["max_error_rad"]  # Fig. 6
+    assert v["max_error_rad"] > c["max_error_rad"]
+    # Fig. 7: the PWM drops to zero whenever the torque command becomes negative
+    assert v["dropouts"] >= 5 and v["negative_fraction"] >= 0.9, (v["dropouts"], v["negative_fraction"])
+    assert "dropouts=0 " not in runs("voltage").lines["uniq3"]  # the card saw them too (REGEN_DROPOUT)
+
+
+def test_the_fixed_routine_never_drops_out_and_tracks_better(runs: Runner) -> None:
+    f, v = tracked(runs, "fixed"), tracked(runs, "voltage")
+    assert f["dropouts"] == 0 and f["dropout_samples"] == 0
+    assert "dropouts=0 " in runs("fixed").lines["uniq3"]
+    assert f["max_error_rad"] < v["max_error_rad"]
+
+
+def test_gain_x20_drops_out_more_with_an_error_between_current_and_voltage_control(runs: Runner) -> None:
+    g, v, c = tracked(runs, "gain20"), tracked(runs, "voltage"), tracked(runs, "current")
+    assert g["dropouts"] > v["dropouts"]  # §6: "the number of dropouts increases"
+    assert c["max_error_rad"] < g["max_error_rad"] < v["max_error_rad"]  # paper: 0.0234 between 0.0104, 0.0424
+
+
+def test_pwm_count_for_maximum_torque_at_zero_velocity_is_24_pm_3(runs: Runner) -> None:
+    assert 21 <= demo.first_count(runs("pwm24")) <= 27  # §7.2
+
+
+def test_sampled_current_misrepresents_the_true_one_and_2L_5f_cuts_the_ripple_to_a_tenth(runs: Runner) -> None:
+    base = demo.current_readings(runs("fig4"))
+    pp = demo.ripple_pp(base["duty"])
+    assert 0.3 * pp / 12**0.5 < base["rms_error_A"] < 2.0 * pp / 12**0.5, (base, pp)  # Fig. 4: of the ripple's order
+    ratio = demo.current_readings(runs("whatif"))["rms_error_A"] / base["rms_error_A"]
+    assert 0.07 <= ratio <= 0.14, ratio  # §7.1: "reduced to one-tenth"
+
+
+def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    import numpy as np
+    from scipy.io import loadmat
+
+    exp = replace(demo.runs()["voltage"], duration=0.4, listen_amp=True)
+    a = run(replace(exp, name="same-a"), tmp_path)
+    b = run(replace(exp, name="same-b"), tmp_path)
+    fa = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in a.amp_frames]
+    fb = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in b.amp_frames]
+    assert len(fa) > 3000 and fa == fb
+    assert a.mat is not None and b.mat is not None
+    da, db = loadmat(a.mat), loadmat(b.mat)
+    for key in ("q", "tau", "pwm", "w_observer"):
+        assert np.array_equal(da[key], db[key]), key

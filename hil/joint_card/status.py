@@ -150,6 +150,7 @@ class CardStats:
     emcys: int = 0
     nmt_starts: int = 0
     log_dropped: int = 0
+    stale_reads: int = 0  # samples that held the last commands read: a record failed its check for 50 ms
     switches: int = 0
     compute_s: float = 0.0
     compute_max_s: float = 0.0

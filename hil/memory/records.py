@@ -32,6 +32,10 @@ MASK32 = 0xFFFFFFFF
 #: CRC-32 of any record followed by its own little-endian CRC: one crc32() call checks a copy
 RESIDUE = _crc32(b"\0\0\0\0" + _U32.pack(_crc32(b"\0\0\0\0")))
 READ_TIMEOUT = 0.05  #: give up on a record that never checks after this long (s)
+#: between rounds of failed copies the reader sleeps, not yields: sched_yield() gives the core only to
+#: a process of the same real-time priority, so a real-time card spinning on a record its normal-priority
+#: host was preempted in the middle of writing would keep the host from ever finishing it
+RETRY_SLEEP = 50e-6
 
 
 class RecordView(BlockView):
@@ -85,7 +89,7 @@ class RecordView(BlockView):
                         f"{self._place.path}: no copy passed its checksum in {READ_TIMEOUT * 1000:.0f} ms "
                         "(the writer died mid-write, or a raw write bypassed the protocol)"
                     )
-                time.sleep(0)
+                time.sleep(RETRY_SLEEP)
 
     @property
     def seq(self) -> int:

@@ -57,6 +57,35 @@ def test_card_servo_on_off_alarm_and_reset(make_rig: Callable[..., Rig]) -> None
     assert status.dac_code == 0
 
 
+def test_a_command_record_left_half_written_holds_the_last_command(make_rig: Callable[..., Rig]) -> None:
+    """A host killed in the middle of writing a command (here: a raw store that bypasses the protocol)
+    leaves a record that fails its check: the card holds the last command read and samples on; the
+    host's next write repairs it."""
+    rig = make_rig(axes=1)
+    rig.add_drive(1)
+    card = rig.add_card(1, sync_producer=True)
+    mem = rig.host
+    axes.wait_until(mem, 1, lambda s: s.sample_counter > 3, 10.0)
+    scale = AxisScale.for_axis(1)
+    command = mem.card(0).command
+
+    def setpoint_seen() -> int | None:
+        return None if card.last_inputs is None else scale.to_counts(card.last_inputs.setpoint_position)
+
+    command.write(setpoint_position=1234)
+    wait_for(lambda: setpoint_seen() == 1234, 10.0, "the card to take the command")
+    mem._w[command.address + 6] ^= 1  # half a write: the record fails its check from now on
+    before = mem.card(0).status.read().sample_counter
+    wait_for(lambda: card.stats.stale_reads >= 3, 20.0, "samples holding the last command")
+    status = axes.wait_until(mem, 1, lambda s: s.sample_counter > before + 3, 10.0)
+    assert setpoint_seen() == 1234 and status.card_state != CardState.FAULT
+    command.overwrite(setpoint_position=4321)  # the next whole write repairs it (write() would read it first)
+    wait_for(lambda: setpoint_seen() == 4321, 10.0, "the card to take the repaired command")
+    held = card.stats.stale_reads
+    axes.wait_until(mem, 1, lambda s: s.sample_counter > status.sample_counter + 20, 10.0)
+    assert card.stats.stale_reads == held
+
+
 def test_card_closes_the_loop_on_an_inertia(make_rig: Callable[..., Rig]) -> None:
     rig = make_rig(axes=1)
     rig.add_drive(1, inertia=3e-4, damping=1e-4)

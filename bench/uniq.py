@@ -45,7 +45,8 @@ def bus_now(name: str) -> float:
 
 def system_of(axes: int) -> System:
     base = load_system("uniq", name=f"benchuniq{axes}x{os.getpid()}")
-    return dataclasses.replace(base, axes=base.axes[:axes])
+    vme = base.vme and dataclasses.replace(base.vme, kp=base.vme.kp[:axes], kd=base.vme.kd[:axes])  # its axes' gains
+    return dataclasses.replace(base, axes=base.axes[:axes], vme=vme)
 
 
 def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, float], float]:

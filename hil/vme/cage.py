@@ -81,6 +81,7 @@ class Cage:
         g.q = list(g.qd)
         words = self.controller.run(g)
         self.controller.seq = 0
+        self.trajectory_seq = 0
         for win, (tau, mode, vel) in zip(self.windows, words, strict=True):
             win.dpram.write(torque_command=tau, drive_mode=DriveMode(mode), velocity_command=vel)
 

@@ -123,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
             rt = realtime.apply_for_bus(bus, realtime.Role.HOST, enabled=not args.no_realtime)
             cage = Cage(bus, mem, axes, cfg, traj, model)
             loop = loopstats.LoopStats("vme", cage.period, cage.timebase.now, path=args.loop_stats,
-                                       extra={"realtime": rt.as_dict(), "modules": cage.module_seqs})
+                                       extra={"realtime": rt.as_dict(), "modules": cage.module_seqs,
+                                              "cage": cage.monitor})
             resources.callback(loop.remove)
             log.info("VME cage: axes %s, %s control, %s path (%s)", axes, args.mode, args.path, rt.summary())
             until = None if args.duration is None else cage.timebase.now() + args.duration
@@ -131,6 +132,7 @@ def run(args: argparse.Namespace) -> int:
 
             def on_tick(instant: float, spent: float) -> None:
                 loop.extra["modules"] = cage.module_seqs
+                loop.extra["cage"] = cage.monitor
                 record(instant, spent)
 
             cage.run(until=until, on_tick=on_tick)

@@ -97,6 +97,7 @@ class LoopRow:
     realtime: str  # its scheduling in a few words, e.g. "FIFO 50, mlock" (hil.realtime)
     age: float  # wall s since it published
     modules: dict[str, int] = field(default_factory=dict)  # seed 002's VME cage: each support module's seq
+    cage: dict[str, Any] = field(default_factory=dict)  # and what its MMI shows: desired/actual, gains per axis
 
     @property
     def stale(self) -> bool:
@@ -109,7 +110,7 @@ class LoopRow:
         return cls(node, float(data.get("period", 0.0)), int(data.get("samples", 0)), int(data.get("late", 0)),
                    int(data.get("missed", 0)), window.get("loop_p99"), window.get("loop_max"),
                    _scheduling(rt), max(0.0, now - float(data.get("updated", now))),
-                   {str(k): int(v) for k, v in (data.get("modules") or {}).items()})
+                   {str(k): int(v) for k, v in (data.get("modules") or {}).items()}, dict(data.get("cage") or {}))
 
 
 def _scheduling(rt: dict[str, Any]) -> str:
@@ -444,7 +445,20 @@ def render_modules(rows: list[LoopRow]) -> Any:
     for r in rows:
         for module, seq in r.modules.items():
             table.add_row(r.node, module, str(seq))
-    return table
+    cages = [r.cage for r in rows if r.cage]
+    if not cages:
+        return table
+    from rich.console import Group
+
+    mmi = Table(title=f"VME cage ({cages[0].get('mode', '?')} control): desired positions and gains",
+                title_justify="left")
+    for col in ("axis", "desired [rad]", "actual [rad]", "gain set", "Kp [N*m/rad]", "Kd [N*m s/rad]"):
+        mmi.add_column(col)
+    for cage in cages:
+        for i, axis in enumerate(cage.get("axes", [])):
+            mmi.add_row(str(axis), f"{cage['desired'][i]:.4f}", f"{cage['actual'][i]:.4f}", str(cage["gain_set"][i]),
+                        f"{cage['kp'][i]:g}", f"{cage['kd'][i]:g}")
+    return Group(table, mmi)
 
 
 def _us(seconds: float | None) -> str:

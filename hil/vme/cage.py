@@ -102,6 +102,16 @@ class Cage:
         return {"io": self.io.seq, "observer": self.observer.seq, "trajectory": self.trajectory_seq,
                 "controller": self.controller.seq, "logger": self.logger.seq, "storage": self.storage.seq}
 
+    @property
+    def monitor(self) -> dict[str, Any]:
+        """What the host's MMI shows of the cage (seed 002 §4.3): per driven axis the desired and actual
+        position, the gain set in use and its gains (bus voltage and motor temperature: the cards' table)."""
+        g, cfg = self.storage, self.controller.cfg
+        sets = [(cfg.high if high else cfg.low)[k] for k, high in enumerate(g.high_gains)]
+        return {"axes": list(self.axes), "mode": DriveMode(cfg.mode).name.lower(), "desired": list(g.qd),
+                "actual": list(g.q), "gain_set": ["high" if h else "low" for h in g.high_gains],
+                "kp": [s.kp for s in sets], "kd": [s.kd for s in sets]}
+
     def tick(self, instant: float) -> None:
         g = self.storage
         if self._t0 is None:

@@ -41,6 +41,19 @@ def test_elbow_tracking_current_control_of_the_order_of_0_0104_rad(runs: Runner)
     assert 0.0104 / 2 <= err <= 0.0104 * 2, err  # Fig. 5
 
 
+def test_the_observer_velocity_follows_the_raw_one_and_is_smoother_under_current_control(runs: Runner) -> None:
+    import numpy as np
+    from scipy.io import loadmat
+
+    mat = runs("current").mat
+    assert mat is not None
+    d = loadmat(mat)
+    raw, obs = d["w_raw"][:, 1], d["w_observer"][:, 1]
+    assert np.abs(raw).max() > 1.0  # the elbow moved
+    assert np.sqrt(np.mean((raw - obs) ** 2)) < 0.02  # rad/s: the same velocity
+    assert np.std(np.diff(obs)) < np.std(np.diff(raw))  # §4.1: "much smoother"
+
+
 def test_voltage_control_tracks_worse_of_the_order_of_0_0424_rad_and_drops_out_on_negative_torque(
         runs: Runner) -> None:
     v, c = tracked(runs, "voltage"), tracked(runs, "current")

@@ -28,7 +28,7 @@ from hil.memory.fields import bit_names, bits16, crc, enum, flags, num, reserved
 WORDS = 32768  #: 32K x 16-bit words (two 32K x 8 SRAMs, seed 000)
 BYTES = 2 * WORDS
 MAGIC = 0x4D4C4948  #: b"HILM" read as a little-endian 32-bit word
-LAYOUT_VERSION = 2  #: 2: the exchange entry holds two samples
+LAYOUT_VERSION = 3  #: 2: the exchange entry holds two samples; 3: the VME cage's region
 MAX_CARDS = 8
 WINDOW_WORDS = 0x100
 STAGING_WORDS = 0x2000  #: 8192 words = 16 KiB: a whole algorithm image fits
@@ -48,7 +48,8 @@ class Region(IntEnum):
     DOWNLOAD = 0x0A00
     STAGING = 0x1000
     LOG = 0x3000  #: card n's ring at LOG + n * LOG_WORDS_PER_CARD
-    TOP_RESERVED = 0x7000
+    VME = 0x7000  #: seed 002: support module k's record at VME + k * VME_MODULE_WORDS
+    TOP_RESERVED = 0x7400
 
 
 class WindowOffset(IntEnum):
@@ -492,6 +493,36 @@ WINDOW_BLOCKS[CardLayout.UNIQ] = (
 )
 
 
+VME_MODULES = 16  #: records of the VME cage's region (seed 002 §4: the support modules on their CPU cards)
+VME_MODULE_WORDS = 0x40
+VME_AXES = 3  #: the UNIQ arm's joints (waist, shoulder, elbow)
+_VME_SIGNALS = (  # (name, doc, unit, scale): what a support module publishes per axis, in integer micro-units
+    ("q", "Joint angle", "rad", 1e-6),
+    ("w", "Joint velocity", "rad/s", 1e-6),
+    ("qd", "Desired joint angle", "rad", 1e-6),
+    ("wd", "Desired joint velocity", "rad/s", 1e-6),
+    ("ad", "Desired joint acceleration", "rad/s^2", 1e-6),
+    ("tau", "Joint torque", "N*m", 1e-3),
+)
+
+VME_MODULE = BlockDecl(
+    "module",
+    c.Struct(
+        seq(),
+        num("module", "u16", "Which support module writes the record (its id in hil.vme)"),
+        reserved(1),
+        num("runs", "u32", "The module's 1 ms runs since it started"),
+        *(num(f"{name}{n}", "i32", f"{doc}, axis {n + 1}", unit=unit, scale=scale)
+          for n in range(VME_AXES) for name, doc, unit, scale in _VME_SIGNALS),
+        crc(),
+    ),
+    Access.HOST,
+    True,
+    "Seed 002 VME cage: one support module's outputs (I/O program, observer, trajectory generator, "
+    "controller, ...), which the others read; each module writes only its own record.",
+)
+
+
 @dataclass(frozen=True)
 class RegionDecl:
     """A top-level region of the map (for docs, tiling checks and holes)."""
@@ -514,6 +545,9 @@ REGIONS: tuple[RegionDecl, ...] = (
     RegionDecl("staging", Region.STAGING, STAGING_WORDS, "Download staging buffer, host-written raw words", True),
     RegionDecl("log", Region.LOG, MAX_CARDS * LOG_WORDS_PER_CARD,
                f"Logging rings: {LOG_ENTRIES} entries of {LOG_ENTRY_WORDS} words per card", True),
+    RegionDecl("vme", Region.VME, VME_MODULES * VME_MODULE_WORDS,
+               f"Seed 002 VME cage: {VME_MODULES} support-module records of {VME_MODULE_WORDS:#x} words "
+               "(a seed 000 system leaves it unused)", True),
     RegionDecl("reserved_top", Region.TOP_RESERVED, WORDS - Region.TOP_RESERVED,
                "Reserved (free for trajectory tables); bus error", False),
 )

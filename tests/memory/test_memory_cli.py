@@ -9,6 +9,7 @@ import pytest
 
 from hil.cli.main import main
 from hil.memory import GlobalMemory
+from hil.memory import layout as L
 
 
 @pytest.fixture
@@ -72,7 +73,7 @@ def test_peek_and_poke_fields_and_addresses(capsys: pytest.CaptureFixture[str], 
         (["--force", "header.axes", "1"], "read-only"),
         (["0x0107", "5"], "misaligned"),  # second word of a 32-bit field
         (["0x8000", "5"], "outside the map"),
-        (["0x7000", "5"], "reserved"),
+        ([f"{L.Region.TOP_RESERVED:#06x}", "5"], "reserved"),
         (["-1", "5"], "outside the map"),
         (["card0.command.setpoint_position", "12abc"], "not an integer"),
         (["card0.command.feedforward", "5000"], "outside -2048..2047"),

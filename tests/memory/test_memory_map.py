@@ -104,7 +104,8 @@ def test_overlapping_and_outside_blocks_are_caught(monkeypatch: pytest.MonkeyPat
     try:
         with pytest.raises(MapError, match="do not fit"):
             address_map(L.CardLayout.SCARA, 2)
-        monkeypatch.setattr(L, "REGIONS", (*L.REGIONS[:-1], L.RegionDecl("x", 0x7000, 0x2000, "", False)))
+        too_long = L.RegionDecl("x", L.Region.TOP_RESERVED, 0x2000, "", False)
+        monkeypatch.setattr(L, "REGIONS", (*L.REGIONS[:-1], too_long))
         monkeypatch.setitem(L.WINDOW_BLOCKS, L.CardLayout.SCARA, ((L.WindowOffset.COMMAND, L.COMMAND),))
         with pytest.raises(MapError, match="not at 0x8000"):
             address_map(L.CardLayout.SCARA, 2)

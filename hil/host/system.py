@@ -28,6 +28,7 @@ from hil.bus.modes import TimeMode
 from hil.bus.server import Transport
 from hil.bus.spec import DEFAULT_SYSTEM, BusSpec, parse_bus_spec
 from hil.errors import ConfigError
+from hil.host.uniq_system import UniqCardConfig, VmeConfig, number_text, parse_uniq, parse_vme
 
 PROFILE_PACKAGE = "hil"  # profiles are package data: hil/systems/*.toml
 PROFILE_DIR = "systems"
@@ -113,34 +114,6 @@ class LimitConfig:
 
 
 @dataclass(frozen=True)
-class UniqCardConfig:
-    """A seed 002 axis (``layout = "uniq"``): its amplifier's parameters and its N80C196KC card's settings."""
-
-    amplifier: dict[str, float] = field(default_factory=dict)  # hil amp --param KEY=VALUE (motor and bus)
-    routine: str = "seed"  # voltage control's regeneration routine: seed (§7.3 as delivered) or fixed
-    kp: float | None = None  # V/A, the current loop's gain (None: hil.uniq.params.DEFAULT_KP)
-
-    def amp_params(self) -> list[str]:
-        return [f"{key}={_num(value)}" for key, value in self.amplifier.items()]
-
-    def card_params(self) -> list[str]:
-        return self.amp_params() + ([] if self.kp is None else [f"kp={_num(self.kp)}"])
-
-
-@dataclass(frozen=True)
-class VmeConfig:
-    """A uniq system's ``[vme]``: the VME cage's support modules (``hil vme`` options: mode, gains per axis)."""
-
-    mode: str = "current"  # the cards' drive mode: current (eq. 1) or voltage (eq. 2)
-    kp: tuple[float, ...] = ()  # N*m/rad per axis (() : hil vme's default)
-    kd: tuple[float, ...] = ()  # N*m s/rad per axis, current control
-
-    def argv(self) -> list[str]:
-        gains = [(f"--{k}", ",".join(_num(v) for v in vals)) for k, vals in (("kp", self.kp), ("kd", self.kd)) if vals]
-        return ["--mode", self.mode, *(x for pair in gains for x in pair)]
-
-
-@dataclass(frozen=True)
 class AxisConfig:
     axis: int  # 1-based joint number: card n-1's window, plant joint n
     drive_node: int  # CANopen node id of the axis's servo drive
@@ -156,7 +129,7 @@ class AxisConfig:
         return self.axis - 1
 
     def drive_params(self) -> list[str]:
-        return [f"{key}={_num(value)}" for key, value in self.drive.items()]
+        return [f"{key}={number_text(value)}" for key, value in self.drive.items()]
 
 
 @dataclass(frozen=True)
@@ -202,11 +175,6 @@ class System:
         if bus.emulated:
             bus = replace(bus, spec=BusSpec(bus.spec.interface, name, dict(bus.spec.options)))
         return replace(self, name=name, bus=bus)
-
-
-def _num(value: float) -> str:
-    return str(int(value)) if isinstance(value, int) or (isinstance(value, float) and value.is_integer()
-                                                         and abs(value) < 1e15) else repr(value)
 
 
 # ----------------------------------------------------------------------------------------------- parsing
@@ -400,77 +368,16 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
     if model_axes and len(axes) > len(model_axes):
         raise top.error("axis", f"{len(axes)} tables",
                         f"plant {plant.model if plant else ''} has {len(model_axes)} joints")
-    vme = _parse_vme(top, layout.lower() == "uniq", len(axes))
+    vme = parse_vme(top, layout.lower() == "uniq", len(axes))
     top.done()
     return System(name, description, time_mode, period, layout.lower(), heartbeat, bus, plant, supervise,
                   tuple(sorted(axes, key=lambda a: a.axis)), source, vme)
 
 
-def _parse_vme(top: _Reader, is_uniq: bool, n: int) -> VmeConfig | None:
-    r = top.sub("vme", None)
-    if r is None:
-        return None
-    if not is_uniq:
-        raise r.error(r.path, r.table, 'only a system with layout = "uniq" has a VME cage')
-    mode = r.get("mode", str, "current")
-    gains: dict[str, tuple[float, ...]] = {}
-    for key in ("kp", "kd"):
-        vals = r.get(key, list, [])
-        if vals and (len(vals) != n or not all(isinstance(v, int | float) and not isinstance(v, bool) and v >= 0
-                                               for v in vals)):
-            raise r.error(r.key(key), vals, f"must be {n} numbers >= 0, one per axis")
-        gains[key] = tuple(float(v) for v in vals)
-    if mode not in ("current", "voltage"):
-        raise r.error(r.key("mode"), mode, "must be current or voltage")
-    r.done()
-    return VmeConfig(mode, gains["kp"], gains["kd"])
-
-
-def _parse_uniq(r: _Reader, is_uniq: bool, period: float) -> UniqCardConfig | None:
-    """``[axis.amplifier]`` and ``[axis.uniq]``: only in a ``layout = "uniq"`` system, where every axis has them
-    (defaults when absent); the C50 card's ``[axis.firmware]`` and the drive's ``[axis.drive]`` are refused there."""
-    ampr = r.sub("amplifier", None)
-    cardr = r.sub("uniq", None)
-    if not is_uniq:
-        for sub in (ampr, cardr):
-            if sub is not None:
-                raise sub.error(sub.path, sub.table, 'only a system with layout = "uniq" has UNIQ amplifiers and cards')
-        return None
-    for name in ("firmware", "drive"):
-        if name in r.table:
-            raise r.error(r.key(name), r.table[name], 'a layout = "uniq" axis has a UNIQ card and an amplifier, '
-                          "no C50 firmware or servo drive: use [axis.uniq] and [axis.amplifier]")
-    from hil.amplifier import CARD_SAMPLE_PERIOD
-    from hil.uniq.params import parse_param_items
-
-    if abs(period / CARD_SAMPLE_PERIOD - round(period / CARD_SAMPLE_PERIOD)) > 1e-9:
-        raise r.error("system.sample_period", period, f"a uniq system's plant period must be a whole number of "
-                      f"the cards' {CARD_SAMPLE_PERIOD * 1e6:g} us periods")
-    amplifier: dict[str, float] = {}
-    if ampr is not None:
-        for key, value in ampr.table.items():
-            ampr.used.add(key)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ampr.error(ampr.key(key), value, "must be a number")
-            amplifier[key] = value
-        try:
-            parse_param_items(amplifier.items())
-        except ConfigError as exc:
-            raise ampr.error(ampr.path, amplifier, str(exc)) from None
-    routine, kp = "seed", None
-    if cardr is not None:
-        from firmware_models.uniq_voltage import RegenRoutine
-
-        routine = cardr.choice("routine", RegenRoutine, RegenRoutine.SEED).value
-        kp = cardr.number("kp", None, 0.0, 1e3, open_lo=True)
-        cardr.done()
-    return UniqCardConfig(amplifier, routine, kp)
-
-
 def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: list[Any],
                 is_uniq: bool = False) -> AxisConfig:
     r = _Reader(source, f"[[axis]] #{index + 1}", raw)  # the file's n-th [[axis]] table, counted from 1
-    uniq = _parse_uniq(r, is_uniq, period)
+    uniq = parse_uniq(r, is_uniq, period)
     number = r.integer("axis", lo=1, hi=MAX_AXES)
     node = r.integer("drive_node", number, 1, 127)
     card_node = r.integer("card_node", 0x20 + number, 0, 127)
@@ -488,7 +395,7 @@ def _parse_axis(source: str, index: int, raw: Any, period: float, model_axes: li
             if isinstance(value, bool) or not isinstance(value, int | float):
                 raise driver.error(driver.key(key), value, "must be a number")
             try:
-                parse_params([f"{key}={_num(value)}"])
+                parse_params([f"{key}={number_text(value)}"])
             except ConfigError as exc:
                 raise driver.error(driver.key(key), value, str(exc)) from None
             drive[key] = value

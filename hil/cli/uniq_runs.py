@@ -37,6 +37,7 @@ class Experiment:
     card_params: list[str] = field(default_factory=list)  #: --param of both the amplifiers and the cards
     dpram: dict[int, dict[str, Any]] = field(default_factory=dict)  #: axis -> dual-port words before the start
     listen_amp: bool = False  #: keep every frame of the NAME/amp segment (the cards' readings and commands)
+    split: bool = True  #: the support modules as processes of their own (hil vme --module), else one process
 
 
 @dataclass
@@ -110,8 +111,12 @@ def run(exp: Experiment, out_dir: Path) -> Result:
             start(f"uniq{a}", "uniq", "--axis", str(a), "--can", f"hil:{name}", "--memory", name, "--routine",
                   exp.routine, "--duration", dur, *extra)
         if exp.vme is not None:
-            start("vme", "vme", "--can", f"hil:{name}", "--memory", name, "--axes", axes, "--start",
-                  ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme)
+            from hil.cli.vme import MODULES
+
+            cage = ["--can", f"hil:{name}", "--memory", name, "--axes", axes, "--start",
+                    ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme]
+            for module in MODULES if exp.split else ("all",):
+                start("vme" if module == "all" else f"vme-{module}", "vme", "--module", module, *cage)
         if exp.listen_amp:
             listener = can.Bus(interface="hil", channel=f"{name}/amp")
         with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
@@ -127,7 +132,8 @@ def run(exp: Experiment, out_dir: Path) -> Result:
                 frames.append(msg)
         lines = {node: (path.read_text().strip().splitlines() or [""])[-1] for node, path in logs.items()}
         if exp.vme is not None and not mat.exists():
-            raise ConfigError(f"{exp.name}: the data logger wrote no file ({lines.get('vme')})")
+            said = lines.get("vme", lines.get("vme-logger"))
+            raise ConfigError(f"{exp.name}: the data logger wrote no file ({said})")
         return Result(mat if exp.vme is not None else None, lines, frames)
     finally:
         if listener is not None:

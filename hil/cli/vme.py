@@ -8,6 +8,10 @@ program, the observer, the trajectory generator, the controller (eq. 1 with Ki =
 under current control, eq. 2 under voltage control) and the data logger, and writes each card's dual-port
 RAM (torque, drive mode, velocity command). The trajectory is pre-tested before anything starts.
 At the end (--duration, SIGTERM or SIGINT) it writes the MATLAB file and prints one line of counters.
+
+With ``--module KIND`` it is one support module on its own CPU card (hil.vme.split: io, observer,
+trajectory, controller, storage, logger), at its instant of the period, exchanging through the memory's
+VME region; only the controller writes the dual-port RAMs, only the logger writes --log.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from hil.cli.common import NodeStop, add_can_argument, node_resources, raise_sto
 from hil.errors import ConfigError
 
 log = logging.getLogger("hil.vme")
+MODULES = ("io", "observer", "trajectory", "controller", "storage", "logger")  # hil.vme.split.ModuleKind
 NOTHING = [{"can_id": 0x7FF, "can_mask": 0x7FF}]  # no frame is for the cage: it runs on its own timer
 
 
@@ -48,6 +53,8 @@ def add_subparser(subparsers: Any) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     add_can_argument(p)
     p.add_argument("--memory", default=DEFAULT_SYSTEM, metavar="NAME", help="global memory name")
+    p.add_argument("--module", choices=["all", *MODULES], default="all",
+                   help="one support module as its own process (default: all of them in this one)")
     p.add_argument("--axes", default="1,2,3", help="the cards it drives, 1-based (default 1,2,3)")
     p.add_argument("--mode", choices=("current", "voltage"), default="current")
     p.add_argument("--path", choices=[k.value for k in PathKind], default=PathKind.HOLD.value)
@@ -112,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
     spec = parse_bus_spec(args.can)
     if spec.is_emulated:
         spec = replace(spec, options={"timed": True, **dict(spec.options)})
+    if args.module != "all":
+        return run_module(args, spec, axes, cfg, traj, model)
     cage: Cage | None = None
     loop: loopstats.LoopStats | None = None
     with node_resources(raise_stop) as resources:
@@ -142,5 +151,58 @@ def run(args: argparse.Namespace) -> int:
         if args.log is not None:
             cage.save(args.log, {"mode": args.mode, "path": args.path})
         print(f"vme cage: {cage.stats.summary()}{' ' + loop.summary() if loop else ''}", file=sys.stdout,
+              flush=True)
+    return 0
+
+
+def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: Any, traj: Any, model: Any) -> int:
+    """One support module on its own CPU card (hil.vme.split), until --duration or a signal."""
+    import threading
+
+    from hil.memory import GlobalMemory
+    from hil.vme.cage import SERVO_PERIOD, CageStats, serve
+    from hil.vme.split import ModuleCard, ModuleKind
+
+    kind = ModuleKind(args.module)
+    card: ModuleCard | None = None
+    loop: loopstats.LoopStats | None = None
+    stats = CageStats()
+    with node_resources(raise_stop) as resources:
+        try:
+            mem = GlobalMemory.open(args.memory, side="host")
+            resources.callback(mem.close)
+            bus = open_bus(spec, can_filters=NOTHING)
+            resources.callback(bus.shutdown)
+            set_wake = getattr(bus, "set_wake_filters", None)
+            if set_wake is not None:
+                set_wake([])
+            rt = realtime.apply_for_bus(bus, realtime.Role.HOST, enabled=not args.no_realtime)
+            from hil.bus.timebase import timebase_for
+
+            tb = timebase_for(bus)
+            card = ModuleCard(kind, mem, axes, cfg, traj, model, SERVO_PERIOD)
+            node = f"vme-{kind.value}"
+            loop = loopstats.LoopStats(node, SERVO_PERIOD, tb.now, path=args.loop_stats,
+                                       extra={"realtime": rt.as_dict(), "modules": {kind.value: card.seq}})
+            resources.callback(loop.remove)
+            log.info("VME %s card: axes %s, %s control (%s)", kind.value, axes, args.mode, rt.summary())
+            until = None if args.duration is None else tb.now() + args.duration
+            record = loop.record
+
+            def on_tick(instant: float, spent: float) -> None:
+                assert card is not None and loop is not None
+                loop.extra["modules"] = {kind.value: card.seq}
+                if kind == ModuleKind.CONTROLLER:
+                    loop.extra["cage"] = card.monitor
+                record(instant, spent)
+
+            serve(tb, SERVO_PERIOD, card.offset, card.tick, threading.Event(), stats, until, on_tick)
+        except NodeStop:
+            log.info("VME %s card: stopping on signal", kind.value)
+    if card is not None:
+        stats.bad_records = card.bad_records
+        if kind == ModuleKind.LOGGER and args.log is not None:
+            card.logger.save(args.log, {"axes": list(axes), "mode": args.mode, "path": args.path})
+        print(f"vme {kind.value}: {stats.summary()}{' ' + loop.summary() if loop else ''}", file=sys.stdout,
               flush=True)
     return 0

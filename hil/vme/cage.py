@@ -135,24 +135,32 @@ class Cage:
         self.logger.run(g)
 
     def run(self, until: float | None = None, on_tick: Callable[[float, float], None] | None = None) -> CageStats:
-        tb = self.timebase
-        now = tb.now()
-        first = (math.floor(now / self.period + 1e-9) + 1) * self.period + CARD_SAMPLE_PERIOD / 2
-        grid = Periodic(tb, self.period, start=first - self.period)
-        while not self._stop.is_set():
-            grid.wait()
-            instant = grid.deadline(grid.index)
-            if until is not None and instant > until:
-                break
-            t0 = time.perf_counter()
-            self.tick(instant)
-            spent = time.perf_counter() - t0
-            self.stats.ticks += 1
-            self.stats.compute_s += spent
-            if on_tick is not None:
-                on_tick(instant, spent)
-        self.stats.missed = grid.missed
-        return self.stats
+        return serve(self.timebase, self.period, CARD_SAMPLE_PERIOD / 2, self.tick, self._stop, self.stats,
+                     until, on_tick)
 
     def save(self, path: Path, meta: dict[str, Any]) -> None:
         self.logger.save(path, {"axes": list(self.axes), **meta})
+
+
+def serve(tb: Timebase, period: float, offset: float, tick: Callable[[float], None], stop: threading.Event,
+          stats: CageStats, until: float | None = None,
+          on_tick: Callable[[float, float], None] | None = None) -> CageStats:
+    """Run ``tick(instant)`` at every ``k period + offset`` of the bus clock from the next one on (the
+    one-process cage, and each support module's card of :mod:`hil.vme.split` at its own offset)."""
+    now = tb.now()
+    first = (math.floor(now / period + 1e-9) + 1) * period + offset
+    grid = Periodic(tb, period, start=first - period)
+    while not stop.is_set():
+        grid.wait()
+        instant = grid.deadline(grid.index)
+        if until is not None and instant > until:
+            break
+        t0 = time.perf_counter()
+        tick(instant)
+        spent = time.perf_counter() - t0
+        stats.ticks += 1
+        stats.compute_s += spent
+        if on_tick is not None:
+            on_tick(instant, spent)
+    stats.missed = grid.missed
+    return stats

@@ -197,6 +197,14 @@ class Controller:
         self.joints = tuple(joints)
         self.seq = 0
 
+    def feedforward(self, g: GlobalStorage) -> list[float]:
+        """The model's torques (dynamics, gravity, friction) along the desired motion, per driven joint."""
+        qd, wd, ad = list(self.model.rest), [0.0] * 3, [0.0] * 3
+        for k, j in enumerate(self.joints):
+            qd[j], wd[j], ad[j] = g.qd[k], g.wd[k], g.ad[k]
+        full = self.model.inverse(qd, wd, ad)
+        return [full[j] for j in self.joints]
+
     def run(self, g: GlobalStorage) -> list[tuple[int, int, int]]:
         """The dual-port words (torque, drive mode, velocity command) per joint."""
         self.seq += 1
@@ -204,13 +212,7 @@ class Controller:
         src = {VelocitySource.RAW: g.w_raw, VelocitySource.FILTERED: g.w_filtered,
                VelocitySource.OBSERVER: g.w_observer}[cfg.velocity]
         g.w = list(src)
-        ff = [0.0] * len(self.joints)
-        if cfg.mode == DriveMode.CURRENT and cfg.feedforward:
-            qd, wd, ad = list(self.model.rest), [0.0] * 3, [0.0] * 3
-            for k, j in enumerate(self.joints):
-                qd[j], wd[j], ad[j] = g.qd[k], g.wd[k], g.ad[k]
-            full = self.model.inverse(qd, wd, ad)
-            ff = [full[j] for j in self.joints]
+        ff = self.feedforward(g) if cfg.mode == DriveMode.CURRENT and cfg.feedforward else [0.0] * len(self.joints)
         words = []
         for k in range(len(self.joints)):
             high = abs(g.wd[k]) > cfg.tolerance

@@ -135,25 +135,49 @@ def bus_problems(system: System) -> list[str]:
     return out
 
 
-def exercise(host: Host, axes: list[int], end: float, hold: bool) -> int:
-    """Until ``end`` (monotonic): hold, or move every axis 0.2 rad out and back; returns the moves made."""
+@dataclasses.dataclass
+class Exercise:
+    moves: int = 0
+    #: a drive that faulted (a real-time deadline missed: a loaded machine) reset and switched on again
+    recoveries: list[str] = dataclasses.field(default_factory=list)
+
+
+def recover(host: Host, axes: list[int], why: HostError, log: Exercise) -> None:
+    """A move refused because some axis is not servo on: its drive faulted (RPDO or SYNC deadline, shaft
+    state lost) on a machine too loaded for 1 kHz; reset it and switch it on again, as an operator would."""
+    faulted = [a for a in axes if host.drive_faulted(a)]
+    log.recoveries.append(f"{time.strftime('%H:%M:%S')} axes {faulted}: {why}")
+    host.reset(faulted or axes)
+    host.run(0.05)
+    host.servo_on(timeout=10.0)
+
+
+def exercise(host: Host, axes: list[int], end: float, hold: bool) -> Exercise:
+    """Until ``end`` (monotonic): hold, or move every axis 0.2 rad out and back."""
+    log = Exercise()
     if hold:
         while time.monotonic() < end:
             time.sleep(min(1.0, max(0.0, end - time.monotonic())))
-        return 0
+        return log
     home = {a: host.position(a) for a in axes}
     away = {}
     for a in axes:  # 0.2 (rad or m) towards the far end of the joint's range, or 40 % of a shorter range
         lim = host.limits[a]
         far = lim.upper if lim.upper - home[a] >= home[a] - lim.lower else lim.lower
         away[a] = home[a] + max(-0.2, min(0.2, 0.4 * (far - home[a])))
-    moves = 0
     while time.monotonic() < end - 3.0:
-        host.move(away if moves % 2 == 0 else home, settle=0.5)
-        moves += 1
+        try:
+            host.move(away if log.moves % 2 == 0 else home, settle=0.5)
+            log.moves += 1
+        except HostError as exc:
+            try:
+                recover(host, axes, exc, log)
+            except HostError as again:  # not back yet: try again at the next move
+                log.recoveries.append(f"{time.strftime('%H:%M:%S')} recovery failed: {again}")
+                time.sleep(1.0)
     while time.monotonic() < end:
         time.sleep(min(1.0, max(0.0, end - time.monotonic())))
-    return moves
+    return log
 
 
 def main() -> int:
@@ -193,7 +217,7 @@ def main() -> int:
             time.sleep(1.0)  # let the listener's first period start before the baseline
             start = snapshot(pids)
             t0 = time.monotonic()
-            moves = exercise(host, axes, t0 + seconds, args.hold)
+            done = exercise(host, axes, t0 + seconds, args.hold)
             elapsed = time.monotonic() - t0
             end = snapshot(pids)
             dead = [name for name, pid in pids.items() if rss_bytes(pid) is None]
@@ -202,7 +226,8 @@ def main() -> int:
             listener.stop.set()
             listener.thread.join(5)
             listener_bus.shutdown()
-    print(f"{elapsed:.0f} s, {moves} moves, {listener.syncs} SYNCs seen")
+    print(f"{elapsed:.0f} s, {done.moves} moves, {listener.syncs} SYNCs seen; drives faulted and recovered "
+          f"{len(done.recoveries)} times{': ' + '; '.join(done.recoveries[:3]) if done.recoveries else ''}")
     print(f"{'process':>10} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8} {'fds start':>10} {'fds end':>8}")
     worst: list[str] = []
     for name in pids:

@@ -1,7 +1,8 @@
 """One seed 002 experiment as processes, for ``hil demo uniq`` and tests/vme: a held lock-step bus, a UNIQ
-global memory, the plant, an amplifier and a UNIQ card per driven axis and the VME cage (``hil vme``),
-started one role after the other as ``hil up`` does, then the clock released; every process runs its
-``--duration`` of bus time and is stopped (and the bus and memory removed) before it returns.
+global memory, the plant, an amplifier and a UNIQ card per driven axis and the VME cage's support modules
+(``hil vme --module KIND``, one process each), started one role after the other as ``hil up`` does, then
+the clock released; every process runs its ``--duration`` of bus time and is stopped (and the bus and
+memory removed) before it returns.
 """
 
 from __future__ import annotations
@@ -111,11 +112,11 @@ def run(exp: Experiment, out_dir: Path) -> Result:
             start(f"uniq{a}", "uniq", "--axis", str(a), "--can", f"hil:{name}", "--memory", name, "--routine",
                   exp.routine, "--duration", dur, *extra)
         if exp.vme is not None:
-            from hil.cli.vme import MODULES
+            from hil.vme.split import ModuleKind
 
             cage = ["--can", f"hil:{name}", "--memory", name, "--axes", axes, "--start",
                     ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme]
-            for module in MODULES if exp.split else ("all",):
+            for module in [k.value for k in ModuleKind] if exp.split else ["all"]:
                 start("vme" if module == "all" else f"vme-{module}", "vme", "--module", module, *cage)
         if exp.listen_amp:
             listener = can.Bus(interface="hil", channel=f"{name}/amp")

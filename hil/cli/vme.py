@@ -29,7 +29,6 @@ from hil.cli.common import NodeStop, add_can_argument, node_resources, raise_sto
 from hil.errors import ConfigError
 
 log = logging.getLogger("hil.vme")
-MODULES = ("io", "observer", "trajectory", "controller", "storage", "logger")  # hil.vme.split.ModuleKind
 NOTHING = [{"can_id": 0x7FF, "can_mask": 0x7FF}]  # no frame is for the cage: it runs on its own timer
 
 
@@ -47,13 +46,14 @@ def floats(text: str | None, n: int | None = None, what: str = "values") -> tupl
 
 def add_subparser(subparsers: Any) -> None:
     from hil.vme.modules import VelocitySource
+    from hil.vme.split import ModuleKind
     from hil.vme.trajectory import PathKind
 
     p = subparsers.add_parser("vme", help="run the VME cage's support modules (seed 002)", description=__doc__,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     add_can_argument(p)
     p.add_argument("--memory", default=DEFAULT_SYSTEM, metavar="NAME", help="global memory name")
-    p.add_argument("--module", choices=["all", *MODULES], default="all",
+    p.add_argument("--module", choices=["all", *(k.value for k in ModuleKind)], default="all",
                    help="one support module as its own process (default: all of them in this one)")
     p.add_argument("--axes", default="1,2,3", help="the cards it drives, 1-based (default 1,2,3)")
     p.add_argument("--mode", choices=("current", "voltage"), default="current")

@@ -74,9 +74,12 @@ class Node:
     exit_code: int | None = None
     state: NodeState = NodeState.NEW
     started_at: float = 0.0
+    label: str | None = None  # a node of a role that is neither per axis nor single: vme-io, vme-observer, ...
 
     @property
     def name(self) -> str:
+        if self.label is not None:
+            return f"{self.role.value}-{self.label}"
         return self.role.value if self.axis is None else f"{self.role.value}{self.axis}"
 
     @property
@@ -184,8 +187,8 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
     period = repr(s.sample_period)
     nodes: list[Node] = []
 
-    def add(role: Role, axis: int | None, argv: list[str]) -> None:
-        node = Node(role, axis, [*HIL, *argv], Path())
+    def add(role: Role, axis: int | None, argv: list[str], label: str | None = None) -> None:
+        node = Node(role, axis, [*HIL, *argv], Path(), label=label)
         node.log_path = log_path(s.name, node.name)
         if node.timed:
             node.argv += ["--loop-stats", str(loop_path(s.name, node.name))]
@@ -219,8 +222,8 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
             add(Role.PLANT, None, argv)
     can = str(_timed(s.bus.spec) if s.lockstep else s.bus.spec)
     if s.is_uniq:
-        for role, axis, argv in uniq_nodes(s, with_cards):
-            add(role, axis, argv)
+        for role, axis, argv, label in uniq_nodes(s, with_cards):
+            add(role, axis, argv, label)
     elif s.bus.emulated:
         for ax in s.axes:
             argv = ["drive", "--axis", str(ax.axis), "--node-id", str(ax.drive_node), "--can", can,
@@ -242,26 +245,27 @@ def build_nodes(system: System, with_cards: bool, record: Path | None = None) ->
     return nodes
 
 
-def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int | None, list[str]]]:
+def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int | None, list[str], str | None]]:
     """A seed 002 system's axis nodes, amplifiers first (each waits for the plant's first shaft state),
-    then the UNIQ cards (each wakes on its amplifier's frames), then the VME cage if the system has one
-    (``[vme]``): ``(role, axis, argv)``."""
+    then the UNIQ cards (each wakes on its amplifier's frames), then the VME cage's support modules if the
+    system has a cage (``[vme]``), each its own process (``vme-io``, ...; hil.vme.split):
+    ``(role, axis, argv, label)``."""
     s = system
     can = f"hil:{s.bus.name}"  # both take their segments of it: NAME/amp, and NAME/mech for the amplifier
-    out: list[tuple[Role, int | None, list[str]]] = []
+    out: list[tuple[Role, int | None, list[str], str | None]] = []
     for ax in s.axes:
         assert ax.uniq is not None
         argv = ["amp", "--axis", str(ax.axis), "--can", can, "--mech-period", repr(s.sample_period)]
         for p in ax.uniq.amp_params():
             argv += ["--param", p]
-        out.append((Role.AMP, ax.axis, argv))
+        out.append((Role.AMP, ax.axis, argv, None))
     if with_cards:
         for ax in s.axes:
             assert ax.uniq is not None
             argv = ["uniq", "--axis", str(ax.axis), "--can", can, "--memory", s.memory, "--routine", ax.uniq.routine]
             for p in ax.uniq.card_params():
                 argv += ["--param", p]
-            out.append((Role.UNIQ, ax.axis, argv))
+            out.append((Role.UNIQ, ax.axis, argv, None))
         if s.vme is not None:  # after the cards: it reads their sensor structures
             argv = ["vme", "--can", can, "--memory", s.memory, "--axes", ",".join(str(a.axis) for a in s.axes),
                     *s.vme.argv()]
@@ -269,7 +273,10 @@ def uniq_nodes(system: System, with_cards: bool) -> list[tuple[Role, int | None,
                 argv += ["--start", ",".join(repr(float(q)) for q in s.plant.initial)]
             if s.plant is not None and s.plant.payload is not None:
                 argv += ["--payload", repr(float(s.plant.payload))]
-            out.append((Role.VME, None, argv))
+            from hil.vme.split import ModuleKind
+
+            for kind in ModuleKind:  # in the order they run in a period (none waits for another to start)
+                out.append((Role.VME, None, [*argv, "--module", kind.value], kind.value))
     return out
 
 

@@ -1,6 +1,7 @@
 """``hil up uniq``: the seed 002 system from hil/systems/uniq.toml, every node its own process (bus, plant,
-three amplifiers, three UNIQ cards, SYNC): status shows each card's sensor structure alive, lock-step runs
-are bit-identical, and a killed amplifier brakes its axis while its card reports it."""
+three amplifiers, three UNIQ cards, the VME cage's six support modules, SYNC): status shows each card's
+sensor structure and each module alive, lock-step runs are bit-identical, a killed support module is
+restarted, and a killed amplifier brakes its axis while its card reports it."""
 
 from __future__ import annotations
 
@@ -23,8 +24,10 @@ from hil.host.status import collect
 from hil.host.system import RestartPolicy, System, load_system
 from hil.memory import DriveMode, UniqFault
 from hil.uniq.params import TORQUE_LSB
+from hil.vme.split import RECORD, ModuleKind
 
 AXES = (1, 2, 3)
+VME_NODES = {f"vme-{k.value}" for k in ModuleKind}
 HASHED_UNTIL = 0.06  # s of bus time whose frames the determinism test hashes (every segment)
 
 
@@ -57,19 +60,22 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
                                  timeout=60)
             assert out.returncode in (0, 1), out.stderr
             st: dict[str, Any] = json.loads(out.stdout)
-            return st if len(st["loops"]) == 1 + 2 * len(AXES) + 2 else None  # plant, amps, cards, vme, sync
+            return st if len(st["loops"]) == 2 + 2 * len(AXES) + len(VME_NODES) else None  # plant, amps, cards,
+            # the support modules, sync
+
+        def module_seqs(st: dict[str, Any]) -> dict[str, int]:
+            return {m: seq for r in st["loops"] if r["node"] in VME_NODES for m, seq in r["modules"].items()}
 
         st = wait_for(status, 120, "every node's loop figures in hil status")
-        modules = {r["node"]: r for r in st["loops"]}["vme"]["modules"]
+        modules = module_seqs(st)
         # the support modules alive: every module's sequence number advancing (figures published once a second)
         later = wait_for(lambda: (s := status()) is not None and all(
-            {r["node"]: r for r in s["loops"]}["vme"]["modules"][m] > seq for m, seq in modules.items()) and s,
-            120, "the VME cage's modules advancing")
+            module_seqs(s)[m] > seq for m, seq in modules.items()) and s, 120, "the VME cage's modules advancing")
     finally:
         down = subprocess.run([*hil, "down", name], capture_output=True, text=True, timeout=60)
     assert down.returncode == 0, down.stdout + down.stderr
     nodes = {n["name"]: n for n in st["nodes"]}
-    want = {"bus", "plant", "sync", "vme"} | {f"amp{a}" for a in AXES} | {f"uniq{a}" for a in AXES}
+    want = {"bus", "plant", "sync"} | VME_NODES | {f"amp{a}" for a in AXES} | {f"uniq{a}" for a in AXES}
     assert set(nodes) == want and all(n["alive"] for n in nodes.values()), nodes
     assert not any(n.startswith(("drive", "card")) for n in nodes)  # no seed 000 node in the seed 002 system
     rows = {r["axis"]: r for r in st["uniq"]}
@@ -84,7 +90,7 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     assert set(modules) == {"io", "observer", "trajectory", "controller", "logger", "storage"}, modules
     assert later  # (and the cage holds the hanging arm: no card reports a fault, checked above)
     # the MMI's monitoring (§4.3): desired positions (the plant's initial pose, held), actual ones, gains
-    cage = loops["vme"]["cage"]
+    cage = loops["vme-controller"]["cage"]
     assert cage["axes"] == list(AXES) and cage["mode"] == "current" and cage["kp"] == [2000.0] * 3, cage
     assert all(abs(d - a) < 0.01 for d, a in zip(cage["desired"], cage["actual"], strict=True)), cage
     assert abs(cage["desired"][1] + 1.5707963) < 1e-9, cage
@@ -120,6 +126,24 @@ def test_lockstep_runs_of_the_uniq_system_are_bit_identical() -> None:
     second, n2 = hashed_run(uniq_system("uqb"))
     # 3 axes x (sensed + command) x 8 kHz, the shaft and torque frames of 1 ms, SYNC: thousands of frames
     assert n1 == n2 and n1 > 2000 and first == second, (n1, n2)
+
+
+def test_a_killed_support_module_is_restarted_and_its_record_advances_again() -> None:
+    system = uniq_system("uqm", RestartPolicy.ALWAYS)
+    with launched(system) as launcher:
+        record = launcher.memory.view(f"vme{RECORD[ModuleKind.OBSERVER]}")
+        wait_for(lambda: record.seq > 10, 120, "the observer's record advancing")
+        node = launcher.node("vme-observer")
+        old = node.proc
+        assert old is not None
+        old.send_signal(signal.SIGKILL)
+        old.wait(timeout=30)
+        wait_for(lambda: launcher.poll() and node.proc is not None and node.proc.pid != old.pid, 60,
+                 "the supervision restarting vme-observer")
+        seq = record.seq
+        wait_for(lambda: record.seq > seq + 10, 120, "the restarted observer's record advancing")
+        assert node.restarts == 1
+        assert launcher.memory.view(f"vme{RECORD[ModuleKind.CONTROLLER]}").seq > 10  # the others ran on
 
 
 def test_a_killed_amplifier_brakes_its_axis_and_its_card_reports_it() -> None:

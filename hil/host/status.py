@@ -439,7 +439,7 @@ def render_modules(rows: list[LoopRow]) -> Any:
     """Seed 002's VME cage: each support module's sequence number (it advances every servo period it runs)."""
     from rich.table import Table
 
-    table = Table(title="VME cage support modules (seq: runs, from the cage's loop figures)", title_justify="left")
+    table = Table(title="VME cage support modules (seq: runs, from each module's loop figures)", title_justify="left")
     for col in ("node", "module", "seq"):
         table.add_column(col)
     for r in rows:

@@ -18,11 +18,14 @@ def test_the_uniq_profile_is_three_amplifiers_and_three_uniq_cards() -> None:
     s = load_system("uniq")
     assert s.is_uniq and all(a.uniq is not None and a.firmware is None for a in s.axes)
     nodes = build_nodes(s, with_cards=True)
-    assert [n.name for n in nodes] == ["bus", "plant", "amp1", "amp2", "amp3", "uniq1", "uniq2", "uniq3", "vme",
-                                       "sync"]
-    vme = next(n for n in nodes if n.name == "vme").argv  # the cage drives every axis from the plant's pose
-    assert vme[vme.index("--axes") + 1] == "1,2,3" and vme[vme.index("--start") + 1] == "0.0,-1.5707963,0.0"
-    assert vme[vme.index("--mode") + 1] == "current" and vme[vme.index("--kp") + 1] == "2000,2000,2000"
+    modules = ["io", "observer", "trajectory", "controller", "storage", "logger"]  # in the order they run
+    assert [n.name for n in nodes] == ["bus", "plant", "amp1", "amp2", "amp3", "uniq1", "uniq2", "uniq3",
+                                       *(f"vme-{m}" for m in modules), "sync"]
+    for m in modules:  # every support module drives every axis from the plant's pose, with the same settings
+        vme = next(n for n in nodes if n.name == f"vme-{m}").argv
+        assert vme[vme.index("--module") + 1] == m
+        assert vme[vme.index("--axes") + 1] == "1,2,3" and vme[vme.index("--start") + 1] == "0.0,-1.5707963,0.0"
+        assert vme[vme.index("--mode") + 1] == "current" and vme[vme.index("--kp") + 1] == "2000,2000,2000"
     assert not any(n.role in (Role.DRIVE, Role.CARD) for n in nodes)
     card3 = next(n for n in nodes if n.name == "uniq3").argv
     assert card3[card3.index("--routine") + 1] == "seed" and card3[card3.index("--memory") + 1] == "uniq"

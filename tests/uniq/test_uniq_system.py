@@ -93,7 +93,7 @@ def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_aliv
     cage = loops["vme-controller"]["cage"]
     assert cage["axes"] == list(AXES) and cage["mode"] == "current" and cage["kp"] == [2000.0] * 3, cage
     assert all(abs(d - a) < 0.01 for d, a in zip(cage["desired"], cage["actual"], strict=True)), cage
-    assert abs(cage["desired"][1] + 1.5707963) < 1e-9, cage
+    assert abs(cage["desired"][1] + 1.5707963) <= 1e-6, cage  # one count of the trajectory's record (micro rad)
     # the computed load: the wire carries SYNC alone (the cards and amplifiers are on the amp segment)
     assert st["computed_load"] is not None and [f["name"] for f in st["computed_load"]["frames"]] == ["SYNC"]
 

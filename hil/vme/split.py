@@ -66,7 +66,6 @@ class Records:
     def __init__(self, mem: Any, joints: Sequence[int]) -> None:
         self.views = {kind: mem.view(f"vme{RECORD[kind]}") for kind in ModuleKind}
         self.joints = tuple(joints)
-        self.runs: dict[ModuleKind, int] = {}
 
     def publish(self, kind: ModuleKind, runs: int, **signals: Sequence[float]) -> None:
         words: dict[str, int] = {"module": RECORD[kind] + 1, "runs": runs}
@@ -86,9 +85,6 @@ class Records:
             return None
         return [[getattr(snap, f"{name}{j}") * (MILLI if name == "tau" else MICRO) for j in self.joints]
                 for name in names]
-
-    def seqs(self) -> dict[str, int]:
-        return {kind.value: int(self.views[kind].seq) for kind in ModuleKind}
 
 
 class ModuleCard:

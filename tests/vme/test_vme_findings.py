@@ -105,3 +105,21 @@ def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> Non
     da, db = loadmat(a.mat), loadmat(b.mat)
     for key in ("q", "tau", "pwm", "w_observer"):
         assert np.array_equal(da[key], db[key]), key
+
+
+def test_the_module_processes_follow_the_one_process_cage_to_the_records_rounding(tmp_path: Path) -> None:
+    """The six support-module processes (exchanging micro-unit integers through the VME region) against the
+    one-process cage (floats): the same run within the rounding's effect, and not bit for bit (the records
+    are really what the controller computed on)."""
+    from dataclasses import replace
+
+    import numpy as np
+    from scipy.io import loadmat
+
+    exp = replace(demo.runs()["current"], duration=0.3)
+    split, one = (loadmat(run(replace(exp, name=f"cage-{s}", split=s), tmp_path).mat or Path()) for s in (True, False))
+    assert split["q"].shape == one["q"].shape == (299, 2)
+    assert np.max(np.abs(split["qd"] - one["qd"])) <= 0.5e-6  # the trajectory's record: 1 urad counts
+    assert np.max(np.abs(split["q"] - one["q"])) < 2e-5  # rad
+    assert np.max(np.abs(split["tau"] - one["tau"])) < 0.5  # N*m (the hold is ~100 N*m)
+    assert not np.array_equal(split["tau"], one["tau"])

@@ -79,10 +79,14 @@ def test_killed_card_is_reported_its_drive_faults_others_run_and_it_comes_back(r
 
         # 4. the restart policy brings card 3 back, its algorithm downloaded again, its drive reset and on
         dead_counter = host.card_status(3).sample_counter  # the dead card's last status stays in memory
+        restarted = [False]  # once a status of the new card was seen (its counter started again from 0)
 
         def back() -> bool:
-            st = host.card_status(3)  # a status of the new card: its counter started again from 0
-            return (card3.restarts == 1 and card3.pid != old_pid and st.sample_counter < dead_counter
+            st = host.card_status(3)
+            # the new card's counter may pass the dead one's before it is switched on again (a loaded
+            # machine re-attaches slowly while the clock runs): it is enough to have seen it start over
+            restarted[0] = restarted[0] or st.sample_counter < dead_counter
+            return (card3.restarts == 1 and card3.pid != old_pid and restarted[0]
                     and host.servo_is_on(3) and st.algorithm_crc == crc3)
 
         host.run_until(back, 30.0, "card 3 restarted and re-attached", wall_timeout=90.0)

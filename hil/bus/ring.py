@@ -21,7 +21,8 @@ The rules (docs/architecture.md, "Time", has them in full):
   wakes exactly the slots due then; no process is woken twice per wait, and none by a frame it
   consumes only later.
 * **No loss.** A sender finding a target's ring full waits for it (back-pressure) up to the bus's
-  stall time; then that receiver is overrun: it gets every frame it already has, then an error.
+  stall time; then that receiver is overrun: it gets every frame it already has, then an error. A
+  real-time sender (SCHED_FIFO/RR) on a paced bus does not wait: it overruns the receiver at once.
 """
 
 from __future__ import annotations
@@ -53,6 +54,15 @@ DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
 OUTBOX = 32  # frames a timed client holds until its wait (hil/_native.c block() takes at most this many)
 
 _native = futex.native
+_REAL_TIME_POLICIES = frozenset(getattr(os, name) for name in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, name))
+
+
+def _real_time() -> bool:
+    """This process runs a real-time policy (hil.realtime made it so): asked only when a ring is full."""
+    try:
+        return os.sched_getscheduler(0) in _REAL_TIME_POLICIES
+    except (AttributeError, OSError):
+        return False
 _make_message = getattr(_native, "message", None)  # wire.decode_frame, compiled (absent from an older build)
 if _make_message is not None:
     _native.configure_messages(can.Message, wire.MESSAGE_FLAGS, wire.MESSAGE_SLOTS)  # type: ignore[union-attr]
@@ -178,11 +188,15 @@ class RingPort:
                     # A reader is behind from the moment a sender first finds its ring full until it
                     # drains it below DRAINED; behind for longer than the stall time, it is overrun,
                     # even if it keeps taking frames, so it cannot pace every sender down to its rate.
+                    # A real-time sender on a paced bus never waits for a reader: it overruns it at once.
                     now = _monotonic_ns()
+                    at_once = not self.lockstep and _real_time()
                     overdue = []
                     for entry in full:
                         behind = entry[1]
-                        if not behind.full_since:
+                        if at_once:
+                            overdue.append(entry)
+                        elif not behind.full_since:
                             behind.full_since = now
                         elif now - behind.full_since > header.stall_ns:
                             overdue.append(entry)
@@ -193,8 +207,9 @@ class RingPort:
                     for index, target, _, _ in overdue:
                         target.overrun = 1
                         header.generation += 1
-                        shared.note_fault(f"receive overrun: {shared.name_of(index)} fell behind for longer "
-                                          f"than the stall time")
+                        shared.note_fault(f"receive overrun: {shared.name_of(index)} fell behind "
+                                          + (f"a real-time sender ({self.name})" if at_once
+                                             else "for longer than the stall time"))
                     shared.refresh()
                     targets = shared.route(gseg, arb, extended, self.index)
                     if any(entry[1].head - entry[1].tail >= RING_RECORDS for entry in targets):
@@ -284,8 +299,9 @@ class RingPort:
     def _check_overrun(self) -> None:
         slot = self.slot
         if slot.overrun and slot.head == slot.tail and not self.ready:
-            self.closed_reason = (f"receive overrun: {self.name} stopped reading for longer than the bus's "
-                                  f"stall time; it was disconnected")
+            self.closed_reason = (f"receive overrun: {self.name} fell {RING_RECORDS} frames behind (for longer "
+                                  f"than the bus's stall time, or when a real-time sender needed room); "
+                                  f"it was disconnected")
             raise OverrunError(self.closed_reason)
 
     def take(self) -> tuple[Any, ...] | None:

@@ -65,3 +65,42 @@ def test_send_with_a_timeout_raises_when_held_back_and_the_bus_stays(start_bus: 
                 time.sleep(0.05)
         else:
             pytest.fail("the sender stayed held back after the slow reader left")
+
+
+REAL_TIME_SENDER = r"""
+import os, sys
+import can
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+except PermissionError:
+    print("no-permission"); sys.exit(0)
+with can.Bus(interface="hil", channel=sys.argv[1]) as bus:
+    msg = can.Message(arbitration_id=0x501, data=bytes(8), is_extended_id=False)
+    refused = 0
+    for _ in range(int(sys.argv[2])):
+        try:
+            bus.send(msg, timeout=0)  # back-pressure would refuse at once: the reader's ring is full
+        except can.CanOperationError:
+            refused += 1
+    print(f"refused={refused}")
+"""
+
+
+def test_a_real_time_sender_overruns_a_full_reader_at_once_on_a_paced_bus(start_bus: BusFactory) -> None:
+    """A SCHED_FIFO sender never waits for a reader (a real-time node must keep its deadline): the
+    reader whose ring is full is overrun at the first frame that finds no room, not after the stall time."""
+    from hil.bus.shm import RING_RECORDS
+
+    name = start_bus("--stall-timeout", "600")  # the stall time never runs out in this test
+    with can.Bus(interface="hil", channel=name) as idle:  # never reads
+        out = subprocess.run([sys.executable, "-c", REAL_TIME_SENDER, name, str(RING_RECORDS + 100)],
+                             capture_output=True, text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        if "no-permission" in out.stdout:
+            pytest.skip("SCHED_FIFO is not permitted here (no CAP_SYS_NICE, RLIMIT_RTPRIO 0)")
+        assert "refused=0" in out.stdout, out.stdout  # no frame refused: nobody waited for the idle reader
+        frames = 0
+        with pytest.raises(BusGoneError, match="overrun"):
+            while idle.recv(timeout=5) is not None:
+                frames += 1
+        assert frames == RING_RECORDS  # every frame its ring held, then the reason

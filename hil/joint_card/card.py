@@ -54,11 +54,12 @@ from hil.joint_card.firmware_slot import FirmwareSlot
 from hil.joint_card.handshake import CONTROLWORD_REFRESH, DISABLE_VOLTAGE, SHUTDOWN, Handshake
 from hil.joint_card.image import validate_image
 from hil.joint_card.inputs import InputBuilder
+from hil.joint_card.reads import SampleReads
 from hil.joint_card.scaling import AxisScale
 from hil.joint_card.status import CardRecords, CardStats, clamp32, status_name
 from hil.joint_card.transfer import DownloadService
 from hil.loopstats import LoopStats
-from hil.memory import AlgorithmControl, ConsistencyError, ControlMode, GlobalMemory, ServoRequest, Snapshot
+from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest, Snapshot
 from hil.servo_drive import objects as od
 
 log = logging.getLogger("hil.card")
@@ -164,11 +165,9 @@ class JointCard:
         window = memory.card(self.index)
         self._records = CardRecords(window, self.slot)
         self._exchange = window.exchange
+        self._command = window.command
         self._mailbox = window.mailbox
-        self._commands = [memory.card(n).command for n in range(memory.axes)]
-        self._others = [(n, memory.card(n).exchange) for n in range(memory.axes) if n != self.index]
-        self._read_commands = tuple(c.read for c in self._commands)
-        self._read_others = tuple((n, e.read) for n, e in self._others)
+        self._reads = SampleReads(memory, self.index, axis, self.stats)
         self.service = DownloadService(memory, self.index, self._offer, self._note_error) if download_thread else None
         self._use_thread = download_thread
 
@@ -184,8 +183,6 @@ class JointCard:
         self.last_inputs: SampleInputs | None = None
         self.last_outputs: SampleOutputs | None = None
         self.last_sync: float | None = None
-        self._last_commands: list[Snapshot] | None = None  # the records read last sample (see _last_reads)
-        self._last_others: list[tuple[int, Snapshot]] | None = None
         # every sample is recorded here when set: the instant is its SYNC, the loop time the card's own
         # compute time of it (from the drive's feedback to the last frame sent)
         self.loop: LoopStats | None = None
@@ -281,7 +278,7 @@ class JointCard:
         self._started = True
         model_names()  # load third-party models (entry points) now, not during the first download
         self._publish_status(status.S_BOOT, 0)
-        cmd = self._commands[self.index].read()
+        cmd = self._command.read()
         self.handshake.start(cmd.reset_request)
         self._algo_seen = int(cmd.algorithm_control)
         self._send_nmt_start()
@@ -390,13 +387,7 @@ class JointCard:
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
         sync_index = self._sync_index(t_sync)
-        # the host's commands (written at T/2) and the other cards' exchange (either way their previous sample)
-        try:
-            commands = [read() for read in self._read_commands]
-            others = [(n, read()) for n, read in self._read_others]
-        except ConsistencyError as exc:
-            commands, others = self._last_reads(exc)
-        self._last_commands, self._last_others = commands, others
+        commands, others = self._reads.read()
         self._await_feedback(t_sync)
         t0 = time.perf_counter()
         feedback = self.feedback
@@ -434,17 +425,6 @@ class JointCard:
         return True
 
     # -- the phases of a sample ------------------------------------------------------------------------
-    def _last_reads(self, exc: ConsistencyError) -> tuple[list[Snapshot], list[tuple[int, Snapshot]]]:
-        """A record that fails its check for 50 ms (its writer died in the middle of a write, or a raw
-        store bypassed the protocol): this sample takes the last copies read, as the card of a host
-        that stopped writing would; the next write of the record repairs it."""
-        if self._last_commands is None or self._last_others is None:
-            raise exc  # nothing read before: no command to hold
-        self.stats.stale_reads += 1
-        if self.stats.stale_reads == 1:
-            log.warning("card %d: %s; holding the last commands read", self.axis, exc)
-        return self._last_commands, self._last_others
-
     def _take_sync(self) -> can.Message | None:
         """Wait for this sample's SYNC (sending it first when producing); None on a SYNC loss."""
         if self._pending_sync is not None:

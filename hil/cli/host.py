@@ -4,6 +4,9 @@
     hil host servo on --all            (off, reset; --axis N for one)
     hil host move 1=0.5 2=-0.3 [--scale 0.5]       joint space, jerk-limited, pre-tested, checked on arrival
     hil host move --cartesian 0.4,0.2,0.1,0        SCARA tool x,y,z,phi (m, m, m, rad)
+    hil host move --system uniq 3=0.3              a seed 002 system: the VME cage's trajectory generator plays it
+    hil host move --system uniq --cartesian 0.5,0,0.2            the UNIQ wrist x,y,z (m)
+    hil host move --system uniq --sine 0,0,0.2 --frequency 0.75 --duration 1.4 [--lead-in 1]
     hil host step 1=1.0 2=1.0 --duration 2
     hil host log --duration 5 --signals position1,error1 --output run.mat [--can-log run.log]
 
@@ -15,6 +18,11 @@ with a one-line error and nothing moves. A move that is played succeeds (exit 0)
 --timeout s of bus time after its end, every axis is within --tolerance of its target and no axis
 went beyond its soft limits on the way (a controller's overshoot); otherwise it prints where each
 axis is and exits 1.
+
+On a seed 002 system (``layout = "uniq"``) the move goes to the VME cage's trajectory generator through the
+global memory (hil/cli/uniq_move.py): it pre-tests the path from the pose it commands and refuses it (one
+line, exit 1, nothing moves) or plays it; the arrival is checked as above. A sine (``--sine``, one amplitude
+per axis) is ramped in and out over ``--lead-in`` whole periods.
 """
 
 from __future__ import annotations
@@ -65,6 +73,13 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--timeout", type=float, default=DEFAULT_ARRIVAL,
                    help=f"seconds of bus time after the settle to come within it (default {DEFAULT_ARRIVAL:g})")
     p.add_argument("--json", action="store_true", help="print the outcome per axis as JSON")
+    p.add_argument("--sine", metavar="AMP,AMP,AMP", help="seed 002: a sine about the held pose, one amplitude "
+                   "per axis (rad)")
+    p.add_argument("--frequency", type=float, default=0.5, help="seed 002 sine: Hz (default 0.5)")
+    p.add_argument("--duration", type=float, default=0.0, help="seed 002 sine: seconds at full amplitude "
+                   "(whole periods); a line: its least duration")
+    p.add_argument("--lead-in", type=int, default=1, help="seed 002 sine: whole periods of amplitude ramp in "
+                   "and out (default 1)")
     p.set_defaults(func=_move)
 
     p = sub.add_parser("step", help="step the setpoints and hold them")
@@ -151,6 +166,11 @@ def _move(args: argparse.Namespace) -> int:
     _seconds(args.timeout, "--timeout")
     if not (math.isfinite(args.tolerance) and args.tolerance > 0):
         raise ConfigError(f"--tolerance must be a finite number > 0, got {args.tolerance:g} (rad or m)")
+    uniq = _uniq_system(args)
+    if uniq is not None:
+        return _move_uniq(args, uniq)
+    if args.sine:
+        raise ConfigError("--sine: only a seed 002 system (layout = \"uniq\") plays sines")
     pose: Pose | None = None
     targets: dict[Any, float] = {}
     if args.cartesian:  # the targets are checked before attaching, like the options
@@ -217,6 +237,48 @@ def _move(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"moved axes {', '.join(map(str, traj.axes))} in {traj.duration:.3f} s, each within "
                   f"{args.tolerance:g} of its target")
+    return 0
+
+
+def _uniq_system(args: argparse.Namespace) -> Any:
+    """The system if it is a seed 002 one (else None: the seed 000 path loads it again and reports its errors)."""
+    from hil.cli.common import load_named_system
+    from hil.errors import HilError
+
+    try:
+        system = load_named_system(args.system, args.name)
+    except HilError:
+        return None
+    return system if system.is_uniq else None
+
+
+def _move_uniq(args: argparse.Namespace, system: Any) -> int:
+    """A move on a seed 002 system: requested from the VME cage's trajectory generator (hil/cli/uniq_move.py)."""
+    from hil.cli import uniq_move
+    from hil.errors import ConfigError
+    from hil.host.session import Host, HostError
+
+    if args.sine:
+        if args.targets or args.cartesian:
+            raise ConfigError("--sine plays about the held pose: give no targets and no --cartesian with it")
+        for value, option in ((args.frequency, "--frequency"), (args.duration, "--duration")):
+            if not math.isfinite(value):
+                raise ConfigError(f"{option} must be a finite number, got {value:g}")
+        move = uniq_move.sine_move(system, args.sine, args.frequency, args.duration, args.lead_in)
+    elif args.cartesian:
+        move = uniq_move.cartesian_move(args.cartesian)
+    elif args.targets:
+        move = uniq_move.joint_move(system, _pairs(args.targets, "target", int))
+    else:
+        raise ConfigError("give joint targets AXIS=POSITION, --cartesian X,Y,Z or --sine AMP,AMP,AMP")
+    uniq_move.request(system, move, 0, args.scale)  # the limits and values checked before attaching
+    _seconds(args.duration, "--duration")
+    with Host.attach(system) as host:
+        out = uniq_move.run(host, move, scale=args.scale, settle=args.settle, tolerance=args.tolerance,
+                            timeout=args.timeout)
+    print(json.dumps(out) if args.json else "\n".join(uniq_move.lines(out)))
+    if out["problems"]:
+        raise HostError("move not completed: " + "; ".join(out["problems"]))
     return 0
 
 

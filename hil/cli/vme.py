@@ -6,7 +6,9 @@
 Every 1 ms (at k ms + 62.5 µs of the bus clock) it reads the UNIQ cards' sensor structures, runs the I/O
 program, the observer, the trajectory generator, the controller (eq. 1 with Ki = 0 and two gain sets
 under current control, eq. 2 under voltage control) and the data logger, and writes each card's dual-port
-RAM (torque, drive mode, velocity command). The trajectory is pre-tested before anything starts.
+RAM (torque, drive mode, velocity command). The trajectory is pre-tested before anything starts; on a
+running system the host commands further moves (``hil host move``, through the VME region's request
+record: hil.vme.mover).
 At the end (--duration, SIGTERM or SIGINT) it writes the MATLAB file and prints one line of counters.
 
 With ``--module KIND`` it is one support module on its own CPU card (hil.vme.split: io, observer,
@@ -65,6 +67,8 @@ def add_subparser(subparsers: Any) -> None:
     p.add_argument("--frequency", type=float, default=0.5, help="joint sine: Hz")
     p.add_argument("--move-duration", type=float, default=0.0, help="s: a sine's length, a line's least")
     p.add_argument("--legs", type=int, default=1, help="joint line: legs start -> goal -> start ...")
+    p.add_argument("--lead-in", type=int, default=0, help="joint sine: whole periods of amplitude ramp in and "
+                   "out (0: it starts at full velocity, which the pretest refuses)")
     p.add_argument("--delay", type=float, default=0.0, help="s at the start pose before the move")
     p.add_argument("--limits", default="1.5,5,50", help="velocity,acceleration,jerk limits of every joint")
     p.add_argument("--kp", help="high-speed Kp per driven axis (N*m/rad)")
@@ -101,7 +105,7 @@ def build(args: argparse.Namespace) -> tuple[tuple[int, ...], Any, Any, Any]:
     start = floats(args.start, 3, "--start")
     kind = PathKind(args.path)
     spec = PathSpec(kind, start, floats(args.goal, 3, "--goal"), floats(args.amplitude, 3, "--amplitude"),
-                    args.frequency, args.move_duration, args.delay, args.legs)
+                    args.frequency, args.move_duration, args.delay, args.legs, args.lead_in)
     traj = Trajectory(spec, [lim] * 3)
     traj.pretest(SERVO_PERIOD)
     mode = DriveMode.CURRENT if args.mode == "current" else DriveMode.VOLTAGE

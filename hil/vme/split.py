@@ -12,7 +12,7 @@ module      instant   reads
 =========== ========= ==================================================================================
 io          + 62.5 µs the cards' sensor structures (of ``k P``)
 observer    + 75 µs   io's q (this period), controller's tau (the last period's: the torque now acting)
-trajectory  + 75 µs   nothing (the bus time)
+trajectory  + 75 µs   the host's move request (hil.vme.mover; the bus time)
 controller  + 87.5 µs io's q and raw w, observer's w, trajectory's qd, wd, ad; writes the dual-port RAMs
 storage     + 100 µs  every module's record: the global-storage card's snapshot of the period
 logger      + 112.5 µs storage, io, observer and the cards' sensor structures (pwm, faults, bus, temperature)
@@ -35,6 +35,7 @@ from hil.errors import MemoryFault
 from hil.memory import DriveMode
 from hil.memory.layout import VME_AXES
 from hil.vme.modules import ArmModel, Controller, ControllerConfig, DataLogger, GlobalStorage, IoProgram, Observer
+from hil.vme.mover import Mover
 from hil.vme.trajectory import Trajectory
 
 MICRO = 1e-6  # rad, rad/s, rad/s^2 per count of a record (hil.memory.layout's VME signals)
@@ -110,6 +111,9 @@ class ModuleCard:
         self.model = model
         self.seq = 0
         self.bad_records = 0
+        self.mover: Mover | None = None
+        if kind == ModuleKind.TRAJECTORY:
+            self.mover = Mover(mem, trajectory, period)
         if kind == ModuleKind.CONTROLLER:
             self.hold()
 
@@ -122,8 +126,10 @@ class ModuleCard:
         self.controller.seq = 0
         self.records.publish(ModuleKind.CONTROLLER, 0, tau=self.g.tau)
 
-    def desired(self, t: float) -> None:
-        q, w, a = self.trajectory.at(t)
+    def desired(self, t: float, n: int | None = None) -> None:
+        """The driven joints' (q, w, a) at trajectory time ``t`` (period ``n``: the mover's plan, if it has one)."""
+        q, w, a = (self.trajectory.at(t) if self.mover is None or n is None
+                   else self.mover.plan.at(self.mover.time(n, t)))
         g = self.g
         g.qd = [q[j] for j in self.joints]
         g.wd = [w[j] for j in self.joints]
@@ -168,7 +174,10 @@ class ModuleCard:
             self.seq = self.observer.seq
             R.publish(kind, self.seq, q=g.q, w=g.w_observer)
         elif kind == ModuleKind.TRAJECTORY:
-            self.desired(g.t)
+            assert self.mover is not None
+            n = round(g.t / self.period)
+            self.mover.poll(n, g.t)
+            self.desired(g.t, n)
             self.seq += 1
             R.publish(kind, self.seq, qd=g.qd, wd=g.wd, ad=g.ad)
         elif kind == ModuleKind.CONTROLLER:

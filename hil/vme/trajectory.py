@@ -7,7 +7,13 @@ that keeps the peak velocity ``2D/T``, acceleration ``2 pi D/T^2`` and jerk ``4 
 limits (the cycloid starts and ends at rest with zero acceleration, so its jerk is bounded). A
 Cartesian line is the same profile along the wrist's straight line, mapped to joints by the arm's
 inverse kinematics (elbow up). :meth:`Trajectory.pretest` samples the whole path at the servo period
-and refuses it (:class:`hil.errors.ConfigError`) if a joint leaves its stops or a limit is exceeded.
+and refuses it (:class:`PretestError`, a :class:`hil.errors.ConfigError` with the reason's code) if a joint
+leaves its stops or a limit is exceeded.
+
+A sine ``s + A sin(2 pi f t)`` starts moving at full velocity ``2 pi f A``: a velocity step the pretest refuses.
+With a lead-in of ``N`` whole periods its amplitude is ramped in by the quintic smoothstep ``r(u) = 10u^3 -
+15u^4 + 6u^5`` (r, r', r'' zero at u = 0: the path leaves rest with zero velocity, acceleration and jerk) and
+ramped out the same way at the end, so it also ends at rest at ``s``.
 """
 
 from __future__ import annotations
@@ -18,10 +24,19 @@ from dataclasses import dataclass
 from enum import Enum
 
 from hil.errors import ConfigError
+from hil.memory.layout import MoveRefusal
 from hil.plant.uniq import UNIQ_AXES, UniqParams
 
 TWO_PI = 2.0 * math.pi
 LIMIT_SLACK = 1.05  # finite differences of a sampled path overshoot the analytic peak by a little
+
+
+class PretestError(ConfigError):
+    """The pretest refused a path: ``reason`` (the answer record's code), the joint (1-based), the value, where."""
+
+    def __init__(self, message: str, reason: MoveRefusal, joint: int = 0, value: float = 0.0, at: float = 0.0) -> None:
+        super().__init__(message)
+        self.reason, self.joint, self.value, self.at = reason, joint, value, at
 
 
 class PathKind(Enum):
@@ -51,6 +66,7 @@ class PathSpec:
     duration: float = 0.0  # s: a sine's length (a line's comes from the limits unless it is longer)
     delay: float = 0.0  # s at the start pose before the move
     legs: int = 1  # a joint line: start -> goal, back to start, ... (each leg the same cycloid)
+    lead_in: int = 0  # a sine: whole periods of amplitude ramp in (and out); 0: none (it starts at full velocity)
 
 
 ARM = UniqParams()  #: the link lengths the kinematics use (the plant's)
@@ -88,10 +104,18 @@ def cycloid(u: float) -> tuple[float, float, float]:
     return (u - math.sin(TWO_PI * u) / TWO_PI, 1 - math.cos(TWO_PI * u), TWO_PI * math.sin(TWO_PI * u))
 
 
+def smoothstep(u: float) -> tuple[float, float, float]:
+    """r, dr/du, d2r/du2 of the quintic ramp 0 -> 1 over u in [0, 1] (zero slope and curvature at both ends)."""
+    u = min(1.0, max(0.0, u))
+    return u**3 * (10 - 15 * u + 6 * u * u), 30 * u * u * (1 - u) ** 2, 60 * u * (1 - u) * (1 - 2 * u)
+
+
 class Trajectory:
     """Desired (q, w, a) per joint at time t since the start, for one :class:`PathSpec`."""
 
-    def __init__(self, spec: PathSpec, limits: Sequence[Limits] | None = None) -> None:
+    def __init__(self, spec: PathSpec, limits: Sequence[Limits] | None = None,
+                 stops: Sequence[tuple[float, float]] | None = None) -> None:
+        """``stops``: (lower, upper) per joint, kept within the arm's own (hil.plant.uniq's)."""
         self.spec = spec
         self.n = len(spec.start)
         self.limits = tuple(limits) if limits is not None else (Limits(),) * self.n
@@ -99,6 +123,9 @@ class Trajectory:
             raise ConfigError(f"{len(self.limits)} joint limits for {self.n} joints")
         self.lower = [a.lower for a in UNIQ_AXES[: self.n]]
         self.upper = [a.upper for a in UNIQ_AXES[: self.n]]
+        if stops is not None:
+            self.lower = [max(a, lo) for a, (lo, _) in zip(self.lower, stops, strict=True)]
+            self.upper = [min(b, hi) for b, (_, hi) in zip(self.upper, stops, strict=True)]
         self.move = spec.duration
         k = spec.kind
         if k is PathKind.JOINT_LINE:
@@ -120,8 +147,14 @@ class Trajectory:
             # the line's duration from the joints' travel, then stretched until the pretest passes
             self.move = max(spec.duration, max(cycloid_duration(g - s, lim) for g, s, lim in zip(
                 joint_goal, spec.start, self.limits, strict=True)), cycloid_duration(length, Limits()))
-        elif k is PathKind.JOINT_SINE and (len(spec.amplitude) != self.n or spec.duration <= 0):
-            raise ConfigError("a joint sine needs an amplitude per joint and a duration")
+        elif k is PathKind.JOINT_SINE:
+            if len(spec.amplitude) != self.n or spec.duration <= 0 or not spec.frequency > 0 or spec.lead_in < 0:
+                raise ConfigError("a joint sine needs an amplitude per joint, a duration, a frequency > 0 and a "
+                                  "lead-in of 0 or more periods")
+            if spec.lead_in:  # whole periods: the ramps and the full-amplitude part
+                self.ramp = spec.lead_in / spec.frequency
+                self.body = math.ceil(spec.duration * spec.frequency - 1e-9) / spec.frequency
+                self.move = 2 * self.ramp + self.body
         self.end = spec.delay + self.move
 
     def at(self, t: float) -> tuple[list[float], list[float], list[float]]:
@@ -131,6 +164,8 @@ class Trajectory:
         zero = [0.0] * self.n
         if spec.kind is PathKind.HOLD or tm <= 0.0:
             return q0, zero, list(zero)
+        if spec.kind is PathKind.JOINT_SINE and spec.lead_in:
+            return self._sine_lead_in(tm)
         if spec.kind is PathKind.JOINT_SINE:
             w = TWO_PI * spec.frequency
             tm = min(tm, self.move)
@@ -151,6 +186,26 @@ class Trajectory:
             return ([ai + di * s for ai, di in zip(a, d, strict=True)], [di * ds / self.leg for di in d],
                     [di * dds / self.leg**2 for di in d])
         return self._cartesian(s, ds / self.move, dds / self.move**2)
+
+    def _sine_lead_in(self, tm: float) -> tuple[list[float], list[float], list[float]]:
+        """The sine times the ramp r(t): q = s + A r sin(wt), its rates by the product rule."""
+        spec, q0 = self.spec, list(self.spec.start)
+        if tm >= self.move:
+            return q0, [0.0] * self.n, [0.0] * self.n
+        if tm < self.ramp:
+            r, dr, ddr = smoothstep(tm / self.ramp)
+            dr, ddr = dr / self.ramp, ddr / self.ramp**2
+        elif tm < self.ramp + self.body:
+            r, dr, ddr = 1.0, 0.0, 0.0
+        else:
+            r, dr, ddr = smoothstep((self.move - tm) / self.ramp)
+            dr, ddr = -dr / self.ramp, ddr / self.ramp**2
+        w = TWO_PI * spec.frequency
+        sn, cs = math.sin(w * tm), math.cos(w * tm)
+        amp = spec.amplitude
+        return ([s + a * r * sn for s, a in zip(q0, amp, strict=True)],
+                [a * (dr * sn + r * w * cs) for a in amp],
+                [a * (ddr * sn + 2 * dr * w * cs - r * w * w * sn) for a in amp])
 
     def _cartesian(self, s: float, sd: float, sdd: float) -> tuple[list[float], list[float], list[float]]:
         """Joints of the wrist at path fraction s; their rates by central differences of the IK along s."""
@@ -175,16 +230,22 @@ class Trajectory:
             q, w, a = self.at(k * period)
             for i in range(self.n):
                 lim = self.limits[i]
-                if not self.lower[i] <= q[i] <= self.upper[i]:
-                    raise ConfigError(f"trajectory: joint {i + 1} at {q[i]:.3f} rad leaves its stops "
-                                      f"[{self.lower[i]:.3f}, {self.upper[i]:.3f}] at t = {k * period:.3f} s")
+                t, j = k * period, i + 1
+                if not (math.isfinite(q[i]) and self.lower[i] <= q[i] <= self.upper[i]):
+                    raise PretestError(f"trajectory: joint {j} at {q[i]:.3f} rad leaves its stops "
+                                       f"[{self.lower[i]:.3f}, {self.upper[i]:.3f}] at t = {t:.3f} s",
+                                       MoveRefusal.STOPS, j, q[i], t)
                 if abs(w[i]) > lim.velocity * LIMIT_SLACK:
-                    raise ConfigError(f"trajectory: joint {i + 1} velocity {w[i]:.3f} rad/s over {lim.velocity}")
+                    raise PretestError(f"trajectory: joint {j} velocity {w[i]:.3f} rad/s over {lim.velocity} at "
+                                       f"t = {t:.3f} s", MoveRefusal.VELOCITY, j, w[i], t)
                 if abs(a[i]) > lim.acceleration * LIMIT_SLACK:
-                    raise ConfigError(f"trajectory: joint {i + 1} acceleration {a[i]:.3f} over {lim.acceleration}")
+                    raise PretestError(f"trajectory: joint {j} acceleration {a[i]:.3f} rad/s^2 over "
+                                       f"{lim.acceleration} at t = {t:.3f} s", MoveRefusal.ACCELERATION, j, a[i], t)
                 if prev_w is not None and abs(w[i] - prev_w[i]) / period > lim.acceleration * LIMIT_SLACK:
-                    raise ConfigError(f"trajectory: joint {i + 1} velocity jumps at t = {k * period:.3f} s")
+                    raise PretestError(f"trajectory: joint {j} velocity jumps by {w[i] - prev_w[i]:.3f} rad/s at "
+                                       f"t = {t:.3f} s", MoveRefusal.CONTINUITY, j, w[i] - prev_w[i], t)
                 if prev_a is not None and abs(a[i] - prev_a[i]) / period > lim.jerk * LIMIT_SLACK + 1e-9:
-                    raise ConfigError(f"trajectory: joint {i + 1} jerk over {lim.jerk} rad/s^3 at t = "
-                                      f"{k * period:.3f} s")
+                    raise PretestError(f"trajectory: joint {j} jerk {(a[i] - prev_a[i]) / period:.1f} rad/s^3 over "
+                                       f"{lim.jerk} at t = {t:.3f} s", MoveRefusal.JERK, j,
+                                       (a[i] - prev_a[i]) / period, t)
             prev_w, prev_a = w, a

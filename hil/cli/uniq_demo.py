@@ -9,7 +9,10 @@ The runs (:data:`RUNS`; parameters and their reasons in docs/uniq.md, "The exper
 * ``gain20``: ``voltage`` with the elbow's Kp x 20 (§6);
 * ``fig4`` / ``whatif``: the elbow under a constant current-control torque, the amp segment's frames kept:
   the card's 8 kHz readings against the true mean current; again with 2x inductance and 5x PWM frequency;
-* ``pwm24``: maximum torque at zero velocity under voltage control: the count the card commands (§7.2).
+* ``pwm24``: maximum torque at zero velocity under voltage control: the count the card commands (§7.2);
+* ``sine_current`` / ``sine_voltage``: a sinusoidal path of the elbow about the horizontal (§6's sinusoidal
+  paths), its amplitude ramped in and out over a whole period (the lead-in the pretest accepts), under
+  current control (as ``current``) and voltage control (as ``voltage``: the routine as delivered).
 
 Each tracking run moves the elbow up 1.2 rad, down, and up again (cycloidal legs of 1.6 s under the system
 file's limits, pre-tested), the shoulder held horizontal, 15 kg at the wrist.
@@ -33,6 +36,10 @@ CURRENT_GAINS = ["--kp", "2000,2000", "--kd", "200,200"]
 VOLTAGE_KP = (4000.0, 300.0)  # shoulder, elbow (N*m/rad)
 MOVING = 0.2  # rad/s: a dropout is a run of count-0 samples while the velocity command is at least this
 FIG4_TORQUE = 100.0  # N*m on the hanging elbow: it swings up, the duty crosses mid-range
+SINE_START = (0.0, 0.0, 0.0)  # rad: shoulder and forearm horizontal (the elbow's largest gravity torque)
+SINE = ["--path", "joint-sine", "--amplitude", "0,0,0.2", "--frequency", "0.75", "--move-duration", "1.3",
+        "--lead-in", "1", "--delay", "0.2", "--limits", "1.5,5,50"]  # 0.94 rad/s, 4.9 rad/s^2 at the peaks
+SINE_DURATION = 4.2  # s: 0.2 s at rest, a period (1.33 s) in, one at full amplitude, one out
 
 
 def _kp(scale: float = 1.0) -> list[str]:
@@ -59,6 +66,10 @@ def runs() -> dict[str, Experiment]:
         "pwm24": replace(fig4, name="pwm24", duration=0.01, dpram={ELBOW: {
             "torque_command": round(400.0 / TORQUE_LSB), "drive_mode": DriveMode.VOLTAGE,
             "velocity_command": 0}}),
+        "sine_current": replace(track, name="sine_current", start=SINE_START, duration=SINE_DURATION,
+                                vme=["--mode", "current", *SINE, *CURRENT_GAINS]),
+        "sine_voltage": replace(volt, name="sine_voltage", start=SINE_START, duration=SINE_DURATION,
+                                vme=["--mode", "voltage", *SINE, *_kp()]),
     }
 
 
@@ -135,7 +146,7 @@ def run_all(out: Path, only: tuple[str, ...] = RUNS) -> dict[str, Any]:
         got[key] = run(exps[key], out / "runs")
     results: dict[str, Any] = {}
     tr: dict[str, dict[str, Any]] = {}
-    for k in ("current", "voltage", "fixed", "gain20"):
+    for k in ("current", "voltage", "fixed", "gain20", "sine_current", "sine_voltage"):
         if k in got and (mat := got[k].mat) is not None:
             tr[k] = tracking(mat)
     if "fig4" in got:
@@ -159,6 +170,11 @@ def run_all(out: Path, only: tuple[str, ...] = RUNS) -> dict[str, Any]:
     if "gain20" in tr:
         results["gain20_max_error_rad"] = tr["gain20"]["max_error_rad"]
         results["gain20_dropouts"] = tr["gain20"]["dropouts"]
+    if "sine_current" in tr:
+        results["sine_current_max_error_rad"] = tr["sine_current"]["max_error_rad"]
+    if "sine_voltage" in tr:
+        results["sine_voltage_max_error_rad"] = tr["sine_voltage"]["max_error_rad"]
+        results["sine_voltage_dropouts"] = tr["sine_voltage"]["dropouts"]
     if "pwm24" in got:
         results["pwm_count_max_torque_zero_velocity"] = first_count(got["pwm24"])
     (out / "results.json").write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
@@ -180,7 +196,11 @@ def write_table(path: Path, r: dict[str, Any]) -> None:
             ("gain20_max_error_rad", "elbow max error, voltage, Kp x 20 (rad)", "0.0234"),
             ("gain20_dropouts", "dropouts, Kp x 20", "'increases'"),
             ("pwm_count_max_torque_zero_velocity", "PWM count, max torque at zero velocity", "about 24"),
-            ("whatif_ripple_ratio_2L_5f", "ripple with 2x L and 5x PWM frequency / today's", "one-tenth")]
+            ("whatif_ripple_ratio_2L_5f", "ripple with 2x L and 5x PWM frequency / today's", "one-tenth"),
+            ("sine_current_max_error_rad", "elbow max error, sine with lead-in, current control (rad)",
+             "(sinusoidal paths, §6: not given)"),
+            ("sine_voltage_max_error_rad", "elbow max error, sine with lead-in, voltage control (rad)", "(not given)"),
+            ("sine_voltage_dropouts", "dropouts, sine, voltage control", "(not given)")]
     lines = ["| key | finding | paper | here |", "| --- | --- | --- | --- |"]
     for key, what, paper in rows:
         v = r.get(key)
@@ -209,7 +229,9 @@ def plots(out: Path, tr: dict[str, dict[str, Any]], f4: dict[str, Any] | None) -
         fig.savefig(out / "fig4_current_readings.png", dpi=110)
         plt.close(fig)
     for key, title, name in (("current", "Fig. 5: elbow tracking, current control", "fig5_current_tracking.png"),
-                             ("voltage", "Fig. 6: elbow tracking, voltage control", "fig6_voltage_tracking.png")):
+                             ("voltage", "Fig. 6: elbow tracking, voltage control", "fig6_voltage_tracking.png"),
+                             ("sine_current", "Elbow sine (lead-in), current control", "sine_current_tracking.png"),
+                             ("sine_voltage", "Elbow sine (lead-in), voltage control", "sine_voltage_tracking.png")):
         if key not in tr:
             continue
         d = tr[key]

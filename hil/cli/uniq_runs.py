@@ -39,6 +39,9 @@ class Experiment:
     dpram: dict[int, dict[str, Any]] = field(default_factory=dict)  #: axis -> dual-port words before the start
     listen_amp: bool = False  #: keep every frame of the NAME/amp segment (the cards' readings and commands)
     split: bool = True  #: the support modules as processes of their own (hil vme --module), else one process
+    #: the request record's words (hil.vme.request.MoveRequest.words), written before the clock is released: a
+    #: move the host requests at bus time 0 (the trajectory module takes it at its first period; split only)
+    request: dict[str, Any] | None = None
 
 
 @dataclass
@@ -118,6 +121,13 @@ def run(exp: Experiment, out_dir: Path) -> Result:
                     ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme]
             for module in [k.value for k in ModuleKind] if exp.split else ["all"]:
                 start("vme" if module == "all" else f"vme-{module}", "vme", "--module", module, *cage)
+        if exp.request is not None:  # once the trajectory module has answered (IDLE) the record it will read
+            from hil.memory import layout as L
+            from hil.vme.request import checks, record_view
+
+            answer = record_view(mem, L.VME_ANSWER_RECORD, L.VME_ANSWER)
+            _wait(lambda: checks(mem, answer), JOIN_TIMEOUT, "the trajectory module's answer record", procs)
+            record_view(mem, L.VME_REQUEST_RECORD, L.VME_REQUEST).overwrite(**exp.request)
         if exp.listen_amp:
             listener = can.Bus(interface="hil", channel=f"{name}/amp")
         with can.Bus(interface="hil", channel=name, control_only=True) as ctl:

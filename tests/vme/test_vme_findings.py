@@ -95,7 +95,17 @@ def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> Non
     import numpy as np
     from scipy.io import loadmat
 
-    exp = replace(demo.runs()["voltage"], duration=0.4, listen_amp=True)
+    from hil.memory.layout import MoveKind
+    from hil.vme.request import MoveRequest
+    from hil.vme.trajectory import Limits
+
+    # the voltage run holding its start pose, and a move the host requests at bus time 0 (the trajectory module
+    # takes it at its first period): the same request at the same bus time gives the same run
+    lim = (Limits(1.5, 5.0, 50.0),) * 3
+    stops = ((-2.9, 2.9), (-1.7, 1.7), (-2.7, 2.7))
+    move = MoveRequest(MoveKind.JOINT, (demo.ELBOW,), 1, lim, stops, (0.0, 0.0, -0.3))
+    held = ["--mode", "voltage", "--kp", ",".join(repr(k) for k in demo.VOLTAGE_KP)]
+    exp = replace(demo.runs()["voltage"], duration=0.4, listen_amp=True, vme=held, request=move.words())
     a = run(replace(exp, name="same-a"), tmp_path)
     b = run(replace(exp, name="same-b"), tmp_path)
     fa = [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in a.amp_frames]
@@ -105,6 +115,7 @@ def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> Non
     da, db = loadmat(a.mat), loadmat(b.mat)
     for key in ("q", "tau", "pwm", "w_observer"):
         assert np.array_equal(da[key], db[key]), key
+    assert da["qd"][-1, 1] - da["qd"][0, 1] > 0.1  # the requested move played (from -0.6 towards -0.3)
 
 
 def test_the_module_processes_follow_the_one_process_cage_to_the_records_rounding(tmp_path: Path) -> None:

@@ -10,7 +10,11 @@ on and then follows a trajectory (each axis 0.2 rad out and back, one move every
 Measured:
 
 * RSS and open file descriptors of every process (the host, the bus server, plant, drives, cards, the
-  SYNC producer) from /proc at the start (after servo-on) and at the end;
+  SYNC producer) from /proc at the start (after servo-on) and at the end. RSS in two parts: private
+  (``RssAnon``: the heap, where a leak shows) and shared (``RssShmem`` + ``RssFile``: the pages of the
+  bus's rings, the global memory and the libraries this process has touched so far). A process's shared
+  part grows as it touches more of a fixed-size mapping (the host writes into every receiver's ring at
+  wherever its head is), up to that mapping's size, and costs the machine nothing more;
 * frames lost: frames a node sent that did not reach a receiver. The bus never drops a frame (a full
   ring holds its sender back), so a loss shows as an overrun or an error: those reported to an untimed
   python-can listener on SYNC and every axis's RPDO1 (its per-sample command), and every client's rx/tx
@@ -19,7 +23,7 @@ Measured:
   (SYNC k to SYNC k+1) in which some axis's RPDO1 did not arrive, and SYNCs missing from a gap of more
   than 1.5 periods between bus-stamped SYNCs.
 
-Verdict (printed): PASS when 0 frames are lost, and per process the RSS grew by at most
+Verdict (printed): PASS when 0 frames are lost, and per process the private RSS grew by at most
 ``--rss-bound`` MiB (default 5) and the fd count did not grow (``--fd-bound``, default 0). The missed
 samples are printed beside it; ``--strict`` fails on any of them too.
 """
@@ -57,14 +61,38 @@ def soak_system(transport: str) -> System:
     return dataclasses.replace(base, time_mode=TimeMode.PACED, bus=dataclasses.replace(base.bus, transport=transport))
 
 
-def rss_bytes(pid: int) -> int | None:
+def rss_bytes(pid: int, fields: tuple[str, ...] = ("VmRSS",)) -> int | None:
+    """The sum of ``fields`` (kB lines of /proc/PID/status) in bytes, or None if the process is gone."""
     try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) * 1024
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
     except OSError:
         return None
-    return None
+    values = {k: int(v.split()[0]) * 1024 for k, _, v in (line.partition(":") for line in lines) if k in fields}
+    return sum(values.values()) if len(values) == len(fields) else None
+
+
+def private_rss(pid: int) -> int | None:
+    return rss_bytes(pid, ("RssAnon",))
+
+
+def shared_rss(pid: int) -> int | None:
+    return rss_bytes(pid, ("RssShmem", "RssFile"))
+
+
+def shared_mapped(pid: int) -> int | None:
+    """Bytes of the shared mappings (the bus's rings, the global memory) of a process: what its shared
+    RSS can grow to."""
+    try:
+        lines = Path(f"/proc/{pid}/maps").read_text().splitlines()
+    except OSError:
+        return None
+    total = 0
+    for line in lines:
+        span, perms = line.split()[:2]
+        if "s" in perms:
+            lo, hi = (int(x, 16) for x in span.split("-"))
+            total += hi - lo
+    return total
 
 
 def fd_count(pid: int) -> int | None:
@@ -74,8 +102,8 @@ def fd_count(pid: int) -> int | None:
         return None
 
 
-def snapshot(pids: dict[str, int]) -> dict[str, tuple[int | None, int | None]]:
-    return {name: (rss_bytes(pid), fd_count(pid)) for name, pid in pids.items()}
+def snapshot(pids: dict[str, int]) -> dict[str, tuple[int | None, int | None, int | None]]:
+    return {name: (private_rss(pid), shared_rss(pid), fd_count(pid)) for name, pid in pids.items()}
 
 
 @dataclasses.dataclass
@@ -228,15 +256,18 @@ def main() -> int:
             listener_bus.shutdown()
     print(f"{elapsed:.0f} s, {done.moves} moves, {listener.syncs} SYNCs seen; drives faulted and recovered "
           f"{len(done.recoveries)} times{': ' + '; '.join(done.recoveries[:3]) if done.recoveries else ''}")
-    print(f"{'process':>10} {'RSS start MiB':>14} {'RSS end MiB':>12} {'growth':>8} {'fds start':>10} {'fds end':>8}")
+    print(f"{'process':>10} {'private RSS MiB':>16} {'growth':>8} {'shared RSS MiB':>15} {'growth':>8} "
+          f"{'fds start':>10} {'fds end':>8}")
     worst: list[str] = []
     for name in pids:
-        (r0, f0), (r1, f1) = start[name], end[name]
+        (r0, s0, f0), (r1, s1, f1) = start[name], end[name]
         growth = (r1 - r0) / MIB if r0 is not None and r1 is not None else float("nan")
+        shared_growth = (s1 - s0) / MIB if s0 is not None and s1 is not None else float("nan")
         fd_growth = f1 - f0 if f0 is not None and f1 is not None else None
-        print(f"{name:>10} {_mib(r0):>14} {_mib(r1):>12} {growth:>8.2f} {f0!s:>10} {f1!s:>8}")
+        print(f"{name:>10} {_mib(r0) + ' -> ' + _mib(r1):>16} {growth:>8.2f} {_mib(s0) + ' -> ' + _mib(s1):>15} "
+              f"{shared_growth:>8.2f} {f0!s:>10} {f1!s:>8}")
         if not growth <= args.rss_bound:
-            worst.append(f"{name} RSS +{growth:.2f} MiB")
+            worst.append(f"{name} private RSS +{growth:.2f} MiB")
         if fd_growth is None or fd_growth > args.fd_bound:
             worst.append(f"{name} fds {f0} -> {f1}")
     lost = len(listener.errors) + len(problems)
@@ -250,7 +281,8 @@ def main() -> int:
         failures.append(f"{lost} losses (errors or overruns) reported")
     if args.strict and missed:
         failures.append(f"{missed} missed samples")
-    bound = (f"bound: 0 lost{', 0 missed' if args.strict else ''}, RSS growth <= {args.rss_bound:g} MiB and "
+    print(f"shared RSS is bounded by the shared mappings' size: the host's are {_mib(shared_mapped(os.getpid()))} MiB")
+    bound = (f"bound: 0 lost{', 0 missed' if args.strict else ''}, private RSS growth <= {args.rss_bound:g} MiB and "
              f"fd growth <= {args.fd_bound} per process")
     print(f"verdict: {'PASS' if not failures else 'FAIL: ' + '; '.join(failures)} ({bound})")
     return 0 if not failures else 1

@@ -142,6 +142,10 @@ def run(exp: Experiment, out_dir: Path) -> Result:
             while (msg := listener.recv(timeout=0.5)) is not None:
                 frames.append(msg)
         lines = {node: (path.read_text().strip().splitlines() or [""])[-1] for node, path in logs.items()}
+        # a node that failed (a traceback) leaves a run whose figures mean nothing: say so, write nothing
+        if failed := [f"{node} exited with {p.returncode} ({lines[node]})" for node, p in zip(logs, procs, strict=True)
+                      if p.returncode not in (None, 0)]:
+            raise ConfigError(f"{exp.name}: " + "; ".join(failed))
         if exp.vme is not None and not mat.exists():
             said = lines.get("vme", lines.get("vme-logger"))
             raise ConfigError(f"{exp.name}: the data logger wrote no file ({said})")

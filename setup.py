@@ -7,4 +7,6 @@ its ctypes path (HIL_PURE_PYTHON=1 selects that path on purpose).
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("hil._native", ["hil/_native.c"], optional=True, extra_compile_args=["-O2"])])
+setup(ext_modules=[Extension("hil._native", ["hil/_native.c"], optional=True, extra_compile_args=["-O2"]),
+                   Extension("hil.amplifier._rl", ["hil/amplifier/_rl.c"], optional=True,
+                             extra_compile_args=["-O2", "-ffp-contract=off"])])

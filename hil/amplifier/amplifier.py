@@ -41,12 +41,22 @@ regenerated into the shunt is counted in :attr:`PwmAmplifier.shunt_energy`.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 from hil.amplifier import commutation, rl
 from hil.amplifier.params import PWM_COUNTS, BusParams, MotorParams
 from hil.errors import HilError
+
+#: a latched PWM command: (count, reverse, commutation sector, braking bridge, shunt on)
+Command = tuple[int, bool, int, bool, bool]
+#: what one advance's loop returns: (end current, time into the PWM period, the command latched at the end,
+#: ∫ k i dt, ∫ i dt, ∫ i² dt, ∫ i_bus dt)
+LoopResult = tuple[float, float, Command, float, float, float, float]
+Loop = Callable[..., LoopResult]
 
 BLEEDER_RESISTANCE = 1000.0  # Ω across the bus: what discharges it once the supply is off
 _EPS = 1e-12  # s: times closer than this to a switching edge are on it
@@ -77,7 +87,7 @@ class PwmAmplifier:
 
     def __init__(self, motor: MotorParams | None = None, bus: BusParams | None = None,
                  connection: Connection = Connection.SIX_STEP, *, pwm_phase: float = 0.0,
-                 trace: bool = False) -> None:
+                 trace: bool = False, compiled: bool = True) -> None:
         self.motor = motor or MotorParams()
         self.bus = bus or BusParams()
         self.connection = connection
@@ -95,8 +105,13 @@ class PwmAmplifier:
         self.shunt_energy = 0.0  # J dumped into the load resistors
         # the PWM period runs from construction shifted by pwm_phase (0..1 of a period)
         self._in_period = (pwm_phase % 1.0) * self._period or self._period  # == period: at a start
-        self._pending = (0, False, 0, False, False)  # count, reverse, sector, braking, shunt
-        self._count, self._reverse, self._sector, self._braking, self._shunt = self._pending
+        #: (count, reverse, sector, braking, shunt): the command latched (state) and the next (pending)
+        self._pending: Command = (0, False, 0, False, False)
+        self._state: Command = self._pending
+        self._six = connection is Connection.SIX_STEP
+        self._kph = self.motor.k_phase
+        self._pole_pairs = self.motor.pole_pairs
+        self._loop: Loop = _native.advance if compiled and _native is not None else _advance_loop
         self.mean_current = 0.0  # A, over the last advance
         self.trace: list[tuple[float, float]] | None = [(0.0, 0.0)] if trace else None
 
@@ -122,7 +137,12 @@ class PwmAmplifier:
 
     @property
     def duty(self) -> float:
-        return self._count / PWM_COUNTS
+        return self._state[0] / PWM_COUNTS
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`advance` runs the compiled loop (hil/amplifier/_rl.c)."""
+        return self._loop is not _advance_loop
 
     # --- the mechanics' side ------------------------------------------------------------------
 
@@ -131,74 +151,29 @@ class PwmAmplifier:
         electromagnetic torque (N·m, motor side) over the interval."""
         if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(motor_angle) and math.isfinite(motor_velocity)):
             raise AmplifierError(f"advance needs a finite dt > 0 and a finite angle and velocity, got {dt!r}")
-        six = self.connection is Connection.SIX_STEP
-        kph = self.motor.k_phase
-        pp = self.motor.pole_pairs
-        r, tau, period = self._r, self._tau, self._period
-        v_bus = self.bus_voltage
-        powered = self.powered
-        trace = self.trace
-        i = self.current
-        # the latched command and the period's clock as locals: this loop is the 8 kHz hot path
-        in_period = self._in_period
-        count, reverse, sector_, braking = self._count, self._reverse, self._sector, self._braking
-        on_state, diode_state = rl.on_state, rl.diode_state
-        el_angle, pair_factor, sector_of = commutation.electrical_angle, commutation.pair_factor, commutation.sector
-        torque_impulse = q_sum = q2_sum = qb_sum = 0.0
-        t = 0.0
-        while dt - t > _EPS:
-            if in_period >= period - _EPS:  # a PWM period starts: the command reloads
-                in_period = 0.0
-                count, reverse, sector_, braking, self._shunt = self._pending
-            t_on = count * period / PWM_COUNTS
-            on = in_period < t_on - _EPS
-            h = (t_on if on else period) - in_period
-            if h > dt - t:
-                h = dt - t
-            if six:
-                theta_e = el_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
-                k = kph * pair_factor(sector_ if powered else sector_of(theta_e), theta_e)
-            else:
-                k = 0.0
-            e = k * motor_velocity
-            if not powered or (on and braking):
-                seg = on_state(i, 0.0, e, h, r, tau, v_bus)  # phases shorted
-            elif on:
-                seg = on_state(i, -v_bus if reverse else v_bus, e, h, r, tau, v_bus)
-            elif braking:
-                seg = diode_state(i, -v_bus, v_bus, e, h, r, tau, v_bus)  # all open: back to the bus
-            elif reverse:
-                seg = diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
-            else:
-                seg = diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
-            i, dq, dq2, dqb = seg
-            torque_impulse += k * dq
-            q_sum += dq
-            q2_sum += dq2
-            qb_sum += dqb
-            t += h
-            in_period += h
-            if trace is not None:
-                trace.append((self.time + t, i))
-        self._in_period = in_period
-        self._count, self._reverse, self._sector, self._braking = count, reverse, sector_, braking
+        loop = self._loop if self.trace is None else _advance_loop
+        i, self._in_period, self._state, torque_impulse, q_sum, q2_sum, qb_sum = loop(
+            self.current, self._in_period, self._state, self._pending, dt, motor_angle, motor_velocity,
+            self._six, self.powered, self._kph, self._pole_pairs, self._r, self._tau, self._period,
+            self.bus_voltage, PWM_COUNTS, _EPS, self.trace, self.time)
         self.current = i
         self.time += dt
         self.bus_current = qb_sum / dt
         self.mean_current = q_sum / dt
         self._advance_bus(dt)
-        self._advance_temperature(dt, r * q2_sum / dt)
+        self._advance_temperature(dt, self._r * q2_sum / dt)
         return torque_impulse / dt
 
     def _advance_bus(self, dt: float) -> None:
         b = self.bus
-        g_load = (1.0 / b.shunt_resistance if self._shunt and self.powered else 0.0) + (
+        shunt = self._state[4]
+        g_load = (1.0 / b.shunt_resistance if shunt and self.powered else 0.0) + (
             0.0 if self.powered else 1.0 / BLEEDER_RESISTANCE)
         v0 = self.bus_voltage
         v_end = self._rc(v0, dt, g_load, with_supply=self.powered)
         if self.powered and v_end > b.supply_voltage:
             v_end = self._rc(v0, dt, g_load, with_supply=False)  # the rectifier blocks
-        if self._shunt and self.powered:
+        if shunt and self.powered:
             v_mean = 0.5 * (v0 + v_end)
             self.shunt_energy += v_mean * v_mean / b.shunt_resistance * dt
         self.bus_voltage = max(0.0, v_end)
@@ -216,3 +191,67 @@ class PwmAmplifier:
         m = self.motor
         t_inf = m.ambient + power * m.thermal_resistance
         self.temperature = t_inf + (self.temperature - t_inf) * math.exp(-dt / m.thermal_time_constant)
+
+
+def _advance_loop(i: float, in_period: float, state: Command, pending: Command, dt: float, motor_angle: float,
+                  motor_velocity: float, six: bool, powered: bool, kph: float, pp: int, r: float, tau: float,
+                  period: float, v_bus: float, counts: int, eps: float, trace: list[tuple[float, float]] | None,
+                  time: float) -> LoopResult:
+    """The switching sub-intervals of one :meth:`PwmAmplifier.advance` (the pure-Python path; _rl.c's
+    ``advance`` is this loop compiled): the end current and the PWM clock, the latched command, and the
+    integrals of the torque factor times current, of the current, its square and the bus current."""
+    count, reverse, sector_, braking, _shunt = state
+    on_state, diode_state = rl.on_state, rl.diode_state
+    el_angle, pair_factor, sector_of = commutation.electrical_angle, commutation.pair_factor, commutation.sector
+    torque_impulse = q_sum = q2_sum = qb_sum = 0.0
+    t = 0.0
+    while dt - t > eps:
+        if in_period >= period - eps:  # a PWM period starts: the command reloads
+            in_period = 0.0
+            state = pending
+            count, reverse, sector_, braking, _shunt = state
+        t_on = count * period / counts
+        on = in_period < t_on - eps
+        h = (t_on if on else period) - in_period
+        if h > dt - t:
+            h = dt - t
+        if six:
+            theta_e = el_angle(motor_angle + motor_velocity * (t + 0.5 * h), pp)
+            k = kph * pair_factor(sector_ if powered else sector_of(theta_e), theta_e)
+        else:
+            k = 0.0
+        e = k * motor_velocity
+        if not powered or (on and braking):
+            seg = on_state(i, 0.0, e, h, r, tau, v_bus)  # phases shorted
+        elif on:
+            seg = on_state(i, -v_bus if reverse else v_bus, e, h, r, tau, v_bus)
+        elif braking:
+            seg = diode_state(i, -v_bus, v_bus, e, h, r, tau, v_bus)  # all open: back to the bus
+        elif reverse:
+            seg = diode_state(i, -v_bus, 0.0, e, h, r, tau, v_bus)
+        else:
+            seg = diode_state(i, 0.0, v_bus, e, h, r, tau, v_bus)
+        i, dq, dq2, dqb = seg
+        torque_impulse += k * dq
+        q_sum += dq
+        q2_sum += dq2
+        qb_sum += dqb
+        t += h
+        in_period += h
+        if trace is not None:
+            trace.append((time + t, i))
+    return i, in_period, state, torque_impulse, q_sum, q2_sum, qb_sum
+
+
+def _load_native() -> Any:
+    """hil/amplifier/_rl.c when it was built (setup.py, optional) and HIL_PURE_PYTHON is not set."""
+    if os.environ.get("HIL_PURE_PYTHON"):
+        return None
+    try:
+        from hil.amplifier import _rl  # type: ignore[attr-defined, unused-ignore]
+    except ImportError:
+        return None
+    return _rl
+
+
+_native = _load_native()

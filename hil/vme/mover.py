@@ -46,6 +46,7 @@ class Mover:
         self.steps = math.ceil(base.end / period - 1e-9)  # periods until it ends
         self.playing: MoveRequest | None = None  # the accepted request being played
         self.answer: dict[str, Any] = {}
+        self.played: dict[str, Any] = {}  # the answer that accepted the move playing (its DONE repeats it)
         self.answered = 0
         self.refused = 0
         self._resume()
@@ -71,6 +72,8 @@ class Mover:
                 move = MoveRequest.of(req)
                 self._take(move, move.plan(ans.start_pose, self.period), start)
                 self.playing = move if ans.state is MoveState.PLAYING else None
+                self.played = self._words(MoveState.PLAYING, ans.request, start_pose=ans.start_pose,
+                                          end_pose=ans.end_pose)
                 log.info("trajectory: resumed request %d (%s) from its answer", ans.request, ans.state.name.lower())
                 return
             except PretestError:
@@ -88,14 +91,22 @@ class Mover:
     def _answer(self, state: MoveState, request: int, reason: MoveRefusal = MoveRefusal.NONE, axis: int = 0,
                 value: float = 0.0, at: float = 0.0, start_pose: tuple[float, ...] | None = None,
                 end_pose: tuple[float, ...] | None = None) -> None:
+        self._write(self._words(state, request, reason, axis, value, at, start_pose, end_pose))
+
+    def _write(self, words: dict[str, Any]) -> None:
+        self.answer = words
+        self.answer_view.overwrite(**words)
+
+    def _words(self, state: MoveState, request: int, reason: MoveRefusal = MoveRefusal.NONE, axis: int = 0,
+               value: float = 0.0, at: float = 0.0, start_pose: tuple[float, ...] | None = None,
+               end_pose: tuple[float, ...] | None = None) -> dict[str, Any]:
         words: dict[str, Any] = {"state": int(state), "reason": int(reason), "request": request, "axis": axis,
                                  "value": _micro(value), "at": max(0, min((1 << 32) - 1, round(at / MICRO))),
                                  "start": max(0, self.origin), "end": max(0, self.origin + self.steps)}
         for n in range(L.VME_AXES):
             words[f"from{n}"] = _micro(start_pose[n]) if start_pose is not None else 0
             words[f"to{n}"] = _micro(end_pose[n]) if end_pose is not None else 0
-        self.answer = words
-        self.answer_view.overwrite(**words)
+        return words
 
     # ------------------------------------------------------------------ every period
     def time(self, n: int, t: float) -> float:
@@ -111,8 +122,7 @@ class Mover:
         """Period ``n``: end a played move, then take a new request if there is one."""
         moving = n - self.origin < self.steps
         if self.playing is not None and not moving:
-            self._answer(MoveState.DONE, self.playing.number, start_pose=self._poses("from"),
-                         end_pose=self._poses("to"))
+            self._write(self.played | {"state": int(MoveState.DONE)})  # (after a busy refusal too)
             log.info("trajectory: request %d done", self.playing.number)
             self.playing = None
         snap = self._request()
@@ -135,10 +145,8 @@ class Mover:
         self._take(move, traj, n)
         end = tuple(traj.at(traj.end)[0])
         log.info("trajectory: request %d accepted: %s, %.3f s", number, move.kind.name.lower(), traj.end)
-        self._answer(MoveState.PLAYING, number, start_pose=held, end_pose=end)
-
-    def _poses(self, key: str) -> tuple[float, ...]:
-        return tuple(self.answer.get(f"{key}{n}", 0) * MICRO for n in range(L.VME_AXES))
+        self.played = self._words(MoveState.PLAYING, number, start_pose=held, end_pose=end)
+        self._write(self.played)
 
     def _end_pose(self) -> tuple[float, ...]:
         q = self.plan.at(self.plan.end)[0]

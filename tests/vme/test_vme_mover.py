@@ -83,3 +83,21 @@ def test_a_restarted_generator_resumes_the_move_bit_for_bit(mem: GlobalMemory) -
     assert answer(mem).state is MoveState.DONE
     done = Mover(mem, hold(), P)  # restarted after the end: holds the end pose (the sine's start)
     assert done.playing is None and done.pose(6000, 6.0) == pytest.approx(START, abs=1e-6)
+
+
+def test_a_request_while_a_move_plays_is_refused_and_the_move_still_ends_done_with_its_own_answer(
+        mem: GlobalMemory) -> None:
+    mover = Mover(mem, hold(), P)
+    view = record_view(mem, L.VME_REQUEST_RECORD, L.VME_REQUEST)
+    move = MoveRequest(MoveKind.JOINT, (3,), 1, LIM, STOPS, (0.0, 0.0, 0.3))
+    view.overwrite(**move.words())
+    mover.poll(0, 0.0)
+    view.overwrite(**(move.words() | {"request": 2, "target2": -300_000}))
+    mover.poll(100, 0.1)
+    ans = answer(mem)
+    assert ans.state is MoveState.REFUSED and ans.reason is MoveRefusal.BUSY and ans.request == 2
+    for n in range(101, 1000):
+        mover.poll(n, n * P)
+    ans = answer(mem)
+    assert ans.state is MoveState.DONE and ans.request == 1, ans
+    assert ans.start_pose == pytest.approx(START, abs=1e-6) and ans.end_pose[2] == pytest.approx(0.3, abs=1e-6)

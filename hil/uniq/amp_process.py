@@ -58,10 +58,9 @@ from hil.uniq.link import (
     COMMAND_ID_BASE,
     SEGMENT,
     CommandFlag,
-    Sensed,
     check_axis,
-    pack_sensed,
-    parse_command,
+    pack_sensed_values,
+    parse_command_raw,
     sensed_frame,
 )
 from hil.uniq.params import RESOLVER_LSB, AxisParams
@@ -74,6 +73,8 @@ WATCHDOG_PERIODS = 8
 STD_MASK = 0x7FF
 BAD_FRAMES_LOGGED = 3  # the first bad frames of a process are logged, the rest only counted
 MAX_SHAFT_VELOCITY = 1e4  # rad/s at the motor: a shaft frame beyond this (or NaN) is refused as a bad value
+# the command's flags tested as plain ints (an IntFlag operation costs microseconds at 8 kHz)
+_REVERSE, _REGEN, _SHUNT = CommandFlag.REVERSE.value, CommandFlag.REGEN.value, CommandFlag.SHUNT.value
 
 
 @dataclass
@@ -132,7 +133,7 @@ class AmpProcess:
         self._origin_ns: int | None = None
         self.index = 0  # card periods since the origin
         self._quiet = 0  # card periods since the last command
-        self._command: tuple[int, CommandFlag, int] | None = None
+        self._command: tuple[int, int, int] | None = None  # count, CommandFlag bits, resolver word
         self._pending: float | None = None  # start of the card period whose command is still to apply
         self._torque_sum = 0.0
         self._last_torque = 0.0
@@ -145,7 +146,7 @@ class AmpProcess:
     def _handle(self, msg: can.Message) -> bool:
         """Take one frame; True when it is a command (of the period under way)."""
         if msg.channel == SEGMENT:
-            cmd = parse_command(msg, self.axis)
+            cmd = parse_command_raw(msg, self.axis)
             if cmd is None:
                 self._bad(msg)
                 return False
@@ -224,9 +225,8 @@ class AmpProcess:
             self._finish(self._pending)
         amp = self.amp
         angle, velocity = self._shaft_at(t)
-        s = amp.sensed()
-        pack_sensed(self._sensed, Sensed(angle, velocity, s.phase_current, s.bus_voltage, s.bus_current,
-                                         s.motor_temperature, self._last_torque, s.powered, amp.mean_current))
+        pack_sensed_values(self._sensed, angle, velocity, amp.current, amp.bus_voltage, amp.bus_current,
+                           amp.temperature, self._last_torque, amp.powered, amp.mean_current)
         try:
             self.bus.send(self._sensed)
         except can.CanError:
@@ -266,8 +266,8 @@ class AmpProcess:
                 amp.power(True)
                 log.warning("axis %d: commands again: power on", self.axis)
             try:
-                amp.command(count, bool(flags & CommandFlag.REVERSE), resolver * RESOLVER_LSB,
-                            bool(flags & CommandFlag.REGEN), bool(flags & CommandFlag.SHUNT))
+                amp.command(count, flags & _REVERSE != 0, resolver * RESOLVER_LSB, flags & _REGEN != 0,
+                            flags & _SHUNT != 0)
             except AmplifierError:
                 self.stats.bad_frames += 1
                 return

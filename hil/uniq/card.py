@@ -61,6 +61,20 @@ TWO_PI = 2.0 * math.pi
 WORDS = 1 << 16
 STD_MASK = 0x7FF
 _STRAIN_LSB = TORQUE_LSB  # the strain gauge's word has the dual-port torque's scale (layout: both 0.02 N*m)
+# the sample's flags as plain ints (an IntFlag or IntEnum operation costs microseconds at 8 kHz)
+_AMPLIFIER_OFF, _TORQUE_LIMIT = UniqFault.AMPLIFIER_OFF.value, UniqFault.TORQUE_LIMIT.value
+_REGEN_DROPOUT, _OVER_TEMPERATURE = UniqFault.REGEN_DROPOUT.value, UniqFault.OVER_TEMPERATURE.value
+_VOLTAGE = DriveMode.VOLTAGE.value
+_REVERSE, _REGEN_SHUNT = CommandFlag.REVERSE.value, (CommandFlag.REGEN | CommandFlag.SHUNT).value
+_FAULT_FLAGS: dict[int, UniqFault] = {}
+
+
+def _fault_flags(bits: int) -> UniqFault:
+    """``UniqFault(bits)``, each combination built once."""
+    flags = _FAULT_FLAGS.get(bits)
+    if flags is None:
+        flags = _FAULT_FLAGS[bits] = UniqFault(bits)
+    return flags
 
 
 def _i16(x: float) -> int:
@@ -142,29 +156,29 @@ class UniqCard:
             self._quiet = 0
             self.last = s
         dp = self._dpram.read()
-        faults = UniqFault(0)
+        faults = 0  # UniqFault bits as a plain int: an IntFlag operation costs microseconds at 8 kHz
         lost = s is None or self._quiet >= self.amp_lost_after
         if lost or (s is not None and (not s.powered or s.bus_voltage < self._undervoltage)):
-            faults |= UniqFault.AMPLIFIER_OFF
+            faults |= _AMPLIFIER_OFF
         angle = s.angle if s is not None else 0.0
         velocity = s.velocity if s is not None else 0.0
         current = s.current if s is not None else 0.0
-        if dp.drive_mode == DriveMode.VOLTAGE:
+        if dp.drive_mode == _VOLTAGE:
             cmd = self.voltage.step(dp.torque_command, dp.velocity_command)
             stats.voltage_samples += 1
         else:
             cmd = self.current.step(dp.torque_command * TORQUE_LSB, current, velocity)
             stats.current_samples += 1
-        if faults & UniqFault.AMPLIFIER_OFF:
+        if faults & _AMPLIFIER_OFF:
             self.current.reset()  # no integral wind-up against an amplifier that is not there
         if cmd.torque_limit:
-            faults |= UniqFault.TORQUE_LIMIT
+            faults |= _TORQUE_LIMIT
             stats.torque_limits += 1
         if cmd.regen and cmd.count == 0 and dp.torque_command != 0:
-            faults |= UniqFault.REGEN_DROPOUT
+            faults |= _REGEN_DROPOUT
             stats.dropouts += 1
         if s is not None and s.temperature > self._hot:
-            faults |= UniqFault.OVER_TEMPERATURE
+            faults |= _OVER_TEMPERATURE
         resolver = math.floor((angle % TWO_PI) / RESOLVER_LSB) % WORDS
         joint = ((angle / GEAR_RATIO) % TWO_PI) / RESOLVER_LSB
         coarse = math.floor(joint)
@@ -178,19 +192,18 @@ class UniqCard:
             values[ix[4]] = _i16(s.torque * GEAR_RATIO / _STRAIN_LSB)
             values[ix[5]] = _u16(s.bus_voltage * 100.0)
             values[ix[6]] = _i16(s.bus_current * 1000.0)
-        values[ix[7]] = int(faults)
+        values[ix[7]] = faults
         values[ix[8]] = cmd.count
         values[ix[9]] = 1 if cmd.regen else 0
         values[ix[10]] = (values[ix[10]] + 1) & 0xFFFFFFFF
         self._sensors.store()
-        flags = (CommandFlag.REVERSE if cmd.reverse else 0) | (CommandFlag.REGEN | CommandFlag.SHUNT if cmd.regen
-                                                                else 0)
-        pack_command(self._command, cmd.count, flags, resolver)
+        pack_command(self._command, cmd.count, (_REVERSE if cmd.reverse else 0) | (_REGEN_SHUNT if cmd.regen else 0),
+                     resolver)
         try:
             self.bus.send(self._command)
         except can.CanError:
             log.debug("command frame not sent", exc_info=True)
-        self.faults = faults
+        self.faults = _fault_flags(faults)
         self.last_command = cmd
         return cmd
 

@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import math
 import struct
-from dataclasses import dataclass
 from enum import IntFlag
+from typing import NamedTuple
 
 import can
 
@@ -51,8 +51,18 @@ class CommandFlag(IntFlag):
     SHUNT = 0x04  # the load resistors on the bus
 
 
-@dataclass(frozen=True, slots=True)
-class Sensed:
+# the hot paths test and set flags as plain ints: an IntFlag operation costs microseconds at 8 kHz
+_POWERED = SensedFlag.POWERED.value
+_COMMAND_FLAGS = int(CommandFlag.REVERSE | CommandFlag.REGEN | CommandFlag.SHUNT)
+_unpack_sensed = SENSED_LAYOUT.unpack
+_pack_sensed = SENSED_LAYOUT.pack_into
+_unpack_command = COMMAND_LAYOUT.unpack
+_isfinite = math.isfinite
+
+
+class Sensed(NamedTuple):
+    """A named tuple (built at 8 kHz: a tuple costs a fraction of a frozen dataclass)."""
+
     angle: float  # rad, motor side
     velocity: float  # rad/s, motor side
     current: float  # A, the conducting pair, instantaneous
@@ -79,19 +89,29 @@ def sensed_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
 
 
 def pack_sensed(msg: can.Message, s: Sensed) -> None:
-    SENSED_LAYOUT.pack_into(msg.data, 0, s.angle, s.velocity, s.current, s.bus_voltage, s.bus_current,
-                            s.temperature, s.torque, s.mean_current, SensedFlag.POWERED if s.powered else 0)
+    pack_sensed_values(msg, s.angle, s.velocity, s.current, s.bus_voltage, s.bus_current, s.temperature, s.torque,
+                       s.powered, s.mean_current)
+
+
+def pack_sensed_values(msg: can.Message, angle: float, velocity: float, current: float, bus_voltage: float,
+                       bus_current: float, temperature: float, torque: float, powered: bool,
+                       mean_current: float) -> None:
+    """:func:`pack_sensed` without building a :class:`Sensed` (the amplifier's 8 kHz path)."""
+    _pack_sensed(msg.data, 0, angle, velocity, current, bus_voltage, bus_current, temperature, torque, mean_current,
+                 _POWERED if powered else 0)
 
 
 def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
     """The sensed values of axis ``axis``'s frame, None for anything else (a non-finite value too)."""
-    if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(msg.data) != SENSED_LAYOUT.size:
+    data = msg.data
+    if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(data) != SENSED_LAYOUT.size:
         return None
-    values = SENSED_LAYOUT.unpack(msg.data)
-    if not all(math.isfinite(x) for x in values[:-1]):
+    a, w, i, v, ib, temp, tq, mean, flags = _unpack_sensed(data)
+    isfinite = _isfinite
+    if not (isfinite(a) and isfinite(w) and isfinite(i) and isfinite(v) and isfinite(ib) and isfinite(temp)
+            and isfinite(tq) and isfinite(mean)):
         return None  # a bad frame: no reading of a real sensor is NaN or infinite
-    a, w, i, v, ib, temp, tq, mean, flags = values
-    return Sensed(a, w, i, v, ib, temp, tq, bool(flags & SensedFlag.POWERED), mean)
+    return Sensed(a, w, i, v, ib, temp, tq, flags & _POWERED != 0, mean)
 
 
 def command_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:
@@ -107,7 +127,15 @@ def pack_command(msg: can.Message, count: int, flags: int, resolver: int) -> Non
 
 def parse_command(msg: can.Message, axis: int) -> tuple[int, CommandFlag, int] | None:
     """(count, flags, resolver word) of axis ``axis``'s command frame, None for anything else."""
-    if msg.arbitration_id != COMMAND_ID_BASE + axis or msg.is_extended_id or len(msg.data) != COMMAND_LAYOUT.size:
+    cmd = parse_command_raw(msg, axis)
+    return None if cmd is None else (cmd[0], CommandFlag(cmd[1]), cmd[2])
+
+
+def parse_command_raw(msg: can.Message, axis: int) -> tuple[int, int, int] | None:
+    """:func:`parse_command` with the flags as a plain int (the :class:`CommandFlag` bits; the amplifier's
+    8 kHz path)."""
+    data = msg.data
+    if msg.arbitration_id != COMMAND_ID_BASE + axis or msg.is_extended_id or len(data) != COMMAND_LAYOUT.size:
         return None
-    count, flags, resolver = COMMAND_LAYOUT.unpack(msg.data)
-    return count, CommandFlag(flags & 0x07), resolver
+    count, flags, resolver = _unpack_command(data)
+    return count, flags & _COMMAND_FLAGS, resolver

@@ -107,12 +107,13 @@ def test_a_malformed_request_and_one_while_a_move_plays_are_refused_and_the_modu
 
 def test_a_sine_with_a_lead_in_is_accepted_and_tracked_within_a_bound(system: System) -> None:
     with Host.attach(system) as host:
-        move = uniq_move.Move(MoveKind.SINE, (ELBOW,), amplitude=(0.0, 0.0, 0.03), frequency=1.5, duration=0.6,
+        move = uniq_move.Move(MoveKind.SINE, (ELBOW,), amplitude=(0.0, 0.0, 0.015), frequency=2.0, duration=0.5,
                               lead_in=1)
         out = uniq_move.run(host, move, settle=0.05, timeout=1.0)
         ans = answer(host)
     elbow = out["axes"][str(ELBOW)]
-    assert ans.state is MoveState.DONE and ans.end - ans.start == pytest.approx(2.0), ans  # 1 period in, 1, 1 out
+    assert ans.state is MoveState.DONE and ans.end - ans.start == pytest.approx(1.5), ans  # 1 period in, 1, 1 out
     assert out["ok"], out
-    assert elbow["highest"] - elbow["lowest"] > 0.05  # it swung (2 x 0.03 rad, less the error)
-    assert 0 < elbow["max_tracking_error"] < 0.01, elbow  # current control, eq. 1 with the feedforward
+    assert elbow["highest"] - elbow["lowest"] > 0.02  # it swung (2 x 0.015 rad, less the error)
+    # current control, eq. 1 with the feedforward: 2.1 mrad here, a third of the amplitude the bound
+    assert 0 < elbow["max_tracking_error"] < 0.005, elbow

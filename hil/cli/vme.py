@@ -198,6 +198,8 @@ def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: 
                 loop.extra["modules"] = {kind.value: card.seq}
                 if kind == ModuleKind.CONTROLLER:
                     loop.extra["cage"] = card.monitor
+                elif card.mover is not None:  # the answer to the host's last move request (its record's words)
+                    loop.extra["move"] = card.mover.answer
                 record(instant, spent)
 
             serve(tb, SERVO_PERIOD, card.offset, card.tick, threading.Event(), stats, until, on_tick)

@@ -523,99 +523,49 @@ VME_MODULE = BlockDecl(
 )
 
 
-class MoveKind(IntEnum):
-    """What a move request to the trajectory generator asks for (hil host move on a uniq system)."""
-
-    NONE = 0
-    JOINT = 1  #: a joint line to ``target{n}`` (rad) for the axes in ``axes``, the others held
-    CARTESIAN = 2  #: the wrist on a straight line to ``target0..2`` = x, y, z (um)
-    SINE = 3  #: ``amplitude{n}`` sin(2 pi f t) about the pose held, ramped in and out over ``lead_in`` periods
-
-
-class MoveState(IntEnum):
-    """The trajectory generator's answer to the request it last took."""
-
-    IDLE = 0  #: no request answered since the record was created
-    PLAYING = 1  #: accepted (pre-tested) and being played
-    DONE = 2  #: played to its end; the generator holds its end pose
-    REFUSED = 3  #: refused (``reason``); nothing moved, the pose held before is held
-
-
-class MoveRefusal(IntEnum):
-    """Why the trajectory generator refused a request (``value`` and ``at`` say where, ``axis`` which joint)."""
-
-    NONE = 0
-    BUSY = 1  #: a move was playing (requests are not queued)
-    MALFORMED = 2  #: unknown kind, no axis, a limit <= 0, a sine without frequency or duration, ...
-    STOPS = 3  #: a joint would leave its stops (the request's soft limits within the arm's)
-    VELOCITY = 4
-    ACCELERATION = 5
-    JERK = 6
-    CONTINUITY = 7  #: the velocity would jump (a step the acceleration limit cannot make)
-    REACH = 8  #: a Cartesian goal out of the arm's reach
-
-
-VME_REQUEST_RECORD = 14  #: ``vme14``: the host's move request (the MMI writes it)
-VME_ANSWER_RECORD = 15  #: ``vme15``: the trajectory generator's answer
-_VME_REQUEST_AXIS = (  # (name, doc, type, unit, scale) per axis n
-    ("target", "Joint target (JOINT, rad) or wrist coordinate x, y, z (CARTESIAN, m)", "i32", "rad|m", 1e-6),
-    ("amplitude", "Sine amplitude (SINE)", "i32", "rad", 1e-6),
-    ("velocity", "Velocity limit", "u32", "rad/s", 1e-6),
-    ("acceleration", "Acceleration limit", "u32", "rad/s^2", 1e-6),
-    ("jerk", "Jerk limit", "u32", "rad/s^3", 1e-6),
-    ("lower", "Lower soft stop (the generator also keeps the arm's own)", "i32", "rad", 1e-6),
-    ("upper", "Upper soft stop", "i32", "rad", 1e-6),
-)
-
-VME_REQUEST = BlockDecl(
-    "request",
-    c.Struct(
-        seq(),
-        enum("kind", MoveKind, "What is asked"),
-        num("axes", "u16", "Bit n-1 set: axis n takes part (JOINT, SINE); the others are held", lo=0, hi=7),
-        num("request", "u32", "The request's number: the generator takes one that differs from the last it answered"),
-        num("frequency", "u32", "Sine frequency", unit="Hz", scale=1e-6),
-        num("duration", "u32", "Sine: time at full amplitude (rounded up to whole periods); a line: its least "
-            "duration", unit="s", scale=1e-6),
-        num("lead_in", "u16", "Sine: whole periods over which the amplitude ramps in (and out at the end)",
-            unit="period"),
-        reserved(1),
-        *(num(f"{name}{n}", typ, f"{doc}, axis {n + 1}", unit=unit, scale=scale)
-          for n in range(VME_AXES) for name, doc, typ, unit, scale in _VME_REQUEST_AXIS),
-        crc(),
-    ),
-    Access.HOST,
-    True,
-    "Seed 002 VME cage: a move request from the host (MMI) to the trajectory generator, which takes it at its next "
-    "1 ms instant, pre-tests it from the pose it commands and answers in the answer record.",
-)
-
-VME_ANSWER = BlockDecl(
-    "answer",
-    c.Struct(
-        seq(),
-        enum("state", MoveState, "The answer"),
-        enum("reason", MoveRefusal, "Why refused (REFUSED)"),
-        num("request", "u32", "The request number answered"),
-        num("axis", "u16", "The joint a refusal is about (1-based; 0: none)"),
-        reserved(1),
-        num("start", "u32", "The period the move started (its trajectory time 0)", unit="s", scale=1e-3),
-        num("end", "u32", "The period it ends", unit="s", scale=1e-3),
-        num("value", "i32", "The refused value (a joint angle, velocity, ...)", unit="rad|rad/s|...", scale=1e-6),
-        num("at", "u32", "Where in the path the pretest failed", unit="s", scale=1e-6),
-        *(num(f"{name}{n}", "i32", f"{doc}, axis {n + 1}", unit="rad", scale=1e-6)
-          for n in range(VME_AXES) for name, doc in (("from", "Pose the move starts from"),
-                                                     ("to", "Pose the move ends at"))),
-        crc(),
-    ),
-    Access.HOST,
-    True,
-    "Seed 002 VME cage: the trajectory generator's answer to the host's move request (accepted and playing, "
-    "done, or refused with a reason).",
-)
-
-#: the VME region's records that are not a support module's outputs (hil.memory.addrmap: VME_MODULE elsewhere)
-VME_RECORDS: dict[int, BlockDecl] = {VME_REQUEST_RECORD: VME_REQUEST, VME_ANSWER_RECORD: VME_ANSWER}
+#: a move request's kind (hil host move, uniq): a joint line to ``target{n}`` for the ``axes``, the wrist's line to
+#: ``target0..2`` = x, y, z, or ``amplitude{n}`` sin(2 pi f t) about the held pose, ramped over ``lead_in`` periods
+MoveKind = IntEnum("MoveKind", "NONE JOINT CARTESIAN SINE", start=0)
+#: the trajectory generator's answer: PLAYING (pre-tested, played), DONE (held at its end), REFUSED (``reason``)
+MoveState = IntEnum("MoveState", "IDLE PLAYING DONE REFUSED", start=0)
+#: why refused: BUSY (a move plays; no queue), MALFORMED (kind, axes, a limit <= 0, a 120 s path, ...), STOPS, the
+#: three limits, CONTINUITY (a velocity step), REACH (a Cartesian goal); ``axis``, ``value``, ``at`` say where
+MoveRefusal = IntEnum("MoveRefusal", "NONE BUSY MALFORMED STOPS VELOCITY ACCELERATION JERK CONTINUITY REACH", start=0)
+VME_REQUEST_RECORD, VME_ANSWER_RECORD = 14, 15  #: ``vme14``: the host's move request; ``vme15``: the answer
+_REQUEST_AXIS = (("target", "Target (JOINT, rad) or wrist x, y, z (CARTESIAN, m)", "i32", "rad|m"),
+                 ("amplitude", "Sine amplitude", "i32", "rad"), ("velocity", "Velocity limit", "u32", "rad/s"),
+                 ("acceleration", "Acceleration limit", "u32", "rad/s^2"), ("jerk", "Jerk limit", "u32", "rad/s^3"),
+                 ("lower", "Lower soft stop (in the arm's)", "i32", "rad"), ("upper", "Upper stop", "i32", "rad"))
+VME_REQUEST = BlockDecl("request", c.Struct(
+    seq(),
+    enum("kind", MoveKind, "What is asked"),
+    num("axes", "u16", "Bit n-1 set: axis n takes part (JOINT, SINE); the others are held", lo=0, hi=7),
+    num("request", "u32", "The request's number: the generator takes one that differs from the last it answered"),
+    num("frequency", "u32", "Sine frequency", unit="Hz", scale=1e-6),
+    num("duration", "u32", "Sine: time at full amplitude (whole periods); a line: its least", unit="s", scale=1e-6),
+    num("lead_in", "u16", "Sine: whole periods of amplitude ramp in (and out)", unit="period"),
+    reserved(1),
+    *(num(f"{name}{n}", typ, f"{doc}, axis {n + 1}", unit=unit, scale=1e-6)
+      for n in range(VME_AXES) for name, doc, typ, unit in _REQUEST_AXIS),
+    crc(),
+), Access.HOST, True, "Seed 002 VME cage: the host's (MMI's) move request, which the trajectory generator takes "
+   "at its next 1 ms instant and pre-tests from the pose it commands.")
+VME_ANSWER = BlockDecl("answer", c.Struct(
+    seq(),
+    enum("state", MoveState, "The answer"),
+    enum("reason", MoveRefusal, "Why refused"),
+    num("request", "u32", "The request number answered"),
+    num("axis", "u16", "The joint a refusal is about (1-based; 0: none)"),
+    reserved(1),
+    num("start", "u32", "The period the move starts (its time 0)", unit="s", scale=1e-3),
+    num("end", "u32", "The period it ends", unit="s", scale=1e-3),
+    num("value", "i32", "The refused value (an angle, a velocity, ...)", unit="rad|rad/s|...", scale=1e-6),
+    num("at", "u32", "Where on the path the pretest failed", unit="s", scale=1e-6),
+    *(num(f"{name}{n}", "i32", f"{doc}, axis {n + 1}", unit="rad", scale=1e-6)
+      for n in range(VME_AXES) for name, doc in (("from", "Pose it starts from"), ("to", "Pose it ends at"))),
+    crc(),
+), Access.HOST, True, "Seed 002 VME cage: the trajectory generator's answer to the host's move request.")
+VME_RECORDS: dict[int, BlockDecl] = {VME_REQUEST_RECORD: VME_REQUEST, VME_ANSWER_RECORD: VME_ANSWER}  #: not modules'
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench test-socketcan clean
+.PHONY: demo test test-system test-all lint bench test-socketcan clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,11 +20,20 @@ demo: $(STAMP)
 	$(BYTECODE)
 	$(BIN)/hil demo
 
+# The suite in two lanes: `make test` (lint, types and every test but the system lane's, a few minutes)
+# and `make test-system` (tests marked slow: whole systems, conformance runs, findings and kills, each
+# seconds to a minute of wall time). CI runs both; `make test-all` is the two in a row.
 test: $(STAMP)
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m mypy
 	$(BYTECODE)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-system: $(STAMP)
+	$(BYTECODE)
+	$(BIN)/python -m pytest -q -m slow
+
+test-all: test test-system
 
 bench: $(STAMP)
 	for b in bus memory drive plant card system; do $(BIN)/python bench/$$b.py || exit 1; done

@@ -14,6 +14,7 @@ from hil.bus.client import BusGoneError
 
 
 @pytest.mark.parametrize("transport", ["relay", "ring"])
+@pytest.mark.slow
 def test_steady_slow_reader_is_overrun_with_whole_frames_then_the_reason(start_bus: BusFactory, transport: str) -> None:
     """A reader taking ~8,000 frames/s never lets its queue drain: it is declared overrun (before, it
     paced every sender down to its own rate and never was), and what it reads up to the ERROR is

@@ -69,6 +69,7 @@ def test_python_can_logger_attaches(bus_name: str, tmp_path: Path) -> None:
     assert [line.split()[2] for line in lines] == ["321#00", "321#01", "321#02"]
 
 
+@pytest.mark.slow
 def test_record_writes_asc_with_bus_timestamps(bus_name: str, tmp_path: Path) -> None:
     out = tmp_path / "rec.asc"
     rec = subprocess.Popen([*HIL, "bus", "record", bus_name, str(out), "--count", "2"], stdout=subprocess.PIPE)

@@ -71,12 +71,14 @@ def closed_loop(adaptation: str, seconds: float = 20.0, mismatch: float = -0.3) 
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_the_converging_gains_halve_the_parameter_error_on_the_plant() -> None:
     first, last = closed_loop("converging")
     assert last < 0.5 * first, (first, last)
 
 
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_the_example_gains_leave_the_estimates_where_they_started() -> None:
     first, last = closed_loop("example")
     assert last > 0.9 * first, (first, last)

@@ -69,6 +69,7 @@ def test_a_bad_file_is_one_typed_error(tmp_path: Path, text: str, message: str) 
     assert message in str(info.value) and "\n" not in str(info.value), str(info.value)
 
 
+@pytest.mark.slow
 def test_the_cli_says_one_line_and_lists_runs(tmp_path: Path) -> None:
     bad = write(tmp_path, "[sweep]\npayload = [\"heavy\"]\n")
     proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "campaign", str(bad)], capture_output=True,

@@ -116,6 +116,7 @@ def lockstep_loop(processes: Any, run_dir: Path, memory_name: str, duration: flo
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
     processes: Any, run_dir: Path, memory_name: str
 ) -> None:
@@ -179,6 +180,7 @@ def test_card_drive_and_plant_close_the_loop_on_a_1_rad_step_in_lockstep(
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_card_lockstep_runs_are_bit_identical(processes: Any, run_dir: Path, memory_name: str) -> None:
     first = lockstep_loop(processes, run_dir, memory_name, 0.4, "b")
     second = lockstep_loop(processes, run_dir, memory_name, 0.4, "c")
@@ -187,6 +189,7 @@ def test_card_lockstep_runs_are_bit_identical(processes: Any, run_dir: Path, mem
     assert first.log == second.log
 
 
+@pytest.mark.slow
 @pytest.mark.slow
 def test_card_process_downloads_and_stops_on_sigterm(
     processes: Any, run_dir: Path, memory_name: str, start_bus: BusFactory

@@ -21,11 +21,13 @@ from hil.servo_drive.objects import DRIVE_OD
 DBC = ROOT / "docs" / "generated" / "hil.dbc"
 
 
+@pytest.mark.slow
 def test_committed_files_match_the_generator() -> None:
     assert generate.stale() == [], "run: python -m hil.servo_drive.generate --write"
     assert generate.main(["--check"]) == 0
 
 
+@pytest.mark.slow
 def test_check_fails_on_a_changed_file(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(generate, "ROOT", tmp_path)
     monkeypatch.setattr(generate, "OUT_DIR", tmp_path / "generated")
@@ -122,6 +124,7 @@ def test_dbc_and_the_codec_agree_on_every_default_pdo() -> None:
         assert pdo.unpack(message.encode(decoded, scaling=False)) == tuple(values)
 
 
+@pytest.mark.slow
 def test_cantools_decodes_a_recorded_log(drive_and_network, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     log_path = tmp_path / "drive.asc"
     _drive, network = drive_and_network(node_id=2, params={(0x1006, 0): 10000})

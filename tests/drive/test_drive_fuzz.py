@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import can
+import pytest
 from drive_support import Wire
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -27,6 +28,7 @@ kinds = st.sampled_from(["data"] * 18 + ["remote", "extended"])
 frames = st.tuples(ids, payloads, kinds)
 
 
+@pytest.mark.slow
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(frames, min_size=FRAMES, max_size=FRAMES))
 def test_random_frames_leave_the_drive_alive_and_consistent(batch: list[tuple[int, bytes, str]]) -> None:

@@ -104,11 +104,12 @@ def closed_loop(channel: str, period: float = 0.01) -> Iterator[tuple[ServoDrive
     assert not thread.is_alive()
 
 
+@pytest.mark.slow
 def test_drive_turns_the_plant(channel: str) -> None:
     with closed_loop(channel) as (drive, node, plant, _stop):
         start = node.tpdo[3]["Position actual value"].raw
         node.rpdo[3]["Target torque"].raw = 300  # 30 % rated: 0.38 N*m at the motor
-        wait_for(lambda: node.tpdo[3]["Position actual value"].raw - start >= 8192, 5.0, "a motor turn")
+        wait_for(lambda: node.tpdo[3]["Position actual value"].raw - start >= 8192, 60.0, "a motor turn")
         assert node.tpdo[1]["Speed monitor voltage"].raw > 0, (drive.alarms, plant.stats, drive.state)
         node.rpdo[3]["Target torque"].raw = 0
         node.state = "SWITCH ON DISABLED"

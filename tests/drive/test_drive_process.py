@@ -23,6 +23,7 @@ PERIOD = 0.01
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     name = start_bus()
     plant = processes.hil("plant", "--model", "scara", "--can", f"hil:{name}/mech", "--period", str(PERIOD),
@@ -75,6 +76,7 @@ def test_drive_plant_and_canopen_master_on_the_emulated_bus(processes, start_bus
     plant.wait(timeout=10)
 
 
+@pytest.mark.slow
 def test_inject_without_a_drive_fails_with_one_line(start_bus) -> None:  # type: ignore[no-untyped-def]
     name = start_bus()
     out = subprocess.run([sys.executable, "-m", "hil.cli.main", "drive", "inject", "--can", f"hil:{name}",
@@ -128,6 +130,7 @@ def test_bad_options_are_one_line_errors(argv: list[str], message: str, capsys: 
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_cli_drive_in_process_with_duration(channel: str) -> None:
     """``hil drive --duration`` in-process on a virtual bus: boots, answers SDO, stops by itself."""
     import threading
@@ -190,6 +193,7 @@ def _lockstep_run(processes, name: str, periods: int, plant: bool) -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
     periods = 300
     first = lockstep_run(processes, run_dir, periods)
@@ -207,6 +211,7 @@ def test_lockstep_drive_is_bit_identical_run_to_run(processes, run_dir: Path) ->
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) -> None:  # type: ignore[no-untyped-def]
     """Master, drive and SCARA plant all timed on one lock-step bus: the closed loop repeats exactly."""
     periods = 300
@@ -220,6 +225,7 @@ def test_lockstep_drive_and_plant_are_bit_identical(processes, run_dir: Path) ->
     assert int.from_bytes(absolute[-1][0:4], "little", signed=True) > 100  # the plant's joint turned
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_drive_while_the_lockstep_clock_is_held(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     name = start_bus("--mode", "lockstep", "--hold")
     drive = processes.hil("drive", "--axis", "1", "--can", f"hil:{name},timed=true", "--mech", "inertia",

@@ -29,12 +29,14 @@ def run_example(processes, start_bus, script: str) -> str:  # type: ignore[no-un
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.slow
 def test_profile_position_example(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     lines = run_example(processes, start_bus, "canopen_402_pp.py").splitlines()
     assert [line.split(":")[0] for line in lines] == ["target 16384 counts", "target -8192 counts", "target 0 counts"]
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.slow
 def test_sdo_only_example(processes, start_bus) -> None:  # type: ignore[no-untyped-def]
     lines = run_example(processes, start_bus, "canopen_402_sdo_only.py").splitlines()
     assert lines[0] == "power-on mode: NO MODE"

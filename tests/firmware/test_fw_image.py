@@ -339,6 +339,7 @@ def test_random_bytes_never_crash(data: bytes) -> None:
     assert isinstance(result, FirmwareError)
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.sampled_from(MODELS), st.data())
 def test_mutated_images_never_crash(name: str, data: st.DataObject) -> None:
@@ -361,6 +362,7 @@ def format_offsets(image: bytes) -> list[int]:
     return offsets
 
 
+@pytest.mark.slow
 def test_seeded_fuzz_with_recomputed_crc_raises_only_image_errors() -> None:
     """A few thousand images past the CRC check: mutated bytes of every model's image (entry formats,
     counts, lengths, names) and random bodies behind a valid preamble; the parser raises ImageError only."""

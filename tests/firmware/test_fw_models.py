@@ -309,6 +309,7 @@ def two_link_plant_rms_error(gamma_scale: float, seconds: float = 12.0) -> float
     return float(np.sqrt(np.mean(errs)))
 
 
+@pytest.mark.slow
 def test_adaptation_reduces_tracking_error_on_the_true_arm() -> None:
     """The sign of the update law: with adaptation the error must be smaller than without."""
     fixed = two_link_plant_rms_error(0.0)

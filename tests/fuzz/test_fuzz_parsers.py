@@ -52,11 +52,13 @@ def client_fuzz(request: pytest.FixtureRequest, run_dir: Path) -> Report:
     return report
 
 
+@pytest.mark.slow
 def test_bus_server_survives_clients_opened_with_random_arguments(client_fuzz: Report) -> None:
     assert not (client_fuzz.crashes or client_fuzz.dead or client_fuzz.tracebacks), client_fuzz.examples
     assert client_fuzz.cases == 200
 
 
+@pytest.mark.slow
 def test_client_arguments_are_refused_with_typed_errors(client_fuzz: Report) -> None:
     assert client_fuzz.untyped == 0, client_fuzz.examples
 
@@ -65,6 +67,7 @@ def test_wire_decoder_raises_only_typed_errors() -> None:
     assert_clean(fuzz_wire(1000, SEED), 1000)
 
 
+@pytest.mark.slow
 def test_drive_answers_random_sdo_requests(run_dir: Path) -> None:
     with drive_on_bus(run_dir, f"fzsdo{os.getpid()}") as (name, drive, log):
         report = fuzz_sdo(name, drive, log, cases=400, seed=SEED, batch=100)

@@ -17,6 +17,7 @@ import threading
 
 import can
 import canopen
+import pytest
 
 from hil.canopen.node import FunctionCode
 from hil.canopen.pdo import RPDO_BASES, TPDO_BASES
@@ -44,6 +45,7 @@ def brief(frames: list[Frame]) -> list[tuple[float, str]]:
     return [(round(t, 6), hex(cob)) for t, cob, _ in frames]
 
 
+@pytest.mark.slow
 def test_recorder_viewer_and_canopen_see_every_frame_in_the_global_order() -> None:
     base = load_system("scara", name=f"attach{os.getpid()}")
     system = dataclasses.replace(base, axes=base.axes[:2], time_mode=TimeMode.LOCKSTEP)

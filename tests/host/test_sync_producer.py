@@ -100,6 +100,7 @@ def lockstep_run(tmp_path: Path, tag: str) -> bytes:
 
 @pytest.mark.slow
 @pytest.mark.timeout(300)
+@pytest.mark.slow
 def test_lockstep_system_with_its_own_sync_node_is_bit_identical(tmp_path: Path) -> None:
     first, second = lockstep_run(tmp_path, "a"), lockstep_run(tmp_path, "b")
     syncs = [line for line in first.decode().splitlines() if " 080#" in line]

@@ -146,6 +146,7 @@ def without_coulomb(make):  # type: ignore[no-untyped-def]
     ],
 )
 @pytest.mark.parametrize(("make", "q0", "torques"), STEPS)
+@pytest.mark.slow
 def test_torque_step_matches_an_independent_integration(make, q0, torques, coulomb, atol_q, atol_v) -> None:
     """A motor torque step from rest: the plant's RK4 (0.25 ms sub-steps, 1 ms samples) against
     solve_ivp (DOP853, rtol 1e-10, atol 1e-12) on the independent Lagrange model with the same

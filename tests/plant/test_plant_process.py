@@ -309,6 +309,7 @@ def test_plant_and_drive_in_lockstep_are_deterministic(processes, run_dir: Path)
     st.one_of(st.integers(0, 0x1FFFFFFF), st.integers(TORQUE_ID_BASE, TORQUE_ID_BASE + 0x7F)),
     st.booleans(), st.booleans(), st.binary(max_size=64), st.booleans(), st.booleans())
     | st.builds(torque_frame, st.integers(1, 0x7F), st.floats(allow_nan=True, allow_infinity=True)), max_size=30))
+@pytest.mark.slow
 def test_random_frames_never_break_the_plant(frames: list[can.Message]) -> None:
     process = PlantProcess(can.Bus(interface="virtual", channel="unused-random"), Plant(Scara()), period=1e-3)
     try:

@@ -195,6 +195,7 @@ def test_bad_block_requests_get_one_abort_each_and_the_drive_serves_on(hil_drive
     assert block_read(remote, DEVICE_NAME) == NAME
 
 
+@pytest.mark.slow
 def test_conformance_block_cases_against_a_domain(domain_drive: str, tmp_path: Path) -> None:
     """``hil conformance``'s block cases with an EDS that declares the writable domain: the downloads go
     there (40 bytes, 6 segments) instead of 0x1017, and every block case passes, none skips."""

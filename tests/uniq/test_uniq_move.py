@@ -24,6 +24,8 @@ from hil.memory.layout import MoveKind, MoveRefusal, MoveState
 from hil.vme.request import Answer, record_view
 from hil.vme.split import RECORD, ModuleKind
 
+pytestmark = pytest.mark.slow  # one running uniq system for the module, moved several times
+
 ELBOW = 3
 
 

@@ -16,6 +16,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import can
+import pytest
 from support import unique_name, wait_for
 
 from hil.host.launcher import Launcher
@@ -47,6 +48,7 @@ def launched(system: System, release: bool = True) -> Iterator[Launcher]:
         launcher.stop()
 
 
+@pytest.mark.slow
 def test_hil_up_uniq_starts_amplifiers_and_uniq_cards_and_status_shows_them_alive() -> None:
     name = unique_name("uqup")
     hil = [sys.executable, "-m", "hil.cli.main"]
@@ -121,6 +123,7 @@ def hashed_run(system: System) -> tuple[str, int]:
     return digest.hexdigest(), frames
 
 
+@pytest.mark.slow
 def test_lockstep_runs_of_the_uniq_system_are_bit_identical() -> None:
     first, n1 = hashed_run(uniq_system("uqa"))
     second, n2 = hashed_run(uniq_system("uqb"))
@@ -128,6 +131,7 @@ def test_lockstep_runs_of_the_uniq_system_are_bit_identical() -> None:
     assert n1 == n2 and n1 > 2000 and first == second, (n1, n2)
 
 
+@pytest.mark.slow
 def test_a_killed_support_module_is_restarted_and_its_record_advances_again() -> None:
     system = uniq_system("uqm", RestartPolicy.ALWAYS)
     with launched(system) as launcher:
@@ -146,6 +150,7 @@ def test_a_killed_support_module_is_restarted_and_its_record_advances_again() ->
         assert launcher.memory.view(f"vme{RECORD[ModuleKind.CONTROLLER]}").seq > 10  # the others ran on
 
 
+@pytest.mark.slow
 def test_a_killed_amplifier_brakes_its_axis_and_its_card_reports_it() -> None:
     system = dataclasses.replace(uniq_system("uqk"), vme=None)  # the test writes the dual-port torque itself
     with launched(system) as launcher:

@@ -36,6 +36,7 @@ def tracked(runs: Runner, key: str) -> dict[str, Any]:
     return demo.tracking(mat)
 
 
+@pytest.mark.slow
 def test_elbow_tracking_current_control_of_the_order_of_0_0104_rad(runs: Runner) -> None:
     err = tracked(runs, "current")["max_error_rad"]
     assert 0.0104 / 2 <= err <= 0.0104 * 2, err  # Fig. 5
@@ -54,6 +55,7 @@ def test_the_observer_velocity_follows_the_raw_one_and_is_smoother_under_current
     assert np.std(np.diff(obs)) < np.std(np.diff(raw))  # §4.1: "much smoother"
 
 
+@pytest.mark.slow
 def test_voltage_control_tracks_worse_of_the_order_of_0_0424_rad_and_drops_out_on_negative_torque(
         runs: Runner) -> None:
     v, c = tracked(runs, "voltage"), tracked(runs, "current")
@@ -64,6 +66,7 @@ def test_voltage_control_tracks_worse_of_the_order_of_0_0424_rad_and_drops_out_o
     assert "dropouts=0 " not in runs("voltage").lines["uniq3"]  # the card saw them too (REGEN_DROPOUT)
 
 
+@pytest.mark.slow
 def test_the_fixed_routine_never_drops_out_and_tracks_better(runs: Runner) -> None:
     f, v = tracked(runs, "fixed"), tracked(runs, "voltage")
     assert f["dropouts"] == 0 and f["dropout_samples"] == 0
@@ -71,6 +74,7 @@ def test_the_fixed_routine_never_drops_out_and_tracks_better(runs: Runner) -> No
     assert f["max_error_rad"] < v["max_error_rad"]
 
 
+@pytest.mark.slow
 def test_gain_x20_drops_out_more_with_an_error_between_current_and_voltage_control(runs: Runner) -> None:
     g, v, c = tracked(runs, "gain20"), tracked(runs, "voltage"), tracked(runs, "current")
     assert g["dropouts"] > v["dropouts"]  # §6: "the number of dropouts increases"
@@ -81,6 +85,7 @@ def test_pwm_count_for_maximum_torque_at_zero_velocity_is_24_pm_3(runs: Runner) 
     assert 21 <= demo.first_count(runs("pwm24")) <= 27  # §7.2
 
 
+@pytest.mark.slow
 def test_sampled_current_misrepresents_the_true_one_and_2L_5f_cuts_the_ripple_to_a_tenth(runs: Runner) -> None:
     base = demo.current_readings(runs("fig4"))
     pp = demo.ripple_pp(base["duty"])
@@ -89,6 +94,7 @@ def test_sampled_current_misrepresents_the_true_one_and_2L_5f_cuts_the_ripple_to
     assert 0.07 <= ratio <= 0.14, ratio  # §7.1: "reduced to one-tenth"
 
 
+@pytest.mark.slow
 def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> None:
     from dataclasses import replace
 
@@ -118,6 +124,7 @@ def test_two_lock_step_runs_of_the_cage_are_bit_identical(tmp_path: Path) -> Non
     assert da["qd"][-1, 1] - da["qd"][0, 1] > 0.1  # the requested move played (from -0.6 towards -0.3)
 
 
+@pytest.mark.slow
 def test_the_module_processes_follow_the_one_process_cage_to_the_records_rounding(tmp_path: Path) -> None:
     """The six support-module processes (exchanging micro-unit integers through the VME region) against the
     one-process cage (floats): the same run within the rounding's effect, and not bit for bit (the records

@@ -141,8 +141,8 @@ class PwmAmplifier:
 
     @property
     def compiled(self) -> bool:
-        """Whether :meth:`advance` runs the compiled loop (hil/amplifier/_rl.c)."""
-        return self._loop is not _advance_loop
+        """Whether :meth:`advance` runs the compiled loop (hil/amplifier/_rl.c; a traced amplifier never does)."""
+        return self._loop is not _advance_loop and self.trace is None
 
     # --- the mechanics' side ------------------------------------------------------------------
 

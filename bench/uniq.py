@@ -22,6 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.bus.client import control
 from hil.host.launcher import Launcher
 from hil.host.system import System, load_system
@@ -38,6 +39,18 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def wakeups(pid: int) -> int:
+    """Times the process went to sleep and was woken again (its voluntary context switches, Linux /proc):
+    its activations."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("voluntary_ctxt_switches:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
 def bus_now(name: str) -> float:
     with control(name, timeout=5.0) as bus:
         return float(bus.request("info")["now_ns"]) / 1e9
@@ -49,8 +62,8 @@ def system_of(axes: int) -> System:
     return dataclasses.replace(base, axes=base.axes[:axes], vme=vme)
 
 
-def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, float], float]:
-    """(real-time factor, CPU s per emulated s by role, emulated s measured)."""
+def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, float], dict[str, float], float]:
+    """(real-time factor, CPU s and activations per emulated s by role, emulated s measured)."""
     system = system_of(axes)
     launcher = Launcher(system, with_cards=True)
     try:
@@ -62,18 +75,21 @@ def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, floa
         launcher.wait_ready()
         pids = {n.name: n.pid for n in launcher.nodes if n.pid}
         before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        woken = {name: wakeups(pid) for name, pid in pids.items()}
         e0, t0 = bus_now(system.bus.name), time.perf_counter()
         while (now := bus_now(system.bus.name)) - e0 < seconds:
             time.sleep(0.05)
         wall = time.perf_counter() - t0
         emulated = now - e0
         cpu: dict[str, float] = {}
+        wakes: dict[str, float] = {}
         for name, pid in pids.items():
             role = name.rstrip("0123456789")
             cpu[role] = cpu.get(role, 0.0) + (cpu_seconds(pid) - before[name]) / emulated
+            wakes[role] = wakes.get(role, 0.0) + (wakeups(pid) - woken[name]) / emulated
     finally:
         launcher.stop()
-    return emulated / wall, cpu, emulated
+    return emulated / wall, cpu, wakes, emulated
 
 
 def main() -> None:
@@ -83,7 +99,7 @@ def main() -> None:
     parser.add_argument("--torque", type=float, default=100.0, help="dual-port torque command, N*m at the joint")
     args = parser.parse_args()
     load0 = os.getloadavg()[0]
-    rtf, cpu, emulated = run(args.axes, args.seconds, args.torque)
+    rtf, cpu, wakes, emulated = run(args.axes, args.seconds, args.torque)
     load1 = os.getloadavg()[0]
     total = sum(cpu.values())
     per = ", ".join(f"{role} {value:.2f}" for role, value in sorted(cpu.items(), key=lambda kv: -kv[1]))
@@ -91,10 +107,14 @@ def main() -> None:
           f"(load average {load0:.1f} before, {load1:.1f} after, {os.cpu_count()} CPUs)")
     print(f"  real-time factor      {rtf:.3f} x")
     print(f"  CPU s per emulated s  {total:.2f} ({per})")
-    samples = 8000 * args.axes
+    samples = round(args.axes / CARD_SAMPLE_PERIOD)  # card periods of all axes per emulated second
     print(f"  per card period and axis: amplifier {cpu.get('amp', 0.0) / samples * 1e6:.0f} us, "
           f"card {cpu.get('uniq', 0.0) / samples * 1e6:.0f} us of CPU")
-
+    print(f"  activations per emulated s  {sum(wakes.values()):,.0f}; by role: CPU s and activations per "
+          f"emulated s, CPU us per activation")
+    for role, value in sorted(cpu.items(), key=lambda kv: -kv[1]):
+        n = wakes.get(role, 0.0)
+        print(f"    {role:16} {value:6.2f} {n:9,.0f} {value / n * 1e6 if n else 0.0:6.0f}")
 
 if __name__ == "__main__":
     main()

@@ -309,8 +309,8 @@ def _placements(layout: L.CardLayout, axes: int) -> tuple[list[Placement], list[
                         None, 0x10))
     if layout is L.CardLayout.UNIQ:
         for k in range(L.VME_MODULES):
-            ps.append(Placement(f"vme{k}", spec(L.VME_MODULE), L.Region.VME + k * L.VME_MODULE_WORDS, None,
-                                L.VME_MODULE_WORDS))
+            ps.append(Placement(f"vme{k}", spec(L.VME_RECORDS.get(k, L.VME_MODULE)),
+                                L.Region.VME + k * L.VME_MODULE_WORDS, None, L.VME_MODULE_WORDS))
     raw = [RawArea("staging", L.Region.STAGING, L.STAGING_WORDS, L.Access.HOST,
                    "Download staging buffer: image chunks, little-endian words")]
     return ps, raw

@@ -30,6 +30,11 @@ _PLACED: tuple[tuple[str, L.BlockDecl, str], ...] = (
     ("download status", L.DOWNLOAD_STATUS, f"{L.Region.DOWNLOAD + L.DownloadOffset.STATUS:#06x}"),
     ("log entry", L.LOG_ENTRY,
      f"{L.Region.LOG:#06x} + n*{L.LOG_WORDS_PER_CARD:#x} + k*{L.LOG_ENTRY_WORDS:#x} (k < {L.LOG_ENTRIES})"),
+    ("VME module record (uniq)", L.VME_MODULE,
+     f"{L.Region.VME:#06x} + k*{L.VME_MODULE_WORDS:#x} (k < {L.VME_MODULES}, but {L.VME_REQUEST_RECORD} and "
+     f"{L.VME_ANSWER_RECORD})"),
+    ("VME move request (uniq)", L.VME_REQUEST, f"{L.Region.VME + L.VME_REQUEST_RECORD * L.VME_MODULE_WORDS:#06x}"),
+    ("VME move answer (uniq)", L.VME_ANSWER, f"{L.Region.VME + L.VME_ANSWER_RECORD * L.VME_MODULE_WORDS:#06x}"),
 )
 
 

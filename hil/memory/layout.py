@@ -28,7 +28,7 @@ from hil.memory.fields import bit_names, bits16, crc, enum, flags, num, reserved
 WORDS = 32768  #: 32K x 16-bit words (two 32K x 8 SRAMs, seed 000)
 BYTES = 2 * WORDS
 MAGIC = 0x4D4C4948  #: b"HILM" read as a little-endian 32-bit word
-LAYOUT_VERSION = 3  #: 2: the exchange entry holds two samples; 3: the VME cage's region
+LAYOUT_VERSION = 4  #: 2: the exchange entry holds two samples; 3: the VME cage's region; 4: its move request and answer
 MAX_CARDS = 8
 WINDOW_WORDS = 0x100
 STAGING_WORDS = 0x2000  #: 8192 words = 16 KiB: a whole algorithm image fits

@@ -19,6 +19,7 @@ from typing import Any
 
 from hil.errors import ConfigError
 from hil.memory import layout as L
+from hil.memory.errors import LayoutError
 from hil.memory.layout import MoveKind, MoveRefusal
 from hil.vme.trajectory import Limits, PathKind, PathSpec, PretestError, Trajectory
 
@@ -36,17 +37,11 @@ RESIDUE = _crc_residue()  # a whole record (its CRC included) checks to this
 
 
 def record_view(mem: Any, index: int, decl: L.BlockDecl) -> Any:
-    """The view of VME record ``index`` as ``decl``. hil.memory.addrmap places every VME record as a module's
-    (``VME_MODULE``) today; until it places ``L.VME_RECORDS`` (a request to the lead, docs/uniq.md) the view
-    is built here over the same words (the same slot, written by the same side)."""
-    from hil.memory.addrmap import Placement, spec
-    from hil.memory.windows import view_class
-
-    placed = mem.view(f"vme{index}")
-    if placed.spec.decl is decl:
-        return placed
-    place = Placement(f"vme{index}", spec(decl), placed.address, None, L.VME_MODULE_WORDS)
-    return view_class(place.block)(mem, place)
+    """The view of VME record ``index``, which the memory map places as ``decl`` (``L.VME_RECORDS``)."""
+    view = mem.view(f"vme{index}")
+    if view.spec.decl is not decl:
+        raise LayoutError(f"VME record {index} is placed as {view.spec.decl.name!r}, not {decl.name!r}")
+    return view
 
 
 def checks(mem: Any, view: Any) -> bool:

@@ -98,6 +98,7 @@ class LoopRow:
     age: float  # wall s since it published
     modules: dict[str, int] = field(default_factory=dict)  # seed 002's VME cage: each support module's seq
     cage: dict[str, Any] = field(default_factory=dict)  # and what its MMI shows: desired/actual, gains per axis
+    move: dict[str, Any] = field(default_factory=dict)  # its trajectory generator's answer to the last move request
 
     @property
     def stale(self) -> bool:
@@ -110,7 +111,8 @@ class LoopRow:
         return cls(node, float(data.get("period", 0.0)), int(data.get("samples", 0)), int(data.get("late", 0)),
                    int(data.get("missed", 0)), window.get("loop_p99"), window.get("loop_max"),
                    _scheduling(rt), max(0.0, now - float(data.get("updated", now))),
-                   {str(k): int(v) for k, v in (data.get("modules") or {}).items()}, dict(data.get("cage") or {}))
+                   {str(k): int(v) for k, v in (data.get("modules") or {}).items()}, dict(data.get("cage") or {}),
+                   dict(data.get("move") or {}))
 
 
 def _scheduling(rt: dict[str, Any]) -> str:
@@ -444,7 +446,7 @@ def render_modules(rows: list[LoopRow]) -> Any:
         table.add_column(col)
     for r in rows:
         for module, seq in r.modules.items():
-            table.add_row(r.node, module, str(seq))
+            table.add_row(r.node, module, str(seq) + (f"; {describe_move(r.move)}" if r.move else ""))
     cages = [r.cage for r in rows if r.cage]
     if not cages:
         return table
@@ -459,6 +461,18 @@ def render_modules(rows: list[LoopRow]) -> Any:
             mmi.add_row(str(axis), f"{cage['desired'][i]:.4f}", f"{cage['actual'][i]:.4f}", str(cage["gain_set"][i]),
                         f"{cage['kp'][i]:g}", f"{cage['kd'][i]:g}")
     return Group(table, mmi)
+
+
+def describe_move(answer: dict[str, Any]) -> str:
+    """The trajectory generator's answer to the host's last move request, in a few words."""
+    from hil.memory.layout import MoveRefusal, MoveState
+
+    try:
+        state, reason = MoveState(int(answer.get("state", 0))), MoveRefusal(int(answer.get("reason", 0)))
+    except ValueError:
+        return "move request: unreadable answer"
+    why = f" ({reason.name.lower()})" if reason else ""
+    return f"move request {int(answer.get('request', 0))}: {state.name.lower()}{why}"
 
 
 def _us(seconds: float | None) -> str:

@@ -65,6 +65,11 @@ def test_a_move_commanded_to_the_running_system_arrives_within_tolerance(system:
     assert abs(elbow["position"] - 0.3) <= 0.005 and elbow["within_tolerance"], elbow
     assert 0 < elbow["max_tracking_error"] < 0.02, elbow  # it moved, and followed the path
     assert abs(got["axes"]["2"]["position"] + 1.5707963) <= 0.005  # the shoulder held
+    # hil status shows the trajectory generator's answer (its loop figures carry it, refreshed every second)
+    status = [sys.executable, "-m", "hil.cli.main", "status", system.name]
+    wait_for(lambda: "move request " in (shown := subprocess.run(status, capture_output=True, text=True,
+                                                                 timeout=60).stdout)
+             and ": done" in shown, 30, "the answer in hil status")
 
 
 def test_a_move_beyond_a_joint_stop_is_refused_the_pose_held_and_the_reason_given(system: System) -> None:

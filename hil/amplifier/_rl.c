@@ -1,5 +1,6 @@
 /* The compiled hot path of hil/amplifier/amplifier.py: PwmAmplifier.advance's loop over the switching
- * sub-intervals of one step, with rl.py's closed forms and commutation.py's sector and pair factor.
+ * sub-intervals of one step, with rl.py's closed forms and commutation.py's sector and pair factor
+ * (advance), and the bus and temperature update after it (settle).
  *
  * It is the Python loop written again operation for operation, in the same order, so it gives the
  * same doubles bit for bit (tests/amplifier/test_rl_native.py): the same libm exp and log, Python's
@@ -244,7 +245,64 @@ static PyObject *rl_advance(PyObject *self, PyObject *const *args, Py_ssize_t na
                          qb_sum);
 }
 
+/* amplifier.py's _rc */
+static double rc(double v0, double dt, double g_load, double bus_current, int with_supply, double supply_voltage,
+                 double supply_resistance, double capacitance)
+{
+    double g = g_load + (with_supply ? 1.0 / supply_resistance : 0.0);
+    double source = (with_supply ? supply_voltage / supply_resistance : 0.0) - bus_current;
+    if (g == 0.0)
+        return v0 + source * dt / capacitance;
+    double v_inf = source / g;
+    return v_inf + (v0 - v_inf) * exp(-dt * g / capacitance);
+}
+
+/* settle(v0, bus_current, shunt_energy, temperature, dt, copper_power, shunt, powered, supply_voltage,
+ *        supply_resistance, capacitance, shunt_resistance, bleeder, ambient, thermal_resistance,
+ *        thermal_time_constant) -> (bus voltage, shunt energy, temperature): amplifier.py's _settle */
+static PyObject *rl_settle(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 16) {
+        PyErr_SetString(PyExc_TypeError, "settle(v0, bus_current, shunt_energy, temperature, dt, copper_power, "
+                                         "shunt, powered, supply_voltage, supply_resistance, capacitance, "
+                                         "shunt_resistance, bleeder, ambient, thermal_resistance, "
+                                         "thermal_time_constant)");
+        return NULL;
+    }
+    double v0 = PyFloat_AsDouble(args[0]);
+    double bus_current = PyFloat_AsDouble(args[1]);
+    double shunt_energy = PyFloat_AsDouble(args[2]);
+    double temperature = PyFloat_AsDouble(args[3]);
+    double dt = PyFloat_AsDouble(args[4]);
+    double copper_power = PyFloat_AsDouble(args[5]);
+    int shunt = PyObject_IsTrue(args[6]);
+    int powered = PyObject_IsTrue(args[7]);
+    double supply_voltage = PyFloat_AsDouble(args[8]);
+    double supply_resistance = PyFloat_AsDouble(args[9]);
+    double capacitance = PyFloat_AsDouble(args[10]);
+    double shunt_resistance = PyFloat_AsDouble(args[11]);
+    double bleeder = PyFloat_AsDouble(args[12]);
+    double ambient = PyFloat_AsDouble(args[13]);
+    double thermal_resistance = PyFloat_AsDouble(args[14]);
+    double thermal_time_constant = PyFloat_AsDouble(args[15]);
+    if (PyErr_Occurred() || shunt < 0 || powered < 0)
+        return NULL;
+    double g_load = ((shunt && powered) ? 1.0 / shunt_resistance : 0.0) + (powered ? 0.0 : 1.0 / bleeder);
+    double v_end = rc(v0, dt, g_load, bus_current, powered, supply_voltage, supply_resistance, capacitance);
+    if (powered && v_end > supply_voltage)
+        v_end = rc(v0, dt, g_load, bus_current, 0, supply_voltage, supply_resistance, capacitance);
+    if (shunt && powered) {
+        double v_mean = 0.5 * (v0 + v_end);
+        shunt_energy += v_mean * v_mean / shunt_resistance * dt;
+    }
+    double t_inf = ambient + copper_power * thermal_resistance;
+    temperature = t_inf + (temperature - t_inf) * exp(-dt / thermal_time_constant);
+    return Py_BuildValue("(ddd)", v_end > 0.0 ? v_end : 0.0, shunt_energy, temperature);
+}
+
 static PyMethodDef methods[] = {
+    {"settle", (PyCFunction)(void (*)(void))rl_settle, METH_FASTCALL,
+     "settle(...) -> (bus voltage, shunt energy, temperature): the bus and the temperature over one advance"},
     {"advance", (PyCFunction)(void (*)(void))rl_advance, METH_FASTCALL,
      "advance(...) -> (i, in_period, state, torque impulse, q, q2, qb): PwmAmplifier.advance's loop"},
     {NULL, NULL, 0, NULL},

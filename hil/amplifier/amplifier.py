@@ -111,7 +111,13 @@ class PwmAmplifier:
         self._six = connection is Connection.SIX_STEP
         self._kph = self.motor.k_phase
         self._pole_pairs = self.motor.pole_pairs
-        self._loop: Loop = _native.advance if compiled and _native is not None else _advance_loop
+        native = _native if compiled else None
+        self._loop: Loop = native.advance if native is not None else _advance_loop
+        # an older build of _rl without settle: its loop with the Python settle
+        self._settle: Callable[..., tuple[float, float, float]] = getattr(native, "settle", _settle)
+        b, m = self.bus, self.motor
+        self._settle_constants = (b.supply_voltage, b.supply_resistance, b.capacitance, b.shunt_resistance,
+                                  BLEEDER_RESISTANCE, m.ambient, m.thermal_resistance, m.thermal_time_constant)
         self.mean_current = 0.0  # A, over the last advance
         self.trace: list[tuple[float, float]] | None = [(0.0, 0.0)] if trace else None
 
@@ -160,37 +166,41 @@ class PwmAmplifier:
         self.time += dt
         self.bus_current = qb_sum / dt
         self.mean_current = q_sum / dt
-        self._advance_bus(dt)
-        self._advance_temperature(dt, self._r * q2_sum / dt)
+        self.bus_voltage, self.shunt_energy, self.temperature = self._settle(
+            self.bus_voltage, self.bus_current, self.shunt_energy, self.temperature, dt, self._r * q2_sum / dt,
+            self._state[4], self.powered, *self._settle_constants)
         return torque_impulse / dt
 
-    def _advance_bus(self, dt: float) -> None:
-        b = self.bus
-        shunt = self._state[4]
-        g_load = (1.0 / b.shunt_resistance if shunt and self.powered else 0.0) + (
-            0.0 if self.powered else 1.0 / BLEEDER_RESISTANCE)
-        v0 = self.bus_voltage
-        v_end = self._rc(v0, dt, g_load, with_supply=self.powered)
-        if self.powered and v_end > b.supply_voltage:
-            v_end = self._rc(v0, dt, g_load, with_supply=False)  # the rectifier blocks
-        if shunt and self.powered:
-            v_mean = 0.5 * (v0 + v_end)
-            self.shunt_energy += v_mean * v_mean / b.shunt_resistance * dt
-        self.bus_voltage = max(0.0, v_end)
 
-    def _rc(self, v0: float, dt: float, g_load: float, *, with_supply: bool) -> float:
-        b = self.bus
-        g = g_load + (1.0 / b.supply_resistance if with_supply else 0.0)
-        source = (b.supply_voltage / b.supply_resistance if with_supply else 0.0) - self.bus_current
-        if g == 0.0:
-            return v0 + source * dt / b.capacitance
-        v_inf = source / g
-        return v_inf + (v0 - v_inf) * math.exp(-dt * g / b.capacitance)
+def _settle(v0: float, bus_current: float, shunt_energy: float, temperature: float, dt: float,
+            copper_power: float, shunt: bool, powered: bool, supply_voltage: float, supply_resistance: float,
+            capacitance: float, shunt_resistance: float, bleeder: float, ambient: float, thermal_resistance: float,
+            thermal_time_constant: float) -> tuple[float, float, float]:
+    """The bus and the winding temperature over one :meth:`PwmAmplifier.advance` (module docstring), from the
+    loop's mean bridge current and copper loss: (bus voltage, shunt energy, temperature). The pure-Python
+    path; _rl.c's ``settle`` is this compiled."""
+    g_load = (1.0 / shunt_resistance if shunt and powered else 0.0) + (0.0 if powered else 1.0 / bleeder)
+    v_end = _rc(v0, dt, g_load, bus_current, powered, supply_voltage, supply_resistance, capacitance)
+    if powered and v_end > supply_voltage:  # the rectifier blocks
+        v_end = _rc(v0, dt, g_load, bus_current, False, supply_voltage, supply_resistance, capacitance)
+    if shunt and powered:
+        v_mean = 0.5 * (v0 + v_end)
+        shunt_energy += v_mean * v_mean / shunt_resistance * dt
+    t_inf = ambient + copper_power * thermal_resistance
+    temperature = t_inf + (temperature - t_inf) * math.exp(-dt / thermal_time_constant)
+    return max(0.0, v_end), shunt_energy, temperature
 
-    def _advance_temperature(self, dt: float, power: float) -> None:
-        m = self.motor
-        t_inf = m.ambient + power * m.thermal_resistance
-        self.temperature = t_inf + (self.temperature - t_inf) * math.exp(-dt / m.thermal_time_constant)
+
+def _rc(v0: float, dt: float, g_load: float, bus_current: float, with_supply: bool, supply_voltage: float,
+        supply_resistance: float, capacitance: float) -> float:
+    """The bus capacitor's voltage after ``dt`` with the load ``g_load``, the bridge drawing ``bus_current``
+    and the supply connected or not: exact for a constant source."""
+    g = g_load + (1.0 / supply_resistance if with_supply else 0.0)
+    source = (supply_voltage / supply_resistance if with_supply else 0.0) - bus_current
+    if g == 0.0:
+        return v0 + source * dt / capacitance
+    v_inf = source / g
+    return v_inf + (v0 - v_inf) * math.exp(-dt * g / capacitance)
 
 
 def _advance_loop(i: float, in_period: float, state: Command, pending: Command, dt: float, motor_angle: float,

@@ -58,6 +58,7 @@ _unpack_sensed = SENSED_LAYOUT.unpack
 _pack_sensed = SENSED_LAYOUT.pack_into
 _unpack_command = COMMAND_LAYOUT.unpack
 _isfinite = math.isfinite
+_new_tuple = tuple.__new__
 
 
 class Sensed(NamedTuple):
@@ -111,7 +112,7 @@ def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
     if not (isfinite(a) and isfinite(w) and isfinite(i) and isfinite(v) and isfinite(ib) and isfinite(temp)
             and isfinite(tq) and isfinite(mean)):
         return None  # a bad frame: no reading of a real sensor is NaN or infinite
-    return Sensed(a, w, i, v, ib, temp, tq, flags & _POWERED != 0, mean)
+    return _new_tuple(Sensed, (a, w, i, v, ib, temp, tq, flags & _POWERED != 0, mean))  # Sensed(...) minus a frame
 
 
 def command_frame(axis: int, channel: str | None = SEGMENT) -> can.Message:

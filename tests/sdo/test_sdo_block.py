@@ -180,6 +180,9 @@ def test_lost_upload_segment_is_repeated_raw_frames(domain_drive: str, remote: c
         assert end[0] == sdo_block(SDO_SCS_BLOCK_UPLOAD, BlockCommand.END) and end[1:3] == sdo_crc(
             DATA[:70]).to_bytes(2, "little")
         ask(bytes([sdo_block(ClientCommand.BLOCK_UPLOAD, BlockCommand.END)]))
+    # canopen's SDO client heard this exchange too, on its notifier thread: once the END is in its queue,
+    # its next request clears the queue (delivered later, on a loaded machine, the END is taken as the answer)
+    wait_for(lambda: end in list(remote.sdo.responses.queue), 30.0, "the END delivered to canopen's client")
     assert remote.sdo.upload(DEVICE_NAME, 0) == NAME  # idle again
 
 

@@ -42,6 +42,7 @@ def test_elbow_tracking_current_control_of_the_order_of_0_0104_rad(runs: Runner)
     assert 0.0104 / 2 <= err <= 0.0104 * 2, err  # Fig. 5
 
 
+@pytest.mark.slow
 def test_the_observer_velocity_follows_the_raw_one_and_is_smoother_under_current_control(runs: Runner) -> None:
     import numpy as np
     from scipy.io import loadmat

@@ -248,6 +248,7 @@ def main() -> int:
             done = exercise(host, axes, t0 + seconds, args.hold)
             elapsed = time.monotonic() - t0
             end = snapshot(pids)
+            mapped = shared_mapped(os.getpid())
             dead = [name for name, pid in pids.items() if rss_bytes(pid) is None]
             problems = bus_problems(system)
         finally:
@@ -281,7 +282,8 @@ def main() -> int:
         failures.append(f"{lost} losses (errors or overruns) reported")
     if args.strict and missed:
         failures.append(f"{missed} missed samples")
-    print(f"shared RSS is bounded by the shared mappings' size: the host's are {_mib(shared_mapped(os.getpid()))} MiB")
+    print(f"shared RSS is bounded by the shared mappings' size (the bus's rings, the global memory): the host "
+          f"maps {_mib(mapped)} MiB of them")
     bound = (f"bound: 0 lost{', 0 missed' if args.strict else ''}, private RSS growth <= {args.rss_bound:g} MiB and "
              f"fd growth <= {args.fd_bound} per process")
     print(f"verdict: {'PASS' if not failures else 'FAIL: ' + '; '.join(failures)} ({bound})")

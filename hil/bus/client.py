@@ -435,11 +435,12 @@ class HilBus(can.BusABC):
         if self._port is not None and not self._closed_reason:
             with contextlib.suppress(Exception):  # frames a timed client sent at its last instant
                 self._port.flush()
+        if self._port is not None:  # now() keeps answering with the last bus time it held: read before
+            self._now_ns = self._port.now_ns()  # leaving, which may let the clock move on at once
         super().shutdown()
         with contextlib.suppress(OSError):
             self._sock.close()
         if self._port is not None:
-            self._now_ns = self._port.now_ns()  # now() keeps answering with the last bus time
             self._port = None
             self._mapping.close()
 

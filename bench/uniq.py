@@ -89,6 +89,8 @@ def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, floa
             wakes[role] = wakes.get(role, 0.0) + (wakeups(pid) - woken[name]) / emulated
     finally:
         launcher.stop()
+    for node in launcher.nodes:  # a run that measured leaves no node logs behind (a failed one keeps them)
+        node.log_path.unlink(missing_ok=True)
     return emulated / wall, cpu, wakes, emulated
 
 

@@ -1,8 +1,10 @@
-"""Only the optional compiled accelerator lives here; everything else is in pyproject.toml.
+"""Only the optional compiled accelerators live here; everything else is in pyproject.toml.
 
-``hil._native`` (hil/_native.c: futex lock, wait and wake for the shared-memory bus) is built by
-``pip install`` when a C compiler is present; without one the install goes on and hil.futex uses
-its ctypes path (HIL_PURE_PYTHON=1 selects that path on purpose).
+``hil._native`` (hil/_native.c: futex lock, wait and wake for the shared-memory bus) and
+``hil.amplifier._rl`` (hil/amplifier/_rl.c: the PWM amplifier's switching-interval loop, the Python
+loop restated to the bit, so no fused multiply-adds) are built by ``pip install`` when a C compiler is
+present; without one the install goes on and the pure-Python paths run (HIL_PURE_PYTHON=1 selects
+them on purpose).
 """
 
 from setuptools import Extension, setup

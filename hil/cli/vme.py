@@ -116,7 +116,6 @@ def build(args: argparse.Namespace) -> tuple[tuple[int, ...], Any, Any, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.memory import GlobalMemory
     from hil.vme.cage import Cage
 
     axes, cfg, traj, model = build(args)
@@ -129,10 +128,7 @@ def run(args: argparse.Namespace) -> int:
     loop: loopstats.LoopStats | None = None
     with node_resources(raise_stop) as resources:
         try:
-            mem = GlobalMemory.open(args.memory, side="host")
-            resources.callback(mem.close)
-            bus = open_bus(spec, can_filters=NOTHING)
-            resources.callback(bus.shutdown)
+            mem, bus = _attach(resources, args.memory, spec)
             rt = realtime.apply_for_bus(bus, realtime.Role.HOST, enabled=not args.no_realtime)
             cage = Cage(bus, mem, axes, cfg, traj, model)
             loop = loopstats.LoopStats("vme", cage.period, cage.timebase.now, path=args.loop_stats,
@@ -159,11 +155,21 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _attach(resources: Any, memory: str, spec: Any) -> tuple[Any, Any]:
+    """The cage's global memory (host side) and its bus client, each closed with ``resources``."""
+    from hil.memory import GlobalMemory
+
+    mem = GlobalMemory.open(memory, side="host")
+    resources.callback(mem.close)
+    bus = open_bus(spec, can_filters=NOTHING)
+    resources.callback(bus.shutdown)
+    return mem, bus
+
+
 def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: Any, traj: Any, model: Any) -> int:
     """One support module on its own CPU card (hil.vme.split), until --duration or a signal."""
     import threading
 
-    from hil.memory import GlobalMemory
     from hil.vme.cage import SERVO_PERIOD, CageStats, serve
     from hil.vme.split import ModuleCard, ModuleKind
 
@@ -173,10 +179,7 @@ def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: 
     stats = CageStats()
     with node_resources(raise_stop) as resources:
         try:
-            mem = GlobalMemory.open(args.memory, side="host")
-            resources.callback(mem.close)
-            bus = open_bus(spec, can_filters=NOTHING)
-            resources.callback(bus.shutdown)
+            mem, bus = _attach(resources, args.memory, spec)
             set_wake = getattr(bus, "set_wake_filters", None)
             if set_wake is not None:
                 set_wake([])

@@ -22,7 +22,7 @@ from hil.host.session import Host, HostError
 from hil.host.system import System
 from hil.memory import layout as L
 from hil.memory.layout import MoveKind, MoveRefusal, MoveState
-from hil.vme.request import Answer, MoveRequest, checks, record_view
+from hil.vme.request import Answer, MoveRequest, record_view
 from hil.vme.split import ModuleKind, Records
 from hil.vme.trajectory import Limits
 
@@ -124,11 +124,11 @@ def run(host: Host, move: Move, *, scale: float = 1.0, settle: float = 0.2, tole
     req_view = record_view(mem, L.VME_REQUEST_RECORD, L.VME_REQUEST)
     ans_view = record_view(mem, L.VME_ANSWER_RECORD, L.VME_ANSWER)
     host.tick()
-    if not checks(mem, ans_view):
-        raise HostError(f"system {system.name!r}: the trajectory generator (vme-trajectory) has not answered yet; "
-                        "is the system's [vme] cage running?")
+    if not ans_view.written():
+        raise HostError(f"system {system.name!r}: the trajectory generator's answer record does not check (torn: "
+                        "was vme-trajectory killed while writing it?)")
     last = Answer.of(ans_view.read()).request
-    sent = int(req_view.read().request) if checks(mem, req_view) else 0
+    sent = int(req_view.read().request) if req_view.written() else 0
     req = request(system, move, max(last, sent) + 1, scale)
     words = req.words()
     req_view.overwrite(**words)

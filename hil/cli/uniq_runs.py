@@ -121,12 +121,10 @@ def run(exp: Experiment, out_dir: Path) -> Result:
                     ",".join(repr(q) for q in exp.start), "--log", str(mat), "--duration", dur, *exp.vme]
             for module in [k.value for k in ModuleKind] if exp.split else ["all"]:
                 start("vme" if module == "all" else f"vme-{module}", "vme", "--module", module, *cage)
-        if exp.request is not None:  # once the trajectory module has answered (IDLE) the record it will read
+        if exp.request is not None:  # before the clock runs: the trajectory module takes it at its first instant
             from hil.memory import layout as L
-            from hil.vme.request import checks, record_view
+            from hil.vme.request import record_view
 
-            answer = record_view(mem, L.VME_ANSWER_RECORD, L.VME_ANSWER)
-            _wait(lambda: checks(mem, answer), JOIN_TIMEOUT, "the trajectory module's answer record", procs)
             record_view(mem, L.VME_REQUEST_RECORD, L.VME_REQUEST).overwrite(**exp.request)
         if exp.listen_amp:
             listener = can.Bus(interface="hil", channel=f"{name}/amp")

@@ -66,6 +66,11 @@ class RecordView(BlockView):
 
     values = read  # the snapshot is a tuple of the raw values
 
+    def written(self) -> bool:
+        """Whether the words hold a whole record now (its CRC checks), without waiting: False for one torn
+        mid-write (its writer killed, or a raw write), which :meth:`read` would retry until its timeout."""
+        return _crc32(self._mm[self._a : self._b]) == RESIDUE
+
     def read_fresh(self) -> Snapshot:
         """:meth:`read` without the unchanged-copy shortcut: every copy CRC-checked (benchmarks)."""
         buf = self._mm[self._a : self._b]

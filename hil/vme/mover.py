@@ -22,7 +22,7 @@ from typing import Any
 
 from hil.memory import layout as L
 from hil.memory.layout import MoveRefusal, MoveState
-from hil.vme.request import MICRO, Answer, MoveRequest, checks, record_view
+from hil.vme.request import MICRO, Answer, MoveRequest, record_view
 from hil.vme.trajectory import PathKind, PathSpec, PretestError, Trajectory
 
 log = logging.getLogger("hil.vme")
@@ -53,11 +53,11 @@ class Mover:
 
     # ------------------------------------------------------------------ the records
     def _request(self) -> Any | None:
-        return self.request_view.read() if checks(self.mem, self.request_view) else None
+        return self.request_view.read() if self.request_view.written() else None
 
     def _resume(self) -> None:
         req = self._request()
-        if not checks(self.mem, self.answer_view):  # a fresh system: a request left in the record is not new
+        if not self.answer_view.written():  # a fresh system: a request left in the record is not new
             self.answered = int(req.request) if req is not None else 0
             self._answer(MoveState.IDLE, self.answered)
             return

@@ -12,7 +12,6 @@ both sides.
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -29,26 +28,12 @@ _U32 = (1 << 32) - 1
 _I32 = (1 << 31) - 1
 
 
-def _crc_residue() -> int:
-    return zlib.crc32(b"\0\0\0\0" + zlib.crc32(b"\0\0\0\0").to_bytes(4, "little"))
-
-
-RESIDUE = _crc_residue()  # a whole record (its CRC included) checks to this
-
-
 def record_view(mem: Any, index: int, decl: L.BlockDecl) -> Any:
     """The view of VME record ``index``, which the memory map places as ``decl`` (``L.VME_RECORDS``)."""
     view = mem.view(f"vme{index}")
     if view.spec.decl is not decl:
         raise LayoutError(f"VME record {index} is placed as {view.spec.decl.name!r}, not {decl.name!r}")
     return view
-
-
-def checks(mem: Any, view: Any) -> bool:
-    """Whether the record's words hold a whole record now (its CRC checks): a record never written is not
-    read (a read would spin until its timeout)."""
-    a = 2 * view.address
-    return zlib.crc32(mem.mapping[a:a + 2 * view.spec.words]) == RESIDUE
 
 
 def _count(value: float, lo: int, hi: int, what: str) -> int:

@@ -107,3 +107,16 @@ def test_the_card_side_refuses_the_host_block_on_the_fast_path(mem_name: str) ->
             host.card(0).status.write(position=1)
         card.card(1).status.overwrite(position=-7)
         assert host.card(1).status.position == -7
+
+
+def test_written_says_whether_the_words_hold_a_whole_record_without_waiting(
+        pair: tuple[GlobalMemory, GlobalMemory]) -> None:
+    mem = pair[0]
+    view = mem.view("vme15")  # the VME answer record (created whole, every field 0)
+    view.overwrite(request=7)
+    assert view.written() and view.read().request == 7
+    a = 2 * view.address + 4  # one byte of its body changed behind the protocol's back: torn
+    mem.mapping[a] ^= 0xFF
+    assert not view.written()  # said at once; a read would retry it until its timeout
+    view.overwrite(request=8)
+    assert view.written()

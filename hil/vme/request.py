@@ -18,11 +18,16 @@ from typing import Any
 
 from hil.errors import ConfigError
 from hil.memory import layout as L
+from hil.memory.addrmap import derive
 from hil.memory.errors import LayoutError
 from hil.memory.layout import MoveKind, MoveRefusal
 from hil.vme.trajectory import Limits, PathKind, PathSpec, PretestError, Trajectory
 
-MICRO = 1e-6  # rad, m, Hz, s per count of the request record (its fields' scale)
+_REQUEST, _ANSWER = derive(L.VME_REQUEST), derive(L.VME_ANSWER)
+#: rad, m, Hz, s per count: the scale hil.memory.layout declares for every scaled field of the request and of
+#: the answer but its ``start`` and ``end`` (:data:`PERIOD_LSB`)
+MICRO: float = _REQUEST.field("target0").meta.scale
+PERIOD_LSB: float = _ANSWER.field("start").meta.scale  # s per count of the answer's start and end
 MAX_PATH = 120.0  # s: a longer path is refused (its pretest, 1 ms steps, would hold the module too long)
 _U32 = (1 << 32) - 1
 _I32 = (1 << 31) - 1
@@ -160,7 +165,7 @@ class Answer:
             state, reason = L.MoveState(int(snap.state)), MoveRefusal(int(snap.reason))
         except ValueError:
             state, reason = L.MoveState.IDLE, MoveRefusal.NONE
-        return cls(state, reason, int(snap.request), int(snap.axis), snap.start * 1e-3, snap.end * 1e-3,
+        return cls(state, reason, int(snap.request), int(snap.axis), snap.start * PERIOD_LSB, snap.end * PERIOD_LSB,
                    snap.value * MICRO, snap.at * MICRO,
                    tuple(getattr(snap, f"from{n}") * MICRO for n in range(L.VME_AXES)),
                    tuple(getattr(snap, f"to{n}") * MICRO for n in range(L.VME_AXES)))

@@ -33,13 +33,15 @@ from typing import Any
 from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.errors import MemoryFault
 from hil.memory import DriveMode
-from hil.memory.layout import VME_AXES
+from hil.memory.addrmap import derive
+from hil.memory.layout import VME_AXES, VME_MODULE
 from hil.vme.modules import ArmModel, Controller, ControllerConfig, DataLogger, GlobalStorage, IoProgram, Observer
 from hil.vme.mover import Mover
 from hil.vme.trajectory import Trajectory
 
-MICRO = 1e-6  # rad, rad/s, rad/s^2 per count of a record (hil.memory.layout's VME signals)
-MILLI = 1e-3  # N*m per count of a record's tau
+_RECORD = derive(VME_MODULE)
+MICRO: float = _RECORD.field("q0").meta.scale  # rad, rad/s, rad/s^2 per count of a module record's signals
+MILLI: float = _RECORD.field("tau0").meta.scale  # N*m per count of its tau
 
 
 class ModuleKind(Enum):

@@ -49,7 +49,15 @@ from hil.uniq.link import (
     pack_command,
     parse_sensed,
 )
-from hil.uniq.params import RESOLVER_LSB, TORQUE_LSB, AxisParams
+from hil.uniq.params import (
+    BUS_CURRENT_LSB,
+    BUS_VOLTAGE_LSB,
+    RESOLVER_LSB,
+    STRAIN_LSB,
+    TEMPERATURE_LSB,
+    TORQUE_LSB,
+    AxisParams,
+)
 
 log = logging.getLogger("hil.uniq")
 
@@ -60,7 +68,8 @@ TEMPERATURE_RISE_LIMIT = 60.0  # K over ambient (§3.1)
 TWO_PI = 2.0 * math.pi
 WORDS = 1 << 16
 STD_MASK = 0x7FF
-_STRAIN_LSB = TORQUE_LSB  # the strain gauge's word has the dual-port torque's scale (layout: both 0.02 N*m)
+# sensor words per unit, from the sensor structure's declared scales (multiplied: the 8 kHz path)
+_PER_DEGC, _PER_VOLT, _PER_AMP = 1.0 / TEMPERATURE_LSB, 1.0 / BUS_VOLTAGE_LSB, 1.0 / BUS_CURRENT_LSB
 # the sample's flags as plain ints (an IntFlag or IntEnum operation costs microseconds at 8 kHz)
 _AMPLIFIER_OFF, _TORQUE_LIMIT = UniqFault.AMPLIFIER_OFF.value, UniqFault.TORQUE_LIMIT.value
 _REGEN_DROPOUT, _OVER_TEMPERATURE = UniqFault.REGEN_DROPOUT.value, UniqFault.OVER_TEMPERATURE.value
@@ -188,10 +197,10 @@ class UniqCard:
         values[ix[1]] = coarse % WORDS
         values[ix[2]] = math.floor((joint - coarse) * WORDS) % WORDS
         if s is not None:
-            values[ix[3]] = _i16(s.temperature * 10.0)
-            values[ix[4]] = _i16(s.torque * GEAR_RATIO / _STRAIN_LSB)
-            values[ix[5]] = _u16(s.bus_voltage * 100.0)
-            values[ix[6]] = _i16(s.bus_current * 1000.0)
+            values[ix[3]] = _i16(s.temperature * _PER_DEGC)
+            values[ix[4]] = _i16(s.torque * GEAR_RATIO / STRAIN_LSB)
+            values[ix[5]] = _u16(s.bus_voltage * _PER_VOLT)
+            values[ix[6]] = _i16(s.bus_current * _PER_AMP)
         values[ix[7]] = faults
         values[ix[8]] = cmd.count
         values[ix[9]] = 1 if cmd.regen else 0

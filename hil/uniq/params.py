@@ -25,6 +25,10 @@ _SENSORS = derive(SENSORS)
 TORQUE_LSB: float = _DPRAM.field("torque_command").meta.scale  # N*m per dual-port word
 VELOCITY_LSB: float = _DPRAM.field("velocity_command").meta.scale  # rad/s per dual-port word
 RESOLVER_LSB: float = _SENSORS.field("motor_resolver").meta.scale  # rad per resolver count
+TEMPERATURE_LSB: float = _SENSORS.field("motor_temperature").meta.scale  # degC per sensor word
+STRAIN_LSB: float = _SENSORS.field("strain_torque").meta.scale  # N*m per strain-gauge word
+BUS_VOLTAGE_LSB: float = _SENSORS.field("bus_voltage").meta.scale  # V per sensor word
+BUS_CURRENT_LSB: float = _SENSORS.field("bus_current").meta.scale  # A per sensor word
 
 MOTOR_KEYS = tuple(f.name for f in fields(MotorParams))
 BUS_KEYS = tuple(f.name for f in fields(BusParams))

@@ -18,7 +18,7 @@ from hil.amplifier import GEAR_RATIO
 from hil.memory import DriveMode
 from hil.plant.model import solve
 from hil.plant.uniq import UNIQ_AXES, Uniq
-from hil.uniq.params import RESOLVER_LSB, TORQUE_LSB, VELOCITY_LSB
+from hil.uniq.params import BUS_VOLTAGE_LSB, RESOLVER_LSB, TEMPERATURE_LSB, TORQUE_LSB, VELOCITY_LSB
 
 TWO_PI = 2.0 * math.pi
 WORDS = 1 << 16
@@ -101,8 +101,8 @@ class IoProgram:
             g.q[i] = q
             g.pwm[i] = s.pwm
             g.faults[i] = int(s.fault_status)
-            g.bus_voltage[i] = s.bus_voltage * 0.01
-            g.temperature[i] = s.motor_temperature * 0.1
+            g.bus_voltage[i] = s.bus_voltage * BUS_VOLTAGE_LSB
+            g.temperature[i] = s.motor_temperature * TEMPERATURE_LSB
 
 
 class ArmModel:

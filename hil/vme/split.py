@@ -35,6 +35,7 @@ from hil.errors import MemoryFault
 from hil.memory import DriveMode
 from hil.memory.addrmap import derive
 from hil.memory.layout import VME_AXES, VME_MODULE
+from hil.uniq.params import BUS_VOLTAGE_LSB, TEMPERATURE_LSB
 from hil.vme.modules import ArmModel, Controller, ControllerConfig, DataLogger, GlobalStorage, IoProgram, Observer
 from hil.vme.mover import Mover
 from hil.vme.trajectory import Trajectory
@@ -223,7 +224,7 @@ class ModuleCard:
             g.feedforward = self.controller.feedforward(g)
         for i, s in enumerate(sensors):
             g.pwm[i], g.faults[i] = s.pwm, int(s.fault_status)
-            g.bus_voltage[i], g.temperature[i] = s.bus_voltage * 0.01, s.motor_temperature * 0.1
+            g.bus_voltage[i], g.temperature[i] = s.bus_voltage * BUS_VOLTAGE_LSB, s.motor_temperature * TEMPERATURE_LSB
         self.logger.run(g)
         self.seq = self.logger.seq
         self.records.publish(ModuleKind.LOGGER, self.seq)

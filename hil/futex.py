@@ -28,6 +28,8 @@ import time
 from collections.abc import Callable
 from types import ModuleType
 
+from hil import compiled
+
 _SYS_FUTEX = {"x86_64": 202, "amd64": 202, "aarch64": 98, "arm64": 98}
 FUTEX_WAIT = 0
 FUTEX_WAKE = 1
@@ -88,13 +90,9 @@ def _load_syscall() -> tuple[object | None, int]:
 
 
 def _load_native() -> ModuleType | None:
-    if os.environ.get("HIL_PURE_PYTHON") or os.environ.get("HIL_NO_FUTEX"):
+    if os.environ.get("HIL_NO_FUTEX"):
         return None
-    try:
-        from hil import _native  # type: ignore[attr-defined, unused-ignore]
-    except ImportError:
-        return None
-    return _native  # type: ignore[no-any-return, unused-ignore]
+    return compiled.load("hil._native")
 
 
 _syscall, _NR = _load_syscall()

@@ -41,12 +41,12 @@ regenerated into the shunt is counted in :attr:`PwmAmplifier.shunt_energy`.
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
+from hil import compiled
 from hil.amplifier import commutation, rl
 from hil.amplifier.params import PWM_COUNTS, BusParams, MotorParams
 from hil.errors import HilError
@@ -255,13 +255,7 @@ def _advance_loop(i: float, in_period: float, state: Command, pending: Command, 
 
 def _load_native() -> Any:
     """hil/amplifier/_rl.c when it was built (setup.py, optional) and HIL_PURE_PYTHON is not set."""
-    if os.environ.get("HIL_PURE_PYTHON"):
-        return None
-    try:
-        from hil.amplifier import _rl  # type: ignore[attr-defined, unused-ignore]
-    except ImportError:
-        return None
-    return _rl
+    return compiled.load("hil.amplifier._rl")
 
 
 _native = _load_native()

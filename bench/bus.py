@@ -181,9 +181,11 @@ def component_costs() -> list[tuple[str, float]]:
     return [(name, seconds * 1e6) for name, seconds in costs]
 
 
-def start_server(name: str, transport: str) -> subprocess.Popen[bytes]:
-    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name, "--transport", transport],
-                              stdout=subprocess.DEVNULL)
+def start_server(name: str, transport: str, hold: bool = False) -> subprocess.Popen[bytes]:
+    """``hil bus serve NAME`` (lock-step with its clock held when ``hold``), once a client can join it."""
+    mode = ["--mode", "lockstep", "--hold"] if hold else []
+    server = subprocess.Popen([sys.executable, "-m", "hil.cli.main", "bus", "serve", name, "--transport", transport,
+                               *mode], stdout=subprocess.DEVNULL)
     for _ in range(200):
         try:
             HilMaker(name)().shutdown()

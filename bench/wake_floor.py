@@ -1,15 +1,18 @@
 """Wake floor: what one lock-step activation of a Python process costs with no node logic at all.
 
-    .venv/bin/python bench/wake_floor.py [--seconds 3] [--counts 1,4,10]
+    .venv/bin/python bench/wake_floor.py [--seconds 3] [--counts 1,4,10] [--period 0.001]
 
 N timed processes on one lock-step bus (the ring transport), each doing only what every node's loop
-does: wait until the next 1 ms instant (``recv_until``), send one frame nobody receives, repeat. N = 10
-is the 4-axis SCARA system's count of timed processes (4 cards, 4 drives, the plant, SYNC), each woken
-once per sample as they are. It prints, per N, the real-time factor (emulated s per wall s), the CPU of
-one activation (user + system, from getrusage after the first instant, so start-up is not in it) and
-the CPU seconds per emulated second of all N. What the system's nodes spend above this floor is their
-own work; the floor itself bounds the system: with ten activations per sample, ``10 x floor`` is CPU
-no change inside a node can remove.
+does: wait until the next instant, 1 ms apart by default (``recv_until``), send one frame nobody
+receives, repeat. N = 10 is the 4-axis SCARA system's count of timed processes (4 cards, 4 drives,
+the plant, SYNC), each woken once per sample as they are.
+
+It prints, per N, the real-time factor (emulated s per wall s), the CPU of one activation (user +
+system, from getrusage after the first instant, so start-up is not in it) and the CPU seconds per
+emulated second of all N. What the system's nodes spend above this floor is their own work; the
+floor bounds the system: with ten activations per sample, ten floors are CPU that no change inside
+a node can remove. ``--period 125e-6 --counts 6`` is the UNIQ system's 8 kHz part (3 amplifiers and
+3 cards, each woken every card period).
 """
 
 from __future__ import annotations
@@ -30,17 +33,16 @@ from bus import start_server
 
 from hil.bus.client import control
 
-PERIOD = 1e-3
 NOBODY = [{"can_id": 0x7FF, "can_mask": 0x7FF, "extended": False}]  # accepts only an id nobody sends
 
 
-def _client(name: str, index: int, seconds: float, ready: Any, results: Any) -> None:
+def _client(name: str, index: int, seconds: float, period: float, ready: Any, results: Any) -> None:
     bus = can.Bus(interface="hil", channel=name, timed=True, can_filters=NOBODY, client_name=f"floor{index}")
     msg = can.Message(arbitration_id=0x100 + index, data=bytes(8), is_extended_id=False)
     ready.release()
     k, start = 1, None
-    while k * PERIOD <= seconds:
-        while bus.recv_until(k * PERIOD) is not None:
+    while k * period <= seconds:
+        while bus.recv_until(k * period) is not None:
             pass
         bus.send(msg)
         if start is None:
@@ -52,13 +54,13 @@ def _client(name: str, index: int, seconds: float, ready: Any, results: Any) -> 
     bus.shutdown()
 
 
-def measure(count: int, seconds: float) -> tuple[float, float]:
+def measure(count: int, seconds: float, period: float) -> tuple[float, float]:
     """(real-time factor, CPU s per activation) of ``count`` bare timed clients."""
     name = f"floor{count}x{os.getpid()}"
     server = start_server(name, "ring", hold=True)
     ctx = mp.get_context("fork")
     ready, results = ctx.Semaphore(0), ctx.Queue()
-    procs = [ctx.Process(target=_client, args=(name, i, seconds, ready, results)) for i in range(count)]
+    procs = [ctx.Process(target=_client, args=(name, i, seconds, period, ready, results)) for i in range(count)]
     try:
         for p in procs:
             p.start()
@@ -86,13 +88,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=3.0, help="emulated seconds per measurement")
     parser.add_argument("--counts", default="1,4,10", help="numbers of timed processes, comma-separated")
+    parser.add_argument("--period", type=float, default=1e-3, help="s between a process's wake-ups")
     args = parser.parse_args()
     print(f"Wake floor on {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}: N timed processes that "
-          f"only wait for the next 1 ms instant and send one frame")
+          f"only wait for the next instant ({args.period * 1e6:g} us apart) and send one frame")
     print("  N  real-time factor  CPU us per activation  CPU s per emulated s (all N)")
     for count in (int(c) for c in args.counts.split(",")):
-        factor, cpu = measure(count, args.seconds)
-        print(f"{count:3d}  {factor:15.2f}x  {cpu * 1e6:21.1f}  {cpu * count / PERIOD:28.3f}", flush=True)
+        factor, cpu = measure(count, args.seconds, args.period)
+        print(f"{count:3d}  {factor:15.2f}x  {cpu * 1e6:21.1f}  {cpu * count / args.period:28.3f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -74,6 +74,11 @@ class CurrentLoopParams:
                 raise ValueError(f"current loop {name} must be >= 0, got {value!r}")
 
 
+#: what :meth:`CurrentLoop.step_values` returns: :class:`PwmCommand`'s fields in its order, as a tuple
+#: (count, reverse, regen, torque_limit, saturated)
+PwmValues = tuple[int, bool, bool, bool, bool]
+
+
 class CurrentLoop:
     """PI on the sampled current plus back-EMF compensation; one :meth:`step` per 125 µs."""
 
@@ -82,6 +87,12 @@ class CurrentLoop:
         self._ki_t = params.ki * params.period
         self._adc_lsb = 2.0 * params.adc_range / (1 << ADC_BITS)
         self._code_max = (1 << (ADC_BITS - 1)) - 1
+        # the parameters step_values reads at 8 kHz, as plain attributes (no p.x lookup per sample)
+        self._tau_limit = params.tau_limit
+        self._amps_per_torque = params.gear * params.kt
+        self._integral_limit = params.integral_limit
+        self._kp, self._ke = params.kp, params.ke
+        self._v_bus = params.v_bus
         self.integral = 0.0
         self.last_reading = 0.0
 
@@ -97,18 +108,39 @@ class CurrentLoop:
     def step(self, torque_command: float, current: float, motor_velocity: float) -> PwmCommand:
         """``torque_command`` N·m at the joint; ``current`` A at the sampling instant; ``motor_velocity``
         rad/s at the motor (from the motor resolver)."""
-        p = self.p
-        limit = abs(torque_command) > p.tau_limit
-        tau = max(-p.tau_limit, min(p.tau_limit, torque_command))
-        i_cmd = tau / (p.gear * p.kt)
-        reading = self.adc(current)
+        return PwmCommand(*self.step_values(torque_command, current, motor_velocity))
+
+    def step_values(self, torque_command: float, current: float, motor_velocity: float) -> PwmValues:
+        """:meth:`step`'s command as a plain tuple (the card's 8 kHz path: no object per sample).
+
+        The clamps are ``max(lo, min(hi, x))`` written out as comparisons: the same value for every
+        input (NaN included: ``min(hi, nan)`` is ``hi``), without two builtin calls each."""
+        limit_tau = self._tau_limit
+        limit = torque_command > limit_tau or torque_command < -limit_tau  # abs(tau) > limit, NaN: False
+        tau = torque_command if torque_command < limit_tau else limit_tau
+        if not tau > -limit_tau:
+            tau = -limit_tau
+        i_cmd = tau / self._amps_per_torque
+        lsb = self._adc_lsb
+        code = math.floor(current / lsb + 0.5)  # adc(): 10 bits over ±adc_range, saturating
+        code_max = self._code_max
+        if not code < code_max:
+            code = code_max
+        if not code > -code_max - 1:
+            code = -code_max - 1
+        reading = code * lsb
         self.last_reading = reading
         e = i_cmd - reading
-        integral = max(-p.integral_limit, min(p.integral_limit, self.integral + self._ki_t * e))
+        limit_i = self._integral_limit
+        integral = self.integral + self._ki_t * e
+        if not integral < limit_i:
+            integral = limit_i
+        if not integral > -limit_i:
+            integral = -limit_i
         self.integral = integral
-        v = p.kp * e + integral + p.ke * motor_velocity
-        raw = math.floor(PWM_MAX * abs(v) / p.v_bus + 0.5)
-        count = min(PWM_MAX, raw)
+        v = self._kp * e + integral + self._ke * motor_velocity
+        raw = math.floor(PWM_MAX * abs(v) / self._v_bus + 0.5)
+        count = raw if raw < PWM_MAX else PWM_MAX
         if v * i_cmd < 0.0:
-            return PwmCommand(PWM_MAX - count, v < 0.0, True, limit, raw > PWM_MAX)
-        return PwmCommand(count, v < 0.0 and count > 0, False, limit, raw > PWM_MAX)
+            return PWM_MAX - count, v < 0.0, True, limit, raw > PWM_MAX
+        return count, v < 0.0 and count > 0, False, limit, raw > PWM_MAX

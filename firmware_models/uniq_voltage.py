@@ -32,7 +32,8 @@ regeneration" as the delivered firmware tests it):
 * ``FIXED``: the sum and its complementary count there too (the "modest changes to the PWM
   equations", §7.3).
 
-A plain module like :mod:`firmware_models.uniq_current` (the same :class:`PwmCommand`).
+A plain module like :mod:`firmware_models.uniq_current` (the same :class:`PwmCommand`, and the same
+:meth:`step_values` tuple of it for the card's 8 kHz path).
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
-from firmware_models.uniq_current import PWM_MAX, PwmCommand
+from firmware_models.uniq_current import PWM_MAX, PwmCommand, PwmValues
 
 Q16 = 1 << 16
 
@@ -95,6 +96,10 @@ class VoltageLoop:
 
     def step(self, torque_command: int, velocity_command: int) -> PwmCommand:
         """Raw dual-port words in, the PWM command out (see the module docstring)."""
+        return PwmCommand(*self.step_values(torque_command, velocity_command))
+
+    def step_values(self, torque_command: int, velocity_command: int) -> PwmValues:
+        """:meth:`step`'s command as a plain tuple (the card's 8 kHz path: no object per sample)."""
         p = self.p
         limit = abs(torque_command) > p.tau_limit
         tau = max(-p.tau_limit, min(p.tau_limit, int(torque_command)))
@@ -102,10 +107,10 @@ class VoltageLoop:
         t_term = _div(p.kt * tau, Q16)
         if tau * w < 0 and p.routine is RegenRoutine.SEED and abs(tau) < p.tau_small:
             count = min(PWM_MAX, p.kr * abs(tau) // abs(w) + abs(t_term))
-            return PwmCommand(count, w < 0, True, limit, False)
+            return count, w < 0, True, limit, False
         total = _div(p.kv * w, Q16) + t_term
         count = min(PWM_MAX, abs(total))
         sat = abs(total) > PWM_MAX
         if total * tau < 0:
-            return PwmCommand(PWM_MAX - count, total < 0, True, limit, sat)
-        return PwmCommand(count, total < 0 and count > 0, False, limit, sat)
+            return PWM_MAX - count, total < 0, True, limit, sat
+        return count, total < 0 and count > 0, False, limit, sat

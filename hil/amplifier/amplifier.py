@@ -155,7 +155,9 @@ class PwmAmplifier:
     def advance(self, dt: float, motor_angle: float = 0.0, motor_velocity: float = 0.0) -> float:
         """Run ``dt`` seconds with the rotor at ``motor_angle + motor_velocity * t``; return the mean
         electromagnetic torque (N·m, motor side) over the interval."""
-        if not (math.isfinite(dt) and dt > 0.0 and math.isfinite(motor_angle) and math.isfinite(motor_velocity)):
+        # 0 * x is (+-)0 for a finite x and NaN for an infinite or NaN one: one comparison tests all three
+        # (no isfinite call each: the amplifier advances 8000 times a second)
+        if not (0.0 * dt + 0.0 * motor_angle + 0.0 * motor_velocity == 0.0 and dt > 0.0):
             raise AmplifierError(f"advance needs a finite dt > 0 and a finite angle and velocity, got {dt!r}")
         loop = self._loop if self.trace is None else _advance_loop
         i, self._in_period, self._state, torque_impulse, q_sum, q2_sum, qb_sum = loop(

@@ -45,6 +45,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
+from time import perf_counter
 
 import can
 
@@ -57,9 +58,10 @@ from hil.servo_drive.link import SegmentLink
 from hil.uniq.link import (
     COMMAND_ID_BASE,
     SEGMENT,
+    SENSED_LAYOUT,
     CommandFlag,
+    SensedFlag,
     check_axis,
-    pack_sensed_values,
     parse_command_raw,
     sensed_frame,
 )
@@ -75,6 +77,8 @@ BAD_FRAMES_LOGGED = 3  # the first bad frames of a process are logged, the rest 
 MAX_SHAFT_VELOCITY = 1e4  # rad/s at the motor: a shaft frame beyond this (or NaN) is refused as a bad value
 # the command's flags tested as plain ints (an IntFlag operation costs microseconds at 8 kHz)
 _REVERSE, _REGEN, _SHUNT = CommandFlag.REVERSE.value, CommandFlag.REGEN.value, CommandFlag.SHUNT.value
+_POWERED = SensedFlag.POWERED.value
+_pack_sensed = SENSED_LAYOUT.pack_into  # link.pack_sensed_values's struct, bound once (8 kHz)
 
 
 @dataclass
@@ -127,6 +131,7 @@ class AmpProcess:
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.stats = AmpStats()
         self._sensed = sensed_frame(axis)
+        self._sensed_data = self._sensed.data
         self._shaft_frames = 0
         self._base = (0.0, 0.0, 0.0)  # (angle rad, velocity rad/s, at s): the shaft state extrapolated
         self._has_base = False  # a usable shaft state came
@@ -177,10 +182,6 @@ class AmpProcess:
             log.warning("axis %d: ignored a frame on %s: id 0x%X, %d bytes %s", self.axis, msg.channel,
                         msg.arbitration_id, len(msg.data), bytes(msg.data).hex())
 
-    def _shaft_at(self, t: float) -> tuple[float, float]:
-        angle, velocity, t0 = self._base
-        return angle + velocity * (t - t0), velocity
-
     # -- the loop -----------------------------------------------------------------------------------
     def start(self, timeout: float | None = None) -> bool:
         """Wait for the plant's first shaft state (bus time; ``timeout`` s, None: for ever) and start the
@@ -208,25 +209,25 @@ class AmpProcess:
         assert self._origin_ns is not None
         return (self._origin_ns + index * self.period_ns) / 1e9
 
-    def step(self, on_wake: Callable[[], None] | None = None,
-             on_sample: Callable[[float], None] | None = None) -> None:
+    def step(self, on_sample: Callable[[float, float], None] | None = None) -> None:
         """One card period (module docstring): woken at ``t_j``, finish the period before if it waits (its
         command came meanwhile without waking the amplifier), send the sensed frame of ``t_j``; in the last
         card period of a plant period wait for the command at once and finish it now, so that the plant
-        period's torque reaches the plant before its boundary."""
+        period's torque reaches the plant before its boundary. ``on_sample(t_j, s)``: the period's work
+        took ``s`` seconds of wall time from the wake-up (the card's convention, :meth:`UniqCard.step`)."""
         tb = self.timebase
         j = self.index
-        t = self.instant(j)
+        t = (self._origin_ns + j * self.period_ns) / 1e9  # type: ignore[operator]  # instant(j), started
         while (msg := tb.recv_until(t)) is not None:
             self._handle(msg)
-        if on_wake is not None:
-            on_wake()
+        woke = perf_counter()
         if self._pending is not None:
             self._finish(self._pending)
         amp = self.amp
-        angle, velocity = self._shaft_at(t)
-        pack_sensed_values(self._sensed, angle, velocity, amp.current, amp.bus_voltage, amp.bus_current,
-                           amp.temperature, self._last_torque, amp.powered, amp.mean_current)
+        angle, velocity, t0 = self._base  # extrapolated to t
+        _pack_sensed(self._sensed_data, 0, angle + velocity * (t - t0), velocity, amp.current, amp.bus_voltage,
+                     amp.bus_current, amp.temperature, self._last_torque, amp.mean_current,
+                     _POWERED if amp.powered else 0)
         try:
             self.bus.send(self._sensed)
         except can.CanError:
@@ -243,25 +244,15 @@ class AmpProcess:
         else:
             self._pending = t
         if on_sample is not None:
-            on_sample(t)
+            on_sample(t, perf_counter() - woke)
 
     def _finish(self, t: float) -> None:
         """Advance the card period that began at ``t`` with the command that came for it (or none)."""
-        self._apply(self._command is not None)
-        self._command = None
-        self._pending = None
-        angle, velocity = self._shaft_at(t)
-        torque = self.amp.advance(self.period, angle, velocity)
-        self._last_torque = torque
-        self._torque_sum += torque
-        self.stats.periods += 1
-
-    def _apply(self, got: bool) -> None:
-        amp = self.amp
         cmd = self._command
-        if got and cmd is not None:
+        if cmd is not None:  # the command applied here, not in a method of its own (8 kHz)
             count, flags, resolver = cmd
             self._quiet = 0
+            amp = self.amp
             if not amp.powered:
                 amp.power(True)
                 log.warning("axis %d: commands again: power on", self.axis)
@@ -270,9 +261,21 @@ class AmpProcess:
                             flags & _SHUNT != 0)
             except AmplifierError:
                 self.stats.bad_frames += 1
-                return
-            self.stats.commands += 1
-            return
+            else:
+                self.stats.commands += 1
+            self._command = None
+        else:
+            self._missed()
+        self._pending = None
+        angle, velocity, t0 = self._base  # extrapolated to t
+        torque = self.amp.advance(self.period, angle + velocity * (t - t0), velocity)
+        self._last_torque = torque
+        self._torque_sum += torque
+        self.stats.periods += 1
+
+    def _missed(self) -> None:
+        """A card period without a command: count it; the watchdog's last one switches the power off."""
+        amp = self.amp
         self.stats.missed_commands += 1
         self._quiet += 1
         if self._quiet == self.watchdog and amp.powered:
@@ -281,15 +284,14 @@ class AmpProcess:
             log.warning("axis %d: no command for %d card periods: power off, phases shorted", self.axis,
                         self._quiet)
 
-    def run(self, until: float | None = None, on_wake: Callable[[], None] | None = None,
-            on_sample: Callable[[float], None] | None = None) -> AmpStats:
+    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None) -> AmpStats:
         """Start (:meth:`start`) and step until :meth:`stop` or the bus clock reaches ``until``."""
         if self._origin_ns is None and not self.start():
             return self.stats
         while not self._stop.is_set():
             if until is not None and self.instant(self.index) >= until:
                 break
-            self.step(on_wake, on_sample)
+            self.step(on_sample)
         return self.stats
 
 

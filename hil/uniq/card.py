@@ -34,19 +34,19 @@ from typing import Any
 
 import can
 
-from firmware_models.uniq_current import PwmCommand
+from firmware_models.uniq_current import PwmCommand, PwmValues
 from firmware_models.uniq_voltage import RegenRoutine
 from hil.amplifier import CARD_SAMPLE_PERIOD, GEAR_RATIO
 from hil.bus.timebase import Timebase, timebase_for
 from hil.memory import DriveMode, UniqFault
 from hil.memory.records import RecordWriter
 from hil.uniq.link import (
+    COMMAND_LAYOUT,
     SENSED_ID_BASE,
     CommandFlag,
     Sensed,
     check_axis,
     command_frame,
-    pack_command,
     parse_sensed,
 )
 from hil.uniq.params import (
@@ -76,6 +76,7 @@ _REGEN_DROPOUT, _OVER_TEMPERATURE = UniqFault.REGEN_DROPOUT.value, UniqFault.OVE
 _VOLTAGE = DriveMode.VOLTAGE.value
 _REVERSE, _REGEN_SHUNT = CommandFlag.REVERSE.value, (CommandFlag.REGEN | CommandFlag.SHUNT).value
 _FAULT_FLAGS: dict[int, UniqFault] = {}
+_pack_command = COMMAND_LAYOUT.pack_into  # link.pack_command's struct, bound once (8 kHz)
 
 
 def _fault_flags(bits: int) -> UniqFault:
@@ -84,14 +85,6 @@ def _fault_flags(bits: int) -> UniqFault:
     if flags is None:
         flags = _FAULT_FLAGS[bits] = UniqFault(bits)
     return flags
-
-
-def _i16(x: float) -> int:
-    return max(-32768, min(32767, math.floor(x + 0.5)))
-
-
-def _u16(x: float) -> int:
-    return max(0, min(65535, math.floor(x + 0.5)))
 
 
 @dataclass
@@ -134,13 +127,14 @@ class UniqCard:
         self.voltage = params.voltage_loop(routine)
         self.routine = routine
         self._command = command_frame(axis)
+        self._command_data = self._command.data
         self._sensed_id = SENSED_ID_BASE + axis
         self._undervoltage = UNDERVOLTAGE_FRACTION * params.bus.supply_voltage
         self._hot = params.motor.ambient + TEMPERATURE_RISE_LIMIT
         self.stats = UniqStats()
         self.last: Sensed | None = None
-        self.last_command: PwmCommand | None = None
-        self.faults = UniqFault(0)
+        self._last_values: PwmValues | None = None  # the last command (PwmCommand's fields)
+        self._fault_bits = 0
         self._quiet = 0
         self._last_instant: float | None = None
         self._stop = threading.Event()
@@ -152,8 +146,26 @@ class UniqCard:
         self._stop.set()
 
     # -- one sample ---------------------------------------------------------------------------------
+    @property
+    def faults(self) -> UniqFault:
+        """The fault status of the last sample (kept as plain bits at 8 kHz, the flags built on asking)."""
+        return _fault_flags(self._fault_bits)
+
+    @property
+    def last_command(self) -> PwmCommand | None:
+        """The last sample's command (kept as a plain tuple at 8 kHz, the dataclass built on asking)."""
+        values = self._last_values
+        return None if values is None else PwmCommand(*values)
+
     def sample(self, s: Sensed | None) -> PwmCommand:
         """One 125 µs sample on the amplifier's readings ``s`` (None: none came this period)."""
+        self._sample(s)
+        command = self.last_command
+        assert command is not None  # _sample has just set it
+        return command
+
+    def _sample(self, s: Sensed | None) -> None:
+        """:meth:`sample` without building its command's dataclass (the 8 kHz path)."""
         stats = self.stats
         stats.samples += 1
         if s is None:
@@ -173,48 +185,54 @@ class UniqCard:
         velocity = s.velocity if s is not None else 0.0
         current = s.current if s is not None else 0.0
         if dp.drive_mode == _VOLTAGE:
-            cmd = self.voltage.step(dp.torque_command, dp.velocity_command)
+            cmd = self.voltage.step_values(dp.torque_command, dp.velocity_command)
             stats.voltage_samples += 1
         else:
-            cmd = self.current.step(dp.torque_command * TORQUE_LSB, current, velocity)
+            cmd = self.current.step_values(dp.torque_command * TORQUE_LSB, current, velocity)
             stats.current_samples += 1
+        count, reverse, regen, torque_limit, _saturated = cmd
         if faults & _AMPLIFIER_OFF:
             self.current.reset()  # no integral wind-up against an amplifier that is not there
-        if cmd.torque_limit:
+        if torque_limit:
             faults |= _TORQUE_LIMIT
             stats.torque_limits += 1
-        if cmd.regen and cmd.count == 0 and dp.torque_command != 0:
+        if regen and count == 0 and dp.torque_command != 0:
             faults |= _REGEN_DROPOUT
             stats.dropouts += 1
         if s is not None and s.temperature > self._hot:
             faults |= _OVER_TEMPERATURE
-        resolver = math.floor((angle % TWO_PI) / RESOLVER_LSB) % WORDS
+        floor = math.floor
+        resolver = floor((angle % TWO_PI) / RESOLVER_LSB) % WORDS
         joint = ((angle / GEAR_RATIO) % TWO_PI) / RESOLVER_LSB
-        coarse = math.floor(joint)
+        coarse = floor(joint)
         values = self._sensors.values
         ix = self._ix
         values[ix[0]] = resolver
         values[ix[1]] = coarse % WORDS
-        values[ix[2]] = math.floor((joint - coarse) * WORDS) % WORDS
+        values[ix[2]] = floor((joint - coarse) * WORDS) % WORDS
         if s is not None:
-            values[ix[3]] = _i16(s.temperature * _PER_DEGC)
-            values[ix[4]] = _i16(s.torque * GEAR_RATIO / STRAIN_LSB)
-            values[ix[5]] = _u16(s.bus_voltage * _PER_VOLT)
-            values[ix[6]] = _i16(s.bus_current * _PER_AMP)
+            # the readings rounded to their words and saturated, max(lo, min(hi, w)) written out (8 kHz)
+            w = floor(s.temperature * _PER_DEGC + 0.5)
+            values[ix[3]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
+            w = floor(s.torque * GEAR_RATIO / STRAIN_LSB + 0.5)
+            values[ix[4]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
+            w = floor(s.bus_voltage * _PER_VOLT + 0.5)
+            values[ix[5]] = w if 0 <= w <= 65535 else (65535 if w > 0 else 0)
+            w = floor(s.bus_current * _PER_AMP + 0.5)
+            values[ix[6]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
         values[ix[7]] = faults
-        values[ix[8]] = cmd.count
-        values[ix[9]] = 1 if cmd.regen else 0
+        values[ix[8]] = count
+        values[ix[9]] = 1 if regen else 0
         values[ix[10]] = (values[ix[10]] + 1) & 0xFFFFFFFF
         self._sensors.store()
-        pack_command(self._command, cmd.count, (_REVERSE if cmd.reverse else 0) | (_REGEN_SHUNT if cmd.regen else 0),
-                     resolver)
+        _pack_command(self._command_data, 0, count, (_REVERSE if reverse else 0) | (_REGEN_SHUNT if regen else 0),
+                      resolver)
         try:
             self.bus.send(self._command)
         except can.CanError:
             log.debug("command frame not sent", exc_info=True)
-        self.faults = _fault_flags(faults)
-        self.last_command = cmd
-        return cmd
+        self._fault_bits = faults
+        self._last_values = cmd
 
     # -- the loop -----------------------------------------------------------------------------------
     def step(self, on_sample: Callable[[float, float], None] | None = None) -> None:
@@ -234,7 +252,7 @@ class UniqCard:
                 break
             self.stats.bad_frames += 1
         t0 = time.perf_counter()
-        self.sample(sensed)
+        self._sample(sensed)
         spent = time.perf_counter() - t0
         self.stats.compute_s += spent
         self._last_instant = instant

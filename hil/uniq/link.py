@@ -19,7 +19,6 @@ their angles because the amplifier process is the one that holds the shaft state
 
 from __future__ import annotations
 
-import math
 import struct
 from enum import IntFlag
 from typing import NamedTuple
@@ -57,7 +56,6 @@ _COMMAND_FLAGS = int(CommandFlag.REVERSE | CommandFlag.REGEN | CommandFlag.SHUNT
 _unpack_sensed = SENSED_LAYOUT.unpack
 _pack_sensed = SENSED_LAYOUT.pack_into
 _unpack_command = COMMAND_LAYOUT.unpack
-_isfinite = math.isfinite
 _new_tuple = tuple.__new__
 
 
@@ -108,10 +106,10 @@ def parse_sensed(msg: can.Message, axis: int) -> Sensed | None:
     if msg.arbitration_id != SENSED_ID_BASE + axis or msg.is_extended_id or len(data) != SENSED_LAYOUT.size:
         return None
     a, w, i, v, ib, temp, tq, mean, flags = _unpack_sensed(data)
-    isfinite = _isfinite
-    if not (isfinite(a) and isfinite(w) and isfinite(i) and isfinite(v) and isfinite(ib) and isfinite(temp)
-            and isfinite(tq) and isfinite(mean)):
-        return None  # a bad frame: no reading of a real sensor is NaN or infinite
+    # a bad frame: no reading of a real sensor is NaN or infinite. 0 * x is (+-)0 for every finite x and NaN
+    # for an infinite or NaN one, so one comparison tests all eight (no isfinite call each, 8 kHz)
+    if 0.0 * a + 0.0 * w + 0.0 * i + 0.0 * v + 0.0 * ib + 0.0 * temp + 0.0 * tq + 0.0 * mean != 0.0:
+        return None
     return _new_tuple(Sensed, (a, w, i, v, ib, temp, tq, flags & _POWERED != 0, mean))  # Sensed(...) minus a frame
 
 

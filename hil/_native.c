@@ -268,14 +268,21 @@ static int advance(char *base, int *wake, int nwake, uint32_t *masks)
     return nwake;
 }
 
+/* Wake the slots advance() made due: the timed ones by clock-word bits, the others one by one. ``except``
+ * is the caller's slot (or -1): it is not asleep but here, so neither its bit nor its futex is woken (a
+ * timed client whose own wait made the clock move to its next instant makes no system call at all). */
 static void wake_slots(char *base, const int *wake, int nwake, int except, const uint32_t *masks)
 {
-    for (int g = 0; masks != NULL && g < 2; g++)
-        if (masks[g]) {
+    for (int g = 0; masks != NULL && g < 2; g++) {
+        uint32_t bits = masks[g];
+        if (except >= 0 && except / 32 == g)
+            bits &= ~(1u << (except % 32));
+        if (bits) {
             wakes_sent++;
             syscall(SYS_futex, (uint32_t *)(base + off[H_CLOCK_WORDS] + 4 * g), FUTEX_WAKE_BITSET, 0x7FFFFFFF, NULL, NULL,
-                    masks[g]);
+                    bits);
         }
+    }
     for (int k = 0; k < nwake; k++)
         if (wake[k] != except && ++wakes_sent)
             sys_futex((uint32_t *)(SLOT(base, wake[k]) + off[S_FUTEX]), FUTEX_WAKE, 0x7FFFFFFF, NULL);

@@ -179,23 +179,27 @@ class LoopStats:
     def sample(self, instant: float, wake: float) -> None:
         """Record one sample: ``instant`` on the bus clock, ``wake`` its start on ``wall``
         (``time.perf_counter()`` seconds unless the constructor was given another clock)."""
-        self.record(instant, self.wall() - wake)
-
-    def record(self, instant: float, spent: float) -> None:
-        """Record one sample of ``instant`` (bus clock) whose work took ``spent`` seconds."""
         done = self.wall()
+        self.record(instant, done - wake, done)
+
+    def record(self, instant: float, spent: float, done: float | None = None) -> None:
+        """Record one sample of ``instant`` (bus clock) whose work took ``spent`` seconds; ``done`` is
+        the wall time now when the caller has just read it."""
+        if done is None:
+            done = self.wall()
         late = self.clock() - instant > self.late_after
         missed = 0
         last = self._last_instant
         if last is not None:
-            gap = round((instant - last) / self.period)
-            if gap > 1:
-                missed = gap - 1
+            gap = (instant - last) / self.period
+            if gap >= 1.5:  # only then does it round to more than one period (round() not paid per sample)
+                missed = round(gap) - 1
         self._last_instant = instant
         if done >= self._slot_end:
             self._advance(done)
         s = self._slot
-        b = bin_of(int(spent * 1e6))
+        us = int(spent * 1e6)
+        b = us if 0 < us < LINEAR else bin_of(us)  # bin_of's first case inline: nearly every sample's
         self._hist[s * NBINS + b] += 1
         self._total[b] += 1
         self._slot_samples[s] += 1

@@ -343,9 +343,17 @@ class HilBus(can.BusABC):
     def recv(self, timeout: float | None = None) -> can.Message | None:
         # Overridden: the base class re-waits on the wall clock, which is wrong for emulated time.
         port = self._port
-        if port is not None and port.ready and not self._filter_locally:
-            with contextlib.suppress(IndexError):  # another thread may have taken the last one meanwhile
-                return port.message(port.ready.popleft())  # the common case under load: frames already pulled
+        if port is not None and not self._filter_locally:
+            ready = port.ready
+            if ready:  # the common case under load: frames already pulled
+                try:
+                    rec = ready.popleft()
+                except IndexError:  # another thread took the last one meanwhile
+                    pass
+                else:
+                    return port.message(rec)
+            elif timeout is not None and timeout <= 0 and not self._closed_reason and port.idle():
+                return None  # the end of a drain, on every sample: what the receive path below would answer
         msg, _ = self._recv_internal(timeout)
         return msg
 
@@ -451,14 +459,19 @@ class HilBus(can.BusABC):
 
     def now(self) -> float:
         """Seconds on the bus clock: emulated in lock-step mode, the bus's wall clock when paced."""
-        if self._port is not None:
-            return self._port.now_ns() / 1e9
+        port = self._port
+        if port is not None:
+            held = port.held_ns  # a timed client's clock between two waits (RingPort.now_ns, one call less)
+            return (port.now_ns() if held is None else held) / 1e9
         if self.mode == TimeMode.LOCKSTEP:
             return self._now_ns / 1e9
         return (time.monotonic_ns() - self._epoch_ns) / 1e9
 
     def recv_until(self, deadline: float) -> can.Message | None:
-        return self.recv(timeout=max(0.0, deadline - self.now()))
+        port = self._port
+        held = None if port is None else port.held_ns  # as now() reads it, without its call
+        now = self.now() if held is None else held / 1e9
+        return self.recv(timeout=max(0.0, deadline - now))
 
     def request(self, cmd: str, timeout: float = 5.0, **arguments: Any) -> dict[str, Any]:
         """Ask the bus server something (``info``, ``inject``, ``busoff``, ``hold``, ``release``)."""

@@ -41,8 +41,7 @@ from hil.bus import shm, wire
 from hil.bus.faults import FaultAction
 from hil.bus.shared_bus import Filters, SharedBus, store_filters
 from hil.bus.shm import ACCEPT_ALL, LOCKSTEP, NEVER, RECORD, RECORD_SIZE, RING_RECORDS, WAKES
-from hil.bus.timing import priority
-from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED, REMOTE
+from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED
 
 _pack_record = RECORD.pack_into
 _unpack_record = RECORD.unpack_from
@@ -100,9 +99,16 @@ class RingPort:
         self.ready: collections.deque[tuple[Any, ...]] = collections.deque()  # pulled and due: handed out in order
         self._future: list[tuple[Any, ...]] = []  # heap: frames delivered later than now (delays)
         self.closed_reason: str | None = None
+        #: a timed lock-step client's clock since its last wait ended, None until then and during a wait:
+        #: the clock moves only while every timed client waits, so it cannot move while this one runs
+        self.held_ns: int | None = None
+        self._order = shared.order_parts  # the lock-step order's key parts per (sender, arb, flags)
 
     # -- clock -------------------------------------------------------------------------------
     def now_ns(self) -> int:
+        held = self.held_ns
+        if held is not None:
+            return held
         if self.lockstep:
             return int(self.header.now_ns)
         return _monotonic_ns() - self.epoch_ns
@@ -252,7 +258,9 @@ class RingPort:
         # the ring, so the clock is read after it.
         lockstep = self.lockstep
         if lockstep:
-            now = self.now_ns()
+            now = self.held_ns
+            if now is None:
+                now = int(self.header.now_ns)
         if _native is not None:
             fresh = _native.pull(self.shared.base, self.index)
             if not fresh and not future:
@@ -282,17 +290,19 @@ class RingPort:
             merged = True
         if not ready:
             return
-        if len(ready) > 1 and (self.lockstep or merged):
+        if len(ready) > 1 and (lockstep or merged):
             ready.sort(key=self._key)
         self.ready.extend(ready)
 
     def _key(self, rec: tuple[Any, ...]) -> tuple[Any, ...]:
-        t, seq, arb, flags, _dlc, _gseg, sender = rec[:7]
         if not self.lockstep:
-            return (t, seq)
-        return (t, priority(arb, bool(flags & EXTENDED), bool(flags & REMOTE)), self.shared.name_of(sender), seq)
+            return (rec[0], rec[1])
+        t, seq, arb, flags, _dlc, _gseg, sender = rec[:7]
+        return (t, *self._order[sender, arb, flags], seq)
 
     def _pending_wake(self) -> int:
+        if not self._future:
+            return NEVER
         waking = [item[0] for item in self._future if item[-1][3] & WAKES]
         return min(waking) if waking else NEVER
 
@@ -304,15 +314,24 @@ class RingPort:
                                   f"it was disconnected")
             raise OverrunError(self.closed_reason)
 
+    def idle(self) -> bool:
+        """Nothing to take and nothing to report: the ring is empty, no delayed frame is due, no overrun
+        (what :meth:`take` would find, without its work: a drain ends here on every sample)."""
+        slot = self.slot
+        return slot.head == slot.tail and not self._future and not slot.overrun
+
     def take(self) -> tuple[Any, ...] | None:
         """The next ready frame record, without waiting."""
-        if self.ready:
-            return self.ready.popleft()
-        self._pull()
-        if self.ready:
-            return self.ready.popleft()
-        self._check_overrun()
-        return None
+        ready = self.ready
+        if not ready:
+            slot = self.slot
+            if slot.head != slot.tail or self._future:  # else a pull finds nothing: not worth its calls
+                self._pull()
+            if not ready:
+                if slot.overrun:
+                    self._check_overrun()
+                return None
+        return ready.popleft()
 
     def message(self, rec: tuple[Any, ...]) -> can.Message:
         t, _seq, arb, flags, dlc, gseg, _sender, length, data = rec
@@ -322,11 +341,17 @@ class RingPort:
 
     def wait_lockstep(self, wake_at: int) -> None:
         """A timed client waits: until ``wake_at`` (ns, or NEVER) or a waking frame, in emulated time."""
+        self.held_ns = None  # the clock may move from here on (only this thread waits: HilBus's receive lock)
+        self._wait_lockstep(wake_at)
+        self.held_ns = int(self.header.now_ns)  # running again: the clock stands until the next wait
+
+    def _wait_lockstep(self, wake_at: int) -> None:
         shared = self.shared
         header = self.header
         slot = self.slot
         if _native is not None:
-            self._pull()
+            if slot.head != slot.tail or self._future:  # else a pull finds nothing: not worth its calls
+                self._pull()
             if self.ready:
                 return
             outbox, self._outbox = self._outbox, []
@@ -373,7 +398,10 @@ class RingPort:
         address = self.shared.map.clock_word_addresses[group]
         words = self.header.clock_words
         while slot.futex == expected:
-            futex.wait_bits(address, word, bit, 0.5)
+            if _native is not None:  # futex.wait_bits's own call, one Python frame less per wait
+                _native.wait(address, word, 0.5, bit)
+            else:
+                futex.wait_bits(address, word, bit, 0.5)
             if slot.futex != expected:
                 return
             now_word = words[group]

@@ -17,7 +17,8 @@ from hil import futex
 from hil.bus import shm
 from hil.bus.faults import FaultAction
 from hil.bus.shm import ACCEPT_ALL, ACTIVE, LOCKSTEP, NEVER, RECORD_SIZE, RING_RECORDS, WAKES, Slot
-from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED, OWN
+from hil.bus.timing import priority
+from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED, OWN, REMOTE
 
 ACTIONS = tuple(FaultAction)
 _pack_record = shm.RECORD.pack_into
@@ -70,6 +71,20 @@ def store_filters(array: Any, filters: Filters | None) -> int:
     return len(filters)
 
 
+class _OrderParts(dict[tuple[int, int, int], tuple[Any, str]]):
+    """(sender slot, identifier, record flags) -> (arbitration priority, sender name): the middle of the
+    lock-step order's key (hil.bus.ring), made once per routing generation instead of once per frame."""
+
+    def __init__(self, shared: SharedBus) -> None:
+        super().__init__()
+        self.shared = shared
+
+    def __missing__(self, key: tuple[int, int, int]) -> tuple[Any, str]:
+        sender, arb, flags = key
+        part = self[key] = (priority(arb, bool(flags & EXTENDED), bool(flags & REMOTE)), self.shared.name_of(sender))
+        return part
+
+
 class SharedBus:
     """The bus file as one process sees it: lock, routing, clock, faults."""
 
@@ -89,6 +104,7 @@ class SharedBus:
         self.native_generation = 0xFFFFFFFF  # matches no generation until the first refresh
         self._active: list[tuple[int, Slot]] = []
         self._names: dict[int, str] = {}
+        self.order_parts = _OrderParts(self)  # built from _names: cleared with it
         self._tlock = threading.Lock()  # PI futexes are per thread; this keeps our own threads apart too
 
     # -- the lock ----------------------------------------------------------------------------
@@ -125,6 +141,7 @@ class SharedBus:
             self.native_routes.clear()
             self.native_generation = gen
             self._names.clear()
+            self.order_parts.clear()
             self._active = [(i, s) for i, s in enumerate(self.slots) if s.state == ACTIVE]
 
     def active(self) -> list[tuple[int, Slot]]:

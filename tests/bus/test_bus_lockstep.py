@@ -14,6 +14,7 @@ import pytest
 from bus_support import BusFactory
 from support import wait_clients, wait_for
 
+from hil import futex
 from hil.bus.client import control
 from hil.bus.timing import frame_length
 
@@ -71,6 +72,19 @@ def test_emulated_timeout_runs_faster_than_wall_clock(start_bus: BusFactory) -> 
         assert bus.recv(timeout=5.0) is None  # five emulated seconds
         assert bus.now() == pytest.approx(5.0)  # type: ignore[attr-defined]
         assert time.monotonic() - t0 < 2.0
+
+
+@pytest.mark.skipif(futex.native is None, reason="the compiled accelerator is not built here")
+def test_a_lone_timed_client_moves_the_clock_without_a_wake_call(start_bus: BusFactory) -> None:
+    """Its own wait makes it due at its next instant: nobody sleeps on its clock bit, so no futex wake."""
+    name = start_bus("--mode", "lockstep")
+    assert futex.native is not None
+    with can.Bus(interface="hil", channel=name, timed=True) as bus:
+        before = futex.native.stats()["wake_calls"]
+        for k in range(1, 21):
+            assert bus.recv(timeout=0.001) is None
+            assert bus.now() == pytest.approx(k * 0.001)  # type: ignore[attr-defined]
+        assert futex.native.stats()["wake_calls"] == before
 
 
 def in_thread(target: Callable[[], None]) -> threading.Thread:

@@ -213,11 +213,16 @@ class CanopenSlave:
 
     def next_deadline(self) -> float | None:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
+        # called before every wait: plain comparisons, no min()/max() and no tuple built
         due = self._next_heartbeat
-        for c in (self.sdo.deadline, self._hook_deadline()):
-            if c is not None and (due is None or c < due):
-                due = c
-        if (c := self.heartbeat_consumer.deadline()) is not None and (due is None or c < due):
+        c = self.sdo.deadline
+        if c is not None and (due is None or c < due):
+            due = c
+        c = self._hook_deadline()
+        if c is not None and (due is None or c < due):
+            due = c
+        if self.heartbeat_consumer.table and (c := self.heartbeat_consumer.deadline()) is not None and (
+                due is None or c < due):
             due = c
         if self.nmt is OPERATIONAL:
             for rpdo in self._watched_rpdos:
@@ -227,7 +232,7 @@ class CanopenSlave:
                 if tpdo.pending:
                     c = tpdo.inhibit_until
                 elif tpdo.event_timer and tpdo.next_event != math.inf:
-                    c = max(tpdo.next_event, tpdo.inhibit_until)
+                    c = tpdo.next_event if tpdo.next_event >= tpdo.inhibit_until else tpdo.inhibit_until  # the later
                 else:
                     continue
                 if due is None or c < due:
@@ -522,8 +527,12 @@ class CanopenSlave:
             data = None
             due = False
             if tpdo.trans_type == EVENT_PROFILE:
-                data = tpdo.pack_values(values)
-                due = data != tpdo.last_sent
+                mapped = tpdo.mapped_values(values)
+                seen = tpdo.seen
+                if seen is None or seen[1] is not tpdo.last_sent or seen[0] != mapped:
+                    data = tpdo.pack_values(values)
+                    tpdo.seen = (mapped, data) if tpdo.exact else None
+                    due = data != tpdo.last_sent
             if not due and tpdo.event_timer and now + TIME_EPS >= tpdo.next_event:
                 due = True
             if not due and not tpdo.pending:
@@ -546,36 +555,41 @@ class CanopenSlave:
         self.counters.tpdos += 1
         frame = tpdo.frame
         assert frame is not None  # compiled for every valid TPDO
-        frame.data[:len(data)] = data  # an FD frame's padding stays zero
-        self._send_frame(frame)
+        frame.data[:tpdo.nbytes] = data  # the layout's size; an FD frame's padding stays zero
+        try:  # _send_frame, inline: every SYNC
+            self._send(frame)
+        except can.CanError as exc:
+            self.counters.send_failures += 1
+            log.warning("node %d: send 0x%03X failed: %s", self.node_id, frame.arbitration_id, exc)
 
     def _handle_rpdo(self, rpdo: PdoChannel, msg: can.Message, data: bytes, now: float) -> None:
         if msg.is_remote_frame:
             self.counters.bad_frames += 1
             return
-        size = rpdo.size
-        if msg.is_fd and size > CLASSICAL_BYTES and len(data) == fd_length(size):
+        size = rpdo.nbytes
+        length = len(data)
+        if msg.is_fd and size > CLASSICAL_BYTES and length == fd_length(size):
             data = data[:size]  # FD padding
-        if len(data) != size:
+            length = size
+        if length != size:
             self.counters.bad_frames += 1
             self.counters.pdo_length_errors += 1
-            code = EmcyCode.PDO_LENGTH if len(data) < rpdo.size else EmcyCode.PDO_LENGTH_EXCEEDED
-            self.emcy(code, bytes([rpdo.number, len(data)]))
+            code = EmcyCode.PDO_LENGTH if length < size else EmcyCode.PDO_LENGTH_EXCEEDED
+            self.emcy(code, bytes([rpdo.number, length]))
             return
         self.counters.rpdos += 1
         if rpdo.event_s:
             rpdo.deadline = now + rpdo.event_s  # deadline monitoring: the next one is due by then
         values = rpdo.layout.unpack(data)
-        if rpdo.synchronous:
+        if rpdo.on_sync:
             rpdo.latched = values
         else:
             self._apply_rpdo(rpdo, values, now)
 
-    def _apply_rpdo(self, rpdo: PdoChannel, values: tuple[object, ...], now: float) -> None:
+    def _apply_rpdo(self, rpdo: PdoChannel, values: tuple[int | float, ...], now: float) -> None:
         store = self.store.values
         on_write = self._on_write
         for entry, value in zip(rpdo.entries, values, strict=True):
-            assert isinstance(value, (int, float))
             try:
                 store[entry.key] = on_write(entry, value)
             except SdoAbort as exc:

@@ -176,6 +176,7 @@ class _Named:
 
 
 Packer = Callable[[Mapping[tuple[int, int], Value]], bytes]
+Getter = Callable[[Mapping[tuple[int, int], Value]], object]
 
 
 def packer(layout: struct.Struct, keys: Sequence[tuple[int, int]]) -> Packer:
@@ -188,6 +189,14 @@ def packer(layout: struct.Struct, keys: Sequence[tuple[int, int]]) -> Packer:
     if len(keys) == 1:  # itemgetter of one key returns the value itself, not a tuple
         return lambda values: pack(get(values))
     return lambda values: pack(*get(values))
+
+
+def getter(keys: Sequence[tuple[int, int]]) -> Getter:
+    """``values -> the mapped values`` (one ``itemgetter``: a tuple, the value itself for one key, () for
+    none), to tell whether a TPDO's data changed without packing it."""
+    if not keys:
+        return lambda values: ()
+    return itemgetter(*keys)
 
 
 @dataclass
@@ -207,8 +216,11 @@ class PdoChannel(_Named):
     entries: list[Entry] = field(default_factory=list)
     layout: struct.Struct = field(default_factory=lambda: struct.Struct("<"))
     sync_count: int = 0
-    latched: tuple[object, ...] | None = None  # received synchronous RPDO data, applied on SYNC
+    latched: tuple[int | float, ...] | None = None  # received synchronous RPDO data, applied on SYNC
     last_sent: bytes | None = None
+    # (mapped values, the data they packed to): a type-255 TPDO whose values equal these and whose
+    # last_sent is that very data has not changed, so the check after every frame need not pack it
+    seen: tuple[object, bytes] | None = field(default=None, repr=False, compare=False)
     next_event: float = 0.0  # event timer: the next transmission (types 254/255)
     inhibit_until: float = 0.0  # no transmission before this (types 254/255)
     pending: bool = False  # an event came during the inhibit time: send when it ends
@@ -216,6 +228,11 @@ class PdoChannel(_Named):
     event_s: float = 0.0  # event_timer in seconds
     keys: tuple[tuple[int, int], ...] = ()  # the mapped entries' store keys, in mapping order
     pack_values: Packer = field(default=lambda values: b"", repr=False, compare=False)  # store values -> data
+    mapped_values: Getter = field(default=lambda values: (), repr=False, compare=False)  # store values -> mapped
+    # compiled copies of what the per-frame path reads (plain attributes: a property is a call)
+    nbytes: int = 0  # layout.size
+    on_sync: bool = True  # synchronous: an RPDO's data waits for SYNC
+    exact: bool = True  # no REAL mapped: equal values pack to equal data (0.0 == -0.0 packs two ways)
     frame: can.Message | None = field(default=None, repr=False, compare=False)  # a valid TPDO's frame
 
     @property
@@ -249,6 +266,11 @@ class PdoChannel(_Named):
         self.layout = struct.Struct(fmt)
         self.keys = tuple(e.key for e in self.entries)
         self.pack_values = packer(self.layout, self.keys)
+        self.mapped_values = getter(self.keys)
+        self.nbytes = self.layout.size
+        self.on_sync = self.synchronous
+        self.exact = all(e.dtype.is_integer for e in self.entries)
+        self.seen = None
         self.frame = None
         if self.valid and self.direction is Direction.TX:
             fd = self.size > MAX_BITS // 8

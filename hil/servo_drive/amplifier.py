@@ -43,6 +43,7 @@ RPM_PER_RAD_S = 60.0 / TWO_PI
 SHAFT_LOST_AFTER = 0.2
 I16_MIN, I16_MAX = -(1 << 15), (1 << 15) - 1
 I32_MIN, I32_MAX = -(1 << 31), (1 << 31) - 1
+MONITOR_MAX = o.MONITOR_LIMIT_MV
 Values = dict[tuple[int, int], Value]
 
 
@@ -103,9 +104,12 @@ class Amplifier:
         counts = math.floor(self.last_angle / TWO_PI * self._counts_per_rev)
         values[K_POSITION_ACTUAL] = ((counts + self.position_shift + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
         values[K_ENCODER_COUNTER] = counts & (o.COUNTER_MODULUS - 1)
-        values[K_VELOCITY_ACTUAL] = _clamp(round(velocity), I32_MIN, I32_MAX)
-        values[K_SPEED_MONITOR] = _clamp(round(velocity * p.speed_monitor_scale * 1000.0), -o.MONITOR_LIMIT_MV,
-                                         o.MONITOR_LIMIT_MV)
+        # each clamp to the object's range written out as `hi if v > hi else lo if v < lo else v`, here and
+        # in actuate: four per SYNC, a Python call each as a function
+        v = round(velocity)
+        values[K_VELOCITY_ACTUAL] = I32_MAX if v > I32_MAX else I32_MIN if v < I32_MIN else v
+        v = round(velocity * p.speed_monitor_scale * 1000.0)
+        values[K_SPEED_MONITOR] = MONITOR_MAX if v > MONITOR_MAX else -MONITOR_MAX if v < -MONITOR_MAX else v
         if abs(velocity) > p.overspeed_threshold:
             found |= BIT_OVER_SPEED
         return found, velocity
@@ -159,12 +163,9 @@ class Amplifier:
             self.link.send_torque(p.torque_constant * current, self.dt)
         else:
             self.link.send_brake(self.dt)
-        per_mille = _clamp(round(current / (p.rated_current or 1.0) * 1000.0), I16_MIN, I16_MAX)
+        v = round(current / (p.rated_current or 1.0) * 1000.0)
+        per_mille = I16_MAX if v > I16_MAX else I16_MIN if v < I16_MIN else v
         values[K_TORQUE_ACTUAL] = per_mille
         values[K_CURRENT_ACTUAL] = per_mille
-        values[K_CURRENT_MONITOR] = _clamp(round(current * 1000.0), I16_MIN, I16_MAX)
-
-
-def _clamp(v: int, lo: int, hi: int) -> int:
-    """``max(lo, min(hi, v))`` for ints."""
-    return hi if v > hi else lo if v < lo else v
+        v = round(current * 1000.0)
+        values[K_CURRENT_MONITOR] = I16_MAX if v > I16_MAX else I16_MIN if v < I16_MIN else v

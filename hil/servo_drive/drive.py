@@ -11,8 +11,8 @@ physics (:mod:`hil.servo_drive.amplifier`) live in modules of their own.
 
 from __future__ import annotations
 
-import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 
 import can
@@ -47,7 +47,9 @@ class ServoDrive(DriveNode):
         self.bus = bus
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self._stop = threading.Event()
-        self._calls: queue.SimpleQueue[Callable[[DriveNode], None]] = queue.SimpleQueue()
+        self._stopped = False  # _stop.is_set() as a plain bool for the loop (is_set is a Python call)
+        # deque's append and popleft are atomic: thread-safe without a lock, and its truth test is no call
+        self._calls: deque[Callable[[DriveNode], None]] = deque()
         self._filtered: tuple[tuple[int, ...], tuple[bool, ...]] | None = None
         self._filtered_generation = -1  # the node's listen_generation the filters were computed for
         super().__init__(node_id, bus.send, link, axis, params)
@@ -70,10 +72,11 @@ class ServoDrive(DriveNode):
 
     def call_soon(self, fn: Callable[[DriveNode], None]) -> None:
         """Run ``fn(drive)`` in the drive's loop (thread-safe; e.g. ``lambda d: d.inject(alarm)``)."""
-        self._calls.put(fn)
+        self._calls.append(fn)
 
     def stop(self) -> None:
         self._stop.set()
+        self._stopped = True
 
     @property
     def stopping(self) -> bool:
@@ -99,24 +102,31 @@ class ServoDrive(DriveNode):
             on_wake()
         syncs = self.counters.syncs
         calls = self._calls
-        while not calls.empty():
+        while calls:
             self._now = now
-            calls.get_nowait()(self)
+            calls.popleft()(self)
+        frames: list[can.Message] = []  # the CANopen frames of this wake, in arrival order
         if msg is not None:
             # Everything that arrived with it: the plant's shaft state and SYNC come at the same instant,
-            # and the shaft must be latched before SYNC samples it (else TPDO k carries state k-1).
-            batch = [msg]
+            # and the shaft must be latched before SYNC samples it (else TPDO k carries state k-1), so
+            # link frames are taken as they come and the CANopen frames handled after them all.
+            link = self.link
+            segment = link.segment
             recv = self.bus.recv
-            while (more := recv(timeout=0)) is not None:
-                batch.append(more)
-            offer, handle = self.link.offer, self.handle
-            for frame in [m for m in batch if not offer(m)]:
+            while msg is not None:
+                if segment is not None and msg.channel == segment:  # link.offer(msg), inline
+                    link.accept(msg)
+                else:
+                    frames.append(msg)
+                msg = recv(timeout=0)
+            handle = self.handle
+            for frame in frames:
                 handle(frame, now)
         self.poll(now)
         if on_sample is not None and self.counters.syncs != syncs:
             # one sample per SYNC taken; two in one batch means the first was taken late, not missed
             sync_cob = self._sync_cob
-            for m in batch:
+            for m in frames:
                 if m.arbitration_id == sync_cob:
                     on_sample(float(m.timestamp))
 
@@ -125,5 +135,5 @@ class ServoDrive(DriveNode):
         """Serve until :meth:`stop` (or ``duration`` seconds of bus time); the hooks as in :meth:`step`."""
         tb = self.timebase
         end = None if duration is None else tb.now() + duration
-        while not self._stop.is_set() and (end is None or tb.now() < end):
+        while not self._stopped and (end is None or tb.now() < end):
             self.step(on_wake, on_sample)

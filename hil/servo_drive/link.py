@@ -4,7 +4,8 @@ One small interface, :class:`ShaftLink`, with three implementations:
 
 * :class:`SegmentLink`: the link frames of :mod:`hil.plant.link` on the drive's own bus object,
   told apart by ``msg.channel == "mech"`` (the emulated bus routes by ``Message.channel``). The
-  drive offers every received frame to :meth:`ShaftLink.offer` first.
+  drive hands each received frame of :attr:`ShaftLink.segment` to :meth:`ShaftLink.accept` before it
+  handles the CANopen frames of the same wake (:meth:`ShaftLink.offer` is the same test as one call).
 * :class:`BusLink`: the same frames on a separate bus object (a drive on a real adapter reaching
   the plant over a ``hil`` bus, or a second ``virtual`` channel in tests); drained without blocking.
 * :class:`InertiaLoad`: no plant; a rigid inertia with viscous friction integrated exactly over
@@ -38,6 +39,10 @@ from hil.plant.link import (
 
 class ShaftLink(ABC):
     """What the drive needs of the mechanics, once per SYNC."""
+
+    #: the channel (segment) of the link's frames on the drive's own bus, None when none come there:
+    #: the drive takes a frame of it with :meth:`accept` (what :meth:`offer` does, without the call)
+    segment: str | None = None
 
     def __init__(self, axis: int) -> None:
         check_axis(axis)
@@ -95,7 +100,7 @@ class ShaftLink(ABC):
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release what the link opened (idempotent)."""
 
-    def _accept(self, msg: can.Message) -> None:
+    def accept(self, msg: can.Message) -> None:
         """A shaft frame of this axis (hil.plant.link's format) is the new state; anything else is foreign."""
         data = msg.data
         if msg.arbitration_id != self._shaft_id or msg.is_extended_id or len(data) != SHAFT_LAYOUT.size:
@@ -122,6 +127,7 @@ class SegmentLink(ShaftLink):
         super().__init__(axis)
         self.bus = bus
         self.channel = channel
+        self.segment = channel
         self._torque = torque_frame(axis, 0.0, channel=channel)
         self._brake = brake_frame(axis, channel=channel)
 
@@ -131,8 +137,17 @@ class SegmentLink(ShaftLink):
     def offer(self, msg: can.Message) -> bool:
         if msg.channel != self.channel:
             return False
-        self._accept(msg)
+        self.accept(msg)
         return True
+
+    def send_torque(self, torque: float, period: float) -> None:
+        # ShaftLink.send_torque with _send_torque inline: once per SYNC (and per mech period of an amplifier)
+        frame = self._torque
+        TORQUE_LAYOUT.pack_into(frame.data, 0, torque)
+        try:
+            self.bus.send(frame)
+        except can.CanError:
+            self.send_failures += 1
 
     def _send_torque(self, torque: float, period: float) -> None:
         frame = self._torque
@@ -155,7 +170,7 @@ class BusLink(ShaftLink):
 
     def _drain(self) -> None:
         while (msg := self.bus.recv(timeout=0.0)) is not None:
-            self._accept(msg)
+            self.accept(msg)
 
     def _send_torque(self, torque: float, period: float) -> None:
         frame = self._torque

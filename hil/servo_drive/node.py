@@ -32,7 +32,7 @@ import can
 from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.node import CanopenSlave, ErrorRegister, NmtState
 from hil.canopen.od import Entry, Value
-from hil.canopen.pdo import PdoChannel
+from hil.canopen.pdo import Direction, PdoChannel
 from hil.canopen.protocol import Command, State, Statusword
 from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB
 from hil.servo_drive import objects as o
@@ -118,7 +118,7 @@ class DriveNode(CanopenSlave):
         self.alarms: list[Alarm] = []  # latched, in order of occurrence
         self.held: set[Alarm] = set()  # injected causes that stay until released
         self.causes: set[Alarm] = set()  # causes present at the last SYNC (detected or held)
-        self._maps_command: dict[int, tuple[list[Entry], bool]] = {}  # RPDO number -> (entries, maps a command)
+        self._maps_command = [False] * (len(self.rpdos) + 1)  # by RPDO number: it maps a command object
         self.motion = Motion()
         self._init_application()
 
@@ -173,6 +173,7 @@ class DriveNode(CanopenSlave):
     def _refresh_derived(self) -> None:
         self.store[(o.RATED_TORQUE, 0)] = max(0, round(self.p.torque_constant * self.p.rated_current * 1000))
         self._dt = self.store.get_int(o.CYCLE_PERIOD) * 1e-6
+        self._sync_loss_span = self.p.command_timeout * self._dt  # the SYNC-loss timer's length (0x200A rule)
         self.amplifier.configure(self.p, self._dt)
         self.motion.configure(self.p, self._dt)
 
@@ -238,15 +239,13 @@ class DriveNode(CanopenSlave):
         return super()._on_read(entry)
 
     def _on_rpdo(self, pdo: PdoChannel, now: float) -> None:
-        if self.state is OPERATION_ENABLED:
-            # does this RPDO map a command object? Kept per channel with the mapping it was computed
-            # for (holding the list keeps its identity unique): a remap compiles a new entry list
-            known = self._maps_command.get(pdo.number)
-            if known is None or known[0] is not pdo.entries:
-                known = self._maps_command[pdo.number] = (pdo.entries,
-                                                          any(e.key in o.COMMAND_OBJECTS for e in pdo.entries))
-            if known[1]:
-                self._syncs_since_command = 0
+        if self.state is OPERATION_ENABLED and self._maps_command[pdo.number]:
+            self._syncs_since_command = 0
+
+    def _compile_pdo(self, direction: Direction, number: int) -> None:
+        super()._compile_pdo(direction, number)
+        if direction is Direction.RX:  # whether the RPDO maps a command object, once per mapping
+            self._maps_command[number] = any(e.key in o.COMMAND_OBJECTS for e in self.rpdos[number - 1].entries)
 
     # --- supervision (CiA 301 / 402) --------------------------------------------------------------
     def _on_rpdo_timeout(self, pdo: PdoChannel, now: float) -> None:
@@ -376,23 +375,21 @@ class DriveNode(CanopenSlave):
         values[K_MODES_DISPLAY] = self._mode_value
 
     # --- timers ----------------------------------------------------------------------------------
-    def _sync_loss_deadline(self) -> float | None:
-        """When the SYNC-loss timer expires: operation enabled, the 0x200A rule set, SYNC seen or enabled."""
-        if self.state is not OPERATION_ENABLED or not self.p.command_timeout or self._last_sync is None:
-            return None
-        return self._last_sync + self.p.command_timeout * self._dt
-
     def _hook_deadline(self) -> float | None:
-        """The SYNC-loss timer or the drive's own clock, whichever comes first."""
-        deadline = self._sync_loss_deadline()
+        """The SYNC-loss timer or the drive's own clock, whichever comes first. The SYNC-loss timer runs
+        while operation is enabled with the 0x200A rule set, from the last SYNC (or the enable); it is
+        tested here and in :meth:`_on_poll`, both once per step."""
         free = self._free_next
-        if free is not None and (deadline is None or free < deadline):
+        last = self._last_sync
+        if self.state is not OPERATION_ENABLED or not self.p.command_timeout or last is None:
             return free
-        return deadline
+        deadline = last + self._sync_loss_span
+        return free if free is not None and free < deadline else deadline
 
     def _on_poll(self, now: float) -> None:
-        deadline = self._sync_loss_deadline()
-        if deadline is not None and now >= deadline:
+        last = self._last_sync
+        if (self.state is OPERATION_ENABLED and self.p.command_timeout and last is not None
+                and now >= last + self._sync_loss_span):
             self._trip(Alarm.COMMAND_TIMEOUT, TimeoutCause.NO_SYNC)
             if self.state is State.FAULT_REACTION_ACTIVE:  # no SYNC, no time base: no ramp
                 self._go(State.FAULT, Transition.FAULT_REACTION_DONE)
@@ -427,7 +424,8 @@ class DriveNode(CanopenSlave):
         speed_target, current_target, found = self._targets(state, found)
         following = state is OPERATION_ENABLED and self._mode in SPEED_MODES
         found |= amplifier.control(state in POWERED_STATES, velocity, speed_target, current_target, following)
-        self._alarms(found)
+        if found or self.held or self.causes:  # else _alarms has nothing to do
+            self._alarms(found)
         amplifier.actuate(self.state in POWERED_STATES, values)
         self._status(velocity)
 

@@ -242,7 +242,7 @@ class FeedLink(ShaftLink):
     def _drain(self) -> None:
         if self.alive:
             self.angle += 1e-3
-            self._accept(shaft_frame(ShaftState(self.axis, self.angle, 0.0)))
+            self.accept(shaft_frame(ShaftState(self.axis, self.angle, 0.0)))
 
     def _send_torque(self, torque: float, period: float) -> None:
         pass

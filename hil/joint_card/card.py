@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import operator
 import threading
 import time
 
@@ -56,10 +57,11 @@ from hil.joint_card.image import validate_image
 from hil.joint_card.inputs import InputBuilder
 from hil.joint_card.reads import SampleReads
 from hil.joint_card.scaling import AxisScale
-from hil.joint_card.status import CardRecords, CardStats, clamp32, status_name
+from hil.joint_card.status import INT32_MAX, INT32_MIN, CardRecords, CardStats, clamp32, status_name
+from hil.joint_card.sync import SyncProducer
 from hil.joint_card.transfer import DownloadService
 from hil.loopstats import LoopStats
-from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest, Snapshot
+from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest
 from hil.servo_drive import objects as od
 
 log = logging.getLogger("hil.card")
@@ -82,20 +84,15 @@ _IMAGE_OK = int(ImageErrorCode.OK)
 
 LOCKSTEP_FEEDBACK = 0.25  # of T: a card whose drive did not answer computes at k*T + T/4
 PACED_FEEDBACK = 0.6  # of T: on the wall clock TPDOs may come late; the RPDO must still beat the next SYNC
-ECHO_MISSES = 5  # consecutive SYNCs not received back before the producer takes them as sent
 RUN_MODES = frozenset(int(m) for m in (ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY,
                                          ControlMode.VOLTAGE))
+FEEDFORWARD_MODES = (RUN_MODES | {_MODE_CURRENT}) - {_MODE_IDLE}  # the host's feedforward reaches the D/A
+#: the own command block's fields the sample reads, in the order JointCard.sample unpacks them
+OWN_COMMAND = ("servo_request", "reset_request", "control_mode", "algorithm_control", "feedforward",
+               "setpoint_position")
 ADC_RAILS = (CODE_MIN, CODE_MAX)  # an A/D code at a rail: the input may be beyond it
 
 __all__ = ["CONTROLWORD_REFRESH", "PDO_SETS", "CardStats", "JointCard", "status_name"]
-
-
-def _is_sync(msg: can.Message) -> bool:
-    return msg.arbitration_id == SYNC_ID and not msg.is_extended_id and len(msg.data) <= 1
-
-
-def _sync_stamped(t: float) -> can.Message:
-    return can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"", timestamp=t)
 
 
 class _Stopped(Exception):
@@ -167,7 +164,9 @@ class JointCard:
         self._exchange = window.exchange
         self._command = window.command
         self._mailbox = window.mailbox
-        self._reads = SampleReads(memory, self.index, axis, self.stats)
+        self._reads = reads = SampleReads(memory, self.index, axis, self.stats)
+        own_at = reads.commands[self.index]
+        self._own_command = operator.itemgetter(*(own_at + reads.command_fields[n] for n in OWN_COMMAND))
         self.service = DownloadService(memory, self.index, self._offer, self._note_error) if download_thread else None
         self._use_thread = download_thread
 
@@ -187,12 +186,12 @@ class JointCard:
         # compute time of it (from the drive's feedback to the last frame sent)
         self.loop: LoopStats | None = None
         self._pending_sync: can.Message | None = None
-        self._next_sync: float | None = None
-        self._echo = True
-        self._echo_misses = 0
+        self._producer = SyncProducer(axis, self.period, self.feedback_timeout, self.timebase, self.stats,
+                                      self._recv_until, self._handle, self._send) if sync_producer else None
         self._started = False
         self._uses_dac = False
-        self._inputs = InputBuilder(axis, self.period, [self.scales[n + 1] for n in range(memory.axes)])
+        self._cycles: tuple[object, int] = (None, 0)  # (the model, its cycle_cost()): fixed by its parameters
+        self._inputs = InputBuilder(axis, self.period, [self.scales[n + 1] for n in range(memory.axes)], reads)
 
         # the PDOs, from the drive's default declaration; frames built once and reused
         node = self.drive_node
@@ -203,7 +202,6 @@ class JointCard:
         # RPDO1's struct straight (PdoLayout.pack pads only an FD frame)
         self._pack_command = self._command_pdo.pack if self._command_pdo.fd else self._command_pdo.layout.pack
         self._control_msg = self._control_pdo.message(node, DISABLE_VOLTAGE)
-        self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
         self._nmt_start = can.Message(arbitration_id=NMT_ID, is_extended_id=False, data=bytes([NMT_START, node]))
         self._heartbeat = (can.Message(arbitration_id=cob_id(HEARTBEAT_BASE, node_id), is_extended_id=False,
                                        data=bytes([NMT_OPERATIONAL])) if node_id is not None else None)
@@ -288,7 +286,8 @@ class JointCard:
         if self.service is not None and self._use_thread:
             self.service.start()
         now = self.timebase.now()
-        self._next_sync = (math.floor(now / self.period + 1e-9) + 1) * self.period
+        if self._producer is not None:
+            self._producer.start(now)
         self.last_sync = None
 
     def run(self, samples: int | None = None, until: float | None = None) -> CardStats:
@@ -380,14 +379,18 @@ class JointCard:
     # -- one sample --------------------------------------------------------------------------------
     def sample(self) -> bool:
         """One sample (SYNC to heartbeat); False when SYNC did not come (status then shows CAN)."""
-        sync = self._take_sync()
+        sync = self._pending_sync  # the next SYNC, come while the last sample waited for its feedback
+        if sync is not None:
+            self._pending_sync = None
+        else:
+            sync = self._producer.produce() if self._producer is not None else self._consume_sync()
         if sync is None:
             self._publish_status(self._card_state(), status.F_CAN)
             return False
         t_sync = float(sync.timestamp)
         self.last_sync = t_sync
         sync_index = self._sync_index(t_sync)
-        commands, others = self._reads.read()
+        values = self._reads.read()
         self._await_feedback(t_sync)
         t0 = time.perf_counter()
         feedback = self.feedback
@@ -397,21 +400,27 @@ class JointCard:
         adc_code, saturated = self.adc.convert_volts(feedback.monitor_volts)
         if saturated or adc_code in ADC_RAILS:
             fault |= status.F_AD_RANGE
-        own = commands[self.index]
-        inputs = self._inputs.build(self.sample_counter, commands, others, feedback.position_counts,
+        servo_request, reset_request, mode, algo, feedforward, setpoint = self._own_command(values)
+        inputs = self._inputs.build(self.sample_counter, values, feedback.position_counts,
                                     adc_code * LSB, sync_index)  # the code's volts (ConverterCode.volts)
         # the servo handshake (CiA 402): this sample's controlword from the request and the drive's state
-        self.servo_active = feedback.enabled
+        self.servo_active = servo = feedback.enabled
         controlword = self.handshake.command(feedback.drive_state, feedback.statusword is not None,
-                                             own.servo_request == _SERVO_ON, own.reset_request)
+                                             servo_request == _SERVO_ON, reset_request)
         if feedback.faulted:
             fault |= status.F_DRIVE_ALARM
-        out, cycles, fault = self._run_model(inputs, own, fault)
-        dac_code, saturated = self.dac.latch_volts(self._command_volts(out, own))
+        out, cycles, fault = self._run_model(inputs, mode, algo, fault)
+        # the D/A voltage: the model's command plus the host's feedforward; 0 V unless enabled
+        volts = 0.0
+        if servo:
+            volts = out.command_volts if out is not None and self._uses_dac else 0.0
+            if mode in FEEDFORWARD_MODES:
+                volts += feedforward * LSB
+        dac_code, saturated = self.dac.latch_volts(volts)
         if saturated:
             fault |= status.F_DA_SATURATED
         self._send_commands(controlword, dac_code)
-        self._publish(own, inputs, t_sync, sync_index, fault, adc_code, dac_code, cycles)
+        self._publish(setpoint, inputs, t_sync, sync_index, fault, adc_code, dac_code, cycles)
         self.last_inputs = inputs
         self.last_outputs = out
         spent = time.perf_counter() - t0
@@ -425,52 +434,19 @@ class JointCard:
         return True
 
     # -- the phases of a sample ------------------------------------------------------------------------
-    def _take_sync(self) -> can.Message | None:
-        """Wait for this sample's SYNC (sending it first when producing); None on a SYNC loss."""
-        if self._pending_sync is not None:
-            pending, self._pending_sync = self._pending_sync, None
-            return pending
-        return self._produce_sync() if self.sync_producer else self._consume_sync()
-
-    def _produce_sync(self) -> can.Message:
-        """The producer: other frames until the next instant of the grid, SYNC out, then its echo."""
-        assert self._next_sync is not None
-        target = self._next_sync
-        while (msg := self._recv_until(target)) is not None:
-            if msg.arbitration_id == SYNC_ID and not msg.is_extended_id:
-                continue  # another producer's SYNC (or a late echo): not ours
-            self._handle(msg)
-        now = self.timebase.now()
-        late = math.floor((now - target) / self.period + 1e-9)
-        if late > 0:  # paced and late: skip the missed instants, the grid does not drift
-            self.stats.late_samples += late
-            target += late * self.period
-        self._next_sync = target + self.period
-        self._send(self._sync)
-        if not self._echo:
-            return _sync_stamped(self.timebase.now())
-        give_up = target + self.feedback_timeout
-        while (msg := self._recv_until(give_up)) is not None:
-            if _is_sync(msg):
-                self._echo_misses = 0
-                return msg
-            self._handle(msg)
-        self.stats.sync_losses += 1
-        self._echo_misses += 1
-        if self._echo_misses >= ECHO_MISSES:  # this bus does not deliver our own frames
-            self._echo = False
-            log.warning("card %d: the bus does not echo our SYNC; taking it at the send instant", self.axis)
-        return _sync_stamped(target)
-
     def _consume_sync(self) -> can.Message | None:
         """A consumer: SYNC within ``sync_timeout``. SYNC does not wake the card: it looks for it when
         the feedback would be overdue (the next SYNC on the grid + feedback_timeout), a period later
         again while it does not come."""
         base = self.timebase.now()
         give_up = base + self.sync_timeout
-        look = give_up if self.last_sync is None else max(base, self.last_sync + self.period + self.feedback_timeout)
+        if self.last_sync is None:
+            look = give_up
+        else:  # max(base, ...) and min(look, give_up) below, without a builtin's call per sample
+            due = self.last_sync + self.period + self.feedback_timeout
+            look = base if base >= due else due
         while True:
-            msg = self._recv_until(min(look, give_up))
+            msg = self._recv_until(look if look <= give_up else give_up)
             if msg is None:
                 if self.timebase.now() >= give_up:
                     break
@@ -501,11 +477,12 @@ class JointCard:
         self.stats.feedback_missing += 1
         return status.F_CAN
 
-    def _run_model(self, inputs: SampleInputs, own: Snapshot, fault: int) -> tuple[SampleOutputs | None, int, int]:
-        """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits)."""
-        algo = own.algorithm_control
+    def _run_model(self, inputs: SampleInputs, mode: int, algo: int,
+                   fault: int) -> tuple[SampleOutputs | None, int, int]:
+        """The firmware model at the sample boundary: (outputs or None, declared cycles, fault bits);
+        ``mode`` and ``algo``: the command block's control_mode and algorithm_control."""
         servo = self.servo_active
-        run_model = servo and self.feedback.has_base and own.control_mode in RUN_MODES and algo != _ALGO_STOP
+        run_model = servo and self.feedback.has_base and mode in RUN_MODES and algo != _ALGO_STOP
         out: SampleOutputs | None = None
         with self._lock:
             slot = self.slot
@@ -522,7 +499,9 @@ class JointCard:
                     model.reset()  # a clean start after servo-on or a mode change
                 out = slot.run(inputs)
                 self.model_running = True
-                cycles = model.cycle_cost()
+                if self._cycles[0] is not model:  # the base class too takes the cost as fixed (its _overrun)
+                    self._cycles = (model, model.cycle_cost())
+                cycles = self._cycles[1]
                 self._uses_dac = model.uses_dac
             else:
                 slot.last_command = 0.0
@@ -535,16 +514,6 @@ class JointCard:
             self.overrun_count += 1
         return out, cycles, fault
 
-    def _command_volts(self, out: SampleOutputs | None, own: Snapshot) -> float:
-        """The D/A voltage: the model's command plus the host's feedforward; 0 V unless enabled."""
-        if not self.servo_active:
-            return 0.0
-        volts = out.command_volts if out is not None and self._uses_dac else 0.0
-        mode = own.control_mode
-        if mode != _MODE_IDLE and (mode in RUN_MODES or mode == _MODE_CURRENT):
-            volts += own.feedforward * LSB
-        return volts
-
     def _send_commands(self, controlword: int | None, code: int) -> None:
         """RPDO1 (the D/A code) every sample; the controlword when it changed or is due a refresh."""
         msg = self._command_msg
@@ -555,9 +524,9 @@ class JointCard:
             assert controlword is not None
             self._send_controlword(controlword)
 
-    def _publish(self, own: Snapshot, inputs: SampleInputs, t_sync: float, sync_index: int, fault: int,
+    def _publish(self, setpoint: int, inputs: SampleInputs, t_sync: float, sync_index: int, fault: int,
                  adc_code: int, dac_code: int, cycles: int) -> None:
-        """Status, exchange and log entries; the CANopen heartbeat."""
+        """Status, exchange and log entries (``setpoint``: the command's setpoint_position); the CANopen heartbeat."""
         if self.slot.last_error != _IMAGE_OK:
             fault |= status.F_DOWNLOAD
         if self.timebase.now() - t_sync > self.period:
@@ -567,12 +536,13 @@ class JointCard:
         vel_counts = self.scale.velocity_to_counts(inputs.velocity)
         card_state = self._card_state()
         position_counts = self.feedback.position_counts
-        position = clamp32(position_counts)
+        # clamp32 called only beyond 32 bits (no call per sample)
+        position = position_counts if INT32_MIN <= position_counts <= INT32_MAX else clamp32(position_counts)
         records = self._records
         records.write_status(card_state, fault, self.feedback.statusword, position_counts, position, counter,
                              self.overrun_count, vel_counts, adc_code, dac_code, cycles)
         records.write_exchange(counter, sync_index, position, vel_counts, card_state)
-        if not records.append_log(counter, position, own.setpoint_position, vel_counts, dac_code, adc_code):
+        if not records.append_log(counter, position, setpoint, vel_counts, dac_code, adc_code):
             self.stats.log_dropped += 1
         if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
             self._send(self._heartbeat)

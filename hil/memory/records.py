@@ -14,10 +14,11 @@ general path, :meth:`RecordView._write_checked`, which gives exactly the old ans
 
 from __future__ import annotations
 
+import itertools
 import struct
 import time
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
@@ -177,6 +178,63 @@ class RecordView(BlockView):
             if remaining <= 0:
                 return False
             self._mem.doorbell_wait(self._a, now_seq, remaining)
+
+
+# ------------------------------------------------------------------------------------------------
+# Several records read as one
+
+
+def _empty_copy(spec: BlockSpec) -> bytes:
+    """A whole record of zero bytes and its CRC: any record of that length leaves crc32 the same residue."""
+    body = bytes(spec.body.size)
+    return body + _U32.pack(_crc32(body))
+
+
+class RecordGroup:
+    """Several records read together each sample: one copy of each, one CRC-32 over the copies laid end
+    to end, one unpack of all of them (a card's commands and its neighbours' exchange entries).
+
+    :meth:`read` gives one flat tuple: each record's raw values (seq first, the CRC left out, as in a
+    :class:`Snapshot`) one after the other; record ``i``'s field ``name`` is at
+    ``offsets[i] + spec.index[name]``. CRC-32 is affine, so a whole record brings the register back to
+    the same state whatever it holds: the CRC of whole records end to end is a constant of their lengths
+    (:attr:`residue`). When the copies do not give it, each record is read alone through
+    :meth:`RecordView.read` (retries, then :class:`ConsistencyError`): a record that fails its own CRC is
+    refused exactly as there. Copies byte for byte those accepted last time return the same tuple.
+    """
+
+    __slots__ = ("_last", "_mm", "_spans", "_unpack", "_views", "offsets", "residue")
+
+    def __init__(self, views: Sequence[RecordView]) -> None:
+        if not views or any(not v._spec.consistent for v in views):
+            raise MapError("a record group holds one checksummed record or more")
+        if any(v._mm is not views[0]._mm for v in views):
+            raise MapError("a record group's records are in one memory")
+        self._views = tuple(views)
+        self._mm = views[0]._mm
+        self._spans = tuple(slice(v._a, v._b) for v in views)
+        # each record's read format ("<" + fields + "4x": the CRC skipped), end to end
+        self._unpack = struct.Struct("<" + "".join(v._spec.codec.format[1:] for v in views)).unpack
+        offsets, at = [], 0
+        for v in views:
+            offsets.append(at)
+            at += len(v._spec.value_fields)  # seq and the fields (the CRC is not among them)
+        self.offsets = tuple(offsets)
+        self.residue = _crc32(b"".join(_empty_copy(v._spec) for v in views))
+        self._last: tuple[bytes, tuple[Any, ...]] = (b"", ())
+
+    def read(self) -> tuple[Any, ...]:
+        """The raw values of every record, from copies that check (see the class docstring)."""
+        # map over the bound __getitem__: the slices are copied in C, no Python frame per record
+        buf = b"".join(map(self._mm.__getitem__, self._spans))
+        last = self._last
+        if buf == last[0]:
+            return last[1]
+        if _crc32(buf) == self.residue:
+            values = self._unpack(buf)
+            self._last = (buf, values)
+            return values
+        return tuple(itertools.chain.from_iterable(v.read() for v in self._views))
 
 
 # ------------------------------------------------------------------------------------------------

@@ -10,8 +10,9 @@ from card_helpers import unique
 
 from hil.joint_card.firmware_slot import FirmwareSlot
 from hil.joint_card.inputs import InputBuilder
+from hil.joint_card.reads import SampleReads
 from hil.joint_card.scaling import AxisScale
-from hil.joint_card.status import CardRecords
+from hil.joint_card.status import CardRecords, CardStats
 from hil.memory import CardState, GlobalMemory, remove
 
 T = 1e-3
@@ -33,9 +34,9 @@ def memory() -> Iterator[tuple[GlobalMemory, GlobalMemory]]:
 
 def joint2_seen_by_card1(card1: GlobalMemory, sync_index: int) -> tuple[float, float]:
     scales = [AxisScale.for_axis(1), AxisScale.for_axis(2)]
-    builder = InputBuilder(1, T, scales)
-    commands = [card1.card(n).command.read() for n in (0, 1)]
-    inputs = builder.build(0, commands, [(1, card1.card(1).exchange.read())], 0, 0.0, sync_index)
+    reads = SampleReads(card1, 0, 1, CardStats())
+    builder = InputBuilder(1, T, scales, reads)
+    inputs = builder.build(0, reads.read(), 0, 0.0, sync_index)
     per_unit = scales[1].counts_per_unit
     return inputs.joint_positions[1] * per_unit, inputs.joint_velocities[1] * per_unit
 

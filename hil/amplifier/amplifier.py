@@ -60,6 +60,7 @@ Loop = Callable[..., LoopResult]
 
 BLEEDER_RESISTANCE = 1000.0  # Ω across the bus: what discharges it once the supply is off
 _EPS = 1e-12  # s: times closer than this to a switching edge are on it
+SECTOR_MEMO = 1 << 16  # resolver angles whose sector an amplifier remembers (the resolver word's values)
 
 
 class AmplifierError(HilError, ValueError):
@@ -118,6 +119,9 @@ class PwmAmplifier:
         b, m = self.bus, self.motor
         self._settle_constants = (b.supply_voltage, b.supply_resistance, b.capacitance, b.shunt_resistance,
                                   BLEEDER_RESISTANCE, m.ambient, m.thermal_resistance, m.thermal_time_constant)
+        # the commutation sector of each resolver angle commanded (the card's are 65536 words): one lookup
+        # instead of two function calls per command, 8000 a second
+        self._sectors: dict[float, int] = {}
         self.mean_current = 0.0  # A, over the last advance
         self.trace: list[tuple[float, float]] | None = [(0.0, 0.0)] if trace else None
 
@@ -131,7 +135,13 @@ class PwmAmplifier:
             raise AmplifierError(f"PWM count must be an integer 0..{PWM_COUNTS}, got {count!r}")
         if not math.isfinite(resolver_angle):
             raise AmplifierError(f"resolver angle must be finite, got {resolver_angle!r}")
-        sec = commutation.sector(commutation.electrical_angle(resolver_angle, self.motor.pole_pairs))
+        sectors = self._sectors
+        sec = sectors.get(resolver_angle)
+        if sec is None:
+            if len(sectors) >= SECTOR_MEMO:
+                sectors.clear()
+            sec = sectors[resolver_angle] = commutation.sector(commutation.electrical_angle(resolver_angle,
+                                                                                            self._pole_pairs))
         self._pending = (count, bool(reverse), sec, bool(regen), bool(regen if shunt is None else shunt))
 
     def power(self, on: bool) -> None:

@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from time import perf_counter
@@ -142,10 +141,12 @@ class AmpProcess:
         self._pending: float | None = None  # start of the card period whose command is still to apply
         self._torque_sum = 0.0
         self._last_torque = 0.0
-        self._stop = threading.Event()
+        # set by stop() from any thread (a bool store is atomic): read every period without the
+        # threading.Event.is_set frame
+        self._stopped = False
 
     def stop(self) -> None:
-        self._stop.set()
+        self._stopped = True
 
     # -- frames -------------------------------------------------------------------------------------
     def _handle(self, msg: can.Message) -> bool:
@@ -190,7 +191,7 @@ class AmpProcess:
         deadline = None if timeout is None else tb.now() + timeout
         set_wake = getattr(self.bus, "set_wake_filters", None)
         while not self._has_base:
-            if self._stop.is_set():
+            if self._stopped:
                 return False
             if deadline is None:
                 msg = self.bus.recv(timeout=None)
@@ -288,7 +289,7 @@ class AmpProcess:
         """Start (:meth:`start`) and step until :meth:`stop` or the bus clock reaches ``until``."""
         if self._origin_ns is None and not self.start():
             return self.stats
-        while not self._stop.is_set():
+        while not self._stopped:
             if until is not None and self.instant(self.index) >= until:
                 break
             self.step(on_sample)

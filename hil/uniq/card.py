@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -137,13 +136,15 @@ class UniqCard:
         self._fault_bits = 0
         self._quiet = 0
         self._last_instant: float | None = None
-        self._stop = threading.Event()
+        # set by stop() from any thread (a bool store is atomic): read every period without the
+        # threading.Event.is_set frame
+        self._stopped = False
         set_wake = getattr(bus, "set_wake_filters", None)
         if set_wake is not None:
             set_wake([{"can_id": self._sensed_id, "can_mask": STD_MASK}])
 
     def stop(self) -> None:
-        self._stop.set()
+        self._stopped = True
 
     # -- one sample ---------------------------------------------------------------------------------
     @property
@@ -260,7 +261,7 @@ class UniqCard:
             on_sample(instant, spent)
 
     def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None) -> UniqStats:
-        while not self._stop.is_set():
+        while not self._stopped:
             if until is not None and self.timebase.now() >= until:
                 break
             self.step(on_sample)

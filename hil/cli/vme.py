@@ -141,7 +141,7 @@ def run(args: argparse.Namespace) -> int:
 
             def on_tick(instant: float, spent: float) -> None:
                 loop.extra["modules"] = cage.module_seqs
-                loop.extra["cage"] = cage.monitor
+                cage.mmi.update(cage.storage)  # (the figures' monitor dict, kept current in place)
                 record(instant, spent)
 
             cage.run(until=until, on_tick=on_tick)
@@ -189,20 +189,24 @@ def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: 
             tb = timebase_for(bus)
             card = ModuleCard(kind, mem, axes, cfg, traj, model, SERVO_PERIOD)
             node = f"vme-{kind.value}"
-            loop = loopstats.LoopStats(node, SERVO_PERIOD, tb.now, path=args.loop_stats,
-                                       extra={"realtime": rt.as_dict(), "modules": {kind.value: card.seq}})
+            modules = {kind.value: card.seq}  # (the figures' dicts, kept current in place every period)
+            extra: dict[str, Any] = {"realtime": rt.as_dict(), "modules": modules}
+            if kind == ModuleKind.CONTROLLER:
+                extra["cage"] = card.monitor
+            loop = loopstats.LoopStats(node, SERVO_PERIOD, tb.now, path=args.loop_stats, extra=extra)
             resources.callback(loop.remove)
             log.info("VME %s card: axes %s, %s control (%s)", kind.value, axes, args.mode, rt.summary())
             until = None if args.duration is None else tb.now() + args.duration
-            record = loop.record
+            record, figures, key, mover = loop.record, loop.extra, kind.value, card.mover
+            update = card.mmi.update if kind == ModuleKind.CONTROLLER else None
 
             def on_tick(instant: float, spent: float) -> None:
-                assert card is not None and loop is not None
-                loop.extra["modules"] = {kind.value: card.seq}
-                if kind == ModuleKind.CONTROLLER:
-                    loop.extra["cage"] = card.monitor
-                elif card.mover is not None:  # the answer to the host's last move request (its record's words)
-                    loop.extra["move"] = card.mover.answer
+                assert card is not None
+                modules[key] = card.seq
+                if update is not None:
+                    update(card.g)
+                elif mover is not None:  # the answer to the host's last move request (its record's words)
+                    figures["move"] = mover.answer
                 record(instant, spent)
 
             serve(tb, SERVO_PERIOD, card.offset, card.tick, threading.Event(), stats, until, on_tick)

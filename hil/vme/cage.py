@@ -26,8 +26,17 @@ import can
 from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import MemoryFault
-from hil.memory import DriveMode
-from hil.vme.modules import ArmModel, Controller, ControllerConfig, DataLogger, GlobalStorage, IoProgram, Observer
+from hil.memory.records import RecordWriter
+from hil.vme.modules import (
+    ArmModel,
+    Controller,
+    ControllerConfig,
+    DataLogger,
+    GlobalStorage,
+    IoProgram,
+    Monitor,
+    Observer,
+)
 from hil.vme.trajectory import Trajectory
 
 log = logging.getLogger("hil.vme")
@@ -46,6 +55,33 @@ class CageStats:
         return f"ticks={self.ticks} missed={self.missed} bad_records={self.bad_records} compute_s={self.compute_s:.6g}"
 
 
+class DualPort:
+    """The driven cards' dual-port RAMs, which the controller alone writes: one :class:`RecordWriter` each,
+    its values starting from the record's (the reserved word kept as a read-modify-write keeps it), the
+    torque, drive mode and velocity command stored whole at every command (the words the checked write
+    stores: the mode as its raw value, the commands clamped to their i16)."""
+
+    def __init__(self, windows: Sequence[Any]) -> None:
+        self.ports: list[tuple[list[Any], Callable[[], None]]] = []
+        for win in windows:
+            view = win.dpram
+            writer = RecordWriter(view)
+            if view.written():
+                writer.values[:] = view.read()[1:]  # (the snapshot without its seq: the writer's values)
+            self.ports.append((writer.values, writer.store))
+            ix = writer.index
+            self._at = ix["torque_command"], ix["drive_mode"], ix["velocity_command"]
+
+    def command(self, words: Sequence[tuple[int, int, int]]) -> None:
+        """Per card (torque, drive mode, velocity command) in counts."""
+        at_tau, at_mode, at_vel = self._at
+        for (values, store), (tau, mode, vel) in zip(self.ports, words, strict=True):
+            values[at_tau] = tau if -32768 <= tau <= 32767 else (-32768 if tau < 0 else 32767)
+            values[at_mode] = mode  # (Controller.run's int(cfg.mode): a DriveMode's raw value)
+            values[at_vel] = vel if -32768 <= vel <= 32767 else (-32768 if vel < 0 else 32767)
+            store()
+
+
 class Cage:
     """The support modules for the cards of ``axes`` (1-based: card window ``axis - 1``)."""
 
@@ -55,15 +91,18 @@ class Cage:
         self.axes = tuple(axes)
         self.joints = tuple(a - 1 for a in self.axes)
         self.windows = [mem.card(j) for j in self.joints]
+        self.sensor_reads = tuple(win.sensors.read for win in self.windows)
+        self.dualport = DualPort(self.windows)
         self.period = period
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.storage = GlobalStorage(len(self.axes))
         self.io = IoProgram(len(self.axes), period)
-        self.observer = Observer(model, period)
+        self.observer = Observer(model, period, self.joints)
         self.trajectory = trajectory
         self.controller = Controller(cfg, model, self.joints)
         self.logger = DataLogger()
         self.model = model
+        self.mmi = Monitor(self.axes, cfg)
         self.stats = CageStats()
         self._stop = threading.Event()
         self._t0: float | None = None
@@ -79,19 +118,20 @@ class Cage:
         g = self.storage
         self.desired(0.0)
         g.q = list(g.qd)
-        words = self.controller.run(g)
+        self.dualport.command(self.controller.run(g))
         self.controller.seq = 0
         self.trajectory_seq = 0
-        for win, (tau, mode, vel) in zip(self.windows, words, strict=True):
-            win.dpram.write(torque_command=tau, drive_mode=DriveMode(mode), velocity_command=vel)
 
     def desired(self, t: float) -> None:
         """The trajectory generator's step: the driven joints' (q, w, a) at ``t``."""
         q, w, a = self.trajectory.at(t)
         g = self.storage
-        g.qd = [q[j] for j in self.joints]
-        g.wd = [w[j] for j in self.joints]
-        g.ad = [a[j] for j in self.joints]
+        if self.joints == (0, 1, 2):  # (the trajectory's lists are its own, new at every step)
+            g.qd, g.wd, g.ad = q, w, a
+        else:
+            g.qd = [q[j] for j in self.joints]
+            g.wd = [w[j] for j in self.joints]
+            g.ad = [a[j] for j in self.joints]
         self.trajectory_seq += 1
 
     def stop(self) -> None:
@@ -106,32 +146,23 @@ class Cage:
     def monitor(self) -> dict[str, Any]:
         """What the host's MMI shows of the cage (seed 002 §4.3): per driven axis the desired and actual
         position, the gain set in use and its gains (bus voltage and motor temperature: the cards' table)."""
-        g, cfg = self.storage, self.controller.cfg
-        sets = [(cfg.high if high else cfg.low)[k] for k, high in enumerate(g.high_gains)]
-        return {"axes": list(self.axes), "mode": DriveMode(cfg.mode).name.lower(), "desired": list(g.qd),
-                "actual": list(g.q), "gain_set": ["high" if h else "low" for h in g.high_gains],
-                "kp": [s.kp for s in sets], "kd": [s.kd for s in sets]}
+        return self.mmi.update(self.storage)  # (one dict, kept current in place)
 
     def tick(self, instant: float) -> None:
         g = self.storage
         if self._t0 is None:
             self._t0 = instant
         g.t = instant - self._t0
-        sensors = []
-        for win in self.windows:
-            try:
-                sensors.append(win.sensors.read())
-            except MemoryFault:  # a record that never checked: keep last period's values
-                self.stats.bad_records += 1
-                return
+        try:
+            sensors = [read() for read in self.sensor_reads]
+        except MemoryFault:  # a record that never checked: keep last period's values
+            self.stats.bad_records += 1
+            return
         self.io.run(g, sensors)
-        self.observer.run(g, self.joints)
+        self.observer.run(g)
         self.desired(g.t)
         g.seq += 1
-        words = self.controller.run(g)
-        for win, (tau, mode, vel) in zip(self.windows, words, strict=True):
-            win.dpram.write(torque_command=max(-32768, min(32767, tau)), drive_mode=DriveMode(mode),
-                            velocity_command=max(-32768, min(32767, vel)))
+        self.dualport.command(self.controller.run(g))
         self.logger.run(g)
 
     def run(self, until: float | None = None, on_tick: Callable[[float, float], None] | None = None) -> CageStats:

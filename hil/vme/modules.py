@@ -8,17 +8,18 @@ Each module counts its runs in ``seq`` (shown by ``hil status``: a module whose 
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import Enum
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
 from hil.amplifier import GEAR_RATIO
 from hil.memory import DriveMode
-from hil.plant.model import solve
-from hil.plant.uniq import UNIQ_AXES, Uniq
 from hil.uniq.params import BUS_VOLTAGE_LSB, RESOLVER_LSB, TEMPERATURE_LSB, TORQUE_LSB, VELOCITY_LSB
+from hil.vme.arm import ArmModel
 
 TWO_PI = 2.0 * math.pi
 WORDS = 1 << 16
@@ -105,68 +106,47 @@ class IoProgram:
             g.temperature[i] = s.motor_temperature * TEMPERATURE_LSB
 
 
-class ArmModel:
-    """The arm's dynamics for the support modules: hil.plant.uniq's model (read, not changed) with the
-    harmonic drives' friction; ``payload`` as the plant's."""
-
-    def __init__(self, payload: float, rest: Sequence[float]) -> None:
-        self.model = Uniq(payload=payload, rotor_inertia=[a.rotor_inertia for a in UNIQ_AXES])
-        self.axes = UNIQ_AXES
-        self.rest = list(rest)  #: rad: where the joints the cage does not drive stand (the plant's start)
-
-    def friction(self, w: Sequence[float]) -> list[float]:
-        return [a.viscous * v + a.coulomb * math.tanh(v / a.coulomb_velocity) for a, v in zip(self.axes, w,
-                                                                                              strict=True)]
-
-    def inverse(self, q: Sequence[float], w: Sequence[float], a: Sequence[float]) -> list[float]:
-        """Joint torques for (q, w, a): M(q) a + b(q, w) + friction(w)."""
-        m = self.model.mass_matrix(q)
-        b = self.model.bias(q, w)
-        f = self.friction(w)
-        return [sum(m[i][j] * a[j] for j in range(3)) + b[i] + f[i] for i in range(3)]
-
-    def acceleration(self, q: Sequence[float], w: Sequence[float], tau: Sequence[float]) -> list[float]:
-        b = self.model.bias(q, w)
-        f = self.friction(w)
-        return solve(self.model.mass_matrix(q), [t - bi - fi for t, bi, fi in zip(tau, b, f, strict=True)])
-
-
 class Observer:
     """Velocity from the commanded torques and the dynamic model (§4.1): q^' = w^ + l1 e,
-    w^' = a(q, w^, tau_cmd) + l2 e with e = q - q^, poles at ``bandwidth`` (a double pole)."""
+    w^' = a(q, w^, tau_cmd) + l2 e with e = q - q^, poles at ``bandwidth`` (a double pole). ``joints``: the
+    driven ones (0-based), in the order of the storage's per-axis lists."""
 
-    def __init__(self, model: ArmModel, period: float, bandwidth: float = 60.0) -> None:
+    def __init__(self, model: ArmModel, period: float, joints: Sequence[int], bandwidth: float = 60.0) -> None:
         self.model = model
         self.period = period
+        self.joints = tuple(joints)
+        self.driven = tuple(j in self.joints for j in range(3))
+        self.free = tuple(j for j in range(3) if j not in self.joints)  # held by their brakes
         wb = TWO_PI * bandwidth
         self.l1, self.l2 = 2 * wb, wb * wb
         self.q: list[float] | None = None
         self.w = [0.0, 0.0, 0.0]
         self.seq = 0
 
-    def run(self, g: GlobalStorage, joints: Sequence[int]) -> None:
+    def run(self, g: GlobalStorage) -> None:
         self.seq += 1
         q_full = list(self.model.rest)
-        for k, j in enumerate(joints):
-            q_full[j] = g.q[k]
+        tau = [0.0, 0.0, 0.0]
+        gq, gtau = g.q, g.tau
+        for k, j in enumerate(self.joints):
+            q_full[j] = gq[k]
+            tau[j] = gtau[k]
         if self.q is None:
             self.q = list(q_full)
-        tau = [0.0, 0.0, 0.0]
-        for k, j in enumerate(joints):
-            tau[j] = g.tau[k]
-        # joints the cage does not drive are held by their brakes here: their torque balances the model
-        held = self.model.inverse(q_full, [0.0] * 3, [0.0] * 3)
-        for j in range(3):
-            if j not in joints:
+        if self.free:  # joints the cage does not drive are held by their brakes: their torque balances the model
+            held = self.model.inverse(q_full, [0.0] * 3, [0.0] * 3)
+            for j in self.free:
                 tau[j] = held[j]
-        acc = self.model.acceleration(self.q, self.w, tau)
-        h = self.period
-        for j in range(3):
-            e = q_full[j] - self.q[j]
-            self.q[j] += h * (self.w[j] + self.l1 * e)
-            self.w[j] += h * ((acc[j] if j in joints else 0.0) + self.l2 * e)
-        for k, j in enumerate(joints):
-            g.w_observer[k] = self.w[j]
+        q, w = self.q, self.w
+        acc = self.model.acceleration(q, w, tau)
+        h, l1, l2 = self.period, self.l1, self.l2
+        for j, driven in enumerate(self.driven):
+            e = q_full[j] - q[j]
+            q[j] += h * (w[j] + l1 * e)
+            w[j] += h * ((acc[j] if driven else 0.0) + l2 * e)
+        w_obs = g.w_observer
+        for k, j in enumerate(self.joints):
+            w_obs[k] = w[j]
 
 
 @dataclass(frozen=True)
@@ -196,12 +176,20 @@ class Controller:
         self.model = model
         self.joints = tuple(joints)
         self.seq = 0
+        # what the configuration decides once, not every period
+        self.source = {VelocitySource.RAW: "w_raw", VelocitySource.FILTERED: "w_filtered",
+                       VelocitySource.OBSERVER: "w_observer"}[cfg.velocity]  #: the storage's list it uses
+        self.current = cfg.mode == DriveMode.CURRENT
+        self.voltage = cfg.mode == DriveMode.VOLTAGE
+        self.with_feedforward = self.current and cfg.feedforward
+        self.sets = tuple((cfg.low[k], cfg.high[k]) for k in range(len(self.joints)))  #: [high] per joint
 
     def feedforward(self, g: GlobalStorage) -> list[float]:
         """The model's torques (dynamics, gravity, friction) along the desired motion, per driven joint."""
         qd, wd, ad = list(self.model.rest), [0.0] * 3, [0.0] * 3
+        gqd, gwd, gad = g.qd, g.wd, g.ad
         for k, j in enumerate(self.joints):
-            qd[j], wd[j], ad[j] = g.qd[k], g.wd[k], g.ad[k]
+            qd[j], wd[j], ad[j] = gqd[k], gwd[k], gad[k]
         full = self.model.inverse(qd, wd, ad)
         return [full[j] for j in self.joints]
 
@@ -209,52 +197,79 @@ class Controller:
         """The dual-port words (torque, drive mode, velocity command) per joint."""
         self.seq += 1
         cfg = self.cfg
-        src = {VelocitySource.RAW: g.w_raw, VelocitySource.FILTERED: g.w_filtered,
-               VelocitySource.OBSERVER: g.w_observer}[cfg.velocity]
-        g.w = list(src)
-        ff = self.feedforward(g) if cfg.mode == DriveMode.CURRENT and cfg.feedforward else [0.0] * len(self.joints)
+        g.w = w = list(getattr(g, self.source))
+        ff = self.feedforward(g) if self.with_feedforward else [0.0] * len(self.joints)
+        current, voltage, mode = self.current, self.voltage, int(cfg.mode)
+        tolerance, limit = cfg.tolerance, cfg.tau_limit
+        qd, q, wd = g.qd, g.q, g.wd
         words = []
-        for k in range(len(self.joints)):
-            high = abs(g.wd[k]) > cfg.tolerance
-            gains = (cfg.high if high else cfg.low)[k]
-            e = g.qd[k] - g.q[k]
-            if cfg.mode == DriveMode.CURRENT:
-                tau = gains.kp * e + gains.kd * (g.wd[k] - g.w[k]) + ff[k]
-            else:
-                tau = gains.kp * e
-            tau = max(-cfg.tau_limit, min(cfg.tau_limit, tau))
+        for k, sets in enumerate(self.sets):
+            high = abs(wd[k]) > tolerance
+            gains = sets[high]
+            e = qd[k] - q[k]
+            tau = gains.kp * e + gains.kd * (wd[k] - w[k]) + ff[k] if current else gains.kp * e
+            # max(-limit, min(limit, tau)) as compares: min keeps tau only below the limit (a NaN gives the limit)
+            tau = tau if tau < limit else limit
+            tau = tau if tau > -limit else -limit
             g.tau[k] = tau
             g.feedforward[k] = ff[k]
             g.high_gains[k] = high
-            words.append((round(tau / TORQUE_LSB), int(cfg.mode), round(g.wd[k] / VELOCITY_LSB)
-                          if cfg.mode == DriveMode.VOLTAGE else 0))
+            words.append((round(tau / TORQUE_LSB), mode, round(wd[k] / VELOCITY_LSB) if voltage else 0))
         return words
 
 
+class Monitor:
+    """What the host's MMI shows of the cage (seed 002 §4.3): per driven axis the desired and actual position,
+    the gain set in use and its gains. :meth:`update` brings one dict up to date in place every period (the
+    loop figures publish it; the gain lists change only when a gain set switches)."""
+
+    def __init__(self, axes: Sequence[int], cfg: ControllerConfig) -> None:
+        self.cfg = cfg
+        self.figures: dict[str, Any] = {"axes": list(axes), "mode": DriveMode(cfg.mode).name.lower(), "desired": [],
+                                        "actual": [], "gain_set": [], "kp": [], "kd": []}
+        self._shown: list[bool] | None = None  # the gain sets the lists show
+
+    def update(self, g: GlobalStorage) -> dict[str, Any]:
+        f, cfg = self.figures, self.cfg
+        f["desired"][:] = g.qd
+        f["actual"][:] = g.q
+        if g.high_gains != self._shown:
+            self._shown = list(g.high_gains)
+            sets = [(cfg.high if high else cfg.low)[k] for k, high in enumerate(g.high_gains)]
+            f["gain_set"][:] = ["high" if h else "low" for h in g.high_gains]
+            f["kp"][:] = [s.kp for s in sets]
+            f["kd"][:] = [s.kd for s in sets]
+        return f
+
+
 class DataLogger:
-    """Samples the control variables every period and writes them to a MATLAB file (§4.2)."""
+    """Samples the control variables every period and writes them to a MATLAB file (§4.2). Each signal's
+    rows go to one growing array of doubles (appended in place, a C loop per signal and period)."""
 
     SIGNALS = ("q", "qd", "wd", "w_raw", "w_filtered", "w_observer", "tau", "feedforward", "pwm", "faults",
                "bus_voltage", "temperature")
 
     def __init__(self) -> None:
-        self.t: list[float] = []
-        self.rows: dict[str, list[list[float]]] = {name: [] for name in self.SIGNALS}
+        self.t = array("d")
+        self.rows: dict[str, array[float]] = {name: array("d") for name in self.SIGNALS}
+        self._signals = attrgetter(*self.SIGNALS)  # the storage's lists, in SIGNALS order
+        self._columns = tuple(self.rows.values())
         self.seq = 0
 
     def run(self, g: GlobalStorage) -> None:
         self.seq += 1
         self.t.append(g.t)
-        for name in self.SIGNALS:
-            self.rows[name].append([float(v) for v in getattr(g, name)])
+        for column, values in zip(self._columns, self._signals(g), strict=True):
+            column.extend(values)  # (ints as float() makes them: pwm, faults)
 
     def save(self, path: Path, meta: dict[str, Any]) -> None:
         import numpy as np
         from scipy.io import savemat
 
-        data: dict[str, Any] = {"t": np.asarray(self.t)}
-        for name, rows in self.rows.items():
-            data[name] = np.asarray(rows)
+        samples = len(self.t)
+        data: dict[str, Any] = {"t": np.array(self.t, dtype=np.float64)}
+        for name, column in self.rows.items():  # one row of the driven joints per sample (none: an empty array)
+            data[name] = np.array(column, dtype=np.float64).reshape(samples, -1) if samples else np.asarray([])
         data.update({k: v for k, v in meta.items()})
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")

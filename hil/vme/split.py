@@ -26,23 +26,35 @@ module goes on where the others are.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from enum import Enum
+from operator import itemgetter
 from typing import Any
 
 from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.errors import MemoryFault
-from hil.memory import DriveMode
 from hil.memory.addrmap import derive
 from hil.memory.layout import VME_AXES, VME_MODULE
+from hil.memory.records import RecordWriter, body_index
 from hil.uniq.params import BUS_VOLTAGE_LSB, TEMPERATURE_LSB
-from hil.vme.modules import ArmModel, Controller, ControllerConfig, DataLogger, GlobalStorage, IoProgram, Observer
+from hil.vme.cage import DualPort
+from hil.vme.modules import (
+    ArmModel,
+    Controller,
+    ControllerConfig,
+    DataLogger,
+    GlobalStorage,
+    IoProgram,
+    Monitor,
+    Observer,
+)
 from hil.vme.mover import Mover
 from hil.vme.trajectory import Trajectory
 
 _RECORD = derive(VME_MODULE)
 MICRO: float = _RECORD.field("q0").meta.scale  # rad, rad/s, rad/s^2 per count of a module record's signals
 MILLI: float = _RECORD.field("tau0").meta.scale  # N*m per count of its tau
+_I32_MIN, _I32_MAX = -(1 << 31), (1 << 31) - 1
 
 
 class ModuleKind(Enum):
@@ -60,39 +72,110 @@ OFFSET = {ModuleKind.IO: CARD_SAMPLE_PERIOD / 2, ModuleKind.OBSERVER: 0.6 * CARD
           ModuleKind.STORAGE: 0.8 * CARD_SAMPLE_PERIOD, ModuleKind.LOGGER: 0.9 * CARD_SAMPLE_PERIOD}
 
 
-def _counts(value: float, scale: float) -> int:
-    return max(-(1 << 31), min((1 << 31) - 1, round(value / scale)))
+def _scale(name: str) -> float:
+    return MILLI if name == "tau" else MICRO
+
+
+def _picker(positions: Sequence[int]) -> Callable[[Sequence[Any]], tuple[Any, ...]]:
+    """The items at ``positions`` of a snapshot, as a tuple (itemgetter gives one item bare)."""
+    if len(positions) == 1:
+        (only,) = positions
+        return lambda snap: (snap[only],)
+    return itemgetter(*positions)
+
+
+Reader = Callable[[], "list[list[float]] | None"]
+Publisher = Callable[[int, Sequence[float]], None]
 
 
 class Records:
-    """The VME region for the driven joints: publish one module's per-axis signals, read another's."""
+    """The VME region for the driven joints: read another module's per-axis signals, publish one module's.
+
+    The per-period paths are built once per (module, names): a reader picks the fields out of one snapshot
+    by position; a publisher sets the counts in the record's :class:`RecordWriter` (each module alone
+    writes its record; the writer's values start from the record's, so the fields a module does not
+    publish keep what they hold, as a read-modify-write keeps them) and stores it whole."""
 
     def __init__(self, mem: Any, joints: Sequence[int]) -> None:
         self.views = {kind: mem.view(f"vme{RECORD[kind]}") for kind in ModuleKind}
         self.joints = tuple(joints)
+        self._writers: dict[ModuleKind, RecordWriter] = {}
 
-    def publish(self, kind: ModuleKind, runs: int, **signals: Sequence[float]) -> None:
-        words: dict[str, int] = {"module": RECORD[kind] + 1, "runs": runs}
-        for name, values in signals.items():
-            scale = MILLI if name == "tau" else MICRO
-            for k, j in enumerate(self.joints):
-                words[f"{name}{j}"] = _counts(values[k], scale)
-        self.views[kind].write(**words)
+    def _fields(self, names: Sequence[str]) -> list[str]:
+        return [f"{name}{j}" for name in names for j in self.joints]
+
+    def reader(self, kind: ModuleKind, *names: str, raw: bool = False) -> Callable[[], Any]:
+        """A reader of ``kind``'s record: per name the driven joints' values (``raw``: the counts, in one
+        flat tuple), or None while the module has never written (seq 0) or the record does not check."""
+        view = self.views[kind]
+        read = view.read
+        index = body_index(view.spec)
+        pick = _picker([index[f] + 1 for f in self._fields(names)])  # (+1: the snapshot starts with seq)
+        n = len(self.joints)
+        scales = tuple(_scale(name) for name in names for _ in self.joints)
+        rows = tuple(slice(k * n, (k + 1) * n) for k in range(len(names)))
+
+        def counts() -> tuple[int, ...] | None:
+            try:
+                snap = read()
+            except MemoryFault:
+                return None
+            return None if snap[0] == 0 else pick(snap)
+
+        def values() -> list[list[float]] | None:
+            try:
+                snap = read()
+            except MemoryFault:
+                return None
+            if snap[0] == 0:
+                return None
+            flat = [v * s for v, s in zip(pick(snap), scales, strict=True)]
+            return [flat[r] for r in rows]
+
+        return counts if raw else values
 
     def read(self, kind: ModuleKind, *names: str) -> list[list[float]] | None:
         """Per name the driven joints' values, or None while the module has never written (seq 0)."""
-        try:
-            snap = self.views[kind].read()
-        except MemoryFault:
-            return None
-        if snap.seq == 0:
-            return None
-        return [[getattr(snap, f"{name}{j}") * (MILLI if name == "tau" else MICRO) for j in self.joints]
-                for name in names]
+        got: list[list[float]] | None = self.reader(kind, *names)()
+        return got
+
+    def writer(self, kind: ModuleKind, *names: str, raw: bool = False) -> Publisher:
+        """``publish(runs, values)``: module ``kind``'s record with its run count and the driven joints'
+        ``names`` (flat, name after name; ``raw``: already in counts), each as its scale's count (rounded,
+        clamped to the i32), in one store."""
+        rec = self._writers.get(kind)
+        if rec is None:
+            view = self.views[kind]
+            rec = self._writers[kind] = RecordWriter(view)
+            if view.written():
+                rec.values[:] = view.read()[1:]  # (the snapshot without its seq: the writer's values)
+            rec.values[rec.index["module"]] = RECORD[kind] + 1
+        values, store, at_runs = rec.values, rec.store, rec.index["runs"]
+        plan = tuple(zip((rec.index[f] for f in self._fields(names)),
+                         (_scale(name) for name in names for _ in self.joints), strict=True))
+
+        def publish(runs: int, signals: Sequence[float]) -> None:
+            values[at_runs] = runs
+            for (at, scale), v in zip(plan, signals, strict=True):
+                c = round(v / scale)
+                values[at] = c if _I32_MIN <= c <= _I32_MAX else (_I32_MIN if c < 0 else _I32_MAX)
+            store()
+
+        def publish_counts(runs: int, counts: Sequence[float]) -> None:
+            values[at_runs] = runs
+            for (at, _), c in zip(plan, counts, strict=True):
+                values[at] = c
+            store()
+
+        return publish_counts if raw else publish
 
 
 class ModuleCard:
-    """One support module on its CPU card: ``tick`` reads its inputs, runs the module, publishes its record."""
+    """One support module on its CPU card: ``tick`` reads its inputs, runs the module, publishes its record.
+
+    ``tick`` is the kind's own step, chosen once; each reads only the records it needs through the readers
+    built here (a record that does not check, or was never written, skips the period and counts in
+    ``bad_records``)."""
 
     def __init__(self, kind: ModuleKind, mem: Any, axes: Sequence[int], cfg: ControllerConfig,
                  trajectory: Trajectory, model: ArmModel, period: float) -> None:
@@ -101,139 +184,174 @@ class ModuleCard:
         self.joints = tuple(a - 1 for a in self.axes)
         assert all(0 <= j < VME_AXES for j in self.joints)
         self.windows = [mem.card(j) for j in self.joints]
-        self.records = Records(mem, self.joints)
+        self.sensor_reads = tuple(win.sensors.read for win in self.windows)
+        self.records = R = Records(mem, self.joints)
         self.period = period
         self.offset = OFFSET[kind]
         n = len(self.axes)
         self.g = GlobalStorage(n)
         self.io = IoProgram(n, period)
-        self.observer = Observer(model, period)
+        self.observer = Observer(model, period, self.joints)
         self.trajectory = trajectory
         self.controller = Controller(cfg, model, self.joints)
         self.logger = DataLogger()
         self.model = model
+        self.mmi = Monitor(self.axes, cfg)
         self.seq = 0
         self.bad_records = 0
         self.mover: Mover | None = None
+        self.tick: Callable[[float], None] = {
+            ModuleKind.IO: self._io, ModuleKind.OBSERVER: self._observer, ModuleKind.TRAJECTORY: self._trajectory,
+            ModuleKind.CONTROLLER: self._controller, ModuleKind.STORAGE: self._storage,
+            ModuleKind.LOGGER: self._logger}[kind]
+        self._publish = R.writer(kind, *{
+            ModuleKind.IO: ("q", "w"), ModuleKind.OBSERVER: ("q", "w"), ModuleKind.TRAJECTORY: ("qd", "wd", "ad"),
+            ModuleKind.CONTROLLER: ("q", "w", "qd", "wd", "ad", "tau"),
+            ModuleKind.STORAGE: ("q", "w", "qd", "wd", "ad", "tau"), ModuleKind.LOGGER: ()}[kind],
+            raw=kind == ModuleKind.STORAGE)
+        # the inputs, by the module that publishes them (only those this kind reads are used)
+        self._io_q = R.reader(ModuleKind.IO, "q")
+        self._io_qw = R.reader(ModuleKind.IO, "q", "w")
+        self._io_w = R.reader(ModuleKind.IO, "w")
+        self._observer_w = R.reader(ModuleKind.OBSERVER, "w")
+        self._trajectory_out = R.reader(ModuleKind.TRAJECTORY, "qd", "wd", "ad")
+        self._controller_tau = R.reader(ModuleKind.CONTROLLER, "tau")
+        # the global-storage card copies the controller's counts: round(c * s / s) == c for every i32 count c
+        # (the two roundings err by < 2^-21), so the copy is the float path's record to the bit
+        self._controller_counts = R.reader(ModuleKind.CONTROLLER, "q", "w", "qd", "wd", "ad", "tau", raw=True)
+        self._storage_out = R.reader(ModuleKind.STORAGE, "q", "qd", "wd", "ad", "tau")
+        self.dualport: DualPort | None = None
         if kind == ModuleKind.TRAJECTORY:
             self.mover = Mover(mem, trajectory, period)
         if kind == ModuleKind.CONTROLLER:
+            self.dualport = DualPort(self.windows)
             self.hold()
 
     def hold(self) -> None:
         """Before the first period (as the one-process cage): the words that hold the start pose, and the
         record the observer's first run reads them from."""
+        assert self.dualport is not None
         self.desired(0.0)
         self.g.q = list(self.g.qd)
-        self._command(self.controller.run(self.g))
+        self.dualport.command(self.controller.run(self.g))
         self.controller.seq = 0
-        self.records.publish(ModuleKind.CONTROLLER, 0, tau=self.g.tau)
+        self.records.writer(ModuleKind.CONTROLLER, "tau")(0, self.g.tau)
 
     def desired(self, t: float, n: int | None = None) -> None:
         """The driven joints' (q, w, a) at trajectory time ``t`` (period ``n``: the mover's plan, if it has one)."""
         q, w, a = (self.trajectory.at(t) if self.mover is None or n is None
                    else self.mover.plan.at(self.mover.time(n, t)))
         g = self.g
-        g.qd = [q[j] for j in self.joints]
-        g.wd = [w[j] for j in self.joints]
-        g.ad = [a[j] for j in self.joints]
+        if self.joints == (0, 1, 2):  # (the trajectory's lists are its own, new at every step)
+            g.qd, g.wd, g.ad = q, w, a
+        else:
+            g.qd = [q[j] for j in self.joints]
+            g.wd = [w[j] for j in self.joints]
+            g.ad = [a[j] for j in self.joints]
 
-    def _command(self, words: Sequence[tuple[int, int, int]]) -> None:
-        for win, (tau, mode, vel) in zip(self.windows, words, strict=True):
-            win.dpram.write(torque_command=max(-32768, min(32767, tau)), drive_mode=DriveMode(mode),
-                            velocity_command=max(-32768, min(32767, vel)))
-
-    def _inputs(self, kind: ModuleKind, *names: str) -> bool:
-        got = self.records.read(kind, *names)
-        if got is None:
-            self.bad_records += 1
-            return False
-        for name, values in zip(names, got, strict=True):
-            setattr(self.g, name, values)
-        return True
+    def _time(self, instant: float) -> float:
+        """The trajectory's time of the period of ``instant``: its bus time less one period."""
+        return math.floor((instant - self.offset) / self.period + 0.5) * self.period - self.period
 
     def _sensors(self) -> list[Any] | None:
         try:
-            return [win.sensors.read() for win in self.windows]
+            return [read() for read in self.sensor_reads]
         except MemoryFault:  # a record that never checked: skip the period (keep the last values)
             self.bad_records += 1
             return None
 
-    def tick(self, instant: float) -> None:
-        g, kind, R = self.g, self.kind, self.records
-        boundary = instant - self.offset
-        g.t = math.floor(boundary / self.period + 0.5) * self.period - self.period
-        if kind == ModuleKind.IO:
-            sensors = self._sensors()
-            if sensors is None:
-                return
-            self.io.run(g, sensors)
-            self.seq = self.io.seq
-            R.publish(kind, self.seq, q=g.q, w=g.w_raw)
-        elif kind == ModuleKind.OBSERVER:
-            if not (self._inputs(ModuleKind.IO, "q") and self._inputs(ModuleKind.CONTROLLER, "tau")):
-                return
-            self.observer.run(g, self.joints)
-            self.seq = self.observer.seq
-            R.publish(kind, self.seq, q=g.q, w=g.w_observer)
-        elif kind == ModuleKind.TRAJECTORY:
-            assert self.mover is not None
-            n = round(g.t / self.period)
-            self.mover.poll(n, g.t)
-            self.desired(g.t, n)
-            self.seq += 1
-            R.publish(kind, self.seq, qd=g.qd, wd=g.wd, ad=g.ad)
-        elif kind == ModuleKind.CONTROLLER:
-            got = R.read(ModuleKind.IO, "q", "w")
-            obs = R.read(ModuleKind.OBSERVER, "w")
-            if got is None or obs is None or not self._inputs(ModuleKind.TRAJECTORY, "qd", "wd", "ad"):
-                self.bad_records += 1
-                return
-            g.q, w_raw = got
-            self._filter(w_raw)
-            g.w_observer = obs[0]
-            self._command(self.controller.run(g))
-            self.seq = self.controller.seq
-            R.publish(kind, self.seq, q=g.q, w=g.w, qd=g.qd, wd=g.wd, ad=g.ad, tau=g.tau)
-        elif kind == ModuleKind.STORAGE:
-            if not self._inputs(ModuleKind.CONTROLLER, "q", "w", "qd", "wd", "ad", "tau"):
-                return
-            self.seq += 1
-            R.publish(kind, self.seq, q=g.q, w=g.w, qd=g.qd, wd=g.wd, ad=g.ad, tau=g.tau)
-        else:
-            self._log(g)
-
-    def _filter(self, w_raw: Sequence[float]) -> None:
-        """The I/O program's digital filter on the raw velocity it publishes (where it is used)."""
-        g = self.g
-        g.w_raw = list(w_raw)
-        g.w_filtered = [f + self.io.alpha * (r - f) for f, r in zip(g.w_filtered, w_raw, strict=True)]
-
-    def _log(self, g: GlobalStorage) -> None:
+    # ------------------------------------------------------------------ each kind's period
+    def _io(self, instant: float) -> None:
         sensors = self._sensors()
-        io = self.records.read(ModuleKind.IO, "w")
-        obs = self.records.read(ModuleKind.OBSERVER, "w")
-        if sensors is None or io is None or obs is None or not self._inputs(
-                ModuleKind.STORAGE, "q", "qd", "wd", "ad", "tau"):
+        if sensors is None:
+            return
+        g = self.g
+        self.io.run(g, sensors)
+        self.seq = self.io.seq
+        self._publish(self.seq, g.q + g.w_raw)
+
+    def _observer(self, instant: float) -> None:
+        q = self._io_q()
+        tau = None if q is None else self._controller_tau()
+        if q is None or tau is None:
             self.bad_records += 1
             return
+        g = self.g
+        (g.q,), (g.tau,) = q, tau
+        self.observer.run(g)
+        self.seq = self.observer.seq
+        self._publish(self.seq, g.q + g.w_observer)
+
+    def _trajectory(self, instant: float) -> None:
+        assert self.mover is not None
+        g = self.g
+        g.t = t = self._time(instant)
+        n = round(t / self.period)
+        self.mover.poll(n, t)
+        self.desired(t, n)
+        self.seq += 1
+        self._publish(self.seq, g.qd + g.wd + g.ad)
+
+    def _controller(self, instant: float) -> None:
+        assert self.dualport is not None
+        got, obs = self._io_qw(), self._observer_w()
+        if got is None or obs is None:
+            self.bad_records += 1
+            return
+        desired = self._trajectory_out()
+        if desired is None:  # (counted twice, as the period always counted a bad trajectory record)
+            self.bad_records += 2
+            return
+        g = self.g
+        g.qd, g.wd, g.ad = desired
+        g.q, w_raw = got
+        self._filter(w_raw)
+        (g.w_observer,) = obs
+        self.dualport.command(self.controller.run(g))
+        self.seq = self.controller.seq
+        self._publish(self.seq, g.q + g.w + g.qd + g.wd + g.ad + g.tau)
+
+    def _storage(self, instant: float) -> None:
+        counts = self._controller_counts()
+        if counts is None:
+            self.bad_records += 1
+            return
+        self.seq += 1
+        self._publish(self.seq, counts)
+
+    def _filter(self, w_raw: list[float]) -> None:
+        """The I/O program's digital filter on the raw velocity it publishes (where it is used)."""
+        g = self.g
+        g.w_raw = w_raw
+        alpha = self.io.alpha
+        g.w_filtered = [f + alpha * (r - f) for f, r in zip(g.w_filtered, w_raw, strict=True)]
+
+    def _logger(self, instant: float) -> None:
+        g = self.g
+        g.t = self._time(instant)
+        sensors = self._sensors()
+        io, obs = self._io_w(), self._observer_w()
+        if sensors is None or io is None or obs is None:  # (a bad sensor record counted twice, as always)
+            self.bad_records += 1
+            return
+        stored = self._storage_out()
+        if stored is None:
+            self.bad_records += 2
+            return
+        g.q, g.qd, g.wd, g.ad, g.tau = stored
         self._filter(io[0])
-        g.w_observer = obs[0]
-        cfg = self.controller.cfg
-        if cfg.mode == DriveMode.CURRENT and cfg.feedforward:
+        (g.w_observer,) = obs
+        if self.controller.with_feedforward:
             g.feedforward = self.controller.feedforward(g)
+        pwm, faults, bus, temperature = g.pwm, g.faults, g.bus_voltage, g.temperature
         for i, s in enumerate(sensors):
-            g.pwm[i], g.faults[i] = s.pwm, int(s.fault_status)
-            g.bus_voltage[i], g.temperature[i] = s.bus_voltage * BUS_VOLTAGE_LSB, s.motor_temperature * TEMPERATURE_LSB
+            pwm[i], faults[i] = s.pwm, int(s.fault_status)
+            bus[i], temperature[i] = s.bus_voltage * BUS_VOLTAGE_LSB, s.motor_temperature * TEMPERATURE_LSB
         self.logger.run(g)
         self.seq = self.logger.seq
-        self.records.publish(ModuleKind.LOGGER, self.seq)
+        self._publish(self.seq, ())
 
     @property
     def monitor(self) -> dict[str, Any]:
-        """The controller's card: what the host's MMI shows (as the one-process cage's)."""
-        g, cfg = self.g, self.controller.cfg
-        sets = [(cfg.high if high else cfg.low)[k] for k, high in enumerate(g.high_gains)]
-        return {"axes": list(self.axes), "mode": DriveMode(cfg.mode).name.lower(), "desired": list(g.qd),
-                "actual": list(g.q), "gain_set": ["high" if h else "low" for h in g.high_gains],
-                "kp": [s.kp for s in sets], "kd": [s.kd for s in sets]}
+        """The controller's card: what the host's MMI shows (as the one-process cage's; one dict, kept current)."""
+        return self.mmi.update(self.g)

@@ -61,6 +61,7 @@ from hil.canopen.protocol import (
     NmtCommand,
     NmtState,
 )
+from hil.canopen.sdo import IDLE as SDO_IDLE
 from hil.canopen.sdo import SdoServer
 from hil.canopen.supervision import CONSUMER_HEARTBEAT, HEARTBEAT_COB, HeartbeatConsumer
 
@@ -192,9 +193,19 @@ class CanopenSlave:
                         self._next_heartbeat = now + period
                 else:
                     self._next_heartbeat = None
-            if (response := self.sdo.poll(now)) is not None:
+            # an idle SDO server has nothing to send and no timer (SdoServer.poll and .deadline)
+            if self.sdo.state is not SDO_IDLE and (response := self.sdo.poll(now)) is not None:
                 self._transmit(self._sdo_tx, response)
-            self._supervise(now)
+            # supervision: RPDO deadlines (OPERATIONAL) and consumed heartbeats; each reaction runs once
+            # per loss, the next frame arms the timer again
+            if self.nmt is OPERATIONAL:
+                for rpdo in self._watched_rpdos:
+                    if now + TIME_EPS >= rpdo.deadline:
+                        rpdo.deadline = math.inf
+                        self._on_rpdo_timeout(rpdo, now)
+            if self.heartbeat_consumer.table:
+                for node in self.heartbeat_consumer.expired(now, TIME_EPS):
+                    self._on_heartbeat_timeout(node, now)
             self._on_poll(now)
             if self._event_tpdos and self.nmt is OPERATIONAL:
                 self._service_events(now)
@@ -215,8 +226,7 @@ class CanopenSlave:
         """The earliest time :meth:`poll` has something to do, None if nothing is scheduled."""
         # called before every wait: plain comparisons, no min()/max() and no tuple built
         due = self._next_heartbeat
-        c = self.sdo.deadline
-        if c is not None and (due is None or c < due):
+        if self.sdo.state is not SDO_IDLE and (c := self.sdo.deadline) is not None and (due is None or c < due):
             due = c
         c = self._hook_deadline()
         if c is not None and (due is None or c < due):
@@ -473,18 +483,6 @@ class CanopenSlave:
             self.store[key] = value
         self._apply_overrides(COMMUNICATION_RANGE)
 
-    def _supervise(self, now: float) -> None:
-        """The supervision timers due at ``now``: RPDO deadlines (OPERATIONAL) and consumed heartbeats;
-        each reaction runs once per loss, the next frame arms the timer again."""
-        if self.nmt is OPERATIONAL:
-            for rpdo in self._watched_rpdos:
-                if now + TIME_EPS >= rpdo.deadline:
-                    rpdo.deadline = math.inf
-                    self._on_rpdo_timeout(rpdo, now)
-        if self.heartbeat_consumer.table:
-            for node in self.heartbeat_consumer.expired(now, TIME_EPS):
-                self._on_heartbeat_timeout(node, now)
-
     def _compile_consumers(self) -> None:
         if self.heartbeat_consumer.compile(self.od, self.store):
             self._accepted = None
@@ -531,8 +529,9 @@ class CanopenSlave:
                 seen = tpdo.seen
                 if seen is None or seen[1] is not tpdo.last_sent or seen[0] != mapped:
                     data = tpdo.pack_values(values)
-                    tpdo.seen = (mapped, data) if tpdo.exact else None
                     due = data != tpdo.last_sent
+                    if tpdo.exact:  # unchanged, it keeps the very bytes last sent (the identity tested above)
+                        tpdo.seen = (mapped, data if due or tpdo.last_sent is None else tpdo.last_sent)
             if not due and tpdo.event_timer and now + TIME_EPS >= tpdo.next_event:
                 due = True
             if not due and not tpdo.pending:

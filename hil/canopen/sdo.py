@@ -129,7 +129,8 @@ class SdoServer:
     @property
     def deadline(self) -> float | None:
         """When an open transfer times out (or, while a sub-block goes out, its next segment is due), None
-        when idle."""
+        when idle. Idle, :meth:`poll` has nothing to do either (segments wait only in an open block
+        upload), so the node calls neither while :attr:`state` is IDLE."""
         return None if self.state is IDLE else self._deadline
 
     def poll(self, now: float) -> bytes | None:

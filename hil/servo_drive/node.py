@@ -477,7 +477,8 @@ class DriveNode(CanopenSlave):
         """Transitions 14 (fault reaction done) and 12 (quick stop done, option 2); the statusword's
         dynamic bits (internal limit, warning, target reached, follows command)."""
         p, values, amplifier = self.p, self.store.values, self.amplifier
-        standstill = abs(velocity) <= STANDSTILL_FRACTION * p.max_speed
+        speed = abs(velocity)
+        standstill = speed <= STANDSTILL_FRACTION * p.max_speed
         state = self.state
         if state is FAULT_REACTION_ACTIVE:
             self._reaction_count += 1
@@ -488,7 +489,7 @@ class DriveNode(CanopenSlave):
         state = self.state
         current = amplifier.current
         bits = SW_INTERNAL_LIMIT if amplifier.limited else 0
-        if (abs(velocity) > WARNING_FRACTION * p.overspeed_threshold
+        if (speed > WARNING_FRACTION * p.overspeed_threshold
                 or abs(current) > WARNING_FRACTION * p.overcurrent_threshold or not p.main_power):
             bits |= SW_WARNING
         if state is OPERATION_ENABLED:

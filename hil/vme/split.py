@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from enum import Enum
-from operator import itemgetter
+from operator import itemgetter, mul
 from typing import Any
 
 from hil.amplifier import CARD_SAMPLE_PERIOD
@@ -129,8 +129,9 @@ class Records:
                 return None
             if snap[0] == 0:
                 return None
-            flat = [v * s for v, s in zip(pick(snap), scales, strict=True)]
-            return [flat[r] for r in rows]
+            # (map: C loops, no Python frame per read) the counts times their scales, then one list per name
+            flat = list(map(mul, pick(snap), scales))
+            return list(map(flat.__getitem__, rows))
 
         return counts if raw else values
 

@@ -30,8 +30,9 @@ FEEDBACK, STATUS, ABSOLUTE = PDOS.tpdo(od.ENCODER_COUNTER), PDOS.tpdo(od.STATUSW
 OPERATION_ENABLED = 0x0237
 #: calls per sample into hil's and the firmware models' code, and of builtins from it (python-can's own are
 #: not counted). Before the sample path was cut (December) a sample made 119 (1 axis) and 149 (4 axes);
-#: now 83 and 100.
-MAX_CALLS = {1: 95, 4: 112}
+#: then 86 and 103; with the commands and exchange entries read as one record group, 76 and 76 (the
+#: neighbours no longer add calls).
+MAX_CALLS = {1: 84, 4: 84}
 OWN = re.compile(r"[/\\](hil|firmware_models)[/\\]")
 SAMPLES = 300
 

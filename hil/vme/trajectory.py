@@ -172,10 +172,6 @@ class Trajectory:
             return ([s + a * math.sin(w * tm) for s, a in zip(q0, spec.amplitude, strict=True)],
                     [a * w * math.cos(w * tm) for a in spec.amplitude],
                     [-a * w * w * math.sin(w * tm) for a in spec.amplitude])
-        u = tm / self.move
-        s, ds, dds = cycloid(u)
-        if u >= 1.0:
-            ds = dds = 0.0
         if spec.kind is PathKind.JOINT_LINE:
             leg = min(spec.legs - 1, math.floor(tm / self.leg))
             s, ds, dds = cycloid(tm / self.leg - leg)
@@ -185,6 +181,10 @@ class Trajectory:
             d = [bi - ai for ai, bi in zip(a, b, strict=True)]
             return ([ai + di * s for ai, di in zip(a, d, strict=True)], [di * ds / self.leg for di in d],
                     [di * dds / self.leg**2 for di in d])
+        u = tm / self.move  # the Cartesian line: one cycloid over the whole move
+        s, ds, dds = cycloid(u)
+        if u >= 1.0:
+            ds = dds = 0.0
         return self._cartesian(s, ds / self.move, dds / self.move**2)
 
     def _sine_lead_in(self, tm: float) -> tuple[list[float], list[float], list[float]]:

@@ -37,7 +37,7 @@ from firmware_models.uniq_current import PwmCommand, PwmValues
 from firmware_models.uniq_voltage import RegenRoutine
 from hil.amplifier import CARD_SAMPLE_PERIOD, GEAR_RATIO
 from hil.bus.timebase import Timebase, timebase_for
-from hil.memory import DriveMode, UniqFault
+from hil.memory import DriveMode, MapError, UniqFault
 from hil.memory.records import RecordWriter
 from hil.uniq.link import (
     COMMAND_LAYOUT,
@@ -75,6 +75,9 @@ _REGEN_DROPOUT, _OVER_TEMPERATURE = UniqFault.REGEN_DROPOUT.value, UniqFault.OVE
 _VOLTAGE = DriveMode.VOLTAGE.value
 _REVERSE, _REGEN_SHUNT = CommandFlag.REVERSE.value, (CommandFlag.REGEN | CommandFlag.SHUNT).value
 _FAULT_FLAGS: dict[int, UniqFault] = {}
+#: the sensor structure's fields as the card writes them each sample, the whole record in its declaration's order
+SENSOR_FIELDS = ("motor_resolver", "coarse_resolver", "fine_resolver", "motor_temperature", "strain_torque",
+                 "bus_voltage", "bus_current", "fault_status", "pwm", "regenerating", "sample_counter")
 _pack_command = COMMAND_LAYOUT.pack_into  # link.pack_command's struct, bound once (8 kHz)
 
 
@@ -118,10 +121,12 @@ class UniqCard:
         window = mem.card(axis - 1)
         self._dpram = window.dpram
         self._sensors = RecordWriter(window.sensors)
-        ix = self._sensors.index
-        self._ix = [ix[name] for name in ("motor_resolver", "coarse_resolver", "fine_resolver", "motor_temperature",
-                                          "strain_torque", "bus_voltage", "bus_current", "fault_status", "pwm",
-                                          "regenerating", "sample_counter")]
+        if tuple(self._sensors.index) != SENSOR_FIELDS:
+            raise MapError(f"{window.sensors.path}: the card writes the fields {', '.join(SENSOR_FIELDS)} in this "
+                           f"order, the layout declares {', '.join(self._sensors.index)}")
+        start = self._sensors.values
+        self._reading_words = tuple(start[3:7])  # the record's words for the readings until the first comes
+        self._counter = start[10]
         self.current = params.current_loop()
         self.voltage = params.voltage_loop(routine)
         self.routine = routine
@@ -178,13 +183,14 @@ class UniqCard:
             self._quiet = 0
             self.last = s
         dp = self._dpram.read()
-        faults = 0  # UniqFault bits as a plain int: an IntFlag operation costs microseconds at 8 kHz
-        lost = s is None or self._quiet >= self.amp_lost_after
-        if lost or (s is not None and (not s.powered or s.bus_voltage < self._undervoltage)):
-            faults |= _AMPLIFIER_OFF
-        angle = s.angle if s is not None else 0.0
-        velocity = s.velocity if s is not None else 0.0
-        current = s.current if s is not None else 0.0
+        if s is not None:
+            angle, velocity, current = s.angle, s.velocity, s.current
+            off = self._quiet >= self.amp_lost_after or not s.powered or s.bus_voltage < self._undervoltage
+        else:  # no reading has come yet
+            angle = velocity = current = 0.0
+            off = True
+        # UniqFault bits as a plain int: an IntFlag operation costs microseconds at 8 kHz
+        faults = _AMPLIFIER_OFF if off else 0
         if dp.drive_mode == _VOLTAGE:
             cmd = self.voltage.step_values(dp.torque_command, dp.velocity_command)
             stats.voltage_samples += 1
@@ -192,7 +198,7 @@ class UniqCard:
             cmd = self.current.step_values(dp.torque_command * TORQUE_LSB, current, velocity)
             stats.current_samples += 1
         count, reverse, regen, torque_limit, _saturated = cmd
-        if faults & _AMPLIFIER_OFF:
+        if off:
             self.current.reset()  # no integral wind-up against an amplifier that is not there
         if torque_limit:
             faults |= _TORQUE_LIMIT
@@ -200,31 +206,29 @@ class UniqCard:
         if regen and count == 0 and dp.torque_command != 0:
             faults |= _REGEN_DROPOUT
             stats.dropouts += 1
-        if s is not None and s.temperature > self._hot:
-            faults |= _OVER_TEMPERATURE
         floor = math.floor
+        if s is not None:
+            if s.temperature > self._hot:
+                faults |= _OVER_TEMPERATURE
+            # the readings rounded to their words and saturated, max(lo, min(hi, w)) written out (8 kHz)
+            w = floor(s.temperature * _PER_DEGC + 0.5)
+            temperature = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
+            w = floor(s.torque * GEAR_RATIO / STRAIN_LSB + 0.5)
+            strain = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
+            w = floor(s.bus_voltage * _PER_VOLT + 0.5)
+            bus_voltage = w if 0 <= w <= 65535 else (65535 if w > 0 else 0)
+            w = floor(s.bus_current * _PER_AMP + 0.5)
+            bus_current = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
+            self._reading_words = temperature, strain, bus_voltage, bus_current
+        else:  # their words stay as they were
+            temperature, strain, bus_voltage, bus_current = self._reading_words
         resolver = floor((angle % TWO_PI) / RESOLVER_LSB) % WORDS
         joint = ((angle / GEAR_RATIO) % TWO_PI) / RESOLVER_LSB
         coarse = floor(joint)
-        values = self._sensors.values
-        ix = self._ix
-        values[ix[0]] = resolver
-        values[ix[1]] = coarse % WORDS
-        values[ix[2]] = floor((joint - coarse) * WORDS) % WORDS
-        if s is not None:
-            # the readings rounded to their words and saturated, max(lo, min(hi, w)) written out (8 kHz)
-            w = floor(s.temperature * _PER_DEGC + 0.5)
-            values[ix[3]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
-            w = floor(s.torque * GEAR_RATIO / STRAIN_LSB + 0.5)
-            values[ix[4]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
-            w = floor(s.bus_voltage * _PER_VOLT + 0.5)
-            values[ix[5]] = w if 0 <= w <= 65535 else (65535 if w > 0 else 0)
-            w = floor(s.bus_current * _PER_AMP + 0.5)
-            values[ix[6]] = w if -32768 <= w <= 32767 else (32767 if w > 0 else -32768)
-        values[ix[7]] = faults
-        values[ix[8]] = count
-        values[ix[9]] = 1 if regen else 0
-        values[ix[10]] = (values[ix[10]] + 1) & 0xFFFFFFFF
+        self._counter = counter = (self._counter + 1) & 0xFFFFFFFF
+        # every field of the record, in SENSOR_FIELDS order (its declaration's, checked at construction)
+        self._sensors.values = [resolver, coarse % WORDS, floor((joint - coarse) * WORDS) % WORDS, temperature,
+                                strain, bus_voltage, bus_current, faults, count, 1 if regen else 0, counter]
         self._sensors.store()
         _pack_command(self._command_data, 0, count, (_REVERSE if reverse else 0) | (_REGEN_SHUNT if regen else 0),
                       resolver)

@@ -187,7 +187,7 @@ class JointCard:
         self.loop: LoopStats | None = None
         self._pending_sync: can.Message | None = None
         self._producer = SyncProducer(axis, self.period, self.feedback_timeout, self.timebase, self.stats,
-                                      self._recv_until, self._handle, self._send) if sync_producer else None
+                                      self.bus, self._recv_until, self._handle) if sync_producer else None
         self._started = False
         self._uses_dac = False
         self._cycles: tuple[object, int] = (None, 0)  # (the model, its cycle_cost()): fixed by its parameters
@@ -281,7 +281,7 @@ class JointCard:
         self._algo_seen = int(cmd.algorithm_control)
         self._send_nmt_start()
         if self.node_id is not None:  # boot-up
-            self._send(can.Message(arbitration_id=cob_id(HEARTBEAT_BASE, self.node_id), is_extended_id=False,
+            self.bus.send(can.Message(arbitration_id=cob_id(HEARTBEAT_BASE, self.node_id), is_extended_id=False,
                                    data=bytes([NmtState.INITIALISING])))
         if self.service is not None and self._use_thread:
             self.service.start()
@@ -326,22 +326,19 @@ class JointCard:
             log.debug("card %d: final status not written", self.axis, exc_info=True)
 
     # -- bus helpers -------------------------------------------------------------------------------
-    def _send(self, msg: can.Message) -> None:
-        self.bus.send(msg)
-
     def _send_nmt_start(self) -> None:
-        self._send(self._nmt_start)
+        self.bus.send(self._nmt_start)
         self.stats.nmt_starts += 1
 
     def _send_command(self, code: int) -> None:
         """RPDO1: the D/A code (the prebuilt frame, new data)."""
         self._command_msg.data = bytearray(self._pack_command(code))
-        self._send(self._command_msg)
+        self.bus.send(self._command_msg)
 
     def _send_controlword(self, controlword: int) -> None:
         """The controlword RPDO (event-driven: the drive applies it on receipt)."""
         self._control_msg.data = bytearray(self._control_pdo.pack(controlword))
-        self._send(self._control_msg)
+        self.bus.send(self._control_msg)
         self.handshake.was_sent(controlword)
 
     def _recv_until(self, deadline: float) -> can.Message | None:
@@ -518,7 +515,7 @@ class JointCard:
         """RPDO1 (the D/A code) every sample; the controlword when it changed or is due a refresh."""
         msg = self._command_msg
         msg.data = bytearray(self._pack_command(code))  # (the prebuilt frame, new data: _send_command)
-        self._send(msg)
+        self.bus.send(msg)
         self.stats.rpdos += 1
         if self.handshake.due(controlword):
             assert controlword is not None
@@ -545,7 +542,7 @@ class JointCard:
         if not records.append_log(counter, position, setpoint, vel_counts, dac_code, adc_code):
             self.stats.log_dropped += 1
         if self._heartbeat is not None and self.heartbeat_every and counter % self.heartbeat_every == 0:
-            self._send(self._heartbeat)
+            self.bus.send(self._heartbeat)
 
     # -- pieces --------------------------------------------------------------------------------------
     def _sync_index(self, t: float) -> int:

@@ -33,18 +33,19 @@ def sync_stamped(t: float) -> can.Message:
 
 
 class SyncProducer:
-    """The grid and the echo state of one producing card; ``recv_until``, ``handle`` and ``send`` are the
-    card's (its receive with the stop check, its handling of other frames, its bus send)."""
+    """The grid and the echo state of one producing card; ``bus`` is the card's, ``recv_until`` and
+    ``handle`` its receive (with the stop check) and its handling of the other frames."""
 
     def __init__(self, axis: int, period: float, feedback_timeout: float, timebase: Timebase, stats: CardStats,
-                 recv_until: Callable[[float], can.Message | None], handle: Callable[[can.Message], object],
-                 send: Callable[[can.Message], None]) -> None:
+                 bus: can.BusABC, recv_until: Callable[[float], can.Message | None],
+                 handle: Callable[[can.Message], object]) -> None:
         self.axis = axis
         self.period = period
         self.feedback_timeout = feedback_timeout
         self.timebase = timebase
         self.stats = stats
-        self._recv_until, self._handle, self._send = recv_until, handle, send
+        self.bus = bus
+        self._recv_until, self._handle = recv_until, handle
         self._sync = can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"")
         self.next_sync: float | None = None
         self.echo = True
@@ -68,7 +69,7 @@ class SyncProducer:
             self.stats.late_samples += late
             target += late * self.period
         self.next_sync = target + self.period
-        self._send(self._sync)
+        self.bus.send(self._sync)
         if not self.echo:
             return sync_stamped(self.timebase.now())
         give_up = target + self.feedback_timeout

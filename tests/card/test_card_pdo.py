@@ -75,7 +75,8 @@ def test_negative_positions_and_the_fd_layout(card: JointCard) -> None:
 
 def test_controlword_only_on_change_and_refresh(card: JointCard) -> None:
     sent: list[can.Message] = []
-    card._send = lambda msg: sent.append(can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data)))  # type: ignore[method-assign]
+    card.bus.send = lambda msg, timeout=None: sent.append(  # type: ignore[method-assign]
+        can.Message(arbitration_id=msg.arbitration_id, data=bytes(msg.data)))
     card._send_commands(None, 5)  # the drive's state unknown: the D/A code only
     assert [m.arbitration_id for m in sent] == [0x201]
     sent.clear()

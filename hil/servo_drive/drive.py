@@ -86,10 +86,20 @@ class ServoDrive(DriveNode):
              on_sample: Callable[[float], None] | None = None) -> None:
         """One iteration. ``on_wake()`` when frames arrived; ``on_sample(t)`` after a SYNC stamped ``t``
         was processed (hil.loopstats measures the loop between the two)."""
+        self._step(None, on_wake, on_sample)
+
+    def _step(self, now: float | None, on_wake: Callable[[], None] | None,
+              on_sample: Callable[[float], None] | None) -> float:
+        """:meth:`step` from ``now`` (None: read the clock); returns the bus time its wait ended at. In
+        :meth:`run` that is the next step's ``now``: lock-step, the clock stands still while the drive
+        works; paced, it is earlier by the step's work, which only shortens the stop-flag slice (a
+        deadline already past is a wait of 0 either way)."""
         tb = self.timebase
         if not self.started:
             self.start(tb.now())
-        now = tb.now()
+            now = None
+        if now is None:
+            now = tb.now()
         deadline = now + self.SLICE
         due = self.next_deadline()
         if due is not None and due < deadline:
@@ -129,11 +139,13 @@ class ServoDrive(DriveNode):
             for m in frames:
                 if m.arbitration_id == sync_cob:
                     on_sample(float(m.timestamp))
+        return now
 
     def run(self, duration: float | None = None, on_wake: Callable[[], None] | None = None,
             on_sample: Callable[[float], None] | None = None) -> None:
         """Serve until :meth:`stop` (or ``duration`` seconds of bus time); the hooks as in :meth:`step`."""
         tb = self.timebase
         end = None if duration is None else tb.now() + duration
+        now = None
         while not self._stopped and (end is None or tb.now() < end):
-            self.step(on_wake, on_sample)
+            now = self._step(now, on_wake, on_sample)

@@ -54,6 +54,7 @@ class ShaftLink(ABC):
         self.quiet = 0  # latest() calls (SYNCs) since the last new shaft state, once one came
         self.foreign = 0  # link frames for other axes or malformed
         self.send_failures = 0
+        self._drains = type(self)._drain is not ShaftLink._drain  # a link that pulls frames (else no call per SYNC)
 
     def offer(self, msg: can.Message) -> bool:
         """True when ``msg`` is a link frame (consumed here); CANopen frames return False."""
@@ -66,7 +67,8 @@ class ShaftLink(ABC):
     def latest_values(self) -> tuple[float, float] | None:
         """(angle, velocity) of the newest shaft state received, None before the first (called once per
         SYNC: it counts the SYNCs without a new state, :attr:`quiet`)."""
-        self._drain()
+        if self._drains:
+            self._drain()
         if self.frames != self._frames_seen:
             self._frames_seen = self.frames
             self.quiet = 0

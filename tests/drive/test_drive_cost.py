@@ -40,7 +40,7 @@ def _enabled() -> Wire:
 def test_a_sync_makes_few_calls() -> None:
     wire = _enabled()
     node = wire.node
-    rpdo = can.Message(arbitration_id=0x201, data=struct.pack("<h", 100), is_extended_id=False)
+    rpdo = can.Message(arbitration_id=0x201, data=struct.pack("<h", 0), is_extended_id=False)  # holding
     sync = can.Message(arbitration_id=0x080, data=b"", is_extended_id=False)
     calls = 0
 
@@ -65,6 +65,7 @@ def test_a_sync_makes_few_calls() -> None:
     per_sample = calls / SAMPLES
     print(f"\n{per_sample:.1f} calls per sample")
     assert node.counters.internal_errors == 0
+    assert node.state is State.OPERATION_ENABLED  # servo on throughout: the system's steady state
     assert len(wire.sent) - sent >= SAMPLES  # TPDO1 every SYNC: the path measured is the real one
     assert per_sample <= MAX_CALLS_PER_SAMPLE, f"{per_sample:.1f} calls per sample, at most {MAX_CALLS_PER_SAMPLE}"
 

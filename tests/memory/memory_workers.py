@@ -1,7 +1,7 @@
 """Worker processes for the cross-process memory tests (run as a script, not collected by pytest).
 
     python memory_workers.py writer NAME SECONDS api|words
-    python memory_workers.py reader NAME SECONDS checked|unchecked [WANT ...]
+    python memory_workers.py reader NAME SECONDS checked|unchecked|group [WANT ...]
     python memory_workers.py echo NAME CARD SECONDS
     python memory_workers.py card NAME CARD SAMPLES
 Each prints one JSON line with its counts when done.
@@ -19,6 +19,7 @@ import sys
 import time
 
 from hil.memory import GlobalMemory
+from hil.memory.records import RecordGroup
 
 M32 = 0xFFFFFFFF
 CHANGES = 200  #: record changes the reader waits to see
@@ -71,12 +72,13 @@ def reader(name: str, seconds: float, mode: str, want: list[str]) -> None:
     with GlobalMemory.open(name, side="host") as mem:
         st = mem.card(0).status
         idx = [st.spec.index[n] for n in names]
+        group = RecordGroup([st, mem.card(0).command])  # "group": the status as the first of two records
         counts = {"reads": 0, "torn": 0, "changes": 0, "retries": 0}
         last = st.read().sample_counter
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             for _ in range(200):
-                vals = st.values() if mode == "checked" else st.read_unchecked()
+                vals = st.values() if mode == "checked" else group.read() if mode == "group" else st.read_unchecked()
                 sel = [vals[i] for i in idx]
                 counts["reads"] += 1
                 if not consistent(*sel):

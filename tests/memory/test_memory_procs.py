@@ -73,6 +73,19 @@ def test_word_by_word_writer_is_rejected_until_whole(processes: object, mem_name
         assert r["changes"] >= CHANGES, r
 
 
+def test_a_record_group_refuses_every_half_written_copy_as_the_record_does(processes: object, mem_name: str) -> None:
+    """The same word-by-word writer, read through a RecordGroup (one CRC over two records): no torn copy passes,
+    the half-written ones are retried through the record's own read."""
+    with GlobalMemory.create(mem_name, axes=1, side="tool") as mem:
+        mem.card(0).status.write(**record_for(0))
+        w = start(processes, "writer", mem_name, "60", "words")
+        r = result(start(processes, "reader", mem_name, "30", "group", "retries"), timeout=60)
+        result(w, timeout=60)
+        assert r["torn"] == 0, r
+        assert r["retries"] > 0, r
+        assert r["changes"] >= CHANGES, r
+
+
 @pytest.mark.parametrize("futex", ["futex", "polling-fallback"])
 def test_doorbell_wakes_another_process(processes: object, mem_name: str, futex: str) -> None:
     env = dict(os.environ, HIL_NO_FUTEX="1") if futex != "futex" else None

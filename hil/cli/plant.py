@@ -95,8 +95,7 @@ def run(args: argparse.Namespace) -> int:
             log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
                      args.period, rt.summary())
             until = None if args.duration is None else process.timebase.now() + args.duration
-            process.run(until=until if until is not None else threading.Event(), on_wake=loop.begin,
-                        on_sample=loop.end)
+            process.run(until=until if until is not None else threading.Event(), on_sample=loop.record)
         except NodeStop:
             log.info("plant: stopping on signal")
     if process is not None:

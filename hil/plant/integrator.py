@@ -19,6 +19,12 @@ axes, so it is decided once per set (:class:`_Plan`): the model's fused kernels 
 are whole decoupled blocks; a scalar RK4 of the one free axis where all others are held (a single
 driven joint, the others braked); the generic constrained solve otherwise. Each gives the same
 floating-point operations, in the same order, as the generic path: the results are bit-identical.
+
+Compiled: for a model with compiled dynamics (:meth:`Model.compiled_dynamics`: the SCARA, the UNIQ
+arm) the whole sub-step loop of :meth:`Plant.advance` runs in ``hil.plant._step`` (hil/plant/_step.c),
+one call per sample, which restates this module's Python and the model's to the bit
+(tests/plant/test_plant_compiled.py); ``HIL_PURE_PYTHON=1``, ``compiled=False`` or an extension not
+built select the Python loop.
 """
 
 from __future__ import annotations
@@ -26,9 +32,13 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
+from hil import compiled as compiled_modules
 from hil.errors import ConfigError
 from hil.plant.model import Model, solve
+
+_native = compiled_modules.load("hil.plant._step")
 
 DEFAULT_MAX_STEP = 0.25e-3  # s: the RK4 sub-step bound (4 sub-steps per 1 ms sample)
 FRICTION_STABILITY = 2.0  # max h * lambda of the linearised Coulomb term (RK4's real-axis limit is 2.785)
@@ -45,7 +55,10 @@ class _Plan:
 
 
 class Plant:
-    """The state of one mechanism, advanced in fixed RK4 sub-steps."""
+    """The state of one mechanism, advanced in fixed RK4 sub-steps.
+
+    ``friction``, ``stops``, ``active`` and ``compiled`` are fixed at construction (the compiled loop
+    holds them); the state (``q``, ``v``, ``tau_motor``, the brakes) may change between advances."""
 
     def __init__(
         self,
@@ -57,6 +70,7 @@ class Plant:
         active: Iterable[int] | None = None,
         q0: Sequence[float] | None = None,
         v0: Sequence[float] | None = None,
+        compiled: bool = True,
     ) -> None:
         if not (max_step > 0.0 and math.isfinite(max_step)):
             raise ConfigError(f"integration step must be positive, got {max_step}")
@@ -90,17 +104,41 @@ class Plant:
                 if not a.lower <= x <= a.upper:
                     raise ConfigError(f"{model.name}: initial {a.name} = {x} {a.unit} is outside its stops "
                                       f"[{a.lower}, {a.upper}]")
-        self.stop_hits = 0  # impacts on an end stop
+        self._stop_hits = 0  # impacts on an end stop (the Python loop's count)
         self._block_cache: dict[frozenset[int], bool] = {}
         #: the model's fused kernels (None: the generic path), and per locked set its _Plan
         self._kernels = model.kernels(self._fv, self._fc, self._inv_vc)
-        #: the scalar path of a single free axis (off: the generic constrained solve, for comparison)
+        #: the Python loop's scalar path of a single free axis (off: the generic constrained solve, for
+        #: comparison; the compiled loop has the one constrained solve, whose bits both give)
         self.single_axis_path = True
         self._plans: dict[frozenset[int], _Plan] = {}
         self._substeps = (math.nan, 1, 0.0)  # (dt, steps, h) of the last advance
         self._active_bounds = [(i, self._lower[i], self._upper[i]) for i in self.active]
         if friction:
             self._check_friction_stiffness()
+        #: the compiled sub-step loop (hil/plant/_step.c), None: the Python one
+        self._stepper = self._compiled_stepper() if compiled else None
+
+    def _compiled_stepper(self) -> Any:
+        """The model's compiled sub-step loop with this plant's constants, or None (no compiled dynamics for
+        the model, the extension not built, or HIL_PURE_PYTHON set)."""
+        dynamics = self.model.compiled_dynamics()
+        if _native is None or dynamics is None:
+            return None
+        name, constants = dynamics
+        blocks = [sum(1 << i for i in block) for block in self.model.blocks]
+        return _native.Stepper(name, constants, self._fv, self._fc, self._inv_vc, self._lower, self._upper,
+                               self.model.reflected, self._inv_ratio, self.active, blocks, self.stops)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`advance` runs the compiled sub-step loop (hil/plant/_step.c)."""
+        return self._stepper is not None
+
+    @property
+    def stop_hits(self) -> int:
+        """Impacts on an end stop so far."""
+        return self._stop_hits if self._stepper is None else self._stepper.stop_hits
 
     # -- the motor side: what the link carries -------------------------------------------------
     def set_motor_torque(self, axis: int, torque: float) -> None:
@@ -140,6 +178,15 @@ class Plant:
             steps = max(1, math.ceil(dt / self.max_step - 1e-9))
             h = dt / steps
             self._substeps = (dt, steps, h)
+        stepper = self._stepper
+        if stepper is not None:  # the loop of _substep_loop, compiled: q and v updated in place
+            stepper.advance(self.q, self.v, self.tau_motor, self.braked, steps, h)
+        else:
+            self._substep_loop(steps, h)
+        self.time += dt
+
+    def _substep_loop(self, steps: int, h: float) -> None:
+        """``steps`` RK4 sub-steps of ``h``, each with its locked set and its stops (the Python loop)."""
         tau = self.joint_torques()
         kernels = self._kernels
         plans = self._plans
@@ -154,7 +201,6 @@ class Plant:
                 self._rk4(h, tau, locked, a1)
             if self.stops:
                 self._enforce_stops(locked)
-        self.time += dt
 
     def _plan(self, locked: frozenset[int]) -> _Plan:
         """The _Plan of ``locked``, built on first use."""
@@ -318,7 +364,7 @@ class Plant:
                 if v[i] < 0.0:
                     hit.append(i)
         if hit:
-            self.stop_hits += len(hit)
+            self._stop_hits += len(hit)
             self._impact(frozenset(hit), locked)
 
     def _impact(self, hit: frozenset[int], locked: frozenset[int]) -> None:

@@ -192,6 +192,12 @@ class Model(ABC):
         uses the generic path). Models with a closed form override this."""
         return None
 
+    def compiled_dynamics(self) -> tuple[str, tuple[float, ...]] | None:
+        """Which dynamics of hil/plant/_step.c restate this model's (its name there) and their constants,
+        in that file's order, or None: no compiled dynamics (the plant integrates in Python). A model that
+        changes the dynamics of one that has them overrides this with None."""
+        return None
+
     def describe(self) -> str:
         return f"{self.name}: {self.n} axes ({', '.join(a.name for a in self.axes)})"
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -47,7 +48,8 @@ MAX_MOTOR_TORQUE = 1.0e4
 #: s of bus time without a torque frame from a drive that sent one: its amplifier is off. Far above a
 #: paced system's longest stall seen (RT throttling, ~75 ms), far below a restart (seconds).
 DRIVE_LOST_AFTER = 0.2
-TORQUE_SIZE = TORQUE_LAYOUT.size
+TORQUE_UNPACK = TORQUE_LAYOUT.unpack
+SHAFT_PACK_INTO = SHAFT_LAYOUT.pack_into
 
 
 @dataclass
@@ -105,6 +107,7 @@ class PlantProcess:
         self.stats = PlantStats()
         self._periodic: Periodic | None = None
         self._frames: list[can.Message] | None = None
+        self._packing: list[tuple[bytearray, int, float]] = []  # per shaft frame: its data, joint, 1 / ratio
         self._joint_scale = [(j, 1.0 / plant.ratio[j]) for j in self.axis_of_joint]
         self._heard: dict[int, int] = {}  # joint -> period index of its drive's last frame
         self._lost: set[int] = set()  # joints whose drive went silent
@@ -116,12 +119,23 @@ class PlantProcess:
         """Apply one received frame: a torque frame sets its axis's held torque (and releases its brake), a
         brake frame brakes its axis; anything else is counted."""
         joint = self._joint_of_torque_id.get(msg.arbitration_id)
-        if joint is not None and len(msg.data) == TORQUE_SIZE and not (
-                msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame):
-            # the frame of every driven axis every period: what parse_torque would accept, parsed here
-            (torque,) = TORQUE_LAYOUT.unpack(msg.data)
-            self._apply_torque(joint, torque)
-            return
+        if joint is not None and not (msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame):
+            # the frame of every driven axis every period: what parse_torque would accept, parsed here (a
+            # wrong length fails to unpack and takes the counting path below)
+            try:
+                (torque,) = TORQUE_UNPACK(msg.data)
+            except struct.error:
+                pass
+            else:
+                if -MAX_MOTOR_TORQUE <= torque <= MAX_MOTOR_TORQUE and joint not in self._braked:
+                    # _apply_torque's steady state inline (a valid torque, no brake to release): per frame
+                    self.plant.tau_motor[joint] = torque
+                    self.stats.torque_frames += 1
+                    periodic = self._periodic
+                    self._heard[joint] = periodic.index if periodic is not None else 0
+                else:
+                    self._apply_torque(joint, torque)
+                return
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.ignored_frames += 1
             return
@@ -201,15 +215,17 @@ class PlantProcess:
         frames = self._frames
         if frames is None:
             frames = self._frames = [shaft_frame(s, channel=self.channel) for s in self.shaft_states()]
-        p = self.plant
-        pack = SHAFT_LAYOUT.pack_into
-        for msg, (joint, inv) in zip(frames, self._joint_scale, strict=True):
-            pack(msg.data, 0, p.q[joint] * inv, p.v[joint] * inv)
+            self._packing = [(msg.data, joint, inv) for msg, (joint, inv) in zip(frames, self._joint_scale,
+                                                                                    strict=True)]
+        q, v = self.plant.q, self.plant.v
+        for data, joint, inv in self._packing:
+            SHAFT_PACK_INTO(data, 0, q[joint] * inv, v[joint] * inv)
         return frames
 
     def publish(self) -> None:
+        send = self.bus.send
         for msg in self.shaft_frames():
-            self.bus.send(msg)
+            send(msg)
 
     # -- the period loop ------------------------------------------------------------------------
     def start(self) -> None:
@@ -220,12 +236,11 @@ class PlantProcess:
             set_wake([])  # torque frames are held until the next boundary: none needs to wake the plant
         self.publish()
 
-    def step(self, on_wake: Callable[[], None] | None = None,
-             on_sample: Callable[[float], None] | None = None) -> int:
+    def step(self, on_sample: Callable[[float, float], None] | None = None) -> int:
         """Wait for the next boundary (applying frames as they come), integrate to it, send the state.
 
-        ``on_wake()`` at the boundary, ``on_sample(t)`` once the state of boundary ``t`` is sent
-        (hil.loopstats measures the loop between the two)."""
+        ``on_sample(t, s)`` once the state of boundary ``t`` is sent, ``s`` the seconds from the wake-up
+        to then (hil.loopstats.LoopStats.record)."""
         if self._periodic is None:
             self.start()
         periodic = self._periodic
@@ -234,36 +249,33 @@ class PlantProcess:
         missed = periodic.missed
         index = periodic.wait()
         t0 = time.perf_counter()
-        if on_wake is not None:
-            on_wake()
         if self._heard:
             self._check_drives(index)
         self.plant.advance((index - before) * self.period)
         self.publish()
         spent = time.perf_counter() - t0
         if on_sample is not None:
-            on_sample(periodic.deadline(index))
+            on_sample(periodic.deadline(index), spent)
         stats = self.stats
         stats.periods += index - before
         stats.overruns += periodic.missed - missed
         stats.compute_s += spent
-        stats.compute_max_s = max(stats.compute_max_s, spent)
+        if spent > stats.compute_max_s:
+            stats.compute_max_s = spent
         return index
 
     def run(self, until: threading.Event | float | None = None, periods: int | None = None,
-            on_wake: Callable[[], None] | None = None, on_sample: Callable[[float], None] | None = None) -> PlantStats:
+            on_sample: Callable[[float, float], None] | None = None) -> PlantStats:
         """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``;
-        the hooks as in :meth:`step`."""
+        ``on_sample`` as in :meth:`step`."""
         if self._periodic is None:
             self.start()
+        stop = until if isinstance(until, threading.Event) else None  # the kind of ``until`` decided once
+        end = until if isinstance(until, float | int) else None
+        now = self.timebase.now
         done = 0
-        while True:
-            if isinstance(until, threading.Event) and until.is_set():
-                break
-            if isinstance(until, float | int) and self.timebase.now() >= until:
-                break
-            if periods is not None and done >= periods:
-                break
-            self.step(on_wake, on_sample)
+        while (stop is None or not stop.is_set()) and (end is None or now() < end) and (
+                periods is None or done < periods):
+            self.step(on_sample)
             done += 1
         return self.stats

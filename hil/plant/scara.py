@@ -137,6 +137,11 @@ class Scara(ParametrisedModel[ScaraParams]):
             (c13 * r1 + c23 * r2 + c33 * r4) * inv_det,
         ]
 
+    def compiled_dynamics(self) -> tuple[str, tuple[float, ...]] | None:
+        """hil/plant/_step.c's "scara" and its ScaraK: what :meth:`_mass_matrix`, :meth:`_bias` and
+        :meth:`kernels` read."""
+        return "scara", (self.a, self.b, self.c, self.i4, self.mt, self.weight)
+
     def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
                 inv_coulomb_velocity: Sequence[float]) -> Kernels:
         """:meth:`free_acceleration` with the friction, and the RK4 sub-step, in local floats.

@@ -147,6 +147,13 @@ class Uniq(ParametrisedModel[UniqParams]):
             (m22 * r3 - m23 * r2) * inv_det,
         ]
 
+    def compiled_dynamics(self) -> tuple[str, tuple[float, ...]] | None:
+        """hil/plant/_step.c's "uniq" and its UniqK: what :meth:`_m11_terms`, :meth:`_mass_matrix`,
+        :meth:`_bias` and :meth:`kernels` read."""
+        p = self.params
+        return "uniq", (p.I1, p.m2, p.I2a, p.I2t, p.m3, p.I3a, p.I3t, p.Lc2, p.L2, p.Lc3, p.L3, p.payload,
+                        self.e, self.g2, self.g3, self.m22_0, self.m23_0)
+
     def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
                 inv_coulomb_velocity: Sequence[float]) -> Kernels:
         """:meth:`free_acceleration` (with :meth:`_m11_terms`) and the friction, and the RK4 sub-step,

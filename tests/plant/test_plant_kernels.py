@@ -1,4 +1,5 @@
-"""The models' fused kernels give exactly the generic path's trajectory (same operations, same order)."""
+"""The models' fused kernels give exactly the generic path's trajectory (same operations, same order); the
+Python loop's paths, so the plants here are not compiled (tests/plant/test_plant_compiled.py compares those)."""
 
 from __future__ import annotations
 
@@ -18,8 +19,8 @@ from hil.plant import Plant, registry
 ])
 def test_the_kernels_reproduce_the_generic_path_bit_for_bit(name: str, q0: list[float], amps: list[float],
                                                              active: list[int] | None) -> None:
-    fast = Plant(registry.create(name), q0=q0, active=active)
-    generic = Plant(registry.create(name), q0=q0, active=active)
+    fast = Plant(registry.create(name), q0=q0, active=active, compiled=False)
+    generic = Plant(registry.create(name), q0=q0, active=active, compiled=False)
     assert fast._kernels is not None
     generic._kernels = None
     for k in range(600):
@@ -52,8 +53,8 @@ def test_the_kernels_honour_the_lock_flags() -> None:
 ])
 def test_the_single_axis_path_reproduces_the_constrained_solve_bit_for_bit(q0: list[float], amps: list[float],
                                                                           active: list[int]) -> None:
-    fast = Plant(registry.create("scara"), q0=q0, active=active)
-    generic = Plant(registry.create("scara"), q0=q0, active=active)
+    fast = Plant(registry.create("scara"), q0=q0, active=active, compiled=False)
+    generic = Plant(registry.create("scara"), q0=q0, active=active, compiled=False)
     generic.single_axis_path = False
     used = 0
     for k in range(600):

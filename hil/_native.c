@@ -721,6 +721,40 @@ static PyObject *native_message(PyObject *self, PyObject *const *args, Py_ssize_
     return msg;
 }
 
+/* record_message(channels, record) -> can.Message: message() for a record as pull() returns it (t, seq, arb,
+ * flags, dlc, gseg, sender, length, data), its channel channels.get(gseg): ring.py RingPort.message in one
+ * call, without its Python frame (every received frame passes here). */
+static PyObject *native_record_message(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2 || !PyDict_Check(args[0]) || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) != 9 ||
+        !PyBytes_Check(PyTuple_GET_ITEM(args[1], 8))) {
+        PyErr_SetString(PyExc_TypeError, "record_message(channels: dict, record: 9-tuple with bytes data)");
+        return NULL;
+    }
+    PyObject *rec = args[1];
+    PyObject *data = PyTuple_GET_ITEM(rec, 8);
+    Py_ssize_t length = PyLong_AsSsize_t(PyTuple_GET_ITEM(rec, 7));
+    if (length == -1 && PyErr_Occurred())
+        return NULL;
+    if (length < 0)
+        length = 0; /* the lengths are a record's unsigned byte: never negative */
+    PyObject *channel = PyDict_GetItemWithError(args[0], PyTuple_GET_ITEM(rec, 5));
+    if (channel == NULL) {
+        if (PyErr_Occurred())
+            return NULL;
+        channel = Py_None;
+    }
+    PyObject *sliced = length >= PyBytes_GET_SIZE(data) ? (Py_INCREF(data), data)
+                                                        : PyBytes_FromStringAndSize(PyBytes_AS_STRING(data), length);
+    if (sliced == NULL)
+        return NULL;
+    PyObject *call[6] = {PyTuple_GET_ITEM(rec, 0), PyTuple_GET_ITEM(rec, 2), PyTuple_GET_ITEM(rec, 3),
+                         PyTuple_GET_ITEM(rec, 4), sliced, channel};
+    PyObject *msg = native_message(self, call, 6);
+    Py_DECREF(sliced);
+    return msg;
+}
+
 static PyObject *native_stats(PyObject *self, PyObject *unused)
 {
     return Py_BuildValue("{sKsKsKsK}", "lock_fast", lock_fast, "lock_spun", lock_spun, "lock_slept", lock_slept,
@@ -744,6 +778,8 @@ static PyMethodDef methods[] = {
      "configure_messages(cls, flag bits, slot names): the can.Message that message() builds"},
     {"message", (PyCFunction)(void (*)(void))native_message, METH_FASTCALL,
      "message(time_ns, arb, flags, dlc, data, channel) -> can.Message"},
+    {"record_message", (PyCFunction)(void (*)(void))native_record_message, METH_FASTCALL,
+     "record_message(channels, record) -> can.Message"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,
      "register a wait on the wall clock"},

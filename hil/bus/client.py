@@ -354,6 +354,12 @@ class HilBus(can.BusABC):
                     return port.message(rec)
             elif timeout is not None and timeout <= 0 and not self._closed_reason and port.idle():
                 return None  # the end of a drain, on every sample: what the receive path below would answer
+        if port is not None:  # _recv_internal's ring case, one call less per wait
+            with self._rlock:
+                try:
+                    return self._recv_ring(port, timeout)
+                except OverrunError as exc:
+                    raise self._overrun(exc) from None
         msg, _ = self._recv_internal(timeout)
         return msg
 
@@ -363,8 +369,7 @@ class HilBus(can.BusABC):
                 try:
                     return self._recv_ring(self._port, timeout), True
                 except OverrunError as exc:
-                    self._closed_reason = f"hil bus {self.bus_name!r} disconnected this client: {exc}"
-                    raise BusGoneError(self._closed_reason) from None
+                    raise self._overrun(exc) from None
         with self._rlock:
             if self._frames:
                 return self._message(self._frames.popleft()), True
@@ -381,7 +386,13 @@ class HilBus(can.BusABC):
                     return None, True
             return self._message(self._frames.popleft()), True
 
+    def _overrun(self, exc: OverrunError) -> BusGoneError:
+        """This client was overrun: it is disconnected (the error to raise)."""
+        self._closed_reason = f"hil bus {self.bus_name!r} disconnected this client: {exc}"
+        return BusGoneError(self._closed_reason)
+
     def _recv_ring(self, port: RingPort, timeout: float | None) -> can.Message | None:
+        """The next frame on the ring transport (the receive lock held; OverrunError: see _overrun)."""
         if self._closed_reason:
             raise BusGoneError(self._closed_reason)
         local = self._filter_locally

@@ -28,6 +28,7 @@ The rules (docs/architecture.md, "Time", has them in full):
 from __future__ import annotations
 
 import collections
+import functools
 import heapq
 import os
 import time
@@ -63,6 +64,7 @@ def _real_time() -> bool:
     except (AttributeError, OSError):
         return False
 _make_message = getattr(_native, "message", None)  # wire.decode_frame, compiled (absent from an older build)
+_record_message = getattr(_native, "record_message", None)  # RingPort.message, compiled (likewise)
 if _make_message is not None:
     _native.configure_messages(can.Message, wire.MESSAGE_FLAGS, wire.MESSAGE_SLOTS)  # type: ignore[union-attr]
 
@@ -103,6 +105,9 @@ class RingPort:
         #: the clock moves only while every timed client waits, so it cannot move while this one runs
         self.held_ns: int | None = None
         self._order = shared.order_parts  # the lock-step order's key parts per (sender, arb, flags)
+        if _record_message is not None and _make_message is not None:
+            # message() compiled, for this client's channel names: no Python frame per frame received
+            self.message = functools.partial(_record_message, segment_names)  # type: ignore[method-assign]
 
     # -- clock -------------------------------------------------------------------------------
     def now_ns(self) -> int:
@@ -276,23 +281,25 @@ class RingPort:
             fresh = [_unpack_record(mm, base + (i % RING_RECORDS) * RECORD_SIZE) for i in range(tail, head)]
             slot.tail = head
         if self.slot.full_since:
-            self.slot.full_since = 0  # drained (see _send_python)
+            self.slot.full_since = 0  # drained (see _send_python; read only once the ring is full again)
         if not lockstep:
             now = self.now_ns()
-        ready = [rec for rec in fresh if rec[0] <= now]
-        if len(ready) != len(fresh):
-            for rec in fresh:
-                if rec[0] > now:
-                    heapq.heappush(future, (*self._key(rec), rec))
+        ready = fresh  # nearly always all of them: split only when one is not due yet
+        for rec in fresh:
+            if rec[0] > now:  # the later ones wait in the heap for their instant
+                ready = [rec for rec in fresh if rec[0] <= now]
+                for later in fresh:
+                    if later[0] > now:
+                        heapq.heappush(future, (*self._key(later), later))
+                break
         merged = False
         while future and future[0][0] <= now:
             ready.append(heapq.heappop(future)[-1])
             merged = True
-        if not ready:
-            return
-        if len(ready) > 1 and (lockstep or merged):
-            ready.sort(key=self._key)
-        self.ready.extend(ready)
+        if ready:
+            if (lockstep or merged) and len(ready) > 1:
+                ready.sort(key=self._key)
+            self.ready.extend(ready)
 
     def _key(self, rec: tuple[Any, ...]) -> tuple[Any, ...]:
         if not self.lockstep:
@@ -301,8 +308,6 @@ class RingPort:
         return (t, *self._order[sender, arb, flags], seq)
 
     def _pending_wake(self) -> int:
-        if not self._future:
-            return NEVER
         waking = [item[0] for item in self._future if item[-1][3] & WAKES]
         return min(waking) if waking else NEVER
 
@@ -318,14 +323,16 @@ class RingPort:
         """Nothing to take and nothing to report: the ring is empty, no delayed frame is due, no overrun
         (what :meth:`take` would find, without its work: a drain ends here on every sample)."""
         slot = self.slot
-        return slot.head == slot.tail and not self._future and not slot.overrun
+        future = self._future
+        return slot.head == slot.tail and not slot.overrun and (not future or future[0][0] > self.now_ns())
 
     def take(self) -> tuple[Any, ...] | None:
         """The next ready frame record, without waiting."""
         ready = self.ready
         if not ready:
             slot = self.slot
-            if slot.head != slot.tail or self._future:  # else a pull finds nothing: not worth its calls
+            future = self._future
+            if slot.head != slot.tail or (future and future[0][0] <= self.now_ns()):  # else a pull finds nothing
                 self._pull()
             if not ready:
                 if slot.overrun:
@@ -340,34 +347,43 @@ class RingPort:
         return wire.decode_frame(flags, dlc, arb, t, data[:length], self.segment_names.get(gseg))
 
     def wait_lockstep(self, wake_at: int) -> None:
-        """A timed client waits: until ``wake_at`` (ns, or NEVER) or a waking frame, in emulated time."""
-        self.held_ns = None  # the clock may move from here on (only this thread waits: HilBus's receive lock)
-        self._wait_lockstep(wake_at)
-        self.held_ns = int(self.header.now_ns)  # running again: the clock stands until the next wait
+        """A timed client waits: until ``wake_at`` (ns, or NEVER) or a waking frame, in emulated time.
 
-    def _wait_lockstep(self, wake_at: int) -> None:
+        The clock may move from its start (``held_ns`` is None meanwhile); when it returns this client
+        runs again, and the clock stands until its next wait. Only one thread waits: HilBus's receive lock."""
+        self.held_ns = None
+        if _native is None:
+            self._wait_python(wake_at)
+            self.held_ns = int(self.header.now_ns)
+            return
         shared = self.shared
-        header = self.header
         slot = self.slot
-        if _native is not None:
-            if slot.head != slot.tail or self._future:  # else a pull finds nothing: not worth its calls
-                self._pull()
-            if self.ready:
-                return
+        future = self._future
+        if slot.head != slot.tail or (future and future[0][0] <= self.now_ns()):  # else a pull finds nothing
+            self._pull()
+        if not self.ready:
             outbox, self._outbox = self._outbox, []
-            result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
+            pending = self._pending_wake() if self._future else NEVER
+            result = _native.block(shared.base, _get_native_id(), self.index, wake_at, pending,
                                    self._outbox_generation, outbox)
-            if isinstance(result, int) and result in (-2, -3):  # not on the fast path: one by one, then wait
-                self._outbox = outbox
-                self.flush()
-                result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
-                                       shared.native_generation, [])
             if isinstance(result, int):
-                raise OSError(result, "bus lock failed")
+                if result in (-2, -3):  # not on the fast path: one by one, then wait
+                    self._outbox = outbox
+                    self.flush()
+                    result = _native.block(shared.base, _get_native_id(), self.index, wake_at, self._pending_wake(),
+                                           shared.native_generation, [])
+                if isinstance(result, int):
+                    raise OSError(result, "bus lock failed")
             blocked, expected, word = result
             if blocked:
                 self._sleep_on_clock(expected, word)
-            return
+        self.held_ns = int(self.header.now_ns)
+
+    def _wait_python(self, wake_at: int) -> None:
+        """:meth:`wait_lockstep` without hil._native: the same steps under the lock, in Python."""
+        shared = self.shared
+        header = self.header
+        slot = self.slot
         shared.acquire()
         try:
             self._pull()

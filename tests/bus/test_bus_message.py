@@ -28,3 +28,31 @@ def test_the_compiled_message_is_decode_frames_message() -> None:
     assert sys.getrefcount(msg) == 2  # the builder keeps no reference of its own
     with pytest.raises(TypeError):
         ring._make_message(0, 0x123, 0, 8, bytearray(b"x"), None)  # data comes from a ring record: bytes
+
+
+@pytest.mark.skipif(ring._record_message is None, reason="hil._native is not built here (the pure-Python path)")
+def test_the_compiled_record_message_is_the_ring_ports_message() -> None:
+    """hil._native.record_message(channels, record) builds what RingPort.message's Python body does: the
+    record's data cut to its length (a pure-Python record carries all 64 bytes), the channel looked up."""
+    assert ring._record_message is not None
+    channels = {0: "scara", 3: "scara/mech"}
+    records = [(t, 7, arb, flags, dlc, gseg, 2, length, data)
+               for t, arb, flags in ((0, 0x080, 0), (1_234_567_891, 0x1ABCDEF0, 0x81), (2**62, 0x7FF, 0x7F))
+               for dlc, length, data in ((0, 0, b""), (3, 3, b"abc"), (8, 5, bytes(range(64))), (15, 64, bytes(64)))
+               for gseg in (0, 3, 9)]
+    for rec in records:
+        ours = ring._record_message(channels, rec)
+        theirs = ring.RingPort.message(type("Port", (), {"segment_names": channels})(), rec)  # type: ignore[arg-type]
+        for name in wire.MESSAGE_SLOTS:
+            assert getattr(ours, name) == getattr(theirs, name), (rec, name)
+            assert type(getattr(ours, name)) is type(getattr(theirs, name)), (rec, name)
+    data = bytes(range(8))
+    rec = (5, 1, 0x123, 0, 8, 0, 2, 8, data)
+    before = sys.getrefcount(data)
+    msg = ring._record_message(channels, rec)
+    after = sys.getrefcount(data)  # read outside the assert: pytest's rewriting holds its operands
+    assert sys.getrefcount(msg) == 2
+    assert after == before  # no reference to the record's data kept or leaked
+    for bad in ((channels, rec[:8]), ([], rec), (channels, (*rec[:8], bytearray(b"x")))):
+        with pytest.raises(TypeError):
+            ring._record_message(*bad)

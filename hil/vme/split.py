@@ -35,7 +35,7 @@ from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.errors import MemoryFault
 from hil.memory.addrmap import derive
 from hil.memory.layout import VME_AXES, VME_MODULE
-from hil.memory.records import RecordWriter, body_index
+from hil.memory.records import RecordGroup, RecordWriter
 from hil.uniq.params import BUS_VOLTAGE_LSB, TEMPERATURE_LSB
 from hil.vme.cage import DualPort
 from hil.vme.modules import (
@@ -109,8 +109,8 @@ class Records:
         flat tuple), or None while the module has never written (seq 0) or the record does not check."""
         view = self.views[kind]
         read = view.read
-        index = body_index(view.spec)
-        pick = _picker([index[f] + 1 for f in self._fields(names)])  # (+1: the snapshot starts with seq)
+        index = view.spec.index  # (a field's place in the snapshot, seq first)
+        pick = _picker([index[f] for f in self._fields(names)])
         n = len(self.joints)
         scales = tuple(_scale(name) for name in names for _ in self.joints)
         rows = tuple(slice(k * n, (k + 1) * n) for k in range(len(names)))
@@ -134,6 +134,45 @@ class Records:
             return list(map(flat.__getitem__, rows))
 
         return counts if raw else values
+
+    def group(self, *wanted: tuple[ModuleKind, tuple[str, ...]]) -> Callable[[], list[list[float]] | int]:
+        """A reader of several modules' records in one copy (a :class:`RecordGroup`): per (kind, names), record
+        after record, per name the driven joints' values; or, when a record does not check or was never
+        written (seq 0), the index in ``wanted`` of the first such, each read alone as :meth:`reader` reads it
+        (its retries and timeout), so a module counts and skips as it would reading them one by one."""
+        group = RecordGroup([self.views[kind] for kind, _ in wanted])
+        singles = [self.reader(kind, *names) for kind, names in wanted]
+        fields: list[int] = []
+        for at, (kind, names) in zip(group.offsets, wanted, strict=True):
+            index = self.views[kind].spec.index
+            fields += [at + index[f] for f in self._fields(names)]
+        pick = _picker(fields)
+        seqs = _picker(group.offsets)
+        n = len(self.joints)
+        scales = tuple(_scale(name) for _, names in wanted for name in names for _ in self.joints)
+        rows = tuple(slice(k * n, (k + 1) * n) for k in range(len(scales) // n))
+        read = group.read
+
+        def one_by_one() -> list[list[float]] | int:
+            out: list[list[float]] = []
+            for i, single in enumerate(singles):
+                got = single()
+                if got is None:
+                    return i
+                out += got
+            return out
+
+        def values() -> list[list[float]] | int:
+            try:
+                flat = read()
+            except MemoryFault:
+                return one_by_one()
+            if not all(seqs(flat)):
+                return one_by_one()
+            scaled = list(map(mul, pick(flat), scales))  # (as reader(): C loops, no Python frame)
+            return list(map(scaled.__getitem__, rows))
+
+        return values
 
     def read(self, kind: ModuleKind, *names: str) -> list[list[float]] | None:
         """Per name the driven joints' values, or None while the module has never written (seq 0)."""
@@ -169,6 +208,10 @@ class Records:
             store()
 
         return publish_counts if raw else publish
+
+
+def _no_inputs() -> int:
+    raise AssertionError("this support module reads no other module's record")
 
 
 class ModuleCard:
@@ -210,17 +253,19 @@ class ModuleCard:
             ModuleKind.CONTROLLER: ("q", "w", "qd", "wd", "ad", "tau"),
             ModuleKind.STORAGE: ("q", "w", "qd", "wd", "ad", "tau"), ModuleKind.LOGGER: ()}[kind],
             raw=kind == ModuleKind.STORAGE)
-        # the inputs, by the module that publishes them (only those this kind reads are used)
-        self._io_q = R.reader(ModuleKind.IO, "q")
-        self._io_qw = R.reader(ModuleKind.IO, "q", "w")
-        self._io_w = R.reader(ModuleKind.IO, "w")
-        self._observer_w = R.reader(ModuleKind.OBSERVER, "w")
-        self._trajectory_out = R.reader(ModuleKind.TRAJECTORY, "qd", "wd", "ad")
-        self._controller_tau = R.reader(ModuleKind.CONTROLLER, "tau")
+        # the records this kind reads, in one copy per period (the order: which failing one counts how)
+        self._inputs: Callable[[], list[list[float]] | int] = _no_inputs
+        if kind == ModuleKind.OBSERVER:
+            self._inputs = R.group((ModuleKind.IO, ("q",)), (ModuleKind.CONTROLLER, ("tau",)))
+        elif kind == ModuleKind.CONTROLLER:
+            self._inputs = R.group((ModuleKind.IO, ("q", "w")), (ModuleKind.OBSERVER, ("w",)),
+                                   (ModuleKind.TRAJECTORY, ("qd", "wd", "ad")))
+        elif kind == ModuleKind.LOGGER:
+            self._inputs = R.group((ModuleKind.IO, ("w",)), (ModuleKind.OBSERVER, ("w",)),
+                                   (ModuleKind.STORAGE, ("q", "qd", "wd", "ad", "tau")))
         # the global-storage card copies the controller's counts: round(c * s / s) == c for every i32 count c
         # (the two roundings err by < 2^-21), so the copy is the float path's record to the bit
         self._controller_counts = R.reader(ModuleKind.CONTROLLER, "q", "w", "qd", "wd", "ad", "tau", raw=True)
-        self._storage_out = R.reader(ModuleKind.STORAGE, "q", "qd", "wd", "ad", "tau")
         self.dualport: DualPort | None = None
         if kind == ModuleKind.TRAJECTORY:
             self.mover = Mover(mem, trajectory, period)
@@ -272,13 +317,12 @@ class ModuleCard:
         self._publish(self.seq, g.q + g.w_raw)
 
     def _observer(self, instant: float) -> None:
-        q = self._io_q()
-        tau = None if q is None else self._controller_tau()
-        if q is None or tau is None:
+        got = self._inputs()
+        if isinstance(got, int):
             self.bad_records += 1
             return
         g = self.g
-        (g.q,), (g.tau,) = q, tau
+        g.q, g.tau = got
         self.observer.run(g)
         self.seq = self.observer.seq
         self._publish(self.seq, g.q + g.w_observer)
@@ -295,19 +339,13 @@ class ModuleCard:
 
     def _controller(self, instant: float) -> None:
         assert self.dualport is not None
-        got, obs = self._io_qw(), self._observer_w()
-        if got is None or obs is None:
-            self.bad_records += 1
-            return
-        desired = self._trajectory_out()
-        if desired is None:  # (counted twice, as the period always counted a bad trajectory record)
-            self.bad_records += 2
+        got = self._inputs()
+        if isinstance(got, int):  # (a bad trajectory record counted twice, as the period always counted it)
+            self.bad_records += 1 if got < 2 else 2
             return
         g = self.g
-        g.qd, g.wd, g.ad = desired
-        g.q, w_raw = got
+        g.q, w_raw, g.w_observer, g.qd, g.wd, g.ad = got
         self._filter(w_raw)
-        (g.w_observer,) = obs
         self.dualport.command(self.controller.run(g))
         self.seq = self.controller.seq
         self._publish(self.seq, g.q + g.w + g.qd + g.wd + g.ad + g.tau)
@@ -331,17 +369,15 @@ class ModuleCard:
         g = self.g
         g.t = self._time(instant)
         sensors = self._sensors()
-        io, obs = self._io_w(), self._observer_w()
-        if sensors is None or io is None or obs is None:  # (a bad sensor record counted twice, as always)
+        got = self._inputs()
+        if sensors is None:  # (a bad sensor record counted twice, as always)
             self.bad_records += 1
             return
-        stored = self._storage_out()
-        if stored is None:
-            self.bad_records += 2
+        if isinstance(got, int):  # (and a bad storage record)
+            self.bad_records += 1 if got < 2 else 2
             return
-        g.q, g.qd, g.wd, g.ad, g.tau = stored
-        self._filter(io[0])
-        (g.w_observer,) = obs
+        w_raw, g.w_observer, g.q, g.qd, g.wd, g.ad, g.tau = got
+        self._filter(w_raw)
         if self.controller.with_feedforward:
             g.feedforward = self.controller.feedforward(g)
         pwm, faults, bus, temperature = g.pwm, g.faults, g.bus_voltage, g.temperature

@@ -110,3 +110,28 @@ def test_the_dual_port_commands_store_what_the_checked_write_stores(mems: tuple[
             a, b = (2 * m.card(j).dpram.address for m in (fast, checked))
             size = fast.card(j).dpram.spec.size
             assert fast.mapping[a:a + size] == checked.mapping[b:b + size]
+
+
+def test_a_group_reads_what_its_records_read_alone_and_names_the_first_that_does_not(
+        mems: tuple[GlobalMemory, GlobalMemory]) -> None:
+    fast, _ = mems
+    records = Records(fast, (1, 2))
+    wanted = ((ModuleKind.IO, ("q", "w")), (ModuleKind.OBSERVER, ("w",)), (ModuleKind.TRAJECTORY, ("qd", "wd", "ad")))
+    group = records.group(*wanted)
+    singles = [records.reader(kind, *names) for kind, names in wanted]
+    publishers = [records.writer(kind, *names) for kind, names in wanted]
+    assert group() == 0  # nothing written yet: seq 0 everywhere, the first one named
+    rnd = random.Random(9)
+    for runs in range(1, 60):
+        for (_, names), publish in zip(wanted, publishers, strict=True):
+            if runs > 1 or publish is not publishers[2]:  # the trajectory's record first written at run 2
+                publish(runs, [rnd.uniform(-3.0, 3.0) for _ in range(2 * len(names))])
+        alone = [single() for single in singles]
+        if runs == 1:
+            assert group() == 2 and alone[2] is None
+            continue
+        assert group() == [row for got in alone for row in got or []]
+    view = fast.view(f"vme{RECORD[ModuleKind.OBSERVER]}")
+    a = 2 * view.address
+    fast.mapping[a + 8:a + 12] = b"\x55\xaa\x55\xaa"  # a torn observer record (its writer killed mid-store)
+    assert group() == 1 and singles[1]() is None

@@ -21,6 +21,7 @@ import zlib
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from hil import compiled
 from hil.memory.addrmap import BlockSpec, FieldInfo, Placement
 from hil.memory.errors import AccessError, ConsistencyError, FieldValueError, MapError
 from hil.memory.values import check_raw, count_arg, default_raw, note_unimplemented, seconds_arg
@@ -37,6 +38,8 @@ READ_TIMEOUT = 0.05  #: give up on a record that never checks after this long (s
 #: a process of the same real-time priority, so a real-time card spinning on a record its normal-priority
 #: host was preempted in the middle of writing would keep the host from ever finishing it
 RETRY_SLEEP = 50e-6
+#: hil/memory/_frame.c: RecordWriter.store's Python path in one call (None: not built, or HIL_PURE_PYTHON)
+_frame = compiled.load("hil.memory._frame")
 
 
 class RecordView(BlockView):
@@ -258,11 +261,12 @@ class RecordWriter:
     does. The values are not checked per store: each is in range where the caller computes it, struct
     refuses one outside its C type, and :meth:`check` runs the checks of the memory API (tests; the
     empty start values pass them). The side's write permission is checked when the writer is built.
+    ``compiled=False`` keeps it on the Python path even where hil/memory/_frame.c is built (tests).
     """
 
-    __slots__ = ("_a", "_b", "_mem", "_mm", "_pack", "_path", "_spec", "_wake", "index", "values")
+    __slots__ = ("_a", "_b", "_mem", "_mm", "_pack", "_path", "_spec", "_store", "_wake", "index", "values")
 
-    def __init__(self, view: RecordView) -> None:
+    def __init__(self, view: RecordView, *, compiled: bool = True) -> None:
         if view._why_not is not None:
             raise AccessError(view._why_not)
         spec = view._spec
@@ -276,13 +280,22 @@ class RecordWriter:
         self._a, self._b = view._a, view._b
         self.index = body_index(spec)
         self.values: list[Any] = [default_raw(f) for f in fields]
+        self._store = _frame.store if compiled and _frame is not None else None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether :meth:`store` runs hil/memory/_frame.c."""
+        return self._store is not None
 
     def store(self) -> None:
         """Write the values as the record's next copy (seq + 1, fresh CRC)."""
         mm = self._mm
         a = self._a
-        body = self._pack((_U32.unpack_from(mm, a)[0] + 1) & MASK32, *self.values)
-        mm[a : self._b] = body + _U32.pack(_crc32(body))
+        if self._store is not None:  # the same, compiled: one call instead of four
+            self._store(mm, a, self._b, self._pack, self.values)
+        else:
+            body = self._pack((_U32.unpack_from(mm, a)[0] + 1) & MASK32, *self.values)
+            mm[a : self._b] = body + _U32.pack(_crc32(body))
         if self._wake:
             self._mem.doorbell_wake(a)
 

@@ -168,8 +168,6 @@ def _attach(resources: Any, memory: str, spec: Any) -> tuple[Any, Any]:
 
 def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: Any, traj: Any, model: Any) -> int:
     """One support module on its own CPU card (hil.vme.split), until --duration or a signal."""
-    import threading
-
     from hil.vme.cage import SERVO_PERIOD, CageStats, serve
     from hil.vme.split import ModuleCard, ModuleKind
 
@@ -209,7 +207,7 @@ def run_module(args: argparse.Namespace, spec: Any, axes: tuple[int, ...], cfg: 
                     figures["move"] = mover.answer
                 record(instant, spent)
 
-            serve(tb, SERVO_PERIOD, card.offset, card.tick, threading.Event(), stats, until, on_tick)
+            serve(tb, SERVO_PERIOD, card.offset, card.tick, None, stats, until, on_tick)  # (signals stop it)
         except NodeStop:
             log.info("VME %s card: stopping on signal", kind.value)
     if card is not None:

@@ -173,7 +173,7 @@ class Cage:
         self.logger.save(path, {"axes": list(self.axes), **meta})
 
 
-def serve(tb: Timebase, period: float, offset: float, tick: Callable[[float], None], stop: threading.Event,
+def serve(tb: Timebase, period: float, offset: float, tick: Callable[[float], None], stop: threading.Event | None,
           stats: CageStats, until: float | None = None,
           on_tick: Callable[[float, float], None] | None = None) -> CageStats:
     """Run ``tick(instant)`` at every ``k period + offset`` of the bus clock from the next one on (the
@@ -181,7 +181,8 @@ def serve(tb: Timebase, period: float, offset: float, tick: Callable[[float], No
     now = tb.now()
     first = (math.floor(now / period + 1e-9) + 1) * period + offset
     grid = Periodic(tb, period, start=first - period)
-    while not stop.is_set():
+    stopped = stop.is_set if stop is not None else None  # (None: until ``until`` or a signal, no check per period)
+    while stopped is None or not stopped():
         grid.wait()
         instant = grid.deadline(grid.index)
         if until is not None and instant > until:

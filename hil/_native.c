@@ -755,6 +755,34 @@ static PyObject *native_record_message(PyObject *self, PyObject *const *args, Py
     return msg;
 }
 
+/* order_key(parts, record) -> (t, priority, sender name, seq): ring.py RingPort._key in lock-step, the
+ * middle looked up in parts[sender, arb, flags] (shared_bus._OrderParts, which makes a missing one). The
+ * sort of every instant's frames calls it once per frame. */
+static PyObject *native_order_key(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2 || !PyTuple_Check(args[1]) || PyTuple_GET_SIZE(args[1]) < 7) {
+        PyErr_SetString(PyExc_TypeError, "order_key(parts, record)");
+        return NULL;
+    }
+    PyObject *rec = args[1];
+    PyObject *which = PyTuple_Pack(3, PyTuple_GET_ITEM(rec, 6), PyTuple_GET_ITEM(rec, 2), PyTuple_GET_ITEM(rec, 3));
+    if (which == NULL)
+        return NULL;
+    PyObject *part = PyObject_GetItem(args[0], which);
+    Py_DECREF(which);
+    if (part == NULL)
+        return NULL;
+    if (!PyTuple_Check(part) || PyTuple_GET_SIZE(part) != 2) {
+        Py_DECREF(part);
+        PyErr_SetString(PyExc_TypeError, "order_key(): a part is (priority, name)");
+        return NULL;
+    }
+    PyObject *key = PyTuple_Pack(4, PyTuple_GET_ITEM(rec, 0), PyTuple_GET_ITEM(part, 0), PyTuple_GET_ITEM(part, 1),
+                                 PyTuple_GET_ITEM(rec, 1));
+    Py_DECREF(part);
+    return key;
+}
+
 static PyObject *native_stats(PyObject *self, PyObject *unused)
 {
     return Py_BuildValue("{sKsKsKsK}", "lock_fast", lock_fast, "lock_spun", lock_spun, "lock_slept", lock_slept,
@@ -780,6 +808,8 @@ static PyMethodDef methods[] = {
      "message(time_ns, arb, flags, dlc, data, channel) -> can.Message"},
     {"record_message", (PyCFunction)(void (*)(void))native_record_message, METH_FASTCALL,
      "record_message(channels, record) -> can.Message"},
+    {"order_key", (PyCFunction)(void (*)(void))native_order_key, METH_FASTCALL,
+     "order_key(parts, record) -> the lock-step order's sort key"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,
      "register a wait on the wall clock"},

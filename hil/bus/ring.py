@@ -65,6 +65,7 @@ def _real_time() -> bool:
         return False
 _make_message = getattr(_native, "message", None)  # wire.decode_frame, compiled (absent from an older build)
 _record_message = getattr(_native, "record_message", None)  # RingPort.message, compiled (likewise)
+_order_key = getattr(_native, "order_key", None)  # RingPort._key in lock-step, compiled (likewise)
 if _make_message is not None:
     _native.configure_messages(can.Message, wire.MESSAGE_FLAGS, wire.MESSAGE_SLOTS)  # type: ignore[union-attr]
 
@@ -108,6 +109,8 @@ class RingPort:
         if _record_message is not None and _make_message is not None:
             # message() compiled, for this client's channel names: no Python frame per frame received
             self.message = functools.partial(_record_message, segment_names)  # type: ignore[method-assign]
+        if _order_key is not None and self.lockstep:  # likewise _key, called for every frame an instant sorts
+            self._key = functools.partial(_order_key, self._order)  # type: ignore[method-assign]
 
     # -- clock -------------------------------------------------------------------------------
     def now_ns(self) -> int:

@@ -4,12 +4,14 @@ the pure-Python one (hil.bus.wire.decode_frame) for every flag combination."""
 from __future__ import annotations
 
 import itertools
+import os
 import sys
 
 import can
 import pytest
 
-from hil.bus import ring, wire
+from hil.bus import ring, shm, wire
+from hil.bus.shared_bus import SharedBus
 
 
 @pytest.mark.skipif(ring._make_message is None, reason="hil._native is not built here (the pure-Python path)")
@@ -56,3 +58,28 @@ def test_the_compiled_record_message_is_the_ring_ports_message() -> None:
     for bad in ((channels, rec[:8]), ([], rec), (channels, (*rec[:8], bytearray(b"x")))):
         with pytest.raises(TypeError):
             ring._record_message(*bad)
+
+
+@pytest.mark.skipif(ring._order_key is None, reason="hil._native is not built here (the pure-Python path)")
+def test_the_compiled_order_key_is_the_lockstep_key() -> None:
+    """hil._native.order_key(parts, record) is RingPort._key's lock-step tuple (t, priority, sender name,
+    seq), the parts made on first use from the real bus file's slot names."""
+    assert ring._order_key is not None
+    mapping = shm.Mapping(name=f"order-key-{os.getpid()}")
+    try:
+        shared = SharedBus(mapping)
+        for index, name in ((1, b"drive2"), (2, b"card1"), (5, b"drive2")):
+            mapping.slots[index].name = name
+        port = type("Port", (), {"lockstep": True, "_order": shared.order_parts})()
+        records = [(t, seq, arb, flags, 8, 0, sender, 8, bytes(8))
+                   for t in (0, 10_000, 2**62) for seq in (1, 2**40)
+                   for arb, flags in ((0x080, 0), (0x080, 0x02), (0x181, 0x80), (0x1ABCDEF0, 0x01), (0x1ABCDEF0, 0x03))
+                   for sender in (1, 2, 5)]
+        for rec in records:
+            assert ring._order_key(shared.order_parts, rec) == ring.RingPort._key(port, rec)  # type: ignore[arg-type]
+        ours = sorted(records, key=lambda rec: ring._order_key(shared.order_parts, rec))  # type: ignore[misc]
+        assert ours == sorted(records, key=lambda rec: ring.RingPort._key(port, rec))  # type: ignore[arg-type]
+        with pytest.raises(TypeError):
+            ring._order_key(shared.order_parts, records[0][:6])
+    finally:
+        mapping.close()

@@ -32,6 +32,7 @@ bus.shutdown()
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)  # the suites' own limit below: beside four other test runs they take over 120 s
 def test_bus_suites_pass_on_the_pure_python_path(run_dir: Path) -> None:
     env = {**os.environ, "HIL_PURE_PYTHON": "1"}
     suites = [str(HERE / name) for name in ("test_bus_contract.py", "test_bus_lockstep.py", "test_bus_robust.py")]

@@ -357,7 +357,7 @@ class RingPort:
         self.held_ns = None
         if _native is None:
             self._wait_python(wake_at)
-            self.held_ns = int(self.header.now_ns)
+            self.held_ns = int(self.header.now_ns) if self.timed else None
             return
         shared = self.shared
         slot = self.slot
@@ -380,7 +380,7 @@ class RingPort:
             blocked, expected, word = result
             if blocked:
                 self._sleep_on_clock(expected, word)
-        self.held_ns = int(self.header.now_ns)
+        self.held_ns = int(self.header.now_ns) if self.timed else None  # (only a timed client waits here)
 
     def _wait_python(self, wake_at: int) -> None:
         """:meth:`wait_lockstep` without hil._native: the same steps under the lock, in Python."""

@@ -7,10 +7,10 @@ The python ``canopen`` library is used as the independent peer in tests, never i
 """
 
 from hil.canopen.errors import AbortCode, CanopenError, OdDeclarationError, SdoAbort
-from hil.canopen.node import CanopenSlave, EmcyCode, ErrorRegister
+from hil.canopen.node import CanopenSlave
 from hil.canopen.od import Access, DataType, Entry, ObjectDef, ObjectDictionary, ObjectKind, ObjectStore
 from hil.canopen.pdo import Direction, PdoChannel, PdoDefault
-from hil.canopen.protocol import EMCY_BASE, FunctionCode, NmtCommand, NmtState
+from hil.canopen.protocol import EMCY_BASE, EmcyCode, ErrorRegister, FunctionCode, NmtCommand, NmtState
 
 __all__ = [
     "EMCY_BASE",

@@ -7,7 +7,8 @@ and dispatch; a device profile subclasses it and overrides the private hooks ``_
 reactions ``_on_rpdo_timeout`` (an RPDO's deadline monitoring, 0x1400+n sub 5) and
 ``_on_heartbeat_timeout`` (the heartbeat consumer, 0x1016). Nothing a peer sends makes
 ``handle`` raise: bad frames are counted (:class:`NodeCounters`) and answered with the protocol's
-error (an SDO abort, an EMCY 0x8210 for a PDO of the wrong length).
+error (an SDO abort, an EMCY 0x8210 for a PDO of the wrong length). The PDO parameter rules an SDO
+write must pass are :mod:`hil.canopen.pdo_rules`.
 
 The node never blocks and has no clock of its own: every call carries ``now`` (seconds on the bus
 clock), so the same node runs in paced wall-clock mode and in the emulated bus's lock-step mode.
@@ -26,7 +27,6 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum
 
 import can
 
@@ -34,22 +34,20 @@ from hil.canopen.errors import AbortCode, SdoAbort
 from hil.canopen.od import Entry, ObjectDictionary, ObjectStore, Value
 from hil.canopen.pdo import (
     ACYCLIC_SYNCHRONOUS,
-    COB_ID_EXTENDED,
     COB_ID_INVALID,
     EVENT_MANUFACTURER,
     EVENT_PROFILE,
     INHIBIT_UNIT,
     MAX_BITS,
-    MAX_ENTRIES,
     MAX_FD_BITS,
     PDO_COUNT,
-    VALID_TRANS_TYPES,
     Direction,
     PdoChannel,
     fd_length,
     pdo_number,
     pdo_sets_for,
 )
+from hil.canopen.pdo_rules import check_pdo_write
 from hil.canopen.protocol import (
     COB_ID_MASK,
     EMCY_BASE,
@@ -57,6 +55,8 @@ from hil.canopen.protocol import (
     NODE_ID_MAX,
     NODE_ID_MIN,
     CommObject,
+    EmcyCode,
+    ErrorRegister,
     FunctionCode,
     NmtCommand,
     NmtState,
@@ -65,33 +65,13 @@ from hil.canopen.sdo import IDLE as SDO_IDLE
 from hil.canopen.sdo import SdoServer
 from hil.canopen.supervision import CONSUMER_HEARTBEAT, HEARTBEAT_COB, HeartbeatConsumer
 
-__all__ = ["EMCY_BASE", "FunctionCode", "NmtCommand", "NmtState"]  # re-exported: declared in hil.canopen.protocol
+# re-exported: declared in hil.canopen.protocol
+__all__ = ["EMCY_BASE", "EmcyCode", "ErrorRegister", "FunctionCode", "NmtCommand", "NmtState"]
 
 log = logging.getLogger(__name__)
 
 EMCY_LAYOUT = struct.Struct("<HB5s")  # error code, error register, manufacturer-specific bytes
 TIME_EPS = 1e-7  # s: a timer is due this close to its instant (bus clocks count whole nanoseconds)
-
-
-class EmcyCode(IntEnum):
-    """CiA 301 communication error codes this stack emits itself."""
-
-    NO_ERROR = 0x0000
-    PDO_LENGTH = 0x8210  # PDO not processed due to length error
-    PDO_LENGTH_EXCEEDED = 0x8220
-    HEARTBEAT = 0x8130  # life guard error or heartbeat error (a consumed heartbeat timed out)
-
-
-class ErrorRegister(IntEnum):
-    """Bits of 0x1001."""
-
-    GENERIC = 0x01
-    CURRENT = 0x02
-    VOLTAGE = 0x04
-    TEMPERATURE = 0x08
-    COMMUNICATION = 0x10
-    DEVICE_PROFILE = 0x20
-    MANUFACTURER = 0x80
 
 
 # Communication objects the base class reads (declared by the node type's dictionary).
@@ -600,54 +580,8 @@ class CanopenSlave:
         return (self.rpdos if direction is Direction.RX else self.tpdos)[number - 1]
 
     def _check_pdo_write(self, entry: Entry, value: Value, direction: Direction, is_map: bool, number: int) -> None:
-        if self.nmt is NmtState.OPERATIONAL:
-            raise SdoAbort(AbortCode.DEVICE_STATE, "PDO parameters change in pre-operational only")
-        assert isinstance(value, int)
-        channel = self._channel(direction, number)
-        if not is_map:
-            if entry.subindex == 1:
-                if value & COB_ID_EXTENDED or (value & 0x1FFFF800):
-                    raise SdoAbort(AbortCode.VALUE_RANGE, "only 11-bit COB-IDs")
-                if channel.valid and not value & COB_ID_INVALID and (value & COB_ID_MASK) != channel.cob_id:
-                    raise SdoAbort(AbortCode.VALUE_RANGE, "disable the PDO (bit 31) before changing its COB-ID")
-                if not value & COB_ID_INVALID:
-                    self._check_mapping_fits(direction, number, self.store.get_int(direction.map_base + number - 1))
-            elif entry.subindex == 2 and value not in VALID_TRANS_TYPES:
-                raise SdoAbort(AbortCode.VALUE_RANGE, f"transmission type {value} not supported")
-            return
-        if channel.valid:
-            raise SdoAbort(AbortCode.DEVICE_STATE, f"{channel.name} is valid: set COB-ID bit 31 first")
-        mapping = direction.map_base + number - 1
-        if entry.subindex == 0:
-            if value > MAX_ENTRIES:
-                raise SdoAbort(AbortCode.VALUE_RANGE, f"at most {MAX_ENTRIES} mapped objects")
-            self._check_mapping_fits(direction, number, value)
-            return
-        if self.store.get_int(mapping, 0) != 0:
-            raise SdoAbort(AbortCode.DEVICE_STATE, "set the number of mapped objects to 0 first")
-        if value != 0:
-            self._mapped_entry(direction, value)
-
-    def _mapped_entry(self, direction: Direction, word: int) -> Entry:
-        target = self.od.entry(word >> 16, (word >> 8) & 0xFF)  # NO_OBJECT / NO_SUBINDEX
-        if not target.pdo_mappable:
-            raise SdoAbort(AbortCode.NOT_MAPPABLE, f"0x{target.index:04X}:{target.subindex:02X} is not mappable")
-        if (word & 0xFF) != target.dtype.bits:
-            raise SdoAbort(AbortCode.GENERAL_INCOMPATIBILITY, f"{target.name} has {target.dtype.bits} bits")
-        usable = target.access.writable if direction is Direction.RX else target.access.readable
-        if not usable:
-            raise SdoAbort(AbortCode.NOT_MAPPABLE, f"{target.name} cannot be mapped into a {direction.value}")
-        return target
-
-    def _check_mapping_fits(self, direction: Direction, number: int, count: int) -> None:
-        mapping = direction.map_base + number - 1
-        bits = 0
-        for sub in range(1, count + 1):
-            word = self.store.get_int(mapping, sub)
-            if word:
-                bits += self._mapped_entry(direction, word).dtype.bits
-        if bits > self.max_pdo_bits:
-            raise SdoAbort(AbortCode.PDO_LENGTH, f"{bits} bits do not fit a PDO")
+        check_pdo_write(self.od, self.store, self._channel(direction, number), self.max_pdo_bits,
+                        self.nmt is NmtState.OPERATIONAL, entry, value, is_map)
 
     def _compile_pdo(self, direction: Direction, number: int) -> None:
         channel = self._channel(direction, number)

@@ -1,4 +1,5 @@
-"""The CANopen protocol facts, declared once: COB-IDs, NMT, SDO command specifiers, CiA 402 words.
+"""The CANopen protocol facts, declared once: COB-IDs, NMT, SDO command specifiers, CiA 402 words,
+the EMCY codes the stack emits and the bits of the error register (0x1001).
 
 Every module that builds or reads a CANopen frame takes its numbers from here: the slave stack
 (:mod:`hil.canopen`), the drive, the joint card, the host, the conformance suite and both SDO
@@ -84,6 +85,30 @@ class CommObject(IntEnum):
     CONSUMER_HEARTBEAT = 0x1016  # sub n: node id << 16 | consumer time [ms], 0 = unused
     HEARTBEAT_TIME = 0x1017  # ms: the producer heartbeat time
     IDENTITY = 0x1018
+
+
+# --- EMCY and the error register (CiA 301 §7.2.7, 0x1001) ------------------------------------
+
+
+class EmcyCode(IntEnum):
+    """CiA 301 communication error codes this stack emits itself."""
+
+    NO_ERROR = 0x0000
+    PDO_LENGTH = 0x8210  # PDO not processed due to length error
+    PDO_LENGTH_EXCEEDED = 0x8220
+    HEARTBEAT = 0x8130  # life guard error or heartbeat error (a consumed heartbeat timed out)
+
+
+class ErrorRegister(IntEnum):
+    """Bits of 0x1001."""
+
+    GENERIC = 0x01
+    CURRENT = 0x02
+    VOLTAGE = 0x04
+    TEMPERATURE = 0x08
+    COMMUNICATION = 0x10
+    DEVICE_PROFILE = 0x20
+    MANUFACTURER = 0x80
 
 
 # --- NMT ----------------------------------------------------------------------------------------

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum, IntEnum
 
-from hil.canopen.node import EmcyCode, ErrorRegister
+from hil.canopen.protocol import EmcyCode, ErrorRegister
 
 
 class ErrorCode(IntEnum):
@@ -23,7 +23,7 @@ class ErrorCode(IntEnum):
     FOLLOWING_ERROR = 0x8611  # CiA 402: following error (speed deviation in the speed modes)
     INCREMENTAL_SENSOR_1 = 0x7305  # CiA 402: incremental sensor 1 fault (encoder)
     RPDO_TIMEOUT = 0x8250  # CiA 301: RPDO timeout (no command / no SYNC)
-    # the CANopen stack's own codes (hil.canopen.node.EmcyCode), listed for the drive's EMCY table (not latched)
+    # the CANopen stack's own codes (hil.canopen.protocol.EmcyCode), listed for the drive's EMCY table (not latched)
     HEARTBEAT = int(EmcyCode.HEARTBEAT)  # CiA 301: heartbeat error, a consumed heartbeat lost
     PDO_LENGTH = int(EmcyCode.PDO_LENGTH)  # CiA 301: PDO not processed due to length error
     PDO_LENGTH_EXCEEDED = int(EmcyCode.PDO_LENGTH_EXCEEDED)  # CiA 301: PDO length exceeded

@@ -30,10 +30,10 @@ from enum import IntEnum
 import can
 
 from hil.canopen.errors import AbortCode, SdoAbort
-from hil.canopen.node import CanopenSlave, ErrorRegister, NmtState
+from hil.canopen.node import CanopenSlave, NmtState
 from hil.canopen.od import Entry, Value
 from hil.canopen.pdo import Direction, PdoChannel
-from hil.canopen.protocol import Command, State, Statusword
+from hil.canopen.protocol import Command, ErrorRegister, State, Statusword
 from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB
 from hil.servo_drive import objects as o
 from hil.servo_drive.alarms import ALARM_BIT, ALARMS, BIT_COMMAND_TIMEOUT, BIT_ENCODER, Alarm, ErrorCode, TimeoutCause

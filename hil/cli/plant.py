@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
-import threading
 from typing import Any
 
 from hil import loopstats, realtime
@@ -95,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
             log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
                      args.period, rt.summary())
             until = None if args.duration is None else process.timebase.now() + args.duration
-            process.run(until=until if until is not None else threading.Event(), on_sample=loop.record)
+            process.run(until=until, on_sample=loop.record)  # no duration: until a signal's NodeStop
         except NodeStop:
             log.info("plant: stopping on signal")
     if process is not None:

@@ -33,8 +33,9 @@ class Wire:
     def __init__(self, node_id: int = 1, params: dict[tuple[int, int], Value] | None = None,
                  link: ShaftLink | None = None) -> None:
         self.sent: list[can.Message] = []
-        # copied: the node sends its TPDOs in the same frame object every time, as a bus may expect
-        self.node = DriveNode(node_id, lambda msg: self.sent.append(copy.copy(msg)), link=link, params=params)
+        # copied with its data: the node sends each TPDO in the same frame object (and bytearray) every
+        # time, as a bus may expect; copy.copy of a can.Message would share the bytearray
+        self.node = DriveNode(node_id, lambda msg: self.sent.append(copy.deepcopy(msg)), link=link, params=params)
         self.now = 0.0
         self.node.start(self.now)
 

@@ -23,8 +23,8 @@ from hil.servo_drive.link import InertiaLoad
 from hil.servo_drive.objects import DRIVE_OD, Mode
 
 SAMPLES = 200
-#: calls per sample (Python + C): 59.6 when this test was written, 89.6 before the cut of 509cf67
-MAX_CALLS_PER_SAMPLE = 64
+#: calls per sample (Python + C): 50.2 when this test was written, 81.3 before the cut of 509cf67
+MAX_CALLS_PER_SAMPLE = 55
 
 
 def _enabled() -> Wire:
@@ -49,10 +49,12 @@ def test_a_sync_makes_few_calls() -> None:
         if event in ("call", "c_call"):
             calls += 1
 
-    sent = len(wire.sent)
+    frames: list[can.Message] = []
+    node._send = frames.append  # the node's cost only: no copy per frame (one C call)
+    sent = 0
     for k in range(2 * SAMPLES):
         if k == SAMPLES:  # the first half settles the loops and the event TPDOs
-            calls, sent = 0, len(wire.sent)
+            calls, sent = 0, len(frames)
         wire.now += node._dt
         sys.setprofile(count)
         try:
@@ -66,7 +68,7 @@ def test_a_sync_makes_few_calls() -> None:
     print(f"\n{per_sample:.1f} calls per sample")
     assert node.counters.internal_errors == 0
     assert node.state is State.OPERATION_ENABLED  # servo on throughout: the system's steady state
-    assert len(wire.sent) - sent >= SAMPLES  # TPDO1 every SYNC: the path measured is the real one
+    assert len(frames) - sent >= SAMPLES  # TPDO1 every SYNC: the path measured is the real one
     assert per_sample <= MAX_CALLS_PER_SAMPLE, f"{per_sample:.1f} calls per sample, at most {MAX_CALLS_PER_SAMPLE}"
 
 

@@ -113,6 +113,7 @@ class PlantProcess:
         self._lost: set[int] = set()  # joints whose drive went silent
         self._braked: set[int] = set()  # joints this process braked (a silent drive, an amplifier off)
         self._lost_after = max(1, round(DRIVE_LOST_AFTER / period))
+        self._check_after = -1  # _check_drives is due past this period index (see there)
 
     # -- frames ---------------------------------------------------------------------------------
     def handle_frame(self, msg: can.Message) -> None:
@@ -201,6 +202,11 @@ class PlantProcess:
                 self.stats.drive_losses += 1
                 log.warning("axis %d: no frame from its drive for %d periods: the drive is gone, brake engaged",
                             self.axis_of_joint[joint], index - heard)
+        # A frame only moves a drive's period index forward, so none of the live drives can be silent for
+        # more than the limit before the one heard longest ago is: no check is due until then (a drive
+        # heard later, or back, is heard at or after that one). With none live, the next period checks.
+        live = [heard for joint, heard in self._heard.items() if joint not in self._lost]
+        self._check_after = min(live) + limit if live else index
 
     def shaft_states(self) -> list[ShaftState]:
         p = self.plant
@@ -249,7 +255,7 @@ class PlantProcess:
         missed = periodic.missed
         index = periodic.wait()
         t0 = time.perf_counter()
-        if self._heard:
+        if index > self._check_after and self._heard:
             self._check_drives(index)
         self.plant.advance((index - before) * self.period)
         self.publish()

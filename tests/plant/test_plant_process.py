@@ -436,6 +436,29 @@ def test_a_silent_drive_stops_pushing_its_axis_is_braked_until_its_frames_come_b
     assert process.plant.q[1] != held and 1 not in process.plant.braked
 
 
+def test_a_drive_is_lost_at_the_first_period_past_the_limit_and_not_before(
+        pair: tuple[can.BusABC, can.BusABC]) -> None:
+    """The check that is due only once the drive heard longest ago could be silent too long finds every loss
+    at the period a check every period would (drives stopping one after the other, one coming back)."""
+    plant_bus, drive_bus = pair
+    process = PlantProcess(plant_bus, Plant(Scara(), q0=[0.0, 0.0, 0.175, 0.0]), period=0.02)
+    limit = process._lost_after
+    assert limit == 10
+    process.start()
+    plan = [{1, 2, 4}] * 5 + [{1, 2}] * 4 + [{1}] * 20 + [set()] * 14 + [{2}] * 6 + [{2, 4}] * 3 + [set()] * 15
+    lost: set[int] = set()
+    for senders in plan:
+        for axis in senders:
+            drive_bus.send(torque_frame(axis, 0.001))
+        index = process.step()
+        drain(drive_bus)
+        heard = process._heard
+        assert {j + 1 for j in heard} >= senders  # every frame arrived in its period
+        lost = {j for j in heard if (j in lost and j + 1 not in senders) or index - heard[j] > limit}
+        assert process._lost == lost, (index, heard)
+    assert lost == {0, 1, 3} and process.stats.drive_losses == 5
+
+
 def test_an_amplifier_off_brakes_its_axis_until_torque_frames_come(pair: tuple[can.BusABC, can.BusABC]) -> None:
     """Seed 002 §3.5: with the power off the amplifier shorts the motor phases, a brake that keeps the arm
     from falling: the UNIQ shoulder stays where it is under gravity while its drive sends brake frames."""

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from dataclasses import asdict, dataclass
 
@@ -87,7 +86,7 @@ class SyncProducer:
         self.late_after = LATE_FRACTION * period
         self.stats = SyncStats()
         self.waiting = False  # in a wait: a stop signal may interrupt it
-        self._stop = threading.Event()
+        self._stopping = False  # set by stop() from a signal handler or another thread: read once per SYNC
         self._count = 0
         self._msg = can.Message(arbitration_id=SYNC_COB, is_extended_id=False, data=b"\x00" if counter else b"")
         self._sleeper = AbsoluteSleeper()
@@ -95,7 +94,7 @@ class SyncProducer:
         bus.set_filters([{"can_id": SYNC_COB, "can_mask": 0x7FF, "extended": False}])
 
     def stop(self) -> None:
-        self._stop.set()
+        self._stopping = True
 
     def _drain(self) -> None:
         """Frames queued for us: only SYNC passes the filter, so each is another producer's."""
@@ -137,7 +136,7 @@ class SyncProducer:
         late_ns = round(self.late_after * 1e9)
         loop = self.loop
         sleeper = self._sleeper
-        while not self._stop.is_set():
+        while not self._stopping:
             if count is not None and self.stats.sent + self.stats.send_failures >= count:
                 break
             deadline = k * period_ns / 1e9

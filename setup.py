@@ -4,8 +4,9 @@ Each restates a pure-Python path to the bit and is built by ``pip install`` when
 present; without one the install goes on and the Python paths run (``HIL_PURE_PYTHON=1`` selects them
 on purpose, hil/compiled.py):
 
-* ``hil._native`` (hil/_native.c): futex lock, wait and wake, and the ring transport's send, pull and
-  clock, for the shared-memory bus;
+* ``hil._native`` (hil/_native.c, _native_futex.c, _native_messages.c): futex lock, wait and wake,
+  the ring transport's send, pull and clock, and the received frames' can.Message, for the
+  shared-memory bus;
 * ``hil.memory._frame`` (hil/memory/_frame.c): a global-memory record's store (sequence, words, CRC-32)
   in one call;
 * ``hil.amplifier._rl`` (hil/amplifier/_rl.c): the PWM amplifier's switching-interval loop;
@@ -18,7 +19,8 @@ and cos stay library calls, so that no pair of them becomes one sincos: the same
 
 from setuptools import Extension, setup
 
-setup(ext_modules=[Extension("hil._native", ["hil/_native.c"], optional=True, extra_compile_args=["-O2"]),
+setup(ext_modules=[Extension("hil._native", ["hil/_native.c", "hil/_native_futex.c", "hil/_native_messages.c"],
+                             depends=["hil/_native.h"], optional=True, extra_compile_args=["-O2"]),
                    Extension("hil.amplifier._rl", ["hil/amplifier/_rl.c"], optional=True,
                              extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.memory._frame", ["hil/memory/_frame.c"], optional=True, extra_compile_args=["-O2"],

@@ -1,10 +1,13 @@
 """Plant benchmark: the cost of one 1 ms sample (µs) against the target of ≤ 100 µs for the 4-axis SCARA.
 
-For each case four figures, median over repeats of ``--samples`` samples each
+For each case five figures, median over repeats of ``--samples`` samples each
 (``--best``: the fastest repeat, for a machine shared with other work):
-  generic   the baseline: Plant.advance(1 ms) on the generic path (the model's fused kernels
+  generic   the baseline: Plant.advance(1 ms) on the generic Python path (the model's fused kernels
             switched off), which is what every sub-step ran before the kernels existed;
-  dynamics  Plant.advance(1 ms): RK4 sub-steps (0.25 ms by default), friction, stops;
+  python    Plant.advance(1 ms) on the Python path with the fused kernels (``compiled=False``, as
+            with HIL_PURE_PYTHON=1);
+  dynamics  Plant.advance(1 ms) as the plant runs it: the compiled sub-step loop (hil/plant/_step.c)
+            when it was built: RK4 sub-steps (0.25 ms by default), friction, stops;
   plant     one PlantProcess period without its wait and without the transport: a torque frame
             per axis parsed and applied, the integration, a shaft frame per axis built;
   +virtual  the same, sending the shaft frames on python-can's in-process virtual bus (whose
@@ -53,7 +56,7 @@ BEST = False
 
 
 def bench_case(model_name: str, active: list[int] | None, q0: list[float] | None, amps: list[float],
-               samples: int, repeats: int, step: float) -> tuple[float, float, float, float]:
+               samples: int, repeats: int, step: float) -> tuple[float, float, float, float, float]:
     def torque(j: int, k: int) -> float:
         return amps[j] * math.sin(2 * math.pi * 0.5 * k * 1e-3 + j)
 
@@ -66,9 +69,11 @@ def bench_case(model_name: str, active: list[int] | None, q0: list[float] | None
         return dynamics
 
     joints = Plant(registry.create(model_name), active=active, q0=q0, max_step=step).active
-    generic_plant = Plant(registry.create(model_name), active=active, q0=q0, max_step=step)
+    generic_plant = Plant(registry.create(model_name), active=active, q0=q0, max_step=step, compiled=False)
     generic_plant._kernels = None
     generic = _median_us(dynamics_of(generic_plant), samples, repeats)
+    python = _median_us(dynamics_of(Plant(registry.create(model_name), active=active, q0=q0, max_step=step,
+                                          compiled=False)), samples, repeats)
     dyn = _median_us(dynamics_of(Plant(registry.create(model_name), active=active, q0=q0, max_step=step)),
                      samples, repeats)
 
@@ -99,7 +104,7 @@ def bench_case(model_name: str, active: list[int] | None, q0: list[float] | None
     finally:
         bus.shutdown()
         sink.shutdown()
-    return generic, dyn, own, sent
+    return generic, python, dyn, own, sent
 
 
 def main() -> None:
@@ -114,12 +119,12 @@ def main() -> None:
     print(f"plant cost per 1 ms sample, RK4 sub-step {args.step * 1e3:g} ms "
           f"({math.ceil(1e-3 / args.step - 1e-9)} per sample), {'best' if BEST else 'median'} of "
           f"{args.repeats} x {args.samples} samples; load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    print(f"{'case':<14} {'generic µs':>11} {'dynamics µs':>12} {'plant µs':>9} {'+virtual µs':>12}   "
-          f"target: plant ≤ {TARGET_US:g} µs")
+    print(f"{'case':<14} {'generic µs':>11} {'python µs':>10} {'dynamics µs':>12} {'plant µs':>9} "
+          f"{'+virtual µs':>12}   target: plant ≤ {TARGET_US:g} µs")
     for label, name, active, q0, amps in CASES:
-        generic, dyn, own, sent = bench_case(name, active, q0, amps, args.samples, args.repeats, args.step)
+        generic, python, dyn, own, sent = bench_case(name, active, q0, amps, args.samples, args.repeats, args.step)
         verdict = "meets target" if own <= TARGET_US else "MISSES target"
-        print(f"{label:<14} {generic:>11.1f} {dyn:>12.1f} {own:>9.1f} {sent:>12.1f}   {verdict}")
+        print(f"{label:<14} {generic:>11.1f} {python:>10.1f} {dyn:>12.1f} {own:>9.1f} {sent:>12.1f}   {verdict}")
 
 
 if __name__ == "__main__":

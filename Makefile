@@ -36,7 +36,7 @@ test-system: $(STAMP)
 test-all: test test-system
 
 bench: $(STAMP)
-	for b in bus memory drive plant card system; do $(BIN)/python bench/$$b.py || exit 1; done
+	for b in bus memory drive plant card system wake_floor uniq; do $(BIN)/python bench/$$b.py || exit 1; done
 
 # The socketcan lane on a real kernel CAN stack (vcan0 in a QEMU guest, see docs/socketcan.md); -v -rA list every check.
 test-socketcan: $(STAMP)

@@ -90,7 +90,7 @@ void scara_terms(const Stepper *s, const double *q, const double *v, double m[][
     b[3] = 0.0;
 }
 
-/* Uniq._mass_matrix and Uniq._bias, each with its Uniq._m11_terms */
+/* Uniq._mass_matrix and Uniq._bias, each with its Uniq.m11_terms */
 void uniq_terms(const Stepper *s, const double *q, const double *v, double m[][MAX_AXES], double *b,
                        int *err)
 {

@@ -74,7 +74,7 @@ class Uniq(ParametrisedModel[UniqParams]):
         self.g2 = p.gravity * (p.m2 * p.Lc2 + (p.m3 + mp) * p.L2)
         self.g3 = p.gravity * (p.m3 * p.Lc3 + mp * p.L3)
 
-    def _m11_terms(self, q: Sequence[float]) -> tuple[float, float, float]:
+    def m11_terms(self, q: Sequence[float]) -> tuple[float, float, float]:
         """M11 and its partial derivatives by q2 and q3."""
         p = self.params
         mp = p.payload
@@ -102,7 +102,7 @@ class Uniq(ParametrisedModel[UniqParams]):
         return m11, d2, d3
 
     def _mass_matrix(self, q: Sequence[float]) -> list[list[float]]:
-        m11, _, _ = self._m11_terms(q)
+        m11, _, _ = self.m11_terms(q)
         c3 = math.cos(q[2])
         m23 = self.m23_0 + self.e * c3
         m22 = self.m22_0 + 2.0 * self.e * c3
@@ -110,7 +110,7 @@ class Uniq(ParametrisedModel[UniqParams]):
         return [[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m23, m33]]
 
     def _bias(self, q: Sequence[float], v: Sequence[float]) -> list[float]:
-        _, d2, d3 = self._m11_terms(q)
+        _, d2, d3 = self.m11_terms(q)
         es3 = self.e * math.sin(q[2])
         c2 = math.cos(q[1])
         c23 = math.cos(q[1] + q[2])
@@ -125,7 +125,7 @@ class Uniq(ParametrisedModel[UniqParams]):
         return self.g2 * math.sin(q[1]) + self.g3 * math.sin(q[1] + q[2])
 
     def free_acceleration(self, q: Sequence[float], v: Sequence[float], tau: Sequence[float]) -> list[float]:
-        m11, d2, d3 = self._m11_terms(q)
+        m11, d2, d3 = self.m11_terms(q)
         s3, c3 = math.sin(q[2]), math.cos(q[2])
         c2 = math.cos(q[1])
         c23 = math.cos(q[1] + q[2])
@@ -148,7 +148,7 @@ class Uniq(ParametrisedModel[UniqParams]):
         ]
 
     def compiled_dynamics(self) -> tuple[str, tuple[float, ...]] | None:
-        """hil/plant/_step.c's "uniq" and its UniqK: what :meth:`_m11_terms`, :meth:`_mass_matrix`,
+        """hil/plant/_step.c's "uniq" and its UniqK: what :meth:`m11_terms`, :meth:`_mass_matrix`,
         :meth:`_bias` and :meth:`kernels` read."""
         p = self.params
         return "uniq", (p.I1, p.m2, p.I2a, p.I2t, p.m3, p.I3a, p.I3t, p.Lc2, p.L2, p.Lc3, p.L3, p.payload,
@@ -156,7 +156,7 @@ class Uniq(ParametrisedModel[UniqParams]):
 
     def kernels(self, viscous: Sequence[float], coulomb: Sequence[float],
                 inv_coulomb_velocity: Sequence[float]) -> Kernels:
-        """:meth:`free_acceleration` (with :meth:`_m11_terms`) and the friction, and the RK4 sub-step,
+        """:meth:`free_acceleration` (with :meth:`m11_terms`) and the friction, and the RK4 sub-step,
         in local floats. Only the shoulder and elbow angles enter M and b."""
         p = self.params
         mp = p.payload

@@ -82,9 +82,9 @@ class ArmModel:
     # ------------------------------------------------------------------ every period
     def _terms(self, q: Sequence[float], w: Sequence[float]) -> tuple[float, ...]:
         """M's four distinct entries (rotor inertia included), b and the friction: Uniq._mass_matrix,
-        Uniq._bias and :meth:`friction` as they write them, one _m11_terms for both."""
+        Uniq._bias and :meth:`friction` as they write them, one m11_terms for both."""
         u = self.model
-        m11, d2, d3 = u._m11_terms(q)
+        m11, d2, d3 = u.m11_terms(q)
         q1, q2 = q[1], q[2]
         c3 = math.cos(q2)
         e = u.e

@@ -340,8 +340,8 @@ class ModuleCard:
     def _controller(self, instant: float) -> None:
         assert self.dualport is not None
         got = self._inputs()
-        if isinstance(got, int):  # (a bad trajectory record counted twice, as the period always counted it)
-            self.bad_records += 1 if got < 2 else 2
+        if isinstance(got, int):  # a record that never checked: skip the period, counted once
+            self.bad_records += 1
             return
         g = self.g
         g.q, w_raw, g.w_observer, g.qd, g.wd, g.ad = got
@@ -370,11 +370,10 @@ class ModuleCard:
         g.t = self._time(instant)
         sensors = self._sensors()
         got = self._inputs()
-        if sensors is None:  # (a bad sensor record counted twice, as always)
-            self.bad_records += 1
+        if sensors is None:  # _sensors counted it
             return
-        if isinstance(got, int):  # (and a bad storage record)
-            self.bad_records += 1 if got < 2 else 2
+        if isinstance(got, int):
+            self.bad_records += 1
             return
         w_raw, g.w_observer, g.q, g.qd, g.wd, g.ad, g.tau = got
         self._filter(w_raw)

@@ -8,6 +8,8 @@ braked) and with all 4, every node its own process, servos on holding position; 
 emulated seconds per wall second (a) with the host waiting once for the whole stretch (the system
 alone) and (b) with the host taking its instant every sample (k T + T/2) and logging 20 signals,
 as the demo does; and the CPU seconds all processes spend per emulated second.
+It then measures the floor under those figures in the same run (bench/wake_floor.py): ten timed
+processes, the system's count, that only wait for each sample and send one frame.
 
 Paced: the same 4-axis system with ``time_mode = "paced"`` (the bus clock is the wall clock),
 measured from outside through python-can: an untimed listener records the bus-stamped SYNC and
@@ -33,12 +35,14 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import can
+import wake_floor
 
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
 from hil.host.session import Host
 from hil.host.system import System, TimeMode, load_system
 
 SYNC_COB = int(FunctionCode.SYNC)
+FLOOR_PROCESSES = 10  # the 4-axis system's timed processes: 4 cards, 4 drives, the plant, SYNC
 RPDO1_BASE = RPDO_BASES[0]
 
 
@@ -166,6 +170,10 @@ def main() -> None:
         print(f"CPU s per emulated s, 4 axes, system alone, {transport}: "
               + ", ".join(f"{role} {v:.3f}" for role, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
               + f"; total {sum(cpu.values()):.3f}")
+    floor_factor, floor_cpu = wake_floor.measure(FLOOR_PROCESSES, args.lockstep_seconds, 1e-3)
+    print(f"Floor (bench/wake_floor.py, this run): {FLOOR_PROCESSES} timed processes that only wait and send each "
+          f"sample: {floor_factor:.2f} x real time, {floor_cpu * FLOOR_PROCESSES / 1e-3:.3f} CPU s per emulated s "
+          f"({floor_cpu * 1e6:.1f} us per activation): no change inside the nodes goes below it", flush=True)
     if args.skip_paced:
         return
     print(f"\nPaced mode, 4 axes, 1 kHz, {args.paced_seconds:g} s each "

@@ -8,7 +8,8 @@ It starts the system (each card in current control with ``--torque`` N*m in its 
 amplifiers switch and the arm moves), lets ``--seconds`` of bus time run, and prints the real-time factor
 (emulated seconds per wall second) and the CPU seconds every role spends per emulated second (user +
 system time from /proc), with the load average before and after: on this shared machine the figures
-depend on what else runs.
+depend on what else runs. Last, the floor in the same run (bench/wake_floor.py): as many processes
+as the 8 kHz part has (an amplifier and a card per axis) that only wait every card period and send.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import wake_floor
 
 from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.bus.client import control
@@ -117,6 +120,11 @@ def main() -> None:
     for role, value in sorted(cpu.items(), key=lambda kv: -kv[1]):
         n = wakes.get(role, 0.0)
         print(f"    {role:16} {value:6.2f} {n:9,.0f} {value / n * 1e6 if n else 0.0:6.0f}")
+    bare = 2 * args.axes  # an amplifier and a card per axis, each woken every card period
+    factor, per_activation = wake_floor.measure(bare, min(args.seconds, 0.5), CARD_SAMPLE_PERIOD)
+    print(f"  floor (bench/wake_floor.py, this run): {bare} processes that only wait every card period and send "
+          f"one frame: {factor:.2f} x real time, {per_activation * bare / CARD_SAMPLE_PERIOD:.2f} CPU s per emulated "
+          f"s ({per_activation * 1e6:.1f} us per activation), before any model or the 1 ms nodes")
 
 if __name__ == "__main__":
     main()

@@ -58,7 +58,7 @@ from hil.joint_card.inputs import InputBuilder
 from hil.joint_card.reads import SampleReads
 from hil.joint_card.scaling import AxisScale
 from hil.joint_card.status import INT32_MAX, INT32_MIN, CardRecords, CardStats, clamp32, status_name
-from hil.joint_card.sync import SyncProducer
+from hil.joint_card.sync import CardSync
 from hil.joint_card.transfer import DownloadService
 from hil.loopstats import LoopStats
 from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest
@@ -186,8 +186,8 @@ class JointCard:
         # compute time of it (from the drive's feedback to the last frame sent)
         self.loop: LoopStats | None = None
         self._pending_sync: can.Message | None = None
-        self._producer = SyncProducer(axis, self.period, self.feedback_timeout, self.timebase, self.stats,
-                                      self.bus, self._recv_until, self._handle) if sync_producer else None
+        self._producer = CardSync(axis, self.period, self.feedback_timeout, self.timebase, self.stats,
+                                  self.bus, self._recv_until, self._handle) if sync_producer else None
         self._started = False
         self._uses_dac = False
         self._cycles: tuple[object, int] = (None, 0)  # (the model, its cycle_cost()): fixed by its parameters
@@ -282,7 +282,7 @@ class JointCard:
         self._send_nmt_start()
         if self.node_id is not None:  # boot-up
             self.bus.send(can.Message(arbitration_id=cob_id(HEARTBEAT_BASE, self.node_id), is_extended_id=False,
-                                   data=bytes([NmtState.INITIALISING])))
+                                      data=bytes([NmtState.INITIALISING])))
         if self.service is not None and self._use_thread:
             self.service.start()
         now = self.timebase.now()

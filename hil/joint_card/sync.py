@@ -32,9 +32,10 @@ def sync_stamped(t: float) -> can.Message:
     return can.Message(arbitration_id=SYNC_ID, is_extended_id=False, data=b"", timestamp=t)
 
 
-class SyncProducer:
-    """The grid and the echo state of one producing card; ``bus`` is the card's, ``recv_until`` and
-    ``handle`` its receive (with the stop check) and its handling of the other frames."""
+class CardSync:
+    """The grid and the echo state of one producing card (the SYNC node of its own is hil.sync_producer);
+    ``bus`` is the card's, ``recv_until`` and ``handle`` its receive (with the stop check) and its handling
+    of the other frames."""
 
     def __init__(self, axis: int, period: float, feedback_timeout: float, timebase: Timebase, stats: CardStats,
                  bus: can.BusABC, recv_until: Callable[[float], can.Message | None],

@@ -128,14 +128,7 @@ class PlantProcess:
             except struct.error:
                 pass
             else:
-                if -MAX_MOTOR_TORQUE <= torque <= MAX_MOTOR_TORQUE and joint not in self._braked:
-                    # _apply_torque's steady state inline (a valid torque, no brake to release): per frame
-                    self.plant.tau_motor[joint] = torque
-                    self.stats.torque_frames += 1
-                    periodic = self._periodic
-                    self._heard[joint] = periodic.index if periodic is not None else 0
-                else:
-                    self._apply_torque(joint, torque)
+                self._apply_torque(joint, torque)
                 return
         if msg.is_error_frame or msg.is_remote_frame:
             self.stats.ignored_frames += 1

@@ -57,10 +57,9 @@ from hil.servo_drive.link import SegmentLink
 from hil.uniq.link import (
     COMMAND_ID_BASE,
     SEGMENT,
-    SENSED_LAYOUT,
     CommandFlag,
-    SensedFlag,
     check_axis,
+    pack_sensed_values,
     parse_command_raw,
     sensed_frame,
 )
@@ -76,8 +75,6 @@ BAD_FRAMES_LOGGED = 3  # the first bad frames of a process are logged, the rest 
 MAX_SHAFT_VELOCITY = 1e4  # rad/s at the motor: a shaft frame beyond this (or NaN) is refused as a bad value
 # the command's flags tested as plain ints (an IntFlag operation costs microseconds at 8 kHz)
 _REVERSE, _REGEN, _SHUNT = CommandFlag.REVERSE.value, CommandFlag.REGEN.value, CommandFlag.SHUNT.value
-_POWERED = SensedFlag.POWERED.value
-_pack_sensed = SENSED_LAYOUT.pack_into  # link.pack_sensed_values's struct, bound once (8 kHz)
 
 
 @dataclass
@@ -130,7 +127,6 @@ class AmpProcess:
         self.timebase = timebase if timebase is not None else timebase_for(bus)
         self.stats = AmpStats()
         self._sensed = sensed_frame(axis)
-        self._sensed_data = self._sensed.data
         self._shaft_frames = 0
         self._base = (0.0, 0.0, 0.0)  # (angle rad, velocity rad/s, at s): the shaft state extrapolated
         self._has_base = False  # a usable shaft state came
@@ -206,6 +202,11 @@ class AmpProcess:
             set_wake([])
         return True
 
+    def _shaft_at(self, t: float) -> tuple[float, float]:
+        """The shaft state extrapolated to ``t`` from the plant's last one."""
+        angle, velocity, t0 = self._base
+        return angle + velocity * (t - t0), velocity
+
     def instant(self, index: int) -> float:
         assert self._origin_ns is not None
         return (self._origin_ns + index * self.period_ns) / 1e9
@@ -218,17 +219,16 @@ class AmpProcess:
         took ``s`` seconds of wall time from the wake-up (the card's convention, :meth:`UniqCard.step`)."""
         tb = self.timebase
         j = self.index
-        t = (self._origin_ns + j * self.period_ns) / 1e9  # type: ignore[operator]  # instant(j), started
+        t = self.instant(j)
         while (msg := tb.recv_until(t)) is not None:
             self._handle(msg)
         woke = perf_counter()
         if self._pending is not None:
             self._finish(self._pending)
         amp = self.amp
-        angle, velocity, t0 = self._base  # extrapolated to t
-        _pack_sensed(self._sensed_data, 0, angle + velocity * (t - t0), velocity, amp.current, amp.bus_voltage,
-                     amp.bus_current, amp.temperature, self._last_torque, amp.mean_current,
-                     _POWERED if amp.powered else 0)
+        angle, velocity = self._shaft_at(t)
+        pack_sensed_values(self._sensed, angle, velocity, amp.current, amp.bus_voltage, amp.bus_current,
+                           amp.temperature, self._last_torque, amp.powered, amp.mean_current)
         try:
             self.bus.send(self._sensed)
         except can.CanError:
@@ -268,8 +268,8 @@ class AmpProcess:
         else:
             self._missed()
         self._pending = None
-        angle, velocity, t0 = self._base  # extrapolated to t
-        torque = self.amp.advance(self.period, angle + velocity * (t - t0), velocity)
+        angle, velocity = self._shaft_at(t)
+        torque = self.amp.advance(self.period, angle, velocity)
         self._last_torque = torque
         self._torque_sum += torque
         self.stats.periods += 1

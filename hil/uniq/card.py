@@ -40,12 +40,12 @@ from hil.bus.timebase import Timebase, timebase_for
 from hil.memory import DriveMode, MapError, UniqFault
 from hil.memory.records import RecordWriter
 from hil.uniq.link import (
-    COMMAND_LAYOUT,
     SENSED_ID_BASE,
     CommandFlag,
     Sensed,
     check_axis,
     command_frame,
+    pack_command,
     parse_sensed,
 )
 from hil.uniq.params import (
@@ -78,7 +78,6 @@ _FAULT_FLAGS: dict[int, UniqFault] = {}
 #: the sensor structure's fields as the card writes them each sample, the whole record in its declaration's order
 SENSOR_FIELDS = ("motor_resolver", "coarse_resolver", "fine_resolver", "motor_temperature", "strain_torque",
                  "bus_voltage", "bus_current", "fault_status", "pwm", "regenerating", "sample_counter")
-_pack_command = COMMAND_LAYOUT.pack_into  # link.pack_command's struct, bound once (8 kHz)
 
 
 def _fault_flags(bits: int) -> UniqFault:
@@ -125,13 +124,13 @@ class UniqCard:
             raise MapError(f"{window.sensors.path}: the card writes the fields {', '.join(SENSOR_FIELDS)} in this "
                            f"order, the layout declares {', '.join(self._sensors.index)}")
         start = self._sensors.values
-        self._reading_words = tuple(start[3:7])  # the record's words for the readings until the first comes
-        self._counter = start[10]
+        readings = SENSOR_FIELDS.index("motor_temperature"), SENSOR_FIELDS.index("bus_current") + 1
+        self._reading_words = tuple(start[readings[0]:readings[1]])  # the readings' words until the first comes
+        self._counter = start[SENSOR_FIELDS.index("sample_counter")]
         self.current = params.current_loop()
         self.voltage = params.voltage_loop(routine)
         self.routine = routine
         self._command = command_frame(axis)
-        self._command_data = self._command.data
         self._sensed_id = SENSED_ID_BASE + axis
         self._undervoltage = UNDERVOLTAGE_FRACTION * params.bus.supply_voltage
         self._hot = params.motor.ambient + TEMPERATURE_RISE_LIMIT
@@ -230,8 +229,7 @@ class UniqCard:
         self._sensors.values = [resolver, coarse % WORDS, floor((joint - coarse) * WORDS) % WORDS, temperature,
                                 strain, bus_voltage, bus_current, faults, count, 1 if regen else 0, counter]
         self._sensors.store()
-        _pack_command(self._command_data, 0, count, (_REVERSE if reverse else 0) | (_REGEN_SHUNT if regen else 0),
-                      resolver)
+        pack_command(self._command, count, (_REVERSE if reverse else 0) | (_REGEN_SHUNT if regen else 0), resolver)
         try:
             self.bus.send(self._command)
         except can.CanError:

@@ -27,6 +27,22 @@ def wait_boot(proc: subprocess.Popen[bytes], bus: can.BusABC, timeout: float) ->
     raise TimeoutError(f"no boot-up or heartbeat of node {NODE} on {CHANNEL} within {timeout:.0f} s")
 
 
+def failures(text: str) -> str:
+    """The summary table and each failed check with its detail lines: what a CI log that shows only part
+    of the output must keep (the tail of a long report holds mostly passes)."""
+    lines = text.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith("hil conformance on")), 0)
+    kept = lines[start:start + 14]
+    for i, line in enumerate(lines):
+        if line.startswith("    FAIL  "):
+            kept.append(line)
+            for detail in lines[i + 1:]:
+                if not detail.startswith("          "):
+                    break
+                kept.append(detail)
+    return "\n".join(kept)[:8000] if len(kept) > 14 else text[-8000:]
+
+
 def test_conformance_suite_passes_on_vcan(processes, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     with can.Bus(interface="socketcan", channel=CHANNEL) as bus:
         drive = processes.hil("drive", "--axis", str(NODE), "--can", f"socketcan:{CHANNEL}",
@@ -37,7 +53,7 @@ def test_conformance_suite_passes_on_vcan(processes, tmp_path: Path) -> None:  #
                           "--node", str(NODE), "--report", str(report)], capture_output=True, timeout=limit(240))
     text = out.stdout.decode(errors="replace")
     print(text)  # the checks run on vcan0, each with its clause (make test-socketcan shows it with -s)
-    assert out.returncode == 0, f"{text[-8000:]}\n{out.stderr.decode(errors='replace')[-3000:]}"
+    assert out.returncode == 0, f"{failures(text)}\n{out.stderr.decode(errors='replace')[-3000:]}"
     summary = report.with_suffix(".txt").read_text()
     assert f"hil conformance on socketcan:{CHANNEL}:" in summary
     assert f"node {NODE}: PASS" in summary

@@ -23,10 +23,11 @@ Definitions, the same for every timed node (SYNC producer, drives, cards, plant)
 The window is the last ``window`` seconds of wall time, kept as ``slots`` fixed histograms of
 one slot length each (log-linear bins: 1 us wide below 64 us, then 32 per octave, so a
 percentile is within 1/32 of the true value): a sample costs a few integer operations and two
-array increments, nothing grows; a slot expiring costs one pass over its bins once per slot
-length. With a ``path`` the figures are published every ``publish_every`` seconds of wall time,
-as JSON that ``hil status`` reads, copied into a file made before the loop starts and mapped into
-the node (:class:`_MappedFile`): the loop makes no system call to publish.
+array increments, nothing grows; a slot expiring costs a C pass over its bins and a Python step
+per nonzero bin, once per slot length (a sample that pays it must still fit its period). With a
+``path`` the figures are published every ``publish_every`` seconds of wall time, as JSON that
+``hil status`` reads, copied into a file made before the loop starts and mapped into the node
+(:class:`_MappedFile`): the loop makes no system call to publish.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ import os
 import time
 from array import array
 from collections.abc import Callable
+from itertools import compress
 from pathlib import Path
 from typing import Any
 
@@ -221,15 +223,16 @@ class LoopStats:
     def _advance(self, now: float) -> None:
         """Move to the slot that ``now`` falls in, emptying every slot that expired on the way."""
         steps = min(self.slots, 1 + int((now - self._slot_end) / self.slot_length))
+        hist, total = self._hist, self._total
         for _ in range(steps):
             self._slot = (self._slot + 1) % self.slots
             s = self._slot
             base = s * NBINS
-            hist, total = self._hist, self._total
-            for i in range(NBINS):
-                n = hist[base + i]
-                if n:
-                    total[i] -= n
+            expired = hist[base:base + NBINS]
+            # only its few nonzero bins, found by a C loop: a Python pass over all NBINS cost ~50 us
+            # once a second in every node, enough to make another axis's command miss its SYNC
+            for i in compress(range(NBINS), expired):
+                total[i] -= expired[i]
             hist[base:base + NBINS] = self._zero
             self._slot_samples[s] = self._slot_late[s] = self._slot_missed[s] = 0
             self._slot_max[s] = 0.0
@@ -247,7 +250,7 @@ class LoopStats:
             return None
         rank = max(1, math.ceil(q * n))
         seen = 0
-        for i, count in enumerate(self._total):
+        for i, count in enumerate(self._total):  # loop times crowd the low bins: it ends early
             seen += count
             if seen >= rank:
                 return min(bin_upper(i) * 1e-6, self.window_max())

@@ -37,6 +37,7 @@ from hil.vme.modules import (
     Monitor,
     Observer,
 )
+from hil.vme.mover import Mover
 from hil.vme.trajectory import Trajectory
 
 log = logging.getLogger("hil.vme")
@@ -99,6 +100,7 @@ class Cage:
         self.io = IoProgram(len(self.axes), period)
         self.observer = Observer(model, period, self.joints)
         self.trajectory = trajectory
+        self.mover = Mover(mem, trajectory, period)  # the host's move requests, as the split cage's module takes them
         self.controller = Controller(cfg, model, self.joints)
         self.logger = DataLogger()
         self.model = model
@@ -122,9 +124,10 @@ class Cage:
         self.controller.seq = 0
         self.trajectory_seq = 0
 
-    def desired(self, t: float) -> None:
-        """The trajectory generator's step: the driven joints' (q, w, a) at ``t``."""
-        q, w, a = self.trajectory.at(t)
+    def desired(self, t: float, n: int | None = None) -> None:
+        """The trajectory generator's step: the driven joints' (q, w, a) at ``t`` (period ``n``: the
+        mover's plan, the path until a move is requested)."""
+        q, w, a = self.trajectory.at(t) if n is None else self.mover.plan.at(self.mover.time(n, t))
         g = self.storage
         if self.joints == (0, 1, 2):  # (the trajectory's lists are its own, new at every step)
             g.qd, g.wd, g.ad = q, w, a
@@ -160,7 +163,9 @@ class Cage:
             return
         self.io.run(g, sensors)
         self.observer.run(g)
-        self.desired(g.t)
+        n = round(g.t / self.period)
+        self.mover.poll(n, g.t)
+        self.desired(g.t, n)
         g.seq += 1
         self.dualport.command(self.controller.run(g))
         self.logger.run(g)

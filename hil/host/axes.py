@@ -27,6 +27,7 @@ from hil.host.transfer import resolve_model_name
 from hil.joint_card.converters import LSB, volts_to_code
 from hil.joint_card.scaling import AxisScale
 from hil.memory import AlgorithmControl, CardFault, CardState, ControlMode, GlobalMemory, ServoRequest
+from hil.memory.records import RecordWriter
 
 
 def _command(mem: GlobalMemory, axis: int):  # type: ignore[no-untyped-def]
@@ -68,6 +69,49 @@ def set_setpoint(
     sc = _scale(axis, scale)
     _command(mem, axis).write(setpoint_position=sc.to_counts(position),
                               setpoint_velocity=sc.velocity_to_counts(velocity))
+
+
+class SetpointWriter:
+    """One axis's position and velocity setpoints written every sample (a trajectory's play), as
+    :func:`set_setpoint` writes them: converted with the axis's scale, the command's other fields kept.
+
+    The command is stored whole by a :class:`~hil.memory.records.RecordWriter` (seq + 1, the fields, a
+    fresh CRC, one call), from the fields of the copy this writer stored last; when the words hold
+    anything else (another writer's command, e.g. ``hil host servo off``, or a torn one), its fields are
+    read first through the record's checked ``read()``, as the record's ``write()`` reads them. A count
+    outside the fields' ranges goes through ``write()`` itself: its errors, unchanged.
+    """
+
+    __slots__ = ("_a", "_b", "_last", "_mm", "_p", "_p_range", "_to_counts", "_v", "_v_range",
+                 "_velocity_to_counts", "_view", "_writer")
+
+    def __init__(self, mem: GlobalMemory, axis: int, scale: AxisScale | None = None) -> None:
+        sc = _scale(axis, scale)
+        self._view = view = _command(mem, axis)
+        self._writer = RecordWriter(view)
+        self._p, self._v = self._writer.index["setpoint_position"], self._writer.index["setpoint_velocity"]
+        self._p_range = view.info("setpoint_position").raw_range
+        self._v_range = view.info("setpoint_velocity").raw_range
+        self._to_counts, self._velocity_to_counts = sc.to_counts, sc.velocity_to_counts
+        self._mm = mem.mapping
+        self._a = 2 * view.address
+        self._b = self._a + view.spec.size
+        self._last = b""  # the record's words as this writer stored them last
+
+    def write(self, position: float, velocity: float = 0.0) -> None:
+        """Position [joint unit] and velocity [joint unit/s] setpoints, as one consistent record."""
+        p, v = self._to_counts(position), self._velocity_to_counts(velocity)
+        (p_lo, p_hi), (v_lo, v_hi) = self._p_range, self._v_range
+        if not (type(p) is int and p_lo <= p <= p_hi and type(v) is int and v_lo <= v <= v_hi):
+            self._view.write(setpoint_position=p, setpoint_velocity=v)  # the checked path refuses it
+            return
+        mm, values = self._mm, self._writer.values
+        if mm[self._a : self._b] != self._last:  # written since by another writer (or never by this one)
+            values[:] = self._view.read()[1:]  # after seq
+        values[self._p] = p
+        values[self._v] = v
+        self._writer.store()
+        self._last = mm[self._a : self._b]
 
 
 def set_feedforward(mem: GlobalMemory, axis: int, volts: float) -> None:

@@ -102,6 +102,7 @@ class Host:
         self.mem = GlobalMemory.open(system.memory, side="host")
         self.scales = {ax.axis: axis_scale(system, ax) for ax in system.axes}
         self.limits = {ax.axis: JointLimits.of(ax.limits) for ax in system.axes}
+        self._setpoints: dict[int, axes_api.SetpointWriter] = {}  # axis -> its writer, made at its first write
         self.nodes: dict[int, NodeWatch] = {}
         ids = [ax.drive_node for ax in system.axes] + [ax.card_node for ax in system.axes if ax.card_node]
         filters = [{"can_id": base + n, "can_mask": COB_ID_MASK, "extended": False}
@@ -402,10 +403,14 @@ class Host:
     def set_setpoints(self, positions: Mapping[int, float], velocities: Mapping[int, float] | None = None) -> None:
         """Write position (and velocity feed-forward) setpoints, joint units, into the command blocks."""
         for axis, q in positions.items():
-            sc = self.scales[axis]
             v = 0.0 if velocities is None else float(velocities.get(axis, 0.0))
-            self.mem.card(axis - 1).command.write(setpoint_position=sc.to_counts(q),
-                                                  setpoint_velocity=sc.velocity_to_counts(v))
+            self._setpoint_writer(axis).write(q, v)
+
+    def _setpoint_writer(self, axis: int) -> axes_api.SetpointWriter:
+        writer = self._setpoints.get(axis)
+        if writer is None:
+            writer = self._setpoints[axis] = axes_api.SetpointWriter(self.mem, axis, self.scales[axis])
+        return writer
 
     def servo_on(self, axes: Iterable[int] | None = None, wait: bool = True, timeout: float = 1.0) -> None:
         """Servo on, holding the present position (setpoint = actual), position control."""
@@ -460,9 +465,12 @@ class Host:
         off = [a for a in trajectory.axes if not self.servo_is_on(a)]
         if off:
             raise HostError(f"axes {off} are not servo on (hil host servo on); nothing moved")
-        for k in range(trajectory.samples):
-            self.set_setpoints({a: float(trajectory.positions[k, i]) for i, a in enumerate(trajectory.axes)},
-                               {a: float(trajectory.velocities[k, i]) for i, a in enumerate(trajectory.axes)})
+        writers = [self._setpoint_writer(a) for a in trajectory.axes]
+        # rows as lists of floats (the values float() gives), each axis's writer in order: set_setpoints'
+        # writes without the two dicts per sample
+        for positions, velocities in zip(trajectory.positions.tolist(), trajectory.velocities.tolist(), strict=True):
+            for writer, q, v in zip(writers, positions, velocities, strict=True):
+                writer.write(q, v)
             self.tick()
         self.run(settle)
 

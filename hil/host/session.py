@@ -123,6 +123,8 @@ class Host:
         self.logger: SignalLogger | None = None
         self._hooks: list[Callable[[Host], None]] = []
         self._restarted: queue.SimpleQueue[Node] = queue.SimpleQueue()
+        self._restart_pending = False  # set after each put: tick() tests it without a call per sample
+        self._status_views: dict[int, Any] = {}  # axis -> its card's status view, found at its first read
         self._reattach: dict[int, int] = {}  # axis -> the status seq its dead card left
         self.recorder: Node | None = None
         self._closed = False
@@ -150,7 +152,7 @@ class Host:
             if download:
                 host.download_all()
             if supervise:
-                launcher.on_restart = host._restarted.put
+                launcher.on_restart = host._on_restart
                 launcher.supervise_in_thread()
             return host
         except BaseException:
@@ -279,7 +281,7 @@ class Host:
             while (msg := self.clock.recv_until(deadline)) is not None:
                 self._on_frame(msg)
             self.k = target
-            if not self._restarted.empty() or self._reattach:
+            if self._restart_pending or self._reattach:
                 self._handle_restarts()
             for hook in list(self._hooks):
                 hook(self)
@@ -322,7 +324,11 @@ class Host:
 
     # ------------------------------------------------------------------ readiness
     def card_status(self, axis: int) -> Any:
-        return self.mem.card(axis - 1).status.read()
+        view = self._status_views.get(axis) if type(axis) is int else None  # (1.0 is refused by mem.card)
+        if view is None:
+            view = self.mem.card(axis - 1).status
+            self._status_views[axis] = view
+        return view.read()
 
     def not_ready(self) -> list[str]:
         """Why the cards are not ready yet (empty when every card runs and has heard its drive)."""
@@ -358,7 +364,13 @@ class Host:
             if ax.firmware is not None:
                 self.download(ax.axis, ax.firmware.model, ax.firmware.params)
 
+    def _on_restart(self, node: Node) -> None:
+        """The supervision thread's news of a restarted node: handled at the next instant."""
+        self._restarted.put(node)
+        self._restart_pending = True
+
     def _handle_restarts(self) -> None:
+        self._restart_pending = False  # before the queue is drained: a restart put meanwhile is seen next time
         while not self._restarted.empty():
             node = self._restarted.get()
             if node.role is Role.CARD and node.axis is not None:

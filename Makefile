@@ -1,5 +1,5 @@
 # One command for the main job, one for the tests; both make .venv when it is missing.
-PYTHON ?= python3
+PYTHON ?= $(shell tools/pick-python)
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed

@@ -27,15 +27,17 @@ from hil.host.logger import SignalLogger
 from hil.joint_card.scaling import AxisScale
 from hil.memory import ConsistencyError, ControlMode, GlobalMemory, remove
 from hil.memory.errors import FieldValueError
+from hil.memory.records import RecordWriter
 
 AXES = 4
 SCALES = {ax: AxisScale.for_axis(ax) for ax in range(1, AXES + 1)}
 SAMPLES = 200
 #: calls per sample of SignalLogger.sample, 20 signals of 4 axes: 7 when this test was written, 108.6 before
 MAX_LOGGER_CALLS = 10
-#: calls per setpoint write of one axis (conversions, store): 8 when this test was written; set_setpoint's
-#: checked write (what Host.set_setpoints called before) makes 22
-MAX_WRITE_CALLS = 10
+#: calls per setpoint write of one axis (conversions, store), with hil/memory/_frame.c built and without
+#: (HIL_PURE_PYTHON=1): 8 and 11 when this test was written; set_setpoint's checked write (what
+#: Host.set_setpoints called before) makes 22
+MAX_WRITE_CALLS = {True: 10, False: 13}
 _names = itertools.count()
 
 
@@ -96,13 +98,15 @@ def test_a_logged_sample_makes_few_calls(mem_name: str) -> None:
 def test_a_setpoint_write_makes_few_calls(mem_name: str) -> None:
     with GlobalMemory.create(mem_name, axes=AXES) as host:
         writers = [axes_api.SetpointWriter(host, ax, SCALES[ax]) for ax in SCALES]
+        compiled = RecordWriter(host.card(0).command).compiled  # the store the writers' RecordWriter runs
         calls = 0
         for k in range(SAMPLES):
             calls += _calls(_write_all, writers, 0.001 * k)
         assert host.card(3).command.read().setpoint_position == SCALES[4].to_counts(0.001 * (SAMPLES - 1))
     per_write = calls / SAMPLES / AXES
-    print(f"\n{per_write:.1f} calls per setpoint write")
-    assert per_write <= MAX_WRITE_CALLS, f"{per_write:.1f} calls per write, at most {MAX_WRITE_CALLS}"
+    budget = MAX_WRITE_CALLS[compiled]
+    print(f"\n{per_write:.1f} calls per setpoint write (record store compiled: {compiled})")
+    assert per_write <= budget, f"{per_write:.1f} calls per write, at most {budget}"
 
 
 def _outcome(call: Callable[[], object]) -> str:

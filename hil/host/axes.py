@@ -1,12 +1,14 @@
 """Small host API over a card's command and status blocks (docs/card.md, "Host API").
 
-    from hil.host.axes import servo_on, set_mode, set_setpoint, read_status, wait_until
+    from hil.host.axes import SetpointWriter, servo_on, set_mode, set_setpoint, read_status, wait_until
     with GlobalMemory.open("lab") as mem:
         set_mode(mem, 1, "POSITION")
         servo_on(mem, 1)
         wait_until(mem, 1, lambda s: s.servo_active, timeout=1.0)
         set_setpoint(mem, 1, 1.0)            # rad (joint side), converted with AxisScale.for_axis(1)
         print(read_status(mem, 1).position)
+        writer = SetpointWriter(mem, 1)      # the same write, every sample of a trajectory (Host.play)
+        writer.write(1.0, 0.0)
 
 Axes are numbered from 1 (card window ``axis - 1``). Positions and velocities are in joint units
 (rad, or m for a prismatic joint); the memory carries encoder counts, converted with an

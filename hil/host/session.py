@@ -324,7 +324,7 @@ class Host:
 
     # ------------------------------------------------------------------ readiness
     def card_status(self, axis: int) -> Any:
-        view = self._status_views.get(axis) if type(axis) is int else None  # (1.0 is refused by mem.card)
+        view = self._status_views.get(axis) if type(axis) is int else None  # 1.0 etc.: mem.card refuses it
         if view is None:
             view = self.mem.card(axis - 1).status
             self._status_views[axis] = view

@@ -21,7 +21,6 @@ import statistics
 import struct
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import timeit
@@ -29,6 +28,8 @@ from collections.abc import Callable
 from typing import Any
 
 import can
+
+from hil.rundir import scratch_run_dir
 
 SEQ = struct.Struct("<Q")
 BusMaker = Callable[[], can.BusABC]
@@ -221,7 +222,7 @@ def main() -> None:
     parser.add_argument("--fanout", type=int, default=8)
     parser.add_argument("--variant", choices=["all", "pure"], default="all", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-"))
+    os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-bench-")))
     if args.variant == "pure":  # run by the parent with HIL_PURE_PYTHON=1: prints one JSON line
         print(json.dumps(measure_hil("ring", args, fanout=False)))
         return

@@ -32,7 +32,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-campaign-"))
+from hil.rundir import scratch_run_dir  # noqa: E402
+
+os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-bench-campaign-")))
 
 import numpy as np  # noqa: E402
 

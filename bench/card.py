@@ -85,12 +85,12 @@ def bench_download(repeats: int) -> None:
     import statistics
     import subprocess
     import sys
-    import tempfile
 
     from hil.host.transfer import DownloadRefused, download, download_image
     from hil.memory import GlobalMemory, remove
+    from hil.rundir import scratch_run_dir
 
-    run_dir = tempfile.mkdtemp(prefix="hil-bench-card-")
+    run_dir = str(scratch_run_dir("hil-bench-card-"))
     os.environ["HIL_RUN_DIR"] = run_dir
     name = f"benchcard{os.getpid()}"
     mem = GlobalMemory.create(name, axes=1)

@@ -24,14 +24,15 @@ import os
 import signal
 import statistics
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-failures-"))
+from hil.rundir import scratch_run_dir  # noqa: E402
+
+os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-failures-")))
 
 from hil.host.session import Host  # noqa: E402
 from hil.host.system import System, load_system  # noqa: E402

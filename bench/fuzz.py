@@ -29,7 +29,6 @@ import argparse
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -37,7 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT / "tests" / "fuzz"))
-os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-fuzz-"))
+from hil.rundir import scratch_run_dir  # noqa: E402
+
+os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-fuzz-")))
 
 from fuzz_inputs import fuzz_cli, fuzz_image, fuzz_memory, fuzz_system  # noqa: E402
 from fuzz_targets import (  # noqa: E402

@@ -34,7 +34,6 @@ import argparse
 import dataclasses
 import os
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -42,7 +41,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-soak-"))
+from hil.rundir import scratch_run_dir  # noqa: E402
+
+os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-soak-")))
 
 import can  # noqa: E402
 

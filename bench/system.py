@@ -27,7 +27,6 @@ import multiprocessing as mp
 import os
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ import wake_floor
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
 from hil.host.session import Host
 from hil.host.system import System, TimeMode, load_system
+from hil.rundir import scratch_run_dir
 
 SYNC_COB = int(FunctionCode.SYNC)
 FLOOR_PROCESSES = 10  # the 4-axis system's timed processes: 4 cards, 4 drives, the plant, SYNC
@@ -152,7 +152,7 @@ def main() -> None:
     ap.add_argument("--skip-paced", action="store_true")
     ap.add_argument("--skip-baseline", action="store_true", help="measure the ring transport only")
     args = ap.parse_args()
-    os.environ.setdefault("HIL_RUN_DIR", tempfile.mkdtemp(prefix="hil-bench-"))
+    os.environ.setdefault("HIL_RUN_DIR", str(scratch_run_dir("hil-bench-")))
     load = os.getloadavg()
     print(f"System bench on {os.cpu_count()} CPUs, load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     transports = ["ring"] if args.skip_baseline else ["ring", "relay"]

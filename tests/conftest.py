@@ -8,15 +8,16 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 from support import start_bus_process, stop_process
 
+from hil.rundir import scratch_run_dir
+
 # Every test run gets its own run directory, so buses and memories never meet a user's.
-_RUN_DIR = Path(tempfile.mkdtemp(prefix="hil-test-"))
+_RUN_DIR = scratch_run_dir("hil-test-")  # in memory where the machine allows (hil.rundir)
 os.environ["HIL_RUN_DIR"] = str(_RUN_DIR)
 
 

@@ -37,7 +37,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import traceback
@@ -55,7 +54,7 @@ from hil.errors import HilError
 from hil.host.logger import SignalLogger
 from hil.host.session import Host
 from hil.host.system import System, load_system
-from hil.rundir import ENV_VAR, run_dir
+from hil.rundir import ENV_VAR, scratch_run_dir
 
 STATUS_OK = "ok"
 STATUS_FAILED = "failed"
@@ -230,7 +229,7 @@ def run_isolated(spec: RunSpec, out_dir: str | Path) -> dict[str, Any]:
     proc: subprocess.Popen[bytes] | None = None
     own: Path | None = None
     try:  # also on Ctrl-C: nothing of the run's session and no directory of it outlives it
-        own = Path(tempfile.mkdtemp(prefix=f"campaign-{spec.run_id[:8]}-", dir=run_dir()))
+        own = scratch_run_dir(f"campaign-{spec.run_id[:8]}-")
         spawned = time.monotonic()
         proc = _start(out, own)
         try:

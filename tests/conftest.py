@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 from support import start_bus_process, stop_process
 
+from hil.memory import remove
 from hil.rundir import scratch_run_dir
 
 # Every test run gets its own run directory, so buses and memories never meet a user's.
@@ -23,6 +24,19 @@ os.environ["HIL_RUN_DIR"] = str(_RUN_DIR)
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     shutil.rmtree(_RUN_DIR, ignore_errors=True)
+
+
+_mem_names = itertools.count()
+
+
+@pytest.fixture
+def mem_name() -> Iterator[str]:
+    """A global memory name of this test's own, its file removed after the test however it ends."""
+    name = f"t{os.getpid()}-{next(_mem_names)}"
+    try:
+        yield name
+    finally:
+        remove(name)
 
 
 @pytest.fixture

@@ -11,16 +11,12 @@ before these cuts and 28.4 after (~18 of them the bus client's wait to the insta
 from __future__ import annotations
 
 import functools
-import itertools
 import math
-import os
 import random
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from types import FrameType
 from typing import Any
-
-import pytest
 
 from hil.host import axes as axes_api
 from hil.host.logger import SignalLogger
@@ -38,18 +34,6 @@ MAX_LOGGER_CALLS = 10
 #: (HIL_PURE_PYTHON=1): 8 and 11 when this test was written; set_setpoint's checked write (what
 #: Host.set_setpoints called before) makes 22
 MAX_WRITE_CALLS = {True: 10, False: 13}
-_names = itertools.count()
-
-
-@pytest.fixture
-def mem_name() -> Iterator[str]:
-    name = f"tcost{os.getpid()}-{next(_names)}"
-    try:
-        yield name
-    finally:
-        remove(name)
-
-
 def _calls(work: Callable[..., None], *args: Any) -> int:
     """Calls made inside ``work(*args)`` (its own call and that of sys.setprofile(None) not counted)."""
     calls = -2

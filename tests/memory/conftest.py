@@ -1,25 +1,12 @@
-"""Fixtures of the memory tests: a fresh named memory that is always removed."""
+"""Fixtures of the memory tests: a fresh memory on the name tests/conftest.py's ``mem_name`` gives."""
 
 from __future__ import annotations
 
-import itertools
-import os
 from collections.abc import Iterator
 
 import pytest
 
-from hil.memory import GlobalMemory, remove
-
-_names = itertools.count()
-
-
-@pytest.fixture
-def mem_name() -> Iterator[str]:
-    name = f"t{os.getpid()}-{next(_names)}"
-    try:
-        yield name
-    finally:
-        remove(name)
+from hil.memory import GlobalMemory
 
 
 @pytest.fixture

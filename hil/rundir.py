@@ -17,7 +17,7 @@ def default_run_dir() -> Path:
     on a disk filesystem the first write to a page the kernel has cleaned waits for the filesystem (ext4's
     page fault handler and its journal). Paced, that stalled every card of the 4-axis system for 5-8 ms now
     and then: 17-58 missed samples a minute with the run directory on this machine's ext4 /tmp, 3 on tmpfs
-    (docs/architecture.md, "The interpreter and the run directory")."""
+    (docs/architecture.md, "Latest: the interpreter and the run directory")."""
     if xdg := os.environ.get("XDG_RUNTIME_DIR"):
         return Path(xdg) / "hil"
     if SHM.is_dir() and os.access(SHM, os.W_OK | os.X_OK):

@@ -12,7 +12,8 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -118,3 +119,19 @@ def unique_name(prefix: str) -> str:
 
 
 _counter = 0
+
+
+@contextmanager
+def uniq_tool_memories(prefix: str) -> Iterator[tuple[Any, Any]]:
+    """Two UNIQ-layout memories opened as tool (every record layout there, every record writable), closed
+    and removed however the block ends."""
+    from hil.memory import GlobalMemory, remove
+
+    names = [unique_name(prefix) for _ in range(2)]
+    mems = [GlobalMemory.create(n, axes=2, card_layout="uniq", side="tool") for n in names]
+    try:
+        yield mems[0], mems[1]
+    finally:
+        for m, n in zip(mems, names, strict=True):
+            m.close()
+            remove(n)

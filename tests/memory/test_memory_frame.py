@@ -5,7 +5,6 @@ compared after every store; a value struct refuses is refused by both, with noth
 from __future__ import annotations
 
 import importlib.util
-import itertools
 import os
 import random
 import struct
@@ -15,8 +14,9 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from support import uniq_tool_memories
 
-from hil.memory import GlobalMemory, remove
+from hil.memory import GlobalMemory
 from hil.memory import records as records_module
 from hil.memory.addrmap import FieldInfo
 from hil.memory.records import RecordWriter
@@ -26,20 +26,13 @@ needs_compiled = pytest.mark.skipif(records_module._frame is None, reason="hil.m
                                     "(setup.py found no C compiler) or HIL_PURE_PYTHON is set")
 RECORDS = ["card0.command", "card0.status", "card0.mailbox_h2c", "card0.log_card", "card0.sensors", "card0.dpram",
            "exchange1", "log0[3]", "download.request", "download.status"]
-_names = itertools.count()
 
 
 @pytest.fixture
 def pair() -> Iterator[tuple[GlobalMemory, GlobalMemory]]:
     """Two uniq memories opened as tool: every record layout, every record writable."""
-    names = [f"frm{os.getpid()}-{next(_names)}" for _ in range(2)]
-    mems = [GlobalMemory.create(n, axes=2, card_layout="uniq", side="tool") for n in names]
-    try:
-        yield mems[0], mems[1]
-    finally:
-        for m, n in zip(mems, names, strict=True):
-            m.close()
-            remove(n)
+    with uniq_tool_memories("frm") as mems:
+        yield mems
 
 
 def _value(f: FieldInfo, rng: random.Random) -> Any:

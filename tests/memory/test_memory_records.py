@@ -2,33 +2,24 @@
 
 from __future__ import annotations
 
-import itertools
-import os
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support import uniq_tool_memories
 
-from hil.memory import GlobalMemory, RecordView, remove
+from hil.memory import GlobalMemory, RecordView
 from hil.memory.addrmap import FieldInfo
 from hil.memory.errors import MemoryFault
-
-_names = itertools.count()
 
 
 @pytest.fixture(scope="module")
 def pair() -> Iterator[tuple[GlobalMemory, GlobalMemory]]:
     """Two uniq memories opened as tool: every record layout, every record writable."""
-    names = [f"rec{os.getpid()}-{next(_names)}" for _ in range(2)]
-    mems = [GlobalMemory.create(n, axes=2, card_layout="uniq", side="tool") for n in names]
-    try:
-        yield mems[0], mems[1]
-    finally:
-        for m, n in zip(mems, names, strict=True):
-            m.close()
-            remove(n)
+    with uniq_tool_memories("rec") as mems:
+        yield mems
 
 
 RECORDS = ["card0.command", "card0.status", "card0.mailbox_h2c", "card0.mailbox_c2h", "card0.log_card",

@@ -61,28 +61,18 @@ def test_torn_reads_never_pass_the_protocol_and_do_tear_without_it(processes: ob
         assert bypass["torn"] > 0, bypass  # the check can fail: without the protocol, reads tear
 
 
-def test_word_by_word_writer_is_rejected_until_whole(processes: object, mem_name: str) -> None:
-    """A 16-bit writer storing one word per cycle: the checksum rejects every half-written copy."""
+@pytest.mark.parametrize("read", ["checked", "group"])
+def test_word_by_word_writer_is_rejected_until_whole(processes: object, mem_name: str, read: str) -> None:
+    """A 16-bit writer storing one word per cycle: the checksum rejects every half-written copy, read as the
+    record (``checked``) or through a RecordGroup (``group``: one CRC over two records, the half-written
+    copies retried through the record's own read)."""
     with GlobalMemory.create(mem_name, axes=1, side="tool") as mem:
         mem.card(0).status.write(**record_for(0))
         w = start(processes, "writer", mem_name, "60", "words")
-        r = result(start(processes, "reader", mem_name, "30", "checked", "retries"), timeout=60)
+        r = result(start(processes, "reader", mem_name, "30", read, "retries"), timeout=60)
         result(w, timeout=60)
         assert r["torn"] == 0, r
         assert r["retries"] > 0, r  # half-written copies were seen and refused
-        assert r["changes"] >= CHANGES, r
-
-
-def test_a_record_group_refuses_every_half_written_copy_as_the_record_does(processes: object, mem_name: str) -> None:
-    """The same word-by-word writer, read through a RecordGroup (one CRC over two records): no torn copy passes,
-    the half-written ones are retried through the record's own read."""
-    with GlobalMemory.create(mem_name, axes=1, side="tool") as mem:
-        mem.card(0).status.write(**record_for(0))
-        w = start(processes, "writer", mem_name, "60", "words")
-        r = result(start(processes, "reader", mem_name, "30", "group", "retries"), timeout=60)
-        result(w, timeout=60)
-        assert r["torn"] == 0, r
-        assert r["retries"] > 0, r
         assert r["changes"] >= CHANGES, r
 
 

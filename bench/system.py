@@ -15,7 +15,8 @@ Paced: the same 4-axis system with ``time_mode = "paced"`` (the bus clock is the
 measured from outside through python-can: an untimed listener records the bus-stamped SYNC and
 every axis's RPDO1 (its per-sample command). Cycle jitter = |interval between consecutive SYNCs -
 T| (median, p99, max). A sample is missed when some axis's RPDO1 does not arrive between its SYNC
-and the next. The same paced run is repeated beside two CPU-bound processes.
+and the next; the missed periods are also counted as runs of consecutive ones (a stall of the whole
+system misses several in a row). The same paced run is repeated beside two CPU-bound processes.
 """
 
 from __future__ import annotations
@@ -129,16 +130,24 @@ def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> d
     missed = 0
     seen: set[int] = set()
     counting = False
-    for _t, cob in frames:
+    streaks: list[tuple[float, int]] = []  # (start, length) of each run of consecutive missed periods
+    streak = 0
+    for t, cob in frames:
         if cob == SYNC_COB:
             if counting and len(seen) < len(nodes):
                 missed += 1
+                streak += 1
+            elif streak:
+                streaks.append((max(0.0, t - (streak + 1) * period - syncs[0]), streak))
+                streak = 0
             seen = set()
             counting = True
         else:
             seen.add(cob)
+    if streak:
+        streaks.append((syncs[-1] - streak * period - syncs[0], streak))
     periods = max(0, len(syncs) - 1)
-    return {"syncs": len(syncs), "periods": periods, "missed": missed,
+    return {"syncs": len(syncs), "periods": periods, "missed": missed, "streaks": streaks,
             "median_us": statistics.median(jitter) * 1e6 if jitter else float("nan"),
             "p99_us": percentile(jitter, 0.99) * 1e6 if jitter else float("nan"),
             "max_us": max(jitter) * 1e6 if jitter else float("nan"),
@@ -185,6 +194,11 @@ def main() -> None:
         print(f"{transport:>6}, {beside:>20}: SYNCs {r['syncs']}, mean period {r['mean_period_us']:.1f} us; "
               f"jitter median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us, max {r['max_us']:.1f} us; "
               f"missed samples {r['missed']} of {r['periods']}", flush=True)
+        if r["streaks"]:  # a stall misses periods in a row; scattered single misses are a different cause
+            longest = max(n for _, n in r["streaks"])
+            first = ", ".join(f"{t:.3f}" for t, _ in r["streaks"][:5])
+            print(f"{'':>30}in {len(r['streaks'])} runs of consecutive periods (the longest {longest}); "
+                  f"the first at t = {first} s from the first SYNC", flush=True)
 
 
 if __name__ == "__main__":

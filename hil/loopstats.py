@@ -229,8 +229,8 @@ class LoopStats:
             s = self._slot
             base = s * NBINS
             expired = hist[base:base + NBINS]
-            # only its few nonzero bins, found by a C loop: a Python pass over all NBINS cost ~50 us
-            # once a second in every node, enough to make another axis's command miss its SYNC
+            # only its few nonzero bins, found by a C loop: a Python pass over all NBINS cost ~100 us
+            # once a second in every real-time node, inside a sample
             for i in compress(range(NBINS), expired):
                 total[i] -= expired[i]
             hist[base:base + NBINS] = self._zero

@@ -33,6 +33,25 @@ void scara_kernel(const Stepper *s, const double *q, const double *w, const doub
     x[3] = (c13 * r1 + c23 * r2 + c33 * n3) * inv_det;
 }
 
+/* Uniq.m11_terms: M11 and its partials d2, d3 (by q2 and q3) from the arm's angles' sines and cosines; the
+ * fused kernel and the mass matrix share it, as the Python kernel's inline copy and Uniq.m11_terms agree */
+static inline void uniq_m11(const UniqK *k, double s2, double c2, double s23, double c23, double *m11, double *d2,
+                            double *d3)
+{
+    double mp = k->mp;
+    double r2 = k->Lc2 * c2;
+    double r3 = k->L2 * c2 + k->Lc3 * c23;
+    double rp = k->L2 * c2 + k->L3 * c23;
+    double z3 = k->L2 * s2 + k->Lc3 * s23;
+    double zp = k->L2 * s2 + k->L3 * s23;
+    *m11 = k->I1 + k->m2 * r2 * r2 + k->I2a * s2 * s2 + k->I2t * c2 * c2 + k->m3 * r3 * r3
+           + k->I3a * s23 * s23 + k->I3t * c23 * c23 + mp * rp * rp;
+    double k2 = k->k2f * s2 * c2;  /* k2f = 2 (I2a - I2t): the same product, left to right */
+    double k3 = k->k3f * s23 * c23;
+    *d3 = k3 - 2.0 * (k->m3 * r3 * k->Lc3 + mp * rp * k->L3) * s23;
+    *d2 = -2.0 * k->m2 * r2 * k->Lc2 * s2 + k2 - 2.0 * (k->m3 * r3 * z3 + mp * rp * zp) + k3;
+}
+
 /* Uniq.kernels' acc3, the lock flags applied by the caller */
 void uniq_kernel(const Stepper *s, const double *q, const double *w, const double *t, double *x, int *err)
 {
@@ -45,17 +64,8 @@ void uniq_kernel(const Stepper *s, const double *q, const double *w, const doubl
     double q1 = q[1], q2 = q[2];
     double s2 = py_sin(q1, err), c2 = py_cos(q1, err);
     double s23 = py_sin(q1 + q2, err), c23 = py_cos(q1 + q2, err);
-    double r2 = k->Lc2 * c2;
-    double r3 = k->L2 * c2 + k->Lc3 * c23;
-    double rp = k->L2 * c2 + k->L3 * c23;
-    double z3 = k->L2 * s2 + k->Lc3 * s23;
-    double zp = k->L2 * s2 + k->L3 * s23;
-    double m11 = k->I1 + k->m2 * r2 * r2 + k->I2a * s2 * s2 + k->I2t * c2 * c2 + k->m3 * r3 * r3
-                 + k->I3a * s23 * s23 + k->I3t * c23 * c23 + k->mp * rp * rp;
-    double k2 = k->k2f * s2 * c2;
-    double k3 = k->k3f * s23 * c23;
-    double d3 = k3 - 2.0 * (k->m3 * r3 * k->Lc3 + k->mp * rp * k->L3) * s23;
-    double d2 = -2.0 * k->m2 * r2 * k->Lc2 * s2 + k2 - 2.0 * (k->m3 * r3 * z3 + k->mp * rp * zp) + k3;
+    double m11, d2, d3;
+    uniq_m11(k, s2, c2, s23, c23, &m11, &d2, &d3);
     double s3 = py_sin(q2, err), c3 = py_cos(q2, err);
     double es3 = k->e * s3;
     double g3 = k->g3 * c23;
@@ -95,20 +105,10 @@ void uniq_terms(const Stepper *s, const double *q, const double *v, double m[][M
                        int *err)
 {
     const UniqK *k = &s->k.uniq;
-    double mp = k->mp;
     double s2 = py_sin(q[1], err), c2 = py_cos(q[1], err);
     double s23 = py_sin(q[1] + q[2], err), c23 = py_cos(q[1] + q[2], err);
-    double r2 = k->Lc2 * c2;
-    double r3 = k->L2 * c2 + k->Lc3 * c23;
-    double rp = k->L2 * c2 + k->L3 * c23;
-    double z3 = k->L2 * s2 + k->Lc3 * s23;
-    double zp = k->L2 * s2 + k->L3 * s23;
-    double m11 = k->I1 + k->m2 * r2 * r2 + k->I2a * s2 * s2 + k->I2t * c2 * c2 + k->m3 * r3 * r3
-                 + k->I3a * s23 * s23 + k->I3t * c23 * c23 + mp * rp * rp;
-    double k2 = 2.0 * (k->I2a - k->I2t) * s2 * c2;
-    double k3 = 2.0 * (k->I3a - k->I3t) * s23 * c23;
-    double d3 = k3 - 2.0 * (k->m3 * r3 * k->Lc3 + mp * rp * k->L3) * s23;
-    double d2 = -2.0 * k->m2 * r2 * k->Lc2 * s2 + k2 - 2.0 * (k->m3 * r3 * z3 + mp * rp * zp) + k3;
+    double m11, d2, d3;
+    uniq_m11(k, s2, c2, s23, c23, &m11, &d2, &d3);
     double c3 = py_cos(q[2], err);
     double m23 = k->m23_0 + k->e * c3;
     double m22 = k->m22_0 + 2.0 * k->e * c3;

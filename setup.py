@@ -20,11 +20,13 @@ and cos stay library calls, so that no pair of them becomes one sincos: the same
 from setuptools import Extension, setup
 
 setup(ext_modules=[Extension("hil._native", ["hil/_native.c", "hil/_native_futex.c", "hil/_native_messages.c"],
-                             depends=["hil/_native.h"], optional=True, extra_compile_args=["-O2"]),
+                             depends=["hil/_native.h", "hil/_native_api.h"], optional=True, extra_compile_args=["-O2"]),
                    Extension("hil.amplifier._rl", ["hil/amplifier/_rl.c"], optional=True,
                              extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.memory._frame", ["hil/memory/_frame.c"], optional=True, extra_compile_args=["-O2"],
                              libraries=["z"]),
+                   Extension("hil.uniq._fast", ["hil/uniq/_fast.c"], depends=["hil/_native_api.h"], optional=True,
+                             libraries=["z"], extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.plant._step", ["hil/plant/_step.c", "hil/plant/_dynamics.c"], optional=True,
                              depends=["hil/plant/_step.h"],
                              extra_compile_args=["-O2", "-ffp-contract=off", "-fno-builtin-sin", "-fno-builtin-cos"])])

@@ -17,6 +17,7 @@
 #include <unistd.h>
 
 #include "_native.h"
+#include "_native_api.h"
 
 /* ---- the bus rings (hil/bus/ring.py): the same operations as its pure-Python path ----------------
  * The layout is not restated here: hil/bus/ring.py passes every offset from its declaration
@@ -189,38 +190,45 @@ static int parse_base(PyObject *obj, char **base)
     return 0;
 }
 
-/* One frame to write: its targets (slot index, extra flags) and fields. */
+/* One frame to write (struct hil_frame, hil/_native_api.h) and the buffer its data came from. */
 struct frame {
-    int ntargets;
-    int index[64];
-    int extra[64];
-    long gseg;
-    uint32_t arb;
-    long flags;
-    long dlc;
+    struct hil_frame f;
     Py_buffer data;
 };
 
-/* Fill *f from (targets, gseg, arb, flags, dlc, data); 0, or -1 with an exception set. */
-static int parse_frame(PyObject *targets, PyObject *gseg, PyObject *arb, PyObject *flags, PyObject *dlc,
-                       PyObject *data, struct frame *f)
+/* A route's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds them, into *f;
+ * 0, or -1 with an exception set. */
+static int hil_parse_targets(PyObject *targets, struct hil_frame *f)
 {
     if (!PyTuple_Check(targets)) {
         PyErr_SetString(PyExc_TypeError, "frame targets must be a tuple");
         return -1;
     }
     f->ntargets = (int)PyTuple_GET_SIZE(targets);
-    if (f->ntargets > 64)
-        f->ntargets = 64;
+    if (f->ntargets > HIL_MAX_TARGETS)
+        f->ntargets = HIL_MAX_TARGETS;
     for (int k = 0; k < f->ntargets; k++) {
         PyObject *t = PyTuple_GET_ITEM(targets, k);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
+            PyErr_SetString(PyExc_TypeError, "a frame target is (slot index, extra flags)");
+            return -1;
+        }
         f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
         f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
     }
-    f->gseg = PyLong_AsLong(gseg);
-    f->arb = (uint32_t)PyLong_AsUnsignedLong(arb);
-    f->flags = PyLong_AsLong(flags);
-    f->dlc = PyLong_AsLong(dlc);
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* Fill *f from (targets, gseg, arb, flags, dlc, data); 0, or -1 with an exception set. */
+static int parse_frame(PyObject *targets, PyObject *gseg, PyObject *arb, PyObject *flags, PyObject *dlc,
+                       PyObject *data, struct frame *f)
+{
+    if (hil_parse_targets(targets, &f->f) < 0)
+        return -1;
+    f->f.gseg = PyLong_AsLong(gseg);
+    f->f.arb = (uint32_t)PyLong_AsUnsignedLong(arb);
+    f->f.flags = PyLong_AsLong(flags);
+    f->f.dlc = PyLong_AsLong(dlc);
     if (PyErr_Occurred())
         return -1;
     if (PyObject_GetBuffer(data, &f->data, PyBUF_SIMPLE) < 0)
@@ -230,12 +238,14 @@ static int parse_frame(PyObject *targets, PyObject *gseg, PyObject *arb, PyObjec
         PyErr_SetString(PyExc_ValueError, "frame data of more than 64 bytes");
         return -1;
     }
+    f->f.data = f->data.buf;
+    f->f.len = f->data.len;
     return 0;
 }
 
 /* Lock held: may these frames go on the fast path? 0, -2 (routes out of date, fault rules armed, bus-off)
  * or -3 (a target ring has no room for them). */
-static int frames_ok(char *base, long sender, uint32_t generation, struct frame *f, int n)
+static int frames_ok(char *base, long sender, uint32_t generation, const struct hil_frame *f, int n)
 {
     if (U32(base, off[H_GENERATION]) != generation || U32(base, off[H_NRULES]) || U32(SLOT(base, sender), off[S_BUSOFF]))
         return -2;
@@ -250,7 +260,7 @@ static int frames_ok(char *base, long sender, uint32_t generation, struct frame 
 }
 
 /* Lock held: write one frame into its targets' rings (ring.py RingPort._send_python, the same steps). */
-static void write_frame(char *base, long sender, int lockstep, struct frame *f, int *wake, int *nwake)
+static void write_frame(char *base, long sender, int lockstep, const struct hil_frame *f, int *wake, int *nwake)
 {
     char *me = SLOT(base, sender);
     uint64_t records = (uint64_t)off[L_RING_RECORDS];
@@ -272,8 +282,8 @@ static void write_frame(char *base, long sender, int lockstep, struct frame *f, 
         rec[off[R_DLC]] = (char)f->dlc;
         rec[off[R_GSEG]] = (char)f->gseg;
         rec[off[R_SENDER]] = (char)sender;
-        rec[off[R_LENGTH]] = (char)f->data.len;
-        memcpy(rec + off[R_DATA], f->data.buf, f->data.len);
+        rec[off[R_LENGTH]] = (char)f->len;
+        memcpy(rec + off[R_DATA], f->data, (size_t)f->len);
         __atomic_store_n((uint64_t *)(s + off[S_HEAD]), head + 1, __ATOMIC_RELEASE);
         U64(s, off[S_DELIVERED]) += 1;
         if (f->extra[k] & off[F_WAKES]) {
@@ -322,9 +332,9 @@ static PyObject *native_send(PyObject *self, PyObject *const *args, Py_ssize_t n
     int wake[WAKE_MAX], nwake = 0;
     uint32_t masks[2] = {0, 0};
     int lockstep = is_lockstep(base);
-    long status = frames_ok(base, sender, generation, &f, 1);
+    long status = frames_ok(base, sender, generation, &f.f, 1);
     if (status == 0) {
-        write_frame(base, sender, lockstep, &f, wake, &nwake);
+        write_frame(base, sender, lockstep, &f.f, wake, &nwake);
         if (lockstep && U32(base, off[H_RUNNING]) == 0) {
             nwake = advance(base, wake, nwake, masks);
             status = 1;
@@ -377,11 +387,47 @@ static PyObject *native_pull(PyObject *self, PyObject *const *args, Py_ssize_t n
     return out;
 }
 
+/* The lock-step block (struct hil_native_api's block, hil/_native_api.h): write the frames of this
+ * instant, mark the slot blocked until wake_at, a waking frame or pending, run the clock if this was the
+ * last timed client running, and wake who became due. */
+static int hil_block(char *base, uint32_t tid, long index, int64_t wake_at, int64_t pending, uint32_t generation,
+                     const struct hil_frame *f, int n, uint32_t *blocked, uint32_t *expected, uint32_t *clock_word)
+{
+    uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
+    int err = bus_lock(word, tid);
+    if (err)
+        return err;
+    int wake[WAKE_MAX], nwake = 0;
+    uint32_t masks[2] = {0, 0};
+    int ok = n ? frames_ok(base, index, generation, f, n) : 0;
+    if (ok) {
+        bus_unlock(word, tid);
+        return ok;
+    }
+    for (int i = 0; i < n; i++)
+        write_frame(base, index, 1, &f[i], wake, &nwake);
+    char *s = SLOT(base, index);
+    U32(s, off[S_BLOCKED]) = 1;
+    I64(s, off[S_WAKE_AT]) = wake_at;
+    int64_t due = I64(s, off[S_DUE_AT]);
+    if (pending >= 0 && (due < 0 || pending < due))
+        I64(s, off[S_DUE_AT]) = pending;
+    U32(base, off[H_RUNNING]) -= 1;
+    if (U32(base, off[H_RUNNING]) == 0)
+        nwake = advance(base, wake, nwake, masks);
+    *blocked = U32(s, off[S_BLOCKED]);
+    *expected = U32(s, off[S_FUTEX]);
+    *clock_word = U32(base, off[H_CLOCK_WORDS] + 4 * (index / 32));
+    bus_unlock(word, tid);
+    wake_slots(base, wake, nwake, (int)index, masks);
+    return 0;
+}
+
 /* block(base, tid, index, wake_at, pending_due, generation, frames) -> (still blocked, futex value to
- * wait on), or an int: -2/-3 (the frames could not take the fast path: nothing written, not blocked) or
- * an errno. A timed client writes the frames it sent at this instant (a list of (targets, gseg, arb, flags,
- * dlc, data): nobody can see them before the clock moves, and it cannot move before this call) and waits
- * in lock-step time: ring.py RingPort.wait_lockstep(). */
+ * wait on, clock word), or an int: -2/-3 (the frames could not take the fast path: nothing written, not
+ * blocked) or an errno. A timed client writes the frames it sent at this instant (a list of (targets, gseg,
+ * arb, flags, dlc, data): nobody can see them before the clock moves, and it cannot move before this call)
+ * and waits in lock-step time: ring.py RingPort.wait_lockstep(). */
 static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     char *base;
@@ -405,6 +451,8 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
     }
     int n = (int)PyList_GET_SIZE(list);
     struct frame f[32];
+    struct hil_frame frames[32];
+    memset(frames, 0, sizeof frames[0]); /* (n may be 0: -Wmaybe-uninitialized) */
     for (int i = 0; i < n; i++) {
         PyObject *t = PyList_GET_ITEM(list, i);
         if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
@@ -416,43 +464,87 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
                 PyErr_SetString(PyExc_TypeError, "block(): a frame is (targets, gseg, arb, flags, dlc, data)");
             return NULL;
         }
+        frames[i] = f[i].f;
     }
-    uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
-    int err = bus_lock(word, tid);
-    if (err) {
-        for (int i = 0; i < n; i++)
-            PyBuffer_Release(&f[i].data);
-        return PyLong_FromLong(err);
-    }
-    int wake[WAKE_MAX], nwake = 0;
-    uint32_t masks[2] = {0, 0};
-    int ok = n ? frames_ok(base, index, generation, f, n) : 0;
-    if (ok) {
-        bus_unlock(word, tid);
-        for (int i = 0; i < n; i++)
-            PyBuffer_Release(&f[i].data);
-        return PyLong_FromLong(ok);
-    }
-    for (int i = 0; i < n; i++)
-        write_frame(base, index, 1, &f[i], wake, &nwake);
-    char *s = SLOT(base, index);
-    U32(s, off[S_BLOCKED]) = 1;
-    I64(s, off[S_WAKE_AT]) = wake_at;
-    int64_t due = I64(s, off[S_DUE_AT]);
-    if (pending >= 0 && (due < 0 || pending < due))
-        I64(s, off[S_DUE_AT]) = pending;
-    U32(base, off[H_RUNNING]) -= 1;
-    if (U32(base, off[H_RUNNING]) == 0)
-        nwake = advance(base, wake, nwake, masks);
-    uint32_t blocked = U32(s, off[S_BLOCKED]);
-    uint32_t expected = U32(s, off[S_FUTEX]);
-    uint32_t clock_word = U32(base, off[H_CLOCK_WORDS] + 4 * (index / 32));
-    bus_unlock(word, tid);
+    uint32_t blocked = 0, expected = 0, clock_word = 0;
+    int status = hil_block(base, tid, index, wake_at, pending, generation, frames, n, &blocked, &expected,
+                           &clock_word);
     for (int i = 0; i < n; i++)
         PyBuffer_Release(&f[i].data);
-    wake_slots(base, wake, nwake, (int)index, masks);
+    if (status)
+        return PyLong_FromLong(status);
     return Py_BuildValue("(kkk)", (unsigned long)blocked, (unsigned long)expected, (unsigned long)clock_word);
 }
+
+/* ---- the C API (hil/_native_api.h) --------------------------------------------------------------- */
+
+static int hil_sleep_on_clock(char *base, long index, uint32_t expected, uint32_t word, PyObject *alive)
+{
+    char *s = SLOT(base, index);
+    uint32_t bit = 1u << (index % 32);
+    uint32_t *clock = (uint32_t *)(base + off[H_CLOCK_WORDS] + 4 * (index / 32));
+    while (U32(s, off[S_FUTEX]) == expected) {
+        struct timespec ts;
+        clock_gettime(CLOCK_MONOTONIC, &ts); /* FUTEX_WAIT_BITSET takes an absolute time */
+        ts.tv_nsec += 500000000L;
+        if (ts.tv_nsec >= 1000000000L) {
+            ts.tv_sec += 1;
+            ts.tv_nsec -= 1000000000L;
+        }
+        Py_BEGIN_ALLOW_THREADS
+        syscall(SYS_futex, clock, FUTEX_WAIT_BITSET, word, &ts, NULL, bit);
+        Py_END_ALLOW_THREADS
+        if (U32(s, off[S_FUTEX]) != expected)
+            return 0;
+        uint32_t now_word = U32(base, off[H_CLOCK_WORDS] + 4 * (index / 32));
+        if (now_word == word && alive != NULL) { /* half a second without a move of the clock */
+            PyObject *r = PyObject_CallNoArgs(alive);
+            if (r == NULL)
+                return -1;
+            Py_DECREF(r);
+        }
+        word = now_word;
+    }
+    return 0;
+}
+
+static uint64_t hil_pending(char *base, long index)
+{
+    char *s = SLOT(base, index);
+    if (U32(s, off[S_OVERRUN]))
+        return UINT64_MAX; /* overrun: RingPort.take reports it */
+    return __atomic_load_n((uint64_t *)(s + off[S_HEAD]), __ATOMIC_ACQUIRE) - U64(s, off[S_TAIL]);
+}
+
+static void hil_peek(char *base, long index, uint64_t k, struct hil_record *out)
+{
+    char *s = SLOT(base, index);
+    char *rec = RING(base, index) + ((U64(s, off[S_TAIL]) + k) % (uint64_t)off[L_RING_RECORDS]) * off[L_RECORD_SIZE];
+    out->t = *(int64_t *)(rec + off[R_T]);
+    out->seq = *(uint64_t *)(rec + off[R_SEQ]);
+    out->arb = *(uint32_t *)(rec + off[R_ARB]);
+    out->flags = (unsigned char)rec[off[R_FLAGS]];
+    out->dlc = (unsigned char)rec[off[R_DLC]];
+    out->gseg = (unsigned char)rec[off[R_GSEG]];
+    out->sender = (unsigned char)rec[off[R_SENDER]];
+    out->length = (unsigned char)rec[off[R_LENGTH]];
+    if (out->length > off[R_DATA_SIZE] || out->length > (int)sizeof out->data)
+        out->length = (int)(off[R_DATA_SIZE] < (long)sizeof out->data ? off[R_DATA_SIZE] : (long)sizeof out->data);
+    memcpy(out->data, rec + off[R_DATA], (size_t)out->length);
+}
+
+static void hil_take(char *base, long index, uint64_t n)
+{
+    char *s = SLOT(base, index);
+    U64(s, off[S_TAIL]) = U64(s, off[S_TAIL]) + n;
+}
+
+static int64_t hil_now_ns(char *base) { return I64(base, off[H_NOW]); }
+static uint32_t hil_generation(char *base) { return U32(base, off[H_GENERATION]); }
+static int64_t hil_quantum_ns(char *base) { return I64(base, off[H_QUANTUM]); }
+
+static const struct hil_native_api api = {HIL_NATIVE_API_VERSION, hil_block, hil_sleep_on_clock, hil_pending,
+                                          hil_peek, hil_take, hil_now_ns, hil_generation, hil_quantum_ns};
 
 /* advance(base, tid) -> 0 or errno: take the lock, run the lock-step clock, wake who is due. */
 static PyObject *native_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -550,4 +642,16 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "hil._native", "futex primitives for hil.futex", -1,
                                     methods};
 
-PyMODINIT_FUNC PyInit__native(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__native(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    PyObject *capsule = PyCapsule_New((void *)&api, HIL_NATIVE_API_CAPSULE, NULL);
+    if (capsule == NULL || PyModule_AddObject(m, "_api", capsule) < 0) {
+        Py_XDECREF(capsule);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

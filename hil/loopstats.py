@@ -184,12 +184,15 @@ class LoopStats:
         done = self.wall()
         self.record(instant, done - wake, done)
 
-    def record(self, instant: float, spent: float, done: float | None = None) -> None:
+    def record(self, instant: float, spent: float, done: float | None = None, late: bool | None = None) -> None:
         """Record one sample of ``instant`` (bus clock) whose work took ``spent`` seconds; ``done`` is
-        the wall time now when the caller has just read it."""
+        the wall time now when the caller has just read it, ``late`` whether the sample was late when
+        it ended, for a caller that records it afterwards (a compiled loop hands over its samples in
+        batches: hil/uniq/card.py)."""
         if done is None:
             done = self.wall()
-        late = self.clock() - instant > self.late_after
+        if late is None:
+            late = self.clock() - instant > self.late_after
         missed = 0
         last = self._last_instant
         if last is not None:

@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             log.info("UNIQ card axis %d on %s, memory %s, routine %s (%s)", args.axis, spec, args.memory,
                      args.routine, rt.summary())
             until = None if args.duration is None else card.timebase.now() + args.duration
-            card.run(until=until, on_sample=loop.record)
+            card.run(until=until, loop=loop)
         except NodeStop:
             log.info("UNIQ card: stopping on signal")
     if card is not None:

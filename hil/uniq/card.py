@@ -33,14 +33,20 @@ from typing import Any
 
 import can
 
-from firmware_models.uniq_current import PwmCommand, PwmValues
-from firmware_models.uniq_voltage import RegenRoutine
+from firmware_models.uniq_current import PWM_MAX, PwmCommand, PwmValues
+from firmware_models.uniq_voltage import Q16, RegenRoutine
+from hil import compiled, futex
 from hil.amplifier import CARD_SAMPLE_PERIOD, GEAR_RATIO
+from hil.bus import wire
+from hil.bus.shm import NEVER
 from hil.bus.timebase import Timebase, timebase_for
+from hil.loopstats import LoopStats
 from hil.memory import DriveMode, MapError, UniqFault
-from hil.memory.records import RecordWriter
+from hil.memory.addrmap import FieldInfo
+from hil.memory.records import RecordView, RecordWriter
 from hil.uniq.link import (
     SENSED_ID_BASE,
+    SENSED_LAYOUT,
     CommandFlag,
     Sensed,
     check_axis,
@@ -59,6 +65,8 @@ from hil.uniq.params import (
 )
 
 log = logging.getLogger("hil.uniq")
+#: hil/uniq/_fast.c: UniqCard.run's loop compiled (None: not built, or HIL_PURE_PYTHON)
+_fast = compiled.load("hil.uniq._fast")
 
 #: periods without a sensed frame after which the amplifier counts as off (1 ms, as its own watchdog)
 AMP_LOST_PERIODS = 8
@@ -98,6 +106,7 @@ class UniqStats:
     voltage_samples: int = 0
     torque_limits: int = 0
     dropouts: int = 0  # samples with REGEN_DROPOUT
+    compiled: int = 0  # samples in the compiled loop (hil/uniq/_fast.c)
     compute_s: float = 0.0
 
     def summary(self) -> str:
@@ -254,6 +263,10 @@ class UniqCard:
                 instant = msg.timestamp
                 break
             self.stats.bad_frames += 1
+        self._finish_step(sensed, instant, on_sample)
+
+    def _finish_step(self, sensed: Sensed | None, instant: float,
+                     on_sample: Callable[[float, float], None] | None) -> None:
         t0 = time.perf_counter()
         self._sample(sensed)
         spent = time.perf_counter() - t0
@@ -262,9 +275,163 @@ class UniqCard:
         if on_sample is not None:
             on_sample(instant, spent)
 
-    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None) -> UniqStats:
+    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None, *,
+            loop: LoopStats | None = None, compiled: bool = True) -> UniqStats:
+        """Card periods until :meth:`stop` or bus time ``until``; after each ``on_sample(instant, compute_s)``,
+        or ``loop``'s record. ``compiled``: in hil/uniq/_fast.c's loop where it can run (:class:`CompiledCardLoop`;
+        the same frames, words and state, bit for bit); False keeps every period on the Python path."""
+        if loop is not None:
+            on_sample = loop.record
+        fast = CompiledCardLoop.build(self) if compiled else None
         while not self._stopped:
             if until is not None and self.timebase.now() >= until:
                 break
+            if fast is not None and self._last_instant is not None and fast.run(until, on_sample, loop):
+                continue
             self.step(on_sample)
         return self.stats
+
+
+class CompiledCardLoop:
+    """Runs a :class:`UniqCard`'s periods in hil/uniq/_fast.c's ``CardLoop``, a batch of them per call.
+
+    The card keeps its state as the Python path does; each call copies it into the loop and back, and a
+    period the loop hands back (several frames waiting, a delayed frame, routes out of date, a torn
+    dual-port RAM copy) is the Python path's to run. Built only for a timed client of a lock-step hil
+    ring bus (every receive of the loop is HilBus.recv_until's on the ring) with hil._native."""
+
+    def __init__(self, card: UniqCard, port: Any, gseg: int) -> None:
+        assert _fast is not None
+        self.card = card
+        self.port = port
+        dpram: RecordView = card._dpram
+        writer = card._sensors
+        dp_fields = {f.name: f for f in dpram._spec.value_fields}
+        sensor_fields = writer._spec.value_fields
+        params = card.current.p
+        current = card.current
+        voltage = card.voltage.p
+        msg = card._command
+        self._route = (gseg, msg.arbitration_id, bool(msg.is_extended_id))
+        self._flags = wire.frame_flags(msg)
+        self._done, self._handed = (_fast.R_BATCH, _fast.R_UNTIL), _fast.R_SAMPLE
+        self.loop = _fast.CardLoop(
+            base=port.shared.base, index=port.index, tid=futex.thread_id(), never=NEVER, sensed_id=card._sensed_id,
+            extended_flag=wire.EXTENDED, command_gseg=gseg, command_arb=msg.arbitration_id,
+            command_flags=wire.frame_flags(msg), memory=dpram._mm, dpram=(dpram._a, dpram._b),
+            dp_torque=_field(dp_fields["torque_command"]), dp_mode=_field(dp_fields["drive_mode"]),
+            dp_velocity=_field(dp_fields["velocity_command"]), sensors=(writer._a, writer._b),
+            sensor_seq=_field(sensor_fields[0]), sensor_fields=[_field(f) for f in sensor_fields[1:]],
+            card=(card.period, card._undervoltage, card._hot, GEAR_RATIO, STRAIN_LSB, _PER_DEGC, _PER_VOLT,
+                  _PER_AMP, RESOLVER_LSB, TWO_PI, TORQUE_LSB, card.amp_lost_after, _VOLTAGE, WORDS),
+            flags=(_AMPLIFIER_OFF, _TORQUE_LIMIT, _REGEN_DROPOUT, _OVER_TEMPERATURE, _REVERSE, _REGEN_SHUNT, PWM_MAX),
+            current=(current._tau_limit, current._amps_per_torque, current._adc_lsb, current._ki_t,
+                     current._integral_limit, current._kp, current._ke, current._v_bus, current._code_max),
+            voltage=(voltage.kv, voltage.kt, voltage.kr, voltage.tau_small, voltage.tau_limit,
+                     voltage.routine is RegenRoutine.SEED, Q16),
+            late_after=card.period)
+        if params.period != card.period:
+            raise ValueError("the current loop's period is not the card's")
+
+    @classmethod
+    def build(cls, card: UniqCard) -> CompiledCardLoop | None:
+        """The compiled loop for ``card``, or None where only the Python path runs."""
+        if _fast is None or futex.native is None:
+            return None
+        port = getattr(card.bus, "_port", None)
+        if port is None or not port.timed or card.timebase is not card.bus:
+            return None
+        if getattr(card.bus, "_filter_locally", True):
+            return None
+        if card._sensors._wake or getattr(card._sensors, "_store", None) is None:
+            return None  # a doorbell record, or the Python store asked for
+        if card._dpram._mm is not card._sensors._mm or SENSED_LAYOUT.size != 48:
+            return None
+        bus: Any = card.bus  # a HilBus (its _port says so)
+        channel = card._command.channel
+        gseg = bus._segment_ids[bus._segment_index.get(channel, 0) if channel is not None else 0]
+        return cls(card, port, gseg)
+
+    def run(self, until: float | None, on_sample: Callable[[float, float], None] | None,
+            loop: LoopStats | None) -> bool:
+        """Card periods in the loop; False when the next period is the Python path's to run."""
+        card, port, c = self.card, self.port, self.loop
+        if port.ready or port._future or port.closed_reason:
+            return False
+        shared = port.shared
+        targets = shared.native_routes.get(self._route)
+        if targets is None:
+            return False  # the Python send builds the route
+        generation = shared.native_generation
+        outbox = port._outbox
+        if outbox:
+            if len(outbox) == 1 and port._outbox_generation == generation and outbox[0][2] == self._route[1]:
+                c.put_command(outbox[0][5])
+                port._outbox = []
+            else:
+                port.flush()
+        self._to_loop()
+        try:
+            reason = c.run(until, port._alive, generation, targets)
+        finally:
+            self._from_loop(targets, generation)
+        rows = c.rows()
+        card.stats.compiled += len(rows)
+        for instant, spent, done, late in rows:
+            if loop is not None:
+                loop.record(instant, spent, done, late)
+            elif on_sample is not None:
+                on_sample(instant, spent)
+        if reason == self._handed:  # received in C, sampled in Python
+            values, powered, instant = c.handed()
+            sensed = None if values is None else Sensed._make((*values[:7], powered, values[7]))
+            card._finish_step(sensed, instant, loop.record if loop is not None else on_sample)
+            return True
+        return reason in self._done
+
+    def _to_loop(self) -> None:
+        card, c = self.card, self.loop
+        c.held_ns = self.port.now_ns()
+        c.integral, c.last_reading = card.current.integral, card.current.last_reading
+        for name, attr in _STATE:
+            setattr(c, name, getattr(card, attr))
+        c.words_temperature, c.words_strain, c.words_bus_voltage, c.words_bus_current = card._reading_words
+        s = card.last
+        c.last = None if s is None else (*s[:7], s.mean_current, s.powered)
+        for name in _STATS:
+            setattr(c, name, getattr(card.stats, name))
+        c.has_out = 0
+
+    def _from_loop(self, targets: tuple[tuple[int, int], ...], generation: int) -> None:
+        card, c, port = self.card, self.loop, self.port
+        port.held_ns = c.held_ns
+        command = c.take_command()
+        if command is not None:  # it goes with the next wait, as the Python send's would
+            gseg, arb, _ = self._route
+            port._outbox = [(targets, gseg, arb, self._flags, len(command), command)]
+            port._outbox_generation = generation
+        card.current.integral, card.current.last_reading = c.integral, c.last_reading
+        for name, attr in _STATE:
+            setattr(card, attr, getattr(c, name))
+        card._reading_words = (c.words_temperature, c.words_strain, c.words_bus_voltage, c.words_bus_current)
+        last = c.last
+        card.last = None if last is None else Sensed._make((*last[:7], last[8], last[7]))
+        for name in _STATS:
+            setattr(card.stats, name, getattr(c, name))
+        if c.has_out:
+            card._last_values = (c.out_count, bool(c.out_reverse), bool(c.out_regen), bool(c.out_limit),
+                                 bool(c.out_saturated))
+
+
+#: the card's state the compiled loop keeps while it runs: (its name there, the UniqCard attribute)
+_STATE = (("last_instant", "_last_instant"), ("counter", "_counter"), ("quiet", "_quiet"),
+          ("fault_bits", "_fault_bits"))
+_STATS = ("samples", "sensed", "amp_missing", "bad_frames", "current_samples", "voltage_samples", "torque_limits",
+          "dropouts", "compute_s")
+
+
+def _field(f: FieldInfo) -> tuple[int, int, bool]:
+    """A record field for the compiled loop: (byte offset in the record, size, signed)."""
+    if f.fmt not in ("b", "B", "h", "H", "i", "I", "q", "Q"):
+        raise ValueError(f"{f.name}: a {f.fmt!r} field is not an integer the compiled loop reads")
+    return f.offset, f.size, f.fmt.islower()

@@ -3,6 +3,7 @@ real processes started one role after the other (as ``hil up`` does), then the c
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -28,12 +29,13 @@ class Rig:
     def log(self, node: str) -> Path:
         return self.run_dir / f"{self.name}.{node}.log"
 
-    def start(self, node: str, *argv: str) -> subprocess.Popen[bytes]:
-        """``hil ARGV`` as node ``node``; returns once it joined the bus (one more client)."""
+    def start(self, node: str, *argv: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
+        """``hil ARGV`` as node ``node`` (``env``: added to its environment); returns once it joined the bus
+        (one more client)."""
         before = len(bus_clients(self.name))
         with open(self.log(node), "ab") as out:
             proc = subprocess.Popen([sys.executable, "-m", "hil.cli.main", *argv], stdout=out,
-                                    stderr=subprocess.STDOUT)
+                                    stderr=subprocess.STDOUT, env={**os.environ, **(env or {})})
         self.procs.append(proc)
 
         def joined() -> bool:
@@ -52,9 +54,10 @@ class Rig:
         return self.start(f"amp{axis}", "amp", "--axis", str(axis), "--can", f"hil:{self.name}",
                           "--duration", repr(duration), *extra)
 
-    def card(self, axis: int, duration: float, *extra: str) -> subprocess.Popen[bytes]:
+    def card(self, axis: int, duration: float, *extra: str,
+             env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
         return self.start(f"uniq{axis}", "uniq", "--axis", str(axis), "--can", f"hil:{self.name}", "--memory",
-                          self.name, "--duration", repr(duration), *extra)
+                          self.name, "--duration", repr(duration), *extra, env=env)
 
     def release(self) -> None:
         with can.Bus(interface="hil", channel=self.name, control_only=True) as ctl:

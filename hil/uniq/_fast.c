@@ -1,0 +1,791 @@
+/* The compiled 8 kHz loop of the UNIQ card (hil/uniq/card.py): UniqCard.step with its wait, its sample
+ * (UniqCard._sample, firmware_models.uniq_current/uniq_voltage's step_values) and its command frame, many
+ * card periods per call, without a Python frame. A card period of a CPython process costs about as much
+ * as the work of four in C (docs/uniq.md, "Cost"): the wait and the receive in Python are most of it.
+ *
+ * It is the Python path written again operation for operation, in the same order, so it gives the same
+ * frames, sensor words and state bit for bit (tests/uniq/test_uniq_fast.py runs both on the same bus): the
+ * receive of HilBus.recv_until on the ring (hil/bus/ring.py), through hil._native's C API
+ * (hil/_native_api.h); Python's float % and math.floor restated; no fused multiply-add (setup.py builds
+ * it with -ffp-contract=off). Every constant, layout offset and gain comes in from the Python side, which
+ * declares it. Whatever this loop does not handle it hands back to Python for that period: more than one
+ * frame waiting, a frame delayed by a fault rule, routes out of date, a torn dual-port RAM copy, a stop.
+ * HIL_PURE_PYTHON=1 selects the Python loop.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <structmember.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include <time.h>
+#include <zlib.h>
+
+#include "../_native_api.h"
+
+static const struct hil_native_api *api;
+
+/* Why run() returned (CardLoop.run's first item; hil/uniq/card.py names them) */
+enum { R_BATCH, R_UNTIL, R_FRAMES, R_SAMPLE, R_BLOCK };
+
+#define BATCH 64 /* card periods per call at most: the loop figures go to Python after each call */
+#define MAX_FIELDS 16
+#define SENSED_SIZE 48
+
+/* Python's float % (the result has the divisor's sign) */
+static double pymod(double vx, double wx)
+{
+    double mod = fmod(vx, wx);
+    if (mod) {
+        if ((wx < 0) != (mod < 0))
+            mod += wx;
+    } else {
+        mod = copysign(0.0, wx);
+    }
+    return mod;
+}
+
+/* Python's int % for a non-negative modulus */
+static long long pyimod(long long a, long long m)
+{
+    long long r = a % m;
+    return r < 0 ? r + m : r;
+}
+
+static long long clamp_word(double w, long long lo, long long hi)
+{
+    /* w if lo <= w <= hi else (hi if w > 0 else lo), as card.py writes it */
+    return (w >= (double)lo && w <= (double)hi) ? (long long)w : (w > 0 ? hi : lo);
+}
+
+static double monotonic(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts); /* time.perf_counter's clock on Linux */
+    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+/* a field of a record: byte offset in the record, size, signed */
+struct field {
+    int offset, size, is_signed;
+};
+
+static long long get_field(const unsigned char *p, struct field f)
+{
+    unsigned long long v = 0;
+    for (int i = f.size - 1; i >= 0; i--)
+        v = v << 8 | p[f.offset + i];
+    if (f.is_signed && f.size < 8 && (v >> (8 * f.size - 1)) & 1)
+        v |= ~0ULL << (8 * f.size);
+    return (long long)v;
+}
+
+static void put_field(unsigned char *p, struct field f, long long value)
+{
+    unsigned long long v = (unsigned long long)value;
+    for (int i = 0; i < f.size; i++) {
+        p[f.offset + i] = (unsigned char)v;
+        v >>= 8;
+    }
+}
+
+typedef struct {
+    PyObject_HEAD
+    /* the bus: hil._native's base address, this client's slot, its thread id */
+    char *base;
+    long index;
+    uint32_t tid;
+    int64_t never;
+    /* the link: the sensed frame it takes, the command frame it sends */
+    uint32_t sensed_id;
+    int extended_flag;
+    struct hil_frame command;
+    unsigned char command_data[4];
+    int has_command; /* a command frame written this instant, not yet out (it goes with the next wait) */
+    uint32_t generation;
+    /* the memory: the mapping, the dual-port RAM and the sensor structure */
+    Py_buffer memory;
+    int has_memory;
+    Py_ssize_t dp_a, dp_b, sn_a, sn_b;
+    struct field dp_torque, dp_mode, dp_velocity;
+    struct field sn[MAX_FIELDS];
+    int n_sn;
+    struct field sn_seq;
+    /* the card */
+    double period, undervoltage, hot, gear, strain_lsb, per_degc, per_volt, per_amp, resolver_lsb, two_pi, torque_lsb;
+    long long amp_lost_after, voltage_mode, words;
+    long long f_amp_off, f_torque_limit, f_regen_dropout, f_over_temperature, c_reverse, c_regen_shunt, pwm_max;
+    /* current control */
+    double c_tau_limit, c_amps_per_torque, c_adc_lsb, c_ki_t, c_integral_limit, c_kp, c_ke, c_v_bus;
+    long long c_code_max;
+    /* voltage control */
+    long long v_kv, v_kt, v_kr, v_tau_small, v_tau_limit, v_seed, v_q16;
+    /* state (CardLoop's members: hil/uniq/card.py copies them to and from the card) */
+    double integral, last_reading, last_instant;
+    long long counter, quiet, fault_bits;
+    long long out_count, out_reverse, out_regen, out_limit, out_saturated, has_out;
+    long long words_temperature, words_strain, words_bus_voltage, words_bus_current;
+    int has_last;
+    double last[8]; /* angle, velocity, current, bus_voltage, bus_current, temperature, torque, mean_current */
+    long long last_powered;
+    long long samples, sensed, amp_missing, bad_frames, current_samples, voltage_samples, torque_limits, dropouts;
+    double compute_s;
+    int64_t held_ns;
+    /* what the last run() got for the period it handed back (R_SAMPLE): the sensed frame, if one came */
+    int hand_sensed;
+    double hand[8];
+    long long hand_powered;
+    double hand_instant;
+    /* the loop figures of the last run(): per period its instant, its work and when it ended */
+    int n_rows;
+    double rows[BATCH][3];
+    long long rows_late[BATCH];
+    double late_after;
+} CardLoop;
+
+static void CardLoop_dealloc(CardLoop *self)
+{
+    if (self->has_memory)
+        PyBuffer_Release(&self->memory);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int parse_fields(PyObject *seq, struct field *out, int max, int *n)
+{
+    PyObject *fast = PySequence_Fast(seq, "fields must be a sequence of (offset, size, signed)");
+    if (fast == NULL)
+        return -1;
+    Py_ssize_t len = PySequence_Fast_GET_SIZE(fast);
+    if (len > max) {
+        Py_DECREF(fast);
+        PyErr_SetString(PyExc_ValueError, "too many fields");
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < len; i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(fast, i);
+        if (!PyArg_ParseTuple(t, "iip", &out[i].offset, &out[i].size, &out[i].is_signed) || out[i].size < 1 ||
+            out[i].size > 8 || out[i].offset < 0) {
+            Py_DECREF(fast);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, "a field is (offset >= 0, size 1..8, signed)");
+            return -1;
+        }
+    }
+    *n = (int)len;
+    Py_DECREF(fast);
+    return 0;
+}
+
+static int parse_field(PyObject *t, struct field *out)
+{
+    int n;
+    PyObject *one = PyTuple_Pack(1, t);
+    if (one == NULL)
+        return -1;
+    int r = parse_fields(one, out, 1, &n);
+    Py_DECREF(one);
+    return r;
+}
+
+static int CardLoop_init(CardLoop *self, PyObject *args, PyObject *kw)
+{
+    static char *names[] = {"base", "index", "tid", "never", "sensed_id", "extended_flag", "command_gseg",
+                            "command_arb", "command_flags", "memory", "dpram", "dp_torque", "dp_mode", "dp_velocity", "sensors",
+                            "sensor_seq", "sensor_fields", "card", "flags", "current", "voltage", "late_after",
+                            NULL};
+    unsigned long long base;
+    long index, command_gseg;
+    unsigned long tid, sensed_id, command_arb;
+    long command_flags;
+    long long never;
+    int extended_flag;
+    PyObject *memory, *dp_torque, *dp_mode, *dp_velocity, *sensor_seq, *sensor_fields;
+    PyObject *card, *flags, *current, *voltage;
+    Py_ssize_t dp_a, dp_b, sn_a, sn_b;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "KlkLkilklO(nn)OOO(nn)OOO!O!O!O!d", names, &base, &index, &tid,
+                                     &never, &sensed_id, &extended_flag, &command_gseg, &command_arb,
+                                     &command_flags, &memory,
+                                     &dp_a, &dp_b, &dp_torque, &dp_mode, &dp_velocity, &sn_a, &sn_b, &sensor_seq,
+                                     &sensor_fields, &PyTuple_Type, &card, &PyTuple_Type, &flags, &PyTuple_Type,
+                                     &current, &PyTuple_Type, &voltage, &self->late_after))
+        return -1;
+    self->base = (char *)(uintptr_t)base;
+    self->index = index;
+    self->tid = (uint32_t)tid;
+    self->never = never;
+    self->sensed_id = (uint32_t)sensed_id;
+    self->extended_flag = extended_flag;
+    memset(&self->command, 0, sizeof self->command);
+    self->command.gseg = command_gseg;
+    self->command.arb = (uint32_t)command_arb;
+    self->command.flags = command_flags;
+    self->command.dlc = 4;
+    self->command.data = self->command_data;
+    self->command.len = 4;
+    if (self->has_memory) {
+        PyBuffer_Release(&self->memory);
+        self->has_memory = 0;
+    }
+    if (PyObject_GetBuffer(memory, &self->memory, PyBUF_WRITABLE) < 0)
+        return -1;
+    self->has_memory = 1;
+    if (dp_a < 0 || dp_b - dp_a < 8 || dp_b > self->memory.len || sn_a < 0 || sn_b - sn_a < 8 ||
+        sn_b > self->memory.len || sn_b - sn_a > 256) {
+        PyErr_SetString(PyExc_ValueError, "a record's span is outside the mapping");
+        return -1;
+    }
+    self->dp_a = dp_a, self->dp_b = dp_b, self->sn_a = sn_a, self->sn_b = sn_b;
+    if (parse_field(dp_torque, &self->dp_torque) < 0 || parse_field(dp_mode, &self->dp_mode) < 0 ||
+        parse_field(dp_velocity, &self->dp_velocity) < 0 || parse_field(sensor_seq, &self->sn_seq) < 0 ||
+        parse_fields(sensor_fields, self->sn, MAX_FIELDS, &self->n_sn) < 0)
+        return -1;
+    if (self->n_sn != 11) {
+        PyErr_SetString(PyExc_ValueError, "the sensor structure has 11 fields after seq");
+        return -1;
+    }
+    if (!PyArg_ParseTuple(card, "dddddddddddLLL", &self->period, &self->undervoltage, &self->hot, &self->gear,
+                          &self->strain_lsb, &self->per_degc, &self->per_volt, &self->per_amp, &self->resolver_lsb,
+                          &self->two_pi, &self->torque_lsb, &self->amp_lost_after, &self->voltage_mode,
+                          &self->words) ||
+        !PyArg_ParseTuple(flags, "LLLLLLL", &self->f_amp_off, &self->f_torque_limit, &self->f_regen_dropout,
+                          &self->f_over_temperature, &self->c_reverse, &self->c_regen_shunt, &self->pwm_max) ||
+        !PyArg_ParseTuple(current, "ddddddddL", &self->c_tau_limit, &self->c_amps_per_torque, &self->c_adc_lsb,
+                          &self->c_ki_t, &self->c_integral_limit, &self->c_kp, &self->c_ke, &self->c_v_bus,
+                          &self->c_code_max) ||
+        !PyArg_ParseTuple(voltage, "LLLLLpL", &self->v_kv, &self->v_kt, &self->v_kr, &self->v_tau_small,
+                          &self->v_tau_limit, &self->v_seed, &self->v_q16))
+        return -1;
+    if (self->words <= 0 || self->v_q16 <= 0) {
+        PyErr_SetString(PyExc_ValueError, "words and Q16 must be positive");
+        return -1;
+    }
+    if (api == NULL && (api = hil_native_api_import()) == NULL)
+        return -1;
+    return 0;
+}
+
+/* ---- one sample: UniqCard._sample ------------------------------------------------------------------ */
+
+struct cmd {
+    long long count;
+    int reverse, regen, limit, saturated;
+};
+
+/* firmware_models/uniq_current.py CurrentLoop.step_values */
+static int current_step(CardLoop *c, double torque_command, double current, double motor_velocity, struct cmd *out)
+{
+    double limit_tau = c->c_tau_limit;
+    int limit = torque_command > limit_tau || torque_command < -limit_tau;
+    double tau = torque_command < limit_tau ? torque_command : limit_tau;
+    if (!(tau > -limit_tau))
+        tau = -limit_tau;
+    double i_cmd = tau / c->c_amps_per_torque;
+    double lsb = c->c_adc_lsb;
+    double code = floor(current / lsb + 0.5);
+    if (!isfinite(code))
+        return -1; /* math.floor raises: the Python path says so */
+    double code_max = (double)c->c_code_max;
+    if (!(code < code_max))
+        code = code_max;
+    if (!(code > -code_max - 1))
+        code = -code_max - 1;
+    double reading = code * lsb;
+    c->last_reading = reading;
+    double e = i_cmd - reading;
+    double limit_i = c->c_integral_limit;
+    double integral = c->integral + c->c_ki_t * e;
+    if (!(integral < limit_i))
+        integral = limit_i;
+    if (!(integral > -limit_i))
+        integral = -limit_i;
+    c->integral = integral;
+    double v = c->c_kp * e + integral + c->c_ke * motor_velocity;
+    double raw = floor((double)c->pwm_max * fabs(v) / c->c_v_bus + 0.5);
+    if (!isfinite(raw))
+        return -1;
+    double pwm_max = (double)c->pwm_max;
+    long long count = (long long)(raw < pwm_max ? raw : pwm_max);
+    out->limit = limit;
+    out->saturated = raw > pwm_max;
+    if (v * i_cmd < 0.0) {
+        out->count = c->pwm_max - count, out->reverse = v < 0.0, out->regen = 1;
+    } else {
+        out->count = count, out->reverse = v < 0.0 && count > 0, out->regen = 0;
+    }
+    return 0;
+}
+
+/* C's integer division: truncation toward zero (firmware_models/uniq_voltage.py _div) */
+static long long cdiv(long long a, long long b) { return a / b; }
+
+static long long llabs_(long long x) { return x < 0 ? -x : x; }
+
+/* firmware_models/uniq_voltage.py VoltageLoop.step_values */
+static void voltage_step(CardLoop *c, long long torque_command, long long velocity_command, struct cmd *out)
+{
+    long long tl = c->v_tau_limit;
+    out->limit = llabs_(torque_command) > tl;
+    long long tau = torque_command < tl ? torque_command : tl;
+    if (tau < -tl)
+        tau = -tl;
+    long long w = velocity_command;
+    long long t_term = cdiv(c->v_kt * tau, c->v_q16);
+    if (tau * w < 0 && c->v_seed && llabs_(tau) < c->v_tau_small) {
+        long long count = c->v_kr * llabs_(tau) / llabs_(w) + llabs_(t_term);
+        out->count = count < c->pwm_max ? count : c->pwm_max;
+        out->reverse = w < 0, out->regen = 1, out->saturated = 0;
+        return;
+    }
+    long long total = cdiv(c->v_kv * w, c->v_q16) + t_term;
+    long long count = llabs_(total) < c->pwm_max ? llabs_(total) : c->pwm_max;
+    out->saturated = llabs_(total) > c->pwm_max;
+    if (total * tau < 0) {
+        out->count = c->pwm_max - count, out->reverse = total < 0, out->regen = 1;
+    } else {
+        out->count = count, out->reverse = total < 0 && count > 0, out->regen = 0;
+    }
+}
+
+/* The dual-port RAM's words, from a copy whose CRC checks (RecordView.read). 0, or -1: no copy checked. */
+static int read_dpram(CardLoop *c, long long *torque, long long *mode, long long *velocity)
+{
+    unsigned char copy[256];
+    Py_ssize_t size = c->dp_b - c->dp_a;
+    if (size > (Py_ssize_t)sizeof copy)
+        return -1;
+    for (int tries = 0; tries < 32; tries++) {
+        memcpy(copy, (unsigned char *)c->memory.buf + c->dp_a, (size_t)size);
+        /* CRC-32 of a record followed by its own CRC is zlib's residue for 4 zero bytes' CRC */
+        uLong crc = crc32(0L, copy, (uInt)(size - 4));
+        uint32_t stored = (uint32_t)copy[size - 4] | (uint32_t)copy[size - 3] << 8 | (uint32_t)copy[size - 2] << 16 |
+                          (uint32_t)copy[size - 1] << 24;
+        if ((uint32_t)crc == stored) {
+            *torque = get_field(copy, c->dp_torque);
+            *mode = get_field(copy, c->dp_mode);
+            *velocity = get_field(copy, c->dp_velocity);
+            return 0;
+        }
+    }
+    return -1; /* torn: the Python path retries and reports */
+}
+
+/* RecordWriter.store of the sensor structure: seq + 1, the fields, the CRC-32, one copy into the mapping */
+static void store_sensors(CardLoop *c, const long long *values)
+{
+    unsigned char copy[256];
+    Py_ssize_t size = c->sn_b - c->sn_a;
+    unsigned char *p = (unsigned char *)c->memory.buf + c->sn_a;
+    memset(copy, 0, (size_t)size);
+    long long seq = get_field(p, c->sn_seq);
+    put_field(copy, c->sn_seq, (long long)(((unsigned long long)seq + 1) & 0xFFFFFFFFULL));
+    for (int i = 0; i < c->n_sn; i++)
+        put_field(copy, c->sn[i], values[i]);
+    uint32_t crc = (uint32_t)crc32(0L, copy, (uInt)(size - 4));
+    copy[size - 4] = (unsigned char)crc;
+    copy[size - 3] = (unsigned char)(crc >> 8);
+    copy[size - 2] = (unsigned char)(crc >> 16);
+    copy[size - 1] = (unsigned char)(crc >> 24);
+    memcpy(p, copy, (size_t)size);
+}
+
+/* UniqCard._sample on the sensed values s (NULL: none came). 0, or -1: hand this sample to Python (its
+ * values are in hand[]) with nothing of it done. */
+static int sample(CardLoop *c, const double *s_in, long long powered_in)
+{
+    long long tc, mode, vc;
+    if (read_dpram(c, &tc, &mode, &vc) < 0)
+        return -1;
+    /* what a failing step would leave undone is not yet changed: the state is updated below only */
+    const double *s;
+    long long powered;
+    long long quiet = c->quiet;
+    if (s_in == NULL) {
+        quiet += 1;
+        s = c->has_last ? c->last : NULL;
+        powered = c->last_powered;
+    } else {
+        quiet = 0;
+        s = s_in;
+        powered = powered_in;
+    }
+    double angle, velocity, current;
+    int off;
+    if (s != NULL) {
+        angle = s[0], velocity = s[1], current = s[2];
+        off = quiet >= c->amp_lost_after || !powered || s[3] < c->undervoltage;
+    } else {
+        angle = velocity = current = 0.0;
+        off = 1;
+    }
+    long long faults = off ? c->f_amp_off : 0;
+    struct cmd cmd;
+    double integral0 = c->integral, reading0 = c->last_reading;
+    int voltage = mode == c->voltage_mode;
+    if (voltage) {
+        voltage_step(c, tc, vc, &cmd);
+    } else if (current_step(c, (double)tc * c->torque_lsb, current, velocity, &cmd) < 0) {
+        c->integral = integral0, c->last_reading = reading0;
+        return -1;
+    }
+    long long words[4] = {0, 0, 0, 0};
+    if (s != NULL) {
+        double w[4] = {floor(s[5] * c->per_degc + 0.5), floor(s[6] * c->gear / c->strain_lsb + 0.5),
+                       floor(s[3] * c->per_volt + 0.5), floor(s[4] * c->per_amp + 0.5)};
+        for (int k = 0; k < 4; k++)
+            if (!isfinite(w[k])) {
+                c->integral = integral0, c->last_reading = reading0;
+                return -1;
+            }
+        words[0] = clamp_word(w[0], -32768, 32767);
+        words[1] = clamp_word(w[1], -32768, 32767);
+        words[2] = clamp_word(w[2], 0, 65535);
+        words[3] = clamp_word(w[3], -32768, 32767);
+    }
+    /* from here on the sample happens: the state changes as the Python path changes it */
+    c->samples += 1;
+    if (s_in == NULL) {
+        c->amp_missing += 1;
+    } else {
+        c->sensed += 1;
+        memcpy(c->last, s_in, sizeof c->last);
+        c->last_powered = powered_in;
+        c->has_last = 1;
+    }
+    c->quiet = quiet;
+    if (voltage)
+        c->voltage_samples += 1;
+    else
+        c->current_samples += 1;
+    if (off)
+        c->integral = 0.0; /* current.reset(): no wind-up against an amplifier that is not there */
+    if (cmd.limit) {
+        faults |= c->f_torque_limit;
+        c->torque_limits += 1;
+    }
+    if (cmd.regen && cmd.count == 0 && tc != 0) {
+        faults |= c->f_regen_dropout;
+        c->dropouts += 1;
+    }
+    if (s != NULL) {
+        if (s[5] > c->hot)
+            faults |= c->f_over_temperature;
+        c->words_temperature = words[0], c->words_strain = words[1];
+        c->words_bus_voltage = words[2], c->words_bus_current = words[3];
+    }
+    double turn = pymod(angle, c->two_pi);
+    long long resolver = pyimod((long long)floor(turn / c->resolver_lsb), c->words);
+    double joint = pymod(angle / c->gear, c->two_pi) / c->resolver_lsb;
+    double coarse = floor(joint);
+    c->counter = (c->counter + 1) & 0xFFFFFFFFLL;
+    long long values[11] = {resolver,
+                            pyimod((long long)coarse, c->words),
+                            pyimod((long long)floor((joint - coarse) * (double)c->words), c->words),
+                            c->words_temperature,
+                            c->words_strain,
+                            c->words_bus_voltage,
+                            c->words_bus_current,
+                            faults,
+                            cmd.count,
+                            cmd.regen ? 1 : 0,
+                            c->counter};
+    store_sensors(c, values);
+    long long flags = (cmd.reverse ? c->c_reverse : 0) | (cmd.regen ? c->c_regen_shunt : 0);
+    c->command_data[0] = (unsigned char)cmd.count;
+    c->command_data[1] = (unsigned char)flags;
+    c->command_data[2] = (unsigned char)resolver;
+    c->command_data[3] = (unsigned char)(resolver >> 8);
+    c->has_command = 1;
+    c->fault_bits = faults;
+    c->out_count = cmd.count, c->out_reverse = cmd.reverse, c->out_regen = cmd.regen;
+    c->out_limit = cmd.limit, c->out_saturated = cmd.saturated, c->has_out = 1;
+    return 0;
+}
+
+/* ---- the receive: HilBus.recv_until on the ring, one frame --------------------------------------- */
+
+/* The sensed values of a record (link.py parse_sensed): 1, or 0 for anything else (a bad frame). */
+static int parse_sensed(CardLoop *c, const struct hil_record *r, double *s, long long *powered)
+{
+    if (r->arb != c->sensed_id || (r->flags & c->extended_flag) || r->length != SENSED_SIZE)
+        return 0;
+    double a, w;
+    float f[6];
+    memcpy(&a, r->data, 8);
+    memcpy(&w, r->data + 8, 8);
+    memcpy(f, r->data + 16, sizeof f);
+    double i = f[0], v = f[1], ib = f[2], temp = f[3], tq = f[4], mean = f[5];
+    if (0.0 * a + 0.0 * w + 0.0 * i + 0.0 * v + 0.0 * ib + 0.0 * temp + 0.0 * tq + 0.0 * mean != 0.0)
+        return 0;
+    s[0] = a, s[1] = w, s[2] = i, s[3] = v, s[4] = ib, s[5] = temp, s[6] = tq, s[7] = mean;
+    *powered = (r->data[40] & 0x01) != 0;
+    return 1;
+}
+
+/* One recv_until(deadline): 1 with *rec taken, 0 for none, -1 (exception), or -(10 + reason) to hand the
+ * period back to Python with nothing taken. */
+static int recv_one(CardLoop *c, PyObject *alive, double deadline, struct hil_record *rec)
+{
+    for (int waited = 0;; waited = 1) {
+        uint64_t n = api->pending(c->base, c->index);
+        if (n == UINT64_MAX)
+            return -(10 + R_FRAMES);
+        if (n > 1)
+            return -(10 + R_FRAMES); /* several: the lock-step order sorts them (RingPort._pull) */
+        if (n == 1) {
+            api->peek(c->base, c->index, 0, rec);
+            if (rec->t > c->held_ns)
+                return -(10 + R_FRAMES); /* delayed by a fault rule: the future heap's */
+            api->take(c->base, c->index, 1);
+            return 1;
+        }
+        if (waited)
+            return 0;
+        double now = (double)c->held_ns / 1e9;
+        double timeout = deadline - now;
+        if (!(timeout > 0.0))
+            return 0; /* max(0.0, ...) <= 0: the end of a drain */
+        double ns = nearbyint(timeout * 1e9); /* round(): half to even */
+        int64_t wake = c->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
+        uint32_t blocked = 0, expected = 0, word = 0;
+        int status = api->block(c->base, c->tid, c->index, wake, c->never, c->generation, &c->command,
+                                c->has_command, &blocked, &expected, &word);
+        if (status < 0)
+            return -(10 + R_BLOCK); /* routes out of date, fault rules, bus-off, a full ring: nothing written */
+        if (status > 0) {
+            errno = status;
+            PyErr_SetFromErrno(PyExc_OSError);
+            return -1;
+        }
+        c->has_command = 0;
+        if (blocked && api->sleep_on_clock(c->base, c->index, expected, word, alive) < 0)
+            return -1;
+        c->held_ns = api->now_ns(c->base);
+        if (PyErr_CheckSignals() < 0)
+            return -1;
+    }
+}
+
+/* run(until_s, alive, generation, targets) -> reason: card periods until BATCH of them, bus time until_s
+ * (None: no end), or something to hand back (hil/uniq/card.py). */
+static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "run(until_s, alive, generation, targets)");
+        return NULL;
+    }
+    double until = args[0] == Py_None ? INFINITY : PyFloat_AsDouble(args[0]);
+    PyObject *alive = args[1];
+    self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
+    if (PyErr_Occurred())
+        return NULL;
+    PyObject *targets = args[3];
+    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
+        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
+        return NULL;
+    }
+    self->command.ntargets = (int)PyTuple_GET_SIZE(targets);
+    for (int k = 0; k < self->command.ntargets; k++) {
+        PyObject *t = PyTuple_GET_ITEM(targets, k);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
+            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
+            return NULL;
+        }
+        self->command.index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
+        self->command.extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
+    }
+    if (PyErr_Occurred())
+        return NULL;
+    self->n_rows = 0;
+    int reason = R_BATCH;
+    while (self->n_rows < BATCH) {
+        if ((double)self->held_ns / 1e9 >= until) {
+            reason = R_UNTIL;
+            break;
+        }
+        double last = self->last_instant;
+        double deadline = last + 1.5 * self->period;
+        double instant = last + self->period;
+        double s[8];
+        long long powered = 0;
+        int got = 0;
+        struct hil_record rec;
+        int r;
+        while ((r = recv_one(self, alive, deadline, &rec)) == 1) {
+            if (parse_sensed(self, &rec, s, &powered)) {
+                instant = (double)rec.t / 1e9;
+                got = 1;
+                break;
+            }
+            self->bad_frames += 1;
+        }
+        if (r == -1)
+            return NULL;
+        if (r < -1) {
+            reason = -r - 10;
+            break;
+        }
+        double t0 = monotonic();
+        if (sample(self, got ? s : NULL, powered) < 0) {
+            self->hand_sensed = got;
+            memcpy(self->hand, s, sizeof s);
+            self->hand_powered = powered;
+            self->hand_instant = instant;
+            reason = R_SAMPLE;
+            break;
+        }
+        double done = monotonic();
+        double spent = done - t0;
+        self->compute_s += spent;
+        self->last_instant = instant;
+        double *row = self->rows[self->n_rows];
+        row[0] = instant, row[1] = spent, row[2] = done;
+        self->rows_late[self->n_rows] = (double)self->held_ns / 1e9 - instant > self->late_after;
+        self->n_rows += 1;
+    }
+    return PyLong_FromLong(reason);
+}
+
+/* the loop figures of the last run(): [(instant, spent, done, late), ...] (LoopStats.record_late's) */
+static PyObject *CardLoop_rows(CardLoop *self, PyObject *unused)
+{
+    PyObject *out = PyList_New(self->n_rows);
+    if (out == NULL)
+        return NULL;
+    for (int i = 0; i < self->n_rows; i++) {
+        PyObject *t = Py_BuildValue("(dddO)", self->rows[i][0], self->rows[i][1], self->rows[i][2],
+                                    self->rows_late[i] ? Py_True : Py_False);
+        if (t == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, t);
+    }
+    return out;
+}
+
+/* the command frame written at this instant and not yet out, as bytes (None: none); taking it clears it */
+static PyObject *CardLoop_take_command(CardLoop *self, PyObject *unused)
+{
+    if (!self->has_command)
+        Py_RETURN_NONE;
+    self->has_command = 0;
+    return PyBytes_FromStringAndSize((const char *)self->command_data, 4);
+}
+
+/* put_command(data): the command frame of this instant that the Python path sent and has not written yet:
+ * it goes with the loop's first wait */
+static PyObject *CardLoop_put_command(CardLoop *self, PyObject *arg)
+{
+    Py_buffer view;
+    if (PyObject_GetBuffer(arg, &view, PyBUF_SIMPLE) < 0)
+        return NULL;
+    if (view.len != 4) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_ValueError, "a command frame has 4 bytes");
+        return NULL;
+    }
+    memcpy(self->command_data, view.buf, 4);
+    PyBuffer_Release(&view);
+    self->has_command = 1;
+    Py_RETURN_NONE;
+}
+
+/* the period handed back (R_SAMPLE): (sensed values or None, powered, instant) */
+static PyObject *CardLoop_handed(CardLoop *self, PyObject *unused)
+{
+    if (!self->hand_sensed)
+        return Py_BuildValue("(OOd)", Py_None, Py_False, self->hand_instant);
+    return Py_BuildValue("((dddddddd)Od)", self->hand[0], self->hand[1], self->hand[2], self->hand[3], self->hand[4],
+                         self->hand[5], self->hand[6], self->hand[7], self->hand_powered ? Py_True : Py_False,
+                         self->hand_instant);
+}
+
+/* the last sensed values (None: none yet), and setting them */
+static PyObject *CardLoop_get_last(CardLoop *self, void *unused)
+{
+    if (!self->has_last)
+        Py_RETURN_NONE;
+    return Py_BuildValue("(ddddddddO)", self->last[0], self->last[1], self->last[2], self->last[3], self->last[4],
+                         self->last[5], self->last[6], self->last[7], self->last_powered ? Py_True : Py_False);
+}
+
+static int CardLoop_set_last(CardLoop *self, PyObject *value, void *unused)
+{
+    if (value == NULL || value == Py_None) {
+        self->has_last = 0;
+        return 0;
+    }
+    int powered;
+    if (!PyArg_ParseTuple(value, "ddddddddp", &self->last[0], &self->last[1], &self->last[2], &self->last[3],
+                          &self->last[4], &self->last[5], &self->last[6], &self->last[7], &powered))
+        return -1;
+    self->last_powered = powered;
+    self->has_last = 1;
+    return 0;
+}
+
+static PyGetSetDef CardLoop_getset[] = {
+    {"last", (getter)CardLoop_get_last, (setter)CardLoop_set_last, "the last sensed values and powered", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+#define MEMBER(name, type) {#name, type, offsetof(CardLoop, name), 0, NULL}
+static PyMemberDef CardLoop_members[] = {
+    MEMBER(integral, T_DOUBLE), MEMBER(last_reading, T_DOUBLE), MEMBER(last_instant, T_DOUBLE),
+    MEMBER(counter, T_LONGLONG), MEMBER(quiet, T_LONGLONG), MEMBER(fault_bits, T_LONGLONG),
+    MEMBER(out_count, T_LONGLONG), MEMBER(out_reverse, T_LONGLONG), MEMBER(out_regen, T_LONGLONG),
+    MEMBER(out_limit, T_LONGLONG), MEMBER(out_saturated, T_LONGLONG), MEMBER(has_out, T_LONGLONG),
+    MEMBER(words_temperature, T_LONGLONG), MEMBER(words_strain, T_LONGLONG), MEMBER(words_bus_voltage, T_LONGLONG),
+    MEMBER(words_bus_current, T_LONGLONG), MEMBER(samples, T_LONGLONG), MEMBER(sensed, T_LONGLONG),
+    MEMBER(amp_missing, T_LONGLONG), MEMBER(bad_frames, T_LONGLONG), MEMBER(current_samples, T_LONGLONG),
+    MEMBER(voltage_samples, T_LONGLONG), MEMBER(torque_limits, T_LONGLONG), MEMBER(dropouts, T_LONGLONG),
+    MEMBER(compute_s, T_DOUBLE), MEMBER(held_ns, T_LONGLONG),
+    {NULL, 0, 0, 0, NULL},
+};
+
+static PyMethodDef CardLoop_methods[] = {
+    {"run", (PyCFunction)(void (*)(void))CardLoop_run, METH_FASTCALL,
+     "run(until_s, alive, generation, targets) -> why it returned"},
+    {"rows", (PyCFunction)CardLoop_rows, METH_NOARGS, "the loop figures of the last run()"},
+    {"take_command", (PyCFunction)CardLoop_take_command, METH_NOARGS, "the command frame not yet out"},
+    {"handed", (PyCFunction)CardLoop_handed, METH_NOARGS, "the period handed back to Python"},
+    {"put_command", (PyCFunction)CardLoop_put_command, METH_O, "the command frame the Python path sent"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject CardLoopType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "hil.uniq._fast.CardLoop",
+    .tp_basicsize = sizeof(CardLoop),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The UNIQ card's 8 kHz loop, compiled (hil/uniq/card.py builds and drives it)",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)CardLoop_init,
+    .tp_dealloc = (destructor)CardLoop_dealloc,
+    .tp_methods = CardLoop_methods,
+    .tp_members = CardLoop_members,
+    .tp_getset = CardLoop_getset,
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "hil.uniq._fast", NULL, -1, NULL};
+
+PyMODINIT_FUNC PyInit__fast(void)
+{
+    if (PyType_Ready(&CardLoopType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    Py_INCREF(&CardLoopType);
+    if (PyModule_AddObject(m, "CardLoop", (PyObject *)&CardLoopType) < 0) {
+        Py_DECREF(&CardLoopType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    PyModule_AddIntConstant(m, "BATCH", BATCH);
+    PyModule_AddIntConstant(m, "R_BATCH", R_BATCH);
+    PyModule_AddIntConstant(m, "R_UNTIL", R_UNTIL);
+    PyModule_AddIntConstant(m, "R_FRAMES", R_FRAMES);
+    PyModule_AddIntConstant(m, "R_SAMPLE", R_SAMPLE);
+    PyModule_AddIntConstant(m, "R_BLOCK", R_BLOCK);
+    return m;
+}

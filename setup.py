@@ -6,10 +6,14 @@ on purpose, hil/compiled.py):
 
 * ``hil._native`` (hil/_native.c, _native_futex.c, _native_messages.c): futex lock, wait and wake,
   the ring transport's send, pull and clock, and the received frames' can.Message, for the
-  shared-memory bus;
+  shared-memory bus; its C API (hil/_native_api.h) for a node loop compiled in another extension;
 * ``hil.memory._frame`` (hil/memory/_frame.c): a global-memory record's store (sequence, words, CRC-32)
   in one call;
-* ``hil.amplifier._rl`` (hil/amplifier/_rl.c): the PWM amplifier's switching-interval loop;
+* ``hil.amplifier._rl`` (hil/amplifier/_rl.c, the model in hil/amplifier/_rl_core.h): the PWM
+  amplifier's switching-interval loop;
+* ``hil.uniq._fast`` (hil/uniq/_fast.c): the UNIQ card's and amplifier's whole 8 kHz loops (their wait,
+  frames, sample and model), many card periods per call, on hil._native's C API;
+  ``HIL_PURE_PYTHON=hil.uniq._fast`` switches off that one alone;
 * ``hil.plant._step`` (hil/plant/_step.c, with the SCARA's and the UNIQ arm's dynamics in
   hil/plant/_dynamics.c): the plant's RK4 sub-steps.
 
@@ -21,11 +25,12 @@ from setuptools import Extension, setup
 
 setup(ext_modules=[Extension("hil._native", ["hil/_native.c", "hil/_native_futex.c", "hil/_native_messages.c"],
                              depends=["hil/_native.h", "hil/_native_api.h"], optional=True, extra_compile_args=["-O2"]),
-                   Extension("hil.amplifier._rl", ["hil/amplifier/_rl.c"], optional=True,
-                             extra_compile_args=["-O2", "-ffp-contract=off"]),
+                   Extension("hil.amplifier._rl", ["hil/amplifier/_rl.c"], depends=["hil/amplifier/_rl_core.h"],
+                             optional=True, extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.memory._frame", ["hil/memory/_frame.c"], optional=True, extra_compile_args=["-O2"],
                              libraries=["z"]),
-                   Extension("hil.uniq._fast", ["hil/uniq/_fast.c"], depends=["hil/_native_api.h"], optional=True,
+                   Extension("hil.uniq._fast", ["hil/uniq/_fast.c"],
+                             depends=["hil/_native_api.h", "hil/amplifier/_rl_core.h"], optional=True,
                              libraries=["z"], extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.plant._step", ["hil/plant/_step.c", "hil/plant/_dynamics.c"], optional=True,
                              depends=["hil/plant/_step.h"],

@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
             resources.callback(loop.remove)
             log.info("amplifier axis %d on %s + %s (%s)", args.axis, spec, MECH_SEGMENT, rt.summary())
             until = None if args.duration is None else process.timebase.now() + args.duration
-            process.run(until=until, on_sample=loop.record)
+            process.run(until=until, loop=loop)
         except NodeStop:
             log.info("amplifier: stopping on signal")
     if process is not None:

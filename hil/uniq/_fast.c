@@ -1,6 +1,7 @@
-/* The compiled 8 kHz loop of the UNIQ card (hil/uniq/card.py): UniqCard.step with its wait, its sample
- * (UniqCard._sample, firmware_models.uniq_current/uniq_voltage's step_values) and its command frame, many
- * card periods per call, without a Python frame. A card period of a CPython process costs about as much
+/* The compiled 8 kHz loops of a UNIQ axis: the card's (hil/uniq/card.py, CardLoop: UniqCard.step with its
+ * wait, its sample, firmware_models.uniq_current/uniq_voltage's step_values and its command frame) and the
+ * amplifier's (hil/uniq/amp_process.py, AmpLoop: AmpProcess.step with its waits, its frames and the PWM
+ * model of hil/amplifier/_rl_core.h), many card periods per call, without a Python frame. A card period of a CPython process costs about as much
  * as the work of four in C (docs/uniq.md, "Cost"): the wait and the receive in Python are most of it.
  *
  * It is the Python path written again operation for operation, in the same order, so it gives the same
@@ -22,6 +23,7 @@
 #include <zlib.h>
 
 #include "../_native_api.h"
+#include "../amplifier/_rl_core.h"
 
 static const struct hil_native_api *api;
 
@@ -31,19 +33,6 @@ enum { R_BATCH, R_UNTIL, R_FRAMES, R_SAMPLE, R_BLOCK };
 #define BATCH 64 /* card periods per call at most: the loop figures go to Python after each call */
 #define MAX_FIELDS 16
 #define SENSED_SIZE 48
-
-/* Python's float % (the result has the divisor's sign) */
-static double pymod(double vx, double wx)
-{
-    double mod = fmod(vx, wx);
-    if (mod) {
-        if ((wx < 0) != (mod < 0))
-            mod += wx;
-    } else {
-        mod = copysign(0.0, wx);
-    }
-    return mod;
-}
 
 /* Python's int % for a non-negative modulus */
 static long long pyimod(long long a, long long m)
@@ -766,11 +755,631 @@ static PyTypeObject CardLoopType = {
     .tp_getset = CardLoop_getset,
 };
 
+/* ---- the amplifier: AmpProcess.step ----------------------------------------------------------------- */
+
+#define HELD 16 /* frames the amplifier's loop holds: due now (in order) or later (a fault rule's delay) */
+
+/* Why AmpLoop.run returned, beyond CardLoop's: frames for the Python path in the per-mech tail of a period
+ * (AmpProcess._mech_tail resumes it) */
+enum { R_TAIL = 5 };
+
+typedef struct {
+    PyObject_HEAD
+    char *base;
+    long index_slot;
+    uint32_t tid;
+    int64_t never;
+    uint32_t generation;
+    int extended_flag;
+    long amp_gseg, mech_gseg;
+    uint32_t command_id, shaft_id;
+    /* the outbox: the sensed frame (amp segment) and the torque frame (mech segment) of this instant */
+    struct hil_frame out[2];
+    unsigned char sensed_data[SENSED_SIZE];
+    unsigned char torque_data[8];
+    int out_n;
+    int has_sensed_out, has_torque_out;
+    PyObject *error; /* hil.amplifier.AmplifierError */
+    /* AmpProcess */
+    int64_t period_ns, mech_period_ns, origin_ns, per_mech, watchdog;
+    double period, resolver_lsb, max_velocity;
+    long long index, quiet, has_command, cmd_count, cmd_flags, cmd_resolver, has_pending, has_base, shaft_frames_seen;
+    double pending_t, torque_sum, last_torque, base_angle, base_velocity, base_t;
+    long long periods, commands, missed_commands, bad_frames, shaft_frames, torque_frames, power_offs, powered_on;
+    long long c_reverse, c_regen, c_shunt;
+    /* SegmentLink */
+    long long link_frames, link_frames_seen, link_quiet, link_foreign, has_latest;
+    double latest_angle, latest_velocity;
+    /* PwmAmplifier */
+    double current, time, bus_voltage, bus_current, temperature, shunt_energy, in_period, mean_current;
+    long long powered;
+    struct rl_command state, pending_cmd;
+    int six;
+    long pole_pairs;
+    double kph, r, tau, pwm_period, counts, eps;
+    struct rl_bus bus;
+    int64_t held_ns;
+    /* frames pulled: due now, in the lock-step order, and held for later */
+    struct hil_record ready[HELD];
+    int n_ready, next_ready;
+    struct hil_record later[HELD];
+    int n_later;
+    double resume_t, resume_woke; /* R_TAIL: the period whose per-mech tail Python runs */
+    int n_rows;
+    double rows[2 * BATCH][3];
+    long long rows_late[2 * BATCH];
+    double late_after;
+} AmpLoop;
+
+static void AmpLoop_dealloc(AmpLoop *self)
+{
+    Py_XDECREF(self->error);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int AmpLoop_init(AmpLoop *self, PyObject *args, PyObject *kw)
+{
+    static char *names[] = {"base", "index", "tid", "never", "extended_flag", "amp_gseg", "mech_gseg", "command_id",
+                            "shaft_id", "sensed", "torque", "periods", "flags", "model", "bus", "error",
+                            "late_after", NULL};
+    unsigned long long base;
+    long index;
+    unsigned long tid, command_id, shaft_id;
+    long long never;
+    PyObject *sensed, *torque, *periods, *flags, *model, *bus, *error;
+    if (!PyArg_ParseTupleAndKeywords(args, kw, "KlkLillkkO!O!O!O!O!O!Od", names, &base, &index, &tid, &never,
+                                     &self->extended_flag, &self->amp_gseg, &self->mech_gseg, &command_id, &shaft_id,
+                                     &PyTuple_Type, &sensed, &PyTuple_Type, &torque, &PyTuple_Type, &periods,
+                                     &PyTuple_Type, &flags, &PyTuple_Type, &model, &PyTuple_Type, &bus, &error,
+                                     &self->late_after))
+        return -1;
+    self->base = (char *)(uintptr_t)base;
+    self->index_slot = index;
+    self->tid = (uint32_t)tid;
+    self->never = never;
+    self->command_id = (uint32_t)command_id;
+    self->shaft_id = (uint32_t)shaft_id;
+    memset(self->out, 0, sizeof self->out);
+    unsigned long s_arb, t_arb;
+    long s_flags, t_flags;
+    if (!PyArg_ParseTuple(sensed, "kl", &s_arb, &s_flags) || !PyArg_ParseTuple(torque, "kl", &t_arb, &t_flags) ||
+        !PyArg_ParseTuple(periods, "LLLLddd", &self->period_ns, &self->mech_period_ns, &self->origin_ns,
+                          &self->watchdog, &self->period, &self->resolver_lsb, &self->max_velocity) ||
+        !PyArg_ParseTuple(flags, "LLL", &self->c_reverse, &self->c_regen, &self->c_shunt) ||
+        !PyArg_ParseTuple(model, "plddddddd", &self->six, &self->pole_pairs, &self->kph, &self->r, &self->tau,
+                          &self->pwm_period, &self->counts, &self->eps, &self->time) ||
+        !PyArg_ParseTuple(bus, "dddddddd", &self->bus.supply_voltage, &self->bus.supply_resistance,
+                          &self->bus.capacitance, &self->bus.shunt_resistance, &self->bus.bleeder, &self->bus.ambient,
+                          &self->bus.thermal_resistance, &self->bus.thermal_time_constant))
+        return -1;
+    if (self->period_ns <= 0 || self->mech_period_ns < self->period_ns || self->mech_period_ns % self->period_ns ||
+        self->counts < 255.0) {
+        PyErr_SetString(PyExc_ValueError, "periods: the card's must divide the plant's; PWM counts >= 255");
+        return -1;
+    }
+    self->per_mech = self->mech_period_ns / self->period_ns;
+    self->out[0].gseg = self->amp_gseg, self->out[0].arb = (uint32_t)s_arb, self->out[0].flags = s_flags;
+    self->out[0].dlc = SENSED_SIZE, self->out[0].data = self->sensed_data, self->out[0].len = SENSED_SIZE;
+    self->out[1].gseg = self->mech_gseg, self->out[1].arb = (uint32_t)t_arb, self->out[1].flags = t_flags;
+    self->out[1].dlc = 8, self->out[1].data = self->torque_data, self->out[1].len = 8;
+    Py_INCREF(error);
+    Py_XSETREF(self->error, error);
+    if (api == NULL && (api = hil_native_api_import()) == NULL)
+        return -1;
+    return 0;
+}
+
+static int set_targets(struct hil_frame *f, PyObject *targets)
+{
+    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
+        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
+        return -1;
+    }
+    f->ntargets = (int)PyTuple_GET_SIZE(targets);
+    for (int k = 0; k < f->ntargets; k++) {
+        PyObject *t = PyTuple_GET_ITEM(targets, k);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
+            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
+            return -1;
+        }
+        f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
+        f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* Python's int // (floor) */
+static int64_t floordiv64(int64_t a, int64_t b)
+{
+    int64_t q = a / b;
+    return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
+
+/* The frames to write at the next wait, in the order they were sent */
+static int outbox(AmpLoop *a, struct hil_frame *frames)
+{
+    int n = 0;
+    if (a->has_sensed_out)
+        frames[n++] = a->out[0];
+    if (a->has_torque_out)
+        frames[n++] = a->out[1];
+    return n;
+}
+
+/* Pull the ring as RingPort._pull does: the records due by now to ready[] in the lock-step order, the later
+ * ones to later[]; the later ones now due join them. 0, or -(10 + R_FRAMES) when the order needs the
+ * Python path (two due at one instant: its sort key) or too many are held: then every record pulled is
+ * still in ready[]/later[] for it. */
+static int amp_pull(AmpLoop *a)
+{
+    uint64_t n = api->pending(a->base, a->index_slot);
+    if (n == UINT64_MAX)
+        return -(10 + R_FRAMES);
+    int merged = 0;
+    if (a->n_ready - a->next_ready > 0) /* (not reached: the ready ones are taken before a pull) */
+        return -(10 + R_FRAMES);
+    a->n_ready = a->next_ready = 0;
+    if (n + (uint64_t)a->n_later > HELD)
+        return -(10 + R_FRAMES);
+    for (uint64_t k = 0; k < n; k++) {
+        struct hil_record r;
+        api->peek(a->base, a->index_slot, k, &r);
+        if (r.t > a->held_ns)
+            a->later[a->n_later++] = r;
+        else
+            a->ready[a->n_ready++] = r;
+    }
+    api->take(a->base, a->index_slot, n);
+    for (int k = 0; k < a->n_later;) {
+        if (a->later[k].t <= a->held_ns) {
+            a->ready[a->n_ready++] = a->later[k];
+            a->later[k] = a->later[--a->n_later];
+            merged = 1;
+        } else {
+            k++;
+        }
+    }
+    (void)merged;
+    /* sort by t (insertion: a handful); equal t: the Python path's key decides */
+    for (int i = 1; i < a->n_ready; i++) {
+        struct hil_record r = a->ready[i];
+        int j = i - 1;
+        while (j >= 0 && a->ready[j].t > r.t) {
+            a->ready[j + 1] = a->ready[j];
+            j--;
+        }
+        a->ready[j + 1] = r;
+    }
+    for (int i = 1; i < a->n_ready; i++)
+        if (a->ready[i].t == a->ready[i - 1].t)
+            return -(10 + R_FRAMES);
+    return 0;
+}
+
+static int any_due_later(AmpLoop *a)
+{
+    for (int k = 0; k < a->n_later; k++)
+        if (a->later[k].t <= a->held_ns)
+            return 1;
+    return 0;
+}
+
+/* AmpProcess._handle for a record: 0 taken, or -(10 + R_FRAMES) for a frame the Python path handles (a bad
+ * one, logged there; a foreign or non-finite shaft frame), left in ready[] */
+static int amp_handle(AmpLoop *a, const struct hil_record *r)
+{
+    if (r->gseg == a->amp_gseg) {
+        if (r->arb != a->command_id || (r->flags & a->extended_flag) || r->length != 4)
+            return -(10 + R_FRAMES);
+        a->has_command = 1;
+        a->cmd_count = r->data[0];
+        a->cmd_flags = r->data[1] & (a->c_reverse | a->c_regen | a->c_shunt);
+        a->cmd_resolver = (long long)r->data[2] | (long long)r->data[3] << 8;
+        return 0;
+    }
+    if (r->gseg != a->mech_gseg || r->arb != a->shaft_id || (r->flags & a->extended_flag) || r->length != 16)
+        return -(10 + R_FRAMES);
+    double angle, velocity;
+    memcpy(&angle, r->data, 8);
+    memcpy(&velocity, r->data + 8, 8);
+    if (!(isfinite(angle) && fabs(velocity) <= a->max_velocity))
+        return -(10 + R_FRAMES);
+    a->link_frames += 1; /* SegmentLink.accept, then latest_values: a new state */
+    a->latest_angle = angle, a->latest_velocity = velocity, a->has_latest = 1;
+    a->link_frames_seen = a->link_frames;
+    a->link_quiet = 0;
+    a->shaft_frames_seen = a->link_frames;
+    a->shaft_frames += 1;
+    double stamp = (double)r->t / 1e9; /* msg.timestamp, then grid_ns's round() */
+    int64_t ts = (int64_t)nearbyint(stamp * 1e9);
+    int64_t boundary = a->origin_ns + floordiv64(ts - a->origin_ns, a->mech_period_ns) * a->mech_period_ns;
+    a->base_angle = angle, a->base_velocity = velocity, a->base_t = (double)boundary / 1e9;
+    a->has_base = 1;
+    return 0;
+}
+
+/* The loop `while (msg := recv_until(deadline)) is not None: self._handle(msg)`. 0 at its end, -1 (an
+ * exception), or -(10 + R_FRAMES) with the frames not taken in ready[]/later[] */
+static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
+{
+    for (;;) {
+        while (a->next_ready < a->n_ready) {
+            int r = amp_handle(a, &a->ready[a->next_ready]);
+            if (r < 0)
+                return r;
+            a->next_ready++;
+        }
+        a->n_ready = a->next_ready = 0;
+        double now = (double)a->held_ns / 1e9;
+        double timeout = deadline - now;
+        uint64_t n = api->pending(a->base, a->index_slot);
+        if (n || any_due_later(a)) {
+            int r = amp_pull(a);
+            if (r < 0)
+                return r;
+            if (a->n_ready)
+                continue;
+        }
+        if (!(timeout > 0.0))
+            return 0;
+        double ns = nearbyint(timeout * 1e9);
+        int64_t wake = a->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
+        struct hil_frame frames[2];
+        int nf = outbox(a, frames);
+        uint32_t blocked = 0, expected = 0, word = 0;
+        int status = api->block(a->base, a->tid, a->index_slot, wake, a->never, a->generation, frames, nf, &blocked,
+                                &expected, &word);
+        if (status < 0)
+            return -(10 + R_BLOCK);
+        if (status > 0) {
+            errno = status;
+            PyErr_SetFromErrno(PyExc_OSError);
+            return -1;
+        }
+        a->has_sensed_out = a->has_torque_out = 0;
+        if (blocked && api->sleep_on_clock(a->base, a->index_slot, expected, word, alive) < 0)
+            return -1;
+        a->held_ns = api->now_ns(a->base);
+        if (PyErr_CheckSignals() < 0)
+            return -1;
+        n = api->pending(a->base, a->index_slot);
+        if (!n && !any_due_later(a))
+            return 0;
+        int r = amp_pull(a);
+        if (r < 0)
+            return r;
+        if (!a->n_ready)
+            return 0;
+    }
+}
+
+/* PwmAmplifier.advance: the mean torque over dt, or -1 with AmplifierError set (a non-finite state) */
+static int amp_advance(AmpLoop *a, double dt, double angle, double velocity, double *torque)
+{
+    if (!(0.0 * dt + 0.0 * angle + 0.0 * velocity == 0.0 && dt > 0.0)) {
+        PyObject *value = PyFloat_FromDouble(dt);
+        PyObject *msg = value == NULL ? NULL : PyUnicode_FromFormat("advance needs a finite dt > 0 and a finite "
+                                                                    "angle and velocity, got %R", value);
+        if (msg != NULL)
+            PyErr_SetObject(a->error, msg);
+        Py_XDECREF(msg);
+        Py_XDECREF(value);
+        return -1;
+    }
+    int reloaded;
+    double ti, q, q2, qb;
+    rl_loop(&a->current, &a->in_period, &a->state, &a->pending_cmd, dt, angle, velocity, a->six, (int)a->powered,
+            a->kph, a->pole_pairs, a->r, a->tau, a->pwm_period, a->bus_voltage, a->counts, a->eps, &reloaded, &ti, &q,
+            &q2, &qb);
+    a->time += dt;
+    a->bus_current = qb / dt;
+    a->mean_current = q / dt;
+    a->bus_voltage = rl_settle(a->bus_voltage, a->bus_current, &a->shunt_energy, &a->temperature, dt,
+                               a->r * q2 / dt, a->state.shunt, (int)a->powered, &a->bus);
+    *torque = ti / dt;
+    return 0;
+}
+
+/* AmpProcess._finish(t) */
+static int amp_finish(AmpLoop *a, double t)
+{
+    if (a->has_command) {
+        a->quiet = 0;
+        if (!a->powered) {
+            a->powered = 1;
+            a->powered_on += 1; /* logged by the Python side after the call */
+        }
+        double resolver_angle = (double)a->cmd_resolver * a->resolver_lsb;
+        a->pending_cmd.count = a->cmd_count;
+        a->pending_cmd.reverse = (a->cmd_flags & a->c_reverse) != 0;
+        a->pending_cmd.sector = sector_of(electrical_angle(resolver_angle, a->pole_pairs));
+        a->pending_cmd.braking = (a->cmd_flags & a->c_regen) != 0;
+        a->pending_cmd.shunt = (a->cmd_flags & a->c_shunt) != 0;
+        a->commands += 1;
+        a->has_command = 0;
+    } else {
+        a->missed_commands += 1;
+        a->quiet += 1;
+        if (a->quiet == a->watchdog && a->powered) {
+            a->powered = 0;
+            a->power_offs += 1; /* logged by the Python side after the call */
+        }
+    }
+    a->has_pending = 0;
+    double angle = a->base_angle + a->base_velocity * (t - a->base_t);
+    double torque;
+    if (amp_advance(a, a->period, angle, a->base_velocity, &torque) < 0)
+        return -1;
+    a->last_torque = torque;
+    a->torque_sum += torque;
+    a->periods += 1;
+    return 0;
+}
+
+static int pack_f(double x, unsigned char *p) { return PyFloat_Pack4(x, (char *)p, 1); }
+
+/* link.py pack_sensed_values: the sensed frame of t */
+static int amp_pack_sensed(AmpLoop *a, double angle, double velocity)
+{
+    unsigned char *d = a->sensed_data;
+    memset(d, 0, SENSED_SIZE);
+    memcpy(d, &angle, 8);
+    memcpy(d + 8, &velocity, 8);
+    if (pack_f(a->current, d + 16) < 0 || pack_f(a->bus_voltage, d + 20) < 0 || pack_f(a->bus_current, d + 24) < 0 ||
+        pack_f(a->temperature, d + 28) < 0 || pack_f(a->last_torque, d + 32) < 0 || pack_f(a->mean_current, d + 36) < 0)
+        return -1;
+    d[40] = a->powered ? 0x01 : 0x00;
+    a->has_sensed_out = 1;
+    return 0;
+}
+
+/* run(until_s, alive, generation, sensed_targets, torque_targets) -> reason */
+static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 5) {
+        PyErr_SetString(PyExc_TypeError, "run(until_s, alive, generation, sensed_targets, torque_targets)");
+        return NULL;
+    }
+    double until = args[0] == Py_None ? INFINITY : PyFloat_AsDouble(args[0]);
+    PyObject *alive = args[1];
+    self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
+    if (PyErr_Occurred() || set_targets(&self->out[0], args[3]) < 0 || set_targets(&self->out[1], args[4]) < 0)
+        return NULL;
+    self->n_rows = 0;
+    int reason = R_BATCH;
+    /* a batch ends with nothing held for later where it can: what is held goes to the Python path */
+    while (self->n_rows < BATCH || (self->n_later && self->n_rows < 2 * BATCH)) {
+        int64_t t_ns = self->origin_ns + self->index * self->period_ns;
+        double t = (double)t_ns / 1e9;
+        if (t >= until) {
+            reason = R_UNTIL;
+            break;
+        }
+        int r = amp_receive(self, alive, t);
+        if (r == -1)
+            return NULL;
+        if (r < -1) {
+            reason = -r - 10;
+            break;
+        }
+        double woke = monotonic();
+        if (self->has_pending && amp_finish(self, self->pending_t) < 0)
+            return NULL;
+        double angle = self->base_angle + self->base_velocity * (t - self->base_t);
+        if (amp_pack_sensed(self, angle, self->base_velocity) < 0)
+            return NULL;
+        self->index += 1;
+        if (self->index % self->per_mech == 0) {
+            r = amp_receive(self, alive, t + 0.5 * self->period);
+            if (r == -1)
+                return NULL;
+            if (r < -1) {
+                self->resume_t = t, self->resume_woke = woke;
+                reason = r == -(10 + R_FRAMES) ? R_TAIL : -r - 10;
+                if (reason == R_BLOCK)
+                    reason = R_TAIL; /* the tail's wait refused: the Python path resumes it */
+                break;
+            }
+            if (amp_finish(self, t) < 0)
+                return NULL;
+            double mean = self->torque_sum / (double)self->per_mech;
+            memcpy(self->torque_data, &mean, 8);
+            self->has_torque_out = 1;
+            self->torque_frames += 1;
+            self->torque_sum = 0.0;
+        } else {
+            self->has_pending = 1;
+            self->pending_t = t;
+        }
+        double done = monotonic();
+        double *row = self->rows[self->n_rows];
+        row[0] = t, row[1] = done - woke, row[2] = done;
+        self->rows_late[self->n_rows] = (double)self->held_ns / 1e9 - t > self->late_after;
+        self->n_rows += 1;
+    }
+    return PyLong_FromLong(reason);
+}
+
+static PyObject *record_tuple(const struct hil_record *r)
+{
+    return Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq, (unsigned long)r->arb, r->flags,
+                         r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
+}
+
+/* held() -> (due records in order, later records): what the loop pulled and did not take, as RingPort's
+ * records, for its ready queue and future heap; the loop holds none after */
+static PyObject *AmpLoop_held(AmpLoop *self, PyObject *unused)
+{
+    PyObject *due = PyList_New(0), *later = PyList_New(0);
+    if (due == NULL || later == NULL)
+        goto fail;
+    for (int k = self->next_ready; k < self->n_ready; k++) {
+        PyObject *t = record_tuple(&self->ready[k]);
+        if (t == NULL || PyList_Append(due, t) < 0) {
+            Py_XDECREF(t);
+            goto fail;
+        }
+        Py_DECREF(t);
+    }
+    for (int k = 0; k < self->n_later; k++) {
+        PyObject *t = record_tuple(&self->later[k]);
+        if (t == NULL || PyList_Append(later, t) < 0) {
+            Py_XDECREF(t);
+            goto fail;
+        }
+        Py_DECREF(t);
+    }
+    self->n_ready = self->next_ready = self->n_later = 0;
+    return Py_BuildValue("(NN)", due, later);
+fail:
+    Py_XDECREF(due);
+    Py_XDECREF(later);
+    return NULL;
+}
+
+/* take_outbox() -> (sensed data or None, torque data or None): the frames of this instant not yet out */
+static PyObject *AmpLoop_take_outbox(AmpLoop *self, PyObject *unused)
+{
+    PyObject *s = self->has_sensed_out ? PyBytes_FromStringAndSize((const char *)self->sensed_data, SENSED_SIZE)
+                                       : Py_NewRef(Py_None);
+    PyObject *t = self->has_torque_out ? PyBytes_FromStringAndSize((const char *)self->torque_data, 8)
+                                       : Py_NewRef(Py_None);
+    if (s == NULL || t == NULL) {
+        Py_XDECREF(s);
+        Py_XDECREF(t);
+        return NULL;
+    }
+    self->has_sensed_out = self->has_torque_out = 0;
+    return Py_BuildValue("(NN)", s, t);
+}
+
+/* put_outbox(sensed data or None, torque data or None): the frames of this instant the Python path sent */
+static PyObject *AmpLoop_put_outbox(AmpLoop *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 2) {
+        PyErr_SetString(PyExc_TypeError, "put_outbox(sensed, torque)");
+        return NULL;
+    }
+    unsigned char *dest[2] = {self->sensed_data, self->torque_data};
+    Py_ssize_t size[2] = {SENSED_SIZE, 8};
+    int *flag[2] = {&self->has_sensed_out, &self->has_torque_out};
+    for (int k = 0; k < 2; k++) {
+        *flag[k] = 0;
+        if (args[k] == Py_None)
+            continue;
+        Py_buffer view;
+        if (PyObject_GetBuffer(args[k], &view, PyBUF_SIMPLE) < 0)
+            return NULL;
+        if (view.len != size[k]) {
+            PyBuffer_Release(&view);
+            PyErr_SetString(PyExc_ValueError, "put_outbox: a frame of the wrong size");
+            return NULL;
+        }
+        memcpy(dest[k], view.buf, (size_t)view.len);
+        PyBuffer_Release(&view);
+        *flag[k] = 1;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *AmpLoop_rows(AmpLoop *self, PyObject *unused)
+{
+    PyObject *out = PyList_New(self->n_rows);
+    if (out == NULL)
+        return NULL;
+    for (int i = 0; i < self->n_rows; i++) {
+        PyObject *t = Py_BuildValue("(dddO)", self->rows[i][0], self->rows[i][1], self->rows[i][2],
+                                    self->rows_late[i] ? Py_True : Py_False);
+        if (t == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, t);
+    }
+    return out;
+}
+
+static PyObject *cmd_get(const struct rl_command *c)
+{
+    return Py_BuildValue("(lOlOO)", c->count, c->reverse ? Py_True : Py_False, c->sector,
+                         c->braking ? Py_True : Py_False, c->shunt ? Py_True : Py_False);
+}
+
+static int cmd_set(struct rl_command *c, PyObject *value)
+{
+    int reverse, braking, shunt;
+    if (value == NULL || !PyArg_ParseTuple(value, "lplpp", &c->count, &reverse, &c->sector, &braking, &shunt)) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "a command is (count, reverse, sector, braking, shunt)");
+        return -1;
+    }
+    if (c->sector < 0 || c->sector >= SECTORS) {
+        PyErr_SetString(PyExc_ValueError, "a sector must be 0..5");
+        return -1;
+    }
+    c->reverse = reverse, c->braking = braking, c->shunt = shunt;
+    return 0;
+}
+
+static PyObject *AmpLoop_get_state(AmpLoop *self, void *unused) { return cmd_get(&self->state); }
+static int AmpLoop_set_state(AmpLoop *self, PyObject *v, void *unused) { return cmd_set(&self->state, v); }
+static PyObject *AmpLoop_get_pending(AmpLoop *self, void *unused) { return cmd_get(&self->pending_cmd); }
+static int AmpLoop_set_pending(AmpLoop *self, PyObject *v, void *unused) { return cmd_set(&self->pending_cmd, v); }
+
+static PyGetSetDef AmpLoop_getset[] = {
+    {"state", (getter)AmpLoop_get_state, (setter)AmpLoop_set_state, "the PWM command latched", NULL},
+    {"pending", (getter)AmpLoop_get_pending, (setter)AmpLoop_set_pending, "the PWM command waiting", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
+
+#define AMEMBER(name, type) {#name, type, offsetof(AmpLoop, name), 0, NULL}
+static PyMemberDef AmpLoop_members[] = {
+    AMEMBER(index, T_LONGLONG), AMEMBER(quiet, T_LONGLONG), AMEMBER(has_command, T_LONGLONG),
+    AMEMBER(cmd_count, T_LONGLONG), AMEMBER(cmd_flags, T_LONGLONG), AMEMBER(cmd_resolver, T_LONGLONG),
+    AMEMBER(has_pending, T_LONGLONG), AMEMBER(pending_t, T_DOUBLE), AMEMBER(has_base, T_LONGLONG),
+    AMEMBER(base_angle, T_DOUBLE), AMEMBER(base_velocity, T_DOUBLE), AMEMBER(base_t, T_DOUBLE),
+    AMEMBER(shaft_frames_seen, T_LONGLONG), AMEMBER(torque_sum, T_DOUBLE), AMEMBER(last_torque, T_DOUBLE),
+    AMEMBER(periods, T_LONGLONG), AMEMBER(commands, T_LONGLONG), AMEMBER(missed_commands, T_LONGLONG),
+    AMEMBER(bad_frames, T_LONGLONG), AMEMBER(shaft_frames, T_LONGLONG), AMEMBER(torque_frames, T_LONGLONG),
+    AMEMBER(power_offs, T_LONGLONG), AMEMBER(powered_on, T_LONGLONG), AMEMBER(link_frames, T_LONGLONG),
+    AMEMBER(link_frames_seen, T_LONGLONG), AMEMBER(link_quiet, T_LONGLONG), AMEMBER(has_latest, T_LONGLONG),
+    AMEMBER(latest_angle, T_DOUBLE), AMEMBER(latest_velocity, T_DOUBLE), AMEMBER(current, T_DOUBLE),
+    AMEMBER(time, T_DOUBLE), AMEMBER(bus_voltage, T_DOUBLE), AMEMBER(bus_current, T_DOUBLE),
+    AMEMBER(temperature, T_DOUBLE), AMEMBER(shunt_energy, T_DOUBLE), AMEMBER(in_period, T_DOUBLE),
+    AMEMBER(mean_current, T_DOUBLE), AMEMBER(powered, T_LONGLONG), AMEMBER(held_ns, T_LONGLONG),
+    AMEMBER(resume_t, T_DOUBLE), AMEMBER(resume_woke, T_DOUBLE),
+    {NULL, 0, 0, 0, NULL},
+};
+
+static PyMethodDef AmpLoop_methods[] = {
+    {"run", (PyCFunction)(void (*)(void))AmpLoop_run, METH_FASTCALL,
+     "run(until_s, alive, generation, sensed_targets, torque_targets) -> why it returned"},
+    {"rows", (PyCFunction)AmpLoop_rows, METH_NOARGS, "the loop figures of the last run()"},
+    {"held", (PyCFunction)AmpLoop_held, METH_NOARGS, "the records pulled and not taken"},
+    {"take_outbox", (PyCFunction)AmpLoop_take_outbox, METH_NOARGS, "the frames of this instant not yet out"},
+    {"put_outbox", (PyCFunction)(void (*)(void))AmpLoop_put_outbox, METH_FASTCALL,
+     "the frames of this instant the Python path sent"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyTypeObject AmpLoopType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "hil.uniq._fast.AmpLoop",
+    .tp_basicsize = sizeof(AmpLoop),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The UNIQ amplifier's 8 kHz loop, compiled (hil/uniq/amp_process.py builds and drives it)",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)AmpLoop_init,
+    .tp_dealloc = (destructor)AmpLoop_dealloc,
+    .tp_methods = AmpLoop_methods,
+    .tp_members = AmpLoop_members,
+    .tp_getset = AmpLoop_getset,
+};
+
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "hil.uniq._fast", NULL, -1, NULL};
 
 PyMODINIT_FUNC PyInit__fast(void)
 {
-    if (PyType_Ready(&CardLoopType) < 0)
+    if (PyType_Ready(&CardLoopType) < 0 || PyType_Ready(&AmpLoopType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL)
@@ -781,7 +1390,14 @@ PyMODINIT_FUNC PyInit__fast(void)
         Py_DECREF(m);
         return NULL;
     }
+    Py_INCREF(&AmpLoopType);
+    if (PyModule_AddObject(m, "AmpLoop", (PyObject *)&AmpLoopType) < 0) {
+        Py_DECREF(&AmpLoopType);
+        Py_DECREF(m);
+        return NULL;
+    }
     PyModule_AddIntConstant(m, "BATCH", BATCH);
+    PyModule_AddIntConstant(m, "R_TAIL", R_TAIL);
     PyModule_AddIntConstant(m, "R_BATCH", R_BATCH);
     PyModule_AddIntConstant(m, "R_UNTIL", R_UNTIL);
     PyModule_AddIntConstant(m, "R_FRAMES", R_FRAMES);

@@ -40,17 +40,24 @@ Bad frames are counted, never raised; nothing the card or the plant sends stops 
 
 from __future__ import annotations
 
+import heapq
 import logging
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from time import perf_counter
+from typing import Any
 
 import can
 
-from hil.amplifier import CARD_SAMPLE_PERIOD, AmplifierError, PwmAmplifier
+from hil import compiled, futex
+from hil.amplifier import CARD_SAMPLE_PERIOD, PWM_COUNTS, AmplifierError, PwmAmplifier
+from hil.amplifier.amplifier import _EPS
+from hil.bus import wire
+from hil.bus.shm import NEVER
 from hil.bus.timebase import Timebase, timebase_for
 from hil.errors import ConfigError
+from hil.loopstats import LoopStats
 from hil.plant.link import SEGMENT as MECH_SEGMENT
 from hil.plant.link import SHAFT_ID_BASE
 from hil.servo_drive.link import SegmentLink
@@ -66,6 +73,8 @@ from hil.uniq.link import (
 from hil.uniq.params import RESOLVER_LSB, AxisParams
 
 log = logging.getLogger("hil.amp")
+#: hil/uniq/_fast.c: AmpProcess.run's loop compiled (None: not built, or HIL_PURE_PYTHON)
+_fast = compiled.load("hil.uniq._fast")
 
 #: card periods without a command after which the amplifier switches its power off (phases shorted):
 #: 8 periods = 1 ms, the plant's period: a card that misses a whole millisecond is gone
@@ -86,6 +95,7 @@ class AmpStats:
     shaft_frames: int = 0
     torque_frames: int = 0
     power_offs: int = 0  # times the watchdog switched the power off
+    compiled: int = 0  # card periods in the compiled loop (hil/uniq/_fast.c)
 
     def summary(self) -> str:
         return " ".join(f"{k}={v}" for k, v in asdict(self).items())
@@ -235,15 +245,22 @@ class AmpProcess:
             log.debug("sensed frame not sent", exc_info=True)
         self.index = j + 1
         if self.index % self.per_mech == 0:
-            deadline = t + 0.5 * self.period  # the command (t + 2q) is in by then without waking it
-            while (msg := tb.recv_until(deadline)) is not None:
-                self._handle(msg)
-            self._finish(t)
-            self.link.send_torque(self._torque_sum / self.per_mech, self.per_mech * self.period)
-            self.stats.torque_frames += 1
-            self._torque_sum = 0.0
-        else:
-            self._pending = t
+            self._mech_tail(t, woke, on_sample)
+            return
+        self._pending = t
+        if on_sample is not None:
+            on_sample(t, perf_counter() - woke)
+
+    def _mech_tail(self, t: float, woke: float, on_sample: Callable[[float, float], None] | None) -> None:
+        """The end of a plant period's last card period ``t`` (woken at ``woke``): its command, then the
+        plant period's mean torque to the plant."""
+        deadline = t + 0.5 * self.period  # the command (t + 2q) is in by then without waking it
+        while (msg := self.timebase.recv_until(deadline)) is not None:
+            self._handle(msg)
+        self._finish(t)
+        self.link.send_torque(self._torque_sum / self.per_mech, self.per_mech * self.period)
+        self.stats.torque_frames += 1
+        self._torque_sum = 0.0
         if on_sample is not None:
             on_sample(t, perf_counter() - woke)
 
@@ -285,15 +302,173 @@ class AmpProcess:
             log.warning("axis %d: no command for %d card periods: power off, phases shorted", self.axis,
                         self._quiet)
 
-    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None) -> AmpStats:
-        """Start (:meth:`start`) and step until :meth:`stop` or the bus clock reaches ``until``."""
+    def run(self, until: float | None = None, on_sample: Callable[[float, float], None] | None = None, *,
+            loop: LoopStats | None = None, compiled: bool = True) -> AmpStats:
+        """Start (:meth:`start`) and step until :meth:`stop` or the bus clock reaches ``until``; after each
+        period ``on_sample(t, s)`` or ``loop``'s record. ``compiled``: in hil/uniq/_fast.c's loop where it
+        can run (:class:`CompiledAmpLoop`: the same frames and state, bit for bit)."""
+        if loop is not None:
+            on_sample = loop.record
         if self._origin_ns is None and not self.start():
             return self.stats
+        fast = CompiledAmpLoop.build(self) if compiled else None
         while not self._stopped:
             if until is not None and self.instant(self.index) >= until:
                 break
+            if fast is not None and fast.run(until, on_sample, loop):
+                continue
             self.step(on_sample)
         return self.stats
+
+
+class CompiledAmpLoop:
+    """Runs an :class:`AmpProcess`'s card periods in hil/uniq/_fast.c's ``AmpLoop``, a batch per call.
+
+    As :class:`hil.uniq.card.CompiledCardLoop` does for the card: the process keeps its state, each call
+    copies it into the loop and back, and what the loop hands back (a bad frame, two frames due at one
+    instant, routes out of date) the Python path takes: the frames it pulled go back to the port's ready
+    queue and future heap, a period stopped in its per-mech tail resumes there (:meth:`AmpProcess._mech_tail`)."""
+
+    def __init__(self, process: AmpProcess, port: Any, amp_gseg: int, mech_gseg: int) -> None:
+        assert _fast is not None
+        self.process = process
+        self.port = port
+        amp = process.amp
+        sensed, torque = process._sensed, process.link._torque
+        self._routes = ((amp_gseg, sensed.arbitration_id, False), (mech_gseg, torque.arbitration_id, False))
+        self._flags = (wire.frame_flags(sensed), wire.frame_flags(torque))
+        self._done, self._tail = (_fast.R_BATCH, _fast.R_UNTIL), _fast.R_TAIL
+        assert process._origin_ns is not None
+        self.loop = _fast.AmpLoop(
+            base=port.shared.base, index=port.index, tid=futex.thread_id(), never=NEVER, extended_flag=wire.EXTENDED,
+            amp_gseg=amp_gseg, mech_gseg=mech_gseg, command_id=COMMAND_ID_BASE + process.axis,
+            shaft_id=SHAFT_ID_BASE + process.axis, sensed=(sensed.arbitration_id, self._flags[0]),
+            torque=(torque.arbitration_id, self._flags[1]),
+            periods=(process.period_ns, process.mech_period_ns, process._origin_ns, process.watchdog, process.period,
+                     RESOLVER_LSB, MAX_SHAFT_VELOCITY),
+            flags=(_REVERSE, _REGEN, _SHUNT),
+            model=(amp._six, amp._pole_pairs, amp._kph, amp._r, amp._tau, amp._period, float(PWM_COUNTS), _EPS,
+                   amp.time),
+            bus=amp._settle_constants, error=AmplifierError, late_after=process.period)
+
+    @classmethod
+    def build(cls, process: AmpProcess) -> CompiledAmpLoop | None:
+        """The compiled loop for ``process``, or None where only the Python path runs."""
+        bus: Any = process.bus
+        port = getattr(bus, "_port", None)
+        if _fast is None or futex.native is None or port is None or not port.timed or process.timebase is not bus:
+            return None
+        if getattr(bus, "_filter_locally", True) or process.amp.trace is not None or not process.amp.compiled:
+            return None
+        if not isinstance(process.link, SegmentLink) or process._origin_ns is None:
+            return None
+        names = {name: gseg for gseg, name in port.segment_names.items()}
+        if SEGMENT not in names or MECH_SEGMENT not in names:
+            return None
+        return cls(process, port, names[SEGMENT], names[MECH_SEGMENT])
+
+    def run(self, until: float | None, on_sample: Callable[[float, float], None] | None,
+            loop: LoopStats | None) -> bool:
+        """Card periods in the loop; False when the next period is the Python path's to run."""
+        process, port, c = self.process, self.port, self.loop
+        if port.ready or port._future or port.closed_reason:
+            return False
+        shared = port.shared
+        targets = [shared.native_routes.get(route) for route in self._routes]
+        if targets[0] is None or targets[1] is None:
+            return False  # the Python send builds the routes
+        generation = shared.native_generation
+        out: list[bytes | None] = [None, None]
+        for frame in port._outbox:
+            kind = next((k for k, route in enumerate(self._routes) if frame[1:3] == route[:2]), None)
+            if kind is None or out[kind] is not None or port._outbox_generation != generation:
+                port.flush()
+                out = [None, None]
+                break
+            out[kind] = frame[5]
+        else:
+            port._outbox = []
+        c.put_outbox(*out)
+        self._to_loop()
+        try:
+            reason = c.run(until, port._alive, generation, targets[0], targets[1])
+        finally:
+            self._from_loop(targets, generation)
+        rows = c.rows()
+        process.stats.compiled += len(rows)
+        for instant, spent, done, late in rows:
+            if loop is not None:
+                loop.record(instant, spent, done, late)
+            elif on_sample is not None:
+                on_sample(instant, spent)
+        if reason == self._tail:
+            process._mech_tail(c.resume_t, c.resume_woke, on_sample)
+            return True
+        return reason in self._done
+
+    def _to_loop(self) -> None:
+        p, c, amp, link = self.process, self.loop, self.process.amp, self.process.link
+        c.held_ns = self.port.now_ns()
+        for name, owner, attr in self._state():
+            setattr(c, name, getattr(owner, attr))
+        cmd = p._command
+        c.has_command = cmd is not None
+        if cmd is not None:
+            c.cmd_count, c.cmd_flags, c.cmd_resolver = cmd
+        c.has_pending = p._pending is not None
+        c.pending_t = p._pending or 0.0
+        c.base_angle, c.base_velocity, c.base_t = p._base
+        latest = link._latest
+        c.has_latest = latest is not None
+        if latest is not None:
+            c.latest_angle, c.latest_velocity = latest
+        c.state, c.pending = amp._state, amp._pending
+        c.powered = amp.powered
+        c.powered_on = 0
+        self._power_offs = p.stats.power_offs
+
+    def _from_loop(self, targets: list[Any], generation: int) -> None:
+        p, c, amp, link, port = self.process, self.loop, self.process.amp, self.process.link, self.port
+        port.held_ns = c.held_ns
+        outbox = []
+        for (gseg, arb, _), flags, frame_targets, data in zip(self._routes, self._flags, targets, c.take_outbox(),
+                                                              strict=True):
+            if data is not None:  # they go with the next wait, as the Python sends' would
+                outbox.append((frame_targets, gseg, arb, flags, len(data), data))
+        if outbox:
+            port._outbox = outbox
+            port._outbox_generation = generation
+        due, later = c.held()
+        port.ready.extend(sorted(due, key=port._key))  # as RingPort._pull orders what it pulls
+        for rec in later:
+            heapq.heappush(port._future, (*port._key(rec), rec))
+        for name, owner, attr in self._state():
+            setattr(owner, attr, getattr(c, name))
+        p._command = (c.cmd_count, c.cmd_flags, c.cmd_resolver) if c.has_command else None
+        p._pending = c.pending_t if c.has_pending else None
+        p._base = (c.base_angle, c.base_velocity, c.base_t)
+        link._latest = (c.latest_angle, c.latest_velocity) if c.has_latest else None
+        amp._state, amp._pending = c.state, c.pending
+        amp.powered = bool(c.powered)
+        for _ in range(c.powered_on):
+            log.warning("axis %d: commands again: power on", p.axis)
+        for _ in range(p.stats.power_offs - self._power_offs):
+            log.warning("axis %d: no command for %d card periods: power off, phases shorted", p.axis, p.watchdog)
+
+    def _state(self) -> tuple[tuple[str, Any, str], ...]:
+        """(the loop's member, the object, its attribute) of the state the loop keeps while it runs."""
+        p, amp, link, stats = self.process, self.process.amp, self.process.link, self.process.stats
+        return (("index", p, "index"), ("quiet", p, "_quiet"), ("has_base", p, "_has_base"),
+                ("shaft_frames_seen", p, "_shaft_frames"), ("torque_sum", p, "_torque_sum"),
+                ("last_torque", p, "_last_torque"), ("periods", stats, "periods"), ("commands", stats, "commands"),
+                ("missed_commands", stats, "missed_commands"), ("bad_frames", stats, "bad_frames"),
+                ("shaft_frames", stats, "shaft_frames"), ("torque_frames", stats, "torque_frames"),
+                ("power_offs", stats, "power_offs"), ("link_frames", link, "frames"),
+                ("link_frames_seen", link, "_frames_seen"), ("link_quiet", link, "quiet"),
+                ("current", amp, "current"), ("time", amp, "time"), ("bus_voltage", amp, "bus_voltage"),
+                ("bus_current", amp, "bus_current"), ("temperature", amp, "temperature"),
+                ("shunt_energy", amp, "shunt_energy"), ("in_period", amp, "_in_period"),
+                ("mean_current", amp, "mean_current"))
 
 
 def shaft_filters(axis: int) -> list[dict[str, int]]:

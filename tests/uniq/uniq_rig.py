@@ -50,9 +50,10 @@ class Rig:
         return self.start("plant", "plant", "--model", "uniq", "--can", f"hil:{self.name}/mech,timed=true",
                           "--axes", axes, "--initial", initial, "--duration", repr(duration))
 
-    def amp(self, axis: int, duration: float, *extra: str) -> subprocess.Popen[bytes]:
+    def amp(self, axis: int, duration: float, *extra: str,
+            env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
         return self.start(f"amp{axis}", "amp", "--axis", str(axis), "--can", f"hil:{self.name}",
-                          "--duration", repr(duration), *extra)
+                          "--duration", repr(duration), *extra, env=env)
 
     def card(self, axis: int, duration: float, *extra: str,
              env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:

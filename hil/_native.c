@@ -494,6 +494,8 @@ static int hil_sleep_on_clock(char *base, long index, uint32_t expected, uint32_
         Py_BEGIN_ALLOW_THREADS
         syscall(SYS_futex, clock, FUTEX_WAIT_BITSET, word, &ts, NULL, bit);
         Py_END_ALLOW_THREADS
+        if (PyErr_CheckSignals() < 0) /* a signal's handler raised (NodeStop): as the Python wait would */
+            return -1;
         if (U32(s, off[S_FUTEX]) != expected)
             return 0;
         uint32_t now_word = U32(base, off[H_CLOCK_WORDS] + 4 * (index / 32));
@@ -545,6 +547,61 @@ static int64_t hil_quantum_ns(char *base) { return I64(base, off[H_QUANTUM]); }
 
 static const struct hil_native_api api = {HIL_NATIVE_API_VERSION, hil_block, hil_sleep_on_clock, hil_pending,
                                           hil_peek, hil_take, hil_now_ns, hil_generation, hil_quantum_ns};
+
+/* sleep_until(base, tid, index, wake_at, generation, frames, alive) -> the bus time (ns) once the clock made
+ * this client due, or -2/-3 as block() (nothing written, not blocked): block() and RingPort._sleep_on_clock
+ * in one call, for a timed client with nothing to take (RingPort.sleep_until). */
+static PyObject *native_sleep_until(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    char *base;
+    if (nargs != 7) {
+        PyErr_SetString(PyExc_TypeError, "sleep_until() takes 7 arguments");
+        return NULL;
+    }
+    if (parse_base(args[0], &base) < 0)
+        return NULL;
+    uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    long index = PyLong_AsLong(args[2]);
+    int64_t wake_at = PyLong_AsLongLong(args[3]);
+    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[4]);
+    PyObject *list = args[5], *alive = args[6];
+    if (PyErr_Occurred())
+        return NULL;
+    if (!PyList_Check(list) || PyList_GET_SIZE(list) > 32) {
+        PyErr_SetString(PyExc_ValueError, "sleep_until(): frames must be a list of at most 32");
+        return NULL;
+    }
+    int n = (int)PyList_GET_SIZE(list);
+    struct frame f[32];
+    struct hil_frame frames[32];
+    memset(frames, 0, sizeof frames[0]); /* (n may be 0: -Wmaybe-uninitialized) */
+    for (int i = 0; i < n; i++) {
+        PyObject *t = PyList_GET_ITEM(list, i);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+            parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2),
+                        PyTuple_GET_ITEM(t, 3), PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &f[i]) < 0) {
+            for (int j = 0; j < i; j++)
+                PyBuffer_Release(&f[j].data);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "sleep_until(): a frame is (targets, gseg, arb, flags, dlc, data)");
+            return NULL;
+        }
+        frames[i] = f[i].f;
+    }
+    uint32_t blocked = 0, expected = 0, clock_word = 0;
+    int status = hil_block(base, tid, index, wake_at, -1, generation, frames, n, &blocked, &expected, &clock_word);
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&f[i].data);
+    if (status < 0)
+        return PyLong_FromLong(status);
+    if (status > 0) {
+        errno = status;
+        return PyErr_SetFromErrno(PyExc_OSError);
+    }
+    if (blocked && hil_sleep_on_clock(base, index, expected, clock_word, alive) < 0)
+        return NULL;
+    return PyLong_FromLongLong(I64(base, off[H_NOW]));
+}
 
 /* advance(base, tid) -> 0 or errno: take the lock, run the lock-step clock, wake who is due. */
 static PyObject *native_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -634,6 +691,8 @@ static PyMethodDef methods[] = {
     {"order_key", (PyCFunction)(void (*)(void))native_order_key, METH_FASTCALL,
      "order_key(parts, record) -> the lock-step order's sort key"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
+    {"sleep_until", (PyCFunction)(void (*)(void))native_sleep_until, METH_FASTCALL,
+     "a timed client with nothing to take writes its frames and waits (block and the clock's sleep)"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,
      "register a wait on the wall clock"},
     {NULL, NULL, 0, NULL},

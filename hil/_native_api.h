@@ -45,8 +45,8 @@ struct hil_native_api {
     int (*block)(char *base, uint32_t tid, long index, int64_t wake_at, int64_t pending, uint32_t generation,
                  const struct hil_frame *frames, int n, uint32_t *blocked, uint32_t *expected, uint32_t *word);
     /* sleep_on_clock: sleep (the GIL released) until the slot's futex value moves past expected
-     * (RingPort._sleep_on_clock); alive() is called every half second the clock stands. 0, or -1 with
-     * alive's exception set. */
+     * (RingPort._sleep_on_clock); alive() is called every half second the clock stands, signal handlers
+     * after every wake-up. 0, or -1 with the exception alive or a handler raised set. */
     int (*sleep_on_clock)(char *base, long index, uint32_t expected, uint32_t word, PyObject *alive);
     /* pending: records in the slot's ring (head - tail), without taking them; UINT64_MAX once overrun. */
     uint64_t (*pending)(char *base, long index);

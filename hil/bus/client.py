@@ -484,6 +484,23 @@ class HilBus(can.BusABC):
         now = self.now() if held is None else held / 1e9
         return self.recv(timeout=max(0.0, deadline - now))
 
+    def sleep_until(self, deadline: float) -> bool:
+        """hil only: a timed client that takes no frames waits until bus time ``deadline``, what
+        ``recv_until(deadline)`` does when nothing comes, in one call (:meth:`RingPort.sleep_until`): True
+        when it waited and nothing came (recv_until would have returned None). False when the general
+        path must go on: frames to take (``recv_until`` returns them, it waited already), a deadline
+        already reached, no ring."""
+        port = self._port
+        if port is None or not self.timed or self._closed_reason or self._filter_locally:
+            return False
+        held = port.held_ns
+        now_ns = port.now_ns() if held is None else held
+        timeout = deadline - now_ns / 1e9
+        if not timeout > 0.0:
+            return False
+        with self._rlock:
+            return port.sleep_until(now_ns + max(1, round(timeout * 1e9))) and port.idle()
+
     def request(self, cmd: str, timeout: float = 5.0, **arguments: Any) -> dict[str, Any]:
         """Ask the bus server something (``info``, ``inject``, ``busoff``, ``hold``, ``release``)."""
         with self._rlock:

@@ -382,6 +382,27 @@ class RingPort:
                 self._sleep_on_clock(expected, word)
         self.held_ns = int(self.header.now_ns) if self.timed else None  # (only a timed client waits here)
 
+    def sleep_until(self, wake_at: int) -> bool:
+        """:meth:`wait_lockstep` in one C call for a timed client with nothing to take (its ring empty,
+        nothing ready or delayed): True once the clock made it due (:attr:`held_ns` is the new time);
+        False when the general path must do it (then nothing was written or waited for)."""
+        if _native is None or self.ready or self._future:
+            return False
+        slot = self.slot
+        if slot.head != slot.tail or slot.overrun:
+            return False
+        held = self.held_ns
+        outbox, self._outbox = self._outbox, []
+        self.held_ns = None
+        now = _native.sleep_until(self.shared.base, _get_native_id(), self.index, wake_at, self._outbox_generation,
+                                  outbox, self._alive)
+        if now < 0:  # the frames could not take the fast path: the general one sends them
+            self._outbox = outbox
+            self.held_ns = held
+            return False
+        self.held_ns = now
+        return True
+
     def _wait_python(self, wake_at: int) -> None:
         """:meth:`wait_lockstep` without hil._native: the same steps under the lock, in Python."""
         shared = self.shared

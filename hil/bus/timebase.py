@@ -74,6 +74,9 @@ class Periodic:
         self.origin = timebase.now() if start is None else start
         self.index = 0
         self.missed = 0
+        #: a grid that takes no frames on a hil bus sleeps in one call (HilBus.sleep_until)
+        self._sleep: Callable[[float], bool] | None = None if on_frame is not None else getattr(
+            timebase, "sleep_until", None)
 
     def deadline(self, index: int) -> float:
         return self.origin + index * self.period
@@ -86,6 +89,9 @@ class Periodic:
             self.missed += late - target
             target = late
         deadline = self.deadline(target)
+        if self._sleep is not None and self._sleep(deadline):  # (a hil client: the wait in one call)
+            self.index = target
+            return target
         while (msg := self.timebase.recv_until(deadline)) is not None:
             if self.on_frame is not None:
                 self.on_frame(msg)

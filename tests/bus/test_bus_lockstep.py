@@ -154,3 +154,51 @@ def test_bit_timing_and_arbitration(start_bus: BusFactory) -> None:
         assert rx.recv(timeout=0.02) is None
         for thread in threads:
             thread.join(timeout=10)
+
+
+@pytest.mark.skipif(futex.native is None, reason="the compiled accelerator is not built here")
+def test_a_grid_that_takes_no_frames_sleeps_in_one_call_and_keeps_the_same_instants(start_bus: BusFactory) -> None:
+    """Periodic on a hil client without on_frame waits with HilBus.sleep_until: the same instants as
+    recv_until's wait (a second client on the plain path beside it), its frames of each instant sent with
+    that wait; with a frame waiting, sleep_until declines and recv_until takes it."""
+    from hil.bus.timebase import Periodic
+
+    name = start_bus("--mode", "lockstep", "--hold")
+    seen: dict[str, list[tuple[float, float]]] = {"fast": [], "plain": []}
+    with can.Bus(interface="hil", channel=name, timed=True, client_name="fast",
+                 can_filters=[{"can_id": 0x7FF, "can_mask": 0x7FF}]) as fast, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="plain") as plain:
+
+        def grid() -> None:
+            try:
+                periodic = Periodic(fast, 0.001, start=0.0)  # type: ignore[arg-type]
+                assert periodic._sleep is not None
+                for k in range(1, 11):
+                    periodic.wait()
+                    seen["fast"].append((periodic.deadline(k), fast.now()))  # type: ignore[attr-defined]
+                    fast.send(can.Message(arbitration_id=0x100 + k, is_extended_id=False, data=b"\x01"))
+            finally:
+                fast.shutdown()
+
+        thread = in_thread(grid)
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            ctl.request("release")
+        got = []
+        for k in range(1, 11):
+            while (msg := plain.recv_until(k * 0.001)) is not None:  # type: ignore[attr-defined]
+                got.append((msg.arbitration_id, round(msg.timestamp * 1e6)))
+            seen["plain"].append((k * 0.001, plain.now()))  # type: ignore[attr-defined]
+        thread.join(timeout=10)
+        assert seen["fast"] == seen["plain"] and len(seen["fast"]) == 10, seen
+        # each instant's frame went out with the next wait, stamped at its instant plus the quantum
+        assert got[:9] == [(0x100 + k, k * 1000 + 10) for k in range(1, 10)]
+    with can.Bus(interface="hil", channel=name, timed=True, client_name="c") as c, \
+            can.Bus(interface="hil", channel=name, client_name="d") as d:
+        d.send(can.Message(arbitration_id=0x55, is_extended_id=False, data=b"\x02"))
+        wait_for(lambda: c.sleep_until(c.now() + 0.001) is False, 10, "sleep_until declining")  # type: ignore[attr-defined]
+        msg = c.recv(timeout=0.001)  # (due one quantum after it was sent)
+        assert msg is not None and msg.arbitration_id == 0x55
+        start = c.now()  # type: ignore[attr-defined]
+        assert c.sleep_until(start + 0.002) is True  # type: ignore[attr-defined]
+        assert c.now() == pytest.approx(start + 0.002)  # type: ignore[attr-defined]
+        assert c.sleep_until(c.now()) is False  # type: ignore[attr-defined]

@@ -243,6 +243,34 @@ static int parse_frame(PyObject *targets, PyObject *gseg, PyObject *arb, PyObjec
     return 0;
 }
 
+#define OUTBOX 32 /* frames a timed client writes with one wait at most (ring.py OUTBOX) */
+
+/* A timed client's frames of this instant, a list of (targets, gseg, arb, flags, dlc, data), into f[] (whose
+ * buffers the caller releases) and frames[]: how many, or -1 with an exception set (none held then). */
+static int parse_outbox(PyObject *list, struct frame *f, struct hil_frame *frames)
+{
+    if (!PyList_Check(list) || PyList_GET_SIZE(list) > OUTBOX) {
+        PyErr_SetString(PyExc_ValueError, "frames must be a list of at most 32");
+        return -1;
+    }
+    int n = (int)PyList_GET_SIZE(list);
+    memset(frames, 0, sizeof frames[0]); /* (n may be 0: -Wmaybe-uninitialized) */
+    for (int i = 0; i < n; i++) {
+        PyObject *t = PyList_GET_ITEM(list, i);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+            parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2),
+                        PyTuple_GET_ITEM(t, 3), PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &f[i]) < 0) {
+            for (int j = 0; j < i; j++)
+                PyBuffer_Release(&f[j].data);
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_TypeError, "a frame is (targets, gseg, arb, flags, dlc, data)");
+            return -1;
+        }
+        frames[i] = f[i].f;
+    }
+    return n;
+}
+
 /* Lock held: may these frames go on the fast path? 0, -2 (routes out of date, fault rules armed, bus-off)
  * or -3 (a target ring has no room for them). */
 static int frames_ok(char *base, long sender, uint32_t generation, const struct hil_frame *f, int n)
@@ -442,30 +470,13 @@ static PyObject *native_block(PyObject *self, PyObject *const *args, Py_ssize_t 
     int64_t wake_at = PyLong_AsLongLong(args[3]);
     int64_t pending = PyLong_AsLongLong(args[4]);
     uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[5]);
-    PyObject *list = args[6];
     if (PyErr_Occurred())
         return NULL;
-    if (!PyList_Check(list) || PyList_GET_SIZE(list) > 32) {
-        PyErr_SetString(PyExc_ValueError, "block(): frames must be a list of at most 32");
+    struct frame f[OUTBOX];
+    struct hil_frame frames[OUTBOX];
+    int n = parse_outbox(args[6], f, frames);
+    if (n < 0)
         return NULL;
-    }
-    int n = (int)PyList_GET_SIZE(list);
-    struct frame f[32];
-    struct hil_frame frames[32];
-    memset(frames, 0, sizeof frames[0]); /* (n may be 0: -Wmaybe-uninitialized) */
-    for (int i = 0; i < n; i++) {
-        PyObject *t = PyList_GET_ITEM(list, i);
-        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
-            parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2),
-                        PyTuple_GET_ITEM(t, 3), PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &f[i]) < 0) {
-            for (int j = 0; j < i; j++)
-                PyBuffer_Release(&f[j].data);
-            if (!PyErr_Occurred())
-                PyErr_SetString(PyExc_TypeError, "block(): a frame is (targets, gseg, arb, flags, dlc, data)");
-            return NULL;
-        }
-        frames[i] = f[i].f;
-    }
     uint32_t blocked = 0, expected = 0, clock_word = 0;
     int status = hil_block(base, tid, index, wake_at, pending, generation, frames, n, &blocked, &expected,
                            &clock_word);
@@ -564,30 +575,14 @@ static PyObject *native_sleep_until(PyObject *self, PyObject *const *args, Py_ss
     long index = PyLong_AsLong(args[2]);
     int64_t wake_at = PyLong_AsLongLong(args[3]);
     uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[4]);
-    PyObject *list = args[5], *alive = args[6];
+    PyObject *alive = args[6];
     if (PyErr_Occurred())
         return NULL;
-    if (!PyList_Check(list) || PyList_GET_SIZE(list) > 32) {
-        PyErr_SetString(PyExc_ValueError, "sleep_until(): frames must be a list of at most 32");
+    struct frame f[OUTBOX];
+    struct hil_frame frames[OUTBOX];
+    int n = parse_outbox(args[5], f, frames);
+    if (n < 0)
         return NULL;
-    }
-    int n = (int)PyList_GET_SIZE(list);
-    struct frame f[32];
-    struct hil_frame frames[32];
-    memset(frames, 0, sizeof frames[0]); /* (n may be 0: -Wmaybe-uninitialized) */
-    for (int i = 0; i < n; i++) {
-        PyObject *t = PyList_GET_ITEM(list, i);
-        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
-            parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2),
-                        PyTuple_GET_ITEM(t, 3), PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &f[i]) < 0) {
-            for (int j = 0; j < i; j++)
-                PyBuffer_Release(&f[j].data);
-            if (!PyErr_Occurred())
-                PyErr_SetString(PyExc_TypeError, "sleep_until(): a frame is (targets, gseg, arb, flags, dlc, data)");
-            return NULL;
-        }
-        frames[i] = f[i].f;
-    }
     uint32_t blocked = 0, expected = 0, clock_word = 0;
     int status = hil_block(base, tid, index, wake_at, -1, generation, frames, n, &blocked, &expected, &clock_word);
     for (int i = 0; i < n; i++)

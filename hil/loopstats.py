@@ -68,6 +68,18 @@ def bin_upper(index: int) -> int:
     return (m + SUB + 1) << (e + 1)
 
 
+def record_rows(rows: list[tuple[float, float, float, bool]], loop: LoopStats | None,
+                on_sample: Callable[[float, float], None] | None) -> int:
+    """The samples a compiled loop ran, ``(instant, spent, done, late)`` each, into ``loop`` (or to
+    ``on_sample(instant, spent)``); how many there were."""
+    for instant, spent, done, late in rows:
+        if loop is not None:
+            loop.record(instant, spent, done, late)
+        elif on_sample is not None:
+            on_sample(instant, spent)
+    return len(rows)
+
+
 def write_atomically(path: Path, figures: dict[str, Any]) -> None:
     """``figures`` as JSON at ``path``, through a temporary file renamed over it."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")

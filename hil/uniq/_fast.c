@@ -1,17 +1,18 @@
 /* The compiled 8 kHz loops of a UNIQ axis: the card's (hil/uniq/card.py, CardLoop: UniqCard.step with its
  * wait, its sample, firmware_models.uniq_current/uniq_voltage's step_values and its command frame) and the
  * amplifier's (hil/uniq/amp_process.py, AmpLoop: AmpProcess.step with its waits, its frames and the PWM
- * model of hil/amplifier/_rl_core.h), many card periods per call, without a Python frame. A card period of a CPython process costs about as much
- * as the work of four in C (docs/uniq.md, "Cost"): the wait and the receive in Python are most of it.
+ * model of hil/amplifier/_rl_core.h), many card periods per call, without a Python frame. In a CPython
+ * process on this VM a period cost 46-64 us, most of it the interpreter around the wait and the receive
+ * (docs/uniq.md, "Cost"); here 12-16 us, most of it the kernel's wake-up.
  *
  * It is the Python path written again operation for operation, in the same order, so it gives the same
  * frames, sensor words and state bit for bit (tests/uniq/test_uniq_fast.py runs both on the same bus): the
  * receive of HilBus.recv_until on the ring (hil/bus/ring.py), through hil._native's C API
  * (hil/_native_api.h); Python's float % and math.floor restated; no fused multiply-add (setup.py builds
  * it with -ffp-contract=off). Every constant, layout offset and gain comes in from the Python side, which
- * declares it. Whatever this loop does not handle it hands back to Python for that period: more than one
- * frame waiting, a frame delayed by a fault rule, routes out of date, a torn dual-port RAM copy, a stop.
- * HIL_PURE_PYTHON=1 selects the Python loop.
+ * declares it. Whatever a loop does not handle it hands back to Python: several frames waiting or two due
+ * at one instant, a frame delayed by a fault rule or a bad one, routes out of date, a torn dual-port RAM
+ * copy. HIL_PURE_PYTHON=1 (or =hil.uniq._fast) selects the Python loops.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -52,6 +53,43 @@ static double monotonic(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts); /* time.perf_counter's clock on Linux */
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+/* a frame's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds them */
+static int set_targets(struct hil_frame *f, PyObject *targets)
+{
+    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
+        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
+        return -1;
+    }
+    f->ntargets = (int)PyTuple_GET_SIZE(targets);
+    for (int k = 0; k < f->ntargets; k++) {
+        PyObject *t = PyTuple_GET_ITEM(targets, k);
+        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
+            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
+            return -1;
+        }
+        f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
+        f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+/* a loop's figures, [(instant, spent, done, late), ...] */
+static PyObject *rows_list(double (*rows)[3], const long long *late, int n)
+{
+    PyObject *out = PyList_New(n);
+    if (out == NULL)
+        return NULL;
+    for (int i = 0; i < n; i++) {
+        PyObject *t = Py_BuildValue("(dddO)", rows[i][0], rows[i][1], rows[i][2], late[i] ? Py_True : Py_False);
+        if (t == NULL) {
+            Py_DECREF(out);
+            return NULL;
+        }
+        PyList_SET_ITEM(out, i, t);
+    }
+    return out;
 }
 
 /* a field of a record: byte offset in the record, size, signed */
@@ -179,9 +217,9 @@ static int parse_field(PyObject *t, struct field *out)
 static int CardLoop_init(CardLoop *self, PyObject *args, PyObject *kw)
 {
     static char *names[] = {"base", "index", "tid", "never", "sensed_id", "extended_flag", "command_gseg",
-                            "command_arb", "command_flags", "memory", "dpram", "dp_torque", "dp_mode", "dp_velocity", "sensors",
-                            "sensor_seq", "sensor_fields", "card", "flags", "current", "voltage", "late_after",
-                            NULL};
+                            "command_arb", "command_flags", "memory", "dpram", "dp_torque", "dp_mode", "dp_velocity",
+                            "sensors", "sensor_seq", "sensor_fields", "card", "flags", "current", "voltage",
+                            "late_after", NULL};
     unsigned long long base;
     long index, command_gseg;
     unsigned long tid, sensed_id, command_arb;
@@ -567,22 +605,7 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
     self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
     if (PyErr_Occurred())
         return NULL;
-    PyObject *targets = args[3];
-    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
-        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
-        return NULL;
-    }
-    self->command.ntargets = (int)PyTuple_GET_SIZE(targets);
-    for (int k = 0; k < self->command.ntargets; k++) {
-        PyObject *t = PyTuple_GET_ITEM(targets, k);
-        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
-            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
-            return NULL;
-        }
-        self->command.index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
-        self->command.extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
-    }
-    if (PyErr_Occurred())
+    if (set_targets(&self->command, args[3]) < 0)
         return NULL;
     self->n_rows = 0;
     int reason = R_BATCH;
@@ -634,22 +657,10 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
     return PyLong_FromLong(reason);
 }
 
-/* the loop figures of the last run(): [(instant, spent, done, late), ...] (LoopStats.record_late's) */
+/* the loop figures of the last run(): [(instant, spent, done, late), ...] (hil.loopstats.record_rows's) */
 static PyObject *CardLoop_rows(CardLoop *self, PyObject *unused)
 {
-    PyObject *out = PyList_New(self->n_rows);
-    if (out == NULL)
-        return NULL;
-    for (int i = 0; i < self->n_rows; i++) {
-        PyObject *t = Py_BuildValue("(dddO)", self->rows[i][0], self->rows[i][1], self->rows[i][2],
-                                    self->rows_late[i] ? Py_True : Py_False);
-        if (t == NULL) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, i, t);
-    }
-    return out;
+    return rows_list(self->rows, self->rows_late, self->n_rows);
 }
 
 /* the command frame written at this instant and not yet out, as bytes (None: none); taking it clears it */
@@ -867,25 +878,6 @@ static int AmpLoop_init(AmpLoop *self, PyObject *args, PyObject *kw)
     if (api == NULL && (api = hil_native_api_import()) == NULL)
         return -1;
     return 0;
-}
-
-static int set_targets(struct hil_frame *f, PyObject *targets)
-{
-    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
-        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
-        return -1;
-    }
-    f->ntargets = (int)PyTuple_GET_SIZE(targets);
-    for (int k = 0; k < f->ntargets; k++) {
-        PyObject *t = PyTuple_GET_ITEM(targets, k);
-        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
-            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
-            return -1;
-        }
-        f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
-        f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
-    }
-    return PyErr_Occurred() ? -1 : 0;
 }
 
 /* Python's int // (floor) */
@@ -1284,19 +1276,7 @@ static PyObject *AmpLoop_put_outbox(AmpLoop *self, PyObject *const *args, Py_ssi
 
 static PyObject *AmpLoop_rows(AmpLoop *self, PyObject *unused)
 {
-    PyObject *out = PyList_New(self->n_rows);
-    if (out == NULL)
-        return NULL;
-    for (int i = 0; i < self->n_rows; i++) {
-        PyObject *t = Py_BuildValue("(dddO)", self->rows[i][0], self->rows[i][1], self->rows[i][2],
-                                    self->rows_late[i] ? Py_True : Py_False);
-        if (t == NULL) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, i, t);
-    }
-    return out;
+    return rows_list(self->rows, self->rows_late, self->n_rows);
 }
 
 static PyObject *cmd_get(const struct rl_command *c)

@@ -57,7 +57,7 @@ from hil.bus import wire
 from hil.bus.shm import NEVER
 from hil.bus.timebase import Timebase, timebase_for
 from hil.errors import ConfigError
-from hil.loopstats import LoopStats
+from hil.loopstats import LoopStats, record_rows
 from hil.plant.link import SEGMENT as MECH_SEGMENT
 from hil.plant.link import SHAFT_ID_BASE
 from hil.servo_drive.link import SegmentLink
@@ -394,13 +394,7 @@ class CompiledAmpLoop:
             reason = c.run(until, port._alive, generation, targets[0], targets[1])
         finally:
             self._from_loop(targets, generation)
-        rows = c.rows()
-        process.stats.compiled += len(rows)
-        for instant, spent, done, late in rows:
-            if loop is not None:
-                loop.record(instant, spent, done, late)
-            elif on_sample is not None:
-                on_sample(instant, spent)
+        process.stats.compiled += record_rows(c.rows(), loop, on_sample)
         if reason == self._tail:
             process._mech_tail(c.resume_t, c.resume_woke, on_sample)
             return True

@@ -40,7 +40,7 @@ from hil.amplifier import CARD_SAMPLE_PERIOD, GEAR_RATIO
 from hil.bus import wire
 from hil.bus.shm import NEVER
 from hil.bus.timebase import Timebase, timebase_for
-from hil.loopstats import LoopStats
+from hil.loopstats import LoopStats, record_rows
 from hil.memory import DriveMode, MapError, UniqFault
 from hil.memory.addrmap import FieldInfo
 from hil.memory.records import RecordView, RecordWriter
@@ -375,13 +375,7 @@ class CompiledCardLoop:
             reason = c.run(until, port._alive, generation, targets)
         finally:
             self._from_loop(targets, generation)
-        rows = c.rows()
-        card.stats.compiled += len(rows)
-        for instant, spent, done, late in rows:
-            if loop is not None:
-                loop.record(instant, spent, done, late)
-            elif on_sample is not None:
-                on_sample(instant, spent)
+        card.stats.compiled += record_rows(c.rows(), loop, on_sample)
         if reason == self._handed:  # received in C, sampled in Python
             values, powered, instant = c.handed()
             sensed = None if values is None else Sensed._make((*values[:7], powered, values[7]))

@@ -27,7 +27,9 @@ enum { H_LOCK, H_RUNNING, H_GENERATION, H_NOW, H_QUANTUM, H_EPOCH, H_FRAMES, H_N
        S_DELIVERED, S_HEAD, S_TAIL,
        L_SLOTS, L_SLOT_SIZE, L_MAX_SLOTS, L_RINGS, L_RING_BYTES, L_RING_RECORDS, L_RECORD_SIZE,
        R_T, R_SEQ, R_ARB, R_FLAGS, R_DLC, R_GSEG, R_SENDER, R_LENGTH, R_DATA, R_DATA_SIZE,
-       F_WAKES, F_LOCKSTEP, H_CLOCK_WORDS, N_OFFSETS };
+       F_WAKES, F_LOCKSTEP, H_CLOCK_WORDS,
+       S_RECEIVE_OWN, S_NFILTERS, S_NWAKE, S_SEGMENTS, S_FILTERS, S_WAKE, FILTER_SIZE, FILTER_CAN_ID,
+       FILTER_CAN_MASK, FILTER_EXTENDED, V_ACCEPT_ALL, V_ACTIVE, F_OWN, F_EXTENDED, N_OFFSETS };
 static long off[N_OFFSETS];
 static int configured = 0;
 #define WAKE_MAX 256 /* slots to wake after an unlock; one missed here is seen at its 0.5 s re-check */
@@ -271,12 +273,62 @@ static int parse_outbox(PyObject *list, struct frame *f, struct hil_frame *frame
     return n;
 }
 
-/* Lock held: may these frames go on the fast path? 0, -2 (routes out of date, fault rules armed, bus-off)
- * or -3 (a target ring has no room for them). */
-static int frames_ok(char *base, long sender, uint32_t generation, const struct hil_frame *f, int n)
+/* ring.py's _accepts: a slot's filter list (count ACCEPT_ALL: every frame) takes the identifier */
+static int accepts(const char *filters, int32_t count, uint32_t arb, int extended)
 {
-    if (U32(base, off[H_GENERATION]) != generation || U32(base, off[H_NRULES]) || U32(SLOT(base, sender), off[S_BUSOFF]))
+    if (count == (int32_t)off[V_ACCEPT_ALL])
+        return 1;
+    for (int32_t i = 0; i < count; i++) {
+        const char *f = filters + (long)i * off[FILTER_SIZE];
+        int32_t ext = *(const int32_t *)(f + off[FILTER_EXTENDED]);
+        if (ext >= 0 && (ext != 0) != (extended != 0))
+            continue;
+        if (((arb ^ *(const uint32_t *)(f + off[FILTER_CAN_ID])) & *(const uint32_t *)(f + off[FILTER_CAN_MASK])) == 0)
+            return 1;
+    }
+    return 0;
+}
+
+/* Lock held: a frame's targets for the routing generation now (SharedBus.route, the same steps in the same
+ * order): after a client joined, left or changed its filters, the sender need not rebuild its routes in
+ * Python before its frame can go out (that took 100-300 us on the first frames after a tool attached). */
+static void route(char *base, long sender, struct hil_frame *f)
+{
+    uint64_t bit = 1ULL << f->gseg;
+    int extended = (f->flags & off[F_EXTENDED]) != 0;
+    int n = 0;
+    for (int i = 0; i < (int)off[L_MAX_SLOTS] && n < HIL_MAX_TARGETS; i++) {
+        char *s = SLOT(base, i);
+        if (U32(s, off[S_STATE]) != (uint32_t)off[V_ACTIVE] || !(U64(s, off[S_SEGMENTS]) & bit) ||
+            U32(s, off[S_OVERRUN]))
+            continue;
+        int extra = 0;
+        if (i == sender) {
+            if (!U32(s, off[S_RECEIVE_OWN]))
+                continue;
+            extra = (int)off[F_OWN];
+        }
+        if (!accepts(s + off[S_FILTERS], *(int32_t *)(s + off[S_NFILTERS]), f->arb, extended))
+            continue;
+        int32_t nwake = *(int32_t *)(s + off[S_NWAKE]);
+        if (nwake == (int32_t)off[V_ACCEPT_ALL] || accepts(s + off[S_WAKE], nwake, f->arb, extended))
+            extra |= (int)off[F_WAKES];
+        f->index[n] = i;
+        f->extra[n] = extra;
+        n++;
+    }
+    f->ntargets = n;
+}
+
+/* Lock held: may these frames go on the fast path? 0, -2 (fault rules armed, bus-off) or -3 (a target
+ * ring has no room for them). Routes of an older generation are computed again in place. */
+static int frames_ok(char *base, long sender, uint32_t generation, struct hil_frame *f, int n)
+{
+    if (U32(base, off[H_NRULES]) || U32(SLOT(base, sender), off[S_BUSOFF]))
         return -2;
+    if (U32(base, off[H_GENERATION]) != generation)
+        for (int i = 0; i < n; i++)
+            route(base, sender, &f[i]);
     uint64_t records = (uint64_t)off[L_RING_RECORDS];
     for (int i = 0; i < n; i++)
         for (int k = 0; k < f[i].ntargets; k++) {
@@ -419,7 +471,7 @@ static PyObject *native_pull(PyObject *self, PyObject *const *args, Py_ssize_t n
  * instant, mark the slot blocked until wake_at, a waking frame or pending, run the clock if this was the
  * last timed client running, and wake who became due. */
 static int hil_block(char *base, uint32_t tid, long index, int64_t wake_at, int64_t pending, uint32_t generation,
-                     const struct hil_frame *f, int n, uint32_t *blocked, uint32_t *expected, uint32_t *clock_word)
+                     struct hil_frame *f, int n, uint32_t *blocked, uint32_t *expected, uint32_t *clock_word)
 {
     uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
     int err = bus_lock(word, tid);
@@ -598,6 +650,41 @@ static PyObject *native_sleep_until(PyObject *self, PyObject *const *args, Py_ss
     return PyLong_FromLongLong(I64(base, off[H_NOW]));
 }
 
+/* route(base, sender, gseg, arb, flags) -> ((slot index, extra flags), ...): the targets the fast path
+ * computes for a frame when its routes are out of date (SharedBus.route's; the caller holds the lock) */
+static PyObject *native_route(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    char *base;
+    if (nargs != 5 || parse_base(args[0], &base) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "route(base, sender, gseg, arb, flags)");
+        return NULL;
+    }
+    struct hil_frame f;
+    memset(&f, 0, sizeof f);
+    long sender = PyLong_AsLong(args[1]);
+    f.gseg = PyLong_AsLong(args[2]);
+    f.arb = (uint32_t)PyLong_AsUnsignedLong(args[3]);
+    f.flags = PyLong_AsLong(args[4]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (f.gseg < 0 || f.gseg > 63) {
+        PyErr_SetString(PyExc_ValueError, "route(): a global segment is 0..63");
+        return NULL;
+    }
+    route(base, sender, &f);
+    PyObject *out = PyTuple_New(f.ntargets);
+    for (int k = 0; out != NULL && k < f.ntargets; k++) {
+        PyObject *t = Py_BuildValue("(ii)", f.index[k], f.extra[k]);
+        if (t == NULL) {
+            Py_CLEAR(out);
+            break;
+        }
+        PyTuple_SET_ITEM(out, k, t);
+    }
+    return out;
+}
+
 /* advance(base, tid) -> 0 or errno: take the lock, run the lock-step clock, wake who is due. */
 static PyObject *native_advance(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -686,6 +773,8 @@ static PyMethodDef methods[] = {
     {"order_key", (PyCFunction)(void (*)(void))native_order_key, METH_FASTCALL,
      "order_key(parts, record) -> the lock-step order's sort key"},
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
+    {"route", (PyCFunction)(void (*)(void))native_route, METH_FASTCALL,
+     "route(base, sender, gseg, arb, flags) -> the targets the fast path computes (lock held)"},
     {"sleep_until", (PyCFunction)(void (*)(void))native_sleep_until, METH_FASTCALL,
      "a timed client with nothing to take writes its frames and waits (block and the clock's sleep)"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,

@@ -41,9 +41,9 @@ struct hil_native_api {
     /* block: a timed client writes its frames of this instant and waits in lock-step time (RingPort.
      * wait_lockstep's locked part). 0 with *blocked, *expected (the slot's futex value) and *word (its
      * clock word) set; -2/-3: the frames cannot take the fast path (nothing written, not blocked); else
-     * the lock's errno. */
+     * the lock's errno. Frames routed for an older generation get their targets computed again in place. */
     int (*block)(char *base, uint32_t tid, long index, int64_t wake_at, int64_t pending, uint32_t generation,
-                 const struct hil_frame *frames, int n, uint32_t *blocked, uint32_t *expected, uint32_t *word);
+                 struct hil_frame *frames, int n, uint32_t *blocked, uint32_t *expected, uint32_t *word);
     /* sleep_on_clock: sleep (the GIL released) until the slot's futex value moves past expected
      * (RingPort._sleep_on_clock); alive() is called every half second the clock stands, signal handlers
      * after every wake-up. 0, or -1 with the exception alive or a handler raised set. */

@@ -37,7 +37,10 @@ def _native_layout() -> tuple[int, ...]:
             sl.delivered.offset, sl.head.offset, sl.tail.offset,
             shm.SLOT_OFFSET, shm.SLOT_SIZE, shm.MAX_SLOTS, shm.RINGS_OFFSET, shm.RING_BYTES, RING_RECORDS,
             RECORD_SIZE, r["t"], r["seq"], r["arb"], r["flags"], r["dlc"], r["gseg"], r["sender"], r["length"],
-            r["data"], shm.DATA_SIZE, WAKES, LOCKSTEP, h.clock_words.offset)
+            r["data"], shm.DATA_SIZE, WAKES, LOCKSTEP, h.clock_words.offset,
+            sl.receive_own.offset, sl.nfilters.offset, sl.nwake.offset, sl.segments.offset, sl.filters.offset,
+            sl.wake.offset, ctypes.sizeof(shm.Filter), shm.Filter.can_id.offset, shm.Filter.can_mask.offset,
+            shm.Filter.extended.offset, ACCEPT_ALL, ACTIVE, OWN, EXTENDED)
 
 
 if _native is not None:

@@ -288,6 +288,8 @@ class RingPort:
         if not lockstep:
             now = self.now_ns()
         ready = fresh  # nearly always all of them: split only when one is not due yet
+        if lockstep and (len(fresh) > 1 or future):
+            self.shared.fresh_order()  # (sorting follows, by names of this generation)
         for rec in fresh:
             if rec[0] > now:  # the later ones wait in the heap for their instant
                 ready = [rec for rec in fresh if rec[0] <= now]

@@ -108,6 +108,7 @@ class SharedBus:
         self._active: list[tuple[int, Slot]] = []
         self._names: dict[int, str] = {}
         self.order_parts = _OrderParts(self)  # built from _names: cleared with it
+        self._order_generation = -1
         self._tlock = threading.Lock()  # PI futexes are per thread; this keeps our own threads apart too
 
     # -- the lock ----------------------------------------------------------------------------
@@ -145,6 +146,7 @@ class SharedBus:
             self.native_generation = gen
             self._names.clear()
             self.order_parts.clear()
+            self._order_generation = gen
             self._active = [(i, s) for i, s in enumerate(self.slots) if s.state == ACTIVE]
 
     def active(self) -> list[tuple[int, Slot]]:
@@ -175,6 +177,16 @@ class SharedBus:
         targets = self._routes[key] = tuple(found)
         self.native_routes[key] = tuple((index, extra) for index, _, _, extra in found)
         return targets
+
+    def fresh_order(self) -> None:
+        """The lock-step order's parts for the routing generation now: a sender's slot may be another
+        client's since they were made (no lock needed: they are caches of names written before the
+        generation moved). The fast path sends without :meth:`refresh`, so a receiver asks here."""
+        gen = self.header.generation
+        if gen != self._order_generation:
+            self._order_generation = gen
+            self._names.clear()
+            self.order_parts.clear()
 
     def name_of(self, index: int) -> str:
         name = self._names.get(index)

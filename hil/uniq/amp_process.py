@@ -433,6 +433,8 @@ class CompiledAmpLoop:
             port._outbox = outbox
             port._outbox_generation = generation
         due, later = c.held()
+        if due or later:
+            port.shared.fresh_order()
         port.ready.extend(sorted(due, key=port._key))  # as RingPort._pull orders what it pulls
         for rec in later:
             heapq.heappush(port._future, (*port._key(rec), rec))

@@ -89,3 +89,31 @@ def test_a_tool_attached_to_a_running_bus_gets_every_frame_sent_after_it_joined(
             assert port.shared.native_generation != port.header.generation
         firsts = [first.recv(timeout=5.0) for _ in range(40)]
         assert [m.data[0] if m is not None else None for m in firsts] == list(range(40))
+
+
+def test_a_receiver_orders_ties_by_the_names_of_this_generation(start_bus: BusFactory) -> None:
+    """Frames due at one instant are handed out by identifier, then sender name: a receiver that never
+    sends (never rebuilds its routes) still orders by the name of a slot's new client."""
+    name = start_bus("--mode", "lockstep", "--hold")
+    with can.Bus(interface="hil", channel=name, client_name="receiver") as receiver, \
+            can.Bus(interface="hil", channel=name, control_only=True) as ctl, \
+            can.Bus(interface="hil", channel=name, client_name="mm") as mm:
+        zz = can.Bus(interface="hil", channel=name, client_name="zz")
+        slot = zz._port.index  # type: ignore[attr-defined]
+        zz_msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=b"z")
+        mm_msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=b"m")
+
+        def send_both(a: can.BusABC, a_msg: can.Message) -> list[str]:
+            ctl.request("hold")  # type: ignore[attr-defined]
+            a.send(a_msg)
+            mm.send(mm_msg)
+            ctl.request("release")  # type: ignore[attr-defined]
+            got = [receiver.recv(timeout=5.0) for _ in range(2)]
+            return [bytes(m.data).decode() if m is not None else "?" for m in got]
+
+        assert send_both(zz, zz_msg) == ["m", "z"]  # "mm" < "zz"
+        zz.shutdown()
+        with can.Bus(interface="hil", channel=name, client_name="aa") as aa:
+            assert aa._port.index == slot  # type: ignore[attr-defined]  # the slot "zz" had
+            aa_msg = can.Message(arbitration_id=0x100, is_extended_id=False, data=b"a")
+            assert send_both(aa, aa_msg) == ["a", "m"]  # "aa" < "mm": the slot's name now

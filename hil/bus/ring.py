@@ -7,8 +7,9 @@ every process shares (the lock, routing, the lock-step clock's advance and fault
 The rules (docs/architecture.md, "Time", has them in full):
 
 * **Routing.** A frame goes only to the slots whose filters accept it, found in a table per
-  (segment, identifier) that each sender builds on first use and drops when the bus's routing
-  generation changes (a client joined, left or changed its filters). A slot's *wake filters* say
+  (segment, identifier) that each sender builds on first use; once the bus's routing generation
+  has moved (a client joined, left or changed its filters) hil._native computes a frame's targets
+  again under the lock, the same ones. A slot's *wake filters* say
   which accepted frames end its wait; the others wait in its ring for its next step (an RPDO for
   a drive, a torque frame for the plant, SYNC for a card).
 * **One global order.** A sender writes a frame into every target ring under the bus lock, so

@@ -120,6 +120,15 @@ def main() -> None:
     for role, value in sorted(cpu.items(), key=lambda kv: -kv[1]):
         n = wakes.get(role, 0.0)
         print(f"    {role:16} {value:6.2f} {n:9,.0f} {value / n * 1e6 if n else 0.0:6.0f}")
+    fast = ("amp", "uniq")  # the 8 kHz roles (their loops compiled: hil/uniq/_fast.c)
+    slow = {role: value for role, value in cpu.items() if role not in fast and role != "bus"}
+    slow_wakes = sum(wakes.get(role, 0.0) for role in slow)
+    fast_wakes = sum(wakes.get(role, 0.0) for role in fast)
+    print(f"  what limits it: the 1 ms nodes (the VME modules, plant, SYNC) {sum(slow.values()):.2f} CPU-s per "
+          f"emulated s at {sum(slow.values()) / slow_wakes * 1e6 if slow_wakes else 0.0:.0f} us per activation, "
+          f"the VME modules one after another in each ms (docs/uniq.md, \"Cost\"); the 8 kHz nodes "
+          f"{sum(cpu.get(r, 0.0) for r in fast):.2f} CPU-s at "
+          f"{sum(cpu.get(r, 0.0) for r in fast) / fast_wakes * 1e6 if fast_wakes else 0.0:.0f} us")
     bare = 2 * args.axes  # an amplifier and a card per axis, each woken every card period
     factor, per_activation = wake_floor.measure(bare, min(args.seconds, 0.5), CARD_SAMPLE_PERIOD)
     print(f"  floor (bench/wake_floor.py, this run): {bare} processes that only wait every card period and send "

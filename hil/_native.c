@@ -278,6 +278,10 @@ static int accepts(const char *filters, int32_t count, uint32_t arb, int extende
 {
     if (count == (int32_t)off[V_ACCEPT_ALL])
         return 1;
+    int32_t room = (int32_t)((off[S_WAKE] - off[S_FILTERS]) / off[FILTER_SIZE]); /* MAX_FILTERS: a count the
+                                                                                  * server never writes */
+    if (count > room)
+        count = room;
     for (int32_t i = 0; i < count; i++) {
         const char *f = filters + (long)i * off[FILTER_SIZE];
         int32_t ext = *(const int32_t *)(f + off[FILTER_EXTENDED]);

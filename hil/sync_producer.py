@@ -136,6 +136,7 @@ class SyncProducer:
         late_ns = round(self.late_after * 1e9)
         loop = self.loop
         sleeper = self._sleeper
+        sleep = getattr(tb, "sleep_until", None)  # a hil client: the wait in one call while no frame comes
         while not self._stopping:
             if count is not None and self.stats.sent + self.stats.send_failures >= count:
                 break
@@ -144,11 +145,11 @@ class SyncProducer:
                 break
             self.waiting = True
             try:
-                if self.lockstep:
+                if not self.lockstep:
+                    sleeper.until(offset + k * period_ns)
+                elif sleep is None or not sleep(deadline):
                     while (msg := tb.recv_until(deadline)) is not None:
                         self._foreign(msg)
-                else:
-                    sleeper.until(offset + k * period_ns)
             finally:
                 self.waiting = False
             wake = time.perf_counter()

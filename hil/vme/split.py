@@ -14,11 +14,13 @@ io          + 62.5 µs the cards' sensor structures (of ``k P``)
 observer    + 75 µs   io's q (this period), controller's tau (the last period's: the torque now acting)
 trajectory  + 75 µs   the host's move request (hil.vme.mover; the bus time)
 controller  + 87.5 µs io's q and raw w, observer's w, trajectory's qd, wd, ad; writes the dual-port RAMs
-storage     + 100 µs  every module's record: the global-storage card's snapshot of the period
-logger      + 112.5 µs storage, io, observer and the cards' sensor structures (pwm, faults, bus, temperature)
+storage     + 125 µs  every module's record: the global-storage card's snapshot of the period
+logger      + 130 µs  storage, io, observer and the cards' sensor structures (pwm, faults, bus, temperature)
 =========== ========= ==================================================================================
 
-All end before ``k P + T + q``, when the cards take the controller's words. The trajectory's time is the bus
+All end before ``k P + T + q``, when the cards take the controller's words and write their next sensor
+structures. Storage shares its instant with the amplifiers' ``k P + T`` (they touch no record), so the
+chain of module instants, each a process woken in turn, is one shorter. The trajectory's time is the bus
 time of the period less one period (the one-process cage's origin when the bus starts held at 0): a restarted
 module goes on where the others are.
 """
@@ -69,7 +71,7 @@ class ModuleKind(Enum):
 RECORD = {kind: i for i, kind in enumerate(ModuleKind)}  #: the record ``vme{i}`` each module writes
 OFFSET = {ModuleKind.IO: CARD_SAMPLE_PERIOD / 2, ModuleKind.OBSERVER: 0.6 * CARD_SAMPLE_PERIOD,
           ModuleKind.TRAJECTORY: 0.6 * CARD_SAMPLE_PERIOD, ModuleKind.CONTROLLER: 0.7 * CARD_SAMPLE_PERIOD,
-          ModuleKind.STORAGE: 0.8 * CARD_SAMPLE_PERIOD, ModuleKind.LOGGER: 0.9 * CARD_SAMPLE_PERIOD}
+          ModuleKind.STORAGE: CARD_SAMPLE_PERIOD, ModuleKind.LOGGER: 1.04 * CARD_SAMPLE_PERIOD}
 
 
 def _scale(name: str) -> float:

@@ -1376,6 +1376,15 @@ PyMODINIT_FUNC PyInit__fast(void)
         Py_DECREF(m);
         return NULL;
     }
+    /* the frame layouts the loops read and write (hil/uniq/link.py, hil/plant/link.py declare them; the
+     * Python side builds a loop only where they are still these) */
+    if (PyModule_AddStringConstant(m, "SENSED_FORMAT", "<ddffffffB7x") < 0 ||
+        PyModule_AddStringConstant(m, "COMMAND_FORMAT", "<BBH") < 0 ||
+        PyModule_AddStringConstant(m, "SHAFT_FORMAT", "<dd") < 0 ||
+        PyModule_AddStringConstant(m, "TORQUE_FORMAT", "<d") < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
     PyModule_AddIntConstant(m, "BATCH", BATCH);
     PyModule_AddIntConstant(m, "R_TAIL", R_TAIL);
     PyModule_AddIntConstant(m, "R_BATCH", R_BATCH);

@@ -59,11 +59,13 @@ from hil.bus.timebase import Timebase, timebase_for
 from hil.errors import ConfigError
 from hil.loopstats import LoopStats, record_rows
 from hil.plant.link import SEGMENT as MECH_SEGMENT
-from hil.plant.link import SHAFT_ID_BASE
+from hil.plant.link import SHAFT_ID_BASE, SHAFT_LAYOUT, TORQUE_LAYOUT
 from hil.servo_drive.link import SegmentLink
 from hil.uniq.link import (
     COMMAND_ID_BASE,
+    COMMAND_LAYOUT,
     SEGMENT,
+    SENSED_LAYOUT,
     CommandFlag,
     check_axis,
     pack_sensed_values,
@@ -362,6 +364,9 @@ class CompiledAmpLoop:
             return None
         if not isinstance(process.link, SegmentLink) or process._origin_ns is None:
             return None
+        if (SENSED_LAYOUT.format, COMMAND_LAYOUT.format, SHAFT_LAYOUT.format, TORQUE_LAYOUT.format) != (
+                _fast.SENSED_FORMAT, _fast.COMMAND_FORMAT, _fast.SHAFT_FORMAT, _fast.TORQUE_FORMAT):
+            return None  # a layout the loop was not written for
         names = {name: gseg for gseg, name in port.segment_names.items()}
         if SEGMENT not in names or MECH_SEGMENT not in names:
             return None

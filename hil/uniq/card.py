@@ -45,6 +45,7 @@ from hil.memory import DriveMode, MapError, UniqFault
 from hil.memory.addrmap import FieldInfo
 from hil.memory.records import RecordView, RecordWriter
 from hil.uniq.link import (
+    COMMAND_LAYOUT,
     SENSED_ID_BASE,
     SENSED_LAYOUT,
     CommandFlag,
@@ -308,8 +309,9 @@ class CompiledCardLoop:
         writer = card._sensors
         dp_fields = {f.name: f for f in dpram._spec.value_fields}
         sensor_fields = writer._spec.value_fields
-        params = card.current.p
         current = card.current
+        if current.p.period != card.period:
+            raise ValueError("the current loop's period is not the card's")
         voltage = card.voltage.p
         msg = card._command
         self._route = (gseg, msg.arbitration_id, bool(msg.is_extended_id))
@@ -318,7 +320,7 @@ class CompiledCardLoop:
         self.loop = _fast.CardLoop(
             base=port.shared.base, index=port.index, tid=futex.thread_id(), never=NEVER, sensed_id=card._sensed_id,
             extended_flag=wire.EXTENDED, command_gseg=gseg, command_arb=msg.arbitration_id,
-            command_flags=wire.frame_flags(msg), memory=dpram._mm, dpram=(dpram._a, dpram._b),
+            command_flags=self._flags, memory=dpram._mm, dpram=(dpram._a, dpram._b),
             dp_torque=_field(dp_fields["torque_command"]), dp_mode=_field(dp_fields["drive_mode"]),
             dp_velocity=_field(dp_fields["velocity_command"]), sensors=(writer._a, writer._b),
             sensor_seq=_field(sensor_fields[0]), sensor_fields=[_field(f) for f in sensor_fields[1:]],
@@ -330,8 +332,6 @@ class CompiledCardLoop:
             voltage=(voltage.kv, voltage.kt, voltage.kr, voltage.tau_small, voltage.tau_limit,
                      voltage.routine is RegenRoutine.SEED, Q16),
             late_after=card.period)
-        if params.period != card.period:
-            raise ValueError("the current loop's period is not the card's")
 
     @classmethod
     def build(cls, card: UniqCard) -> CompiledCardLoop | None:
@@ -345,8 +345,10 @@ class CompiledCardLoop:
             return None
         if card._sensors._wake or getattr(card._sensors, "_store", None) is None:
             return None  # a doorbell record, or the Python store asked for
-        if card._dpram._mm is not card._sensors._mm or SENSED_LAYOUT.size != 48:
+        if card._dpram._mm is not card._sensors._mm:
             return None
+        if SENSED_LAYOUT.format != _fast.SENSED_FORMAT or COMMAND_LAYOUT.format != _fast.COMMAND_FORMAT:
+            return None  # a layout the loop was not written for
         bus: Any = card.bus  # a HilBus (its _port says so)
         channel = card._command.channel
         gseg = bus._segment_ids[bus._segment_index.get(channel, 0) if channel is not None else 0]

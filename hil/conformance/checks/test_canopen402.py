@@ -39,13 +39,17 @@ def test_basenode402_switches_the_drive(drive: DriveProbe, network: canopen.Netw
                                        eds: canopen.ObjectDictionary) -> None:
     """canopen BaseNode402: OPERATION ENABLED, then SWITCH ON DISABLED"""
     drive.reset()
+    # the suite's own SDO read of 0x1017 before canopen's node listens on the SDO response COB-ID: on a
+    # slow machine its response could reach canopen's client after that client's first request and be
+    # taken for the answer to it ("Unexpected response 0x4B", a socketcan lane failure)
+    heartbeat = drive.heartbeat_time()
     node = BaseNode402(drive.node, eds)
     network.add_node(node)
     node.sdo.RESPONSE_TIMEOUT = limit(1.0)
     node.TIMEOUT_SWITCH_STATE_FINAL = limit(5.0)
     node.TIMEOUT_SWITCH_STATE_SINGLE = limit(2.0)
     node.TIMEOUT_CHECK_TPDO = limit(1.0)
-    node.nmt.wait_for_heartbeat(timeout=limit(3 * drive.heartbeat_time() + 0.5))
+    node.nmt.wait_for_heartbeat(timeout=limit(3 * heartbeat + 0.5))
     node.sdo[CYCLE_PERIOD].raw = drive.cycle_period_us
     node.setup_402_state_machine()
     # The cyclic part from the suite's own master: canopen's network.sync.start() and rpdo.start() use

@@ -33,7 +33,7 @@ import functools
 import heapq
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import can
@@ -405,6 +405,39 @@ class RingPort:
             return False
         self.held_ns = now
         return True
+
+    # -- a compiled node loop's hand-over (hil/uniq/_fast.c) -----------------------------------
+    def handover(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int, list[tuple[Any, ...]]] | None:
+        """A compiled loop takes over this client's waits: the native targets of ``routes`` ((segment,
+        identifier, extended) each), their routing generation, and the frames of this instant the client
+        sent and has not written (it writes them with its first wait; the outbox is empty after). None
+        when the Python path must go on: frames ready or delayed, the client closed, a route not built
+        yet (its first Python send builds it)."""
+        if self.ready or self._future or self.closed_reason:
+            return None
+        routes_now = self.shared.native_routes
+        targets = [routes_now.get(route) for route in routes]
+        if any(t is None for t in targets):
+            return None
+        generation = self.shared.native_generation
+        if self._outbox and self._outbox_generation != generation:
+            self.flush()
+        outbox, self._outbox = self._outbox, []
+        return targets, generation, outbox
+
+    def take_back(self, outbox: list[tuple[Any, ...]], generation: int, due: Sequence[tuple[Any, ...]] = (),
+                  later: Sequence[tuple[Any, ...]] = ()) -> None:
+        """The compiled loop hands the client back: the frames of this instant it has not written (they go
+        with the next wait), and the records it pulled and did not take, due now or later (the ready
+        queue in the lock-step order, the future heap)."""
+        if outbox:
+            self._outbox = outbox
+            self._outbox_generation = generation
+        if due or later:
+            self.shared.fresh_order()
+            self.ready.extend(sorted(due, key=self._key))  # as _pull orders what it pulls
+            for rec in later:
+                heapq.heappush(self._future, (*self._key(rec), rec))
 
     def _wait_python(self, wake_at: int) -> None:
         """:meth:`wait_lockstep` without hil._native: the same steps under the lock, in Python."""

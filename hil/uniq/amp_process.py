@@ -40,7 +40,6 @@ Bad frames are counted, never raised; nothing the card or the plant sends stops 
 
 from __future__ import annotations
 
-import heapq
 import logging
 import math
 from collections.abc import Callable
@@ -376,23 +375,19 @@ class CompiledAmpLoop:
             loop: LoopStats | None) -> bool:
         """Card periods in the loop; False when the next period is the Python path's to run."""
         process, port, c = self.process, self.port, self.loop
-        if port.ready or port._future or port.closed_reason:
+        got = port.handover(list(self._routes))
+        if got is None:
             return False
-        shared = port.shared
-        targets = [shared.native_routes.get(route) for route in self._routes]
-        if targets[0] is None or targets[1] is None:
-            return False  # the Python send builds the routes
-        generation = shared.native_generation
-        out: list[bytes | None] = [None, None]
-        for frame in port._outbox:
+        targets, generation, outbox = got
+        out: list[bytes | None] = [None, None]  # this instant's sensed and torque frames, for the loop to write
+        for frame in outbox:
             kind = next((k for k, route in enumerate(self._routes) if frame[1:3] == route[:2]), None)
-            if kind is None or out[kind] is not None or port._outbox_generation != generation:
+            if kind is None or out[kind] is not None:  # not the loop's two frames: the Python path writes them
+                port.take_back(outbox, generation)
                 port.flush()
                 out = [None, None]
                 break
             out[kind] = frame[5]
-        else:
-            port._outbox = []
         c.put_outbox(*out)
         self._to_loop()
         try:
@@ -429,20 +424,12 @@ class CompiledAmpLoop:
     def _from_loop(self, targets: list[Any], generation: int) -> None:
         p, c, amp, link, port = self.process, self.loop, self.process.amp, self.process.link, self.port
         port.held_ns = c.held_ns
-        outbox = []
-        for (gseg, arb, _), flags, frame_targets, data in zip(self._routes, self._flags, targets, c.take_outbox(),
-                                                              strict=True):
-            if data is not None:  # they go with the next wait, as the Python sends' would
-                outbox.append((frame_targets, gseg, arb, flags, len(data), data))
-        if outbox:
-            port._outbox = outbox
-            port._outbox_generation = generation
+        outbox = [(frame_targets, gseg, arb, flags, len(data), data)  # with the next wait, as the Python sends'
+                  for (gseg, arb, _), flags, frame_targets, data in zip(self._routes, self._flags, targets,
+                                                                        c.take_outbox(), strict=True)
+                  if data is not None]
         due, later = c.held()
-        if due or later:
-            port.shared.fresh_order()
-        port.ready.extend(sorted(due, key=port._key))  # as RingPort._pull orders what it pulls
-        for rec in later:
-            heapq.heappush(port._future, (*port._key(rec), rec))
+        port.take_back(outbox, generation, due, later)
         for name, owner, attr in self._state():
             setattr(owner, attr, getattr(c, name))
         p._command = (c.cmd_count, c.cmd_flags, c.cmd_resolver) if c.has_command else None

@@ -358,20 +358,15 @@ class CompiledCardLoop:
             loop: LoopStats | None) -> bool:
         """Card periods in the loop; False when the next period is the Python path's to run."""
         card, port, c = self.card, self.port, self.loop
-        if port.ready or port._future or port.closed_reason:
+        got = port.handover([self._route])
+        if got is None:
             return False
-        shared = port.shared
-        targets = shared.native_routes.get(self._route)
-        if targets is None:
-            return False  # the Python send builds the route
-        generation = shared.native_generation
-        outbox = port._outbox
-        if outbox:
-            if len(outbox) == 1 and port._outbox_generation == generation and outbox[0][2] == self._route[1]:
-                c.put_command(outbox[0][5])
-                port._outbox = []
-            else:
-                port.flush()
+        (targets,), generation, outbox = got
+        if len(outbox) == 1 and outbox[0][2] == self._route[1]:
+            c.put_command(outbox[0][5])  # this instant's command, written with the loop's first wait
+        elif outbox:
+            port.take_back(outbox, generation)
+            port.flush()
         self._to_loop()
         try:
             reason = c.run(until, port._alive, generation, targets)
@@ -404,8 +399,7 @@ class CompiledCardLoop:
         command = c.take_command()
         if command is not None:  # it goes with the next wait, as the Python send's would
             gseg, arb, _ = self._route
-            port._outbox = [(targets, gseg, arb, self._flags, len(command), command)]
-            port._outbox_generation = generation
+            port.take_back([(targets, gseg, arb, self._flags, len(command), command)], generation)
         card.current.integral, card.current.last_reading = c.integral, c.last_reading
         for name, attr in _STATE:
             setattr(card, attr, getattr(c, name))

@@ -612,8 +612,9 @@ static int64_t hil_now_ns(char *base) { return I64(base, off[H_NOW]); }
 static uint32_t hil_generation(char *base) { return U32(base, off[H_GENERATION]); }
 static int64_t hil_quantum_ns(char *base) { return I64(base, off[H_QUANTUM]); }
 
-static const struct hil_native_api api = {HIL_NATIVE_API_VERSION, hil_block, hil_sleep_on_clock, hil_pending,
-                                          hil_peek, hil_take, hil_now_ns, hil_generation, hil_quantum_ns};
+static const struct hil_native_api api = {HIL_NATIVE_API_VERSION, hil_block,  hil_sleep_on_clock, hil_pending,
+                                          hil_peek,               hil_take,   hil_now_ns,         hil_generation,
+                                          hil_quantum_ns,         hil_parse_targets};
 
 /* sleep_until(base, tid, index, wake_at, generation, frames, alive) -> the bus time (ns) once the clock made
  * this client due, or -2/-3 as block() (nothing written, not blocked): block() and RingPort._sleep_on_clock

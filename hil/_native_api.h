@@ -11,7 +11,7 @@
 #include <stdint.h>
 
 #define HIL_NATIVE_API_CAPSULE "hil._native._api"
-#define HIL_NATIVE_API_VERSION 1
+#define HIL_NATIVE_API_VERSION 2
 #define HIL_MAX_TARGETS 64
 
 /* A frame to write: its targets (slot index, extra flags: SharedBus.native_routes) and fields. */
@@ -57,6 +57,9 @@ struct hil_native_api {
     int64_t (*now_ns)(char *base);      /* the bus clock, the header's now (lock-step) */
     uint32_t (*generation)(char *base); /* the routing generation routes are valid for */
     int64_t (*quantum_ns)(char *base);
+    /* parse_targets: a route's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds
+     * them, into f; 0, or -1 with an exception set. */
+    int (*parse_targets)(PyObject *targets, struct hil_frame *f);
 };
 
 static inline const struct hil_native_api *hil_native_api_import(void)

@@ -55,26 +55,6 @@ static double monotonic(void)
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
 }
 
-/* a frame's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds them */
-static int set_targets(struct hil_frame *f, PyObject *targets)
-{
-    if (!PyTuple_Check(targets) || PyTuple_GET_SIZE(targets) > HIL_MAX_TARGETS) {
-        PyErr_SetString(PyExc_TypeError, "targets must be a tuple of (slot index, extra flags)");
-        return -1;
-    }
-    f->ntargets = (int)PyTuple_GET_SIZE(targets);
-    for (int k = 0; k < f->ntargets; k++) {
-        PyObject *t = PyTuple_GET_ITEM(targets, k);
-        if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 2) {
-            PyErr_SetString(PyExc_TypeError, "a target is (slot index, extra flags)");
-            return -1;
-        }
-        f->index[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 0));
-        f->extra[k] = (int)PyLong_AsLong(PyTuple_GET_ITEM(t, 1));
-    }
-    return PyErr_Occurred() ? -1 : 0;
-}
-
 /* a loop's figures, [(instant, spent, done, late), ...] */
 static PyObject *rows_list(double (*rows)[3], const long long *late, int n)
 {
@@ -142,6 +122,7 @@ typedef struct {
     double period, undervoltage, hot, gear, strain_lsb, per_degc, per_volt, per_amp, resolver_lsb, two_pi, torque_lsb;
     long long amp_lost_after, voltage_mode, words;
     long long f_amp_off, f_torque_limit, f_regen_dropout, f_over_temperature, c_reverse, c_regen_shunt, pwm_max;
+    long long s_powered; /* the sensed frame's flag bit (link.py SensedFlag.POWERED) */
     /* current control */
     double c_tau_limit, c_amps_per_torque, c_adc_lsb, c_ki_t, c_integral_limit, c_kp, c_ke, c_v_bus;
     long long c_code_max;
@@ -274,8 +255,9 @@ static int CardLoop_init(CardLoop *self, PyObject *args, PyObject *kw)
                           &self->strain_lsb, &self->per_degc, &self->per_volt, &self->per_amp, &self->resolver_lsb,
                           &self->two_pi, &self->torque_lsb, &self->amp_lost_after, &self->voltage_mode,
                           &self->words) ||
-        !PyArg_ParseTuple(flags, "LLLLLLL", &self->f_amp_off, &self->f_torque_limit, &self->f_regen_dropout,
-                          &self->f_over_temperature, &self->c_reverse, &self->c_regen_shunt, &self->pwm_max) ||
+        !PyArg_ParseTuple(flags, "LLLLLLLL", &self->f_amp_off, &self->f_torque_limit, &self->f_regen_dropout,
+                          &self->f_over_temperature, &self->c_reverse, &self->c_regen_shunt, &self->pwm_max,
+                          &self->s_powered) ||
         !PyArg_ParseTuple(current, "ddddddddL", &self->c_tau_limit, &self->c_amps_per_torque, &self->c_adc_lsb,
                           &self->c_ki_t, &self->c_integral_limit, &self->c_kp, &self->c_ke, &self->c_v_bus,
                           &self->c_code_max) ||
@@ -544,7 +526,7 @@ static int parse_sensed(CardLoop *c, const struct hil_record *r, double *s, long
     if (0.0 * a + 0.0 * w + 0.0 * i + 0.0 * v + 0.0 * ib + 0.0 * temp + 0.0 * tq + 0.0 * mean != 0.0)
         return 0;
     s[0] = a, s[1] = w, s[2] = i, s[3] = v, s[4] = ib, s[5] = temp, s[6] = tq, s[7] = mean;
-    *powered = (r->data[40] & 0x01) != 0;
+    *powered = (r->data[40] & c->s_powered) != 0;
     return 1;
 }
 
@@ -605,7 +587,7 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
     self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
     if (PyErr_Occurred())
         return NULL;
-    if (set_targets(&self->command, args[3]) < 0)
+    if (api->parse_targets(args[3], &self->command) < 0)
         return NULL;
     self->n_rows = 0;
     int reason = R_BATCH;
@@ -797,7 +779,7 @@ typedef struct {
     long long index, quiet, has_command, cmd_count, cmd_flags, cmd_resolver, has_pending, has_base, shaft_frames_seen;
     double pending_t, torque_sum, last_torque, base_angle, base_velocity, base_t;
     long long periods, commands, missed_commands, bad_frames, shaft_frames, torque_frames, power_offs, powered_on;
-    long long c_reverse, c_regen, c_shunt;
+    long long c_reverse, c_regen, c_shunt, s_powered;
     /* SegmentLink */
     long long link_frames, link_frames_seen, link_quiet, link_foreign, has_latest;
     double latest_angle, latest_velocity;
@@ -856,7 +838,7 @@ static int AmpLoop_init(AmpLoop *self, PyObject *args, PyObject *kw)
     if (!PyArg_ParseTuple(sensed, "kl", &s_arb, &s_flags) || !PyArg_ParseTuple(torque, "kl", &t_arb, &t_flags) ||
         !PyArg_ParseTuple(periods, "LLLLddd", &self->period_ns, &self->mech_period_ns, &self->origin_ns,
                           &self->watchdog, &self->period, &self->resolver_lsb, &self->max_velocity) ||
-        !PyArg_ParseTuple(flags, "LLL", &self->c_reverse, &self->c_regen, &self->c_shunt) ||
+        !PyArg_ParseTuple(flags, "LLLL", &self->c_reverse, &self->c_regen, &self->c_shunt, &self->s_powered) ||
         !PyArg_ParseTuple(model, "plddddddd", &self->six, &self->pole_pairs, &self->kph, &self->r, &self->tau,
                           &self->pwm_period, &self->counts, &self->eps, &self->time) ||
         !PyArg_ParseTuple(bus, "dddddddd", &self->bus.supply_voltage, &self->bus.supply_resistance,
@@ -1120,7 +1102,7 @@ static int amp_pack_sensed(AmpLoop *a, double angle, double velocity)
     if (pack_f(a->current, d + 16) < 0 || pack_f(a->bus_voltage, d + 20) < 0 || pack_f(a->bus_current, d + 24) < 0 ||
         pack_f(a->temperature, d + 28) < 0 || pack_f(a->last_torque, d + 32) < 0 || pack_f(a->mean_current, d + 36) < 0)
         return -1;
-    d[40] = a->powered ? 0x01 : 0x00;
+    d[40] = a->powered ? (unsigned char)a->s_powered : 0x00;
     a->has_sensed_out = 1;
     return 0;
 }
@@ -1135,7 +1117,8 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
     double until = args[0] == Py_None ? INFINITY : PyFloat_AsDouble(args[0]);
     PyObject *alive = args[1];
     self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
-    if (PyErr_Occurred() || set_targets(&self->out[0], args[3]) < 0 || set_targets(&self->out[1], args[4]) < 0)
+    if (PyErr_Occurred() || api->parse_targets(args[3], &self->out[0]) < 0 ||
+        api->parse_targets(args[4], &self->out[1]) < 0)
         return NULL;
     self->n_rows = 0;
     int reason = R_BATCH;

@@ -66,6 +66,7 @@ from hil.uniq.link import (
     SEGMENT,
     SENSED_LAYOUT,
     CommandFlag,
+    SensedFlag,
     check_axis,
     pack_sensed_values,
     parse_command_raw,
@@ -347,7 +348,7 @@ class CompiledAmpLoop:
             torque=(torque.arbitration_id, self._flags[1]),
             periods=(process.period_ns, process.mech_period_ns, process._origin_ns, process.watchdog, process.period,
                      RESOLVER_LSB, MAX_SHAFT_VELOCITY),
-            flags=(_REVERSE, _REGEN, _SHUNT),
+            flags=(_REVERSE, _REGEN, _SHUNT, SensedFlag.POWERED.value),
             model=(amp._six, amp._pole_pairs, amp._kph, amp._r, amp._tau, amp._period, float(PWM_COUNTS), _EPS,
                    amp.time),
             bus=amp._settle_constants, error=AmplifierError, late_after=process.period)

@@ -51,6 +51,11 @@ static PyObject *native_configure(PyObject *self, PyObject *arg)
         if (PyErr_Occurred())
             return NULL;
     }
+    if (off[L_MAX_SLOTS] > HIL_MAX_TARGETS) { /* a frame's targets (struct hil_frame) hold every slot */
+        PyErr_Format(PyExc_ValueError, "configure(): %ld slots, a frame holds at most %d targets", off[L_MAX_SLOTS],
+                     HIL_MAX_TARGETS);
+        return NULL;
+    }
     configured = 1;
     Py_RETURN_NONE;
 }

@@ -411,15 +411,24 @@ class RingPort:
         """A compiled loop takes over this client's waits: the native targets of ``routes`` ((segment,
         identifier, extended) each), their routing generation, and the frames of this instant the client
         sent and has not written (it writes them with its first wait; the outbox is empty after). None
-        when the Python path must go on: frames ready or delayed, the client closed, a route not built
-        yet (its first Python send builds it)."""
+        when the Python path must go on: frames ready or delayed, the client closed. A route not built
+        yet is built here, as the first Python send of its frame would build it."""
         if self.ready or self._future or self.closed_reason:
             return None
-        routes_now = self.shared.native_routes
+        shared = self.shared
+        if any(route not in shared.native_routes for route in routes):
+            shared.acquire()
+            try:
+                shared.refresh()
+                for gseg, arb, extended in routes:
+                    shared.route(gseg, arb, extended, self.index)
+            finally:
+                shared.release()
+        routes_now = shared.native_routes
         targets = [routes_now.get(route) for route in routes]
         if any(t is None for t in targets):
             return None
-        generation = self.shared.native_generation
+        generation = shared.native_generation
         if self._outbox and self._outbox_generation != generation:
             self.flush()
         outbox, self._outbox = self._outbox, []

@@ -105,12 +105,13 @@ def run_drive(args: argparse.Namespace) -> int:
             drive.stop()
         log.info("drive axis %d node %d on %s (mech %s; %s)", args.axis, node_id, args.can, type(link).__name__,
                  rt.summary())
-        drive.run(duration=args.duration, on_wake=loop.begin, on_sample=loop.end)
+        drive.run(duration=args.duration, loop=loop)
         signal.alarm(0)
         c, d = drive.counters, drive.drive_counters
         print(f"drive axis {args.axis} node {node_id}: state={drive.state.name} syncs={c.syncs} rpdos={c.rpdos} "
               f"tpdos={c.tpdos} emcys={c.emcys} bad_frames={c.bad_frames} commands_ignored={d.commands_ignored} "
-              f"internal_errors={c.internal_errors} {loop.summary()}", flush=True)
+              f"internal_errors={c.internal_errors} compiled_steps={fast.steps if (fast := drive.fast) else 0} "
+              f"handed_back={fast.handed if fast else 0} {loop.summary()}", flush=True)
     finally:
         if loop is not None:
             loop.remove()

@@ -20,6 +20,8 @@ import can
 from hil.bus.timebase import Timebase, timebase_for
 from hil.canopen.od import Value
 from hil.canopen.protocol import COB_ID_MASK
+from hil.loopstats import LoopStats
+from hil.servo_drive.compiled import CompiledDriveLoop
 from hil.servo_drive.link import ShaftLink
 from hil.servo_drive.node import DriveNode
 
@@ -53,6 +55,7 @@ class ServoDrive(DriveNode):
         self._filtered: tuple[tuple[int, ...], tuple[bool, ...]] | None = None
         self._filtered_generation = -1  # the node's listen_generation the filters were computed for
         super().__init__(node_id, bus.send, link, axis, params)
+        self.fast: CompiledDriveLoop | None = None  # run()'s compiled loop, where it has one
 
     def _update_filters(self) -> None:
         """Keep the bus's acceptance filter on what this node listens to (it changes with PDO
@@ -142,10 +145,22 @@ class ServoDrive(DriveNode):
         return now
 
     def run(self, duration: float | None = None, on_wake: Callable[[], None] | None = None,
-            on_sample: Callable[[float], None] | None = None) -> None:
-        """Serve until :meth:`stop` (or ``duration`` seconds of bus time); the hooks as in :meth:`step`."""
+            on_sample: Callable[[float], None] | None = None, *, loop: LoopStats | None = None,
+            compiled: bool = True) -> None:
+        """Serve until :meth:`stop` (or ``duration`` seconds of bus time); the hooks as in :meth:`step`, or
+        ``loop``'s. ``compiled``: the steady state's steps in hil/servo_drive/_loop.c where it can run
+        (:class:`~hil.servo_drive.compiled.CompiledDriveLoop`: the same frames and state, bit for bit)."""
+        if loop is not None:
+            on_wake, on_sample = loop.begin, loop.end
         tb = self.timebase
         end = None if duration is None else tb.now() + duration
+        fast = CompiledDriveLoop.build(self) if compiled else None
+        if fast is not None and loop is not None:
+            fast._late_after = loop.late_after
+        self.fast = fast
         now = None
         while not self._stopped and (end is None or tb.now() < end):
+            if fast is not None and self.started and fast.run(end, on_sample, loop):
+                now = None
+                continue
             now = self._step(now, on_wake, on_sample)

@@ -14,6 +14,9 @@ on purpose, hil/compiled.py):
 * ``hil.uniq._fast`` (hil/uniq/_fast.c): the UNIQ card's and amplifier's whole 8 kHz loops (their wait,
   frames, sample and model), many card periods per call, on hil._native's C API;
   ``HIL_PURE_PYTHON=hil.uniq._fast`` switches off that one alone;
+* ``hil.joint_card._loop`` (hil/joint_card/_loop.c): the joint card's steady-state samples (the servo on, the
+  model running: its wait, feedback, memory reads and writes, converters, frames; the model's own step
+  called as Python), many per call, on hil._native's C API;
 * ``hil.servo_drive._loop`` (hil/servo_drive/_loop.c): the servo drive's steady-state steps (operation
   enabled, an analog mode: its frames, timers, TPDOs and one SYNC of its physics), many per call, on
   hil._native's C API; the Python path takes every other step;
@@ -35,6 +38,8 @@ setup(ext_modules=[Extension("hil._native", ["hil/_native.c", "hil/_native_futex
                    Extension("hil.uniq._fast", ["hil/uniq/_fast.c"],
                              depends=["hil/_native_api.h", "hil/amplifier/_rl_core.h"], optional=True,
                              libraries=["z"], extra_compile_args=["-O2", "-ffp-contract=off"]),
+                   Extension("hil.joint_card._loop", ["hil/joint_card/_loop.c"], depends=["hil/_native_api.h"],
+                             optional=True, libraries=["z"], extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.servo_drive._loop", ["hil/servo_drive/_loop.c"], depends=["hil/_native_api.h"],
                              optional=True, extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.plant._step", ["hil/plant/_step.c", "hil/plant/_dynamics.c"], optional=True,

@@ -122,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
             if card is not None:
                 card.shutdown()
     if card is not None:
-        print(f"card axis {args.axis}: {card.stats.summary()}{' ' + loop.summary() if loop else ''}",
+        fast = card.fast
+        print(f"card axis {args.axis}: {card.stats.summary()} compiled_samples={fast.samples if fast else 0} "
+              f"handed_back={fast.handed if fast else 0}{' ' + loop.summary() if loop else ''}",
               file=sys.stdout, flush=True)
     return 0

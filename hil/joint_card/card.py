@@ -49,6 +49,16 @@ from hil.canopen.node import EMCY_LAYOUT
 from hil.canopen.protocol import COB_ID_MASK, EMCY_BASE, NODE_IDS, FunctionCode, NmtCommand, NmtState, State, cob_id
 from hil.errors import ConfigError
 from hil.joint_card import status
+from hil.joint_card.codes import (
+    _ALGO_RESET_STATE,
+    _ALGO_STOP,
+    _IMAGE_OK,
+    _SERVO_ON,
+    FEEDFORWARD_MODES,
+    RUN_MODES,
+    SYNC_ID,
+)
+from hil.joint_card.compiled import CompiledCardLoop
 from hil.joint_card.converters import CODE_MAX, CODE_MIN, LSB, AnalogToDigital, DigitalToAnalog
 from hil.joint_card.feedback import PDO_SETS, DriveFeedback, FeedbackLayout, feedback_table
 from hil.joint_card.firmware_slot import FirmwareSlot
@@ -61,12 +71,11 @@ from hil.joint_card.status import INT32_MAX, INT32_MIN, CardRecords, CardStats, 
 from hil.joint_card.sync import CardSync
 from hil.joint_card.transfer import DownloadService
 from hil.loopstats import LoopStats
-from hil.memory import AlgorithmControl, ControlMode, GlobalMemory, ServoRequest
+from hil.memory import AlgorithmControl, GlobalMemory
 from hil.servo_drive import objects as od
 
 log = logging.getLogger("hil.card")
 
-SYNC_ID = int(FunctionCode.SYNC)
 NMT_ID = int(FunctionCode.NMT)
 NMT_START = int(NmtCommand.START)
 HEARTBEAT_BASE = int(FunctionCode.HEARTBEAT)
@@ -76,17 +85,8 @@ NMT_OPERATIONAL = int(NmtState.OPERATIONAL)
 #: value = error code | error register << 16
 MSG_DRIVE_EMCY = 0x0E01
 
-# plain ints for the per-sample path (the enums' values, as the memory stores them)
-_SERVO_ON = int(ServoRequest.ON)
-_ALGO_STOP, _ALGO_RESET_STATE = int(AlgorithmControl.STOP), int(AlgorithmControl.RESET_STATE)
-_MODE_IDLE, _MODE_CURRENT = int(ControlMode.IDLE), int(ControlMode.CURRENT)
-_IMAGE_OK = int(ImageErrorCode.OK)
-
 LOCKSTEP_FEEDBACK = 0.25  # of T: a card whose drive did not answer computes at k*T + T/4
 PACED_FEEDBACK = 0.6  # of T: on the wall clock TPDOs may come late; the RPDO must still beat the next SYNC
-RUN_MODES = frozenset(int(m) for m in (ControlMode.POSITION, ControlMode.VELOCITY, ControlMode.TRAJECTORY,
-                                         ControlMode.VOLTAGE))
-FEEDFORWARD_MODES = (RUN_MODES | {_MODE_CURRENT}) - {_MODE_IDLE}  # the host's feedforward reaches the D/A
 #: the own command block's fields the sample reads, in the order JointCard.sample unpacks them
 OWN_COMMAND = ("servo_request", "reset_request", "control_mode", "algorithm_control", "feedforward",
                "setpoint_position")
@@ -186,6 +186,9 @@ class JointCard:
         # compute time of it (from the drive's feedback to the last frame sent)
         self.loop: LoopStats | None = None
         self._pending_sync: can.Message | None = None
+        # the SYNC wait's (look, give_up) where the compiled loop handed a sample back before its SYNC came
+        self._sync_wait: tuple[float, float] | None = None
+        self.fast: CompiledCardLoop | None = None  # run()'s compiled loop, where it has one
         self._producer = CardSync(axis, self.period, self.feedback_timeout, self.timebase, self.stats,
                                   self.bus, self._recv_until, self._handle) if sync_producer else None
         self._started = False
@@ -290,16 +293,21 @@ class JointCard:
             self._producer.start(now)
         self.last_sync = None
 
-    def run(self, samples: int | None = None, until: float | None = None) -> CardStats:
-        """Run samples until :meth:`stop`, for ``samples`` samples, or until bus time ``until``."""
+    def run(self, samples: int | None = None, until: float | None = None, *, compiled: bool = True) -> CardStats:
+        """Run samples until :meth:`stop`, for ``samples`` samples, or until bus time ``until``. ``compiled``:
+        the steady state's samples in hil/joint_card/_loop.c where it can run (:class:`CompiledCardLoop`: the
+        same frames, records and state, bit for bit; not for a count of ``samples``)."""
         self.start()
         done = 0
+        self.fast = fast = CompiledCardLoop.build(self) if compiled and samples is None else None
         try:
             while not self._stopping:
                 if samples is not None and done >= samples:
                     break
                 if until is not None and self.timebase.now() >= until:
                     break
+                if fast is not None and fast.run(until, self.loop):
+                    continue
                 if self.sample():
                     done += 1
         except _Stopped:
@@ -435,13 +443,17 @@ class JointCard:
         """A consumer: SYNC within ``sync_timeout``. SYNC does not wake the card: it looks for it when
         the feedback would be overdue (the next SYNC on the grid + feedback_timeout), a period later
         again while it does not come."""
-        base = self.timebase.now()
-        give_up = base + self.sync_timeout
-        if self.last_sync is None:
-            look = give_up
-        else:  # max(base, ...) and min(look, give_up) below, without a builtin's call per sample
-            due = self.last_sync + self.period + self.feedback_timeout
-            look = base if base >= due else due
+        resume, self._sync_wait = self._sync_wait, None
+        if resume is not None:  # the compiled loop waited for this SYNC until now
+            look, give_up = resume
+        else:
+            base = self.timebase.now()
+            give_up = base + self.sync_timeout
+            if self.last_sync is None:
+                look = give_up
+            else:  # max(base, ...) and min(look, give_up) below, without a builtin's call per sample
+                due = self.last_sync + self.period + self.feedback_timeout
+                look = base if base >= due else due
         while True:
             msg = self._recv_until(look if look <= give_up else give_up)
             if msg is None:

@@ -94,7 +94,7 @@ def system_toml(system: System) -> str:
     v = s.supervise
     lines += ["", *_table("[supervise]", [("restart", v.restart.value), ("max_restarts", v.max_restarts),
                                          ("ready_timeout", v.ready_timeout), ("stop_timeout", v.stop_timeout),
-                                         ("redownload", v.redownload)])]
+                                         ("redownload", v.redownload), ("cpus", v.cpus.value)])]
     for a in s.axes:
         lines += ["", *_table("[[axis]]", [("axis", a.axis), ("drive_node", a.drive_node),
                                            ("card_node", 0 if a.card_node is None else a.card_node)])]

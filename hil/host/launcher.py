@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.errors import HilError
+from hil.host.placement import available_cpus, cpu_plan, pin
 from hil.host.processes import (
     RECORDER_CLIENT,
     Event,
@@ -91,6 +92,7 @@ class Launcher:
         self.on_restart = on_restart
         self.with_cards = card_available() if with_cards is None else with_cards
         self.nodes: list[Node] = build_nodes(system, self.with_cards, record)
+        self.cpus = cpu_plan(self.nodes, [a.axis for a in system.axes], available_cpus(), system.supervise.cpus)
         self.state = SystemState.STOPPED
         self.events: list[Event] = []
         self.memory: Any = None
@@ -194,6 +196,9 @@ class Launcher:
                                          env=env)
         finally:
             out.close()
+        cpu = self.cpus.get(node.name)
+        if cpu is not None:
+            pin(node.proc.pid, cpu, node.name)
         node.state = NodeState.RUNNING
         node.exit_code = None
         node.started_at = time.time()

@@ -45,6 +45,13 @@ class SystemFileError(ConfigError):
     """A system file that cannot be used; the message names the file, the key and the value."""
 
 
+class CpuPlacement(Enum):
+    """Where the launcher lets the nodes run (docs/architecture.md "CPU placement")."""
+
+    SPREAD = "spread"  # an axis's nodes on one CPU, the axes round-robin; SYNC and the plant apart
+    NONE = "none"  # wherever the kernel's scheduler puts them
+
+
 class RestartPolicy(Enum):
     NEVER = "never"  # a crashed process is reported, nothing else
     ON_FAILURE = "on-failure"  # restarted when it exits with a non-zero status or a signal
@@ -94,6 +101,7 @@ class SuperviseConfig:
     ready_timeout: float = 30.0  # wall s for each role's nodes to join, and for the cards to report ready
     stop_timeout: float = 5.0  # wall s a process gets between SIGTERM and SIGKILL
     redownload: bool = True  # download a restarted card's algorithm again
+    cpus: CpuPlacement = CpuPlacement.SPREAD  # where the nodes run
 
 
 @dataclass(frozen=True)
@@ -349,6 +357,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
             supr.number("ready_timeout", 30.0, 0.1, 600.0),
             supr.number("stop_timeout", 5.0, 0.1, 60.0),
             supr.get("redownload", bool, True),
+            supr.choice("cpus", CpuPlacement, CpuPlacement.SPREAD),
         )
         supr.done()
 

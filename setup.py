@@ -20,6 +20,9 @@ on purpose, hil/compiled.py):
 * ``hil.servo_drive._loop`` (hil/servo_drive/_loop.c): the servo drive's steady-state steps (operation
   enabled, an analog mode: its frames, timers, TPDOs and one SYNC of its physics), many per call, on
   hil._native's C API; the Python path takes every other step;
+* ``hil.plant._loop`` (hil/plant/_loop.c): the plant process's periods (its wait, the torque frames, the
+  drives' silence check, the shaft frames; the integration called as Python), many per call, on
+  hil._native's C API;
 * ``hil.plant._step`` (hil/plant/_step.c, with the SCARA's and the UNIQ arm's dynamics in
   hil/plant/_dynamics.c): the plant's RK4 sub-steps.
 
@@ -42,6 +45,8 @@ setup(ext_modules=[Extension("hil._native", ["hil/_native.c", "hil/_native_futex
                              optional=True, libraries=["z"], extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.servo_drive._loop", ["hil/servo_drive/_loop.c"], depends=["hil/_native_api.h"],
                              optional=True, extra_compile_args=["-O2", "-ffp-contract=off"]),
+                   Extension("hil.plant._loop", ["hil/plant/_loop.c"], depends=["hil/_native_api.h"], optional=True,
+                             extra_compile_args=["-O2", "-ffp-contract=off"]),
                    Extension("hil.plant._step", ["hil/plant/_step.c", "hil/plant/_dynamics.c"], optional=True,
                              depends=["hil/plant/_step.h"],
                              extra_compile_args=["-O2", "-ffp-contract=off", "-fno-builtin-sin", "-fno-builtin-cos"])])

@@ -98,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
         except NodeStop:
             log.info("plant: stopping on signal")
     if process is not None:
-        print(f"plant {args.model}: {process.stats.summary()}{' ' + loop.summary() if loop else ''}",
+        fast = process.fast
+        print(f"plant {args.model}: {process.stats.summary()} compiled_periods={fast.periods if fast else 0} "
+              f"handed_back={fast.handed if fast else 0}{' ' + loop.summary() if loop else ''}",
               file=sys.stdout, flush=True)
     return 0

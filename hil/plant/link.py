@@ -29,6 +29,9 @@ BRAKE_ID_BASE = 0x200  # drive of axis N -> plant: amplifier off, motor phases s
 MAX_AXES = 0x7F
 
 TORQUE_LAYOUT = struct.Struct("<d")  # motor torque [N*m]
+#: N*m, motor side: a torque frame beyond this is refused as a bad value (no servo motor comes near;
+#: it keeps a garbage frame from driving the state to infinity).
+MAX_MOTOR_TORQUE = 1.0e4
 SHAFT_LAYOUT = struct.Struct("<dd")  # motor angle [rad], motor velocity [rad/s]
 BRAKE_LAYOUT = struct.Struct("<")  # no data: the identifier says it all
 

@@ -27,9 +27,11 @@ import can
 
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
+from hil.plant.compiled import CompiledPlantLoop
 from hil.plant.integrator import Plant
 from hil.plant.link import (
     MAX_AXES,
+    MAX_MOTOR_TORQUE,
     SEGMENT,
     SHAFT_LAYOUT,
     TORQUE_ID_BASE,
@@ -42,9 +44,6 @@ from hil.plant.link import (
 
 log = logging.getLogger("hil.plant")
 
-#: N*m, motor side: a torque frame beyond this is refused as a bad value (no servo motor comes near;
-#: it keeps a garbage frame from driving the state to infinity).
-MAX_MOTOR_TORQUE = 1.0e4
 #: s of bus time without a torque frame from a drive that sent one: its amplifier is off. Far above a
 #: paced system's longest stall seen (RT throttling, ~75 ms), far below a restart (seconds).
 DRIVE_LOST_AFTER = 0.2
@@ -114,6 +113,7 @@ class PlantProcess:
         self._braked: set[int] = set()  # joints this process braked (a silent drive, an amplifier off)
         self._lost_after = max(1, round(DRIVE_LOST_AFTER / period))
         self._check_after = -1  # _check_drives is due past this period index (see there)
+        self.fast: CompiledPlantLoop | None = None  # run()'s compiled loop, where it has one
 
     # -- frames ---------------------------------------------------------------------------------
     def handle_frame(self, msg: can.Message) -> None:
@@ -247,7 +247,15 @@ class PlantProcess:
         before = periodic.index
         missed = periodic.missed
         index = periodic.wait()
-        t0 = time.perf_counter()
+        return self._finish(index, before, periodic.missed - missed, time.perf_counter(), on_sample)
+
+    def _finish(self, index: int, before: int, missed: int, t0: float,
+                on_sample: Callable[[float, float], None] | None) -> int:
+        """The period after its wait (``t0``: when it ended; ``missed``: the boundaries it skipped): the drives'
+        silence check, the integration, the shaft frames, the figures (also where the compiled loop hands a
+        period over: hil/plant/compiled.py)."""
+        periodic = self._periodic
+        assert periodic is not None
         if index > self._check_after and self._heard:
             self._check_drives(index)
         self.plant.advance((index - before) * self.period)
@@ -257,24 +265,29 @@ class PlantProcess:
             on_sample(periodic.deadline(index), spent)
         stats = self.stats
         stats.periods += index - before
-        stats.overruns += periodic.missed - missed
+        stats.overruns += missed
         stats.compute_s += spent
         if spent > stats.compute_max_s:
             stats.compute_max_s = spent
         return index
 
     def run(self, until: threading.Event | float | None = None, periods: int | None = None,
-            on_sample: Callable[[float, float], None] | None = None) -> PlantStats:
+            on_sample: Callable[[float, float], None] | None = None, *, compiled: bool = True) -> PlantStats:
         """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``;
-        ``on_sample`` as in :meth:`step`."""
+        ``on_sample`` as in :meth:`step`. ``compiled``: the periods in hil/plant/_loop.c where it can run
+        (:class:`~hil.plant.compiled.CompiledPlantLoop`: the same frames and state, bit for bit; not with an
+        Event or a count of ``periods``)."""
         if self._periodic is None:
             self.start()
         stop = until if isinstance(until, threading.Event) else None  # the kind of ``until`` decided once
         end = until if isinstance(until, float | int) else None
         now = self.timebase.now
         done = 0
+        self.fast = fast = CompiledPlantLoop.build(self) if compiled and stop is None and periods is None else None
         while (stop is None or not stop.is_set()) and (end is None or now() < end) and (
                 periods is None or done < periods):
+            if fast is not None and fast.run(end, on_sample):
+                continue
             self.step(on_sample)
             done += 1
         return self.stats

@@ -1,10 +1,11 @@
-"""The cards' and drives' compiled loops (hil/joint_card/_loop.c, hil/servo_drive/_loop.c) against their Python
-paths, in the whole 4-axis SCARA system in lock-step time: one scenario run with the compiled loops and
-with ``HIL_PURE_PYTHON`` naming both. The scenario moves the loops in and out of their steady state: the
-servo on with the host not draining the logs (the rings fill), a logged step of two joints, a new model
-downloaded into a card while its servo is on (the switch at a sample boundary), one axis's servo off and
-on again. Every frame on the bus (recorded by ``hil bus record``, with its bus time) and every signal the
-host logged are the same; the compiled run took most samples in C."""
+"""The cards', drives' and plant's compiled loops (hil/joint_card/_loop.c, hil/servo_drive/_loop.c,
+hil/plant/_loop.c) against their Python paths, in the whole 4-axis SCARA system in lock-step time: one
+scenario run with the compiled loops and with ``HIL_PURE_PYTHON`` naming the three. The scenario moves
+the loops in and out of their steady state: the servo on with the host not draining the logs (the rings
+fill), a logged step of two joints, a new model downloaded into a card while its servo is on (the switch
+at a sample boundary), one axis's servo off and on again (its drive's brake frames: the plant brakes the
+joint, then releases it). Every frame on the bus (recorded by ``hil bus record``, with its bus time) and
+every signal the host logged are the same; the compiled run took most samples in C."""
 
 from __future__ import annotations
 
@@ -22,10 +23,10 @@ from hil.host.system import TimeMode, load_system
 
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     compiled.load("hil.joint_card._loop") is None or compiled.load("hil.servo_drive._loop") is None
-    or compiled.load("hil._native") is None,
+    or compiled.load("hil.plant._loop") is None or compiled.load("hil._native") is None,
     reason="the compiled loops or hil/_native.c not built, or HIL_PURE_PYTHON is set")]
 
-LOOPS = "hil.joint_card._loop,hil.servo_drive._loop"
+LOOPS = "hil.joint_card._loop,hil.servo_drive._loop,hil.plant._loop"
 
 
 def scenario(run_dir: Path, tag: str) -> tuple[list[list[str]], dict[str, np.ndarray], str]:
@@ -64,4 +65,6 @@ def test_compiled_loops_run_what_the_python_paths_run(run_dir: Path, monkeypatch
     compiled_steps = [int(n) for n in re.findall(r"compiled_steps=(\d+)", logs)]
     assert len(compiled_samples) == 4 and min(compiled_samples) > 600, logs[-3000:]
     assert len(compiled_steps) == 4 and min(compiled_steps) > 600
+    compiled_periods = [int(n) for n in re.findall(r"compiled_periods=(\d+)", logs)]
+    assert len(compiled_periods) == 1 and compiled_periods[0] > 600
     assert re.findall(r"compiled_samples=(\d+)", python_logs) == ["0"] * 4

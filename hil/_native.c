@@ -660,6 +660,122 @@ static PyObject *native_sleep_until(PyObject *self, PyObject *const *args, Py_ss
     return PyLong_FromLongLong(I64(base, off[H_NOW]));
 }
 
+/* ticks(base, tid, index, generation, outbox, frame, first_ns, period_ns, count, until_s, alive, counter, value,
+ * now_ns) -> (ticks, wrote_outbox, pending, slept, value, rows): the SYNC producer's lock-step loop
+ * (hil/sync_producer.py) for ``count`` instants first_ns + i period_ns up to bus time until_s: at each, what
+ * HilBus.sleep_until(deadline) does (the sleep in lock-step time, the frames of the instant before written
+ * with it), then the send of ``frame`` (targets, gseg, arb, flags, dlc, data), which goes with the next wait
+ * as a Python send's does. The frames of ``outbox`` go with the first wait. ``counter`` > 0: the frame's
+ * first byte counts 1..counter (``value``: the last one sent). It stops where the Python path goes on: a
+ * frame waiting in the ring before a sleep, or after it (``slept``: that instant's sleep is done, its send is
+ * not), a deadline not ahead, a wait that cannot take the fast path. ``pending``: the last frame sent is not
+ * written yet (the caller queues it). rows: (bus ns, woke, done) of each instant, woke and done in
+ * monotonic seconds. */
+static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    char *base;
+    if (nargs != 14) {
+        PyErr_SetString(PyExc_TypeError, "ticks() takes 14 arguments");
+        return NULL;
+    }
+    if (parse_base(args[0], &base) < 0)
+        return NULL;
+    uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    long index = PyLong_AsLong(args[2]);
+    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
+    int64_t first = PyLong_AsLongLong(args[6]), period = PyLong_AsLongLong(args[7]);
+    long count = PyLong_AsLong(args[8]);
+    double until = args[9] == Py_None ? INFINITY : PyFloat_AsDouble(args[9]);
+    PyObject *alive = args[10];
+    long counter = PyLong_AsLong(args[11]), value = PyLong_AsLong(args[12]);
+    int64_t now = PyLong_AsLongLong(args[13]);
+    if (PyErr_Occurred())
+        return NULL;
+    PyObject *t = args[5];
+    struct frame tick;
+    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+        parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2), PyTuple_GET_ITEM(t, 3),
+                    PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &tick) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "the frame is (targets, gseg, arb, flags, dlc, data)");
+        return NULL;
+    }
+    unsigned char data[64];
+    memcpy(data, tick.f.data, (size_t)tick.f.len);
+    PyBuffer_Release(&tick.data);
+    tick.f.data = data;
+    if (counter > 0 && tick.f.len < 1) {
+        PyErr_SetString(PyExc_ValueError, "a counting frame has a first byte");
+        return NULL;
+    }
+    struct frame f[OUTBOX];
+    struct hil_frame frames[OUTBOX];
+    int n = parse_outbox(args[4], f, frames);
+    if (n < 0)
+        return NULL;
+    PyObject *rows = PyList_New(0);
+    long done = 0;
+    int wrote = 0, pending = 0, slept = 0;
+    char *s = SLOT(base, index);
+    while (rows != NULL && done < count) {
+        /* SyncProducer.run: deadline = k T / 1e9, then HilBus.sleep_until(deadline) */
+        double deadline = (double)(first + done * period) / 1e9;
+        if (deadline > until)
+            break;
+        double timeout = deadline - (double)now / 1e9;
+        if (!(timeout > 0.0))
+            break;
+        if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN])) /* RingPort.sleep_until's test */
+            break;
+        double ns = nearbyint(timeout * 1e9);
+        int64_t wake_at = now + (ns > 1.0 ? (int64_t)ns : 1);
+        uint32_t blocked = 0, expected = 0, clock_word = 0;
+        int status = wrote || !n ? hil_block(base, tid, index, wake_at, -1, generation, &tick.f, pending, &blocked,
+                                             &expected, &clock_word)
+                                 : hil_block(base, tid, index, wake_at, -1, generation, frames, n, &blocked,
+                                             &expected, &clock_word);
+        if (status < 0)
+            break;
+        if (status > 0) {
+            errno = status;
+            PyErr_SetFromErrno(PyExc_OSError);
+            Py_CLEAR(rows);
+            break;
+        }
+        wrote = 1;
+        pending = 0;
+        if (blocked && hil_sleep_on_clock(base, index, expected, clock_word, alive) < 0) {
+            Py_CLEAR(rows);
+            break;
+        }
+        now = I64(base, off[H_NOW]);
+        if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN])) { /* not idle: frames came */
+            slept = 1;
+            break;
+        }
+        double woke = (double)monotonic_ns() / 1e9;
+        if (counter > 0) {
+            value = value % counter + 1;
+            data[0] = (unsigned char)value;
+        }
+        pending = 1;
+        done++;
+        PyObject *row = Py_BuildValue("(Ldd)", (long long)now, woke, (double)monotonic_ns() / 1e9);
+        if (row == NULL || PyList_Append(rows, row) < 0) {
+            Py_XDECREF(row);
+            Py_CLEAR(rows);
+            break;
+        }
+        Py_DECREF(row);
+    }
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&f[i].data);
+    if (rows == NULL)
+        return NULL;
+    return Py_BuildValue("(lOOOlN)", done, wrote ? Py_True : Py_False, pending ? Py_True : Py_False,
+                         slept ? Py_True : Py_False, value, rows);
+}
+
 /* route(base, sender, gseg, arb, flags) -> ((slot index, extra flags), ...): the targets the fast path
  * computes for a frame when its routes are out of date (SharedBus.route's; the caller holds the lock) */
 static PyObject *native_route(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
@@ -785,6 +901,8 @@ static PyMethodDef methods[] = {
     {"advance", (PyCFunction)(void (*)(void))native_advance, METH_FASTCALL, "run the lock-step clock"},
     {"route", (PyCFunction)(void (*)(void))native_route, METH_FASTCALL,
      "route(base, sender, gseg, arb, flags) -> the targets the fast path computes (lock held)"},
+    {"ticks", (PyCFunction)(void (*)(void))native_ticks, METH_FASTCALL,
+     "a timed client's grid of sends: sleep until each instant, send the frame there (the SYNC producer's)"},
     {"sleep_until", (PyCFunction)(void (*)(void))native_sleep_until, METH_FASTCALL,
      "a timed client with nothing to take writes its frames and waits (block and the clock's sleep)"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,

@@ -46,6 +46,9 @@ COUNTER_MIN, COUNTER_MAX = 2, 240  # CiA 301 0x1019: 0 = no counter, else 2..240
 LATE_FRACTION = 0.1  # of T: a SYNC sent later than this after its instant is late (the jitter budget)
 
 
+GRID = 64  # lock-step instants per call of HilBus.send_on_grid: the stop flag and the figures after each
+
+
 @dataclass
 class SyncStats:
     sent: int = 0  # SYNC frames sent
@@ -137,12 +140,38 @@ class SyncProducer:
         loop = self.loop
         sleeper = self._sleeper
         sleep = getattr(tb, "sleep_until", None)  # a hil client: the wait in one call while no frame comes
+        grid = getattr(tb, "send_on_grid", None) if self.lockstep else None  # and the sends too, GRID at a time
         while not self._stopping:
             if count is not None and self.stats.sent + self.stats.send_failures >= count:
                 break
             deadline = k * period_ns / 1e9
             if until is not None and deadline > until:
                 break
+            if grid is not None:
+                left = GRID if count is None else min(GRID, count - self.stats.sent - self.stats.send_failures)
+                self.waiting = True
+                try:
+                    got = grid(self._msg, k * period_ns, period_ns, left, until, self.counter, self._count)
+                finally:
+                    self.waiting = False
+                if got is not None:
+                    done, slept, self._count, rows = got
+                    for now_ns, woke, end in rows:
+                        self.stats.sent += 1
+                        if loop is not None:
+                            instant = k * period_ns / 1e9
+                            loop.record(instant, end - woke, end, now_ns / 1e9 - instant > loop.late_after)
+                        k += 1
+                    if slept:  # instant k's sleep is done, frames came with it: take them, then send
+                        while (msg := tb.recv_until(k * period_ns / 1e9)) is not None:
+                            self._foreign(msg)
+                        wake = time.perf_counter()
+                        self._send()
+                        if loop is not None:
+                            loop.sample(k * period_ns / 1e9, wake)
+                        k += 1
+                    if done or slept:
+                        continue
             self.waiting = True
             try:
                 if not self.lockstep:

@@ -41,7 +41,7 @@ import can
 
 from hil.bus import shm, wire
 from hil.bus.modes import TimeMode
-from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError
+from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError, Ticks
 from hil.bus.shared_bus import SharedBus
 from hil.bus.spec import DEFAULT_SYSTEM
 from hil.bus.wire import HEADER, Kind
@@ -500,6 +500,22 @@ class HilBus(can.BusABC):
             return False
         with self._rlock:
             return port.sleep_until(now_ns + max(1, round(timeout * 1e9))) and port.idle()
+
+    def send_on_grid(self, msg: can.Message, first_ns: int, period_ns: int, count: int, until: float | None,
+                     counter: int = 0, value: int = 0) -> Ticks | None:
+        """hil only: a timed client that takes no frames sends ``msg`` at ``count`` instants first_ns + i
+        period_ns (bus ns) up to bus time ``until``, what a loop of :meth:`sleep_until` and :meth:`send` does,
+        in one call (:meth:`RingPort.ticks`). ``counter`` > 0: the frame's first byte counts 1..counter,
+        ``value`` the last one sent. (instants done, slept, value, rows) or None where the general path must
+        go on (no ring, frames to take)."""
+        port = self._port
+        if port is None or not self.timed or self._closed_reason or self._filter_locally or not port.lockstep:
+            return None
+        segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
+        data = bytes(msg.data) if msg.data is not None else b""
+        with self._rlock:
+            return port.ticks(self._segment_ids[segment], msg.arbitration_id, wire.frame_flags(msg), data, first_ns,
+                              period_ns, count, until, counter, value)
 
     def request(self, cmd: str, timeout: float = 5.0, **arguments: Any) -> dict[str, Any]:
         """Ask the bus server something (``info``, ``inject``, ``busoff``, ``hold``, ``release``)."""

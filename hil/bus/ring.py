@@ -53,6 +53,8 @@ _REALTIME_POLICIES = frozenset({os.SCHED_FIFO, os.SCHED_RR})
 #: how long an untimed, non-real-time client watches its ring before it sleeps (HilBus ``poll=``)
 DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
 OUTBOX = 32  # frames a timed client holds until its wait (hil/_native.c block() takes at most this many)
+#: RingPort.ticks: (instants done, slept, the counter's last value, (bus ns, woke, done) of each instant)
+Ticks = tuple[int, bool, int, list[tuple[int, float, float]]]
 
 _native = futex.native
 _REAL_TIME_POLICIES = frozenset(getattr(os, name) for name in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, name))
@@ -405,6 +407,46 @@ class RingPort:
             return False
         self.held_ns = now
         return True
+
+    def ticks(self, gseg: int, arb: int, flags: int, data: bytes, first_ns: int, period_ns: int, count: int,
+              until: float | None, counter: int, value: int) -> Ticks | None:
+        """``count`` instants of a grid in one C call (hil._native ``ticks``, the SYNC producer's lock-step
+        loop): at each, :meth:`sleep_until` its instant, then send the frame (it goes with the next wait).
+        (instants done, slept, value, rows): ``slept``: the next instant's sleep is done but frames came
+        for the Python path to take before it sends; ``value``: the counter's last byte; rows (bus ns,
+        woke, done) per instant. None where only the Python path runs (frames ready or delayed)."""
+        if _native is None or self.ready or self._future or self.closed_reason:
+            return None
+        shared = self.shared
+        route = (gseg, arb, bool(flags & EXTENDED))
+        if route not in shared.native_routes:
+            shared.acquire()
+            try:
+                shared.refresh()
+                shared.route(gseg, arb, route[2], self.index)
+            finally:
+                shared.release()
+        targets = shared.native_routes.get(route)
+        if targets is None:
+            return None
+        generation = shared.native_generation
+        if self._outbox and self._outbox_generation != generation:
+            self.flush()
+        outbox, self._outbox = self._outbox, []
+        held = self.held_ns
+        now = self.now_ns()
+        self.held_ns = None
+        done, wrote, pending, slept, value, rows = _native.ticks(
+            shared.base, _get_native_id(), self.index, generation, outbox, (targets, gseg, arb, flags, len(data), data),
+            first_ns, period_ns, count, until, self._alive, counter, value, now)
+        if not wrote:  # nothing was written: the Python path's frames wait for its own wait
+            self._outbox = outbox
+        self.held_ns = int(self.header.now_ns) if wrote else held
+        if pending:
+            last = bytes([value]) + data[1:] if counter > 0 else data
+            self._outbox.append((targets, gseg, arb, flags, len(last), last))
+            self._outbox_generation = generation
+        return done, slept, value, rows
 
     # -- a compiled node loop's hand-over (hil/uniq/_fast.c) -----------------------------------
     def handover(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int, list[tuple[Any, ...]]] | None:

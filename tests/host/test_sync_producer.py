@@ -108,3 +108,56 @@ def test_lockstep_system_with_its_own_sync_node_is_bit_identical(tmp_path: Path)
     stamps = [round(float(line.split(")")[0].lstrip("(")) * 1e9) for line in syncs]
     assert all((t - QUANTUM_NS) % 1_000_000 == 0 for t in stamps)  # every one at k T + q
     assert first == second
+
+
+def grid_run(name: str, use_grid: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[list[tuple[int, bytes]], str]:
+    """A SyncProducer in this process on a held lock-step bus, beside a timed client that sends SYNC itself at
+    two instants (foreign SYNCs, which the producer takes between its own): (every frame a listener saw, with
+    its bus time in ns, and the data), and the producer's figures."""
+    import threading
+
+    from hil.bus import timebase_for
+    from hil.bus.client import HilBus
+    from hil.loopstats import LoopStats
+    from hil.sync_producer import SyncProducer
+
+    if not use_grid:
+        monkeypatch.setattr(HilBus, "send_on_grid", lambda self, *args, **kwargs: None)
+    with can.Bus(interface="hil", channel=name, client_name="listener") as listener, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="producer") as bus, \
+            can.Bus(interface="hil", channel=name, timed=True, client_name="other") as other:
+        loop = LoopStats("sync", 0.001, timebase_for(bus).now)
+        producer = SyncProducer(bus, 0.001, counter=7, loop=loop)
+        tb = timebase_for(other)
+
+        def foreign() -> None:
+            for at in (0.0505, 0.1305):
+                while tb.recv_until(at) is not None:
+                    pass
+                other.send(can.Message(arbitration_id=SYNC, data=b"\x01", is_extended_id=False))
+            while tb.recv_until(0.2) is not None:
+                pass
+
+        thread = threading.Thread(target=foreign)
+        thread.start()
+        with can.Bus(interface="hil", channel=name, control_only=True) as ctl:
+            assert ctl.request("release")["ok"]
+        stats = producer.run(until=0.2)
+        thread.join(timeout=30)
+        frames = [(round(float(m.timestamp) * 1e9), bytes(m.data)) for m in syncs_of(listener, 201, timeout=3.0)]
+    return frames, f"{stats.summary()} samples={loop.samples} late={loop.late} missed={loop.missed}"
+
+
+def test_sync_grid_sends_what_the_python_loop_sends(start_bus: Callable[..., str],
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """HilBus.send_on_grid (hil._native ticks) against the Python loop it replaces: the same SYNCs, counts
+    and bus times, the foreign SYNCs taken between them, the same figures."""
+    frames, figures = grid_run(start_bus("--mode", "lockstep", "--hold"), True, monkeypatch)
+    python_frames, python_figures = grid_run(start_bus("--mode", "lockstep", "--hold"), False, monkeypatch)
+    assert frames == python_frames
+    assert figures == python_figures
+    own = [(t, d) for t, d in frames if t % 1_000_000 == QUANTUM_NS]
+    # the 200th is sent at 0.2 s and goes out with the producer's next wait, after run() returned
+    assert own == [(k * 1_000_000 + QUANTUM_NS, bytes([(k - 1) % 7 + 1])) for k in range(1, 200)]
+    assert [t for t, _ in frames if t % 1_000_000 != QUANTUM_NS] == [50_500_000 + QUANTUM_NS, 130_500_000 + QUANTUM_NS]
+    assert "sent=200" in figures and "foreign=2" in figures and "samples=200 late=0 missed=0" in figures, figures

@@ -147,6 +147,13 @@ typedef struct {
     double monitor_volts, last_sync, prev_sp_vel[MAX_AXES];
     long long samples, rpdos, log_dropped, model_overruns, feedback_missing;
     double compute_s, compute_max_s;
+    /* the model's compiled twin (twin 1: firmware_models/pid.py PidModel._step with the base class's step), its
+     * gains and state, and the last sample's inputs and outputs for the Python side to build */
+    long long twin, pid_overrun, pid_samples, pid_overruns, last_counter;
+    double pid_kp, pid_kd, pid_ki_t, pid_ilim, pid_umax, pid_integral, last_command;
+    double last_sp_pos[MAX_AXES], last_sp_vel[MAX_AXES], last_acc[MAX_AXES], last_jp[MAX_AXES], last_jv[MAX_AXES];
+    double last_position, last_velocity, last_u, last_e, last_i;
+    long long last_sat, last_twin_ran;
     /* what run() handed back: the deadlines of the SYNC wait (R_BEFORE_SYNC), the SYNC record (R_AFTER_SYNC) */
     double resume_look, resume_give_up;
     struct hil_record sync_rec;
@@ -506,6 +513,29 @@ static int flag(PyObject *owner, const char *name)
     return r;
 }
 
+/* the model's SampleInputs (InputBuilder.build's) */
+static PyObject *make_inputs(CardLoop *c, long long counter, const double *sp_pos, const double *sp_vel,
+                             const double *acc, const double *jp, const double *jv, double position, double velocity)
+{
+    long long ix = c->index;
+    if (c->axes == 1)
+        return PyObject_CallFunction(c->inputs_type, "KddddddL", (unsigned long long)counter, c->period, sp_pos[0],
+                                     sp_vel[0], acc[0], position, velocity, c->axis);
+    PyObject *tjp = float_tuple(jp, c->axes), *tjv = float_tuple(jv, c->axes), *tsp = float_tuple(sp_pos, c->axes);
+    PyObject *tsv = float_tuple(sp_vel, c->axes), *tacc = float_tuple(acc, c->axes);
+    PyObject *inputs = (tjp && tjv && tsp && tsv && tacc)
+                           ? PyObject_CallFunction(c->inputs_type, "KddddddLOOOOO", (unsigned long long)counter,
+                                                   c->period, sp_pos[ix], sp_vel[ix], acc[ix], position, velocity,
+                                                   c->axis, tjp, tjv, tsp, tsv, tacc)
+                           : NULL;
+    Py_XDECREF(tjp);
+    Py_XDECREF(tjv);
+    Py_XDECREF(tsp);
+    Py_XDECREF(tsv);
+    Py_XDECREF(tacc);
+    return inputs;
+}
+
 /* ---- one sample ------------------------------------------------------------------------------------------ */
 
 /* The steady sample from the SYNC at ready[s] (the feedback after it taken up to its per-sample TPDO at
@@ -570,11 +600,7 @@ static int sample(CardLoop *c, int s, double *row)
         acc[n] = c->has_prev_sp ? (sp_vel[n] - c->prev_sp_vel[n]) / c->period : 0.0;
         jp[n] = jv[n] = 0.0;
     }
-    PyObject *inputs;
-    if (c->axes == 1) {
-        inputs = PyObject_CallFunction(c->inputs_type, "KddddddL", (unsigned long long)c->sample_counter, c->period,
-                                       sp_pos[0], sp_vel[0], acc[0], position, velocity, c->axis);
-    } else {
+    if (c->axes > 1) {
         for (int k = 0; k < c->n_others; k++) {
             const unsigned char *x = copies[c->other_record[k]];
             long long n = c->other_axis[k];
@@ -588,35 +614,47 @@ static int sample(CardLoop *c, int s, double *row)
             }
         }
         jp[ix] = position, jv[ix] = velocity;
-        PyObject *tjp = float_tuple(jp, c->axes), *tjv = float_tuple(jv, c->axes), *tsp = float_tuple(sp_pos, c->axes);
-        PyObject *tsv = float_tuple(sp_vel, c->axes), *tacc = float_tuple(acc, c->axes);
-        inputs = (tjp && tjv && tsp && tsv && tacc)
-                     ? PyObject_CallFunction(c->inputs_type, "KddddddLOOOOO", (unsigned long long)c->sample_counter,
-                                             c->period, sp_pos[ix], sp_vel[ix], acc[ix], position, velocity, c->axis,
-                                             tjp, tjv, tsp, tsv, tacc)
-                     : NULL;
-        Py_XDECREF(tjp);
-        Py_XDECREF(tjv);
-        Py_XDECREF(tsp);
-        Py_XDECREF(tsv);
-        Py_XDECREF(tacc);
     }
-    if (inputs == NULL)
-        return -1;
-    /* the model, under the card's lock as JointCard._run_model runs it */
-    PyObject *locked = PyObject_CallNoArgs(c->lock_acquire);
-    if (locked == NULL) {
-        Py_DECREF(inputs);
-        return -1;
-    }
-    Py_DECREF(locked);
-    PyObject *out = PyObject_CallOneArg(c->slot_run, inputs);
-    PyObject *released = PyObject_CallNoArgs(c->lock_release);
-    Py_XDECREF(released);
-    if (out == NULL || released == NULL) {
-        Py_XDECREF(out);
-        Py_DECREF(inputs);
-        return -1;
+    PyObject *out = NULL, *inputs = NULL;
+    if (c->twin) { /* PidModel.step: its _step, then the base class's count of samples and overruns */
+        double e = sp_pos[ix] - position, de = sp_vel[ix] - velocity;
+        double i = c->pid_integral + c->pid_ki_t * e, ilim = c->pid_ilim;
+        i = i > ilim ? ilim : i < -ilim ? -ilim : i;
+        double u = c->pid_kp * e + c->pid_kd * de + i, umax = c->pid_umax;
+        int sat = u > umax || u < -umax;
+        if (sat)
+            u = u > 0 ? umax : -umax;
+        c->pid_integral = i;
+        c->pid_samples += 1;
+        if (c->pid_overrun)
+            c->pid_overruns += 1;
+        c->last_command = u; /* FirmwareSlot.run: a D/A model's command_volts */
+        c->last_u = u, c->last_e = e, c->last_i = i, c->last_sat = sat;
+        c->last_counter = c->sample_counter, c->last_position = position, c->last_velocity = velocity;
+        for (long long n = 0; n < c->axes; n++)
+            c->last_sp_pos[n] = sp_pos[n], c->last_sp_vel[n] = sp_vel[n], c->last_acc[n] = acc[n],
+            c->last_jp[n] = jp[n], c->last_jv[n] = jv[n];
+        c->last_twin_ran = 1;
+    } else {
+        inputs = make_inputs(c, c->sample_counter, sp_pos, sp_vel, acc, jp, jv, position, velocity);
+        if (inputs == NULL)
+            return -1;
+        /* the model, under the card's lock as JointCard._run_model runs it */
+        PyObject *locked = PyObject_CallNoArgs(c->lock_acquire);
+        if (locked == NULL) {
+            Py_DECREF(inputs);
+            return -1;
+        }
+        Py_DECREF(locked);
+        out = PyObject_CallOneArg(c->slot_run, inputs);
+        PyObject *released = PyObject_CallNoArgs(c->lock_release);
+        Py_XDECREF(released);
+        if (out == NULL || released == NULL) {
+            Py_XDECREF(out);
+            Py_DECREF(inputs);
+            return -1;
+        }
+        c->last_twin_ran = 0;
     }
     /* everything from here on is this sample's: the state moves */
     set_feedback(c, &f);
@@ -626,17 +664,25 @@ static int sample(CardLoop *c, int s, double *row)
         c->prev_sp_vel[n] = sp_vel[n];
     c->has_prev_sp = 1;
     c->adc_code = adc_code;
-    int overrun = flag(out, "overrun");
+    int overrun;
     double command_volts = 0.0;
-    if (c->uses_dac) {
-        PyObject *v = PyObject_GetAttrString(out, "command_volts");
-        command_volts = v == NULL ? -1.0 : PyFloat_AsDouble(v);
-        Py_XDECREF(v);
+    if (c->twin) {
+        overrun = (int)c->pid_overrun;
+        command_volts = c->last_u;
+        Py_CLEAR(c->last_inputs);
+        Py_CLEAR(c->last_outputs);
+    } else {
+        overrun = flag(out, "overrun");
+        if (c->uses_dac) {
+            PyObject *v = PyObject_GetAttrString(out, "command_volts");
+            command_volts = v == NULL ? -1.0 : PyFloat_AsDouble(v);
+            Py_XDECREF(v);
+        }
+        Py_XSETREF(c->last_inputs, inputs);
+        Py_XSETREF(c->last_outputs, out);
+        if (overrun < 0 || PyErr_Occurred())
+            return -1;
     }
-    Py_XSETREF(c->last_inputs, inputs);
-    Py_XSETREF(c->last_outputs, out);
-    if (overrun < 0 || PyErr_Occurred())
-        return -1;
     if (overrun) {
         fault |= c->f_overrun;
         c->model_overruns += 1;
@@ -1208,6 +1254,15 @@ static PyObject *CardLoop_rows(CardLoop *self, PyObject *unused)
 /* the last sample's inputs and outputs (JointCard.last_inputs, last_outputs), taken */
 static PyObject *CardLoop_take_last(CardLoop *self, PyObject *unused)
 {
+    if (self->last_twin_ran) { /* the twin ran last: its inputs built now, its outputs by the Python side */
+        PyObject *inputs = make_inputs(self, self->last_counter, self->last_sp_pos, self->last_sp_vel, self->last_acc,
+                                       self->last_jp, self->last_jv, self->last_position, self->last_velocity);
+        if (inputs == NULL)
+            return NULL;
+        self->last_twin_ran = 0;
+        return Py_BuildValue("(N(dOdd))", inputs, self->last_u, self->last_sat ? Py_True : Py_False, self->last_e,
+                             self->last_i);
+    }
     PyObject *r = Py_BuildValue("(OO)", self->last_inputs ? self->last_inputs : Py_None,
                                 self->last_outputs ? self->last_outputs : Py_None);
     Py_CLEAR(self->last_inputs);
@@ -1238,6 +1293,9 @@ static PyMemberDef CardLoop_members[] = {
     M(samples, T_LONGLONG), M(rpdos, T_LONGLONG), M(log_dropped, T_LONGLONG), M(model_overruns, T_LONGLONG),
     M(feedback_missing, T_LONGLONG), M(compute_s, T_DOUBLE), M(compute_max_s, T_DOUBLE), M(resume_look, T_DOUBLE),
     M(resume_give_up, T_DOUBLE), M(why_line, T_LONGLONG), M(late_after, T_DOUBLE),
+    M(twin, T_LONGLONG), M(pid_overrun, T_LONGLONG), M(pid_samples, T_LONGLONG), M(pid_overruns, T_LONGLONG),
+    M(pid_kp, T_DOUBLE), M(pid_kd, T_DOUBLE), M(pid_ki_t, T_DOUBLE), M(pid_ilim, T_DOUBLE), M(pid_umax, T_DOUBLE),
+    M(pid_integral, T_DOUBLE), M(last_command, T_DOUBLE),
     {NULL}};
 
 static PyMethodDef CardLoop_methods[] = {

@@ -1,16 +1,16 @@
 """The card's steady state in hil/joint_card/_loop.c: :class:`CompiledCardLoop` runs JointCard's samples there.
 
-Where it holds, a lock-step card spends its samples in C: a SYNC consumer on its own ring-transport bus,
-the drive enabled, the servo on and the model running (no image waiting for the boundary, no download,
-an ideal A/D). :meth:`CompiledCardLoop.run` checks that before each batch, sets the loop's constants and
-state from the Python objects (the places of every field from the memory's declarations, the feedback
-layouts from the drive's PDO declarations), runs up to 64 samples and copies the state back. The model's
-own step stays Python: the loop calls ``FirmwareSlot.run`` under the card's lock with the sample's
-:class:`~firmware_models.SampleInputs`. A sample that is not the steady state's is handed back where the
-Python path resumes it exactly (``JointCard._sync_wait`` before SYNC, ``JointCard._pending_sync`` after),
-its frames untouched. The frames, records and instants are the Python path's, bit for bit
-(tests/card/test_card_compiled.py runs both on one bus).
-"""
+Where it holds, a lock-step card spends its samples in C: a SYNC consumer on its own ring-transport bus, the
+drive enabled, the servo on and the model running (no image waiting for the boundary, no download, an ideal
+A/D). :meth:`CompiledCardLoop.run` checks that before each batch, sets the loop's constants and state from the
+Python objects (the places of every field from the memory's declarations, the feedback layouts from the
+drive's PDO declarations), runs up to 64 samples and copies the state back. The model's own step stays Python
+(the loop calls ``FirmwareSlot.run`` under the card's lock with the sample's
+:class:`~firmware_models.SampleInputs`), except the PID's (firmware_models/pid.py), which has a compiled twin
+in the loop: its gains and state come from the model and go back to it after each batch. A sample that is not
+the steady state's is handed back where the Python path resumes it exactly (``JointCard._sync_wait`` before
+SYNC, ``JointCard._pending_sync`` after), its frames untouched. The frames, records and instants are the
+Python path's, bit for bit (tests/card/test_card_compiled.py runs both on one bus)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,8 @@ import logging
 import struct
 from typing import TYPE_CHECKING, Any
 
-from firmware_models import SampleInputs
+from firmware_models import SampleInputs, SampleOutputs
+from firmware_models.pid import PidModel
 from hil import compiled, futex
 from hil.bus import wire
 from hil.bus.shm import NEVER, WAKES
@@ -265,7 +266,14 @@ class CompiledCardLoop:
         assert card.last_sync is not None and slot.active is not None
         c.last_sync, c.last_sync_set = card.last_sync, True
         c.algo_seen, c.reset_seen = card._algo_seen, card.handshake._reset_seen
-        c.uses_dac, c.cycles = slot.active.model.uses_dac, card._cycles[1]
+        model = slot.active.model
+        c.uses_dac, c.cycles = model.uses_dac, card._cycles[1]
+        c.twin = type(model) is PidModel and model.uses_dac  # the model's compiled twin runs it
+        if isinstance(model, PidModel) and c.twin:
+            c.pid_kp, c.pid_kd, c.pid_ki_t, c.pid_ilim, c.pid_umax = (model._kp, model._kd, model._ki_t, model._ilim,
+                                                                       model._umax)
+            c.pid_integral, c.pid_overrun = model.integral, model._overrun
+            c.pid_samples, c.pid_overruns, c.last_command = model.samples, model.overruns, slot.last_command
         c.download_error = int(slot.last_error) != card_module._IMAGE_OK
         c.late_after = card.loop.late_after if card.loop is not None else float("inf")
         f = card.feedback
@@ -301,8 +309,19 @@ class CompiledCardLoop:
                              (appender._card, "log_card")):
             writer.values[:] = list(writer._spec.body.unpack(c.body(name)[:-4])[1:])
         appender.head, appender.overruns, appender._tail = c.log_head, c.log_overruns, c.log_tail
+        if c.twin:
+            model = card.slot.active.model if card.slot.active is not None else None
+            assert isinstance(model, PidModel)
+            model.integral, model.samples, model.overruns = c.pid_integral, c.pid_samples, c.pid_overruns
+            card.slot.last_command = c.last_command
         if ran:
-            card.last_inputs, card.last_outputs = c.take_last()
+            inputs, outputs = c.take_last()
+            if isinstance(outputs, tuple):  # the twin's: built here as PidModel._step and step build them
+                u, saturated, error, integral = outputs
+                outputs = SampleOutputs(u, u, saturated, diagnostics={"error": error, "integral": integral})
+                if c.pid_overrun:
+                    outputs.overrun = True
+            card.last_inputs, card.last_outputs = inputs, outputs
             entry = appender._slots[0]  # the one values list of every slot: the last entry's, as Python leaves it
             appender.values[:] = list(entry._spec.body.unpack(c.body("log")[:-4])[1:])
         f = card.feedback

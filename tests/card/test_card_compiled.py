@@ -2,8 +2,9 @@
 hil/plant/_loop.c) against their Python paths, in the whole 4-axis SCARA system in lock-step time: one
 scenario run with the compiled loops and with ``HIL_PURE_PYTHON`` naming the three. The scenario moves
 the loops in and out of their steady state: the servo on with the host not draining the logs (the rings
-fill), a logged step of two joints, a new model downloaded into a card while its servo is on (the switch
-at a sample boundary), one axis's servo off and on again (its drive's brake frames: the plant brakes the
+fill), a logged step of two joints, new models downloaded into two cards while their servos are on (the
+switch at a sample boundary; a PID, which the loop runs as its compiled twin, and, the servo off for it, a
+scheduled PD, whose Python step it calls) and a step on the second, one axis's servo off and on again (its drive's brake frames: the plant brakes the
 joint, then releases it). Every frame on the bus (recorded by ``hil bus record``, with its bus time) and
 every signal the host logged are the same; the compiled run took most samples in C."""
 
@@ -39,7 +40,13 @@ def scenario(run_dir: Path, tag: str) -> tuple[list[list[str]], dict[str, np.nda
         host.start_log()
         host.step({1: 0.2, 2: -0.15}, 0.4)
         host.download(1, "pid", {"kp": 6.0, "kd": 2.0, "ki": 3.0, "i_limit": 0.02, "u_max": 10.0})
+        # a model without a compiled twin (the loop calls its Python step), and without bumpless transfer
+        host.servo_off([2])
+        host.download(2, "pd_sched", {"kp_hi": 3.0, "kd_hi": 0.8, "kp_lo": 2.0, "kd_lo": 0.6, "v_tol": 0.05,
+                                      "u_max": 10.0})
+        host.servo_on([2])
         host.run(0.2)
+        host.step({2: 0.1}, 0.2)
         host.servo_off([3])
         host.run(0.1)
         host.servo_on([3])

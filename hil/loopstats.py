@@ -72,10 +72,10 @@ def record_rows(rows: list[tuple[float, float, float, bool]], loop: LoopStats | 
                 on_sample: Callable[[float, float], None] | None) -> int:
     """The samples a compiled loop ran, ``(instant, spent, done, late)`` each, into ``loop`` (or to
     ``on_sample(instant, spent)``); how many there were."""
-    for instant, spent, done, late in rows:
-        if loop is not None:
-            loop.record(instant, spent, done, late)
-        elif on_sample is not None:
+    if loop is not None:
+        loop.record_batch(rows)
+    elif on_sample is not None:
+        for instant, spent, _done, _late in rows:
             on_sample(instant, spent)
     return len(rows)
 
@@ -234,6 +234,52 @@ class LoopStats:
         if self._file is not None and done >= self._next_publish:
             self._next_publish = done + self.publish_every
             self._file.write(self.figures())
+
+    def record_batch(self, rows: list[tuple[float, float, float, bool]]) -> None:
+        """:meth:`record` of each ``(instant, spent, done, late)`` a compiled loop ran, in one call: the same
+        figures, with the per-row lookups made once (a loop hands over up to 256 samples at a time)."""
+        hist, total, slot_samples, slot_max = self._hist, self._total, self._slot_samples, self._slot_max
+        period = self.period
+        last = self._last_instant
+        samples = late_count = missed_count = 0
+        for instant, spent, done, late in rows:
+            missed = 0
+            if last is not None:
+                gap = (instant - last) / period
+                if gap >= 1.5:
+                    missed = round(gap) - 1
+            last = instant
+            if done >= self._slot_end:
+                self._advance(done)
+            s = self._slot
+            us = int(spent * 1e6)
+            b = us if 0 < us < LINEAR else bin_of(us)
+            hist[s * NBINS + b] += 1
+            total[b] += 1
+            slot_samples[s] += 1
+            samples += 1
+            if late:
+                self._slot_late[s] += 1
+                late_count += 1
+            if missed:
+                self._slot_missed[s] += missed
+                missed_count += missed
+            if spent > slot_max[s]:
+                slot_max[s] = spent
+                if spent > self.max_s:
+                    self.max_s = spent
+            if self._file is not None and done >= self._next_publish:
+                self._next_publish = done + self.publish_every
+                self._last_instant = last
+                self.samples += samples
+                self.late += late_count
+                self.missed += missed_count
+                samples = late_count = missed_count = 0
+                self._file.write(self.figures())
+        self._last_instant = last
+        self.samples += samples
+        self.late += late_count
+        self.missed += missed_count
 
     def _advance(self, now: float) -> None:
         """Move to the slot that ``now`` falls in, emptying every slot that expired on the way."""

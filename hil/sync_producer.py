@@ -46,7 +46,7 @@ COUNTER_MIN, COUNTER_MAX = 2, 240  # CiA 301 0x1019: 0 = no counter, else 2..240
 LATE_FRACTION = 0.1  # of T: a SYNC sent later than this after its instant is late (the jitter budget)
 
 
-GRID = 64  # lock-step instants per call of HilBus.send_on_grid: the stop flag and the figures after each
+GRID = 256  # lock-step instants per call of HilBus.send_on_grid: the stop flag and the figures after each
 
 
 @dataclass

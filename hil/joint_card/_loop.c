@@ -28,7 +28,7 @@ static const struct hil_native_api *api;
 /* Why run() returned (hil/joint_card/compiled.py names them) */
 enum { R_BATCH = 0, R_UNTIL = 1, R_BEFORE_SYNC = 2, R_AFTER_SYNC = 3, R_SYNC_LOST = 4, R_BLOCK = 5, R_STOPPED = 6 };
 
-#define BATCH 64
+#define BATCH 256 /* samples per call at most: the loop figures and the state go to Python after each call */
 #define MAX_AXES 8
 #define MAX_READY 16
 #define MAX_RECORDS 16

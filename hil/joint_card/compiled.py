@@ -4,7 +4,7 @@ Where it holds, a lock-step card spends its samples in C: a SYNC consumer on its
 drive enabled, the servo on and the model running (no image waiting for the boundary, no download, an ideal
 A/D). :meth:`CompiledCardLoop.run` checks that before each batch, sets the loop's constants and state from the
 Python objects (the places of every field from the memory's declarations, the feedback layouts from the
-drive's PDO declarations), runs up to 64 samples and copies the state back. The model's own step stays Python
+drive's PDO declarations), runs up to 256 samples and copies the state back. The model's own step stays Python
 (the loop calls ``FirmwareSlot.run`` under the card's lock with the sample's
 :class:`~firmware_models.SampleInputs`), except the PID's (firmware_models/pid.py), which has a compiled twin
 in the loop: its gains and state come from the model and go back to it after each batch. A sample that is not

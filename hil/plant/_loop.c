@@ -22,7 +22,7 @@ static const struct hil_native_api *api;
 
 enum { R_BATCH = 0, R_UNTIL = 1, R_FRAMES = 2, R_TAIL = 3, R_BLOCK = 4 };
 
-#define BATCH 64
+#define BATCH 256 /* periods per call at most: the loop figures and the state go to Python after each call */
 #define MAX_JOINTS 16
 #define MAX_READY 32
 #define SHAFT_SIZE 16

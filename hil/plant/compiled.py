@@ -2,7 +2,7 @@
 
 Where it holds, a lock-step plant spends its periods in C: on its own ring-transport bus, every driven axis
 with its torque (no brake engaged by this process, no drive lost). :meth:`CompiledPlantLoop.run` checks that
-before each batch, sets the loop's constants and state from the Python objects, runs up to 64 periods and
+before each batch, sets the loop's constants and state from the Python objects, runs up to 256 periods and
 copies the state back. The integration stays ``Plant.advance`` (its RK4 sub-steps compiled in
 hil/plant/_step.c), called from the loop. A frame the loop does not take (a brake frame, a bad or
 out-of-range torque) goes back to the port's queue before the boundary, and ``Periodic.wait`` resumes the

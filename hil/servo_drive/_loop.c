@@ -25,8 +25,8 @@ static const struct hil_native_api *api;
 /* Why run() returned (hil/servo_drive/compiled.py names them) */
 enum { R_BATCH = 0, R_UNTIL = 1, R_STEP = 2, R_BLOCK = 3 };
 
-#define BATCH 64     /* SYNCs per call at most: the loop figures and the state go to Python after each call */
-#define MAX_STEPS 256 /* steps per call at most (timer steps between SYNCs count too) */
+#define BATCH 256 /* SYNCs per call at most: the loop figures and the state go to Python after each call */
+#define MAX_STEPS 1024 /* steps per call at most (timer steps between SYNCs count too) */
 #define MAX_TPDO 8
 #define MAX_LIVE 8
 #define MAX_READY 16

@@ -4,7 +4,7 @@ Where it holds, a lock-step drive spends its samples in C: operation enabled in 
 code is the current or the speed command: the seed's wiring), NMT operational, no alarm and no held
 cause, no SDO transfer, no heartbeat consumer, parameters applied, the shaft on the ``mech`` segment of
 its own ring-transport bus. :meth:`CompiledDriveLoop.run` checks that before each batch, sets the loop's
-constants and state from the Python objects, runs up to 64 SYNCs and copies the state back. A step the
+constants and state from the Python objects, runs up to 256 SYNCs and copies the state back. A step the
 loop does not take (any other frame, an alarm found, a timer of the Python path, a frame delayed or two
 at one instant) goes back with its frames untouched, and ServoDrive's own step does it. The frames,
 values and instants are the Python path's, bit for bit (tests/servo_drive/test_drive_compiled.py runs

@@ -1,12 +1,12 @@
 """The cards', drives' and plant's compiled loops (hil/joint_card/_loop.c, hil/servo_drive/_loop.c,
 hil/plant/_loop.c) against their Python paths, in the whole 4-axis SCARA system in lock-step time: one
-scenario run with the compiled loops and with ``HIL_PURE_PYTHON`` naming the three. The scenario moves
-the loops in and out of their steady state: the servo on with the host not draining the logs (the rings
-fill), a logged step of two joints, new models downloaded into two cards while their servos are on (the
-switch at a sample boundary; a PID, which the loop runs as its compiled twin, and, the servo off for it, a
-scheduled PD, whose Python step it calls) and a step on the second, one axis's servo off and on again (its drive's brake frames: the plant brakes the
-joint, then releases it). Every frame on the bus (recorded by ``hil bus record``, with its bus time) and
-every signal the host logged are the same; the compiled run took most samples in C."""
+scenario run with the compiled loops and with ``HIL_PURE_PYTHON`` naming the three. The scenario moves the
+loops in and out of their steady state: the servo on with the host not draining the logs (the rings fill), a
+logged step of two joints, new models downloaded into two cards while their servos are on (the switch at a
+sample boundary; a PID, which the loop runs as its compiled twin, and, the servo off for it, a scheduled PD,
+whose Python step it calls) and a step on the second, one axis's servo off and on again (its drive's brake
+frames: the plant brakes the joint, then releases it). Every frame on the bus (recorded by ``hil bus record``,
+with its bus time) and every signal the host logged are the same; the compiled run took most samples in C."""
 
 from __future__ import annotations
 

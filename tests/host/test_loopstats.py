@@ -116,3 +116,33 @@ def test_published_in_place_once_per_interval(tmp_path: Path) -> None:
     assert [p.name for p in tmp_path.iterdir()] == [path.name]  # the temporary file was renamed
     stats.remove()
     assert not path.exists() and loopstats.read(path) is None
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_batch_gives_the_figures_its_rows_give_one_by_one(seed: int, tmp_path: Path) -> None:
+    """record_batch (a compiled loop's samples) against record of each row: gaps, late rows, loop times in
+    every bin range, rows that cross window slots and publishing instants."""
+    rng = random.Random(seed)
+    rows, k, wall = [], 0, 100.0
+    for _ in range(3000):
+        k += rng.choice([1, 1, 1, 1, 2, 5])
+        wall += rng.choice([1e-4, 1e-3, 0.02, 0.3])
+        rows.append((k * T, rng.choice([0.0, 3e-6, 4e-5, 7e-4, 0.02, 1.7]) * rng.random(), wall, rng.random() < 0.1))
+    figures = []
+    for batch in (True, False):
+        stats = LoopStats("card1", T, Clock(0.0), wall=Clock(), path=tmp_path / f"{batch}.json")
+        for start in range(0, len(rows), 256):
+            chunk = rows[start:start + 256]
+            if batch:
+                stats.record_batch(chunk)
+            else:
+                for instant, spent, done, late in chunk:
+                    stats.record(instant, spent, done, late)
+        got = stats.figures()
+        published = loopstats.read(tmp_path / f"{batch}.json")
+        assert published is not None
+        for f in (got, published):
+            f.pop("updated"), f.pop("pid")
+        figures.append((got, published))
+    assert figures[0] == figures[1]
+    assert figures[0][0]["missed"] > 0 and figures[0][0]["late"] > 0

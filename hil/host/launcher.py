@@ -92,7 +92,8 @@ class Launcher:
         self.on_restart = on_restart
         self.with_cards = card_available() if with_cards is None else with_cards
         self.nodes: list[Node] = build_nodes(system, self.with_cards, record)
-        self.cpus = cpu_plan(self.nodes, [a.axis for a in system.axes], available_cpus(), system.supervise.cpus)
+        self.cpus = cpu_plan(self.nodes, [a.axis for a in system.axes], available_cpus(), system.supervise.cpus,
+                             system.lockstep)
         self.state = SystemState.STOPPED
         self.events: list[Event] = []
         self.memory: Any = None

@@ -48,6 +48,7 @@ class SystemFileError(ConfigError):
 class CpuPlacement(Enum):
     """Where the launcher lets the nodes run (docs/architecture.md "CPU placement")."""
 
+    AUTO = "auto"  # spread in lock-step time; paced, the real-time scheduler's (it moves a woken node to a free CPU)
     SPREAD = "spread"  # an axis's nodes on one CPU, the axes round-robin; SYNC and the plant apart
     NONE = "none"  # wherever the kernel's scheduler puts them
 
@@ -101,7 +102,7 @@ class SuperviseConfig:
     ready_timeout: float = 30.0  # wall s for each role's nodes to join, and for the cards to report ready
     stop_timeout: float = 5.0  # wall s a process gets between SIGTERM and SIGKILL
     redownload: bool = True  # download a restarted card's algorithm again
-    cpus: CpuPlacement = CpuPlacement.SPREAD  # where the nodes run
+    cpus: CpuPlacement = CpuPlacement.AUTO  # where the nodes run
 
 
 @dataclass(frozen=True)
@@ -357,7 +358,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
             supr.number("ready_timeout", 30.0, 0.1, 600.0),
             supr.number("stop_timeout", 5.0, 0.1, 60.0),
             supr.get("redownload", bool, True),
-            supr.choice("cpus", CpuPlacement, CpuPlacement.SPREAD),
+            supr.choice("cpus", CpuPlacement, CpuPlacement.AUTO),
         )
         supr.done()
 

@@ -42,12 +42,21 @@ def test_one_cpu_pins_nothing(cpus: list[int]) -> None:
     assert cpu_plan(build_nodes(system, True, None), [a.axis for a in system.axes], cpus) == {}
 
 
+def test_auto_spreads_in_lockstep_time_only() -> None:
+    system = load_system("scara")
+    nodes, axes = build_nodes(system, True, None), [a.axis for a in system.axes]
+    assert system.supervise.cpus is CpuPlacement.AUTO
+    assert cpu_plan(nodes, axes, [0, 1], CpuPlacement.AUTO, lockstep=True) == cpu_plan(nodes, axes, [0, 1])
+    assert cpu_plan(nodes, axes, [0, 1], CpuPlacement.AUTO, lockstep=False) == {}
+    assert cpu_plan(nodes, axes, [0, 1], CpuPlacement.SPREAD, lockstep=False) == cpu_plan(nodes, axes, [0, 1])
+
+
 def test_none_pins_nothing_and_a_bad_value_is_a_clear_error() -> None:
     _, text = resolve("scara")
     system = loads_system(text.replace("[supervise]", '[supervise]\ncpus = "none"'))
     assert system.supervise.cpus is CpuPlacement.NONE
     assert cpu_plan(build_nodes(system, True, None), [a.axis for a in system.axes], [0, 1], system.supervise.cpus) == {}
-    with pytest.raises(SystemFileError, match=r"supervise\.cpus.*spread, none"):
+    with pytest.raises(SystemFileError, match=r"supervise\.cpus.*auto, spread, none"):
         loads_system(text.replace("[supervise]", '[supervise]\ncpus = "all"'))
 
 

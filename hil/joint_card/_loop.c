@@ -181,20 +181,43 @@ static double monotonic(void)
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
 }
 
+/* the card, its slot and lock refer back to the card's loop (JointCard.fast): a cycle the collector breaks */
+static int CardLoop_traverse(CardLoop *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->memory_object);
+    Py_VISIT(self->card);
+    Py_VISIT(self->slot);
+    Py_VISIT(self->service);
+    Py_VISIT(self->lock_acquire);
+    Py_VISIT(self->lock_release);
+    Py_VISIT(self->inputs_type);
+    Py_VISIT(self->slot_run);
+    Py_VISIT(self->last_inputs);
+    Py_VISIT(self->last_outputs);
+    return 0;
+}
+
+static int CardLoop_clear(CardLoop *self)
+{
+    Py_CLEAR(self->memory_object);
+    Py_CLEAR(self->card);
+    Py_CLEAR(self->slot);
+    Py_CLEAR(self->service);
+    Py_CLEAR(self->lock_acquire);
+    Py_CLEAR(self->lock_release);
+    Py_CLEAR(self->inputs_type);
+    Py_CLEAR(self->slot_run);
+    Py_CLEAR(self->last_inputs);
+    Py_CLEAR(self->last_outputs);
+    return 0;
+}
+
 static void CardLoop_dealloc(CardLoop *self)
 {
+    PyObject_GC_UnTrack(self);
     if (self->has_memory)
         PyBuffer_Release(&self->memory);
-    Py_XDECREF(self->memory_object);
-    Py_XDECREF(self->card);
-    Py_XDECREF(self->slot);
-    Py_XDECREF(self->service);
-    Py_XDECREF(self->lock_acquire);
-    Py_XDECREF(self->lock_release);
-    Py_XDECREF(self->inputs_type);
-    Py_XDECREF(self->slot_run);
-    Py_XDECREF(self->last_inputs);
-    Py_XDECREF(self->last_outputs);
+    CardLoop_clear(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1318,8 +1341,10 @@ static PyMethodDef CardLoop_methods[] = {
 static PyTypeObject CardLoopType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "hil.joint_card._loop.CardLoop",
     .tp_basicsize = sizeof(CardLoop),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_doc = "JointCard's steady-state samples, compiled (hil/joint_card/compiled.py drives it)",
+    .tp_traverse = (traverseproc)CardLoop_traverse,
+    .tp_clear = (inquiry)CardLoop_clear,
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)CardLoop_init,
     .tp_dealloc = (destructor)CardLoop_dealloc,

@@ -78,6 +78,7 @@ struct dstate {
 
 typedef struct {
     PyObject_HEAD
+    PyObject *drive; /* during run(): the drive, its _stopped flag (ServoDrive.stop) read before each wait */
     char *base;
     long index_slot;
     uint32_t tid;
@@ -573,17 +574,18 @@ static int outbox(DriveLoop *d, struct dstate *s, struct hil_frame *frames)
     return s->n_out;
 }
 
-/* run(until_s, alive, generation) -> reason: steps until BATCH SYNCs, bus time until_s, or one that is the
- * Python path's (its records then in held()) */
+/* run(until_s, alive, generation, drive) -> reason: steps until BATCH SYNCs, bus time until_s, the drive's stop,
+ * or one that is the Python path's (its records then in held()) */
 static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "run(until_s, alive, generation)");
+    if (nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "run(until_s, alive, generation, drive)");
         return NULL;
     }
     double until = args[0] == Py_None ? INFINITY : PyFloat_AsDouble(args[0]);
     PyObject *alive = args[1];
     self->generation = (uint32_t)PyLong_AsUnsignedLong(args[2]);
+    self->drive = args[3]; /* borrowed: run()'s caller holds it */
     if (PyErr_Occurred())
         return NULL;
     self->n_rows = 0;
@@ -592,6 +594,15 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
     for (int steps = 0; self->n_rows < BATCH && steps < MAX_STEPS; steps++) {
         double now = (double)self->held_ns / 1e9;
         if (now >= until) {
+            reason = R_UNTIL;
+            break;
+        }
+        PyObject *stopped = PyObject_GetAttrString(self->drive, "_stopped");
+        int stop = stopped == NULL ? -1 : PyObject_IsTrue(stopped);
+        Py_XDECREF(stopped);
+        if (stop < 0)
+            return NULL;
+        if (stop) { /* ServoDrive.run's loop ends at its next turn */
             reason = R_UNTIL;
             break;
         }

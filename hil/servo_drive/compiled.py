@@ -171,7 +171,7 @@ class CompiledDriveLoop:
         for (kind, route, flags), frame_targets in zip(routes, targets, strict=True):
             c.route(kind, frame_targets, route[1], flags)
         try:
-            reason = c.run(until, port._alive, generation)
+            reason = c.run(until, port._alive, generation, self.drive)
         finally:
             self._from_loop(routes, targets, generation)
         rows = c.rows()

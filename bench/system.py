@@ -16,7 +16,9 @@ measured from outside through python-can: an untimed listener records the bus-st
 every axis's RPDO1 (its per-sample command). Cycle jitter = |interval between consecutive SYNCs -
 T| (median, p99, max). A sample is missed when some axis's RPDO1 does not arrive between its SYNC
 and the next; the missed periods are also counted as runs of consecutive ones (a stall of the whole
-system misses several in a row). The same paced run is repeated beside two CPU-bound processes.
+system misses several in a row). The same paced run is repeated beside two CPU-bound processes. Before
+the paced runs, the timer floor: how late a bare real-time loop (SCHED_FIFO where permitted, 1 ns timer
+slack, hil.realtime's absolute sleep) wakes at 1 ms deadlines on this machine, before any node's work.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import can
 import wake_floor
 
+from hil import realtime
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
 from hil.host.session import Host
 from hil.host.system import System, TimeMode, load_system
@@ -154,6 +157,32 @@ def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> d
             "mean_period_us": (syncs[-1] - syncs[0]) / periods * 1e6 if periods else float("nan")}
 
 
+def _timer_floor(seconds: float, results: Any) -> None:
+    """A bare real-time loop: SCHED_FIFO at the drive's priority where permitted, 1 ns timer slack, sleeping
+    to 1 ms deadlines with hil.realtime's absolute sleep; how late each wake-up was (us)."""
+    status = realtime.apply_realtime(realtime.Role.DRIVE)
+    sleeper = realtime.AbsoluteSleeper()
+    late = []
+    t = time.monotonic_ns()
+    for _ in range(round(seconds * 1000)):
+        t += 1_000_000
+        sleeper.until(t)
+        late.append((time.monotonic_ns() - t) / 1e3)
+    results.put((status.policy, late))
+
+
+def timer_floor(seconds: float) -> tuple[str, float, float, float]:
+    """What this machine gives a paced node before any of its work: (policy, median, p99, max lateness in us)
+    of :func:`_timer_floor`, in a process of its own."""
+    ctx = mp.get_context("spawn")
+    results = ctx.Queue()
+    proc = ctx.Process(target=_timer_floor, args=(seconds, results))
+    proc.start()
+    policy, late = results.get(timeout=seconds + 60)
+    proc.join(10)
+    return policy, statistics.median(late), percentile(late, 0.99), max(late)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--lockstep-seconds", type=float, default=3.0, help="emulated seconds per lock-step measurement")
@@ -187,6 +216,10 @@ def main() -> None:
         return
     print(f"\nPaced mode, 4 axes, 1 kHz, {args.paced_seconds:g} s each "
           "(targets: 0 missed samples, SYNC jitter p99 <= 100 us, max <= 500 us)")
+    policy, median, p99, worst = timer_floor(min(10.0, args.paced_seconds))
+    print(f"Timer floor (this run): a bare {policy} loop sleeping to 1 ms deadlines (hil.realtime) woke late by "
+          f"median {median:.1f} us, p99 {p99:.1f} us, max {worst:.1f} us: what the machine gives before any node's "
+          f"work", flush=True)
     runs = [("ring", 0), ("ring", 2)] + ([] if args.skip_baseline else [("relay", 0)])
     for transport, hogs in runs:
         r = paced_run(args.paced_seconds, transport, hogs)

@@ -39,6 +39,7 @@ from typing import Any, ParamSpec, TypeVar
 
 import can
 
+from hil import futex
 from hil.bus import shm, wire
 from hil.bus.modes import TimeMode
 from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError, Ticks
@@ -500,6 +501,20 @@ class HilBus(can.BusABC):
             return False
         with self._rlock:
             return port.sleep_until(now_ns + max(1, round(timeout * 1e9))) and port.idle()
+
+    def loop_port(self) -> RingPort | None:
+        """hil only: the ring port a node loop compiled on hil._native's C API (hil/_native_api.h) may run on:
+        a timed client in lock-step time whose filters the rings apply, with hil._native built; else None."""
+        port = self._port
+        if port is None or futex.native is None or not port.timed or not port.lockstep or self._filter_locally:
+            return None
+        return port
+
+    def segment_id(self, channel: str | None) -> int | None:
+        """hil only: the bus-wide id of segment ``channel`` (None: this client's first, the bus itself), None
+        for a segment this client did not join."""
+        segment = self._segment_index.get(channel) if channel is not None else 0
+        return None if segment is None or segment >= len(self._segment_ids) else self._segment_ids[segment]
 
     def send_on_grid(self, msg: can.Message, first_ns: int, period_ns: int, count: int, until: float | None,
                      counter: int = 0, value: int = 0) -> Ticks | None:

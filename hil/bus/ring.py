@@ -476,6 +476,18 @@ class RingPort:
         outbox, self._outbox = self._outbox, []
         return targets, generation, outbox
 
+    def hand_to_loop(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int] | None:
+        """:meth:`handover` for a loop that starts with no frame of its own: the frames of this instant the
+        Python path sent are written now, ahead of the loop's. (targets, generation) or None."""
+        got = self.handover(routes)
+        if got is None:
+            return None
+        targets, generation, outbox = got
+        if outbox:
+            self.take_back(outbox, generation)
+            self.flush()
+        return targets, generation
+
     def take_back(self, outbox: list[tuple[Any, ...]], generation: int, due: Sequence[tuple[Any, ...]] = (),
                   later: Sequence[tuple[Any, ...]] = ()) -> None:
         """The compiled loop hands the client back: the frames of this instant it has not written (they go

@@ -21,6 +21,7 @@
 #include <time.h>
 #include <zlib.h>
 
+#include "../_loop_queue.h"
 #include "../_native_api.h"
 
 static const struct hil_native_api *api;
@@ -30,7 +31,6 @@ enum { R_BATCH = 0, R_UNTIL = 1, R_BEFORE_SYNC = 2, R_AFTER_SYNC = 3, R_SYNC_LOS
 
 #define BATCH 256 /* samples per call at most: the loop figures and the state go to Python after each call */
 #define MAX_AXES 8
-#define MAX_READY 16
 #define MAX_RECORDS 16
 #define MAX_LAYOUTS 8
 #define MAX_STATES 16
@@ -157,10 +157,7 @@ typedef struct {
     /* what run() handed back: the deadlines of the SYNC wait (R_BEFORE_SYNC), the SYNC record (R_AFTER_SYNC) */
     double resume_look, resume_give_up;
     struct hil_record sync_rec;
-    struct hil_record ready[MAX_READY];
-    int n_ready, next_ready;
-    struct hil_record later[MAX_READY];
-    int n_later;
+    struct lq q; /* records pulled and not taken (handed to the Python path with held()) */
     long long why_line;
     int n_rows;
     double rows[BATCH][3];
@@ -420,77 +417,38 @@ static PyObject *float_tuple(const double *v, long long n)
 
 /* ---- the receive -------------------------------------------------------------------------------------------- */
 
+/* The ring's records to the queue (lq_pull), those of this pull in RingPort._pull's lock-step order: by
+ * instant here; two at one instant are the Python path's to order (its key ranks their senders): -1 */
 static int pull(CardLoop *c)
 {
-    uint64_t n = api->pending(c->base, c->index_slot);
-    if (c->next_ready > 0) { /* the ones taken leave the queue */
-        memmove(c->ready, c->ready + c->next_ready, sizeof c->ready[0] * (size_t)(c->n_ready - c->next_ready));
-        c->n_ready -= c->next_ready;
-        c->next_ready = 0;
-    }
-    if (n == UINT64_MAX || n + (uint64_t)c->n_ready + (uint64_t)c->n_later > MAX_READY)
+    int first;
+    if (lq_pull(api, c->base, c->index_slot, c->held_ns, &c->q, &first) < 0)
         return -1;
-    int first_new = c->n_ready;
-    for (uint64_t k = 0; k < n; k++) {
-        struct hil_record r;
-        api->peek(c->base, c->index_slot, k, &r);
-        if (r.t > c->held_ns)
-            c->later[c->n_later++] = r;
-        else
-            c->ready[c->n_ready++] = r;
-    }
-    api->take(c->base, c->index_slot, n);
-    for (int k = 0; k < c->n_later;) {
-        if (c->later[k].t <= c->held_ns) {
-            c->ready[c->n_ready++] = c->later[k];
-            c->later[k] = c->later[--c->n_later];
-        } else {
-            k++;
-        }
-    }
-    /* RingPort._pull sorts what it pulls by its lock-step key: by instant here, two at one instant are the
-     * Python path's to order */
-    for (int i = first_new + 1; i < c->n_ready; i++) {
-        struct hil_record r = c->ready[i];
+    struct hil_record *ready = c->q.ready;
+    for (int i = first + 1; i < c->q.n_ready; i++) {
+        struct hil_record r = ready[i];
         int j = i - 1;
-        while (j >= first_new && c->ready[j].t > r.t) {
-            c->ready[j + 1] = c->ready[j];
+        while (j >= first && ready[j].t > r.t) {
+            ready[j + 1] = ready[j];
             j--;
         }
-        c->ready[j + 1] = r;
+        ready[j + 1] = r;
     }
-    for (int i = first_new + 1; i < c->n_ready; i++)
-        if (c->ready[i].t == c->ready[i - 1].t)
+    for (int i = first + 1; i < c->q.n_ready; i++)
+        if (ready[i].t == ready[i - 1].t)
             return -1;
     return 0;
-}
-
-static int any_due_later(const CardLoop *c)
-{
-    for (int k = 0; k < c->n_later; k++)
-        if (c->later[k].t <= c->held_ns)
-            return 1;
-    return 0;
-}
-
-static int64_t pending_wake(const CardLoop *c)
-{
-    int64_t first = c->never;
-    for (int k = 0; k < c->n_later; k++)
-        if ((c->later[k].flags & c->wakes_flag) && (first == c->never || c->later[k].t < first))
-            first = c->later[k].t;
-    return first;
 }
 
 /* recv_until(deadline) without taking: 1 with a record ready, 0 for none (the deadline came), -1 an exception,
  * -(10 + reason) to hand back */
 static int receive(CardLoop *c, PyObject *alive, double deadline)
 {
-    if (c->next_ready < c->n_ready)
+    if (c->q.next_ready < c->q.n_ready)
         return 1;
-    if ((api->pending(c->base, c->index_slot) || any_due_later(c)) && pull(c) < 0)
+    if ((api->pending(c->base, c->index_slot) || lq_due_later(&c->q, c->held_ns)) && pull(c) < 0)
         return -(10 + R_BEFORE_SYNC);
-    if (c->next_ready < c->n_ready)
+    if (c->q.next_ready < c->q.n_ready)
         return 1;
     double now = (double)c->held_ns / 1e9;
     double timeout = deadline - now;
@@ -506,7 +464,7 @@ static int receive(CardLoop *c, PyObject *alive, double deadline)
         frames[k].dlc = c->out[k].len;
     }
     uint32_t blocked = 0, expected = 0, word = 0;
-    int status = api->block(c->base, c->tid, c->index_slot, wake, pending_wake(c), c->generation, frames, c->n_out,
+    int status = api->block(c->base, c->tid, c->index_slot, wake, lq_pending_wake(&c->q, c->never, c->wakes_flag), c->generation, frames, c->n_out,
                             &blocked, &expected, &word);
     if (status < 0)
         return -(10 + R_BLOCK);
@@ -521,9 +479,9 @@ static int receive(CardLoop *c, PyObject *alive, double deadline)
     c->held_ns = api->now_ns(c->base);
     if (PyErr_CheckSignals() < 0)
         return -1;
-    if ((api->pending(c->base, c->index_slot) || any_due_later(c)) && pull(c) < 0)
+    if ((api->pending(c->base, c->index_slot) || lq_due_later(&c->q, c->held_ns)) && pull(c) < 0)
         return -(10 + R_BEFORE_SYNC);
-    return c->next_ready < c->n_ready;
+    return c->q.next_ready < c->q.n_ready;
 }
 
 static int flag(PyObject *owner, const char *name)
@@ -565,15 +523,15 @@ static PyObject *make_inputs(CardLoop *c, long long counter, const double *sp_po
  * ready[e]): 1 done, 0 the Python path's (nothing changed), -1 an exception. */
 static int sample(CardLoop *c, int s, double *row)
 {
-    const struct hil_record *sync = &c->ready[s];
+    const struct hil_record *sync = &c->q.ready[s];
     double t_sync = (double)sync->t / 1e9;
     /* the feedback of this SYNC, on a copy */
     struct feedback f;
     get_feedback(c, &f);
     f.got_sample = 0;
     int e = -1;
-    for (int i = s + 1; i < c->n_ready && e < 0; i++) {
-        const struct hil_record *r = &c->ready[i];
+    for (int i = s + 1; i < c->q.n_ready && e < 0; i++) {
+        const struct hil_record *r = &c->q.ready[i];
         const struct layout *l = layout_of(c, r);
         if (l == NULL || !take(c, &f, l, r))
             HAND(c); /* another SYNC first, an EMCY, a heartbeat, a counter jump: the Python path's */
@@ -681,7 +639,7 @@ static int sample(CardLoop *c, int s, double *row)
     }
     /* everything from here on is this sample's: the state moves */
     set_feedback(c, &f);
-    c->next_ready = e + 1;
+    c->q.next_ready = e + 1;
     c->last_sync = t_sync, c->last_sync_set = 1;
     for (long long n = 0; n < c->axes; n++)
         c->prev_sp_vel[n] = sp_vel[n];
@@ -862,7 +820,7 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
 static PyObject *CardLoop_samples(CardLoop *self, double until, PyObject *alive)
 {
     self->n_rows = 0;
-    self->n_ready = self->next_ready = self->n_later = 0;
+    lq_clear(&self->q);
     int reason = R_BATCH;
     while (self->n_rows < BATCH) {
         double base = (double)self->held_ns / 1e9;
@@ -900,10 +858,10 @@ static PyObject *CardLoop_samples(CardLoop *self, double until, PyObject *alive)
                 continue;
             }
             /* the frames before SYNC, as JointCard._handle takes them */
-            while (self->next_ready < self->n_ready) {
-                const struct hil_record *r = &self->ready[self->next_ready];
+            while (self->q.next_ready < self->q.n_ready) {
+                const struct hil_record *r = &self->q.ready[self->q.next_ready];
                 if (is_sync(self, r)) {
-                    s = self->next_ready;
+                    s = self->q.next_ready;
                     break;
                 }
                 const struct layout *l = layout_of(self, r);
@@ -916,7 +874,7 @@ static PyObject *CardLoop_samples(CardLoop *self, double until, PyObject *alive)
                     goto done;
                 }
                 set_feedback(self, &f);
-                self->next_ready++;
+                self->q.next_ready++;
             }
         }
         double *row = self->rows[self->n_rows];
@@ -924,8 +882,8 @@ static PyObject *CardLoop_samples(CardLoop *self, double until, PyObject *alive)
         if (r < 0)
             return NULL;
         if (r == 0) {
-            self->sync_rec = self->ready[s];
-            self->next_ready = s + 1;
+            self->sync_rec = self->q.ready[s];
+            self->q.next_ready = s + 1;
             reason = R_AFTER_SYNC;
             break;
         }
@@ -938,44 +896,11 @@ done:
 
 /* ---- what the Python side reads and sets ----------------------------------------------------------------- */
 
-static PyObject *record_tuple(const struct hil_record *r)
-{
-    return Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq, (unsigned long)r->arb, r->flags,
-                         r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
-}
-
 /* held() -> (due records in order, later records): what run() pulled and did not take */
-static PyObject *CardLoop_held(CardLoop *self, PyObject *unused)
-{
-    PyObject *due = PyList_New(0), *later = PyList_New(0);
-    if (due == NULL || later == NULL)
-        goto fail;
-    for (int k = self->next_ready; k < self->n_ready; k++) {
-        PyObject *rec = record_tuple(&self->ready[k]);
-        if (rec == NULL || PyList_Append(due, rec) < 0) {
-            Py_XDECREF(rec);
-            goto fail;
-        }
-        Py_DECREF(rec);
-    }
-    for (int k = 0; k < self->n_later; k++) {
-        PyObject *rec = record_tuple(&self->later[k]);
-        if (rec == NULL || PyList_Append(later, rec) < 0) {
-            Py_XDECREF(rec);
-            goto fail;
-        }
-        Py_DECREF(rec);
-    }
-    self->n_ready = self->next_ready = self->n_later = 0;
-    return Py_BuildValue("(NN)", due, later);
-fail:
-    Py_XDECREF(due);
-    Py_XDECREF(later);
-    return NULL;
-}
+static PyObject *CardLoop_held(CardLoop *self, PyObject *unused) { return lq_held(&self->q); }
 
 /* the SYNC record of a sample handed back after SYNC (R_AFTER_SYNC) */
-static PyObject *CardLoop_sync_record(CardLoop *self, PyObject *unused) { return record_tuple(&self->sync_rec); }
+static PyObject *CardLoop_sync_record(CardLoop *self, PyObject *unused) { return lq_record(&self->sync_rec); }
 
 /* take_outbox() -> [(kind, data), ...]: the frames of this instant not yet written */
 static PyObject *CardLoop_take_outbox(CardLoop *self, PyObject *unused)

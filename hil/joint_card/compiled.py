@@ -23,6 +23,7 @@ from firmware_models import SampleInputs, SampleOutputs
 from firmware_models.pid import PidModel
 from hil import compiled, futex
 from hil.bus import wire
+from hil.bus.client import HilBus
 from hil.bus.shm import NEVER, WAKES
 from hil.canopen.protocol import _STATE_PATTERNS, NmtState, State, state_of
 from hil.joint_card import codes as card_module
@@ -173,12 +174,11 @@ class CompiledCardLoop:
     @classmethod
     def build(cls, card: JointCard) -> CompiledCardLoop | None:
         """The compiled loop for ``card``, or None where only the Python path runs."""
-        bus: Any = card.bus
-        port = getattr(bus, "_port", None)
-        segment_ids: list[int] = getattr(bus, "_segment_ids", [])
-        if _loop is None or futex.native is None or port is None or not port.timed or not port.lockstep:
+        bus = card.bus
+        if _loop is None or not isinstance(bus, HilBus) or card.timebase is not bus or card.sync_producer:
             return None
-        if card.timebase is not bus or getattr(bus, "_filter_locally", True) or card.sync_producer:
+        port, can_gseg = bus.loop_port(), bus.segment_id(None)
+        if port is None or can_gseg is None:
             return None
         if not card.adc._ideal or card.mem.axes > _loop.MAX_AXES:
             return None
@@ -192,7 +192,7 @@ class CompiledCardLoop:
         if len(strides) > 1:
             return None
         try:
-            return cls(card, port, segment_ids[0])
+            return cls(card, port, can_gseg)
         except TypeError as exc:  # a field the loop reads as an integer is not one
             log.info("card %d: no compiled loop: %s", card.axis, exc)
             return None
@@ -216,7 +216,7 @@ class CompiledCardLoop:
         assert _loop is not None
         obstacle = self.obstacle()
         port, c, card = self.port, self.loop, self.card
-        got = port.handover([(self.can_gseg, msg.arbitration_id, False) for _, msg in self._routes]) \
+        got = port.hand_to_loop([(self.can_gseg, msg.arbitration_id, False) for _, msg in self._routes]) \
             if obstacle is None else None
         if obstacle is None and got is None:
             obstacle = "frames queued for the Python path"
@@ -225,10 +225,7 @@ class CompiledCardLoop:
             log.debug("card %d: %s", card.axis, obstacle or "compiled samples")
         if got is None:
             return False
-        targets, generation, outbox = got
-        if outbox:  # the Python path's frames of this instant: written now, ahead of the loop's
-            port.take_back(outbox, generation)
-            port.flush()
+        targets, generation = got
         for (kind, msg), frame_targets in zip(self._routes, targets, strict=True):
             c.route(kind, frame_targets, msg.arbitration_id, wire.frame_flags(msg))
         self._to_loop()

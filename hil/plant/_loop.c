@@ -16,6 +16,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "../_loop_queue.h"
 #include "../_native_api.h"
 
 static const struct hil_native_api *api;
@@ -24,7 +25,6 @@ enum { R_BATCH = 0, R_UNTIL = 1, R_FRAMES = 2, R_TAIL = 3, R_BLOCK = 4 };
 
 #define BATCH 256 /* periods per call at most: the loop figures and the state go to Python after each call */
 #define MAX_JOINTS 16
-#define MAX_READY 32
 #define SHAFT_SIZE 16
 
 typedef struct {
@@ -57,10 +57,7 @@ typedef struct {
     /* a period handed to PlantProcess._finish (R_TAIL): its boundary index, the index before, when it woke */
     long long tail_index, tail_before, tail_missed;
     double tail_t0;
-    struct hil_record ready[MAX_READY];
-    int n_ready;
-    struct hil_record later[MAX_READY];
-    int n_later;
+    struct lq queue; /* records pulled and not taken (handed to the Python path with held()) */
     int n_rows;
     double rows[BATCH][3];
     long long rows_late[BATCH];
@@ -124,58 +121,14 @@ static int PlantLoop_init(PlantLoop *self, PyObject *args, PyObject *kw)
     return 0;
 }
 
-/* ---- the receive (as hil/servo_drive/_loop.c's) --------------------------------------------------------- */
-
-static int pull(PlantLoop *p)
-{
-    uint64_t n = api->pending(p->base, p->index_slot);
-    if (n == UINT64_MAX || n + (uint64_t)p->n_ready + (uint64_t)p->n_later > MAX_READY)
-        return -1;
-    for (uint64_t k = 0; k < n; k++) {
-        struct hil_record r;
-        api->peek(p->base, p->index_slot, k, &r);
-        if (r.t > p->held_ns)
-            p->later[p->n_later++] = r;
-        else
-            p->ready[p->n_ready++] = r;
-    }
-    api->take(p->base, p->index_slot, n);
-    for (int k = 0; k < p->n_later;) {
-        if (p->later[k].t <= p->held_ns) {
-            p->ready[p->n_ready++] = p->later[k];
-            p->later[k] = p->later[--p->n_later];
-        } else {
-            k++;
-        }
-    }
-    return 0;
-}
-
-static int any_due_later(const PlantLoop *p)
-{
-    for (int k = 0; k < p->n_later; k++)
-        if (p->later[k].t <= p->held_ns)
-            return 1;
-    return 0;
-}
-
-static int64_t pending_wake(const PlantLoop *p)
-{
-    int64_t first = p->never;
-    for (int k = 0; k < p->n_later; k++)
-        if ((p->later[k].flags & p->wakes_flag) && (first == p->never || p->later[k].t < first))
-            first = p->later[k].t;
-    return first;
-}
-
 /* PlantProcess.handle_frame of every frame in ready[]: 1 taken, 0 the Python path's (nothing taken). Their
  * order does not change what they do (each sets its own joint's torque) unless one joint has two: those are
  * taken in order of instant, two at one instant are the Python path's (its key orders them). */
 static int take_frames(PlantLoop *p)
 {
-    int joint_of[MAX_READY];
-    for (int i = 0; i < p->n_ready; i++) {
-        const struct hil_record *r = &p->ready[i];
+    int joint_of[LQ_MAX];
+    for (int i = 0; i < p->queue.n_ready; i++) {
+        const struct hil_record *r = &p->queue.ready[i];
         int k = -1;
         for (int j = 0; j < p->n; j++)
             if (p->torque_id[j] == r->arb)
@@ -187,25 +140,25 @@ static int take_frames(PlantLoop *p)
         if (!(fabs(torque) <= p->max_torque))
             return 0;
         for (int m = 0; m < i; m++)
-            if (joint_of[m] == k && p->ready[m].t == r->t)
+            if (joint_of[m] == k && p->queue.ready[m].t == r->t)
                 return 0;
         joint_of[i] = k;
     }
     /* in order of instant: a joint's later frame wins */
-    for (int pass = 0; pass < p->n_ready; pass++) {
+    for (int pass = 0; pass < p->queue.n_ready; pass++) {
         int best = -1;
-        for (int i = 0; i < p->n_ready; i++)
-            if (joint_of[i] >= 0 && (best < 0 || p->ready[i].t < p->ready[best].t))
+        for (int i = 0; i < p->queue.n_ready; i++)
+            if (joint_of[i] >= 0 && (best < 0 || p->queue.ready[i].t < p->queue.ready[best].t))
                 best = i;
         double torque;
-        memcpy(&torque, p->ready[best].data, 8);
+        memcpy(&torque, p->queue.ready[best].data, 8);
         int k = joint_of[best];
         p->torque[k] = torque;
         p->heard[k] = p->index, p->has_heard[k] = 1;
         p->torque_frames += 1;
         joint_of[best] = -1;
     }
-    p->n_ready = 0;
+    p->queue.n_ready = 0;
     return 1;
 }
 
@@ -214,9 +167,11 @@ static int take_frames(PlantLoop *p)
 static int wait_boundary(PlantLoop *p, PyObject *alive, double deadline)
 {
     for (;;) {
-        if ((api->pending(p->base, p->index_slot) || any_due_later(p)) && pull(p) < 0)
+        int first;
+        if ((api->pending(p->base, p->index_slot) || lq_due_later(&p->queue, p->held_ns)) &&
+            lq_pull(api, p->base, p->index_slot, p->held_ns, &p->queue, &first) < 0)
             return -(10 + R_FRAMES);
-        if (p->n_ready) {
+        if (p->queue.n_ready) {
             if (!take_frames(p))
                 return -(10 + R_FRAMES);
             continue;
@@ -238,7 +193,7 @@ static int wait_boundary(PlantLoop *p, PyObject *alive, double deadline)
                 nf++;
             }
         uint32_t blocked = 0, expected = 0, word = 0;
-        int status = api->block(p->base, p->tid, p->index_slot, wake, pending_wake(p), p->generation, frames, nf,
+        int status = api->block(p->base, p->tid, p->index_slot, wake, lq_pending_wake(&p->queue, p->never, p->wakes_flag), p->generation, frames, nf,
                                 &blocked, &expected, &word);
         if (status < 0)
             return -(10 + R_BLOCK);
@@ -285,7 +240,7 @@ static PyObject *PlantLoop_run(PlantLoop *self, PyObject *const *args, Py_ssize_
             return NULL;
         }
     self->n_rows = 0;
-    self->n_ready = self->n_later = 0;
+    lq_clear(&self->queue);
     int reason = R_BATCH;
     while (self->n_rows < BATCH) {
         double now = (double)self->held_ns / 1e9;
@@ -375,37 +330,8 @@ fail:
 
 /* ---- what the Python side reads and sets ----------------------------------------------------------------- */
 
-static PyObject *record_tuple(const struct hil_record *r)
-{
-    return Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq, (unsigned long)r->arb, r->flags,
-                         r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
-}
-
-/* held() -> (due records in order, later records) */
-static PyObject *PlantLoop_held(PlantLoop *self, PyObject *unused)
-{
-    PyObject *due = PyList_New(0), *later = PyList_New(0);
-    if (due == NULL || later == NULL)
-        goto fail;
-    for (int pass = 0; pass < 2; pass++) {
-        struct hil_record *recs = pass ? self->later : self->ready;
-        int n = pass ? self->n_later : self->n_ready;
-        for (int k = 0; k < n; k++) {
-            PyObject *rec = record_tuple(&recs[k]);
-            if (rec == NULL || PyList_Append(pass ? later : due, rec) < 0) {
-                Py_XDECREF(rec);
-                goto fail;
-            }
-            Py_DECREF(rec);
-        }
-    }
-    self->n_ready = self->n_later = 0;
-    return Py_BuildValue("(NN)", due, later);
-fail:
-    Py_XDECREF(due);
-    Py_XDECREF(later);
-    return NULL;
-}
+/* held() -> (due records in order, later records): what run() pulled and did not take */
+static PyObject *PlantLoop_held(PlantLoop *self, PyObject *unused) { return lq_held(&self->queue); }
 
 /* take_outbox() -> [shaft frame data of each joint] or []: the frames of this instant not yet written */
 static PyObject *PlantLoop_take_outbox(PlantLoop *self, PyObject *unused)

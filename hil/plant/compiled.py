@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from hil import compiled, futex
 from hil.bus import wire
+from hil.bus.client import HilBus
 from hil.bus.shm import NEVER, WAKES
 from hil.plant.integrator import Plant
 from hil.plant.link import MAX_MOTOR_TORQUE, TORQUE_ID_BASE
@@ -57,22 +58,17 @@ class CompiledPlantLoop:
     @classmethod
     def build(cls, process: PlantProcess) -> CompiledPlantLoop | None:
         """The compiled loop for ``process``, or None where only the Python path runs."""
-        bus: Any = process.bus
-        port = getattr(bus, "_port", None)
-        if _loop is None or futex.native is None or port is None or not port.timed or not port.lockstep:
+        bus = process.bus
+        if _loop is None or not isinstance(bus, HilBus) or process.timebase is not bus:
             return None
-        if process.timebase is not bus or getattr(bus, "_filter_locally", True):
+        port, gseg = bus.loop_port(), bus.segment_id(process.channel)
+        if port is None or gseg is None:
             return None
         plant = process.plant
         if not (isinstance(plant, Plant) and isinstance(plant.q, list) and isinstance(plant.v, list)
                 and isinstance(plant.tau_motor, list)) or len(process.axis_of_joint) > _loop.MAX_JOINTS:
             return None
-        index = getattr(bus, "_segment_index", {})
-        ids = getattr(bus, "_segment_ids", [])
-        segment = index.get(process.channel, 0) if process.channel is not None else 0
-        if segment >= len(ids):
-            return None
-        return cls(process, port, ids[segment])
+        return cls(process, port, gseg)
 
     def obstacle(self) -> str | None:
         """Why the process is not in the state the loop runs (None: it is)."""
@@ -90,13 +86,10 @@ class CompiledPlantLoop:
         if self.obstacle() is not None:
             return False
         routes = [(self.gseg, msg.arbitration_id, False) for msg in self._frames]
-        got = port.handover(routes)
+        got = port.hand_to_loop(routes)
         if got is None:
             return False
-        targets, generation, outbox = got
-        if outbox:  # the Python path's frames of this instant: written now, ahead of the loop's
-            port.take_back(outbox, generation)
-            port.flush()
+        targets, generation = got
         for k, (msg, frame_targets) in enumerate(zip(self._frames, targets, strict=True)):
             c.route(k, frame_targets, msg.arbitration_id, wire.frame_flags(msg))
         self._to_loop()

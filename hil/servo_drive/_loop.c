@@ -18,6 +18,7 @@
 #include <string.h>
 #include <time.h>
 
+#include "../_loop_queue.h"
 #include "../_native_api.h"
 
 static const struct hil_native_api *api;
@@ -29,7 +30,6 @@ enum { R_BATCH = 0, R_UNTIL = 1, R_STEP = 2, R_BLOCK = 3 };
 #define MAX_STEPS 1024 /* steps per call at most (timer steps between SYNCs count too) */
 #define MAX_TPDO 8
 #define MAX_LIVE 8
-#define MAX_READY 16
 #define OUT_MAX 32
 #define DATA_MAX 8
 
@@ -103,11 +103,7 @@ typedef struct {
     long long code_min, code_max, monitor_max, counter_modulus, sw_internal_limit, sw_warning, sw_target_reached;
     long long rpdo_size;
     struct dstate st;
-    /* records pulled and not taken (handed to the Python path with held()) */
-    struct hil_record ready[MAX_READY];
-    int n_ready;
-    struct hil_record later[MAX_READY];
-    int n_later;
+    struct lq q; /* records pulled and not taken (handed to the Python path with held()) */
     long long why_line;
     long long steps, handed; /* steps the loop did, steps it handed over (its figures) */
     int n_rows;
@@ -445,74 +441,28 @@ static double next_deadline(DriveLoop *d, const struct dstate *s)
 
 /* ---- the receive ---------------------------------------------------------------------------------------- */
 
-/* The ring's records to ready[] (due by now) and later[] (RingPort's future heap: a frame stamped after the
- * instant the client woke at); the later ones now due join ready[]. 0, or -1 when more than fit or an
- * overrun: the Python path takes them. */
-static int pull(DriveLoop *d)
-{
-    uint64_t n = api->pending(d->base, d->index_slot);
-    if (n == UINT64_MAX || n + (uint64_t)d->n_ready + (uint64_t)d->n_later > MAX_READY)
-        return -1;
-    for (uint64_t k = 0; k < n; k++) {
-        struct hil_record r;
-        api->peek(d->base, d->index_slot, k, &r);
-        if (r.t > d->held_ns)
-            d->later[d->n_later++] = r;
-        else
-            d->ready[d->n_ready++] = r;
-    }
-    api->take(d->base, d->index_slot, n);
-    for (int k = 0; k < d->n_later;) {
-        if (d->later[k].t <= d->held_ns) {
-            d->ready[d->n_ready++] = d->later[k];
-            d->later[k] = d->later[--d->n_later];
-        } else {
-            k++;
-        }
-    }
-    return 0;
-}
-
-static int any_due_later(const DriveLoop *d)
-{
-    for (int k = 0; k < d->n_later; k++)
-        if (d->later[k].t <= d->held_ns)
-            return 1;
-    return 0;
-}
-
-/* RingPort._pending_wake: the instant of the first waking frame held for later (never: none) */
-static int64_t pending_wake(const DriveLoop *d)
-{
-    int64_t first = d->never;
-    for (int k = 0; k < d->n_later; k++)
-        if ((d->later[k].flags & d->wakes_flag) && (first == d->never || d->later[k].t < first))
-            first = d->later[k].t;
-    return first;
-}
-
 /* The frames of ready[] in the lock-step order: the link frames first (ServoDrive._step latches the shaft
  * before SYNC samples it), then the CANopen ones by instant; 0 where the order is the Python path's to
  * decide (two CANopen frames at one instant: its key ranks their senders) */
 static int order(DriveLoop *d)
 {
-    for (int i = 1; i < d->n_ready; i++) {
-        struct hil_record r = d->ready[i];
+    for (int i = 1; i < d->q.n_ready; i++) {
+        struct hil_record r = d->q.ready[i];
         int j = i - 1;
-        while (j >= 0 && d->ready[j].t > r.t) {
-            d->ready[j + 1] = d->ready[j];
+        while (j >= 0 && d->q.ready[j].t > r.t) {
+            d->q.ready[j + 1] = d->q.ready[j];
             j--;
         }
-        d->ready[j + 1] = r;
+        d->q.ready[j + 1] = r;
     }
     int canopen_at = -1;
     int64_t last_t = 0;
-    for (int i = 0; i < d->n_ready; i++) {
-        if (d->ready[i].gseg == d->mech_gseg)
+    for (int i = 0; i < d->q.n_ready; i++) {
+        if (d->q.ready[i].gseg == d->mech_gseg)
             continue;
-        if (canopen_at >= 0 && d->ready[i].t == last_t)
+        if (canopen_at >= 0 && d->q.ready[i].t == last_t)
             HAND(d);
-        canopen_at = i, last_t = d->ready[i].t;
+        canopen_at = i, last_t = d->q.ready[i].t;
     }
     return 1;
 }
@@ -522,8 +472,8 @@ static int step(DriveLoop *d, struct dstate *s, double now, double *sync_t, int 
 {
     int shafts = 0;
     int64_t shaft_t = 0;
-    for (int i = 0; i < d->n_ready; i++) { /* ShaftLink.accept, before the CANopen frames; the newest stays */
-        const struct hil_record *r = &d->ready[i];
+    for (int i = 0; i < d->q.n_ready; i++) { /* ShaftLink.accept, before the CANopen frames; the newest stays */
+        const struct hil_record *r = &d->q.ready[i];
         if (r->gseg != d->mech_gseg)
             continue;
         if (r->arb != d->shaft_id || (r->flags & d->shaft_reject_flags) || r->length != 16 ||
@@ -535,8 +485,8 @@ static int step(DriveLoop *d, struct dstate *s, double now, double *sync_t, int 
         memcpy(&s->latest_velocity, r->data + 8, 8);
         s->has_latest = 1;
     }
-    for (int i = 0; i < d->n_ready; i++) { /* CanopenSlave.handle of each */
-        const struct hil_record *r = &d->ready[i];
+    for (int i = 0; i < d->q.n_ready; i++) { /* CanopenSlave.handle of each */
+        const struct hil_record *r = &d->q.ready[i];
         if (r->gseg == d->mech_gseg)
             continue;
         if (r->gseg != d->can_gseg || (r->flags & d->reject_flags))
@@ -589,7 +539,7 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
     if (PyErr_Occurred())
         return NULL;
     self->n_rows = 0;
-    self->n_ready = self->n_later = 0;
+    lq_clear(&self->q);
     int reason = R_BATCH;
     for (int steps = 0; self->n_rows < BATCH && steps < MAX_STEPS; steps++) {
         double now = (double)self->held_ns / 1e9;
@@ -611,21 +561,24 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
         double due = next_deadline(self, &self->st);
         if (due < deadline)
             deadline = due > now ? due : now;
-        self->n_ready = 0;
-        if ((api->pending(self->base, self->index_slot) || any_due_later(self)) && pull(self) < 0) {
+        self->q.n_ready = self->q.next_ready = 0; /* a step takes all its records */
+        int first;
+        if ((api->pending(self->base, self->index_slot) || lq_due_later(&self->q, self->held_ns)) &&
+            lq_pull(api, self->base, self->index_slot, self->held_ns, &self->q, &first) < 0) {
             self->why_line = __LINE__;
             reason = R_STEP;
             break;
         }
         double timeout = deadline - now;
-        if (!self->n_ready && timeout > 0.0) {
+        if (!self->q.n_ready && timeout > 0.0) {
             double ns = nearbyint(timeout * 1e9);
             int64_t wake = self->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
             struct hil_frame frames[OUT_MAX];
             int nf = outbox(self, &self->st, frames);
             uint32_t blocked = 0, expected = 0, word = 0;
-            int status = api->block(self->base, self->tid, self->index_slot, wake, pending_wake(self), self->generation,
-                                    frames, nf, &blocked, &expected, &word);
+            int64_t pending = lq_pending_wake(&self->q, self->never, self->wakes_flag);
+            int status = api->block(self->base, self->tid, self->index_slot, wake, pending, self->generation, frames,
+                                    nf, &blocked, &expected, &word);
             if (status < 0) {
                 reason = R_BLOCK;
                 break;
@@ -641,7 +594,7 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
             self->held_ns = api->now_ns(self->base);
             if (PyErr_CheckSignals() < 0)
                 return NULL;
-            if (pull(self) < 0) {
+            if (lq_pull(api, self->base, self->index_slot, self->held_ns, &self->q, &first) < 0) {
                 self->why_line = __LINE__;
                 reason = R_STEP;
                 break;
@@ -664,7 +617,7 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
             break;
         }
         self->st = s;
-        self->n_ready = 0;
+        self->q.n_ready = 0;
         self->steps += 1;
         double done = monotonic();
         for (int k = 0; k < n_sync; k++) {
@@ -681,35 +634,8 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
 
 /* ---- what the Python side reads and sets ----------------------------------------------------------------- */
 
-/* held() -> (due records in arrival order, later records): what run() pulled and did not take, as RingPort's
- * records (t, seq, arb, flags, dlc, gseg, sender, length, data) */
-static PyObject *DriveLoop_held(DriveLoop *self, PyObject *unused)
-{
-    PyObject *due = PyList_New(0), *later = PyList_New(0);
-    if (due == NULL || later == NULL)
-        goto fail;
-    for (int pass = 0; pass < 2; pass++) {
-        struct hil_record *recs = pass ? self->later : self->ready;
-        int n = pass ? self->n_later : self->n_ready;
-        for (int k = 0; k < n; k++) {
-            const struct hil_record *r = &recs[k];
-            PyObject *rec = Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq,
-                                          (unsigned long)r->arb, r->flags, r->dlc, r->gseg, r->sender, r->length,
-                                          (const char *)r->data, (Py_ssize_t)r->length);
-            if (rec == NULL || PyList_Append(pass ? later : due, rec) < 0) {
-                Py_XDECREF(rec);
-                goto fail;
-            }
-            Py_DECREF(rec);
-        }
-    }
-    self->n_ready = self->n_later = 0;
-    return Py_BuildValue("(NN)", due, later);
-fail:
-    Py_XDECREF(due);
-    Py_XDECREF(later);
-    return NULL;
-}
+/* held() -> (due records in arrival order, later records): what run() pulled and did not take */
+static PyObject *DriveLoop_held(DriveLoop *self, PyObject *unused) { return lq_held(&self->q); }
 
 /* take_outbox() -> [(kind, data), ...]: the frames of this instant not yet written; taking them clears them */
 static PyObject *DriveLoop_take_outbox(DriveLoop *self, PyObject *unused)

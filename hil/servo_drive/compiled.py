@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from hil import compiled, futex
 from hil.bus import wire
+from hil.bus.client import HilBus
 from hil.bus.shm import NEVER, WAKES
 from hil.canopen.node import HEARTBEAT_TIME, SDO_IDLE, TIME_EPS, NmtState
 from hil.canopen.pdo import INHIBIT_UNIT
@@ -85,20 +86,17 @@ class CompiledDriveLoop:
     @classmethod
     def build(cls, drive: ServoDrive) -> CompiledDriveLoop | None:
         """The compiled loop for ``drive``, or None where only the Python path runs."""
-        bus: Any = drive.bus
-        port = getattr(bus, "_port", None)
-        segment_ids: list[int] = getattr(bus, "_segment_ids", [])
-        if _loop is None or futex.native is None or port is None or not port.timed or not port.lockstep:
+        bus = drive.bus
+        if _loop is None or not isinstance(bus, HilBus) or drive.timebase is not bus:
             return None
-        if drive.timebase is not bus or getattr(bus, "_filter_locally", True):
-            return None
+        port = bus.loop_port()
         link = drive.link
-        if not isinstance(link, SegmentLink) or link.channel != MECH_SEGMENT or link.bus is not bus:
+        if port is None or not isinstance(link, SegmentLink) or link.channel != MECH_SEGMENT or link.bus is not bus:
             return None
-        names = {name: gseg for gseg, name in port.segment_names.items()}
-        if MECH_SEGMENT not in names:
+        can_gseg, mech_gseg = bus.segment_id(None), bus.segment_id(MECH_SEGMENT)
+        if can_gseg is None or mech_gseg is None:
             return None
-        return cls(drive, port, segment_ids[0], names[MECH_SEGMENT])
+        return cls(drive, port, can_gseg, mech_gseg)
 
     # -- the steady state ----------------------------------------------------------------------
     def _routes(self) -> list[tuple[int, tuple[int, int, bool], int]] | None:
@@ -155,7 +153,7 @@ class CompiledDriveLoop:
         port, c = self.port, self.loop
         if obstacle is None and not self._to_loop():
             obstacle = "a TPDO mapping the loop cannot pack"
-        got = port.handover([route for _, route, _ in routes]) if obstacle is None and routes is not None else None
+        got = port.hand_to_loop([route for _, route, _ in routes]) if obstacle is None and routes is not None else None
         if obstacle is None and got is None:
             obstacle = "frames queued for the Python path"
         if obstacle != self.last_obstacle:
@@ -164,10 +162,7 @@ class CompiledDriveLoop:
         if got is None:
             return False
         assert routes is not None and _loop is not None
-        targets, generation, outbox = got
-        if outbox:  # the Python path's frames of this instant: written now, ahead of the loop's
-            port.take_back(outbox, generation)
-            port.flush()
+        targets, generation = got
         for (kind, route, flags), frame_targets in zip(routes, targets, strict=True):
             c.route(kind, frame_targets, route[1], flags)
         try:

@@ -1,0 +1,109 @@
+/* The records a compiled node loop has pulled from its ring and not taken yet: RingPort's ready queue and
+ * future heap (hil/bus/ring.py), in C, for the loops on hil._native's C API (hil/servo_drive/_loop.c,
+ * hil/joint_card/_loop.c, hil/plant/_loop.c). Each loop orders what it pulls by its own rule; what it hands
+ * back goes to the port as RingPort.take_back takes it (lq_held). */
+#ifndef HIL_LOOP_QUEUE_H
+#define HIL_LOOP_QUEUE_H
+#include <Python.h>
+#include <string.h>
+
+#include "_native_api.h"
+
+#define LQ_MAX 32
+
+struct lq {
+    struct hil_record ready[LQ_MAX]; /* due by the client's instant, in the order taken */
+    int n_ready, next_ready;          /* next_ready: the first not taken yet */
+    struct hil_record later[LQ_MAX]; /* stamped after that instant: due at a later one */
+    int n_later;
+};
+
+static inline void lq_clear(struct lq *q) { q->n_ready = q->next_ready = q->n_later = 0; }
+
+/* The ring's records to ready[] (those due by ``held``) and later[]; the later ones now due join ready[]
+ * after them; the ones taken leave first. *first: where the records of this pull begin in ready[]. 0, or -1
+ * when more than fit or the slot was overrun: the Python path takes what is held. */
+static inline int lq_pull(const struct hil_native_api *api, char *base, long slot, int64_t held, struct lq *q,
+                          int *first)
+{
+    if (q->next_ready > 0) {
+        memmove(q->ready, q->ready + q->next_ready, sizeof q->ready[0] * (size_t)(q->n_ready - q->next_ready));
+        q->n_ready -= q->next_ready;
+        q->next_ready = 0;
+    }
+    *first = q->n_ready;
+    uint64_t n = api->pending(base, slot);
+    if (n == UINT64_MAX || n + (uint64_t)q->n_ready + (uint64_t)q->n_later > LQ_MAX)
+        return -1;
+    for (uint64_t k = 0; k < n; k++) {
+        struct hil_record r;
+        api->peek(base, slot, k, &r);
+        if (r.t > held)
+            q->later[q->n_later++] = r;
+        else
+            q->ready[q->n_ready++] = r;
+    }
+    api->take(base, slot, n);
+    for (int k = 0; k < q->n_later;) {
+        if (q->later[k].t <= held) {
+            q->ready[q->n_ready++] = q->later[k];
+            q->later[k] = q->later[--q->n_later];
+        } else {
+            k++;
+        }
+    }
+    return 0;
+}
+
+/* a record held for later is due by ``held`` */
+static inline int lq_due_later(const struct lq *q, int64_t held)
+{
+    for (int k = 0; k < q->n_later; k++)
+        if (q->later[k].t <= held)
+            return 1;
+    return 0;
+}
+
+/* RingPort._pending_wake: the instant of the first waking frame held for later (``never``: none) */
+static inline int64_t lq_pending_wake(const struct lq *q, int64_t never, long long wakes)
+{
+    int64_t first = never;
+    for (int k = 0; k < q->n_later; k++)
+        if ((q->later[k].flags & wakes) && (first == never || q->later[k].t < first))
+            first = q->later[k].t;
+    return first;
+}
+
+/* a record as RingPort holds one: (t, seq, arb, flags, dlc, gseg, sender, length, data) */
+static inline PyObject *lq_record(const struct hil_record *r)
+{
+    return Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq, (unsigned long)r->arb, r->flags,
+                         r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
+}
+
+/* (the records due and not taken, in order, the ones held for later), for RingPort.take_back; cleared */
+static inline PyObject *lq_held(struct lq *q)
+{
+    PyObject *due = PyList_New(0), *later = PyList_New(0);
+    for (int pass = 0; due != NULL && later != NULL && pass < 2; pass++) {
+        int from = pass ? 0 : q->next_ready, to = pass ? q->n_later : q->n_ready;
+        for (int k = from; k < to; k++) {
+            PyObject *rec = lq_record(pass ? &q->later[k] : &q->ready[k]);
+            if (rec == NULL || PyList_Append(pass ? later : due, rec) < 0) {
+                Py_XDECREF(rec);
+                Py_CLEAR(due);
+                break;
+            }
+            Py_DECREF(rec);
+        }
+    }
+    if (due == NULL || later == NULL) {
+        Py_XDECREF(due);
+        Py_XDECREF(later);
+        return NULL;
+    }
+    lq_clear(q);
+    return Py_BuildValue("(NN)", due, later);
+}
+
+#endif

@@ -1,7 +1,8 @@
 /* The records a compiled node loop has pulled from its ring and not taken yet: RingPort's ready queue and
  * future heap (hil/bus/ring.py), in C, for the loops on hil._native's C API (hil/servo_drive/_loop.c,
  * hil/joint_card/_loop.c, hil/plant/_loop.c). Each loop orders what it pulls by its own rule; what it hands
- * back goes to the port as RingPort.take_back takes it (lq_held). */
+ * back goes to the port as RingPort.take_back takes it (lq_held); its loop figures to hil.loopstats
+ * (lq_rows). */
 #ifndef HIL_LOOP_QUEUE_H
 #define HIL_LOOP_QUEUE_H
 #include <Python.h>
@@ -104,6 +105,21 @@ static inline PyObject *lq_held(struct lq *q)
     }
     lq_clear(q);
     return Py_BuildValue("(NN)", due, later);
+}
+
+/* a loop's figures of its last run(), [(instant, spent, done, late), ...] (hil.loopstats.record_rows's rows) */
+static inline PyObject *lq_rows(double (*rows)[3], const long long *late, int n)
+{
+    PyObject *list = PyList_New(n);
+    for (int k = 0; list != NULL && k < n; k++) {
+        PyObject *row = Py_BuildValue("(dddO)", rows[k][0], rows[k][1], rows[k][2], late[k] ? Py_True : Py_False);
+        if (row == NULL) {
+            Py_DECREF(list);
+            return NULL;
+        }
+        PyList_SET_ITEM(list, k, row);
+    }
+    return list;
 }
 
 #endif

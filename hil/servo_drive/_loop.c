@@ -803,17 +803,7 @@ static int DriveLoop_set_values(DriveLoop *self, PyObject *value, void *unused)
 
 static PyObject *DriveLoop_rows(DriveLoop *self, PyObject *unused)
 {
-    PyObject *list = PyList_New(self->n_rows);
-    for (int k = 0; list != NULL && k < self->n_rows; k++) {
-        PyObject *row = Py_BuildValue("(dddO)", self->rows[k][0], self->rows[k][1], self->rows[k][2],
-                                      self->rows_late[k] ? Py_True : Py_False);
-        if (row == NULL) {
-            Py_DECREF(list);
-            return NULL;
-        }
-        PyList_SET_ITEM(list, k, row);
-    }
-    return list;
+    return lq_rows(self->rows, self->rows_late, self->n_rows);
 }
 
 static PyGetSetDef DriveLoop_getset[] = {

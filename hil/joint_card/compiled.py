@@ -243,6 +243,7 @@ class CompiledCardLoop:
             card._publish_status(card._card_state(), status.F_CAN)
         if reason not in self._done and reason != _loop.R_STOPPED:
             self.handed += 1
+            log.debug("card %d: a sample handed back at _loop.c:%d", card.axis, c.why_line)
         return reason in self._done
 
     def _to_loop(self) -> None:

@@ -175,6 +175,8 @@ class CompiledDriveLoop:
         else:
             for instant, *_ in rows:
                 on_sample(instant)
+        if reason == _loop.R_STEP:  # where: a line of hil/servo_drive/_loop.c (a maintainer's clue)
+            log.debug("drive %d: a step handed back at _loop.c:%d", self.drive.node_id, c.why_line)
         return reason in self._done
 
     def _to_loop(self) -> bool:

@@ -107,6 +107,33 @@ static inline PyObject *lq_held(struct lq *q)
     return Py_BuildValue("(NN)", due, later);
 }
 
+/* route(kind, targets or None, arb, flags) of a loop that sends ``count`` kinds of frame: the frame of kind
+ * ``kind`` goes to ``targets`` (SharedBus.native_routes's) on segment ``gseg`` (None: it is not sent). The
+ * kind, or -1 with an exception set. */
+static inline long lq_route(const struct hil_native_api *api, PyObject *const *args, Py_ssize_t nargs, long count,
+                            long gseg, struct hil_frame *routes, int *routed)
+{
+    long kind;
+    if (nargs != 4 || (kind = PyLong_AsLong(args[0])) < 0 || kind >= count) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "route(kind, targets, arb, flags): kind out of range");
+        return -1;
+    }
+    routed[kind] = 0;
+    if (args[1] == Py_None)
+        return kind;
+    struct hil_frame *f = &routes[kind];
+    if (api->parse_targets(args[1], f) < 0)
+        return -1;
+    f->gseg = gseg;
+    f->arb = (uint32_t)PyLong_AsUnsignedLong(args[2]);
+    f->flags = PyLong_AsLong(args[3]);
+    if (PyErr_Occurred())
+        return -1;
+    routed[kind] = 1;
+    return kind;
+}
+
 /* a loop's figures of its last run(), [(instant, spent, done, late), ...] (hil.loopstats.record_rows's rows) */
 static inline PyObject *lq_rows(double (*rows)[3], const long long *late, int n)
 {

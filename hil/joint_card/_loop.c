@@ -923,25 +923,8 @@ static PyObject *CardLoop_take_outbox(CardLoop *self, PyObject *unused)
 /* route(kind, targets or None, arb, flags) */
 static PyObject *CardLoop_route(CardLoop *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    long kind;
-    if (nargs != 4 || (kind = PyLong_AsLong(args[0])) < 0 || kind >= K_COUNT) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "route(kind, targets, arb, flags): kind out of range");
+    if (lq_route(api, args, nargs, K_COUNT, self->can_gseg, self->route, self->routed) < 0)
         return NULL;
-    }
-    if (args[1] == Py_None) {
-        self->routed[kind] = 0;
-        Py_RETURN_NONE;
-    }
-    struct hil_frame *f = &self->route[kind];
-    if (api->parse_targets(args[1], f) < 0)
-        return NULL;
-    f->gseg = self->can_gseg;
-    f->arb = (uint32_t)PyLong_AsUnsignedLong(args[2]);
-    f->flags = PyLong_AsLong(args[3]);
-    if (PyErr_Occurred())
-        return NULL;
-    self->routed[kind] = 1;
     Py_RETURN_NONE;
 }
 

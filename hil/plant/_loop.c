@@ -353,21 +353,8 @@ static PyObject *PlantLoop_take_outbox(PlantLoop *self, PyObject *unused)
 /* route(k, targets, arb, flags): joint k's shaft frame */
 static PyObject *PlantLoop_route(PlantLoop *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    long k;
-    if (nargs != 4 || (k = PyLong_AsLong(args[0])) < 0 || k >= self->n) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "route(k, targets, arb, flags): k out of range");
+    if (lq_route(api, args, nargs, self->n, self->gseg, self->route, self->routed) < 0)
         return NULL;
-    }
-    struct hil_frame *f = &self->route[k];
-    if (api->parse_targets(args[1], f) < 0)
-        return NULL;
-    f->gseg = self->gseg;
-    f->arb = (uint32_t)PyLong_AsUnsignedLong(args[2]);
-    f->flags = PyLong_AsLong(args[3]);
-    if (PyErr_Occurred())
-        return NULL;
-    self->routed[k] = 1;
     Py_RETURN_NONE;
 }
 

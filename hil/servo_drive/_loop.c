@@ -660,25 +660,11 @@ static PyObject *DriveLoop_take_outbox(DriveLoop *self, PyObject *unused)
 /* route(kind, targets or None, arb, flags): the frame kind's route (hil/_native_api.h parse_targets) */
 static PyObject *DriveLoop_route(DriveLoop *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    long kind;
-    if (nargs != 4 || (kind = PyLong_AsLong(args[0])) < 0 || kind >= K_COUNT) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "route(kind, targets, arb, flags): kind out of range");
+    /* the torque frame on the mechanics' segment, the rest on the bus */
+    long gseg = nargs > 0 && PyLong_Check(args[0]) && PyLong_AsLong(args[0]) == K_TORQUE ? self->mech_gseg
+                                                                                          : self->can_gseg;
+    if (lq_route(api, args, nargs, K_COUNT, gseg, self->route, self->routed) < 0)
         return NULL;
-    }
-    struct hil_frame *f = &self->route[kind];
-    if (args[1] == Py_None) {
-        self->routed[kind] = 0;
-        Py_RETURN_NONE;
-    }
-    if (api->parse_targets(args[1], f) < 0)
-        return NULL;
-    f->gseg = kind == K_TORQUE ? self->mech_gseg : self->can_gseg;
-    f->arb = (uint32_t)PyLong_AsUnsignedLong(args[2]);
-    f->flags = PyLong_AsLong(args[3]);
-    if (PyErr_Occurred())
-        return NULL;
-    self->routed[kind] = 1;
     Py_RETURN_NONE;
 }
 

@@ -55,9 +55,11 @@ INTEGER_FORMATS = "bBhHiIqQ"
 class CompiledDriveLoop:
     """Runs a :class:`~hil.servo_drive.drive.ServoDrive`'s steady-state steps in ``_loop.DriveLoop``."""
 
-    def __init__(self, drive: ServoDrive, port: Any, can_gseg: int, mech_gseg: int) -> None:
+    def __init__(self, drive: ServoDrive, port: Any, can_gseg: int, mech_gseg: int,
+                 late_after: float = math.inf) -> None:
         assert _loop is not None
         self.drive = drive
+        self.late_after = late_after  # a sample ending this long after its SYNC is late (the LoopStats' figure)
         self.port = port
         self.can_gseg = can_gseg
         self.mech_gseg = mech_gseg
@@ -84,7 +86,7 @@ class CompiledDriveLoop:
         self.handed = 0
 
     @classmethod
-    def build(cls, drive: ServoDrive) -> CompiledDriveLoop | None:
+    def build(cls, drive: ServoDrive, late_after: float = math.inf) -> CompiledDriveLoop | None:
         """The compiled loop for ``drive``, or None where only the Python path runs."""
         bus = drive.bus
         if _loop is None or not isinstance(bus, HilBus) or drive.timebase is not bus:
@@ -96,7 +98,7 @@ class CompiledDriveLoop:
         can_gseg, mech_gseg = bus.segment_id(None), bus.segment_id(MECH_SEGMENT)
         if can_gseg is None or mech_gseg is None:
             return None
-        return cls(drive, port, can_gseg, mech_gseg)
+        return cls(drive, port, can_gseg, mech_gseg, late_after)
 
     # -- the steady state ----------------------------------------------------------------------
     def _routes(self) -> list[tuple[int, tuple[int, int, bool], int]] | None:
@@ -225,7 +227,7 @@ class CompiledDriveLoop:
                      "speed_monitor_scale"):
             setattr(c, name, float(getattr(p, name)))
         c.following_error_time = float(p.following_error_time)
-        c.late_after = self._late_after
+        c.late_after = self.late_after
         for name, owner, attr in self._state():
             setattr(c, name, getattr(owner, attr))
         latest = link._latest
@@ -235,8 +237,6 @@ class CompiledDriveLoop:
         c.has_last_sync = d._last_sync is not None
         c.last_sync = d._last_sync or 0.0
         return True
-
-    _late_after = math.inf  # set by ServoDrive.run from its LoopStats
 
     def _from_loop(self, routes: list[tuple[int, tuple[int, int, bool], int]], targets: list[Any],
                    generation: int) -> None:

@@ -11,6 +11,7 @@ physics (:mod:`hil.servo_drive.amplifier`) live in modules of their own.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 from collections.abc import Callable
@@ -154,10 +155,8 @@ class ServoDrive(DriveNode):
             on_wake, on_sample = loop.begin, loop.end
         tb = self.timebase
         end = None if duration is None else tb.now() + duration
-        fast = CompiledDriveLoop.build(self) if compiled else None
-        if fast is not None and loop is not None:
-            fast._late_after = loop.late_after
-        self.fast = fast
+        late_after = loop.late_after if loop is not None else math.inf
+        self.fast = fast = CompiledDriveLoop.build(self, late_after) if compiled else None
         now = None
         while not self._stopped and (end is None or tb.now() < end):
             if fast is not None and self.started and fast.run(end, on_sample, loop):

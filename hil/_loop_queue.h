@@ -6,6 +6,7 @@
 #ifndef HIL_LOOP_QUEUE_H
 #define HIL_LOOP_QUEUE_H
 #include <Python.h>
+#include <errno.h>
 #include <string.h>
 
 #include "_native_api.h"
@@ -105,6 +106,33 @@ static inline PyObject *lq_held(struct lq *q)
     }
     lq_clear(q);
     return Py_BuildValue("(NN)", due, later);
+}
+
+/* One wait of a loop in lock-step time (RingPort.wait_lockstep): ``frames`` (n) are written with the block
+ * until bus ns ``wake`` (or the first waking frame held for later), then it sleeps while blocked; *held
+ * gets the clock it woke at, *written whether the frames went out (the caller's outbox is then empty,
+ * whatever follows). 0; 1 when the frames cannot take the fast path (nothing written, not blocked: the
+ * Python path writes them); -1 with an exception set (a lock error, alive() or a signal handler raised). */
+static inline int lq_wait(const struct hil_native_api *api, char *base, uint32_t tid, long slot, int64_t wake,
+                          const struct lq *q, int64_t never, long long wakes, uint32_t generation,
+                          struct hil_frame *frames, int n, PyObject *alive, int64_t *held, int *written)
+{
+    uint32_t blocked = 0, expected = 0, word = 0;
+    *written = 0;
+    int status = api->block(base, tid, slot, wake, lq_pending_wake(q, never, wakes), generation, frames, n, &blocked,
+                            &expected, &word);
+    if (status < 0)
+        return 1;
+    if (status > 0) {
+        errno = status;
+        PyErr_SetFromErrno(PyExc_OSError);
+        return -1;
+    }
+    *written = 1;
+    if (blocked && api->sleep_on_clock(base, slot, expected, word, alive) < 0)
+        return -1;
+    *held = api->now_ns(base);
+    return PyErr_CheckSignals() < 0 ? -1 : 0;
 }
 
 /* route(kind, targets or None, arb, flags) of a loop that sends ``count`` kinds of frame: the frame of kind

@@ -463,22 +463,13 @@ static int receive(CardLoop *c, PyObject *alive, double deadline)
         frames[k].len = c->out[k].len;
         frames[k].dlc = c->out[k].len;
     }
-    uint32_t blocked = 0, expected = 0, word = 0;
-    int status = api->block(c->base, c->tid, c->index_slot, wake, lq_pending_wake(&c->q, c->never, c->wakes_flag), c->generation, frames, c->n_out,
-                            &blocked, &expected, &word);
-    if (status < 0)
-        return -(10 + R_BLOCK);
-    if (status > 0) {
-        errno = status;
-        PyErr_SetFromErrno(PyExc_OSError);
-        return -1;
-    }
-    c->n_out = 0;
-    if (blocked && api->sleep_on_clock(c->base, c->index_slot, expected, word, alive) < 0)
-        return -1;
-    c->held_ns = api->now_ns(c->base);
-    if (PyErr_CheckSignals() < 0)
-        return -1;
+    int written;
+    int status = lq_wait(api, c->base, c->tid, c->index_slot, wake, &c->q, c->never, c->wakes_flag, c->generation,
+                         frames, c->n_out, alive, &c->held_ns, &written);
+    if (written)
+        c->n_out = 0;
+    if (status != 0)
+        return status < 0 ? -1 : -(10 + R_BLOCK);
     if ((api->pending(c->base, c->index_slot) || lq_due_later(&c->q, c->held_ns)) && pull(c) < 0)
         return -(10 + R_BEFORE_SYNC);
     return c->q.next_ready < c->q.n_ready;

@@ -192,22 +192,13 @@ static int wait_boundary(PlantLoop *p, PyObject *alive, double deadline)
                 frames[nf].dlc = SHAFT_SIZE;
                 nf++;
             }
-        uint32_t blocked = 0, expected = 0, word = 0;
-        int status = api->block(p->base, p->tid, p->index_slot, wake, lq_pending_wake(&p->queue, p->never, p->wakes_flag), p->generation, frames, nf,
-                                &blocked, &expected, &word);
-        if (status < 0)
-            return -(10 + R_BLOCK);
-        if (status > 0) {
-            errno = status;
-            PyErr_SetFromErrno(PyExc_OSError);
-            return -1;
-        }
-        p->has_out = 0;
-        if (blocked && api->sleep_on_clock(p->base, p->index_slot, expected, word, alive) < 0)
-            return -1;
-        p->held_ns = api->now_ns(p->base);
-        if (PyErr_CheckSignals() < 0)
-            return -1;
+        int written;
+        int status = lq_wait(api, p->base, p->tid, p->index_slot, wake, &p->queue, p->never, p->wakes_flag,
+                             p->generation, frames, nf, alive, &p->held_ns, &written);
+        if (written)
+            p->has_out = 0;
+        if (status != 0)
+            return status < 0 ? -1 : -(10 + R_BLOCK);
     }
 }
 

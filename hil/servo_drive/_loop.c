@@ -575,25 +575,17 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
             int64_t wake = self->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
             struct hil_frame frames[OUT_MAX];
             int nf = outbox(self, &self->st, frames);
-            uint32_t blocked = 0, expected = 0, word = 0;
-            int64_t pending = lq_pending_wake(&self->q, self->never, self->wakes_flag);
-            int status = api->block(self->base, self->tid, self->index_slot, wake, pending, self->generation, frames,
-                                    nf, &blocked, &expected, &word);
-            if (status < 0) {
+            int written;
+            int status = lq_wait(api, self->base, self->tid, self->index_slot, wake, &self->q, self->never,
+                                 self->wakes_flag, self->generation, frames, nf, alive, &self->held_ns, &written);
+            if (written)
+                self->st.n_out = 0;
+            if (status < 0)
+                return NULL;
+            if (status > 0) {
                 reason = R_BLOCK;
                 break;
             }
-            if (status > 0) {
-                errno = status;
-                PyErr_SetFromErrno(PyExc_OSError);
-                return NULL;
-            }
-            self->st.n_out = 0;
-            if (blocked && api->sleep_on_clock(self->base, self->index_slot, expected, word, alive) < 0)
-                return NULL;
-            self->held_ns = api->now_ns(self->base);
-            if (PyErr_CheckSignals() < 0)
-                return NULL;
             if (lq_pull(api, self->base, self->index_slot, self->held_ns, &self->q, &first) < 0) {
                 self->why_line = __LINE__;
                 reason = R_STEP;

@@ -72,6 +72,11 @@ class Periodic:
         self.period = period
         self.on_frame = on_frame
         self.origin = timebase.now() if start is None else start
+        # the grid in whole nanoseconds, the bus clock's unit: origin + index * period in floating point
+        # lands a nanosecond off the boundary for some indices (then a frame sent at the boundary is
+        # stamped after a SYNC of the same instant, and its reader takes it a period late)
+        self.origin_ns = round(self.origin * 1e9)
+        self.period_ns = round(period * 1e9)
         self.index = 0
         self.missed = 0
         #: a grid that takes no frames on a hil bus sleeps in one call (HilBus.sleep_until)
@@ -79,7 +84,7 @@ class Periodic:
             timebase, "sleep_until", None)
 
     def deadline(self, index: int) -> float:
-        return self.origin + index * self.period
+        return (self.origin_ns + index * self.period_ns) / 1e9
 
     def wait(self) -> int:
         """Block until the next boundary, dispatching frames; returns the boundary's index."""

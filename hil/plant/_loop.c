@@ -48,6 +48,7 @@ typedef struct {
     int has_out;
     /* constants */
     double origin, period, max_torque;
+    long long origin_ns, period_ns; /* Periodic's grid in whole nanoseconds */
     long long lost_after;
     /* state */
     long long index, missed, check_after, heard[MAX_JOINTS], has_heard[MAX_JOINTS];
@@ -247,7 +248,7 @@ static PyObject *PlantLoop_run(PlantLoop *self, PyObject *const *args, Py_ssize_
             missed = late - target;
             target = late;
         }
-        double deadline = self->origin + (double)target * self->period;
+        double deadline = (double)(self->origin_ns + target * self->period_ns) / 1e9; /* Periodic.deadline */
         int r = wait_boundary(self, alive, deadline);
         if (r == -1)
             goto fail;
@@ -383,7 +384,7 @@ static PyObject *PlantLoop_rows(PlantLoop *self, PyObject *unused)
 #define M(name, type) {#name, type, offsetof(PlantLoop, name), 0, NULL}
 static PyMemberDef PlantLoop_members[] = {
     M(held_ns, T_LONGLONG), M(wakes_flag, T_LONGLONG), M(reject_flags, T_LONGLONG), M(gseg, T_LONG),
-    M(origin, T_DOUBLE), M(period, T_DOUBLE), M(max_torque, T_DOUBLE), M(lost_after, T_LONGLONG),
+    M(origin, T_DOUBLE), M(period, T_DOUBLE), M(origin_ns, T_LONGLONG), M(period_ns, T_LONGLONG), M(max_torque, T_DOUBLE), M(lost_after, T_LONGLONG),
     M(index, T_LONGLONG), M(missed, T_LONGLONG), M(check_after, T_LONGLONG), M(periods, T_LONGLONG),
     M(overruns, T_LONGLONG), M(torque_frames, T_LONGLONG), M(compute_s, T_DOUBLE), M(compute_max_s, T_DOUBLE),
     M(tail_index, T_LONGLONG), M(tail_before, T_LONGLONG), M(tail_missed, T_LONGLONG), M(tail_t0, T_DOUBLE), M(late_after, T_DOUBLE),

@@ -116,6 +116,7 @@ class CompiledPlantLoop:
         assert periodic is not None
         c.held_ns = self.port.now_ns()
         c.origin, c.period = periodic.origin, periodic.period
+        c.origin_ns, c.period_ns = periodic.origin_ns, periodic.period_ns
         c.index, c.missed, c.check_after = periodic.index, periodic.missed, p._check_after
         c.late_after = p.period
         for k, joint in enumerate(p.axis_of_joint):

@@ -43,3 +43,4 @@ def test_periodic_in_lockstep_is_exact(start_bus: BusFactory) -> None:
 def test_periodic_rejects_a_bad_period() -> None:
     with can.Bus(interface="virtual", channel="p2") as bus, pytest.raises(ValueError):
         Periodic(timebase_for(bus), 0.0)
+

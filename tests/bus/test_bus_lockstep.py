@@ -185,9 +185,10 @@ def test_a_grid_that_takes_no_frames_sleeps_in_one_call_and_keeps_the_same_insta
             ctl.request("release")
         got = []
         for k in range(1, 11):
-            while (msg := plain.recv_until(k * 0.001)) is not None:  # type: ignore[attr-defined]
+            deadline = k * 1_000_000 / 1e9  # the grid in whole nanoseconds, as Periodic computes it
+            while (msg := plain.recv_until(deadline)) is not None:  # type: ignore[attr-defined]
                 got.append((msg.arbitration_id, round(msg.timestamp * 1e6)))
-            seen["plain"].append((k * 0.001, plain.now()))  # type: ignore[attr-defined]
+            seen["plain"].append((deadline, plain.now()))  # type: ignore[attr-defined]
         thread.join(timeout=10)
         assert seen["fast"] == seen["plain"] and len(seen["fast"]) == 10, seen
         # each instant's frame went out with the next wait, stamped at its instant plus the quantum

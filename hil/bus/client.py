@@ -511,8 +511,10 @@ class HilBus(can.BusABC):
         return port
 
     def segment_id(self, channel: str | None) -> int | None:
-        """hil only: the bus-wide id of segment ``channel`` (None: this client's first, the bus itself), None
-        for a segment this client did not join."""
+        """hil only: the bus-wide id of segment ``channel`` (None: this client's first, the bus itself) on the
+        ring transport; None for a segment this client did not join, and on the relay transport."""
+        if self._port is None:  # the relay transport: no ring, no bus-wide segment ids
+            return None
         segment = self._segment_index.get(channel) if channel is not None else 0
         return None if segment is None or segment >= len(self._segment_ids) else self._segment_ids[segment]
 

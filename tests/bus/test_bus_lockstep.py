@@ -203,3 +203,23 @@ def test_a_grid_that_takes_no_frames_sleeps_in_one_call_and_keeps_the_same_insta
         assert c.sleep_until(start + 0.002) is True  # type: ignore[attr-defined]
         assert c.now() == pytest.approx(start + 0.002)  # type: ignore[attr-defined]
         assert c.sleep_until(c.now()) is False  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("transport", ["ring", "relay"])
+def test_a_compiled_node_loop_runs_on_a_timed_ring_client_only(start_bus: BusFactory, transport: str) -> None:
+    """HilBus.loop_port and segment_id, what the compiled node loops are built on: a timed lock-step client
+    of the ring transport has both; an untimed client has no loop port; the relay transport neither (the
+    nodes there take their Python paths, and must start)."""
+    from hil import futex
+
+    name = start_bus("--mode", "lockstep", "--hold", "--transport", transport)
+    with can.Bus(interface="hil", channel=name, timed=True, extra_segments="mech") as timed, \
+            can.Bus(interface="hil", channel=name) as untimed:
+        assert untimed.loop_port() is None  # type: ignore[attr-defined]
+        ids = (timed.segment_id(None), timed.segment_id("mech"))  # type: ignore[attr-defined]
+        if transport == "relay":
+            assert timed.loop_port() is None and ids == (None, None)  # type: ignore[attr-defined]
+        else:
+            assert (timed.loop_port() is not None) == (futex.native is not None)  # type: ignore[attr-defined]
+            assert None not in ids and ids[0] != ids[1]
+            assert timed.segment_id("amp") is None  # type: ignore[attr-defined]

@@ -42,7 +42,8 @@ import can
 from hil import futex
 from hil.bus import shm, wire
 from hil.bus.modes import TimeMode
-from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError, Ticks
+from hil.bus.ring import DEFAULT_POLL, OverrunError, RingPort, SendTimeoutError
+from hil.bus.ring_loops import Ticks
 from hil.bus.shared_bus import SharedBus
 from hil.bus.spec import DEFAULT_SYSTEM
 from hil.bus.wire import HEADER, Kind

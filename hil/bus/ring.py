@@ -33,7 +33,7 @@ import functools
 import heapq
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -41,6 +41,7 @@ import can
 from hil import futex
 from hil.bus import shm, wire
 from hil.bus.faults import FaultAction
+from hil.bus.ring_loops import LoopHandover
 from hil.bus.shared_bus import Filters, SharedBus, store_filters
 from hil.bus.shm import ACCEPT_ALL, LOCKSTEP, NEVER, RECORD, RECORD_SIZE, RING_RECORDS, WAKES
 from hil.bus.wire import ERROR_FRAME, ERROR_FRAME_ID, EXTENDED
@@ -53,8 +54,6 @@ _REALTIME_POLICIES = frozenset({os.SCHED_FIFO, os.SCHED_RR})
 #: how long an untimed, non-real-time client watches its ring before it sleeps (HilBus ``poll=``)
 DEFAULT_POLL = float(os.environ.get("HIL_BUS_POLL_US", "50")) * 1e-6
 OUTBOX = 32  # frames a timed client holds until its wait (hil/_native.c block() takes at most this many)
-#: RingPort.ticks: (instants done, slept, the counter's last value, (bus ns, woke, done) of each instant)
-Ticks = tuple[int, bool, int, list[tuple[int, float, float]]]
 
 _native = futex.native
 _REAL_TIME_POLICIES = frozenset(getattr(os, name) for name in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, name))
@@ -81,7 +80,7 @@ class SendTimeoutError(Exception):
     """A receiver's ring stayed full for the whole of a send's timeout (nothing was sent)."""
 
 
-class RingPort:
+class RingPort(LoopHandover):
     """One client's end of the shared bus: its slot, its ring, its place in the clock."""
 
     def __init__(self, shared: SharedBus, slot: int, segment_names: dict[int, str], timed: bool,
@@ -407,100 +406,6 @@ class RingPort:
             return False
         self.held_ns = now
         return True
-
-    def ticks(self, gseg: int, arb: int, flags: int, data: bytes, first_ns: int, period_ns: int, count: int,
-              until: float | None, counter: int, value: int) -> Ticks | None:
-        """``count`` instants of a grid in one C call (hil._native ``ticks``, the SYNC producer's lock-step
-        loop): at each, :meth:`sleep_until` its instant, then send the frame (it goes with the next wait).
-        (instants done, slept, value, rows): ``slept``: the next instant's sleep is done but frames came
-        for the Python path to take before it sends; ``value``: the counter's last byte; rows (bus ns,
-        woke, done) per instant. None where only the Python path runs (frames ready or delayed)."""
-        if _native is None or self.ready or self._future or self.closed_reason:
-            return None
-        shared = self.shared
-        route = (gseg, arb, bool(flags & EXTENDED))
-        if route not in shared.native_routes:
-            shared.acquire()
-            try:
-                shared.refresh()
-                shared.route(gseg, arb, route[2], self.index)
-            finally:
-                shared.release()
-        targets = shared.native_routes.get(route)
-        if targets is None:
-            return None
-        generation = shared.native_generation
-        if self._outbox and self._outbox_generation != generation:
-            self.flush()
-        outbox, self._outbox = self._outbox, []
-        held = self.held_ns
-        now = self.now_ns()
-        self.held_ns = None
-        done, wrote, pending, slept, value, rows = _native.ticks(
-            shared.base, _get_native_id(), self.index, generation, outbox, (targets, gseg, arb, flags, len(data), data),
-            first_ns, period_ns, count, until, self._alive, counter, value, now)
-        if not wrote:  # nothing was written: the Python path's frames wait for its own wait
-            self._outbox = outbox
-        self.held_ns = int(self.header.now_ns) if wrote else held
-        if pending:
-            last = bytes([value]) + data[1:] if counter > 0 else data
-            self._outbox.append((targets, gseg, arb, flags, len(last), last))
-            self._outbox_generation = generation
-        return done, slept, value, rows
-
-    # -- a compiled node loop's hand-over (hil/uniq/_fast.c) -----------------------------------
-    def handover(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int, list[tuple[Any, ...]]] | None:
-        """A compiled loop takes over this client's waits: the native targets of ``routes`` ((segment,
-        identifier, extended) each), their routing generation, and the frames of this instant the client
-        sent and has not written (it writes them with its first wait; the outbox is empty after). None
-        when the Python path must go on: frames ready or delayed, the client closed. A route not built
-        yet is built here, as the first Python send of its frame would build it."""
-        if self.ready or self._future or self.closed_reason:
-            return None
-        shared = self.shared
-        if any(route not in shared.native_routes for route in routes):
-            shared.acquire()
-            try:
-                shared.refresh()
-                for gseg, arb, extended in routes:
-                    shared.route(gseg, arb, extended, self.index)
-            finally:
-                shared.release()
-        routes_now = shared.native_routes
-        targets = [routes_now.get(route) for route in routes]
-        if any(t is None for t in targets):
-            return None
-        generation = shared.native_generation
-        if self._outbox and self._outbox_generation != generation:
-            self.flush()
-        outbox, self._outbox = self._outbox, []
-        return targets, generation, outbox
-
-    def hand_to_loop(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int] | None:
-        """:meth:`handover` for a loop that starts with no frame of its own: the frames of this instant the
-        Python path sent are written now, ahead of the loop's. (targets, generation) or None."""
-        got = self.handover(routes)
-        if got is None:
-            return None
-        targets, generation, outbox = got
-        if outbox:
-            self.take_back(outbox, generation)
-            self.flush()
-        return targets, generation
-
-    def take_back(self, outbox: list[tuple[Any, ...]], generation: int, due: Sequence[tuple[Any, ...]] = (),
-                  later: Sequence[tuple[Any, ...]] = ()) -> None:
-        """The compiled loop hands the client back: the frames of this instant it has not written (they go
-        with the next wait), and the records it pulled and did not take, due now or later (the ready
-        queue in the lock-step order, the future heap)."""
-        if outbox:
-            self._outbox = outbox
-            self._outbox_generation = generation
-        if due or later:
-            self.shared.fresh_order()
-            self.ready.extend(sorted(due, key=self._key))  # as _pull orders what it pulls
-            for rec in later:
-                heapq.heappush(self._future, (*self._key(rec), rec))
 
     def _wait_python(self, wake_at: int) -> None:
         """:meth:`wait_lockstep` without hil._native: the same steps under the lock, in Python."""

@@ -10,11 +10,13 @@ reads also goes through the declared layout; which PDO carries what is found by 
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Any
 
 import can
 
+from hil.canopen.pdo import RPDO_COMM
 from hil.canopen.protocol import POWER_UP, Command, CommObject, NmtCommand, NmtState, State, cob_id, state_of
 from hil.conformance.declaration import Object
 from hil.conformance.layouts import Layouts
@@ -23,6 +25,7 @@ from hil.conformance.tester import (
     SYNC_ID,
     CheckTimeout,
     CyclicMaster,
+    SdoAborted,
     Tester,
     limit,
     time_scale,
@@ -38,6 +41,7 @@ HB_PRE_OPERATIONAL, HB_BOOT_UP = int(NmtState.PRE_OPERATIONAL), int(NmtState.INI
 CYCLE_PERIOD = int(CommObject.CYCLE_PERIOD)
 HEARTBEAT_TIME = int(CommObject.HEARTBEAT_TIME)
 QUICK_STOP_OPTION = int(Object.QUICK_STOP_OPTION)
+ERROR_CODE = int(Object.ERROR_CODE)
 
 # controlwords of the CiA 402 device control commands (the protocol's table)
 CW_DISABLE_VOLTAGE = Command.DISABLE_VOLTAGE.controlword
@@ -48,6 +52,12 @@ CW_ENABLE = Command.ENABLE_OPERATION.controlword
 CW_FAULT_RESET = Command.FAULT_RESET.controlword
 
 # from SWITCH ON DISABLED to each state: the controlwords, in order, and the state each one gives
+# How late the suite's RPDOs may come before a drive's deadline (0x1400+n:5) trips: the suite's master
+# is a thread on a shared host, not a card's timer. At least this many of its periods, and at least
+# this long: a CI guest has stalled it for more than the default 50 ms (EMCY set-up, 2026-12-18).
+DEADLINE_PERIODS = 50
+DEADLINE_FLOOR = 0.25  # s
+
 _POWER_UP = tuple((command.controlword, state) for command, state in POWER_UP)
 PATHS: dict[State, tuple[tuple[int, State], ...]] = {
     State.SWITCH_ON_DISABLED: (),
@@ -156,6 +166,16 @@ class DriveProbe:
         self.tester.nmt(NMT_START, self.node)
         self.master.start()
 
+    def widen_rpdo_deadlines(self) -> None:
+        """Each monitored RPDO deadline (0x1400..0x1403 sub 5, where set) to at least DEADLINE_PERIODS
+        periods and DEADLINE_FLOOR: a timeout then means the RPDOs stopped, not that the suite stalled."""
+        wanted = min(round(max(DEADLINE_PERIODS * self.period, DEADLINE_FLOOR) * 1000), 0xFFFF)
+        for comm in range(RPDO_COMM, RPDO_COMM + 4):
+            with contextlib.suppress(SdoAborted):  # no such PDO or sub-index: nothing monitored there
+                current = self.tester.read_int(self.node, comm, 5)
+                if 0 < current < wanted:
+                    self.tester.write_int(self.node, comm, 5, wanted, 2)
+
     def stop_master(self) -> None:
         self.master.stop()
         if self.master.error is not None:
@@ -263,7 +283,14 @@ class DriveProbe:
             reached, word = self.apply(cw, state)
             if reached is not state:
                 raise AssertionError(f"node {self.node}: setting up {target.label}: controlword 0x{cw:04X} gave "
-                                     f"statusword 0x{word:04X}, expected {state.label}")
+                                     f"statusword 0x{word:04X}{self._error_text()}, expected {state.label}")
+
+    def _error_text(self) -> str:
+        """The drive's error code (0x603F), for a message: why it faulted."""
+        try:
+            return f" (error code 0x{self.tester.read_int(self.node, ERROR_CODE):04X})"
+        except (SdoAborted, CheckTimeout):
+            return ""
 
     def heartbeat_id(self) -> int:
         return cob_id(HEARTBEAT_BASE, self.node)

@@ -57,9 +57,8 @@ del S
 def mastered(drive: DriveProbe) -> Iterator[DriveProbe]:
     """The drive in OPERATIONAL with the suite as its cyclic master; quick stop option 6 (stay in QUICK
     STOP ACTIVE), so transitions 12 and 16 can be taken. An RPDO deadline the drive monitors
-    (0x1400+n:5, CiA 301) is widened to DEADLINE_PERIODS of the suite's period first, in PRE-OPERATIONAL:
-    the suite's master is a thread on a shared host, not a card's timer."""
-    widen_rpdo_deadlines(drive)
+    (0x1400+n:5, CiA 301) is widened first, in PRE-OPERATIONAL (:meth:`DriveProbe.widen_rpdo_deadlines`)."""
+    drive.widen_rpdo_deadlines()
     drive.start_master()
     try:
         with contextlib.suppress(SdoAborted):  # if refused, the transition 12 / 16 checks show what it does
@@ -67,19 +66,6 @@ def mastered(drive: DriveProbe) -> Iterator[DriveProbe]:
         yield drive
     finally:
         drive.stop_master()
-
-
-DEADLINE_PERIODS = 50  # periods an RPDO may be late: as long as the SYNC-loss timer of the 0x200A rule allowed a stall
-
-
-def widen_rpdo_deadlines(drive: DriveProbe) -> None:
-    """Each monitored RPDO deadline (0x1400..0x1403 sub 5, where set) to at least DEADLINE_PERIODS periods."""
-    wanted = round(DEADLINE_PERIODS * drive.period * 1000)
-    for comm in range(0x1400, 0x1404):
-        with contextlib.suppress(SdoAborted):  # no such PDO or sub-index: nothing monitored there
-            current = drive.tester.read_int(drive.node, comm, 5)
-            if 0 < current < wanted:
-                drive.tester.write_int(drive.node, comm, 5, min(wanted, 0xFFFF), 2)
 
 
 def servo_off(drive: DriveProbe) -> None:

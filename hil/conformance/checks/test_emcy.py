@@ -43,6 +43,7 @@ def scenario(drive: DriveProbe, hil_config: Config) -> Iterator[Scenario]:
         pytest.skip("the EMCY event of these cases is the CiA 402 command timeout: not in profile 301")
     tester = drive.tester
     is_emcy = tester.is_id(EMCY_BASE + drive.node)
+    drive.widen_rpdo_deadlines()  # the timeout comes when the suite stops its RPDOs, not when it stalls
     drive.start_master()
     try:
         drive.go(State.OPERATION_ENABLED)

@@ -108,19 +108,24 @@ static inline PyObject *lq_held(struct lq *q)
     return Py_BuildValue("(NN)", due, later);
 }
 
-/* One wait of a loop in lock-step time (RingPort.wait_lockstep): ``frames`` (n) are written with the block
- * until bus ns ``wake`` (or the first waking frame held for later), then it sleeps while blocked; *held
- * gets the clock it woke at, *written whether the frames went out (the caller's outbox is then empty,
- * whatever follows). 0; 1 when the frames cannot take the fast path (nothing written, not blocked: the
- * Python path writes them); -1 with an exception set (a lock error, alive() or a signal handler raised). */
+/* One wait of a loop (RingPort.wait_lockstep, or RingPort.wait_wall on a paced bus): ``frames`` (n) are written
+ * with it; it lasts until bus ns ``wake`` or the first waking frame (one held for later included), and *held
+ * gets the bus clock it woke at; *written whether the frames went out (the caller's outbox is then empty,
+ * whatever follows). 0; 1 when the frames cannot take the fast path (nothing written, no wait: the Python
+ * path writes them); -1 with an exception set (a lock error, alive() or a signal handler raised). */
 static inline int lq_wait(const struct hil_native_api *api, char *base, uint32_t tid, long slot, int64_t wake,
                           const struct lq *q, int64_t never, long long wakes, uint32_t generation,
                           struct hil_frame *frames, int n, PyObject *alive, int64_t *held, int *written)
 {
     uint32_t blocked = 0, expected = 0, word = 0;
     *written = 0;
-    int status = api->block(base, tid, slot, wake, lq_pending_wake(q, never, wakes), generation, frames, n, &blocked,
-                            &expected, &word);
+    int64_t pending = lq_pending_wake(q, never, wakes);
+    int paced = !api->lockstep(base);
+    int status = paced ? api->wait_wall(base, tid, slot, pending != never && pending < wake ? pending : wake,
+                                        generation, frames, n, alive, held)
+                       : api->block(base, tid, slot, wake, pending, generation, frames, n, &blocked, &expected, &word);
+    if (status == -1 && paced)
+        return -1;
     if (status < 0)
         return 1;
     if (status > 0) {
@@ -129,6 +134,8 @@ static inline int lq_wait(const struct hil_native_api *api, char *base, uint32_t
         return -1;
     }
     *written = 1;
+    if (paced)
+        return 0;
     if (blocked && api->sleep_on_clock(base, slot, expected, word, alive) < 0)
         return -1;
     *held = api->now_ns(base);

@@ -613,13 +613,74 @@ static void hil_take(char *base, long index, uint64_t n)
     U64(s, off[S_TAIL]) = U64(s, off[S_TAIL]) + n;
 }
 
+/* The paced wait (struct hil_native_api's wait_wall): the frames written as RingPort.send writes a paced
+ * client's, then RingPort.wait_wall's sleep on the slot's futex, to an absolute deadline. */
+static int hil_wait_wall(char *base, uint32_t tid, long index, int64_t wake_at, uint32_t generation,
+                         struct hil_frame *f, int n, PyObject *alive, int64_t *now)
+{
+    uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
+    int err = bus_lock(word, tid);
+    if (err)
+        return err;
+    int wake[WAKE_MAX], nwake = 0;
+    int ok = n ? frames_ok(base, index, generation, f, n) : 0;
+    if (ok) {
+        bus_unlock(word, tid);
+        return ok;
+    }
+    for (int i = 0; i < n; i++)
+        write_frame(base, index, 0, &f[i], wake, &nwake);
+    char *s = SLOT(base, index);
+    int64_t epoch = I64(base, off[H_EPOCH]);
+    int sleep = U64(s, off[S_HEAD]) == U64(s, off[S_TAIL]) && !U32(s, off[S_OVERRUN]) &&
+                monotonic_ns() - epoch < wake_at;
+    uint32_t expected = 0;
+    if (sleep) {
+        U32(s, off[S_WAITING]) = 1;
+        expected = U32(s, off[S_FUTEX]);
+    }
+    bus_unlock(word, tid);
+    wake_slots(base, wake, nwake, (int)index, NULL);
+    uint32_t *futex = (uint32_t *)(s + off[S_FUTEX]);
+    while (sleep && U32(s, off[S_FUTEX]) == expected) {
+        int64_t t = monotonic_ns();
+        if (t - epoch >= wake_at)
+            break;
+        int64_t until = epoch + wake_at, watch = t + 500000000LL; /* alive() every half second */
+        int watching = watch < until;
+        if (watching)
+            until = watch;
+        struct timespec ts = {(time_t)(until / 1000000000LL), (long)(until % 1000000000LL)};
+        Py_BEGIN_ALLOW_THREADS
+        syscall(SYS_futex, futex, FUTEX_WAIT_BITSET, expected, &ts, NULL, FUTEX_BITSET_MATCH_ANY);
+        Py_END_ALLOW_THREADS
+        if (PyErr_CheckSignals() < 0) { /* a signal's handler raised (NodeStop): as the Python wait would */
+            U32(s, off[S_WAITING]) = 0;
+            return -1;
+        }
+        if (watching && U32(s, off[S_FUTEX]) == expected && monotonic_ns() >= watch && alive != NULL) {
+            PyObject *r = PyObject_CallNoArgs(alive);
+            if (r == NULL) {
+                U32(s, off[S_WAITING]) = 0;
+                return -1;
+            }
+            Py_DECREF(r);
+        }
+    }
+    U32(s, off[S_WAITING]) = 0;
+    *now = monotonic_ns() - epoch;
+    return 0;
+}
+
+static int hil_lockstep(char *base) { return is_lockstep(base); }
 static int64_t hil_now_ns(char *base) { return I64(base, off[H_NOW]); }
 static uint32_t hil_generation(char *base) { return U32(base, off[H_GENERATION]); }
 static int64_t hil_quantum_ns(char *base) { return I64(base, off[H_QUANTUM]); }
 
 static const struct hil_native_api api = {HIL_NATIVE_API_VERSION, hil_block,  hil_sleep_on_clock, hil_pending,
                                           hil_peek,               hil_take,   hil_now_ns,         hil_generation,
-                                          hil_quantum_ns,         hil_parse_targets};
+                                          hil_quantum_ns,         hil_parse_targets, hil_lockstep,
+                                          hil_wait_wall};
 
 /* sleep_until(base, tid, index, wake_at, generation, frames, alive) -> the bus time (ns) once the clock made
  * this client due, or -2/-3 as block() (nothing written, not blocked): block() and RingPort._sleep_on_clock
@@ -760,7 +821,8 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
         }
         pending = 1;
         done++;
-        PyObject *row = Py_BuildValue("(Ldd)", (long long)now, woke, (double)monotonic_ns() / 1e9);
+        PyObject *row = Py_BuildValue("(LLdd)", (long long)(first + (done - 1) * period), (long long)now, woke,
+                                      (double)monotonic_ns() / 1e9);
         if (row == NULL || PyList_Append(rows, row) < 0) {
             Py_XDECREF(row);
             Py_CLEAR(rows);
@@ -774,6 +836,123 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
         return NULL;
     return Py_BuildValue("(lOOOlN)", done, wrote ? Py_True : Py_False, pending ? Py_True : Py_False,
                          slept ? Py_True : Py_False, value, rows);
+}
+
+/* ticks_wall(base, tid, index, generation, frame, first_ns, period_ns, count, until_s, counter, value) -> (value,
+ * rows): the SYNC producer's paced loop (hil/sync_producer.py) in one call: for up to ``count`` instants first_ns
+ * + k period_ns of the bus clock (on CLOCK_MONOTONIC from the bus's epoch) up to bus time until_s, an absolute
+ * clock_nanosleep to the instant, then ``frame`` (targets, gseg, arb, flags, dlc, data) written at once. An
+ * instant that passed entirely while the producer was not running is skipped, never sent late in a burst.
+ * ``counter`` > 0: the frame's first byte counts 1..counter (``value``: the last one sent). It stops where the
+ * Python path goes on: a frame in its ring (another producer's SYNC), a frame that cannot take the fast path
+ * (fault rules, bus-off, a full ring: that instant's sleep is done, its send is not). rows: (instant ns, bus ns
+ * at the wake-up, woke, done) per frame sent, woke and done in monotonic seconds. */
+static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    char *base;
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError, "ticks_wall() takes 11 arguments");
+        return NULL;
+    }
+    if (parse_base(args[0], &base) < 0)
+        return NULL;
+    uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    long index = PyLong_AsLong(args[2]);
+    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
+    int64_t first = PyLong_AsLongLong(args[5]), period = PyLong_AsLongLong(args[6]);
+    long count = PyLong_AsLong(args[7]);
+    double until = args[8] == Py_None ? INFINITY : PyFloat_AsDouble(args[8]);
+    long counter = PyLong_AsLong(args[9]), value = PyLong_AsLong(args[10]);
+    if (PyErr_Occurred())
+        return NULL;
+    if (period <= 0) {
+        PyErr_SetString(PyExc_ValueError, "the period must be positive");
+        return NULL;
+    }
+    PyObject *t = args[4];
+    struct frame tick;
+    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+        parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2), PyTuple_GET_ITEM(t, 3),
+                    PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &tick) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "the frame is (targets, gseg, arb, flags, dlc, data)");
+        return NULL;
+    }
+    unsigned char data[64];
+    memcpy(data, tick.f.data, (size_t)tick.f.len);
+    PyBuffer_Release(&tick.data);
+    tick.f.data = data;
+    if (counter > 0 && tick.f.len < 1) {
+        PyErr_SetString(PyExc_ValueError, "a counting frame has a first byte");
+        return NULL;
+    }
+    PyObject *rows = PyList_New(0);
+    char *s = SLOT(base, index);
+    int64_t epoch = I64(base, off[H_EPOCH]), instant = first;
+    uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
+    for (long done = 0; rows != NULL && done < count; done++) {
+        if ((double)instant / 1e9 > until)
+            break;
+        if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN]))
+            break;
+        int64_t at = epoch + instant;
+        struct timespec ts = {(time_t)(at / 1000000000LL), (long)(at % 1000000000LL)};
+        int rc;
+        Py_BEGIN_ALLOW_THREADS
+        rc = clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL);
+        Py_END_ALLOW_THREADS
+        if (rc == EINTR && PyErr_CheckSignals() < 0) { /* a signal's handler raised (NodeStop) */
+            Py_CLEAR(rows);
+            break;
+        }
+        if (rc == EINTR) { /* the handler ran: sleep on to the same instant */
+            done--;
+            continue;
+        }
+        int64_t woke_ns = monotonic_ns();
+        if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN]))
+            break;
+        if (counter > 0)
+            data[0] = (unsigned char)(value % counter + 1);
+        int err = bus_lock(word, tid);
+        if (err) {
+            errno = err;
+            PyErr_SetFromErrno(PyExc_OSError);
+            Py_CLEAR(rows);
+            break;
+        }
+        /* behind by whole periods (read under the lock, just before the frame's stamp): those instants passed
+         * entirely while the producer was not running, and are skipped */
+        int64_t behind = monotonic_ns() - (epoch + instant);
+        if (behind >= period) {
+            bus_unlock(word, tid);
+            instant += behind / period * period;
+            done--; /* this instant is not sent yet */
+            continue;
+        }
+        int wake[WAKE_MAX], nwake = 0;
+        int ok = frames_ok(base, index, generation, &tick.f, 1);
+        if (ok == 0)
+            write_frame(base, index, 0, &tick.f, wake, &nwake);
+        bus_unlock(word, tid);
+        if (ok != 0)
+            break;
+        wake_slots(base, wake, nwake, (int)index, NULL);
+        if (counter > 0)
+            value = value % counter + 1;
+        PyObject *row = Py_BuildValue("(LLdd)", (long long)instant, (long long)(woke_ns - epoch),
+                                      (double)woke_ns / 1e9, (double)monotonic_ns() / 1e9);
+        if (row == NULL || PyList_Append(rows, row) < 0) {
+            Py_XDECREF(row);
+            Py_CLEAR(rows);
+            break;
+        }
+        Py_DECREF(row);
+        instant += period;
+    }
+    if (rows == NULL)
+        return NULL;
+    return Py_BuildValue("(lN)", value, rows);
 }
 
 /* route(base, sender, gseg, arb, flags) -> ((slot index, extra flags), ...): the targets the fast path
@@ -903,6 +1082,8 @@ static PyMethodDef methods[] = {
      "route(base, sender, gseg, arb, flags) -> the targets the fast path computes (lock held)"},
     {"ticks", (PyCFunction)(void (*)(void))native_ticks, METH_FASTCALL,
      "a timed client's grid of sends: sleep until each instant, send the frame there (the SYNC producer's)"},
+    {"ticks_wall", (PyCFunction)(void (*)(void))native_ticks_wall, METH_FASTCALL,
+     "the SYNC producer's paced loop: sleep to each instant of a grid, send the frame"},
     {"sleep_until", (PyCFunction)(void (*)(void))native_sleep_until, METH_FASTCALL,
      "a timed client with nothing to take writes its frames and waits (block and the clock's sleep)"},
     {"prepare_sleep", (PyCFunction)(void (*)(void))native_prepare_sleep, METH_FASTCALL,

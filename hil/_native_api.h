@@ -11,7 +11,7 @@
 #include <stdint.h>
 
 #define HIL_NATIVE_API_CAPSULE "hil._native._api"
-#define HIL_NATIVE_API_VERSION 2
+#define HIL_NATIVE_API_VERSION 3
 #define HIL_MAX_TARGETS 64
 
 /* A frame to write: its targets (slot index, extra flags: SharedBus.native_routes) and fields. */
@@ -60,6 +60,15 @@ struct hil_native_api {
     /* parse_targets: a route's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds
      * them, into f; 0, or -1 with an exception set. */
     int (*parse_targets)(PyObject *targets, struct hil_frame *f);
+    /* lockstep: 1 on a lock-step bus (block and sleep_on_clock), 0 paced (wait_wall). */
+    int (*lockstep)(char *base);
+    /* wait_wall: a client on a paced bus writes its frames now (stamped with the bus clock, waking their
+     * receivers) and, with nothing in its ring, sleeps (the GIL released) until a waking frame comes or the
+     * bus clock reaches wake_at ns (RingPort.wait_wall, without its poll); *now gets the bus clock after.
+     * alive() is called every half second of sleep, signal handlers after each wake-up. 0; -2/-3 as block
+     * (nothing written, no sleep); > 0 the lock's errno; -1 with an exception set. */
+    int (*wait_wall)(char *base, uint32_t tid, long index, int64_t wake_at, uint32_t generation,
+                     struct hil_frame *frames, int n, PyObject *alive, int64_t *now);
 };
 
 static inline const struct hil_native_api *hil_native_api_import(void)

@@ -505,9 +505,10 @@ class HilBus(can.BusABC):
 
     def loop_port(self) -> RingPort | None:
         """hil only: the ring port a node loop compiled on hil._native's C API (hil/_native_api.h) may run on:
-        a timed client in lock-step time whose filters the rings apply, with hil._native built; else None."""
+        a timed client in lock-step time, or any client on a paced bus (the loop then waits on the wall clock),
+        whose filters the rings apply, with hil._native built; else None."""
         port = self._port
-        if port is None or futex.native is None or not port.timed or not port.lockstep or self._filter_locally:
+        if port is None or futex.native is None or (port.lockstep and not port.timed) or self._filter_locally:
             return None
         return port
 
@@ -521,13 +522,14 @@ class HilBus(can.BusABC):
 
     def send_on_grid(self, msg: can.Message, first_ns: int, period_ns: int, count: int, until: float | None,
                      counter: int = 0, value: int = 0) -> Ticks | None:
-        """hil only: a timed client that takes no frames sends ``msg`` at ``count`` instants first_ns + i
-        period_ns (bus ns) up to bus time ``until``, what a loop of :meth:`sleep_until` and :meth:`send` does,
-        in one call (:meth:`RingPort.ticks`). ``counter`` > 0: the frame's first byte counts 1..counter,
-        ``value`` the last one sent. (instants done, slept, value, rows) or None where the general path must
-        go on (no ring, frames to take)."""
+        """hil only: a client that takes no frames (timed, in lock-step time) sends ``msg`` at ``count``
+        instants first_ns + i period_ns (bus ns) up to bus time ``until``, what a loop of sleeps and
+        :meth:`send` does, in one call (:meth:`RingPort.ticks`; paced, an instant that passed entirely is
+        skipped). ``counter`` > 0: the frame's first byte counts 1..counter, ``value`` the last one sent.
+        (frames sent, slept, value, rows) or None where the general path must go on (no ring, frames to
+        take)."""
         port = self._port
-        if port is None or not self.timed or self._closed_reason or self._filter_locally or not port.lockstep:
+        if port is None or (port.lockstep and not port.timed) or self._closed_reason or self._filter_locally:
             return None
         segment = self._segment_index.get(msg.channel, 0) if msg.channel is not None else 0
         data = bytes(msg.data) if msg.data is not None else b""

@@ -22,8 +22,8 @@ from hil.bus.wire import EXTENDED
 _native = futex.native
 _get_native_id = futex.thread_id
 
-#: RingPort.ticks: (instants done, slept, the counter's last value, (bus ns, woke, done) of each instant)
-Ticks = tuple[int, bool, int, list[tuple[int, float, float]]]
+#: RingPort.ticks: (frames sent, slept, the counter's last value, (instant ns, bus ns, woke, done) of each)
+Ticks = tuple[int, bool, int, list[tuple[int, int, float, float]]]
 
 
 class LoopHandover:
@@ -39,6 +39,7 @@ class LoopHandover:
         _outbox: list[tuple[Any, ...]]
         _outbox_generation: int
         held_ns: int | None
+        lockstep: bool
         _alive: Callable[[], None]
 
         def flush(self) -> None: ...
@@ -65,11 +66,13 @@ class LoopHandover:
 
     def ticks(self, gseg: int, arb: int, flags: int, data: bytes, first_ns: int, period_ns: int, count: int,
               until: float | None, counter: int, value: int) -> Ticks | None:
-        """``count`` instants of a grid in one C call (hil._native ``ticks``, the SYNC producer's lock-step
-        loop): at each, :meth:`sleep_until` its instant, then send the frame (it goes with the next wait).
-        (instants done, slept, value, rows): ``slept``: the next instant's sleep is done but frames came
-        for the Python path to take before it sends; ``value``: the counter's last byte; rows (bus ns,
-        woke, done) per instant. None where only the Python path runs (frames ready or delayed)."""
+        """``count`` instants of a grid in one C call (the SYNC producer's loop): at each, sleep until its
+        instant, then send the frame. Lock-step (hil._native ``ticks``): :meth:`sleep_until` the instant, the
+        frame goes with the next wait; paced (``ticks_wall``): an absolute sleep on the wall clock, the frame
+        written at once, an instant that passed entirely skipped. (frames sent, slept, value, rows):
+        ``slept``: the next instant's sleep is done but frames came for the Python path to take before it
+        sends; ``value``: the counter's last byte; rows (instant ns, bus ns at the wake-up, woke, done) per
+        frame sent. None where only the Python path runs (frames ready or delayed)."""
         if _native is None or self.ready or self._future or self.closed_reason:
             return None
         shared = self.shared
@@ -78,6 +81,11 @@ class LoopHandover:
             return None
         targets = found[0]
         generation = shared.native_generation
+        if not self.lockstep:
+            value, rows = _native.ticks_wall(shared.base, _get_native_id(), self.index, generation,
+                                             (targets, gseg, arb, flags, len(data), data), first_ns, period_ns, count,
+                                             until, counter, value)
+            return len(rows), False, value, rows
         if self._outbox and self._outbox_generation != generation:
             self.flush()
         outbox, self._outbox = self._outbox, []
@@ -125,6 +133,12 @@ class LoopHandover:
             self.take_back(outbox, generation)
             self.flush()
         return targets, generation
+
+    def resume(self, held_ns: int) -> None:
+        """A compiled loop gives the client back at bus ns ``held_ns``: a lock-step client's clock holds there
+        until its next wait (a paced client reads the wall clock)."""
+        if self.lockstep:
+            self.held_ns = held_ns
 
     def take_back(self, outbox: list[tuple[Any, ...]], generation: int, due: Sequence[tuple[Any, ...]] = (),
                   later: Sequence[tuple[Any, ...]] = ()) -> None:

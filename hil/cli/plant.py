@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
             log.info("plant %s on %s: %d axes, period %g s (%s)", plant.model.describe(), spec, len(plant.active),
                      args.period, rt.summary())
             until = None if args.duration is None else process.timebase.now() + args.duration
-            process.run(until=until, on_sample=loop.record)  # no duration: until a signal's NodeStop
+            process.run(until=until, loop=loop)  # no duration: until a signal's NodeStop
         except NodeStop:
             log.info("plant: stopping on signal")
     if process is not None:

@@ -293,7 +293,7 @@ class CompiledCardLoop:
 
     def _from_loop(self, targets: list[Any], generation: int) -> None:
         card, c, port = self.card, self.loop, self.port
-        port.held_ns = c.held_ns
+        port.resume(c.held_ns)
         routes = {kind: (msg, frame_targets) for (kind, msg), frame_targets in zip(self._routes, targets, strict=True)}
         outbox = []
         for kind, data in c.take_outbox():

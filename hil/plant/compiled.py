@@ -20,6 +20,7 @@ from hil import compiled, futex
 from hil.bus import wire
 from hil.bus.client import HilBus
 from hil.bus.shm import NEVER, WAKES
+from hil.loopstats import LoopStats, record_rows
 from hil.plant.integrator import Plant
 from hil.plant.link import MAX_MOTOR_TORQUE, TORQUE_ID_BASE
 
@@ -79,8 +80,10 @@ class CompiledPlantLoop:
             return "a brake engaged, or a drive lost"
         return None
 
-    def run(self, until: float | None, on_sample: Callable[[float, float], None] | None) -> bool:
-        """Periods in the loop; False when the next period is the Python path's to run."""
+    def run(self, until: float | None, on_sample: Callable[[float, float], None] | None,
+            loop: LoopStats | None = None) -> bool:
+        """Periods in the loop; False when the next period is the Python path's to run. The periods go to
+        ``loop`` (with the lateness each had when it ended, measured in the loop), else to ``on_sample``."""
         assert _loop is not None
         p, port, c = self.process, self.port, self.loop
         if self.obstacle() is not None:
@@ -92,16 +95,13 @@ class CompiledPlantLoop:
         targets, generation = got
         for k, (msg, frame_targets) in enumerate(zip(self._frames, targets, strict=True)):
             c.route(k, frame_targets, msg.arbitration_id, wire.frame_flags(msg))
-        self._to_loop()
+        self._to_loop(loop)
         try:
             reason = c.run(until, port._alive, generation)
         finally:
             self._from_loop(targets, generation)
         rows = c.rows()
-        self.periods += len(rows)
-        for instant, spent, _done, _late in rows:
-            if on_sample is not None:
-                on_sample(instant, spent)
+        self.periods += record_rows(rows, loop, on_sample)
         if reason == _loop.R_TAIL:
             p._finish(c.tail_index, c.tail_before, c.tail_missed, c.tail_t0, on_sample)
             self.handed += 1
@@ -110,7 +110,7 @@ class CompiledPlantLoop:
             self.handed += 1
         return reason in self._done
 
-    def _to_loop(self) -> None:
+    def _to_loop(self, loop: LoopStats | None) -> None:
         p, c = self.process, self.loop
         periodic = p._periodic
         assert periodic is not None
@@ -118,7 +118,7 @@ class CompiledPlantLoop:
         c.origin, c.period = periodic.origin, periodic.period
         c.origin_ns, c.period_ns = periodic.origin_ns, periodic.period_ns
         c.index, c.missed, c.check_after = periodic.index, periodic.missed, p._check_after
-        c.late_after = p.period
+        c.late_after = loop.late_after if loop is not None else p.period
         for k, joint in enumerate(p.axis_of_joint):
             c.joint(k, (p.plant.tau_motor[joint], p._heard.get(joint)))
         s = p.stats
@@ -129,7 +129,7 @@ class CompiledPlantLoop:
         p, c, port = self.process, self.loop, self.port
         periodic = p._periodic
         assert periodic is not None
-        port.held_ns = c.held_ns
+        port.resume(c.held_ns)
         outbox = [(frame_targets, self.gseg, msg.arbitration_id, wire.frame_flags(msg), len(data), data)
                   for msg, frame_targets, data in zip(self._frames, targets, c.take_outbox(), strict=False)]
         due, later = c.held()

@@ -27,6 +27,7 @@ import can
 
 from hil.bus.timebase import Periodic, Timebase, timebase_for
 from hil.errors import ConfigError
+from hil.loopstats import LoopStats
 from hil.plant.compiled import CompiledPlantLoop
 from hil.plant.integrator import Plant
 from hil.plant.link import (
@@ -272,11 +273,15 @@ class PlantProcess:
         return index
 
     def run(self, until: threading.Event | float | None = None, periods: int | None = None,
-            on_sample: Callable[[float, float], None] | None = None, *, compiled: bool = True) -> PlantStats:
+            on_sample: Callable[[float, float], None] | None = None, *, compiled: bool = True,
+            loop: LoopStats | None = None) -> PlantStats:
         """Step until ``until`` is set (an Event) or reached (a bus-clock time), or for ``periods``;
-        ``on_sample`` as in :meth:`step`. ``compiled``: the periods in hil/plant/_loop.c where it can run
+        ``on_sample`` as in :meth:`step`, ``loop``: the periods' figures (its ``record`` is then
+        ``on_sample``). ``compiled``: the periods in hil/plant/_loop.c where it can run
         (:class:`~hil.plant.compiled.CompiledPlantLoop`: the same frames and state, bit for bit; not with an
         Event or a count of ``periods``)."""
+        if loop is not None:
+            on_sample = loop.record
         if self._periodic is None:
             self.start()
         stop = until if isinstance(until, threading.Event) else None  # the kind of ``until`` decided once
@@ -286,7 +291,7 @@ class PlantProcess:
         self.fast = fast = CompiledPlantLoop.build(self) if compiled and stop is None and periods is None else None
         while (stop is None or not stop.is_set()) and (end is None or now() < end) and (
                 periods is None or done < periods):
-            if fast is not None and fast.run(end, on_sample):
+            if fast is not None and fast.run(end, on_sample, loop):
                 continue
             self.step(on_sample)
             done += 1

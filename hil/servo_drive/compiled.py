@@ -242,7 +242,7 @@ class CompiledDriveLoop:
                    generation: int) -> None:
         assert _loop is not None
         d, c, port = self.drive, self.loop, self.port
-        port.held_ns = c.held_ns
+        port.resume(c.held_ns)
         d._now = c.held_ns / 1e9
         by_kind = {kind: (route, flags, frame_targets) for (kind, route, flags), frame_targets in
                    zip(routes, targets, strict=True)}

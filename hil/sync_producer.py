@@ -140,7 +140,7 @@ class SyncProducer:
         loop = self.loop
         sleeper = self._sleeper
         sleep = getattr(tb, "sleep_until", None)  # a hil client: the wait in one call while no frame comes
-        grid = getattr(tb, "send_on_grid", None) if self.lockstep else None  # and the sends too, GRID at a time
+        grid = getattr(tb, "send_on_grid", None)  # and the sends too, GRID at a time
         while not self._stopping:
             if count is not None and self.stats.sent + self.stats.send_failures >= count:
                 break
@@ -156,12 +156,17 @@ class SyncProducer:
                     self.waiting = False
                 if got is not None:
                     done, slept, self._count, rows = got
-                    for now_ns, woke, end in rows:
-                        self.stats.sent += 1
+                    stats = self.stats
+                    for instant_ns, now_ns, woke, end in rows:
+                        stats.sent += 1
+                        at = instant_ns // period_ns  # paced, instants that passed entirely were skipped
+                        stats.missed += at - k
+                        if now_ns - instant_ns > late_ns:
+                            stats.late += 1
                         if loop is not None:
-                            instant = k * period_ns / 1e9
+                            instant = instant_ns / 1e9
                             loop.record(instant, end - woke, end, now_ns / 1e9 - instant > loop.late_after)
-                        k += 1
+                        k = at + 1
                     if slept:  # instant k's sleep is done, frames came with it: take them, then send
                         while (msg := tb.recv_until(k * period_ns / 1e9)) is not None:
                             self._foreign(msg)

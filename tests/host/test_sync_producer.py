@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import signal
 import statistics
 import time
 from collections.abc import Callable
@@ -74,6 +75,33 @@ def test_paced_sync_period_without_data(bus_name: str, processes: Any) -> None:
     phase = statistics.median((t % 0.001) for t in stamps)
     assert phase < 0.0005, phase  # aligned to k T of the bus clock (stamped just after k T)
     assert b"sent=" in out and b"late=" in out and b"missed=" in out
+
+
+def test_paced_sync_skips_the_instants_it_slept_through(bus_name: str, processes: Any) -> None:
+    """A paced producer stopped for 30 ms (SIGSTOP) sends no burst when it runs again: at most one SYNC in each
+    period, the instants it slept through skipped and counted as missed (hil._native ticks_wall)."""
+    period = 0.001
+    with can.Bus(interface="hil", channel=bus_name, client_name="listener") as listener:
+        proc = processes.hil("sync", "--can", f"hil:{bus_name}", "--period", str(period), "--duration", "0.6",
+                             stdout=-1, stderr=-1)
+        frames = syncs_of(listener, 100)
+        os.kill(proc.pid, signal.SIGSTOP)
+        time.sleep(0.03)
+        os.kill(proc.pid, signal.SIGCONT)
+        out, err = proc.communicate(timeout=30)
+        while (msg := listener.recv(timeout=0.2)) is not None:
+            if msg.arbitration_id == SYNC:
+                frames.append(msg)
+    assert proc.returncode == 0, err
+    stamps = [float(m.timestamp) for m in frames]
+    instants = [int(t // period) for t in stamps]  # a SYNC is stamped after its instant, before the next
+    assert all(a < b for a, b in itertools.pairwise(instants)), "two SYNCs in one period: a burst after the stop"
+    assert max(b - a for a, b in itertools.pairwise(instants)) >= 25, "no gap for the 30 ms it was stopped"
+    figures = dict(field.split(b"=") for field in out.split() if field.count(b"=") == 1)
+    missed, sent = int(figures[b"missed"]), int(figures[b"sent"])
+    assert sent == len(frames)
+    spanned = round((stamps[-1] - stamps[0]) / period) + 1
+    assert missed >= 25 and abs(sent + missed - spanned) <= 2, (sent, missed, spanned)
 
 
 def one_axis(tmp_path: Path, name: str) -> Path:

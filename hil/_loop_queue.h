@@ -142,6 +142,31 @@ static inline int lq_wait(const struct hil_native_api *api, char *base, uint32_t
     return PyErr_CheckSignals() < 0 ? -1 : 0;
 }
 
+/* A loop on a paced bus writes the frames of a step as soon as the step is done, as a Python send would (a
+ * lock-step loop's go with its next wait: nobody can see them before). A loop catching up after a stall takes
+ * several steps without a wait between them, each step's frames out before the next. 0 (*written: whether
+ * frames went out); 1 when they cannot take the fast path (nothing written: the Python path writes them); -1
+ * with an exception set. *held gets the bus clock after the write. */
+static inline int lq_send_now(const struct hil_native_api *api, char *base, uint32_t tid, long slot,
+                              uint32_t generation, struct hil_frame *frames, int n, int64_t *held, int *written)
+{
+    *written = 0;
+    if (n == 0 || api->lockstep(base))
+        return 0;
+    int status = api->wait_wall(base, tid, slot, INT64_MIN, generation, frames, n, NULL, held);
+    if (status == -1)
+        return -1;
+    if (status < 0)
+        return 1;
+    if (status > 0) {
+        errno = status;
+        PyErr_SetFromErrno(PyExc_OSError);
+        return -1;
+    }
+    *written = 1;
+    return 0;
+}
+
 /* route(kind, targets or None, arb, flags) of a loop that sends ``count`` kinds of frame: the frame of kind
  * ``kind`` goes to ``targets`` (SharedBus.native_routes's) on segment ``gseg`` (None: it is not sent). The
  * kind, or -1 with an exception set. */

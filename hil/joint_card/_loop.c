@@ -442,8 +442,28 @@ static int pull(CardLoop *c)
 
 /* recv_until(deadline) without taking: 1 with a record ready, 0 for none (the deadline came), -1 an exception,
  * -(10 + reason) to hand back */
+static int out_frames(CardLoop *c, struct hil_frame *frames)
+{
+    for (int k = 0; k < c->n_out; k++) {
+        frames[k] = c->route[c->out[k].kind];
+        frames[k].data = c->out[k].data;
+        frames[k].len = c->out[k].len;
+        frames[k].dlc = c->out[k].len;
+    }
+    return c->n_out;
+}
+
 static int receive(CardLoop *c, PyObject *alive, double deadline)
 {
+    if (c->n_out) { /* paced: the last sample's frames go out now, before this wait looks at the ring */
+        struct hil_frame frames[OUT_MAX];
+        int written, status = lq_send_now(api, c->base, c->tid, c->index_slot, c->generation, frames,
+                                          out_frames(c, frames), &c->held_ns, &written);
+        if (written)
+            c->n_out = 0;
+        if (status != 0)
+            return status < 0 ? -1 : -(10 + R_BLOCK);
+    }
     if (c->q.next_ready < c->q.n_ready)
         return 1;
     if ((api->pending(c->base, c->index_slot) || lq_due_later(&c->q, c->held_ns)) && pull(c) < 0)
@@ -457,15 +477,9 @@ static int receive(CardLoop *c, PyObject *alive, double deadline)
     double ns = nearbyint(timeout * 1e9);
     int64_t wake = c->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
     struct hil_frame frames[OUT_MAX];
-    for (int k = 0; k < c->n_out; k++) {
-        frames[k] = c->route[c->out[k].kind];
-        frames[k].data = c->out[k].data;
-        frames[k].len = c->out[k].len;
-        frames[k].dlc = c->out[k].len;
-    }
     int written;
     int status = lq_wait(api, c->base, c->tid, c->index_slot, wake, &c->q, c->never, c->wakes_flag, c->generation,
-                         frames, c->n_out, alive, &c->held_ns, &written);
+                         frames, out_frames(c, frames), alive, &c->held_ns, &written);
     if (written)
         c->n_out = 0;
     if (status != 0)

@@ -163,6 +163,20 @@ static int take_frames(PlantLoop *p)
     return 1;
 }
 
+/* the shaft frames of the last period, routed, if not written yet: how many */
+static int shaft_frames(PlantLoop *p, struct hil_frame *frames)
+{
+    if (!p->has_out)
+        return 0;
+    for (int k = 0; k < p->n; k++) {
+        frames[k] = p->route[k];
+        frames[k].data = p->shaft[k];
+        frames[k].len = SHAFT_SIZE;
+        frames[k].dlc = SHAFT_SIZE;
+    }
+    return p->n;
+}
+
 /* Periodic.wait's loop ``while (msg := recv_until(deadline)) is not None: on_frame(msg)``: 0 at the deadline,
  * -1 an exception, -(10 + reason) to hand back */
 static int wait_boundary(PlantLoop *p, PyObject *alive, double deadline)
@@ -184,18 +198,9 @@ static int wait_boundary(PlantLoop *p, PyObject *alive, double deadline)
         double ns = nearbyint(timeout * 1e9);
         int64_t wake = p->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
         struct hil_frame frames[MAX_JOINTS];
-        int nf = 0;
-        if (p->has_out)
-            for (int k = 0; k < p->n; k++) {
-                frames[nf] = p->route[k];
-                frames[nf].data = p->shaft[k];
-                frames[nf].len = SHAFT_SIZE;
-                frames[nf].dlc = SHAFT_SIZE;
-                nf++;
-            }
         int written;
         int status = lq_wait(api, p->base, p->tid, p->index_slot, wake, &p->queue, p->never, p->wakes_flag,
-                             p->generation, frames, nf, alive, &p->held_ns, &written);
+                             p->generation, frames, shaft_frames(p, frames), alive, &p->held_ns, &written);
         if (written)
             p->has_out = 0;
         if (status != 0)
@@ -300,6 +305,11 @@ static PyObject *PlantLoop_run(PlantLoop *self, PyObject *const *args, Py_ssize_
             memcpy(self->shaft[k] + 8, &velocity, 8);
         }
         self->has_out = 1;
+        struct hil_frame frames[MAX_JOINTS]; /* paced: the shaft frames go out now (PlantProcess.publish) */
+        int written, status = lq_send_now(api, self->base, self->tid, self->index_slot, self->generation, frames,
+                                          shaft_frames(self, frames), &self->held_ns, &written);
+        if (written)
+            self->has_out = 0;
         double done_t = monotonic(), spent = done_t - t0;
         self->periods += target - before;
         self->overruns += missed;
@@ -310,6 +320,12 @@ static PyObject *PlantLoop_run(PlantLoop *self, PyObject *const *args, Py_ssize_
         row[0] = deadline, row[1] = spent, row[2] = done_t;
         self->rows_late[self->n_rows] = (double)self->held_ns / 1e9 - deadline > self->late_after;
         self->n_rows += 1;
+        if (status < 0)
+            goto fail;
+        if (status > 0) {
+            reason = R_BLOCK;
+            break;
+        }
     }
 done:
     if (put_torques(self) < 0)

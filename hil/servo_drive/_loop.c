@@ -618,6 +618,19 @@ static PyObject *DriveLoop_run(DriveLoop *self, PyObject *const *args, Py_ssize_
             self->rows_late[self->n_rows] = now - sync_t[k] > self->late_after;
             self->n_rows += 1;
         }
+        if (self->st.n_out) { /* paced: this step's frames go out now */
+            struct hil_frame frames[OUT_MAX];
+            int written, status = lq_send_now(api, self->base, self->tid, self->index_slot, self->generation, frames,
+                                              outbox(self, &self->st, frames), &self->held_ns, &written);
+            if (written)
+                self->st.n_out = 0;
+            if (status < 0)
+                return NULL;
+            if (status > 0) {
+                reason = R_BLOCK;
+                break;
+            }
+        }
     }
     if (reason == R_STEP)
         self->handed += 1;

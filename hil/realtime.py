@@ -34,6 +34,15 @@ on a wake-up (a frame, a futex). The kernel's RT throttling (``/proc/sys/kernel/
 everyone else, so a bug cannot freeze the machine. This module never changes it, and refuses
 SCHED_FIFO when it finds throttling switched off (``-1``).
 
+**CPU idle.** Each real-time process also asks the kernel's PM QoS for a CPU wake-up latency of 0 us
+(``/dev/cpu_dma_latency``, held open for the process's life, as cyclictest does): an idle CPU then
+polls in the kernel's idle loop instead of halting, so a timer or a futex wake-up does not first pay
+the exit from a sleep state. Measured here (a Firecracker guest, its halt-polling off): a bare 1 kHz
+SCHED_FIFO loop woke 63-77 us late at the median without it, 23-29 us with it. The request ends with
+the process (the kernel drops it when the file closes). It costs power on bare metal, and the idle
+vCPUs of a virtual machine show as busy to its host; ``--no-realtime`` or ``HIL_REALTIME=0`` leave it.
+Where the file cannot be opened (it is root's), the summary says so and nothing else changes.
+
 **When.** Only in paced mode (:func:`apply_for_bus`): in lock-step time there is no deadline, and
 real-time priority would only let a system that runs flat out starve the machine. ``HIL_REALTIME=0``
 (or ``off``/``no``/``false``) or a node's ``--no-realtime`` turns it off.
@@ -106,6 +115,8 @@ TIMER_ABSTIME = 1
 CAP_IPC_LOCK = 14  # linux/capability.h
 CAP_SYS_NICE = 23
 RT_RUNTIME = Path("/proc/sys/kernel/sched_rt_runtime_us")
+PM_QOS_CPU_LATENCY = Path("/dev/cpu_dma_latency")  # an int32 of us, held while the file is open
+IDLE_LATENCY_US = 0
 
 
 @dataclass
@@ -118,6 +129,7 @@ class RealtimeStatus:
     priority: int = 0
     timer_slack_ns: int | None = None  # 1 once applied; None: the default (50 us) stays
     memory_locked: bool = False
+    idle_latency_us: int | None = None  # 0 once the PM QoS request is held; None: the CPUs may sleep deeper
     failed: list[str] = field(default_factory=list)  # one short phrase per step that did not work
     disabled: str | None = None  # why it was not attempted at all (lock-step, HIL_REALTIME=0, --no-realtime)
 
@@ -131,7 +143,9 @@ class RealtimeStatus:
             return f"off ({self.disabled})"
         parts = [f"{self.policy} {self.priority}" if self.realtime else "SCHED_OTHER",
                  f"timer slack {self.timer_slack_ns} ns" if self.timer_slack_ns is not None else "default timer slack",
-                 "memory locked" if self.memory_locked else "memory not locked"]
+                 "memory locked" if self.memory_locked else "memory not locked",
+                 f"CPU idle latency {self.idle_latency_us} us" if self.idle_latency_us is not None
+                 else "CPU idle latency not held"]
         return ", ".join(parts)
 
     def as_dict(self) -> dict[str, Any]:
@@ -213,6 +227,26 @@ def _lock_memory(libc: ctypes.CDLL) -> str | None:
     return None
 
 
+_idle_request: int | None = None  # the open /dev/cpu_dma_latency of this process: its request lasts as long
+
+
+def _hold_idle_latency() -> str | None:
+    global _idle_request
+    if _idle_request is not None:
+        return None
+    try:
+        fd = os.open(PM_QOS_CPU_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
+    except OSError as exc:
+        return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
+    try:
+        os.write(fd, IDLE_LATENCY_US.to_bytes(4, "little", signed=True))
+    except OSError as exc:
+        os.close(fd)
+        return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
+    _idle_request = fd
+    return None
+
+
 def settle_heap() -> None:
     """Collect once, then freeze the survivors (gc.freeze): later collections walk only what the
     process allocates from here on."""
@@ -222,7 +256,7 @@ def settle_heap() -> None:
 
 def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
     """Make this process real-time for ``role``: SCHED_FIFO at ``PRIORITY[role]``, timer slack 1 ns,
-    ``mlockall(MCL_CURRENT | MCL_FUTURE)``.
+    ``mlockall(MCL_CURRENT | MCL_FUTURE)``, a CPU idle latency of 0 us held (PM QoS).
 
     Whatever is not permitted is named in exactly one warning line; the rest still applies. With
     ``enabled=False`` or ``HIL_REALTIME=0`` nothing is attempted. Idempotent: a second call in the
@@ -256,6 +290,10 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
         status.memory_locked = True
     else:
         status.failed.append(why)
+    if (why := _hold_idle_latency()) is None:
+        status.idle_latency_us = IDLE_LATENCY_US
+    else:  # not a failure: the process is real-time without it (the summary says it is not held)
+        log.debug("%s: CPU idle latency not held: %s", role.value, why)
     if status.failed:
         log.warning("%s: real-time scheduling not fully permitted: %s; running best effort (%s)",
                     role.value, "; ".join(status.failed), status.summary())

@@ -94,7 +94,7 @@ class LoopRow:
     missed: int
     loop_p99: float | None  # s, over the window
     loop_max: float | None  # s, over the window
-    realtime: str  # its scheduling in a few words, e.g. "FIFO 50, mlock" (hil.realtime)
+    realtime: str  # its scheduling in a few words, e.g. "FIFO 50, mlock, idle 0 us" (hil.realtime)
     age: float  # wall s since it published
     modules: dict[str, int] = field(default_factory=dict)  # seed 002's VME cage: each support module's seq
     cage: dict[str, Any] = field(default_factory=dict)  # and what its MMI shows: desired/actual, gains per axis
@@ -116,7 +116,8 @@ class LoopRow:
 
 
 def _scheduling(rt: dict[str, Any]) -> str:
-    """A node's real-time status in a few words: ``FIFO 50, mlock``, ``other (EPERM)``, ``off (lock-step)``."""
+    """A node's real-time status in a few words: ``FIFO 50, mlock, idle 0 us``, ``other (EPERM)``,
+    ``off (lock-step)``."""
     if not rt:
         return "-"
     if rt.get("disabled"):
@@ -124,6 +125,8 @@ def _scheduling(rt: dict[str, Any]) -> str:
     text = f"FIFO {rt.get('priority')}" if rt.get("policy") == "SCHED_FIFO" else "other"
     if rt.get("memory_locked"):
         text += ", mlock"
+    if rt.get("idle_latency_us") is not None:
+        text += f", idle {rt['idle_latency_us']} us"
     if rt.get("failed"):
         text += " (not permitted: see its log)"
     return text

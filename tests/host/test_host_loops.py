@@ -66,8 +66,8 @@ def test_status_shows_each_timed_nodes_loop_figures(run_dir: Path, tmp_path: Pat
             assert loop_path(name, node).exists()
         permitted = os.geteuid() == 0 and (rt_throttling() or 0) > 0
         if permitted:
-            assert loops["sync"]["realtime"] == f"FIFO {PRIORITY[Role.SYNC]}, mlock"
-            assert loops["drive1"]["realtime"] == f"FIFO {PRIORITY[Role.DRIVE]}, mlock"
+            assert loops["sync"]["realtime"] == f"FIFO {PRIORITY[Role.SYNC]}, mlock, idle 0 us"
+            assert loops["drive1"]["realtime"] == f"FIFO {PRIORITY[Role.DRIVE]}, mlock, idle 0 us"
         # the SYNC producer's samples are its SYNCs, about one per ms of the run so far
         assert loops["sync"]["samples"] >= loops["drive1"]["samples"] - 1500
         table = hil("status", name)

@@ -1,5 +1,5 @@
-"""hil.realtime in real child processes: SCHED_FIFO, 1 ns timer slack and locked memory where
-permitted; exactly one warning line naming what failed where not; off when asked or in lock-step;
+"""hil.realtime in real child processes: SCHED_FIFO, 1 ns timer slack, locked memory and the CPU idle
+latency request where permitted; exactly one warning line naming what failed where not; off when asked or in lock-step;
 the absolute sleep never returns early."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.realtime import PRIORITY, AbsoluteSleeper, Role, rt_throttling
+from hil.realtime import PM_QOS_CPU_LATENCY, PRIORITY, AbsoluteSleeper, Role, rt_throttling
 
 CHILD = """
 import ctypes, json, logging, os, sys
@@ -27,7 +27,9 @@ again = apply_realtime(sys.argv[1])  # idempotent: no second warning
 locked = [line.split()[1] for line in open("/proc/self/status") if line.startswith("VmLck:")][0]
 print(json.dumps({"status": first.as_dict(), "same": again is first, "policy": os.sched_getscheduler(0),
                   "priority": os.sched_getparam(0).sched_priority, "vmlck_kb": int(locked),
-                  "slack": ctypes.CDLL(None).prctl(30, 0, 0, 0, 0)}))  # PR_GET_TIMERSLACK
+                  "slack": ctypes.CDLL(None).prctl(30, 0, 0, 0, 0),  # PR_GET_TIMERSLACK
+                  "qos": [os.readlink(f"/proc/self/fd/{fd}") for fd in os.listdir("/proc/self/fd")
+                          if os.path.islink(f"/proc/self/fd/{fd}")].count("/dev/cpu_dma_latency")}))
 """
 
 CAP_SYS_NICE, CAP_IPC_LOCK = 23, 14
@@ -72,6 +74,8 @@ def test_applied_where_permitted() -> None:
     assert status["timer_slack_ns"] == 1 and status["memory_locked"] is True and status["failed"] == []
     assert isinstance(out["vmlck_kb"], int) and out["vmlck_kb"] > 1000  # the interpreter's pages are locked
     assert rt_throttling() == 950000 or (rt_throttling() or 0) > 0  # and throttling is still on
+    if os.access(PM_QOS_CPU_LATENCY, os.W_OK):  # the CPU idle latency request, held open for the process's life
+        assert status["idle_latency_us"] == 0 and out["qos"] == 1
 
 
 def test_one_warning_line_and_best_effort_where_not_permitted() -> None:
@@ -96,6 +100,7 @@ def test_switched_off_by_the_environment(value: str) -> None:
     status = out["status"]
     assert isinstance(status, dict)
     assert status["disabled"] == f"HIL_REALTIME={value}" and out["policy"] == os.SCHED_OTHER
+    assert status["idle_latency_us"] is None and out["qos"] == 0
     assert status["timer_slack_ns"] is None and out["slack"] != 1
 
 

@@ -11,8 +11,9 @@ It prints, per N, the real-time factor (emulated s per wall s), the CPU of one a
 system, from getrusage after the first instant, so start-up is not in it) and the CPU seconds per
 emulated second of all N. What the system's nodes spend above this floor is their own work; the
 floor bounds the system: with ten activations per sample, ten floors are CPU that no change inside
-a node can remove. ``--period 125e-6 --counts 6`` is the UNIQ system's 8 kHz part (3 amplifiers and
-3 cards, each woken every card period).
+a node can remove. The CPUs' idle latency is held at 0 us meanwhile, as the launcher holds it while a
+system runs (hil.realtime.CpuIdleRequest; ``HIL_CPU_IDLE=sleep`` measures without). ``--period 125e-6
+--counts 6`` is the UNIQ system's 8 kHz part (3 amplifiers and 3 cards, each woken every card period).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import can
 from bus import start_server
 
 from hil.bus.client import control
+from hil.realtime import CpuIdleRequest
 
 NOBODY = [{"can_id": 0x7FF, "can_mask": 0x7FF, "extended": False}]  # accepts only an id nobody sends
 
@@ -57,6 +59,8 @@ def _client(name: str, index: int, seconds: float, period: float, ready: Any, re
 def measure(count: int, seconds: float, period: float) -> tuple[float, float]:
     """(real-time factor, CPU s per activation) of ``count`` bare timed clients."""
     name = f"floor{count}x{os.getpid()}"
+    idle = CpuIdleRequest()  # as the launcher holds it while a system runs ([supervise] cpu_idle = "poll")
+    idle.hold()
     server = start_server(name, "ring", hold=True)
     ctx = mp.get_context("fork")
     ready, results = ctx.Semaphore(0), ctx.Queue()
@@ -81,6 +85,7 @@ def measure(count: int, seconds: float, period: float) -> tuple[float, float]:
                 p.kill()
         server.terminate()
         server.wait(10)
+        idle.release()
     return seconds / wall, sum(per_activation) / len(per_activation)
 
 

@@ -40,8 +40,10 @@ polls in the kernel's idle loop instead of halting, so a timer or a futex wake-u
 the exit from a sleep state. Measured here (a Firecracker guest, its halt-polling off): a bare 1 kHz
 SCHED_FIFO loop woke 63-77 us late at the median without it, 23-29 us with it. The request ends with
 the process (the kernel drops it when the file closes). It costs power on bare metal, and the idle
-vCPUs of a virtual machine show as busy to its host; ``--no-realtime`` or ``HIL_REALTIME=0`` leave it.
-Where the file cannot be opened (it is root's), the summary says so and nothing else changes.
+vCPUs of a virtual machine show as busy to its host; ``--no-realtime``, ``HIL_REALTIME=0`` or
+``HIL_CPU_IDLE=sleep`` leave it. Where the file cannot be opened (it is root's), the summary says so and
+nothing else changes. The launcher holds the same request while a system runs, lock-step too
+(``[supervise] cpu_idle``, hil.host.launcher): there the clock moves on a chain of wake-ups.
 
 **When.** Only in paced mode (:func:`apply_for_bus`): in lock-step time there is no deadline, and
 real-time priority would only let a system that runs flat out starve the machine. ``HIL_REALTIME=0``
@@ -227,24 +229,46 @@ def _lock_memory(libc: ctypes.CDLL) -> str | None:
     return None
 
 
-_idle_request: int | None = None  # the open /dev/cpu_dma_latency of this process: its request lasts as long
+IDLE_ENV = "HIL_CPU_IDLE"  # "sleep": no PM QoS request (a launcher with [supervise] cpu_idle = "sleep" sets it)
 
 
-def _hold_idle_latency() -> str | None:
-    global _idle_request
-    if _idle_request is not None:
+class CpuIdleRequest:
+    """The PM QoS request for a CPU wake-up latency of IDLE_LATENCY_US, held while ``/dev/cpu_dma_latency`` is
+    open (see the module docstring, "CPU idle"): a node's for its life, the launcher's for its system's."""
+
+    def __init__(self) -> None:
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def hold(self) -> str | None:
+        """Hold the request; None once held, else why not (the file is root's, or HIL_CPU_IDLE=sleep)."""
+        if self._fd is not None:
+            return None
+        if os.environ.get(IDLE_ENV, "").strip().lower() == "sleep":
+            return f"{IDLE_ENV}=sleep"
+        try:
+            fd = os.open(PM_QOS_CPU_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
+        except OSError as exc:
+            return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
+        try:
+            os.write(fd, IDLE_LATENCY_US.to_bytes(4, "little", signed=True))
+        except OSError as exc:
+            os.close(fd)
+            return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
+        self._fd = fd
         return None
-    try:
-        fd = os.open(PM_QOS_CPU_LATENCY, os.O_WRONLY | os.O_CLOEXEC)
-    except OSError as exc:
-        return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
-    try:
-        os.write(fd, IDLE_LATENCY_US.to_bytes(4, "little", signed=True))
-    except OSError as exc:
-        os.close(fd)
-        return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
-    _idle_request = fd
-    return None
+
+    def release(self) -> None:
+        """Drop the request (the kernel drops it too when the process ends)."""
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            os.close(fd)
+
+
+_idle_request = CpuIdleRequest()  # this process's, held by apply_realtime
 
 
 def settle_heap() -> None:
@@ -290,7 +314,7 @@ def apply_realtime(role: Role | str, *, enabled: bool = True) -> RealtimeStatus:
         status.memory_locked = True
     else:
         status.failed.append(why)
-    if (why := _hold_idle_latency()) is None:
+    if (why := _idle_request.hold()) is None:
         status.idle_latency_us = IDLE_LATENCY_US
     else:  # not a failure: the process is real-time without it (the summary says it is not held)
         log.debug("%s: CPU idle latency not held: %s", role.value, why)

@@ -53,9 +53,10 @@ from hil.host.processes import (
     state_path,
     tail,
 )
-from hil.host.system import RestartPolicy, System
+from hil.host.system import CpuIdle, RestartPolicy, System
 from hil.host.teardown import remove_files
 from hil.memory import SystemState
+from hil.realtime import IDLE_ENV, CpuIdleRequest
 from hil.rundir import run_dir
 
 log = logging.getLogger("hil.host.launcher")
@@ -94,6 +95,7 @@ class Launcher:
         self.nodes: list[Node] = build_nodes(system, self.with_cards, record)
         self.cpus = cpu_plan(self.nodes, [a.axis for a in system.axes], available_cpus(), system.supervise.cpus,
                              system.lockstep)
+        self.idle = CpuIdleRequest()  # held while the system runs, with [supervise] cpu_idle = "poll"
         self.state = SystemState.STOPPED
         self.events: list[Event] = []
         self.memory: Any = None
@@ -160,6 +162,8 @@ class Launcher:
         self.check_not_running()
         s = self.system
         timeout = s.supervise.ready_timeout if timeout is None else timeout
+        if s.supervise.cpu_idle is CpuIdle.POLL and (why := self.idle.hold()) is not None:
+            log.info("CPU idle latency not held (%s): wake-ups pay the CPUs' idle exits", why)
         try:
             self.memory = GlobalMemory.create(s.memory, axes=len(s.axes), sample_period=s.sample_period,
                                               card_layout=s.layout)
@@ -193,6 +197,8 @@ class Launcher:
             out.flush()
             env = dict(os.environ)
             env.setdefault("PYTHONUNBUFFERED", "1")
+            if self.system.supervise.cpu_idle is CpuIdle.SLEEP:
+                env[IDLE_ENV] = "sleep"  # nor do the real-time nodes ask for it
             node.proc = subprocess.Popen(node.argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
                                          env=env)
         finally:
@@ -362,6 +368,7 @@ class Launcher:
     def stop(self) -> None:
         """Stop every process (cards, drives, plant, then the bus) and remove the system's files. Idempotent."""
         if self.state is SystemState.STOPPED and not any(n.proc for n in self.nodes) and self.memory is None:
+            self.idle.release()
             remove_files(self.system)
             return
         self._set_state(SystemState.STOPPING)
@@ -392,6 +399,7 @@ class Launcher:
                 node.state = NodeState.STOPPED
                 node.proc = None
         self._set_state(SystemState.STOPPED)
+        self.idle.release()
         if self.memory is not None:
             self.memory.close()
             self.memory = None

@@ -53,6 +53,13 @@ class CpuPlacement(Enum):
     NONE = "none"  # wherever the kernel's scheduler puts them
 
 
+class CpuIdle(Enum):
+    """What idle CPUs do while the system runs (docs/architecture.md "CPU idle")."""
+
+    POLL = "poll"  # the launcher asks for a 0 us wake-up latency (PM QoS): idle CPUs poll, wake-ups are quick
+    SLEEP = "sleep"  # the kernel's own idle states: less power, slower wake-ups
+
+
 class RestartPolicy(Enum):
     NEVER = "never"  # a crashed process is reported, nothing else
     ON_FAILURE = "on-failure"  # restarted when it exits with a non-zero status or a signal
@@ -103,6 +110,7 @@ class SuperviseConfig:
     stop_timeout: float = 5.0  # wall s a process gets between SIGTERM and SIGKILL
     redownload: bool = True  # download a restarted card's algorithm again
     cpus: CpuPlacement = CpuPlacement.AUTO  # where the nodes run
+    cpu_idle: CpuIdle = CpuIdle.POLL  # what idle CPUs do meanwhile
 
 
 @dataclass(frozen=True)
@@ -359,6 +367,7 @@ def parse_system(data: dict[str, Any], source: str = "<memory>") -> System:
             supr.number("stop_timeout", 5.0, 0.1, 60.0),
             supr.get("redownload", bool, True),
             supr.choice("cpus", CpuPlacement, CpuPlacement.AUTO),
+            supr.choice("cpu_idle", CpuIdle, CpuIdle.POLL),
         )
         supr.done()
 

@@ -108,6 +108,23 @@ static inline PyObject *lq_held(struct lq *q)
     return Py_BuildValue("(NN)", due, later);
 }
 
+/* A wait's status as the loops take it: block's or wait_wall's (``paced``) 0, -2/-3 (the fast path refused),
+ * a lock errno, or wait_wall's -1 (an exception) -> 0 with *written set, 1, or -1 with an exception set. */
+static inline int lq_result(int status, int paced, int *written)
+{
+    if (status == -1 && paced)
+        return -1;
+    if (status < 0)
+        return 1;
+    if (status > 0) {
+        errno = status;
+        PyErr_SetFromErrno(PyExc_OSError);
+        return -1;
+    }
+    *written = 1;
+    return 0;
+}
+
 /* One wait of a loop (RingPort.wait_lockstep, or RingPort.wait_wall on a paced bus): ``frames`` (n) are written
  * with it; it lasts until bus ns ``wake`` or the first waking frame (one held for later included), and *held
  * gets the bus clock it woke at; *written whether the frames went out (the caller's outbox is then empty,
@@ -124,18 +141,9 @@ static inline int lq_wait(const struct hil_native_api *api, char *base, uint32_t
     int status = paced ? api->wait_wall(base, tid, slot, pending != never && pending < wake ? pending : wake,
                                         generation, frames, n, alive, held)
                        : api->block(base, tid, slot, wake, pending, generation, frames, n, &blocked, &expected, &word);
-    if (status == -1 && paced)
-        return -1;
-    if (status < 0)
-        return 1;
-    if (status > 0) {
-        errno = status;
-        PyErr_SetFromErrno(PyExc_OSError);
-        return -1;
-    }
-    *written = 1;
-    if (paced)
-        return 0;
+    int result = lq_result(status, paced, written);
+    if (result != 0 || paced)
+        return result;
     if (blocked && api->sleep_on_clock(base, slot, expected, word, alive) < 0)
         return -1;
     *held = api->now_ns(base);
@@ -153,18 +161,7 @@ static inline int lq_send_now(const struct hil_native_api *api, char *base, uint
     *written = 0;
     if (n == 0 || api->lockstep(base))
         return 0;
-    int status = api->wait_wall(base, tid, slot, INT64_MIN, generation, frames, n, NULL, held);
-    if (status == -1)
-        return -1;
-    if (status < 0)
-        return 1;
-    if (status > 0) {
-        errno = status;
-        PyErr_SetFromErrno(PyExc_OSError);
-        return -1;
-    }
-    *written = 1;
-    return 0;
+    return lq_result(api->wait_wall(base, tid, slot, INT64_MIN, generation, frames, n, NULL, held), 1, written);
 }
 
 /* route(kind, targets or None, arb, flags) of a loop that sends ``count`` kinds of frame: the frame of kind

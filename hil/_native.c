@@ -721,6 +721,27 @@ static PyObject *native_sleep_until(PyObject *self, PyObject *const *args, Py_ss
     return PyLong_FromLongLong(I64(base, off[H_NOW]));
 }
 
+/* The SYNC producer's frame (targets, gseg, arb, flags, dlc, data) into *tick, its data copied to ``data`` (64
+ * bytes: the counter's byte is written there) and the buffer released. 0, or -1 with an exception set. */
+static int parse_tick(PyObject *t, long counter, struct frame *tick, unsigned char *data)
+{
+    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
+        parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2), PyTuple_GET_ITEM(t, 3),
+                    PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), tick) < 0) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "the frame is (targets, gseg, arb, flags, dlc, data)");
+        return -1;
+    }
+    memcpy(data, tick->f.data, (size_t)tick->f.len);
+    PyBuffer_Release(&tick->data);
+    tick->f.data = data;
+    if (counter > 0 && tick->f.len < 1) {
+        PyErr_SetString(PyExc_ValueError, "a counting frame has a first byte");
+        return -1;
+    }
+    return 0;
+}
+
 /* ticks(base, tid, index, generation, outbox, frame, first_ns, period_ns, count, until_s, alive, counter, value,
  * now_ns) -> (ticks, wrote_outbox, pending, slept, value, rows): the SYNC producer's lock-step loop
  * (hil/sync_producer.py) for ``count`` instants first_ns + i period_ns up to bus time until_s: at each, what
@@ -752,23 +773,10 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
     int64_t now = PyLong_AsLongLong(args[13]);
     if (PyErr_Occurred())
         return NULL;
-    PyObject *t = args[5];
     struct frame tick;
-    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
-        parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2), PyTuple_GET_ITEM(t, 3),
-                    PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &tick) < 0) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "the frame is (targets, gseg, arb, flags, dlc, data)");
-        return NULL;
-    }
     unsigned char data[64];
-    memcpy(data, tick.f.data, (size_t)tick.f.len);
-    PyBuffer_Release(&tick.data);
-    tick.f.data = data;
-    if (counter > 0 && tick.f.len < 1) {
-        PyErr_SetString(PyExc_ValueError, "a counting frame has a first byte");
+    if (parse_tick(args[5], counter, &tick, data) < 0)
         return NULL;
-    }
     struct frame f[OUTBOX];
     struct hil_frame frames[OUTBOX];
     int n = parse_outbox(args[4], f, frames);
@@ -869,23 +877,10 @@ static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssi
         PyErr_SetString(PyExc_ValueError, "the period must be positive");
         return NULL;
     }
-    PyObject *t = args[4];
     struct frame tick;
-    if (!PyTuple_Check(t) || PyTuple_GET_SIZE(t) != 6 ||
-        parse_frame(PyTuple_GET_ITEM(t, 0), PyTuple_GET_ITEM(t, 1), PyTuple_GET_ITEM(t, 2), PyTuple_GET_ITEM(t, 3),
-                    PyTuple_GET_ITEM(t, 4), PyTuple_GET_ITEM(t, 5), &tick) < 0) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_TypeError, "the frame is (targets, gseg, arb, flags, dlc, data)");
-        return NULL;
-    }
     unsigned char data[64];
-    memcpy(data, tick.f.data, (size_t)tick.f.len);
-    PyBuffer_Release(&tick.data);
-    tick.f.data = data;
-    if (counter > 0 && tick.f.len < 1) {
-        PyErr_SetString(PyExc_ValueError, "a counting frame has a first byte");
+    if (parse_tick(args[4], counter, &tick, data) < 0)
         return NULL;
-    }
     PyObject *rows = PyList_New(0);
     char *s = SLOT(base, index);
     int64_t epoch = I64(base, off[H_EPOCH]), instant = first;

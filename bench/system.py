@@ -8,8 +8,10 @@ braked) and with all 4, every node its own process, servos on holding position; 
 emulated seconds per wall second (a) with the host waiting once for the whole stretch (the system
 alone) and (b) with the host taking its instant every sample (k T + T/2) and logging 20 signals,
 as the demo does; and the CPU seconds all processes spend per emulated second.
-It then measures the floor under those figures in the same run (bench/wake_floor.py): ten timed
-processes, the system's count, that only wait for each sample and send one frame.
+It then measures, in the same run, what ten bare Python activations per sample cost (bench/wake_floor.py):
+ten timed processes, the system's count, that only wait for each sample in Python (``recv_until``) and
+send one frame. It was the floor under the nodes' Python paths; the compiled node loops wait in C and run
+below it.
 
 Paced: the same 4-axis system with ``time_mode = "paced"`` (the bus clock is the wall clock),
 measured from outside through python-can: an untimed listener records the bus-stamped SYNC and
@@ -209,9 +211,10 @@ def main() -> None:
               + ", ".join(f"{role} {v:.3f}" for role, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
               + f"; total {sum(cpu.values()):.3f}")
     floor_factor, floor_cpu = wake_floor.measure(FLOOR_PROCESSES, args.lockstep_seconds, 1e-3)
-    print(f"Floor (bench/wake_floor.py, this run): {FLOOR_PROCESSES} timed processes that only wait and send each "
-          f"sample: {floor_factor:.2f} x real time, {floor_cpu * FLOOR_PROCESSES / 1e-3:.3f} CPU s per emulated s "
-          f"({floor_cpu * 1e6:.1f} us per activation): no change inside the nodes goes below it", flush=True)
+    print(f"Floor (bench/wake_floor.py, this run): {FLOOR_PROCESSES} timed Python processes that only wait and send "
+          f"each sample: {floor_factor:.2f} x real time, {floor_cpu * FLOOR_PROCESSES / 1e-3:.3f} CPU s per emulated s "
+          f"({floor_cpu * 1e6:.1f} us per activation): the nodes' Python paths cannot go below it, their compiled "
+          "loops (waiting in C) can", flush=True)
     if args.skip_paced:
         return
     print(f"\nPaced mode, 4 axes, 1 kHz, {args.paced_seconds:g} s each "

@@ -71,6 +71,7 @@ import gc
 import logging
 import os
 import resource
+import sys
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -254,7 +255,7 @@ class CpuIdleRequest:
         except OSError as exc:
             return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"
         try:
-            os.write(fd, IDLE_LATENCY_US.to_bytes(4, "little", signed=True))
+            os.write(fd, IDLE_LATENCY_US.to_bytes(4, sys.byteorder, signed=True))  # the kernel reads an s32
         except OSError as exc:
             os.close(fd)
             return f"{PM_QOS_CPU_LATENCY}: {errno.errorcode.get(exc.errno or 0, exc.strerror)}"

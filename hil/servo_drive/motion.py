@@ -49,6 +49,7 @@ HALT = int(Controlword.HALT)
 TARGET_REACHED = int(Statusword.TARGET_REACHED)
 BIT12 = 1 << 12  # pp: set-point acknowledge; pv: speed zero; homing: attained; csp: follows the command
 BIT13 = 1 << 13  # homing: error
+MODE_BITS = TARGET_REACHED | BIT12 | BIT13  # the statusword bits a motion mode defines (bits 10, 12, 13)
 #: homing methods (0x6098): the current position is home (35: CiA 402 before 2016, 37: today) and the
 #: index pulse in the negative (33) or positive (34) direction
 HOME_HERE = (35, 37)
@@ -146,6 +147,7 @@ class Motion:
                 self.velocity = 0.0
             elif falling and self.homing in (Homing.SEARCHING, Homing.STOPPING):
                 self.homing = Homing.IDLE  # interrupted
+            self.bits = HOMING_BITS[self.homing]  # shown at once: the start is taken when it is written
 
     def _settled(self) -> bool:
         return self.target is not None and self.profile.position == self.target and self.profile.at_rest

@@ -40,7 +40,7 @@ from hil.servo_drive.alarms import ALARM_BIT, ALARMS, BIT_COMMAND_TIMEOUT, BIT_E
 from hil.servo_drive.amplifier import Amplifier
 from hil.servo_drive.cia402 import TRANSITIONS, Transition, decode
 from hil.servo_drive.link import InertiaLoad, ShaftLink
-from hil.servo_drive.motion import HALT, MOTION_MODES, Motion
+from hil.servo_drive.motion import HALT, MODE_BITS, MOTION_MODES, Motion
 from hil.servo_drive.objects import (
     K_ANALOG_COMMAND,
     K_CONTROLWORD,
@@ -282,6 +282,10 @@ class DriveNode(CanopenSlave):
         self._halt = bool(value & HALT)
         if self.state is OPERATION_ENABLED and self._motion_mode:
             self.motion.controlword(self._mode, value, previous, self.store.values)
+            # the mode's bits as the event left them, before the next cycle: a master that reads 0x6041 by
+            # SDO right after its controlword (no SYNC, no TPDO between) sees the homing start taken
+            self._dynamic_bits = self._dynamic_bits & ~MODE_BITS | self.motion.bits
+            self._update_statusword()
 
     def _device_control(self, value: int) -> None:
         command = decode(value, self.previous_controlword)

@@ -14,8 +14,9 @@ of bit 4 between two cycles is not lost.
 Contracts (docs/drive.md "Modes"):
 
 * pp (1): a rising edge of bit 4 takes 0x607A (absolute, or with bit 6 relative to the last target)
-  and sets bit 12 (set-point acknowledge) until bit 4 falls; with bit 5 the move changes at once,
-  without it a set-point given during a move is buffered and started when the move ends; bit 10
+  and sets bit 12 (set-point acknowledge) until bit 4 falls, both shown when it is written; with
+  bit 5 the move changes at once, without it a set-point given during a move is buffered and started
+  when the move ends; bit 10
   when the profile has ended and the position is within 0x6067 for 0x6068 ms; halt (bit 8) stops
   on 0x6084 and holds; bit 10 then shows standstill;
 * pv (3): 0x60FF reached on 0x6083/0x6084; bit 10 within 0x606D of the target, bit 12 speed zero;
@@ -133,11 +134,14 @@ class Motion:
                 self.last_target = target
                 if self.target is None or value & CHANGE_IMMEDIATELY or self._settled():
                     self.target, self.buffered, self.in_window = target, None, 0
+                    self.bits &= ~TARGET_REACHED  # a new move: reached again only in its window
                 else:
                     self.buffered = target
                 self.acknowledged = True
+                self.bits |= BIT12
             elif falling:
                 self.acknowledged = False
+                self.bits &= ~BIT12
         elif mode is HM:
             if rising:
                 method = int(values[K_HOMING_METHOD])

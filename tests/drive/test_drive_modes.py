@@ -89,6 +89,22 @@ def test_profile_position_moves_to_the_target_on_a_trapezoid(load: tuple[float, 
     assert wire.node.alarms == []
 
 
+def test_profile_position_handshake_shows_when_the_controlword_is_written() -> None:
+    """An SDO-only master reads 0x6041 right after its controlword, with no cycle between: the
+    acknowledge rises and falls with bit 4 at once, and a new move is not read as reached."""
+    wire = enabled(Mode.PROFILE_POSITION, None)
+    wire.sync(20)
+    assert reached(wire), "at rest on the position it was enabled at"
+    put(wire, 0x607A, "<i", 3 * CPR)
+    wire.controlword(0x1F)
+    assert wire.statusword() & 0x1000, "set-point acknowledge before the next cycle"
+    assert not reached(wire), "the new move is not reached yet"
+    wire.controlword(0x0F)
+    assert not wire.statusword() & 0x1000, "acknowledge falls with bit 4, before the next cycle"
+    sync_until(wire, reached, 3000)
+    assert abs(i32(wire, 0x6064) - 3 * CPR) <= 16
+
+
 def test_profile_position_change_immediately_or_after_the_move() -> None:
     wire = enabled(Mode.PROFILE_POSITION, None)
     put(wire, 0x607A, "<i", 10 * CPR)

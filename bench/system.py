@@ -20,7 +20,9 @@ T| (median, p99, max). A sample is missed when some axis's RPDO1 does not arrive
 and the next; the missed periods are also counted as runs of consecutive ones (a stall of the whole
 system misses several in a row). The same paced run is repeated beside two CPU-bound processes. Before
 the paced runs, the timer floor: how late a bare real-time loop (SCHED_FIFO where permitted, 1 ns timer
-slack, hil.realtime's absolute sleep) wakes at 1 ms deadlines on this machine, before any node's work.
+slack, the CPU idle request, hil.realtime's absolute sleep) wakes at 1 ms deadlines on this machine,
+one pinned to each CPU, all at once: a wake-up later than a period is a sample the machine loses before
+any node's work, so the paced run's missed samples cannot go below it.
 """
 
 from __future__ import annotations
@@ -159,9 +161,25 @@ def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> d
             "mean_period_us": (syncs[-1] - syncs[0]) / periods * 1e6 if periods else float("nan")}
 
 
-def _timer_floor(seconds: float, results: Any) -> None:
-    """A bare real-time loop: SCHED_FIFO at the drive's priority where permitted, 1 ns timer slack, sleeping
-    to 1 ms deadlines with hil.realtime's absolute sleep; how late each wake-up was (us)."""
+@dataclasses.dataclass(frozen=True)
+class TimerFloor:
+    """How late a bare real-time loop on one CPU woke at 1 ms deadlines (us), and how often it was later
+    than the paced target's max (500 us) and than a whole period (that CPU lost a sample by itself)."""
+
+    cpu: int
+    policy: str
+    median_us: float
+    p99_us: float
+    max_us: float
+    over_target: int
+    over_period: int
+    wakes: int
+
+
+def _timer_floor(seconds: float, cpu: int, results: Any) -> None:
+    """A bare real-time loop pinned to ``cpu``: SCHED_FIFO at the drive's priority where permitted, 1 ns
+    timer slack, the CPU idle request, sleeping to 1 ms deadlines with hil.realtime's absolute sleep."""
+    os.sched_setaffinity(0, {cpu})
     status = realtime.apply_realtime(realtime.Role.DRIVE)
     sleeper = realtime.AbsoluteSleeper()
     late = []
@@ -170,19 +188,25 @@ def _timer_floor(seconds: float, results: Any) -> None:
         t += 1_000_000
         sleeper.until(t)
         late.append((time.monotonic_ns() - t) / 1e3)
-    results.put((status.policy, late))
+    results.put((cpu, status.policy, late))
 
 
-def timer_floor(seconds: float) -> tuple[str, float, float, float]:
-    """What this machine gives a paced node before any of its work: (policy, median, p99, max lateness in us)
-    of :func:`_timer_floor`, in a process of its own."""
+def timer_floor(seconds: float) -> list[TimerFloor]:
+    """What this machine gives a paced node before any of its work, per CPU: one :func:`_timer_floor` per
+    CPU, all at once (as the system's nodes run), each in a process of its own."""
     ctx = mp.get_context("spawn")
     results = ctx.Queue()
-    proc = ctx.Process(target=_timer_floor, args=(seconds, results))
-    proc.start()
-    policy, late = results.get(timeout=seconds + 60)
-    proc.join(10)
-    return policy, statistics.median(late), percentile(late, 0.99), max(late)
+    procs = [ctx.Process(target=_timer_floor, args=(seconds, cpu, results)) for cpu in sorted(os.sched_getaffinity(0))]
+    for proc in procs:
+        proc.start()
+    floors = []
+    for _ in procs:
+        cpu, policy, late = results.get(timeout=seconds + 60)
+        floors.append(TimerFloor(cpu, policy, statistics.median(late), percentile(late, 0.99), max(late),
+                                 sum(x > 500 for x in late), sum(x > 1000 for x in late), len(late)))
+    for proc in procs:
+        proc.join(10)
+    return sorted(floors, key=lambda f: f.cpu)
 
 
 def main() -> None:
@@ -219,10 +243,13 @@ def main() -> None:
         return
     print(f"\nPaced mode, 4 axes, 1 kHz, {args.paced_seconds:g} s each "
           "(targets: 0 missed samples, SYNC jitter p99 <= 100 us, max <= 500 us)")
-    policy, median, p99, worst = timer_floor(min(10.0, args.paced_seconds))
-    print(f"Timer floor (this run): a bare {policy} loop sleeping to 1 ms deadlines (hil.realtime) woke late by "
-          f"median {median:.1f} us, p99 {p99:.1f} us, max {worst:.1f} us: what the machine gives before any node's "
-          f"work", flush=True)
+    floor_seconds = min(20.0, args.paced_seconds)
+    print(f"Timer floor (this run, {floor_seconds:g} s): a bare loop per CPU, all at once, sleeping to 1 ms "
+          "deadlines (hil.realtime): what the machine gives before any node's work", flush=True)
+    for f in timer_floor(floor_seconds):
+        print(f"{'':>8}CPU {f.cpu} ({f.policy}): late median {f.median_us:.1f} us, p99 {f.p99_us:.1f} us, "
+              f"max {f.max_us:.1f} us; {f.over_target} of {f.wakes} wake-ups later than 500 us, "
+              f"{f.over_period} later than a period", flush=True)
     runs = [("ring", 0), ("ring", 2)] + ([] if args.skip_baseline else [("relay", 0)])
     for transport, hogs in runs:
         r = paced_run(args.paced_seconds, transport, hogs)

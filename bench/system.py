@@ -45,7 +45,7 @@ import wake_floor
 
 from hil import realtime
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
-from hil.host.session import Host
+from hil.host.session import Host, HostError
 from hil.host.system import System, TimeMode, load_system
 from hil.rundir import scratch_run_dir
 
@@ -113,7 +113,10 @@ def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> d
     stop = ctx.Event()
     hog_procs = [ctx.Process(target=_hog, args=(stop,), daemon=True) for _ in range(hogs)]
     with Host.up(system, supervise=False) as host:
-        host.servo_on()
+        try:  # a paced start beside a stalling VM: seconds of wall time, the handshake itself a few samples
+            host.servo_on(timeout=10.0)
+        except HostError as e:
+            raise HostError(f"{e}; cards: {[host.card_status(a.axis) for a in system.axes]}") from None
         ids = [SYNC_COB, *(RPDO1_BASE + n for n in nodes)]
         listener = can.Bus(interface="hil", channel=system.bus.name, client_name="bench-listener",
                            can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
@@ -252,8 +255,12 @@ def main() -> None:
               f"{f.over_period} later than a period", flush=True)
     runs = [("ring", 0), ("ring", 2)] + ([] if args.skip_baseline else [("relay", 0)])
     for transport, hogs in runs:
-        r = paced_run(args.paced_seconds, transport, hogs)
         beside = f"beside {hogs} CPU hogs" if hogs else "quiet"
+        try:
+            r = paced_run(args.paced_seconds, transport, hogs)
+        except HostError as e:
+            print(f"{transport:>6}, {beside:>20}: not run: {e}", flush=True)
+            continue
         print(f"{transport:>6}, {beside:>20}: SYNCs {r['syncs']}, mean period {r['mean_period_us']:.1f} us; "
               f"jitter median {r['median_us']:.1f} us, p99 {r['p99_us']:.1f} us, max {r['max_us']:.1f} us; "
               f"missed samples {r['missed']} of {r['periods']}", flush=True)

@@ -673,7 +673,11 @@ static int hil_wait_wall(char *base, uint32_t tid, long index, int64_t wake_at, 
 }
 
 static int hil_lockstep(char *base) { return is_lockstep(base); }
-static int64_t hil_now_ns(char *base) { return I64(base, off[H_NOW]); }
+/* the bus clock: the header's now in lock-step, the wall from the bus's epoch when paced (RingPort.now_ns) */
+static int64_t hil_now_ns(char *base)
+{
+    return is_lockstep(base) ? I64(base, off[H_NOW]) : monotonic_ns() - I64(base, off[H_EPOCH]);
+}
 static uint32_t hil_generation(char *base) { return U32(base, off[H_GENERATION]); }
 static int64_t hil_quantum_ns(char *base) { return I64(base, off[H_QUANTUM]); }
 

@@ -11,7 +11,7 @@
 #include <stdint.h>
 
 #define HIL_NATIVE_API_CAPSULE "hil._native._api"
-#define HIL_NATIVE_API_VERSION 3
+#define HIL_NATIVE_API_VERSION 4
 #define HIL_MAX_TARGETS 64
 
 /* A frame to write: its targets (slot index, extra flags: SharedBus.native_routes) and fields. */
@@ -54,7 +54,7 @@ struct hil_native_api {
     void (*peek)(char *base, long index, uint64_t k, struct hil_record *out);
     /* take: drop the first n records of the ring (after peek). */
     void (*take)(char *base, long index, uint64_t n);
-    int64_t (*now_ns)(char *base);      /* the bus clock, the header's now (lock-step) */
+    int64_t (*now_ns)(char *base);      /* the bus clock: the header's now (lock-step), the wall (paced) */
     uint32_t (*generation)(char *base); /* the routing generation routes are valid for */
     int64_t (*quantum_ns)(char *base);
     /* parse_targets: a route's targets, ((slot index, extra flags), ...) as SharedBus.native_routes holds

@@ -143,11 +143,13 @@ class LoopHandover:
     def take_back(self, outbox: list[tuple[Any, ...]], generation: int, due: Sequence[tuple[Any, ...]] = (),
                   later: Sequence[tuple[Any, ...]] = ()) -> None:
         """The compiled loop hands the client back: the frames of this instant it has not written (they go
-        with the next wait), and the records it pulled and did not take, due now or later (the ready
+        with the next wait; paced, now), and the records it pulled and did not take, due now or later (the ready
         queue in the lock-step order, the future heap)."""
         if outbox:
             self._outbox = outbox
             self._outbox_generation = generation
+            if not self.lockstep:  # paced, a frame goes out when it is sent: no wait comes to take them
+                self.flush()
         if due or later:
             self.shared.fresh_order()
             self.ready.extend(sorted(due, key=self._key))  # as _pull orders what it pulls

@@ -12,6 +12,7 @@ shared download status), ``tool`` may write any mapped field except the read-onl
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import mmap
 import os
@@ -167,7 +168,10 @@ class GlobalMemory(BusCycles):
         if hasattr(self._w, "release"):
             self._w.release()
         self._bytes.release()
-        self._mm.close()
+        # a compiled loop may still hold the mapping (an exception on its way out of it): the mapping then goes
+        # with its last holder, and this close must not hide that exception
+        with contextlib.suppress(BufferError):
+            self._mm.close()
         os.close(self._fd)
 
     def remove(self) -> bool:

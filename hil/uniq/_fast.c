@@ -23,6 +23,7 @@
 #include <time.h>
 #include <zlib.h>
 
+#include "../_loop_queue.h"
 #include "../_native_api.h"
 #include "../amplifier/_rl_core.h"
 
@@ -53,23 +54,6 @@ static double monotonic(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts); /* time.perf_counter's clock on Linux */
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
-}
-
-/* a loop's figures, [(instant, spent, done, late), ...] */
-static PyObject *rows_list(double (*rows)[3], const long long *late, int n)
-{
-    PyObject *out = PyList_New(n);
-    if (out == NULL)
-        return NULL;
-    for (int i = 0; i < n; i++) {
-        PyObject *t = Py_BuildValue("(dddO)", rows[i][0], rows[i][1], rows[i][2], late[i] ? Py_True : Py_False);
-        if (t == NULL) {
-            Py_DECREF(out);
-            return NULL;
-        }
-        PyList_SET_ITEM(out, i, t);
-    }
-    return out;
 }
 
 /* a field of a record: byte offset in the record, size, signed */
@@ -530,48 +514,71 @@ static int parse_sensed(CardLoop *c, const struct hil_record *r, double *s, long
     return 1;
 }
 
+/* no record held for later: what the UNIQ loops give lq_wait (they hand a delayed frame to Python) */
+static const struct lq no_later;
+
 /* One recv_until(deadline): 1 with *rec taken, 0 for none, -1 (exception), or -(10 + reason) to hand the
- * period back to Python with nothing taken. */
+ * period back to Python with nothing taken. Paced, the clock is the wall's: a record in the ring is due, and
+ * a wake-up before the deadline with nothing come waits again, as python-can's recv does. */
 static int recv_one(CardLoop *c, PyObject *alive, double deadline, struct hil_record *rec)
 {
+    int paced = !api->lockstep(c->base);
+    int64_t wake = 0;
     for (int waited = 0;; waited = 1) {
+        if (paced)
+            c->held_ns = api->now_ns(c->base);
         uint64_t n = api->pending(c->base, c->index);
-        if (n == UINT64_MAX)
-            return -(10 + R_FRAMES);
-        if (n > 1)
-            return -(10 + R_FRAMES); /* several: the lock-step order sorts them (RingPort._pull) */
-        if (n == 1) {
+        if (n == UINT64_MAX || (n > 1 && !paced))
+            return -(10 + R_FRAMES); /* several in lock-step: its order sorts them (RingPort._pull) */
+        if (n >= 1) {
             api->peek(c->base, c->index, 0, rec);
+            if (n > 1) { /* paced, a card behind its amplifier: the backlog in the order it came, a period each */
+                struct hil_record next;
+                api->peek(c->base, c->index, 1, &next);
+                if (next.t <= rec->t)
+                    return -(10 + R_FRAMES); /* two at one instant: the Python path's order */
+            }
             if (rec->t > c->held_ns)
                 return -(10 + R_FRAMES); /* delayed by a fault rule: the future heap's */
             api->take(c->base, c->index, 1);
             return 1;
         }
-        if (waited)
+        if (waited && (!paced || c->held_ns >= wake))
             return 0;
-        double now = (double)c->held_ns / 1e9;
-        double timeout = deadline - now;
-        if (!(timeout > 0.0))
-            return 0; /* max(0.0, ...) <= 0: the end of a drain */
-        double ns = nearbyint(timeout * 1e9); /* round(): half to even */
-        int64_t wake = c->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
-        uint32_t blocked = 0, expected = 0, word = 0;
-        int status = api->block(c->base, c->tid, c->index, wake, c->never, c->generation, &c->command,
-                                c->has_command, &blocked, &expected, &word);
-        if (status < 0)
-            return -(10 + R_BLOCK); /* routes out of date, fault rules, bus-off, a full ring: nothing written */
-        if (status > 0) {
-            errno = status;
-            PyErr_SetFromErrno(PyExc_OSError);
-            return -1;
+        if (!waited) {
+            double now = (double)c->held_ns / 1e9;
+            double timeout = deadline - now;
+            if (!(timeout > 0.0))
+                return 0; /* max(0.0, ...) <= 0: the end of a drain */
+            double ns = nearbyint(timeout * 1e9); /* round(): half to even */
+            wake = c->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
         }
-        c->has_command = 0;
-        if (blocked && api->sleep_on_clock(c->base, c->index, expected, word, alive) < 0)
-            return -1;
-        c->held_ns = api->now_ns(c->base);
-        if (PyErr_CheckSignals() < 0)
+        int written = 0;
+        int r = lq_wait(api, c->base, c->tid, c->index, wake, &no_later, c->never, 0, c->generation, &c->command,
+                        c->has_command, alive, &c->held_ns, &written);
+        if (written)
+            c->has_command = 0;
+        if (r == 1)
+            return -(10 + R_BLOCK); /* routes out of date, fault rules, bus-off, a full ring: nothing written */
+        if (r < 0)
             return -1;
     }
+}
+
+/* Paced, the command goes out as soon as the period has it, as the Python send writes it (lock-step, with the
+ * next wait); refused by the fast path it stays for that wait, which hands it to Python. 0, or -1 with an
+ * exception set. */
+static int card_send_now(CardLoop *c)
+{
+    int64_t held;
+    int written = 0;
+    if (!c->has_command)
+        return 0;
+    if (lq_send_now(api, c->base, c->tid, c->index, c->generation, &c->command, 1, &held, &written) < 0)
+        return -1;
+    if (written)
+        c->has_command = 0;
+    return 0;
 }
 
 /* run(until_s, alive, generation, targets) -> reason: card periods until BATCH of them, bus time until_s
@@ -627,6 +634,8 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
             reason = R_SAMPLE;
             break;
         }
+        if (card_send_now(self) < 0)
+            return NULL;
         double done = monotonic();
         double spent = done - t0;
         self->compute_s += spent;
@@ -642,7 +651,7 @@ static PyObject *CardLoop_run(CardLoop *self, PyObject *const *args, Py_ssize_t 
 /* the loop figures of the last run(): [(instant, spent, done, late), ...] (hil.loopstats.record_rows's) */
 static PyObject *CardLoop_rows(CardLoop *self, PyObject *unused)
 {
-    return rows_list(self->rows, self->rows_late, self->n_rows);
+    return lq_rows(self->rows, self->rows_late, self->n_rows);
 }
 
 /* the command frame written at this instant and not yet out, as bytes (None: none); taking it clears it */
@@ -973,9 +982,11 @@ static int amp_handle(AmpLoop *a, const struct hil_record *r)
 }
 
 /* The loop `while (msg := recv_until(deadline)) is not None: self._handle(msg)`. 0 at its end, -1 (an
- * exception), or -(10 + R_FRAMES) with the frames not taken in ready[]/later[] */
+ * exception), or -(10 + R_FRAMES) with the frames not taken in ready[]/later[]. Paced, the clock is the
+ * wall's, and a wake-up before the deadline with nothing come waits again, as python-can's recv does. */
 static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
 {
+    int paced = !api->lockstep(a->base);
     for (;;) {
         while (a->next_ready < a->n_ready) {
             int r = amp_handle(a, &a->ready[a->next_ready]);
@@ -984,6 +995,8 @@ static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
             a->next_ready++;
         }
         a->n_ready = a->next_ready = 0;
+        if (paced)
+            a->held_ns = api->now_ns(a->base);
         double now = (double)a->held_ns / 1e9;
         double timeout = deadline - now;
         uint64_t n = api->pending(a->base, a->index_slot);
@@ -999,32 +1012,42 @@ static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
         double ns = nearbyint(timeout * 1e9);
         int64_t wake = a->held_ns + (ns > 1.0 ? (int64_t)ns : 1);
         struct hil_frame frames[2];
-        int nf = outbox(a, frames);
-        uint32_t blocked = 0, expected = 0, word = 0;
-        int status = api->block(a->base, a->tid, a->index_slot, wake, a->never, a->generation, frames, nf, &blocked,
-                                &expected, &word);
-        if (status < 0)
+        int nf = outbox(a, frames), written = 0;
+        int r = lq_wait(api, a->base, a->tid, a->index_slot, wake, &no_later, a->never, 0, a->generation, frames, nf,
+                        alive, &a->held_ns, &written);
+        if (written)
+            a->has_sensed_out = a->has_torque_out = 0;
+        if (r == 1)
             return -(10 + R_BLOCK);
-        if (status > 0) {
-            errno = status;
-            PyErr_SetFromErrno(PyExc_OSError);
-            return -1;
-        }
-        a->has_sensed_out = a->has_torque_out = 0;
-        if (blocked && api->sleep_on_clock(a->base, a->index_slot, expected, word, alive) < 0)
-            return -1;
-        a->held_ns = api->now_ns(a->base);
-        if (PyErr_CheckSignals() < 0)
+        if (r < 0)
             return -1;
         n = api->pending(a->base, a->index_slot);
-        if (!n && !any_due_later(a))
+        if (!n && !any_due_later(a)) {
+            if (paced && a->held_ns < wake)
+                continue;
             return 0;
-        int r = amp_pull(a);
+        }
+        r = amp_pull(a);
         if (r < 0)
             return r;
         if (!a->n_ready)
             return 0;
     }
+}
+
+/* Paced, the frames go out as soon as the period has them, as the Python sends write them (lock-step, with
+ * the next wait); refused by the fast path they stay for that wait, which hands them to Python. 0, or -1 with
+ * an exception set. */
+static int amp_send_now(AmpLoop *a)
+{
+    struct hil_frame frames[2];
+    int n = outbox(a, frames), written = 0;
+    int64_t held;
+    if (lq_send_now(api, a->base, a->tid, a->index_slot, a->generation, frames, n, &held, &written) < 0)
+        return -1;
+    if (written)
+        a->has_sensed_out = a->has_torque_out = 0;
+    return 0;
 }
 
 /* PwmAmplifier.advance: the mean torque over dt, or -1 with AmplifierError set (a non-finite state) */
@@ -1141,7 +1164,7 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
         if (self->has_pending && amp_finish(self, self->pending_t) < 0)
             return NULL;
         double angle = self->base_angle + self->base_velocity * (t - self->base_t);
-        if (amp_pack_sensed(self, angle, self->base_velocity) < 0)
+        if (amp_pack_sensed(self, angle, self->base_velocity) < 0 || amp_send_now(self) < 0)
             return NULL;
         self->index += 1;
         if (self->index % self->per_mech == 0) {
@@ -1162,6 +1185,8 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
             self->has_torque_out = 1;
             self->torque_frames += 1;
             self->torque_sum = 0.0;
+            if (amp_send_now(self) < 0)
+                return NULL;
         } else {
             self->has_pending = 1;
             self->pending_t = t;
@@ -1175,12 +1200,6 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
     return PyLong_FromLong(reason);
 }
 
-static PyObject *record_tuple(const struct hil_record *r)
-{
-    return Py_BuildValue("(LKkiiiiiy#)", (long long)r->t, (unsigned long long)r->seq, (unsigned long)r->arb, r->flags,
-                         r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
-}
-
 /* held() -> (due records in order, later records): what the loop pulled and did not take, as RingPort's
  * records, for its ready queue and future heap; the loop holds none after */
 static PyObject *AmpLoop_held(AmpLoop *self, PyObject *unused)
@@ -1189,7 +1208,7 @@ static PyObject *AmpLoop_held(AmpLoop *self, PyObject *unused)
     if (due == NULL || later == NULL)
         goto fail;
     for (int k = self->next_ready; k < self->n_ready; k++) {
-        PyObject *t = record_tuple(&self->ready[k]);
+        PyObject *t = lq_record(&self->ready[k]);
         if (t == NULL || PyList_Append(due, t) < 0) {
             Py_XDECREF(t);
             goto fail;
@@ -1197,7 +1216,7 @@ static PyObject *AmpLoop_held(AmpLoop *self, PyObject *unused)
         Py_DECREF(t);
     }
     for (int k = 0; k < self->n_later; k++) {
-        PyObject *t = record_tuple(&self->later[k]);
+        PyObject *t = lq_record(&self->later[k]);
         if (t == NULL || PyList_Append(later, t) < 0) {
             Py_XDECREF(t);
             goto fail;
@@ -1259,7 +1278,7 @@ static PyObject *AmpLoop_put_outbox(AmpLoop *self, PyObject *const *args, Py_ssi
 
 static PyObject *AmpLoop_rows(AmpLoop *self, PyObject *unused)
 {
-    return rows_list(self->rows, self->rows_late, self->n_rows);
+    return lq_rows(self->rows, self->rows_late, self->n_rows);
 }
 
 static PyObject *cmd_get(const struct rl_command *c)

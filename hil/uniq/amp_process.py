@@ -356,11 +356,14 @@ class CompiledAmpLoop:
     @classmethod
     def build(cls, process: AmpProcess) -> CompiledAmpLoop | None:
         """The compiled loop for ``process``, or None where only the Python path runs."""
-        bus: Any = process.bus
-        port = getattr(bus, "_port", None)
-        if _fast is None or futex.native is None or port is None or not port.timed or process.timebase is not bus:
+        if _fast is None:
             return None
-        if getattr(bus, "_filter_locally", True) or process.amp.trace is not None or not process.amp.compiled:
+        bus: Any = process.bus
+        loop_port = getattr(bus, "loop_port", None)  # a HilBus: a timed client in lock-step, or paced
+        port = loop_port() if loop_port is not None else None
+        if port is None or process.timebase is not bus:
+            return None
+        if process.amp.trace is not None or not process.amp.compiled:
             return None
         if not isinstance(process.link, SegmentLink) or process._origin_ns is None:
             return None
@@ -424,7 +427,7 @@ class CompiledAmpLoop:
 
     def _from_loop(self, targets: list[Any], generation: int) -> None:
         p, c, amp, link, port = self.process, self.loop, self.process.amp, self.process.link, self.port
-        port.held_ns = c.held_ns
+        port.resume(c.held_ns)
         outbox = [(frame_targets, gseg, arb, flags, len(data), data)  # with the next wait, as the Python sends'
                   for (gseg, arb, _), flags, frame_targets, data in zip(self._routes, self._flags, targets,
                                                                         c.take_outbox(), strict=True)

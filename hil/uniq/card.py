@@ -299,8 +299,9 @@ class CompiledCardLoop:
 
     The card keeps its state as the Python path does; each call copies it into the loop and back, and a
     period the loop hands back (several frames waiting, a delayed frame, routes out of date, a torn
-    dual-port RAM copy) is the Python path's to run. Built only for a timed client of a lock-step hil
-    ring bus (every receive of the loop is HilBus.recv_until's on the ring) with hil._native."""
+    dual-port RAM copy) is the Python path's to run. Built only for a client of a hil ring bus that
+    ``HilBus.loop_port`` hands to a loop (timed in lock-step time, or paced: every receive of the loop is
+    HilBus.recv_until's on the ring), with hil._native."""
 
     def __init__(self, card: UniqCard, port: Any, gseg: int) -> None:
         assert _fast is not None
@@ -338,12 +339,11 @@ class CompiledCardLoop:
     @classmethod
     def build(cls, card: UniqCard) -> CompiledCardLoop | None:
         """The compiled loop for ``card``, or None where only the Python path runs."""
-        if _fast is None or futex.native is None:
+        if _fast is None:
             return None
-        port = getattr(card.bus, "_port", None)
-        if port is None or not port.timed or card.timebase is not card.bus:
-            return None
-        if getattr(card.bus, "_filter_locally", True):
+        loop_port = getattr(card.bus, "loop_port", None)  # a HilBus: a timed client in lock-step, or paced
+        port = loop_port() if loop_port is not None else None
+        if port is None or card.timebase is not card.bus:
             return None
         if card._sensors._wake or getattr(card._sensors, "_store", None) is None:
             return None  # a doorbell record, or the Python store asked for
@@ -397,7 +397,7 @@ class CompiledCardLoop:
 
     def _from_loop(self, targets: tuple[tuple[int, int], ...], generation: int) -> None:
         card, c, port = self.card, self.loop, self.port
-        port.held_ns = c.held_ns
+        port.resume(c.held_ns)
         command = c.take_command()
         if command is not None:  # it goes with the next wait, as the Python send's would
             gseg, arb, _ = self._route

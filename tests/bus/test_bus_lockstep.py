@@ -210,8 +210,6 @@ def test_a_compiled_node_loop_runs_on_a_timed_ring_client_only(start_bus: BusFac
     """HilBus.loop_port and segment_id, what the compiled node loops are built on: a timed lock-step client
     of the ring transport has both; an untimed client has no loop port; the relay transport neither (the
     nodes there take their Python paths, and must start)."""
-    from hil import futex
-
     name = start_bus("--mode", "lockstep", "--hold", "--transport", transport)
     with can.Bus(interface="hil", channel=name, timed=True, extra_segments="mech") as timed, \
             can.Bus(interface="hil", channel=name) as untimed:
@@ -223,3 +221,24 @@ def test_a_compiled_node_loop_runs_on_a_timed_ring_client_only(start_bus: BusFac
             assert (timed.loop_port() is not None) == (futex.native is not None)  # type: ignore[attr-defined]
             assert None not in ids and ids[0] != ids[1]
             assert timed.segment_id("amp") is None  # type: ignore[attr-defined]
+
+
+@pytest.mark.skipif(futex.native is None, reason="hil/_native.c not built")
+def test_frames_a_loop_hands_back_on_a_paced_bus_go_out_at_once(start_bus: BusFactory) -> None:
+    """A compiled loop handing a paced client back with frames it could not write (the fast path refused
+    them): they are written then, as the client's own sends are; no wait of its comes to take them."""
+    from hil.bus import wire
+
+    name = start_bus("--mode", "paced")
+    with can.Bus(interface="hil", channel=name) as node, can.Bus(interface="hil", channel=name) as listener:
+        port = node.loop_port()  # type: ignore[attr-defined]
+        assert port is not None
+        msg = can.Message(arbitration_id=0x181, data=b"\x01\x02", is_extended_id=False)
+        gseg = node.segment_id(None)  # type: ignore[attr-defined]
+        got = port.handover([(gseg, msg.arbitration_id, False)])
+        assert got is not None
+        (targets,), generation, outbox = got
+        assert outbox == []
+        port.take_back([(targets, gseg, msg.arbitration_id, wire.frame_flags(msg), 2, b"\x01\x02")], generation)
+        seen = listener.recv(timeout=5.0)
+        assert seen is not None and seen.arbitration_id == 0x181 and bytes(seen.data) == b"\x01\x02"

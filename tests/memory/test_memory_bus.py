@@ -109,6 +109,17 @@ def test_remove_is_explicit_and_idempotent(mem_name: str) -> None:
     assert not memory_path(mem_name).exists()
 
 
+def test_close_while_a_compiled_loop_holds_the_mapping_raises_nothing(mem_name: str) -> None:
+    """A node's clean-up closes its memory while the exception that ends it still holds a compiled loop,
+    and with it a buffer of the mapping: the close must not raise (BufferError) over that exception."""
+    mem = GlobalMemory.create(mem_name)
+    held = memoryview(mem._mm)  # what hil/uniq/_fast.c's CardLoop holds (its ``memory=``)
+    mem.close()
+    assert held[:2].tobytes() == (L.MAGIC & 0xFFFF).to_bytes(2, "little")  # it goes with its last holder
+    held.release()
+    mem.remove()
+
+
 def test_error_tree() -> None:
     assert issubclass(BusError, MemoryFault) and issubclass(MemoryFault, HilError)
     assert issubclass(AccessError, MemoryFault) and issubclass(ConsistencyError, TimeoutError)

@@ -10,6 +10,13 @@ amplifiers switch and the arm moves), lets ``--seconds`` of bus time run, and pr
 system time from /proc), with the load average before and after: on this shared machine the figures
 depend on what else runs. Last, the floor in the same run (bench/wake_floor.py): as many processes
 as the 8 kHz part has (an amplifier and a card per axis) that only wait every card period and send.
+
+``--paced SECONDS`` then runs the same system with ``time_mode = "paced"`` (the bus clock is the wall
+clock) for that many wall seconds, once with the compiled 8 kHz loops (hil/uniq/_fast.c) and once on
+their Python paths (``HIL_PURE_PYTHON=hil.uniq._fast`` in the nodes), and prints per role the CPU
+seconds per wall second and, from the nodes' closing lines, the share of amplifier periods with no
+command from the card in time (``missed_commands``), and the cards' late and missed periods.
+``--paced-axes`` (default 1) and ``--no-vme`` choose the system.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -27,8 +35,8 @@ import wake_floor
 
 from hil.amplifier import CARD_SAMPLE_PERIOD
 from hil.bus.client import control
-from hil.host.launcher import Launcher
-from hil.host.system import System, load_system
+from hil.host.launcher import Launcher, LaunchError
+from hil.host.system import System, TimeMode, load_system
 from hil.memory import DriveMode
 from hil.uniq.params import TORQUE_LSB
 
@@ -97,11 +105,89 @@ def run(axes: int, seconds: float, torque: float) -> tuple[float, dict[str, floa
     return emulated / wall, cpu, wakes, emulated
 
 
+def closing_counters(text: str, prefix: str) -> dict[str, int]:
+    """The counters of a node's closing line (``amp axis 1: periods=... missed=...``), the first of each name."""
+    found: dict[str, int] = {}
+    for line in text.splitlines():
+        if line.startswith(prefix):
+            for key, value in re.findall(r"(\w+)=(\d+)\b", line):
+                found.setdefault(key, int(value))
+    return found
+
+
+def paced(axes: int, seconds: float, torque: float, vme: bool, python: bool) -> tuple[dict[str, float],
+                                                                                          dict[str, int]]:
+    """(CPU s per wall s by role, the amplifiers' and cards' closing counters summed) of a paced run."""
+    base = system_of(axes)
+    system = dataclasses.replace(base, time_mode=TimeMode.PACED, vme=base.vme if vme else None,
+                                 name=f"{base.name}p{int(python)}")
+    saved = os.environ.get("HIL_PURE_PYTHON")
+    if python:
+        os.environ["HIL_PURE_PYTHON"] = "hil.uniq._fast"
+    launcher = Launcher(system, with_cards=True)
+    counters: dict[str, int] = {}
+    try:
+        launcher.start()
+        for ax in system.axes:
+            launcher.memory.card(ax.card).dpram.write(torque_command=round(torque / TORQUE_LSB),
+                                                      drive_mode=DriveMode.CURRENT)
+        pids = {n.name: n.pid for n in launcher.nodes if n.pid}
+        before = {name: cpu_seconds(pid) for name, pid in pids.items()}
+        t0 = time.perf_counter()
+        time.sleep(seconds)
+        wall = time.perf_counter() - t0
+        cpu: dict[str, float] = {}
+        for name, pid in pids.items():
+            role = name.rstrip("0123456789")
+            cpu[role] = cpu.get(role, 0.0) + (cpu_seconds(pid) - before[name]) / wall
+    finally:
+        launcher.stop()
+        if saved is None:
+            os.environ.pop("HIL_PURE_PYTHON", None)
+        else:
+            os.environ["HIL_PURE_PYTHON"] = saved
+    for node in launcher.nodes:
+        if node.name.startswith(("amp", "uniq")) and node.log_path.exists():
+            prefix = f"amp axis {node.name[3:]}" if node.name.startswith("amp") else f"uniq card axis {node.name[4:]}"
+            for key, value in closing_counters(node.log_path.read_text(errors="replace"), prefix).items():
+                role_key = f"{node.name.rstrip('0123456789')}.{key}"
+                counters[role_key] = counters.get(role_key, 0) + value
+        node.log_path.unlink(missing_ok=True)
+    return cpu, counters
+
+
+def print_paced(args: argparse.Namespace) -> None:
+    vme = "with the VME cage" if not args.no_vme else "without the VME cage"
+    print(f"\nUNIQ paced, {args.paced_axes} axes {vme}, {args.paced:g} wall s each (load average "
+          f"{os.getloadavg()[0]:.1f} before)")
+    print(f"  {'loops':>9} {'CPU s per s: amp':>17} {'uniq':>6} {'others':>7}  {'amp periods':>11} "
+          f"{'no command in time':>19} {'compiled':>9}  {'card periods':>12} {'late':>6} {'missed':>6} "
+          f"{'compiled':>9}")
+    for python in (False, True):
+        try:
+            cpu, c = paced(args.paced_axes, args.paced, args.torque, not args.no_vme, python)
+        except LaunchError as e:  # e.g. a node starved while it starts, by the real-time ones already running
+            print(f"  {'Python' if python else 'compiled':>9} did not start: {str(e).splitlines()[0]}", flush=True)
+            continue
+        others = sum(v for role, v in cpu.items() if role not in ("amp", "uniq"))
+        periods, samples = c.get("amp.periods", 0), c.get("uniq.samples", 0)
+        print(f"  {'Python' if python else 'compiled':>9} {cpu.get('amp', 0.0):>17.3f} {cpu.get('uniq', 0.0):>6.3f} "
+              f"{others:>7.3f}  {periods:>11,} {c.get('amp.missed_commands', 0) / max(1, periods):>18.1%} "
+              f"{c.get('amp.compiled', 0) / max(1, periods):>9.0%}  {samples:>12,} {c.get('uniq.late', 0):>6,} "
+              f"{c.get('uniq.missed', 0):>6,} {c.get('uniq.compiled', 0) / max(1, samples):>9.0%}", flush=True)
+    print("  (the counts include the start, before the measured seconds; a command is in time when it reaches "
+          "the amplifier before its next period)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=1.0, help="bus seconds to measure over")
     parser.add_argument("--axes", type=int, default=3, choices=(1, 2, 3))
     parser.add_argument("--torque", type=float, default=100.0, help="dual-port torque command, N*m at the joint")
+    parser.add_argument("--paced", type=float, default=0.0, metavar="SECONDS",
+                        help="then run paced for SECONDS of wall time, compiled and on the Python paths (0: not)")
+    parser.add_argument("--paced-axes", type=int, default=1, choices=(1, 2, 3))
+    parser.add_argument("--no-vme", action="store_true", help="the paced runs without the VME cage")
     args = parser.parse_args()
     load0 = os.getloadavg()[0]
     rtf, cpu, wakes, emulated = run(args.axes, args.seconds, args.torque)
@@ -134,6 +220,9 @@ def main() -> None:
     print(f"  floor (bench/wake_floor.py, this run): {bare} processes that only wait every card period and send "
           f"one frame: {factor:.2f} x real time, {per_activation * bare / CARD_SAMPLE_PERIOD:.2f} CPU s per emulated "
           f"s ({per_activation * 1e6:.1f} us per activation), before any model or the 1 ms nodes")
+    if args.paced > 0:
+        print_paced(args)
+
 
 if __name__ == "__main__":
     main()

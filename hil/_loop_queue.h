@@ -83,6 +83,46 @@ static inline PyObject *lq_record(const struct hil_record *r)
                          r->dlc, r->gseg, r->sender, r->length, (const char *)r->data, (Py_ssize_t)r->length);
 }
 
+/* RingPort's records (lq_record's tuples), all due, into ready[] in the order given: what the Python path
+ * pulled and has not taken, for a paced loop to take before its ring's (RingPort.take_due). 0, or -1 with an
+ * exception set (more than fit, or not a record); the queue is cleared first. */
+static inline int lq_put_due(struct lq *q, PyObject *records)
+{
+    lq_clear(q);
+    PyObject *seq = PySequence_Fast(records, "records: a sequence of ring records");
+    if (seq == NULL)
+        return -1;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n > LQ_MAX) {
+        Py_DECREF(seq);
+        PyErr_Format(PyExc_ValueError, "%zd records: a loop holds %d", n, LQ_MAX);
+        return -1;
+    }
+    for (Py_ssize_t k = 0; k < n; k++) {
+        struct hil_record *r = &q->ready[k];
+        long long t;
+        unsigned long long sq;
+        unsigned long arb;
+        PyObject *data;
+        char *bytes;
+        Py_ssize_t len;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, k), "LKkiiiiiO!", &t, &sq, &arb, &r->flags, &r->dlc,
+                              &r->gseg, &r->sender, &r->length, &PyBytes_Type, &data) ||
+            PyBytes_AsStringAndSize(data, &bytes, &len) < 0 || len > (Py_ssize_t)sizeof r->data) {
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, "a record's data longer than a frame's");
+            Py_DECREF(seq);
+            lq_clear(q);
+            return -1;
+        }
+        r->t = (int64_t)t, r->seq = (uint64_t)sq, r->arb = (uint32_t)arb;
+        memcpy(r->data, bytes, (size_t)len);
+        q->n_ready = (int)k + 1;
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
 /* (the records due and not taken, in order, the ones held for later), for RingPort.take_back; cleared */
 static inline PyObject *lq_held(struct lq *q)
 {

@@ -122,6 +122,18 @@ class LoopHandover:
         outbox, self._outbox = self._outbox, []
         return targets, generation, outbox
 
+    def take_due(self, capacity: int) -> list[tuple[Any, ...]]:
+        """Paced: the records the Python path pulled and has not taken (all due, in the order they came), for a
+        loop that takes them before its ring's, so that a client behind its sender can go back to its loop
+        (:meth:`handover` refuses while any are held); the ready queue is empty after. Nothing (an empty
+        list) in lock-step time (its order is the Python sort's), with records held for later, or more than
+        ``capacity``."""
+        if self.lockstep or self._future or len(self.ready) > capacity:
+            return []
+        due = list(self.ready)
+        self.ready.clear()
+        return due
+
     def hand_to_loop(self, routes: list[tuple[int, int, bool]]) -> tuple[list[Any], int] | None:
         """:meth:`handover` for a loop that starts with no frame of its own: the frames of this instant the
         Python path sent are written now, ahead of the loop's. (targets, generation) or None."""

@@ -123,6 +123,8 @@ typedef struct {
     long long samples, sensed, amp_missing, bad_frames, current_samples, voltage_samples, torque_limits, dropouts;
     double compute_s;
     int64_t held_ns;
+    /* paced: the records the Python path pulled and had not taken (RingPort.take_due), taken before the ring's */
+    struct lq due;
     /* what the last run() got for the period it handed back (R_SAMPLE): the sensed frame, if one came */
     int hand_sensed;
     double hand[8];
@@ -527,6 +529,10 @@ static int recv_one(CardLoop *c, PyObject *alive, double deadline, struct hil_re
     for (int waited = 0;; waited = 1) {
         if (paced)
             c->held_ns = api->now_ns(c->base);
+        if (c->due.next_ready < c->due.n_ready) {
+            *rec = c->due.ready[c->due.next_ready++];
+            return 1;
+        }
         uint64_t n = api->pending(c->base, c->index);
         if (n == UINT64_MAX || (n > 1 && !paced))
             return -(10 + R_FRAMES); /* several in lock-step: its order sorts them (RingPort._pull) */
@@ -681,6 +687,20 @@ static PyObject *CardLoop_put_command(CardLoop *self, PyObject *arg)
     Py_RETURN_NONE;
 }
 
+/* put_due(records): what the Python path pulled on a paced bus and has not taken, to take first */
+static PyObject *CardLoop_put_due(CardLoop *self, PyObject *records)
+{
+    if (lq_put_due(&self->due, records) < 0)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+/* held() -> (due records in order, []): those of put_due not taken; the loop holds none after */
+static PyObject *CardLoop_held(CardLoop *self, PyObject *unused)
+{
+    return lq_held(&self->due);
+}
+
 /* the period handed back (R_SAMPLE): (sensed values or None, powered, instant) */
 static PyObject *CardLoop_handed(CardLoop *self, PyObject *unused)
 {
@@ -741,6 +761,8 @@ static PyMethodDef CardLoop_methods[] = {
     {"take_command", (PyCFunction)CardLoop_take_command, METH_NOARGS, "the command frame not yet out"},
     {"handed", (PyCFunction)CardLoop_handed, METH_NOARGS, "the period handed back to Python"},
     {"put_command", (PyCFunction)CardLoop_put_command, METH_O, "the command frame the Python path sent"},
+    {"put_due", (PyCFunction)CardLoop_put_due, METH_O, "paced: the records the Python path pulled, taken first"},
+    {"held", (PyCFunction)CardLoop_held, METH_NOARGS, "(the records of put_due not taken, [])"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -1388,6 +1410,7 @@ PyMODINIT_FUNC PyInit__fast(void)
         return NULL;
     }
     PyModule_AddIntConstant(m, "BATCH", BATCH);
+    PyModule_AddIntConstant(m, "DUE_MAX", LQ_MAX); /* records put_due takes at most */
     PyModule_AddIntConstant(m, "R_TAIL", R_TAIL);
     PyModule_AddIntConstant(m, "R_BATCH", R_BATCH);
     PyModule_AddIntConstant(m, "R_UNTIL", R_UNTIL);

@@ -319,6 +319,7 @@ class CompiledCardLoop:
         self._route = (gseg, msg.arbitration_id, bool(msg.is_extended_id))
         self._flags = wire.frame_flags(msg)
         self._done, self._handed = (_fast.R_BATCH, _fast.R_UNTIL), _fast.R_SAMPLE
+        self._due_max = _fast.DUE_MAX
         self.loop = _fast.CardLoop(
             base=port.shared.base, index=port.index, tid=futex.thread_id(), never=NEVER, sensed_id=card._sensed_id,
             extended_flag=wire.EXTENDED, command_gseg=gseg, command_arb=msg.arbitration_id,
@@ -360,9 +361,12 @@ class CompiledCardLoop:
             loop: LoopStats | None) -> bool:
         """Card periods in the loop; False when the next period is the Python path's to run."""
         card, port, c = self.card, self.port, self.loop
+        due = port.take_due(self._due_max) if port.ready else []  # paced: a card behind its amplifier
         got = port.handover([self._route])
         if got is None:
+            port.take_back([], 0, due)
             return False
+        c.put_due(due)
         (targets,), generation, outbox = got
         if len(outbox) == 1 and outbox[0][2] == self._route[1]:
             c.put_command(outbox[0][5])  # this instant's command, written with the loop's first wait
@@ -399,9 +403,12 @@ class CompiledCardLoop:
         card, c, port = self.card, self.loop, self.port
         port.resume(c.held_ns)
         command = c.take_command()
+        outbox = []
         if command is not None:  # it goes with the next wait, as the Python send's would
             gseg, arb, _ = self._route
-            port.take_back([(targets, gseg, arb, self._flags, len(command), command)], generation)
+            outbox.append((targets, gseg, arb, self._flags, len(command), command))
+        due, _ = c.held()
+        port.take_back(outbox, generation, due)
         card.current.integral, card.current.last_reading = c.integral, c.last_reading
         for name, attr in _STATE:
             setattr(card, attr, getattr(c, name))

@@ -242,3 +242,30 @@ def test_frames_a_loop_hands_back_on_a_paced_bus_go_out_at_once(start_bus: BusFa
         port.take_back([(targets, gseg, msg.arbitration_id, wire.frame_flags(msg), 2, b"\x01\x02")], generation)
         seen = listener.recv(timeout=5.0)
         assert seen is not None and seen.arbitration_id == 0x181 and bytes(seen.data) == b"\x01\x02"
+
+
+@pytest.mark.skipif(futex.native is None, reason="hil/_native.c not built")
+def test_a_paced_client_behind_its_sender_hands_what_it_pulled_to_its_loop(start_bus: BusFactory) -> None:
+    """RingPort.take_due: the frames a paced client's Python path pulled and has not taken go to its loop, in
+    the order they came, so that it can hand the client to the loop again (handover refuses while any are
+    held); in lock-step time nothing (the order there is the Python sort's)."""
+    paced = start_bus("--mode", "paced")
+    with can.Bus(interface="hil", channel=paced) as node, can.Bus(interface="hil", channel=paced) as sender:
+        for k in range(4):
+            sender.send(can.Message(arbitration_id=0x301, data=bytes([k]), is_extended_id=False))
+        first = node.recv(timeout=5.0)  # the Python path pulls all four, takes one
+        assert first is not None and bytes(first.data) == b"\x00"
+        port = node.loop_port()  # type: ignore[attr-defined]
+        assert port.handover([]) is None  # three held: the loop cannot take over
+        assert port.take_due(2) == []  # more than the loop holds: they stay
+        due = port.take_due(32)
+        assert [rec[-1] for rec in due] == [b"\x01", b"\x02", b"\x03"] and not port.ready
+        assert port.handover([]) is not None
+        port.take_back([], 0, due[1:])  # the loop took one: the rest go back, in order
+        assert [bytes(m.data) for m in (node.recv(timeout=5.0), node.recv(timeout=5.0))] == [b"\x02", b"\x03"]
+    lockstep = start_bus("--mode", "lockstep")
+    with can.Bus(interface="hil", channel=lockstep, timed=True) as node:
+        port = node.loop_port()  # type: ignore[attr-defined]
+        port.ready.append((0, 0, 0x301, 0, 1, 0, 0, 1, b"\x00"))
+        assert port.take_due(32) == [] and len(port.ready) == 1
+        port.ready.clear()

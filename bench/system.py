@@ -45,6 +45,7 @@ import wake_floor
 
 from hil import realtime
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
+from hil.host.processes import log_path
 from hil.host.session import Host, HostError
 from hil.host.system import System, TimeMode, load_system
 from hil.rundir import scratch_run_dir
@@ -105,6 +106,27 @@ def _hog(stop: Any) -> None:
         sum(range(10_000))
 
 
+def servo_on(host: Host, system: System) -> None:
+    """Servo on, paced: a stall of the VM at the start (longer than a drive's command timeout) trips its
+    drive, as it would a real one; the drive's alarm is printed, the axes reset (CSA12 step 2) and the servo
+    on tried once more. HostError when it still fails."""
+    for attempt in (1, 2):
+        try:  # seconds of wall time for a start beside a stalling VM; the handshake itself takes a few samples
+            host.servo_on(timeout=10.0)
+            return
+        except HostError as e:
+            alarms = [line.strip() for a in system.axes
+                      for line in log_path(system.name, f"drive{a.axis}").read_text(errors="replace").splitlines()
+                      if "alarm" in line]
+            cards = [host.card_status(a.axis) for a in system.axes]
+            states = [(c.card_state, c.fault_bits, c.drive_state) for c in cards]
+            print(f"{'':>8}servo on, attempt {attempt}: {e}; cards (state, faults, drive statusword): {states}; "
+                  f"drive alarms: {alarms or 'none logged'}", flush=True)
+            if attempt == 2:
+                raise
+            host.reset()
+
+
 def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> dict[str, Any]:
     system = variant(axes, TimeMode.PACED, transport, f"p{transport}{hogs}")
     period = system.sample_period
@@ -113,10 +135,7 @@ def paced_run(seconds: float, transport: str, hogs: int = 0, axes: int = 4) -> d
     stop = ctx.Event()
     hog_procs = [ctx.Process(target=_hog, args=(stop,), daemon=True) for _ in range(hogs)]
     with Host.up(system, supervise=False) as host:
-        try:  # a paced start beside a stalling VM: seconds of wall time, the handshake itself a few samples
-            host.servo_on(timeout=10.0)
-        except HostError as e:
-            raise HostError(f"{e}; cards: {[host.card_status(a.axis) for a in system.axes]}") from None
+        servo_on(host, system)
         ids = [SYNC_COB, *(RPDO1_BASE + n for n in nodes)]
         listener = can.Bus(interface="hil", channel=system.bus.name, client_name="bench-listener",
                            can_filters=[{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])

@@ -350,7 +350,7 @@ class DriveNode(CanopenSlave):
         register = self.store.get_int(o.ERROR_REGISTER) | ErrorRegister.GENERIC | alarm.value.register
         self.store[K_ERROR_REGISTER] = register
         self.store[K_ERROR_CODE] = int(alarm.code)
-        log.info("node %d: alarm %s (%s)", self.node_id, alarm.value.text, detail)
+        log.warning("node %d: alarm %s (%s)", self.node_id, alarm.value.text, detail)  # as its display shows it
         self.emcy(alarm.code, bytes([alarm.number]) + detail.to_bytes(4, "little"))
         if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             return

@@ -746,7 +746,39 @@ static int parse_tick(PyObject *t, long counter, struct frame *tick, unsigned ch
     return 0;
 }
 
-/* ticks(base, tid, index, generation, outbox, frame, first_ns, period_ns, count, until_s, alive, counter, value,
+/* The grid both SYNC loops take, their first eleven arguments: (base, tid, index, generation, frame, first_ns,
+ * period_ns, count, until_s, counter, value). 0, or -1 with an exception set. */
+struct grid {
+    char *base;
+    uint32_t tid, generation;
+    long index, count, counter, value;
+    int64_t first, period;
+    double until;
+    struct frame tick;
+    unsigned char data[64];
+};
+
+static int parse_grid(PyObject *const *args, struct grid *g)
+{
+    if (parse_base(args[0], &g->base) < 0)
+        return -1;
+    g->tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
+    g->index = PyLong_AsLong(args[2]);
+    g->generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
+    g->first = PyLong_AsLongLong(args[5]), g->period = PyLong_AsLongLong(args[6]);
+    g->count = PyLong_AsLong(args[7]);
+    g->until = args[8] == Py_None ? INFINITY : PyFloat_AsDouble(args[8]);
+    g->counter = PyLong_AsLong(args[9]), g->value = PyLong_AsLong(args[10]);
+    if (PyErr_Occurred())
+        return -1;
+    if (g->period <= 0) {
+        PyErr_SetString(PyExc_ValueError, "the period must be positive");
+        return -1;
+    }
+    return parse_tick(args[4], g->counter, &g->tick, g->data);
+}
+
+/* ticks(base, tid, index, generation, frame, first_ns, period_ns, count, until_s, counter, value, outbox, alive,
  * now_ns) -> (ticks, wrote_outbox, pending, slept, value, rows): the SYNC producer's lock-step loop
  * (hil/sync_producer.py) for ``count`` instants first_ns + i period_ns up to bus time until_s: at each, what
  * HilBus.sleep_until(deadline) does (the sleep in lock-step time, the frames of the instant before written
@@ -759,41 +791,30 @@ static int parse_tick(PyObject *t, long counter, struct frame *tick, unsigned ch
  * monotonic seconds. */
 static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    char *base;
+    struct grid g;
     if (nargs != 14) {
         PyErr_SetString(PyExc_TypeError, "ticks() takes 14 arguments");
         return NULL;
     }
-    if (parse_base(args[0], &base) < 0)
+    if (parse_grid(args, &g) < 0)
         return NULL;
-    uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
-    long index = PyLong_AsLong(args[2]);
-    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
-    int64_t first = PyLong_AsLongLong(args[6]), period = PyLong_AsLongLong(args[7]);
-    long count = PyLong_AsLong(args[8]);
-    double until = args[9] == Py_None ? INFINITY : PyFloat_AsDouble(args[9]);
-    PyObject *alive = args[10];
-    long counter = PyLong_AsLong(args[11]), value = PyLong_AsLong(args[12]);
+    PyObject *alive = args[12];
     int64_t now = PyLong_AsLongLong(args[13]);
     if (PyErr_Occurred())
         return NULL;
-    struct frame tick;
-    unsigned char data[64];
-    if (parse_tick(args[5], counter, &tick, data) < 0)
-        return NULL;
     struct frame f[OUTBOX];
     struct hil_frame frames[OUTBOX];
-    int n = parse_outbox(args[4], f, frames);
+    int n = parse_outbox(args[11], f, frames);
     if (n < 0)
         return NULL;
     PyObject *rows = PyList_New(0);
     long done = 0;
     int wrote = 0, pending = 0, slept = 0;
-    char *s = SLOT(base, index);
-    while (rows != NULL && done < count) {
+    char *s = SLOT(g.base, g.index);
+    while (rows != NULL && done < g.count) {
         /* SyncProducer.run: deadline = k T / 1e9, then HilBus.sleep_until(deadline) */
-        double deadline = (double)(first + done * period) / 1e9;
-        if (deadline > until)
+        double deadline = (double)(g.first + done * g.period) / 1e9;
+        if (deadline > g.until)
             break;
         double timeout = deadline - (double)now / 1e9;
         if (!(timeout > 0.0))
@@ -803,9 +824,9 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
         double ns = nearbyint(timeout * 1e9);
         int64_t wake_at = now + (ns > 1.0 ? (int64_t)ns : 1);
         uint32_t blocked = 0, expected = 0, clock_word = 0;
-        int status = wrote || !n ? hil_block(base, tid, index, wake_at, -1, generation, &tick.f, pending, &blocked,
-                                             &expected, &clock_word)
-                                 : hil_block(base, tid, index, wake_at, -1, generation, frames, n, &blocked,
+        int status = wrote || !n ? hil_block(g.base, g.tid, g.index, wake_at, -1, g.generation, &g.tick.f, pending,
+                                             &blocked, &expected, &clock_word)
+                                 : hil_block(g.base, g.tid, g.index, wake_at, -1, g.generation, frames, n, &blocked,
                                              &expected, &clock_word);
         if (status < 0)
             break;
@@ -817,23 +838,23 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
         }
         wrote = 1;
         pending = 0;
-        if (blocked && hil_sleep_on_clock(base, index, expected, clock_word, alive) < 0) {
+        if (blocked && hil_sleep_on_clock(g.base, g.index, expected, clock_word, alive) < 0) {
             Py_CLEAR(rows);
             break;
         }
-        now = I64(base, off[H_NOW]);
+        now = I64(g.base, off[H_NOW]);
         if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN])) { /* not idle: frames came */
             slept = 1;
             break;
         }
         double woke = (double)monotonic_ns() / 1e9;
-        if (counter > 0) {
-            value = value % counter + 1;
-            data[0] = (unsigned char)value;
+        if (g.counter > 0) {
+            g.value = g.value % g.counter + 1;
+            g.data[0] = (unsigned char)g.value;
         }
         pending = 1;
         done++;
-        PyObject *row = Py_BuildValue("(LLdd)", (long long)(first + (done - 1) * period), (long long)now, woke,
+        PyObject *row = Py_BuildValue("(LLdd)", (long long)(g.first + (done - 1) * g.period), (long long)now, woke,
                                       (double)monotonic_ns() / 1e9);
         if (row == NULL || PyList_Append(rows, row) < 0) {
             Py_XDECREF(row);
@@ -847,7 +868,7 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
     if (rows == NULL)
         return NULL;
     return Py_BuildValue("(lOOOlN)", done, wrote ? Py_True : Py_False, pending ? Py_True : Py_False,
-                         slept ? Py_True : Py_False, value, rows);
+                         slept ? Py_True : Py_False, g.value, rows);
 }
 
 /* ticks_wall(base, tid, index, generation, frame, first_ns, period_ns, count, until_s, counter, value) -> (value,
@@ -861,36 +882,19 @@ static PyObject *native_ticks(PyObject *self, PyObject *const *args, Py_ssize_t 
  * at the wake-up, woke, done) per frame sent, woke and done in monotonic seconds. */
 static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    char *base;
+    struct grid g;
     if (nargs != 11) {
         PyErr_SetString(PyExc_TypeError, "ticks_wall() takes 11 arguments");
         return NULL;
     }
-    if (parse_base(args[0], &base) < 0)
-        return NULL;
-    uint32_t tid = (uint32_t)PyLong_AsUnsignedLong(args[1]);
-    long index = PyLong_AsLong(args[2]);
-    uint32_t generation = (uint32_t)PyLong_AsUnsignedLong(args[3]);
-    int64_t first = PyLong_AsLongLong(args[5]), period = PyLong_AsLongLong(args[6]);
-    long count = PyLong_AsLong(args[7]);
-    double until = args[8] == Py_None ? INFINITY : PyFloat_AsDouble(args[8]);
-    long counter = PyLong_AsLong(args[9]), value = PyLong_AsLong(args[10]);
-    if (PyErr_Occurred())
-        return NULL;
-    if (period <= 0) {
-        PyErr_SetString(PyExc_ValueError, "the period must be positive");
-        return NULL;
-    }
-    struct frame tick;
-    unsigned char data[64];
-    if (parse_tick(args[4], counter, &tick, data) < 0)
+    if (parse_grid(args, &g) < 0)
         return NULL;
     PyObject *rows = PyList_New(0);
-    char *s = SLOT(base, index);
-    int64_t epoch = I64(base, off[H_EPOCH]), instant = first;
-    uint32_t *word = (uint32_t *)(base + off[H_LOCK]);
-    for (long done = 0; rows != NULL && done < count; done++) {
-        if ((double)instant / 1e9 > until)
+    char *s = SLOT(g.base, g.index);
+    int64_t epoch = I64(g.base, off[H_EPOCH]), instant = g.first;
+    uint32_t *word = (uint32_t *)(g.base + off[H_LOCK]);
+    for (long done = 0; rows != NULL && done < g.count; done++) {
+        if ((double)instant / 1e9 > g.until)
             break;
         if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN]))
             break;
@@ -911,9 +915,9 @@ static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssi
         int64_t woke_ns = monotonic_ns();
         if (U64(s, off[S_HEAD]) != U64(s, off[S_TAIL]) || U32(s, off[S_OVERRUN]))
             break;
-        if (counter > 0)
-            data[0] = (unsigned char)(value % counter + 1);
-        int err = bus_lock(word, tid);
+        if (g.counter > 0)
+            g.data[0] = (unsigned char)(g.value % g.counter + 1);
+        int err = bus_lock(word, g.tid);
         if (err) {
             errno = err;
             PyErr_SetFromErrno(PyExc_OSError);
@@ -923,22 +927,22 @@ static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssi
         /* behind by whole periods (read under the lock, just before the frame's stamp): those instants passed
          * entirely while the producer was not running, and are skipped */
         int64_t behind = monotonic_ns() - (epoch + instant);
-        if (behind >= period) {
-            bus_unlock(word, tid);
-            instant += behind / period * period;
+        if (behind >= g.period) {
+            bus_unlock(word, g.tid);
+            instant += behind / g.period * g.period;
             done--; /* this instant is not sent yet */
             continue;
         }
         int wake[WAKE_MAX], nwake = 0;
-        int ok = frames_ok(base, index, generation, &tick.f, 1);
+        int ok = frames_ok(g.base, g.index, g.generation, &g.tick.f, 1);
         if (ok == 0)
-            write_frame(base, index, 0, &tick.f, wake, &nwake);
-        bus_unlock(word, tid);
+            write_frame(g.base, g.index, 0, &g.tick.f, wake, &nwake);
+        bus_unlock(word, g.tid);
         if (ok != 0)
             break;
-        wake_slots(base, wake, nwake, (int)index, NULL);
-        if (counter > 0)
-            value = value % counter + 1;
+        wake_slots(g.base, wake, nwake, (int)g.index, NULL);
+        if (g.counter > 0)
+            g.value = g.value % g.counter + 1;
         PyObject *row = Py_BuildValue("(LLdd)", (long long)instant, (long long)(woke_ns - epoch),
                                       (double)woke_ns / 1e9, (double)monotonic_ns() / 1e9);
         if (row == NULL || PyList_Append(rows, row) < 0) {
@@ -947,11 +951,11 @@ static PyObject *native_ticks_wall(PyObject *self, PyObject *const *args, Py_ssi
             break;
         }
         Py_DECREF(row);
-        instant += period;
+        instant += g.period;
     }
     if (rows == NULL)
         return NULL;
-    return Py_BuildValue("(lN)", value, rows);
+    return Py_BuildValue("(lN)", g.value, rows);
 }
 
 /* route(base, sender, gseg, arb, flags) -> ((slot index, extra flags), ...): the targets the fast path

@@ -93,8 +93,8 @@ class LoopHandover:
         now = self.now_ns()
         self.held_ns = None
         done, wrote, pending, slept, value, rows = _native.ticks(
-            shared.base, _get_native_id(), self.index, generation, outbox, (targets, gseg, arb, flags, len(data), data),
-            first_ns, period_ns, count, until, self._alive, counter, value, now)
+            shared.base, _get_native_id(), self.index, generation, (targets, gseg, arb, flags, len(data), data),
+            first_ns, period_ns, count, until, counter, value, outbox, self._alive, now)
         if not wrote:  # nothing was written: the Python path's frames wait for its own wait
             self._outbox = outbox
         self.held_ns = int(self.header.now_ns) if wrote else held

@@ -433,8 +433,11 @@ class Host:
                                                   control_mode=int(ControlMode.POSITION),
                                                   servo_request=int(ServoRequest.ON))
         if wait:
-            self.run_until(lambda: all(self.servo_is_on(a) for a in chosen), timeout,
-                           f"servo on of axes {chosen}")
+            try:
+                self.run_until(lambda: all(self.servo_is_on(a) for a in chosen), timeout,
+                               f"servo on of axes {chosen}")
+            except HostError as e:
+                raise HostError(f"{e}; {self._where(a for a in chosen if not self.servo_is_on(a))}") from None
 
     def servo_off(self, axes: Iterable[int] | None = None, wait: bool = True, timeout: float = 1.0) -> None:
         chosen = self._axes(axes)
@@ -448,6 +451,17 @@ class Host:
         """Servo reset (CSA12 step 2): the card raises the drive's fault-reset bit on every change."""
         for axis in self._axes(axes):
             axes_api.servo_reset(self.mem, axis)
+
+    def _where(self, axes: Iterable[int]) -> str:
+        """Where each axis stands, for an error: its card's state and faults, its drive's state."""
+        parts = []
+        for axis in axes:
+            st = axes_api.read_status(self.mem, axis)
+            faults = st.faults.name if st.faults else "no fault"
+            drive = st.drive_state.name if st.drive_state is not None else "not heard"
+            parts.append(f"axis {axis}: card {st.card_state.name} ({faults}), drive {drive} "
+                         f"(0x{st.statusword:04X})")
+        return "; ".join(parts)
 
     def servo_is_on(self, axis: int) -> bool:
         """The axis's drive shows OPERATION ENABLED and no fault (its statusword in the card's status)."""

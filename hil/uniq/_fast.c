@@ -781,8 +781,6 @@ static PyTypeObject CardLoopType = {
 
 /* ---- the amplifier: AmpProcess.step ----------------------------------------------------------------- */
 
-#define HELD 16 /* frames the amplifier's loop holds: due now (in order) or later (a fault rule's delay) */
-
 /* Why AmpLoop.run returned, beyond CardLoop's: frames for the Python path in the per-mech tail of a period
  * (AmpProcess._mech_tail resumes it) */
 enum { R_TAIL = 5 };
@@ -823,11 +821,8 @@ typedef struct {
     double kph, r, tau, pwm_period, counts, eps;
     struct rl_bus bus;
     int64_t held_ns;
-    /* frames pulled: due now, in the lock-step order, and held for later */
-    struct hil_record ready[HELD];
-    int n_ready, next_ready;
-    struct hil_record later[HELD];
-    int n_later;
+    /* frames pulled: due now, in the lock-step order, and held for later (a fault rule's delay) */
+    struct lq q;
     double resume_t, resume_woke; /* R_TAIL: the period whose per-mech tail Python runs */
     int n_rows;
     double rows[2 * BATCH][3];
@@ -917,57 +912,28 @@ static int outbox(AmpLoop *a, struct hil_frame *frames)
  * still in ready[]/later[] for it. */
 static int amp_pull(AmpLoop *a)
 {
-    uint64_t n = api->pending(a->base, a->index_slot);
-    if (n == UINT64_MAX)
+    struct lq *q = &a->q;
+    int first;
+    if (q->n_ready - q->next_ready > 0) /* (not reached: the ready ones are taken before a pull) */
         return -(10 + R_FRAMES);
-    int merged = 0;
-    if (a->n_ready - a->next_ready > 0) /* (not reached: the ready ones are taken before a pull) */
+    if (lq_pull(api, a->base, a->index_slot, a->held_ns, q, &first) < 0)
         return -(10 + R_FRAMES);
-    a->n_ready = a->next_ready = 0;
-    if (n + (uint64_t)a->n_later > HELD)
-        return -(10 + R_FRAMES);
-    for (uint64_t k = 0; k < n; k++) {
-        struct hil_record r;
-        api->peek(a->base, a->index_slot, k, &r);
-        if (r.t > a->held_ns)
-            a->later[a->n_later++] = r;
-        else
-            a->ready[a->n_ready++] = r;
-    }
-    api->take(a->base, a->index_slot, n);
-    for (int k = 0; k < a->n_later;) {
-        if (a->later[k].t <= a->held_ns) {
-            a->ready[a->n_ready++] = a->later[k];
-            a->later[k] = a->later[--a->n_later];
-            merged = 1;
-        } else {
-            k++;
-        }
-    }
-    (void)merged;
     /* sort by t (insertion: a handful); equal t: the Python path's key decides */
-    for (int i = 1; i < a->n_ready; i++) {
-        struct hil_record r = a->ready[i];
+    for (int i = 1; i < q->n_ready; i++) {
+        struct hil_record r = q->ready[i];
         int j = i - 1;
-        while (j >= 0 && a->ready[j].t > r.t) {
-            a->ready[j + 1] = a->ready[j];
+        while (j >= 0 && q->ready[j].t > r.t) {
+            q->ready[j + 1] = q->ready[j];
             j--;
         }
-        a->ready[j + 1] = r;
+        q->ready[j + 1] = r;
     }
-    for (int i = 1; i < a->n_ready; i++)
-        if (a->ready[i].t == a->ready[i - 1].t)
+    for (int i = 1; i < q->n_ready; i++)
+        if (q->ready[i].t == q->ready[i - 1].t)
             return -(10 + R_FRAMES);
     return 0;
 }
 
-static int any_due_later(AmpLoop *a)
-{
-    for (int k = 0; k < a->n_later; k++)
-        if (a->later[k].t <= a->held_ns)
-            return 1;
-    return 0;
-}
 
 /* AmpProcess._handle for a record: 0 taken, or -(10 + R_FRAMES) for a frame the Python path handles (a bad
  * one, logged there; a foreign or non-finite shaft frame), left in ready[] */
@@ -1010,23 +976,23 @@ static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
 {
     int paced = !api->lockstep(a->base);
     for (;;) {
-        while (a->next_ready < a->n_ready) {
-            int r = amp_handle(a, &a->ready[a->next_ready]);
+        while (a->q.next_ready < a->q.n_ready) {
+            int r = amp_handle(a, &a->q.ready[a->q.next_ready]);
             if (r < 0)
                 return r;
-            a->next_ready++;
+            a->q.next_ready++;
         }
-        a->n_ready = a->next_ready = 0;
+        a->q.n_ready = a->q.next_ready = 0;
         if (paced)
             a->held_ns = api->now_ns(a->base);
         double now = (double)a->held_ns / 1e9;
         double timeout = deadline - now;
         uint64_t n = api->pending(a->base, a->index_slot);
-        if (n || any_due_later(a)) {
+        if (n || lq_due_later(&a->q, a->held_ns)) {
             int r = amp_pull(a);
             if (r < 0)
                 return r;
-            if (a->n_ready)
+            if (a->q.n_ready)
                 continue;
         }
         if (!(timeout > 0.0))
@@ -1044,7 +1010,7 @@ static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
         if (r < 0)
             return -1;
         n = api->pending(a->base, a->index_slot);
-        if (!n && !any_due_later(a)) {
+        if (!n && !lq_due_later(&a->q, a->held_ns)) {
             if (paced && a->held_ns < wake)
                 continue;
             return 0;
@@ -1052,7 +1018,7 @@ static int amp_receive(AmpLoop *a, PyObject *alive, double deadline)
         r = amp_pull(a);
         if (r < 0)
             return r;
-        if (!a->n_ready)
+        if (!a->q.n_ready)
             return 0;
     }
 }
@@ -1168,7 +1134,7 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
     self->n_rows = 0;
     int reason = R_BATCH;
     /* a batch ends with nothing held for later where it can: what is held goes to the Python path */
-    while (self->n_rows < BATCH || (self->n_later && self->n_rows < 2 * BATCH)) {
+    while (self->n_rows < BATCH || (self->q.n_later && self->n_rows < 2 * BATCH)) {
         int64_t t_ns = self->origin_ns + self->index * self->period_ns;
         double t = (double)t_ns / 1e9;
         if (t >= until) {
@@ -1226,31 +1192,7 @@ static PyObject *AmpLoop_run(AmpLoop *self, PyObject *const *args, Py_ssize_t na
  * records, for its ready queue and future heap; the loop holds none after */
 static PyObject *AmpLoop_held(AmpLoop *self, PyObject *unused)
 {
-    PyObject *due = PyList_New(0), *later = PyList_New(0);
-    if (due == NULL || later == NULL)
-        goto fail;
-    for (int k = self->next_ready; k < self->n_ready; k++) {
-        PyObject *t = lq_record(&self->ready[k]);
-        if (t == NULL || PyList_Append(due, t) < 0) {
-            Py_XDECREF(t);
-            goto fail;
-        }
-        Py_DECREF(t);
-    }
-    for (int k = 0; k < self->n_later; k++) {
-        PyObject *t = lq_record(&self->later[k]);
-        if (t == NULL || PyList_Append(later, t) < 0) {
-            Py_XDECREF(t);
-            goto fail;
-        }
-        Py_DECREF(t);
-    }
-    self->n_ready = self->next_ready = self->n_later = 0;
-    return Py_BuildValue("(NN)", due, later);
-fail:
-    Py_XDECREF(due);
-    Py_XDECREF(later);
-    return NULL;
+    return lq_held(&self->q);
 }
 
 /* take_outbox() -> (sensed data or None, torque data or None): the frames of this instant not yet out */

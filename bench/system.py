@@ -45,7 +45,7 @@ import wake_floor
 
 from hil import realtime
 from hil.canopen.protocol import RPDO_BASES, FunctionCode
-from hil.host.processes import log_path
+from hil.host.processes import Role
 from hil.host.session import Host, HostError
 from hil.host.system import System, TimeMode, load_system
 from hil.rundir import scratch_run_dir
@@ -115,8 +115,8 @@ def servo_on(host: Host, system: System) -> None:
             host.servo_on(timeout=10.0)
             return
         except HostError as e:
-            alarms = [line.strip() for a in system.axes
-                      for line in log_path(system.name, f"drive{a.axis}").read_text(errors="replace").splitlines()
+            drives = [n for n in host.launcher.nodes if n.role is Role.DRIVE] if host.launcher else []
+            alarms = [line.strip() for n in drives for line in n.log_path.read_text(errors="replace").splitlines()
                       if "alarm" in line]
             cards = [host.card_status(a.axis) for a in system.axes]
             states = [(c.card_state, c.fault_bits, c.drive_state) for c in cards]

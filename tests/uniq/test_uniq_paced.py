@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import re
 import signal
 import time
 from pathlib import Path
 
 import pytest
 from support import unique_name, wait_for
+from uniq_rig import counters
 
 from hil import compiled
 from hil.host.launcher import Launcher
@@ -34,14 +34,11 @@ STOPPED = (0.0005, 0.001, 0.0015)  # s card 1 is stopped (SIGSTOP), once each: 4
 WAIT = 120.0  # s of wall time, a limit for a loaded machine
 
 
-def summary(log: str, node: str) -> dict[str, int]:
-    """The counters of a node's last line (``amp axis 1: periods=... compiled=...``), first of each name."""
+def summary(log: str, node: str) -> dict[str, float]:
+    """The counters of a node's closing line (``amp axis 1: periods=... compiled=...``)."""
     lines = [line for line in log.splitlines() if line.startswith(node)]
     assert lines, f"no summary line of {node!r} in its log:\n{log[-2000:]}"
-    found: dict[str, int] = {}
-    for key, value in re.findall(r"(\w+)=(\d+)\b", lines[-1]):
-        found.setdefault(key, int(value))
-    return found
+    return counters(lines[-1])
 
 
 def test_paced_compiled_uniq_loops_turn_the_waist_and_catch_up(run_dir: Path) -> None:
